@@ -1,0 +1,100 @@
+"""Typed errors for impacts that cannot happen.
+
+Every way an impact of the ParkourBot (or any :class:`~parkour_gym.system.HybridImpactSystem`)
+can fail raises a subclass of :class:`ImpactError`. The error carries the 1-based impact
+index ``impact``, a short machine-readable ``reason`` (the same string the environments put in
+``info["failure"]``) and a message that names both, so that no NaN ever leaves the model.
+"""
+
+from __future__ import annotations
+
+
+class ImpactError(ValueError):
+    """An impact that cannot happen.
+
+    Attributes:
+        impact: 1-based index of the impact that failed (``k`` in the paper).
+        reason: short identifier of the failure, one of :data:`FAILURE_REASONS`.
+        detail: human-readable explanation with the offending values.
+    """
+
+    reason: str = "impact_failed"
+
+    def __init__(self, impact: int, detail: str):
+        self.impact = int(impact)
+        self.detail = detail
+        super().__init__(f"impact {self.impact}: {self.reason}: {detail}")
+
+    def __reduce__(self):
+        return (type(self), (self.impact, self.detail))
+
+
+class NoHorizontalVelocity(ImpactError):
+    """The body has no horizontal velocity, so it never reaches a wall."""
+
+    reason = "no_horizontal_velocity"
+
+
+class LegPointsAway(ImpactError):
+    """The leg does not point toward the wall ahead: the body would reach the wall first."""
+
+    reason = "leg_points_away"
+
+
+class FootCannotReach(ImpactError):
+    """The foot is already at or past the wall ahead: the impact time is not after the last."""
+
+    reason = "foot_cannot_reach"
+
+
+class LegNotCompressed(ImpactError):
+    """The pre-impact radial velocity is not negative: the spring leg is not compressed."""
+
+    reason = "leg_not_compressed"
+
+
+class InsufficientEnergy(ImpactError):
+    """``rdot**2 + 2 E / m < 0``: the energy removed exceeds the radial kinetic energy."""
+
+    reason = "insufficient_energy"
+
+
+class ReboundIntoWall(ImpactError):
+    """After the impact the body still moves toward (or along) the wall it just hit."""
+
+    reason = "rebound_into_wall"
+
+
+class BelowFloor(ImpactError):
+    """The body falls below the chute's floor before reaching the wall."""
+
+    reason = "below_floor"
+
+
+class FlightTooLong(ImpactError):
+    """The flight lasts longer than the chute's maximum flight time."""
+
+    reason = "flight_too_long"
+
+
+class NonFiniteInput(ImpactError):
+    """A state, time or control entering an impact is NaN or infinite."""
+
+    reason = "non_finite_input"
+
+
+#: Every failure class, in the order the model checks them.
+FAILURE_TYPES: tuple[type[ImpactError], ...] = (
+    NonFiniteInput,
+    NoHorizontalVelocity,
+    LegPointsAway,
+    FootCannotReach,
+    FlightTooLong,
+    BelowFloor,
+    LegNotCompressed,
+    InsufficientEnergy,
+    ReboundIntoWall,
+)
+
+#: The ``reason`` strings, in check order; index + 1 is the batched physics' failure code.
+FAILURE_REASONS: tuple[str, ...] = tuple(t.reason for t in FAILURE_TYPES)

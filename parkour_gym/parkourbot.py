@@ -1,0 +1,397 @@
+"""The ParkourBot of the paper's Section VI: a point mass bouncing between two walls.
+
+This module is the one place the physics lives; the planner, the environments and the agents
+all call it.
+
+Model. A point mass ``m`` flies ballistically (gravity ``g`` downward) in a vertical chute whose
+walls are the lines ``q1 = +d`` (the right wall) and ``q1 = -d`` (the left wall). The state is
+``x = [q1, q2, q1dot, q2dot]`` (positions in length units, velocities in length per time). At
+each impact a massless springy leg of length ``l`` at angle ``theta`` (radians, measured
+clockwise from the +q1 axis, so the foot is at ``q + l [cos theta, -sin theta]``) touches the
+wall ahead; the impulse acts along the leg, which reverses the radial velocity and adds the
+energy ``E`` (eq. of Section VI: ``rdot^+ = sqrt(rdot^-^2 + 2 E / m)``); the normal velocity is
+kept. The wall ahead is the one the body moves toward: the right wall when ``q1dot > 0``.
+
+Angles that point the leg at the right wall have ``cos theta > 0`` (the paper's ``pi/4``), at
+the left wall ``cos theta < 0`` (``3 pi/4``).
+
+Two errata of the paper are corrected here:
+
+* Section VI's impact-time formula ``(+-d - q1 - l cos theta) / q1dot`` is the flight
+  *duration*; the impact time is ``tau_k = tau_{k-1} + duration``, hence ``D3 tau_k = 1``.
+* The flight dynamics are written ``q2ddot = -g/m``; physically ``q2ddot = -g`` (the two agree
+  at the paper's ``m = 1``). ``m`` enters only through the energy input ``2 E / m``.
+
+Hot paths (one environment step) use the scalar functions :func:`fly` and :func:`rebound`,
+written with :mod:`math` on Python floats; :func:`fly_and_rebound_batch` is the same physics
+over numpy arrays for the vectorized environment.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+
+from parkour_gym import errors
+from parkour_gym.system import FlightDerivatives, HybridImpactSystem, ImpactMapDerivatives
+
+#: The paper's start state ``x(tau_0) = [-1, -0.5, 1, 1]``.
+PAPER_X0 = (-1.0, -0.5, 1.0, 1.0)
+
+
+def _default_half_width(l: float) -> float:
+    return 1.0 + l * math.cos(math.pi / 4)
+
+
+@dataclass(frozen=True)
+class ParkourBotParams:
+    """Physical parameters of the ParkourBot and of its chute.
+
+    Attributes:
+        m: mass (> 0). Enters only the energy input ``2 E / m``.
+        g: gravitational acceleration (>= 0), along -q2.
+        l: leg length (> 0).
+        d: distance from the chute's centre to either wall (> 0). ``None`` takes the paper's
+            ``1 + l cos(pi/4)``, computed from ``l``.
+        floor: lowest height ``q2`` the body may reach before an impact; lower is a
+            :class:`~parkour_gym.errors.BelowFloor` failure.
+        max_flight_time: longest flight allowed (> 0); longer is a
+            :class:`~parkour_gym.errors.FlightTooLong` failure.
+        energy_bounds: ``(E_min, E_max)``, the range of the energy input when it is a control.
+    """
+
+    m: float = 1.0
+    g: float = 1.0
+    l: float = 0.3
+    d: float | None = None
+    floor: float = -10.0
+    max_flight_time: float = 20.0
+    energy_bounds: tuple[float, float] = (-0.5, 0.5)
+
+    def __post_init__(self):
+        if self.d is None:
+            object.__setattr__(self, "d", _default_half_width(float(self.l)))
+        object.__setattr__(self, "energy_bounds", tuple(float(e) for e in self.energy_bounds))
+        for name in ("m", "g", "l", "d", "floor", "max_flight_time"):
+            value = getattr(self, name)
+            if not isinstance(value, int | float) or not math.isfinite(value):
+                raise ValueError(f"ParkourBot parameter {name!r} must be a finite number, got {value!r}")
+            object.__setattr__(self, name, float(value))
+        for name in ("m", "l", "d", "max_flight_time"):
+            if getattr(self, name) <= 0:
+                raise ValueError(f"ParkourBot parameter {name!r} must be > 0, got {getattr(self, name)!r}")
+        if self.g < 0:
+            raise ValueError(f"ParkourBot parameter 'g' must be >= 0, got {self.g!r}")
+        lo, hi = self.energy_bounds
+        if len(self.energy_bounds) != 2 or not (math.isfinite(lo) and math.isfinite(hi) and lo <= hi):
+            raise ValueError(
+                f"ParkourBot parameter 'energy_bounds' must be finite (E_min, E_max) with "
+                f"E_min <= E_max, got {self.energy_bounds!r}"
+            )
+
+    def to_dict(self) -> dict:
+        """JSON-serializable dictionary of the parameters."""
+        return asdict(self)
+
+
+# --------------------------------------------------------------------------------------
+# Scalar physics (Python floats; the hot path of one environment step)
+# --------------------------------------------------------------------------------------
+
+
+def fly(
+    q1: float, q2: float, v1: float, v2: float, theta: float, p: ParkourBotParams, impact: int = 1
+) -> tuple[float, float, float, float, float]:
+    """Ballistic flight until the foot, at angle ``theta``, touches the wall ahead.
+
+    Args:
+        q1, q2, v1, v2: post-impact state ``x_{k-1}^+``.
+        theta: leg angle of the coming impact (radians, clockwise from +q1).
+        p: the parameters.
+        impact: index ``k`` of the coming impact, for error messages.
+
+    Returns:
+        ``(duration, q1, q2, v1, v2)``: the flight duration ``tau_k - tau_{k-1}`` and the
+        pre-impact state ``x_k^-``.
+
+    Raises:
+        ImpactError: one of its subclasses when the flight cannot end in an impact.
+    """
+    if not (math.isfinite(q1) and math.isfinite(q2) and math.isfinite(v1) and math.isfinite(v2)):
+        raise errors.NonFiniteInput(impact, f"state before the flight is {[q1, q2, v1, v2]}")
+    if not math.isfinite(theta):
+        raise errors.NonFiniteInput(impact, f"leg angle theta = {theta!r}")
+    if v1 == 0.0:
+        raise errors.NoHorizontalVelocity(impact, "q1dot = 0, the body never reaches a wall")
+    wall = 1.0 if v1 > 0.0 else -1.0
+    c = math.cos(theta)
+    if wall * c <= 0.0:
+        side = "right" if wall > 0 else "left"
+        raise errors.LegPointsAway(
+            impact,
+            f"theta = {theta:.6g} rad has cos(theta) = {c:.3g}; the leg must point at the "
+            f"{side} wall ahead (cos(theta) {'>' if wall > 0 else '<'} 0)",
+        )
+    duration = (wall * p.d - q1 - p.l * c) / v1
+    if duration <= 0.0:
+        raise errors.FootCannotReach(
+            impact,
+            f"the foot is already at or past the wall (q1 = {q1:.6g}, foot at "
+            f"{q1 + p.l * c:.6g}, wall at {wall * p.d:.6g}); flight duration {duration:.3g}",
+        )
+    if duration > p.max_flight_time:
+        raise errors.FlightTooLong(
+            impact, f"flight of {duration:.6g} exceeds max_flight_time = {p.max_flight_time:.6g}"
+        )
+    q2m = q2 + v2 * duration - 0.5 * p.g * duration * duration
+    if q2m < p.floor:
+        raise errors.BelowFloor(
+            impact, f"pre-impact height q2 = {q2m:.6g} is below the floor {p.floor:.6g}"
+        )
+    return duration, q1 + v1 * duration, q2m, v1, v2 - p.g * duration
+
+
+def rebound(
+    q1: float,
+    q2: float,
+    v1: float,
+    v2: float,
+    theta: float,
+    energy: float,
+    p: ParkourBotParams,
+    impact: int = 1,
+) -> tuple[float, float, float, float]:
+    """The impact map ``Delta_k``: the post-impact state from the pre-impact state.
+
+    Args:
+        q1, q2, v1, v2: pre-impact state ``x_k^-``.
+        theta: leg angle (radians, clockwise from +q1).
+        energy: net energy input ``E_k`` of the impact.
+        p: the parameters.
+        impact: index ``k``, for error messages.
+
+    Returns:
+        ``(q1, q2, v1, v2)`` after the impact.
+
+    Raises:
+        ImpactError: when the leg is not compressed, the energy is too negative, or the body
+            would keep moving into the wall.
+    """
+    if not math.isfinite(energy):
+        raise errors.NonFiniteInput(impact, f"energy input E = {energy!r}")
+    s, c = math.sin(theta), math.cos(theta)
+    normal = s * v1 + c * v2
+    radial = -c * v1 + s * v2
+    if radial >= 0.0:
+        raise errors.LegNotCompressed(
+            impact, f"pre-impact radial velocity rdot = {radial:.6g} is not negative"
+        )
+    radial_sq = radial * radial + 2.0 * energy / p.m
+    if radial_sq < 0.0:
+        raise errors.InsufficientEnergy(
+            impact,
+            f"rdot^2 + 2E/m = {radial_sq:.6g} < 0 (rdot = {radial:.6g}, E = {energy:.6g})",
+        )
+    radial_plus = math.sqrt(radial_sq)
+    v1p = s * normal - c * radial_plus
+    v2p = c * normal + s * radial_plus
+    if v1p * v1 >= 0.0:
+        raise errors.ReboundIntoWall(
+            impact, f"post-impact q1dot = {v1p:.6g} still moves toward the wall just hit"
+        )
+    return q1, q2, v1p, v2p
+
+
+# --------------------------------------------------------------------------------------
+# Batched physics (numpy arrays; the vectorized environment)
+# --------------------------------------------------------------------------------------
+
+
+def fly_and_rebound_batch(
+    x: np.ndarray, theta: np.ndarray, energy: np.ndarray, p: ParkourBotParams
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """One flight and one impact for a batch of states, without raising.
+
+    The same physics and the same checks, in the same order, as :func:`fly` then
+    :func:`rebound`.
+
+    Args:
+        x: post-impact states, shape ``(B, 4)``.
+        theta: leg angles, shape ``(B,)``.
+        energy: energy inputs, shape ``(B,)``.
+        p: the parameters.
+
+    Returns:
+        ``(duration, x_minus, x_plus, failure)``: shapes ``(B,)``, ``(B, 4)``, ``(B, 4)``,
+        ``(B,)``. ``failure`` is 0 where the impact succeeded, else ``1 +`` the index of the
+        reason in :data:`parkour_gym.errors.FAILURE_REASONS`. Failed rows hold finite
+        placeholder values (``x_minus = x_plus = x``, ``duration = 0``).
+    """
+    q1, q2, v1, v2 = x[:, 0], x[:, 1], x[:, 2], x[:, 3]
+    s, c = np.sin(theta), np.cos(theta)
+    wall = np.where(v1 > 0.0, 1.0, -1.0)
+    safe_v1 = np.where(v1 == 0.0, 1.0, v1)
+    duration = (wall * p.d - q1 - p.l * c) / safe_v1
+    q2m = q2 + v2 * duration - 0.5 * p.g * duration * duration
+    v2m = v2 - p.g * duration
+    normal = s * v1 + c * v2m
+    radial = -c * v1 + s * v2m
+    radial_sq = radial * radial + 2.0 * energy / p.m
+    radial_plus = np.sqrt(np.maximum(radial_sq, 0.0))
+    v1p = s * normal - c * radial_plus
+    v2p = c * normal + s * radial_plus
+    checks = (
+        ~(np.isfinite(x).all(axis=1) & np.isfinite(theta) & np.isfinite(energy)),
+        v1 == 0.0,
+        wall * c <= 0.0,
+        duration <= 0.0,
+        duration > p.max_flight_time,
+        q2m < p.floor,
+        radial >= 0.0,
+        radial_sq < 0.0,
+        v1p * v1 >= 0.0,
+    )
+    failure = np.zeros(len(x), dtype=np.int64)
+    for code in range(len(checks), 0, -1):  # the first failing check wins
+        failure[checks[code - 1]] = code
+    x_minus = np.stack([q1 + v1 * duration, q2m, v1, v2m], axis=1)
+    x_plus = np.stack([x_minus[:, 0], q2m, v1p, v2p], axis=1)
+    bad = failure > 0
+    if bad.any():
+        duration = np.where(bad, 0.0, duration)
+        x_minus[bad] = np.nan_to_num(x[bad])
+        x_plus[bad] = x_minus[bad]
+    return duration, x_minus, x_plus, failure
+
+
+# --------------------------------------------------------------------------------------
+# The system of Section V
+# --------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class ParkourBot(HybridImpactSystem):
+    """The ParkourBot as a :class:`~parkour_gym.system.HybridImpactSystem`.
+
+    The impact control is ``xi_k = [theta_k]`` (the paper), or ``xi_k = [theta_k, E_k]`` when
+    ``energy_as_control`` is set. Otherwise ``E_k`` comes from ``energy``: one number for every
+    impact, or a sequence indexed by impact (``energy[k-1]``).
+
+    Attributes:
+        params: the physical parameters.
+        energy: net energy input per impact when it is not a control.
+        energy_as_control: whether ``xi_k`` includes ``E_k``.
+    """
+
+    params: ParkourBotParams = field(default_factory=ParkourBotParams)
+    energy: float | tuple[float, ...] = 0.0
+    energy_as_control: bool = False
+
+    state_dim = 4
+
+    def __post_init__(self):
+        energy = self.energy
+        if isinstance(energy, Sequence | np.ndarray):
+            energy = tuple(float(e) for e in energy)
+            bad = [i + 1 for i, e in enumerate(energy) if not math.isfinite(e)]
+        else:
+            energy = float(energy)
+            bad = [] if math.isfinite(energy) else [1]
+        if bad:
+            raise ValueError(f"energy input must be finite; impact {bad[0]} has {self.energy!r}")
+        object.__setattr__(self, "energy", energy)
+
+    @property
+    def control_dim(self) -> int:  # type: ignore[override]
+        return 2 if self.energy_as_control else 1
+
+    @property
+    def control_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        if self.energy_as_control:
+            lo, hi = self.params.energy_bounds
+            return np.array([-np.inf, lo]), np.array([np.inf, hi])
+        return np.array([-np.inf]), np.array([np.inf])
+
+    def energy_at(self, k: int, xi: np.ndarray | None = None) -> float:
+        """Energy input ``E_k`` of impact ``k`` (from ``xi`` when energy is a control)."""
+        if self.energy_as_control:
+            return float(xi[1])
+        if isinstance(self.energy, tuple):
+            if not 1 <= k <= len(self.energy):
+                raise ValueError(
+                    f"impact {k}: the energy schedule has only {len(self.energy)} entries"
+                )
+            return self.energy[k - 1]
+        return self.energy
+
+    # -- the four methods of Section V ------------------------------------------------
+
+    def flight(self, k, x_prev, tau_prev, xi):
+        duration, *x_minus = fly(*map(float, x_prev), float(xi[0]), self.params, k)
+        return float(tau_prev) + duration, np.array(x_minus)
+
+    def impact_map(self, k, x_minus, xi):
+        return np.array(
+            rebound(*map(float, x_minus), float(xi[0]), self.energy_at(k, xi), self.params, k)
+        )
+
+    def flight_derivatives(self, k, x_prev, tau_prev, xi, tau, x_minus):
+        p = self.params
+        v1, v2 = float(x_prev[2]), float(x_prev[3])
+        theta = float(xi[0])
+        duration = tau - tau_prev
+        d_control = np.zeros(self.control_dim)
+        d_control[0] = p.l * math.sin(theta) / v1
+        phi = np.eye(4)
+        phi[0, 2] = phi[1, 3] = duration
+        return FlightDerivatives(
+            d_tau_d_control=d_control,
+            d_tau_d_state=np.array([-1.0 / v1, 0.0, -duration / v1, 0.0]),
+            d_tau_d_time=1.0,
+            phi=phi,
+            f_start=np.array([v1, v2, 0.0, -p.g]),
+            f_end=np.array([v1, float(x_minus[3]), 0.0, -p.g]),
+        )
+
+    def impact_map_derivatives(self, k, x_minus, xi):
+        theta = float(xi[0])
+        energy = self.energy_at(k, xi)
+        v1, v2 = float(x_minus[2]), float(x_minus[3])
+        s, c = math.sin(theta), math.cos(theta)
+        normal = s * v1 + c * v2
+        radial = -c * v1 + s * v2
+        radial_plus = math.sqrt(radial * radial + 2.0 * energy / self.params.m)
+        ratio = radial / radial_plus  # d rdot^+ / d rdot^-
+        # Velocity rows: v^+ = R(theta) [n, rdot^+] with R = [[s, -c], [c, s]].
+        dn_dv = np.array([s, c])
+        drp_dv = ratio * np.array([-c, s])
+        d_state = np.eye(4)
+        d_state[2, 2:] = s * dn_dv - c * drp_dv
+        d_state[3, 2:] = c * dn_dv + s * drp_dv
+        dn_dtheta = -radial
+        drp_dtheta = ratio * normal
+        d_control = np.zeros((4, self.control_dim))
+        d_control[2, 0] = c * normal + s * dn_dtheta + s * radial_plus - c * drp_dtheta
+        d_control[3, 0] = -s * normal + c * dn_dtheta + c * radial_plus + s * drp_dtheta
+        if self.energy_as_control:
+            drp_denergy = 1.0 / (self.params.m * radial_plus)
+            d_control[2, 1] = -c * drp_denergy
+            d_control[3, 1] = s * drp_denergy
+        return ImpactMapDerivatives(d_state=d_state, d_control=d_control)
+
+    def sample_flight(self, x_prev, tau_prev, tau, num=50):
+        t = np.linspace(0.0, tau - tau_prev, num)
+        q1, q2, v1, v2 = (float(v) for v in x_prev)
+        return np.stack(
+            [q1 + v1 * t, q2 + v2 * t - 0.5 * self.params.g * t * t, np.full_like(t, v1),
+             v2 - self.params.g * t],
+            axis=1,
+        )
+
+    def mechanical_energy(self, x: np.ndarray) -> float:
+        """Kinetic plus potential energy ``m (|qdot|^2 / 2 + g q2)`` of a state."""
+        m, g = self.params.m, self.params.g
+        return float(m * (0.5 * (x[2] ** 2 + x[3] ** 2) + g * x[1]))

@@ -1,0 +1,124 @@
+"""The interface a hybrid dynamical system with impacts offers the planner (paper, Section V).
+
+A system of the class in the paper's eq. (3) alternates flights and impacts. Given the
+post-impact state ``x_{k-1}^+`` at time ``tau_{k-1}`` and the impact control ``xi_k``, it flies
+to the pre-impact state ``x_k^-`` at the impact time ``tau_k`` (eqs. 6 and 8), and the impact map
+gives ``x_k^+ = Delta_k(x_k^-, xi_k)`` (eq. 7). The planner needs these and their slot
+derivatives; nothing else about the system. :class:`~parkour_gym.parkourbot.ParkourBot` is one
+implementation; another system is added by subclassing :class:`HybridImpactSystem`, without
+touching the planner.
+
+Conventions: states have shape ``(n,)`` with ``n = state_dim``, controls shape ``(m,)`` with
+``m = control_dim``, times are scalars. Impacts are numbered from 1, as in the paper; the
+start state and time are impact 0. Derivatives are Jacobians: ``d_state[i, j] = d out_i / d
+x_j``. Methods raise a subclass of :class:`~parkour_gym.errors.ImpactError` naming the impact
+when the impact cannot happen; they never return NaN.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class FlightDerivatives:
+    """Slot derivatives of one flight from ``(x_{k-1}^+, tau_{k-1})`` to ``(x_k^-, tau_k)``.
+
+    Attributes:
+        d_tau_d_control: ``D1 tau_k``, shape ``(m,)``: derivative of the impact time with
+            respect to the impact control ``xi_k``.
+        d_tau_d_state: ``D2 tau_k``, shape ``(n,)``: with respect to ``x_{k-1}^+``.
+        d_tau_d_time: ``D3 tau_k``: with respect to ``tau_{k-1}``.
+        phi: ``Phi_{k-1}(tau_k^-, tau_{k-1}^+)``, shape ``(n, n)``: the state transition matrix
+            of the flight, ``d x(tau_k) / d x(tau_{k-1})`` at fixed times (eq. 19).
+        f_start: ``f_{k-1}(x_{k-1}^+, tau_{k-1})``, shape ``(n,)``: the flow at take-off.
+        f_end: ``f_{k-1}(x_k^-, tau_k)``, shape ``(n,)``: the flow just before impact.
+    """
+
+    d_tau_d_control: np.ndarray
+    d_tau_d_state: np.ndarray
+    d_tau_d_time: float
+    phi: np.ndarray
+    f_start: np.ndarray
+    f_end: np.ndarray
+
+
+@dataclass(frozen=True)
+class ImpactMapDerivatives:
+    """Slot derivatives of the impact map ``x_k^+ = Delta_k(x_k^-, xi_k)``.
+
+    Attributes:
+        d_state: ``D1 Delta_k``, shape ``(n, n)``.
+        d_control: ``D2 Delta_k``, shape ``(n, m)``.
+    """
+
+    d_state: np.ndarray
+    d_control: np.ndarray
+
+
+class HybridImpactSystem(ABC):
+    """A hybrid dynamical system with impacts whose impact controls are to be optimized.
+
+    Subclasses set :attr:`state_dim` and :attr:`control_dim` and implement the four abstract
+    methods. :meth:`sample_flight` (for plots) and :attr:`control_bounds` have defaults.
+    """
+
+    #: ``n``, the dimension of the state.
+    state_dim: int
+    #: ``m``, the dimension of one impact control ``xi_k``.
+    control_dim: int
+
+    @abstractmethod
+    def flight(
+        self, k: int, x_prev: np.ndarray, tau_prev: float, xi: np.ndarray
+    ) -> tuple[float, np.ndarray]:
+        """Fly from the post-impact state of impact ``k-1`` to the pre-impact state of ``k``.
+
+        Args:
+            k: index of the coming impact, from 1.
+            x_prev: ``x_{k-1}^+``, shape ``(n,)``.
+            tau_prev: ``tau_{k-1}``.
+            xi: the impact control ``xi_k``, shape ``(m,)``; it may move the impact time.
+
+        Returns:
+            ``(tau_k, x_k^-)``, the impact time (eq. 8) and the pre-impact state (eq. 6).
+        """
+
+    @abstractmethod
+    def impact_map(self, k: int, x_minus: np.ndarray, xi: np.ndarray) -> np.ndarray:
+        """``Delta_k(x_k^-, xi_k)`` (eq. 7): the post-impact state, shape ``(n,)``."""
+
+    @abstractmethod
+    def flight_derivatives(
+        self,
+        k: int,
+        x_prev: np.ndarray,
+        tau_prev: float,
+        xi: np.ndarray,
+        tau: float,
+        x_minus: np.ndarray,
+    ) -> FlightDerivatives:
+        """Slot derivatives of the flight ending at ``(tau, x_minus)`` (from :meth:`flight`)."""
+
+    @abstractmethod
+    def impact_map_derivatives(
+        self, k: int, x_minus: np.ndarray, xi: np.ndarray
+    ) -> ImpactMapDerivatives:
+        """Slot derivatives ``D1 Delta_k`` and ``D2 Delta_k`` at ``(x_minus, xi)``."""
+
+    @property
+    def control_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """Lower and upper bounds of one impact control, each shape ``(m,)`` (default: none)."""
+        return np.full(self.control_dim, -np.inf), np.full(self.control_dim, np.inf)
+
+    def sample_flight(
+        self, x_prev: np.ndarray, tau_prev: float, tau: float, num: int = 50
+    ) -> np.ndarray:
+        """States along a flight at ``num`` evenly spaced times, shape ``(num, n)`` (plots).
+
+        The default has only the end points' straight line; systems override it.
+        """
+        raise NotImplementedError(f"{type(self).__name__} does not sample its flights")

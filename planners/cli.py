@@ -1,0 +1,127 @@
+"""``parkour-plan``: optimize (or evaluate) the impact controls of a task from the shell.
+
+Examples::
+
+    parkour-plan --task climb
+    parkour-plan --task bounce --n-impacts 10 --json
+    parkour-plan --task bounce --angles 0.7,2.4,0.8,2.3 --evaluate
+
+Infeasible or malformed input exits with status 2 and the model's message on stderr.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+
+import numpy as np
+
+from parkour_gym.errors import ImpactError
+from parkour_gym.tasks import TASK_IDS, make_task
+from planners import DEFAULT_METHOD, DEFAULT_TOL, METHODS, plan
+from planners.objective import GRADIENTS, Objective
+
+
+def _float_list(text: str) -> list[float]:
+    try:
+        values = [float(v) for v in text.replace(" ", "").split(",") if v]
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(f"expected comma-separated numbers, got {text!r}") from exc
+    if not values:
+        raise argparse.ArgumentTypeError("expected at least one number")
+    bad = [i + 1 for i, v in enumerate(values) if not math.isfinite(v)]
+    if bad:
+        raise argparse.ArgumentTypeError(f"value {bad[0]} of {text!r} is not finite")
+    return values
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="parkour-plan",
+        description="Optimal impact controls (leg angles) for the ParkourBot tasks of Long, "
+        "Murphey and Lynch, by the paper's explicit gradient.",
+    )
+    parser.add_argument("--task", required=True, choices=TASK_IDS, help="the objective")
+    parser.add_argument("--method", default=DEFAULT_METHOD, choices=METHODS,
+                        help=f"optimization method (default {DEFAULT_METHOD})")
+    parser.add_argument("--n-impacts", type=int, default=None,
+                        help="number of impacts N (default 6, or the number of --angles)")
+    parser.add_argument("--angles", type=_float_list, default=None,
+                        help="comma-separated leg angles in radians: the initial guess, or "
+                        "with --evaluate the point to evaluate (default [pi/5, 4pi/5, ...])")
+    parser.add_argument("--evaluate", action="store_true",
+                        help="print the cost and gradient at --angles without optimizing")
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+    parser.add_argument("--h", type=float, default=None, help="climb step per impact (0.15)")
+    parser.add_argument("--x0", type=_float_list, default=None,
+                        help="start state q1,q2,q1dot,q2dot (default -1,-0.5,1,1)")
+    parser.add_argument("--tol", type=float, default=DEFAULT_TOL,
+                        help=f"stop when the gradient norm is below this (default {DEFAULT_TOL:g})")
+    parser.add_argument("--maxiter", type=int, default=20000, help="most iterations")
+    parser.add_argument("--gradient", choices=GRADIENTS, default="adjoint",
+                        help="form of the exact gradient: O(N) adjoint or the paper's eq. 11-12")
+    return parser
+
+
+def _task_from_args(args, parser):
+    n = args.n_impacts
+    if args.angles is not None:
+        if n is not None and n != len(args.angles):
+            parser.error(f"--n-impacts {n} but --angles has {len(args.angles)} values")
+        n = len(args.angles)
+    kwargs = {"n_impacts": 6 if n is None else n}
+    if args.h is not None:
+        kwargs["h"] = args.h
+    if args.x0 is not None:
+        kwargs["x0"] = args.x0
+    if args.angles is not None:
+        kwargs["initial_guess"] = args.angles
+    return make_task(args.task, **kwargs)
+
+
+def _print_human(out: dict) -> None:
+    width = max(len(k) for k in out)
+    for key, value in out.items():
+        if isinstance(value, list):
+            value = "[" + ", ".join(f"{v:.6g}" for v in value) + "]"
+        elif isinstance(value, float):
+            value = f"{value:.6g}"
+        print(f"{key:<{width}}  {value}")
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        task = _task_from_args(args, parser)
+        if args.evaluate:
+            start = time.perf_counter()
+            objective = Objective(task, args.gradient)
+            z = task.initial_guess.ravel()
+            cost = objective.value(z)
+            if not math.isfinite(cost):
+                task.cost(task.initial_guess)  # raises the impact's own error
+            grad = objective.gradient(z)
+            out = {
+                "task": task.name, "method": "evaluate", "angles": z.tolist(), "cost": cost,
+                "initial_cost": cost, "grad_norm": float(np.linalg.norm(grad)), "iterations": 0,
+                "seconds": time.perf_counter() - start, "gradient": grad.tolist(),
+            }
+        else:
+            out = plan(task, args.method, tol=args.tol, maxiter=args.maxiter,
+                       gradient=args.gradient).to_dict()
+    except (ImpactError, ValueError) as exc:
+        print(f"parkour-plan: error: {exc}", file=sys.stderr)
+        return 2
+    if args.json:
+        print(json.dumps(out))
+    else:
+        _print_human(out)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,65 @@
+"""The cost ``J`` and its exact derivatives as functions of a flat control vector.
+
+Optimizers see ``z = xi.ravel()``, shape ``(N m,)``. An infeasible ``z`` (an impact that
+cannot happen) has cost ``+inf``, so a line search rejects the step instead of crashing; the
+gradient of an infeasible point raises the model's :class:`~parkour_gym.errors.ImpactError`.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from parkour_gym.errors import ImpactError
+from parkour_gym.tasks import Task
+from planners.derivatives import Linearization, adjoint_gradient, linearize, paper_gradient
+
+GRADIENTS = ("adjoint", "paper")
+
+
+class Objective:
+    """``J(z)`` and ``D J(z)`` of a task, counting evaluations.
+
+    Args:
+        task: the task.
+        gradient: ``"adjoint"`` (O(N), default) or ``"paper"`` (eqs. 11-12 as written).
+
+    Attributes:
+        nfev: cost evaluations so far.
+        njev: gradient evaluations so far.
+        nhev: Hessian evaluations so far (for second-order methods).
+    """
+
+    def __init__(self, task: Task, gradient: str = "adjoint"):
+        if gradient not in GRADIENTS:
+            raise ValueError(f"gradient must be one of {GRADIENTS}, got {gradient!r}")
+        self.task = task
+        self.gradient_form = gradient
+        self.shape = task.initial_guess.shape
+        self.nfev = self.njev = self.nhev = 0
+        self._key: bytes | None = None
+        self._lin: Linearization | None = None
+
+    def linearization(self, z: np.ndarray) -> Linearization:
+        """The (cached) :class:`~planners.derivatives.Linearization` at ``z``."""
+        z = np.asarray(z, dtype=float)
+        key = z.tobytes()
+        if key != self._key:
+            self._lin = linearize(self.task, z.reshape(self.shape))
+            self._key = key
+        return self._lin
+
+    def value(self, z: np.ndarray) -> float:
+        """``J(z)``, or ``+inf`` where an impact cannot happen."""
+        self.nfev += 1
+        try:
+            return float(self.task.cost(np.asarray(z, dtype=float).reshape(self.shape)))
+        except ImpactError:
+            return float("inf")
+
+    def gradient(self, z: np.ndarray) -> np.ndarray:
+        """``D J(z)`` flattened, shape ``(N m,)``."""
+        self.njev += 1
+        lin = self.linearization(z)
+        if self.gradient_form == "paper":
+            return paper_gradient(lin)[0].ravel()
+        return adjoint_gradient(lin).ravel()
