@@ -72,9 +72,18 @@ class ParkourBotParams:
     energy_bounds: tuple[float, float] = (-0.5, 0.5)
 
     def __post_init__(self):
-        if self.d is None:
+        if self.d is None and isinstance(self.l, int | float):
             object.__setattr__(self, "d", _default_half_width(float(self.l)))
-        object.__setattr__(self, "energy_bounds", tuple(float(e) for e in self.energy_bounds))
+        try:
+            bounds = tuple(float(e) for e in self.energy_bounds)
+        except (TypeError, ValueError):
+            bounds = ()
+        if len(bounds) != 2:
+            raise ValueError(
+                f"ParkourBot parameter 'energy_bounds' must be two numbers (E_min, E_max), "
+                f"got {self.energy_bounds!r}"
+            )
+        object.__setattr__(self, "energy_bounds", bounds)
         for name in ("m", "g", "l", "d", "floor", "max_flight_time"):
             value = getattr(self, name)
             if not isinstance(value, int | float) or not math.isfinite(value):
@@ -86,7 +95,7 @@ class ParkourBotParams:
         if self.g < 0:
             raise ValueError(f"ParkourBot parameter 'g' must be >= 0, got {self.g!r}")
         lo, hi = self.energy_bounds
-        if len(self.energy_bounds) != 2 or not (math.isfinite(lo) and math.isfinite(hi) and lo <= hi):
+        if not (math.isfinite(lo) and math.isfinite(hi) and lo <= hi):
             raise ValueError(
                 f"ParkourBot parameter 'energy_bounds' must be finite (E_min, E_max) with "
                 f"E_min <= E_max, got {self.energy_bounds!r}"
@@ -151,7 +160,12 @@ def fly(
         raise errors.BelowFloor(
             impact, f"pre-impact height q2 = {q2m:.6g} is below the floor {p.floor:.6g}"
         )
-    return duration, q1 + v1 * duration, q2m, v1, v2 - p.g * duration
+    q1m, v2m = q1 + v1 * duration, v2 - p.g * duration
+    if not (math.isfinite(q1m) and math.isfinite(q2m) and math.isfinite(v2m)):
+        raise errors.NonFiniteInput(
+            impact, f"the pre-impact state {[q1m, q2m, v1, v2m]} overflows"
+        )
+    return duration, q1m, q2m, v1, v2m
 
 
 def rebound(
@@ -180,8 +194,10 @@ def rebound(
         ImpactError: when the leg is not compressed, the energy is too negative, or the body
             would keep moving into the wall.
     """
-    if not math.isfinite(energy):
-        raise errors.NonFiniteInput(impact, f"energy input E = {energy!r}")
+    if not (math.isfinite(q1) and math.isfinite(q2) and math.isfinite(v1) and math.isfinite(v2)):
+        raise errors.NonFiniteInput(impact, f"pre-impact state is {[q1, q2, v1, v2]}")
+    if not (math.isfinite(theta) and math.isfinite(energy)):
+        raise errors.NonFiniteInput(impact, f"leg angle theta = {theta!r}, energy input E = {energy!r}")
     s, c = math.sin(theta), math.cos(theta)
     normal = s * v1 + c * v2
     radial = -c * v1 + s * v2
@@ -198,6 +214,10 @@ def rebound(
     radial_plus = math.sqrt(radial_sq)
     v1p = s * normal - c * radial_plus
     v2p = c * normal + s * radial_plus
+    if not (math.isfinite(v1p) and math.isfinite(v2p)):
+        raise errors.NonFiniteInput(
+            impact, f"the post-impact velocity {[v1p, v2p]} overflows (rdot^2 + 2E/m = {radial_sq:.6g})"
+        )
     if v1p * v1 >= 0.0:
         raise errors.ReboundIntoWall(
             impact, f"post-impact q1dot = {v1p:.6g} still moves toward the wall just hit"
@@ -230,6 +250,11 @@ def fly_and_rebound_batch(
         reason in :data:`parkour_gym.errors.FAILURE_REASONS`. Failed rows hold finite
         placeholder values (``x_minus = x_plus = x``, ``duration = 0``).
     """
+    with np.errstate(all="ignore"):
+        return _fly_and_rebound_batch(x, theta, energy, p)
+
+
+def _fly_and_rebound_batch(x, theta, energy, p):
     q1, q2, v1, v2 = x[:, 0], x[:, 1], x[:, 2], x[:, 3]
     s, c = np.sin(theta), np.cos(theta)
     wall = np.where(v1 > 0.0, 1.0, -1.0)
@@ -243,21 +268,28 @@ def fly_and_rebound_batch(
     radial_plus = np.sqrt(np.maximum(radial_sq, 0.0))
     v1p = s * normal - c * radial_plus
     v2p = c * normal + s * radial_plus
+    q1m = q1 + v1 * duration
+    non_finite = errors.FAILURE_TYPES.index(errors.NonFiniteInput) + 1
+    code = {t: i + 1 for i, t in enumerate(errors.FAILURE_TYPES)}
+    # (code, failed) in the order fly() then rebound() check them.
     checks = (
-        ~(np.isfinite(x).all(axis=1) & np.isfinite(theta) & np.isfinite(energy)),
-        v1 == 0.0,
-        wall * c <= 0.0,
-        duration <= 0.0,
-        duration > p.max_flight_time,
-        q2m < p.floor,
-        radial >= 0.0,
-        radial_sq < 0.0,
-        v1p * v1 >= 0.0,
+        (non_finite, ~(np.isfinite(x).all(axis=1) & np.isfinite(theta))),
+        (code[errors.NoHorizontalVelocity], v1 == 0.0),
+        (code[errors.LegPointsAway], wall * c <= 0.0),
+        (code[errors.FootCannotReach], duration <= 0.0),
+        (code[errors.FlightTooLong], duration > p.max_flight_time),
+        (code[errors.BelowFloor], q2m < p.floor),
+        (non_finite, ~(np.isfinite(q1m) & np.isfinite(q2m) & np.isfinite(v2m))),
+        (non_finite, ~np.isfinite(energy)),
+        (code[errors.LegNotCompressed], radial >= 0.0),
+        (code[errors.InsufficientEnergy], radial_sq < 0.0),
+        (non_finite, ~(np.isfinite(v1p) & np.isfinite(v2p))),
+        (code[errors.ReboundIntoWall], v1p * v1 >= 0.0),
     )
     failure = np.zeros(len(x), dtype=np.int64)
-    for code in range(len(checks), 0, -1):  # the first failing check wins
-        failure[checks[code - 1]] = code
-    x_minus = np.stack([q1 + v1 * duration, q2m, v1, v2m], axis=1)
+    for value, failed in reversed(checks):  # the first failing check wins
+        failure[failed] = value
+    x_minus = np.stack([q1m, q2m, v1, v2m], axis=1)
     x_plus = np.stack([x_minus[:, 0], q2m, v1p, v2p], axis=1)
     bad = failure > 0
     if bad.any():
