@@ -121,12 +121,16 @@ class Task:
         """``J(x_init, xi)``; raises :class:`~parkour_gym.errors.ImpactError` if infeasible."""
         return self.trajectory_cost(self.rollout(controls))
 
-    def with_start(self, x0, n_impacts: int | None = None, first_impact: int = 1) -> Task:
+    def with_start(
+        self, x0, n_impacts: int | None = None, first_impact: int = 1, tau0: float | None = None
+    ) -> Task:
         """The same objective from another start state over impacts ``first_impact..``.
 
         Used by the receding-horizon planner: the stage costs, targets and energies of impacts
-        ``first_impact .. first_impact + n_impacts - 1`` of this task, starting from ``x0``.
-        Only systems whose energy is one number (or a control) can be shifted this way.
+        ``first_impact .. first_impact + n_impacts - 1`` of this task, starting from ``x0`` at
+        time ``tau0`` (default this task's ``tau0``). The impact-time targets ``tau_{k,d}`` are
+        absolute times, so with a nonzero ``time_weight`` pass ``tau0 = tau_{first_impact-1}``
+        to get the tail of this objective.
         """
         start = first_impact - 1
         stop = self.n_impacts if n_impacts is None else start + n_impacts
@@ -146,7 +150,7 @@ class Task:
             initial_guess=self.initial_guess[start:stop],
             time_weights=self.time_weights[start:stop],
             time_targets=self.time_targets[start:stop],
-            tau0=self.tau0,
+            tau0=self.tau0 if tau0 is None else float(tau0),
             success_threshold=self.success_threshold,
             options=self.options,
         )
@@ -245,6 +249,8 @@ def make_task(
         raise ValueError(f"x0 must be 4 finite numbers [q1, q2, q1dot, q2dot], got {x0.tolist()}")
     if not math.isfinite(h):
         raise ValueError(f"h must be finite, got {h!r}")
+    if not (math.isfinite(time_weight) and time_weight >= 0):
+        raise ValueError(f"time_weight must be a finite number >= 0, got {time_weight!r}")
 
     n = 4
     if name == "climb":
@@ -284,12 +290,16 @@ def make_task(
             e = np.broadcast_to(np.asarray(energy, dtype=float), (n_impacts,))
             guess = np.column_stack([guess[:, 0], e])
     else:
-        guess = as_controls(initial_guess, n_impacts, system.control_dim)
+        try:
+            guess = as_controls(initial_guess, n_impacts, system.control_dim)
+        except ValueError as exc:
+            raise ValueError(f"initial_guess: {exc}") from exc
 
     time_targets = 2.0 * np.arange(1, n_impacts + 1) if time_targets is None else time_targets
     time_targets = np.asarray(time_targets, dtype=float)
-    if time_targets.shape != (n_impacts,):
-        raise ValueError(f"time_targets must have shape ({n_impacts},), got {time_targets.shape}")
+    if time_targets.shape != (n_impacts,) or not np.isfinite(time_targets).all():
+        raise ValueError(f"time_targets must be finite with shape ({n_impacts},), got "
+                         f"{time_targets.tolist()}")
     options = dict(
         n_impacts=n_impacts, x0=x0.tolist(), h=float(h), time_weight=float(time_weight),
         energy_as_control=bool(energy_as_control), **params.to_dict(),
