@@ -1,0 +1,278 @@
+"""Run folders and the environment every agent sees: the contract between training, imitation
+and evaluation.
+
+The wrapped environment
+-----------------------
+:func:`make_env` builds the one environment convention all policies act in (learned agents,
+the planner policies, imitation):
+
+1. ``gym.make(ENV_IDS[task], action_mode="toward_wall", **env_kwargs)``: the raw
+   :class:`~parkour_gym.envs.parkour.ParkourBotEnv`; the action angle ``phi`` is measured below
+   the horizontal toward the wall being approached, in ``[0, pi/2]`` (``env_kwargs`` may
+   override ``action_mode``, but every shipped configuration uses ``"toward_wall"``);
+2. optionally :class:`stable_baselines3.common.monitor.Monitor` (true episode returns ``-J``
+   and lengths to a csv, when ``monitor_file`` is given);
+3. :class:`gymnasium.wrappers.RescaleAction` to ``[-1, 1]`` (SB3's recommendation for
+   continuous actions): ``a = 4 phi / pi - 1``;
+4. only in training and only when ``reward_scale != 1``: :class:`ScaleReward`, multiplying
+   every reward by ``reward_scale``. Evaluation never scales: it reports the true ``J``.
+
+So a policy's action is ``a in [-1, 1]`` and the paper's leg angle ``theta`` (clockwise from
++q1) of the coming impact, when the body moves with horizontal velocity ``v1 = obs[2]``, is
+:func:`theta_from_action`; the inverse is :func:`action_from_theta`::
+
+    phi   = theta        if v1 > 0 else pi - theta      # toward the wall ahead
+    a     = 4 phi / pi - 1
+    theta = phi          if v1 > 0 else pi - phi,   phi = (a + 1) pi / 4
+
+With ``energy_action=True`` the second component is rescaled from ``energy_bounds`` to
+``[-1, 1]`` the same way (:func:`action_from_theta` handles the angle only).
+
+The run folder
+--------------
+One run (training or imitation) writes one folder, never overwritten (:func:`new_run_folder`
+raises :class:`RunExistsError` unless ``force``):
+
+=====================  ======================================================================
+``model.zip``          the SB3 model (``model.save``); imitation runs save a PPO model
+``config.yaml``        the resolved configuration: ``task, algo, seed, env_kwargs,
+                       hyperparameters, timesteps, n_envs`` (+ ``vec_env``, ``reward_scale``,
+                       ``eval_freq``, ``n_eval_episodes``, ``eval_env_kwargs``, ...)
+``evaluations.npz``    the evaluation history in SB3 ``EvalCallback`` format: ``timesteps (E,)``
+                       env steps, ``results (E, n_eval)`` episode returns ``-J`` (true, never
+                       scaled), ``ep_lengths (E, n_eval)``
+``monitor/``           Monitor csv logs of the training envs (``<rank>.monitor.csv``)
+``summary.json``       ``task, algo, seed, env_steps, wall_time, final_eval_cost`` (+ extras)
+``tensorboard/``       optional
+=====================  ======================================================================
+
+``algo`` is ``"ppo"``, ``"sac"``, ``"td3"``, or ``"bc"`` / ``"dagger"`` for imitation (a
+PPO model). :func:`load_run` returns ``(model, config, summary)`` for any of them.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import shutil
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import yaml
+
+import parkour_gym  # noqa: F401  (registers the environments)
+from parkour_gym import ENV_IDS
+
+#: Task id -> environment id.
+TASK_ENV_IDS = {task: env_id for env_id, task in ENV_IDS.items()}
+
+#: Environment keywords every agent's environment starts from (overridable per run).
+BASE_ENV_KWARGS = {"action_mode": "toward_wall"}
+
+#: ``algo`` name -> the SB3 class its ``model.zip`` loads with.
+ALGO_CLASSES = {"ppo": "PPO", "sac": "SAC", "td3": "TD3", "bc": "PPO", "dagger": "PPO"}
+
+#: Files of a run folder.
+MODEL_FILE, CONFIG_FILE, SUMMARY_FILE = "model.zip", "config.yaml", "summary.json"
+EVALUATIONS_FILE, MONITOR_DIR, TENSORBOARD_DIR = "evaluations.npz", "monitor", "tensorboard"
+
+#: Keys every ``summary.json`` has.
+SUMMARY_KEYS = ("task", "algo", "seed", "env_steps", "wall_time", "final_eval_cost")
+
+
+class RunExistsError(FileExistsError):
+    """The run folder already holds a run (pass ``force`` to overwrite)."""
+
+
+class ScaleReward(gym.RewardWrapper):
+    """Multiply every reward by ``scale`` (training only; the evaluation reports the true J)."""
+
+    def __init__(self, env: gym.Env, scale: float):
+        super().__init__(env)
+        self.scale = float(scale)
+
+    def reward(self, reward):
+        return self.scale * reward
+
+
+# -- the wrapped environment -----------------------------------------------------------------
+
+
+def resolve_env_kwargs(env_kwargs: dict | None = None) -> dict:
+    """``BASE_ENV_KWARGS`` updated with ``env_kwargs``."""
+    return {**BASE_ENV_KWARGS, **(env_kwargs or {})}
+
+
+def make_env(
+    task: str,
+    env_kwargs: dict | None = None,
+    seed: int | None = None,
+    monitor_file: str | Path | None = None,
+    reward_scale: float = 1.0,
+) -> gym.Env:
+    """The environment every agent and planner policy acts in (see the module docstring).
+
+    Args:
+        task: ``"bounce"``, ``"bounce-terminal"`` or ``"climb"``.
+        env_kwargs: keywords of ``gym.make`` (``start_noise``, ``energy_noise``, ``penalty``,
+            ``n_impacts``, ...), on top of :data:`BASE_ENV_KWARGS`.
+        seed: if given, the env is reset once with it and its action space seeded.
+        monitor_file: if given, a ``Monitor`` writes the true returns there.
+        reward_scale: training-only reward multiplier (1 = none).
+
+    Raises:
+        ValueError: for an unknown task or a bad keyword.
+    """
+    if task not in TASK_ENV_IDS:
+        raise ValueError(f"unknown task {task!r}; choose one of {', '.join(TASK_ENV_IDS)}")
+    try:
+        env = gym.make(TASK_ENV_IDS[task], **resolve_env_kwargs(env_kwargs))
+    except TypeError as exc:
+        raise ValueError(f"bad environment keyword: {exc}") from exc
+    if monitor_file is not None:
+        from stable_baselines3.common.monitor import Monitor
+
+        env = Monitor(env, str(monitor_file))
+    env = wrap_env(env, reward_scale)
+    if seed is not None:
+        env.reset(seed=seed)
+        env.action_space.seed(seed)
+    return env
+
+
+def wrap_env(env: gym.Env, reward_scale: float = 1.0) -> gym.Env:
+    """Steps 3 and 4 of :func:`make_env` on an already made (and monitored) env."""
+    env = gym.wrappers.RescaleAction(env, np.float32(-1.0), np.float32(1.0))
+    if reward_scale != 1.0:
+        env = ScaleReward(env, reward_scale)
+    return env
+
+
+def action_from_theta(theta: float, v1: float) -> float:
+    """The wrapped env's action ``a in [-1, 1]`` applying the paper's ``theta`` at velocity ``v1``.
+
+    Assumes ``action_mode="toward_wall"`` (the default of :func:`make_env`). A ``theta`` whose
+    leg does not point at the wall ahead maps outside ``[-1, 1]`` and is clipped by the env.
+    """
+    phi = theta if v1 > 0 else math.pi - theta
+    return 4.0 * phi / math.pi - 1.0
+
+
+def theta_from_action(action: float, v1: float) -> float:
+    """The paper's ``theta`` (radians, clockwise from +q1) for the wrapped action ``a``.
+
+    ``a`` is clipped to ``[-1, 1]`` first, as the env does.
+    """
+    phi = (min(max(float(action), -1.0), 1.0) + 1.0) * math.pi / 4.0
+    return phi if v1 > 0 else math.pi - phi
+
+
+# -- run folders -----------------------------------------------------------------------------
+
+
+def new_run_folder(folder: str | Path, force: bool = False) -> Path:
+    """Create ``folder`` for a new run.
+
+    Raises:
+        RunExistsError: if ``folder`` exists and is not empty, unless ``force`` (then its
+            contents are removed first).
+    """
+    folder = Path(folder)
+    if folder.exists() and (not folder.is_dir() or any(folder.iterdir())):
+        if not force:
+            raise RunExistsError(f"{folder} already exists; choose a new --out or pass --force")
+        if folder.is_dir():
+            shutil.rmtree(folder)
+        else:
+            folder.unlink()
+    (folder / MONITOR_DIR).mkdir(parents=True, exist_ok=True)
+    return folder
+
+
+def save_run(
+    folder: str | Path,
+    model,
+    config: dict[str, Any],
+    summary: dict[str, Any],
+    evaluations: dict[str, np.ndarray] | None = None,
+) -> Path:
+    """Write ``model.zip``, ``config.yaml``, ``summary.json`` (and ``evaluations.npz``).
+
+    The folder must come from :func:`new_run_folder` (training writes ``monitor/`` and
+    ``evaluations.npz`` there while it runs).
+
+    Args:
+        folder: the run folder.
+        model: an SB3 model (``.save``).
+        config: the resolved configuration (see the module docstring); plain YAML types.
+        summary: at least :data:`SUMMARY_KEYS`.
+        evaluations: an evaluation history ``{"timesteps", "results", "ep_lengths"}`` to write
+            (imitation runs); training leaves ``None`` as its ``EvalCallback`` wrote the file.
+
+    Raises:
+        ValueError: if ``summary`` lacks a key of :data:`SUMMARY_KEYS`.
+    """
+    folder = Path(folder)
+    missing = [key for key in SUMMARY_KEYS if key not in summary]
+    if missing:
+        raise ValueError(f"summary lacks {missing}")
+    model.save(folder / MODEL_FILE)
+    (folder / CONFIG_FILE).write_text(yaml.safe_dump(_plain(config), sort_keys=False))
+    (folder / SUMMARY_FILE).write_text(json.dumps(_plain(summary), indent=2) + "\n")
+    if evaluations is not None:
+        np.savez(folder / EVALUATIONS_FILE, **{k: np.asarray(v) for k, v in evaluations.items()})
+    return folder
+
+
+def is_run_folder(path: str | Path) -> bool:
+    """Whether ``path`` holds a saved run (``model.zip`` and ``config.yaml``)."""
+    path = Path(path)
+    return (path / MODEL_FILE).is_file() and (path / CONFIG_FILE).is_file()
+
+
+def load_run(folder: str | Path, device: str = "cpu"):
+    """Load a run folder: ``(model, config, summary)``.
+
+    Raises:
+        FileNotFoundError: if ``folder`` is not a run folder.
+        ValueError: if its ``algo`` is unknown.
+    """
+    folder = Path(folder)
+    if not is_run_folder(folder):
+        raise FileNotFoundError(f"{folder} is not a run folder (no {MODEL_FILE} and {CONFIG_FILE})")
+    config = yaml.safe_load((folder / CONFIG_FILE).read_text())
+    summary_path = folder / SUMMARY_FILE
+    summary = json.loads(summary_path.read_text()) if summary_path.is_file() else {}
+    algo = config.get("algo")
+    if algo not in ALGO_CLASSES:
+        raise ValueError(f"{folder}: unknown algo {algo!r}; expected one of {', '.join(ALGO_CLASSES)}")
+    import stable_baselines3
+
+    model = getattr(stable_baselines3, ALGO_CLASSES[algo]).load(folder / MODEL_FILE, device=device)
+    return model, config, summary
+
+
+def load_evaluations(folder: str | Path) -> dict[str, np.ndarray] | None:
+    """The run's ``evaluations.npz`` as a dict, or ``None`` if it has none."""
+    path = Path(folder) / EVALUATIONS_FILE
+    if not path.is_file():
+        return None
+    with np.load(path) as data:
+        return {key: data[key] for key in data.files}
+
+
+def _plain(value):
+    """``value`` with numpy scalars/arrays and tuples turned into plain YAML/JSON types."""
+    if isinstance(value, dict):
+        return {str(k): _plain(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_plain(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, Path):
+        return str(value)
+    return value
