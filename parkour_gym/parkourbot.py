@@ -299,6 +299,44 @@ def _fly_and_rebound_batch(x, theta, energy, p):
     return duration, x_minus, x_plus, failure
 
 
+def leg_angle_bounds(x0, n_impacts: int) -> tuple[np.ndarray, np.ndarray]:
+    """Leg angles that point at the wall ahead, for every impact of a plan from ``x0``.
+
+    Every feasible impact reverses ``q1dot``, so the walls alternate, starting with the one
+    ``x0`` moves toward (the right wall when ``q1dot >= 0``). The right wall needs ``theta`` in
+    ``(0, pi/2)``, the left ``(pi/2, pi)`` (radians, clockwise from +q1).
+
+    Returns:
+        ``(lower, upper)``, each shape ``(N,)``.
+    """
+    first_right = float(x0[2]) >= 0.0
+    right = (np.arange(n_impacts) % 2 == 0) == first_right
+    return np.where(right, 0.0, 0.5 * math.pi), np.where(right, 0.5 * math.pi, math.pi)
+
+
+def _outer(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Batched outer product: ``(B, p), (B, p) -> (B, p, p)``."""
+    return a[:, :, None] * b[:, None, :]
+
+
+def _d2_product(a, da, d2a, b, db, d2b) -> np.ndarray:
+    """Second derivative of ``a b`` from those of ``a`` and ``b`` (batched, ``(B, p, p)``)."""
+    return (d2a * b[:, None, None] + _outer(da, db) + _outer(db, da)
+            + a[:, None, None] * d2b)
+
+
+def _identities(B: int, n: int) -> np.ndarray:
+    """``B`` identity matrices, shape ``(B, n, n)``."""
+    eye = np.zeros((B, n, n))
+    eye[:, range(n), range(n)] = 1.0
+    return eye
+
+
+def _single(batch):
+    """The only entry of a batched derivative dataclass, as the unbatched dataclass."""
+    return type(batch)(**{name: getattr(batch, name)[0] for name in batch.__dataclass_fields__})
+
+
 # --------------------------------------------------------------------------------------
 # The system of Section V
 # --------------------------------------------------------------------------------------
@@ -359,6 +397,25 @@ class ParkourBot(HybridImpactSystem):
             return self.energy[k - 1]
         return self.energy
 
+    def energies_at(self, k: np.ndarray, xi: np.ndarray) -> np.ndarray:
+        """:meth:`energy_at` of a batch: ``k`` shape ``(B,)`` (1-based), ``xi`` ``(B, m)``."""
+        if self.energy_as_control:
+            return np.asarray(xi[:, 1], dtype=float)
+        if isinstance(self.energy, tuple):
+            k = np.asarray(k)
+            if k.min() < 1 or k.max() > len(self.energy):
+                raise ValueError(
+                    f"impact {int(k.max())}: the energy schedule has only {len(self.energy)} entries"
+                )
+            return np.asarray(self.energy)[k - 1]
+        return np.full(len(k), self.energy)
+
+    def impact_control_bounds(self, x0, n_impacts):
+        """Leg angles from :func:`leg_angle_bounds`, energies from ``params.energy_bounds``."""
+        lo, hi = (np.tile(b, (n_impacts, 1)) for b in self.control_bounds)
+        lo[:, 0], hi[:, 0] = leg_angle_bounds(x0, n_impacts)
+        return lo, hi
+
     # -- the four methods of Section V ------------------------------------------------
 
     def flight(self, k, x_prev, tau_prev, xi):
@@ -371,48 +428,139 @@ class ParkourBot(HybridImpactSystem):
         )
 
     def flight_derivatives(self, k, x_prev, tau_prev, xi, tau, x_minus):
-        p = self.params
-        v1, v2 = float(x_prev[2]), float(x_prev[3])
-        theta = float(xi[0])
-        duration = tau - tau_prev
-        d_control = np.zeros(self.control_dim)
-        d_control[0] = p.l * math.sin(theta) / v1
-        phi = np.eye(4)
-        phi[0, 2] = phi[1, 3] = duration
-        return FlightDerivatives(
-            d_tau_d_control=d_control,
-            d_tau_d_state=np.array([-1.0 / v1, 0.0, -duration / v1, 0.0]),
-            d_tau_d_time=1.0,
-            phi=phi,
-            f_start=np.array([v1, v2, 0.0, -p.g]),
-            f_end=np.array([v1, float(x_minus[3]), 0.0, -p.g]),
-        )
+        return _single(self.flight_derivatives_batch(
+            np.array([k]), np.asarray(x_prev, dtype=float)[None], np.array([tau_prev], dtype=float),
+            np.asarray(xi, dtype=float)[None], np.array([tau], dtype=float),
+            np.asarray(x_minus, dtype=float)[None],
+        ))
 
     def impact_map_derivatives(self, k, x_minus, xi):
-        theta = float(xi[0])
-        energy = self.energy_at(k, xi)
-        v1, v2 = float(x_minus[2]), float(x_minus[3])
-        s, c = math.sin(theta), math.cos(theta)
+        return _single(self.impact_map_derivatives_batch(
+            np.array([k]), np.asarray(x_minus, dtype=float)[None], np.asarray(xi, dtype=float)[None]
+        ))
+
+    # -- the same, vectorized over impacts (the planner's linearization) ---------------
+
+    def flight_derivatives_batch(self, k, x_prev, tau_prev, xi, tau, x_minus):
+        p = self.params
+        B = len(k)
+        v1 = x_prev[:, 2]
+        duration = tau - tau_prev
+        d_control = np.zeros((B, self.control_dim))
+        d_control[:, 0] = p.l * np.sin(xi[:, 0]) / v1
+        phi = _identities(B, 4)
+        phi[:, 0, 2] = phi[:, 1, 3] = duration
+        d_tau_d_state = np.zeros((B, 4))
+        d_tau_d_state[:, 0] = -1.0 / v1
+        d_tau_d_state[:, 2] = -duration / v1
+        f_start = np.empty((B, 4))
+        f_start[:, :2] = x_prev[:, 2:]
+        f_start[:, 2], f_start[:, 3] = 0.0, -p.g
+        f_end = f_start.copy()
+        f_end[:, 1] = x_minus[:, 3]
+        return FlightDerivatives(
+            d_tau_d_control=d_control,
+            d_tau_d_state=d_tau_d_state,
+            d_tau_d_time=np.ones(B),
+            phi=phi,
+            f_start=f_start,
+            f_end=f_end,
+        )
+
+    def _impact_velocities(self, k, x_minus, xi):
+        """``sin, cos, n, rdot^-, rdot^+`` of a batch of impacts (Section VI)."""
+        theta, v1, v2 = xi[:, 0], x_minus[:, 2], x_minus[:, 3]
+        s, c = np.sin(theta), np.cos(theta)
         normal = s * v1 + c * v2
         radial = -c * v1 + s * v2
-        radial_plus = math.sqrt(radial * radial + 2.0 * energy / self.params.m)
+        radial_plus = np.sqrt(radial * radial + 2.0 * self.energies_at(k, xi) / self.params.m)
+        return s, c, normal, radial, radial_plus
+
+    def impact_map_derivatives_batch(self, k, x_minus, xi):
+        B = len(k)
+        s, c, normal, radial, radial_plus = self._impact_velocities(k, x_minus, xi)
         ratio = radial / radial_plus  # d rdot^+ / d rdot^-
-        # Velocity rows: v^+ = R(theta) [n, rdot^+] with R = [[s, -c], [c, s]].
-        dn_dv = np.array([s, c])
-        drp_dv = ratio * np.array([-c, s])
-        d_state = np.eye(4)
-        d_state[2, 2:] = s * dn_dv - c * drp_dv
-        d_state[3, 2:] = c * dn_dv + s * drp_dv
+        # Velocity rows: v^+ = R(theta) [n, rdot^+] with R = [[s, -c], [c, s]];
+        # d n / d v = (s, c), d rdot^+ / d v = ratio (-c, s).
+        d_state = _identities(B, 4)
+        d_state[:, 2, 2] = s * s + c * c * ratio
+        d_state[:, 2, 3] = d_state[:, 3, 2] = s * c * (1.0 - ratio)
+        d_state[:, 3, 3] = c * c + s * s * ratio
         dn_dtheta = -radial
         drp_dtheta = ratio * normal
-        d_control = np.zeros((4, self.control_dim))
-        d_control[2, 0] = c * normal + s * dn_dtheta + s * radial_plus - c * drp_dtheta
-        d_control[3, 0] = -s * normal + c * dn_dtheta + c * radial_plus + s * drp_dtheta
+        d_control = np.zeros((B, 4, self.control_dim))
+        d_control[:, 2, 0] = c * normal + s * dn_dtheta + s * radial_plus - c * drp_dtheta
+        d_control[:, 3, 0] = -s * normal + c * dn_dtheta + c * radial_plus + s * drp_dtheta
         if self.energy_as_control:
             drp_denergy = 1.0 / (self.params.m * radial_plus)
-            d_control[2, 1] = -c * drp_denergy
-            d_control[3, 1] = s * drp_denergy
+            d_control[:, 2, 1] = -c * drp_denergy
+            d_control[:, 3, 1] = s * drp_denergy
         return ImpactMapDerivatives(d_state=d_state, d_control=d_control)
+
+    def flight_second_derivatives(self, k, x_prev, tau_prev, xi, tau, x_minus):
+        """Closed form: ``tau_k = tau_{k-1} + T``, ``T = (+-d - q1 - l cos theta) / q1dot``.
+
+        With ``dT``, ``d^2 T`` the first and second derivatives of the duration, ``q1^- = q1 +
+        q1dot T``, ``q2^- = q2 + q2dot T - g T^2 / 2``, ``q2dot^- = q2dot - g T`` and
+        ``q1dot^- = q1dot`` follow by the product rule. Inputs ``(q1, q2, q1dot, q2dot,
+        tau_{k-1}, theta[, E])``.
+        """
+        p = self.params
+        B, P = len(k), 5 + self.control_dim
+        v1, v2, theta = x_prev[:, 2], x_prev[:, 3], xi[:, 0]
+        s, c = np.sin(theta), np.cos(theta)
+        T = tau - tau_prev
+        dT = np.zeros((B, P))
+        dT[:, 0], dT[:, 2], dT[:, 5] = -1.0 / v1, -T / v1, p.l * s / v1
+        d2T = np.zeros((B, P, P))
+        d2T[:, 0, 2] = d2T[:, 2, 0] = 1.0 / v1**2
+        d2T[:, 2, 2] = 2.0 * T / v1**2
+        d2T[:, 2, 5] = d2T[:, 5, 2] = -p.l * s / v1**2
+        d2T[:, 5, 5] = p.l * c / v1
+        e_v1, e_v2 = np.zeros((B, P)), np.zeros((B, P))
+        e_v1[:, 2] = e_v2[:, 3] = 1.0
+        zero = np.zeros((B, P, P))
+        H = np.zeros((B, 5, P, P))
+        H[:, 0] = _d2_product(v1, e_v1, zero, T, dT, d2T)
+        H[:, 1] = _d2_product(v2, e_v2, zero, T, dT, d2T) - p.g * _d2_product(T, dT, d2T, T, dT, d2T) / 2
+        H[:, 3] = -p.g * d2T
+        H[:, 4] = d2T
+        return H
+
+    def impact_map_second_derivatives(self, k, x_minus, xi):
+        """Closed form from ``v^+ = R(theta) [n, rdot^+]`` (Section VI) by the product rule.
+
+        ``n = s q1dot + c q2dot``, ``rdot^- = -c q1dot + s q2dot`` with ``s, c = sin, cos
+        theta``, and ``rdot^+ = sqrt(rho)``, ``rho = rdot^-^2 + 2 E / m``. Inputs ``(q1, q2,
+        q1dot, q2dot, theta[, E])``.
+        """
+        B, P = len(k), 4 + self.control_dim
+        s, c, normal, radial, radial_plus = self._impact_velocities(k, x_minus, xi)
+        dn, dr, ds, dc = (np.zeros((B, P)) for _ in range(4))
+        dn[:, 2], dn[:, 3], dn[:, 4] = s, c, -radial
+        dr[:, 2], dr[:, 3], dr[:, 4] = -c, s, normal
+        ds[:, 4], dc[:, 4] = c, -s
+        d2n, d2r, d2s, d2c = (np.zeros((B, P, P)) for _ in range(4))
+        d2n[:, 2, 4] = d2n[:, 4, 2] = c
+        d2n[:, 3, 4] = d2n[:, 4, 3] = -s
+        d2n[:, 4, 4] = -normal
+        d2r[:, 2, 4] = d2r[:, 4, 2] = s
+        d2r[:, 3, 4] = d2r[:, 4, 3] = c
+        d2r[:, 4, 4] = -radial
+        d2s[:, 4, 4], d2c[:, 4, 4] = -s, -c
+        d_rho = 2.0 * radial[:, None] * dr
+        if self.energy_as_control:
+            d_rho[:, 5] += 2.0 / self.params.m
+        d2_rho = 2.0 * _outer(dr, dr) + 2.0 * radial[:, None, None] * d2r
+        d_rp = d_rho / (2.0 * radial_plus[:, None])
+        d2_rp = (d2_rho / (2.0 * radial_plus[:, None, None])
+                 - _outer(d_rho, d_rho) / (4.0 * radial_plus[:, None, None] ** 3))
+        H = np.zeros((B, 4, P, P))
+        H[:, 2] = (_d2_product(s, ds, d2s, normal, dn, d2n)
+                   - _d2_product(c, dc, d2c, radial_plus, d_rp, d2_rp))
+        H[:, 3] = (_d2_product(c, dc, d2c, normal, dn, d2n)
+                   + _d2_product(s, ds, d2s, radial_plus, d_rp, d2_rp))
+        return H
 
     def sample_flight(self, x_prev, tau_prev, tau, num=50):
         t = np.linspace(0.0, tau - tau_prev, num)

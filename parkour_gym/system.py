@@ -109,10 +109,87 @@ class HybridImpactSystem(ABC):
     ) -> ImpactMapDerivatives:
         """Slot derivatives ``D1 Delta_k`` and ``D2 Delta_k`` at ``(x_minus, xi)``."""
 
+    # -- optional: batches and second derivatives ---------------------------------------
+    #
+    # The batched methods take the quantities of several impacts at once, stacked along a
+    # leading axis of length ``B``: ``k`` shape ``(B,)`` (ints), states ``(B, n)``, times
+    # ``(B,)``, controls ``(B, m)``. The defaults loop over the scalar methods; a system whose
+    # derivatives vectorize overrides them (the planner linearizes a whole trajectory at once).
+
+    def flight_derivatives_batch(self, k, x_prev, tau_prev, xi, tau, x_minus) -> FlightDerivatives:
+        """:meth:`flight_derivatives` of ``B`` flights, each field with a leading axis ``B``.
+
+        ``d_tau_d_time`` has shape ``(B,)``, ``phi`` ``(B, n, n)``, the others ``(B, n)`` or
+        ``(B, m)``.
+        """
+        parts = [
+            self.flight_derivatives(int(k[b]), x_prev[b], float(tau_prev[b]), xi[b],
+                                    float(tau[b]), x_minus[b])
+            for b in range(len(k))
+        ]
+        return FlightDerivatives(**{
+            name: np.array([getattr(part, name) for part in parts], dtype=float)
+            for name in FlightDerivatives.__dataclass_fields__
+        })
+
+    def impact_map_derivatives_batch(self, k, x_minus, xi) -> ImpactMapDerivatives:
+        """:meth:`impact_map_derivatives` of ``B`` impacts: ``d_state (B, n, n)``,
+        ``d_control (B, n, m)``."""
+        parts = [self.impact_map_derivatives(int(k[b]), x_minus[b], xi[b]) for b in range(len(k))]
+        return ImpactMapDerivatives(
+            d_state=np.array([part.d_state for part in parts]),
+            d_control=np.array([part.d_control for part in parts]),
+        )
+
+    def flight_second_derivatives(self, k, x_prev, tau_prev, xi, tau, x_minus) -> np.ndarray:
+        """Second slot derivatives of ``B`` flights (optional; needed by Newton's method).
+
+        The flight is the map ``(x_{k-1}^+, tau_{k-1}, xi_k) -> (x_k^-, tau_k)`` (eqs. 6 and
+        8), whose first derivatives are ``[[alpha_k, beta_k, f_{k-1}(x_k^-) D1 tau_k^T],
+        [D2 tau_k^T, D3 tau_k, D1 tau_k^T]]``. Arguments are batched as above.
+
+        Returns:
+            ``H``, shape ``(B, n+1, p, p)`` with ``p = n + 1 + m``: ``H[b, i, a, c] =
+            d^2 out_i / d in_a d in_c``, outputs ordered ``(x_k^-, tau_k)``, inputs
+            ``(x_{k-1}^+, tau_{k-1}, xi_k)``; symmetric in its last two axes.
+
+        Raises:
+            NotImplementedError: the default; the system then supports only first-order and
+                Gauss-Newton planning.
+        """
+        raise NotImplementedError(
+            f"{type(self).__name__} does not provide flight_second_derivatives; use a "
+            "first-order or Gauss-Newton method"
+        )
+
+    def impact_map_second_derivatives(self, k, x_minus, xi) -> np.ndarray:
+        """Second slot derivatives of ``B`` impact maps (optional; needed by Newton's method).
+
+        Returns:
+            ``H``, shape ``(B, n, n+m, n+m)``: ``H[b, i, a, c] = d^2 Delta_i / d in_a d in_c``
+            with inputs ordered ``(x_k^-, xi_k)``; symmetric in its last two axes.
+
+        Raises:
+            NotImplementedError: the default (see :meth:`flight_second_derivatives`).
+        """
+        raise NotImplementedError(
+            f"{type(self).__name__} does not provide impact_map_second_derivatives; use a "
+            "first-order or Gauss-Newton method"
+        )
+
     @property
     def control_bounds(self) -> tuple[np.ndarray, np.ndarray]:
         """Lower and upper bounds of one impact control, each shape ``(m,)`` (default: none)."""
         return np.full(self.control_dim, -np.inf), np.full(self.control_dim, np.inf)
+
+    def impact_control_bounds(self, x0: np.ndarray, n_impacts: int) -> tuple[np.ndarray, np.ndarray]:
+        """Bounds of every impact's control along a plan from ``x0``, each shape ``(N, m)``.
+
+        The default repeats :attr:`control_bounds`; a system whose feasible controls depend on
+        the impact (the ParkourBot's leg must point at the wall ahead) narrows them.
+        """
+        lo, hi = self.control_bounds
+        return np.tile(lo, (n_impacts, 1)), np.tile(hi, (n_impacts, 1))
 
     def sample_flight(
         self, x_prev: np.ndarray, tau_prev: float, tau: float, num: int = 50

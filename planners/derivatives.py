@@ -28,6 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from parkour_gym.rollout import Trajectory
+from parkour_gym.system import FlightDerivatives, ImpactMapDerivatives
 from parkour_gym.tasks import Task
 
 
@@ -42,6 +43,8 @@ class Linearization:
         Gamma: ``Gamma_k``, shape ``(N, n+1, n+1)`` (``Gamma_1`` maps perturbations of the
             start, which are zero; it is kept for uniform indexing).
         Upsilon: ``Upsilon_k^k``, shape ``(N, n+1, m)``.
+        flight: the system's slot derivatives of every flight, batched (leading axis ``N``).
+        impact: the system's slot derivatives of every impact map, batched.
     """
 
     trajectory: Trajectory
@@ -49,14 +52,26 @@ class Linearization:
     C: np.ndarray
     Gamma: np.ndarray
     Upsilon: np.ndarray
+    flight: FlightDerivatives | None = None
+    impact: ImpactMapDerivatives | None = None
 
     @property
     def cost(self) -> float:
         return float(self.stage_costs.sum())
 
 
+def trajectory_starts(traj: Trajectory) -> tuple[np.ndarray, np.ndarray]:
+    """``(x_{k-1}^+, tau_{k-1})`` of every flight ``k = 1..N``: shapes ``(N, n)`` and ``(N,)``."""
+    x_prev = np.concatenate([traj.x0[None], traj.x_plus[:-1]])
+    tau_prev = np.concatenate([[traj.tau0], traj.taus[:-1]])
+    return x_prev, tau_prev
+
+
 def linearize(task: Task, controls) -> Linearization:
     """Roll out ``controls`` and compute ``C_k``, ``Gamma_k`` and ``Upsilon_k^k`` for every k.
+
+    The rollout is sequential; the slot derivatives of all impacts are then computed at once
+    through the system's batched methods.
 
     Raises:
         ImpactError: if the controls are infeasible.
@@ -64,32 +79,27 @@ def linearize(task: Task, controls) -> Linearization:
     system = task.system
     traj = task.rollout(controls)
     N, n, m = traj.n_impacts, system.state_dim, system.control_dim
-    stage = np.empty(N)
-    C = np.empty((N, n + 1))
+    k = np.arange(1, N + 1)
+    x_prev, tau_prev = trajectory_starts(traj)
+    xi, tau, x_minus, x_plus = traj.controls, traj.taus, traj.x_minus, traj.x_plus
+    fl = system.flight_derivatives_batch(k, x_prev, tau_prev, xi, tau, x_minus)
+    im = system.impact_map_derivatives_batch(k, x_minus, xi)
+    alpha = fl.phi + fl.f_end[:, :, None] * fl.d_tau_d_state[:, None, :]
+    beta = fl.f_end * fl.d_tau_d_time[:, None] - np.einsum("kij,kj->ki", fl.phi, fl.f_start)
     Gamma = np.empty((N, n + 1, n + 1))
+    Gamma[:, :n, :n] = im.d_state @ alpha
+    Gamma[:, :n, n] = np.einsum("kij,kj->ki", im.d_state, beta)
+    Gamma[:, n, :n] = fl.d_tau_d_state
+    Gamma[:, n, n] = fl.d_tau_d_time
     Upsilon = np.empty((N, n + 1, m))
-    for k in range(1, N + 1):
-        x_prev, tau_prev = traj.start_of(k)
-        xi, tau, x_minus, x_plus = (
-            traj.controls[k - 1], traj.taus[k - 1], traj.x_minus[k - 1], traj.x_plus[k - 1]
-        )
-        fl = system.flight_derivatives(k, x_prev, tau_prev, xi, tau, x_minus)
-        im = system.impact_map_derivatives(k, x_minus, xi)
-        alpha = fl.phi + np.outer(fl.f_end, fl.d_tau_d_state)
-        beta = fl.f_end * fl.d_tau_d_time - fl.phi @ fl.f_start
-        G = Gamma[k - 1]
-        G[:n, :n] = im.d_state @ alpha
-        G[:n, n] = im.d_state @ beta
-        G[n, :n] = fl.d_tau_d_state
-        G[n, n] = fl.d_tau_d_time
-        U = Upsilon[k - 1]
-        U[:n] = np.outer(im.d_state @ fl.f_end, fl.d_tau_d_control) + im.d_control
-        U[n] = fl.d_tau_d_control
-        stage[k - 1] = task.stage_cost(k, x_plus, tau)
-        dx, dtau = task.stage_cost_gradient(k, x_plus, tau)
-        C[k - 1, :n] = dx
-        C[k - 1, n] = dtau
-    return Linearization(traj, stage, C, Gamma, Upsilon)
+    Upsilon[:, :n] = (np.einsum("kij,kj->ki", im.d_state, fl.f_end)[:, :, None]
+                      * fl.d_tau_d_control[:, None, :] + im.d_control)
+    Upsilon[:, n] = fl.d_tau_d_control
+    stage = task.stage_cost_batch(k, x_plus, tau)
+    C = np.empty((N, n + 1))
+    C[:, :n] = np.einsum("kij,kj->ki", task.weights, x_plus - task.targets)
+    C[:, n] = task.time_weights * (tau - task.time_targets)
+    return Linearization(traj, stage, C, Gamma, Upsilon, fl, im)
 
 
 def paper_gradient(lin: Linearization) -> tuple[np.ndarray, np.ndarray]:
@@ -113,19 +123,39 @@ def paper_gradient(lin: Linearization) -> tuple[np.ndarray, np.ndarray]:
     return grad, jac
 
 
+def adjoints(lin: Linearization) -> np.ndarray:
+    """The costates ``lambda_k = d J / d [x_k^+; tau_k]`` of the backward sweep, shape ``(N, n+1)``.
+
+    ``lambda_N = C_N`` and ``lambda_{k-1} = C_{k-1} + lambda_k Gamma_k``: the sum of every
+    ``C_j Gamma_j ... Gamma_{k+1}`` of eq. (11a) with ``j >= k``.
+    """
+    N, n1, _ = lin.Upsilon.shape
+    lam = np.empty((N, n1))
+    lam[N - 1] = lin.C[N - 1]
+    for k in range(N - 2, -1, -1):
+        lam[k] = lin.C[k] + lam[k + 1] @ lin.Gamma[k + 1]
+    return lam
+
+
 def adjoint_gradient(lin: Linearization) -> np.ndarray:
-    """The same gradient as :func:`paper_gradient` by one backward sweep, O(N); shape ``(N, m)``."""
-    N, n1, m = lin.Upsilon.shape
-    grad = np.empty((N, m))
-    lam = np.zeros(n1)
-    for k in range(N - 1, -1, -1):
-        lam = lin.C[k] + (lam @ lin.Gamma[k + 1] if k + 1 < N else 0.0)
-        grad[k] = lam @ lin.Upsilon[k]
-    return grad
+    """The same gradient as :func:`paper_gradient` by one backward sweep, O(N); shape ``(N, m)``.
+
+    ``D_{xi_k} J = lambda_k Upsilon_k^k`` with the costates of :func:`adjoints`.
+    """
+    return np.einsum("ki,kij->kj", adjoints(lin), lin.Upsilon)
 
 
 def state_jacobian(lin: Linearization) -> np.ndarray:
-    """``d [x_k^+; tau_k] / d xi`` as a matrix of shape ``(N (n+1), N m)`` (Gauss-Newton)."""
-    _, jac = paper_gradient(lin)
-    N, n1, _, m = jac.shape
+    """``d [x_k^+; tau_k] / d xi`` as a matrix of shape ``(N (n+1), N m)`` (Gauss-Newton).
+
+    The same ``Upsilon_k^i`` as :func:`paper_gradient`'s Jacobian, by eq. (11) as a forward
+    sweep: row block ``k`` is ``Gamma_k`` times row block ``k-1``, plus ``Upsilon_k^k`` in the
+    columns of ``xi_k``; ``N`` matrix products instead of ``N^2 / 2``.
+    """
+    N, n1, m = lin.Upsilon.shape
+    jac = np.zeros((N, n1, N * m))
+    for k in range(N):
+        if k > 0:
+            jac[k, :, : k * m] = lin.Gamma[k] @ jac[k - 1, :, : k * m]
+        jac[k, :, k * m:(k + 1) * m] = lin.Upsilon[k]
     return jac.reshape(N * n1, N * m)
