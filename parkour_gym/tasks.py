@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 
@@ -77,11 +78,44 @@ class Task:
 
     # -- stage costs --------------------------------------------------------------------
 
-    def stage_cost(self, k: int, x: np.ndarray, tau: float) -> float:
-        """``L_k(x, tau)`` for impact ``k`` (1-based)."""
-        e = x - self.targets[k - 1]
-        dt = tau - self.time_targets[k - 1]
-        return float(0.5 * (e @ self.weights[k - 1] @ e) + 0.5 * self.time_weights[k - 1] * dt * dt)
+    @cached_property
+    def _stage_terms(self) -> tuple[tuple, ...]:
+        """Per impact ``k``: the nonzero ``(i, j, Q_k[i, j])``, ``x_{k,d}``, ``w_k``, ``tau_{k,d}``.
+
+        The operands of :meth:`stage_cost` as Python numbers, computed once (the task's arrays
+        are not to be modified after construction).
+        """
+        return tuple(
+            (
+                tuple((int(i), int(j), float(Q[i, j])) for i, j in zip(*np.nonzero(Q), strict=True)),
+                tuple(float(v) for v in target),
+                float(w),
+                float(t),
+            )
+            for Q, target, w, t in zip(
+                self.weights, self.targets, self.time_weights, self.time_targets, strict=True
+            )
+        )
+
+    def stage_cost(self, k: int, x, tau: float) -> float:
+        """``L_k(x, tau)`` for impact ``k`` (1-based): the one definition of the stage cost.
+
+        Evaluated on Python floats over the nonzero entries of ``Q_k``, because it is on the
+        hot path of every environment step.
+
+        Args:
+            k: impact index, ``1..N``.
+            x: post-impact state ``x_k^+``, ``n`` numbers (array, tuple or list).
+            tau: impact time ``tau_k``.
+        """
+        terms, target, time_weight, time_target = self._stage_terms[k - 1]
+        if isinstance(x, np.ndarray):
+            x = x.tolist()
+        quad = 0.0
+        for i, j, q in terms:
+            quad += q * (x[i] - target[i]) * (x[j] - target[j])
+        dt = tau - time_target
+        return 0.5 * quad + 0.5 * time_weight * dt * dt
 
     def stage_cost_gradient(self, k: int, x: np.ndarray, tau: float) -> tuple[np.ndarray, float]:
         """``C_k = [D1 L_k, D2 L_k]``: shapes ``(n,)`` and scalar."""
