@@ -172,8 +172,8 @@ def theta_from_action(action: float, v1: float) -> float:
 # -- run folders -----------------------------------------------------------------------------
 
 
-def new_run_folder(folder: str | Path, force: bool = False) -> Path:
-    """Create ``folder`` for a new run.
+def new_folder(folder: str | Path, force: bool = False) -> Path:
+    """Create an output folder that must not hold anything yet.
 
     Raises:
         RunExistsError: if ``folder`` exists and is not empty, unless ``force`` (then its
@@ -187,7 +187,18 @@ def new_run_folder(folder: str | Path, force: bool = False) -> Path:
             shutil.rmtree(folder)
         else:
             folder.unlink()
-    (folder / MONITOR_DIR).mkdir(parents=True, exist_ok=True)
+    folder.mkdir(parents=True, exist_ok=True)
+    return folder
+
+
+def new_run_folder(folder: str | Path, force: bool = False) -> Path:
+    """Create ``folder`` (and its ``monitor/``) for a new run, as :func:`new_folder`.
+
+    Raises:
+        RunExistsError: if ``folder`` exists and is not empty, unless ``force``.
+    """
+    folder = new_folder(folder, force)
+    (folder / MONITOR_DIR).mkdir()
     return folder
 
 

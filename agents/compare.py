@@ -1,0 +1,156 @@
+"""``parkour-compare``: the project's main job. Train the default agents on bounce and climb, run
+the planners, evaluate everything on the same seeded episodes and write a results folder.
+
+``parkour-compare`` with no arguments trains :data:`DEFAULT_AGENTS` (one run per task, algorithm
+and seed, with the hyperparameter files' settings and :data:`DEFAULT_TIMESTEPS` env steps),
+evaluates them with the open-loop planner (``planner``) and the receding-horizon planner
+(``mpc``) under the conditions of :data:`agents.evaluate.CONDITIONS`, and writes ``--out``
+(default ``results/compare-<time>``)::
+
+    runs/<task>_<algo>_s<seed>/   the run folders (agents.runs)
+    evaluation.json               every episode (re-simulable) and the metrics
+    table.md                      the table it prints
+    *.png                         trajectories, learning curves, cost distributions
+    compare.json                  the settings and wall times of this job
+
+Training runs one at a time (one process, ``torch`` on one thread).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from datetime import datetime
+from pathlib import Path
+
+from agents import runs
+from agents.evaluate import CONDITIONS, evaluate, load_policies, markdown_table, write_results
+from agents.train import ALGOS, TrainConfig, fail, train
+
+#: Algorithms trained per task by default (chosen by the tuning study in the README).
+DEFAULT_AGENTS = {"bounce": ("ppo",), "climb": ("ppo",)}
+#: Env steps per default run (``None``: the hyperparameter file's ``n_timesteps``).
+DEFAULT_TIMESTEPS: int | None = None
+DEFAULT_SEEDS = (0,)
+DEFAULT_EPISODES = 20
+#: The smoke-sized run of ``--quick``: steps per run, episodes per noisy condition.
+QUICK_TIMESTEPS, QUICK_EPISODES = 256, 2
+
+
+def compare(
+    out: Path,
+    tasks: list[str],
+    algos: list[str] | None = None,
+    seeds: list[int] = DEFAULT_SEEDS,
+    timesteps: int | None = DEFAULT_TIMESTEPS,
+    n_episodes: int = DEFAULT_EPISODES,
+    conditions: list[str] | None = None,
+    planners: list[str] = ("planner", "mpc"),
+    progress: bool = False,
+    force: bool = False,
+    log=None,
+) -> dict:
+    """Train, evaluate and write the results folder ``out``; returns the evaluation results.
+
+    Args:
+        out: the results folder (new, or emptied with ``force``).
+        tasks: the tasks.
+        algos: algorithms for every task (default :data:`DEFAULT_AGENTS` per task).
+        seeds: training seeds (one run per task, algorithm and seed).
+        timesteps: env steps per run (``None``: the hyperparameter files').
+        n_episodes: evaluation episodes per noisy condition.
+        conditions: evaluation conditions (default all).
+        planners: planner policies to evaluate (``planner``, ``mpc``).
+        progress: progress bars during training.
+        force: overwrite ``out``.
+        log: ``log(message)`` for progress lines.
+    """
+    log = log or (lambda message: None)
+    for algo in algos or []:
+        if algo not in ALGOS:
+            raise ValueError(f"unknown algo {algo!r}; choose from {', '.join(ALGOS)}")
+    for task in tasks:
+        if task not in runs.TASK_ENV_IDS:
+            raise ValueError(f"unknown task {task!r}; choose from {', '.join(runs.TASK_ENV_IDS)}")
+    out = runs.new_folder(out, force=force)
+    started = time.perf_counter()
+    folders, train_seconds = [], {}
+    for task in tasks:
+        for algo in algos or DEFAULT_AGENTS.get(task, ("ppo",)):
+            for seed in seeds:
+                name = f"{task}_{algo}_s{seed}"
+                log(f"training {name} ...")
+                folder = train(TrainConfig(task=task, algo=algo, seed=seed, timesteps=timesteps,
+                                           out=str(out / "runs" / name), progress=progress))
+                summary = json.loads((folder / runs.SUMMARY_FILE).read_text())
+                train_seconds[name] = summary["wall_time"]
+                log(f"  {name}: {summary['env_steps']} env steps, {summary['wall_time']:.1f} s, "
+                    f"final evaluation cost {summary['final_eval_cost']:.3g}")
+                folders.append(str(folder))
+    train_wall = time.perf_counter() - started
+    log("evaluating ...")
+    results = evaluate(load_policies(list(planners) + folders), tasks, conditions, n_episodes,
+                       progress=lambda message: log("  " + message))
+    written = write_results(results, out)
+    job = {
+        "command": " ".join(sys.argv) if sys.argv else None,
+        "tasks": tasks, "algos": algos or {t: list(DEFAULT_AGENTS.get(t, ("ppo",))) for t in tasks},
+        "seeds": list(seeds), "timesteps": timesteps, "n_episodes": n_episodes,
+        "conditions": conditions or list(CONDITIONS), "planners": list(planners),
+        "train_wall_time": train_wall, "train_wall_time_per_run": train_seconds,
+        "total_wall_time": time.perf_counter() - started,
+        "files": [str(p.relative_to(out)) for p in written],
+    }
+    (out / "compare.json").write_text(json.dumps(job, indent=2) + "\n")
+    log(f"wrote {out} in {job['total_wall_time']:.0f} s")
+    return results
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="parkour-compare",
+        description="The main job: train the default agents on bounce and climb, run the planners, "
+                    "evaluate everything and write a results folder (table, evaluation JSON, figures).",
+    )
+    parser.add_argument("--out", default=None, help="results folder (default results/compare-<time>)")
+    parser.add_argument("--tasks", nargs="+", default=["bounce", "climb"])
+    parser.add_argument("--algos", nargs="+", default=None,
+                        help="algorithms for every task (default: "
+                             + ", ".join(f"{t} {'+'.join(a)}" for t, a in DEFAULT_AGENTS.items()) + ")")
+    parser.add_argument("--seeds", nargs="+", type=int, default=list(DEFAULT_SEEDS))
+    parser.add_argument("--timesteps", type=int, default=None,
+                        help="env steps per run (default: the hyperparameter files' n_timesteps)")
+    parser.add_argument("--n-episodes", type=int, default=None,
+                        help=f"evaluation episodes per noisy condition (default {DEFAULT_EPISODES})")
+    parser.add_argument("--conditions", nargs="+", default=None, choices=list(CONDITIONS))
+    parser.add_argument("--quick", action="store_true",
+                        help=f"smoke-sized run: {QUICK_TIMESTEPS} steps per run, "
+                             f"{QUICK_EPISODES} episodes per condition")
+    parser.add_argument("--force", action="store_true", help="overwrite --out")
+    progress = parser.add_mutually_exclusive_group()
+    progress.add_argument("--progress", dest="progress", action="store_true", default=None,
+                          help="progress bars while training (default: when stdout is a terminal)")
+    progress.add_argument("--no-progress", dest="progress", action="store_false")
+    return parser
+
+
+def main(argv: list[str] | None = None) -> None:
+    args = build_parser().parse_args(argv)
+    out = Path(args.out or Path("results") / f"compare-{datetime.now().strftime('%Y%m%d-%H%M%S')}")
+    timesteps = args.timesteps if args.timesteps is not None else (QUICK_TIMESTEPS if args.quick else None)
+    n_episodes = args.n_episodes or (QUICK_EPISODES if args.quick else DEFAULT_EPISODES)
+    try:
+        results = compare(
+            out, args.tasks, args.algos, args.seeds, timesteps, n_episodes, args.conditions,
+            progress=sys.stdout.isatty() if args.progress is None else args.progress,
+            force=args.force, log=lambda message: print(message, file=sys.stderr, flush=True),
+        )
+    except (ValueError, FileExistsError) as exc:
+        fail("parkour-compare", str(exc))
+    print(markdown_table(results), end="")
+
+
+if __name__ == "__main__":
+    main()
