@@ -5,6 +5,7 @@ Examples::
     parkour-plan --task climb
     parkour-plan --task bounce --n-impacts 10 --json
     parkour-plan --task bounce --angles 0.7,2.4,0.8,2.3 --evaluate
+    parkour-plan --task climb --method newton --energy-as-control
 
 Infeasible or malformed input exits with status 2 and the model's message on stderr.
 """
@@ -46,7 +47,11 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--task", required=True, choices=TASK_IDS, help="the objective")
     parser.add_argument("--method", default=DEFAULT_METHOD, choices=METHODS,
-                        help=f"optimization method (default {DEFAULT_METHOD})")
+                        help=f"optimization method (default {DEFAULT_METHOD}, the fastest that "
+                        "solved every case of parkour-bench-plan)")
+    parser.add_argument("--energy-as-control", action="store_true",
+                        help="optimize the energy inputs E_k too (xi_k = (theta_k, E_k), E_k within "
+                        "the model's energy_bounds); needs a bounded method")
     parser.add_argument("--n-impacts", type=int, default=None,
                         help="number of impacts N (default 6, or the number of --angles)")
     parser.add_argument("--angles", type=_float_list, default=None,
@@ -77,9 +82,14 @@ def _task_from_args(args, parser):
         kwargs["h"] = args.h
     if args.x0 is not None:
         kwargs["x0"] = args.x0
+    if args.energy_as_control:
+        kwargs["energy_as_control"] = True
+    task = make_task(args.task, **kwargs)
     if args.angles is not None:
-        kwargs["initial_guess"] = args.angles
-    return make_task(args.task, **kwargs)
+        guess = task.initial_guess.copy()
+        guess[:, 0] = args.angles
+        task = make_task(args.task, initial_guess=guess, **kwargs)
+    return task
 
 
 def _print_human(out: dict) -> None:
@@ -106,10 +116,12 @@ def main(argv: list[str] | None = None) -> int:
                 task.cost(task.initial_guess)  # raises the impact's own error
             grad = objective.gradient(z)
             out = {
-                "task": task.name, "method": "evaluate", "angles": z.tolist(), "cost": cost,
-                "initial_cost": cost, "grad_norm": float(np.linalg.norm(grad)), "iterations": 0,
-                "seconds": time.perf_counter() - start, "gradient": grad.tolist(),
+                "task": task.name, "method": "evaluate", "angles": task.initial_guess[:, 0].tolist(),
+                "cost": cost, "initial_cost": cost, "grad_norm": float(np.linalg.norm(grad)),
+                "iterations": 0, "seconds": time.perf_counter() - start, "gradient": grad.tolist(),
             }
+            if args.energy_as_control:
+                out["energies"] = task.initial_guess[:, 1].tolist()
         else:
             out = plan(task, args.method, tol=args.tol, maxiter=args.maxiter,
                        gradient=args.gradient).to_dict()

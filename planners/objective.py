@@ -12,6 +12,7 @@ import numpy as np
 from parkour_gym.errors import ImpactError
 from parkour_gym.tasks import Task
 from planners.derivatives import Linearization, adjoint_gradient, linearize, paper_gradient
+from planners.hessian import hessian
 
 GRADIENTS = ("adjoint", "paper")
 
@@ -63,3 +64,8 @@ class Objective:
         if self.gradient_form == "paper":
             return paper_gradient(lin)[0].ravel()
         return adjoint_gradient(lin).ravel()
+
+    def hessian(self, z: np.ndarray) -> np.ndarray:
+        """The exact ``D^2 J(z)``, shape ``(N m, N m)`` (:func:`planners.hessian.hessian`)."""
+        self.nhev += 1
+        return hessian(self.task, self.linearization(z))

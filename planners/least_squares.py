@@ -1,0 +1,67 @@
+"""Gauss-Newton (Levenberg-Marquardt) for the least-squares costs of the paper.
+
+Every stage cost of :class:`~parkour_gym.tasks.Task` is a sum of squares: ``J = |r|^2 / 2``
+with residuals, per impact ``k``,::
+
+    r_k = [Q_k^{1/2} (x_k^+ - x_{k,d});  sqrt(w_k) (tau_k - tau_{k,d})]      (n + 1,)
+
+whose Jacobian is ``blockdiag(Q_k^{1/2}, sqrt(w_k))`` times the Jacobian of the post-impact
+states and impact times that the explicit derivative already yields (eq. 11,
+:func:`planners.derivatives.state_jacobian`). The Gauss-Newton matrix ``R^T R`` needs no second
+derivative of the system; the steps are damped (:class:`planners.second_order.Damping`), so a
+rank-deficient problem (the terminal-cost case has 4 residuals for 6 angles) is solved too.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from parkour_gym.tasks import Task
+from planners.derivatives import Linearization, state_jacobian
+from planners.objective import Objective
+from planners.second_order import Damping, model_minimize
+
+
+def _weight_roots(task: Task) -> np.ndarray:
+    """``blockdiag(Q_k^{1/2}, sqrt(w_k))`` per impact, shape ``(N, n+1, n+1)``."""
+    eig, vec = np.linalg.eigh(task.weights)
+    roots = vec * np.sqrt(np.clip(eig, 0.0, None))[:, None, :] @ np.swapaxes(vec, 1, 2)
+    N, n = task.n_impacts, task.system.state_dim
+    out = np.zeros((N, n + 1, n + 1))
+    out[:, :n, :n] = roots
+    out[:, n, n] = np.sqrt(task.time_weights)
+    return out
+
+
+def residuals(task: Task, lin: Linearization) -> np.ndarray:
+    """The residuals ``r``, shape ``(N (n+1),)``, with ``J = |r|^2 / 2``."""
+    traj = lin.trajectory
+    errors = np.concatenate(
+        [traj.x_plus - task.targets, (traj.taus - task.time_targets)[:, None]], axis=1
+    )
+    return (_weight_roots(task) @ errors[:, :, None]).ravel()
+
+
+def residual_jacobian(task: Task, lin: Linearization) -> np.ndarray:
+    """``d r / d z``, shape ``(N (n+1), N m)``."""
+    N, n1, m = lin.Upsilon.shape
+    jac = state_jacobian(lin).reshape(N, n1, N * m)
+    return (_weight_roots(task) @ jac).reshape(N * n1, N * m)
+
+
+def gauss_newton(objective: Objective, z0, lo, hi, tol: float, maxiter: int, callback=None):
+    """Minimize ``objective`` by Levenberg-Marquardt on ``R^T R`` from ``z0`` within ``[lo, hi]``.
+
+    Each evaluation of ``R^T R`` counts as one Hessian evaluation (``objective.nhev``).
+
+    Returns:
+        ``(z, f, g, iterations, success, message, history)``.
+    """
+
+    def model(z: np.ndarray) -> np.ndarray:
+        objective.nhev += 1
+        R = residual_jacobian(objective.task, objective.linearization(z))
+        return R.T @ R
+
+    return model_minimize(objective, np.asarray(z0, dtype=float), model, Damping(), lo, hi, tol,
+                          maxiter, callback)

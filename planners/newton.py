@@ -1,0 +1,30 @@
+"""Newton's method with a trust region on the exact second derivative of ``J``.
+
+The model is ``J(z) + g.p + p.H.p / 2`` with ``H`` from :func:`planners.hessian.hessian`; the
+step solves the trust-region subproblem exactly (:class:`planners.second_order.TrustRegion`),
+so an indefinite ``H`` away from the optimum still gives a descent step. Near a nondegenerate
+optimum the steps are Newton's, and convergence is quadratic.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from planners.objective import Objective
+from planners.second_order import TrustRegion, model_minimize
+
+#: First trust radius (radians).
+INITIAL_RADIUS = 0.5
+
+
+def newton(objective: Objective, z0, lo, hi, tol: float, maxiter: int, callback=None):
+    """Minimize ``objective`` by trust-region Newton from ``z0`` within ``[lo, hi]``.
+
+    Returns:
+        ``(z, f, g, iterations, success, message, history)``.
+
+    Raises:
+        NotImplementedError: when the system has no second slot derivatives.
+    """
+    return model_minimize(objective, np.asarray(z0, dtype=float), objective.hessian,
+                          TrustRegion(INITIAL_RADIUS), lo, hi, tol, maxiter, callback)
