@@ -48,8 +48,8 @@ def plan(
         task: the task (system, start, costs).
         method: one of :data:`METHODS`: ``"steepest"`` (the paper's), ``"gauss-newton"``
             (Levenberg-Marquardt on the residuals), ``"newton"`` (trust region, exact
-            Hessian), or scipy's ``"bfgs"``, ``"l-bfgs-b"``, ``"trust-exact"``,
-            ``"trust-constr"`` with the exact derivatives.
+            Hessian), or scipy's ``"bfgs"``, ``"l-bfgs-b"``, ``"trust-exact"`` with the exact
+            derivatives.
         initial_guess: starting controls, shape ``(N, m)`` or ``(N,)``; default the task's.
         tol: stop when the (projected) gradient norm is below ``tol``.
         maxiter: most iterations.
@@ -60,8 +60,8 @@ def plan(
         ImpactError: if the initial guess is infeasible (naming the impact and the reason).
         ValueError: for an unknown method, a malformed guess, a guess outside the bounds, or a
             method that cannot keep a bounded control (the energy) within its bounds.
-        NotImplementedError: for ``newton``, ``trust-exact`` or ``trust-constr`` on a system
-            without second slot derivatives.
+        NotImplementedError: for ``newton`` or ``trust-exact`` on a system without second slot
+            derivatives.
     """
     if method not in METHODS:
         raise ValueError(f"unknown method {method!r}; choose one of {', '.join(METHODS)}")
@@ -80,11 +80,11 @@ def plan(
     guess = task.initial_guess if initial_guess is None else initial_guess
     z0 = as_controls(guess, task.n_impacts, task.system.control_dim).ravel()
     lo, hi = control_bounds(task)
-    if method in BOUNDED_METHODS:
-        check_within(task, z0, lo, hi)
     objective = Objective(task, gradient)
     start = time.perf_counter()
     initial_cost = task.cost(z0.reshape(shape))  # raises if infeasible
+    if method in BOUNDED_METHODS:
+        check_within(task, z0, lo, hi)
     if method == "steepest":
         out = steepest_descent(objective, z0, tol, maxiter, callback)
     elif method == "gauss-newton":

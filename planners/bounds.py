@@ -4,7 +4,7 @@ Every impact's control lies in a box: the ParkourBot's leg must point at the wal
 (``theta`` in ``(0, pi/2)`` at the right wall, ``(pi/2, pi)`` at the left) and, when the energy
 is a control, ``E_k`` lies in ``params.energy_bounds``. The system says which
 (:meth:`~parkour_gym.system.HybridImpactSystem.impact_control_bounds`). Methods that take bounds
-(``gauss-newton``, ``newton``, ``l-bfgs-b``, ``trust-constr``) keep every iterate in the box;
+(``gauss-newton``, ``newton``, ``l-bfgs-b``) keep every iterate in the box;
 the others refuse a system whose own :attr:`control_bounds` are finite rather than ignore them.
 """
 

@@ -1,10 +1,12 @@
 """The planners through :func:`scipy.optimize.minimize`, with the project's exact derivatives.
 
-``bfgs`` and ``l-bfgs-b`` get the exact gradient (adjoint, O(N)); ``trust-exact`` and
-``trust-constr`` the exact Hessian too (:func:`planners.hessian.hessian`). ``l-bfgs-b`` and
-``trust-constr`` keep the controls in the bounds of :mod:`planners.bounds`. Every method stops
-on the project's test, the projected gradient norm below ``tol`` (checked after each iteration
-by a callback that ends the run), so their iteration counts compare with the others'.
+``bfgs`` and ``l-bfgs-b`` get the exact gradient (adjoint, O(N)); ``trust-exact`` the exact
+Hessian too (:func:`planners.hessian.hessian`). ``l-bfgs-b`` keeps the controls in the bounds of
+:mod:`planners.bounds`. (scipy's ``trust-constr`` is not offered: its interior-point iterates
+approach an active bound only asymptotically, so they never pass the projected-gradient test.)
+Every method stops on the project's test, the projected gradient norm below ``tol`` (checked
+after each iteration by a callback that ends the run), so their iteration counts compare with
+the others'.
 """
 
 from __future__ import annotations
@@ -17,12 +19,11 @@ from planners.bounds import projected_gradient
 from planners.objective import Objective
 
 #: Our method names and scipy's.
-SCIPY_METHODS = {"bfgs": "BFGS", "l-bfgs-b": "L-BFGS-B", "trust-exact": "trust-exact",
-                 "trust-constr": "trust-constr"}
+SCIPY_METHODS = {"bfgs": "BFGS", "l-bfgs-b": "L-BFGS-B", "trust-exact": "trust-exact"}
 #: An infeasible trial point reports ``1 + BARRIER_FACTOR * (largest |J| seen)`` to scipy.
 BARRIER_FACTOR = 10.0
 #: The methods that take bounds.
-BOUNDED = ("l-bfgs-b", "trust-constr")
+BOUNDED = ("l-bfgs-b",)
 
 
 def scipy_minimize(objective: Objective, z0, lo, hi, tol: float, maxiter: int, method: str,
@@ -96,11 +97,8 @@ def scipy_minimize(objective: Objective, z0, lo, hi, tol: float, maxiter: int, m
     elif method == "trust-exact":
         options.update(gtol=tol)
         kwargs["hess"] = hess
-    elif method == "trust-constr":
-        options.update(gtol=tol, xtol=1e-14)
-        kwargs["hess"] = hess
     if method in BOUNDED:
-        kwargs["bounds"] = Bounds(lo, hi, keep_feasible=True)
+        kwargs["bounds"] = Bounds(lo, hi)
     res = minimize(fun, z0, jac=jac, method=SCIPY_METHODS[method],
                    callback=on_iteration, options=options, **kwargs)
     z = np.asarray(res.x, dtype=float)
