@@ -32,5 +32,6 @@ for _env_id, _task in ENV_IDS.items():
         register(
             id=_env_id,
             entry_point="parkour_gym.envs.parkour:ParkourBotEnv",
+            vector_entry_point="parkour_gym.envs.parkour:ParkourBotVectorEnv",
             kwargs={"task": _task},
         )
