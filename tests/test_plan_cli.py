@@ -1,0 +1,139 @@
+"""``parkour-plan`` and ``parkour-paper`` run as a user runs them: subprocesses."""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from parkour_gym.tasks import make_task
+
+R, L = math.pi / 4, 3 * math.pi / 4
+BIN = Path(sys.executable).parent
+PLAN_KEYS = {"task", "method", "angles", "cost", "initial_cost", "grad_norm", "iterations",
+             "seconds", "gradient"}
+
+
+def run(*args, module="planners.cli", timeout=120):
+    return subprocess.run([sys.executable, "-m", module, *args], capture_output=True, text=True,
+                          timeout=timeout)
+
+
+def run_json(*args):
+    proc = run(*args, "--json")
+    assert proc.returncode == 0, proc.stderr
+    return json.loads(proc.stdout)
+
+
+@pytest.mark.parametrize(
+    ("task", "angles", "cost_below"),
+    [
+        ("bounce-terminal", [0.677, 2.484, 0.571, 2.484, 0.676, 2.356], 1e-8),
+        ("bounce", [R, L, R, L, R, L], 1e-10),
+        ("climb", [0.697, 2.572, 0.554, 2.588, 0.556, 2.509], 1.6e-4),
+    ],
+)
+def test_plan_json_each_task(task, angles, cost_below):
+    out = run_json("--task", task, "--method", "steepest")
+    assert PLAN_KEYS <= set(out)
+    assert out["task"] == task and out["method"] == "steepest"
+    np.testing.assert_allclose(out["angles"], angles, atol=0.005)
+    assert out["cost"] < cost_below and out["cost"] < out["initial_cost"]
+    assert out["grad_norm"] < 1e-5
+    assert out["grad_norm"] == pytest.approx(np.linalg.norm(out["gradient"]), rel=1e-9)
+    assert out["iterations"] > 0 and out["seconds"] >= 0
+
+
+def test_plan_n_impacts_and_initial_angles():
+    out = run_json("--task", "bounce", "--method", "steepest", "--n-impacts", "3")
+    np.testing.assert_allclose(out["angles"], [R, L, R], atol=1e-3)
+    out = run_json("--task", "bounce", "--method", "steepest", "--angles", "0.7,2.4,0.8,2.3")
+    assert len(out["angles"]) == 4
+    assert out["initial_cost"] == pytest.approx(make_task("bounce", n_impacts=4).cost(
+        [0.7, 2.4, 0.8, 2.3]), rel=1e-12)
+
+
+def test_evaluate_prints_cost_and_gradient_without_optimizing():
+    angles = [0.7, 2.4, 0.8, 2.3]
+    out = run_json("--task", "climb", "--angles", ",".join(map(str, angles)), "--evaluate")
+    assert PLAN_KEYS <= set(out)
+    assert out["iterations"] == 0 and out["angles"] == angles
+    task = make_task("climb", n_impacts=4)
+    assert out["cost"] == pytest.approx(task.cost(angles), rel=1e-12)
+    assert out["initial_cost"] == out["cost"]
+    # The gradient against central differences of the cost.
+    h, z = 1e-6, np.array(angles)
+    fd = [(task.cost(z + h * e) - task.cost(z - h * e)) / (2 * h) for e in np.eye(4)]
+    np.testing.assert_allclose(out["gradient"], fd, rtol=1e-5, atol=1e-8)
+    assert out["grad_norm"] == pytest.approx(np.linalg.norm(out["gradient"]))
+
+
+def test_console_script_human_output():
+    proc = subprocess.run([str(BIN / "parkour-plan"), "--task", "bounce", "--n-impacts", "2",
+                           "--angles", "0.785398,2.356194", "--evaluate"],
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 0, proc.stderr
+    lines = dict(line.split(None, 1) for line in proc.stdout.splitlines())
+    assert lines["task"] == "bounce" and float(lines["cost"]) < 1e-10
+    assert "gradient" in lines
+
+
+@pytest.mark.parametrize("evaluate", [True, False])
+def test_infeasible_angles_exit_nonzero_naming_the_impact(evaluate):
+    args = ["--task", "bounce", "--angles", f"{R},{R},{R}"] + (["--evaluate"] if evaluate else [])
+    proc = run(*args)
+    assert proc.returncode != 0
+    assert "impact 2" in proc.stderr and "leg_points_away" in proc.stderr
+    assert "Traceback" not in proc.stderr and proc.stdout == ""
+
+
+@pytest.mark.parametrize(
+    ("args", "word"),
+    [
+        (["--task", "bounce", "--n-impacts", "0"], "n_impacts"),
+        (["--task", "bounce", "--n-impacts", "3", "--angles", "0.7,2.4"], "--angles"),
+        (["--task", "bounce", "--angles", "0.7,nan"], "not finite"),
+        (["--task", "jump"], "jump"),
+    ],
+)
+def test_malformed_input_exits_nonzero_without_traceback(args, word):
+    proc = run(*args)
+    assert proc.returncode != 0
+    assert word in proc.stderr and "Traceback" not in proc.stderr
+
+
+def test_paper_writes_results_and_refuses_existing_folder(tmp_path):
+    out = tmp_path / "paper"
+    proc = run("--out", str(out), module="planners.paper")
+    assert proc.returncode == 0, proc.stderr
+    names = {p.name for p in out.iterdir()}
+    assert {"table.md", "results.json", "bounce-terminal.png", "bounce.png", "climb.png"} <= names
+    for png in ("bounce-terminal.png", "bounce.png", "climb.png"):
+        assert (out / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    results = json.loads((out / "results.json").read_text())
+    assert set(results) == {"bounce-terminal", "bounce", "climb"}
+    assert results["climb"]["cost"] == pytest.approx(0.000157, rel=0.02)
+    assert results["bounce"]["initial_cost"] == pytest.approx(0.286, abs=5e-4)
+    table = (out / "table.md").read_text()
+    assert table.count("| paper |") == 3 and "climb" in table
+
+    (out / "table.md").write_text("mine")
+    again = run("--out", str(out), module="planners.paper")
+    assert again.returncode != 0 and "--force" in again.stderr
+    assert "Traceback" not in again.stderr
+    assert (out / "table.md").read_text() == "mine"  # nothing overwritten
+
+
+@pytest.mark.slow
+def test_paper_force_overwrites(tmp_path):
+    out = tmp_path / "paper"
+    out.mkdir()
+    proc = subprocess.run([str(BIN / "parkour-paper"), "--out", str(out), "--force"],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    assert (out / "results.json").exists()
