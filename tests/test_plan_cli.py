@@ -129,7 +129,6 @@ def test_paper_writes_results_and_refuses_existing_folder(tmp_path):
     assert (out / "table.md").read_text() == "mine"  # nothing overwritten
 
 
-@pytest.mark.slow
 def test_paper_force_overwrites(tmp_path):
     out = tmp_path / "paper"
     out.mkdir()
