@@ -1,0 +1,144 @@
+"""The ParkourBot with air drag: numerical flight, event root, implicit-function derivatives.
+
+Its limit as the drag vanishes is the closed-form ParkourBot; its slot derivatives and the
+planner's gradient agree with finite differences to the integrator's tolerance; the planner
+optimizes it unchanged.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import assume, given, settings
+from hypothesis import strategies as st
+
+from parkour_gym.drag import DragParkourBot, make_drag_task, parkourbot_system
+from parkour_gym.errors import FlightTooLong, ImpactError
+from parkour_gym.parkourbot import ParkourBot, ParkourBotParams
+from parkour_gym.tasks import make_task
+from planners import plan
+from planners.checks import check_gradient
+from planners.derivatives import adjoint_gradient, linearize
+
+offsets = st.lists(st.floats(-0.1, 0.1), min_size=6, max_size=6)
+
+
+def feasible(fun, *args):
+    try:
+        return fun(*args)
+    except ImpactError:
+        assume(False)
+
+
+@settings(max_examples=20)
+@given(name=st.sampled_from(["bounce", "climb"]), offset=offsets)
+def test_zero_drag_is_the_closed_form_parkourbot(name, offset):
+    closed, drag = make_task(name), make_drag_task(name, 0.0)
+    controls = closed.initial_guess[:, 0] + np.array(offset)
+    a = feasible(closed.rollout, controls)
+    b = drag.rollout(controls)
+    np.testing.assert_allclose(b.x_plus, a.x_plus, atol=1e-9)
+    np.testing.assert_allclose(b.taus, a.taus, atol=1e-9)
+    np.testing.assert_allclose(adjoint_gradient(linearize(drag, controls)),
+                               adjoint_gradient(linearize(closed, controls)), atol=1e-7)
+
+
+def test_small_drag_converges_to_the_closed_form_linearly():
+    closed = make_task("bounce")
+    reference = closed.rollout(closed.initial_guess).x_plus
+
+    def gap(drag):
+        return np.abs(make_drag_task("bounce", drag).rollout(closed.initial_guess).x_plus
+                      - reference).max()
+
+    # O(c): the drag force is linear in c, so gap / c tends to a constant (the sensitivity).
+    slopes = [gap(c) / c for c in (1e-3, 1e-5, 1e-7)]
+    assert slopes[0] > 1.0
+    np.testing.assert_allclose(slopes[1:], slopes[0], rtol=2e-2)
+
+
+@settings(max_examples=15)
+@given(drag=st.floats(0.01, 0.3), name=st.sampled_from(["bounce", "climb", "bounce-terminal"]),
+       as_control=st.booleans(), offset=offsets)
+def test_drag_gradient_matches_finite_differences(drag, name, as_control, offset):
+    task = make_drag_task(name, drag, energy_as_control=as_control)
+    controls = task.initial_guess.copy()
+    controls[:, 0] += np.array(offset)
+    feasible(task.cost, controls)
+    scale = max(1.0, float(np.abs(adjoint_gradient(linearize(task, controls))).max()))
+    assert feasible(check_gradient, task, controls, 1e-6) < 1e-6 * scale
+
+
+@settings(max_examples=20)
+@given(state=st.tuples(st.floats(-0.8, 0.5), st.floats(-1.0, 1.0), st.floats(0.5, 1.5),
+                       st.floats(-1.0, 1.5)),
+       theta=st.floats(0.4, 1.2), drag=st.floats(0.0, 0.5))
+def test_flight_slot_derivatives_match_finite_differences(state, theta, drag):
+    bot = DragParkourBot(drag=drag)
+    x_prev, xi = np.array(state), np.array([theta])
+    tau, x_minus = feasible(bot.flight, 1, x_prev, 0.0, xi)
+    fl = bot.flight_derivatives(1, x_prev, 0.0, xi, tau, x_minus)
+    eps = 1e-6
+
+    def flight(x, th):
+        t, xm = bot.flight(1, x, 0.0, np.array([th]))
+        return np.append(xm, t)
+
+    columns = []
+    for j in range(4):
+        e = np.zeros(4)
+        e[j] = eps
+        columns.append((feasible(flight, x_prev + e, theta) - feasible(flight, x_prev - e, theta))
+                       / (2 * eps))
+    fd_state = np.array(columns).T
+    alpha = fl.phi + np.outer(fl.f_end, fl.d_tau_d_state)  # eq. 11, d x^- / d x_prev
+    np.testing.assert_allclose(fd_state[:4], alpha, atol=1e-6)
+    np.testing.assert_allclose(fd_state[4], fl.d_tau_d_state, atol=1e-6)
+    fd_theta = (feasible(flight, x_prev, theta + eps) - feasible(flight, x_prev, theta - eps)) / (2 * eps)
+    np.testing.assert_allclose(fd_theta[4], fl.d_tau_d_control[0], atol=1e-6)
+    np.testing.assert_allclose(fd_theta[:4], fl.f_end * fl.d_tau_d_control[0], atol=1e-6)
+    # The flow is autonomous: Phi carries the flow at take-off to the flow at impact.
+    np.testing.assert_allclose(fl.phi @ fl.f_start, fl.f_end, atol=1e-8)
+
+
+def test_drag_dissipates_energy_in_flight():
+    bot, closed = DragParkourBot(drag=0.2), ParkourBot()
+    x0 = np.array([-1.0, -0.5, 1.0, 1.0])
+    _, x_minus = bot.flight(1, x0, 0.0, np.array([math.pi / 4]))
+    assert closed.mechanical_energy(x_minus) < closed.mechanical_energy(x0) - 1e-3
+
+
+@pytest.mark.parametrize("method", ["gauss-newton", "l-bfgs-b"])
+def test_the_planner_optimizes_the_drag_system_unchanged(method):
+    task = make_drag_task("bounce", 0.05, energy_as_control=True)
+    result = plan(task, method)
+    assert result.success, result.message
+    assert result.cost < 0.2 * result.initial_cost
+    reference = plan(task, "gauss-newton")
+    np.testing.assert_allclose(result.x, reference.x, atol=1e-3)
+
+
+def test_newton_names_the_missing_second_derivatives():
+    with pytest.raises(NotImplementedError, match="flight_second_derivatives"):
+        plan(make_drag_task("bounce", 0.05), "newton")
+
+
+def test_bad_drag_and_unreachable_walls_are_named():
+    with pytest.raises(ValueError, match="drag must be a finite number >= 0"):
+        DragParkourBot(drag=-1.0)
+    bot = DragParkourBot(ParkourBotParams(max_flight_time=1.0), drag=50.0)
+    with pytest.raises(FlightTooLong, match="impact 1"):
+        bot.flight(1, np.array([-1.0, 0.0, 1.0, 0.0]), 0.0, np.array([math.pi / 4]))
+
+
+def test_system_factory_for_the_environments():
+    assert isinstance(parkourbot_system(drag=0.0), ParkourBot)
+    system = parkourbot_system(drag=0.1, energy_as_control=True)
+    assert isinstance(system, DragParkourBot) and system.control_dim == 2
+    lo, hi = system.control_bounds
+    assert (lo[1], hi[1]) == ParkourBotParams().energy_bounds
+    tau, x_minus = system.flight(1, np.array([-1.0, -0.5, 1.0, 1.0]), 0.0, np.array([0.8, 0.1]))
+    x_plus = system.impact_map(1, x_minus, np.array([0.8, 0.1]))
+    assert tau > 0 and x_plus[2] < 0
