@@ -86,7 +86,7 @@ def torch_cost(task: Task):
         for k in range(task.n_impacts):
             theta = z[k * m]
             energy = z[k * m + 1] if m > 1 else system.energy_at(k + 1)
-            wall = 1.0 if float(v1) > 0.0 else -1.0
+            wall = 1.0 if float(v1.detach()) > 0.0 else -1.0
             s, c = torch.sin(theta), torch.cos(theta)
             duration = (wall * p.d - q1 - p.l * c) / v1
             q1, q2 = q1 + v1 * duration, q2 + v2 * duration - 0.5 * p.g * duration**2

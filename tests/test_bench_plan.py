@@ -1,0 +1,64 @@
+"""parkour-bench-plan: its torch baseline is the same cost, and it prints every table and aim.
+
+Timings are printed, never asserted.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import assume, given, settings
+from hypothesis import strategies as st
+
+from parkour_gym.errors import ImpactError
+from parkour_gym.tasks import TASK_IDS, make_task
+from planners import bench
+from planners.derivatives import adjoint_gradient, linearize
+
+torch = pytest.importorskip("torch")
+
+
+@settings(max_examples=25)
+@given(name=st.sampled_from(TASK_IDS), n_impacts=st.sampled_from([1, 4, 7]),
+       as_control=st.booleans(), time_weight=st.sampled_from([0.0, 0.4]),
+       offset=st.lists(st.floats(-0.1, 0.1), min_size=7, max_size=7))
+def test_torch_rollout_is_the_same_cost_and_gradient(name, n_impacts, as_control, time_weight,
+                                                     offset):
+    task = make_task(name, n_impacts=n_impacts, energy_as_control=as_control,
+                     time_weight=time_weight)
+    controls = task.initial_guess.copy()
+    controls[:, 0] += np.array(offset[:n_impacts])
+    try:
+        cost = task.cost(controls)
+    except ImpactError:
+        assume(False)
+    z = torch.tensor(controls.ravel(), dtype=torch.float64)
+    assert float(bench.torch_cost(task)(z)) == pytest.approx(cost, rel=1e-12, abs=1e-15)
+    np.testing.assert_allclose(bench.torch_gradient(task)(controls.ravel()),
+                               adjoint_gradient(linearize(task, controls)).ravel(),
+                               rtol=1e-9, atol=1e-12)
+
+
+def test_benchmark_prints_every_case_method_size_and_aim(monkeypatch, capsys):
+    monkeypatch.setenv("OPENBLAS_NUM_THREADS", "1")  # no re-execution inside the test
+    monkeypatch.setattr(bench, "TIME_BUDGET_S", 0.01)
+    assert bench.main(["--repeats", "1", "--sizes", "3,6", "--methods", "gauss-newton,newton"]) == 0
+    out = capsys.readouterr().out
+    for name in TASK_IDS:
+        assert f"| {name} | paper: steepest (Mathematica) |" in out
+        for method in ("gauss-newton", "newton"):
+            assert f"| {name} | {method} |" in out
+    for n in (3, 6):
+        for form in bench.GRADIENT_FORMS:
+            assert f"| {n} | {form} |" in out
+    assert out.count("MET") >= 5  # one line per method and three gradient aims
+    assert "the adjoint at N = 6 within 150x its N = 3 time" in out
+
+
+def test_benchmark_rejects_unknown_methods_and_sizes(capsys):
+    with pytest.raises(SystemExit):
+        bench.main(["--methods", "newtn"])
+    assert "unknown method 'newtn'" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        bench.main(["--sizes", "six"])
+    assert "--sizes must be comma-separated integers" in capsys.readouterr().err
