@@ -257,18 +257,52 @@ def fly_and_rebound_batch(
 def _fly_and_rebound_batch(x, theta, energy, p):
     q1, q2, v1, v2 = x[:, 0], x[:, 1], x[:, 2], x[:, 3]
     s, c = np.sin(theta), np.cos(theta)
-    wall = np.where(v1 > 0.0, 1.0, -1.0)
-    safe_v1 = np.where(v1 == 0.0, 1.0, v1)
-    duration = (wall * p.d - q1 - p.l * c) / safe_v1
+    # copysign(d, q1dot) is wall * d, the wall ahead being +1 when q1dot > 0; rows with
+    # q1dot = 0 divide by zero here and fail below.
+    duration = (np.copysign(p.d, v1) - q1 - p.l * c) / v1
     q2m = q2 + v2 * duration - 0.5 * p.g * duration * duration
     v2m = v2 - p.g * duration
+    q1m = q1 + v1 * duration
     normal = s * v1 + c * v2m
     radial = -c * v1 + s * v2m
     radial_sq = radial * radial + 2.0 * energy / p.m
     radial_plus = np.sqrt(np.maximum(radial_sq, 0.0))
     v1p = s * normal - c * radial_plus
     v2p = c * normal + s * radial_plus
-    q1m = q1 + v1 * duration
+    # A row passing these cheap tests passes every check of fly() and rebound(): a sum is
+    # finite only if every term is (and non-finite inputs reach these terms or fail a
+    # comparison, as NaN does); v1p * v1 < 0 implies v1 != 0, and then v1 * c > 0 is the
+    # leg-direction check wall * c > 0. Only the other rows go through the checks one by one.
+    ok = np.isfinite(q1m + q2m + v2m + v1p + v2p)
+    ok &= v1p * v1 < 0.0
+    ok &= v1 * c > 0.0
+    ok &= duration > 0.0
+    ok &= duration <= p.max_flight_time
+    ok &= q2m >= p.floor
+    ok &= radial < 0.0
+    ok &= radial_sq >= 0.0
+    x_minus = np.stack([q1m, q2m, v1, v2m], axis=1)
+    x_plus = x_minus.copy()
+    x_plus[:, 2], x_plus[:, 3] = v1p, v2p
+    failure = np.zeros(len(x), dtype=np.int64)
+    if not ok.all():
+        rows = np.flatnonzero(~ok)
+        failure[rows] = _failure_codes(
+            *(a[rows] for a in (x, theta, energy, c, duration, q1m, q2m, v2m, radial, radial_sq,
+                                v1p, v2p)),
+            p,
+        )
+        bad = rows[failure[rows] > 0]
+        duration[bad] = 0.0
+        x_minus[bad] = np.nan_to_num(x[bad])
+        x_plus[bad] = x_minus[bad]
+    return duration, x_minus, x_plus, failure
+
+
+def _failure_codes(x, theta, energy, c, duration, q1m, q2m, v2m, radial, radial_sq, v1p, v2p, p):
+    """Failure code of each row (0: none), from the checks of fly() then rebound(), in order."""
+    v1 = x[:, 2]
+    wall = np.where(v1 > 0.0, 1.0, -1.0)
     non_finite = errors.FAILURE_TYPES.index(errors.NonFiniteInput) + 1
     code = {t: i + 1 for i, t in enumerate(errors.FAILURE_TYPES)}
     # (code, failed) in the order fly() then rebound() check them.
@@ -289,14 +323,7 @@ def _fly_and_rebound_batch(x, theta, energy, p):
     failure = np.zeros(len(x), dtype=np.int64)
     for value, failed in reversed(checks):  # the first failing check wins
         failure[failed] = value
-    x_minus = np.stack([q1m, q2m, v1, v2m], axis=1)
-    x_plus = np.stack([x_minus[:, 0], q2m, v1p, v2p], axis=1)
-    bad = failure > 0
-    if bad.any():
-        duration = np.where(bad, 0.0, duration)
-        x_minus[bad] = np.nan_to_num(x[bad])
-        x_plus[bad] = x_minus[bad]
-    return duration, x_minus, x_plus, failure
+    return failure
 
 
 def leg_angle_bounds(x0, n_impacts: int) -> tuple[np.ndarray, np.ndarray]:

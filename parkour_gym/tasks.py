@@ -128,14 +128,36 @@ class Task:
         """Second slot derivatives ``(D11 L_k (n, n), D12 L_k (n,), D22 L_k)``."""
         return self.weights[k - 1], np.zeros(len(x)), float(self.time_weights[k - 1])
 
+    @cached_property
+    def _batch_terms(self) -> tuple[tuple[int, int, float | np.ndarray], ...]:
+        """The ``(i, j)`` where some ``Q_k`` is nonzero, in :meth:`stage_cost`'s order, with
+        ``Q_k[i, j]`` over ``k`` (shape ``(N,)``), or one number when every impact shares it."""
+        pairs = sorted({(i, j) for terms, *_ in self._stage_terms for i, j, _ in terms})
+        return tuple(
+            (i, j, float(self.weights[0, i, j]) if (self.weights[:, i, j] == self.weights[0, i, j]).all()
+             else self.weights[:, i, j].copy())
+            for i, j in pairs
+        )
+
     def stage_cost_batch(self, k: np.ndarray, x: np.ndarray, tau: np.ndarray) -> np.ndarray:
-        """``L_k`` for a batch: ``k`` shape ``(B,)`` (1-based), ``x`` ``(B, n)``, ``tau`` ``(B,)``."""
+        """``L_k`` for a batch: ``k`` shape ``(B,)`` (1-based), ``x`` ``(B, n)``, ``tau`` ``(B,)``.
+
+        The terms of :meth:`stage_cost` in the same order, so each row equals it exactly
+        (entries ``Q_k[i, j] = 0`` of some impacts add exact zeros).
+        """
         idx = np.asarray(k) - 1
-        e = x - self.targets[idx]
-        dt = tau - self.time_targets[idx]
-        return 0.5 * np.einsum("bi,bij,bj->b", e, self.weights[idx], e) + 0.5 * self.time_weights[
-            idx
-        ] * dt * dt
+        e = {}  # x_i - x_{k,d,i} by component i
+        quad = np.zeros(len(idx))
+        for i, j, q in self._batch_terms:
+            for a in (i, j):
+                if a not in e:
+                    e[a] = x[:, a] - np.take(self.targets[:, a], idx)
+            coef = q if isinstance(q, float) else np.take(q, idx)
+            quad += coef * e[i] * e[j]
+        if not self.time_weights.any():
+            return 0.5 * quad
+        dt = tau - np.take(self.time_targets, idx)
+        return 0.5 * quad + 0.5 * np.take(self.time_weights, idx) * dt * dt
 
     # -- whole trajectories -------------------------------------------------------------
 

@@ -515,10 +515,11 @@ class ParkourBotVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         self._n_impacts = N
         self._action_low = np.array(template._action_low)
         self._action_high = np.array(template._action_high)
-        #: Observation entries 4..8 after ``k`` impacts (row ``k``), float64 ``(N + 1, 5)``.
-        self._context = np.array(template._context)
+        #: Observation entries 4..8 after ``k`` impacts (row ``k``), ``(N + 1, 5)``.
+        self._context = np.array(template._context, dtype=np.float32)
         #: Task energy of impact ``k`` at index ``k - 1``; index ``N`` pads autoreset rows.
         self._task_energy = np.array((*template._task_energy, 0.0))
+        self._noisy = False  # whether some sub-environment has energy noise
         #: ``info["failure"]`` by failure code of ``fly_and_rebound_batch``.
         self._reasons = np.array((None, *FAILURE_REASONS), dtype=object)
         self._streams: _NormalStreams | None = None
@@ -555,11 +556,11 @@ class ParkourBotVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         self._k = np.zeros(n, dtype=np.int64)
         self._energy_noise = np.full(n, energy_noise)
         self._prev_done = np.zeros(n, dtype=bool)
+        self._noisy = energy_noise > 0
         self._x.flags.writeable = False
-        reset_rows = np.ones(n, dtype=bool)
         info = self._info(self._x, self._x, np.full(n, np.nan), np.full(n, np.nan),
                           np.zeros(n), np.zeros(n), np.zeros(n, dtype=np.int64),
-                          np.zeros(n, dtype=np.int64), reset_rows)
+                          np.zeros(n, dtype=np.int64))
         return self._observation(), info
 
     def step(self, actions):
@@ -576,42 +577,42 @@ class ParkourBotVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
             raise ValueError(f"actions of sub-environments {bad} are not finite: leg angles "
                              "(and energy inputs) must be finite numbers")
         a = np.clip(a, self._action_low, self._action_high)
-        x, k, tau, reset_rows = self._x, self._k, self._tau, self._prev_done
+        x, k, reset_rows, N = self._x, self._k, self._prev_done, self._n_impacts
         theta = self.angle_from_action(a[:, 0], x[:, 2])
-        energy = a[:, 1] if self.energy_action else self._task_energy[np.minimum(k, self._n_impacts)]
-        noisy = np.flatnonzero(~reset_rows & (self._energy_noise > 0))
-        if len(noisy):
-            energy = energy.copy()
+        energy = a[:, 1] if self.energy_action else np.take(self._task_energy, k)
+        if self._noisy:
+            noisy = np.flatnonzero(~reset_rows & (self._energy_noise > 0))
             energy[noisy] += self._energy_noise[noisy] * self._streams.take(noisy, 1)[:, 0]
         duration, x_minus, x_plus, failure = fly_and_rebound_batch(x, theta, energy, self.params)
+        # Failed rows come back with x_plus = x and duration = 0 (x is finite here), so the
+        # state, time and impact count need no masking.
         ok = failure == 0
-        k_new = k + 1
-        tau_new = tau + duration
-        stage = np.where(ok, self.task.stage_cost_batch(np.minimum(k_new, self._n_impacts),
-                                                        x_plus, tau_new), 0.0)
-        reward = np.where(ok, -stage, -self.penalty * (self._n_impacts - k_new + 1))
-        terminated = ~ok | (k_new == self._n_impacts)
+        self._k = k + ok
+        self._tau = self._tau + duration
+        stage = self.task.stage_cost_batch(np.clip(self._k, 1, N), x_plus, self._tau)
+        if failure.any():
+            stage[~ok] = 0.0
+            reward = np.where(ok, -stage, -self.penalty * (N - k))
+            terminated = ~ok | (self._k == N)
+        else:
+            reward = -stage
+            terminated = self._k == N
         wall = np.where(x[:, 2] > 0, 1, -1)
-        x_new = np.where(ok[:, None], x_plus, x)
-        self._k = np.where(ok, k_new, k)
-        self._tau = np.where(ok, tau_new, tau)
         if reset_rows.any():
-            rows = np.flatnonzero(reset_rows)
-            x_new[rows] = self.task.x0
-            self._start_rows(rows, self.start_noise, x_new)
-            x_minus[rows] = x_new[rows]
-            self._k[rows] = 0
-            self._tau[rows] = self.task.tau0
-            self._energy_noise[rows] = self.energy_noise
-            theta[rows] = energy[rows] = np.nan
-            reward[rows] = stage[rows] = duration[rows] = 0.0
-            wall[rows] = 0
-            terminated[rows] = False
-        x_new.flags.writeable = False
-        self._x = x_new
+            x_plus[reset_rows] = self.task.x0
+            self._start_rows(np.flatnonzero(reset_rows), self.start_noise, x_plus)
+            x_minus[reset_rows] = x_plus[reset_rows]
+            self._k[reset_rows] = 0
+            self._tau[reset_rows] = self.task.tau0
+            self._energy_noise[reset_rows] = self.energy_noise
+            self._noisy = bool(self._energy_noise.any())
+            theta[reset_rows] = energy[reset_rows] = np.nan
+            reward[reset_rows] = stage[reset_rows] = duration[reset_rows] = 0.0
+            wall[reset_rows] = failure[reset_rows] = 0
+            terminated[reset_rows] = False
+        self._x = x_plus
         self._prev_done = terminated
-        info = self._info(x_new, x_minus, theta, energy, stage, duration, wall, failure,
-                          reset_rows)
+        info = self._info(x_plus, x_minus, theta, energy, stage, duration, wall, failure)
         return self._observation(), reward, terminated, np.zeros(self.num_envs, dtype=bool), info
 
     def _start_rows(self, rows: np.ndarray, start_noise: float, x: np.ndarray | None = None):
@@ -623,14 +624,14 @@ class ParkourBotVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
     def _observation(self) -> np.ndarray:
         obs = np.empty((self.num_envs, 9), dtype=np.float32)
         obs[:, :4] = self._x
-        obs[:, 4:] = self._context[self._k]
+        obs[:, 4:] = np.take(self._context, self._k, axis=0)
         return obs
 
-    def _info(self, state, x_minus, theta, energy, stage, duration, wall, failure, reset_rows):
+    def _info(self, state, x_minus, theta, energy, stage, duration, wall, failure):
         info = {"state": state, "impact": self._k, "impact_time": self._tau,
                 "flight_time": duration, "wall": wall, "pre_impact_state": x_minus,
                 "angle": theta, "energy": energy, "stage_cost": stage,
-                "failure": self._reasons[np.where(reset_rows, 0, failure)]}
+                "failure": np.take(self._reasons, failure)}
         for value in info.values():
             value.flags.writeable = False
         return info
