@@ -141,7 +141,7 @@ def test_same_seed_same_actions_identical_and_no_draws_without_noise():
 
 
 def test_normal_streams_continue_each_generator_exactly():
-    streams = _NormalStreams([np.random.default_rng(s) for s in (1, 2, 3)], block=5)
+    streams = _NormalStreams([1, 2, 3], block=5)
     rows = np.array([0, 2])
     drawn = np.hstack([streams.take(rows, 4), streams.take(rows, 1), streams.take(rows, 3)])
     for i, s in enumerate((1, 3)):  # 8 draws across the block boundary

@@ -548,7 +548,7 @@ class ParkourBotVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
                 raise ValueError(f"reset(seed=...) needs one seed per sub-environment ({n}), "
                                  f"got {len(seeds)}")
         if self._streams is None or seed is not None:
-            self._streams = _NormalStreams([seeding.np_random(s)[0] for s in seeds])
+            self._streams = _NormalStreams(seeds)
         x0, start_noise, energy_noise = self._template.episode_options(options)
         self._x = np.tile(x0, (n, 1))
         self._start_rows(np.arange(n), start_noise)
@@ -640,20 +640,26 @@ class ParkourBotVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
 class _NormalStreams:
     """One standard-normal stream per sub-environment, drawn from its own generator in blocks.
 
-    ``Generator.standard_normal(b)`` yields the same numbers as ``b`` successive scalar draws,
-    so row ``i`` of :meth:`take` continues exactly the sequence a single environment with
-    generator ``i`` would draw, while the vector env asks each generator only once per block.
+    Stream ``i`` comes from ``gymnasium.utils.seeding.np_random(seeds[i])``, the generator
+    ``Env.reset(seed=seeds[i])`` makes, created when first needed (nothing is made or drawn for
+    an env without noise). ``Generator.standard_normal(b)`` yields the same numbers as ``b``
+    successive scalar draws, so row ``i`` of :meth:`take` continues exactly the sequence a
+    single environment with that generator would draw, while each generator is asked only
+    once per block.
     """
 
-    def __init__(self, generators: list[np.random.Generator], block: int = 64):
-        self.generators = generators
+    def __init__(self, seeds: list[int | None], block: int = 64):
+        self.seeds = seeds
+        self.generators: list[np.random.Generator | None] = [None] * len(seeds)
         self.block = block
-        self.buffer = np.empty((len(generators), block))
-        self.cursor = np.full(len(generators), block)
+        self.buffer = np.empty((len(seeds), block))
+        self.cursor = np.full(len(seeds), block)
 
     def take(self, rows: np.ndarray, count: int) -> np.ndarray:
         """The next ``count`` draws of each stream in ``rows``: shape ``(len(rows), count)``."""
         for i in rows[self.cursor[rows] + count > self.block].tolist():
+            if self.generators[i] is None:
+                self.generators[i] = seeding.np_random(self.seeds[i])[0]
             left = self.buffer[i, self.cursor[i]:]
             fresh = self.generators[i].standard_normal(self.block - len(left))
             self.buffer[i] = np.concatenate([left, fresh])

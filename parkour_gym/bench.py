@@ -1,0 +1,150 @@
+"""``parkour-bench-env``: the ParkourBot environments' speed next to Gymnasium's CartPole.
+
+Measured in one run on one machine:
+
+* microseconds per ``step`` of ``ParkourBot-Bounce-v0`` and of ``CartPole-v1``, both made by
+  ``gym.make`` (so both carry the same order-enforcing and passive-checker wrappers, and
+  CartPole its ``TimeLimit``); each loop resets when an episode ends, so ParkourBot's figure
+  includes a ``reset`` every 6 steps;
+* env-steps per second of the native vector environments, both made by
+  ``gym.make_vec(..., vectorization_mode="vector_entry_point")``, at several ``N``; each
+  includes its autoresets (NEXT_STEP: ParkourBot's sub-environments all reset every 7th step).
+
+ParkourBot's actions are the paper's period-1 bounce (``pi/4`` at the right wall, ``3 pi/4``
+at the left), so no episode fails; CartPole's alternate 0 and 1. Each figure is the best of
+``--repeats`` timed loops. numpy does no BLAS work here, so BLAS thread settings do not
+matter.
+
+Aims (see the README): a single step no slower than CartPole's, and the vectorized
+environment at least 1.5 times CartPole's throughput at N = 1024 and 16384.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import platform
+import time
+from collections.abc import Callable, Sequence
+
+import gymnasium as gym
+import numpy as np
+
+import parkour_gym  # noqa: F401  (registers the environments)
+
+PARKOUR_ID = "ParkourBot-Bounce-v0"
+CARTPOLE_ID = "CartPole-v1"
+DEFAULT_N_ENVS = (1, 64, 1024, 16384)
+#: The aims: single step time ratio CartPole / ParkourBot, and vector throughput ratio.
+SINGLE_AIM = 1.0
+VECTOR_AIM = 1.5
+VECTOR_AIM_N = (1024, 16384)
+#: At most this many vector steps per timed loop (small N would otherwise take long).
+MAX_VECTOR_STEPS = 2000
+#: The paper's period-1 bounce: right wall, left wall.
+BOUNCE_ANGLES = (math.pi / 4, 3 * math.pi / 4)
+
+
+def best_time(loop: Callable[[], None], repeats: int) -> float:
+    """The least wall time (seconds) of ``repeats`` calls of ``loop``."""
+    best = math.inf
+    for _ in range(repeats):
+        start = time.perf_counter()
+        loop()
+        best = min(best, time.perf_counter() - start)
+    return best
+
+
+def single_step_loop(env: gym.Env, actions: Sequence, steps: int) -> Callable[[], None]:
+    """A loop of ``steps`` steps cycling through ``actions`` from each reset."""
+    env.reset(seed=0)
+
+    def loop():
+        i = 0
+        for _ in range(steps):
+            _, _, terminated, truncated, _ = env.step(actions[i % len(actions)])
+            i += 1
+            if terminated or truncated:
+                env.reset()
+                i = 0
+
+    return loop
+
+
+def vector_step_loop(env: gym.vector.VectorEnv, actions: Sequence, steps: int) -> Callable[[], None]:
+    """A loop of ``steps`` vector steps cycling through ``actions``."""
+    env.reset(seed=0)
+
+    def loop():
+        for i in range(steps):
+            env.step(actions[i % len(actions)])
+
+    return loop
+
+
+def bench_single(steps: int, repeats: int) -> tuple[float, float]:
+    """Microseconds per step ``(ParkourBot, CartPole)`` through ``gym.make``."""
+    parkour = gym.make(PARKOUR_ID)
+    cartpole = gym.make(CARTPOLE_ID)
+    parkour_actions = [np.array([a], dtype=np.float32) for a in BOUNCE_ANGLES * 3]
+    cartpole_actions = [np.int64(0), np.int64(1)]
+    t_parkour = best_time(single_step_loop(parkour, parkour_actions, steps), repeats)
+    t_cartpole = best_time(single_step_loop(cartpole, cartpole_actions, steps), repeats)
+    return 1e6 * t_parkour / steps, 1e6 * t_cartpole / steps
+
+
+def bench_vector(n: int, env_steps: int, repeats: int) -> tuple[float, float]:
+    """Env-steps per second ``(ParkourBot, CartPole)`` of the native vector envs at ``n``."""
+    steps = min(max(21, env_steps // n), MAX_VECTOR_STEPS)
+    parkour = gym.make_vec(PARKOUR_ID, num_envs=n, vectorization_mode="vector_entry_point")
+    cartpole = gym.make_vec(CARTPOLE_ID, num_envs=n, vectorization_mode="vector_entry_point")
+    # Six impacts, then the autoreset step (its action is ignored).
+    parkour_actions = [np.full((n, 1), a, dtype=np.float32) for a in BOUNCE_ANGLES * 3 + (0.0,)]
+    cartpole_actions = [np.zeros(n, dtype=np.int64), np.ones(n, dtype=np.int64)]
+    t_parkour = best_time(vector_step_loop(parkour, parkour_actions, steps), repeats)
+    t_cartpole = best_time(vector_step_loop(cartpole, cartpole_actions, steps), repeats)
+    parkour.close()
+    cartpole.close()
+    return n * steps / t_parkour, n * steps / t_cartpole
+
+
+def main(argv: Sequence[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(prog="parkour-bench-env", description=__doc__.split("\n")[0])
+    parser.add_argument("--n-envs", type=int, nargs="+", default=list(DEFAULT_N_ENVS),
+                        help="numbers of sub-environments of the vector benchmark")
+    parser.add_argument("--repeats", type=int, default=5, help="timed loops per figure (best)")
+    parser.add_argument("--single-steps", type=int, default=20000,
+                        help="steps per timed loop of the single-env benchmark")
+    parser.add_argument("--env-steps", type=int, default=200000,
+                        help="env-steps (N x steps) per timed loop of the vector benchmark")
+    args = parser.parse_args(argv)
+    if args.repeats < 1 or args.single_steps < 1 or args.env_steps < 1 or min(args.n_envs) < 1:
+        parser.error("--repeats, --single-steps, --env-steps and --n-envs must be positive")
+
+    load = ", ".join(f"{v:.2f}" for v in os.getloadavg())
+    print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} CPUs, "
+          f"load average {load}; Python {platform.python_version()}, numpy {np.__version__}, "
+          f"gymnasium {gym.__version__}")
+    print(f"best of {args.repeats} timed loops per figure\n")
+
+    t_parkour, t_cartpole = bench_single(args.single_steps, args.repeats)
+    ratio = t_cartpole / t_parkour
+    print(f"single env, gym.make, {args.single_steps} steps per loop (resets included)")
+    print(f"  {PARKOUR_ID:<22} {t_parkour:8.2f} us/step")
+    print(f"  {CARTPOLE_ID:<22} {t_cartpole:8.2f} us/step")
+    print(f"  ratio CartPole/ParkourBot {ratio:.2f} (aim >= {SINGLE_AIM:g}: "
+          f"{'met' if ratio >= SINGLE_AIM else 'not met'})\n")
+
+    print(f"vector env, make_vec vector_entry_point, ~{args.env_steps} env-steps per loop")
+    print(f"  {'N':>6} {'ParkourBot steps/s':>19} {'CartPole steps/s':>17} {'ratio':>6}  aim")
+    for n in args.n_envs:
+        sps_parkour, sps_cartpole = bench_vector(n, args.env_steps, args.repeats)
+        ratio = sps_parkour / sps_cartpole
+        aim = (f">= {VECTOR_AIM:g}: {'met' if ratio >= VECTOR_AIM else 'not met'}"
+               if n in VECTOR_AIM_N else "-")
+        print(f"  {n:>6} {sps_parkour:>19.3g} {sps_cartpole:>17.3g} {ratio:>6.2f}  {aim}")
+
+
+if __name__ == "__main__":
+    main()
