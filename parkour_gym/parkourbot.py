@@ -248,7 +248,8 @@ def fly_and_rebound_batch(
         ``(duration, x_minus, x_plus, failure)``: shapes ``(B,)``, ``(B, 4)``, ``(B, 4)``,
         ``(B,)``. ``failure`` is 0 where the impact succeeded, else ``1 +`` the index of the
         reason in :data:`parkour_gym.errors.FAILURE_REASONS`. Failed rows hold finite
-        placeholder values (``x_minus = x_plus = x``, ``duration = 0``).
+        placeholder values (``x_minus = x_plus = x``, ``duration = 0``). The state arrays
+        are column-contiguous (Fortran order), so their columns are fast to step again.
     """
     with np.errstate(all="ignore"):
         return _fly_and_rebound_batch(x, theta, energy, p)
@@ -281,9 +282,10 @@ def _fly_and_rebound_batch(x, theta, energy, p):
     ok &= q2m >= p.floor
     ok &= radial < 0.0
     ok &= radial_sq >= 0.0
-    x_minus = np.stack([q1m, q2m, v1, v2m], axis=1)
-    x_plus = x_minus.copy()
-    x_plus[:, 2], x_plus[:, 3] = v1p, v2p
+    # Built as (4, B) and transposed: column-contiguous (B, 4) arrays, so that the next
+    # step's columns x[:, i] are contiguous.
+    x_minus = np.array((q1m, q2m, v1, v2m)).T
+    x_plus = np.array((q1m, q2m, v1p, v2p)).T
     failure = np.zeros(len(x), dtype=np.int64)
     if not ok.all():
         rows = np.flatnonzero(~ok)
@@ -350,6 +352,11 @@ def _d2_product(a, da, d2a, b, db, d2b) -> np.ndarray:
     """Second derivative of ``a b`` from those of ``a`` and ``b`` (batched, ``(B, p, p)``)."""
     return (d2a * b[:, None, None] + _outer(da, db) + _outer(db, da)
             + a[:, None, None] * d2b)
+
+
+def _floats(x) -> list[float]:
+    """A state as Python floats (``tolist`` is the fast path for a float array)."""
+    return x.tolist() if isinstance(x, np.ndarray) and x.dtype == np.float64 else [float(v) for v in x]
 
 
 def _identities(B: int, n: int) -> np.ndarray:
@@ -446,12 +453,12 @@ class ParkourBot(HybridImpactSystem):
     # -- the four methods of Section V ------------------------------------------------
 
     def flight(self, k, x_prev, tau_prev, xi):
-        duration, *x_minus = fly(*map(float, x_prev), float(xi[0]), self.params, k)
+        duration, *x_minus = fly(*_floats(x_prev), float(xi[0]), self.params, k)
         return float(tau_prev) + duration, np.array(x_minus)
 
     def impact_map(self, k, x_minus, xi):
         return np.array(
-            rebound(*map(float, x_minus), float(xi[0]), self.energy_at(k, xi), self.params, k)
+            rebound(*_floats(x_minus), float(xi[0]), self.energy_at(k, xi), self.params, k)
         )
 
     def flight_derivatives(self, k, x_prev, tau_prev, xi, tau, x_minus):

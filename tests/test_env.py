@@ -144,26 +144,28 @@ def warning_messages(record, known):
     return found
 
 
-@pytest.mark.parametrize("kwargs", CONFIGS)
-@pytest.mark.parametrize("env_id", IDS)
-def test_gymnasium_check_env(env_id, kwargs):
+def gymnasium_check_env(env):
     from gymnasium.utils.env_checker import check_env
 
-    with warnings.catch_warnings(record=True) as record:
-        warnings.simplefilter("always")
-        check_env(gym.make(env_id, **kwargs).unwrapped)
-    assert warning_messages(record, GYM_WARNINGS) == GYM_WARNINGS
+    check_env(env)
 
 
-@pytest.mark.parametrize("kwargs", CONFIGS)
-@pytest.mark.parametrize("env_id", IDS)
-def test_stable_baselines3_check_env(env_id, kwargs):
+def sb3_check_env(env):
     from stable_baselines3.common.env_checker import check_env
 
+    check_env(env)
+
+
+@pytest.mark.parametrize(("check_env", "expected"), [(gymnasium_check_env, GYM_WARNINGS),
+                                                     (sb3_check_env, SB3_WARNINGS)],
+                         ids=["gymnasium", "stable-baselines3"])
+@pytest.mark.parametrize("kwargs", CONFIGS)
+@pytest.mark.parametrize("env_id", IDS)
+def test_check_env_warns_only_the_explained_warnings(env_id, kwargs, check_env, expected):
     with warnings.catch_warnings(record=True) as record:
         warnings.simplefilter("always")
         check_env(gym.make(env_id, **kwargs).unwrapped)
-    assert warning_messages(record, SB3_WARNINGS) == SB3_WARNINGS
+    assert warning_messages(record, expected) == expected
 
 
 @pytest.mark.parametrize("env_id", IDS)

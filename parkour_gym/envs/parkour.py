@@ -550,7 +550,7 @@ class ParkourBotVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         if self._streams is None or seed is not None:
             self._streams = _NormalStreams(seeds)
         x0, start_noise, energy_noise = self._template.episode_options(options)
-        self._x = np.tile(x0, (n, 1))
+        self._x = np.tile(np.array(x0)[:, None], (1, n)).T  # column-contiguous, as steps give
         self._start_rows(np.arange(n), start_noise)
         self._tau = np.full(n, self.task.tau0)
         self._k = np.zeros(n, dtype=np.int64)
