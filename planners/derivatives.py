@@ -67,39 +67,62 @@ def trajectory_starts(traj: Trajectory) -> tuple[np.ndarray, np.ndarray]:
     return x_prev, tau_prev
 
 
+def flight_jacobian(fl: FlightDerivatives) -> np.ndarray:
+    """``D G_k``, the Jacobian of every flight ``(x_{k-1}^+, tau_{k-1}, xi_k) -> (x_k^-, tau_k)``.
+
+    Args:
+        fl: the batched slot derivatives of ``N`` flights.
+
+    Returns:
+        Shape ``(N, n+1, n+1+m)``: ``[[alpha_k, beta_k, f_{k-1}(x_k^-) D1 tau_k^T], [D2 tau_k^T,
+        D3 tau_k, D1 tau_k^T]]`` (eqs. 11, 22 and 25).
+    """
+    N, n = fl.f_end.shape
+    m = fl.d_tau_d_control.shape[1]
+    jac = np.empty((N, n + 1, n + 1 + m))
+    jac[:, n, :n] = fl.d_tau_d_state
+    jac[:, n, n] = fl.d_tau_d_time
+    jac[:, n, n + 1:] = fl.d_tau_d_control
+    # alpha_k, beta_k and f D1 tau_k are f_{k-1}(x_k^-) times the tau row, plus Phi [I, -f(x^+)].
+    jac[:, :n] = fl.f_end[:, :, None] * jac[:, n][:, None, :]
+    jac[:, :n, :n] += fl.phi
+    jac[:, :n, n] -= (fl.phi @ fl.f_start[:, :, None])[:, :, 0]
+    return jac
+
+
 def linearize(task: Task, controls) -> Linearization:
     """Roll out ``controls`` and compute ``C_k``, ``Gamma_k`` and ``Upsilon_k^k`` for every k.
 
     The rollout is sequential; the slot derivatives of all impacts are then computed at once
-    through the system's batched methods.
+    through the system's batched methods. ``[Gamma_k, Upsilon_k^k]`` is the Jacobian of the
+    step ``(x_{k-1}^+, tau_{k-1}, xi_k) -> (x_k^+, tau_k)``: ``[[D1 Delta_k, D2 Delta_k], [0,
+    0]]`` applied to ``(x_k^-, xi_k)`` of the flight, with the impact time passed through.
 
     Raises:
         ImpactError: if the controls are infeasible.
     """
     system = task.system
     traj = task.rollout(controls)
-    N, n, m = traj.n_impacts, system.state_dim, system.control_dim
+    N, n = traj.n_impacts, system.state_dim
     k = np.arange(1, N + 1)
     x_prev, tau_prev = trajectory_starts(traj)
-    xi, tau, x_minus, x_plus = traj.controls, traj.taus, traj.x_minus, traj.x_plus
-    fl = system.flight_derivatives_batch(k, x_prev, tau_prev, xi, tau, x_minus)
-    im = system.impact_map_derivatives_batch(k, x_minus, xi)
-    alpha = fl.phi + fl.f_end[:, :, None] * fl.d_tau_d_state[:, None, :]
-    beta = fl.f_end * fl.d_tau_d_time[:, None] - np.einsum("kij,kj->ki", fl.phi, fl.f_start)
-    Gamma = np.empty((N, n + 1, n + 1))
-    Gamma[:, :n, :n] = im.d_state @ alpha
-    Gamma[:, :n, n] = np.einsum("kij,kj->ki", im.d_state, beta)
-    Gamma[:, n, :n] = fl.d_tau_d_state
-    Gamma[:, n, n] = fl.d_tau_d_time
-    Upsilon = np.empty((N, n + 1, m))
-    Upsilon[:, :n] = (np.einsum("kij,kj->ki", im.d_state, fl.f_end)[:, :, None]
-                      * fl.d_tau_d_control[:, None, :] + im.d_control)
-    Upsilon[:, n] = fl.d_tau_d_control
-    stage = task.stage_cost_batch(k, x_plus, tau)
+    xi, tau, x_plus = traj.controls, traj.taus, traj.x_plus
+    fl = system.flight_derivatives_batch(k, x_prev, tau_prev, xi, tau, traj.x_minus)
+    im = system.impact_map_derivatives_batch(k, traj.x_minus, xi)
+    flight = flight_jacobian(fl)
+    step = np.empty_like(flight)
+    step[:, :n] = im.d_state @ flight[:, :n]
+    step[:, :n, n + 1:] += im.d_control
+    step[:, n] = flight[:, n]
+    errors = np.empty((N, n + 1))
+    errors[:, :n] = x_plus - task.targets
+    errors[:, n] = tau - task.time_targets
     C = np.empty((N, n + 1))
-    C[:, :n] = np.einsum("kij,kj->ki", task.weights, x_plus - task.targets)
-    C[:, n] = task.time_weights * (tau - task.time_targets)
-    return Linearization(traj, stage, C, Gamma, Upsilon, fl, im)
+    C[:, :n] = (task.weights @ errors[:, :n, None])[:, :, 0]
+    C[:, n] = task.time_weights * errors[:, n]
+    # The stage costs of eq. (5) with the time term: L_k = C_k . [x_k^+ - x_kd; tau_k - tau_kd] / 2.
+    stage = 0.5 * (C * errors).sum(axis=1)
+    return Linearization(traj, stage, C, step[:, :, :n + 1], step[:, :, n + 1:], fl, im)
 
 
 def paper_gradient(lin: Linearization) -> tuple[np.ndarray, np.ndarray]:

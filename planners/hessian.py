@@ -32,27 +32,13 @@ from __future__ import annotations
 import numpy as np
 
 from parkour_gym.tasks import Task
-from planners.derivatives import Linearization, adjoints, state_jacobian, trajectory_starts
-
-
-def flight_jacobian(lin: Linearization) -> np.ndarray:
-    """``D G_k``, the Jacobian of every flight ``(x_{k-1}^+, tau_{k-1}, xi_k) -> (x_k^-, tau_k)``.
-
-    Returns:
-        Shape ``(N, n+1, p)``: ``[[alpha_k, beta_k, f_{k-1}(x_k^-) D1 tau_k^T], [D2 tau_k^T,
-        D3 tau_k, D1 tau_k^T]]`` (eqs. 11, 22 and 25).
-    """
-    fl = lin.flight
-    N, n1, m = lin.Upsilon.shape
-    n = n1 - 1
-    jac = np.empty((N, n1, n1 + m))
-    jac[:, :n, :n] = fl.phi + fl.f_end[:, :, None] * fl.d_tau_d_state[:, None, :]
-    jac[:, :n, n] = fl.f_end * fl.d_tau_d_time[:, None] - (fl.phi @ fl.f_start[:, :, None])[:, :, 0]
-    jac[:, :n, n1:] = fl.f_end[:, :, None] * fl.d_tau_d_control[:, None, :]
-    jac[:, n, :n] = fl.d_tau_d_state
-    jac[:, n, n] = fl.d_tau_d_time
-    jac[:, n, n1:] = fl.d_tau_d_control
-    return jac
+from planners.derivatives import (
+    Linearization,
+    adjoints,
+    flight_jacobian,
+    state_jacobian,
+    trajectory_starts,
+)
 
 
 def step_curvature(task: Task, lin: Linearization, lam: np.ndarray) -> np.ndarray:
@@ -77,7 +63,7 @@ def step_curvature(task: Task, lin: Linearization, lam: np.ndarray) -> np.ndarra
     impact_h = system.impact_map_second_derivatives(k, traj.x_minus, traj.controls)
     # u = (x_k^-, xi_k) as a function of w_k: its Jacobian, shape (N, n+m, p).
     du = np.zeros((N, n + m, n1 + m))
-    du[:, :n] = flight_jacobian(lin)[:, :n]
+    du[:, :n] = flight_jacobian(lin.flight)[:, :n]
     du[:, n:, n1:] = np.eye(m)
     lam_x, lam_tau = lam[:, :n], lam[:, n]
     weighted_impact = np.einsum("ki,kiab->kab", lam_x, impact_h)
@@ -105,19 +91,10 @@ def stage_hessians(task: Task, lin: Linearization) -> np.ndarray:
 
 
 def _gauss_newton_from_jacobian(task, lin, jac) -> np.ndarray:
+    """``sum_k S_k^T D^2 L_k S_k`` (the Gauss-Newton matrix) from the Jacobian ``S``."""
     N, n1, m = lin.Upsilon.shape
     weighted = (stage_hessians(task, lin) @ jac.reshape(N, n1, N * m)).reshape(N * n1, N * m)
     return jac.T @ weighted
-
-
-def gauss_newton_hessian(task: Task, lin: Linearization) -> np.ndarray:
-    """``sum_k S_k^T D^2 L_k S_k``: the Gauss-Newton matrix, shape ``(N m, N m)``.
-
-    For the quadratic stage costs of :class:`~parkour_gym.tasks.Task` this is ``R^T R`` with
-    ``R`` the Jacobian of the residuals of :mod:`planners.least_squares`; positive
-    semi-definite.
-    """
-    return _gauss_newton_from_jacobian(task, lin, state_jacobian(lin))
 
 
 def hessian(task: Task, lin: Linearization) -> np.ndarray:

@@ -42,11 +42,12 @@ def residuals(task: Task, lin: Linearization) -> np.ndarray:
     return (_weight_roots(task) @ errors[:, :, None]).ravel()
 
 
-def residual_jacobian(task: Task, lin: Linearization) -> np.ndarray:
-    """``d r / d z``, shape ``(N (n+1), N m)``."""
+def residual_jacobian(task: Task, lin: Linearization, roots: np.ndarray | None = None) -> np.ndarray:
+    """``d r / d z``, shape ``(N (n+1), N m)``; ``roots`` is :func:`_weight_roots` if known."""
     N, n1, m = lin.Upsilon.shape
     jac = state_jacobian(lin).reshape(N, n1, N * m)
-    return (_weight_roots(task) @ jac).reshape(N * n1, N * m)
+    roots = _weight_roots(task) if roots is None else roots
+    return (roots @ jac).reshape(N * n1, N * m)
 
 
 def gauss_newton(objective: Objective, z0, lo, hi, tol: float, maxiter: int, callback=None):
@@ -58,9 +59,11 @@ def gauss_newton(objective: Objective, z0, lo, hi, tol: float, maxiter: int, cal
         ``(z, f, g, iterations, success, message, history)``.
     """
 
+    roots = _weight_roots(objective.task)
+
     def model(z: np.ndarray) -> np.ndarray:
         objective.nhev += 1
-        R = residual_jacobian(objective.task, objective.linearization(z))
+        R = residual_jacobian(objective.task, objective.linearization(z), roots)
         return R.T @ R
 
     return model_minimize(objective, np.asarray(z0, dtype=float), model, Damping(), lo, hi, tol,

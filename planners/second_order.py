@@ -83,21 +83,30 @@ class TrustRegion:
 class Damping:
     """Levenberg-Marquardt steps ``p = -(H + mu I)^{-1} g`` (Nielsen's update of ``mu``).
 
+    A step longer than ``max_step`` is shortened to it: over several bounces the post-impact
+    states are strongly nonlinear in the angles, and a long Gauss-Newton step is mostly
+    rejected (on the climb, steps of 0.4 rad had ``rho`` of -300 and worse).
+
     Args:
         relative_mu: the first ``mu`` is this times the largest diagonal entry of ``H``.
+        max_step: longest step (Euclidean norm over the controls; radians for angles).
     """
 
     name = "damping"
 
-    def __init__(self, relative_mu: float = 1e-3):
-        self.relative_mu = relative_mu
+    def __init__(self, relative_mu: float = 1e-3, max_step: float = 0.15):
+        self.relative_mu, self.max_step = relative_mu, max_step
         self.mu: float | None = None
         self.nu = 2.0
 
     def propose(self, g: np.ndarray, H: np.ndarray) -> np.ndarray:
         if self.mu is None:
             self.mu = self.relative_mu * max(float(np.max(np.diag(H))), 1e-12)
-        return -np.linalg.solve(H + self.mu * np.eye(len(g)), g)
+        damped = H.copy()
+        damped.flat[:: len(g) + 1] += self.mu
+        p = -np.linalg.solve(damped, g)
+        norm = math.sqrt(float(p @ p))
+        return p if norm <= self.max_step else p * (self.max_step / norm)
 
     def update(self, rho: float, step_norm: float) -> None:
         if rho > ACCEPT_RATIO:
@@ -154,8 +163,11 @@ def model_minimize(
             if not np.isfinite(H).all():  # a degenerate impact: fall back to a gradient model
                 H = np.eye(len(z)) * max(float(np.linalg.norm(g)), 1.0)
         free = free_variables(z, g, lo, hi)
-        p = np.zeros_like(z)
-        p[free] = rule.propose(g[free], H[np.ix_(free, free)])
+        if free.all():
+            p = rule.propose(g, H)
+        else:
+            p = np.zeros_like(z)
+            p[free] = rule.propose(g[free], H[np.ix_(free, free)])
         step = np.clip(z + p, lo, hi) - z
         predicted = -(g @ step + 0.5 * step @ H @ step)
         step_norm = float(np.linalg.norm(step))

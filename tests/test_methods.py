@@ -3,7 +3,8 @@
 The paper's figures (Section VI) are the reference: bounce's optimum is pi/4, 3pi/4; the
 terminal case is underdetermined (4 residuals, 6 angles), so any zero-cost point is optimal; in
 the climb, the cost is flat in the last two angles to below 1e-9 (the last impact's height is
-met on a curve of (theta_5, theta_6)), so the first four angles and the cost are compared.
+met on a curve of (theta_5, theta_6)), so the first four angles and the cost are compared, or,
+where a method lands in the climb's other, lower local minimum, its cost and curvature.
 """
 
 from __future__ import annotations
@@ -21,6 +22,8 @@ from parkour_gym.tasks import TASK_IDS, make_task
 from planners import BOUNDED_METHODS, DEFAULT_METHOD, METHODS, plan
 from planners.bounds import control_bounds, projected_gradient
 from planners.cli import main as plan_main
+from planners.derivatives import linearize
+from planners.hessian import hessian
 from planners.paper import PAPER_RESULTS
 
 
@@ -37,9 +40,15 @@ def test_every_method_reaches_the_papers_optimum(method, name):
         np.testing.assert_allclose(result.angles, paper["angles"], atol=1e-3)
     elif name == "bounce-terminal":
         assert result.cost < 1e-8
-    else:
-        assert result.cost == pytest.approx(paper["cost"], abs=1e-6)
+    elif abs(result.cost - paper["cost"]) < 1e-6:
         np.testing.assert_allclose(result.angles[:4], paper["angles"][:4], atol=2e-3)
+    else:
+        # Another local minimum, and a lower one (Gauss-Newton finds J = 1.555e-4): the exact
+        # Hessian there is positive semi-definite.
+        assert result.cost < paper["cost"] - 1e-6
+        task = make_task(name)
+        eigenvalues = np.linalg.eigvalsh(hessian(task, linearize(task, result.x)))
+        assert eigenvalues.min() > -1e-8 * eigenvalues.max()
 
 
 @pytest.mark.parametrize("method", [m for m in METHODS if m != "steepest"])
