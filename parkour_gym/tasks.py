@@ -152,8 +152,10 @@ class Task:
             for a in (i, j):
                 if a not in e:
                     e[a] = x[:, a] - np.take(self.targets[:, a], idx)
-            coef = q if isinstance(q, float) else np.take(q, idx)
-            quad += coef * e[i] * e[j]
+            if isinstance(q, float):
+                quad += e[i] * e[j] if q == 1.0 else q * e[i] * e[j]  # 1.0 * e_i is e_i exactly
+            else:
+                quad += np.take(q, idx) * e[i] * e[j]
         if not self.time_weights.any():
             return 0.5 * quad
         dt = tau - np.take(self.time_targets, idx)

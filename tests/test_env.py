@@ -106,6 +106,7 @@ def test_every_model_and_task_parameter_is_a_make_keyword():
     ({"n_impacts": 0}, "n_impacts"),
     ({"m": -1.0}, "'m'"),
 ])
+@pytest.mark.filterwarnings("ignore:.*not in the possible render_modes")
 def test_bad_keywords_are_rejected_by_name(kwargs, match):
     with pytest.raises(ValueError, match=match):
         gym.make("ParkourBot-Bounce-v0", **kwargs)

@@ -79,6 +79,7 @@ def test_make_vec_gives_the_native_vector_env():
     {},
     {"action_mode": "toward_wall", "start_noise": 0.02, "energy_noise": 0.03},
     {"energy_action": True, "energy_noise": 0.02},
+    {"Q": [1.0, 2.0, 0.5, 0.0], "time_weight": 0.3},  # other weights, an impact-time term
 ])
 @pytest.mark.parametrize("env_id", IDS)
 def test_vector_env_equals_single_envs_through_failures_and_autoresets(env_id, kwargs):

@@ -515,13 +515,16 @@ class ParkourBotVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         self._n_impacts = N
         self._action_low = np.array(template._action_low)
         self._action_high = np.array(template._action_high)
-        #: Observation entries 4..8 after ``k`` impacts (row ``k``), ``(N + 1, 5)``.
-        self._context = np.array(template._context, dtype=np.float32)
+        #: Row ``k``: the observation after ``k`` impacts, entries 4..8 (0..3 are overwritten
+        #: by the state), float32 ``(N + 1, 9)``.
+        self._observation_rows = np.array([(0.0,) * 4 + c for c in template._context],
+                                          dtype=np.float32)
         #: Task energy of impact ``k`` at index ``k - 1``; index ``N`` pads autoreset rows.
         self._task_energy = np.array((*template._task_energy, 0.0))
         self._noisy = False  # whether some sub-environment has energy noise
         #: ``info["failure"]`` by failure code of ``fly_and_rebound_batch``.
         self._reasons = np.array((None, *FAILURE_REASONS), dtype=object)
+        self._no_failure = np.full(self.num_envs, None, dtype=object)  # shared: it is read-only
         self._streams: _NormalStreams | None = None
         n = self.num_envs
         self._x = np.tile(self.task.x0, (n, 1))
@@ -622,16 +625,15 @@ class ParkourBotVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
             x[rows] += start_noise * self._streams.take(rows, 4)
 
     def _observation(self) -> np.ndarray:
-        obs = np.empty((self.num_envs, 9), dtype=np.float32)
+        obs = np.take(self._observation_rows, self._k, axis=0)
         obs[:, :4] = self._x
-        obs[:, 4:] = np.take(self._context, self._k, axis=0)
         return obs
 
     def _info(self, state, x_minus, theta, energy, stage, duration, wall, failure):
         info = {"state": state, "impact": self._k, "impact_time": self._tau,
                 "flight_time": duration, "wall": wall, "pre_impact_state": x_minus,
                 "angle": theta, "energy": energy, "stage_cost": stage,
-                "failure": np.take(self._reasons, failure)}
+                "failure": np.take(self._reasons, failure) if failure.any() else self._no_failure}
         for value in info.values():
             value.flags.writeable = False
         return info
