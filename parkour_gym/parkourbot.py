@@ -354,15 +354,18 @@ def _d2_product(a, da, d2a, b, db, d2b) -> np.ndarray:
             + a[:, None, None] * d2b)
 
 
-def _floats(x) -> list[float]:
-    """A state as Python floats (``tolist`` is the fast path for a float array)."""
-    return x.tolist() if isinstance(x, np.ndarray) and x.dtype == np.float64 else [float(v) for v in x]
+def _floats(x) -> list:
+    """A state as Python numbers (``tolist`` is the fast path for an array)."""
+    return x.tolist() if isinstance(x, np.ndarray) else [float(v) for v in x]
+
+
+_EYE4 = np.eye(4)
 
 
 def _identities(B: int, n: int) -> np.ndarray:
     """``B`` identity matrices, shape ``(B, n, n)``."""
-    eye = np.zeros((B, n, n))
-    eye[:, range(n), range(n)] = 1.0
+    eye = np.empty((B, n, n))
+    eye[:] = _EYE4 if n == 4 else np.eye(n)
     return eye
 
 
@@ -478,18 +481,18 @@ class ParkourBot(HybridImpactSystem):
     def flight_derivatives_batch(self, k, x_prev, tau_prev, xi, tau, x_minus):
         p = self.params
         B = len(k)
-        v1 = x_prev[:, 2]
+        inv_v1 = 1.0 / x_prev[:, 2]
         duration = tau - tau_prev
         d_control = np.zeros((B, self.control_dim))
-        d_control[:, 0] = p.l * np.sin(xi[:, 0]) / v1
+        d_control[:, 0] = p.l * np.sin(xi[:, 0]) * inv_v1
         phi = _identities(B, 4)
         phi[:, 0, 2] = phi[:, 1, 3] = duration
         d_tau_d_state = np.zeros((B, 4))
-        d_tau_d_state[:, 0] = -1.0 / v1
-        d_tau_d_state[:, 2] = -duration / v1
+        d_tau_d_state[:, 0] = -inv_v1
+        d_tau_d_state[:, 2] = -duration * inv_v1
         f_start = np.empty((B, 4))
         f_start[:, :2] = x_prev[:, 2:]
-        f_start[:, 2], f_start[:, 3] = 0.0, -p.g
+        f_start[:, 2:] = (0.0, -p.g)
         f_end = f_start.copy()
         f_end[:, 1] = x_minus[:, 3]
         return FlightDerivatives(
@@ -513,18 +516,19 @@ class ParkourBot(HybridImpactSystem):
     def impact_map_derivatives_batch(self, k, x_minus, xi):
         B = len(k)
         s, c, normal, radial, radial_plus = self._impact_velocities(k, x_minus, xi)
-        ratio = radial / radial_plus  # d rdot^+ / d rdot^-
-        # Velocity rows: v^+ = R(theta) [n, rdot^+] with R = [[s, -c], [c, s]];
-        # d n / d v = (s, c), d rdot^+ / d v = ratio (-c, s).
+        # v^+ = R(theta) [n, rdot^+] with R = [[s, -c], [c, s]], d n / d v = (s, c),
+        # d rdot^+ / d v = ratio (-c, s), ratio = rdot^- / rdot^+; so the velocity block is
+        # R diag(1, ratio) R^T = I - (1 - ratio) [-c, s]^T [-c, s].
+        squeeze = 1.0 - radial / radial_plus
         d_state = _identities(B, 4)
-        d_state[:, 2, 2] = s * s + c * c * ratio
-        d_state[:, 2, 3] = d_state[:, 3, 2] = s * c * (1.0 - ratio)
-        d_state[:, 3, 3] = c * c + s * s * ratio
-        dn_dtheta = -radial
-        drp_dtheta = ratio * normal
+        d_state[:, 2, 2] -= c * c * squeeze
+        d_state[:, 2, 3] = d_state[:, 3, 2] = s * c * squeeze
+        d_state[:, 3, 3] -= s * s * squeeze
+        # d n / d theta = -rdot^-, d rdot^+ / d theta = ratio n, d R / d theta = [[c, s], [-s, c]].
         d_control = np.zeros((B, 4, self.control_dim))
-        d_control[:, 2, 0] = c * normal + s * dn_dtheta + s * radial_plus - c * drp_dtheta
-        d_control[:, 3, 0] = -s * normal + c * dn_dtheta + c * radial_plus + s * drp_dtheta
+        bend, lift = normal * squeeze, radial_plus - radial
+        d_control[:, 2, 0] = c * bend + s * lift
+        d_control[:, 3, 0] = c * lift - s * bend
         if self.energy_as_control:
             drp_denergy = 1.0 / (self.params.m * radial_plus)
             d_control[:, 2, 1] = -c * drp_denergy

@@ -165,7 +165,7 @@ def adjoint_gradient(lin: Linearization) -> np.ndarray:
 
     ``D_{xi_k} J = lambda_k Upsilon_k^k`` with the costates of :func:`adjoints`.
     """
-    return np.einsum("ki,kij->kj", adjoints(lin), lin.Upsilon)
+    return (adjoints(lin)[:, None, :] @ lin.Upsilon)[:, 0]
 
 
 def state_jacobian(lin: Linearization) -> np.ndarray:
