@@ -12,8 +12,8 @@ Measured in one run on one machine:
 
 ParkourBot's actions are the paper's period-1 bounce (``pi/4`` at the right wall, ``3 pi/4``
 at the left), so no episode fails; CartPole's alternate 0 and 1. Each figure is the best of
-``--repeats`` timed loops. numpy does no BLAS work here, so BLAS thread settings do not
-matter.
+``--repeats`` timed loops, ParkourBot's and CartPole's taking turns. numpy does no BLAS work
+here, so BLAS thread settings do not matter.
 
 Aims (see the README): a single step no slower than CartPole's, and the vectorized
 environment at least 1.5 times CartPole's throughput at N = 1024 and 16384.
@@ -46,13 +46,18 @@ MAX_VECTOR_STEPS = 2000
 BOUNCE_ANGLES = (math.pi / 4, 3 * math.pi / 4)
 
 
-def best_time(loop: Callable[[], None], repeats: int) -> float:
-    """The least wall time (seconds) of ``repeats`` calls of ``loop``."""
-    best = math.inf
+def best_times(loops: Sequence[Callable[[], None]], repeats: int) -> list[float]:
+    """The least wall time (seconds) of ``repeats`` calls of each loop.
+
+    The loops take turns, so that a change of the machine's load during the run affects all
+    of them alike.
+    """
+    best = [math.inf] * len(loops)
     for _ in range(repeats):
-        start = time.perf_counter()
-        loop()
-        best = min(best, time.perf_counter() - start)
+        for i, loop in enumerate(loops):
+            start = time.perf_counter()
+            loop()
+            best[i] = min(best[i], time.perf_counter() - start)
     return best
 
 
@@ -89,8 +94,9 @@ def bench_single(steps: int, repeats: int) -> tuple[float, float]:
     cartpole = gym.make(CARTPOLE_ID)
     parkour_actions = [np.array([a], dtype=np.float32) for a in BOUNCE_ANGLES * 3]
     cartpole_actions = [np.int64(0), np.int64(1)]
-    t_parkour = best_time(single_step_loop(parkour, parkour_actions, steps), repeats)
-    t_cartpole = best_time(single_step_loop(cartpole, cartpole_actions, steps), repeats)
+    t_parkour, t_cartpole = best_times([single_step_loop(parkour, parkour_actions, steps),
+                                        single_step_loop(cartpole, cartpole_actions, steps)],
+                                       repeats)
     return 1e6 * t_parkour / steps, 1e6 * t_cartpole / steps
 
 
@@ -102,8 +108,9 @@ def bench_vector(n: int, env_steps: int, repeats: int) -> tuple[float, float]:
     # Six impacts, then the autoreset step (its action is ignored).
     parkour_actions = [np.full((n, 1), a, dtype=np.float32) for a in BOUNCE_ANGLES * 3 + (0.0,)]
     cartpole_actions = [np.zeros(n, dtype=np.int64), np.ones(n, dtype=np.int64)]
-    t_parkour = best_time(vector_step_loop(parkour, parkour_actions, steps), repeats)
-    t_cartpole = best_time(vector_step_loop(cartpole, cartpole_actions, steps), repeats)
+    t_parkour, t_cartpole = best_times([vector_step_loop(parkour, parkour_actions, steps),
+                                        vector_step_loop(cartpole, cartpole_actions, steps)],
+                                       repeats)
     parkour.close()
     cartpole.close()
     return n * steps / t_parkour, n * steps / t_cartpole
