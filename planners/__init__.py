@@ -17,7 +17,7 @@ from parkour_gym.rollout import as_controls
 from parkour_gym.tasks import Task
 from planners.bounds import check_within, control_bounds, has_system_bounds
 from planners.least_squares import gauss_newton
-from planners.newton import newton
+from planners.newton import newton_trust_region
 from planners.objective import Objective
 from planners.result import PlanResult
 from planners.scipy_methods import BOUNDED, SCIPY_METHODS, scipy_minimize
@@ -90,7 +90,7 @@ def plan(
     elif method == "gauss-newton":
         out = gauss_newton(objective, z0, lo, hi, tol, maxiter, callback)
     elif method == "newton":
-        out = newton(objective, z0, lo, hi, tol, maxiter, callback)
+        out = newton_trust_region(objective, z0, lo, hi, tol, maxiter, callback)
     else:
         out = scipy_minimize(objective, z0, lo, hi, tol, maxiter, method, callback)
     z, f, g, nit, success, message, history = out

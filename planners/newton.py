@@ -14,10 +14,10 @@ from planners.objective import Objective
 from planners.second_order import TrustRegion, model_minimize
 
 #: First trust radius (radians).
-INITIAL_RADIUS = 0.5
+INITIAL_RADIUS = 0.25
 
 
-def newton(objective: Objective, z0, lo, hi, tol: float, maxiter: int, callback=None):
+def newton_trust_region(objective: Objective, z0, lo, hi, tol: float, maxiter: int, callback=None):
     """Minimize ``objective`` by trust-region Newton from ``z0`` within ``[lo, hi]``.
 
     Returns:
