@@ -10,7 +10,9 @@ Prints, from one run on this machine:
    guess) by the paper-form recursion (eqs. 11-12), the adjoint, central finite differences and
    torch autograd through the same rollout written in torch, each with its ratio to the adjoint
    and its largest difference from it.
-3. Whether the issue's aims are met.
+3. Climbs of many impacts (default 100 and 1000) solved once each by Gauss-Newton and
+   L-BFGS-B: iterations, evaluations, cost, wall time.
+4. Whether the issue's aims are met.
 
 BLAS and torch run on one thread (for matrices this small, thread start-up dominates and a
 loaded machine makes it erratic); the command re-executes itself with ``OPENBLAS_NUM_THREADS=1``
@@ -199,15 +201,35 @@ def methods_table(rows: list[dict]) -> str:
 
 
 def gradients_table(rows: list[dict]) -> str:
-    lines = ["| N | gradient | median ms | time / adjoint | max rel. difference from adjoint |",
-             "|---|---|---|---|---|"]
+    lines = ["| N | gradient | median ms | us per impact | time / adjoint | "
+             "max rel. difference from adjoint |",
+             "|---|---|---|---|---|---|"]
     for r in rows:
         if r["seconds"] is None:
-            lines.append(f"| {r['N']} | {r['form']} | torch not installed | | |")
+            lines.append(f"| {r['N']} | {r['form']} | torch not installed | | | |")
             continue
         adjoint = next(a for a in rows if a["N"] == r["N"] and a["form"] == "adjoint")
         lines.append(f"| {r['N']} | {r['form']} | {1e3 * r['seconds']:.3f} | "
+                     f"{1e6 * r['seconds'] / r['N']:.1f} | "
                      f"{r['seconds'] / adjoint['seconds']:.1f} | {r['difference']:.1e} |")
+    return "\n".join(lines)
+
+
+LONG_METHODS = ("gauss-newton", "l-bfgs-b")
+
+
+def long_climbs_table(sizes) -> str:
+    """One solve of the climb per size and method of :data:`LONG_METHODS`."""
+    lines = ["| N | method | iterations | nfev | njev | nhev | seconds | initial cost | "
+             "final cost | grad norm |", "|---|---|---|---|---|---|---|---|---|---|"]
+    for N in sizes:
+        task = make_task("climb", n_impacts=N)
+        for method in LONG_METHODS:
+            r = plan(task, method)
+            fail = "" if r.success else f" ({r.message})"
+            lines.append(f"| {N} | {method}{fail} | {r.iterations} | {r.nfev} | {r.njev} | "
+                         f"{r.nhev} | {r.seconds:.2f} | {r.initial_cost:.3g} | {r.cost:.4g} | "
+                         f"{r.grad_norm:.1e} |")
     return "\n".join(lines)
 
 
@@ -256,9 +278,11 @@ def _single_threaded(argv: list[str] | None) -> None:
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="parkour-bench-plan", description=__doc__.split("\n")[0])
-    parser.add_argument("--repeats", type=int, default=21, help="most timed repeats per entry")
+    parser.add_argument("--repeats", type=int, default=101, help="most timed repeats per entry")
     parser.add_argument("--sizes", default="6,60,600",
                         help="comma-separated N for the gradient timings (default 6,60,600)")
+    parser.add_argument("--long", default="100,1000",
+                        help="comma-separated N of the long climbs (default 100,1000; '' skips)")
     parser.add_argument("--methods", default=",".join(METHODS),
                         help=f"comma-separated methods (default all: {','.join(METHODS)})")
     return parser
@@ -273,10 +297,12 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(f"unknown method {unknown[0]!r}; choose from {', '.join(METHODS)}")
     try:
         sizes = sorted({int(v) for v in args.sizes.split(",") if v})
+        long_sizes = sorted({int(v) for v in args.long.split(",") if v})
     except ValueError:
-        parser.error(f"--sizes must be comma-separated integers, got {args.sizes!r}")
-    if not sizes or min(sizes) < 1:
-        parser.error("--sizes needs at least one N >= 1")
+        parser.error(f"--sizes and --long must be comma-separated integers, got "
+                     f"{args.sizes!r} and {args.long!r}")
+    if not sizes or min(sizes + long_sizes) < 1:
+        parser.error("--sizes needs at least one N, and every N must be >= 1")
     if args.repeats < 1:
         parser.error("--repeats must be >= 1")
     _single_threaded(argv)
@@ -295,6 +321,9 @@ def main(argv: list[str] | None = None) -> int:
     print("\n## One gradient of the bounce cost (paper's guess)\n")
     gradient_rows = bench_gradients(sizes, args.repeats)
     print(gradients_table(gradient_rows))
+    if long_sizes:
+        print(f"\n## Long climbs (h = 0.15, the paper's guess) to ||grad|| < {DEFAULT_TOL:g}\n")
+        print(long_climbs_table(long_sizes))
     print("\n## Aims\n")
     for line in aims(method_rows, gradient_rows):
         print(f"    {line}")

@@ -42,7 +42,8 @@ def test_torch_rollout_is_the_same_cost_and_gradient(name, n_impacts, as_control
 def test_benchmark_prints_every_case_method_size_and_aim(monkeypatch, capsys):
     monkeypatch.setenv("OPENBLAS_NUM_THREADS", "1")  # no re-execution inside the test
     monkeypatch.setattr(bench, "TIME_BUDGET_S", 0.01)
-    assert bench.main(["--repeats", "1", "--sizes", "3,6", "--methods", "gauss-newton,newton"]) == 0
+    assert bench.main(["--repeats", "1", "--sizes", "3,6", "--methods", "gauss-newton,newton",
+                       "--long", "12"]) == 0
     out = capsys.readouterr().out
     for name in TASK_IDS:
         assert f"| {name} | paper: steepest (Mathematica) |" in out
@@ -51,6 +52,8 @@ def test_benchmark_prints_every_case_method_size_and_aim(monkeypatch, capsys):
     for n in (3, 6):
         for form in bench.GRADIENT_FORMS:
             assert f"| {n} | {form} |" in out
+    for method in bench.LONG_METHODS:
+        assert f"| 12 | {method} |" in out
     assert out.count("MET") >= 5  # one line per method and three gradient aims
     assert "the adjoint at N = 6 within 150x its N = 3 time" in out
 
@@ -61,4 +64,4 @@ def test_benchmark_rejects_unknown_methods_and_sizes(capsys):
     assert "unknown method 'newtn'" in capsys.readouterr().err
     with pytest.raises(SystemExit):
         bench.main(["--sizes", "six"])
-    assert "--sizes must be comma-separated integers" in capsys.readouterr().err
+    assert "--sizes and --long must be comma-separated integers" in capsys.readouterr().err
