@@ -6,6 +6,7 @@ Examples::
     parkour-plan --task bounce --n-impacts 10 --json
     parkour-plan --task bounce --angles 0.7,2.4,0.8,2.3 --evaluate
     parkour-plan --task climb --method newton --energy-as-control
+    parkour-plan --task bounce --drag 0.05 --energy-as-control
 
 Infeasible or malformed input exits with status 2 and the model's message on stderr.
 """
@@ -20,6 +21,7 @@ import time
 
 import numpy as np
 
+from parkour_gym.drag import make_drag_task
 from parkour_gym.errors import ImpactError
 from parkour_gym.tasks import TASK_IDS, make_task
 from planners import DEFAULT_METHOD, DEFAULT_TOL, METHODS, plan
@@ -49,6 +51,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--method", default=DEFAULT_METHOD, choices=METHODS,
                         help=f"optimization method (default {DEFAULT_METHOD}, the fastest that "
                         "solved every case of parkour-bench-plan)")
+    parser.add_argument("--drag", type=float, default=0.0,
+                        help="quadratic air drag per unit mass (default 0: the closed-form "
+                        "flight); > 0 integrates each flight numerically (parkour_gym.drag)")
     parser.add_argument("--energy-as-control", action="store_true",
                         help="optimize the energy inputs E_k too (xi_k = (theta_k, E_k), E_k within "
                         "the model's energy_bounds); needs a bounded method")
@@ -84,11 +89,19 @@ def _task_from_args(args, parser):
         kwargs["x0"] = args.x0
     if args.energy_as_control:
         kwargs["energy_as_control"] = True
-    task = make_task(args.task, **kwargs)
+    if not (math.isfinite(args.drag) and args.drag >= 0.0):
+        parser.error(f"--drag must be a finite number >= 0, got {args.drag!r}")
+
+    def build(**extra):
+        if args.drag > 0.0:
+            return make_drag_task(args.task, args.drag, **kwargs, **extra)
+        return make_task(args.task, **kwargs, **extra)
+
+    task = build()
     if args.angles is not None:
         guess = task.initial_guess.copy()
         guess[:, 0] = args.angles
-        task = make_task(args.task, initial_guess=guess, **kwargs)
+        task = build(initial_guess=guess)
     return task
 
 
@@ -125,7 +138,7 @@ def main(argv: list[str] | None = None) -> int:
         else:
             out = plan(task, args.method, tol=args.tol, maxiter=args.maxiter,
                        gradient=args.gradient).to_dict()
-    except (ImpactError, ValueError) as exc:
+    except (ImpactError, ValueError, NotImplementedError) as exc:
         print(f"parkour-plan: error: {exc}", file=sys.stderr)
         return 2
     if args.json:

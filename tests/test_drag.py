@@ -142,3 +142,16 @@ def test_system_factory_for_the_environments():
     tau, x_minus = system.flight(1, np.array([-1.0, -0.5, 1.0, 1.0]), 0.0, np.array([0.8, 0.1]))
     x_plus = system.impact_map(1, x_minus, np.array([0.8, 0.1]))
     assert tau > 0 and x_plus[2] < 0
+
+
+def test_parkour_plan_drag_option(capsys):
+    import json
+
+    from planners.cli import main as plan_main
+
+    assert plan_main(["--task", "bounce", "--drag", "0.05", "--energy-as-control", "--json"]) == 0
+    data = json.loads(capsys.readouterr().out)
+    closed = plan(make_task("bounce", energy_as_control=True))
+    assert data["grad_norm"] < 1e-5 and data["cost"] > 100 * closed.cost  # drag costs energy
+    assert plan_main(["--task", "bounce", "--drag", "0.05", "--method", "newton"]) == 2
+    assert "flight_second_derivatives" in capsys.readouterr().err
