@@ -18,7 +18,7 @@ import sys
 from pathlib import Path
 
 from parkour_gym.tasks import TASK_IDS, make_task
-from planners import plan
+from planners import METHODS, plan
 from planners.result import PlanResult
 
 #: What the paper reports in Section VI (its text; no result of ours).
@@ -86,12 +86,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", type=Path, default=None,
                         help="folder for table.md, results.json and the figures (new)")
     parser.add_argument("--force", action="store_true", help="write into an existing --out")
+    parser.add_argument("--method", default="steepest", choices=METHODS,
+                        help="optimization method (default steepest, the paper's)")
     args = parser.parse_args(argv)
     if args.out is not None and args.out.exists() and not args.force:
         print(f"parkour-paper: error: {args.out} exists; pass --force to overwrite",
               file=sys.stderr)
         return 2
-    results = solve_paper_cases()
+    results = solve_paper_cases(args.method)
     table = markdown_table(results)
     print(table)
     if args.out is not None:
