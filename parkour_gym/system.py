@@ -6,7 +6,9 @@ to the pre-impact state ``x_k^-`` at the impact time ``tau_k`` (eqs. 6 and 8), a
 gives ``x_k^+ = Delta_k(x_k^-, xi_k)`` (eq. 7). The planner needs these and their slot
 derivatives; nothing else about the system. :class:`~parkour_gym.parkourbot.ParkourBot` is one
 implementation; another system is added by subclassing :class:`HybridImpactSystem`, without
-touching the planner.
+touching the planner (:mod:`planners.checks` checks its derivatives). Optional: batched slot
+derivatives (vectorized linearization), second slot derivatives (Newton's method and the exact
+Hessian, :mod:`planners.hessian`) and per-impact control bounds.
 
 Conventions: states have shape ``(n,)`` with ``n = state_dim``, controls shape ``(m,)`` with
 ``m = control_dim``, times are scalars. Impacts are numbered from 1, as in the paper; the

@@ -13,7 +13,7 @@ class PlanResult:
 
     Attributes:
         task: the task id.
-        method: the method name (``"steepest"``, ...).
+        method: the method name (one of :data:`planners.METHODS`).
         x: the optimal impact controls, shape ``(N, m)`` (column 0 the leg angles, radians,
             the paper's convention; column 1 the energy inputs when they are controls).
         cost: ``J`` at ``x``.
@@ -25,7 +25,9 @@ class PlanResult:
         njev: gradient evaluations.
         nhev: Hessian evaluations (0 for first-order methods).
         seconds: wall time of the solve.
-        success: whether the method's stopping test (``grad_norm < tol``) was met.
+        success: whether the stopping test was met: the projected gradient norm below ``tol``
+            (:func:`planners.bounds.projected_gradient`; ``grad_norm`` itself where no bound
+            is active).
         message: why it stopped.
         history: ``(cost, grad_norm)`` after every iteration, the initial guess first.
     """
