@@ -1,13 +1,14 @@
 """``parkour-compare``: the project's main job. Train the default agents on bounce and climb, run
 the planners, evaluate everything on the same seeded episodes and write a results folder.
 
-``parkour-compare`` with no arguments trains :data:`DEFAULT_AGENTS` (one run per task, algorithm
-and seed, with the hyperparameter files' settings and :data:`DEFAULT_TIMESTEPS` env steps),
-evaluates them with the open-loop planner (``planner``) and the receding-horizon planner
-(``mpc``) under the conditions of :data:`agents.evaluate.CONDITIONS`, and writes ``--out``
-(default ``results/compare-<time>``)::
+``parkour-compare`` with no arguments trains, on bounce and on climb, :data:`DEFAULT_ALGOS` on the
+nominal task and :data:`DEFAULT_NOISE_ALGOS` under the ``both`` condition's noise (one run per
+task, agent and seed, with the hyperparameter files' settings and env steps), evaluates them
+with the open-loop planner (``planner``) and the receding-horizon planner (``mpc``) under the
+conditions of :data:`agents.evaluate.CONDITIONS`, and writes ``--out`` (default
+``results/compare-<time>``)::
 
-    runs/<task>_<algo>_s<seed>/   the run folders (agents.runs)
+    runs/<task>_<label>_s<seed>/  the run folders (agents.runs); label ppo, ppo-noise, ...
     evaluation.json               every episode (re-simulable) and the metrics
     table.md                      the table it prints
     *.png                         trajectories, learning curves, cost distributions
@@ -29,8 +30,12 @@ from agents import runs
 from agents.evaluate import CONDITIONS, evaluate, load_policies, markdown_table, write_results
 from agents.train import ALGOS, TrainConfig, fail, train
 
-#: Algorithms trained per task by default (chosen by the tuning study in the README).
-DEFAULT_AGENTS = {"bounce": ("ppo",), "climb": ("ppo",)}
+#: Algorithms trained on every task by default (chosen by the tuning study in the README).
+DEFAULT_ALGOS = ("ppo",)
+#: Algorithms also trained under the ``both`` condition's noise (labelled ``<algo>-noise``).
+DEFAULT_NOISE_ALGOS = ("ppo",)
+#: The training noise of the ``-noise`` agents (their evaluation during training is nominal).
+TRAINING_NOISE = CONDITIONS["both"]
 #: Env steps per default run (``None``: the hyperparameter file's ``n_timesteps``).
 DEFAULT_TIMESTEPS: int | None = None
 DEFAULT_SEEDS = (0,)
@@ -42,7 +47,8 @@ QUICK_TIMESTEPS, QUICK_EPISODES = 256, 2
 def compare(
     out: Path,
     tasks: list[str],
-    algos: list[str] | None = None,
+    algos: list[str] = DEFAULT_ALGOS,
+    noise_algos: list[str] = DEFAULT_NOISE_ALGOS,
     seeds: list[int] = DEFAULT_SEEDS,
     timesteps: int | None = DEFAULT_TIMESTEPS,
     n_episodes: int = DEFAULT_EPISODES,
@@ -57,7 +63,8 @@ def compare(
     Args:
         out: the results folder (new, or emptied with ``force``).
         tasks: the tasks.
-        algos: algorithms for every task (default :data:`DEFAULT_AGENTS` per task).
+        algos: algorithms trained on every task (nominal training env).
+        noise_algos: algorithms also trained with :data:`TRAINING_NOISE` (``<algo>-noise``).
         seeds: training seeds (one run per task, algorithm and seed).
         timesteps: env steps per run (``None``: the hyperparameter files').
         n_episodes: evaluation episodes per noisy condition.
@@ -68,7 +75,9 @@ def compare(
         log: ``log(message)`` for progress lines.
     """
     log = log or (lambda message: None)
-    for algo in algos or []:
+    agents = [(algo, algo, {}) for algo in algos]
+    agents += [(f"{algo}-noise", algo, dict(TRAINING_NOISE)) for algo in noise_algos]
+    for _, algo, _ in agents:
         if algo not in ALGOS:
             raise ValueError(f"unknown algo {algo!r}; choose from {', '.join(ALGOS)}")
     for task in tasks:
@@ -76,27 +85,29 @@ def compare(
             raise ValueError(f"unknown task {task!r}; choose from {', '.join(runs.TASK_ENV_IDS)}")
     out = runs.new_folder(out, force=force)
     started = time.perf_counter()
-    folders, train_seconds = [], {}
+    specs, train_seconds = list(planners), {}
     for task in tasks:
-        for algo in algos or DEFAULT_AGENTS.get(task, ("ppo",)):
+        for label, algo, env_kwargs in agents:
             for seed in seeds:
-                name = f"{task}_{algo}_s{seed}"
+                name = f"{task}_{label}_s{seed}"
                 log(f"training {name} ...")
                 folder = train(TrainConfig(task=task, algo=algo, seed=seed, timesteps=timesteps,
+                                           env_kwargs=env_kwargs, eval_env_kwargs={},
                                            out=str(out / "runs" / name), progress=progress))
                 summary = json.loads((folder / runs.SUMMARY_FILE).read_text())
                 train_seconds[name] = summary["wall_time"]
                 log(f"  {name}: {summary['env_steps']} env steps, {summary['wall_time']:.1f} s, "
                     f"final evaluation cost {summary['final_eval_cost']:.3g}")
-                folders.append(str(folder))
+                specs.append(f"{label}={folder}")
     train_wall = time.perf_counter() - started
     log("evaluating ...")
-    results = evaluate(load_policies(list(planners) + folders), tasks, conditions, n_episodes,
+    results = evaluate(load_policies(specs), tasks, conditions, n_episodes,
                        progress=lambda message: log("  " + message))
     written = write_results(results, out)
     job = {
         "command": " ".join(sys.argv) if sys.argv else None,
-        "tasks": tasks, "algos": algos or {t: list(DEFAULT_AGENTS.get(t, ("ppo",))) for t in tasks},
+        "tasks": tasks, "algos": list(algos), "noise_algos": list(noise_algos),
+        "training_noise": TRAINING_NOISE,
         "seeds": list(seeds), "timesteps": timesteps, "n_episodes": n_episodes,
         "conditions": conditions or list(CONDITIONS), "planners": list(planners),
         "train_wall_time": train_wall, "train_wall_time_per_run": train_seconds,
@@ -116,9 +127,11 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--out", default=None, help="results folder (default results/compare-<time>)")
     parser.add_argument("--tasks", nargs="+", default=["bounce", "climb"])
-    parser.add_argument("--algos", nargs="+", default=None,
-                        help="algorithms for every task (default: "
-                             + ", ".join(f"{t} {'+'.join(a)}" for t, a in DEFAULT_AGENTS.items()) + ")")
+    parser.add_argument("--algos", nargs="*", default=list(DEFAULT_ALGOS),
+                        help=f"algorithms trained on every task (default {' '.join(DEFAULT_ALGOS)})")
+    parser.add_argument("--noise-algos", nargs="*", default=list(DEFAULT_NOISE_ALGOS),
+                        help="algorithms also trained under the 'both' condition's noise, labelled "
+                             f"<algo>-noise (default {' '.join(DEFAULT_NOISE_ALGOS)})")
     parser.add_argument("--seeds", nargs="+", type=int, default=list(DEFAULT_SEEDS))
     parser.add_argument("--timesteps", type=int, default=None,
                         help="env steps per run (default: the hyperparameter files' n_timesteps)")
@@ -143,7 +156,7 @@ def main(argv: list[str] | None = None) -> None:
     n_episodes = args.n_episodes or (QUICK_EPISODES if args.quick else DEFAULT_EPISODES)
     try:
         results = compare(
-            out, args.tasks, args.algos, args.seeds, timesteps, n_episodes, args.conditions,
+            out, args.tasks, args.algos, args.noise_algos, args.seeds, timesteps, n_episodes, args.conditions,
             progress=sys.stdout.isatty() if args.progress is None else args.progress,
             force=args.force, log=lambda message: print(message, file=sys.stderr, flush=True),
         )

@@ -37,6 +37,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 import time
 from collections import Counter
@@ -95,7 +96,10 @@ class Policy:
 
 
 def load_policies(specs: list[str]) -> list[Policy]:
-    """``planner``, ``mpc`` or run folders -> :class:`Policy` objects with unique names.
+    """``planner``, ``mpc``, run folders or ``LABEL=FOLDER`` -> :class:`Policy` objects.
+
+    A run folder is labelled by its algo (``ppo``, ``bc``, ...), or ``LABEL``; labels that
+    repeat on a task get ``-s<seed>`` appended (several seeds of one algo).
 
     Raises:
         ValueError: for a spec that is neither a planner name nor a run folder.
@@ -105,13 +109,16 @@ def load_policies(specs: list[str]) -> list[Policy]:
         if spec in PLANNER_NAMES:
             policies.append(Policy(name=spec, kind="planner", source=spec, group=spec))
             continue
-        if not runs.is_run_folder(spec):
+        label, sep, path = spec.partition("=")
+        if not sep:
+            label, path = None, spec
+        if not runs.is_run_folder(path):
             raise ValueError(f"{spec!r} is neither 'planner', 'mpc' nor a run folder "
                              f"(with {runs.MODEL_FILE} and {runs.CONFIG_FILE})")
-        model, config, summary = runs.load_run(spec)
-        policies.append(Policy(name=config["algo"], kind="learned", source=str(spec),
-                               task=config["task"], group=config["algo"], model=model,
-                               summary={**summary, "seed": config.get("seed")}))
+        model, config, summary = runs.load_run(path)
+        label = label or config["algo"]
+        policies.append(Policy(name=label, kind="learned", source=str(path), task=config["task"],
+                               group=label, model=model, summary={**summary, "seed": config.get("seed")}))
     names = Counter((p.task, p.name) for p in policies)
     for p in policies:
         if names[(p.task, p.name)] > 1:
@@ -126,13 +133,21 @@ def load_policies(specs: list[str]) -> list[Policy]:
 # -- the one episode loop ------------------------------------------------------------------------
 
 
-def run_episode(actor, env: gym.Env, seed: int, options: dict) -> dict[str, Any]:
-    """Roll one episode of ``actor`` in ``env`` (deterministic actions).
+def run_episode(env: gym.Env, policy, seed: int | None = None, options: dict | None = None) -> dict[str, Any]:
+    """Roll one episode of ``policy`` in ``env``: the project's one evaluation loop.
+
+    Args:
+        env: the environment (without reward scaling: its return is ``-J``).
+        policy: anything with an SB3 ``predict(obs, state, episode_start, deterministic)``;
+            called with ``episode_start=[True]`` at the first impact and deterministic actions.
+        seed: ``env.reset`` seed.
+        options: ``env.reset`` options (``x0``, ``start_noise``, ``energy_noise``).
 
     Returns:
-        ``x0``, ``actions`` (paper-convention angles applied), ``energies`` (applied, noise
-        included), ``stage_costs``, ``cost`` (``-return``), ``penalty``, ``failure``,
-        ``failure_impact``, ``decision_times`` (seconds per impact).
+        ``x0`` (start state after the noise), ``actions`` (paper-convention angles applied),
+        ``energies`` (applied, noise included), ``stage_costs``, ``cost`` (``-return``),
+        ``stage_cost``, ``penalty``, ``impacts`` (made), ``failure`` (reason or ``None``),
+        ``failure_impact``, ``decision_times`` (seconds of ``predict`` per impact).
     """
     obs, info = env.reset(seed=seed, options=options)
     x0 = info["state"].tolist()
@@ -141,7 +156,7 @@ def run_episode(actor, env: gym.Env, seed: int, options: dict) -> dict[str, Any]
     done, first = False, True
     while not done:
         start = time.perf_counter()
-        action, _ = actor.predict(obs, episode_start=np.array([first]), deterministic=True)
+        action, _ = policy.predict(obs, episode_start=np.array([first]), deterministic=True)
         decision_times.append(time.perf_counter() - start)
         first = False
         obs, reward, terminated, truncated, info = env.step(action)
@@ -156,7 +171,8 @@ def run_episode(actor, env: gym.Env, seed: int, options: dict) -> dict[str, Any]
     return {
         "x0": x0, "actions": angles, "energies": energies, "stage_costs": stage_costs,
         "cost": -total_reward, "stage_cost": float(sum(stage_costs)), "penalty": penalty,
-        "failure": failure, "failure_impact": failure_impact, "decision_times": decision_times,
+        "impacts": len(angles) - (failure is not None), "failure": failure,
+        "failure_impact": failure_impact, "decision_times": decision_times,
     }
 
 
@@ -205,7 +221,7 @@ def evaluate(
                 start = time.perf_counter()
                 batch = []
                 for i in range(count):
-                    record = run_episode(actor, env, seed + i, CONDITIONS[condition])
+                    record = run_episode(env, actor, seed + i, CONDITIONS[condition])
                     batch.append({"policy": policy.name, "task": task, "condition": condition,
                                   "seed": seed + i, **record})
                 episodes += batch
@@ -308,8 +324,46 @@ def markdown_table(results: dict) -> str:
     text = "\n".join(lines) + "\n"
     text += "\nSuccess: no failure and J < " + ", ".join(
         f"{t} {v:g}" for t, v in thresholds.items()) + ".\n"
-    aggregated = seed_table(results)
-    return text + ("\n" + aggregated if aggregated else "")
+    for extra in (versus_table(results), seed_table(results)):
+        if extra:
+            text += "\n" + extra
+    return text
+
+
+def versus_table(results: dict) -> str:
+    """Every learned policy against the planners on the same episodes, in words.
+
+    ``x planner`` / ``x mpc``: the ratio of mean costs; ``beats planner on``: the share of
+    episodes (same seed) where the policy's ``J`` is lower than the open-loop planner's. The
+    verdict says "beats" only when both the mean is lower and it wins most episodes.
+    """
+    means = {(m["task"], m["policy"], m["condition"]): m["mean"] for m in results["metrics"]}
+    costs: dict[tuple, dict[int, float]] = {}
+    for e in results["episodes"]:
+        costs.setdefault((e["task"], e["policy"], e["condition"]), {})[e["seed"]] = e["cost"]
+    lines = ["| task | condition | policy | mean J | x planner | x mpc | beats planner on | verdict |",
+             "|---|---|---|---|---|---|---|---|"]
+    for m in results["metrics"]:
+        key = (m["task"], "planner", m["condition"])
+        if m["kind"] != "learned" or key not in means:
+            continue
+        own = costs[(m["task"], m["policy"], m["condition"])]
+        theirs = costs[key]
+        wins = np.mean([own[s] < theirs[s] for s in own])
+        ratio = m["mean"] / means[key] if means[key] > 0 else math.inf
+        mpc = means.get((m["task"], "mpc", m["condition"]))
+        to_mpc = m["mean"] / mpc if mpc else None
+        if ratio < 1 and wins > 0.5:
+            verdict = "beats the open-loop planner"
+        elif ratio >= 1 and wins <= 0.5:
+            verdict = "worse than the open-loop planner"
+        else:
+            verdict = f"mixed: {'lower' if ratio < 1 else 'higher'} mean, wins {wins:.0%} of episodes"
+        if to_mpc is not None and to_mpc < 1:
+            verdict += "; lower mean than the receding-horizon planner"
+        lines.append(f"| {m['task']} | {m['condition']} | {m['policy']} | {_g(m['mean'])} | {ratio:.3g} "
+                     f"| {_g(to_mpc)} | {wins:.0%} of episodes | {verdict} |")
+    return "\n".join(lines) + "\n" if len(lines) > 2 else ""
 
 
 def seed_table(results: dict) -> str:
@@ -353,7 +407,8 @@ def build_parser() -> argparse.ArgumentParser:
         description="Evaluate policies (run folders, 'planner', 'mpc') on the same seeded "
                     "episodes under the conditions nominal, start, energy, both.",
     )
-    parser.add_argument("policies", nargs="+", help="run folders, 'planner' or 'mpc'")
+    parser.add_argument("policies", nargs="+",
+                        help="run folders (optionally LABEL=FOLDER), 'planner' or 'mpc'")
     parser.add_argument("--tasks", nargs="+", default=None,
                         help="tasks for the planners (default: the run folders' tasks, else bounce climb)")
     parser.add_argument("--conditions", nargs="+", default=None, choices=list(CONDITIONS))

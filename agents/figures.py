@@ -6,7 +6,8 @@
   :func:`parkour_gym.plotting.draw_configuration` from the re-simulated recorded angles;
 * ``learning-<task>.png``: evaluation cost vs training env steps of the learned runs (their
   ``evaluations.npz``), per algorithm the median over seeds and the min..max band, with the
-  planners' nominal costs as horizontal lines;
+  planners' nominal costs, twice the open-loop planner's and the success threshold as
+  horizontal lines;
 * ``costs-<task>.png``: the episode costs of every policy per condition (box and points).
 """
 
@@ -97,6 +98,9 @@ def learning_curves(results: dict, task: str, path: Path) -> Path | None:
                           if m["task"] == task and m["kind"] == "planner" and m["condition"] == "nominal"):
         ax.axhline(max(m["mean"], COST_FLOOR), color="k", ls=["--", ":"][j % 2],
                    label=f"{m['policy']} (nominal)")
+        if m["policy"] == "planner":
+            ax.axhline(max(2 * m["mean"], COST_FLOOR), color="0.5", lw=0.8, ls="-.",
+                       label="2 x planner")
     threshold = results["meta"]["success_thresholds"][task]
     ax.axhline(threshold, color="C3", lw=0.8, label=f"success threshold {threshold:g}")
     ax.set_yscale("log")

@@ -12,7 +12,10 @@ Special keys of a hyperparameter entry (the rest go to the SB3 constructor):
 
 * ``n_timesteps``: default env steps; ``n_envs``: default number of training envs;
 * ``reward_scale``: training rewards are multiplied by it (:class:`agents.runs.ScaleReward`);
-  evaluation and the monitor logs keep the true ``-J``;
+  evaluation and the monitor logs keep the unscaled ``-J``;
+* ``train_env_kwargs``: ``gym.make`` keywords of the training envs only, under the CLI's
+  ``--env-kwargs`` (the shipped files raise the failure ``penalty`` there; the evaluation env
+  keeps the default penalty, so evaluations report the task's true ``J``);
 * ``policy``: the SB3 policy name (``MlpPolicy``);
 * ``policy_kwargs``: a mapping; ``activation_fn`` by name (``tanh``, ``relu``, ``elu``);
 * ``noise_type`` (``normal``) and ``noise_std``: Gaussian action noise (TD3, SAC);
@@ -26,6 +29,7 @@ import copy
 import functools
 import json
 import math
+import shutil
 import sys
 import time
 from dataclasses import dataclass, field
@@ -42,7 +46,8 @@ ALGOS = ("ppo", "sac", "td3")
 HYPERPARAMS_DIR = Path(__file__).parent / "hyperparams"
 VEC_ENVS = ("dummy", "subproc")
 #: Hyperparameter keys that are not SB3 constructor arguments.
-SPECIAL_KEYS = ("n_timesteps", "n_envs", "reward_scale", "policy", "noise_type", "noise_std")
+SPECIAL_KEYS = ("n_timesteps", "n_envs", "reward_scale", "train_env_kwargs", "policy", "noise_type",
+                "noise_std")
 ACTIVATIONS = {"tanh": "Tanh", "relu": "ReLU", "elu": "ELU", "leaky_relu": "LeakyReLU"}
 
 
@@ -57,7 +62,8 @@ class TrainConfig:
         seed: seed of the model, the training envs (``seed + rank``) and the eval env.
         n_envs: parallel training envs (default: the file's ``n_envs``).
         vec_env: ``dummy`` (one process) or ``subproc`` (one process per env).
-        env_kwargs: ``gym.make`` keywords of the training env (see ``ParkourBotEnv``).
+        env_kwargs: ``gym.make`` keywords of the training and evaluation envs (see
+            ``ParkourBotEnv``); the training envs' start from the file's ``train_env_kwargs``.
         eval_env_kwargs: keywords of the evaluation env (default: ``env_kwargs``).
         hyperparams: overrides of the hyperparameter file's entry.
         eval_freq: evaluate every this many env steps (0: only at the end).
@@ -161,7 +167,7 @@ def resolve(config: TrainConfig) -> dict[str, Any]:
     reward_scale = float(hyperparams.get("reward_scale", 1.0))
     if not (math.isfinite(reward_scale) and reward_scale > 0):
         raise ValueError(f"reward_scale must be a finite number > 0, got {reward_scale}")
-    env_kwargs = runs.resolve_env_kwargs(config.env_kwargs)
+    env_kwargs = runs.resolve_env_kwargs({**hyperparams.get("train_env_kwargs", {}), **config.env_kwargs})
     eval_env_kwargs = runs.resolve_env_kwargs(
         config.env_kwargs if config.eval_env_kwargs is None else config.eval_env_kwargs
     )
@@ -214,6 +220,11 @@ def train(config: TrainConfig) -> Path:
     resolved = resolve(config)
     kwargs = sb3_kwargs(config.algo, resolved["hyperparameters"])
     out = Path(config.out or Path("runs") / default_run_name(config.task, config.algo, config.seed))
+    if config.tensorboard:
+        try:
+            import tensorboard  # noqa: F401
+        except ImportError as exc:
+            raise ValueError("--tensorboard needs the tensorboard package: pip install tensorboard") from exc
     # Build everything that can fail on a bad keyword before creating the folder.
     runs.make_env(config.task, resolved["env_kwargs"]).close()
     folder = runs.new_run_folder(out, force=config.force)
@@ -223,12 +234,18 @@ def train(config: TrainConfig) -> Path:
         runs.make_env, config.task, resolved["eval_env_kwargs"], resolved["seed"] + 10_000,
         folder / runs.MONITOR_DIR / "eval")])
     cls = getattr(stable_baselines3, runs.ALGO_CLASSES[config.algo])
-    model = cls(
-        resolved["hyperparameters"].get("policy", "MlpPolicy"), train_env, seed=config.seed,
-        verbose=config.verbose, device="cpu",
-        tensorboard_log=str(folder / runs.TENSORBOARD_DIR) if config.tensorboard else None,
-        **kwargs,
-    )
+    try:
+        model = cls(
+            resolved["hyperparameters"].get("policy", "MlpPolicy"), train_env, seed=config.seed,
+            verbose=config.verbose, device="cpu",
+            tensorboard_log=str(folder / runs.TENSORBOARD_DIR) if config.tensorboard else None,
+            **kwargs,
+        )
+    except (TypeError, ValueError) as exc:  # a bad hyperparameter: leave no half-made run
+        train_env.close()
+        eval_env.close()
+        shutil.rmtree(folder)
+        raise ValueError(f"bad hyperparameters for {config.algo}: {exc}") from exc
     eval_freq = resolved["eval_freq"]
     callback = EvalCallback(
         eval_env, n_eval_episodes=resolved["n_eval_episodes"], log_path=str(folder),
@@ -341,7 +358,7 @@ def main(argv: list[str] | None = None) -> None:
             verbose=args.verbose,
         )
         folder = train(config)
-    except (ValueError, FileExistsError, TypeError) as exc:
+    except (ValueError, FileExistsError) as exc:
         fail("parkour-train", str(exc))
     summary = json.loads((folder / runs.SUMMARY_FILE).read_text())
     print(f"{folder}: {summary['task']} {summary['algo']} seed {summary['seed']}: "

@@ -1,0 +1,36 @@
+"""``parkour-compare --quick``: the main job end to end, smoke-sized."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import yaml
+
+from agents import runs
+
+
+def test_compare_quick_writes_table_json_and_figures(tmp_path):
+    out = tmp_path / "results"
+    proc = subprocess.run([sys.executable, "-m", "agents.compare", "--quick", "--no-progress",
+                           "--out", str(out)], capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    table = (out / "table.md").read_text()
+    assert table in proc.stdout
+    for task in ("bounce", "climb"):
+        for policy in ("planner", "mpc", "ppo", "ppo-noise"):
+            for condition in ("nominal", "start", "energy", "both"):
+                assert f"| {task} | {policy} | {condition} |" in table
+        for stem in ("trajectories", "learning", "costs"):
+            assert (out / f"{stem}-{task}.png").stat().st_size > 1000
+        assert runs.is_run_folder(out / "runs" / f"{task}_ppo_s0")
+        noisy = yaml.safe_load((out / "runs" / f"{task}_ppo-noise_s0" / runs.CONFIG_FILE).read_text())
+        assert noisy["env_kwargs"]["energy_noise"] > 0 and "energy_noise" not in noisy["eval_env_kwargs"]
+    results = json.loads((out / "evaluation.json").read_text())
+    assert {e["policy"] for e in results["episodes"]} == {"planner", "mpc", "ppo", "ppo-noise"}
+    job = json.loads((out / "compare.json").read_text())
+    assert job["total_wall_time"] > 0 and job["seeds"] == [0]
+    again = subprocess.run([sys.executable, "-m", "agents.compare", "--quick", "--out", str(out)],
+                           capture_output=True, text=True, timeout=60)
+    assert again.returncode != 0 and "already exists" in again.stderr

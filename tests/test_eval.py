@@ -1,0 +1,138 @@
+"""``parkour-eval``: the recorded episodes re-simulate to the reported costs, every policy meets
+the same seeded episodes, the planner policies reach the planner's cost, and the CLI's errors."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from agents import runs
+from agents.evaluate import CONDITIONS, Policy, evaluate, load_policies, markdown_table, resimulate
+from parkour_gym.tasks import make_task
+from planners import plan
+
+
+class ConstantActor:
+    """A policy that always takes the same wrapped action (``a = 0.9`` fails at impact 1)."""
+
+    def __init__(self, action: float):
+        self.action = np.array([action], np.float32)
+
+    def predict(self, obs, state=None, episode_start=None, deterministic=True):
+        return self.action, state
+
+
+def constant(name, action, task="climb"):
+    return Policy(name=name, kind="learned", source=name, task=task, group=name,
+                  model=ConstantActor(action))
+
+
+@pytest.fixture(scope="module")
+def results():
+    policies = [*load_policies(["planner", "mpc"]), constant("flat", -0.2), constant("bad", 0.9),
+                constant("flat", -0.2, task="bounce")]
+    return evaluate(policies, ["bounce", "climb"], n_episodes=3, seed=7)
+
+
+def test_every_episode_is_recorded_and_resimulates_to_its_cost(results):
+    keys = {"policy", "task", "condition", "seed", "actions", "cost", "failure", "x0", "energies"}
+    assert len(results["episodes"]) == (2 * 2 + 3) * (1 + 3 * 3)
+    failures = 0
+    for episode in results["episodes"]:
+        assert keys <= set(episode)
+        cost, trajectory = resimulate(episode, results["meta"]["env_kwargs"])
+        assert cost == pytest.approx(episode["cost"], rel=1e-9, abs=1e-14)
+        failures += episode["failure"] is not None
+    assert failures >= 10  # the "bad" policy fails every episode
+    assert all(e["failure"] == "rebound_into_wall" for e in results["episodes"] if e["policy"] == "bad")
+
+
+def test_resimulation_survives_a_json_round_trip(results, tmp_path):
+    path = tmp_path / "evaluation.json"
+    path.write_text(json.dumps(results))
+    loaded = json.loads(path.read_text())
+    for episode in loaded["episodes"][::7]:
+        assert resimulate(episode, loaded["meta"]["env_kwargs"])[0] == pytest.approx(episode["cost"],
+                                                                                     rel=1e-9, abs=1e-14)
+
+
+def test_policies_meet_the_same_seeded_episodes(results):
+    starts = {}
+    for e in results["episodes"]:
+        starts.setdefault((e["task"], e["condition"], e["seed"]), set()).add(tuple(e["x0"]))
+    assert all(len(s) == 1 for s in starts.values())
+    noisy = [e for e in results["episodes"] if e["condition"] == "start" and e["task"] == "climb"]
+    assert len({tuple(e["x0"]) for e in noisy}) == 3  # seeds 7, 8, 9 differ
+    energies = {}
+    for e in results["episodes"]:
+        if e["condition"] == "energy" and e["failure"] is None:
+            energies.setdefault((e["task"], e["seed"]), []).append(e["energies"])
+    for draws in energies.values():
+        assert np.allclose(draws, draws[0])
+
+
+@pytest.mark.parametrize("task", ["bounce", "climb"])
+@pytest.mark.parametrize("policy", ["planner", "mpc"])
+def test_planner_policies_reach_the_planner_cost_on_the_nominal_task(results, task, policy):
+    expected = plan(make_task(task)).cost
+    (row,) = [m for m in results["metrics"]
+              if (m["task"], m["policy"], m["condition"]) == (task, policy, "nominal")]
+    assert row["mean"] == pytest.approx(expected, rel=1e-3, abs=1e-10)
+    assert row["success_rate"] == 1.0 and row["failures"] == {}
+
+
+def test_metrics_and_table(results):
+    (bad,) = [m for m in results["metrics"] if m["policy"] == "bad" and m["condition"] == "both"]
+    assert bad["failures"] == {"rebound_into_wall": 3} and bad["success_rate"] == 0.0
+    assert bad["mean"] == pytest.approx(6.0)  # penalty 1 for each of the 6 impacts not flown
+    for m in results["metrics"]:
+        assert m["q25"] <= m["median"] <= m["q75"] and m["decision_ms"] >= 0
+    table = markdown_table(results)
+    assert table.count("\n| climb | planner |") == 4 and "rebound_into_wall 3" in table
+    assert "| climb | energy | bad | 6 |" in table  # the policy-vs-planner table
+    assert "worse than the open-loop planner" in table
+    assert set(results["meta"]["conditions"]) == set(CONDITIONS)
+
+
+def test_eval_cli_writes_json_table_and_figures(tmp_path):
+    out = tmp_path / "eval"
+    proc = subprocess.run([sys.executable, "-m", "agents.evaluate", "planner", "--tasks", "climb",
+                           "--n-episodes", "2", "--out", str(out)], capture_output=True, text=True,
+                          timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    assert "| climb | planner | nominal |" in proc.stdout
+    assert "climb" in proc.stderr  # progress lines
+    assert (out / "table.md").read_text() in proc.stdout
+    assert {p.name for p in out.glob("*.png")} == {"trajectories-climb.png", "costs-climb.png"}
+    assert json.loads((out / "evaluation.json").read_text())["episodes"]
+
+
+@pytest.mark.parametrize("args, message", [
+    (["nothing-here"], "neither 'planner', 'mpc' nor a run folder"),
+    (["planner", "--tasks", "jump"], "unknown task"),
+    (["planner", "--n-episodes", "0"], "n_episodes must be >= 1"),
+])
+def test_eval_cli_bad_input(tmp_path, args, message):
+    proc = subprocess.run([sys.executable, "-m", "agents.evaluate", *args, "--out", str(tmp_path / "e")],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode != 0
+    assert message in proc.stderr and "Traceback" not in proc.stderr
+
+
+def test_run_folder_of_another_algo_is_loaded_by_its_class(tmp_path):
+    """Imitation runs (algo bc/dagger) save a PPO model and load like any run folder."""
+    from stable_baselines3 import PPO
+
+    env = runs.make_env("bounce")
+    folder = runs.new_run_folder(tmp_path / "bc")
+    runs.save_run(folder, PPO("MlpPolicy", env, n_steps=32, batch_size=32), {"task": "bounce", "algo": "bc"},
+                  {"task": "bounce", "algo": "bc", "seed": 0, "env_steps": 0, "wall_time": 0.0,
+                   "final_eval_cost": 1.0})
+    (policy,) = load_policies([str(folder)])
+    assert (policy.name, policy.task, policy.kind) == ("bc", "bounce", "learned")
+    with pytest.raises(runs.RunExistsError):
+        runs.new_run_folder(folder)

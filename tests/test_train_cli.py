@@ -1,0 +1,133 @@
+"""``parkour-train`` end to end as a subprocess into a temporary folder (the Zoo's habit), and the
+save / load / evaluate round trip of a run folder."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import yaml
+
+from agents import runs
+from agents.evaluate import evaluate, load_policies
+from agents.train import main
+
+TRAIN = [sys.executable, "-m", "agents.train", "--no-progress", "--n-eval-episodes", "1"]
+#: Off-policy algorithms start learning after 100 steps so a 300-step run does update.
+SMALL = {"ppo": ["n_steps=32", "batch_size=32"], "sac": ["learning_starts=100", "batch_size=32"],
+         "td3": ["learning_starts=100", "batch_size=32"]}
+
+
+def train_cli(*args, check=True):
+    proc = subprocess.run([*TRAIN, *args], capture_output=True, text=True, timeout=300)
+    if check:
+        assert proc.returncode == 0, proc.stderr
+    return proc
+
+
+@pytest.mark.parametrize("algo", ["ppo", "sac", "td3"])
+def test_each_algo_trains_into_a_run_folder(tmp_path, algo):
+    out = tmp_path / "run"
+    proc = train_cli("--task", "climb", "--algo", algo, "--timesteps", "300", "--seed", "3",
+                     "--n-envs", "2", "--eval-freq", "150", "--out", str(out),
+                     "--env-kwargs", "penalty=2.0", "--hyperparams", *SMALL[algo])
+    assert "final evaluation cost" in proc.stdout
+    for name in (runs.MODEL_FILE, runs.CONFIG_FILE, runs.SUMMARY_FILE, runs.EVALUATIONS_FILE):
+        assert (out / name).is_file(), name
+    assert sorted(p.name for p in (out / "monitor").iterdir()) == [
+        "0.monitor.csv", "1.monitor.csv", "eval.monitor.csv"]
+    summary = json.loads((out / runs.SUMMARY_FILE).read_text())
+    assert set(runs.SUMMARY_KEYS) <= set(summary)
+    assert (summary["task"], summary["algo"], summary["seed"]) == ("climb", algo, 3)
+    assert summary["env_steps"] >= 300 and summary["wall_time"] > 0
+    config = yaml.safe_load((out / runs.CONFIG_FILE).read_text())
+    assert config["env_kwargs"] == {"action_mode": "toward_wall", "penalty": 2.0}
+    assert config["n_envs"] == 2 and config["timesteps"] == 300
+    assert config["hyperparameters"]["batch_size"] == 32
+    history = runs.load_evaluations(out)
+    assert history["timesteps"][-1] == summary["env_steps"]
+    assert summary["final_eval_cost"] == pytest.approx(-history["results"][-1].mean())
+
+
+def test_subproc_vec_env(tmp_path):
+    out = tmp_path / "run"
+    train_cli("--task", "bounce", "--algo", "ppo", "--timesteps", "128", "--n-envs", "2",
+              "--vec-env", "subproc", "--out", str(out), "--hyperparams", *SMALL["ppo"])
+    assert runs.is_run_folder(out)
+    assert len(list((out / "monitor").glob("*.monitor.csv"))) == 3
+
+
+def test_tensorboard_logs_or_says_what_to_install(tmp_path):
+    out = tmp_path / "run"
+    proc = train_cli("--timesteps", "64", "--tensorboard", "--out", str(out), "--hyperparams",
+                     *SMALL["ppo"], check=False)
+    if importlib.util.find_spec("tensorboard") is None:
+        assert proc.returncode == 2 and "pip install tensorboard" in proc.stderr
+        assert not out.exists()
+    else:
+        assert proc.returncode == 0, proc.stderr
+        assert any((out / runs.TENSORBOARD_DIR).rglob("events.out.tfevents*"))
+
+
+def test_save_load_evaluate_round_trip(tmp_path):
+    """The loaded model acts as saved: its nominal cost is the run's final evaluation cost."""
+    out = tmp_path / "run"
+    train_cli("--task", "bounce", "--algo", "ppo", "--timesteps", "128", "--out", str(out),
+              "--hyperparams", *SMALL["ppo"])
+    model, config, summary = runs.load_run(out)
+    assert config["algo"] == "ppo" and summary["task"] == "bounce"
+    results = evaluate(load_policies([str(out)]), conditions=["nominal"])
+    (episode,) = results["episodes"]
+    assert episode["cost"] == pytest.approx(summary["final_eval_cost"], rel=1e-6, abs=1e-12)
+    env = runs.make_env("bounce")
+    obs, _ = env.reset(seed=0)
+    action, _ = model.predict(obs, deterministic=True)
+    assert action.shape == (1,) and -1 <= float(action[0]) <= 1
+
+
+def test_existing_folder_is_not_overwritten(tmp_path):
+    out = tmp_path / "run"
+    out.mkdir()
+    (out / "keep.txt").write_text("x")
+    proc = train_cli("--timesteps", "64", "--out", str(out), check=False)
+    assert proc.returncode != 0
+    assert "already exists" in proc.stderr and "Traceback" not in proc.stderr
+    assert (out / "keep.txt").exists()
+    train_cli("--timesteps", "64", "--out", str(out), "--force", "--hyperparams", *SMALL["ppo"])
+    assert not (out / "keep.txt").exists() and runs.is_run_folder(out)
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--task", "jump"], "unknown task"),
+    (["--algo", "dqn"], "unknown algo"),
+    (["--env-kwargs", "bogus=1"], "bad environment keyword"),
+    (["--env-kwargs", "start_noise"], "key=value"),
+    (["--env-kwargs", "start_noise=-1"], "start_noise must be"),
+    (["--hyperparams", "not_an_arg=3"], "not_an_arg"),
+    (["--timesteps", "0"], "timesteps must be >= 1"),
+])
+def test_bad_input_gives_a_message_not_a_traceback(tmp_path, capsys, args, message):
+    """Bad input exits with status 2 and one line on stderr (the CLI's own ``main``)."""
+    with pytest.raises(SystemExit) as exc:
+        main(["--out", str(tmp_path / "run"), "--timesteps", "64", "--no-progress", *args])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err
+    assert err.startswith("parkour-train: error:") and message in err
+
+
+def test_wrapped_env_action_convention():
+    """``action_from_theta`` / ``theta_from_action`` invert each other and match the env."""
+    env = runs.make_env("climb")
+    obs, info = env.reset(seed=0)
+    for theta in (0.3, 0.697, 1.2):
+        a = runs.action_from_theta(theta, obs[2])
+        assert -1 <= a <= 1 and runs.theta_from_action(a, obs[2]) == pytest.approx(theta)
+    obs, _, _, _, info = env.step(np.array([runs.action_from_theta(0.697, obs[2])], np.float32))
+    assert info["angle"] == pytest.approx(0.697, abs=1e-6)
+    a = runs.action_from_theta(2.572, obs[2])  # moving left: theta > pi/2
+    _, _, _, _, info = env.step(np.array([a], np.float32))
+    assert info["angle"] == pytest.approx(2.572, abs=1e-6)
