@@ -11,6 +11,7 @@ Neither holds physics or costs: :class:`ParkourBotEnv` calls the scalar
 from __future__ import annotations
 
 import math
+from numbers import Real
 from typing import Any
 
 import gymnasium as gym
@@ -672,7 +673,7 @@ class _NormalStreams:
 
 
 def _check_non_negative(name: str, value) -> None:
-    if isinstance(value, bool) or not (isinstance(value, int | float) and math.isfinite(value)
+    if isinstance(value, bool) or not (isinstance(value, Real) and math.isfinite(value)
                                        and value >= 0):
         raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
 
