@@ -21,7 +21,7 @@ from parkour_gym.parkourbot import ParkourBot, ParkourBotParams
 from parkour_gym.system import HybridImpactSystem
 from parkour_gym.tasks import TASK_IDS, make_task
 from planners.checks import check_gradient, check_hessian
-from planners.derivatives import linearize
+from planners.derivatives import adjoint_gradient, linearize
 from planners.hessian import hessian
 from planners.least_squares import residual_jacobian, residuals
 
@@ -144,7 +144,6 @@ def test_residuals_square_to_the_cost_and_their_jacobian_is_the_gauss_newton_mat
     assert 0.5 * r @ r == pytest.approx(lin.cost, rel=1e-12, abs=1e-15)
     R = residual_jacobian(task, lin)
     # J = |r|^2 / 2, so D J = R^T r.
-    from planners.derivatives import adjoint_gradient
     np.testing.assert_allclose(R.T @ r, adjoint_gradient(lin).ravel(), atol=1e-12)
 
 
