@@ -1,0 +1,374 @@
+"""The planner as a policy: open-loop replay and receding-horizon re-planning.
+
+Both policies answer ``predict(obs, state=None, episode_start=None, deterministic=True)`` the
+way a stable-baselines3 policy does, so an evaluation loop (``evaluate_policy``, ``parkour-eval``)
+treats a planner and a learned policy alike.
+
+* ``mode="open_loop"`` (CLI name ``"planner"``): at the start of an episode, solve the task
+  from the observed start state ``x_0`` over all ``N`` impacts, then replay the planned angles
+  whatever happens.
+* ``mode="receding_horizon"`` (CLI name ``"mpc"``): after every impact ``k`` (``k`` impacts
+  done), solve the tail ``task.with_start(x_k^+, first_impact=k+1)`` over the remaining
+  ``N - k`` impacts, warm-started from the previous plan's tail, and apply its first angle.
+
+What a policy reads from an observation (see :class:`parkour_gym.envs.parkour.ParkourBotEnv`):
+``obs[:4]`` the post-impact state ``[q1, q2, q1dot, q2dot]`` (float32), ``obs[4]`` impacts done
+``/ N``, so ``k = round(obs[4] * N)``; ``obs[4] == 0`` (or ``episode_start``) starts a new
+episode. The float32 state carries a relative error of about ``1e-7``; its effect on the cost
+is far below the planner's tolerance (measured in the README), so ``info["state"]`` is not
+needed.
+
+Actions come back in the convention of the environment the policy was built for: the planner's
+``theta`` (radians, clockwise from ``+q1``) goes through the env's ``action_from_angle`` (its
+``action_mode``) and then through the affine map of any action-rescaling wrapper (the map
+between the unwrapped env's action ``Box`` and the wrapped env's, as ``RescaleAction`` does).
+
+>>> import gymnasium as gym
+>>> import parkour_gym
+>>> env = gym.make("ParkourBot-Bounce-v0")
+>>> policy = PlannerPolicy(env, mode="receding_horizon")
+>>> obs, _ = env.reset(seed=0)
+>>> action, _ = policy.predict(obs)
+>>> action.shape, action.dtype
+((1,), dtype('float32'))
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+
+import gymnasium as gym
+import numpy as np
+
+import planners
+from parkour_gym.errors import ImpactError
+from parkour_gym.tasks import Task, alternating_guess
+
+#: Policy modes and their CLI names.
+MODES = ("open_loop", "receding_horizon")
+CLI_NAMES = {"planner": "open_loop", "mpc": "receding_horizon"}
+
+#: What a failed solve may raise; the policy falls back instead of crashing.
+_SOLVE_ERRORS = (ImpactError, ValueError, ArithmeticError)
+
+
+@dataclass
+class _EpisodeMemory:
+    """What one environment's policy remembers within an episode.
+
+    Attributes:
+        controls: the current plan for impacts ``1..N``, shape ``(N, m)`` (column 0 the paper's
+            angles); rows ``k..N-1`` are the plan for the impacts still to come.
+        impact: impacts done when the plan was last made or used.
+        next_tau: predicted time of the next impact (tracked only for tasks with an
+            impact-time cost, else ``None``).
+    """
+
+    controls: np.ndarray
+    impact: int
+    next_tau: float | None = None
+
+
+def _single_env(env):
+    """The gym env behind ``env`` (a gym env, or a ``DummyVecEnv``'s first env)."""
+    if isinstance(env, gym.Env):
+        return env
+    envs = getattr(env, "envs", None)
+    if envs:
+        return envs[0]
+    raise TypeError(f"PlannerPolicy needs a gymnasium env or a DummyVecEnv, got {type(env).__name__}")
+
+
+def paper_angle_to_action(env: gym.Env, theta: float, v1: float, energy: float | None = None) -> np.ndarray:
+    """The action of ``env`` (possibly wrapped) that applies the paper's leg angle ``theta``.
+
+    Args:
+        env: a :class:`ParkourBotEnv`, possibly wrapped by action-rescaling wrappers.
+        theta: leg angle, radians, clockwise from ``+q1`` (the paper's convention).
+        v1: horizontal velocity before the flight (picks the wall for ``"toward_wall"``).
+        energy: the impact's energy input, for an env with ``energy_action=True``.
+
+    Returns:
+        float32 action of shape ``env.action_space.shape``: ``env.unwrapped.action_from_angle``
+        applied, then the affine map from the unwrapped env's action box to ``env``'s (identity
+        when the wrapped box is the same or unbounded), clipped to ``env.action_space``.
+    """
+    base = env.unwrapped
+    inner = [base.action_from_angle(theta, v1)]
+    if getattr(base, "energy_action", False):
+        inner.append(0.0 if energy is None else energy)
+    action = np.asarray(inner, dtype=float)
+    low, high = base.action_space.low.astype(float), base.action_space.high.astype(float)
+    out_low, out_high = env.action_space.low.astype(float), env.action_space.high.astype(float)
+    bounded = np.isfinite(out_low) & np.isfinite(out_high)
+    rescaled = out_low + (action - low) * (out_high - out_low) / (high - low)
+    action = np.where(bounded, np.clip(rescaled, out_low, out_high), action)
+    return action.astype(np.float32)
+
+
+class PlannerPolicy:
+    """A planner behind an SB3-style ``predict``.
+
+    Args:
+        env: the environment the actions are for (a ``ParkourBotEnv``, possibly wrapped, or a
+            ``DummyVecEnv`` of them); its ``unwrapped.task`` is the objective.
+        mode: ``"open_loop"`` or ``"receding_horizon"`` (or the CLI names ``"planner"``,
+            ``"mpc"``).
+        method: planner method for :func:`planners.plan`; ``None`` uses
+            :data:`planners.DEFAULT_METHOD` at call time.
+        tol: gradient-norm tolerance (``None``: the planner's default).
+        maxiter: iteration limit per solve (``None``: the planner's default).
+
+    Attributes:
+        nominal_controls: the plan from the task's own start ``task.x0``, shape ``(N, m)``,
+            solved once here; the warm start of every episode's first solve.
+        setup_seconds: seconds that nominal solve took.
+        decision_times: seconds spent in ``predict`` per decision (one per observation row,
+            i.e. one per impact), in call order.
+        decision_impacts: the impact (1-based) each entry of ``decision_times`` decided.
+        fallbacks: how often a solve failed and what was used instead
+            (``"cold_start"``, ``"previous_plan"``, ``"default_angle"``).
+
+    A solve first tries the warm start: the previous plan's tail, or at an episode's start the
+    nominal plan (so a perturbed start stays on the nominal solution's branch of the local
+    optima). If that raises (infeasible guess) or does not converge, a cold start from the
+    alternating guess toward the wall the state moves to; the lower-cost result wins. If no
+    solve succeeds at all, the previous plan's angle for this impact is applied, or the cold
+    guess's angle if there is none.
+    """
+
+    def __init__(
+        self,
+        env,
+        mode: str = "open_loop",
+        method: str | None = None,
+        tol: float | None = None,
+        maxiter: int | None = None,
+    ):
+        mode = CLI_NAMES.get(mode, mode)
+        if mode not in MODES:
+            raise ValueError(f"mode must be one of {MODES + tuple(CLI_NAMES)}, got {mode!r}")
+        self.env = _single_env(env)
+        self.mode = mode
+        self.method = method
+        self.task: Task = self.env.unwrapped.task
+        self.observation_space = self.env.observation_space
+        self.action_space = self.env.action_space
+        self._plan_kwargs = {
+            key: value
+            for key, value in (("method", method), ("tol", tol), ("maxiter", maxiter))
+            if value is not None
+        }
+        self._track_time = bool(np.any(self.task.time_weights))
+        self._memory: dict[int, _EpisodeMemory] = {}
+        self.decision_times: list[float] = []
+        self.decision_impacts: list[int] = []
+        self.fallbacks: dict[str, int] = {}
+        begin = time.perf_counter()
+        guess = np.array(self.task.initial_guess, dtype=float)
+        nominal = self._solve(self.task, None, guess)
+        self.nominal_controls = guess if nominal is None else nominal.x
+        self.setup_seconds = time.perf_counter() - begin
+
+    # -- SB3 interface --------------------------------------------------------------------
+
+    def predict(self, obs, state=None, episode_start=None, deterministic: bool = True):
+        """Actions for one observation ``(9,)`` or a batch ``(B, 9)``.
+
+        Args:
+            obs: observation(s) of the env (float32 as the env returns them).
+            state: ignored (SB3's recurrent state); returned unchanged.
+            episode_start: optional ``(B,)`` booleans marking the first observation of an
+                episode (as SB3's ``evaluate_policy`` passes them); ``obs[4] == 0`` marks it too.
+            deterministic: ignored; the planner is deterministic.
+
+        Returns:
+            ``(action, state)``: action float32 of shape ``(1,)`` (or ``(2,)`` with an energy
+            action) for one observation, ``(B, 1)`` for a batch.
+        """
+        obs = np.asarray(obs, dtype=float)
+        single = obs.ndim == 1
+        batch = obs.reshape(1, -1) if single else obs
+        starts = (np.zeros(len(batch), bool) if episode_start is None
+                  else np.broadcast_to(np.asarray(episode_start, bool).reshape(-1), (len(batch),)))
+        actions = np.empty((len(batch), *self.action_space.shape), np.float32)
+        for row, (o, start) in enumerate(zip(batch, starts, strict=True)):
+            begin = time.perf_counter()
+            actions[row], impact = self._decide(row, o, bool(start))
+            self.decision_times.append(time.perf_counter() - begin)
+            self.decision_impacts.append(impact)
+        return (actions[0] if single else actions), state
+
+    def reset(self) -> None:
+        """Forget every episode's plan and the timings."""
+        self._memory.clear()
+        self.decision_times.clear()
+        self.decision_impacts.clear()
+        self.fallbacks.clear()
+
+    def timing_summary(self) -> dict:
+        """Decision time per impact, seconds: overall mean/median/max and the mean per impact."""
+        times = np.asarray(self.decision_times)
+        impacts = np.asarray(self.decision_impacts)
+        if times.size == 0:
+            return {"decisions": 0}
+        return {
+            "decisions": int(times.size),
+            "mean_s": float(times.mean()),
+            "median_s": float(np.median(times)),
+            "max_s": float(times.max()),
+            "mean_by_impact_s": {int(k): float(times[impacts == k].mean()) for k in np.unique(impacts)},
+        }
+
+    # -- decisions ------------------------------------------------------------------------
+
+    def _decide(self, row: int, obs: np.ndarray, episode_start: bool) -> tuple[np.ndarray, int]:
+        """The action for one observation of env ``row`` and the impact (1-based) it decides."""
+        N = self.task.n_impacts
+        k = min(max(int(round(obs[4] * N)), 0), N - 1)  # impacts done
+        x = obs[:4].astype(float)
+        memory = None if (episode_start or k == 0) else self._memory.get(row)
+        if memory is not None and memory.impact not in (k - 1, k):
+            memory = None  # an observation out of sequence: re-plan
+        if memory is None or self.mode == "receding_horizon":
+            memory = self._replan(x, k, memory)
+            self._memory[row] = memory
+        memory.impact = k
+        controls = memory.controls[k]
+        energy = controls[1] if len(controls) > 1 else self.task.system.energy_at(k + 1)
+        return paper_angle_to_action(self.env, float(controls[0]), float(x[2]), energy), k + 1
+
+    def _replan(self, x: np.ndarray, k: int, memory: _EpisodeMemory | None) -> _EpisodeMemory:
+        """Solve impacts ``k+1..N`` from post-impact state ``x``; the full-horizon plan."""
+        N = self.task.n_impacts
+        tau0 = memory.next_tau if (memory is not None and memory.next_tau is not None) else None
+        tail = self.task.with_start(x, first_impact=k + 1, tau0=tau0)
+        previous = None if memory is None else memory.controls
+        controls = (self.nominal_controls if previous is None else previous).copy()
+        cold = tail.initial_guess.copy()
+        cold[:, 0] = alternating_guess(x, N - k)
+        result = self._solve(tail, controls[k:], cold)
+        if result is not None:
+            controls[k:] = result.x
+        elif previous is not None:
+            self._count("previous_plan")
+        else:
+            controls[k:] = cold
+            self._count("default_angle")
+        next_tau = None
+        if self._track_time:
+            try:
+                next_tau = float(tail.rollout(controls[k:]).taus[0])
+            except _SOLVE_ERRORS:
+                next_tau = None
+        return _EpisodeMemory(controls=controls, impact=k, next_tau=next_tau)
+
+    def _solve(self, task: Task, warm: np.ndarray | None, cold: np.ndarray):
+        """The best of a warm-started and (if needed) a cold-started solve, or ``None``."""
+        best = None
+        for guess in ((warm, cold) if warm is not None else (cold,)):
+            try:
+                result = planners.plan(task, initial_guess=guess, **self._plan_kwargs)
+            except _SOLVE_ERRORS:
+                result = None
+            if result is not None and math.isfinite(result.cost):
+                if best is None or result.cost < best.cost:
+                    best = result
+                if result.success:
+                    break
+            if guess is warm:
+                self._count("cold_start")
+        return best
+
+    def _count(self, what: str) -> None:
+        self.fallbacks[what] = self.fallbacks.get(what, 0) + 1
+
+
+# -- the measurement of the README ---------------------------------------------------------------
+
+
+class ExactStateObservation(gym.Wrapper):
+    """Observations with ``obs[:4]`` replaced by the exact float64 ``info["state"]``.
+
+    Only for measuring what the float32 observation costs a planner policy; the observation is
+    float64 and so outside the env's float32 observation space.
+    """
+
+    def _exact(self, obs, info):
+        return np.concatenate([info["state"], np.asarray(obs[4:], dtype=float)])
+
+    def reset(self, **kwargs):
+        obs, info = self.env.reset(**kwargs)
+        return self._exact(obs, info), info
+
+    def step(self, action):
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        return self._exact(obs, info), reward, terminated, truncated, info
+
+
+def measure(task: str, mode: str, condition: str = "nominal", repeats: int = 1,
+            exact_state: bool = False) -> dict:
+    """Episodes of a planner policy in :func:`agents.runs.make_env`'s env.
+
+    Args:
+        task: task id.
+        mode: policy mode (or CLI name).
+        condition: a condition of :data:`agents.evaluate.CONDITIONS` (reset options).
+        repeats: episodes, seeds ``0 .. repeats - 1``.
+        exact_state: feed the policy ``info["state"]`` (float64) instead of the float32
+            ``obs[:4]`` (:class:`ExactStateObservation`), to measure what the rounding costs.
+
+    Returns:
+        ``costs`` (``J = -return`` per episode), ``failures``, ``setup_s`` (the policy's
+        nominal solve), ``fallbacks``, and :meth:`PlannerPolicy.timing_summary` over all
+        episodes.
+    """
+    from agents import runs
+    from agents.evaluate import CONDITIONS, run_episode
+
+    env = runs.make_env(task)
+    policy = PlannerPolicy(env, mode)
+    episodes = [run_episode(ExactStateObservation(env) if exact_state else env, policy, seed=seed,
+                            options=CONDITIONS[condition]) for seed in range(repeats)]
+    return {"costs": [e["cost"] for e in episodes],
+            "failures": sum(e["failure"] is not None for e in episodes),
+            "setup_s": policy.setup_seconds, "fallbacks": dict(policy.fallbacks),
+            **policy.timing_summary()}
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Print the README's table: cost and decision time per impact of both planner policies."""
+    import argparse
+
+    parser = argparse.ArgumentParser(prog="python -m agents.planner_policy", description=main.__doc__)
+    parser.add_argument("--tasks", nargs="+", default=["bounce", "climb"])
+    parser.add_argument("--episodes", type=int, default=20, help="start-noise episodes")
+    args = parser.parse_args(argv)
+    from agents import runs
+
+    print(f"planner method: {planners.DEFAULT_METHOD}; timings over {args.episodes} episodes "
+          "of the 'start' condition (start noise 0.05)\n")
+    print("| task | policy | nominal J | `plan` J | float64 state: change of J | nominal solve "
+          "(setup) | decision, impact 1 | decision, impacts 2-N | start-noise J (mean) | "
+          "fallbacks |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
+    measure(args.tasks[0], "mpc")  # warm-up: imports and first-call costs
+    for task in args.tasks:
+        reference = planners.plan(runs.make_env(task).unwrapped.task).cost
+        for name, mode in CLI_NAMES.items():
+            nominal = measure(task, mode)["costs"][0]
+            exact = measure(task, mode, exact_state=True)["costs"][0]
+            start = measure(task, mode, "start", repeats=args.episodes)
+            by_impact = start["mean_by_impact_s"]
+            later = np.mean([t for k, t in by_impact.items() if k > 1])
+            print(f"| {task} | `{name}` | {nominal:.3g} | {reference:.3g} | {exact - nominal:.1e} | "
+                  f"{1e3 * start['setup_s']:.3g} ms | {1e3 * by_impact[1]:.3g} ms | "
+                  f"{1e3 * later:.3g} ms | {np.mean(start['costs']):.3g} | "
+                  f"{sum(start['fallbacks'].values())} |")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
