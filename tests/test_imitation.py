@@ -1,0 +1,130 @@
+"""Imitation of the receding-horizon planner: demonstrations are the expert's labels, behaviour
+cloning and DAgger come near the expert's nominal cost in a small budget, and the clone is a PPO
+model that saves, loads (also as a run folder) and continues training."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import torch
+from stable_baselines3 import PPO
+
+from agents import runs
+from agents.evaluate import CONDITIONS, run_episode
+from agents.imitation import behaviour_cloning, collect_demonstrations, dagger, make_learner
+from agents.planner_policy import PlannerPolicy
+
+torch.set_num_threads(1)
+
+#: A small PPO (its rollout fits the warm-start test).
+PPO_KWARGS = {"n_steps": 32, "batch_size": 32, "n_epochs": 2, "gamma": 1.0,
+              "policy_kwargs": {"net_arch": [64, 64], "log_std_init": -1.0}}
+#: The paper's initial guess costs 0.286 on bounce; the expert's nominal cost is ~1e-13.
+NEAR_EXPERT = 1e-2
+
+
+def nominal_cost(env, policy) -> float:
+    return run_episode(env, policy, seed=0, options=CONDITIONS["nominal"])["cost"]
+
+
+@pytest.fixture(scope="module")
+def clone():
+    env = runs.make_env("bounce", seed=0)
+    history: list[dict] = []
+    model = behaviour_cloning(env, PlannerPolicy(env, "mpc"), n_episodes=10, seed=0,
+                              ppo_kwargs=PPO_KWARGS, history=history, verbose=0,
+                              gradient_steps=1000)
+    return env, model, history
+
+
+def test_demonstrations_are_the_expert_labels_of_the_visited_observations():
+    env = runs.make_env("climb")
+    expert = PlannerPolicy(env, "mpc")
+    data = collect_demonstrations(env, expert, 3, seed=4, gamma=1.0)
+    assert data.observations.shape == (18, 9) and data.actions.shape == (18, 1)
+    assert data.observations.dtype == np.float32 and data.actions.dtype == np.float32
+    # the starts are perturbed, and re-labelling the same observations in order gives the labels
+    starts = data.observations[::6, :4]
+    assert np.abs(starts - np.array([-1, -0.5, 1, 1])).max() > 1e-3
+    relabel = PlannerPolicy(env, "mpc")
+    np.testing.assert_array_equal(np.stack([relabel.predict(o)[0] for o in data.observations]),
+                                  data.actions)
+    # with gamma = 1 the return-to-go at a start is -J of its episode
+    np.testing.assert_allclose(-data.returns[::6], data.episode_costs, rtol=1e-12)
+    again = collect_demonstrations(env, PlannerPolicy(env, "mpc"), 3, seed=4)
+    np.testing.assert_array_equal(again.observations, data.observations)
+
+
+def test_mixture_rollouts_still_label_with_the_expert():
+    env = runs.make_env("bounce")
+    learner = make_learner(env, seed=0, ppo_kwargs=PPO_KWARGS)  # untrained: bad actions
+    data = collect_demonstrations(env, PlannerPolicy(env, "mpc"), 2, seed=0, learner=learner,
+                                  beta=0.0)
+    learner_actions = learner.predict(data.observations, deterministic=True)[0]
+    assert np.abs(learner_actions - data.actions).max() > 1e-2
+    assert len(data) >= 2
+
+
+def test_behaviour_cloning_comes_near_the_expert_on_the_nominal_task(clone):
+    env, model, history = clone
+    expert = nominal_cost(env, PlannerPolicy(env, "mpc"))
+    assert expert < 1e-10
+    cost = nominal_cost(env, model)
+    assert cost < expert + NEAR_EXPERT
+    assert history[-1]["nominal_cost"] == pytest.approx(cost)
+    assert history[-1]["samples"] == 60 and history[-1]["mse"] < 1e-3
+
+
+def test_dagger_aggregates_every_round_and_comes_near_the_expert():
+    env = runs.make_env("bounce", seed=1)
+    history: list[dict] = []
+    model = dagger(env, PlannerPolicy(env, "mpc"), n_episodes=12, seed=1, n_iterations=3,
+                   ppo_kwargs=PPO_KWARGS, history=history, verbose=0, gradient_steps=1000)
+    assert [r["iteration"] for r in history] == [0, 1, 2]
+    assert [r["samples"] for r in history] == sorted(r["samples"] for r in history)
+    assert history[0]["samples"] == 24
+    assert nominal_cost(env, model) < NEAR_EXPERT
+    with pytest.raises(ValueError, match="at least n_iterations"):
+        dagger(env, PlannerPolicy(env, "mpc"), n_episodes=2, n_iterations=3)
+
+
+def test_the_clone_saves_loads_and_continues_training_as_ppo(clone, tmp_path):
+    env, model, _ = clone
+    obs = np.stack([env.reset(seed=i, options={"start_noise": 0.05})[0] for i in range(5)])
+    before = model.predict(obs, deterministic=True)[0]
+    folder = runs.save_run(runs.new_run_folder(tmp_path / "bc"), model,
+                           {"task": "bounce", "algo": "bc", "seed": 0},
+                           {"task": "bounce", "algo": "bc", "seed": 0, "env_steps": 60,
+                            "wall_time": 0.0, "final_eval_cost": 0.0})
+    loaded, config, _ = runs.load_run(folder)
+    assert isinstance(loaded, PPO) and config["algo"] == "bc"
+    np.testing.assert_array_equal(loaded.predict(obs, deterministic=True)[0], before)
+    # warm-starting PPO: load with an env and keep training
+    warm = PPO.load(folder / runs.MODEL_FILE, env=runs.make_env("bounce", seed=3), device="cpu")
+    weights = [p.detach().clone() for p in warm.policy.parameters()]
+    warm.learn(total_timesteps=32)
+    assert warm.num_timesteps >= 32
+    assert any((p != w).any() for p, w in zip(warm.policy.parameters(), weights, strict=True))
+
+
+def test_cli_writes_a_run_folder_that_loads_like_any_run(tmp_path):
+    out = tmp_path / "run"
+    proc = subprocess.run(
+        [sys.executable, "-m", "agents.imitation", "--task", "climb", "--algo", "dagger",
+         "--episodes", "4", "--iterations", "2", "--gradient-steps", "100", "--seed", "0",
+         "--out", str(out)],
+        capture_output=True, text=True, timeout=120,
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert "round 2/2" in proc.stdout and "saved" in proc.stdout
+    model, config, summary = runs.load_run(out)
+    assert config["algo"] == "dagger" and config["task"] == "climb"
+    assert summary["env_steps"] == 24 and len(summary["rounds"]) == 2
+    assert runs.load_evaluations(out)["results"].shape == (2, 1)
+    assert model.n_envs == config["n_envs"]
+    again = subprocess.run([sys.executable, "-m", "agents.imitation", "--out", str(out)],
+                           capture_output=True, text=True, timeout=120)
+    assert again.returncode != 0 and "already exists" in again.stderr
