@@ -23,8 +23,9 @@ follows from the system's second slot derivatives by the chain rule::
 with ``Du``, ``D^2 u`` from the flight's first derivatives (``alpha_k, beta_k, f D1 tau_k``) and
 second derivatives (:meth:`~parkour_gym.system.HybridImpactSystem.flight_second_derivatives`).
 
-All functions take a :class:`~planners.derivatives.Linearization` and return ``(N m, N m)``
-matrices over the flattened controls ``z = xi.ravel()``.
+Every function takes the task and a :class:`~planners.derivatives.Linearization`;
+:func:`hessian` returns an ``(N m, N m)`` matrix over the flattened controls ``z =
+xi.ravel()``, the others per-impact pieces.
 """
 
 from __future__ import annotations
