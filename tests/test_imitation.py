@@ -128,3 +128,13 @@ def test_cli_writes_a_run_folder_that_loads_like_any_run(tmp_path):
     again = subprocess.run([sys.executable, "-m", "agents.imitation", "--out", str(out)],
                            capture_output=True, text=True, timeout=120)
     assert again.returncode != 0 and "already exists" in again.stderr
+
+
+@pytest.mark.slow
+def test_behaviour_cloning_on_climb_with_the_cli_defaults():
+    """Climb's expert labels have several modes; the Huber fit keeps the clone near the expert."""
+    env = runs.make_env("climb", seed=0)
+    model = behaviour_cloning(env, PlannerPolicy(env, "mpc"), n_episodes=40, seed=0,
+                              ppo_kwargs=PPO_KWARGS, verbose=0)
+    expert = nominal_cost(env, PlannerPolicy(env, "mpc"))
+    assert nominal_cost(env, model) < expert + 5e-3
