@@ -30,13 +30,13 @@ tau_prev, xi)`` and ``x_k^+ = system.impact_map(k, x_k^-, xi)``.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.integrate import solve_ivp
 
 from parkour_gym import errors
-from parkour_gym.parkourbot import ParkourBot, ParkourBotParams
+from parkour_gym.parkourbot import ParkourBot, ParkourBotParams, rebound
 from parkour_gym.system import FlightDerivatives, HybridImpactSystem
 
 #: Integrator tolerances of the flight and of the variational equation.
@@ -88,6 +88,9 @@ class DragParkourBot(HybridImpactSystem):
 
     def impact_control_bounds(self, x0, n_impacts):
         return self._impacts.impact_control_bounds(x0, n_impacts)
+
+    def energy_at(self, k, xi=None):
+        return self._impacts.energy_at(k, xi)
 
     def impact_map(self, k, x_minus, xi):
         return self._impacts.impact_map(k, x_minus, xi)
@@ -215,15 +218,24 @@ def parkourbot_system(params: ParkourBotParams | None = None, *, drag: float = 0
     return DragParkourBot(params, drag, energy, energy_as_control)
 
 
-def make_drag_task(name: str, drag: float, **task_kwargs):
-    """:func:`~parkour_gym.tasks.make_task` with the drag system in place of the ParkourBot.
+def fly_and_rebound_rows(
+    system: DragParkourBot, x: np.ndarray, theta: np.ndarray, energy: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`~parkour_gym.parkourbot.fly_and_rebound_batch`'s contract for the drag system.
 
-    The objective (targets, weights, energies, initial guess) is the same; ``options`` records
-    ``drag``.
+    Its flights have no batched form, so the rows are integrated one at a time (about a
+    millisecond each): same arguments, same returns, same failure codes.
     """
-    from parkour_gym.tasks import make_task
-
-    task = make_task(name, **task_kwargs)
-    bot = task.system
-    system = DragParkourBot(bot.params, drag, bot.energy, bot.energy_as_control)
-    return replace(task, system=system, options=dict(task.options, drag=float(drag)))
+    n = len(x)
+    duration = np.zeros(n)
+    x_minus, x_plus = x.copy(), x.copy()
+    failure = np.zeros(n, dtype=np.int64)
+    for i in range(n):
+        try:
+            tau, xm = system.flight(1, x[i], 0.0, (float(theta[i]),))
+            xp = rebound(*xm.tolist(), float(theta[i]), float(energy[i]), system.params)
+        except errors.ImpactError as err:
+            failure[i] = errors.FAILURE_REASONS.index(err.reason) + 1
+            continue
+        duration[i], x_minus[i], x_plus[i] = tau, xm, xp
+    return duration, x_minus, x_plus, failure

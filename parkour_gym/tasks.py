@@ -24,12 +24,13 @@ states with the heights replaced (only ``q2`` is weighted).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import cached_property
 
 import numpy as np
 
-from parkour_gym.parkourbot import PAPER_X0, ParkourBot, ParkourBotParams
+from parkour_gym.drag import parkourbot_system
+from parkour_gym.parkourbot import PAPER_X0, ParkourBotParams
 from parkour_gym.rollout import Trajectory, as_controls, rollout
 from parkour_gym.system import HybridImpactSystem
 
@@ -197,8 +198,8 @@ class Task:
                 f"impacts {first_impact}..{stop} are outside this task's 1..{self.n_impacts}"
             )
         system = self.system
-        if isinstance(system, ParkourBot) and isinstance(system.energy, tuple):
-            system = ParkourBot(system.params, system.energy[start:stop], system.energy_as_control)
+        if isinstance(getattr(system, "energy", None), tuple):
+            system = replace(system, energy=system.energy[start:stop])
         return Task(
             name=self.name,
             system=system,
@@ -265,6 +266,7 @@ def make_task(
     time_weight: float = 0.0,
     time_targets=None,
     energy_as_control: bool = False,
+    drag: float = 0.0,
     success_threshold: float | None = None,
     params: ParkourBotParams | None = None,
     **param_overrides,
@@ -286,6 +288,8 @@ def make_task(
         time_weight: ``w_k`` of the impact-time term (default 0, as in the paper).
         time_targets: ``tau_{k,d}``, shape ``(N,)`` (default ``2 k``: the paper's period).
         energy_as_control: optimize ``xi_k = (theta_k, E_k)`` instead of ``theta_k``.
+        drag: quadratic air drag per unit mass (1 / length, >= 0); above 0 the system is the
+            numerically integrated :class:`~parkour_gym.drag.DragParkourBot`.
         success_threshold: cost of a successful episode (default :data:`SUCCESS_THRESHOLDS`).
         params: the ParkourBot's parameters; or give them as keywords (``m, g, l, d, floor,
             max_flight_time, energy_bounds``).
@@ -340,7 +344,8 @@ def make_task(
         energy = tuple(float(e) for e in energy)
         if len(energy) != n_impacts:
             raise ValueError(f"energy must have {n_impacts} entries, got {len(energy)}")
-    system = ParkourBot(params, 0.0 if energy_as_control else energy, energy_as_control)
+    system = parkourbot_system(params, drag=drag, energy=0.0 if energy_as_control else energy,
+                               energy_as_control=energy_as_control)
 
     if initial_guess is None:
         guess = alternating_guess(x0, n_impacts)[:, None]
@@ -360,7 +365,7 @@ def make_task(
                          f"{time_targets.tolist()}")
     options = dict(
         n_impacts=n_impacts, x0=x0.tolist(), h=float(h), time_weight=float(time_weight),
-        energy_as_control=bool(energy_as_control), **params.to_dict(),
+        energy_as_control=bool(energy_as_control), drag=float(drag), **params.to_dict(),
     )
     return Task(
         name=name,

@@ -21,7 +21,6 @@ import time
 
 import numpy as np
 
-from parkour_gym.drag import make_drag_task
 from parkour_gym.errors import ImpactError
 from parkour_gym.tasks import TASK_IDS, make_task
 from planners import DEFAULT_METHOD, DEFAULT_TOL, METHODS, plan
@@ -93,9 +92,7 @@ def _task_from_args(args, parser):
         parser.error(f"--drag must be a finite number >= 0, got {args.drag!r}")
 
     def build(**extra):
-        if args.drag > 0.0:
-            return make_drag_task(args.task, args.drag, **kwargs, **extra)
-        return make_task(args.task, **kwargs, **extra)
+        return make_task(args.task, drag=args.drag, **kwargs, **extra)
 
     task = build()
     if args.angles is not None:

@@ -8,13 +8,14 @@ optimizes it unchanged.
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
-from parkour_gym.drag import DragParkourBot, make_drag_task, parkourbot_system
+from parkour_gym.drag import DragParkourBot, parkourbot_system
 from parkour_gym.errors import FlightTooLong, ImpactError
 from parkour_gym.parkourbot import ParkourBot, ParkourBotParams
 from parkour_gym.tasks import make_task
@@ -35,7 +36,10 @@ def feasible(fun, *args):
 @settings(max_examples=20)
 @given(name=st.sampled_from(["bounce", "climb"]), offset=offsets)
 def test_zero_drag_is_the_closed_form_parkourbot(name, offset):
-    closed, drag = make_task(name), make_drag_task(name, 0.0)
+    closed = make_task(name)
+    # make_task(drag=0) is the closed form itself; build the integrated system at c = 0.
+    drag = replace(closed, system=DragParkourBot(closed.system.params, 0.0, closed.system.energy))
+    assert isinstance(make_task(name, drag=0.0).system, ParkourBot)
     controls = closed.initial_guess[:, 0] + np.array(offset)
     a = feasible(closed.rollout, controls)
     b = drag.rollout(controls)
@@ -50,7 +54,7 @@ def test_small_drag_converges_to_the_closed_form_linearly():
     reference = closed.rollout(closed.initial_guess).x_plus
 
     def gap(drag):
-        return np.abs(make_drag_task("bounce", drag).rollout(closed.initial_guess).x_plus
+        return np.abs(make_task("bounce", drag=drag).rollout(closed.initial_guess).x_plus
                       - reference).max()
 
     # O(c): the drag force is linear in c, so gap / c tends to a constant (the sensitivity).
@@ -63,7 +67,7 @@ def test_small_drag_converges_to_the_closed_form_linearly():
 @given(drag=st.floats(0.01, 0.3), name=st.sampled_from(["bounce", "climb", "bounce-terminal"]),
        as_control=st.booleans(), offset=offsets)
 def test_drag_gradient_matches_finite_differences(drag, name, as_control, offset):
-    task = make_drag_task(name, drag, energy_as_control=as_control)
+    task = make_task(name, drag=drag, energy_as_control=as_control)
     controls = task.initial_guess.copy()
     controls[:, 0] += np.array(offset)
     feasible(task.cost, controls)
@@ -112,7 +116,7 @@ def test_drag_dissipates_energy_in_flight():
 
 @pytest.mark.parametrize("method", ["gauss-newton", "l-bfgs-b"])
 def test_the_planner_optimizes_the_drag_system_unchanged(method):
-    task = make_drag_task("bounce", 0.05, energy_as_control=True)
+    task = make_task("bounce", drag=0.05, energy_as_control=True)
     result = plan(task, method)
     assert result.success, result.message
     assert result.cost < 0.2 * result.initial_cost
@@ -122,7 +126,7 @@ def test_the_planner_optimizes_the_drag_system_unchanged(method):
 
 def test_newton_names_the_missing_second_derivatives():
     with pytest.raises(NotImplementedError, match="flight_second_derivatives"):
-        plan(make_drag_task("bounce", 0.05), "newton")
+        plan(make_task("bounce", drag=0.05), "newton")
 
 
 def test_bad_drag_and_unreachable_walls_are_named():

@@ -21,8 +21,9 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
+from parkour_gym.drag import fly_and_rebound_rows
 from parkour_gym.errors import FAILURE_REASONS, ImpactError
-from parkour_gym.parkourbot import PAPER_X0, fly, fly_and_rebound_batch, rebound
+from parkour_gym.parkourbot import PAPER_X0, ParkourBot, fly, fly_and_rebound_batch, rebound
 from parkour_gym.tasks import PAPER_CLIMB_STEP, Task, make_task
 
 #: Action conventions: the paper's leg angle, or the angle below horizontal toward the wall ahead.
@@ -140,6 +141,7 @@ class ParkourBotEnv(gym.Env[np.ndarray, np.ndarray]):
     | `energy_noise` | 0.0 | std of the noise added to each impact's energy input |
     | `action_mode` | `"paper"` | `"paper"` or `"toward_wall"` |
     | `energy_action` | `False` | add the energy input as a second action component |
+    | `drag` | 0.0 | quadratic air drag per unit mass; > 0 integrates each flight (`parkour_gym.drag`) |
     | `render_mode` | `None` | `"rgb_array"` or `"human"` |
 
     `reset(options=...)` accepts `x0`, `start_noise` and `energy_noise` for that episode.
@@ -200,6 +202,7 @@ class ParkourBotEnv(gym.Env[np.ndarray, np.ndarray]):
         energy_noise: float = 0.0,
         action_mode: str = "paper",
         energy_action: bool = False,
+        drag: float = 0.0,
         render_mode: str | None = None,
     ):
         if action_mode not in ACTION_MODES:
@@ -213,9 +216,11 @@ class ParkourBotEnv(gym.Env[np.ndarray, np.ndarray]):
         self.task: Task = make_task(
             task, n_impacts=n_impacts, x0=x0, h=h, Q=Q, targets=targets, energy=energy,
             time_weight=time_weight, m=m, g=g, l=l, d=d, floor=floor,
-            max_flight_time=max_flight_time, energy_bounds=tuple(energy_bounds),
+            max_flight_time=max_flight_time, energy_bounds=tuple(energy_bounds), drag=drag,
         )
         self.params = self.task.system.params
+        #: The flight of one step: the closed form, or the drag system's integration.
+        self._fly = fly if isinstance(self.task.system, ParkourBot) else self._integrated_flight
         self.penalty = float(penalty)
         self.start_noise = float(start_noise)
         self.energy_noise = float(energy_noise)
@@ -280,6 +285,11 @@ class ParkourBotEnv(gym.Env[np.ndarray, np.ndarray]):
         inverse).
         """
         return self.angle_from_action(theta, v1)
+
+    def _integrated_flight(self, q1, q2, v1, v2, theta, params, k):
+        """:func:`~parkour_gym.parkourbot.fly`'s contract for the drag system (``drag > 0``)."""
+        tau, x_minus = self.task.system.flight(k, np.array((q1, q2, v1, v2)), 0.0, (theta,))
+        return (tau, *x_minus.tolist())
 
     # -- Gymnasium API -----------------------------------------------------------------
 
@@ -354,7 +364,7 @@ class ParkourBotEnv(gym.Env[np.ndarray, np.ndarray]):
             energy += self._episode_energy_noise * self.np_random.standard_normal()
         wall = 1 if v1 > 0 else -1
         try:
-            duration, q1, q2, v1, v2 = fly(q1, q2, v1, v2, theta, self.params, k)
+            duration, q1, q2, v1, v2 = self._fly(q1, q2, v1, v2, theta, self.params, k)
             x_plus = rebound(q1, q2, v1, v2, theta, energy, self.params, k)
         except ImpactError as err:
             self._done = True
@@ -587,7 +597,11 @@ class ParkourBotVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         if self._noisy:
             noisy = np.flatnonzero(~reset_rows & (self._energy_noise > 0))
             energy[noisy] += self._energy_noise[noisy] * self._streams.take(noisy, 1)[:, 0]
-        duration, x_minus, x_plus, failure = fly_and_rebound_batch(x, theta, energy, self.params)
+        if isinstance(self.task.system, ParkourBot):
+            duration, x_minus, x_plus, failure = fly_and_rebound_batch(x, theta, energy, self.params)
+        else:
+            duration, x_minus, x_plus, failure = fly_and_rebound_rows(self.task.system, x, theta,
+                                                                      energy)
         # Failed rows come back with x_plus = x and duration = 0 (x is finite here), so the
         # state, time and impact count need no masking.
         ok = failure == 0
