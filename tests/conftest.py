@@ -2,11 +2,18 @@
 vary across machines) and a modest number of examples so the suite stays quick.
 
 Select another profile with ``HYPOTHESIS_PROFILE=thorough pytest ...``.
+
+BLAS runs single-threaded in the tests: the planners' matrices are tiny, and with two test
+workers on two cores a threaded OpenBLAS makes small solves many times slower (set before numpy
+is first imported, so it reaches every worker).
 """
 
 from __future__ import annotations
 
 import os
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 from hypothesis import HealthCheck, settings
 
