@@ -327,6 +327,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--gradient-steps", type=int, default=2000, help="per training round")
     parser.add_argument("--huber-delta", type=float, default=DEFAULT_HUBER_DELTA,
                         help="width of the actor's Huber loss, action units (0: squared error)")
+    parser.add_argument("--log-std", type=float, default=None,
+                        help="log std of the saved policy's Gaussian, for PPO to start exploring "
+                             "from (default: the PPO file's log_std_init)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", required=True, help="run folder to create")
     parser.add_argument("--force", action="store_true", help="overwrite --out")
@@ -349,6 +352,9 @@ def main(argv: list[str] | None = None) -> int:
                    gradient_steps=args.gradient_steps, huber_delta=args.huber_delta or None,
                    return_scale=float(ppo_hyperparams.get("reward_scale", 1.0)))
     wall_time = time.perf_counter() - start
+    if args.log_std is not None:
+        with torch.no_grad():
+            model.policy.log_std.fill_(args.log_std)
     expert_cost = _nominal_episode(env, PlannerPolicy(env, "receding_horizon"))["cost"]
     samples = history[-1]["samples"]
     config = {
@@ -358,6 +364,7 @@ def main(argv: list[str] | None = None) -> int:
             "expert": "mpc", "episodes": args.episodes, "iterations": n_iterations,
             "beta": args.beta, "start_noise": args.start_noise,
             "gradient_steps": args.gradient_steps, "huber_delta": args.huber_delta,
+            "log_std": float(model.policy.log_std.mean()),
         },
         "timesteps": 0, "n_envs": n_envs,
     }

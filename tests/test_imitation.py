@@ -115,7 +115,7 @@ def test_cli_writes_a_run_folder_that_loads_like_any_run(tmp_path):
     proc = subprocess.run(
         [sys.executable, "-m", "agents.imitation", "--task", "climb", "--algo", "dagger",
          "--episodes", "4", "--iterations", "2", "--gradient-steps", "100", "--seed", "0",
-         "--out", str(out)],
+         "--log-std", "-4", "--out", str(out)],
         capture_output=True, text=True, timeout=120,
     )
     assert proc.returncode == 0, proc.stderr
@@ -125,6 +125,8 @@ def test_cli_writes_a_run_folder_that_loads_like_any_run(tmp_path):
     assert summary["env_steps"] == 24 and len(summary["rounds"]) == 2
     assert runs.load_evaluations(out)["results"].shape == (2, 1)
     assert model.n_envs == config["n_envs"]
+    assert config["imitation"]["log_std"] == -4.0
+    assert torch.all(model.policy.log_std == -4.0)
     again = subprocess.run([sys.executable, "-m", "agents.imitation", "--out", str(out)],
                            capture_output=True, text=True, timeout=120)
     assert again.returncode != 0 and "already exists" in again.stderr
