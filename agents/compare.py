@@ -39,7 +39,7 @@ TRAINING_NOISE = CONDITIONS["both"]
 #: Env steps per default run (``None``: the hyperparameter file's ``n_timesteps``).
 DEFAULT_TIMESTEPS: int | None = None
 DEFAULT_SEEDS = (0,)
-DEFAULT_EPISODES = 20
+DEFAULT_EPISODES = 100
 #: The smoke-sized run of ``--quick``: steps per run, episodes per noisy condition.
 QUICK_TIMESTEPS, QUICK_EPISODES = 256, 2
 

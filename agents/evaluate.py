@@ -331,39 +331,41 @@ def markdown_table(results: dict) -> str:
 
 
 def versus_table(results: dict) -> str:
-    """Every learned policy against the planners on the same episodes, in words.
+    """Every learned policy against each planner on the same episodes, with a verdict in words.
 
-    ``x planner`` / ``x mpc``: the ratio of mean costs; ``beats planner on``: the share of
-    episodes (same seed) where the policy's ``J`` is lower than the open-loop planner's. The
-    verdict says "beats" only when both the mean is lower and it wins most episodes.
+    For ``planner`` (open loop) and ``mpc`` (receding horizon): the ratios of the mean and of
+    the median costs (policy / planner), and ``wins``, the share of episodes (same seed) where
+    the policy's ``J`` is lower. The verdict says "beats" only when the mean is lower and the
+    policy wins most episodes, "worse" when neither, "mixed" otherwise.
     """
-    means = {(m["task"], m["policy"], m["condition"]): m["mean"] for m in results["metrics"]}
+    by_key = {(m["task"], m["policy"], m["condition"]): m for m in results["metrics"]}
     costs: dict[tuple, dict[int, float]] = {}
     for e in results["episodes"]:
         costs.setdefault((e["task"], e["policy"], e["condition"]), {})[e["seed"]] = e["cost"]
-    lines = ["| task | condition | policy | mean J | x planner | x mpc | beats planner on | verdict |",
-             "|---|---|---|---|---|---|---|---|"]
+    lines = ["| task | condition | policy | mean J | median J | x planner mean / median | wins vs planner "
+             "| x mpc mean / median | wins vs mpc | verdict |", "|---|---|---|---|---|---|---|---|---|---|"]
     for m in results["metrics"]:
-        key = (m["task"], "planner", m["condition"])
-        if m["kind"] != "learned" or key not in means:
+        if m["kind"] != "learned":
             continue
         own = costs[(m["task"], m["policy"], m["condition"])]
-        theirs = costs[key]
-        wins = np.mean([own[s] < theirs[s] for s in own])
-        ratio = m["mean"] / means[key] if means[key] > 0 else math.inf
-        mpc = means.get((m["task"], "mpc", m["condition"]))
-        to_mpc = m["mean"] / mpc if mpc else None
-        if ratio < 1 and wins > 0.5:
-            verdict = "beats the open-loop planner"
-        elif ratio >= 1 and wins <= 0.5:
-            verdict = "worse than the open-loop planner"
-        else:
-            verdict = f"mixed: {'lower' if ratio < 1 else 'higher'} mean, wins {wins:.0%} of episodes"
-        if to_mpc is not None and to_mpc < 1:
-            verdict += "; lower mean than the receding-horizon planner"
-        lines.append(f"| {m['task']} | {m['condition']} | {m['policy']} | {_g(m['mean'])} | {ratio:.3g} "
-                     f"| {_g(to_mpc)} | {wins:.0%} of episodes | {verdict} |")
-    return "\n".join(lines) + "\n" if len(lines) > 2 else ""
+        cells, verdicts = [], []
+        for planner in PLANNER_NAMES:
+            other = by_key.get((m["task"], planner, m["condition"]))
+            if other is None:
+                cells += ["", ""]
+                continue
+            theirs = costs[(m["task"], planner, m["condition"])]
+            wins = float(np.mean([own[s] < theirs[s] for s in own]))
+            ratio = m["mean"] / other["mean"] if other["mean"] > 0 else math.inf
+            median = m["median"] / other["median"] if other["median"] > 0 else math.inf
+            cells += [f"{ratio:.3g} / {median:.3g}", f"{wins:.0%}"]
+            word = ("beats" if ratio < 1 and wins > 0.5 else
+                    "worse than" if ratio >= 1 and wins <= 0.5 else "mixed vs")
+            verdicts.append(f"{word} {planner}")
+        head = f"| {m['task']} | {m['condition']} | {m['policy']} | {_g(m['mean'])} | {_g(m['median'])} | "
+        lines.append(head + " | ".join(cells) + f" | {'; '.join(verdicts)} |")
+    return "\n".join(lines) + "\n" if len(lines) > 2 and any(
+        m["kind"] == "planner" for m in results["metrics"]) else ""
 
 
 def seed_table(results: dict) -> str:

@@ -10,8 +10,8 @@ the planner policies, imitation):
    :class:`~parkour_gym.envs.parkour.ParkourBotEnv`; the action angle ``phi`` is measured below
    the horizontal toward the wall being approached, in ``[0, pi/2]`` (``env_kwargs`` may
    override ``action_mode``, but every shipped configuration uses ``"toward_wall"``);
-2. optionally :class:`stable_baselines3.common.monitor.Monitor` (true episode returns ``-J``
-   and lengths to a csv, when ``monitor_file`` is given);
+2. optionally :class:`stable_baselines3.common.monitor.Monitor` (episode returns and lengths
+   to a csv, when ``monitor_file`` is given; SB3 rounds the returns to 6 decimals there);
 3. :class:`gymnasium.wrappers.RescaleAction` to ``[-1, 1]`` (SB3's recommendation for
    continuous actions): ``a = 4 phi / pi - 1``;
 4. only in training and only when ``reward_scale != 1``: :class:`ScaleReward`, multiplying
@@ -40,8 +40,9 @@ raises :class:`RunExistsError` unless ``force``):
                        ``eval_freq``, ``n_eval_episodes``, ``eval_env_kwargs``, ...)
 ``evaluations.npz``    the evaluation history in SB3 ``EvalCallback`` format: ``timesteps (E,)``
                        env steps, ``results (E, n_eval)`` episode returns ``-J`` (true, never
-                       scaled), ``ep_lengths (E, n_eval)``
-``monitor/``           Monitor csv logs of the training envs (``<rank>.monitor.csv``)
+                       scaled; float32 per step), ``ep_lengths (E, n_eval)``
+``monitor/``           Monitor csv logs of the training envs (``<rank>.monitor.csv``: returns
+                       of the training env, its penalty, unscaled, rounded to 6 decimals)
 ``summary.json``       ``task, algo, seed, env_steps, wall_time, final_eval_cost`` (+ extras)
 ``tensorboard/``       optional
 =====================  ======================================================================

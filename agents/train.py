@@ -230,9 +230,10 @@ def train(config: TrainConfig) -> Path:
     folder = runs.new_run_folder(out, force=config.force)
 
     train_env = make_vec_env(resolved, folder / runs.MONITOR_DIR)
+    # No Monitor on the eval env: SB3's Monitor rounds episode returns to 6 decimals, and
+    # evaluate_policy would report those (a bounce optimum is ~1e-11).
     eval_env = DummyVecEnv([functools.partial(
-        runs.make_env, config.task, resolved["eval_env_kwargs"], resolved["seed"] + 10_000,
-        folder / runs.MONITOR_DIR / "eval")])
+        runs.make_env, config.task, resolved["eval_env_kwargs"], resolved["seed"] + 10_000)])
     cls = getattr(stable_baselines3, runs.ALGO_CLASSES[config.algo])
     try:
         model = cls(

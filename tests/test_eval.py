@@ -94,7 +94,7 @@ def test_metrics_and_table(results):
     table = markdown_table(results)
     assert table.count("\n| climb | planner |") == 4 and "rebound_into_wall 3" in table
     assert "| climb | energy | bad | 6 |" in table  # the policy-vs-planner table
-    assert "worse than the open-loop planner" in table
+    assert "worse than planner; worse than mpc" in table
     assert set(results["meta"]["conditions"]) == set(CONDITIONS)
 
 

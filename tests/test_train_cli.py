@@ -38,8 +38,7 @@ def test_each_algo_trains_into_a_run_folder(tmp_path, algo):
     assert "final evaluation cost" in proc.stdout
     for name in (runs.MODEL_FILE, runs.CONFIG_FILE, runs.SUMMARY_FILE, runs.EVALUATIONS_FILE):
         assert (out / name).is_file(), name
-    assert sorted(p.name for p in (out / "monitor").iterdir()) == [
-        "0.monitor.csv", "1.monitor.csv", "eval.monitor.csv"]
+    assert sorted(p.name for p in (out / "monitor").iterdir()) == ["0.monitor.csv", "1.monitor.csv"]
     summary = json.loads((out / runs.SUMMARY_FILE).read_text())
     assert set(runs.SUMMARY_KEYS) <= set(summary)
     assert (summary["task"], summary["algo"], summary["seed"]) == ("climb", algo, 3)
@@ -58,7 +57,7 @@ def test_subproc_vec_env(tmp_path):
     train_cli("--task", "bounce", "--algo", "ppo", "--timesteps", "128", "--n-envs", "2",
               "--vec-env", "subproc", "--out", str(out), "--hyperparams", *SMALL["ppo"])
     assert runs.is_run_folder(out)
-    assert len(list((out / "monitor").glob("*.monitor.csv"))) == 3
+    assert len(list((out / "monitor").glob("*.monitor.csv"))) == 2
 
 
 def test_tensorboard_logs_or_says_what_to_install(tmp_path):
