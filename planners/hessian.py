@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from parkour_gym.system import HybridImpactSystem
 from parkour_gym.tasks import Task
 from planners.derivatives import (
     Linearization,
@@ -40,6 +41,14 @@ from planners.derivatives import (
     state_jacobian,
     trajectory_starts,
 )
+
+
+def has_second_derivatives(system: HybridImpactSystem) -> bool:
+    """Whether ``system`` overrides the optional second slot derivatives of the interface."""
+    cls = type(system)
+    return (cls.flight_second_derivatives is not HybridImpactSystem.flight_second_derivatives
+            and cls.impact_map_second_derivatives
+            is not HybridImpactSystem.impact_map_second_derivatives)
 
 
 def step_curvature(task: Task, lin: Linearization, lam: np.ndarray) -> np.ndarray:

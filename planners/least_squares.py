@@ -10,6 +10,12 @@ states and impact times that the explicit derivative already yields (eq. 11,
 :func:`planners.derivatives.state_jacobian`). The Gauss-Newton matrix ``R^T R`` needs no second
 derivative of the system; the steps are damped (:class:`planners.second_order.Damping`), so a
 rank-deficient problem (the terminal-cost case has 4 residuals for 6 angles) is solved too.
+
+Gauss-Newton converges quadratically only where the residual vanishes at the optimum. Where it
+does not (a climb from a perturbed start: ``J`` of 1e-2 at the optimum) it converges linearly,
+in hundreds of iterations; so a solve that has not converged after :data:`NEWTON_AFTER`
+iterations continues from where it is with trust-region Newton on the exact Hessian
+(:func:`planners.newton.newton_trust_region`), when the system has second slot derivatives.
 """
 
 from __future__ import annotations
@@ -18,8 +24,13 @@ import numpy as np
 
 from parkour_gym.tasks import Task
 from planners.derivatives import Linearization, state_jacobian
+from planners.hessian import has_second_derivatives
+from planners.newton import newton_trust_region
 from planners.objective import Objective
 from planners.second_order import Damping, model_minimize
+
+#: Levenberg-Marquardt iterations before a solve that has not converged switches to Newton.
+NEWTON_AFTER = 10
 
 
 def _weight_roots(task: Task) -> np.ndarray:
@@ -53,7 +64,11 @@ def residual_jacobian(task: Task, lin: Linearization, roots: np.ndarray | None =
 def gauss_newton(objective: Objective, z0, lo, hi, tol: float, maxiter: int, callback=None):
     """Minimize ``objective`` by Levenberg-Marquardt on ``R^T R`` from ``z0`` within ``[lo, hi]``.
 
-    Each evaluation of ``R^T R`` counts as one Hessian evaluation (``objective.nhev``).
+    After :data:`NEWTON_AFTER` iterations without convergence the solve continues with
+    trust-region Newton if the system has second slot derivatives (else with more
+    Levenberg-Marquardt); iterations, evaluations and history run on across the switch. Each
+    evaluation of ``R^T R`` or of the Hessian counts as one Hessian evaluation
+    (``objective.nhev``).
 
     Returns:
         ``(z, f, g, iterations, success, message, history)``.
@@ -66,5 +81,21 @@ def gauss_newton(objective: Objective, z0, lo, hi, tol: float, maxiter: int, cal
         R = residual_jacobian(objective.task, objective.linearization(z), roots)
         return R.T @ R
 
-    return model_minimize(objective, np.asarray(z0, dtype=float), model, Damping(), lo, hi, tol,
-                          maxiter, callback)
+    rule = Damping()
+    z, f, g, nit, success, message, history = model_minimize(
+        objective, np.asarray(z0, dtype=float), model, rule, lo, hi, tol,
+        min(maxiter, NEWTON_AFTER), callback,
+    )
+    if success or nit < min(maxiter, NEWTON_AFTER) or nit == maxiter:
+        return z, f, g, nit, success, message, history
+
+    def shifted(it, *args):  # the callback sees one iteration count across the switch
+        callback(nit + it, *args)
+
+    rest = maxiter - nit
+    if has_second_derivatives(objective.task.system):
+        out = newton_trust_region(objective, z, lo, hi, tol, rest, callback and shifted)
+    else:
+        out = model_minimize(objective, z, model, rule, lo, hi, tol, rest, callback and shifted)
+    z, f, g, more, success, message, tail = out
+    return z, f, g, nit + more, success, message, history + tail[1:]

@@ -179,3 +179,21 @@ def test_cli_default_method_and_energy_as_control(capsys):
     assert code == 0 and len(data["energies"]) == 6 and data["cost"] < 1e-8
     code, _, err = run_cli(capsys, "--task", "climb", "--energy-as-control", "--method", "bfgs")
     assert code == 2 and "cannot keep the bounded controls" in err
+
+
+@pytest.mark.parametrize("x0", [[-1.1163, -0.5109, 0.9377, 0.9634], [-0.9785, -0.4652, 0.9408, 0.9669]])
+def test_gauss_newton_switches_to_newton_on_a_large_residual(x0, monkeypatch):
+    """Perturbed climbs whose optimum keeps J ~ 1e-2: plain Gauss-Newton needs hundreds of
+    iterations (linear convergence); the default continues with Newton and needs few."""
+    import planners.least_squares as least_squares
+
+    task = make_task("climb", x0=x0)
+    hybrid = plan(task, "gauss-newton")
+    assert hybrid.success and hybrid.iterations <= 40
+    assert hybrid.cost > 1e-3  # a large-residual optimum indeed
+    monkeypatch.setattr(least_squares, "NEWTON_AFTER", 10**9)
+    plain = plan(task, "gauss-newton", maxiter=5000)
+    assert plain.success and plain.iterations > 100
+    assert hybrid.cost == pytest.approx(plain.cost, rel=1e-4)  # the same minimum
+    assert [c for c, _ in hybrid.history] == sorted((c for c, _ in hybrid.history), reverse=True)
+    assert len(hybrid.history) == hybrid.iterations + 1
