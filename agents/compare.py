@@ -28,7 +28,7 @@ from pathlib import Path
 
 from agents import runs
 from agents.evaluate import CONDITIONS, evaluate, load_policies, markdown_table, write_results
-from agents.train import ALGOS, TrainConfig, fail, train
+from agents.train import ALGOS, TrainConfig, add_progress_flags, fail, show_progress, train
 
 #: Algorithms trained on every task by default (chosen by the tuning study in the README).
 DEFAULT_ALGOS = ("ppo",)
@@ -142,10 +142,7 @@ def build_parser() -> argparse.ArgumentParser:
                         help=f"smoke-sized run: {QUICK_TIMESTEPS} steps per run, "
                              f"{QUICK_EPISODES} episodes per condition")
     parser.add_argument("--force", action="store_true", help="overwrite --out")
-    progress = parser.add_mutually_exclusive_group()
-    progress.add_argument("--progress", dest="progress", action="store_true", default=None,
-                          help="progress bars while training (default: when stdout is a terminal)")
-    progress.add_argument("--no-progress", dest="progress", action="store_false")
+    add_progress_flags(parser)
     return parser
 
 
@@ -157,7 +154,7 @@ def main(argv: list[str] | None = None) -> None:
     try:
         results = compare(
             out, args.tasks, args.algos, args.noise_algos, args.seeds, timesteps, n_episodes, args.conditions,
-            progress=sys.stdout.isatty() if args.progress is None else args.progress,
+            progress=show_progress(args.progress),
             force=args.force, log=lambda message: print(message, file=sys.stderr, flush=True),
         )
     except (ValueError, FileExistsError) as exc:

@@ -264,8 +264,8 @@ def train(config: TrainConfig) -> Path:
         "ep_lengths": np.zeros((0, n_eval), int),
     }
     if not len(history["timesteps"]) or history["timesteps"][-1] != model.num_timesteps:
-        returns, lengths = evaluate_policy(model, eval_env, n_eval,
-                                           deterministic=True, return_episode_rewards=True)
+        returns, lengths = evaluate_policy(model, eval_env, n_eval, deterministic=True,
+                                           return_episode_rewards=True, warn=False)
         history = {
             "timesteps": np.append(history["timesteps"], model.num_timesteps),
             "results": np.vstack([history["results"], [returns]]),
@@ -305,6 +305,19 @@ def parse_key_values(items: list[str] | None, what: str) -> dict[str, Any]:
     return out
 
 
+def add_progress_flags(parser: argparse.ArgumentParser) -> None:
+    """``--progress`` / ``--no-progress``; :func:`show_progress` resolves the default."""
+    group = parser.add_mutually_exclusive_group()
+    group.add_argument("--progress", dest="progress", action="store_true", default=None,
+                       help="progress bars while training (default: when stdout is a terminal)")
+    group.add_argument("--no-progress", dest="progress", action="store_false")
+
+
+def show_progress(flag: bool | None) -> bool:
+    """The ``--progress`` flag, or whether stdout is a terminal when it was not given."""
+    return sys.stdout.isatty() if flag is None else flag
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="parkour-train",
@@ -329,10 +342,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--out", default=None, help="run folder (default runs/<task>_<algo>_s<seed>_<time>)")
     parser.add_argument("--force", action="store_true", help="overwrite an existing run folder")
     parser.add_argument("--tensorboard", action="store_true", help="log to <out>/tensorboard")
-    progress = parser.add_mutually_exclusive_group()
-    progress.add_argument("--progress", dest="progress", action="store_true", default=None,
-                          help="show a progress bar (default: when stdout is a terminal)")
-    progress.add_argument("--no-progress", dest="progress", action="store_false")
+    add_progress_flags(parser)
     parser.add_argument("--verbose", type=int, default=0)
     return parser
 
@@ -355,7 +365,7 @@ def main(argv: list[str] | None = None) -> None:
             hyperparams=parse_key_values(args.hyperparams, "--hyperparams"),
             eval_freq=args.eval_freq, n_eval_episodes=args.n_eval_episodes, out=args.out,
             force=args.force, tensorboard=args.tensorboard,
-            progress=sys.stdout.isatty() if args.progress is None else args.progress,
+            progress=show_progress(args.progress),
             verbose=args.verbose,
         )
         folder = train(config)
