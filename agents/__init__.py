@@ -1,0 +1,18 @@
+"""Agents on the ParkourBot tasks and the planner-vs-policy evaluation.
+
+* :mod:`agents.runs`: the environment every policy acts in (:func:`~agents.runs.make_env`:
+  ``action_mode="toward_wall"``, actions rescaled to ``[-1, 1]``) and the run-folder format
+  (:func:`~agents.runs.save_run`, :func:`~agents.runs.load_run`);
+* :mod:`agents.train` (``parkour-train``): stable-baselines3 PPO, SAC and TD3 with the
+  per-task hyperparameter files ``agents/hyperparams/<algo>.yml``;
+* :mod:`agents.planner_policy`: the open-loop (``planner``) and receding-horizon (``mpc``)
+  planner behind an SB3-style ``predict``;
+* :mod:`agents.imitation`: behaviour cloning and DAgger from the planner into a PPO model;
+* :mod:`agents.evaluate` (``parkour-eval``): the same seeded episodes for every policy under
+  the conditions nominal, start, energy and both; the re-simulable evaluation JSON and table;
+* :mod:`agents.figures`: trajectories, learning curves and cost distributions;
+* :mod:`agents.compare` (``parkour-compare``): the main job, train + plan + evaluate.
+
+The agents need the ``agents`` extra (torch, stable-baselines3, tqdm, rich, pyyaml,
+matplotlib); importing this package alone needs none of them.
+"""
