@@ -5,7 +5,7 @@
   crosses) in the style of the paper's Figs. 3 and 4, drawn by
   :func:`parkour_gym.plotting.draw_configuration` from the re-simulated recorded angles;
 * ``learning-<task>.png``: evaluation cost vs training env steps of the learned runs (their
-  ``evaluations.npz``), per algorithm the median over seeds and the min..max band, with the
+  ``evaluations.npz``), per algorithm the mean over seeds and the min..max band, with the
   planners' nominal costs, twice the open-loop planner's and the success threshold as
   horizontal lines;
 * ``costs-<task>.png``: the episode costs of every policy per condition (box and points).
@@ -72,7 +72,7 @@ def trajectories(results: dict, task: str, path: Path) -> Path | None:
 
 
 def learning_curves(results: dict, task: str, path: Path) -> Path | None:
-    """Evaluation cost vs env steps of the learned runs, median and range over seeds."""
+    """Evaluation cost vs env steps of the learned runs, mean and min..max over seeds."""
     plt = require_matplotlib()
     groups: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {}
     for policy in results["policies"]:
@@ -91,7 +91,7 @@ def learning_curves(results: dict, task: str, path: Path) -> Path | None:
         steps = curves[0][0][:length]
         costs = np.maximum(np.array([c[:length] for _, c in curves]), COST_FLOOR)
         label = f"{group} ({len(curves)} seed{'s' if len(curves) > 1 else ''})"
-        ax.plot(steps, np.median(costs, axis=0), "-o", ms=3, color=f"C{i}", label=label)
+        ax.plot(steps, costs.mean(axis=0), "-o", ms=3, color=f"C{i}", label=label)
         if len(curves) > 1:
             ax.fill_between(steps, costs.min(axis=0), costs.max(axis=0), color=f"C{i}", alpha=0.2)
     for j, m in enumerate(m for m in results["metrics"]

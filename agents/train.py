@@ -263,14 +263,18 @@ def train(config: TrainConfig) -> Path:
         "timesteps": np.zeros(0, int), "results": np.zeros((0, n_eval)),
         "ep_lengths": np.zeros((0, n_eval), int),
     }
-    if not len(history["timesteps"]) or history["timesteps"][-1] != model.num_timesteps:
-        returns, lengths = evaluate_policy(model, eval_env, n_eval, deterministic=True,
-                                           return_episode_rewards=True, warn=False)
-        history = {
-            "timesteps": np.append(history["timesteps"], model.num_timesteps),
-            "results": np.vstack([history["results"], [returns]]),
-            "ep_lengths": np.vstack([history["ep_lengths"], [lengths]]),
-        }
+    # Evaluate the model as saved. The callback's last evaluation may predate the last
+    # gradient steps (off-policy algorithms train after the callback of their last env step):
+    # an evaluation at the final step count is replaced, any other kept.
+    returns, lengths = evaluate_policy(model, eval_env, n_eval, deterministic=True,
+                                       return_episode_rewards=True, warn=False)
+    keep = len(history["timesteps"]) - (len(history["timesteps"]) > 0
+                                        and history["timesteps"][-1] == model.num_timesteps)
+    history = {
+        "timesteps": np.append(history["timesteps"][:keep], model.num_timesteps),
+        "results": np.vstack([history["results"][:keep], [returns]]),
+        "ep_lengths": np.vstack([history["ep_lengths"][:keep], [lengths]]),
+    }
     summary = {
         "task": config.task,
         "algo": config.algo,

@@ -136,3 +136,13 @@ def test_run_folder_of_another_algo_is_loaded_by_its_class(tmp_path):
     assert (policy.name, policy.task, policy.kind) == ("bc", "bounce", "learned")
     with pytest.raises(runs.RunExistsError):
         runs.new_run_folder(folder)
+
+
+def test_several_seeds_of_one_algo_get_an_aggregate_table():
+    policies = [Policy(name=f"flat-s{seed}", kind="learned", source="x", task="climb", group="flat",
+                       model=ConstantActor(action), summary={"seed": seed, "env_steps": 10})
+                for seed, action in ((0, -0.2), (1, -0.25))]
+    results = evaluate(policies, conditions=["nominal", "energy"], n_episodes=2)
+    table = markdown_table(results)
+    assert "| climb | flat | energy | 2 |" in table  # seeds-aggregated row
+    assert "x planner" not in table  # no planner evaluated: no policy-vs-planner table

@@ -72,13 +72,14 @@ def test_tensorboard_logs_or_says_what_to_install(tmp_path):
         assert any((out / runs.TENSORBOARD_DIR).rglob("events.out.tfevents*"))
 
 
-def test_save_load_evaluate_round_trip(tmp_path):
+@pytest.mark.parametrize("algo", ["ppo", "td3"])
+def test_save_load_evaluate_round_trip(tmp_path, algo):
     """The loaded model acts as saved: its nominal cost is the run's final evaluation cost."""
     out = tmp_path / "run"
-    train_cli("--task", "bounce", "--algo", "ppo", "--timesteps", "128", "--out", str(out),
-              "--hyperparams", *SMALL["ppo"])
+    train_cli("--task", "bounce", "--algo", algo, "--timesteps", "200", "--eval-freq", "200",
+              "--out", str(out), "--hyperparams", *SMALL[algo])
     model, config, summary = runs.load_run(out)
-    assert config["algo"] == "ppo" and summary["task"] == "bounce"
+    assert config["algo"] == algo and summary["task"] == "bounce"
     results = evaluate(load_policies([str(out)]), conditions=["nominal"])
     (episode,) = results["episodes"]
     assert episode["cost"] == pytest.approx(summary["final_eval_cost"], rel=1e-6, abs=1e-12)
