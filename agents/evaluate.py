@@ -76,6 +76,7 @@ class Policy:
         group: what several seeds of it share (the algo), for the seed-aggregated table.
         model: the SB3 model (learned policies).
         summary: the run's ``summary.json`` (learned policies).
+        config: the run's ``config.yaml`` (learned policies loaded from a run folder).
     """
 
     name: str
@@ -85,6 +86,7 @@ class Policy:
     group: str | None = None
     model: Any = None
     summary: dict = field(default_factory=dict)
+    config: dict | None = None
 
     def actor(self, env: gym.Env):
         """An object with an SB3-style ``predict`` acting in ``env``."""
@@ -118,7 +120,8 @@ def load_policies(specs: list[str]) -> list[Policy]:
         model, config, summary = runs.load_run(path)
         label = label or config["algo"]
         policies.append(Policy(name=label, kind="learned", source=str(path), task=config["task"],
-                               group=label, model=model, summary={**summary, "seed": config.get("seed")}))
+                               group=label, model=model, summary={**summary, "seed": config.get("seed")},
+                               config=config))
     names = Counter((p.task, p.name) for p in policies)
     for p in policies:
         if names[(p.task, p.name)] > 1:
@@ -209,6 +212,8 @@ def evaluate(
     if tasks is None:
         tasks = sorted({p.task for p in policies if p.task}) or list(DEFAULT_TASKS)
     env_kwargs = dict(env_kwargs or {})
+    for policy in policies:
+        check_compatible(policy, tasks, env_kwargs)
     episodes, metrics = [], []
     for task in tasks:
         env = runs.make_env(task, env_kwargs)
@@ -248,6 +253,31 @@ def evaluate(
         "metrics": metrics,
         "episodes": episodes,
     }
+
+
+#: Env keywords a policy may have been trained with that do not change what it observes or does.
+TRAINING_ONLY_KWARGS = frozenset({"penalty", "start_noise", "energy_noise"})
+
+
+def check_compatible(policy: Policy, tasks: list[str], env_kwargs: dict) -> None:
+    """Raise ``ValueError`` if a learned policy cannot act in the evaluation env.
+
+    Its task must be one of ``tasks``, and its training env keywords must agree with the
+    evaluation's except for :data:`TRAINING_ONLY_KWARGS` (a run trained with another
+    ``n_impacts``, ``action_mode`` or ``energy_action`` would see other observations or act in
+    another space).
+    """
+    if policy.kind != "learned" or policy.config is None:
+        return
+    if policy.task not in tasks:
+        raise ValueError(f"{policy.source} was trained on {policy.task}, which is not among the "
+                         f"tasks evaluated ({', '.join(tasks)})")
+    trained = runs.resolve_env_kwargs(policy.config.get("env_kwargs"))
+    evaluated = runs.resolve_env_kwargs(env_kwargs)
+    for key in (set(trained) | set(evaluated)) - TRAINING_ONLY_KWARGS:
+        if trained.get(key) != evaluated.get(key):
+            raise ValueError(f"{policy.source} was trained with {key}={trained.get(key)!r}, the "
+                             f"evaluation env has {key}={evaluated.get(key)!r}; pass --env-kwargs")
 
 
 def summarize(episodes: list[dict], threshold: float) -> dict[str, Any]:

@@ -146,3 +146,22 @@ def test_several_seeds_of_one_algo_get_an_aggregate_table():
     table = markdown_table(results)
     assert "| climb | flat | energy | 2 |" in table  # seeds-aggregated row
     assert "x planner" not in table  # no planner evaluated: no policy-vs-planner table
+
+
+def test_a_run_that_cannot_act_in_the_evaluation_env_is_refused(tmp_path):
+    from stable_baselines3 import PPO
+
+    env = runs.make_env("bounce")
+    summary = {"task": "bounce", "algo": "ppo", "seed": 0, "env_steps": 0, "wall_time": 0.0,
+               "final_eval_cost": 1.0}
+    model = PPO("MlpPolicy", env, n_steps=32, batch_size=32)
+    other = runs.save_run(runs.new_run_folder(tmp_path / "n4"), model,
+                          {"task": "bounce", "algo": "ppo", "env_kwargs": {"n_impacts": 4}}, summary)
+    noisy = runs.save_run(runs.new_run_folder(tmp_path / "noisy"), model,
+                          {"task": "bounce", "algo": "ppo",
+                           "env_kwargs": {"penalty": 20.0, "energy_noise": 0.02}}, summary)
+    with pytest.raises(ValueError, match="n_impacts=4"):
+        evaluate(load_policies([str(other)]), conditions=["nominal"])
+    with pytest.raises(ValueError, match="not among the tasks evaluated"):
+        evaluate(load_policies([str(noisy)]), tasks=["climb"], conditions=["nominal"])
+    assert evaluate(load_policies([str(noisy)]), conditions=["nominal"])["episodes"]
