@@ -73,6 +73,9 @@ class TrainConfig:
         tensorboard: write tensorboard logs to ``<out>/tensorboard``.
         progress: show a progress bar (tqdm + rich).
         verbose: SB3 verbosity.
+        warm_start: a run folder whose model (same SB3 class, same task, same policy
+            architecture) training continues from, e.g. a ``bc`` / ``dagger`` imitation run for
+            PPO; this run's hyperparameters replace the saved ones.
     """
 
     task: str = "climb"
@@ -91,6 +94,7 @@ class TrainConfig:
     tensorboard: bool = False
     progress: bool = False
     verbose: int = 0
+    warm_start: str | None = None
 
 
 def load_hyperparams(algo: str, task: str, overrides: dict | None = None) -> dict[str, Any]:
@@ -171,10 +175,21 @@ def resolve(config: TrainConfig) -> dict[str, Any]:
     eval_env_kwargs = runs.resolve_env_kwargs(
         config.env_kwargs if config.eval_env_kwargs is None else config.eval_env_kwargs
     )
+    if config.warm_start is not None:
+        if not runs.is_run_folder(config.warm_start):
+            raise ValueError(f"--warm-start {config.warm_start} is not a run folder")
+        source = yaml.safe_load((Path(config.warm_start) / runs.CONFIG_FILE).read_text())
+        if runs.ALGO_CLASSES.get(source.get("algo")) != runs.ALGO_CLASSES[config.algo]:
+            raise ValueError(f"--warm-start {config.warm_start} holds a {source.get('algo')} model; "
+                             f"{config.algo} cannot continue from it")
+        if source.get("task") != config.task:
+            raise ValueError(f"--warm-start {config.warm_start} was trained on {source.get('task')}, "
+                             f"not {config.task}")
     return {
         "task": config.task,
         "algo": config.algo,
         "seed": int(config.seed),
+        "warm_start": None if config.warm_start is None else str(config.warm_start),
         "timesteps": timesteps,
         "n_envs": n_envs,
         "vec_env": config.vec_env,
@@ -235,13 +250,17 @@ def train(config: TrainConfig) -> Path:
     eval_env = DummyVecEnv([functools.partial(
         runs.make_env, config.task, resolved["eval_env_kwargs"], resolved["seed"] + 10_000)])
     cls = getattr(stable_baselines3, runs.ALGO_CLASSES[config.algo])
+    common = dict(seed=config.seed, verbose=config.verbose, device="cpu",
+                  tensorboard_log=str(folder / runs.TENSORBOARD_DIR) if config.tensorboard else None)
     try:
-        model = cls(
-            resolved["hyperparameters"].get("policy", "MlpPolicy"), train_env, seed=config.seed,
-            verbose=config.verbose, device="cpu",
-            tensorboard_log=str(folder / runs.TENSORBOARD_DIR) if config.tensorboard else None,
-            **kwargs,
-        )
+        if config.warm_start is None:
+            model = cls(resolved["hyperparameters"].get("policy", "MlpPolicy"), train_env, **common,
+                        **kwargs)
+        else:  # the saved network, this run's hyperparameters (SB3's load(**kwargs) semantics)
+            kwargs.pop("policy_kwargs", None)
+            model = cls.load(Path(config.warm_start) / runs.MODEL_FILE, env=train_env, **common,
+                             **kwargs)
+            model.set_random_seed(config.seed)
     except (TypeError, ValueError) as exc:  # a bad hyperparameter: leave no half-made run
         train_env.close()
         eval_env.close()
@@ -346,6 +365,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--out", default=None, help="run folder (default runs/<task>_<algo>_s<seed>_<time>)")
     parser.add_argument("--force", action="store_true", help="overwrite an existing run folder")
     parser.add_argument("--tensorboard", action="store_true", help="log to <out>/tensorboard")
+    parser.add_argument("--warm-start", default=None, metavar="RUN_FOLDER",
+                        help="continue from this run's model (e.g. a bc/dagger imitation run for ppo)")
     add_progress_flags(parser)
     parser.add_argument("--verbose", type=int, default=0)
     return parser
@@ -370,7 +391,7 @@ def main(argv: list[str] | None = None) -> None:
             eval_freq=args.eval_freq, n_eval_episodes=args.n_eval_episodes, out=args.out,
             force=args.force, tensorboard=args.tensorboard,
             progress=show_progress(args.progress),
-            verbose=args.verbose,
+            verbose=args.verbose, warm_start=args.warm_start,
         )
         folder = train(config)
     except (ValueError, FileExistsError) as exc:

@@ -131,3 +131,36 @@ def test_wrapped_env_action_convention():
     a = runs.action_from_theta(2.572, obs[2])  # moving left: theta > pi/2
     _, _, _, _, info = env.step(np.array([a], np.float32))
     assert info["angle"] == pytest.approx(2.572, abs=1e-6)
+
+
+def test_warm_start_continues_from_a_saved_model(tmp_path):
+    """PPO continues from a run folder's model (e.g. an imitation run): the first evaluation,
+    before any update, is the saved model's cost."""
+    from stable_baselines3 import PPO
+
+    summary = {"task": "climb", "algo": "bc", "seed": 0, "env_steps": 0, "wall_time": 0.0,
+               "final_eval_cost": 1.0}
+    source = runs.save_run(runs.new_run_folder(tmp_path / "bc"),
+                           PPO("MlpPolicy", runs.make_env("climb"), seed=1),
+                           {"task": "climb", "algo": "bc"}, summary)
+    saved = evaluate(load_policies([str(source)]), conditions=["nominal"])["episodes"][0]["cost"]
+    out = tmp_path / "run"
+    train_cli("--task", "climb", "--warm-start", str(source), "--timesteps", "64", "--n-envs", "2",
+              "--eval-freq", "32", "--out", str(out), "--hyperparams", *SMALL["ppo"])
+    config = yaml.safe_load((out / runs.CONFIG_FILE).read_text())
+    assert config["warm_start"] == str(source)
+    history = runs.load_evaluations(out)
+    assert -history["results"][0].mean() == pytest.approx(saved, rel=1e-6)
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--algo", "sac"], "sac cannot continue from it"),
+    (["--task", "bounce"], "was trained on climb"),
+])
+def test_warm_start_refuses_another_class_or_task(tmp_path, capsys, args, message):
+    folder = runs.new_run_folder(tmp_path / "bc")
+    (folder / runs.MODEL_FILE).write_bytes(b"")
+    (folder / runs.CONFIG_FILE).write_text(yaml.safe_dump({"task": "climb", "algo": "bc"}))
+    with pytest.raises(SystemExit):
+        main(["--warm-start", str(folder), "--out", str(tmp_path / "run"), "--no-progress", *args])
+    assert message in capsys.readouterr().err
