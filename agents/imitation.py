@@ -315,7 +315,7 @@ def main(argv: list[str] | None = None) -> int:
     from it.
     """
     from agents import runs
-    from agents.train import load_hyperparams, sb3_kwargs
+    from agents.train import fail, load_hyperparams, sb3_kwargs
 
     parser = argparse.ArgumentParser(prog="parkour-imitate", description=main.__doc__)
     parser.add_argument("--task", choices=("bounce", "climb", "bounce-terminal"), default="bounce")
@@ -334,9 +334,22 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", required=True, help="run folder to create")
     parser.add_argument("--force", action="store_true", help="overwrite --out")
     args = parser.parse_args(argv)
+    n_iterations = 1 if args.algo == "bc" else args.iterations
+    for name, ok in (("--episodes must be >= 1", args.episodes >= 1),
+                     ("--iterations must be >= 1", n_iterations >= 1),
+                     (f"--episodes ({args.episodes}) must be at least --iterations "
+                      f"({n_iterations})", args.episodes >= n_iterations),
+                     ("--beta must be in [0, 1]", 0.0 <= args.beta <= 1.0),
+                     ("--start-noise must be >= 0", args.start_noise >= 0.0),
+                     ("--gradient-steps must be >= 1", args.gradient_steps >= 1),
+                     ("--huber-delta must be >= 0", args.huber_delta >= 0.0)):
+        if not ok:
+            parser.error(name)
     torch.set_num_threads(1)
-
-    folder = runs.new_run_folder(args.out, force=args.force)
+    try:
+        folder = runs.new_run_folder(args.out, force=args.force)
+    except (ValueError, FileExistsError) as exc:
+        fail("parkour-imitate", str(exc))
     env = runs.make_env(args.task, seed=args.seed)
     expert = PlannerPolicy(env, "receding_horizon")
     ppo_hyperparams = load_hyperparams("ppo", args.task)
@@ -346,7 +359,6 @@ def main(argv: list[str] | None = None) -> int:
     model = make_learner(learner_env, args.seed, sb3_kwargs("ppo", ppo_hyperparams))
     history: list[dict] = []
     start = time.perf_counter()
-    n_iterations = 1 if args.algo == "bc" else args.iterations
     model = dagger(env, expert, args.episodes, seed=args.seed, n_iterations=n_iterations,
                    beta=args.beta, start_noise=args.start_noise, model=model, history=history,
                    gradient_steps=args.gradient_steps, huber_delta=args.huber_delta or None,

@@ -130,6 +130,20 @@ def test_cli_writes_a_run_folder_that_loads_like_any_run(tmp_path):
     again = subprocess.run([sys.executable, "-m", "agents.imitation", "--out", str(out)],
                            capture_output=True, text=True, timeout=120)
     assert again.returncode != 0 and "already exists" in again.stderr
+    assert "Traceback" not in again.stderr
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--episodes", "0"], "--episodes must be >= 1"),
+    (["--algo", "dagger", "--episodes", "2", "--iterations", "3"], "must be at least --iterations"),
+    (["--beta", "1.5"], "--beta must be in [0, 1]"),
+])
+def test_cli_names_bad_input_and_leaves_no_folder(tmp_path, args, message):
+    out = tmp_path / "run"
+    proc = subprocess.run([sys.executable, "-m", "agents.imitation", *args, "--out", str(out)],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2 and message in proc.stderr and "Traceback" not in proc.stderr
+    assert not out.exists()
 
 
 @pytest.mark.slow
