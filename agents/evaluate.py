@@ -447,7 +447,10 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--n-episodes", type=int, default=20, help="episodes per noisy condition")
     parser.add_argument("--seed", type=int, default=0, help="episode i uses seed SEED + i")
     parser.add_argument("--env-kwargs", nargs="*", metavar="KEY=VALUE", help="gym.make keywords")
-    parser.add_argument("--out", required=True, help="folder for evaluation.json, table.md, figures")
+    parser.add_argument("--out", required=True,
+                        help="new folder for evaluation.json, table.md, figures")
+    parser.add_argument("--force", action="store_true",
+                        help="replace the contents of an existing --out")
     parser.add_argument("--no-figures", action="store_true")
     parser.add_argument("--quiet", action="store_true", help="no progress lines")
     return parser
@@ -458,13 +461,16 @@ def main(argv: list[str] | None = None) -> None:
 
     args = build_parser().parse_args(argv)
     log = None if args.quiet else (lambda msg: print(msg, file=sys.stderr, flush=True))
+    out = Path(args.out)
     try:
+        if out.exists() and (not out.is_dir() or any(out.iterdir())) and not args.force:
+            raise runs.RunExistsError(f"{out} already exists; choose a new --out or pass --force")
         policies = load_policies(args.policies)
         results = evaluate(policies, args.tasks, args.conditions, args.n_episodes, args.seed,
                            parse_key_values(args.env_kwargs, "--env-kwargs"), progress=log)
-    except (ValueError, FileNotFoundError) as exc:
+    except (ValueError, FileNotFoundError, FileExistsError) as exc:
         fail("parkour-eval", str(exc))
-    write_results(results, Path(args.out), figures=not args.no_figures)
+    write_results(results, runs.new_folder(out, force=args.force), figures=not args.no_figures)
     print(markdown_table(results), end="")
 
 

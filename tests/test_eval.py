@@ -109,6 +109,12 @@ def test_eval_cli_writes_json_table_and_figures(tmp_path):
     assert (out / "table.md").read_text() in proc.stdout
     assert {p.name for p in out.glob("*.png")} == {"trajectories-climb.png", "costs-climb.png"}
     assert json.loads((out / "evaluation.json").read_text())["episodes"]
+    table = (out / "table.md").read_text()
+    again = subprocess.run([sys.executable, "-m", "agents.evaluate", "planner", "--tasks", "climb",
+                            "--conditions", "nominal", "--out", str(out)], capture_output=True,
+                           text=True, timeout=300)
+    assert again.returncode == 2 and "already exists" in again.stderr
+    assert "Traceback" not in again.stderr and (out / "table.md").read_text() == table
 
 
 @pytest.mark.parametrize("args, message", [
