@@ -118,12 +118,21 @@ class Task:
         dt = tau - time_target
         return 0.5 * quad + 0.5 * time_weight * dt * dt
 
-    def stage_cost_gradient(self, k: int, x: np.ndarray, tau: float) -> tuple[np.ndarray, float]:
-        """``C_k = [D1 L_k, D2 L_k]``: shapes ``(n,)`` and scalar."""
-        return (
-            self.weights[k - 1] @ (x - self.targets[k - 1]),
-            float(self.time_weights[k - 1] * (tau - self.time_targets[k - 1])),
-        )
+    def stage_cost_gradient(self, k, x: np.ndarray, tau):
+        """``C_k = [D1 L_k, D2 L_k]`` of impact ``k``, or of a batch of impacts.
+
+        Args:
+            k: impact index (1-based), or an array of them, shape ``(B,)``.
+            x: post-impact state(s), shape ``(n,)`` or ``(B, n)``.
+            tau: impact time(s), scalar or shape ``(B,)``.
+
+        Returns:
+            ``(D1 L_k, D2 L_k)``: shapes ``(n,)`` and scalar, or ``(B, n)`` and ``(B,)``.
+        """
+        idx = np.asarray(k) - 1
+        error = np.asarray(x) - self.targets[idx]
+        d_state = (self.weights[idx] @ error[..., None])[..., 0]
+        return d_state, self.time_weights[idx] * (tau - self.time_targets[idx])
 
     def stage_cost_hessian(self, k: int, x: np.ndarray, tau: float):
         """Second slot derivatives ``(D11 L_k (n, n), D12 L_k (n,), D22 L_k)``."""

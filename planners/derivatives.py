@@ -37,8 +37,7 @@ class Linearization:
     """The per-impact quantities of Section V along one trajectory.
 
     Attributes:
-        trajectory: the rollout.
-        stage_costs: ``L_k(x_k^+, tau_k)``, shape ``(N,)``.
+        trajectory: the rollout (its cost is ``task.trajectory_cost(trajectory)``).
         C: ``C_k``, shape ``(N, n+1)``.
         Gamma: ``Gamma_k``, shape ``(N, n+1, n+1)`` (``Gamma_1`` maps perturbations of the
             start, which are zero; it is kept for uniform indexing).
@@ -48,16 +47,11 @@ class Linearization:
     """
 
     trajectory: Trajectory
-    stage_costs: np.ndarray
     C: np.ndarray
     Gamma: np.ndarray
     Upsilon: np.ndarray
     flight: FlightDerivatives | None = None
     impact: ImpactMapDerivatives | None = None
-
-    @property
-    def cost(self) -> float:
-        return float(self.stage_costs.sum())
 
 
 def trajectory_starts(traj: Trajectory) -> tuple[np.ndarray, np.ndarray]:
@@ -114,15 +108,9 @@ def linearize(task: Task, controls) -> Linearization:
     step[:, :n] = im.d_state @ flight[:, :n]
     step[:, :n, n + 1:] += im.d_control
     step[:, n] = flight[:, n]
-    errors = np.empty((N, n + 1))
-    errors[:, :n] = x_plus - task.targets
-    errors[:, n] = tau - task.time_targets
     C = np.empty((N, n + 1))
-    C[:, :n] = (task.weights @ errors[:, :n, None])[:, :, 0]
-    C[:, n] = task.time_weights * errors[:, n]
-    # The stage costs of eq. (5) with the time term: L_k = C_k . [x_k^+ - x_kd; tau_k - tau_kd] / 2.
-    stage = 0.5 * (C * errors).sum(axis=1)
-    return Linearization(traj, stage, C, step[:, :, :n + 1], step[:, :, n + 1:], fl, im)
+    C[:, :n], C[:, n] = task.stage_cost_gradient(k, x_plus, tau)
+    return Linearization(traj, C, step[:, :, :n + 1], step[:, :, n + 1:], fl, im)
 
 
 def paper_gradient(lin: Linearization) -> tuple[np.ndarray, np.ndarray]:

@@ -191,7 +191,6 @@ def check_gradient(task, z):
     grad_paper, _ = paper_gradient(lin)
     grad_adjoint = adjoint_gradient(lin)
     fd = central_difference(lambda w: task.cost(w.reshape(task.initial_guess.shape)), z)
-    assert lin.cost == pytest.approx(task.cost(z.reshape(task.initial_guess.shape)), rel=1e-14)
     assert grad_paper.shape == task.initial_guess.shape
     assert_close(grad_paper.ravel(), fd, rtol=1e-5)
     np.testing.assert_allclose(grad_adjoint, grad_paper, rtol=1e-9,

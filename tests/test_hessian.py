@@ -141,7 +141,7 @@ def test_residuals_square_to_the_cost_and_their_jacobian_is_the_gauss_newton_mat
     task, controls = random_task_and_controls(name, 6, as_control, 0.5, offsets, energies)
     lin = linearize(task, controls)
     r = residuals(task, lin)
-    assert 0.5 * r @ r == pytest.approx(lin.cost, rel=1e-12, abs=1e-15)
+    assert 0.5 * r @ r == pytest.approx(task.trajectory_cost(lin.trajectory), rel=1e-12, abs=1e-15)
     R = residual_jacobian(task, lin)
     # J = |r|^2 / 2, so D J = R^T r.
     np.testing.assert_allclose(R.T @ r, adjoint_gradient(lin).ravel(), atol=1e-12)
@@ -151,7 +151,7 @@ def test_gauss_newton_matrix_is_the_hessian_at_a_zero_residual():
     task = make_task("bounce")
     exact = np.tile([math.pi / 4, 3 * math.pi / 4], 3)
     lin = linearize(task, exact)
-    assert lin.cost < 1e-20
+    assert task.trajectory_cost(lin.trajectory) < 1e-20
     R = residual_jacobian(task, lin)
     np.testing.assert_allclose(R.T @ R, hessian(task, lin), atol=1e-9)
 

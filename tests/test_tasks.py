@@ -95,6 +95,16 @@ def test_custom_weights_and_time_cost():
     dx, dtau = task.stage_cost_gradient(1, x, 1.5)
     np.testing.assert_allclose(dx, [1.0 * e[0], 2 * e[1], 3 * e[2], 4 * e[3]])
     assert dtau == pytest.approx(0.25)
+    # The batched form: every impact at once, rows equal to the single-impact calls.
+    X, taus = np.array([x, 2 * x]), np.array([1.5, 2.5])
+    DX, DT = task.stage_cost_gradient(np.array([1, 2]), X, taus)
+    for row, k in enumerate((1, 2)):
+        dx_k, dtau_k = task.stage_cost_gradient(k, X[row], taus[row])
+        np.testing.assert_allclose(DX[row], dx_k, rtol=1e-15)
+        assert DT[row] == pytest.approx(dtau_k, rel=1e-15)
+    e2 = 2 * x - task.targets[1]
+    np.testing.assert_allclose(DX[1], [1.0 * e2[0], 2 * e2[1], 3 * e2[2], 4 * e2[3]])
+    assert DT[1] == pytest.approx(0.5 * (2.5 - 3.0))
     hxx, hxt, htt = task.stage_cost_hessian(1, x, 1.5)
     np.testing.assert_array_equal(hxx, np.diag([1.0, 2.0, 3.0, 4.0]))
     assert (hxt == 0).all() and htt == 0.5
