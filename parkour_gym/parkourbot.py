@@ -86,7 +86,8 @@ class ParkourBotParams:
         object.__setattr__(self, "energy_bounds", bounds)
         for name in ("m", "g", "l", "d", "floor", "max_flight_time"):
             value = getattr(self, name)
-            if not isinstance(value, int | float) or not math.isfinite(value):
+            if (isinstance(value, bool) or not isinstance(value, int | float)
+                    or not math.isfinite(value)):
                 raise ValueError(f"ParkourBot parameter {name!r} must be a finite number, got {value!r}")
             object.__setattr__(self, name, float(value))
         for name in ("m", "l", "d", "max_flight_time"):

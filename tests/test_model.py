@@ -346,6 +346,7 @@ def test_batch_steps_reproduce_a_rollout(n, data):
         (dict(g=float("inf")), "g"),
         (dict(l=0.0), "l"),
         (dict(l="long"), "l"),
+        (dict(m=True), "m"),
         (dict(d=-1.0), "d"),
         (dict(d=NAN), "d"),
         (dict(floor=NAN), "floor"),
