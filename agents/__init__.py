@@ -8,8 +8,11 @@
 * :mod:`agents.planner_policy`: the open-loop (``planner``) and receding-horizon (``mpc``)
   planner behind an SB3-style ``predict``;
 * :mod:`agents.imitation`: behaviour cloning and DAgger from the planner into a PPO model;
-* :mod:`agents.evaluate` (``parkour-eval``): the same seeded episodes for every policy under
-  the conditions nominal, start, energy and both; the re-simulable evaluation JSON and table;
+* :mod:`agents.episodes`: the same seeded episodes for every policy under the conditions
+  nominal, start, energy and both, the one episode loop and the re-simulation of a record;
+* :mod:`agents.tables`: the evaluation's markdown tables and verdicts;
+* :mod:`agents.evaluate` (``parkour-eval``): the command line, writing the evaluation JSON,
+  tables and figures;
 * :mod:`agents.figures`: trajectories, learning curves and cost distributions;
 * :mod:`agents.compare` (``parkour-compare``): the main job, train + plan + evaluate.
 

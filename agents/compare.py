@@ -5,7 +5,7 @@ the planners, evaluate everything on the same seeded episodes and write a result
 nominal task and :data:`DEFAULT_NOISE_ALGOS` under the ``both`` condition's noise (one run per
 task, agent and seed, with the hyperparameter files' settings and env steps), evaluates them
 with the open-loop planner (``planner``) and the receding-horizon planner (``mpc``) under the
-conditions of :data:`agents.evaluate.CONDITIONS`, and writes ``--out`` (default
+conditions of :data:`agents.episodes.CONDITIONS`, and writes ``--out`` (default
 ``results/compare-<time>``)::
 
     runs/<task>_<label>_s<seed>/  the run folders (agents.runs); label ppo, ppo-noise, ...
@@ -27,7 +27,9 @@ from datetime import datetime
 from pathlib import Path
 
 from agents import runs
-from agents.evaluate import CONDITIONS, evaluate, load_policies, markdown_table, write_results
+from agents.episodes import CONDITIONS, evaluate, load_policies
+from agents.evaluate import write_results
+from agents.tables import markdown_table
 from agents.train import ALGOS, TrainConfig, add_progress_flags, fail, show_progress, train
 
 #: Algorithms trained on every task by default (chosen by the tuning study in the README).

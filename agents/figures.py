@@ -1,4 +1,4 @@
-"""Figures of an evaluation (the output of :func:`agents.evaluate.evaluate`).
+"""Figures of an evaluation (the output of :func:`agents.episodes.evaluate`).
 
 * ``trajectories-<task>.png``: the nominal episode of every policy next to the open-loop
   planner's, as configurations (vertical vs horizontal position, impacts numbered, targets as
@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from agents import runs
+from agents.episodes import resimulate
 from parkour_gym.plotting import draw_configuration, require_matplotlib
 
 #: Cost floor of the log-scale axes (a bounce optimum is ~1e-11).
@@ -35,8 +36,6 @@ def _policy_names(results: dict, task: str) -> list[str]:
 
 def trajectories(results: dict, task: str, path: Path) -> Path | None:
     """The nominal episode of every policy vs the open-loop planner's (configurations)."""
-    from agents.evaluate import resimulate
-
     plt = require_matplotlib()
     nominal = {e["policy"]: e for e in _episodes(results, task, "nominal")}
     if not nominal:

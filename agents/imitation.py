@@ -45,8 +45,10 @@ import torch
 from stable_baselines3 import PPO
 from stable_baselines3.common.vec_env import DummyVecEnv
 
-from agents.evaluate import CONDITIONS, run_episode
+from agents import runs
+from agents.episodes import CONDITIONS, run_episode
 from agents.planner_policy import PlannerPolicy
+from agents.train import fail, load_hyperparams, sb3_kwargs
 
 #: Default start-state noise (std per state component) of the demonstrations.
 DEFAULT_START_NOISE = 0.05
@@ -314,9 +316,6 @@ def main(argv: list[str] | None = None) -> int:
     (``agents/hyperparams/ppo.yml`` for the task), so ``parkour-train``-style PPO can continue
     from it.
     """
-    from agents import runs
-    from agents.train import fail, load_hyperparams, sb3_kwargs
-
     parser = argparse.ArgumentParser(prog="parkour-imitate", description=main.__doc__)
     parser.add_argument("--task", choices=("bounce", "climb", "bounce-terminal"), default="bounce")
     parser.add_argument("--algo", choices=("bc", "dagger"), default="bc")

@@ -4,10 +4,10 @@ Both policies answer ``predict(obs, state=None, episode_start=None, deterministi
 way a stable-baselines3 policy does, so an evaluation loop (``evaluate_policy``, ``parkour-eval``)
 treats a planner and a learned policy alike.
 
-* ``mode="open_loop"`` (CLI name ``"planner"``): at the start of an episode, solve the task
-  from the observed start state ``x_0`` over all ``N`` impacts, then replay the planned angles
-  whatever happens.
-* ``mode="receding_horizon"`` (CLI name ``"mpc"``): after every impact ``k`` (``k`` impacts
+* ``mode="open_loop"`` (policy name ``"planner"``, :data:`POLICY_NAMES`): at the start of an
+  episode, solve the task from the observed start state ``x_0`` over all ``N`` impacts, then
+  replay the planned angles whatever happens.
+* ``mode="receding_horizon"`` (policy name ``"mpc"``): after every impact ``k`` (``k`` impacts
   done), solve the tail ``task.with_start(x_k^+, first_impact=k+1)`` over the remaining
   ``N - k`` impacts, warm-started from the previous plan's tail, and apply its first angle.
 
@@ -15,8 +15,9 @@ What a policy reads from an observation (see :class:`parkour_gym.envs.parkour.Pa
 ``obs[:4]`` the post-impact state ``[q1, q2, q1dot, q2dot]`` (float32), ``obs[4]`` impacts done
 ``/ N``, so ``k = round(obs[4] * N)``; ``obs[4] == 0`` (or ``episode_start``) starts a new
 episode. The float32 state carries a relative error of about ``1e-7``; its effect on the cost
-is far below the planner's tolerance (measured in the README), so ``info["state"]`` is not
-needed.
+is far below the planner's tolerance (measured in the README, by
+``python -m agents.planner_policy``: :func:`agents.episodes.measure`), so ``info["state"]`` is
+not needed.
 
 Actions come back in the convention of the environment the policy was built for: the planner's
 ``theta`` (radians, clockwise from ``+q1``) goes through the env's ``action_from_angle`` (its
@@ -46,9 +47,10 @@ import planners
 from parkour_gym.errors import ImpactError
 from parkour_gym.tasks import Task, alternating_guess
 
-#: Policy modes and their CLI names.
+#: Policy modes.
 MODES = ("open_loop", "receding_horizon")
-CLI_NAMES = {"planner": "open_loop", "mpc": "receding_horizon"}
+#: The planner policies' names (on the command line, in the tables) -> their modes.
+POLICY_NAMES = {"planner": "open_loop", "mpc": "receding_horizon"}
 
 #: What a failed solve may raise; the policy falls back instead of crashing.
 _SOLVE_ERRORS = (ImpactError, ValueError, ArithmeticError)
@@ -114,8 +116,8 @@ class PlannerPolicy:
     Args:
         env: the environment the actions are for (a ``ParkourBotEnv``, possibly wrapped, or a
             ``DummyVecEnv`` of them); its ``unwrapped.task`` is the objective.
-        mode: ``"open_loop"`` or ``"receding_horizon"`` (or the CLI names ``"planner"``,
-            ``"mpc"``).
+        mode: ``"open_loop"`` or ``"receding_horizon"`` (or their names in
+            :data:`POLICY_NAMES`, ``"planner"``, ``"mpc"``).
         method: planner method for :func:`planners.plan`; ``None`` uses
             :data:`planners.DEFAULT_METHOD` at call time.
         tol: gradient-norm tolerance (``None``: the planner's default).
@@ -147,9 +149,9 @@ class PlannerPolicy:
         tol: float | None = None,
         maxiter: int | None = None,
     ):
-        mode = CLI_NAMES.get(mode, mode)
+        mode = POLICY_NAMES.get(mode, mode)
         if mode not in MODES:
-            raise ValueError(f"mode must be one of {MODES + tuple(CLI_NAMES)}, got {mode!r}")
+            raise ValueError(f"mode must be one of {MODES + tuple(POLICY_NAMES)}, got {mode!r}")
         self.env = _single_env(env)
         self.mode = mode
         self.method = method
@@ -286,89 +288,9 @@ class PlannerPolicy:
         self.fallbacks[what] = self.fallbacks.get(what, 0) + 1
 
 
-# -- the measurement of the README ---------------------------------------------------------------
-
-
-class ExactStateObservation(gym.Wrapper):
-    """Observations with ``obs[:4]`` replaced by the exact float64 ``info["state"]``.
-
-    Only for measuring what the float32 observation costs a planner policy; the observation is
-    float64 and so outside the env's float32 observation space.
-    """
-
-    def _exact(self, obs, info):
-        return np.concatenate([info["state"], np.asarray(obs[4:], dtype=float)])
-
-    def reset(self, **kwargs):
-        obs, info = self.env.reset(**kwargs)
-        return self._exact(obs, info), info
-
-    def step(self, action):
-        obs, reward, terminated, truncated, info = self.env.step(action)
-        return self._exact(obs, info), reward, terminated, truncated, info
-
-
-def measure(task: str, mode: str, condition: str = "nominal", repeats: int = 1,
-            exact_state: bool = False) -> dict:
-    """Episodes of a planner policy in :func:`agents.runs.make_env`'s env.
-
-    Args:
-        task: task id.
-        mode: policy mode (or CLI name).
-        condition: a condition of :data:`agents.evaluate.CONDITIONS` (reset options).
-        repeats: episodes, seeds ``0 .. repeats - 1``.
-        exact_state: feed the policy ``info["state"]`` (float64) instead of the float32
-            ``obs[:4]`` (:class:`ExactStateObservation`), to measure what the rounding costs.
-
-    Returns:
-        ``costs`` (``J = -return`` per episode), ``failures``, ``setup_s`` (the policy's
-        nominal solve), ``fallbacks``, and :meth:`PlannerPolicy.timing_summary` over all
-        episodes.
-    """
-    from agents import runs
-    from agents.evaluate import CONDITIONS, run_episode
-
-    env = runs.make_env(task)
-    policy = PlannerPolicy(env, mode)
-    episodes = [run_episode(ExactStateObservation(env) if exact_state else env, policy, seed=seed,
-                            options=CONDITIONS[condition]) for seed in range(repeats)]
-    return {"costs": [e["cost"] for e in episodes],
-            "failures": sum(e["failure"] is not None for e in episodes),
-            "setup_s": policy.setup_seconds, "fallbacks": dict(policy.fallbacks),
-            **policy.timing_summary()}
-
-
-def main(argv: list[str] | None = None) -> int:
-    """Print the README's table: cost and decision time per impact of both planner policies."""
-    import argparse
-
-    parser = argparse.ArgumentParser(prog="python -m agents.planner_policy", description=main.__doc__)
-    parser.add_argument("--tasks", nargs="+", default=["bounce", "climb"])
-    parser.add_argument("--episodes", type=int, default=20, help="start-noise episodes")
-    args = parser.parse_args(argv)
-    from agents import runs
-
-    print(f"planner method: {planners.DEFAULT_METHOD}; timings over {args.episodes} episodes "
-          "of the 'start' condition (start noise 0.05)\n")
-    print("| task | policy | nominal J | `plan` J | float64 state: change of J | nominal solve "
-          "(setup) | decision, impact 1 | decision, impacts 2-N | start-noise J (mean) | "
-          "fallbacks |")
-    print("|---|---|---|---|---|---|---|---|---|---|")
-    measure(args.tasks[0], "mpc")  # warm-up: imports and first-call costs
-    for task in args.tasks:
-        reference = planners.plan(runs.make_env(task).unwrapped.task).cost
-        for name, mode in CLI_NAMES.items():
-            nominal = measure(task, mode)["costs"][0]
-            exact = measure(task, mode, exact_state=True)["costs"][0]
-            start = measure(task, mode, "start", repeats=args.episodes)
-            by_impact = start["mean_by_impact_s"]
-            later = np.mean([t for k, t in by_impact.items() if k > 1])
-            print(f"| {task} | `{name}` | {nominal:.3g} | {reference:.3g} | {exact - nominal:.1e} | "
-                  f"{1e3 * start['setup_s']:.3g} ms | {1e3 * by_impact[1]:.3g} ms | "
-                  f"{1e3 * later:.3g} ms | {np.mean(start['costs']):.3g} | "
-                  f"{sum(start['fallbacks'].values())} |")
-    return 0
-
-
 if __name__ == "__main__":
-    raise SystemExit(main())
+    # The README's measurement runs episodes (agents.episodes, which imports this module), so it
+    # lives there; run as a script, this file is __main__ and the import makes no cycle.
+    from agents.episodes import measure_main
+
+    raise SystemExit(measure_main())

@@ -11,7 +11,8 @@ import numpy as np
 import pytest
 
 from agents import runs
-from agents.evaluate import CONDITIONS, Policy, evaluate, load_policies, markdown_table, resimulate
+from agents.episodes import CONDITIONS, Policy, evaluate, load_policies, resimulate
+from agents.tables import markdown_table
 from parkour_gym.tasks import make_task
 from planners import plan
 

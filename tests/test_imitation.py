@@ -13,7 +13,7 @@ import torch
 from stable_baselines3 import PPO
 
 from agents import runs
-from agents.evaluate import CONDITIONS, run_episode
+from agents.episodes import CONDITIONS, run_episode
 from agents.imitation import behaviour_cloning, collect_demonstrations, dagger, make_learner
 from agents.planner_policy import PlannerPolicy
 

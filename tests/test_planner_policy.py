@@ -12,7 +12,7 @@ import pytest
 
 import parkour_gym  # noqa: F401  (registers the environments)
 from agents import runs
-from agents.evaluate import CONDITIONS, run_episode
+from agents.episodes import CONDITIONS, run_episode
 from agents.planner_policy import PlannerPolicy, paper_angle_to_action
 from planners import plan
 

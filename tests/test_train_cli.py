@@ -13,7 +13,7 @@ import pytest
 import yaml
 
 from agents import runs
-from agents.evaluate import evaluate, load_policies
+from agents.episodes import evaluate, load_policies
 from agents.train import main
 
 TRAIN = [sys.executable, "-m", "agents.train", "--no-progress", "--n-eval-episodes", "1"]

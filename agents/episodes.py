@@ -1,0 +1,413 @@
+"""Policies, the one episode loop, evaluation on the same seeded episodes under four conditions.
+
+A policy is a run folder (PPO, SAC, TD3, BC, DAgger: :func:`agents.runs.load_run`), ``planner``
+(the open-loop planner, :class:`agents.planner_policy.PlannerPolicy`) or ``mpc`` (the
+receding-horizon planner). Every policy acts in the env of :func:`agents.runs.make_env` (no
+reward scaling) and answers ``predict(obs, deterministic=True)``.
+
+* :class:`Policy`, :func:`load_policies`: the policies under evaluation;
+* :func:`run_episode`: the project's one episode loop;
+* :func:`evaluate`: every policy on the same seeded episodes of every task and condition, the
+  evaluation JSON that ``parkour-eval`` (:mod:`agents.evaluate`) writes and
+  :mod:`agents.tables` and :mod:`agents.figures` read;
+* :func:`resimulate`: a recorded episode rolled through the model again;
+* :func:`measure`, :func:`measure_main`: the planner policies' costs and decision times (the
+  README's table, ``python -m agents.planner_policy``).
+
+Conditions (the env's reset options; the noise is Gaussian, drawn from the env's seeded
+``np_random``, so every policy meets the same start states and, impact for impact, the same
+energy draws):
+
+=========  =====================================================================
+nominal    the paper's start ``x0 = [-1, -0.5, 1, 1]``, no noise (deterministic: one episode)
+start      start state + ``N(0, 0.05^2)`` on each of ``q1, q2, q1dot, q2dot``
+energy     each impact's energy input + ``N(0, 0.02^2)`` (climb's ``E = 0.15``)
+both       both of the above
+=========  =====================================================================
+
+Episode ``i`` of every condition uses seed ``seed + i``. The episode cost is ``J = -return``:
+the sum of the task's stage costs over the impacts flown, plus, for an episode that ends at an
+infeasible impact ``k``, the env's penalty ``penalty * (N - k + 1)`` (recorded separately as
+``penalty`` with the ``failure`` reason). Success: no failure and ``J`` under the task's
+:data:`parkour_gym.tasks.SUCCESS_THRESHOLDS`.
+
+Re-simulating a recorded episode
+--------------------------------
+Each episode of the JSON records the start state ``x0`` after the start noise, the paper-
+convention leg angle ``actions[k]`` (radians, clockwise from +q1) and the energy input
+``energies[k]`` (noise included) actually applied at every impact. :func:`resimulate` rolls
+them through ``parkour_gym.rollout.rollout`` on the task's ParkourBot with those energies and
+sums ``Task.stage_cost`` (the targets are the nominal task's: the start noise moves the start,
+not the targets), adding the penalty for a failed episode; it reproduces ``cost`` to rounding.
+(Equivalently: ``env.reset(seed=seed, options=condition)`` and step the same angles.)
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from collections import Counter
+from dataclasses import dataclass, field
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+import planners
+from agents import runs
+from agents.planner_policy import POLICY_NAMES, PlannerPolicy
+from parkour_gym.errors import ImpactError
+from parkour_gym.parkourbot import ParkourBot
+from parkour_gym.rollout import Trajectory, rollout
+
+#: Condition name -> reset options.
+CONDITIONS = {
+    "nominal": {"start_noise": 0.0, "energy_noise": 0.0},
+    "start": {"start_noise": 0.05, "energy_noise": 0.0},
+    "energy": {"start_noise": 0.0, "energy_noise": 0.02},
+    "both": {"start_noise": 0.05, "energy_noise": 0.02},
+}
+DEFAULT_TASKS = ("bounce", "climb")
+
+
+@dataclass
+class Policy:
+    """One policy under evaluation.
+
+    Attributes:
+        name: its label in the tables (``planner``, ``mpc``, ``ppo``, ``ppo-s1``, ...).
+        kind: ``planner`` or ``learned``.
+        source: ``planner``/``mpc`` or the run folder.
+        task: the task it was trained on (``None``: any task).
+        group: what several seeds of it share (the algo), for the seed-aggregated table.
+        model: the SB3 model (learned policies).
+        summary: the run's ``summary.json`` (learned policies).
+        config: the run's ``config.yaml`` (learned policies loaded from a run folder).
+    """
+
+    name: str
+    kind: str
+    source: str
+    task: str | None = None
+    group: str | None = None
+    model: Any = None
+    summary: dict = field(default_factory=dict)
+    config: dict | None = None
+
+    def actor(self, env: gym.Env):
+        """An object with an SB3-style ``predict`` acting in ``env``."""
+        if self.kind == "learned":
+            return self.model
+        return PlannerPolicy(env, mode=POLICY_NAMES[self.source])
+
+
+def load_policies(specs: list[str]) -> list[Policy]:
+    """``planner``, ``mpc``, run folders or ``LABEL=FOLDER`` -> :class:`Policy` objects.
+
+    A run folder is labelled by its algo (``ppo``, ``bc``, ...), or ``LABEL``; labels that
+    repeat on a task get ``-s<seed>`` appended (several seeds of one algo).
+
+    Raises:
+        ValueError: for a spec that is neither a planner name nor a run folder.
+    """
+    policies = []
+    for spec in specs:
+        if spec in POLICY_NAMES:
+            policies.append(Policy(name=spec, kind="planner", source=spec, group=spec))
+            continue
+        label, sep, path = spec.partition("=")
+        if not sep:
+            label, path = None, spec
+        if not runs.is_run_folder(path):
+            raise ValueError(f"{spec!r} is neither 'planner', 'mpc' nor a run folder "
+                             f"(with {runs.MODEL_FILE} and {runs.CONFIG_FILE})")
+        model, config, summary = runs.load_run(path)
+        label = label or config["algo"]
+        policies.append(Policy(name=label, kind="learned", source=str(path), task=config["task"],
+                               group=label, model=model, summary={**summary, "seed": config.get("seed")},
+                               config=config))
+    names = Counter((p.task, p.name) for p in policies)
+    for p in policies:
+        if names[(p.task, p.name)] > 1:
+            p.name = f"{p.name}-s{p.summary.get('seed')}"
+    names = Counter((p.task, p.name) for p in policies)
+    for i, p in enumerate(policies):
+        if names[(p.task, p.name)] > 1:
+            p.name = f"{p.name}-{i}"
+    return policies
+
+
+# -- the one episode loop ------------------------------------------------------------------------
+
+
+def run_episode(env: gym.Env, policy, seed: int | None = None, options: dict | None = None) -> dict[str, Any]:
+    """Roll one episode of ``policy`` in ``env``: the project's one evaluation loop.
+
+    Args:
+        env: the environment (without reward scaling: its return is ``-J``).
+        policy: anything with an SB3 ``predict(obs, state, episode_start, deterministic)``;
+            called with ``episode_start=[True]`` at the first impact and deterministic actions.
+        seed: ``env.reset`` seed.
+        options: ``env.reset`` options (``x0``, ``start_noise``, ``energy_noise``).
+
+    Returns:
+        ``x0`` (start state after the noise), ``actions`` (paper-convention angles applied),
+        ``energies`` (applied, noise included), ``stage_costs``, ``cost`` (``-return``),
+        ``stage_cost``, ``penalty``, ``impacts`` (made), ``failure`` (reason or ``None``),
+        ``failure_impact``, ``decision_times`` (seconds of ``predict`` per impact).
+    """
+    obs, info = env.reset(seed=seed, options=options)
+    x0 = info["state"].tolist()
+    angles, energies, stage_costs, decision_times = [], [], [], []
+    total_reward, failure, failure_impact, penalty = 0.0, None, None, 0.0
+    done, first = False, True
+    while not done:
+        start = time.perf_counter()
+        action, _ = policy.predict(obs, episode_start=np.array([first]), deterministic=True)
+        decision_times.append(time.perf_counter() - start)
+        first = False
+        obs, reward, terminated, truncated, info = env.step(action)
+        total_reward += float(reward)
+        angles.append(float(info["angle"]))
+        energies.append(float(info["energy"]))
+        stage_costs.append(float(info["stage_cost"]))
+        if info["failure"] is not None:
+            failure, failure_impact = info["failure"], len(angles)
+            penalty = -float(reward)
+        done = terminated or truncated
+    return {
+        "x0": x0, "actions": angles, "energies": energies, "stage_costs": stage_costs,
+        "cost": -total_reward, "stage_cost": float(sum(stage_costs)), "penalty": penalty,
+        "impacts": len(angles) - (failure is not None), "failure": failure,
+        "failure_impact": failure_impact, "decision_times": decision_times,
+    }
+
+
+def evaluate(
+    policies: list[Policy],
+    tasks: list[str] | None = None,
+    conditions: list[str] | None = None,
+    n_episodes: int = 20,
+    seed: int = 0,
+    env_kwargs: dict | None = None,
+    progress=None,
+) -> dict[str, Any]:
+    """Evaluate every policy on every task it applies to, under every condition.
+
+    Args:
+        policies: from :func:`load_policies`.
+        tasks: tasks for the planners (default: the learned policies' tasks, else bounce and
+            climb); a learned policy is evaluated on its own task only.
+        conditions: names of :data:`CONDITIONS` (default all).
+        n_episodes: episodes per noisy condition (``nominal`` has one: it is deterministic).
+        seed: episode ``i`` uses seed ``seed + i``.
+        env_kwargs: extra ``gym.make`` keywords of the evaluation env (same for all policies).
+        progress: ``progress(message)`` called after each (policy, task, condition).
+
+    Returns:
+        ``{"meta", "policies", "metrics", "episodes"}`` (the evaluation JSON).
+    """
+    conditions = list(CONDITIONS) if conditions is None else list(conditions)
+    for name in conditions:
+        if name not in CONDITIONS:
+            raise ValueError(f"unknown condition {name!r}; choose from {', '.join(CONDITIONS)}")
+    if n_episodes < 1:
+        raise ValueError(f"n_episodes must be >= 1, got {n_episodes}")
+    if tasks is None:
+        tasks = sorted({p.task for p in policies if p.task}) or list(DEFAULT_TASKS)
+    env_kwargs = dict(env_kwargs or {})
+    for policy in policies:
+        check_compatible(policy, tasks, env_kwargs)
+    episodes, metrics = [], []
+    for task in tasks:
+        env = runs.make_env(task, env_kwargs)
+        for policy in policies:
+            if policy.task not in (None, task):
+                continue
+            actor = policy.actor(env)
+            for condition in conditions:
+                count = 1 if condition == "nominal" else n_episodes
+                start = time.perf_counter()
+                batch = []
+                for i in range(count):
+                    record = run_episode(env, actor, seed + i, CONDITIONS[condition])
+                    batch.append({"policy": policy.name, "task": task, "condition": condition,
+                                  "seed": seed + i, **record})
+                episodes += batch
+                row = summarize(batch, env.unwrapped.task.success_threshold)
+                row.update(policy=policy.name, group=policy.group, kind=policy.kind, task=task,
+                           condition=condition,
+                           train_env_steps=policy.summary.get("env_steps"),
+                           train_wall_time=policy.summary.get("wall_time"))
+                metrics.append(row)
+                if progress is not None:
+                    progress(f"{task:7s} {policy.name:10s} {condition:8s} {count:3d} episodes "
+                             f"mean J {row['mean']:.3g}  ({time.perf_counter() - start:.1f} s)")
+        env.close()
+    return {
+        "meta": {
+            "tasks": list(tasks), "conditions": {c: CONDITIONS[c] for c in conditions},
+            "n_episodes": n_episodes, "seed": seed,
+            "env_kwargs": runs.resolve_env_kwargs(env_kwargs),
+            "success_thresholds": {t: runs.make_env(t, env_kwargs).unwrapped.task.success_threshold
+                                   for t in tasks},
+        },
+        "policies": [{"name": p.name, "kind": p.kind, "source": p.source, "task": p.task,
+                      "group": p.group, "summary": p.summary} for p in policies],
+        "metrics": metrics,
+        "episodes": episodes,
+    }
+
+
+#: Env keywords a policy may have been trained with that do not change what it observes or does.
+TRAINING_ONLY_KWARGS = frozenset({"penalty", "start_noise", "energy_noise"})
+
+
+def check_compatible(policy: Policy, tasks: list[str], env_kwargs: dict) -> None:
+    """Raise ``ValueError`` if a learned policy cannot act in the evaluation env.
+
+    Its task must be one of ``tasks``, and its training env keywords must agree with the
+    evaluation's except for :data:`TRAINING_ONLY_KWARGS` (a run trained with another
+    ``n_impacts``, ``action_mode`` or ``energy_action`` would see other observations or act in
+    another space).
+    """
+    if policy.kind != "learned" or policy.config is None:
+        return
+    if policy.task not in tasks:
+        raise ValueError(f"{policy.source} was trained on {policy.task}, which is not among the "
+                         f"tasks evaluated ({', '.join(tasks)})")
+    trained = runs.resolve_env_kwargs(policy.config.get("env_kwargs"))
+    evaluated = runs.resolve_env_kwargs(env_kwargs)
+    for key in (set(trained) | set(evaluated)) - TRAINING_ONLY_KWARGS:
+        if trained.get(key) != evaluated.get(key):
+            raise ValueError(f"{policy.source} was trained with {key}={trained.get(key)!r}, the "
+                             f"evaluation env has {key}={evaluated.get(key)!r}; pass --env-kwargs")
+
+
+def summarize(episodes: list[dict], threshold: float) -> dict[str, Any]:
+    """Mean, median, quartiles of ``J``, success rate, failures by reason, decision time."""
+    costs = np.array([e["cost"] for e in episodes])
+    q25, median, q75 = np.percentile(costs, [25, 50, 75])
+    successes = [e["failure"] is None and e["cost"] < threshold for e in episodes]
+    times = [t for e in episodes for t in e["decision_times"]]
+    return {
+        "n": len(episodes), "mean": float(costs.mean()), "median": float(median),
+        "q25": float(q25), "q75": float(q75), "iqr": float(q75 - q25),
+        "success_rate": float(np.mean(successes)),
+        "failures": dict(Counter(e["failure"] for e in episodes if e["failure"] is not None)),
+        "decision_ms": 1e3 * float(np.mean(times)), "decision_ms_max": 1e3 * float(np.max(times)),
+    }
+
+
+# -- re-simulation ---------------------------------------------------------------------------
+
+
+def resimulate(episode: dict, env_kwargs: dict | None = None) -> tuple[float, Trajectory]:
+    """Re-roll a recorded episode through the model: ``(J, trajectory of the impacts flown)``.
+
+    Uses only ``task``, ``x0``, ``actions`` (paper angles), ``energies`` and ``failure`` of the
+    record and the task of ``gym.make(..., **env_kwargs)`` (the evaluation's ``meta.env_kwargs``).
+
+    Raises:
+        AssertionError: if a recorded failure does not happen at the recorded impact with the
+            recorded reason.
+    """
+    env = gym.make(runs.TASK_ENV_IDS[episode["task"]], **runs.resolve_env_kwargs(env_kwargs))
+    base = env.unwrapped
+    task, penalty = base.task, base.penalty
+    system = ParkourBot(task.system.params, tuple(episode["energies"]), False)
+    angles = np.asarray(episode["actions"], dtype=float)
+    flown = len(angles) - (episode["failure"] is not None)
+    trajectory = rollout(system, episode["x0"], angles[:flown], task.tau0)
+    cost = task.trajectory_cost(trajectory) if flown else 0.0
+    if episode["failure"] is not None:
+        try:
+            rollout(system, episode["x0"], angles, task.tau0)
+        except ImpactError as err:
+            assert err.reason == episode["failure"], (err.reason, episode["failure"])
+        else:
+            raise AssertionError(f"recorded failure {episode['failure']} does not happen")
+        cost += penalty * (task.n_impacts - len(angles) + 1)
+    env.close()
+    return cost, trajectory
+
+
+# -- the planner policies' measurement (the README's table) ------------------------------------
+
+
+class ExactStateObservation(gym.Wrapper):
+    """Observations with ``obs[:4]`` replaced by the exact float64 ``info["state"]``.
+
+    Only for measuring what the float32 observation costs a planner policy; the observation is
+    float64 and so outside the env's float32 observation space.
+    """
+
+    def _exact(self, obs, info):
+        return np.concatenate([info["state"], np.asarray(obs[4:], dtype=float)])
+
+    def reset(self, **kwargs):
+        obs, info = self.env.reset(**kwargs)
+        return self._exact(obs, info), info
+
+    def step(self, action):
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        return self._exact(obs, info), reward, terminated, truncated, info
+
+
+def measure(task: str, mode: str, condition: str = "nominal", repeats: int = 1,
+            exact_state: bool = False) -> dict:
+    """Episodes of a planner policy in :func:`agents.runs.make_env`'s env.
+
+    Args:
+        task: task id.
+        mode: policy mode (or CLI name).
+        condition: a condition of :data:`CONDITIONS` (reset options).
+        repeats: episodes, seeds ``0 .. repeats - 1``.
+        exact_state: feed the policy ``info["state"]`` (float64) instead of the float32
+            ``obs[:4]`` (:class:`ExactStateObservation`), to measure what the rounding costs.
+
+    Returns:
+        ``costs`` (``J = -return`` per episode), ``failures``, ``setup_s`` (the policy's
+        nominal solve), ``fallbacks``, and :meth:`PlannerPolicy.timing_summary` over all
+        episodes.
+    """
+    env = runs.make_env(task)
+    policy = PlannerPolicy(env, mode)
+    episodes = [run_episode(ExactStateObservation(env) if exact_state else env, policy, seed=seed,
+                            options=CONDITIONS[condition]) for seed in range(repeats)]
+    return {"costs": [e["cost"] for e in episodes],
+            "failures": sum(e["failure"] is not None for e in episodes),
+            "setup_s": policy.setup_seconds, "fallbacks": dict(policy.fallbacks),
+            **policy.timing_summary()}
+
+
+def measure_main(argv: list[str] | None = None) -> int:
+    """Print the README's table: cost and decision time per impact of both planner policies.
+
+    ``python -m agents.planner_policy`` runs it.
+    """
+    parser = argparse.ArgumentParser(prog="python -m agents.planner_policy",
+                                     description=measure_main.__doc__.splitlines()[0])
+    parser.add_argument("--tasks", nargs="+", default=["bounce", "climb"])
+    parser.add_argument("--episodes", type=int, default=20, help="start-noise episodes")
+    args = parser.parse_args(argv)
+    print(f"planner method: {planners.DEFAULT_METHOD}; timings over {args.episodes} episodes "
+          "of the 'start' condition (start noise 0.05)\n")
+    print("| task | policy | nominal J | `plan` J | float64 state: change of J | nominal solve "
+          "(setup) | decision, impact 1 | decision, impacts 2-N | start-noise J (mean) | "
+          "fallbacks |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
+    measure(args.tasks[0], "mpc")  # warm-up: imports and first-call costs
+    for task in args.tasks:
+        reference = planners.plan(runs.make_env(task).unwrapped.task).cost
+        for name, mode in POLICY_NAMES.items():
+            nominal = measure(task, mode)["costs"][0]
+            exact = measure(task, mode, exact_state=True)["costs"][0]
+            start = measure(task, mode, "start", repeats=args.episodes)
+            by_impact = start["mean_by_impact_s"]
+            later = np.mean([t for k, t in by_impact.items() if k > 1])
+            print(f"| {task} | `{name}` | {nominal:.3g} | {reference:.3g} | {exact - nominal:.1e} | "
+                  f"{1e3 * start['setup_s']:.3g} ms | {1e3 * by_impact[1]:.3g} ms | "
+                  f"{1e3 * later:.3g} ms | {np.mean(start['costs']):.3g} | "
+                  f"{sum(start['fallbacks'].values())} |")
+    return 0
