@@ -26,7 +26,11 @@ class ImpactError(ValueError):
         super().__init__(f"impact {self.impact}: {self.reason}: {detail}")
 
     def __reduce__(self):
-        return (type(self), (self.impact, self.detail))
+        return (_rebuild, (self.reason, self.impact, self.detail))
+
+
+def _rebuild(reason: str, impact: int, detail: str) -> ImpactError:
+    return impact_error_type(reason)(impact, detail)
 
 
 class NoHorizontalVelocity(ImpactError):
@@ -98,3 +102,22 @@ FAILURE_TYPES: tuple[type[ImpactError], ...] = (
 
 #: The ``reason`` strings, in check order; index + 1 is the batched physics' failure code.
 FAILURE_REASONS: tuple[str, ...] = tuple(t.reason for t in FAILURE_TYPES)
+
+
+_TYPES: dict[str, type[ImpactError]] = {t.reason: t for t in FAILURE_TYPES}
+
+
+def impact_error_type(reason: str) -> type[ImpactError]:
+    """The :class:`ImpactError` subclass of a failure ``reason`` (made on first use).
+
+    A system defined in :mod:`parkour_gym.symbolic` names its own failure reasons; each gets a
+    class here (``"paddle_not_approaching"`` -> ``PaddleNotApproaching``), so every system's
+    failures are caught, typed and pickled alike.
+    """
+    if reason not in _TYPES:
+        name = "".join(part.capitalize() for part in reason.split("_"))
+        cls = type(name, (ImpactError,), {"reason": reason, "__module__": __name__,
+                                          "__doc__": f"Failure ``{reason}``."})
+        _TYPES[reason] = cls
+        globals().setdefault(name, cls)
+    return _TYPES[reason]

@@ -1,8 +1,7 @@
 """Rolling a sequence of impact controls through a hybrid system with impacts.
 
 The one rollout loop of the project: the planner's cost, the plots and the tests all call
-:func:`rollout`; the environments step the same ``system.flight`` / ``system.impact_map`` pair
-one impact at a time.
+:func:`rollout`; the environments step the same ``system.step`` one impact at a time.
 """
 
 from __future__ import annotations
@@ -97,10 +96,11 @@ def rollout(
     x_minus = np.empty((n, system.state_dim))
     x_plus = np.empty((n, system.state_dim))
     tau = float(tau0)
-    state = x
-    for k in range(1, n + 1):
-        tau, x_minus[k - 1] = system.flight(k, state, tau, xi[k - 1])
-        state = x_plus[k - 1] = system.impact_map(k, x_minus[k - 1], xi[k - 1])
+    state = x.tolist()
+    for k, row in enumerate(xi.tolist(), start=1):
+        duration, x_minus[k - 1], state = system.step(k, state, system.impact_inputs(k, row))
+        x_plus[k - 1] = state
+        tau += duration
         taus[k - 1] = tau
     return Trajectory(x0=x, tau0=float(tau0), controls=xi, taus=taus, x_minus=x_minus,
                       x_plus=x_plus)

@@ -10,6 +10,14 @@ touching the planner (:mod:`planners.checks` checks its derivatives). Optional: 
 derivatives (vectorized linearization), second slot derivatives (Newton's method and the exact
 Hessian, :mod:`planners.hessian`) and per-impact control bounds.
 
+Beyond the planner, the environments, the rollout, the evaluation's re-simulation and the
+figures use only this interface too: the impact's full inputs ``u_k`` (the controls ``xi_k``
+and the scheduled inputs, :meth:`HybridImpactSystem.impact_inputs`), one impact on Python
+floats (:meth:`~HybridImpactSystem.step`), a batch of impacts that never raises
+(:meth:`~HybridImpactSystem.step_batch`, failure codes indexing
+:attr:`~HybridImpactSystem.failure_reasons`), and the drawing of the system. The usual way to
+write a system is a definition in :mod:`parkour_gym.symbolic`, which provides all of it.
+
 Conventions: states have shape ``(n,)`` with ``n = state_dim``, controls shape ``(m,)`` with
 ``m = control_dim``, times are scalars. Impacts are numbered from 1, as in the paper; the
 start state and time are impact 0. Derivatives are Jacobians: ``d_state[i, j] = d out_i / d
@@ -72,6 +80,14 @@ class HybridImpactSystem(ABC):
     state_dim: int
     #: ``m``, the dimension of one impact control ``xi_k``.
     control_dim: int
+    #: The names of the ``M`` per-impact inputs ``u_k`` (controls and scheduled values).
+    input_names: tuple[str, ...]
+    #: The names of the controls, a subset of :attr:`input_names`, in ``xi_k``'s order.
+    controls: tuple[str, ...]
+    #: The failure reasons, in check order: failure code ``c > 0`` is ``failure_reasons[c - 1]``.
+    failure_reasons: tuple[str, ...]
+    #: The input an environment's impact noise perturbs (``None``: none).
+    noise_input: str | None = None
 
     @abstractmethod
     def flight(
@@ -110,6 +126,42 @@ class HybridImpactSystem(ABC):
         self, k: int, x_minus: np.ndarray, xi: np.ndarray
     ) -> ImpactMapDerivatives:
         """Slot derivatives ``D1 Delta_k`` and ``D2 Delta_k`` at ``(x_minus, xi)``."""
+
+    @abstractmethod
+    def impact_inputs(self, k: int, xi) -> list[float]:
+        """The full inputs ``u_k`` of impact ``k`` (``M`` floats): ``xi_k`` and the schedule."""
+
+    @abstractmethod
+    def impact_inputs_batch(self, k: np.ndarray, xi: np.ndarray) -> np.ndarray:
+        """:meth:`impact_inputs` of ``B`` impacts: ``k`` ``(B,)``, ``xi`` ``(B, m)`` -> ``(B, M)``."""
+
+    @abstractmethod
+    def step(self, k: int, x, u) -> tuple[float, tuple, tuple]:
+        """One flight and impact from ``x`` (``n`` floats) with the full inputs ``u``.
+
+        Returns ``(duration, x_minus, x_plus)`` (tuples of floats); raises the
+        :class:`~parkour_gym.errors.ImpactError` of the first failed condition, naming ``k``.
+        """
+
+    @abstractmethod
+    def step_batch(self, x: np.ndarray, u: np.ndarray):
+        """:meth:`step` of ``B`` rows that never raises: ``(duration (B,), x_minus (B, n),
+        x_plus (B, n), failure (B,))``, ``failure`` 0 or a code of :attr:`failure_reasons`;
+        failed rows hold ``duration = 0`` and ``x_minus = x_plus =`` the (finite) input."""
+
+    #: The environments' :class:`~parkour_gym.actions.EnvConvention` (actions, noise, info).
+    convention = None
+
+    @abstractmethod
+    def input_bounds(self, name: str) -> tuple[float, float]:
+        """The range of input ``name`` as a control (``(-inf, inf)``: unbounded)."""
+
+    def sliced(self, start: int, stop: int) -> HybridImpactSystem:
+        """The system for impacts ``start+1 .. stop`` of a plan (per-impact schedules sliced)."""
+        return self
+
+    def draw(self, ax, x_minus=None, u=None) -> None:  # noqa: B027 (optional: nothing drawn)
+        """Draw the scene on a matplotlib ``ax`` (no arguments) or the system at one impact."""
 
     # -- optional: batches and second derivatives ---------------------------------------
     #

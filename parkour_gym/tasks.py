@@ -1,4 +1,4 @@
-"""The objectives of the paper's Section VI, defined once for the planner and the environments.
+"""Impact-control problems, defined once for the planner and the environments, on any system.
 
 A :class:`Task` holds the system, the start state, the number of impacts and the stage costs
 ``L_k(x_k^+, tau_k)`` of eq. (4)::
@@ -9,38 +9,73 @@ A :class:`Task` holds the system, the start state, the number of impacts and the
 cost ``J = sum_k L_k`` and the environment's reward ``-L_k`` both come from
 :meth:`Task.stage_cost`.
 
-Tasks (ids as used by ``parkour-plan --task`` and the environments):
+Each system's module registers its tasks (:func:`register_task`) with the environment id that
+serves them; :func:`make_task` builds any of them by id, with every parameter as a keyword:
 
-* ``bounce-terminal`` (VI-A): only the last post-impact state is weighted (``Q_N = I``).
-* ``bounce`` (VI-B): every post-impact state is tracked, ``Q_k = I``.
-* ``climb`` (VI-C): ``Q_k = diag(0, 1, 0, 0)``, target heights ``q2_0 + (k-1) h``, and
-  ``E_k = m g h`` at every impact.
+* the ParkourBot (:mod:`parkour_gym.systems.parkourbot`): ``bounce-terminal``, ``bounce``,
+  ``climb`` (the paper's Section VI);
+* the bat juggler (:mod:`parkour_gym.systems.juggler`): ``juggle``, ``juggle-walk``,
+  ``juggle-height``;
+* the stepping-stone hopper (:mod:`parkour_gym.systems.hopper`): ``hop``.
 
-Bounce targets are the mirrored start state at odd impacts and the start state at even ones
-(for the paper's start this is bouncing in place between the two walls). Climb uses the same
-states with the heights replaced (only ``q2`` is weighted).
+:func:`build_task` checks and assembles the arrays of any system's task, so a task definition
+only says its defaults.
 """
 
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass, field, replace
+from collections.abc import Callable
+from dataclasses import dataclass, field
 from functools import cached_property
+from typing import Any
 
 import numpy as np
 
-from parkour_gym.drag import parkourbot_system
-from parkour_gym.parkourbot import PAPER_X0, ParkourBotParams
 from parkour_gym.rollout import Trajectory, as_controls, rollout
 from parkour_gym.system import HybridImpactSystem
 
-TASK_IDS = ("bounce-terminal", "bounce", "climb")
 
-#: The paper's climb step ``h``.
-PAPER_CLIMB_STEP = 0.15
+@dataclass(frozen=True)
+class TaskEntry:
+    """A registered task: its builder and the environment that serves it.
 
-#: Costs under which an episode counts as a success, per task (see README, "Success").
-SUCCESS_THRESHOLDS = {"bounce-terminal": 1e-3, "bounce": 1e-3, "climb": 1e-3}
+    Attributes:
+        name: the task id.
+        build: ``build(name, **kwargs) -> Task``.
+        env_id: the Gymnasium id of its environment.
+        entry_point, vector_entry_point: the environment classes (``"module:Class"``).
+        spec: the system's :class:`~parkour_gym.symbolic.SystemSpec` (its environment
+            convention).
+        success_threshold: cost under which an episode counts as a success.
+    """
+
+    name: str
+    build: Callable[..., Task]
+    env_id: str
+    entry_point: str
+    vector_entry_point: str
+    spec: Any
+    success_threshold: float = 1e-3
+
+    @property
+    def convention(self):
+        """The environment convention of the task's system."""
+        return self.spec.env_convention()
+
+
+_REGISTRY: dict[str, TaskEntry] = {}
+
+
+def register_task(entry: TaskEntry) -> None:
+    """Add a task (a system's module calls this for each of its tasks, once, on import)."""
+    _REGISTRY[entry.name] = entry
+
+
+def task_entry(name: str) -> TaskEntry:
+    """The registered :class:`TaskEntry` of ``name``; ``ValueError`` naming the known ids."""
+    if name not in _REGISTRY:
+        raise ValueError(f"unknown task {name!r}; choose one of {', '.join(_REGISTRY)}")
+    return _REGISTRY[name]
 
 
 @dataclass(frozen=True, eq=False)
@@ -59,6 +94,8 @@ class Task:
         tau0: start time.
         success_threshold: cost under which an episode counts as a success.
         options: the keyword arguments :func:`make_task` was called with (JSON-serializable).
+        cold_start: optional ``cold_start(task, x0) -> (N, m)``: a guess from another start
+            (:meth:`guess_from`).
     """
 
     name: str
@@ -72,6 +109,7 @@ class Task:
     tau0: float = 0.0
     success_threshold: float = 1e-3
     options: dict = field(default_factory=dict)
+    cold_start: Callable | None = None
 
     @property
     def n_impacts(self) -> int:
@@ -206,12 +244,9 @@ class Task:
             raise ValueError(
                 f"impacts {first_impact}..{stop} are outside this task's 1..{self.n_impacts}"
             )
-        system = self.system
-        if isinstance(getattr(system, "energy", None), tuple):
-            system = replace(system, energy=system.energy[start:stop])
         return Task(
             name=self.name,
-            system=system,
+            system=self.system.sliced(start, stop),
             x0=np.asarray(x0, dtype=float),
             weights=self.weights[start:stop],
             targets=self.targets[start:stop],
@@ -221,12 +256,22 @@ class Task:
             tau0=self.tau0 if tau0 is None else float(tau0),
             success_threshold=self.success_threshold,
             options=self.options,
+            cold_start=self.cold_start,
         )
 
+    def guess_from(self, x0) -> np.ndarray:
+        """A starting guess ``(N, m)`` for this task's impacts from another start state ``x0``:
+        the task's ``cold_start`` rule (the ParkourBot's alternating walls), else its guess."""
+        if self.cold_start is None:
+            return self.initial_guess.copy()
+        return self.cold_start(self, np.asarray(x0, dtype=float))
 
-def _per_impact_weights(Q, n_impacts: int, n: int, default: np.ndarray, name: str) -> np.ndarray:
+
+def per_impact_weights(Q, n_impacts: int, n: int, default: np.ndarray, name: str = "Q") -> np.ndarray:
+    """``Q_k`` of every impact, shape ``(N, n, n)``, from a diagonal ``(n,)``, one ``(n, n)``
+    matrix, ``(N, n, n)``, or ``None`` (``default``); checked symmetric positive semi-definite."""
     if Q is None:
-        return np.repeat(default[None], n_impacts, axis=0)
+        return np.repeat(np.asarray(default, dtype=float)[None], n_impacts, axis=0)
     Q = np.asarray(Q, dtype=float)
     if Q.shape == (n,):
         Q = np.diag(Q)
@@ -247,145 +292,103 @@ def _per_impact_weights(Q, n_impacts: int, n: int, default: np.ndarray, name: st
     return Q
 
 
-def bounce_targets(x0: np.ndarray, n_impacts: int) -> np.ndarray:
-    """Mirrored start state at odd impacts, the start state at even ones, shape ``(N, 4)``."""
-    mirrored = np.array([-x0[0], x0[1], -x0[2], x0[3]])
-    return np.array([mirrored if k % 2 == 1 else x0 for k in range(1, n_impacts + 1)])
+def check_count(n_impacts) -> int:
+    """``n_impacts`` as a positive int, or ``ValueError``."""
+    if isinstance(n_impacts, bool) or not isinstance(n_impacts, int | np.integer) or n_impacts < 1:
+        raise ValueError(f"n_impacts must be a positive integer, got {n_impacts!r}")
+    return int(n_impacts)
 
 
-def alternating_guess(x0: np.ndarray, n_impacts: int) -> np.ndarray:
-    """The paper's guess ``[pi/5, 4 pi/5, ...]``, starting with the wall ``x0`` moves toward."""
-    first_right = x0[2] >= 0
-    right, left = math.pi / 5, 4 * math.pi / 5
-    return np.array(
-        [right if (k % 2 == 0) == first_right else left for k in range(n_impacts)]
-    )
+def check_start(x0, n: int, names) -> np.ndarray:
+    """``x0`` as ``n`` finite floats, or ``ValueError`` naming the state's components."""
+    try:
+        x = np.asarray(x0, dtype=float)
+    except (TypeError, ValueError):
+        x = np.full(0, np.nan)
+    if x.shape != (n,) or not np.isfinite(x).all():
+        raise ValueError(f"x0 must be {n} finite numbers [{', '.join(names)}], got {x0!r}")
+    return x
 
 
-def make_task(
+def build_task(
     name: str,
+    system: HybridImpactSystem,
+    x0: np.ndarray,
+    weights: np.ndarray,
+    targets,
+    guess,
     *,
-    n_impacts: int = 6,
-    x0=PAPER_X0,
-    h: float = PAPER_CLIMB_STEP,
-    Q=None,
-    targets=None,
-    energy: float | list[float] | None = None,
-    initial_guess=None,
     time_weight: float = 0.0,
     time_targets=None,
-    energy_as_control: bool = False,
-    drag: float = 0.0,
     success_threshold: float | None = None,
-    params: ParkourBotParams | None = None,
-    **param_overrides,
+    options: dict | None = None,
+    cold_start: Callable | None = None,
 ) -> Task:
-    """Build one of the paper's tasks on the ParkourBot.
+    """Check and assemble a :class:`Task` (every system's task builder ends here).
 
     Args:
-        name: ``"bounce-terminal"``, ``"bounce"`` or ``"climb"``.
-        n_impacts: ``N`` (>= 1).
-        x0: start state ``[q1, q2, q1dot, q2dot]``.
-        h: climb step per impact (climb only).
-        Q: weights ``Q_k``: a diagonal ``(4,)``, one ``(4, 4)`` matrix, or ``(N, 4, 4)``.
-            Defaults: ``I`` (bounce), ``I`` at the last impact only (bounce-terminal),
-            ``diag(0, 1, 0, 0)`` (climb).
-        targets: ``x_{k,d}^+`` as ``(N, 4)``; for climb also ``(N,)`` target heights.
-        energy: energy input per impact (number or list of ``N``). Default ``0``, climb
-            ``m g h``. With ``energy_as_control`` it is the initial guess of ``E_k``.
-        initial_guess: starting controls ``(N,)`` angles or ``(N, m)``.
-        time_weight: ``w_k`` of the impact-time term (default 0, as in the paper).
-        time_targets: ``tau_{k,d}``, shape ``(N,)`` (default ``2 k``: the paper's period).
-        energy_as_control: optimize ``xi_k = (theta_k, E_k)`` instead of ``theta_k``.
-        drag: quadratic air drag per unit mass (1 / length, >= 0); above 0 the system is the
-            numerically integrated :class:`~parkour_gym.drag.DragParkourBot`.
-        success_threshold: cost of a successful episode (default :data:`SUCCESS_THRESHOLDS`).
-        params: the ParkourBot's parameters; or give them as keywords (``m, g, l, d, floor,
-            max_flight_time, energy_bounds``).
+        name: the task id.
+        system: the system.
+        x0: the start, shape ``(n,)`` (checked by :func:`check_start`).
+        weights: ``Q_k``, shape ``(N, n, n)`` (from :func:`per_impact_weights`).
+        targets: ``x_{k,d}^+``, shape ``(N, n)``.
+        guess: the initial controls, ``(N, m)`` or ``(N,)`` for ``m = 1``.
+        time_weight: ``w_k``, the same for every impact (>= 0).
+        time_targets: ``tau_{k,d}``, shape ``(N,)`` (default ``2 k``).
+        success_threshold: default the registered task's.
+        options: the keyword arguments the task was built with (JSON-serializable).
+        cold_start: see :class:`Task`.
 
     Raises:
         ValueError: naming the argument that is wrong.
     """
-    if name not in TASK_IDS:
-        raise ValueError(f"unknown task {name!r}; choose one of {', '.join(TASK_IDS)}")
-    if not isinstance(n_impacts, int | np.integer) or n_impacts < 1:
-        raise ValueError(f"n_impacts must be a positive integer, got {n_impacts!r}")
-    n_impacts = int(n_impacts)
-    if params is None:
-        params = ParkourBotParams(**param_overrides)
-    elif param_overrides:
-        raise ValueError(f"give either params or keywords, not both: {sorted(param_overrides)}")
-    x0 = np.asarray(x0, dtype=float)
-    if x0.shape != (4,) or not np.isfinite(x0).all():
-        raise ValueError(f"x0 must be 4 finite numbers [q1, q2, q1dot, q2dot], got {x0.tolist()}")
-    if not math.isfinite(h):
-        raise ValueError(f"h must be finite, got {h!r}")
-    if not (math.isfinite(time_weight) and time_weight >= 0):
+    n_impacts, n = weights.shape[0], system.state_dim
+    targets = np.array(targets, dtype=float)
+    if targets.shape != (n_impacts, n) or not np.isfinite(targets).all():
+        raise ValueError(f"targets must be finite with shape ({n_impacts}, {n}), got "
+                         f"{targets.shape}")
+    try:
+        guess = as_controls(guess, n_impacts, system.control_dim)
+    except ValueError as exc:
+        raise ValueError(f"initial_guess: {exc}") from exc
+    if isinstance(time_weight, bool) or not (np.isfinite(time_weight) and time_weight >= 0):
         raise ValueError(f"time_weight must be a finite number >= 0, got {time_weight!r}")
-
-    n = 4
-    if name == "climb":
-        default_Q = np.diag([0.0, 1.0, 0.0, 0.0])
-        default_energy = params.m * params.g * h
-    else:
-        default_Q = np.eye(n)
-        default_energy = 0.0
-    weights = _per_impact_weights(Q, n_impacts, n, default_Q, "Q")
-    if name == "bounce-terminal" and Q is None:
-        weights[:-1] = 0.0
-
-    default_targets = bounce_targets(x0, n_impacts)
-    if name == "climb":
-        default_targets[:, 1] = x0[1] + h * np.arange(n_impacts)
-    if targets is None:
-        targets = default_targets
-    else:
-        targets = np.array(targets, dtype=float)
-        if name == "climb" and targets.shape == (n_impacts,):
-            heights, targets = targets, default_targets
-            targets[:, 1] = heights
-        if targets.shape != (n_impacts, n) or not np.isfinite(targets).all():
-            raise ValueError(f"targets must be finite with shape ({n_impacts}, {n}), got "
-                             f"{targets.shape}")
-
-    energy = default_energy if energy is None else energy
-    if isinstance(energy, list | tuple | np.ndarray):
-        energy = tuple(float(e) for e in energy)
-        if len(energy) != n_impacts:
-            raise ValueError(f"energy must have {n_impacts} entries, got {len(energy)}")
-    system = parkourbot_system(params, drag=drag, energy=0.0 if energy_as_control else energy,
-                               energy_as_control=energy_as_control)
-
-    if initial_guess is None:
-        guess = alternating_guess(x0, n_impacts)[:, None]
-        if energy_as_control:
-            e = np.broadcast_to(np.asarray(energy, dtype=float), (n_impacts,))
-            guess = np.column_stack([guess[:, 0], e])
-    else:
-        try:
-            guess = as_controls(initial_guess, n_impacts, system.control_dim)
-        except ValueError as exc:
-            raise ValueError(f"initial_guess: {exc}") from exc
-
     time_targets = 2.0 * np.arange(1, n_impacts + 1) if time_targets is None else time_targets
     time_targets = np.asarray(time_targets, dtype=float)
     if time_targets.shape != (n_impacts,) or not np.isfinite(time_targets).all():
         raise ValueError(f"time_targets must be finite with shape ({n_impacts},), got "
                          f"{time_targets.tolist()}")
-    options = dict(
-        n_impacts=n_impacts, x0=x0.tolist(), h=float(h), time_weight=float(time_weight),
-        energy_as_control=bool(energy_as_control), drag=float(drag), **params.to_dict(),
-    )
     return Task(
-        name=name,
-        system=system,
-        x0=x0,
-        weights=weights,
-        targets=targets,
-        initial_guess=guess,
-        time_weights=np.full(n_impacts, float(time_weight)),
-        time_targets=time_targets,
-        success_threshold=(SUCCESS_THRESHOLDS[name] if success_threshold is None
+        name=name, system=system, x0=x0, weights=weights, targets=targets, initial_guess=guess,
+        time_weights=np.full(n_impacts, float(time_weight)), time_targets=time_targets,
+        success_threshold=(task_entry(name).success_threshold if success_threshold is None
                            else float(success_threshold)),
-        options=options,
+        options=dict(options or {}), cold_start=cold_start,
     )
+
+
+def make_task(name: str, **kwargs) -> Task:
+    """Build a registered task by id, with its parameters as keywords.
+
+    The keywords are the task builder's (for example
+    :func:`parkour_gym.systems.parkourbot.make_parkourbot_task`), and include every parameter of
+    its system.
+
+    Raises:
+        ValueError: for an unknown task, or naming the keyword that is wrong.
+    """
+    return task_entry(name).build(name, **kwargs)
+
+
+def task_ids() -> tuple[str, ...]:
+    """The registered task ids, in registration order."""
+    return tuple(_REGISTRY)
+
+
+from parkour_gym import systems as _systems  # noqa: E402,F401  (each system registers its tasks)
+
+#: The registered task ids (the ParkourBot's, the juggler's, the hopper's).
+TASK_IDS = task_ids()
+
+#: Cost under which an episode counts a success, per task.
+SUCCESS_THRESHOLDS = {name: entry.success_threshold for name, entry in _REGISTRY.items()}

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from parkour_gym.tasks import Task, alternating_guess
+from parkour_gym.tasks import Task
 from planners.result import PlanResult
 
 
@@ -26,9 +26,9 @@ def plan_batch(
     Args:
         task: the objective; each solve uses ``task.with_start(x0, n_impacts, first_impact)``.
         starts: start states, shape ``(B, n)``.
-        initial_guesses: starting controls per start, shape ``(B, N, m)``; default the paper's
-            alternating guess for each start's first wall, with the task's other control
-            columns (energies).
+        initial_guesses: starting controls per start, shape ``(B, N, m)``; default
+            :meth:`Task.guess_from <parkour_gym.tasks.Task.guess_from>` of each start (the
+            ParkourBot's alternating guess from each start's first wall).
         n_impacts: impacts to plan (default: the task's, from ``first_impact`` on).
         first_impact: the first impact of ``task`` that each solve plans (1-based).
         **plan_kwargs: ``method``, ``tol``, ``maxiter``, ... of :func:`planners.plan`.
@@ -53,8 +53,7 @@ def plan_batch(
     for b, x0 in enumerate(starts):
         sub = task.with_start(x0, n_impacts, first_impact)
         if initial_guesses is None:
-            guess = sub.initial_guess.copy()
-            guess[:, 0] = alternating_guess(x0, sub.n_impacts)
+            guess = sub.guess_from(x0)
         else:
             guess = initial_guesses[b]
         try:

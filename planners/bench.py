@@ -32,7 +32,6 @@ import time
 
 import numpy as np
 
-from parkour_gym.parkourbot import ParkourBot
 from parkour_gym.tasks import TASK_IDS, Task, make_task
 from planners import DEFAULT_METHOD, DEFAULT_TOL, METHODS, plan
 from planners.checks import finite_difference_gradient
@@ -63,41 +62,35 @@ def median_time(fn, repeats: int, budget_s: float = TIME_BUDGET_S) -> float:
 
 
 def torch_cost(task: Task):
-    """``z -> J(z)`` written in torch, the same physics as :mod:`parkour_gym.parkourbot`.
+    """``z -> J(z)`` in torch: the system's generated ``step_torch`` kernel (the same equations
+    as the project's kernels, printed for torch), rolled out and costed in torch.
 
     Returns:
         A function of a float64 tensor of shape ``(N m,)`` returning the scalar cost tensor.
 
     Raises:
         ImportError: without torch.
-        TypeError: for a system other than :class:`~parkour_gym.parkourbot.ParkourBot`.
+        NotImplementedError: for a system without a generated torch step.
     """
     import torch
 
     system = task.system
-    if not isinstance(system, ParkourBot):
-        raise TypeError(f"the torch baseline models the ParkourBot, not {type(system).__name__}")
-    p, m = system.params, system.control_dim
+    if not hasattr(system, "torch_step"):
+        raise NotImplementedError(f"{type(system).__name__} has no torch step")
+    m, names = system.control_dim, system.input_names
     weights = torch.as_tensor(task.weights)
     targets = torch.as_tensor(task.targets)
 
     def cost(z):
-        q1, q2, v1, v2 = (torch.as_tensor(float(v), dtype=torch.float64) for v in task.x0)
+        x = [torch.as_tensor(float(v), dtype=torch.float64) for v in task.x0]
         tau = torch.as_tensor(task.tau0, dtype=torch.float64)
         total = torch.zeros((), dtype=torch.float64)
         for k in range(task.n_impacts):
-            theta = z[k * m]
-            energy = z[k * m + 1] if m > 1 else system.energy_at(k + 1)
-            wall = 1.0 if float(v1.detach()) > 0.0 else -1.0
-            s, c = torch.sin(theta), torch.cos(theta)
-            duration = (wall * p.d - q1 - p.l * c) / v1
-            q1, q2 = q1 + v1 * duration, q2 + v2 * duration - 0.5 * p.g * duration**2
-            v2 = v2 - p.g * duration
+            u = [z[k * m + system.controls.index(name)] if name in system.controls
+                 else system.scheduled_value(name, k + 1) for name in names]
+            duration, x = system.torch_step(x, u)
             tau = tau + duration
-            normal, radial = s * v1 + c * v2, -c * v1 + s * v2
-            radial_plus = torch.sqrt(radial**2 + 2.0 * energy / p.m)
-            v1, v2 = s * normal - c * radial_plus, c * normal + s * radial_plus
-            e = torch.stack([q1, q2, v1, v2]) - targets[k]
+            e = torch.stack(x) - targets[k]
             dt = tau - float(task.time_targets[k])
             total = total + 0.5 * e @ weights[k] @ e + 0.5 * float(task.time_weights[k]) * dt**2
         return total

@@ -44,7 +44,12 @@ from planners.derivatives import (
 
 
 def has_second_derivatives(system: HybridImpactSystem) -> bool:
-    """Whether ``system`` overrides the optional second slot derivatives of the interface."""
+    """Whether ``system`` provides the optional second slot derivatives of the interface.
+
+    A system says so with a ``second_order`` attribute, else by overriding both methods.
+    """
+    if hasattr(system, "second_order"):
+        return bool(system.second_order)
     cls = type(system)
     return (cls.flight_second_derivatives is not HybridImpactSystem.flight_second_derivatives
             and cls.impact_map_second_derivatives

@@ -1,0 +1,133 @@
+"""How an environment's action sets a system's impact inputs: the one home of that convention.
+
+A system's module declares an :class:`EnvConvention`: which inputs the action sets (its
+controls, plus optional ones an environment keyword adds, such as the ParkourBot's energy with
+``energy_action=True``), the action modes (each input's range and whether it is mirrored by the
+side the system moves toward), the keyword of the impact noise, and the info keys that name
+inputs. The environments (single and vector), the planner policies and the agents' wrappers all
+convert through :class:`ActionLayout`, built from a convention and an environment's options.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class ActionMode:
+    """One action component: its range and how it maps to its input.
+
+    Attributes:
+        low, high: the component's range (the action space's bounds).
+        mirror: the value the input is reflected about when the state component ``side`` is not
+            positive (``input = mirror - a``); ``None``: the input is the component itself.
+            The ParkourBot's ``toward_wall`` angle is ``theta = a`` moving right and ``pi - a``
+            moving left (``mirror = pi``). The map is its own inverse.
+        side: the state index whose sign picks the side (with ``mirror``).
+    """
+
+    low: float
+    high: float
+    mirror: float | None = None
+    side: int = 0
+
+
+@dataclass(frozen=True)
+class EnvConvention:
+    """What an environment needs to know of a system beyond :class:`HybridImpactSystem`.
+
+    Attributes:
+        modes: action mode name -> ``{input name: ActionMode}`` for the inputs every action
+            sets; the first mode is the default.
+        optional_inputs: environment keyword -> the input it adds to the action (its range the
+            input's bounds as a control).
+        noise_keyword: the keyword (and reset option) of the std of the Gaussian noise added to
+            the system's ``noise_input`` at every impact.
+        info_inputs: info key -> input name, for inputs reported under their own key.
+        side: ``(info key, state index)``: the info key that reports the sign of that state
+            component before the flight (the ParkourBot's ``wall``), or ``None``.
+        title: the name the renderer shows.
+        agent_mode: the action mode the project's agents train in (default: the first).
+        evaluation_noise: ``(start std, impact-noise std)`` of the evaluation's noisy
+            conditions (``parkour-eval``'s ``start``, ``energy`` and ``both``).
+    """
+
+    modes: dict[str, dict[str, ActionMode]]
+    optional_inputs: dict[str, str] = field(default_factory=dict)
+    noise_keyword: str = "impact_noise"
+    info_inputs: dict[str, str] = field(default_factory=dict)
+    side: tuple[str, int] | None = None
+    title: str = "system"
+    agent_mode: str | None = None
+    evaluation_noise: tuple[float, float] = (0.05, 0.02)
+
+    @property
+    def default_mode(self) -> str:
+        return next(iter(self.modes))
+
+    @property
+    def agents_mode(self) -> str:
+        """:attr:`agent_mode`, or the default mode."""
+        return self.agent_mode or self.default_mode
+
+
+class ActionLayout:
+    """The action of one environment: which input each component sets, and the conversions.
+
+    Args:
+        convention: the system's :class:`EnvConvention`.
+        system: the task's system (input names, bounds).
+        mode: an action mode of the convention.
+        optional: the enabled optional inputs' keywords (``{"energy_action": True}``).
+
+    Attributes:
+        inputs: the input index (into the system's full inputs ``u``) of each component.
+        low, high: the action space's bounds, float64 tuples.
+    """
+
+    def __init__(self, convention: EnvConvention, system, mode: str, optional: dict):
+        if mode not in convention.modes:
+            raise ValueError(f"action_mode must be one of {tuple(convention.modes)}, got {mode!r}")
+        names, modes = [], []
+        for name, axis in convention.modes[mode].items():
+            names.append(name)
+            modes.append(axis)
+        for keyword, name in convention.optional_inputs.items():
+            if optional.get(keyword):
+                names.append(name)
+                bounds = system.input_bounds(name)
+                modes.append(ActionMode(float(bounds[0]), float(bounds[1])))
+        self.names = tuple(names)
+        self.inputs = tuple(system.input_names.index(n) for n in names)
+        self.modes = tuple(modes)
+        self.low = tuple(m.low for m in modes)
+        self.high = tuple(m.high for m in modes)
+        self._mirrored = tuple((j, m.mirror, m.side) for j, m in enumerate(modes)
+                               if m.mirror is not None)
+
+    def to_inputs(self, action: list[float], x) -> list[float]:
+        """The input values of one action (clipped to the bounds) at state ``x`` (floats)."""
+        out = [lo if a < lo else hi if a > hi else a
+               for a, lo, hi in zip(action, self.low, self.high, strict=True)]
+        for j, mirror, side in self._mirrored:
+            if not x[side] > 0:
+                out[j] = mirror - out[j]
+        return out
+
+    def to_inputs_batch(self, action: np.ndarray, x: np.ndarray) -> np.ndarray:
+        """:meth:`to_inputs` of a batch: ``action (B, a)``, ``x (B, n)`` -> ``(B, a)``."""
+        out = np.clip(action, self.low, self.high)
+        for j, mirror, side in self._mirrored:
+            out[:, j] = np.where(x[:, side] > 0, out[:, j], mirror - out[:, j])
+        return out
+
+    def from_inputs(self, values, x) -> np.ndarray:
+        """The action (float64, unclipped) that applies the input ``values`` at state ``x``."""
+        out = np.array(values, dtype=float)
+        for j, mirror, side in self._mirrored:
+            if not x[side] > 0:
+                out[j] = mirror - out[j]
+        return out
+

@@ -1,0 +1,494 @@
+"""From a system's equations (sympy) to plain Python kernels, generated once and cached.
+
+:mod:`parkour_gym.symbolic` states a system as expressions; this module derives every slot
+derivative the planners use from them (sympy differentiation, the implicit function theorem for
+an impact time given only by its guard) and prints each kernel as Python source with common
+subexpressions eliminated (``sympy.cse``):
+
+* scalar kernels on Python floats with :mod:`math` (one environment step, one rollout), which
+  check the feasibility conditions in order and compute each quantity only once the conditions
+  before it hold;
+* batched kernels on numpy columns (the vector environment, the linearization of a whole
+  trajectory), which compute every row and then take the first failing condition per row.
+
+The source is written to a cache folder (``$PARKOUR_GYM_CACHE``, else
+``$XDG_CACHE_HOME/parkour-gym`` or ``~/.cache/parkour-gym``; a temporary folder if that is not
+writable) under a name keyed by the source of the module that defines the system, this module's
+own source and the choice of controls, so a changed definition regenerates and an unchanged one
+is imported without sympy. The files are ordinary, readable Python
+(:attr:`parkour_gym.symbolic.SymbolicSystem.kernel_path` names the file).
+
+Kernel signatures (``n`` states, ``M`` impact inputs of which ``m`` are controls, ``p`` the
+parameters in the order of the specification; batched arguments are ``(B, n)`` / ``(B, M)``
+arrays, scalars are Python floats):
+
+* ``flight(x_1..x_n, u_1..u_M, p_1..) -> (code, T, (x_minus...))``; ``code`` 0 or the 1-based
+  index of the first failed condition in ``FAILURE_REASONS``;
+* ``impact(x_1..x_n, u_1..u_M, p_1..) -> (code, (x_plus...))``;
+* ``step_batch(X, U, P) -> (T, X_minus, X_plus, code)``;
+* ``flight_jacobian(X, U, T, P) -> (dT/dx (B, n), dT/dxi (B, m), Phi (B, n, n), f(x) (B, n),
+  f(x_minus) (B, n))``;
+* ``impact_jacobian(X_minus, U, P) -> (D1 Delta (B, n, n), D2 Delta (B, n, m))``;
+* ``flight_hessian(X, U, T, P) -> (B, n+1, n+1+m, n+1+m)`` over ``(x, tau, xi)``;
+* ``impact_hessian(X_minus, U, P) -> (B, n, n+m, n+m)`` over ``(x_minus, xi)``;
+* ``flight_at(X, t, P) -> (B, n)``: the state ``t`` after take-off (plots);
+* guard-only systems also ``guard(X, U, t, P)`` and ``guard_rate(X, U, t, P)`` along the flight;
+* closed-form systems also ``step_torch(x..., u..., p...) -> (T, [x_plus...])`` on torch
+  tensors, without the checks (the autograd peer of ``parkour-bench-plan``).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import importlib.util
+import inspect
+import os
+import sys
+import tempfile
+from pathlib import Path
+
+#: Bump when the generated code's conventions change (it is part of the cache key too).
+FORMAT_VERSION = 1
+
+_NUMPY_PREAMBLE = '''import math
+
+import numpy
+
+_TEMPLATES = {}
+
+
+_LAYOUTS = []
+
+
+def _filled(B, layout):
+    """A fresh ``(B, *shape)`` array of zeros with the constant entries of ``_LAYOUTS[layout]``
+    set (templates cached per ``B``)."""
+    key = (B, layout)
+    template = _TEMPLATES.get(key)
+    if template is None:
+        shape, constants = _LAYOUTS[layout]
+        template = numpy.zeros((B, *shape))
+        for *index, value in constants:
+            template[(slice(None), *index)] = value
+        if len(_TEMPLATES) > 512:
+            _TEMPLATES.clear()
+        _TEMPLATES[key] = template
+    return template.copy()
+'''
+
+
+def cache_folder() -> Path:
+    """Where generated kernels are kept (created if needed)."""
+    root = os.environ.get("PARKOUR_GYM_CACHE")
+    if root:
+        folder = Path(root)
+    else:
+        base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+        folder = Path(base) / "parkour-gym"
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        probe = folder / f".probe-{os.getpid()}"
+        probe.write_text("")
+        probe.unlink()
+    except OSError:
+        folder = Path(tempfile.gettempdir()) / f"parkour-gym-{os.getuid()}"
+        folder.mkdir(parents=True, exist_ok=True)
+    return folder
+
+
+def cache_key(spec, controls: tuple[str, ...]) -> str:
+    """A digest of everything the generated kernels depend on."""
+    digest = hashlib.sha256()
+    for module in (sys.modules[spec.equations.__module__], sys.modules[__name__]):
+        digest.update(inspect.getsource(module).encode())
+    digest.update(repr((FORMAT_VERSION, spec.name, controls)).encode())
+    return digest.hexdigest()[:16]
+
+
+def load_kernels(spec, controls: tuple[str, ...]):
+    """The generated kernel module of ``spec`` with ``controls``, generating it on a miss."""
+    key = cache_key(spec, controls)
+    name = f"parkour_gym_kernels_{spec.name.replace('-', '_')}_{key}"
+    if name in sys.modules:
+        return sys.modules[name]
+    path = cache_folder() / f"{name}.py"
+    if not path.exists():
+        source = generate_source(spec, controls)
+        tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+        tmp.write_text(source)
+        os.replace(tmp, path)  # atomic: concurrent generators write the same text
+    module_spec = importlib.util.spec_from_file_location(name, path)
+    module = importlib.util.module_from_spec(module_spec)
+    module_spec.loader.exec_module(module)
+    sys.modules[name] = module
+    return module
+
+
+# -- generation (imports sympy) -----------------------------------------------------------------
+
+
+def generate_source(spec, controls: tuple[str, ...]) -> str:
+    """The Python source of the kernel module of ``spec`` with ``controls`` (sympy needed)."""
+    import sympy as sp
+
+    from parkour_gym.symbolic import Symbols
+
+    symbols = Symbols(spec)
+    eqs = spec.equations(symbols)
+    x, u, t, T = list(symbols.state), list(symbols.inputs), symbols.t, symbols.T
+    n = len(x)
+    control_index = [spec.input_names.index(c) for c in controls]
+    xi = [u[i] for i in control_index]
+    m = len(xi)
+    params = list(symbols.params)
+    constants = list(eqs.constants.items())
+
+    flight = sp.Matrix(eqs.flight)
+    x_minus = flight.subs(t, T)
+    flow_end = flight.diff(t).subs(t, T)
+    flow_start = flight.diff(t).subs(t, 0)
+    delta = sp.Matrix(eqs.impact_map)
+
+    # The impact time T(w) of w = (x, xi): closed form, or the implicit function theorem on the
+    # guard G(w, T) = guard(flight(x, T), u) = 0. D(e)_i = d e/d w_i + d e/d T dT_i is the total
+    # derivative along T(w).
+    w = x + xi
+    if eqs.duration is not None:
+        duration = sp.sympify(eqs.duration)
+        d_T = [sp.diff(duration, v) for v in w]
+    else:
+        G = sp.sympify(eqs.guard).subs(dict(zip(x, flight.subs(t, T), strict=True)),
+                                       simultaneous=True)
+        G_T = sp.diff(G, T)
+        d_T = [-sp.diff(G, v) / G_T for v in w]
+
+    def total(e):
+        return [sp.diff(e, v) + sp.diff(e, T) * d_T[i] for i, v in enumerate(w)]
+
+    d2_T = [total(d) for d in d_T]
+    d_xm = [total(e) for e in x_minus]  # [out][w]
+    d2_xm = [[total(d) for d in row] for row in d_xm]  # [out][w][w]
+
+    guard_only = eqs.duration is None
+    reasons = ["non_finite_input", *(["no_impact"] if guard_only else []),
+               *(c[0] for c in eqs.flight_conditions),
+               *(c[0] for c in eqs.impact_conditions)]
+    seen = []
+    for r in reasons:
+        if r not in seen:
+            seen.append(r)
+    reasons = seen
+    code_of = {r: i + 1 for i, r in enumerate(reasons)}
+
+    gen = _Writer(sp, constants)
+    out = [_NUMPY_PREAMBLE]
+    out.append(f"FAILURE_REASONS = {tuple(reasons)!r}\n")
+    out.append(f"FLIGHT_MESSAGES = {tuple((r, msg) for r, _, msg in eqs.flight_conditions)!r}\n")
+    out.append(f"IMPACT_MESSAGES = {tuple((r, msg) for r, _, msg in eqs.impact_conditions)!r}\n")
+    out.append(f"CONTROLS = {tuple(controls)!r}\nHAS_DURATION = {eqs.duration is not None!r}\n")
+
+    nf = code_of["non_finite_input"]
+    flight_items = ([("define", T, duration)] if not guard_only else [])
+    flight_items += [("check", code_of[r], c) for r, c, _ in eqs.flight_conditions]
+    flight_items.append(("finite", nf, list(x_minus)))
+    impact_items = [("check", code_of[r], c) for r, c, _ in eqs.impact_conditions]
+    impact_items.append(("finite", nf, list(delta)))
+
+    # Scalar kernels: the stages with early returns.
+    scalar_args = [str(v) for v in x + u + params] + (["T"] if guard_only else [])
+    lines = [f"def flight({', '.join(scalar_args)}):",
+             f"    if not math.isfinite({' + '.join(str(v) for v in x + u)}):",
+             f"        return {nf}, 0.0, None"]
+    gen.scalar_stage(flight_items, "_f", lines, "0.0, None")
+    lines.append("    return 0, T, _out")
+    out.append("\n".join(lines))
+    lines = [f"def impact({', '.join(str(v) for v in x + u + params)}):"]
+    gen.scalar_stage(impact_items, "_i", lines, "0.0, None")
+    lines.append("    return 0, 0.0, _out")
+    out.append("\n".join(lines))
+
+    # Batched step: the same stages on columns; the impact stage rebinds the state's names to
+    # the pre-impact columns.
+    lines = [f"def step_batch(X, U, {'T_, ' if guard_only else ''}P):", "    B = len(X)",
+             "    _zero = numpy.zeros(B)"]
+    lines += gen._columns(x, u, params, with_T=guard_only, time_arg=False)
+    lines.append("    _in = numpy.isfinite(X).all(axis=1) & numpy.isfinite(U).all(axis=1)")
+    checks = [(nf, "_in")]
+    xm = gen.batch_stage(flight_items, "_f", lines, checks)
+    lines += [f"    _m{i} = {e}" for i, e in enumerate(xm)]
+    lines += [f"    {v} = _m{i}" for i, v in enumerate(x)]
+    xp = gen.batch_stage(impact_items, "_i", lines, checks)
+    lines += [f"    _p{i} = {e}" for i, e in enumerate(xp)]
+    lines.append("    X_minus = numpy.array((" + ", ".join(f"_m{i}" for i in range(n)) + ",)).T")
+    lines.append("    X_plus = numpy.array((" + ", ".join(f"_p{i}" for i in range(n)) + ",)).T")
+    lines.append("    _ok = " + " & ".join(name for _, name in checks))
+    lines.append("    code = numpy.zeros(B, dtype=numpy.int64)")
+    lines.append("    if not _ok.all():")
+    for c, name in reversed(checks):
+        lines.append(f"        code[~{name}] = {c}")
+    lines.append("    return T + _zero, X_minus, X_plus, code")
+    out.append("\n".join(lines))
+
+    # The same step in torch, without the checks (the autograd peer of parkour-bench-plan).
+    if not guard_only:
+        args = [str(v) for v in x + u + params]
+        lines = [f"def step_torch({', '.join(args)}):", "    import torch", ""]
+        items = [("define", T, duration), ("output", None, list(delta.subs(
+            dict(zip(x, x_minus, strict=True)), simultaneous=True)))]
+        pending, reduced = gen._stage(items, "_t")
+        pr = gen.torch_printer
+        lines += [f"    {sym} = {pr.doprint(value)}" for sym, value in pending]
+        lines.append(f"    return T, [{', '.join(pr.doprint(e) for e in reduced[0][2])}]")
+        out.append("\n".join(lines))
+
+    # Derivatives.
+    phi = flight.jacobian(x).subs(t, T)
+    out.append(gen.batch_function(
+        "flight_jacobian", x, u, params, with_T=True,
+        outputs=[("d_tau_d_state", (n,), {(i,): d_T[i] for i in range(n)}),
+                 ("d_tau_d_control", (m,), {(j,): d_T[n + j] for j in range(m)}),
+                 ("phi", (n, n), {(i, j): phi[i, j] for i in range(n) for j in range(n)}),
+                 ("f_start", (n,), {(i,): flow_start[i] for i in range(n)}),
+                 ("f_end", (n,), {(i,): flow_end[i] for i in range(n)})]))
+    d_delta_x = delta.jacobian(x)
+    d_delta_c = delta.jacobian(xi)
+    out.append(gen.batch_function(
+        "impact_jacobian", x, u, params, with_T=False,
+        outputs=[("d_state", (n, n), {(i, j): d_delta_x[i, j] for i in range(n) for j in range(n)}),
+                 ("d_control", (n, m), {(i, j): d_delta_c[i, j] for i in range(n) for j in range(m)})]))
+    # Flight Hessian over (x, tau, xi): tau enters linearly, so its rows and columns are zero.
+    P = n + 1 + m
+    pos = list(range(n)) + list(range(n + 1, P))  # index of w_a among (x, tau, xi)
+    entries = {}
+    for i in range(n):
+        for a in range(n + m):
+            for b in range(n + m):
+                entries[(i, pos[a], pos[b])] = d2_xm[i][a][b]
+    for a in range(n + m):
+        for b in range(n + m):
+            entries[(n, pos[a], pos[b])] = d2_T[a][b]
+    out.append(gen.batch_function("flight_hessian", x, u, params, with_T=True,
+                                  outputs=[("H", (n + 1, P, P), entries)], symmetric=True))
+    v = x + xi
+    entries = {(i, a, b): sp.diff(delta[i], v[a], v[b])
+               for i in range(n) for a in range(n + m) for b in range(n + m)}
+    out.append(gen.batch_function("impact_hessian", x, u, params, with_T=False,
+                                  outputs=[("H", (n, n + m, n + m), entries)], symmetric=True))
+    out.append(gen.batch_function("flight_at", x, [], params, with_T=False, time_arg=True,
+                                  outputs=[("X", (n,), {(i,): flight[i] for i in range(n)})]))
+    if eqs.duration is None:
+        G_t = sp.sympify(eqs.guard).subs(dict(zip(x, flight, strict=True)), simultaneous=True)
+        out.append(gen.batch_function("guard", x, u, params, with_T=False, time_arg=True,
+                                      outputs=[("g", (), {(): G_t})]))
+        out.append(gen.batch_function("guard_rate", x, u, params, with_T=False, time_arg=True,
+                                      outputs=[("g", (), {(): sp.diff(G_t, t)})]))
+    return "\n\n".join(out) + "\n"
+
+
+class _Writer:
+    """Prints expressions as scalar (:mod:`math`) or batched (numpy) Python source.
+
+    A *stage* is an ordered list of items: ``("define", name, expr)`` (computed only when a later
+    item needs it), ``("check", code, condition)``, ``("finite", code, exprs)`` (the outputs,
+    checked together) and ``("output", None, exprs)``. One ``sympy.cse`` over a stage's
+    expressions serves both printers, and both print powers as products, so the scalar and
+    the batched kernels do the same floating-point operations in the same order.
+    """
+
+    def __init__(self, sp, constants):
+        from sympy.printing.numpy import NumPyPrinter
+        from sympy.printing.precedence import PRECEDENCE
+        from sympy.printing.pycode import PythonCodePrinter
+
+        def print_pow(printer, expr, sqrt):
+            base, exp = expr.base, expr.exp
+            b = printer.parenthesize(base, PRECEDENCE["Mul"])
+            if exp.is_Integer and 0 < abs(int(exp)) <= 4:
+                product = "*".join([b] * abs(int(exp)))
+                return f"({product})" if exp > 0 else f"(1/({product}))"
+            if exp == sp.Rational(1, 2):
+                return f"{sqrt}({printer.doprint(base)})"
+            if exp == -sp.Rational(1, 2):
+                return f"(1/{sqrt}({printer.doprint(base)}))"
+            if exp.is_Rational and exp.q == 2 and 0 < exp.p <= 7:
+                return "(" + "*".join([b] * (exp.p // 2) + [f"{sqrt}({printer.doprint(base)})"]) + ")"
+            power = sp.Float(exp) if exp.is_Rational else exp
+            return f"{b}**{printer.parenthesize(power, PRECEDENCE['Pow'])}"
+
+        class Py(PythonCodePrinter):
+            def _print_Pow(self, expr, rational=False):
+                return print_pow(self, expr, "math.sqrt")
+
+        class Np(NumPyPrinter):
+            def _print_Pow(self, expr, rational=False):
+                return print_pow(self, expr, "numpy.sqrt")
+
+        from sympy.printing.pytorch import TorchPrinter
+
+        class Torch(TorchPrinter):
+            def _print_Pow(self, expr, rational=False):
+                return print_pow(self, expr, "torch.sqrt")
+
+        self.torch_printer = Torch()
+
+        self.sp = sp
+        self.constants = constants
+        self.np_printer = Np({"fully_qualified_modules": True})
+        self.py_printer = Py({"fully_qualified_modules": True})
+
+    def _stage(self, items, tag):
+        """``(pending, reduced items)``: the stage's common subexpressions and its items
+        rewritten in them; the constants the stage uses come first among ``pending``."""
+        sp = self.sp
+        exprs = []
+        for kind, _, e in items:
+            exprs += list(e) if kind in ("finite", "output") else [e]
+        exprs = [sp.sympify(e) for e in exprs]
+        free = set().union(*(e.free_symbols for e in exprs)) if exprs else set()
+        constants = [(c, v) for c, v in self.constants if c in free]
+        replacements, reduced = sp.cse(exprs, symbols=sp.numbered_symbols(tag),
+                                       optimizations="basic")
+        it = iter(reduced)
+        out = []
+        pending = list(constants) + list(replacements)
+        for kind, label, e in items:
+            if kind in ("finite", "output"):
+                out.append((kind, label, [next(it) for _ in e]))
+            elif kind == "define":
+                pending.append((label, next(it)))
+            else:
+                out.append((kind, label, next(it)))
+        return _dependency_order(pending), out
+
+    # -- scalar --------------------------------------------------------------------------
+
+    def scalar_stage(self, items, tag, lines, result: str) -> None:
+        """Append the lines of a stage that returns ``(code, ...)`` at the first failed check.
+
+        Each intermediate is computed just before the first item that needs it, so nothing is
+        evaluated (no division, no square root) before the conditions listed ahead of it hold.
+        ``result`` is the tuple returned on failure after the code.
+        """
+        sp, pr = self.sp, self.py_printer
+        pending, items = self._stage(items, tag)
+        names = {sym for sym, _ in pending}
+        done: set = set()
+
+        def emit(expr):
+            needed = set(sp.sympify(expr).free_symbols) & names
+            for sym, value in reversed(pending):
+                if sym in needed:
+                    needed |= sp.sympify(value).free_symbols & names
+            for sym, value in pending:
+                if sym in needed and sym not in done:
+                    lines.append(f"    {sym} = {pr.doprint(value)}")
+                    done.add(sym)
+
+        for kind, label, e in items:
+            if kind == "check":
+                emit(e)
+                lines.append(f"    if not {pr.doprint(e)}:")
+                lines.append(f"        return {label}, {result}")
+            else:
+                for item in e:
+                    emit(item)
+                lines.append(f"    _out = ({', '.join(pr.doprint(item) for item in e)},)")
+                if kind == "finite":
+                    total = " + ".join(f"_out[{i}]" for i in range(len(e)))
+                    lines.append(f"    if not math.isfinite({total}):")
+                    lines.append(f"        return {label}, {result}")
+
+    def batch_stage(self, items, tag, lines, checks: list) -> list[str]:
+        """Append a stage's lines computing every row; each check's mask is appended to
+        ``checks`` as ``(code, name)``. Returns the printed outputs of the stage."""
+        pr = self.np_printer
+        pending, items = self._stage(items, tag)
+        lines += [f"    {sym} = {pr.doprint(value)}" for sym, value in pending]
+        outputs = []
+        for kind, label, e in items:
+            if kind == "check":
+                name = f"_c{len(checks)}"
+                lines.append(f"    {name} = {pr.doprint(e)}")
+                checks.append((label, name))
+            else:
+                outputs = [f"({pr.doprint(item)}) + _zero" for item in e]
+                if kind == "finite":
+                    name = f"_c{len(checks)}"
+                    lines.append(f"    {name} = numpy.isfinite({' + '.join(outputs)})")
+                    checks.append((label, name))
+        return outputs
+
+    # -- batched derivatives -------------------------------------------------------------
+
+    def _columns(self, x, u, params, with_T, time_arg):
+        return [line for line, _ in self._column_lines(x, u, params, with_T, time_arg)]
+
+    def _column_lines(self, x, u, params, with_T, time_arg):
+        """``(line, symbol)`` reading each argument's column or value."""
+        sp = self.sp
+        lines = [(f"    {s} = X[:, {i}]", s) for i, s in enumerate(x)]
+        lines += [(f"    {s} = U[:, {i}]", s) for i, s in enumerate(u)]
+        lines += [(f"    {s} = P[{i}]", s) for i, s in enumerate(params)]
+        if with_T:
+            lines.append(("    T = T_", sp.Symbol("T", real=True)))
+        if time_arg:
+            lines.append(("    t = t_", sp.Symbol("t", real=True)))
+        return lines
+
+    def batch_function(self, name, x, u, params, with_T, outputs, time_arg=False,
+                       symmetric=False) -> str:
+        """A function filling ``(B, *shape)`` arrays entry by entry (constant entries come from
+        a cached template; only the columns and parameters used are read)."""
+        sp, pr = self.sp, self.np_printer
+        args = (["X"] + (["U"] if u else []) + (["T_"] if with_T else [])
+                + (["t_"] if time_arg else []) + ["P"])
+        flat, fixed = [], {label: [] for label, _, _ in outputs}
+        for label, _, entries in outputs:
+            for index, e in entries.items():
+                if symmetric and len(index) == 3 and index[2] < index[1]:
+                    continue
+                e = sp.sympify(e)
+                if e.is_number:
+                    if e != 0:
+                        fixed[label].append((*index, float(e)))
+                        if symmetric and len(index) == 3 and index[2] != index[1]:
+                            fixed[label].append((index[0], index[2], index[1], float(e)))
+                else:
+                    flat.append((label, index, e))
+        pending, items = self._stage([("output", None, [e for _, _, e in flat])], "_b")
+        used = set().union(*(v.free_symbols for _, v in pending), *(e.free_symbols for _, _, e in flat))
+        lines = [f"def {name}({', '.join(args)}):", "    B = len(X)"]
+        lines += [line for line, sym in self._column_lines(x, u, params, with_T, time_arg) if sym in used]
+        lines += [f"    {sym} = {pr.doprint(value)}" for sym, value in pending]
+        head = []
+        for label, shape, _ in outputs:
+            layout = f"_{name}_{label}"
+            head.append(f"{layout} = len(_LAYOUTS)\n_LAYOUTS.append(({shape!r}, {tuple(fixed[label])!r}))")
+            lines.append(f"    {label} = _filled(B, {layout})")
+        for (label, index, _), e in zip(flat, items[0][2] if items else [], strict=True):
+            at = ", ".join(str(i) for i in index)
+            target = f"{label}[:, {at}]" if index else f"{label}[:]"
+            lines.append(f"    {target} = {pr.doprint(e)}")
+            if symmetric and len(index) == 3 and index[2] != index[1]:
+                lines.append(f"    {label}[:, {index[0]}, {index[2]}, {index[1]}] = {label}[:, {at}]")
+        lines.append(f"    return {', '.join(label for label, _, _ in outputs)}")
+        return "\n".join(head) + "\n\n\n" + "\n".join(lines)
+
+
+def _dependency_order(pending):
+    """``(symbol, expression)`` pairs ordered so that each follows those it uses (stable)."""
+    names = {sym for sym, _ in pending}
+    ordered, placed = [], set()
+    rest = list(pending)
+    while rest:
+        keep = []
+        for sym, value in rest:
+            if (value.free_symbols & names) - placed - {sym}:
+                keep.append((sym, value))
+            else:
+                ordered.append((sym, value))
+                placed.add(sym)
+        if len(keep) == len(rest):
+            raise ValueError(f"circular definitions among {[str(s) for s, _ in keep]}")
+        rest = keep
+    return ordered

@@ -1,0 +1,544 @@
+"""One Gymnasium environment for every system of the class, single and vectorized.
+
+Neither class holds physics, costs or a system's name: :class:`ImpactEnv` steps
+``task.system.step`` (one flight and impact on Python floats) and takes its reward from
+:meth:`Task.stage_cost <parkour_gym.tasks.Task.stage_cost>`; :class:`ImpactVectorEnv` steps
+``task.system.step_batch`` with :meth:`Task.stage_cost_batch
+<parkour_gym.tasks.Task.stage_cost_batch>`. What a system's environment looks like (its actions,
+noise keyword, extra info keys) is its :class:`~parkour_gym.actions.EnvConvention`. Each
+system's environment module subclasses these two with its user's manual as the docstring
+(:mod:`parkour_gym.envs.parkour`, :mod:`parkour_gym.envs.juggler`).
+"""
+
+from __future__ import annotations
+
+import math
+from numbers import Real
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+from gymnasium.utils import seeding
+from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector.utils import batch_space
+
+from parkour_gym.actions import ActionLayout
+from parkour_gym.errors import ImpactError
+from parkour_gym.tasks import Task, make_task, task_entry
+
+#: Default reward, per impact not flown, of an episode that ends at an infeasible impact.
+DEFAULT_PENALTY = 1.0
+
+#: Size in pixels (width, height) of the ``rgb_array`` frames.
+RENDER_SIZE = (480, 480)
+
+
+def failure_penalty(penalty: float, n_impacts: int, impacts_done):
+    """The cost of an episode's failure: ``penalty`` per impact not flown, ``N - k + 1`` for a
+    failure at impact ``k`` (``impacts_done = k - 1``); numbers or arrays."""
+    return penalty * (n_impacts - impacts_done)
+
+
+class ImpactEnv(gym.Env[np.ndarray, np.ndarray]):
+    """A task of any system, one impact per ``step`` (see the system's environment class)."""
+
+    metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 2}
+
+    #: The task an id without ``task=`` uses (subclasses set their own).
+    default_task = "bounce"
+
+    def __init__(self, task: str | None = None, *, penalty: float = DEFAULT_PENALTY,
+                 start_noise: float = 0.0, action_mode: str | None = None,
+                 render_mode: str | None = None, **kwargs):
+        task = self.default_task if task is None else task
+        convention = task_entry(task).convention
+        noise_std = kwargs.pop(convention.noise_keyword, 0.0)
+        optional = {key: kwargs.pop(key, False) for key in convention.optional_inputs}
+        for name, value in (("penalty", penalty), ("start_noise", start_noise),
+                            (convention.noise_keyword, noise_std)):
+            _check_non_negative(name, value)
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode must be one of {self.metadata['render_modes']}, "
+                             f"got {render_mode!r}")
+        self.task: Task = make_task(task, **kwargs)
+        system = self.task.system
+        self.convention = convention
+        self.params = system.params
+        self.penalty = float(penalty)
+        self.start_noise = float(start_noise)
+        self.noise_keyword = convention.noise_keyword
+        self.impact_noise = float(noise_std)
+        self.action_mode = convention.default_mode if action_mode is None else action_mode
+        self.optional_actions = {k: bool(v) for k, v in optional.items()}
+        self.layout = ActionLayout(convention, system, self.action_mode, optional)
+        # The convention's own keywords as attributes too (the ParkourBot's ``energy_noise``,
+        # ``energy_action``).
+        self.__dict__[convention.noise_keyword] = self.impact_noise
+        self.__dict__.update(self.optional_actions)
+        self.render_mode = render_mode
+
+        self.action_space = spaces.Box(np.array(self.layout.low, np.float32),
+                                       np.array(self.layout.high, np.float32), dtype=np.float32)
+        n = system.state_dim
+        obs_low = np.full(2 * n + 1, -np.inf, np.float32)
+        obs_high = np.full(2 * n + 1, np.inf, np.float32)
+        obs_low[n], obs_high[n] = 0.0, 1.0
+        self.observation_space = spaces.Box(obs_low, obs_high, dtype=np.float32)
+
+        # The hot path works on Python floats, precomputed here.
+        N = self.task.n_impacts
+        self._n_impacts = N
+        self._action_shape = self.action_space.shape
+        #: Observation entries n.. after ``k`` impacts, ``k = 0..N``.
+        self._context = tuple(
+            (k / N, *(float(v) for v in self.task.targets[min(k, N - 1)])) for k in range(N + 1)
+        )
+        #: Impact ``k``'s full inputs before the action (the schedule; the controls the
+        #: action does not set take the task's guess), at index ``k - 1``.
+        self._base_inputs = tuple(tuple(system.impact_inputs(k, self.task.initial_guess[k - 1]))
+                                  for k in range(1, N + 1))
+        self._noise_index = (None if system.noise_input is None
+                             else system.input_names.index(system.noise_input))
+        if self.impact_noise > 0 and self._noise_index is None:
+            raise ValueError(f"{convention.noise_keyword}: this system declares no noise input")
+        self._info_inputs = tuple((key, system.input_names.index(name))
+                                  for key, name in convention.info_inputs.items())
+        self._side = convention.side
+        self._x0 = tuple(float(v) for v in self.task.x0)
+        self._state: tuple[float, ...] = self._x0
+        self._tau = self.task.tau0
+        self._k = 0
+        self._done = True
+        self._episode_noise = self.impact_noise
+        self._episode_start = (self._state, self._tau)
+        #: ``(tau_k, x_k^-, x_k^+, u_k)`` of the impacts so far, kept only for rendering.
+        self._history: list[tuple[float, tuple, tuple, tuple]] = []
+        self._figure = None
+        self._window = None
+
+    # -- conversions -------------------------------------------------------------------
+
+    def inputs_from_action(self, action, x) -> list[float]:
+        """The input values (the layout's, e.g. the paper's ``theta``) an action applies at ``x``."""
+        return self.layout.to_inputs([float(a) for a in np.ravel(action)], x)
+
+    def action_from_inputs(self, values, x) -> np.ndarray:
+        """The action that applies the input ``values`` (the layout's inputs) at state ``x``."""
+        return self.layout.from_inputs(values, x)
+
+    # -- Gymnasium API -----------------------------------------------------------------
+
+    def episode_options(self, options: dict | None) -> tuple[tuple[float, ...], float, float]:
+        """Validate ``reset`` options: ``(x0, start_noise, impact noise std)`` of the episode.
+
+        Raises:
+            ValueError: for an unknown option or a value out of range.
+        """
+        if not options:
+            return self._x0, self.start_noise, self.impact_noise
+        names = {"x0", "start_noise", self.noise_keyword}
+        unknown = set(options) - names
+        if unknown:
+            raise ValueError(f"unknown reset options {sorted(unknown)}; use {', '.join(sorted(names))}")
+        n = self.task.system.state_dim
+        x0 = np.asarray(options.get("x0", self.task.x0), dtype=float)
+        if x0.shape != (n,) or not np.isfinite(x0).all():
+            raise ValueError(f"reset option x0 must be {n} finite numbers, got {x0.tolist()}")
+        start_noise = options.get("start_noise", self.start_noise)
+        noise = options.get(self.noise_keyword, self.impact_noise)
+        for name, value in (("start_noise", start_noise), (self.noise_keyword, noise)):
+            _check_non_negative(f"reset option {name}", value)
+        return tuple(x0.tolist()), float(start_noise), float(noise)
+
+    def _info(self, state, x_minus, impact, tau, duration, side, u, stage, failure):
+        info = {"state": np.array(state), "impact": impact, "impact_time": tau,
+                "flight_time": duration, "pre_impact_state": np.array(x_minus)}
+        if self._side is not None:
+            info[self._side[0]] = side
+        for key, i in self._info_inputs:
+            info[key] = u[i]
+        info["inputs"] = np.array(u)
+        info["stage_cost"] = stage
+        info["failure"] = failure
+        return info
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        x0, start_noise, self._episode_noise = self.episode_options(options)
+        n = len(x0)
+        if start_noise > 0:
+            x0 = tuple((np.asarray(x0) + start_noise * self.np_random.standard_normal(n)).tolist())
+        self._state = x0
+        self._tau = self.task.tau0
+        self._k = 0
+        self._done = False
+        self._episode_start = (x0, self._tau)
+        self._history = []
+        info = self._info(x0, x0, 0, self._tau, 0.0, 0, (math.nan,) * len(self._base_inputs[0]),
+                          0.0, None)
+        if self.render_mode == "human":
+            self.render()
+        return np.array(x0 + self._context[0], dtype=np.float32), info
+
+    def step(self, action):
+        if self._done:
+            raise RuntimeError("step() called before reset() or after the episode ended; "
+                               "call reset()")
+        if type(action) is np.ndarray and action.shape == self._action_shape:
+            a = action.tolist()
+        else:
+            a = np.asarray(action, dtype=float).reshape(-1).tolist()
+            if len(a) != self._action_shape[0]:
+                raise ValueError(f"action must have shape {self.action_space.shape}, got "
+                                 f"{np.shape(action)}")
+        if not all(math.isfinite(v) for v in a):
+            raise ValueError(f"action {a} is not finite: every component must be a finite number")
+        k = self._k + 1
+        x = self._state
+        u = list(self._base_inputs[k - 1])
+        for i, value in zip(self.layout.inputs, self.layout.to_inputs(a, x), strict=True):
+            u[i] = value
+        if self._episode_noise > 0:
+            u[self._noise_index] += self._episode_noise * self.np_random.standard_normal()
+        side = (1 if x[self._side[1]] > 0 else -1) if self._side is not None else 0
+        try:
+            duration, x_minus, x_plus = self.task.system.step(k, x, u)
+        except ImpactError as err:
+            self._done = True
+            info = self._info(x, x, self._k, self._tau, 0.0, side, u, 0.0, err.reason)
+            info["message"] = str(err)
+            reward = -failure_penalty(self.penalty, self._n_impacts, self._k)
+            return np.array(x + self._context[self._k], dtype=np.float32), reward, True, False, info
+        tau = self._tau + duration
+        stage = self.task.stage_cost(k, x_plus, tau)
+        self._state, self._tau, self._k = x_plus, tau, k
+        self._done = k == self._n_impacts
+        info = self._info(x_plus, x_minus, k, tau, duration, side, u, stage, None)
+        if self.render_mode is not None:
+            self._history.append((tau, x_minus, x_plus, tuple(u)))
+            if self.render_mode == "human":
+                self.render()
+        return np.array(x_plus + self._context[k], dtype=np.float32), -stage, self._done, False, info
+
+    # -- rendering ---------------------------------------------------------------------
+
+    def render(self) -> np.ndarray | None:
+        """The frame (``"rgb_array"``: uint8 ``(H, W, 3)``), or show it (``"human"``)."""
+        if self.render_mode is None:
+            gym.logger.warn(
+                "You are calling render method without specifying any render mode. "
+                'You can specify the render_mode at initialization, e.g. gym.make("'
+                f'{self.spec.id if self.spec else task_entry(self.task.name).env_id}", '
+                'render_mode="rgb_array")'
+            )
+            return None
+        if self.render_mode == "rgb_array":
+            return self._draw()
+        self._show()
+        return None
+
+    def _draw(self) -> np.ndarray:
+        """Draw the episode so far with :func:`~parkour_gym.plotting.draw_configuration`."""
+        from parkour_gym.plotting import draw_configuration
+
+        if self._figure is None:
+            Figure, FigureCanvasAgg = _agg_figure_classes()
+            width, height = RENDER_SIZE
+            self._figure = Figure(figsize=(width / 100, height / 100), dpi=100)
+            FigureCanvasAgg(self._figure)
+            self._figure.add_subplot()
+        ax = self._figure.axes[0]
+        ax.clear()
+        x0, tau0 = self._episode_start
+        n = len(x0)
+        draw_configuration(ax, self.task.system, np.array(x0), tau0, [h[0] for h in self._history],
+                           np.array([h[1] for h in self._history]).reshape(-1, n),
+                           np.array([h[2] for h in self._history]).reshape(-1, n),
+                           [h[3] for h in self._history], targets=self.task.targets)
+        ax.plot(self._state[0], self._state[1], "o", color="C3", ms=6)
+        ax.set_title(f"{self.task.name}: impact {self._k} of {self._n_impacts}")
+        self._figure.tight_layout()
+        self._figure.canvas.draw()
+        return np.asarray(self._figure.canvas.buffer_rgba())[:, :, :3].copy()
+
+    def _show(self) -> None:
+        """Show the frame in a pyplot window if the backend is interactive, else do nothing."""
+        _agg_figure_classes()  # raises DependencyNotInstalled without matplotlib
+        import matplotlib.pyplot as plt
+
+        if not _interactive_backend(plt.get_backend()):
+            return
+        frame = self._draw()
+        if self._window is None or not plt.fignum_exists(self._window[0].number):
+            window = plt.figure(self.convention.title)
+            axes = window.add_axes((0, 0, 1, 1))
+            axes.set_axis_off()
+            self._window = (window, axes.imshow(frame))
+        else:
+            self._window[1].set_data(frame)
+        plt.pause(1 / self.metadata["render_fps"])
+
+    def close(self) -> None:
+        if self._window is not None:
+            import matplotlib.pyplot as plt
+
+            plt.close(self._window[0])
+        self._window = None
+        self._figure = None
+
+    def __getstate__(self):
+        state = self.__dict__.copy()
+        state["_figure"] = state["_window"] = None  # matplotlib objects are redrawn on demand
+        return state
+
+
+class ImpactVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
+    """``num_envs`` copies of :class:`ImpactEnv` stepped together in numpy, one impact per step.
+
+    Each sub-environment is exactly the single environment with the same keyword arguments
+    (the vector env keeps one as its template for the task, spaces and options), stepped by
+    the system's ``step_batch`` with rewards from
+    :meth:`~parkour_gym.tasks.Task.stage_cost_batch`.
+
+    Autoreset: ``metadata["autoreset_mode"] = AutoresetMode.NEXT_STEP``, like Gymnasium's
+    ``CartPoleVectorEnv``: the step that ends a sub-environment's episode returns its last
+    observation; the next ``step`` ignores that sub-environment's action, resets it (to the
+    task's ``x0`` with the constructor's noise, as the single env's ``reset()`` without options)
+    and returns its start observation with reward 0 and ``terminated = truncated = False``.
+
+    Seeds: ``reset(seed=s)`` seeds sub-environment ``i`` with ``s + i`` (a list of seeds
+    seeds them one by one), as ``SyncVectorEnv`` does; each sub-environment has its own
+    ``numpy.random.Generator`` made by ``gymnasium.utils.seeding.np_random``, the function
+    ``Env.reset`` uses, and draws from it the same standard normals in the same order as a
+    single environment (``n`` at a reset when ``start_noise > 0``, 1 per step with impact
+    noise). So sub-environment ``i`` under seed ``s`` equals the single env reset with seed
+    ``s + i``, step by step, under the same actions. The draws are taken in blocks per
+    sub-environment (:class:`_NormalStreams`) and nothing is drawn without noise.
+
+    ``reset(options=...)`` takes the single env's options and applies them to every
+    sub-environment until its next autoreset. ``info`` is a dict of arrays of length
+    ``num_envs`` with the single env's keys (``failure`` an object array of ``None`` or reason
+    strings; no ``message``); its arrays are read-only and fresh at every step.
+
+    Rendering is not supported (``render_modes`` is empty).
+    """
+
+    metadata = {"render_modes": [], "autoreset_mode": AutoresetMode.NEXT_STEP}
+
+    #: The single environment class each sub-environment equals.
+    single_env_class = ImpactEnv
+
+    def __init__(self, num_envs: int = 1, **kwargs: Any):
+        """Args:
+            num_envs: number of sub-environments (>= 1).
+            **kwargs: the keyword arguments of the single environment (no ``render_mode``).
+        """
+        if isinstance(num_envs, bool) or not isinstance(num_envs, int | np.integer) or num_envs < 1:
+            raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
+        if kwargs.get("render_mode") is not None:
+            raise ValueError(f"{type(self).__name__} does not render; use the single env with "
+                             "render_mode")
+        kwargs.pop("render_mode", None)
+        template = self.single_env_class(**kwargs)
+        self._template = template
+        self.task: Task = template.task
+        self.params = template.params
+        self.penalty = template.penalty
+        self.start_noise = template.start_noise
+        self.impact_noise = template.impact_noise
+        self.action_mode = template.action_mode
+        self.layout = template.layout
+        self.__dict__[template.noise_keyword] = template.impact_noise
+        self.__dict__.update(template.optional_actions)
+        self.render_mode = None
+        self.num_envs = int(num_envs)
+        self.single_action_space = template.action_space
+        self.action_space = batch_space(self.single_action_space, self.num_envs)
+        self.single_observation_space = template.observation_space
+        self.observation_space = batch_space(self.single_observation_space, self.num_envs)
+
+        N, n = self.task.n_impacts, self.task.system.state_dim
+        self._n_impacts, self._n = N, n
+        #: Row ``k``: the observation after ``k`` impacts, entries n.. (0..n-1 are overwritten
+        #: by the state), float32 ``(N + 1, 2 n + 1)``.
+        self._observation_rows = np.array([(0.0,) * n + c for c in template._context],
+                                          dtype=np.float32)
+        #: Impact ``k``'s inputs before the action at row ``k - 1``; row ``N`` pads reset rows.
+        base = np.array(template._base_inputs)
+        self._base_inputs = np.vstack([base, base[-1:]])
+        self._noise_index = template._noise_index
+        self._noisy = False  # whether some sub-environment has impact noise
+        #: ``info["failure"]`` by failure code of ``step_batch``.
+        self._reasons = np.array((None, *self.task.system.failure_reasons), dtype=object)
+        self._no_failure = np.full(self.num_envs, None, dtype=object)  # shared: it is read-only
+        self._streams: _NormalStreams | None = None
+        self._x = np.tile(self.task.x0, (self.num_envs, 1))
+        self._tau = np.full(self.num_envs, self.task.tau0)
+        self._k = np.zeros(self.num_envs, dtype=np.int64)
+        self._noise = np.full(self.num_envs, self.impact_noise)
+        self._prev_done = np.zeros(self.num_envs, dtype=bool)
+
+    def reset(self, *, seed: int | list[int | None] | None = None, options: dict | None = None):
+        n = self.num_envs
+        if seed is None:
+            seeds = [None] * n
+        elif isinstance(seed, int | np.integer):
+            seeds = [int(seed) + i for i in range(n)]
+        else:
+            seeds = list(seed)
+            if len(seeds) != n:
+                raise ValueError(f"reset(seed=...) needs one seed per sub-environment ({n}), "
+                                 f"got {len(seeds)}")
+        if self._streams is None or seed is not None:
+            self._streams = _NormalStreams(seeds)
+        x0, start_noise, noise = self._template.episode_options(options)
+        self._x = np.tile(np.array(x0)[:, None], (1, n)).T  # column-contiguous, as steps give
+        self._start_rows(np.arange(n), start_noise)
+        self._tau = np.full(n, self.task.tau0)
+        self._k = np.zeros(n, dtype=np.int64)
+        self._noise = np.full(n, noise)
+        self._prev_done = np.zeros(n, dtype=bool)
+        self._noisy = noise > 0
+        self._x.flags.writeable = False
+        u = np.full((n, self._base_inputs.shape[1]), np.nan)
+        info = self._info(self._x, self._x, u, np.zeros(n), np.zeros(n),
+                          np.zeros(n, dtype=np.int64), np.zeros(n, dtype=np.int64))
+        return self._observation(), info
+
+    def step(self, actions):
+        if self._streams is None:
+            raise RuntimeError("step() called before reset(); call reset()")
+        a = np.asarray(actions, dtype=np.float64)
+        if a.shape != self.action_space.shape:
+            if a.size != self.num_envs * self.single_action_space.shape[0]:
+                raise ValueError(f"actions must have shape {self.action_space.shape}, got "
+                                 f"{a.shape}")
+            a = a.reshape(self.action_space.shape)
+        if not np.isfinite(a).all():
+            bad = np.flatnonzero(~np.isfinite(a).all(axis=1)).tolist()
+            raise ValueError(f"actions of sub-environments {bad} are not finite: every "
+                             "component must be a finite number")
+        x, k, reset_rows, N = self._x, self._k, self._prev_done, self._n_impacts
+        u = np.take(self._base_inputs, k, axis=0)
+        u[:, list(self.layout.inputs)] = self.layout.to_inputs_batch(a, x)
+        if self._noisy:
+            noisy = np.flatnonzero(~reset_rows & (self._noise > 0))
+            u[noisy, self._noise_index] += self._noise[noisy] * self._streams.take(noisy, 1)[:, 0]
+        duration, x_minus, x_plus, failure = self.task.system.step_batch(x, u)
+        # Failed rows come back with x_plus = x and duration = 0 (x is finite here), so the
+        # state, time and impact count need no masking.
+        ok = failure == 0
+        self._k = k + ok
+        self._tau = self._tau + duration
+        stage = self.task.stage_cost_batch(np.clip(self._k, 1, N), x_plus, self._tau)
+        if failure.any():
+            stage[~ok] = 0.0
+            reward = np.where(ok, -stage, -failure_penalty(self.penalty, N, k))
+            terminated = ~ok | (self._k == N)
+        else:
+            reward = -stage
+            terminated = self._k == N
+        side = self._template._side
+        sides = (np.where(x[:, side[1]] > 0, 1, -1) if side is not None
+                 else np.zeros(self.num_envs, dtype=np.int64))
+        if reset_rows.any():
+            x_plus[reset_rows] = self.task.x0
+            self._start_rows(np.flatnonzero(reset_rows), self.start_noise, x_plus)
+            x_minus[reset_rows] = x_plus[reset_rows]
+            self._k[reset_rows] = 0
+            self._tau[reset_rows] = self.task.tau0
+            self._noise[reset_rows] = self.impact_noise
+            self._noisy = bool(self._noise.any())
+            u[reset_rows] = np.nan
+            reward[reset_rows] = stage[reset_rows] = duration[reset_rows] = 0.0
+            sides[reset_rows] = failure[reset_rows] = 0
+            terminated[reset_rows] = False
+        self._x = x_plus
+        self._prev_done = terminated
+        info = self._info(x_plus, x_minus, u, stage, duration, sides, failure)
+        return self._observation(), reward, terminated, np.zeros(self.num_envs, dtype=bool), info
+
+    def _start_rows(self, rows: np.ndarray, start_noise: float, x: np.ndarray | None = None):
+        """Add the start-state noise to ``x[rows]`` (default ``self._x``), drawn per row."""
+        if start_noise > 0 and len(rows):
+            x = self._x if x is None else x
+            x[rows] += start_noise * self._streams.take(rows, self._n)
+
+    def _observation(self) -> np.ndarray:
+        obs = np.take(self._observation_rows, self._k, axis=0)
+        obs[:, :self._n] = self._x
+        return obs
+
+    def _info(self, state, x_minus, u, stage, duration, sides, failure):
+        template = self._template
+        info = {"state": state, "impact": self._k, "impact_time": self._tau,
+                "flight_time": duration, "pre_impact_state": x_minus}
+        if template._side is not None:
+            info[template._side[0]] = sides
+        for key, i in template._info_inputs:
+            info[key] = u[:, i].copy()
+        info["inputs"] = u
+        info["stage_cost"] = stage
+        info["failure"] = np.take(self._reasons, failure) if failure.any() else self._no_failure
+        for value in info.values():
+            value.flags.writeable = False
+        return info
+
+
+class _NormalStreams:
+    """One standard-normal stream per sub-environment, drawn from its own generator in blocks.
+
+    Stream ``i`` comes from ``gymnasium.utils.seeding.np_random(seeds[i])``, the generator
+    ``Env.reset(seed=seeds[i])`` makes, created when first needed (nothing is made or drawn for
+    an env without noise). ``Generator.standard_normal(b)`` yields the same numbers as ``b``
+    successive scalar draws, so row ``i`` of :meth:`take` continues exactly the sequence a
+    single environment with that generator would draw, while each generator is asked only
+    once per block.
+    """
+
+    def __init__(self, seeds: list[int | None], block: int = 64):
+        self.seeds = seeds
+        self.generators: list[np.random.Generator | None] = [None] * len(seeds)
+        self.block = block
+        self.buffer = np.empty((len(seeds), block))
+        self.cursor = np.full(len(seeds), block)
+
+    def take(self, rows: np.ndarray, count: int) -> np.ndarray:
+        """The next ``count`` draws of each stream in ``rows``: shape ``(len(rows), count)``."""
+        for i in rows[self.cursor[rows] + count > self.block].tolist():
+            if self.generators[i] is None:
+                self.generators[i] = seeding.np_random(self.seeds[i])[0]
+            left = self.buffer[i, self.cursor[i]:]
+            fresh = self.generators[i].standard_normal(self.block - len(left))
+            self.buffer[i] = np.concatenate([left, fresh])
+            self.cursor[i] = 0
+        columns = self.cursor[rows, None] + np.arange(count)
+        self.cursor[rows] += count
+        return self.buffer[rows[:, None], columns]
+
+
+def _check_non_negative(name: str, value) -> None:
+    if isinstance(value, bool) or not (isinstance(value, Real) and math.isfinite(value)
+                                       and value >= 0):
+        raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
+
+
+def _agg_figure_classes():
+    """``(Figure, FigureCanvasAgg)``, imported lazily, without touching pyplot's backend."""
+    try:
+        from matplotlib.backends.backend_agg import FigureCanvasAgg
+        from matplotlib.figure import Figure
+    except ImportError:
+        from parkour_gym.plotting import require_matplotlib
+
+        require_matplotlib()  # raises DependencyNotInstalled naming the "plot" extra
+        raise
+    return Figure, FigureCanvasAgg
+
+
+def _interactive_backend(name: str) -> bool:
+    """Whether matplotlib's backend ``name`` can open a window."""
+    from matplotlib.backends import BackendFilter, backend_registry
+
+    return name.lower() in backend_registry.list_builtin(BackendFilter.INTERACTIVE)

@@ -1,0 +1,616 @@
+"""Define a hybrid system with impacts by its equations; get every derivative the planners use.
+
+A system of the paper's class (eq. 3) is written once, as expressions, the way the paper derived
+its own in Mathematica:
+
+* a :class:`SystemSpec`: the names of the state components, of the per-impact inputs (each
+  either an impact control ``xi_k`` or a scheduled value such as an energy input or a
+  restitution), the parameters with their defaults and checks: plain Python, no sympy;
+* an ``equations(s)`` function that receives the sympy symbols (:class:`Symbols`: ``s.q1``,
+  ``s.theta``, ``s.g``, the flight time ``s.t`` and the flight duration ``s.T``) and returns
+  :class:`Equations`: the closed-form flight ``x(t)`` from the take-off state, the flight's
+  duration ``T(x, u)`` or only the impact surface as a guard ``phi(x, u)`` reaching 0 from
+  below, the impact map ``Delta(x, u)``, and the named feasibility conditions, in the order they
+  are checked, that become the typed failure reasons.
+
+:mod:`parkour_gym.codegen` derives the first and second slot derivatives (the impact time's by
+the implicit function theorem when only the guard is given) and generates the kernels once;
+:class:`SymbolicSystem` serves them through :class:`~parkour_gym.system.HybridImpactSystem`, so
+the planners, the environments and the evaluation work on any such system unchanged.
+
+Conventions: the flight is autonomous and does not depend on the inputs (the inputs act at the
+impact and on when it happens, as in eq. 3); states ``x`` have the spec's order, inputs ``u`` the
+spec's order, of which the ``controls`` (in the order given) form ``xi_k``. A condition holds
+where the system is feasible; its ``reason`` is what ``info["failure"]`` and the
+:class:`~parkour_gym.errors.ImpactError` carry. ``non_finite_input`` (a NaN or infinite state,
+input or result) comes first, and a guard-only system also has ``no_impact`` (the guard is not
+crossed within ``max_flight_time``).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from numbers import Real
+from typing import Any
+
+import numpy as np
+
+from parkour_gym import codegen, errors
+from parkour_gym.system import FlightDerivatives, HybridImpactSystem, ImpactMapDerivatives
+
+
+@dataclass(frozen=True)
+class Parameter:
+    """A constant of the system.
+
+    Attributes:
+        name: its symbol's name in the equations and its keyword.
+        default: a number, a pair (a setting that is not in the equations, such as an input's
+            bounds), or a function of the other parameters' values (a dict) returning a number.
+        doc: meaning and units.
+        check: ``"positive"``, ``"nonnegative"`` or ``None``.
+    """
+
+    name: str
+    default: float | tuple[float, float] | Callable[[dict], float]
+    doc: str = ""
+    check: str | None = None
+
+    @property
+    def symbolic(self) -> bool:
+        """Whether it appears in the equations (pairs do not)."""
+        return not isinstance(self.default, tuple)
+
+
+@dataclass(frozen=True)
+class ImpactInput:
+    """One per-impact input ``u_k``: an impact control, or a scheduled value.
+
+    Attributes:
+        name: its symbol's name and its keyword in schedules.
+        doc: meaning and units.
+        default: its value at every impact when it is not a control (and the initial guess).
+        bounds: its range as a control: a pair of numbers, the name of a pair parameter, or
+            ``None`` (unbounded).
+    """
+
+    name: str
+    doc: str = ""
+    default: float = 0.0
+    bounds: tuple[float, float] | str | None = None
+
+
+@dataclass(frozen=True)
+class Equations:
+    """The equations of a system, as sympy expressions (returned by a spec's ``equations``).
+
+    Attributes:
+        flight: ``x(t)``, ``n`` expressions of the take-off state and the time ``t`` since it.
+        impact_map: ``Delta(x, u)``, ``n`` expressions of the pre-impact state and the inputs.
+        duration: the flight's duration ``T(x, u)`` in closed form; or ``None`` with a guard.
+        guard: ``phi(x, u)``, negative in flight, 0 at the impact (when ``duration`` is None).
+        flight_conditions: ``(reason, condition, message)`` of the flight, in check order; the
+            condition is a sympy relational of the take-off state, the inputs, ``T`` and
+            expressions built from them.
+        impact_conditions: the same for the impact, in the pre-impact state and the inputs.
+        constants: ``{symbol: expression}``, quantities constant where the system is feasible
+            (the sign of a velocity that picks a wall): evaluated, but not differentiated.
+    """
+
+    flight: Sequence[Any]
+    impact_map: Sequence[Any]
+    duration: Any = None
+    guard: Any = None
+    flight_conditions: Sequence[tuple[str, Any, str]] = ()
+    impact_conditions: Sequence[tuple[str, Any, str]] = ()
+    constants: dict = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class SystemSpec:
+    """What a system is, without its equations' algebra (importing it needs no sympy).
+
+    Attributes:
+        name: short id (file names of the generated kernels).
+        state: names of the state components, in order.
+        inputs: the per-impact inputs, in order.
+        parameters: the constants.
+        equations: ``equations(symbols) -> Equations``.
+        controls: the default impact controls (input names).
+        noise_input: the input an environment's impact noise perturbs (``None``: none).
+        impact_bounds: optional ``impact_bounds(system, x0, n_impacts) -> (lo, hi)`` (each
+            ``(N, m)``), for controls whose feasible range changes from impact to impact.
+        draw: optional ``draw(ax, system, x_minus, u)`` drawing the system at one impact
+            (``u`` the impact's full inputs), and ``draw(ax, system, None, None)`` its scene.
+        convention: the environments' :class:`~parkour_gym.actions.EnvConvention` (actions,
+            noise keyword, info keys); ``None``: the controls themselves, unbounded.
+    """
+
+    name: str
+    state: tuple[str, ...]
+    inputs: tuple[ImpactInput, ...]
+    parameters: tuple[Parameter, ...]
+    equations: Callable[[Symbols], Equations]
+    controls: tuple[str, ...]
+    noise_input: str | None = None
+    impact_bounds: Callable | None = None
+    draw: Callable | None = None
+    convention: Any = None
+
+    def __post_init__(self):
+        names = [*self.state, *self.input_names, *(p.name for p in self.parameters)]
+        clash = {n for n in names if names.count(n) > 1} | ({"t", "T", "B", "P", "X", "U"} & set(names))
+        if clash:
+            raise ValueError(f"system {self.name!r}: names {sorted(clash)} repeat or are reserved")
+
+    @property
+    def input_names(self) -> tuple[str, ...]:
+        return tuple(i.name for i in self.inputs)
+
+    def env_convention(self):
+        """:attr:`convention`, or by default: the action is the default controls, each within
+        its bounds, the impact noise keyword ``impact_noise``."""
+        if self.convention is not None:
+            return self.convention
+        from parkour_gym.actions import ActionMode, EnvConvention
+
+        defaults = self.resolve_parameters({})
+        modes = {}
+        for name in self.controls:
+            bounds = self.inputs[self.input_names.index(name)].bounds
+            bounds = defaults[bounds] if isinstance(bounds, str) else bounds
+            modes[name] = ActionMode(*(bounds or (-math.inf, math.inf)))
+        return EnvConvention(modes={"direct": modes}, title=self.name)
+
+    def resolve_parameters(self, values: dict) -> dict:
+        """Defaults filled in and every value checked; raises ``ValueError`` naming the first bad one."""
+        known = {p.name for p in self.parameters}
+        unknown = set(values) - known
+        if unknown:
+            raise ValueError(f"{self.name}: unknown parameter(s) {sorted(unknown)}; "
+                             f"known: {', '.join(sorted(known))}")
+        out: dict[str, Any] = {}
+        derived = []
+        for p in self.parameters:
+            value = values.get(p.name)
+            if value is None:
+                if callable(p.default):
+                    derived.append(p)
+                    continue
+                value = p.default
+            out[p.name] = _checked(self.name, p, value)
+        for p in derived:
+            out[p.name] = _checked(self.name, p, p.default(out))
+        return {p.name: out[p.name] for p in self.parameters}
+
+
+def _checked(system: str, p: Parameter, value):
+    if not p.symbolic:
+        try:
+            pair = tuple(float(v) for v in value)
+        except (TypeError, ValueError):
+            pair = ()
+        if len(pair) != 2 or not all(math.isfinite(v) for v in pair) or pair[0] > pair[1]:
+            raise ValueError(f"{system} parameter {p.name!r} must be two finite numbers (low, high) "
+                             f"with low <= high, got {value!r}")
+        return pair
+    if isinstance(value, bool) or not isinstance(value, Real) or not math.isfinite(value):
+        raise ValueError(f"{system} parameter {p.name!r} must be a finite number, got {value!r}")
+    value = float(value)
+    if p.check == "positive" and not value > 0:
+        raise ValueError(f"{system} parameter {p.name!r} must be > 0, got {value!r}")
+    if p.check == "nonnegative" and not value >= 0:
+        raise ValueError(f"{system} parameter {p.name!r} must be >= 0, got {value!r}")
+    return value
+
+
+class Symbols:
+    """The sympy symbols of a spec, by name (``s.q1``, ``s.theta``, ``s.g``), plus ``t`` and ``T``.
+
+    Attributes:
+        state: the state symbols, in order.
+        inputs: the input symbols, in order.
+        params: the symbols of the numeric parameters, in order.
+        minus: symbols of the pre-impact state in the batched kernels.
+        t: time since take-off; T: the flight's duration.
+    """
+
+    def __init__(self, spec: SystemSpec):
+        import sympy as sp
+
+        self.state = tuple(sp.Symbol(n, real=True) for n in spec.state)
+        self.inputs = tuple(sp.Symbol(i.name, real=True) for i in spec.inputs)
+        self.params = tuple(sp.Symbol(p.name, real=True) for p in spec.parameters if p.symbolic)
+        self.minus = tuple(sp.Symbol(f"{n}_minus", real=True) for n in spec.state)
+        self.t = sp.Symbol("t", real=True)
+        self.T = sp.Symbol("T", real=True)
+        for s in (*self.state, *self.inputs, *self.params):
+            setattr(self, s.name, s)
+
+
+class Params:
+    """A system's parameter values as attributes (``params.g``), read-only."""
+
+    def __init__(self, values: dict):
+        object.__setattr__(self, "_values", dict(values))
+
+    def __getattr__(self, name):
+        try:
+            return self._values[name]
+        except KeyError:
+            raise AttributeError(name) from None
+
+    def __setattr__(self, name, value):
+        raise AttributeError("parameters are read-only; build a new system")
+
+    def to_dict(self) -> dict:
+        """The values, JSON-serializable."""
+        return {k: list(v) if isinstance(v, tuple) else v for k, v in self._values.items()}
+
+    def __eq__(self, other):
+        return isinstance(other, Params) and self._values == other._values
+
+    def __hash__(self):
+        return hash(tuple(self._values.items()))
+
+    def __repr__(self):
+        return "Params(" + ", ".join(f"{k}={v!r}" for k, v in self._values.items()) + ")"
+
+    def __getstate__(self):
+        return self._values
+
+    def __setstate__(self, state):
+        object.__setattr__(self, "_values", state)
+
+
+class SymbolicSystem(HybridImpactSystem):
+    """A :class:`~parkour_gym.system.HybridImpactSystem` served from a spec's generated kernels.
+
+    Args:
+        spec: the system's :class:`SystemSpec`.
+        controls: the inputs that are impact controls (default ``spec.controls``).
+        schedule: values of the other inputs: ``{name: number}`` for every impact, or ``{name:
+            sequence}`` indexed by impact (entry ``k-1`` for impact ``k``). Missing: the
+            input's default.
+        **params: parameter values (the rest take their defaults).
+
+    Raises:
+        ValueError: naming the parameter, control or schedule entry that is wrong.
+    """
+
+    def __init__(self, spec: SystemSpec, *, controls: Sequence[str] | None = None,
+                 schedule: dict | None = None, **params):
+        controls = tuple(spec.controls if controls is None else controls)
+        bad = [c for c in controls if c not in spec.input_names]
+        if bad or len(set(controls)) != len(controls) or not controls:
+            raise ValueError(f"{spec.name}: controls must be distinct names among "
+                             f"{spec.input_names}, got {controls}")
+        self.spec = spec
+        self.controls = controls
+        self.params = Params(spec.resolve_parameters(params))
+        self.schedule = self._checked_schedule(schedule or {})
+        self._setup()
+
+    def _checked_schedule(self, schedule: dict) -> dict:
+        out = {}
+        for name, value in schedule.items():
+            if name not in self.spec.input_names:
+                raise ValueError(f"{self.spec.name}: schedule names unknown input {name!r}")
+            if name in self.controls:
+                continue  # a control's value comes from the plan
+            if isinstance(value, Sequence | np.ndarray):
+                value = tuple(float(v) for v in value)
+                bad = [i + 1 for i, v in enumerate(value) if not math.isfinite(v)]
+            else:
+                if isinstance(value, bool) or not isinstance(value, Real):
+                    raise ValueError(f"{self.spec.name}: {name} must be a number or one per "
+                                     f"impact, got {value!r}")
+                value = float(value)
+                bad = [] if math.isfinite(value) else [1]
+            if bad:
+                raise ValueError(f"{self.spec.name}: {name} must be finite; impact {bad[0]} has "
+                                 f"{schedule[name]!r}")
+            out[name] = value
+        return out
+
+    def _setup(self):
+        spec = self.spec
+        self._kernels = codegen.load_kernels(spec, self.controls)
+        self._P = tuple(self.params._values[p.name] for p in spec.parameters if p.symbolic)
+        self._control_index = tuple(spec.input_names.index(c) for c in self.controls)
+        self._scheduled = tuple((spec.input_names.index(i.name), self.schedule.get(i.name, i.default))
+                                for i in spec.inputs if i.name not in self.controls)
+        self._messages = dict(self._kernels.FLIGHT_MESSAGES + self._kernels.IMPACT_MESSAGES)
+        self._guard_only = not self._kernels.HAS_DURATION
+        #: The inputs with the scalar schedules filled in, and the per-impact schedules.
+        self._template = [0.0] * len(spec.inputs)
+        self._per_impact = []
+        for i, value in self._scheduled:
+            if isinstance(value, tuple):
+                self._per_impact.append((i, value))
+            else:
+                self._template[i] = value
+        self._control_pairs = tuple(enumerate(self._control_index))
+
+    def __getstate__(self):
+        return {"spec": self.spec, "controls": self.controls, "params": self.params,
+                "schedule": self.schedule}
+
+    def __setstate__(self, state):
+        self.__dict__.update(state)
+        self._setup()
+
+    #: Whether the second slot derivatives exist (Newton's method, the exact Hessian).
+    second_order = True
+
+    def __repr__(self):
+        return (f"SymbolicSystem({self.spec.name}, controls={self.controls}, "
+                f"schedule={self.schedule}, params={self.params})")
+
+    # -- what the system declares ------------------------------------------------------
+
+    @property
+    def state_dim(self) -> int:  # type: ignore[override]
+        return len(self.spec.state)
+
+    @property
+    def control_dim(self) -> int:  # type: ignore[override]
+        return len(self.controls)
+
+    @property
+    def input_names(self) -> tuple[str, ...]:
+        return self.spec.input_names
+
+    @property
+    def failure_reasons(self) -> tuple[str, ...]:
+        return self._kernels.FAILURE_REASONS
+
+    @property
+    def noise_input(self) -> str | None:
+        return self.spec.noise_input
+
+    @property
+    def convention(self):
+        """The environments' :class:`~parkour_gym.actions.EnvConvention` of this system."""
+        return self.spec.env_convention()
+
+    @property
+    def kernel_path(self) -> str:
+        """The generated source file of this system's kernels."""
+        return self._kernels.__file__
+
+    def input_bounds(self, name: str) -> tuple[float, float]:
+        """The range of input ``name`` as a control (``(-inf, inf)`` when unbounded)."""
+        bounds = self.spec.inputs[self.spec.input_names.index(name)].bounds
+        if isinstance(bounds, str):
+            bounds = getattr(self.params, bounds)
+        return (-math.inf, math.inf) if bounds is None else (float(bounds[0]), float(bounds[1]))
+
+    @property
+    def control_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        pairs = np.array([self.input_bounds(name) for name in self.controls], dtype=float)
+        return pairs[:, 0].copy(), pairs[:, 1].copy()
+
+    def impact_control_bounds(self, x0, n_impacts):
+        if self.spec.impact_bounds is not None:
+            return self.spec.impact_bounds(self, x0, n_impacts)
+        return super().impact_control_bounds(x0, n_impacts)
+
+    def sliced(self, start: int, stop: int) -> SymbolicSystem:
+        """The same system for impacts ``start+1 .. stop`` (per-impact schedules sliced)."""
+        if not any(isinstance(v, tuple) for v in self.schedule.values()):
+            return self
+        out = object.__new__(type(self))
+        out.__setstate__({**self.__getstate__(), "schedule": {
+            k: v[start:stop] if isinstance(v, tuple) else v for k, v in self.schedule.items()}})
+        return out
+
+    # -- inputs of an impact -----------------------------------------------------------
+
+    def scheduled_value(self, name: str, k: int) -> float:
+        """The scheduled value of input ``name`` at impact ``k`` (1-based)."""
+        value = self.schedule.get(name, self.spec.inputs[self.spec.input_names.index(name)].default)
+        if isinstance(value, tuple):
+            if not 1 <= k <= len(value):
+                raise ValueError(f"impact {k}: the schedule of {name} has only {len(value)} entries")
+            return value[k - 1]
+        return value
+
+    def impact_inputs(self, k: int, xi) -> tuple[float, ...]:
+        """The full inputs ``u_k`` of impact ``k``: the controls ``xi`` and the scheduled values."""
+        u = self._template[:]
+        xi = xi.tolist() if isinstance(xi, np.ndarray) else xi
+        for j, i in self._control_pairs:
+            u[i] = float(xi[j])
+        for i, value in self._per_impact:
+            if not 1 <= k <= len(value):
+                raise ValueError(f"impact {k}: the schedule of {self.spec.input_names[i]} has "
+                                 f"only {len(value)} entries")
+            u[i] = value[k - 1]
+        return u
+
+    def impact_inputs_batch(self, k: np.ndarray, xi: np.ndarray) -> np.ndarray:
+        """:meth:`impact_inputs` of a batch: ``k`` shape ``(B,)``, ``xi`` ``(B, m)`` -> ``(B, M)``."""
+        U = np.empty((len(k), len(self._template)))
+        U[:] = self._template
+        for j, i in self._control_pairs:
+            U[:, i] = xi[:, j]
+        if self._per_impact:
+            k = np.asarray(k)
+            for i, value in self._per_impact:
+                if k.min() < 1 or k.max() > len(value):
+                    raise ValueError(f"impact {int(k.max())}: the schedule of "
+                                     f"{self.spec.input_names[i]} has only {len(value)} entries")
+                U[:, i] = np.asarray(value)[k - 1]
+        return U
+
+    # -- one impact on Python floats -----------------------------------------------------
+
+    def _raise(self, k: int, code: int, x, u) -> None:
+        reason = self.failure_reasons[code - 1]
+        detail = self._messages.get(reason) or {
+            "non_finite_input": "a state, input or result is not finite",
+            "no_impact": "the guard is not crossed within max_flight_time",
+        }[reason]
+        names = self.spec.input_names
+        raise errors.impact_error_type(reason)(
+            k, f"{detail} (state {[float(v) for v in x]}, "
+               f"{', '.join(f'{n} = {float(v):.6g}' for n, v in zip(names, u, strict=True))})")
+
+    def _fly(self, k: int, x: Sequence[float], u: Sequence[float]) -> tuple[float, tuple]:
+        try:
+            if self._guard_only:
+                T = float(self._durations(np.array([x], float), np.array([u], float))[0])
+                if math.isnan(T):
+                    self._raise(k, 2 if all(map(math.isfinite, (*x, *u))) else 1, x, u)
+                code, T, x_minus = self._kernels.flight(*x, *u, *self._P, T)
+            else:
+                code, T, x_minus = self._kernels.flight(*x, *u, *self._P)
+        except (OverflowError, ZeroDivisionError, ValueError):
+            code = 1
+        if code:
+            self._raise(k, code, x, u)
+        return T, x_minus
+
+    def _impact(self, k: int, x_minus: Sequence[float], u: Sequence[float]) -> tuple:
+        try:
+            code, _, x_plus = self._kernels.impact(*x_minus, *u, *self._P)
+        except (OverflowError, ZeroDivisionError, ValueError):
+            code = 1
+        if code:
+            self._raise(k, code, x_minus, u)
+        return x_plus
+
+    def step(self, k: int, x: Sequence[float], u: Sequence[float]) -> tuple[float, tuple, tuple]:
+        """One flight and impact on Python floats: ``(duration, x_minus, x_plus)`` as tuples.
+
+        Args:
+            k: the impact's index (1-based), for the error message.
+            x: the take-off state ``x_{k-1}^+``, ``n`` floats.
+            u: the impact's full inputs (:meth:`impact_inputs`), ``M`` floats.
+
+        Raises:
+            ImpactError: the first failed condition's type.
+        """
+        T, x_minus = self._fly(k, x, u)
+        return T, x_minus, self._impact(k, x_minus, u)
+
+    def flight(self, k, x_prev, tau_prev, xi):
+        x = x_prev.tolist() if isinstance(x_prev, np.ndarray) else [float(v) for v in x_prev]
+        T, x_minus = self._fly(k, x, self.impact_inputs(k, xi))
+        return float(tau_prev) + T, np.array(x_minus)
+
+    def impact_map(self, k, x_minus, xi):
+        x = x_minus.tolist() if isinstance(x_minus, np.ndarray) else [float(v) for v in x_minus]
+        return np.array(self._impact(k, x, self.impact_inputs(k, xi)))
+
+    # -- batches -------------------------------------------------------------------------
+
+    def step_batch(self, x: np.ndarray, u: np.ndarray):
+        """One flight and impact of each row, without raising.
+
+        Args:
+            x: take-off states, shape ``(B, n)``.
+            u: full impact inputs, shape ``(B, M)``.
+
+        Returns:
+            ``(duration, x_minus, x_plus, failure)``, shapes ``(B,)``, ``(B, n)``, ``(B, n)``,
+            ``(B,)``: ``failure`` is 0 or ``1 +`` the index of the reason in
+            :attr:`failure_reasons`, the same as :meth:`step` would raise. Failed rows hold
+            finite placeholders (``x_minus = x_plus = x``, ``duration = 0``). The state arrays are
+            column-contiguous.
+        """
+        with np.errstate(all="ignore"):
+            if self._guard_only:
+                T = self._durations(x, u)
+                out = self._kernels.step_batch(x, u, T, self._P)
+                out[3][np.isnan(T) & (out[3] != 1)] = 2
+            else:
+                out = self._kernels.step_batch(x, u, self._P)
+        duration, x_minus, x_plus, failure = out
+        if failure.any():
+            bad = failure > 0
+            duration = np.where(bad, 0.0, duration)
+            safe = np.nan_to_num(x[bad])
+            x_minus[bad] = safe
+            x_plus[bad] = safe
+        return duration, x_minus, x_plus, failure
+
+    def _durations(self, X: np.ndarray, U: np.ndarray) -> np.ndarray:
+        """Guard-only flights: the first time the guard reaches 0 from below (NaN: none).
+
+        The guard is sampled on 256 steps up to ``max_flight_time`` and the first sign change
+        is bisected to machine precision.
+        """
+        tmax = float(self.params.max_flight_time)
+        B, G = len(X), 256
+        grid = np.linspace(0.0, tmax, G + 1)
+        with np.errstate(all="ignore"):
+            g = self._kernels.guard(np.repeat(X, G + 1, axis=0), np.repeat(U, G + 1, axis=0),
+                                    np.tile(grid, B), self._P).reshape(B, G + 1)
+            hit = g[:, 1:] >= 0
+            found = hit.any(axis=1) & (g[:, 0] < 0)
+            j = np.argmax(hit, axis=1)
+            lo, hi = grid[j], grid[j + 1]
+            for _ in range(60):
+                mid = 0.5 * (lo + hi)
+                above = self._kernels.guard(X, U, mid, self._P) >= 0
+                hi = np.where(above, mid, hi)
+                lo = np.where(above, lo, mid)
+        return np.where(found, hi, np.nan)
+
+    def flight_derivatives_batch(self, k, x_prev, tau_prev, xi, tau, x_minus):
+        U = self.impact_inputs_batch(k, xi)
+        d_state, d_control, phi, f_start, f_end = self._kernels.flight_jacobian(
+            x_prev, U, np.asarray(tau) - np.asarray(tau_prev), self._P)
+        return FlightDerivatives(d_tau_d_control=d_control, d_tau_d_state=d_state,
+                                 d_tau_d_time=np.ones(len(k)), phi=phi, f_start=f_start,
+                                 f_end=f_end)
+
+    def impact_map_derivatives_batch(self, k, x_minus, xi):
+        d_state, d_control = self._kernels.impact_jacobian(
+            x_minus, self.impact_inputs_batch(k, xi), self._P)
+        return ImpactMapDerivatives(d_state=d_state, d_control=d_control)
+
+    def flight_derivatives(self, k, x_prev, tau_prev, xi, tau, x_minus):
+        return _single(self.flight_derivatives_batch(
+            np.array([k]), np.asarray(x_prev, dtype=float)[None], np.array([tau_prev], dtype=float),
+            np.asarray(xi, dtype=float)[None], np.array([tau], dtype=float),
+            np.asarray(x_minus, dtype=float)[None]))
+
+    def impact_map_derivatives(self, k, x_minus, xi):
+        return _single(self.impact_map_derivatives_batch(
+            np.array([k]), np.asarray(x_minus, dtype=float)[None], np.asarray(xi, dtype=float)[None]))
+
+    def flight_second_derivatives(self, k, x_prev, tau_prev, xi, tau, x_minus):
+        return self._kernels.flight_hessian(x_prev, self.impact_inputs_batch(k, xi),
+                                            np.asarray(tau) - np.asarray(tau_prev), self._P)
+
+    def impact_map_second_derivatives(self, k, x_minus, xi):
+        return self._kernels.impact_hessian(x_minus, self.impact_inputs_batch(k, xi), self._P)
+
+    def sample_flight(self, x_prev, tau_prev, tau, num=50):
+        t = np.linspace(0.0, float(tau) - float(tau_prev), num)
+        X = np.tile(np.asarray(x_prev, dtype=float), (num, 1))
+        return self._kernels.flight_at(X, t, self._P)
+
+    def torch_step(self, x: list, u: list):
+        """One flight and impact on torch tensors (no checks): ``(duration, x_plus list)``.
+
+        The generated ``step_torch`` kernel; for the autograd peer of ``parkour-bench-plan``.
+        """
+        if self._guard_only:
+            raise NotImplementedError(f"{self.spec.name} has no closed-form impact time")
+        return self._kernels.step_torch(*x, *u, *self._P)
+
+    def draw(self, ax, x_minus=None, u=None) -> None:
+        """Draw the scene (no arguments) or the system at one impact (``spec.draw``)."""
+        if self.spec.draw is not None:
+            self.spec.draw(ax, self, x_minus, u)
+
+
+def _single(batch):
+    """The only entry of a batched derivative dataclass, as the unbatched dataclass."""
+    return type(batch)(**{name: getattr(batch, name)[0] for name in batch.__dataclass_fields__})

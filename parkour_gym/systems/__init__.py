@@ -1,0 +1,8 @@
+"""The systems of the class: each module is one definition (its equations, tasks and drawing).
+
+* :mod:`~parkour_gym.systems.parkourbot`: the paper's ParkourBot (Section VI);
+* :mod:`~parkour_gym.systems.juggler`: single-ball bat juggling (Section III);
+* :mod:`~parkour_gym.systems.hopper`: a hopper on stepping stones (Brown and Zeglin, ref. [6]).
+"""
+
+from parkour_gym.systems import parkourbot  # noqa: F401  (each module registers its tasks)
