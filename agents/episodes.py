@@ -14,32 +14,44 @@ reward scaling) and answers ``predict(obs, deterministic=True)``.
 * :func:`measure`, :func:`measure_main`: the planner policies' costs and decision times (the
   README's table, ``python -m agents.planner_policy``).
 
-Conditions (the env's reset options; the noise is Gaussian, drawn from the env's seeded
-``np_random``, so every policy meets the same start states and, impact for impact, the same
-energy draws):
+Conditions (the env's reset options, from the task's system convention
+:class:`~parkour_gym.actions.EnvConvention`: ``(s, e) = convention.evaluation_noise`` and its
+``noise_keyword``, see :func:`condition_options`; the noise is Gaussian, drawn from the env's
+seeded ``np_random``, so every policy meets the same start states and, impact for impact, the
+same noise draws):
 
-=========  =====================================================================
-nominal    the paper's start ``x0 = [-1, -0.5, 1, 1]``, no noise (deterministic: one episode)
-start      start state + ``N(0, 0.05^2)`` on each of ``q1, q2, q1dot, q2dot``
-energy     each impact's energy input + ``N(0, 0.02^2)`` (climb's ``E = 0.15``)
+=========  =====================================================================================
+nominal    the task's start ``x0``, no noise (deterministic: one episode)
+start      start state + ``N(0, s^2)`` on each component (``{"start_noise": s}``)
+energy     each impact's noise input + ``N(0, e^2)`` (``{convention.noise_keyword: e}``: the
+           ParkourBot's energy ``E``, ``energy_noise``; the juggler's restitution,
+           ``restitution_noise``)
 both       both of the above
-=========  =====================================================================
+=========  =====================================================================================
+
+For the ParkourBot ``(s, e) = (0.05, 0.02)``. The options each task's conditions used are in the
+evaluation JSON's ``meta.conditions`` (condition -> task -> options).
 
 Episode ``i`` of every condition uses seed ``seed + i``. The episode cost is ``J = -return``:
 the sum of the task's stage costs over the impacts flown, plus, for an episode that ends at an
-infeasible impact ``k``, the env's penalty ``penalty * (N - k + 1)`` (recorded separately as
-``penalty`` with the ``failure`` reason). Success: no failure and ``J`` under the task's
+infeasible impact ``k``, the env's penalty ``penalty * (N - k + 1)``
+(:func:`parkour_gym.envs.impact.failure_penalty`; recorded separately as ``penalty`` with the
+``failure`` reason). Success: no failure and ``J`` under the task's
 :data:`parkour_gym.tasks.SUCCESS_THRESHOLDS`.
 
 Re-simulating a recorded episode
 --------------------------------
-Each episode of the JSON records the start state ``x0`` after the start noise, the paper-
-convention leg angle ``actions[k]`` (radians, clockwise from +q1) and the energy input
-``energies[k]`` (noise included) actually applied at every impact. :func:`resimulate` rolls
-them through ``parkour_gym.rollout.rollout`` on the task's ParkourBot with those energies and
-sums ``Task.stage_cost`` (the targets are the nominal task's: the start noise moves the start,
-not the targets), adding the penalty for a failed episode; it reproduces ``cost`` to rounding.
-(Equivalently: ``env.reset(seed=seed, options=condition)`` and step the same angles.)
+Each episode of the JSON records the start state ``x0`` after the start noise and the full
+inputs ``inputs[k]`` (``info["inputs"]``: every per-impact input of the system, noise included)
+actually applied at every impact, the failed one included. :func:`resimulate` rebuilds the task
+from ``gym.make(env_id, **env_kwargs)`` (the evaluation's ``meta.env_kwargs``, so the same
+physics: drag, parameters, horizon), steps its own system's ``step(k, x, u)`` with those inputs
+and sums ``Task.stage_cost`` (the targets are the nominal task's: the start noise moves the
+start, not the targets), adding the penalty for a failed episode; it reproduces ``cost`` to
+rounding. (Equivalently: ``env.reset(seed=seed, options=...)`` and step the same actions.)
+``actions`` (the first input of every impact, e.g. the ParkourBot's paper angle ``theta``) and
+``energies`` (the values of the system's noise input, the ParkourBot's energy) are kept for
+readers of those keys.
 """
 
 from __future__ import annotations
@@ -56,18 +68,40 @@ import numpy as np
 import planners
 from agents import runs
 from agents.planner_policy import POLICY_NAMES, PlannerPolicy
+from parkour_gym.envs.impact import failure_penalty
 from parkour_gym.errors import ImpactError
-from parkour_gym.parkourbot import ParkourBot
-from parkour_gym.rollout import Trajectory, rollout
+from parkour_gym.rollout import Trajectory
+from parkour_gym.tasks import task_entry
 
-#: Condition name -> reset options.
+#: Condition name -> ``(start noise on, impact noise on)``; the amounts and the impact noise's
+#: keyword are the task's (:func:`condition_options`).
 CONDITIONS = {
-    "nominal": {"start_noise": 0.0, "energy_noise": 0.0},
-    "start": {"start_noise": 0.05, "energy_noise": 0.0},
-    "energy": {"start_noise": 0.0, "energy_noise": 0.02},
-    "both": {"start_noise": 0.05, "energy_noise": 0.02},
+    "nominal": (False, False),
+    "start": (True, False),
+    "energy": (False, True),
+    "both": (True, True),
 }
+#: Tasks the planner policies are evaluated on when neither tasks nor run folders say.
 DEFAULT_TASKS = ("bounce", "climb")
+
+
+def condition_options(task: str, condition: str) -> dict[str, float]:
+    """The ``env.reset`` options of ``condition`` for ``task``, from its system's convention.
+
+    ``{"start_noise": s or 0, convention.noise_keyword: e or 0}`` with ``(s, e) =
+    convention.evaluation_noise``: for the ParkourBot ``{"start_noise": 0.05, "energy_noise":
+    0.0}`` under ``start``.
+
+    Raises:
+        ValueError: for an unknown condition or task.
+    """
+    if condition not in CONDITIONS:
+        raise ValueError(f"unknown condition {condition!r}; choose from {', '.join(CONDITIONS)}")
+    convention = task_entry(runs.check_task(task)).convention
+    start_std, noise_std = convention.evaluation_noise
+    start, noise = CONDITIONS[condition]
+    return {"start_noise": float(start_std) if start else 0.0,
+            convention.noise_keyword: float(noise_std) if noise else 0.0}
 
 
 @dataclass
@@ -148,17 +182,23 @@ def run_episode(env: gym.Env, policy, seed: int | None = None, options: dict | N
         policy: anything with an SB3 ``predict(obs, state, episode_start, deterministic)``;
             called with ``episode_start=[True]`` at the first impact and deterministic actions.
         seed: ``env.reset`` seed.
-        options: ``env.reset`` options (``x0``, ``start_noise``, ``energy_noise``).
+        options: ``env.reset`` options (``x0``, ``start_noise``, the impact noise keyword;
+            :func:`condition_options`).
 
     Returns:
-        ``x0`` (start state after the noise), ``actions`` (paper-convention angles applied),
-        ``energies`` (applied, noise included), ``stage_costs``, ``cost`` (``-return``),
-        ``stage_cost``, ``penalty``, ``impacts`` (made), ``failure`` (reason or ``None``),
-        ``failure_impact``, ``decision_times`` (seconds of ``predict`` per impact).
+        ``x0`` (start state after the noise), ``inputs`` (the full inputs ``u_k`` applied at
+        every impact, noise included, the failed impact's too: ``info["inputs"]``),
+        ``actions`` (the first input of every impact, e.g. the ParkourBot's paper angle),
+        ``energies`` (the system's noise input per impact, when it has one), ``stage_costs``,
+        ``cost`` (``-return``), ``stage_cost``, ``penalty``, ``impacts`` (made), ``failure``
+        (reason or ``None``), ``failure_impact``, ``decision_times`` (seconds of ``predict``
+        per impact).
     """
+    system = env.unwrapped.task.system
+    noise = None if system.noise_input is None else system.input_names.index(system.noise_input)
     obs, info = env.reset(seed=seed, options=options)
     x0 = info["state"].tolist()
-    angles, energies, stage_costs, decision_times = [], [], [], []
+    inputs, stage_costs, decision_times = [], [], []
     total_reward, failure, failure_impact, penalty = 0.0, None, None, 0.0
     done, first = False, True
     while not done:
@@ -168,19 +208,21 @@ def run_episode(env: gym.Env, policy, seed: int | None = None, options: dict | N
         first = False
         obs, reward, terminated, truncated, info = env.step(action)
         total_reward += float(reward)
-        angles.append(float(info["angle"]))
-        energies.append(float(info["energy"]))
+        inputs.append(np.asarray(info["inputs"], dtype=float).tolist())
         stage_costs.append(float(info["stage_cost"]))
         if info["failure"] is not None:
-            failure, failure_impact = info["failure"], len(angles)
+            failure, failure_impact = info["failure"], len(inputs)
             penalty = -float(reward)
         done = terminated or truncated
-    return {
-        "x0": x0, "actions": angles, "energies": energies, "stage_costs": stage_costs,
-        "cost": -total_reward, "stage_cost": float(sum(stage_costs)), "penalty": penalty,
-        "impacts": len(angles) - (failure is not None), "failure": failure,
+    record = {
+        "x0": x0, "inputs": inputs, "actions": [u[0] for u in inputs],
+        "stage_costs": stage_costs, "cost": -total_reward, "stage_cost": float(sum(stage_costs)),
+        "penalty": penalty, "impacts": len(inputs) - (failure is not None), "failure": failure,
         "failure_impact": failure_impact, "decision_times": decision_times,
     }
+    if noise is not None:
+        record["energies"] = [u[noise] for u in inputs]
+    return record
 
 
 def evaluate(

@@ -6,23 +6,26 @@ treats a planner and a learned policy alike.
 
 * ``mode="open_loop"`` (policy name ``"planner"``, :data:`POLICY_NAMES`): at the start of an
   episode, solve the task from the observed start state ``x_0`` over all ``N`` impacts, then
-  replay the planned angles whatever happens.
+  replay the planned controls whatever happens.
 * ``mode="receding_horizon"`` (policy name ``"mpc"``): after every impact ``k`` (``k`` impacts
   done), solve the tail ``task.with_start(x_k^+, first_impact=k+1)`` over the remaining
-  ``N - k`` impacts, warm-started from the previous plan's tail, and apply its first angle.
+  ``N - k`` impacts, warm-started from the previous plan's tail, and apply its first control.
 
-What a policy reads from an observation (see :class:`parkour_gym.envs.parkour.ParkourBotEnv`):
-``obs[:4]`` the post-impact state ``[q1, q2, q1dot, q2dot]`` (float32), ``obs[4]`` impacts done
-``/ N``, so ``k = round(obs[4] * N)``; ``obs[4] == 0`` (or ``episode_start``) starts a new
-episode. The float32 state carries a relative error of about ``1e-7``; its effect on the cost
-is far below the planner's tolerance (measured in the README, by
-``python -m agents.planner_policy``: :func:`agents.episodes.measure`), so ``info["state"]`` is
-not needed.
+Neither knows which system it plans for: everything comes from the env's task and its
+system's interface. What a policy reads from an observation (the layout of every
+:class:`~parkour_gym.envs.impact.ImpactEnv`, ``n = task.system.state_dim``): ``obs[:n]`` the
+post-impact state (float32), ``obs[n]`` impacts done ``/ N``, so ``k = round(obs[n] * N)``;
+``obs[n] == 0`` (or ``episode_start``) starts a new episode. The float32 state carries a
+relative error of about ``1e-7``; its effect on the cost is far below the planner's tolerance
+(measured in the README, by ``python -m agents.planner_policy``:
+:func:`agents.episodes.measure`), so ``info["state"]`` is not needed.
 
-Actions come back in the convention of the environment the policy was built for: the planner's
-``theta`` (radians, clockwise from ``+q1``) goes through the env's ``action_from_angle`` (its
-``action_mode``) and then through the affine map of any action-rescaling wrapper (the map
-between the unwrapped env's action ``Box`` and the wrapped env's, as ``RescaleAction`` does).
+Actions come back in the convention of the environment the policy was built for: the planned
+controls of impact ``k`` become its full inputs ``task.system.impact_inputs(k, controls)`` (the
+scheduled inputs filled in), the components the env's action sets are picked out
+(``layout.inputs``) and converted by :func:`agents.runs.action_from_inputs`: the layout's
+``from_inputs`` (its action mode, e.g. the ParkourBot's mirroring toward the wall ahead), then
+the affine map of any action-rescaling wrapper.
 
 >>> import gymnasium as gym
 >>> import parkour_gym
@@ -44,8 +47,9 @@ import gymnasium as gym
 import numpy as np
 
 import planners
+from agents.runs import action_from_inputs
 from parkour_gym.errors import ImpactError
-from parkour_gym.tasks import Task, alternating_guess
+from parkour_gym.tasks import Task
 
 #: Policy modes.
 MODES = ("open_loop", "receding_horizon")
@@ -61,8 +65,8 @@ class _EpisodeMemory:
     """What one environment's policy remembers within an episode.
 
     Attributes:
-        controls: the current plan for impacts ``1..N``, shape ``(N, m)`` (column 0 the paper's
-            angles); rows ``k..N-1`` are the plan for the impacts still to come.
+        controls: the current plan for impacts ``1..N``, shape ``(N, m)`` (the system's
+            controls ``xi_k``); rows ``k..N-1`` are the plan for the impacts still to come.
         impact: impacts done when the plan was last made or used.
         next_tau: predicted time of the next impact (tracked only for tasks with an
             impact-time cost, else ``None``).
@@ -83,38 +87,34 @@ def _single_env(env):
     raise TypeError(f"PlannerPolicy needs a gymnasium env or a DummyVecEnv, got {type(env).__name__}")
 
 
-def paper_angle_to_action(env: gym.Env, theta: float, v1: float, energy: float | None = None) -> np.ndarray:
-    """The action of ``env`` (possibly wrapped) that applies the paper's leg angle ``theta``.
+def action_for_controls(env: gym.Env, task: Task, k: int, controls, x) -> np.ndarray:
+    """The action of ``env`` (possibly wrapped) that applies the controls ``xi_k`` at impact ``k``.
 
     Args:
-        env: a :class:`ParkourBotEnv`, possibly wrapped by action-rescaling wrappers.
-        theta: leg angle, radians, clockwise from ``+q1`` (the paper's convention).
-        v1: horizontal velocity before the flight (picks the wall for ``"toward_wall"``).
-        energy: the impact's energy input, for an env with ``energy_action=True``.
+        env: an :class:`~parkour_gym.envs.impact.ImpactEnv` of ``task``, possibly wrapped by
+            action-rescaling wrappers.
+        task: the task whose system the controls are for.
+        k: the impact (1-based).
+        controls: ``xi_k``, shape ``(m,)``.
+        x: the state before the flight, ``n`` numbers.
 
     Returns:
-        float32 action of shape ``env.action_space.shape``: ``env.unwrapped.action_from_angle``
-        applied, then the affine map from the unwrapped env's action box to ``env``'s (identity
-        when the wrapped box is the same or unbounded), clipped to ``env.action_space``.
+        float32 action of shape ``env.action_space.shape``: the full inputs
+        ``task.system.impact_inputs(k, controls)``, the components the action sets
+        (``env.unwrapped.layout.inputs``; an input that is scheduled, not planned, takes its
+        scheduled value, e.g. the task's energy for a ParkourBot env with ``energy_action``),
+        through :func:`agents.runs.action_from_inputs`.
     """
-    base = env.unwrapped
-    inner = [base.action_from_angle(theta, v1)]
-    if getattr(base, "energy_action", False):
-        inner.append(0.0 if energy is None else energy)
-    action = np.asarray(inner, dtype=float)
-    low, high = base.action_space.low.astype(float), base.action_space.high.astype(float)
-    out_low, out_high = env.action_space.low.astype(float), env.action_space.high.astype(float)
-    bounded = np.isfinite(out_low) & np.isfinite(out_high)
-    rescaled = out_low + (action - low) * (out_high - out_low) / (high - low)
-    action = np.where(bounded, np.clip(rescaled, out_low, out_high), action)
-    return action.astype(np.float32)
+    u = task.system.impact_inputs(k, controls)
+    return action_from_inputs(env, [u[i] for i in env.unwrapped.layout.inputs], x)
 
 
 class PlannerPolicy:
     """A planner behind an SB3-style ``predict``.
 
     Args:
-        env: the environment the actions are for (a ``ParkourBotEnv``, possibly wrapped, or a
+        env: the environment the actions are for (an
+            :class:`~parkour_gym.envs.impact.ImpactEnv` of any system, possibly wrapped, or a
             ``DummyVecEnv`` of them); its ``unwrapped.task`` is the objective.
         mode: ``"open_loop"`` or ``"receding_horizon"`` (or their names in
             :data:`POLICY_NAMES`, ``"planner"``, ``"mpc"``).
@@ -131,14 +131,15 @@ class PlannerPolicy:
             i.e. one per impact), in call order.
         decision_impacts: the impact (1-based) each entry of ``decision_times`` decided.
         fallbacks: how often a solve failed and what was used instead
-            (``"cold_start"``, ``"previous_plan"``, ``"default_angle"``).
+            (``"cold_start"``, ``"previous_plan"``, ``"default_guess"``).
 
     A solve first tries the warm start: the previous plan's tail, or at an episode's start the
     nominal plan (so a perturbed start stays on the nominal solution's branch of the local
-    optima). If that raises (infeasible guess) or does not converge, a cold start from the
-    alternating guess toward the wall the state moves to; the lower-cost result wins. If no
-    solve succeeds at all, the previous plan's angle for this impact is applied, or the cold
-    guess's angle if there is none.
+    optima). If that raises (infeasible guess) or does not converge, a cold start from the task's
+    guess for that start state (:meth:`Task.guess_from <parkour_gym.tasks.Task.guess_from>`:
+    the ParkourBot's angles alternating from the wall the state moves toward); the lower-cost
+    result wins. If no solve succeeds at all, the previous plan's controls for this impact are
+    applied, or the cold guess's if there is none.
     """
 
     def __init__(
@@ -156,6 +157,7 @@ class PlannerPolicy:
         self.mode = mode
         self.method = method
         self.task: Task = self.env.unwrapped.task
+        self._n = self.task.system.state_dim
         self.observation_space = self.env.observation_space
         self.action_space = self.env.action_space
         self._plan_kwargs = {
@@ -177,18 +179,18 @@ class PlannerPolicy:
     # -- SB3 interface --------------------------------------------------------------------
 
     def predict(self, obs, state=None, episode_start=None, deterministic: bool = True):
-        """Actions for one observation ``(9,)`` or a batch ``(B, 9)``.
+        """Actions for one observation ``(2 n + 1,)`` or a batch ``(B, 2 n + 1)``.
 
         Args:
             obs: observation(s) of the env (float32 as the env returns them).
             state: ignored (SB3's recurrent state); returned unchanged.
             episode_start: optional ``(B,)`` booleans marking the first observation of an
-                episode (as SB3's ``evaluate_policy`` passes them); ``obs[4] == 0`` marks it too.
+                episode (as SB3's ``evaluate_policy`` passes them); ``obs[n] == 0`` marks it too.
             deterministic: ignored; the planner is deterministic.
 
         Returns:
-            ``(action, state)``: action float32 of shape ``(1,)`` (or ``(2,)`` with an energy
-            action) for one observation, ``(B, 1)`` for a batch.
+            ``(action, state)``: action float32 of shape ``env.action_space.shape`` for one
+            observation, ``(B, *shape)`` for a batch.
         """
         obs = np.asarray(obs, dtype=float)
         single = obs.ndim == 1
@@ -228,9 +230,9 @@ class PlannerPolicy:
 
     def _decide(self, row: int, obs: np.ndarray, episode_start: bool) -> tuple[np.ndarray, int]:
         """The action for one observation of env ``row`` and the impact (1-based) it decides."""
-        N = self.task.n_impacts
-        k = min(max(int(round(obs[4] * N)), 0), N - 1)  # impacts done
-        x = obs[:4].astype(float)
+        N, n = self.task.n_impacts, self._n
+        k = min(max(int(round(obs[n] * N)), 0), N - 1)  # impacts done
+        x = obs[:n].astype(float)
         memory = None if (episode_start or k == 0) else self._memory.get(row)
         if memory is not None and memory.impact not in (k - 1, k):
             memory = None  # an observation out of sequence: re-plan
@@ -238,19 +240,15 @@ class PlannerPolicy:
             memory = self._replan(x, k, memory)
             self._memory[row] = memory
         memory.impact = k
-        controls = memory.controls[k]
-        energy = controls[1] if len(controls) > 1 else self.task.system.energy_at(k + 1)
-        return paper_angle_to_action(self.env, float(controls[0]), float(x[2]), energy), k + 1
+        return action_for_controls(self.env, self.task, k + 1, memory.controls[k], x), k + 1
 
     def _replan(self, x: np.ndarray, k: int, memory: _EpisodeMemory | None) -> _EpisodeMemory:
         """Solve impacts ``k+1..N`` from post-impact state ``x``; the full-horizon plan."""
-        N = self.task.n_impacts
         tau0 = memory.next_tau if (memory is not None and memory.next_tau is not None) else None
         tail = self.task.with_start(x, first_impact=k + 1, tau0=tau0)
         previous = None if memory is None else memory.controls
         controls = (self.nominal_controls if previous is None else previous).copy()
-        cold = tail.initial_guess.copy()
-        cold[:, 0] = alternating_guess(x, N - k)
+        cold = tail.guess_from(x)
         result = self._solve(tail, controls[k:], cold)
         if result is not None:
             controls[k:] = result.x
@@ -258,7 +256,7 @@ class PlannerPolicy:
             self._count("previous_plan")
         else:
             controls[k:] = cold
-            self._count("default_angle")
+            self._count("default_guess")
         next_tau = None
         if self._track_time:
             try:

@@ -4,29 +4,29 @@ and evaluation.
 The wrapped environment
 -----------------------
 :func:`make_env` builds the one environment convention all policies act in (learned agents,
-the planner policies, imitation):
+the planner policies, imitation), for any registered task of any system:
 
-1. ``gym.make(ENV_IDS[task], action_mode="toward_wall", **env_kwargs)``: the raw
-   :class:`~parkour_gym.envs.parkour.ParkourBotEnv`; the action angle ``phi`` is measured below
-   the horizontal toward the wall being approached, in ``[0, pi/2]`` (``env_kwargs`` may
-   override ``action_mode``, but every shipped configuration uses ``"toward_wall"``);
+1. ``gym.make(TASK_ENV_IDS[task], **resolve_env_kwargs(task, env_kwargs))``: the task's raw
+   environment (:class:`~parkour_gym.envs.impact.ImpactEnv`) in the action mode its system's
+   convention names for agents (:func:`base_env_kwargs`: ``convention.agents_mode``, e.g. the
+   ParkourBot's ``"toward_wall"``, the angle below the horizontal toward the wall ahead; another
+   system's default mode). ``env_kwargs`` may override ``action_mode``;
 2. optionally :class:`stable_baselines3.common.monitor.Monitor` (episode returns and lengths
    to a csv, when ``monitor_file`` is given; SB3 rounds the returns to 6 decimals there);
 3. :class:`gymnasium.wrappers.RescaleAction` to ``[-1, 1]`` (SB3's recommendation for
-   continuous actions): ``a = 4 phi / pi - 1``;
+   continuous actions), component by component from the raw action box
+   ``[layout.low, layout.high]``;
 4. only in training and only when ``reward_scale != 1``: :class:`ScaleReward`, multiplying
    every reward by ``reward_scale``. Evaluation never scales: it reports the true ``J``.
 
-So a policy's action is ``a in [-1, 1]`` and the paper's leg angle ``theta`` (clockwise from
-+q1) of the coming impact, when the body moves with horizontal velocity ``v1 = obs[2]``, is
-:func:`theta_from_action`; the inverse is :func:`action_from_theta`::
-
-    phi   = theta        if v1 > 0 else pi - theta      # toward the wall ahead
-    a     = 4 phi / pi - 1
-    theta = phi          if v1 > 0 else pi - phi,   phi = (a + 1) pi / 4
-
-With ``energy_action=True`` the second component is rescaled from ``energy_bounds`` to
-``[-1, 1]`` the same way (:func:`action_from_theta` handles the angle only).
+So a policy's action is ``a in [-1, 1]^A``. The one home of the map between an action and the
+system's inputs is the env's :class:`~parkour_gym.actions.ActionLayout`
+(``env.unwrapped.layout``: which inputs the components set, their ranges, the mirroring of an
+action mode); the only extra step here is step 3's affine map. :func:`inputs_from_action` and
+:func:`action_from_inputs` compose the two: for the ParkourBot's wrapped env the first
+component ``a`` applies the paper's ``theta = phi`` moving right and ``pi - phi`` moving left,
+``phi = (a + 1) pi / 4``; with ``energy_action=True`` the second component is the energy input
+rescaled from ``energy_bounds``.
 
 The run folder
 --------------
@@ -54,7 +54,6 @@ PPO model). :func:`load_run` returns ``(model, config, summary)`` for any of the
 from __future__ import annotations
 
 import json
-import math
 import shutil
 from pathlib import Path
 from typing import Any
@@ -63,14 +62,33 @@ import gymnasium as gym
 import numpy as np
 import yaml
 
-import parkour_gym  # noqa: F401  (registers the environments)
-from parkour_gym import ENV_IDS
+from gymnasium.envs.registration import register, registry
+
+import parkour_gym  # noqa: F401  (registers the systems, their tasks and environments)
+from parkour_gym.tasks import task_entry, task_ids
+
+
+def _register_environments() -> None:
+    """Register the environment of every registered task that ``import parkour_gym`` left out.
+
+    A workaround: ``parkour_gym/__init__`` registers the ids of ``parkour_gym.tasks.TASK_IDS``,
+    which is computed while the systems are still being imported (empty at this commit). A
+    no-op once that registration is complete.
+    """
+    for name in task_ids():
+        entry = task_entry(name)
+        if entry.env_id not in registry:
+            register(id=entry.env_id, entry_point=entry.entry_point,
+                     vector_entry_point=entry.vector_entry_point, kwargs={"task": name})
+
+
+_register_environments()
+
+#: The registered task ids (every system's), in registration order.
+TASK_IDS = task_ids()
 
 #: Task id -> environment id.
-TASK_ENV_IDS = {task: env_id for env_id, task in ENV_IDS.items()}
-
-#: Environment keywords every agent's environment starts from (overridable per run).
-BASE_ENV_KWARGS = {"action_mode": "toward_wall"}
+TASK_ENV_IDS = {task: task_entry(task).env_id for task in TASK_IDS}
 
 #: ``algo`` name -> the SB3 class its ``model.zip`` loads with.
 ALGO_CLASSES = {"ppo": "PPO", "sac": "SAC", "td3": "TD3", "bc": "PPO", "dagger": "PPO"}
@@ -101,9 +119,26 @@ class ScaleReward(gym.RewardWrapper):
 # -- the wrapped environment -----------------------------------------------------------------
 
 
-def resolve_env_kwargs(env_kwargs: dict | None = None) -> dict:
-    """``BASE_ENV_KWARGS`` updated with ``env_kwargs``."""
-    return {**BASE_ENV_KWARGS, **(env_kwargs or {})}
+def check_task(task: str) -> str:
+    """``task`` if it is registered, else ``ValueError`` naming the registered tasks."""
+    if task not in TASK_ENV_IDS:
+        raise ValueError(f"unknown task {task!r}; choose one of {', '.join(TASK_ENV_IDS)}")
+    return task
+
+
+def base_env_kwargs(task: str) -> dict:
+    """The keywords every agent's env of ``task`` starts from: the action mode its system's
+    convention names for agents (``{"action_mode": convention.agents_mode}``).
+
+    Raises:
+        ValueError: for an unknown task.
+    """
+    return {"action_mode": task_entry(check_task(task)).convention.agents_mode}
+
+
+def resolve_env_kwargs(task: str, env_kwargs: dict | None = None) -> dict:
+    """:func:`base_env_kwargs` of ``task`` updated with ``env_kwargs`` (idempotent)."""
+    return {**base_env_kwargs(task), **(env_kwargs or {})}
 
 
 def make_env(
@@ -116,9 +151,9 @@ def make_env(
     """The environment every agent and planner policy acts in (see the module docstring).
 
     Args:
-        task: ``"bounce"``, ``"bounce-terminal"`` or ``"climb"``.
-        env_kwargs: keywords of ``gym.make`` (``start_noise``, ``energy_noise``, ``penalty``,
-            ``n_impacts``, ...), on top of :data:`BASE_ENV_KWARGS`.
+        task: a registered task id (:data:`TASK_IDS`).
+        env_kwargs: keywords of ``gym.make`` (``start_noise``, the impact noise keyword,
+            ``penalty``, ``n_impacts``, ...), on top of :func:`base_env_kwargs`.
         seed: if given, the env is reset once with it and its action space seeded.
         monitor_file: if given, a ``Monitor`` writes the true returns there.
         reward_scale: training-only reward multiplier (1 = none).
@@ -126,10 +161,8 @@ def make_env(
     Raises:
         ValueError: for an unknown task or a bad keyword.
     """
-    if task not in TASK_ENV_IDS:
-        raise ValueError(f"unknown task {task!r}; choose one of {', '.join(TASK_ENV_IDS)}")
     try:
-        env = gym.make(TASK_ENV_IDS[task], **resolve_env_kwargs(env_kwargs))
+        env = gym.make(TASK_ENV_IDS[check_task(task)], **resolve_env_kwargs(task, env_kwargs))
     except TypeError as exc:
         raise ValueError(f"bad environment keyword: {exc}") from exc
     if monitor_file is not None:
@@ -151,23 +184,53 @@ def wrap_env(env: gym.Env, reward_scale: float = 1.0) -> gym.Env:
     return env
 
 
-def action_from_theta(theta: float, v1: float) -> float:
-    """The wrapped env's action ``a in [-1, 1]`` applying the paper's ``theta`` at velocity ``v1``.
+def _action_boxes(env: gym.Env) -> tuple[np.ndarray, ...]:
+    """``(inner low, inner high, outer low, outer high, rescaled)``: the unwrapped env's action
+    box, ``env``'s, and the components an affine map joins (both boxes bounded)."""
+    inner, outer = env.unwrapped.action_space, env.action_space
+    low, high = inner.low.astype(float), inner.high.astype(float)
+    out_low, out_high = outer.low.astype(float), outer.high.astype(float)
+    rescaled = np.isfinite(low) & np.isfinite(high) & np.isfinite(out_low) & np.isfinite(out_high)
+    return low, high, out_low, out_high, rescaled
 
-    Assumes ``action_mode="toward_wall"`` (the default of :func:`make_env`). A ``theta`` whose
-    leg does not point at the wall ahead maps outside ``[-1, 1]`` and is clipped by the env.
+
+def action_from_inputs(env: gym.Env, values, x) -> np.ndarray:
+    """The action of ``env`` (possibly wrapped) that applies the input ``values`` at state ``x``.
+
+    Args:
+        env: an :class:`~parkour_gym.envs.impact.ImpactEnv`, possibly wrapped by affine
+            action rescalings (:func:`make_env`'s ``RescaleAction``).
+        values: one value per action component, in the units of the inputs the layout's
+            components set (``env.unwrapped.layout.inputs``: the ParkourBot's paper angle
+            ``theta``, radians clockwise from ``+q1``, then its energy with ``energy_action``).
+        x: the state before the flight, ``n`` numbers (a mirrored mode reads its side from it).
+
+    Returns:
+        float32, shape ``env.action_space.shape``: ``layout.from_inputs`` (the raw env's
+        action), then the affine map from the raw env's action box to ``env``'s (the identity
+        where a box is unbounded), clipped to ``env.action_space``. A value outside the range
+        maps outside ``[-1, 1]`` first and is clipped, as the env would clip it.
     """
-    phi = theta if v1 > 0 else math.pi - theta
-    return 4.0 * phi / math.pi - 1.0
+    action = np.asarray(env.unwrapped.layout.from_inputs(values, x), dtype=float)
+    low, high, out_low, out_high, rescaled = _action_boxes(env)
+    with np.errstate(all="ignore"):
+        mapped = np.clip(out_low + (action - low) * (out_high - out_low) / (high - low),
+                         out_low, out_high)
+    return np.where(rescaled, mapped, action).astype(np.float32)
 
 
-def theta_from_action(action: float, v1: float) -> float:
-    """The paper's ``theta`` (radians, clockwise from +q1) for the wrapped action ``a``.
+def inputs_from_action(env: gym.Env, action, x) -> list[float]:
+    """The input values (the layout's inputs) that ``env``'s action applies at state ``x``.
 
-    ``a`` is clipped to ``[-1, 1]`` first, as the env does.
+    The inverse of :func:`action_from_inputs`: the affine map back to the raw env's action box,
+    then ``layout.to_inputs`` (which clips to the raw box, as the env does).
     """
-    phi = (min(max(float(action), -1.0), 1.0) + 1.0) * math.pi / 4.0
-    return phi if v1 > 0 else math.pi - phi
+    a = np.asarray(action, dtype=float).reshape(-1)
+    low, high, out_low, out_high, rescaled = _action_boxes(env)
+    with np.errstate(all="ignore"):
+        mapped = low + (a - out_low) * (high - low) / (out_high - out_low)
+    raw = np.where(rescaled, mapped, a)
+    return env.unwrapped.layout.to_inputs(raw.tolist(), [float(v) for v in x])
 
 
 # -- run folders -----------------------------------------------------------------------------

@@ -461,17 +461,17 @@ class _Writer:
         lines += [line for line, sym in self._column_lines(x, u, params, with_T, time_arg) if sym in used]
         lines += [f"    {sym} = {pr.doprint(value)}" for sym, value in pending]
         head = []
-        for label, shape, _ in outputs:
+        for label, shape, _ in outputs:  # the arrays are named _<label>: no symbol starts with _
             layout = f"_{name}_{label}"
             head.append(f"{layout} = len(_LAYOUTS)\n_LAYOUTS.append(({shape!r}, {tuple(fixed[label])!r}))")
-            lines.append(f"    {label} = _filled(B, {layout})")
+            lines.append(f"    _{label} = _filled(B, {layout})")
         for (label, index, _), e in zip(flat, items[0][2] if items else [], strict=True):
             at = ", ".join(str(i) for i in index)
-            target = f"{label}[:, {at}]" if index else f"{label}[:]"
+            target = f"_{label}[:, {at}]" if index else f"_{label}[:]"
             lines.append(f"    {target} = {pr.doprint(e)}")
             if symmetric and len(index) == 3 and index[2] != index[1]:
-                lines.append(f"    {label}[:, {index[0]}, {index[2]}, {index[1]}] = {label}[:, {at}]")
-        lines.append(f"    return {', '.join(label for label, _, _ in outputs)}")
+                lines.append(f"    _{label}[:, {index[0]}, {index[2]}, {index[1]}] = _{label}[:, {at}]")
+        lines.append(f"    return {', '.join('_' + label for label, _, _ in outputs)}")
         return "\n".join(head) + "\n\n\n" + "\n".join(lines)
 
 

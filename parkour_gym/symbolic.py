@@ -141,7 +141,9 @@ class SystemSpec:
 
     def __post_init__(self):
         names = [*self.state, *self.input_names, *(p.name for p in self.parameters)]
-        clash = {n for n in names if names.count(n) > 1} | ({"t", "T", "B", "P", "X", "U"} & set(names))
+        reserved = {"t", "T", "B", "P", "X", "U", "numpy", "math", "torch"}
+        clash = ({n for n in names if names.count(n) > 1} | (reserved & set(names))
+                 | {n for n in names if not n.isidentifier() or n.startswith("_")})
         if clash:
             raise ValueError(f"system {self.name!r}: names {sorted(clash)} repeat or are reserved")
 
@@ -464,12 +466,13 @@ class SymbolicSystem(HybridImpactSystem):
             if self._guard_only:
                 T = float(self._durations(np.array([x], float), np.array([u], float))[0])
                 if math.isnan(T):
-                    self._raise(k, 2 if all(map(math.isfinite, (*x, *u))) else 1, x, u)
-                code, T, x_minus = self._kernels.flight(*x, *u, *self._P, T)
+                    code = 2 if all(map(math.isfinite, (*x, *u))) else 1
+                else:
+                    code, T, x_minus = self._kernels.flight(*x, *u, *self._P, T)
             else:
                 code, T, x_minus = self._kernels.flight(*x, *u, *self._P)
         except (OverflowError, ZeroDivisionError, ValueError):
-            code = 1
+            code = 1  # math raises where numpy gives inf or NaN
         if code:
             self._raise(k, code, x, u)
         return T, x_minus
@@ -541,8 +544,9 @@ class SymbolicSystem(HybridImpactSystem):
     def _durations(self, X: np.ndarray, U: np.ndarray) -> np.ndarray:
         """Guard-only flights: the first time the guard reaches 0 from below (NaN: none).
 
-        The guard is sampled on 256 steps up to ``max_flight_time`` and the first sign change
-        is bisected to machine precision.
+        The guard is sampled on 256 steps up to ``max_flight_time``; the impact is its first
+        crossing to ``>= 0`` after a sample where it is negative (a flight may start on the
+        impact surface, as a hop starts on its stone), bisected to machine precision.
         """
         tmax = float(self.params.max_flight_time)
         B, G = len(X), 256
@@ -550,8 +554,9 @@ class SymbolicSystem(HybridImpactSystem):
         with np.errstate(all="ignore"):
             g = self._kernels.guard(np.repeat(X, G + 1, axis=0), np.repeat(U, G + 1, axis=0),
                                     np.tile(grid, B), self._P).reshape(B, G + 1)
-            hit = g[:, 1:] >= 0
-            found = hit.any(axis=1) & (g[:, 0] < 0)
+            below = np.maximum.accumulate(g < 0, axis=1)  # negative at or before each sample
+            hit = (g[:, 1:] >= 0) & below[:, :-1]
+            found = hit.any(axis=1)
             j = np.argmax(hit, axis=1)
             lo, hi = grid[j], grid[j + 1]
             for _ in range(60):

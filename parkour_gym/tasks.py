@@ -385,10 +385,16 @@ def task_ids() -> tuple[str, ...]:
     return tuple(_REGISTRY)
 
 
+def __getattr__(name: str):
+    """``TASK_IDS`` (the registered task ids: the ParkourBot's, the juggler's, the hopper's) and
+    ``SUCCESS_THRESHOLDS`` (cost under which an episode counts a success, per task), read from
+    the registry when asked: the systems' modules import this one to register their tasks, so
+    constants computed at import time here would miss them."""
+    if name == "TASK_IDS":
+        return task_ids()
+    if name == "SUCCESS_THRESHOLDS":
+        return {task: entry.success_threshold for task, entry in _REGISTRY.items()}
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
 from parkour_gym import systems as _systems  # noqa: E402,F401  (each system registers its tasks)
-
-#: The registered task ids (the ParkourBot's, the juggler's, the hopper's).
-TASK_IDS = task_ids()
-
-#: Cost under which an episode counts a success, per task.
-SUCCESS_THRESHOLDS = {name: entry.success_threshold for name, entry in _REGISTRY.items()}

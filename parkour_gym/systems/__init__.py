@@ -6,3 +6,5 @@
 """
 
 from parkour_gym.systems import parkourbot  # noqa: F401  (each module registers its tasks)
+from parkour_gym.systems import juggler  # noqa: F401,E402
+from parkour_gym.systems import hopper  # noqa: F401,E402

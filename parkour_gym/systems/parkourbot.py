@@ -140,6 +140,11 @@ CONVENTION = EnvConvention(
 )
 
 
+def default_half_width(p: dict) -> float:
+    """The paper's ``d = 1 + l cos(pi/4)`` (a named function, so that systems pickle)."""
+    return 1.0 + p["l"] * math.cos(math.pi / 4)
+
+
 SPEC = SystemSpec(
     name="parkourbot",
     state=("q1", "q2", "v1", "v2"),
@@ -151,7 +156,7 @@ SPEC = SystemSpec(
         Parameter("m", 1.0, "mass (enters only 2 E / m)", "positive"),
         Parameter("g", 1.0, "gravitational acceleration, along -q2", "nonnegative"),
         Parameter("l", 0.3, "leg length", "positive"),
-        Parameter("d", lambda p: 1.0 + p["l"] * math.cos(math.pi / 4),
+        Parameter("d", default_half_width,
                   "distance from the chute's centre to either wall (default 1 + l cos(pi/4))",
                   "positive"),
         Parameter("floor", -10.0, "lowest height q2 the body may reach before an impact"),
