@@ -74,12 +74,15 @@ class ImpactInput:
         default: its value at every impact when it is not a control (and the initial guess).
         bounds: its range as a control: a pair of numbers, the name of a pair parameter, or
             ``None`` (unbounded).
+        result_key: the key of its column in a plan's JSON (``parkour-plan --json``) beside
+            ``controls``, e.g. the ParkourBot's ``angles``; ``None``: none.
     """
 
     name: str
     doc: str = ""
     default: float = 0.0
     bounds: tuple[float, float] | str | None = None
+    result_key: str | None = None
 
 
 @dataclass(frozen=True)
@@ -368,6 +371,11 @@ class SymbolicSystem(HybridImpactSystem):
     @property
     def failure_reasons(self) -> tuple[str, ...]:
         return self._kernels.FAILURE_REASONS
+
+    @property
+    def result_keys(self) -> tuple[str | None, ...]:
+        """Each control's :attr:`ImpactInput.result_key`."""
+        return tuple(self.spec.inputs[i].result_key for i in self._control_index)
 
     @property
     def noise_input(self) -> str | None:

@@ -152,6 +152,12 @@ class HybridImpactSystem(ABC):
     #: The environments' :class:`~parkour_gym.actions.EnvConvention` (actions, noise, info).
     convention = None
 
+    @property
+    def result_keys(self) -> tuple[str | None, ...]:
+        """For each control, the key of its column in a plan's JSON (``None``: only in
+        ``controls``)."""
+        return (None,) * self.control_dim
+
     @abstractmethod
     def input_bounds(self, name: str) -> tuple[float, float]:
         """The range of input ``name`` as a control (``(-inf, inf)``: unbounded)."""

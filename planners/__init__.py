@@ -100,5 +100,5 @@ def plan(
         initial_cost=float(initial_cost), gradient=g.reshape(shape),
         grad_norm=float(np.linalg.norm(g)), iterations=nit, nfev=objective.nfev,
         njev=objective.njev, nhev=objective.nhev, seconds=seconds, success=success,
-        message=message, history=history,
+        message=message, history=history, result_keys=task.system.result_keys,
     )

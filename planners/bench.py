@@ -32,11 +32,11 @@ import time
 
 import numpy as np
 
-from parkour_gym.tasks import TASK_IDS, Task, make_task
+from parkour_gym.tasks import Task, make_task
 from planners import DEFAULT_METHOD, DEFAULT_TOL, METHODS, plan
 from planners.checks import finite_difference_gradient
 from planners.derivatives import adjoint_gradient, linearize, paper_gradient
-from planners.paper import PAPER_RESULTS
+from planners.paper import PAPER_RESULTS, PAPER_TASKS
 
 #: Wall-time budget per timed entry (seconds) before the repeats stop.
 TIME_BUDGET_S = 2.0
@@ -119,7 +119,7 @@ def torch_gradient(task: Task):
 def bench_methods(methods, repeats: int) -> list[dict]:
     """One row per (paper case, method): counts from one solve, the median time of several."""
     rows = []
-    for name in TASK_IDS:
+    for name in PAPER_TASKS:
         task = make_task(name)
         for method in methods:
             result = plan(task, method, tol=DEFAULT_TOL)
@@ -176,7 +176,7 @@ def methods_table(rows: list[dict]) -> str:
         "speed-up vs steepest |",
         "|---|---|---|---|---|---|---|---|---|",
     ]
-    for name in TASK_IDS:
+    for name in PAPER_TASKS:
         case = [r for r in rows if r["case"] == name]
         steepest = next((r for r in case if r["method"] == "steepest"), None)
         lines.append(f"| {name} | paper: steepest (Mathematica) | "

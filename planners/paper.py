@@ -17,9 +17,12 @@ import json
 import sys
 from pathlib import Path
 
-from parkour_gym.tasks import TASK_IDS, make_task
+from parkour_gym.tasks import make_task
 from planners import METHODS, plan
 from planners.result import PlanResult
+
+#: The paper's three cases (Section VI-A, B, C), by task id.
+PAPER_TASKS = ("bounce-terminal", "bounce", "climb")
 
 #: What the paper reports in Section VI (its text; no result of ours).
 PAPER_RESULTS = {
@@ -36,7 +39,7 @@ SECTIONS = {"bounce-terminal": "VI-A", "bounce": "VI-B", "climb": "VI-C"}
 
 def solve_paper_cases(method: str = "steepest") -> dict[str, PlanResult]:
     """Solve the three cases with the paper's defaults."""
-    return {name: plan(make_task(name), method) for name in TASK_IDS}
+    return {name: plan(make_task(name), method) for name in PAPER_TASKS}
 
 
 def markdown_table(results: dict[str, PlanResult]) -> str:

@@ -30,6 +30,8 @@ class PlanResult:
             is active).
         message: why it stopped.
         history: ``(cost, grad_norm)`` after every iteration, the initial guess first.
+        result_keys: for each control, its column's key in :meth:`to_dict` beside ``controls``
+            (the system's ``result_keys``: the ParkourBot's ``angles`` and ``energies``).
     """
 
     task: str
@@ -47,23 +49,32 @@ class PlanResult:
     success: bool
     message: str
     history: list[tuple[float, float]] = field(default_factory=list)
+    result_keys: tuple[str | None, ...] = ()
 
     @property
     def angles(self) -> np.ndarray:
-        """The leg angles, shape ``(N,)`` (radians, clockwise from +q1)."""
+        """The first control of every impact, shape ``(N,)`` (the ParkourBot's leg angles,
+        radians clockwise from +q1)."""
         return self.x[:, 0]
 
     @property
     def energies(self) -> np.ndarray | None:
-        """The energy inputs, shape ``(N,)``, when they are controls; else ``None``."""
+        """The second control of every impact (the ParkourBot's energy inputs when they are
+        controls), shape ``(N,)``; ``None`` with one control per impact."""
         return self.x[:, 1] if self.x.shape[1] > 1 else None
 
     def to_dict(self) -> dict:
-        """JSON-serializable summary (the keys of ``parkour-plan --json``)."""
+        """JSON-serializable summary (the keys of ``parkour-plan --json``).
+
+        ``controls`` and ``gradient`` are flattened impact-major (``xi_1, xi_2, ...``: for the
+        juggler ``phi_1, u_1, phi_2, u_2, ...``); each control with a result key (the
+        ParkourBot's ``angles``, ``energies``) also has its own column.
+        """
         out = {
             "task": self.task,
             "method": self.method,
-            "angles": self.angles.tolist(),
+            "controls": self.x.ravel().tolist(),
+            **{key: self.x[:, j].tolist() for j, key in enumerate(self.result_keys) if key},
             "cost": self.cost,
             "initial_cost": self.initial_cost,
             "grad_norm": self.grad_norm,
@@ -76,6 +87,4 @@ class PlanResult:
             "message": self.message,
             "gradient": self.gradient.ravel().tolist(),
         }
-        if self.energies is not None:
-            out["energies"] = self.energies.tolist()
         return out

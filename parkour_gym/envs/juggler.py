@@ -81,8 +81,8 @@ class JugglerEnv(ImpactEnv):
     | Parameter | Default | Description |
     |---|---|---|
     | `task` | `"juggle"` | `"juggle"`, `"juggle-walk"` or `"juggle-height"` (set by the id) |
-    | `n_impacts`, `x0`, `H`, `walk`, `rise`, `Q`, `targets`, `e`, `h` | task's | `parkour_gym.systems.juggler.make_juggler_task` |
-    | `g`, `workspace`, `max_flight_time`, `height_bounds` | 9.81, 1, 10, (-0.5, 0.5) | the system's parameters |
+    | `n_impacts`, `x0`, `H`, `walk`, `rise`, `Q`, `targets`, `e`, `h` | task's | `make_juggler_task` |
+    | `g`, `workspace`, `max_flight_time`, `height_bounds` | 9.81, 1, 10, (-0.5, 0.5) | parameters |
     | `penalty` | 1.0 | reward per impact not flown after a failure (>= 0) |
     | `start_noise` | 0.0 | std of the start-state noise |
     | `restitution_noise` | 0.0 | std of the noise added to each impact's restitution |

@@ -5,6 +5,4 @@
 * :mod:`~parkour_gym.systems.hopper`: a hopper on stepping stones (Brown and Zeglin, ref. [6]).
 """
 
-from parkour_gym.systems import parkourbot  # noqa: F401  (each module registers its tasks)
-from parkour_gym.systems import juggler  # noqa: F401,E402
-from parkour_gym.systems import hopper  # noqa: F401,E402
+from parkour_gym.systems import hopper, juggler, parkourbot  # noqa: F401  (each registers its tasks)

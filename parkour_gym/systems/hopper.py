@@ -44,7 +44,7 @@ SPEC = SystemSpec(
     inputs=(ImpactInput("theta", "touchdown angle from the vertical, rad", bounds=(-0.8, 0.8)),
             ImpactInput("E", "energy input, J", bounds=(-2.0, 2.0)),
             ImpactInput("stone", "height of the stone landed on, m")),
-    parameters=(Parameter("m", 1.0, "mass, kg", "positive"), Parameter("g", 9.81, "gravity, m/s^2", "positive"),
+    parameters=(Parameter("m", 1.0, "mass, kg", "positive"), Parameter("g", 9.81, "m/s^2", "positive"),
                 Parameter("l", 0.5, "leg length, m", "positive"),
                 Parameter("max_flight_time", 5.0, "longest flight, s", "positive")),
     equations=equations, controls=("theta", "E"), noise_input="E")

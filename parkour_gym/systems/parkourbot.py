@@ -149,8 +149,9 @@ SPEC = SystemSpec(
     name="parkourbot",
     state=("q1", "q2", "v1", "v2"),
     inputs=(
-        ImpactInput("theta", "leg angle, radians clockwise from +q1"),
-        ImpactInput("E", "net energy input of the impact", default=0.0, bounds="energy_bounds"),
+        ImpactInput("theta", "leg angle, radians clockwise from +q1", result_key="angles"),
+        ImpactInput("E", "net energy input of the impact", default=0.0, bounds="energy_bounds",
+                    result_key="energies"),
     ),
     parameters=(
         Parameter("m", 1.0, "mass (enters only 2 E / m)", "positive"),
