@@ -17,6 +17,11 @@ here, so BLAS thread settings do not matter.
 
 Aims (see the README): a single step no slower than CartPole's, and the vectorized
 environment at least 1.5 times CartPole's throughput at N = 1024 and 16384.
+
+``--startup`` measures instead what a user waits for before the first step: ``import
+parkour_gym`` and ``gym.make`` in fresh processes (median of ``--repeats``), with the generated
+kernels cached and on first use (an empty cache folder per process), next to ``gym.make`` of
+CartPole-v1 in the same processes.
 """
 
 from __future__ import annotations
@@ -25,6 +30,10 @@ import argparse
 import math
 import os
 import platform
+import statistics
+import subprocess
+import sys
+import tempfile
 import time
 from collections.abc import Callable, Sequence
 
@@ -116,6 +125,46 @@ def bench_vector(n: int, env_steps: int, repeats: int) -> tuple[float, float]:
     return n * steps / t_parkour, n * steps / t_cartpole
 
 
+_STARTUP = """
+import time
+start = time.perf_counter()
+import parkour_gym
+imported = time.perf_counter()
+import gymnasium as gym
+ready = time.perf_counter()
+gym.make({env_id!r})
+made = time.perf_counter()
+gym.make("CartPole-v1")
+print(imported - start, made - ready, time.perf_counter() - made)
+"""
+
+
+def startup_times(env_id: str, repeats: int, cold: bool) -> tuple[float, float, float]:
+    """Medians over fresh processes: ``(import parkour_gym, gym.make(env_id), gym.make of
+    CartPole-v1)`` in seconds; ``cold`` gives each process an empty kernel cache."""
+    rows = []
+    for _ in range(repeats):
+        env = dict(os.environ)
+        with tempfile.TemporaryDirectory() as folder:
+            if cold:
+                env["PARKOUR_GYM_CACHE"] = folder
+            out = subprocess.run([sys.executable, "-c", _STARTUP.format(env_id=env_id)], env=env,
+                                 capture_output=True, text=True, check=True).stdout
+        rows.append([float(v) for v in out.split()])
+    return tuple(statistics.median(column) for column in zip(*rows, strict=True))
+
+
+def print_startup(repeats: int) -> None:
+    print(f"start-up in fresh processes, median of {repeats}")
+    print(f"  {'env id':<22} {'kernels':<9} {'import parkour_gym':>19} {'gym.make':>10} "
+          f"{'CartPole-v1 make':>17}")
+    for env_id in (PARKOUR_ID, "ParkourBot-Climb-v0", "Juggler-v0"):
+        for cold in (False, True):
+            t_import, t_make, t_cartpole = startup_times(env_id, repeats, cold)
+            print(f"  {env_id:<22} {'generated' if cold else 'cached':<9} {t_import * 1e3:>16.0f} ms "
+                  f"{t_make * 1e3:>7.1f} ms {t_cartpole * 1e3:>14.2f} ms")
+
+
 def main(argv: Sequence[str] | None = None) -> None:
     parser = argparse.ArgumentParser(prog="parkour-bench-env", description=__doc__.split("\n")[0])
     parser.add_argument("--n-envs", type=int, nargs="+", default=list(DEFAULT_N_ENVS),
@@ -125,9 +174,14 @@ def main(argv: Sequence[str] | None = None) -> None:
                         help="steps per timed loop of the single-env benchmark")
     parser.add_argument("--env-steps", type=int, default=200000,
                         help="env-steps (N x steps) per timed loop of the vector benchmark")
+    parser.add_argument("--startup", action="store_true",
+                        help="measure import and gym.make in fresh processes instead")
     args = parser.parse_args(argv)
     if args.repeats < 1 or args.single_steps < 1 or args.env_steps < 1 or min(args.n_envs) < 1:
         parser.error("--repeats, --single-steps, --env-steps and --n-envs must be positive")
+    if args.startup:
+        print_startup(args.repeats)
+        return
 
     load = ", ".join(f"{v:.2f}" for v in os.getloadavg())
     print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} CPUs, "
