@@ -515,7 +515,11 @@ class SymbolicSystem(HybridImpactSystem):
 
     def impact_map(self, k, x_minus, xi):
         x = x_minus.tolist() if isinstance(x_minus, np.ndarray) else [float(v) for v in x_minus]
-        return np.array(self._impact(k, x, self.impact_inputs(k, xi)))
+        u = self.impact_inputs(k, xi)
+        # The impact kernel trusts its inputs (in step, the flight has checked them).
+        if not all(map(math.isfinite, (*x, *u))):
+            self._raise(k, self.failure_reasons.index("non_finite_input") + 1, x, u)
+        return np.array(self._impact(k, x, u))
 
     # -- batches -------------------------------------------------------------------------
 
@@ -537,7 +541,8 @@ class SymbolicSystem(HybridImpactSystem):
             if self._guard_only:
                 T = self._durations(x, u)
                 out = self._kernels.step_batch(x, u, T, self._P)
-                out[3][np.isnan(T) & (out[3] != 1)] = 2
+                finite = np.isfinite(x).all(axis=1) & np.isfinite(u).all(axis=1)
+                out[3][np.isnan(T) & finite] = 2  # no_impact, after non_finite_input
             else:
                 out = self._kernels.step_batch(x, u, self._P)
         duration, x_minus, x_plus, failure = out
