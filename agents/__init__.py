@@ -1,7 +1,12 @@
-"""Agents on the ParkourBot tasks and the planner-vs-policy evaluation.
+"""Agents on every registered task (any system of the class) and the planner-vs-policy
+evaluation. No module here names a concrete system: tasks come from the registry
+(:data:`parkour_gym.tasks.TASK_IDS`), actions and noise from the system's
+:class:`~parkour_gym.actions.EnvConvention`, physics from its
+:class:`~parkour_gym.system.HybridImpactSystem` interface.
 
 * :mod:`agents.runs`: the environment every policy acts in (:func:`~agents.runs.make_env`:
-  ``action_mode="toward_wall"``, actions rescaled to ``[-1, 1]``) and the run-folder format
+  the convention's agent action mode, e.g. the ParkourBot's ``"toward_wall"``, actions rescaled
+  to ``[-1, 1]``), the action conversions through the env's layout, and the run-folder format
   (:func:`~agents.runs.save_run`, :func:`~agents.runs.load_run`);
 * :mod:`agents.train` (``parkour-train``): stable-baselines3 PPO, SAC and TD3 with the
   per-task hyperparameter files ``agents/hyperparams/<algo>.yml``;
@@ -9,7 +14,8 @@
   planner behind an SB3-style ``predict``;
 * :mod:`agents.imitation`: behaviour cloning and DAgger from the planner into a PPO model;
 * :mod:`agents.episodes`: the same seeded episodes for every policy under the conditions
-  nominal, start, energy and both, the one episode loop and the re-simulation of a record;
+  nominal, start, energy (the system's impact noise) and both, the one episode loop and the
+  re-simulation of a record on the task's own system;
 * :mod:`agents.tables`: the evaluation's markdown tables and verdicts;
 * :mod:`agents.evaluate` (``parkour-eval``): the command line, writing the evaluation JSON,
   tables and figures;

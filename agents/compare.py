@@ -2,11 +2,12 @@
 the planners, evaluate everything on the same seeded episodes and write a results folder.
 
 ``parkour-compare`` with no arguments trains, on bounce and on climb, :data:`DEFAULT_ALGOS` on the
-nominal task and :data:`DEFAULT_NOISE_ALGOS` under the ``both`` condition's noise (one run per
-task, agent and seed, with the hyperparameter files' settings and env steps), evaluates them
+nominal task and :data:`DEFAULT_NOISE_ALGOS` under the ``both`` condition's noise (the task's
+:func:`agents.episodes.condition_options`; one run per task, agent and seed, with the
+hyperparameter files' settings and env steps), evaluates them
 with the open-loop planner (``planner``) and the receding-horizon planner (``mpc``) under the
 conditions of :data:`agents.episodes.CONDITIONS`, and writes ``--out`` (default
-``results/compare-<time>``)::
+``results/compare-<time>``). ``--tasks`` takes any registered task (:data:`agents.runs.TASK_IDS`)::
 
     runs/<task>_<label>_s<seed>/  the run folders (agents.runs); label ppo, ppo-noise, ...
     evaluation.json               every episode (re-simulable) and the metrics
@@ -27,7 +28,7 @@ from datetime import datetime
 from pathlib import Path
 
 from agents import runs
-from agents.episodes import CONDITIONS, evaluate, load_policies
+from agents.episodes import CONDITIONS, DEFAULT_TASKS, condition_options, evaluate, load_policies
 from agents.evaluate import write_results
 from agents.tables import markdown_table
 from agents.train import ALGOS, TrainConfig, add_progress_flags, fail, show_progress, train
@@ -36,8 +37,9 @@ from agents.train import ALGOS, TrainConfig, add_progress_flags, fail, show_prog
 DEFAULT_ALGOS = ("ppo",)
 #: Algorithms also trained under the ``both`` condition's noise (labelled ``<algo>-noise``).
 DEFAULT_NOISE_ALGOS = ("ppo",)
-#: The training noise of the ``-noise`` agents (their evaluation during training is nominal).
-TRAINING_NOISE = CONDITIONS["both"]
+#: The condition whose noise the ``-noise`` agents train under (their evaluation during training
+#: is nominal); its options are the task's (:func:`training_noise`).
+TRAINING_CONDITION = "both"
 #: Env steps per default run (``None``: the hyperparameter file's ``n_timesteps``).
 DEFAULT_TIMESTEPS: int | None = None
 DEFAULT_SEEDS = (0,)
@@ -77,19 +79,19 @@ def compare(
         log: ``log(message)`` for progress lines.
     """
     log = log or (lambda message: None)
-    agents = [(algo, algo, {}) for algo in algos]
-    agents += [(f"{algo}-noise", algo, dict(TRAINING_NOISE)) for algo in noise_algos]
+    agents = [(algo, algo, False) for algo in algos]
+    agents += [(f"{algo}-noise", algo, True) for algo in noise_algos]
     for _, algo, _ in agents:
         if algo not in ALGOS:
             raise ValueError(f"unknown algo {algo!r}; choose from {', '.join(ALGOS)}")
     for task in tasks:
-        if task not in runs.TASK_ENV_IDS:
-            raise ValueError(f"unknown task {task!r}; choose from {', '.join(runs.TASK_ENV_IDS)}")
+        runs.check_task(task)
     out = runs.new_folder(out, force=force)
     started = time.perf_counter()
     specs, train_seconds = list(planners), {}
     for task in tasks:
-        for label, algo, env_kwargs in agents:
+        for label, algo, noisy in agents:
+            env_kwargs = training_noise(task) if noisy else {}
             for seed in seeds:
                 name = f"{task}_{label}_s{seed}"
                 log(f"training {name} ...")
@@ -109,7 +111,7 @@ def compare(
     job = {
         "command": " ".join(sys.argv) if sys.argv else None,
         "tasks": tasks, "algos": list(algos), "noise_algos": list(noise_algos),
-        "training_noise": TRAINING_NOISE,
+        "training_noise": {task: training_noise(task) for task in tasks},
         "seeds": list(seeds), "timesteps": timesteps, "n_episodes": n_episodes,
         "conditions": conditions or list(CONDITIONS), "planners": list(planners),
         "train_wall_time": train_wall, "train_wall_time_per_run": train_seconds,
@@ -121,14 +123,21 @@ def compare(
     return results
 
 
+def training_noise(task: str) -> dict[str, float]:
+    """The env keywords of the ``-noise`` agents of ``task``: the options of
+    :data:`TRAINING_CONDITION` (for the ParkourBot ``start_noise`` 0.05, ``energy_noise`` 0.02)."""
+    return condition_options(task, TRAINING_CONDITION)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="parkour-compare",
-        description="The main job: train the default agents on bounce and climb, run the planners, "
+        description="The main job: train the default agents on the tasks (default bounce and climb), "
+                    "run the planners, "
                     "evaluate everything and write a results folder (table, evaluation JSON, figures).",
     )
     parser.add_argument("--out", default=None, help="results folder (default results/compare-<time>)")
-    parser.add_argument("--tasks", nargs="+", default=["bounce", "climb"])
+    parser.add_argument("--tasks", nargs="+", default=list(DEFAULT_TASKS), choices=runs.TASK_IDS)
     parser.add_argument("--algos", nargs="*", default=list(DEFAULT_ALGOS),
                         help=f"algorithms trained on every task (default {' '.join(DEFAULT_ALGOS)})")
     parser.add_argument("--noise-algos", nargs="*", default=list(DEFAULT_NOISE_ALGOS),

@@ -238,16 +238,21 @@ def evaluate(
 
     Args:
         policies: from :func:`load_policies`.
-        tasks: tasks for the planners (default: the learned policies' tasks, else bounce and
-            climb); a learned policy is evaluated on its own task only.
+        tasks: tasks for the planners (default: the learned policies' tasks, else
+            :data:`DEFAULT_TASKS`); a learned policy is evaluated on its own task only.
         conditions: names of :data:`CONDITIONS` (default all).
         n_episodes: episodes per noisy condition (``nominal`` has one: it is deterministic).
         seed: episode ``i`` uses seed ``seed + i``.
-        env_kwargs: extra ``gym.make`` keywords of the evaluation env (same for all policies).
+        env_kwargs: extra ``gym.make`` keywords of the evaluation env (same for all policies
+            and tasks, on top of each task's :func:`agents.runs.base_env_kwargs`).
         progress: ``progress(message)`` called after each (policy, task, condition).
 
     Returns:
-        ``{"meta", "policies", "metrics", "episodes"}`` (the evaluation JSON).
+        ``{"meta", "policies", "metrics", "episodes"}`` (the evaluation JSON). ``meta`` holds
+        ``tasks``, ``conditions`` (condition -> task -> the reset options used),
+        ``n_episodes``, ``seed``, ``env_kwargs`` (the keywords given, which
+        :func:`resimulate` takes), ``task_env_kwargs`` (task -> the env's resolved keywords)
+        and ``success_thresholds``.
     """
     conditions = list(CONDITIONS) if conditions is None else list(conditions)
     for name in conditions:
@@ -257,12 +262,16 @@ def evaluate(
         raise ValueError(f"n_episodes must be >= 1, got {n_episodes}")
     if tasks is None:
         tasks = sorted({p.task for p in policies if p.task}) or list(DEFAULT_TASKS)
+    for task in tasks:
+        runs.check_task(task)
     env_kwargs = dict(env_kwargs or {})
     for policy in policies:
         check_compatible(policy, tasks, env_kwargs)
-    episodes, metrics = [], []
+    options = {task: {c: condition_options(task, c) for c in conditions} for task in tasks}
+    episodes, metrics, thresholds = [], [], {}
     for task in tasks:
         env = runs.make_env(task, env_kwargs)
+        thresholds[task] = env.unwrapped.task.success_threshold
         for policy in policies:
             if policy.task not in (None, task):
                 continue
@@ -272,11 +281,11 @@ def evaluate(
                 start = time.perf_counter()
                 batch = []
                 for i in range(count):
-                    record = run_episode(env, actor, seed + i, CONDITIONS[condition])
+                    record = run_episode(env, actor, seed + i, options[task][condition])
                     batch.append({"policy": policy.name, "task": task, "condition": condition,
                                   "seed": seed + i, **record})
                 episodes += batch
-                row = summarize(batch, env.unwrapped.task.success_threshold)
+                row = summarize(batch, thresholds[task])
                 row.update(policy=policy.name, group=policy.group, kind=policy.kind, task=task,
                            condition=condition,
                            train_env_steps=policy.summary.get("env_steps"),
@@ -288,11 +297,12 @@ def evaluate(
         env.close()
     return {
         "meta": {
-            "tasks": list(tasks), "conditions": {c: CONDITIONS[c] for c in conditions},
+            "tasks": list(tasks),
+            "conditions": {c: {task: options[task][c] for task in tasks} for c in conditions},
             "n_episodes": n_episodes, "seed": seed,
-            "env_kwargs": runs.resolve_env_kwargs(env_kwargs),
-            "success_thresholds": {t: runs.make_env(t, env_kwargs).unwrapped.task.success_threshold
-                                   for t in tasks},
+            "env_kwargs": env_kwargs,
+            "task_env_kwargs": {task: runs.resolve_env_kwargs(task, env_kwargs) for task in tasks},
+            "success_thresholds": thresholds,
         },
         "policies": [{"name": p.name, "kind": p.kind, "source": p.source, "task": p.task,
                       "group": p.group, "summary": p.summary} for p in policies],
@@ -301,26 +311,32 @@ def evaluate(
     }
 
 
-#: Env keywords a policy may have been trained with that do not change what it observes or does.
-TRAINING_ONLY_KWARGS = frozenset({"penalty", "start_noise", "energy_noise"})
+#: Env keywords a policy may have been trained with that do not change what it observes or does
+#: (with the task's impact noise keyword, :func:`training_only_kwargs`).
+TRAINING_ONLY_KWARGS = frozenset({"penalty", "start_noise"})
+
+
+def training_only_kwargs(task: str) -> frozenset[str]:
+    """:data:`TRAINING_ONLY_KWARGS` and the impact noise keyword of ``task``'s system."""
+    return TRAINING_ONLY_KWARGS | {task_entry(task).convention.noise_keyword}
 
 
 def check_compatible(policy: Policy, tasks: list[str], env_kwargs: dict) -> None:
     """Raise ``ValueError`` if a learned policy cannot act in the evaluation env.
 
     Its task must be one of ``tasks``, and its training env keywords must agree with the
-    evaluation's except for :data:`TRAINING_ONLY_KWARGS` (a run trained with another
-    ``n_impacts``, ``action_mode`` or ``energy_action`` would see other observations or act in
-    another space).
+    evaluation's except for :func:`training_only_kwargs` (a run trained with another
+    ``n_impacts``, ``action_mode`` or optional action input would see other observations or act
+    in another space).
     """
     if policy.kind != "learned" or policy.config is None:
         return
     if policy.task not in tasks:
         raise ValueError(f"{policy.source} was trained on {policy.task}, which is not among the "
                          f"tasks evaluated ({', '.join(tasks)})")
-    trained = runs.resolve_env_kwargs(policy.config.get("env_kwargs"))
-    evaluated = runs.resolve_env_kwargs(env_kwargs)
-    for key in (set(trained) | set(evaluated)) - TRAINING_ONLY_KWARGS:
+    trained = runs.resolve_env_kwargs(policy.task, policy.config.get("env_kwargs"))
+    evaluated = runs.resolve_env_kwargs(policy.task, env_kwargs)
+    for key in sorted((set(trained) | set(evaluated)) - training_only_kwargs(policy.task)):
         if trained.get(key) != evaluated.get(key):
             raise ValueError(f"{policy.source} was trained with {key}={trained.get(key)!r}, the "
                              f"evaluation env has {key}={evaluated.get(key)!r}; pass --env-kwargs")
@@ -345,32 +361,56 @@ def summarize(episodes: list[dict], threshold: float) -> dict[str, Any]:
 
 
 def resimulate(episode: dict, env_kwargs: dict | None = None) -> tuple[float, Trajectory]:
-    """Re-roll a recorded episode through the model: ``(J, trajectory of the impacts flown)``.
+    """Re-fly a recorded episode on its task's own system: ``(J, trajectory of the impacts flown)``.
 
-    Uses only ``task``, ``x0``, ``actions`` (paper angles), ``energies`` and ``failure`` of the
-    record and the task of ``gym.make(..., **env_kwargs)`` (the evaluation's ``meta.env_kwargs``).
+    Uses only ``task``, ``x0``, ``inputs`` (the full inputs applied, noise included) and
+    ``failure`` of the record, and the task of ``gym.make(env_id, **env_kwargs)`` (the
+    evaluation's ``meta.env_kwargs``, resolved for the task by
+    :func:`agents.runs.resolve_env_kwargs`): its system's ``step(k, x, u)`` impact by impact
+    (the env's own physics: with ``drag`` the integrated flight), its ``Task.stage_cost`` and
+    its penalty (:func:`parkour_gym.envs.impact.failure_penalty`). The trajectory's ``controls``
+    are the system's control columns of the inputs.
 
     Raises:
+        ValueError: for a record without ``inputs`` (written before they were recorded).
         AssertionError: if a recorded failure does not happen at the recorded impact with the
-            recorded reason.
+            recorded reason, or an impact the record flew fails.
     """
-    env = gym.make(runs.TASK_ENV_IDS[episode["task"]], **runs.resolve_env_kwargs(env_kwargs))
+    if "inputs" not in episode:
+        raise ValueError("the episode records no 'inputs' (an evaluation from before they were "
+                         "recorded); evaluate again to re-simulate it")
+    name = episode["task"]
+    env = gym.make(runs.TASK_ENV_IDS[runs.check_task(name)], **runs.resolve_env_kwargs(name, env_kwargs))
     base = env.unwrapped
-    task, penalty = base.task, base.penalty
-    system = ParkourBot(task.system.params, tuple(episode["energies"]), False)
-    angles = np.asarray(episode["actions"], dtype=float)
-    flown = len(angles) - (episode["failure"] is not None)
-    trajectory = rollout(system, episode["x0"], angles[:flown], task.tau0)
-    cost = task.trajectory_cost(trajectory) if flown else 0.0
-    if episode["failure"] is not None:
+    task, system = base.task, base.task.system
+    env.close()
+    inputs = [[float(v) for v in u] for u in episode["inputs"]]
+    failed = episode["failure"] is not None
+    flown = len(inputs) - failed
+    n = system.state_dim
+    x = [float(v) for v in episode["x0"]]
+    tau, cost = float(task.tau0), 0.0
+    taus, x_minus, x_plus = np.empty(flown), np.empty((flown, n)), np.empty((flown, n))
+    for k, u in enumerate(inputs[:flown], start=1):
         try:
-            rollout(system, episode["x0"], angles, task.tau0)
+            duration, x_minus[k - 1], x = system.step(k, x, u)
+        except ImpactError as err:
+            raise AssertionError(f"impact {k} of the record fails on re-simulation: {err}") from err
+        tau += duration
+        taus[k - 1], x_plus[k - 1] = tau, x
+        cost += task.stage_cost(k, x, tau)
+    if failed:
+        try:
+            system.step(flown + 1, x, inputs[flown])
         except ImpactError as err:
             assert err.reason == episode["failure"], (err.reason, episode["failure"])
         else:
             raise AssertionError(f"recorded failure {episode['failure']} does not happen")
-        cost += penalty * (task.n_impacts - len(angles) + 1)
-    env.close()
+        cost += failure_penalty(base.penalty, task.n_impacts, flown)
+    columns = [system.input_names.index(c) for c in system.controls]
+    controls = np.asarray(inputs[:flown], dtype=float).reshape(flown, len(system.input_names))[:, columns]
+    trajectory = Trajectory(x0=np.asarray(episode["x0"], dtype=float), tau0=float(task.tau0),
+                            controls=controls, taus=taus, x_minus=x_minus, x_plus=x_plus)
     return cost, trajectory
 
 
@@ -378,14 +418,15 @@ def resimulate(episode: dict, env_kwargs: dict | None = None) -> tuple[float, Tr
 
 
 class ExactStateObservation(gym.Wrapper):
-    """Observations with ``obs[:4]`` replaced by the exact float64 ``info["state"]``.
+    """Observations with ``obs[:n]`` (the state) replaced by the exact float64 ``info["state"]``.
 
     Only for measuring what the float32 observation costs a planner policy; the observation is
     float64 and so outside the env's float32 observation space.
     """
 
     def _exact(self, obs, info):
-        return np.concatenate([info["state"], np.asarray(obs[4:], dtype=float)])
+        n = len(info["state"])
+        return np.concatenate([info["state"], np.asarray(obs[n:], dtype=float)])
 
     def reset(self, **kwargs):
         obs, info = self.env.reset(**kwargs)
@@ -406,7 +447,7 @@ def measure(task: str, mode: str, condition: str = "nominal", repeats: int = 1,
         condition: a condition of :data:`CONDITIONS` (reset options).
         repeats: episodes, seeds ``0 .. repeats - 1``.
         exact_state: feed the policy ``info["state"]`` (float64) instead of the float32
-            ``obs[:4]`` (:class:`ExactStateObservation`), to measure what the rounding costs.
+            ``obs[:n]`` (:class:`ExactStateObservation`), to measure what the rounding costs.
 
     Returns:
         ``costs`` (``J = -return`` per episode), ``failures``, ``setup_s`` (the policy's
@@ -416,7 +457,7 @@ def measure(task: str, mode: str, condition: str = "nominal", repeats: int = 1,
     env = runs.make_env(task)
     policy = PlannerPolicy(env, mode)
     episodes = [run_episode(ExactStateObservation(env) if exact_state else env, policy, seed=seed,
-                            options=CONDITIONS[condition]) for seed in range(repeats)]
+                            options=condition_options(task, condition)) for seed in range(repeats)]
     return {"costs": [e["cost"] for e in episodes],
             "failures": sum(e["failure"] is not None for e in episodes),
             "setup_s": policy.setup_seconds, "fallbacks": dict(policy.fallbacks),
@@ -430,11 +471,13 @@ def measure_main(argv: list[str] | None = None) -> int:
     """
     parser = argparse.ArgumentParser(prog="python -m agents.planner_policy",
                                      description=measure_main.__doc__.splitlines()[0])
-    parser.add_argument("--tasks", nargs="+", default=["bounce", "climb"])
+    parser.add_argument("--tasks", nargs="+", default=list(DEFAULT_TASKS), choices=runs.TASK_IDS)
     parser.add_argument("--episodes", type=int, default=20, help="start-noise episodes")
     args = parser.parse_args(argv)
+    noise = {task: condition_options(task, "start")["start_noise"] for task in args.tasks}
     print(f"planner method: {planners.DEFAULT_METHOD}; timings over {args.episodes} episodes "
-          "of the 'start' condition (start noise 0.05)\n")
+          "of the 'start' condition (start noise "
+          + ", ".join(f"{task} {std:g}" for task, std in noise.items()) + ")\n")
     print("| task | policy | nominal J | `plan` J | float64 state: change of J | nominal solve "
           "(setup) | decision, impact 1 | decision, impacts 2-N | start-noise J (mean) | "
           "fallbacks |")

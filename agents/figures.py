@@ -3,7 +3,8 @@
 * ``trajectories-<task>.png``: the nominal episode of every policy next to the open-loop
   planner's, as configurations (vertical vs horizontal position, impacts numbered, targets as
   crosses) in the style of the paper's Figs. 3 and 4, drawn by
-  :func:`parkour_gym.plotting.draw_configuration` from the re-simulated recorded angles;
+  :func:`parkour_gym.plotting.draw_configuration` from the recorded episode re-simulated on its
+  task's system (:func:`agents.episodes.resimulate`) and its recorded inputs;
 * ``learning-<task>.png``: evaluation cost vs training env steps of the learned runs (their
   ``evaluations.npz``), per algorithm the mean over seeds and the min..max band, with the
   planners' nominal costs, twice the open-loop planner's and the success threshold as
@@ -51,9 +52,11 @@ def trajectories(results: dict, task: str, path: Path) -> Path | None:
         drawn = [(reference, "0.6", "planner")] if reference is not None and name != "planner" else []
         for episode, color, label in drawn + [(nominal[name], "C0", name)]:
             _, traj = resimulate(episode, env_kwargs)
+            inputs = np.asarray(episode["inputs"][:traj.n_impacts], dtype=float)
             draw_configuration(ax, system, traj.x0, traj.tau0, traj.taus, traj.x_minus, traj.x_plus,
-                               traj.controls[:, 0], color=color, label=label,
-                               number_impacts=color == "C0", show_legs=color == "C0")
+                               inputs.reshape(traj.n_impacts, len(system.input_names)),
+                               color=color, label=label,
+                               number_impacts=color == "C0", show_impacts=color == "C0")
         ax.plot(targets[:, 0], targets[:, 1], "x", color="k", ms=6, label="targets")
         episode = nominal[name]
         status = f"failed: {episode['failure']}" if episode["failure"] else f"J = {episode['cost']:.3g}"

@@ -10,9 +10,10 @@ a critic that roughly knows the task (warm-starting PPO). The policy's ``log_std
 trained; choose it with ``ppo_kwargs={"policy_kwargs": {"log_std_init": ...}}``.
 
 Labels are actions in the convention of the environment passed (for
-:func:`agents.runs.make_env`: ``a in [-1, 1]``, the rescaled ``"toward_wall"`` angle); the
-expert is a :class:`~agents.planner_policy.PlannerPolicy` built on that same environment, so
-its actions are in that convention.
+:func:`agents.runs.make_env`: ``a in [-1, 1]^A``, the rescaled action of the system's agent
+action mode); the expert is a :class:`~agents.planner_policy.PlannerPolicy` built on that same
+environment, so its actions are in that convention. Nothing here depends on the system: any
+registered task works.
 
 * :func:`behaviour_cloning`: roll the expert out from perturbed starts (``start_noise``),
   label every observation with its action, regress.
@@ -46,14 +47,14 @@ from stable_baselines3 import PPO
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 from agents import runs
-from agents.episodes import CONDITIONS, run_episode
+from agents.episodes import condition_options, run_episode
 from agents.planner_policy import PlannerPolicy
 from agents.train import fail, load_hyperparams, sb3_kwargs
 
 #: Default start-state noise (std per state component) of the demonstrations.
 DEFAULT_START_NOISE = 0.05
-#: Default width of the Huber loss on the actions (action units; 0.01 ~ 0.008 rad for
-#: ``make_env``'s ``[-1, 1]``): quadratic below, absolute above.
+#: Default width of the Huber loss on the actions (action units of ``make_env``'s ``[-1, 1]``;
+#: 0.01 ~ 0.008 rad of the ParkourBot's leg angle): quadratic below, absolute above.
 DEFAULT_HUBER_DELTA = 0.01
 
 
@@ -62,7 +63,8 @@ class Demonstrations:
     """Labelled observations.
 
     Attributes:
-        observations: shape ``(M, 9)`` float32, the observations visited.
+        observations: shape ``(M, 2 n + 1)`` float32, the observations visited (``n`` the
+            system's state dimension).
         actions: shape ``(M, A)`` float32, the expert's action at each (env action convention).
         returns: shape ``(M,)``, discounted return-to-go from each observation of the episode
             actually flown (the behaviour policy's, with the rewards of the env).
@@ -210,7 +212,7 @@ def fit_policy(
 
 def _nominal_episode(env: gym.Env, policy) -> dict:
     """The deterministic episode from the task's nominal start (no noise): ``cost``, ``impacts``."""
-    return run_episode(env, policy, seed=0, options=CONDITIONS["nominal"])
+    return run_episode(env, policy, seed=0, options=condition_options(env.unwrapped.task.name, "nominal"))
 
 
 def behaviour_cloning(env: gym.Env, expert, n_episodes: int, seed: int = 0, **kwargs) -> PPO:
@@ -317,7 +319,7 @@ def main(argv: list[str] | None = None) -> int:
     from it.
     """
     parser = argparse.ArgumentParser(prog="parkour-imitate", description=main.__doc__)
-    parser.add_argument("--task", choices=("bounce", "climb", "bounce-terminal"), default="bounce")
+    parser.add_argument("--task", choices=runs.TASK_IDS, default="bounce")
     parser.add_argument("--algo", choices=("bc", "dagger"), default="bc")
     parser.add_argument("--episodes", type=int, default=40, help="expert-labelled episodes in all")
     parser.add_argument("--iterations", type=int, default=4, help="DAgger rounds")
@@ -355,7 +357,8 @@ def main(argv: list[str] | None = None) -> int:
     # the PPO model as parkour-train builds it (n_envs training envs), ready for model.learn
     n_envs = int(ppo_hyperparams.get("n_envs", 1))
     learner_env = DummyVecEnv([functools.partial(runs.make_env, args.task) for _ in range(n_envs)])
-    model = make_learner(learner_env, args.seed, sb3_kwargs("ppo", ppo_hyperparams))
+    model = make_learner(learner_env, args.seed,
+                         sb3_kwargs("ppo", ppo_hyperparams, env.action_space.shape))
     history: list[dict] = []
     start = time.perf_counter()
     model = dagger(env, expert, args.episodes, seed=args.seed, n_iterations=n_iterations,
@@ -370,7 +373,7 @@ def main(argv: list[str] | None = None) -> int:
     samples = history[-1]["samples"]
     config = {
         "task": args.task, "algo": args.algo, "seed": args.seed,
-        "env_kwargs": runs.resolve_env_kwargs(), "hyperparameters": ppo_hyperparams,
+        "env_kwargs": runs.resolve_env_kwargs(args.task), "hyperparameters": ppo_hyperparams,
         "imitation": {
             "expert": "mpc", "episodes": args.episodes, "iterations": n_iterations,
             "beta": args.beta, "start_noise": args.start_noise,

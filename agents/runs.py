@@ -62,30 +62,8 @@ import gymnasium as gym
 import numpy as np
 import yaml
 
-from gymnasium.envs.registration import register, registry
-
 import parkour_gym  # noqa: F401  (registers the systems, their tasks and environments)
-from parkour_gym.tasks import task_entry, task_ids
-
-
-def _register_environments() -> None:
-    """Register the environment of every registered task that ``import parkour_gym`` left out.
-
-    A workaround: ``parkour_gym/__init__`` registers the ids of ``parkour_gym.tasks.TASK_IDS``,
-    which is computed while the systems are still being imported (empty at this commit). A
-    no-op once that registration is complete.
-    """
-    for name in task_ids():
-        entry = task_entry(name)
-        if entry.env_id not in registry:
-            register(id=entry.env_id, entry_point=entry.entry_point,
-                     vector_entry_point=entry.vector_entry_point, kwargs={"task": name})
-
-
-_register_environments()
-
-#: The registered task ids (every system's), in registration order.
-TASK_IDS = task_ids()
+from parkour_gym.tasks import TASK_IDS, task_entry
 
 #: Task id -> environment id.
 TASK_ENV_IDS = {task: task_entry(task).env_id for task in TASK_IDS}
@@ -159,12 +137,13 @@ def make_env(
         reward_scale: training-only reward multiplier (1 = none).
 
     Raises:
-        ValueError: for an unknown task or a bad keyword.
+        ValueError: for an unknown task, or a keyword the env refuses (named with its message).
     """
+    env_id = TASK_ENV_IDS[check_task(task)]
     try:
-        env = gym.make(TASK_ENV_IDS[check_task(task)], **resolve_env_kwargs(task, env_kwargs))
-    except TypeError as exc:
-        raise ValueError(f"bad environment keyword: {exc}") from exc
+        env = gym.make(env_id, **resolve_env_kwargs(task, env_kwargs))
+    except (TypeError, ValueError) as exc:  # an unknown keyword, or a bad value
+        raise ValueError(f"bad environment keyword for {env_id}: {exc}") from exc
     if monitor_file is not None:
         from stable_baselines3.common.monitor import Monitor
 

@@ -1,7 +1,8 @@
-"""``parkour-train``: train a stable-baselines3 agent on a ParkourBot task into one run folder.
+"""``parkour-train``: train a stable-baselines3 agent on any registered task into one run folder.
 
 The RL Baselines3 Zoo's habits: hyperparameters come from ``agents/hyperparams/<algo>.yml``
-(keyed by task, with a ``default`` entry the task's entry updates), each run writes one folder
+(keyed by task, with a ``default`` entry the task's entry updates; a task without an entry
+trains with ``default`` alone, :func:`load_hyperparams`), each run writes one folder
 (:mod:`agents.runs`), an ``EvalCallback`` evaluates the deterministic policy during training,
 and the CLI is a thin layer over :func:`train`.
 
@@ -56,14 +57,15 @@ class TrainConfig:
     """Everything one training run needs (the resolved form is the run's ``config.yaml``).
 
     Attributes:
-        task: task id (``bounce``, ``bounce-terminal``, ``climb``).
+        task: a registered task id (:data:`agents.runs.TASK_IDS`: the ParkourBot's ``bounce``,
+            ``bounce-terminal``, ``climb``, and every other system's).
         algo: ``ppo``, ``sac`` or ``td3``.
         timesteps: env steps to train (default: the hyperparameter file's ``n_timesteps``).
         seed: seed of the model, the training envs (``seed + rank``) and the eval env.
         n_envs: parallel training envs (default: the file's ``n_envs``).
         vec_env: ``dummy`` (one process) or ``subproc`` (one process per env).
-        env_kwargs: ``gym.make`` keywords of the training and evaluation envs (see
-            ``ParkourBotEnv``); the training envs' start from the file's ``train_env_kwargs``.
+        env_kwargs: ``gym.make`` keywords of the training and evaluation envs (see the task's
+            environment class); the training envs' start from the file's ``train_env_kwargs``.
         eval_env_kwargs: keywords of the evaluation env (default: ``env_kwargs``).
         hyperparams: overrides of the hyperparameter file's entry.
         eval_freq: evaluate every this many env steps (0: only at the end).
@@ -100,14 +102,19 @@ class TrainConfig:
 def load_hyperparams(algo: str, task: str, overrides: dict | None = None) -> dict[str, Any]:
     """The ``default`` entry of ``hyperparams/<algo>.yml`` updated by the task's and ``overrides``.
 
+    A task without an entry of its own (another system's task) trains with ``default`` alone.
+
     Raises:
-        ValueError: for an unknown algorithm.
+        ValueError: for an unknown algorithm, or a task with neither an entry nor a ``default``.
     """
     if algo not in ALGOS:
         raise ValueError(f"unknown algo {algo!r}; choose one of {', '.join(ALGOS)}")
-    table = yaml.safe_load((HYPERPARAMS_DIR / f"{algo}.yml").read_text())
-    params = copy.deepcopy(table.get("default", {}))
-    params.update(copy.deepcopy(table.get(task, {})))
+    path = HYPERPARAMS_DIR / f"{algo}.yml"
+    table = yaml.safe_load(path.read_text()) or {}
+    if task not in table and "default" not in table:
+        raise ValueError(f"{path} has no entry for task {task!r} and no 'default' entry")
+    params = copy.deepcopy(table.get("default") or {})
+    params.update(copy.deepcopy(table.get(task) or {}))
     params.update(overrides or {})
     return params
 
@@ -119,8 +126,15 @@ def _learning_rate(value):
     return float(value)
 
 
-def sb3_kwargs(algo: str, hyperparams: dict[str, Any]) -> dict[str, Any]:
-    """The SB3 constructor keywords for a resolved hyperparameter entry."""
+def sb3_kwargs(algo: str, hyperparams: dict[str, Any],
+               action_shape: tuple[int, ...] = (1,)) -> dict[str, Any]:
+    """The SB3 constructor keywords for a resolved hyperparameter entry.
+
+    Args:
+        algo: the algorithm.
+        hyperparams: the resolved entry (:func:`load_hyperparams`).
+        action_shape: the env's action shape (the shape of the action noise, TD3 and SAC).
+    """
     import torch
 
     kwargs = {k: v for k, v in hyperparams.items() if k not in SPECIAL_KEYS}
@@ -140,7 +154,8 @@ def sb3_kwargs(algo: str, hyperparams: dict[str, Any]) -> dict[str, Any]:
             raise ValueError(f"unknown noise_type {noise_type!r}; only 'normal' is supported")
         from stable_baselines3.common.noise import NormalActionNoise
 
-        kwargs["action_noise"] = NormalActionNoise(np.zeros(1), float(hyperparams["noise_std"]) * np.ones(1))
+        kwargs["action_noise"] = NormalActionNoise(np.zeros(action_shape),
+                                                   float(hyperparams["noise_std"]) * np.ones(action_shape))
     return kwargs
 
 
@@ -155,8 +170,7 @@ def resolve(config: TrainConfig) -> dict[str, Any]:
     Raises:
         ValueError: naming the setting that is wrong.
     """
-    if config.task not in runs.TASK_ENV_IDS:
-        raise ValueError(f"unknown task {config.task!r}; choose one of {', '.join(runs.TASK_ENV_IDS)}")
+    runs.check_task(config.task)
     if config.vec_env not in VEC_ENVS:
         raise ValueError(f"unknown vec_env {config.vec_env!r}; choose one of {', '.join(VEC_ENVS)}")
     hyperparams = load_hyperparams(config.algo, config.task, config.hyperparams)
@@ -171,9 +185,10 @@ def resolve(config: TrainConfig) -> dict[str, Any]:
     reward_scale = float(hyperparams.get("reward_scale", 1.0))
     if not (math.isfinite(reward_scale) and reward_scale > 0):
         raise ValueError(f"reward_scale must be a finite number > 0, got {reward_scale}")
-    env_kwargs = runs.resolve_env_kwargs({**hyperparams.get("train_env_kwargs", {}), **config.env_kwargs})
+    env_kwargs = runs.resolve_env_kwargs(
+        config.task, {**(hyperparams.get("train_env_kwargs") or {}), **config.env_kwargs})
     eval_env_kwargs = runs.resolve_env_kwargs(
-        config.env_kwargs if config.eval_env_kwargs is None else config.eval_env_kwargs
+        config.task, config.env_kwargs if config.eval_env_kwargs is None else config.eval_env_kwargs
     )
     if config.warm_start is not None:
         if not runs.is_run_folder(config.warm_start):
@@ -233,7 +248,6 @@ def train(config: TrainConfig) -> Path:
 
     torch.set_num_threads(1)
     resolved = resolve(config)
-    kwargs = sb3_kwargs(config.algo, resolved["hyperparameters"])
     out = Path(config.out or Path("runs") / default_run_name(config.task, config.algo, config.seed))
     if config.tensorboard:
         try:
@@ -241,7 +255,10 @@ def train(config: TrainConfig) -> Path:
         except ImportError as exc:
             raise ValueError("--tensorboard needs the tensorboard package: pip install tensorboard") from exc
     # Build everything that can fail on a bad keyword before creating the folder.
-    runs.make_env(config.task, resolved["env_kwargs"]).close()
+    check_env = runs.make_env(config.task, resolved["env_kwargs"])
+    kwargs = sb3_kwargs(config.algo, resolved["hyperparameters"], check_env.action_space.shape)
+    check_env.close()
+    runs.make_env(config.task, resolved["eval_env_kwargs"]).close()
     folder = runs.new_run_folder(out, force=config.force)
 
     train_env = make_vec_env(resolved, folder / runs.MONITOR_DIR)
@@ -344,10 +361,11 @@ def show_progress(flag: bool | None) -> bool:
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="parkour-train",
-        description="Train a stable-baselines3 agent on a ParkourBot task into one run folder "
+        description="Train a stable-baselines3 agent on a registered task into one run folder "
                     "(model.zip, config.yaml, evaluations.npz, monitor/, summary.json).",
     )
-    parser.add_argument("--task", default="climb", help="bounce, bounce-terminal or climb (default climb)")
+    parser.add_argument("--task", default="climb",
+                        help=f"one of {', '.join(runs.TASK_IDS)} (default climb)")
     parser.add_argument("--algo", default="ppo", help=f"one of {', '.join(ALGOS)} (default ppo)")
     parser.add_argument("--timesteps", type=int, default=None,
                         help="env steps (default: n_timesteps of the hyperparameter file)")

@@ -29,8 +29,12 @@ def test_compare_quick_writes_table_json_and_figures(tmp_path):
         assert noisy["env_kwargs"]["energy_noise"] > 0 and "energy_noise" not in noisy["eval_env_kwargs"]
     results = json.loads((out / "evaluation.json").read_text())
     assert {e["policy"] for e in results["episodes"]} == {"planner", "mpc", "ppo", "ppo-noise"}
+    assert results["meta"]["conditions"]["energy"]["climb"] == {"start_noise": 0.0, "energy_noise": 0.02}
     job = json.loads((out / "compare.json").read_text())
     assert job["total_wall_time"] > 0 and job["seeds"] == [0]
+    # the -noise agents trained under each task's 'both' condition (the ParkourBot's noise)
+    assert job["training_noise"] == {task: {"start_noise": 0.05, "energy_noise": 0.02}
+                                     for task in ("bounce", "climb")}
     again = subprocess.run([sys.executable, "-m", "agents.compare", "--quick", "--out", str(out)],
                            capture_output=True, text=True, timeout=60)
     assert again.returncode != 0 and "already exists" in again.stderr

@@ -1,5 +1,7 @@
-"""``parkour-eval``: the recorded episodes re-simulate to the reported costs, every policy meets
-the same seeded episodes, the planner policies reach the planner's cost, and the CLI's errors."""
+"""``parkour-eval``: the recorded episodes re-simulate to the reported costs on the task's own
+system (with drag too, and on every registered system), every policy meets the same seeded
+episodes, the conditions come from the system's convention, the planner policies reach the
+planner's cost, and the CLI's errors."""
 
 from __future__ import annotations
 
@@ -11,25 +13,47 @@ import numpy as np
 import pytest
 
 from agents import runs
-from agents.episodes import CONDITIONS, Policy, evaluate, load_policies, resimulate
+from agents.episodes import (
+    CONDITIONS,
+    Policy,
+    condition_options,
+    evaluate,
+    load_policies,
+    resimulate,
+)
 from agents.tables import markdown_table
-from parkour_gym.tasks import make_task
+from parkour_gym.tasks import TASK_IDS, make_task, task_entry
 from planners import plan
+
+#: The juggler's tasks that are registered (none before the juggler is added).
+JUGGLER_TASKS = [t for t in ("juggle", "juggle-walk", "juggle-height") if t in TASK_IDS]
 
 
 class ConstantActor:
-    """A policy that always takes the same wrapped action (``a = 0.9`` fails at impact 1)."""
+    """A policy that always takes the same wrapped action (on the ParkourBot ``a = 0.9`` fails at
+    impact 1); a number fills every action component."""
 
-    def __init__(self, action: float):
-        self.action = np.array([action], np.float32)
+    def __init__(self, action, size: int = 1):
+        self.action = np.broadcast_to(np.asarray(action, np.float32), (size,)).copy()
 
     def predict(self, obs, state=None, episode_start=None, deterministic=True):
         return self.action, state
 
 
 def constant(name, action, task="climb"):
+    size = runs.make_env(task).action_space.shape[0]
     return Policy(name=name, kind="learned", source=name, task=task, group=name,
-                  model=ConstantActor(action))
+                  model=ConstantActor(action, size))
+
+
+def assert_resimulates(results, env_kwargs=None):
+    """Every episode of ``results`` re-simulates to its recorded cost within 1e-9."""
+    env_kwargs = results["meta"]["env_kwargs"] if env_kwargs is None else env_kwargs
+    for episode in results["episodes"]:
+        cost, trajectory = resimulate(episode, env_kwargs)
+        assert abs(cost - episode["cost"]) <= 1e-9, (episode["policy"], episode["condition"],
+                                                     cost, episode["cost"])
+        assert trajectory.n_impacts == episode["impacts"]
 
 
 @pytest.fixture(scope="module")
@@ -40,11 +64,16 @@ def results():
 
 
 def test_every_episode_is_recorded_and_resimulates_to_its_cost(results):
-    keys = {"policy", "task", "condition", "seed", "actions", "cost", "failure", "x0", "energies"}
+    keys = {"policy", "task", "condition", "seed", "inputs", "actions", "cost", "failure", "x0",
+            "energies"}
     assert len(results["episodes"]) == (2 * 2 + 3) * (1 + 3 * 3)
     failures = 0
     for episode in results["episodes"]:
         assert keys <= set(episode)
+        # the full inputs [theta, E] of every impact, the failed one's included
+        assert np.shape(episode["inputs"]) == (episode["impacts"] + (episode["failure"] is not None), 2)
+        assert episode["actions"] == [u[0] for u in episode["inputs"]]
+        assert episode["energies"] == [u[1] for u in episode["inputs"]]
         cost, trajectory = resimulate(episode, results["meta"]["env_kwargs"])
         assert cost == pytest.approx(episode["cost"], rel=1e-9, abs=1e-14)
         failures += episode["failure"] is not None
@@ -97,6 +126,81 @@ def test_metrics_and_table(results):
     assert "| climb | energy | bad | 6 |" in table  # the policy-vs-planner table
     assert "worse than planner; worse than mpc" in table
     assert set(results["meta"]["conditions"]) == set(CONDITIONS)
+    # the options each condition used, per task: the ParkourBot's evaluation noise
+    assert results["meta"]["conditions"]["energy"]["climb"] == {"start_noise": 0.0, "energy_noise": 0.02}
+    assert results["meta"]["conditions"]["both"]["bounce"] == {"start_noise": 0.05, "energy_noise": 0.02}
+    assert results["meta"]["conditions"]["nominal"]["bounce"] == {"start_noise": 0.0, "energy_noise": 0.0}
+    assert results["meta"]["task_env_kwargs"]["climb"] == {"action_mode": "toward_wall"}
+
+
+def test_conditions_come_from_the_system_convention():
+    for task in TASK_IDS:
+        convention = task_entry(task).convention
+        start, noise = convention.evaluation_noise
+        assert condition_options(task, "nominal") == {"start_noise": 0.0, convention.noise_keyword: 0.0}
+        assert condition_options(task, "start") == {"start_noise": start, convention.noise_keyword: 0.0}
+        assert condition_options(task, "energy") == {"start_noise": 0.0, convention.noise_keyword: noise}
+        assert condition_options(task, "both") == {"start_noise": start, convention.noise_keyword: noise}
+    assert condition_options("climb", "both") == {"start_noise": 0.05, "energy_noise": 0.02}
+    with pytest.raises(ValueError, match="unknown condition"):
+        condition_options("climb", "windy")
+    with pytest.raises(ValueError, match="unknown task"):
+        condition_options("jump", "nominal")
+
+
+def test_episodes_with_drag_resimulate_on_the_drag_system():
+    """With ``drag`` in the env keywords the record re-simulates on the integrated flight, not the
+    drag-free one (which gives another cost), nominal and noisy, feasible and failed."""
+    results = evaluate([*load_policies(["planner"]), constant("bad", 0.9, task="bounce")], ["bounce"],
+                       ["nominal", "energy", "both"], n_episodes=2, seed=3, env_kwargs={"drag": 0.05})
+    assert results["meta"]["env_kwargs"] == {"drag": 0.05}
+    assert_resimulates(results)
+    feasible = [e for e in results["episodes"] if e["failure"] is None]
+    assert len(feasible) == 5 and all(e["policy"] == "planner" for e in feasible)
+    assert all(e["failure"] == "rebound_into_wall" for e in results["episodes"] if e["policy"] == "bad")
+    # the drag-free physics would not reproduce the recorded costs
+    for episode in feasible:
+        assert abs(resimulate(episode, {})[0] - episode["cost"]) > 1e-3
+
+
+@pytest.mark.parametrize("task", TASK_IDS)
+def test_every_registered_task_evaluates_and_resimulates(task):
+    """The agents work on every system unchanged: planner policies and a constant action under
+    every condition, each episode re-simulating to its cost on the task's own system."""
+    results = evaluate([*load_policies(["planner", "mpc"]), constant("zero", 0.0, task=task)],
+                       [task], n_episodes=2, seed=1)
+    assert len(results["episodes"]) == 3 * (1 + 3 * 2)
+    assert_resimulates(results)
+    system = make_task(task).system
+    for episode in results["episodes"]:
+        assert np.shape(episode["inputs"])[1:] == (len(system.input_names),)
+    nominal = {m["policy"]: m for m in results["metrics"] if m["condition"] == "nominal"}
+    assert nominal["planner"]["failures"] == {}
+    assert nominal["planner"]["mean"] == pytest.approx(plan(make_task(task)).cost, rel=1e-3, abs=1e-9)
+
+
+@pytest.mark.skipif(not JUGGLER_TASKS, reason="the juggler is not registered")
+@pytest.mark.parametrize("task", JUGGLER_TASKS)
+def test_juggler_episodes_resimulate_under_restitution_noise(task):
+    """The juggler's ``energy`` condition is restitution noise; every episode re-simulates."""
+    results = evaluate([*load_policies(["planner", "mpc"]), constant("zero", 0.0, task=task)],
+                       [task], n_episodes=3, seed=5)
+    assert_resimulates(results)
+    assert results["meta"]["conditions"]["energy"][task] == {"start_noise": 0.0,
+                                                             "restitution_noise": 0.02}
+    system = make_task(task).system
+    e = system.input_names.index("e")
+    by_seed = {}
+    for episode in results["episodes"]:
+        restitution = [u[e] for u in episode["inputs"]]
+        if episode["condition"] in ("nominal", "start"):
+            assert restitution == [0.8] * len(restitution)
+        else:  # noisy, the same draws for every policy (impact for impact, while both fly)
+            assert max(abs(r - 0.8) for r in restitution) > 1e-4
+            by_seed.setdefault((episode["condition"], episode["seed"]), []).append(restitution)
+    for draws in by_seed.values():
+        shortest = min(len(d) for d in draws)
+        assert all(d[:shortest] == draws[0][:shortest] for d in draws)
 
 
 def test_eval_cli_writes_json_table_and_figures(tmp_path):

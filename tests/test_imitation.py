@@ -13,9 +13,10 @@ import torch
 from stable_baselines3 import PPO
 
 from agents import runs
-from agents.episodes import CONDITIONS, run_episode
+from agents.episodes import condition_options, run_episode
 from agents.imitation import behaviour_cloning, collect_demonstrations, dagger, make_learner
 from agents.planner_policy import PlannerPolicy
+from parkour_gym.tasks import TASK_IDS
 
 torch.set_num_threads(1)
 
@@ -27,7 +28,8 @@ NEAR_EXPERT = 1e-2
 
 
 def nominal_cost(env, policy) -> float:
-    return run_episode(env, policy, seed=0, options=CONDITIONS["nominal"])["cost"]
+    options = condition_options(env.unwrapped.task.name, "nominal")
+    return run_episode(env, policy, seed=0, options=options)["cost"]
 
 
 @pytest.fixture(scope="module")
@@ -56,6 +58,21 @@ def test_demonstrations_are_the_expert_labels_of_the_visited_observations():
     np.testing.assert_allclose(-data.returns[::6], data.episode_costs, rtol=1e-12)
     again = collect_demonstrations(env, PlannerPolicy(env, "mpc"), 3, seed=4)
     np.testing.assert_array_equal(again.observations, data.observations)
+
+
+@pytest.mark.skipif("juggle" not in TASK_IDS, reason="the juggler is not registered")
+def test_demonstrations_on_another_system():
+    """The juggler's observations (its state, progress, target) and two-component actions."""
+    env = runs.make_env("juggle")
+    expert = PlannerPolicy(env, "mpc")
+    data = collect_demonstrations(env, expert, 2, seed=0, gamma=1.0)
+    n = env.unwrapped.task.system.state_dim
+    assert data.observations.shape == (12, 2 * n + 1) and data.actions.shape == (12, 2)
+    assert np.abs(data.actions).max() <= 1.0
+    np.testing.assert_allclose(-data.returns[::6], data.episode_costs, rtol=1e-12)
+    model = behaviour_cloning(env, expert, n_episodes=2, seed=0, ppo_kwargs=PPO_KWARGS, verbose=0,
+                              gradient_steps=50)
+    assert model.predict(data.observations, deterministic=True)[0].shape == (12, 2)
 
 
 def test_mixture_rollouts_still_label_with_the_expert():

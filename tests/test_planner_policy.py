@@ -1,6 +1,6 @@
-"""The planner policies: the planner's cost on the nominal tasks in every action convention,
-SB3-style ``predict`` (single and batch), episode detection, timing records, and fallbacks that
-never crash."""
+"""The planner policies: the planner's cost on the nominal tasks in every action convention
+(and with the energy as an action, and on the other systems), SB3-style ``predict`` (single and
+batch), episode detection, timing records, and fallbacks that never crash."""
 
 from __future__ import annotations
 
@@ -12,11 +12,16 @@ import pytest
 
 import parkour_gym  # noqa: F401  (registers the environments)
 from agents import runs
-from agents.episodes import CONDITIONS, run_episode
-from agents.planner_policy import PlannerPolicy, paper_angle_to_action
+from agents.episodes import condition_options, resimulate, run_episode
+from agents.planner_policy import PlannerPolicy, action_for_controls
+from parkour_gym.tasks import TASK_IDS, task_entry
 from planners import plan
 
 MODES = ("open_loop", "receding_horizon")
+NOMINAL = {"start_noise": 0.0, "energy_noise": 0.0}
+#: The tasks of the systems other than the ParkourBot that are registered.
+OTHER_TASKS = [t for t in TASK_IDS if task_entry(t).spec.name != "parkourbot"]
+JUGGLER_TASKS = [t for t in ("juggle", "juggle-walk", "juggle-height") if t in TASK_IDS]
 
 
 def planner_cost(env) -> float:
@@ -29,30 +34,90 @@ def planner_cost(env) -> float:
 def test_planner_policies_reach_the_planner_cost_on_the_nominal_tasks(task, mode, env_kind):
     env = (runs.make_env(task) if env_kind == "make_env"
            else gym.make(runs.TASK_ENV_IDS[task], action_mode=env_kind))
-    episode = run_episode(env, PlannerPolicy(env, mode), seed=0, options=CONDITIONS["nominal"])
+    episode = run_episode(env, PlannerPolicy(env, mode), seed=0, options=NOMINAL)
     assert episode["failure"] is None and episode["impacts"] == 6
     # float32 actions and observations move J by far less than the planner's own tolerance
     assert episode["cost"] == pytest.approx(planner_cost(env), rel=1e-6, abs=1e-10)
 
 
 def test_actions_follow_the_wrapped_env_convention():
+    """The planner's controls of impact k -> its full inputs -> the layout's components -> the
+    layout's action (mirrored toward the wall ahead) -> the wrapper's affine map."""
     wrapped, paper = runs.make_env("climb"), gym.make("ParkourBot-Climb-v0")
+    task = paper.unwrapped.task
     for theta, v1 in [(0.7, 1.0), (2.5, -1.0), (math.pi / 4, 0.3)]:
-        assert paper_angle_to_action(wrapped, theta, v1)[0] == pytest.approx(
-            runs.action_from_theta(theta, v1), abs=1e-6)
-        assert paper_angle_to_action(paper, theta, v1)[0] == pytest.approx(theta, abs=1e-6)
+        x = [0.0, 0.0, v1, 0.0]
+        phi = theta if v1 > 0 else math.pi - theta  # below the horizontal, toward the wall ahead
+        assert action_for_controls(wrapped, task, 1, [theta], x)[0] == pytest.approx(
+            4 * phi / math.pi - 1, abs=1e-6)
+        assert action_for_controls(paper, task, 1, [theta], x)[0] == pytest.approx(theta, abs=1e-6)
+        assert runs.action_from_inputs(wrapped, [theta], x)[0] == pytest.approx(4 * phi / math.pi - 1,
+                                                                                abs=1e-6)
     energy_env = gym.make("ParkourBot-Climb-v0", energy_action=True)
     rescaled = gym.wrappers.RescaleAction(energy_env, np.float32(-1), np.float32(1))
-    action = paper_angle_to_action(rescaled, 0.7, 1.0, 0.15)
+    # the energy is the task's schedule (climb: m g h = 0.15), picked out of the full inputs
+    action = action_for_controls(rescaled, energy_env.unwrapped.task, 1, [0.7], [0, 0, 1.0, 0])
     assert action.dtype == np.float32 and action.shape == (2,)
     assert action[1] == pytest.approx(0.3, abs=1e-6)  # 0.15 in energy_bounds [-0.5, 0.5]
+    assert runs.inputs_from_action(rescaled, action, [0, 0, 1.0, 0]) == pytest.approx([0.7, 0.15],
+                                                                                    abs=1e-6)
 
 
 def test_energy_action_env_gets_the_task_energy():
     env = gym.make("ParkourBot-Climb-v0", energy_action=True)
-    episode = run_episode(env, PlannerPolicy(env, "mpc"), seed=0, options=CONDITIONS["nominal"])
+    episode = run_episode(env, PlannerPolicy(env, "mpc"), seed=0, options=NOMINAL)
     assert episode["energies"] == pytest.approx([0.15] * 6)
+    assert [u[1] for u in episode["inputs"]] == pytest.approx([0.15] * 6)
     assert episode["cost"] == pytest.approx(planner_cost(env), rel=1e-6)
+
+
+@pytest.mark.parametrize("task", ["bounce", "climb"])
+@pytest.mark.parametrize("mode", MODES)
+def test_planned_energies_become_the_energy_action(task, mode):
+    """A ParkourBot env with ``energy_action`` on a task that plans the energy too: the policy's
+    two-component action applies the planned angle and energy, to the planner's cost."""
+    env_kwargs = {"energy_action": True, "energy_as_control": True}
+    env = runs.make_env(task, env_kwargs)
+    assert env.action_space.shape == (2,) and env.unwrapped.task.system.controls == ("theta", "E")
+    expected = plan(env.unwrapped.task)
+    policy = PlannerPolicy(env, mode)
+    episode = run_episode(env, policy, seed=0, options=condition_options(task, "nominal"))
+    assert episode["failure"] is None and episode["impacts"] == 6
+    assert episode["cost"] == pytest.approx(expected.cost, rel=1e-4, abs=1e-10)
+    # the energies applied are the planned ones (to the float32 action's precision)
+    np.testing.assert_allclose(episode["energies"], expected.x[:, 1], atol=1e-6)
+    np.testing.assert_allclose(episode["actions"], expected.x[:, 0], atol=1e-6)
+    replayed, _ = resimulate({"task": task, **episode}, env_kwargs)
+    assert replayed == pytest.approx(episode["cost"], rel=1e-9, abs=1e-15)
+    # under energy noise the env adds the noise to the action's energy, and the record keeps it
+    noisy = run_episode(env, policy, seed=2, options=condition_options(task, "energy"))
+    assert np.abs(np.array(noisy["energies"]) - expected.x[:len(noisy["energies"]), 1]).max() > 1e-4
+    replayed, _ = resimulate({"task": task, **noisy}, env_kwargs)
+    assert replayed == pytest.approx(noisy["cost"], rel=1e-9, abs=1e-15)
+
+
+@pytest.mark.skipif(not OTHER_TASKS, reason="no other system is registered")
+@pytest.mark.parametrize("task", OTHER_TASKS)
+@pytest.mark.parametrize("mode", MODES)
+def test_planner_policies_on_the_other_systems(task, mode):
+    """The same policies, unchanged, on another system's task (the juggler's two-component
+    action of tilt and paddle speed, the hopper's): the planner's cost on the nominal task."""
+    env = runs.make_env(task)
+    episode = run_episode(env, PlannerPolicy(env, mode), seed=0, options=condition_options(task, "nominal"))
+    assert episode["failure"] is None and episode["impacts"] == env.unwrapped.task.n_impacts
+    assert episode["cost"] == pytest.approx(planner_cost(env), rel=1e-4, abs=1e-9)
+
+
+@pytest.mark.skipif(not JUGGLER_TASKS, reason="the juggler is not registered")
+def test_juggler_actions_are_the_planned_tilt_and_speed():
+    env = runs.make_env("juggle")
+    assert env.action_space.shape == (2,)
+    expected = plan(env.unwrapped.task)
+    episode = run_episode(env, PlannerPolicy(env, "planner"), seed=0,
+                          options=condition_options("juggle", "nominal"))
+    system = env.unwrapped.task.system
+    columns = [system.input_names.index(c) for c in system.controls]
+    np.testing.assert_allclose(np.array(episode["inputs"])[:, columns], expected.x, atol=1e-6)
 
 
 def test_batch_predict_matches_single_predictions_row_by_row():
@@ -80,11 +145,10 @@ def test_open_loop_replays_its_plan_and_receding_horizon_replans():
     # a state the open-loop plan did not predict: MPC re-plans, the open loop replays
     obs = obs.copy()
     obs[3] += 0.05
-    planned = policies["open_loop"]._memory[0].controls[1, 0]
-    assert policies["open_loop"].predict(obs)[0] == pytest.approx(runs.action_from_theta(planned, obs[2]),
-                                                                  abs=1e-6)
-    assert policies["receding_horizon"].predict(obs)[0] != pytest.approx(
-        runs.action_from_theta(planned, obs[2]), abs=1e-3)
+    planned = policies["open_loop"]._memory[0].controls[1]
+    replay = runs.action_from_inputs(env, planned, obs[:4])
+    assert policies["open_loop"].predict(obs)[0] == pytest.approx(replay, abs=1e-6)
+    assert policies["receding_horizon"].predict(obs)[0] != pytest.approx(replay, abs=1e-3)
     summary = policies["open_loop"].timing_summary()
     assert summary["decisions"] == 2 and summary["mean_by_impact_s"][1] > summary["mean_by_impact_s"][2]
 
@@ -117,11 +181,11 @@ def test_unsolvable_states_fall_back_without_crashing():
     action, _ = policy.predict(stuck)
     assert np.isfinite(action).all() and -1 <= action[0] <= 1
     assert policy.fallbacks.get("previous_plan") == 1 and policy.fallbacks.get("cold_start") == 1
-    # the same without any plan: the default angle toward the wall ahead
+    # the same without any plan: the task's guess from that state (toward the wall ahead)
     fresh = PlannerPolicy(env, "mpc")
     action, _ = fresh.predict(stuck)
     assert np.isfinite(action).all()
-    assert fresh.fallbacks == {"cold_start": 1, "default_angle": 1}
+    assert fresh.fallbacks == {"cold_start": 1, "default_guess": 1}
 
 
 def test_bad_mode_is_refused_and_cli_names_are_accepted():

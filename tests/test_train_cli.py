@@ -12,9 +12,10 @@ import numpy as np
 import pytest
 import yaml
 
-from agents import runs
+from agents import runs, train
 from agents.episodes import evaluate, load_policies
-from agents.train import main
+from agents.train import load_hyperparams, main
+from parkour_gym.tasks import TASK_IDS
 
 TRAIN = [sys.executable, "-m", "agents.train", "--no-progress", "--n-eval-episodes", "1"]
 #: Off-policy algorithms start learning after 100 steps so a 300-step run does update.
@@ -120,17 +121,68 @@ def test_bad_input_gives_a_message_not_a_traceback(tmp_path, capsys, args, messa
 
 
 def test_wrapped_env_action_convention():
-    """``action_from_theta`` / ``theta_from_action`` invert each other and match the env."""
+    """``action_from_inputs`` / ``inputs_from_action`` (the env's layout, then the wrapper's affine
+    map) invert each other and match what the env applies."""
     env = runs.make_env("climb")
     obs, info = env.reset(seed=0)
+    x = obs[:4]
     for theta in (0.3, 0.697, 1.2):
-        a = runs.action_from_theta(theta, obs[2])
-        assert -1 <= a <= 1 and runs.theta_from_action(a, obs[2]) == pytest.approx(theta)
-    obs, _, _, _, info = env.step(np.array([runs.action_from_theta(0.697, obs[2])], np.float32))
+        (a,) = runs.action_from_inputs(env, [theta], x)
+        assert -1 <= a <= 1 and runs.inputs_from_action(env, [a], x) == pytest.approx([theta], abs=1e-6)
+        assert a == pytest.approx(4 * theta / np.pi - 1, abs=1e-6)  # moving right: phi = theta
+    obs, _, _, _, info = env.step(runs.action_from_inputs(env, [0.697], x))
     assert info["angle"] == pytest.approx(0.697, abs=1e-6)
-    a = runs.action_from_theta(2.572, obs[2])  # moving left: theta > pi/2
-    _, _, _, _, info = env.step(np.array([a], np.float32))
+    assert info["inputs"][0] == info["angle"]
+    a = runs.action_from_inputs(env, [2.572], obs[:4])  # moving left: theta > pi/2
+    assert a[0] == pytest.approx(4 * (np.pi - 2.572) / np.pi - 1, abs=1e-6)
+    _, _, _, _, info = env.step(a)
     assert info["angle"] == pytest.approx(2.572, abs=1e-6)
+    # a leg pointing away from the wall ahead maps outside [-1, 1] and is clipped, as the env clips
+    assert runs.action_from_inputs(env, [2.0], [0, 0, 1.0, 0])[0] == 1.0
+
+
+def test_base_env_kwargs_come_from_the_system_convention():
+    assert runs.base_env_kwargs("climb") == {"action_mode": "toward_wall"}
+    assert runs.resolve_env_kwargs("bounce", {"penalty": 2.0}) == {"action_mode": "toward_wall",
+                                                                   "penalty": 2.0}
+    assert runs.resolve_env_kwargs("bounce", {"action_mode": "paper"}) == {"action_mode": "paper"}
+    assert set(runs.TASK_ENV_IDS) == set(TASK_IDS)
+    for task in TASK_IDS:
+        env = runs.make_env(task)
+        convention = env.unwrapped.convention
+        assert env.unwrapped.action_mode == convention.agents_mode
+        assert (env.action_space.low == -1).all() and (env.action_space.high == 1).all()
+    with pytest.raises(ValueError, match="unknown task"):
+        runs.base_env_kwargs("jump")
+
+
+def test_a_task_without_a_hyperparameter_entry_uses_the_default(tmp_path, monkeypatch):
+    for algo in train.ALGOS:  # every shipped file has a default entry
+        assert load_hyperparams(algo, "no-such-task") == load_hyperparams(algo, "bounce")
+    (tmp_path / "ppo.yml").write_text("climb:\n  n_timesteps: 10\n")
+    monkeypatch.setattr(train, "HYPERPARAMS_DIR", tmp_path)
+    assert load_hyperparams("ppo", "climb") == {"n_timesteps": 10}
+    with pytest.raises(ValueError, match="no entry for task 'bounce' and no 'default'"):
+        load_hyperparams("ppo", "bounce")
+
+
+@pytest.mark.skipif("juggle" not in TASK_IDS, reason="the juggler is not registered")
+@pytest.mark.parametrize("algo", ["ppo", "td3"])
+def test_another_system_trains_and_evaluates(tmp_path, algo):
+    """The juggler's two-component action (TD3's action noise has its shape), its default
+    action mode and hyperparameters, and its run folder evaluated by ``parkour-eval``'s loop."""
+    out = tmp_path / "run"
+    train_cli("--task", "juggle", "--algo", algo, "--timesteps", "200", "--eval-freq", "200",
+              "--out", str(out), "--hyperparams", *SMALL[algo])
+    model, config, summary = runs.load_run(out)
+    assert config["env_kwargs"] == {"action_mode": runs.base_env_kwargs("juggle")["action_mode"],
+                                     "penalty": 20.0}
+    assert config["hyperparameters"]["n_timesteps"] == load_hyperparams(algo, "juggle")["n_timesteps"]
+    results = evaluate(load_policies([str(out)]), conditions=["nominal", "energy"], n_episodes=2)
+    assert results["meta"]["tasks"] == ["juggle"]
+    (nominal,) = [e for e in results["episodes"] if e["condition"] == "nominal"]
+    assert nominal["cost"] == pytest.approx(summary["final_eval_cost"], rel=1e-6, abs=1e-12)
+    assert np.shape(nominal["inputs"])[1] == 4
 
 
 def test_warm_start_continues_from_a_saved_model(tmp_path):

@@ -1,4 +1,5 @@
-# PPO hyperparameters per task (RL Baselines3 Zoo style: a task's entry updates `default`).
+# PPO hyperparameters per task (RL Baselines3 Zoo style: a task's entry updates `default`;
+# a task without an entry, such as another system's, trains with `default` alone).
 # Chosen by the tuning study in the README ("How the hyperparameters were chosen"): SB3's
 # defaults with a 64x64 net learn the nominal tasks only to J ~ 1e-2 in 100k steps; what got
 # both tasks to the planner's cost in 200k steps was a smaller initial action std

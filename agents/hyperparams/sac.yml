@@ -1,4 +1,5 @@
-# SAC hyperparameters per task (RL Baselines3 Zoo style: a task's entry updates `default`).
+# SAC hyperparameters per task (RL Baselines3 Zoo style: a task's entry updates `default`;
+# a task without an entry, such as another system's, trains with `default` alone).
 # Chosen by the tuning study in the README ("How the hyperparameters were chosen"), on climb,
 # seed 0, 40k env steps (one 64x64 update per 4 env steps: 4 envs, train_freq 1): learning
 # rate 1e-3 (final J 0.108; 3e-4: 0.64), rewards unscaled (x100: 0.198), default entropy target

@@ -1,4 +1,5 @@
-# TD3 hyperparameters per task (RL Baselines3 Zoo style: a task's entry updates `default`).
+# TD3 hyperparameters per task (RL Baselines3 Zoo style: a task's entry updates `default`;
+# a task without an entry, such as another system's, trains with `default` alone).
 # Chosen by the tuning study in the README ("How the hyperparameters were chosen"), on climb,
 # seed 0, 40k env steps (one 64x64 update per 4 env steps: 4 envs, train_freq 1): learning
 # rate 3e-4 (final J 0.092; 1e-3: 0.44, best 0.04 at 16k then drifting up), rewards unscaled
