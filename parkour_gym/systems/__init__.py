@@ -5,4 +5,9 @@
 * :mod:`~parkour_gym.systems.hopper`: a hopper on stepping stones (Brown and Zeglin, ref. [6]).
 """
 
-from parkour_gym.systems import hopper, juggler, parkourbot  # noqa: F401  (each registers its tasks)
+# The registration order is the order of the task ids: the paper's system first.
+# isort: off
+from parkour_gym.systems import parkourbot  # noqa: F401  (each module registers its tasks)
+from parkour_gym.systems import juggler  # noqa: F401
+from parkour_gym.systems import hopper  # noqa: F401
+# isort: on
