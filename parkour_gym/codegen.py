@@ -196,9 +196,12 @@ def generate_source(spec, controls: tuple[str, ...]) -> str:
 
     # Scalar kernels: the stages with early returns.
     scalar_args = [str(v) for v in x + u + params] + (["T"] if guard_only else [])
+    # A sum is finite only if every term is; only then can it overflow with finite terms, so
+    # the terms are checked one by one where it is not (as the batched kernel checks them).
     lines = [f"def flight({', '.join(scalar_args)}):",
              f"    if not math.isfinite({' + '.join(str(v) for v in x + u)}):",
-             f"        return {nf}, 0.0, None"]
+             f"        if not ({' and '.join(f'math.isfinite({v})' for v in x + u)}):",
+             f"            return {nf}, 0.0, None"]
     gen.scalar_stage(flight_items, "_f", lines, "0.0, None")
     lines.append("    return 0, T, _out")
     out.append("\n".join(lines))
@@ -394,9 +397,12 @@ class _Writer:
                     emit(item)
                 lines.append(f"    _out = ({', '.join(pr.doprint(item) for item in e)},)")
                 if kind == "finite":
+                    # Finite outputs whose sum overflows are finite: check those one by one.
                     total = " + ".join(f"_out[{i}]" for i in range(len(e)))
+                    each = " and ".join(f"math.isfinite(_out[{i}])" for i in range(len(e)))
                     lines.append(f"    if not math.isfinite({total}):")
-                    lines.append(f"        return {label}, {result}")
+                    lines.append(f"        if not ({each}):")
+                    lines.append(f"            return {label}, {result}")
 
     def batch_stage(self, items, tag, lines, checks: list) -> list[str]:
         """Append a stage's lines computing every row; each check's mask is appended to
@@ -411,10 +417,12 @@ class _Writer:
                 lines.append(f"    {name} = {pr.doprint(e)}")
                 checks.append((label, name))
             else:
-                outputs = [f"({pr.doprint(item)}) + _zero" for item in e]
+                outputs = [f"{tag}_out{i}" for i in range(len(e))]
+                lines += [f"    {name} = ({pr.doprint(item)}) + _zero"
+                          for name, item in zip(outputs, e, strict=True)]
                 if kind == "finite":
                     name = f"_c{len(checks)}"
-                    lines.append(f"    {name} = numpy.isfinite({' + '.join(outputs)})")
+                    lines.append(f"    {name} = " + " & ".join(f"numpy.isfinite({o})" for o in outputs))
                     checks.append((label, name))
         return outputs
 

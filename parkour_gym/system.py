@@ -4,8 +4,8 @@ A system of the class in the paper's eq. (3) alternates flights and impacts. Giv
 post-impact state ``x_{k-1}^+`` at time ``tau_{k-1}`` and the impact control ``xi_k``, it flies
 to the pre-impact state ``x_k^-`` at the impact time ``tau_k`` (eqs. 6 and 8), and the impact map
 gives ``x_k^+ = Delta_k(x_k^-, xi_k)`` (eq. 7). The planner needs these and their slot
-derivatives; nothing else about the system. :class:`~parkour_gym.parkourbot.ParkourBot` is one
-implementation; another system is added by subclassing :class:`HybridImpactSystem`, without
+derivatives; nothing else about the system. The ParkourBot (:mod:`parkour_gym.systems.parkourbot`)
+is one implementation; another system is added by subclassing :class:`HybridImpactSystem`, without
 touching the planner (:mod:`planners.checks` checks its derivatives). Optional: batched slot
 derivatives (vectorized linearization), second slot derivatives (Newton's method and the exact
 Hessian, :mod:`planners.hessian`) and per-impact control bounds.

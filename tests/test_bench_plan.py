@@ -11,15 +11,16 @@ from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from parkour_gym.errors import ImpactError
-from parkour_gym.tasks import TASK_IDS, make_task
+from parkour_gym.tasks import make_task
 from planners import bench
 from planners.derivatives import adjoint_gradient, linearize
+from planners.paper import PAPER_TASKS
 
 torch = pytest.importorskip("torch")
 
 
 @settings(max_examples=25)
-@given(name=st.sampled_from(TASK_IDS), n_impacts=st.sampled_from([1, 4, 7]),
+@given(name=st.sampled_from(PAPER_TASKS), n_impacts=st.sampled_from([1, 4, 7]),
        as_control=st.booleans(), time_weight=st.sampled_from([0.0, 0.4]),
        offset=st.lists(st.floats(-0.1, 0.1), min_size=7, max_size=7))
 def test_torch_rollout_is_the_same_cost_and_gradient(name, n_impacts, as_control, time_weight,
@@ -45,7 +46,7 @@ def test_benchmark_prints_every_case_method_size_and_aim(monkeypatch, capsys):
     assert bench.main(["--repeats", "1", "--sizes", "3,6", "--methods", "gauss-newton,newton",
                        "--long", "12"]) == 0
     out = capsys.readouterr().out
-    for name in TASK_IDS:
+    for name in PAPER_TASKS:
         assert f"| {name} | paper: steepest (Mathematica) |" in out
         for method in ("gauss-newton", "newton"):
             assert f"| {name} | {method} |" in out

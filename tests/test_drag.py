@@ -15,9 +15,11 @@ import pytest
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
-from parkour_gym.drag import DragParkourBot, parkourbot_system
+from parkour_gym import errors
+from parkour_gym.drag import DragParkourBot
 from parkour_gym.errors import FlightTooLong, ImpactError
-from parkour_gym.parkourbot import ParkourBot, ParkourBotParams
+from parkour_gym.symbolic import SymbolicSystem
+from parkour_gym.systems.parkourbot import parkourbot
 from parkour_gym.tasks import make_task
 from planners import plan
 from planners.checks import check_gradient
@@ -33,13 +35,19 @@ def feasible(fun, *args):
         assume(False)
 
 
+def mech_energy(x, m=1.0, g=1.0):
+    """``m (|qdot|^2 / 2 + g q2)``, written from the paper's model."""
+    return m * (0.5 * (x[2] ** 2 + x[3] ** 2) + g * x[1])
+
+
 @settings(max_examples=20)
 @given(name=st.sampled_from(["bounce", "climb"]), offset=offsets)
 def test_zero_drag_is_the_closed_form_parkourbot(name, offset):
     closed = make_task(name)
     # make_task(drag=0) is the closed form itself; build the integrated system at c = 0.
-    drag = replace(closed, system=DragParkourBot(closed.system.params, 0.0, closed.system.energy))
-    assert isinstance(make_task(name, drag=0.0).system, ParkourBot)
+    drag = replace(closed, system=DragParkourBot(0.0, schedule=closed.system.schedule,
+                                                 **closed.system.params.to_dict()))
+    assert type(make_task(name, drag=0.0).system) is SymbolicSystem
     controls = closed.initial_guess[:, 0] + np.array(offset)
     a = feasible(closed.rollout, controls)
     b = drag.rollout(controls)
@@ -108,10 +116,12 @@ def test_flight_slot_derivatives_match_finite_differences(state, theta, drag):
 
 
 def test_drag_dissipates_energy_in_flight():
-    bot, closed = DragParkourBot(drag=0.2), ParkourBot()
+    bot, closed = DragParkourBot(drag=0.2), parkourbot()
     x0 = np.array([-1.0, -0.5, 1.0, 1.0])
     _, x_minus = bot.flight(1, x0, 0.0, np.array([math.pi / 4]))
-    assert closed.mechanical_energy(x_minus) < closed.mechanical_energy(x0) - 1e-3
+    assert mech_energy(x_minus) < mech_energy(x0) - 1e-3
+    _, x_closed = closed.flight(1, x0, 0.0, np.array([math.pi / 4]))
+    assert mech_energy(x_closed) == pytest.approx(mech_energy(x0), abs=1e-12)
 
 
 @pytest.mark.parametrize("method", ["gauss-newton", "l-bfgs-b"])
@@ -132,20 +142,92 @@ def test_newton_names_the_missing_second_derivatives():
 def test_bad_drag_and_unreachable_walls_are_named():
     with pytest.raises(ValueError, match="drag must be a finite number >= 0"):
         DragParkourBot(drag=-1.0)
-    bot = DragParkourBot(ParkourBotParams(max_flight_time=1.0), drag=50.0)
+    with pytest.raises(ValueError, match="drag must be a finite number >= 0"):
+        parkourbot(drag=float("nan"))
+    with pytest.raises(ValueError, match="drag must be a finite number >= 0"):
+        parkourbot(drag=True)
+    with pytest.raises(ValueError, match="rtol"):
+        DragParkourBot(0.1, rtol=0.0)
+    bot = DragParkourBot(50.0, max_flight_time=1.0)
     with pytest.raises(FlightTooLong, match="impact 1"):
         bot.flight(1, np.array([-1.0, 0.0, 1.0, 0.0]), 0.0, np.array([math.pi / 4]))
 
 
 def test_system_factory_for_the_environments():
-    assert isinstance(parkourbot_system(drag=0.0), ParkourBot)
-    system = parkourbot_system(drag=0.1, energy_as_control=True)
-    assert isinstance(system, DragParkourBot) and system.control_dim == 2
+    assert type(parkourbot(drag=0.0)) is SymbolicSystem
+    system = parkourbot(drag=0.1, energy_as_control=True)
+    assert isinstance(system, DragParkourBot) and system.control_dim == 2 and system.drag == 0.1
+    assert system.failure_reasons == errors.FAILURE_REASONS
     lo, hi = system.control_bounds
-    assert (lo[1], hi[1]) == ParkourBotParams().energy_bounds
+    assert (lo[1], hi[1]) == parkourbot().params.energy_bounds
     tau, x_minus = system.flight(1, np.array([-1.0, -0.5, 1.0, 1.0]), 0.0, np.array([0.8, 0.1]))
     x_plus = system.impact_map(1, x_minus, np.array([0.8, 0.1]))
     assert tau > 0 and x_plus[2] < 0
+
+
+def step_rows():
+    """Take-off states and inputs ``[theta, E]``: near the paper's orbit, and one row per
+    failure the flight or the impact can have."""
+    rng = np.random.default_rng(5)
+    n = 12
+    x = np.column_stack([rng.uniform(-1.1, -0.8, n), rng.uniform(-1, 1, n), rng.uniform(0.6, 1.4, n),
+                         rng.uniform(-0.5, 1.5, n)])
+    u = np.column_stack([rng.uniform(0.5, 1.1, n), rng.uniform(-0.1, 0.2, n)])
+    RIGHT, LEFT = math.pi / 4, 3 * math.pi / 4
+    failing = [
+        ((math.nan, -0.5, 1.0, 1.0), (RIGHT, 0.0)),  # non_finite_input
+        ((-1.0, -0.5, 1.0, 1.0), (RIGHT, math.inf)),  # non_finite_input (the energy)
+        ((0.0, 0.0, 0.0, 1.0), (RIGHT, 0.0)),  # no_horizontal_velocity
+        ((-1.0, -0.5, 1.0, 1.0), (LEFT, 0.0)),  # leg_points_away
+        ((1.1, -0.5, 1.0, 1.0), (RIGHT, 0.0)),  # foot_cannot_reach
+        ((-1.0, -0.5, 0.05, 1.0), (RIGHT, 0.0)),  # flight_too_long
+        ((-1.0, -0.5, 1.0, -10.0), (RIGHT, 0.0)),  # below_floor
+        ((-1.0, -0.5, 1.0, 3.5), (RIGHT, 0.0)),  # leg_not_compressed
+        ((-1.0, -0.5, 1.0, 1.0), (RIGHT, -1.5)),  # insufficient_energy
+        ((-1.0, -0.5, 1.0, 1.0), (1.4, 0.0)),  # rebound_into_wall
+    ]
+    x = np.vstack([x, [r[0] for r in failing]])
+    u = np.vstack([u, [r[1] for r in failing]])
+    return x, u
+
+
+def test_drag_step_batch_is_its_step_row_by_row():
+    bot = parkourbot(drag=0.1)
+    x, u = step_rows()
+    duration, x_minus, x_plus, code = bot.step_batch(x, u)
+    # The failures that do not depend on the flight's dynamics (the others may not happen with
+    # drag: the rows are the closed form's, see the next test).
+    assert {1, 2, 3, 4, 5} <= set(code[-10:].tolist()) and (code[:-10] == 0).all()
+    assert np.isfinite(x_minus).all() and np.isfinite(x_plus).all()
+    for i in range(len(x)):
+        try:
+            T, xm, xp = bot.step(1, x[i].tolist(), u[i].tolist())
+        except ImpactError as err:
+            assert code[i] == 1 + bot.failure_reasons.index(err.reason)
+            assert duration[i] == 0.0 and (x_plus[i] == np.nan_to_num(x[i])).all()
+            continue
+        assert code[i] == 0 and duration[i] == T
+        assert tuple(x_minus[i]) == xm and tuple(x_plus[i]) == xp
+
+
+def test_zero_drag_step_batch_is_the_closed_forms():
+    x, u = step_rows()
+    integrated = DragParkourBot(0.0).step_batch(x, u)
+    closed = parkourbot().step_batch(x, u)
+    assert closed[3][-10:].tolist() == [1, 1, *range(2, len(errors.FAILURE_REASONS) + 1)]
+    np.testing.assert_array_equal(integrated[3], closed[3])
+    for a, b in zip(integrated[:3], closed[:3], strict=True):
+        np.testing.assert_allclose(a, b, atol=1e-9)
+
+
+def test_the_drag_system_pickles():
+    import pickle
+
+    bot = parkourbot(drag=0.1, energy=(0.1, 0.0), l=0.35)
+    clone = pickle.loads(pickle.dumps(bot))
+    assert isinstance(clone, DragParkourBot) and clone.drag == 0.1 and clone.params == bot.params
+    x = [-1.0, -0.5, 1.0, 1.0]
+    assert clone.step(1, x, [0.8, 0.1]) == bot.step(1, x, [0.8, 0.1])
 
 
 def test_parkour_plan_drag_option(capsys):

@@ -20,9 +20,11 @@ from hypothesis import strategies as st
 import parkour_gym
 from parkour_gym import errors
 from parkour_gym.envs.parkour import ParkourBotEnv
-from parkour_gym.tasks import make_task
+from parkour_gym.systems.parkourbot import SPEC
+from parkour_gym.tasks import make_task, task_entry
 
-IDS = list(parkour_gym.ENV_IDS)
+#: The ParkourBot's environment ids (other systems' environments are tested with them).
+IDS = [env_id for env_id, task in parkour_gym.ENV_IDS.items() if task_entry(task).spec is SPEC]
 RIGHT, LEFT = math.pi / 4, 3 * math.pi / 4
 #: Option sets every id is checked under.
 CONFIGS = [
@@ -65,8 +67,11 @@ def paper_angles(n=6):
 
 
 def test_registration_is_idempotent_and_complete():
-    importlib.reload(parkour_gym)  # registering again must neither raise nor warn
-    for env_id, task in parkour_gym.ENV_IDS.items():
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        importlib.reload(parkour_gym)  # registering again must neither raise nor warn
+    for env_id in IDS:
+        task = parkour_gym.ENV_IDS[env_id]
         spec = gym.spec(env_id)
         assert spec.entry_point == "parkour_gym.envs.parkour:ParkourBotEnv"
         assert spec.vector_entry_point == "parkour_gym.envs.parkour:ParkourBotVectorEnv"
@@ -93,7 +98,7 @@ def test_every_model_and_task_parameter_is_a_make_keyword():
         2.0, 0.9, 0.25, 1.2, -5.0, 9.0, (-0.3, 0.4))
     assert env.task.n_impacts == 3 and env.penalty == 2.5
     assert env.task.x0.tolist() == [-1.0, -0.4, 1.1, 0.9]
-    assert env.task.system.energy == pytest.approx(2.0 * 0.9 * 0.1)  # climb: E = m g h
+    assert env.task.system.schedule == {"E": pytest.approx(2.0 * 0.9 * 0.1)}  # climb: E = m g h
     assert env.task.time_weights.tolist() == [0.1] * 3
 
 
@@ -238,7 +243,9 @@ def test_one_step_is_one_flight_and_one_impact_of_the_model():
                                                                           else 0.0))
         assert info["wall"] == (1 if k % 2 == 1 else -1)
         assert info["angle"] == paper_angles()[k - 1] and info["failure"] is None
-        assert info["energy"] == task.system.energy_at(k)
+        assert info["energy"] == task.system.scheduled_value("E", k) == pytest.approx(0.15)
+        assert info["inputs"].dtype == np.float64
+        assert info["inputs"].tolist() == [info["angle"], info["energy"]]
         assert info["stage_cost"] == task.stage_cost(k, traj.x_plus[k - 1], traj.taus[k - 1])
         assert reward == -info["stage_cost"]
         assert obs.dtype == np.float32 and obs in env.observation_space
@@ -255,6 +262,7 @@ def test_reset_observation_and_info():
     assert info["state"].tolist() == [-1, -0.5, 1, 1] and info["impact"] == 0
     assert info["flight_time"] == 0.0 and info["wall"] == 0 and info["failure"] is None
     assert math.isnan(info["angle"]) and math.isnan(info["energy"])
+    assert info["inputs"].shape == (2,) and np.isnan(info["inputs"]).all()
 
 
 @pytest.mark.parametrize("env_id", IDS)
@@ -310,6 +318,8 @@ def test_energy_action_replaces_the_task_energy():
     cost = make_task("bounce", energy=energies).cost(paper_angles())
     assert sum(s[1] for s in steps) == pytest.approx(-cost, rel=1e-12)
     assert [s[4]["energy"] for s in steps] == energies
+    assert [s[4]["inputs"].tolist() for s in steps] == [[a, e] for a, e in
+                                                        zip(paper_angles(), energies, strict=True)]
 
 
 def test_actions_outside_the_space_are_clipped():

@@ -16,7 +16,10 @@ DRAG = 0.05
 def drag_optimum():
     task = make_task("climb", drag=DRAG)
     assert isinstance(task.system, DragParkourBot)
-    return task, plan(task)
+    # L-BFGS-B needs the fewest integrated flights here (about 1 s; Gauss-Newton about 10 s).
+    result = plan(task, "l-bfgs-b")
+    assert result.success, result.message
+    return task, result
 
 
 def test_single_env_return_is_minus_the_drag_cost(drag_optimum):

@@ -1,8 +1,8 @@
 """The explicit first derivative of Section V against central finite differences.
 
-Every slot derivative of the ParkourBot on its own, then the assembled gradient (paper form,
-eqs. 11-12, and the adjoint form) and the full Jacobian ``Upsilon_k^i``, at random feasible points
-for every task and N from 1 to 20.
+Every slot derivative of the ParkourBot (the product's system, generated from its definition) on
+its own, then the assembled gradient (paper form, eqs. 11-12, and the adjoint form) and the full
+Jacobian ``Upsilon_k^i``, at random feasible points for every ParkourBot task and N from 1 to 20.
 """
 
 from __future__ import annotations
@@ -16,11 +16,13 @@ from hypothesis import assume, given
 from hypothesis import strategies as st
 
 from parkour_gym.errors import ImpactError
-from parkour_gym.parkourbot import ParkourBot, ParkourBotParams
-from parkour_gym.tasks import TASK_IDS, make_task
+from parkour_gym.systems.parkourbot import SPEC, parkourbot
+from parkour_gym.tasks import TASK_IDS, make_task, task_entry
 from planners.derivatives import adjoint_gradient, linearize, paper_gradient, state_jacobian
 from planners.objective import Objective
 
+#: The ParkourBot's registered tasks (the paper's three cases).
+PARKOURBOT_TASKS = tuple(t for t in TASK_IDS if task_entry(t).spec is SPEC)
 H = 1e-5
 RIGHT, LEFT = math.pi / 4, 3 * math.pi / 4
 
@@ -64,21 +66,23 @@ moving_right = st.tuples(
 
 @st.composite
 def flight_case(draw):
-    """A feasible flight: state moving at either wall, angle pointing at it, params."""
+    """A feasible flight: state moving at either wall, angle pointing at it, parameters."""
     q1, q2, v1, v2 = draw(moving_right)
     theta = draw(st.floats(0.15, 1.35))
     if draw(st.booleans()):  # mirror: moving left, leg at the left wall
         q1, v1, theta = -q1, -v1, math.pi - theta
-    p = ParkourBotParams(g=draw(st.floats(0.2, 2.0)), l=draw(st.floats(0.1, 0.5)),
-                         m=draw(st.floats(0.5, 2.0)))
+    params = dict(g=draw(st.floats(0.2, 2.0)), l=draw(st.floats(0.1, 0.5)),
+                  m=draw(st.floats(0.5, 2.0)))
     energy = draw(st.floats(-0.2, 0.5))
-    return np.array([q1, q2, v1, v2]), draw(st.floats(-3.0, 3.0)), theta, energy, p
+    return np.array([q1, q2, v1, v2]), draw(st.floats(-3.0, 3.0)), theta, energy, params
 
 
 @given(case=flight_case(), energy_as_control=st.booleans())
 def test_flight_derivatives_against_finite_differences(case, energy_as_control):
-    x_prev, tau_prev, theta, energy, p = case
-    bot = ParkourBot(p, 0.0 if energy_as_control else energy, energy_as_control)
+    x_prev, tau_prev, theta, energy, params = case
+    bot = parkourbot(energy=0.0 if energy_as_control else energy,
+                     energy_as_control=energy_as_control, **params)
+    g = params["g"]
     xi = np.array([theta, energy]) if energy_as_control else np.array([theta])
     tau, x_minus = feasible(bot.flight, 1, x_prev, tau_prev, xi)
     # The perturbed flights must stay feasible too.
@@ -99,7 +103,7 @@ def test_flight_derivatives_against_finite_differences(case, energy_as_control):
 
     # f: the paper's vector field [q1dot, q2dot, 0, -g] at both ends.
     def field(x):
-        return np.array([x[2], x[3], 0.0, -p.g])
+        return np.array([x[2], x[3], 0.0, -g])
 
     np.testing.assert_allclose(fd.f_start, field(x_prev), atol=1e-14)
     np.testing.assert_allclose(fd.f_end, field(x_minus), atol=1e-14)
@@ -130,18 +134,19 @@ def impact_case(draw):
     if draw(st.booleans()):
         x_minus[[0, 2]] *= -1
         theta = math.pi - theta
-    p = ParkourBotParams(m=draw(st.floats(0.5, 2.0)))
+    m = draw(st.floats(0.5, 2.0))
     energy = draw(st.floats(-0.5, 1.0))
     s, c = math.sin(theta), math.cos(theta)
     radial = -c * x_minus[2] + s * x_minus[3]
-    assume(radial < -0.05 and radial**2 + 2 * energy / p.m > 0.05)
-    return x_minus, theta, energy, p
+    assume(radial < -0.05 and radial**2 + 2 * energy / m > 0.05)
+    return x_minus, theta, energy, m
 
 
 @given(case=impact_case(), energy_as_control=st.booleans())
 def test_impact_map_derivatives_against_finite_differences(case, energy_as_control):
-    x_minus, theta, energy, p = case
-    bot = ParkourBot(p, 0.0 if energy_as_control else energy, energy_as_control)
+    x_minus, theta, energy, m = case
+    bot = parkourbot(energy=0.0 if energy_as_control else energy,
+                     energy_as_control=energy_as_control, m=m)
     xi = np.array([theta, energy]) if energy_as_control else np.array([theta])
     feasible(bot.impact_map, 1, x_minus, xi)
     d_state = feasible(central_difference, lambda z: bot.impact_map(1, z, xi), x_minus)
@@ -153,7 +158,7 @@ def test_impact_map_derivatives_against_finite_differences(case, energy_as_contr
 
 
 def test_impact_map_derivatives_use_the_impact_energy_schedule():
-    bot = ParkourBot(energy=(0.0, 0.8))
+    bot = parkourbot(energy=(0.0, 0.8))
     x_minus, xi = np.array([1.0, -0.5, 1.0, -1.0]), np.array([0.7])
     fd = central_difference(lambda z: bot.impact_map(2, z, xi), x_minus)
     assert_close(bot.impact_map_derivatives(2, x_minus, xi).d_state, fd)
@@ -166,7 +171,7 @@ def test_impact_map_derivatives_use_the_impact_energy_schedule():
 @st.composite
 def feasible_point(draw, energy_as_control=False, time_weight=0.0):
     """A task and a random feasible point near the period-1 orbit."""
-    name = draw(st.sampled_from(TASK_IDS))
+    name = draw(st.sampled_from(PARKOURBOT_TASKS))
     n = draw(st.integers(1, 20))
     spread = 0.2 if n <= 6 else 0.06
     task = make_task(name, n_impacts=n, energy_as_control=energy_as_control,
@@ -204,7 +209,7 @@ def test_gradient_against_finite_differences(point):
     check_gradient(task, z)
 
 
-@pytest.mark.parametrize("name", TASK_IDS)
+@pytest.mark.parametrize("name", PARKOURBOT_TASKS)
 @pytest.mark.parametrize("n", [1, 2, 7, 20])
 def test_gradient_every_task_and_horizon_at_the_initial_guess(name, n):
     task = make_task(name, n_impacts=n)

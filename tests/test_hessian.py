@@ -1,10 +1,11 @@
 """The exact second derivative of J against finite differences.
 
-The ParkourBot's second slot derivatives (flight and impact map) against second central
-differences of the maps themselves; the assembled Hessian (planners.hessian) against central
-differences of the exact gradient (planners.checks.check_hessian), at random feasible controls,
-for every task, several N, with and without the energy as a control and the time term; the
-Gauss-Newton pieces (residuals, R^T R) against J and the Hessian.
+The ParkourBot's second slot derivatives (flight and impact map; the product's system, generated
+from its definition) against second central differences of the maps themselves; the assembled
+Hessian (planners.hessian) against central differences of the exact gradient
+(planners.checks.check_hessian), at random feasible controls, for every ParkourBot task, several
+N, with and without the energy as a control and the time term; the Gauss-Newton pieces
+(residuals, R^T R) against J and the Hessian.
 """
 
 from __future__ import annotations
@@ -17,14 +18,16 @@ from hypothesis import assume, given
 from hypothesis import strategies as st
 
 from parkour_gym.errors import ImpactError
-from parkour_gym.parkourbot import ParkourBot, ParkourBotParams
 from parkour_gym.system import HybridImpactSystem
-from parkour_gym.tasks import TASK_IDS, make_task
+from parkour_gym.systems.parkourbot import SPEC, parkourbot
+from parkour_gym.tasks import TASK_IDS, make_task, task_entry
 from planners.checks import check_gradient, check_hessian
 from planners.derivatives import adjoint_gradient, linearize
 from planners.hessian import hessian
 from planners.least_squares import residual_jacobian, residuals
 
+#: The ParkourBot's registered tasks (the paper's three cases).
+PARKOURBOT_TASKS = tuple(t for t in TASK_IDS if task_entry(t).spec is SPEC)
 EPS2 = 1e-4  # step of the second differences of values
 
 
@@ -55,8 +58,7 @@ right_angles = st.floats(0.4, 1.2)
 
 @given(state=states, theta=right_angles, energy=st.floats(-0.1, 0.3), as_control=st.booleans())
 def test_flight_second_derivatives_match_second_differences(state, theta, energy, as_control):
-    bot = ParkourBot(ParkourBotParams(), energy=0.0 if as_control else energy,
-                     energy_as_control=as_control)
+    bot = parkourbot(energy=0.0 if as_control else energy, energy_as_control=as_control)
     xi = np.array([theta, energy] if as_control else [theta])
     x_prev = np.array(state)
     tau, x_minus = feasible(bot.flight, 1, x_prev, 0.3, xi)
@@ -77,8 +79,7 @@ def test_flight_second_derivatives_match_second_differences(state, theta, energy
 @given(v=st.tuples(st.floats(0.3, 1.5), st.floats(-1.5, 0.5)), theta=right_angles,
        energy=st.floats(-0.1, 0.3), as_control=st.booleans())
 def test_impact_map_second_derivatives_match_second_differences(v, theta, energy, as_control):
-    bot = ParkourBot(ParkourBotParams(), energy=0.0 if as_control else energy,
-                     energy_as_control=as_control)
+    bot = parkourbot(energy=0.0 if as_control else energy, energy_as_control=as_control)
     xi = np.array([theta, energy] if as_control else [theta])
     x_minus = np.array([1.0, 0.2, *v])
     feasible(bot.impact_map, 1, x_minus, xi)
@@ -106,7 +107,7 @@ def random_task_and_controls(name, n_impacts, as_control, time_weight, offsets, 
 
 
 @given(
-    name=st.sampled_from(TASK_IDS),
+    name=st.sampled_from(PARKOURBOT_TASKS),
     n_impacts=st.sampled_from([1, 2, 3, 6, 10]),
     as_control=st.booleans(),
     time_weight=st.sampled_from([0.0, 0.5]),
@@ -123,7 +124,7 @@ def test_hessian_matches_differences_of_the_exact_gradient(name, n_impacts, as_c
     np.testing.assert_array_equal(H, H.T)
 
 
-@given(name=st.sampled_from(TASK_IDS), n_impacts=st.sampled_from([1, 3, 6]),
+@given(name=st.sampled_from(PARKOURBOT_TASKS), n_impacts=st.sampled_from([1, 3, 6]),
        as_control=st.booleans(),
        offsets=st.lists(st.floats(-0.15, 0.15), min_size=10, max_size=10),
        energies=st.lists(st.floats(-0.05, 0.1), min_size=10, max_size=10))
@@ -133,7 +134,7 @@ def test_check_gradient_is_small_for_a_correct_system(name, n_impacts, as_contro
     assert feasible(check_gradient, task, controls) < 1e-6
 
 
-@given(name=st.sampled_from(TASK_IDS), as_control=st.booleans(),
+@given(name=st.sampled_from(PARKOURBOT_TASKS), as_control=st.booleans(),
        offsets=st.lists(st.floats(-0.15, 0.15), min_size=10, max_size=10),
        energies=st.lists(st.floats(-0.05, 0.1), min_size=10, max_size=10))
 def test_residuals_square_to_the_cost_and_their_jacobian_is_the_gauss_newton_matrix(
@@ -164,12 +165,16 @@ def test_hessian_differs_from_gauss_newton_away_from_the_optimum():
 
 
 class FirstOrderOnly(HybridImpactSystem):
-    """A ParkourBot that hides its second derivatives, as a new system would at first."""
+    """The ParkourBot behind only the interface's required methods, as a new system would be at
+    first: no batched and no second slot derivatives."""
 
     state_dim, control_dim = 4, 1
 
     def __init__(self):
-        self.bot = ParkourBot()
+        self.bot = parkourbot()
+        self.input_names = self.bot.input_names
+        self.controls = self.bot.controls
+        self.failure_reasons = self.bot.failure_reasons
 
     def flight(self, k, x_prev, tau_prev, xi):
         return self.bot.flight(k, x_prev, tau_prev, xi)
@@ -182,6 +187,21 @@ class FirstOrderOnly(HybridImpactSystem):
 
     def impact_map_derivatives(self, k, x_minus, xi):
         return self.bot.impact_map_derivatives(k, x_minus, xi)
+
+    def impact_inputs(self, k, xi):
+        return self.bot.impact_inputs(k, xi)
+
+    def impact_inputs_batch(self, k, xi):
+        return self.bot.impact_inputs_batch(k, xi)
+
+    def step(self, k, x, u):
+        return self.bot.step(k, x, u)
+
+    def step_batch(self, x, u):
+        return self.bot.step_batch(x, u)
+
+    def input_bounds(self, name):
+        return self.bot.input_bounds(name)
 
 
 def test_a_system_without_second_derivatives_names_what_is_missing():

@@ -18,16 +18,16 @@ from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from parkour_gym.errors import ImpactError
-from parkour_gym.tasks import TASK_IDS, make_task
+from parkour_gym.tasks import make_task
 from planners import BOUNDED_METHODS, DEFAULT_METHOD, METHODS, plan
 from planners.bounds import control_bounds, projected_gradient
 from planners.cli import main as plan_main
 from planners.derivatives import linearize
 from planners.hessian import hessian
-from planners.paper import PAPER_RESULTS
+from planners.paper import PAPER_RESULTS, PAPER_TASKS
 
 
-@pytest.mark.parametrize("name", TASK_IDS)
+@pytest.mark.parametrize("name", PAPER_TASKS)
 @pytest.mark.parametrize("method", METHODS)
 def test_every_method_reaches_the_papers_optimum(method, name):
     result = plan(make_task(name), method)

@@ -9,10 +9,15 @@ import pytest
 from hypothesis import assume, given
 from hypothesis import strategies as st
 
+from parkour_gym import tasks
 from parkour_gym.errors import ImpactError
-from parkour_gym.parkourbot import ParkourBot, ParkourBotParams
 from parkour_gym.rollout import rollout
-from parkour_gym.tasks import TASK_IDS, make_task
+from parkour_gym.symbolic import SymbolicSystem
+from parkour_gym.systems.parkourbot import SPEC
+from parkour_gym.tasks import TASK_IDS, make_task, task_entry
+
+#: The ParkourBot's registered tasks (the paper's three cases).
+PARKOURBOT_TASKS = tuple(t for t in TASK_IDS if task_entry(t).spec is SPEC)
 
 X0 = np.array([-1.0, -0.5, 1.0, 1.0])
 RIGHT, LEFT = math.pi / 4, 3 * math.pi / 4
@@ -31,7 +36,7 @@ def test_bounce_targets_alternate_mirrored_and_start(x0, n):
     for k in range(1, n + 1):
         np.testing.assert_array_equal(task.targets[k - 1], mirrored if k % 2 == 1 else x0)
         np.testing.assert_array_equal(task.weights[k - 1], np.eye(4))
-    assert task.system.energy_at(1) == 0.0
+    assert task.system.scheduled_value("E", 1) == 0.0
     np.testing.assert_array_equal(task.x0, x0)
 
 
@@ -64,7 +69,7 @@ def test_climb_heights_and_energy(h, m, g, n):
     q2_0 = X0[1]
     np.testing.assert_allclose(task.targets[:, 1], q2_0 + h * np.arange(n), rtol=0, atol=1e-15)
     for k in range(1, n + 1):
-        assert task.system.energy_at(k) == pytest.approx(m * g * h, rel=1e-15)
+        assert task.system.scheduled_value("E", k) == pytest.approx(m * g * h, rel=1e-15)
         np.testing.assert_array_equal(task.weights[k - 1], np.diag([0.0, 1.0, 0.0, 0.0]))
     assert task.system.params.m == m and task.system.params.g == g
 
@@ -80,7 +85,10 @@ def test_climb_cost_weights_only_the_height():
 def test_climb_target_heights_and_energy_list():
     task = make_task("climb", n_impacts=3, targets=[0.0, 0.1, 0.2], energy=[0.1, 0.0, 0.2])
     np.testing.assert_array_equal(task.targets[:, 1], [0.0, 0.1, 0.2])
-    assert [task.system.energy_at(k) for k in (1, 2, 3)] == [0.1, 0.0, 0.2]
+    assert [task.system.scheduled_value("E", k) for k in (1, 2, 3)] == [0.1, 0.0, 0.2]
+    # The tail of the task keeps the energies of its impacts.
+    tail = task.with_start(X0, first_impact=2)
+    assert [tail.system.scheduled_value("E", k) for k in (1, 2)] == [0.0, 0.2]
 
 
 def test_custom_weights_and_time_cost():
@@ -114,7 +122,8 @@ def test_energy_as_control_guess_and_system():
     task = make_task("climb", n_impacts=4, energy_as_control=True)
     assert task.initial_guess.shape == (4, 2)
     np.testing.assert_allclose(task.initial_guess[:, 1], 0.15)
-    assert task.system.energy_as_control and task.system.control_dim == 2
+    assert task.system.controls == ("theta", "E") and task.system.control_dim == 2
+    assert task.system.schedule == {}
     assert task.options["energy_as_control"] is True
 
 
@@ -142,7 +151,8 @@ def test_energy_as_control_guess_and_system():
         (dict(time_targets=[float("nan")] * 6), "time_targets"),
         (dict(m=-1.0), "'m'"),
         (dict(l=0.0), "'l'"),
-        (dict(params=ParkourBotParams(), g=2.0), "params"),
+        (dict(params={"g": 2.0}), "params"),  # the parameters are keywords of their own
+        (dict(mass=2.0), "mass"),
     ],
 )
 def test_make_task_errors_name_the_argument(kwargs, word):
@@ -158,7 +168,7 @@ def test_make_task_targets_validated_for_climb_heights():
 
 @given(first=st.integers(1, 6), data=st.data(), time_weight=st.sampled_from([0.0, 0.4]))
 def test_with_start_gives_the_tail_of_the_objective(first, data, time_weight):
-    name = data.draw(st.sampled_from(TASK_IDS))
+    name = data.draw(st.sampled_from(PARKOURBOT_TASKS))
     energy = [0.0, 0.1, 0.05, 0.2, 0.0, 0.1] if name == "climb" else None
     task = make_task(name, n_impacts=6, energy=energy, time_weight=time_weight)
     offsets = data.draw(st.lists(st.floats(-0.1, 0.1), min_size=6, max_size=6))
@@ -190,7 +200,7 @@ def test_with_start_rejects_impacts_outside_the_task():
 
 @given(
     data=st.data(),
-    name=st.sampled_from(TASK_IDS),
+    name=st.sampled_from(PARKOURBOT_TASKS),
     n=st.integers(1, 8),
     time_weight=st.floats(0.0, 2.0),
 )
@@ -226,9 +236,18 @@ def test_trajectory_cost_is_the_sum_of_stage_costs():
 
 
 def test_task_ids_and_system():
-    assert set(TASK_IDS) == {"bounce-terminal", "bounce", "climb"}
-    for name in TASK_IDS:
+    assert PARKOURBOT_TASKS == ("bounce-terminal", "bounce", "climb")
+    # The module's constants are read from the registry: every system's tasks are there.
+    assert tasks.TASK_IDS == tasks.task_ids() == TASK_IDS
+    assert set(tasks.SUCCESS_THRESHOLDS) == set(TASK_IDS)
+    for name in PARKOURBOT_TASKS:
         task = make_task(name)
         assert task.name == name and task.n_impacts == 6
-        assert isinstance(task.system, ParkourBot)
+        assert type(task.system) is SymbolicSystem and task.system.spec is SPEC
         np.testing.assert_array_equal(task.x0, X0)
+        entry = task_entry(name)
+        assert entry.entry_point == "parkour_gym.envs.parkour:ParkourBotEnv"
+        assert task.success_threshold == entry.success_threshold == tasks.SUCCESS_THRESHOLDS[name]
+        assert task.options["n_impacts"] == 6 and task.options["m"] == 1.0
+    with pytest.raises(ValueError, match="unknown task 'jump'"):
+        task_entry("jump")

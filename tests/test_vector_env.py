@@ -13,11 +13,15 @@ from hypothesis import strategies as st
 
 import parkour_gym
 from parkour_gym import errors
-from parkour_gym.envs.parkour import ParkourBotVectorEnv, _NormalStreams
+from parkour_gym.envs.impact import ImpactVectorEnv, _NormalStreams
+from parkour_gym.envs.parkour import ParkourBotVectorEnv
+from parkour_gym.systems.parkourbot import SPEC
+from parkour_gym.tasks import task_entry
 
-IDS = list(parkour_gym.ENV_IDS)
+#: The ParkourBot's environment ids.
+IDS = [env_id for env_id, task in parkour_gym.ENV_IDS.items() if task_entry(task).spec is SPEC]
 INFO_KEYS = ("state", "impact", "impact_time", "flight_time", "wall", "pre_impact_state", "angle",
-             "energy", "stage_cost", "failure")
+             "energy", "inputs", "stage_cost", "failure")
 
 
 def make_vec(env_id, n, **kwargs):
@@ -65,7 +69,8 @@ def compare(obs, reward, terminated, info, expected):
 
 def test_make_vec_gives_the_native_vector_env():
     venv = make_vec("ParkourBot-Climb-v0", 3, action_mode="toward_wall")
-    assert isinstance(venv, ParkourBotVectorEnv) and isinstance(venv, gym.vector.VectorEnv)
+    assert isinstance(venv, ParkourBotVectorEnv) and isinstance(venv, ImpactVectorEnv)
+    assert isinstance(venv, gym.vector.VectorEnv)
     assert venv.metadata["autoreset_mode"] is AutoresetMode.NEXT_STEP
     assert venv.task.name == "climb" and venv.action_mode == "toward_wall"
     assert venv.action_space.shape == (3, 1) and venv.observation_space.shape == (3, 9)
@@ -73,6 +78,11 @@ def test_make_vec_gives_the_native_vector_env():
                                                 action_mode="toward_wall").action_space
     obs, info = venv.reset(seed=0)
     assert obs in venv.observation_space and info["state"].dtype == np.float64
+    assert set(info) == set(INFO_KEYS) and info["inputs"].shape == (3, 2)
+    assert np.isnan(info["inputs"]).all()
+    info = venv.step(np.full((3, 1), 0.7))[4]
+    assert info["inputs"][:, 0].tolist() == [0.7] * 3 == info["angle"].tolist()
+    assert info["inputs"][:, 1].tolist() == [pytest.approx(0.15)] * 3
 
 
 @pytest.mark.parametrize("kwargs", [

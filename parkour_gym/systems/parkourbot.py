@@ -280,6 +280,9 @@ def make_parkourbot_task(
         energy = tuple(float(e) for e in energy)
         if len(energy) != n_impacts:
             raise ValueError(f"energy must have {n_impacts} entries, got {len(energy)}")
+    if isinstance(energy, bool) or not all(isinstance(e, int | float) and math.isfinite(e)
+                                           for e in np.atleast_1d(energy).tolist()):
+        raise ValueError(f"energy must be a finite number or {n_impacts} of them, got {energy!r}")
     system = parkourbot(energy=0.0 if energy_as_control else energy,
                         energy_as_control=energy_as_control, drag=drag, **params)
     if initial_guess is None:
