@@ -39,6 +39,7 @@ arrays, scalars are Python floats):
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import importlib.util
 import inspect
@@ -142,6 +143,12 @@ def generate_source(spec, controls: tuple[str, ...]) -> str:
     m = len(xi)
     params = list(symbols.params)
     constants = list(eqs.constants.items())
+    if eqs.flow is not None:
+        return _integrated_source(sp, eqs, symbols, controls, xi)
+    flight_conditions = list(eqs.flight_conditions) + [
+        (r, sp.sympify(c).subs(dict(zip(x, sp.Matrix(eqs.flight).subs(t, T), strict=True)),
+                               simultaneous=True), msg) for r, c, msg in eqs.landing_conditions]
+    eqs = dataclasses.replace(eqs, flight_conditions=flight_conditions, landing_conditions=())
 
     flight = sp.Matrix(eqs.flight)
     x_minus = flight.subs(t, T)
@@ -170,7 +177,7 @@ def generate_source(spec, controls: tuple[str, ...]) -> str:
     d2_xm = [[total(d) for d in row] for row in d_xm]  # [out][w][w]
 
     guard_only = eqs.duration is None
-    reasons = ["non_finite_input", *(["no_impact"] if guard_only else []),
+    reasons = ["non_finite_input", *([eqs.no_impact_reason] if guard_only else []),
                *(c[0] for c in eqs.flight_conditions),
                *(c[0] for c in eqs.impact_conditions)]
     seen = []
@@ -185,7 +192,11 @@ def generate_source(spec, controls: tuple[str, ...]) -> str:
     out.append(f"FAILURE_REASONS = {tuple(reasons)!r}\n")
     out.append(f"FLIGHT_MESSAGES = {tuple((r, msg) for r, _, msg in eqs.flight_conditions)!r}\n")
     out.append(f"IMPACT_MESSAGES = {tuple((r, msg) for r, _, msg in eqs.impact_conditions)!r}\n")
-    out.append(f"CONTROLS = {tuple(controls)!r}\nHAS_DURATION = {eqs.duration is not None!r}\n")
+    out.append(f"CONTROLS = {tuple(controls)!r}\nHAS_DURATION = {eqs.duration is not None!r}\n"
+               f"INTEGRATED = False\nNO_IMPACT = {code_of.get(eqs.no_impact_reason, 0)}\n")
+    if guard_only:
+        out.append(f"MISS_MESSAGE = ({eqs.no_impact_reason!r}, "
+                   "'the guard is not crossed within max_flight_time')\n")
 
     nf = code_of["non_finite_input"]
     flight_items = ([("define", T, duration)] if not guard_only else [])
@@ -285,6 +296,80 @@ def generate_source(spec, controls: tuple[str, ...]) -> str:
                                       outputs=[("g", (), {(): G_t})]))
         out.append(gen.batch_function("guard_rate", x, u, params, with_T=False, time_arg=True,
                                       outputs=[("g", (), {(): sp.diff(G_t, t)})]))
+    return "\n\n".join(out) + "\n"
+
+
+def _dedup(names):
+    out = []
+    for name in names:
+        if name not in out:
+            out.append(name)
+    return out
+
+
+def _integrated_source(sp, eqs, symbols, controls, xi) -> str:
+    """The kernels of a flight given by its vector field ``f(x)`` (integrated at run time).
+
+    Scalar kernels on Python floats: ``takeoff`` (the flight conditions, in the take-off
+    state and the inputs), ``landing`` (the landing conditions, in the pre-impact state, the
+    inputs and ``T``), ``impact``, the flow ``f`` and its Jacobian for the integrator and its
+    variational equation, the guard and its gradient for the event and the implicit function
+    theorem; batched ``impact_jacobian`` and ``impact_hessian``.
+    """
+    x, u = list(symbols.state), list(symbols.inputs)
+    n, m = len(x), len(xi)
+    params = list(symbols.params)
+    flow = sp.Matrix(eqs.flow)
+    guard = sp.sympify(eqs.guard)
+    delta = sp.Matrix(eqs.impact_map)
+    miss = eqs.no_impact_reason
+    reasons = _dedup(["non_finite_input", *(c[0] for c in eqs.flight_conditions), miss,
+                      *(c[0] for c in eqs.landing_conditions), *(c[0] for c in eqs.impact_conditions)])
+    code_of = {r: i + 1 for i, r in enumerate(reasons)}
+    nf = code_of["non_finite_input"]
+    flight_messages = (*((r, msg) for r, _, msg in eqs.flight_conditions),
+                       (miss, "the guard is not crossed within max_flight_time"),
+                       *((r, msg) for r, _, msg in eqs.landing_conditions))
+    gen = _Writer(sp, list(eqs.constants.items()))
+    out = [_NUMPY_PREAMBLE, f"FAILURE_REASONS = {tuple(reasons)!r}\n",
+           f"FLIGHT_MESSAGES = {flight_messages!r}\n",
+           f"IMPACT_MESSAGES = {tuple((r, msg) for r, _, msg in eqs.impact_conditions)!r}\n",
+           f"CONTROLS = {tuple(controls)!r}\nHAS_DURATION = False\nINTEGRATED = True\n"
+           f"NO_IMPACT = {code_of[miss]}\n"]
+    xs, us, ps = ([str(v) for v in group] for group in (x, u, params))
+
+    def scalar(name, args, items, tail, finite_inputs=()):
+        lines = [f"def {name}({', '.join(args)}):"]
+        if finite_inputs:
+            lines += [f"    if not math.isfinite({' + '.join(finite_inputs)}):",
+                      f"        if not ({' and '.join(f'math.isfinite({v})' for v in finite_inputs)}):",
+                      f"            return {nf}, 0.0, None"]
+        gen.scalar_stage(items, "_s", lines, "0.0, None")
+        lines.append(f"    {tail}")
+        out.append("\n".join(lines))
+
+    checks = [("check", code_of[r], c) for r, c, _ in eqs.flight_conditions]
+    scalar("takeoff", xs + us + ps, checks, "return 0, 0.0, None", xs + us)
+    checks = [("check", code_of[r], c) for r, c, _ in eqs.landing_conditions]
+    scalar("landing", xs + us + ps + ["T"], checks + [("finite", nf, list(x))], "return 0, 0.0, None")
+    checks = [("check", code_of[r], c) for r, c, _ in eqs.impact_conditions]
+    scalar("impact", xs + us + ps, checks + [("finite", nf, list(delta))], "return 0, 0.0, _out")
+    scalar("flow", xs + ps, [("output", None, list(flow))], "return _out")
+    scalar("flow_jacobian", xs + ps, [("output", None, list(flow.jacobian(x)))], "return _out")
+    scalar("guard", xs + us + ps, [("output", None, [guard])], "return _out[0]")
+    gradient = [sp.diff(guard, v) for v in x + xi]
+    scalar("guard_gradient", xs + us + ps, [("output", None, gradient)],
+           f"return _out[:{n}], _out[{n}:]")
+    d_x, d_c = delta.jacobian(x), delta.jacobian(xi)
+    out.append(gen.batch_function(
+        "impact_jacobian", x, u, params, with_T=False,
+        outputs=[("d_state", (n, n), {(i, j): d_x[i, j] for i in range(n) for j in range(n)}),
+                 ("d_control", (n, m), {(i, j): d_c[i, j] for i in range(n) for j in range(m)})]))
+    v = x + xi
+    entries = {(i, a, b): sp.diff(delta[i], v[a], v[b])
+               for i in range(n) for a in range(n + m) for b in range(n + m)}
+    out.append(gen.batch_function("impact_hessian", x, u, params, with_T=False,
+                                  outputs=[("H", (n, n + m, n + m), entries)], symmetric=True))
     return "\n\n".join(out) + "\n"
 
 

@@ -100,15 +100,26 @@ class Equations:
         impact_conditions: the same for the impact, in the pre-impact state and the inputs.
         constants: ``{symbol: expression}``, quantities constant where the system is feasible
             (the sign of a velocity that picks a wall): evaluated, but not differentiated.
+        flow: instead of ``flight``, the vector field ``f(x)`` (``n`` expressions of the state):
+            the flight is integrated numerically (``scipy.integrate.solve_ivp``, DOP853) to the
+            guard's event; ``Phi`` comes from the variational equation and the impact time's
+            derivatives from the implicit function theorem; no second derivatives. Its
+            ``flight_conditions`` are checked at take-off (the state and inputs only).
+        landing_conditions: ``(reason, condition, message)`` in the pre-impact state (the state
+            symbols), the inputs and ``T``, checked after the flight.
+        no_impact_reason: the reason when the guard is not crossed within ``max_flight_time``.
     """
 
-    flight: Sequence[Any]
+    flight: Sequence[Any] | None
     impact_map: Sequence[Any]
     duration: Any = None
     guard: Any = None
     flight_conditions: Sequence[tuple[str, Any, str]] = ()
     impact_conditions: Sequence[tuple[str, Any, str]] = ()
     constants: dict = field(default_factory=dict)
+    flow: Sequence[Any] | None = None
+    landing_conditions: Sequence[tuple[str, Any, str]] = ()
+    no_impact_reason: str = "no_impact"
 
 
 @dataclass(frozen=True)
@@ -270,6 +281,10 @@ class Params:
         object.__setattr__(self, "_values", state)
 
 
+#: Tolerances of integrated flights and their variational equation.
+INTEGRATION_RTOL, INTEGRATION_ATOL = 1e-11, 1e-12
+
+
 class SymbolicSystem(HybridImpactSystem):
     """A :class:`~parkour_gym.system.HybridImpactSystem` served from a spec's generated kernels.
 
@@ -328,7 +343,10 @@ class SymbolicSystem(HybridImpactSystem):
         self._scheduled = tuple((spec.input_names.index(i.name), self.schedule.get(i.name, i.default))
                                 for i in spec.inputs if i.name not in self.controls)
         self._messages = dict(self._kernels.FLIGHT_MESSAGES + self._kernels.IMPACT_MESSAGES)
-        self._guard_only = not self._kernels.HAS_DURATION
+        if hasattr(self._kernels, "MISS_MESSAGE"):
+            self._messages.setdefault(*self._kernels.MISS_MESSAGE)
+        self._integrated = self._kernels.INTEGRATED
+        self._guard_only = not self._kernels.HAS_DURATION and not self._integrated
         #: The inputs with the scalar schedules filled in, and the per-impact schedules.
         self._template = [0.0] * len(spec.inputs)
         self._per_impact = []
@@ -347,8 +365,11 @@ class SymbolicSystem(HybridImpactSystem):
         self.__dict__.update(state)
         self._setup()
 
-    #: Whether the second slot derivatives exist (Newton's method, the exact Hessian).
-    second_order = True
+    @property
+    def second_order(self) -> bool:
+        """Whether the second slot derivatives exist (Newton's method, the exact Hessian): not
+        for an integrated flight."""
+        return not self._integrated
 
     def __repr__(self):
         return (f"SymbolicSystem({self.spec.name}, controls={self.controls}, "
@@ -460,21 +481,20 @@ class SymbolicSystem(HybridImpactSystem):
 
     def _raise(self, k: int, code: int, x, u) -> None:
         reason = self.failure_reasons[code - 1]
-        detail = self._messages.get(reason) or {
-            "non_finite_input": "a state, input or result is not finite",
-            "no_impact": "the guard is not crossed within max_flight_time",
-        }[reason]
+        detail = self._messages.get(reason, "a state, input or result is not finite")
         names = self.spec.input_names
         raise errors.impact_error_type(reason)(
             k, f"{detail} (state {[float(v) for v in x]}, "
                f"{', '.join(f'{n} = {float(v):.6g}' for n, v in zip(names, u, strict=True))})")
 
     def _fly(self, k: int, x: Sequence[float], u: Sequence[float]) -> tuple[float, tuple]:
+        if self._integrated:
+            return self._integrated_fly(k, x, u)
         try:
             if self._guard_only:
                 T = float(self._durations(np.array([x], float), np.array([u], float))[0])
                 if math.isnan(T):
-                    code = 2 if all(map(math.isfinite, (*x, *u))) else 1
+                    code = self._kernels.NO_IMPACT if all(map(math.isfinite, (*x, *u))) else 1
                 else:
                     code, T, x_minus = self._kernels.flight(*x, *u, *self._P, T)
             else:
@@ -537,12 +557,14 @@ class SymbolicSystem(HybridImpactSystem):
             finite placeholders (``x_minus = x_plus = x``, ``duration = 0``). The state arrays are
             column-contiguous.
         """
+        if self._integrated:
+            return self._integrated_step_batch(x, u)
         with np.errstate(all="ignore"):
             if self._guard_only:
                 T = self._durations(x, u)
                 out = self._kernels.step_batch(x, u, T, self._P)
                 finite = np.isfinite(x).all(axis=1) & np.isfinite(u).all(axis=1)
-                out[3][np.isnan(T) & finite] = 2  # no_impact, after non_finite_input
+                out[3][np.isnan(T) & finite] = self._kernels.NO_IMPACT  # after non_finite_input
             else:
                 out = self._kernels.step_batch(x, u, self._P)
         duration, x_minus, x_plus, failure = out
@@ -580,6 +602,8 @@ class SymbolicSystem(HybridImpactSystem):
         return np.where(found, hi, np.nan)
 
     def flight_derivatives_batch(self, k, x_prev, tau_prev, xi, tau, x_minus):
+        if self._integrated:
+            return self._integrated_flight_derivatives(k, x_prev, tau_prev, xi, tau, x_minus)
         U = self.impact_inputs_batch(k, xi)
         d_state, d_control, phi, f_start, f_end = self._kernels.flight_jacobian(
             x_prev, U, np.asarray(tau) - np.asarray(tau_prev), self._P)
@@ -603,6 +627,10 @@ class SymbolicSystem(HybridImpactSystem):
             np.array([k]), np.asarray(x_minus, dtype=float)[None], np.asarray(xi, dtype=float)[None]))
 
     def flight_second_derivatives(self, k, x_prev, tau_prev, xi, tau, x_minus):
+        if self._integrated:
+            raise NotImplementedError(
+                f"{self.spec.name} does not provide flight_second_derivatives (its flight is "
+                "integrated numerically); use a first-order or Gauss-Newton method")
         return self._kernels.flight_hessian(x_prev, self.impact_inputs_batch(k, xi),
                                             np.asarray(tau) - np.asarray(tau_prev), self._P)
 
@@ -611,6 +639,12 @@ class SymbolicSystem(HybridImpactSystem):
 
     def sample_flight(self, x_prev, tau_prev, tau, num=50):
         t = np.linspace(0.0, float(tau) - float(tau_prev), num)
+        if self._integrated:
+            from scipy.integrate import solve_ivp
+
+            sol = solve_ivp(self._flow, (0.0, t[-1]), np.asarray(x_prev, dtype=float),
+                            method="DOP853", t_eval=t, rtol=INTEGRATION_RTOL, atol=INTEGRATION_ATOL)
+            return sol.y.T
         X = np.tile(np.asarray(x_prev, dtype=float), (num, 1))
         return self._kernels.flight_at(X, t, self._P)
 
@@ -619,9 +653,90 @@ class SymbolicSystem(HybridImpactSystem):
 
         The generated ``step_torch`` kernel; for the autograd peer of ``parkour-bench-plan``.
         """
-        if self._guard_only:
+        if self._guard_only or self._integrated:
             raise NotImplementedError(f"{self.spec.name} has no closed-form impact time")
         return self._kernels.step_torch(*x, *u, *self._P)
+
+    # -- integrated flights (Equations.flow) ----------------------------------------------
+
+    def _flow(self, t, y):
+        return self._kernels.flow(*y, *self._P)
+
+    def _integrated_fly(self, k, x, u):
+        """Take-off conditions, the integration to the guard's event, landing conditions."""
+        from scipy.integrate import solve_ivp
+
+        K, P = self._kernels, self._P
+        x = [float(v) for v in x]
+        try:
+            code = K.takeoff(*x, *u, *P)[0]
+        except (OverflowError, ZeroDivisionError, ValueError):
+            code = 1
+        if code:
+            self._raise(k, code, x, u)
+
+        def event(t, y):
+            return K.guard(*y, *u, *P)
+
+        event.terminal, event.direction = True, 1.0
+        sol = solve_ivp(self._flow, (0.0, float(self.params.max_flight_time)), x, method="DOP853",
+                        events=event, rtol=INTEGRATION_RTOL, atol=INTEGRATION_ATOL)
+        if not sol.t_events[0].size:
+            self._raise(k, K.NO_IMPACT, x, u)
+        T = float(sol.t_events[0][0])
+        x_minus = tuple(float(v) for v in sol.y_events[0][0])
+        try:
+            code = K.landing(*x_minus, *u, *P, T)[0]
+        except (OverflowError, ZeroDivisionError, ValueError):
+            code = 1
+        if code:
+            self._raise(k, code, x_minus, u)
+        return T, x_minus
+
+    def _integrated_step_batch(self, x, u):
+        """The rows one at a time (each an integration): the batch contract and codes."""
+        n = len(x)
+        duration, x_minus, x_plus = np.zeros(n), np.nan_to_num(x), np.nan_to_num(x)
+        failure = np.zeros(n, dtype=np.int64)
+        for i in range(n):
+            try:
+                duration[i], x_minus[i], x_plus[i] = self.step(1, x[i].tolist(), u[i].tolist())
+            except errors.ImpactError as err:
+                failure[i] = self.failure_reasons.index(err.reason) + 1
+                x_minus[i] = x_plus[i] = np.nan_to_num(x[i])
+        return duration, x_minus, x_plus, failure
+
+    def _integrated_flight_derivatives(self, k, x_prev, tau_prev, xi, tau, x_minus):
+        """``Phi`` from the variational equation ``Phi' = Df Phi``, ``Phi(0) = I``; the impact
+        time's derivatives by the implicit function theorem on the guard: ``D tau = -(dphi/dx
+        Phi, dphi/dxi) / (dphi/dx f(x^-))``."""
+        from scipy.integrate import solve_ivp
+
+        K, P = self._kernels, self._P
+        B, n = len(k), self.state_dim
+        U = self.impact_inputs_batch(k, xi)
+        out = {name: [] for name in ("d_tau_d_control", "d_tau_d_state", "phi", "f_start", "f_end")}
+
+        def variational(t, y):
+            jac = np.reshape(K.flow_jacobian(*y[:n], *P), (n, n))
+            return np.concatenate([K.flow(*y[:n], *P), (jac @ y[n:].reshape(n, n)).ravel()])
+
+        for b in range(B):
+            start = np.asarray(x_prev[b], dtype=float)
+            sol = solve_ivp(variational, (0.0, float(tau[b]) - float(tau_prev[b])),
+                            np.concatenate([start, np.eye(n).ravel()]), method="DOP853",
+                            rtol=INTEGRATION_RTOL, atol=INTEGRATION_ATOL)
+            phi = sol.y[n:, -1].reshape(n, n)
+            f_end = np.array(K.flow(*x_minus[b], *P))
+            g_x, g_xi = (np.array(v) for v in K.guard_gradient(*x_minus[b], *U[b], *P))
+            rate = g_x @ f_end
+            out["d_tau_d_state"].append(-(g_x @ phi) / rate)
+            out["d_tau_d_control"].append(-g_xi / rate)
+            out["phi"].append(phi)
+            out["f_start"].append(K.flow(*start, *P))
+            out["f_end"].append(f_end)
+        return FlightDerivatives(d_tau_d_time=np.ones(B),
+                                 **{name: np.array(v, dtype=float) for name, v in out.items()})
 
     def draw(self, ax, x_minus=None, u=None) -> None:
         """Draw the scene (no arguments) or the system at one impact (``spec.draw``)."""

@@ -1,8 +1,10 @@
 """The ParkourBot with air drag: numerical flight, event root, implicit-function derivatives.
 
-Its limit as the drag vanishes is the closed-form ParkourBot; its slot derivatives and the
-planner's gradient agree with finite differences to the integrator's tolerance; the planner
-optimizes it unchanged.
+The same definition with its flight given as a vector field (``DRAG_SPEC``): its limit as the
+drag vanishes is the closed-form ParkourBot; its slot derivatives and the planner's gradient
+agree with finite differences to the integrator's tolerance and with the hand-written
+integration (``tests/handwritten_drag.py``, once the package's); the planner optimizes it
+unchanged.
 """
 
 from __future__ import annotations
@@ -16,14 +18,20 @@ from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from parkour_gym import errors
-from parkour_gym.drag import DragParkourBot
 from parkour_gym.errors import FlightTooLong, ImpactError
 from parkour_gym.symbolic import SymbolicSystem
-from parkour_gym.systems.parkourbot import parkourbot
+from parkour_gym.systems.parkourbot import DRAG_SPEC, parkourbot
 from parkour_gym.tasks import make_task
 from planners import plan
 from planners.checks import check_gradient
 from planners.derivatives import adjoint_gradient, linearize
+
+
+def DragParkourBot(drag, **kwargs):
+    """The integrated ParkourBot at drag ``c`` (also at ``c = 0``, where ``parkourbot`` gives the
+    closed form)."""
+    return SymbolicSystem(DRAG_SPEC, drag=drag, **kwargs)
+
 
 offsets = st.lists(st.floats(-0.1, 0.1), min_size=6, max_size=6)
 
@@ -106,11 +114,14 @@ def test_flight_slot_derivatives_match_finite_differences(state, theta, drag):
                        / (2 * eps))
     fd_state = np.array(columns).T
     alpha = fl.phi + np.outer(fl.f_end, fl.d_tau_d_state)  # eq. 11, d x^- / d x_prev
-    np.testing.assert_allclose(fd_state[:4], alpha, atol=1e-6)
-    np.testing.assert_allclose(fd_state[4], fl.d_tau_d_state, atol=1e-6)
+    # Central differences through an adaptive integrator: its step sequence changes with the
+    # perturbation, an error of about rtol / eps ~ 1e-5 (seen: 1.5e-6 on an entry that is
+    # exactly 1). The exact agreement is with the hand-written integration (last test).
+    np.testing.assert_allclose(fd_state[:4], alpha, atol=1e-5)
+    np.testing.assert_allclose(fd_state[4], fl.d_tau_d_state, atol=1e-5)
     fd_theta = (feasible(flight, x_prev, theta + eps) - feasible(flight, x_prev, theta - eps)) / (2 * eps)
-    np.testing.assert_allclose(fd_theta[4], fl.d_tau_d_control[0], atol=1e-6)
-    np.testing.assert_allclose(fd_theta[:4], fl.f_end * fl.d_tau_d_control[0], atol=1e-6)
+    np.testing.assert_allclose(fd_theta[4], fl.d_tau_d_control[0], atol=1e-5)
+    np.testing.assert_allclose(fd_theta[:4], fl.f_end * fl.d_tau_d_control[0], atol=1e-5)
     # The flow is autonomous: Phi carries the flow at take-off to the flow at impact.
     np.testing.assert_allclose(fl.phi @ fl.f_start, fl.f_end, atol=1e-8)
 
@@ -140,14 +151,12 @@ def test_newton_names_the_missing_second_derivatives():
 
 
 def test_bad_drag_and_unreachable_walls_are_named():
-    with pytest.raises(ValueError, match="drag must be a finite number >= 0"):
+    with pytest.raises(ValueError, match="'drag' must be >= 0"):
         DragParkourBot(drag=-1.0)
     with pytest.raises(ValueError, match="drag must be a finite number >= 0"):
         parkourbot(drag=float("nan"))
     with pytest.raises(ValueError, match="drag must be a finite number >= 0"):
         parkourbot(drag=True)
-    with pytest.raises(ValueError, match="rtol"):
-        DragParkourBot(0.1, rtol=0.0)
     bot = DragParkourBot(50.0, max_flight_time=1.0)
     with pytest.raises(FlightTooLong, match="impact 1"):
         bot.flight(1, np.array([-1.0, 0.0, 1.0, 0.0]), 0.0, np.array([math.pi / 4]))
@@ -156,7 +165,7 @@ def test_bad_drag_and_unreachable_walls_are_named():
 def test_system_factory_for_the_environments():
     assert type(parkourbot(drag=0.0)) is SymbolicSystem
     system = parkourbot(drag=0.1, energy_as_control=True)
-    assert isinstance(system, DragParkourBot) and system.control_dim == 2 and system.drag == 0.1
+    assert system.spec is DRAG_SPEC and system.control_dim == 2 and system.params.drag == 0.1
     assert system.failure_reasons == errors.FAILURE_REASONS
     lo, hi = system.control_bounds
     assert (lo[1], hi[1]) == parkourbot().params.energy_bounds
@@ -225,7 +234,7 @@ def test_the_drag_system_pickles():
 
     bot = parkourbot(drag=0.1, energy=(0.1, 0.0), l=0.35)
     clone = pickle.loads(pickle.dumps(bot))
-    assert isinstance(clone, DragParkourBot) and clone.drag == 0.1 and clone.params == bot.params
+    assert clone.spec == DRAG_SPEC and clone.params.drag == 0.1 and clone.params == bot.params
     x = [-1.0, -0.5, 1.0, 1.0]
     assert clone.step(1, x, [0.8, 0.1]) == bot.step(1, x, [0.8, 0.1])
 
@@ -241,3 +250,26 @@ def test_parkour_plan_drag_option(capsys):
     assert data["grad_norm"] < 1e-5 and data["cost"] > 100 * closed.cost  # drag costs energy
     assert plan_main(["--task", "bounce", "--drag", "0.05", "--method", "newton"]) == 2
     assert "flight_second_derivatives" in capsys.readouterr().err
+
+
+def test_the_generated_integration_equals_the_hand_written_one():
+    """The vector field's kernels against the former hand-written drag flight (now a test
+    reference): states, impact times and every first slot derivative, to 1e-12."""
+    from handwritten_drag import DragParkourBot as HandWritten
+
+    from planners.derivatives import trajectory_starts
+
+    task = make_task("climb", drag=0.05)
+    traj = task.rollout(task.initial_guess)
+    reference = HandWritten(0.05, schedule={"E": 0.15})
+    k = np.arange(1, 7)
+    x_prev, tau_prev = trajectory_starts(traj)
+    for i in range(6):
+        T, x_minus, x_plus = reference.step(i + 1, x_prev[i].tolist(), [traj.controls[i, 0], 0.15])
+        assert T == pytest.approx(traj.taus[i] - tau_prev[i], abs=1e-12)
+        np.testing.assert_allclose(x_plus, traj.x_plus[i], atol=1e-12)
+    args = (k, x_prev, tau_prev, traj.controls, traj.taus, traj.x_minus)
+    a, b = task.system.flight_derivatives_batch(*args), reference.flight_derivatives_batch(*args)
+    for name in ("d_tau_d_control", "d_tau_d_state", "phi", "f_start", "f_end"):
+        np.testing.assert_allclose(getattr(a, name), getattr(b, name), atol=1e-12)
+    assert task.system.failure_reasons == reference.failure_reasons

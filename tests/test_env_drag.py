@@ -1,11 +1,11 @@
-"""The environments' drag option: the numerically integrated flight of parkour_gym.drag."""
+"""The environments' drag option: the ParkourBot's integrated flight (DRAG_SPEC)."""
 
 import gymnasium as gym
 import numpy as np
 import pytest
 
 import parkour_gym  # noqa: F401  (registers the ids)
-from parkour_gym.drag import DragParkourBot
+from parkour_gym.systems.parkourbot import DRAG_SPEC
 from parkour_gym.tasks import make_task
 from planners import plan
 
@@ -15,7 +15,7 @@ DRAG = 0.05
 @pytest.fixture(scope="module")
 def drag_optimum():
     task = make_task("climb", drag=DRAG)
-    assert isinstance(task.system, DragParkourBot)
+    assert task.system.spec is DRAG_SPEC
     # L-BFGS-B needs the fewest integrated flights here (about 1 s; Gauss-Newton about 10 s).
     result = plan(task, "l-bfgs-b")
     assert result.success, result.message
@@ -25,7 +25,7 @@ def drag_optimum():
 def test_single_env_return_is_minus_the_drag_cost(drag_optimum):
     task, result = drag_optimum
     env = gym.make("ParkourBot-Climb-v0", drag=DRAG)
-    assert isinstance(env.unwrapped.task.system, DragParkourBot)
+    assert env.unwrapped.task.system.spec is DRAG_SPEC
     env.reset(seed=0)
     rewards = [env.step(np.array([a]))[1] for a in result.angles]
     assert -sum(rewards) == pytest.approx(result.cost, rel=1e-12, abs=1e-15)

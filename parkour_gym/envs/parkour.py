@@ -123,7 +123,7 @@ class ParkourBotEnv(ImpactEnv):
     | `energy_noise` | 0.0 | std of the noise added to each impact's energy input |
     | `action_mode` | `"paper"` | `"paper"` or `"toward_wall"` |
     | `energy_action` | `False` | add the energy input as a second action component |
-    | `drag` | 0.0 | quadratic air drag per unit mass; > 0 integrates each flight (`parkour_gym.drag`) |
+    | `drag` | 0.0 | quadratic air drag per unit mass; > 0 integrates each flight (`DRAG_SPEC`) |
     | `render_mode` | `None` | `"rgb_array"` or `"human"` |
 
     `reset(options=...)` accepts `x0`, `start_noise` and `energy_noise` for that episode.

@@ -34,6 +34,7 @@ states with the heights replaced (only ``q2`` is weighted).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -87,6 +88,35 @@ def equations(s) -> Equations:
             ("rebound_into_wall", v1_plus * v1 < 0, "after the impact the body still moves "
              "toward the wall just hit"),
         ],
+    )
+
+
+def drag_equations(s) -> Equations:
+    """The same impacts; between them gravity and quadratic air drag, ``q1ddot = -c |qdot|
+    q1dot``, ``q2ddot = -c |qdot| q2dot - g``, integrated to the foot's reaching the wall ahead
+    (the guard ``wall (q1 + l cos theta) - d``), which has no closed form (paper, Section IV)."""
+    import sympy as sp
+
+    closed = equations(s)
+    wall = next(iter(closed.constants))
+    speed = sp.sqrt(s.v1**2 + s.v2**2)
+    by_reason = {reason: (reason, condition, message)
+                 for reason, condition, message in closed.flight_conditions}
+    return Equations(
+        flight=None,
+        flow=[s.v1, s.v2, -s.drag * speed * s.v1, -s.drag * speed * s.v2 - s.g],
+        guard=wall * (s.q1 + s.l * sp.cos(s.theta)) - s.d,
+        impact_map=closed.impact_map,
+        constants=closed.constants,
+        flight_conditions=[
+            by_reason["no_horizontal_velocity"], by_reason["leg_points_away"],
+            ("foot_cannot_reach", wall * (s.q1 + s.l * sp.cos(s.theta)) < s.d,
+             "the foot is already at or past the wall ahead"),
+        ],
+        no_impact_reason="flight_too_long",
+        landing_conditions=[("below_floor", s.q2 >= s.floor,
+                             "the body falls below the floor before the wall")],
+        impact_conditions=closed.impact_conditions,
     )
 
 
@@ -172,12 +202,18 @@ SPEC = SystemSpec(
     convention=CONVENTION,
 )
 
+#: The ParkourBot with quadratic air drag: the same definition, its flight integrated.
+DRAG_SPEC = dataclasses.replace(
+    SPEC, name="parkourbot-drag", equations=drag_equations,
+    parameters=(*SPEC.parameters,
+                Parameter("drag", 0.0, "quadratic air drag per unit mass, 1/length", "nonnegative")))
+
 
 def parkourbot(*, energy=0.0, energy_as_control: bool = False, drag: float = 0.0,
                **params) -> SymbolicSystem:
     """The ParkourBot: ``xi_k = theta_k`` with the energy ``energy`` (a number, or one per impact),
     or ``xi_k = (theta_k, E_k)`` with ``energy_as_control``; with ``drag > 0`` the flights have
-    quadratic air drag and are integrated (:class:`parkour_gym.drag.DragParkourBot`).
+    quadratic air drag and are integrated (:data:`DRAG_SPEC`).
 
     Keywords ``m, g, l, d, floor, max_flight_time, energy_bounds`` set the parameters.
     """
@@ -187,9 +223,7 @@ def parkourbot(*, energy=0.0, energy_as_control: bool = False, drag: float = 0.0
                                       and drag >= 0):
         raise ValueError(f"drag must be a finite number >= 0, got {drag!r}")
     if drag > 0:
-        from parkour_gym.drag import DragParkourBot
-
-        return DragParkourBot(float(drag), controls=controls, schedule=schedule, **params)
+        return SymbolicSystem(DRAG_SPEC, controls=controls, schedule=schedule, drag=drag, **params)
     return SymbolicSystem(SPEC, controls=controls, schedule=schedule, **params)
 
 
@@ -247,8 +281,8 @@ def make_parkourbot_task(
         time_weight: ``w_k`` of the impact-time term (default 0, as in the paper).
         time_targets: ``tau_{k,d}``, shape ``(N,)`` (default ``2 k``: the paper's period).
         energy_as_control: optimize ``xi_k = (theta_k, E_k)`` instead of ``theta_k``.
-        drag: quadratic air drag per unit mass (1 / length, >= 0); above 0 the system is the
-            numerically integrated :class:`~parkour_gym.drag.DragParkourBot`.
+        drag: quadratic air drag per unit mass (1 / length, >= 0); above 0 the flights are
+            integrated (:data:`DRAG_SPEC`).
         success_threshold: cost of a successful episode (default the registered task's).
         **params: the ParkourBot's parameters ``m, g, l, d, floor, max_flight_time,
             energy_bounds``.
@@ -292,9 +326,9 @@ def make_parkourbot_task(
             guess = np.column_stack([guess[:, 0], e])
     else:
         guess = initial_guess
-    options = dict(n_impacts=n_impacts, x0=x0.tolist(), h=float(h),
-                   time_weight=float(time_weight), energy_as_control=bool(energy_as_control),
-                   drag=float(drag), **system.params.to_dict())
+    options = {**system.params.to_dict(), "n_impacts": n_impacts, "x0": x0.tolist(), "h": float(h),
+               "time_weight": float(time_weight), "energy_as_control": bool(energy_as_control),
+               "drag": float(drag)}
     return build_task(name, system, x0, weights, targets, guess, time_weight=time_weight,
                       time_targets=time_targets, success_threshold=success_threshold,
                       options=options, cold_start=_cold_start)

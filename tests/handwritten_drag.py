@@ -1,4 +1,10 @@
-"""The ParkourBot with air drag: a flight without a closed form (paper, Section IV).
+"""Test reference: the hand-written integrated flight of the ParkourBot with air drag.
+
+Once the package's ``parkour_gym/drag.py``; the package now generates the same system from
+``DRAG_SPEC`` (a vector field in ``parkour_gym.systems.parkourbot``), and ``test_drag.py`` checks the
+two agree. The text below is the original module's.
+
+The ParkourBot with air drag: a flight without a closed form (paper, Section IV).
 
 Between impacts the body feels gravity and quadratic air drag,::
 
