@@ -26,3 +26,15 @@ default:
     log_std_init: -2.0
 bounce: {}
 climb: {}
+# The juggler's costs per impact are O(1) where the ParkourBot's are O(1e-3): rewards scaled by
+# 10 instead of 100, and a wider first action std (log_std_init -1: 0.37 of the half-range) to
+# find the paddle speed; measured in the README (juggle-height: J = 0.0023 at 100k steps, where
+# the default entry's settings gave J = 24 at 200k steps).
+juggle: &juggler
+  reward_scale: 10.0
+  policy_kwargs:
+    net_arch: [64, 64]
+    log_std_init: -1.0
+juggle-walk: *juggler
+juggle-height: *juggler
+
