@@ -96,6 +96,17 @@ def main(argv: list[str] | None = None) -> int:
         print(f"parkour-paper: error: {args.out} exists; pass --force to overwrite",
               file=sys.stderr)
         return 2
+    if args.out is not None:  # the figures need matplotlib: say so before any work
+        from gymnasium.error import DependencyNotInstalled
+
+        from parkour_gym.plotting import require_matplotlib
+
+        try:
+            require_matplotlib()
+        except DependencyNotInstalled as exc:
+            print(f"parkour-paper: error: the figures of --out need matplotlib: {exc}",
+                  file=sys.stderr)
+            return 2
     results = solve_paper_cases(args.method)
     table = markdown_table(results)
     print(table)

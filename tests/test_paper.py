@@ -192,3 +192,26 @@ def test_line_search_gives_up_without_crashing():
     assert not success and nit == 0 and "line search" in message
     np.testing.assert_array_equal(z, start)
     assert f == 1.0 and len(history) == 1
+
+
+def test_paper_without_matplotlib_says_so_before_any_work(tmp_path):
+    """``--out`` needs matplotlib for the figures: one line naming the extra, exit 2, nothing
+    solved or written (matplotlib made unimportable in a subprocess)."""
+    import subprocess
+    import sys
+
+    code = (
+        "import builtins, sys\n"
+        "real = builtins.__import__\n"
+        "def fake(name, *args, **kwargs):\n"
+        "    if name.split('.')[0] == 'matplotlib':\n"
+        "        raise ImportError(\"No module named 'matplotlib'\")\n"
+        "    return real(name, *args, **kwargs)\n"
+        "builtins.__import__ = fake\n"
+        "from planners.paper import main\n"
+        f"sys.exit(main(['--out', {str(tmp_path / 'paper')!r}]))\n"
+    )
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert proc.returncode == 2 and proc.stdout == ""
+    assert proc.stderr.count("\n") == 1 and 'parkour-gym[plot]' in proc.stderr
+    assert not (tmp_path / "paper").exists()
