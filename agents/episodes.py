@@ -68,7 +68,7 @@ import numpy as np
 import planners
 from agents import runs
 from agents.planner_policy import POLICY_NAMES, PlannerPolicy
-from parkour_gym.envs.impact import failure_penalty
+from parkour_gym.envs.impact import failure_penalty, failure_reason
 from parkour_gym.errors import ImpactError
 from parkour_gym.rollout import Trajectory
 from parkour_gym.tasks import task_entry
@@ -195,6 +195,7 @@ def run_episode(env: gym.Env, policy, seed: int | None = None, options: dict | N
         per impact).
     """
     system = env.unwrapped.task.system
+    reasons = env.unwrapped.failure_reasons  # info["failure"] is a code; the record names it
     noise = None if system.noise_input is None else system.input_names.index(system.noise_input)
     obs, info = env.reset(seed=seed, options=options)
     x0 = info["state"].tolist()
@@ -210,8 +211,8 @@ def run_episode(env: gym.Env, policy, seed: int | None = None, options: dict | N
         total_reward += float(reward)
         inputs.append(np.asarray(info["inputs"], dtype=float).tolist())
         stage_costs.append(float(info["stage_cost"]))
-        if info["failure"] is not None:
-            failure, failure_impact = info["failure"], len(inputs)
+        if info["failure"]:
+            failure, failure_impact = failure_reason(reasons, info["failure"]), len(inputs)
             penalty = -float(reward)
         done = terminated or truncated
     record = {
@@ -380,7 +381,8 @@ def resimulate(episode: dict, env_kwargs: dict | None = None) -> tuple[float, Tr
         raise ValueError("the episode records no 'inputs' (an evaluation from before they were "
                          "recorded); evaluate again to re-simulate it")
     name = episode["task"]
-    env = gym.make(runs.TASK_ENV_IDS[runs.check_task(name)], **runs.resolve_env_kwargs(name, env_kwargs))
+    env = runs.make_raw_env(runs.TASK_ENV_IDS[runs.check_task(name)],
+                            **runs.resolve_env_kwargs(name, env_kwargs))
     base = env.unwrapped
     task, system = base.task, base.task.system
     env.close()

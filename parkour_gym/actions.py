@@ -20,7 +20,9 @@ class ActionMode:
     """One action component: its range and how it maps to its input.
 
     Attributes:
-        low, high: the component's range (the action space's bounds).
+        low, high: the component's range. The action space's bounds are the float32 numbers
+            nearest to them inside it (:func:`float32_bounds`), so an irrational bound such as
+            ``pi/2`` becomes the largest float32 below it.
         mirror: the value the input is reflected about when the state component ``side`` is not
             positive (``input = mirror - a``); ``None``: the input is the component itself.
             The ParkourBot's ``toward_wall`` angle is ``theta = a`` moving right and ``pi - a``
@@ -73,6 +75,26 @@ class EnvConvention:
         return self.agent_mode or self.default_mode
 
 
+def float32_bounds(low: float, high: float) -> tuple[float, float]:
+    """``(low, high)`` rounded to float32 toward the inside of ``[low, high]``, as float64.
+
+    ``float32(pi/2) = 1.5707964`` lies above ``pi/2``; a ``Box(0, pi/2, float32)`` would hold
+    actions outside the range, where the ParkourBot's leg points away from the wall. Each bound
+    that float32 rounds outward moves one float32 step inward (``numpy.nextafter``); bounds that
+    float32 holds exactly (``0``, ``2``) and infinite ones stay. The action space is built from
+    these numbers and the environments clip to the same numbers, so the top of the space is an
+    action the environment applies as it is.
+    """
+    lo, hi = np.float32(low), np.float32(high)
+    if float(lo) < low:
+        lo = np.nextafter(lo, np.float32(np.inf))
+    if float(hi) > high:
+        hi = np.nextafter(hi, np.float32(-np.inf))
+    if not lo <= hi:
+        raise ValueError(f"no float32 action lies in [{low}, {high}]")
+    return float(lo), float(hi)
+
+
 class ActionLayout:
     """The action of one environment: which input each component sets, and the conversions.
 
@@ -84,7 +106,9 @@ class ActionLayout:
 
     Attributes:
         inputs: the input index (into the system's full inputs ``u``) of each component.
-        low, high: the action space's bounds, float64 tuples.
+        low, high: the action space's bounds, float64 tuples of float32 numbers inside each
+            mode's range (:func:`float32_bounds`): the space's float32 bounds exactly, and the
+            bounds every conversion clips to.
     """
 
     def __init__(self, convention: EnvConvention, system, mode: str, optional: dict):
@@ -102,8 +126,9 @@ class ActionLayout:
         self.names = tuple(names)
         self.inputs = tuple(system.input_names.index(n) for n in names)
         self.modes = tuple(modes)
-        self.low = tuple(m.low for m in modes)
-        self.high = tuple(m.high for m in modes)
+        bounds = [float32_bounds(m.low, m.high) for m in modes]
+        self.low = tuple(lo for lo, _ in bounds)
+        self.high = tuple(hi for _, hi in bounds)
         self._mirrored = tuple((j, m.mirror, m.side) for j, m in enumerate(modes)
                                if m.mirror is not None)
 

@@ -2,8 +2,9 @@
 
 Every way an impact of the ParkourBot (or any :class:`~parkour_gym.system.HybridImpactSystem`)
 can fail raises a subclass of :class:`ImpactError`. The error carries the 1-based impact
-index ``impact``, a short machine-readable ``reason`` (the same string the environments put in
-``info["failure"]``) and a message that names both, so that no NaN ever leaves the model.
+index ``impact``, a short machine-readable ``reason`` (the environments report it as the code
+``info["failure"] = 1 +`` its index in the system's ``failure_reasons``) and a message that names
+both, so that no NaN ever leaves the model.
 """
 
 from __future__ import annotations

@@ -21,8 +21,9 @@ the planners, the environments and the evaluation work on any such system unchan
 Conventions: the flight is autonomous and does not depend on the inputs (the inputs act at the
 impact and on when it happens, as in eq. 3); states ``x`` have the spec's order, inputs ``u`` the
 spec's order, of which the ``controls`` (in the order given) form ``xi_k``. A condition holds
-where the system is feasible; its ``reason`` is what ``info["failure"]`` and the
-:class:`~parkour_gym.errors.ImpactError` carry. ``non_finite_input`` (a NaN or infinite state,
+where the system is feasible; its ``reason`` is what the :class:`~parkour_gym.errors.ImpactError`
+carries, and the environments' ``info["failure"]`` is its code (1 + its index in
+``failure_reasons``). ``non_finite_input`` (a NaN or infinite state,
 input or result) comes first, and a guard-only system also has ``no_impact`` (the guard is not
 crossed within ``max_flight_time``).
 """

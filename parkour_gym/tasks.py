@@ -24,7 +24,7 @@ only says its defaults.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from functools import cached_property
 from typing import Any
@@ -37,16 +37,20 @@ from parkour_gym.system import HybridImpactSystem
 
 @dataclass(frozen=True)
 class TaskEntry:
-    """A registered task: its builder and the environment that serves it.
+    """A registered task: its builder and the environments that serve it.
 
     Attributes:
         name: the task id.
         build: ``build(name, **kwargs) -> Task``.
-        env_id: the Gymnasium id of its environment.
+        env_id: the Gymnasium id of its environment's first version (``...-v0``, the
+            paper's convention), the id the project's agents and evaluation use.
         entry_point, vector_entry_point: the environment classes (``"module:Class"``).
         spec: the system's :class:`~parkour_gym.symbolic.SystemSpec` (its environment
             convention).
         success_threshold: cost under which an episode counts as a success.
+        versions: version number -> the default keywords of that version's id (the registered
+            ``kwargs`` besides ``task``; ``gym.make`` keywords override them). Gymnasium's
+            rule: a change of defaults is a new version, and an old id keeps its defaults.
     """
 
     name: str
@@ -56,6 +60,24 @@ class TaskEntry:
     vector_entry_point: str
     spec: Any
     success_threshold: float = 1e-3
+    versions: Mapping[int, Mapping[str, Any]] = field(default_factory=lambda: {0: {}})
+
+    def __post_init__(self):
+        if not self.env_id.endswith("-v0"):
+            raise ValueError(f"env_id must be the first version's id (...-v0), got {self.env_id!r}")
+        if 0 not in self.versions:
+            raise ValueError(f"task {self.name!r}: versions must include 0 (the env_id's)")
+
+    @property
+    def env_ids(self) -> dict[str, dict[str, Any]]:
+        """Every version's Gymnasium id -> its default keywords, oldest first."""
+        base = self.env_id[:-len("-v0")]
+        return {f"{base}-v{n}": dict(self.versions[n]) for n in sorted(self.versions)}
+
+    @property
+    def latest_env_id(self) -> str:
+        """The id of the newest version (the trainable defaults)."""
+        return next(reversed(self.env_ids))
 
     @property
     def convention(self):

@@ -23,8 +23,12 @@ from parkour_gym.envs.parkour import ParkourBotEnv
 from parkour_gym.systems.parkourbot import SPEC
 from parkour_gym.tasks import make_task, task_entry
 
-#: The ParkourBot's environment ids (other systems' environments are tested with them).
-IDS = [env_id for env_id, task in parkour_gym.ENV_IDS.items() if task_entry(task).spec is SPEC]
+#: The ParkourBot's environment ids, every version (other systems' are tested with them).
+ALL_IDS = [env_id for env_id, task in parkour_gym.ENV_IDS.items() if task_entry(task).spec is SPEC]
+#: The paper's ids (-v0), which the detailed tests below step with the paper's angles; the -v1
+#: ids differ only in their defaults (test_registration..., test_info_schema.py, and the
+#: contract over every id in test_systems_envs.py).
+IDS = [env_id for env_id in ALL_IDS if env_id.endswith("-v0")]
 RIGHT, LEFT = math.pi / 4, 3 * math.pi / 4
 #: Option sets every id is checked under.
 CONFIGS = [
@@ -53,10 +57,7 @@ def assert_same(a, b):
         assert r1 == r2 and te1 == te2 and tr1 == tr2
         assert i1.keys() == i2.keys()
         for key in i1:
-            if key in ("failure", "message"):
-                assert i1[key] == i2[key]
-            else:
-                assert np.array_equal(i1[key], i2[key], equal_nan=True), key
+            assert np.array_equal(i1[key], i2[key], equal_nan=True), key
 
 
 def paper_angles(n=6):
@@ -70,15 +71,67 @@ def test_registration_is_idempotent_and_complete():
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         importlib.reload(parkour_gym)  # registering again must neither raise nor warn
-    for env_id in IDS:
+    for env_id in ALL_IDS:
         task = parkour_gym.ENV_IDS[env_id]
         spec = gym.spec(env_id)
         assert spec.entry_point == "parkour_gym.envs.parkour:ParkourBotEnv"
         assert spec.vector_entry_point == "parkour_gym.envs.parkour:ParkourBotVectorEnv"
-        assert spec.kwargs == {"task": task}
-        assert gym.make(env_id).unwrapped.task.name == task
-    assert set(IDS) == {"ParkourBot-Bounce-v0", "ParkourBot-BounceTerminal-v0",
-                        "ParkourBot-Climb-v0"}
+        v1 = {"action_mode": "toward_wall", "penalty": 100.0}
+        assert spec.kwargs == ({"task": task} if env_id.endswith("-v0") else {"task": task, **v1})
+        env = gym.make(env_id).unwrapped
+        assert env.task.name == task
+        assert (env.action_mode, env.penalty) == (("paper", 1.0) if env_id.endswith("-v0")
+                                                  else ("toward_wall", 100.0))
+    assert set(ALL_IDS) == {f"ParkourBot-{name}-v{n}" for name in ("Bounce", "BounceTerminal", "Climb")
+                            for n in (0, 1)}
+
+
+def test_v1_defaults_are_data_and_keywords_still_override_them():
+    entry = task_entry("climb")
+    assert entry.env_ids == {"ParkourBot-Climb-v0": {}, "ParkourBot-Climb-v1":
+                             {"action_mode": "toward_wall", "penalty": 100.0}}
+    assert entry.latest_env_id == "ParkourBot-Climb-v1"
+    env = gym.make("ParkourBot-Climb-v1", action_mode="paper", penalty=2.0).unwrapped
+    assert (env.action_mode, env.penalty) == ("paper", 2.0)
+    assert json.loads(gym.make("ParkourBot-Climb-v1").spec.to_json())["kwargs"] == {
+        "task": "climb", "action_mode": "toward_wall", "penalty": 100.0}
+
+
+@pytest.mark.parametrize("task", ["bounce", "bounce-terminal", "climb"])
+def test_v1_constant_actions_in_the_middle_of_the_space_never_fail(task):
+    env_id = task_entry(task).latest_env_id
+    phis = np.linspace(0.13, 0.84, 72)
+    venv = gym.make_vec(env_id, num_envs=len(phis), vectorization_mode="vector_entry_point")
+    venv.reset(seed=0)
+    for _ in range(6):
+        obs, reward, terminated, truncated, info = venv.step(phis[:, None])
+        assert (info["failure"] == 0).all()
+    assert terminated.all()
+    # The paper's mode: every constant angle fails by the second impact.
+    thetas = np.linspace(0.0, math.pi, 73)
+    venv = gym.make_vec(task_entry(task).env_id, num_envs=len(thetas),
+                        vectorization_mode="vector_entry_point")
+    venv.reset(seed=0)
+    failed = np.zeros(len(thetas), bool)
+    for _ in range(2):
+        failed |= venv.step(thetas[:, None])[4]["failure"] != 0
+    assert failed.all()
+
+
+def test_v1_penalty_exceeds_every_feasible_stage_cost_found():
+    """The bound of the manual (energy and floor) holds on 20000 random toward-wall episodes."""
+    rng = np.random.default_rng(0)
+    for task, bound in (("bounce", 63.2), ("climb", 52.6)):
+        venv = gym.make_vec(task_entry(task).latest_env_id, num_envs=20000,
+                            vectorization_mode="vector_entry_point")
+        venv.reset(seed=0)
+        worst = 0.0
+        alive = np.ones(20000, bool)
+        for _ in range(6):
+            info = venv.step(rng.uniform(0, math.pi / 2, size=(20000, 1)))[4]
+            alive &= info["failure"] == 0
+            worst = max(worst, info["stage_cost"][alive].max())
+        assert 40 < worst < bound < venv.penalty
 
 
 def test_module_prefixed_id_works_in_a_fresh_process():
@@ -166,18 +219,23 @@ def sb3_check_env(env):
                                                      (sb3_check_env, SB3_WARNINGS)],
                          ids=["gymnasium", "stable-baselines3"])
 @pytest.mark.parametrize("kwargs", CONFIGS)
-@pytest.mark.parametrize("env_id", IDS)
+@pytest.mark.parametrize("env_id", ALL_IDS)
 def test_check_env_warns_only_the_explained_warnings(env_id, kwargs, check_env, expected):
+    if env_id.endswith("-v0"):  # Gymnasium's note on an id with a newer version (gym.make)
+        expected = expected | {"is out of date. You should consider upgrading to version `v1`"}
     with warnings.catch_warnings(record=True) as record:
         warnings.simplefilter("always")
         check_env(gym.make(env_id, **kwargs).unwrapped)
     assert warning_messages(record, expected) == expected
 
 
-@pytest.mark.parametrize("env_id", IDS)
+@pytest.mark.parametrize("env_id", ALL_IDS)
 def test_passive_checker_through_make_is_silent(env_id):
     with warnings.catch_warnings():
         warnings.simplefilter("error")
+        if env_id.endswith("-v0"):  # Gymnasium's note on every id with a newer version
+            warnings.filterwarnings("ignore", "(?s).*is out of date.*upgrading to version `v1`",
+                                    DeprecationWarning)
         env = gym.make(env_id)
         assert any(isinstance(w, gym.wrappers.PassiveEnvChecker) for w in _wrappers(env))
         rollout(env, paper_angles())
@@ -242,7 +300,7 @@ def test_one_step_is_one_flight_and_one_impact_of_the_model():
         assert info["flight_time"] == pytest.approx(traj.taus[k - 1] - (traj.taus[k - 2] if k > 1
                                                                           else 0.0))
         assert info["wall"] == (1 if k % 2 == 1 else -1)
-        assert info["angle"] == paper_angles()[k - 1] and info["failure"] is None
+        assert info["angle"] == paper_angles()[k - 1] and info["failure"] == 0
         assert info["energy"] == task.system.scheduled_value("E", k) == pytest.approx(0.15)
         assert info["inputs"].dtype == np.float64
         assert info["inputs"].tolist() == [info["angle"], info["energy"]]
@@ -260,7 +318,7 @@ def test_reset_observation_and_info():
     obs, info = env.reset(seed=0)
     assert np.array_equal(obs, np.array([-1, -0.5, 1, 1, 0, 1, -0.5, -1, 1], np.float32))
     assert info["state"].tolist() == [-1, -0.5, 1, 1] and info["impact"] == 0
-    assert info["flight_time"] == 0.0 and info["wall"] == 0 and info["failure"] is None
+    assert info["flight_time"] == 0.0 and info["wall"] == 0 and info["failure"] == 0
     assert math.isnan(info["angle"]) and math.isnan(info["energy"])
     assert info["inputs"].shape == (2,) and np.isnan(info["inputs"]).all()
 
@@ -288,7 +346,7 @@ def test_return_is_minus_J_of_the_angles_taken(offsets):
         cost = None
     steps = rollout(gym.make("ParkourBot-Bounce-v0"), angles)[1:]
     if cost is None:
-        assert steps[-1][4]["failure"] is not None
+        assert steps[-1][4]["failure"] != 0
     else:
         assert len(steps) == 6 and sum(s[1] for s in steps) == pytest.approx(-cost, rel=1e-12)
 
@@ -302,8 +360,12 @@ def test_toward_wall_mode_is_the_paper_angle_mirrored_at_the_left_wall():
     paper = rollout(gym.make("ParkourBot-Climb-v0"), thetas)[1:]
     for s, p in zip(steps, paper, strict=True):
         np.testing.assert_allclose(s[4]["state"], p[4]["state"], rtol=1e-13, atol=1e-13)
-    assert env.action_space.low.tolist() == [0.0] and env.action_space.high[0] == np.float32(
-        math.pi / 2)
+    # The top is the largest float32 below pi/2 (float32(pi/2) lies above it; test_info_schema.py
+    # steps every id's corners).
+    top = env.action_space.high[0]
+    assert env.action_space.low.tolist() == [0.0] and float(top) < math.pi / 2
+    assert np.nextafter(top, np.float32(np.inf)) == np.float32(math.pi / 2)
+    assert env.layout.high == (float(top),)
     for theta, v1 in ((0.7, 1.0), (2.5, -1.0)):
         assert env.angle_from_action(env.action_from_angle(theta, v1), v1) == pytest.approx(theta)
     assert env.action_from_angle(2.5, -1.0) == pytest.approx(math.pi - 2.5)
@@ -402,7 +464,9 @@ def test_every_failure_is_a_clean_termination(reason):
     env = gym.make("ParkourBot-Bounce-v0", penalty=2.0, **kwargs)
     obs0, _ = env.reset(seed=0, options=None if x0 is None else {"x0": x0})
     obs, reward, terminated, truncated, info = env.step(np.array([angle]))
-    assert info["failure"] == reason and reason in info["message"]
+    assert info["failure"] == 1 + errors.FAILURE_REASONS.index(reason)
+    assert env.unwrapped.failure_reasons[info["failure"] - 1] == reason
+    assert "message" not in info and reason in env.unwrapped.last_failure_message
     assert terminated and not truncated
     assert reward == -2.0 * 6  # penalty per impact not flown
     assert np.isfinite(obs).all() and np.array_equal(obs, obs0)
@@ -412,7 +476,11 @@ def test_every_failure_is_a_clean_termination(reason):
 def test_a_failure_later_in_the_episode_is_penalized_for_the_impacts_left():
     env = gym.make("ParkourBot-Bounce-v0")
     steps = rollout(env, [RIGHT, LEFT, LEFT])[1:]
-    assert [s[4]["failure"] for s in steps] == [None, None, "leg_points_away"]
+    code = 1 + env.unwrapped.failure_reasons.index("leg_points_away")
+    assert [s[4]["failure"] for s in steps] == [0, 0, code]
+    assert env.unwrapped.last_failure_message.startswith("impact 3: leg_points_away")
+    env.reset()
+    assert env.unwrapped.last_failure_message == ""
     assert steps[-1][1] == -1.0 * 4 and steps[-1][4]["impact"] == 2
 
 
@@ -435,7 +503,7 @@ def test_fuzz_no_finite_action_gives_a_non_finite_observation_or_reward(env_id, 
         obs, reward, terminated, truncated, info = env.step(np.array(a[:dim]))
         assert np.isfinite(obs).all() and math.isfinite(reward)
         assert np.isfinite(info["state"]).all()
-        assert info["failure"] is None or info["failure"] in errors.FAILURE_REASONS
+        assert 0 <= info["failure"] <= len(errors.FAILURE_REASONS)
         if terminated:
             break
 
@@ -452,6 +520,6 @@ def test_sb3_subproc_vec_env_from_module_prefixed_ids():
         assert obs.shape == (2, 9)
         obs, rewards, dones, infos = venv.step(np.array([[0.7], [0.7]], dtype=np.float32))
         assert np.isfinite(obs).all() and rewards.shape == (2,)
-        assert all(info["failure"] is None and info["impact"] == 1 for info in infos)
+        assert all(info["failure"] == 0 and info["impact"] == 1 for info in infos)
     finally:
         venv.close()

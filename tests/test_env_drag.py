@@ -52,6 +52,8 @@ def test_vector_env_with_drag_equals_single_env(drag_optimum):
             o, r, t, _, inf = env.step(np.array([angles[k, i]]))
             np.testing.assert_array_equal(obs[i], o)
             assert reward[i] == r and terminated[i] == t and info["failure"][i] == inf["failure"]
-            done[i], reasons[i] = t, inf["failure"] or reasons[i]
+            if inf["failure"]:
+                reasons[i] = env.unwrapped.failure_reasons[inf["failure"] - 1]
+            done[i] = t
     # 0.7 rad points the leg at the right wall: the second impact (left wall) fails.
     assert reasons == [None, None, "leg_points_away"]

@@ -81,7 +81,7 @@ def test_return_is_minus_the_planners_cost(env_id):
         assert env.action_space.contains(action.astype(np.float32)) or np.allclose(
             np.clip(action, env.action_space.low, env.action_space.high), action, atol=1e-6)
         obs, reward, terminated, _, info = env.step(action)
-        assert info["failure"] is None
+        assert info["failure"] == 0
         total += reward
         x = info["state"]
     assert terminated
@@ -131,7 +131,7 @@ def test_fuzzed_actions_never_give_nan_or_raise(env_id, data):
                                              max_size=shape[0])))
         obs, reward, terminated, truncated, info = env.step(action)
         assert np.isfinite(obs).all() and np.isfinite(reward)
-        assert (info["failure"] is None) or info["failure"] in env.unwrapped.task.system.failure_reasons
+        assert 0 <= info["failure"] <= len(env.unwrapped.task.system.failure_reasons)
         if terminated:
             break
 

@@ -18,8 +18,10 @@ from parkour_gym.envs.parkour import ParkourBotVectorEnv
 from parkour_gym.systems.parkourbot import SPEC
 from parkour_gym.tasks import task_entry
 
-#: The ParkourBot's environment ids.
-IDS = [env_id for env_id, task in parkour_gym.ENV_IDS.items() if task_entry(task).spec is SPEC]
+#: The ParkourBot's paper-convention ids (-v0); the -v1 ids are the same classes with other
+#: defaults (every id's vector env is checked in test_systems_envs.py and test_info_schema.py).
+IDS = [env_id for env_id, task in parkour_gym.ENV_IDS.items()
+       if task_entry(task).spec is SPEC and env_id.endswith("-v0")]
 INFO_KEYS = ("state", "impact", "impact_time", "flight_time", "wall", "pre_impact_state", "angle",
              "energy", "inputs", "stage_cost", "failure")
 
@@ -61,10 +63,7 @@ def compare(obs, reward, terminated, info, expected):
         assert np.array_equal(obs[i], o), (i, obs[i], o)
         assert reward[i] == r and terminated[i] == te
         for key in INFO_KEYS:
-            if key == "failure":
-                assert info[key][i] == inf[key]
-            else:
-                assert np.array_equal(info[key][i], inf[key], equal_nan=True), (key, i)
+            assert np.array_equal(info[key][i], inf[key], equal_nan=True), (key, i)
 
 
 def test_make_vec_gives_the_native_vector_env():
@@ -168,7 +167,8 @@ def test_every_failure_ends_its_sub_env_cleanly():
         venv = make_vec("ParkourBot-Bounce-v0", 2, penalty=2.0, **kwargs)
         obs0, _ = venv.reset(seed=0, options=None if x0 is None else {"x0": x0})
         obs, reward, terminated, truncated, info = venv.step(np.array([[angle], [angle]]))
-        assert info["failure"].tolist() == [reason, reason]
+        code = 1 + venv.failure_reasons.index(reason)
+        assert info["failure"].tolist() == [code, code] and info["failure"].dtype == np.int64
         assert terminated.all() and reward.tolist() == [-12.0, -12.0]
         assert np.isfinite(obs).all() and np.array_equal(obs, obs0)
     assert set(FAILURES) == set(errors.FAILURE_REASONS)

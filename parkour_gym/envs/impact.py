@@ -8,10 +8,13 @@ Neither class holds physics, costs or a system's name: :class:`ImpactEnv` steps
 noise keyword, extra info keys) is its :class:`~parkour_gym.actions.EnvConvention`. Each
 system's environment module subclasses these two with its user's manual as the docstring
 (:mod:`parkour_gym.envs.parkour`, :mod:`parkour_gym.envs.juggler`).
+
+The info schema, the same for every system and id, is :class:`ImpactEnv`'s.
 """
 
 from __future__ import annotations
 
+import importlib.util
 import math
 from numbers import Real
 from typing import Any
@@ -19,6 +22,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
+from gymnasium.error import DependencyNotInstalled
 from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
@@ -27,8 +31,12 @@ from parkour_gym.actions import ActionLayout
 from parkour_gym.errors import ImpactError
 from parkour_gym.tasks import Task, make_task, task_entry
 
-#: Default reward, per impact not flown, of an episode that ends at an infeasible impact.
+#: Default reward, per impact not flown, of an episode that ends at an infeasible impact (the
+#: classes' default, which the ``-v0`` ids keep; the ``-v1`` ids register their own).
 DEFAULT_PENALTY = 1.0
+
+#: The render modes an environment with matplotlib (the ``plot`` extra) offers.
+RENDER_MODES = ("human", "rgb_array")
 
 #: Size in pixels (width, height) of the ``rgb_array`` frames.
 RENDER_SIZE = (480, 480)
@@ -40,10 +48,101 @@ def failure_penalty(penalty: float, n_impacts: int, impacts_done):
     return penalty * (n_impacts - impacts_done)
 
 
-class ImpactEnv(gym.Env[np.ndarray, np.ndarray]):
-    """A task of any system, one impact per ``step`` (see the system's environment class)."""
+def failure_reason(failure_reasons: tuple[str, ...], code: int) -> str | None:
+    """The name of ``info["failure"]``'s ``code`` (``None`` for 0): ``failure_reasons[code - 1]``,
+    with ``failure_reasons`` the environment's (``env.unwrapped.failure_reasons``)."""
+    code = int(code)
+    return None if code == 0 else failure_reasons[code - 1]
 
-    metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 2}
+
+def available_render_modes() -> list[str]:
+    """:data:`RENDER_MODES` if matplotlib can be imported, else none (found without importing it).
+
+    The environments' ``metadata["render_modes"]``: Gymnasium's ``check_env`` renders every mode
+    the metadata lists, so without the ``plot`` extra the metadata lists none and ``check_env``
+    passes; asking for a ``render_mode`` then raises ``DependencyNotInstalled`` naming the extra.
+    """
+    try:
+        found = importlib.util.find_spec("matplotlib") is not None
+    except (ImportError, ValueError):
+        found = False
+    return list(RENDER_MODES) if found else []
+
+
+class ImpactEnv(gym.Env[np.ndarray, np.ndarray]):
+    """A task of any system, one impact per ``step`` (see the system's environment class).
+
+    The ParkourBot's and the juggler's subclasses (:mod:`parkour_gym.envs.parkour`,
+    :mod:`parkour_gym.envs.juggler`) are their manuals; a system without one, such as the
+    stepping-stone hopper (``Hopper-Stones-v0/v1``), is served by this class as it is: its
+    action is its controls within their bounds (the hopper's touchdown angle in ``[-0.8, 0.8]``
+    rad and energy in ``[-2, 2]`` J), its observation the state, ``k / N`` and the next target,
+    its reward ``-L_k``, and an infeasible impact ``k`` ends the episode with
+    ``-penalty * (N - k + 1)``. The class's keyword defaults are the ``-v0`` ids'; each later
+    version's id registers the keywords it changes (:attr:`parkour_gym.tasks.TaskEntry.versions`).
+
+    Info schema. Every ``reset`` and ``step`` of every id returns the same keys with the same
+    types and shapes, whether the impact failed or not (Minari's ``DataCollector`` and other
+    recorders need a fixed schema: no ``None``, no object arrays, no key that comes and goes):
+
+    ========================  =========================  ==========================================
+    key                       single env                 vector env (``num_envs = B``)
+    ========================  =========================  ==========================================
+    ``state``                 float64 ``(n,)``           float64 ``(B, n)``
+    ``impact``                int                        int64 ``(B,)``
+    ``impact_time``           float                      float64 ``(B,)``
+    ``flight_time``           float                      float64 ``(B,)``
+    ``pre_impact_state``      float64 ``(n,)``           float64 ``(B, n)``
+    side key (``wall``)       int (+1, -1; 0 at reset)   int64 ``(B,)``
+    named inputs              float (NaN at reset)       float64 ``(B,)``
+    ``inputs``                float64 ``(m,)``           float64 ``(B, m)``
+    ``stage_cost``            float                      float64 ``(B,)``
+    ``failure``               int                        int64 ``(B,)``
+    ========================  =========================  ==========================================
+
+    ``n`` is the state's length, ``m`` the number of the system's impact inputs; the side key
+    and the named inputs are the system's :class:`~parkour_gym.actions.EnvConvention` (the
+    ParkourBot's ``wall``, ``angle``, ``energy``). ``failure`` is a code: 0 for no failure, else
+    ``1 + i`` for the reason ``failure_reasons[i]`` (the env attribute ``failure_reasons``, the
+    system's reasons in the order its model checks them; the same codes as the system's
+    ``step_batch``). :func:`failure_reason` turns a code back into its name. There is no
+    ``message`` key: the single env keeps the model's message of its last failure as
+    ``last_failure_message`` (``""`` until an episode of it fails; ``reset`` clears it).
+
+    The hopper's failure codes: 1 ``non_finite_input``, 2 ``no_impact`` (the foot never reaches
+    the stone), 3 ``leg_not_compressed``, 4 ``insufficient_energy``, 5 ``no_lift_off``.
+
+    The action space's bounds are float32 numbers inside each component's range
+    (:func:`parkour_gym.actions.float32_bounds`; the hopper's ``0.8`` becomes ``0.79999995``)
+    and the environment clips actions to those same numbers.
+
+    Rendering needs matplotlib (the ``plot`` extra); without it ``metadata["render_modes"]`` is
+    empty, so Gymnasium's ``check_env`` passes, and a ``render_mode`` raises
+    ``DependencyNotInstalled`` naming the extra (nothing else needs matplotlib).
+
+    Attributes:
+        failure_reasons: the names of the failure codes: ``info["failure"] = c > 0`` is
+            ``failure_reasons[c - 1]`` (the system's ``failure_reasons``).
+        last_failure_message: the model's message of the last failed impact (``""`` if the
+            episode has not failed).
+
+    Version History (``Hopper-Stones``; the other systems' are in their classes):
+
+    * v1: a failure penalty of 200 per impact not flown, above every feasible impact's stage
+      cost found (at most 84.1, at the sixth impact, hopping far from the stones: 10^6
+      random control sequences, then the cross-entropy method and Powell ascent; a
+      measurement, not a bound), so crashing is not cheaper than hopping on and failing at
+      the first impact (1200) costs more than any feasible episode found (at most 165);
+      rewards unscaled. With every version: the info schema is fixed and the float32 action
+      bounds lie inside the ranges.
+    * v0: initial release (``penalty=1``). Changed since: the info schema is fixed
+      (``failure`` an int code, 0 for none, where it was ``None`` or the reason string;
+      ``message`` removed from ``info``, kept as ``last_failure_message``), and the angle's
+      float32 bounds moved one float32 step inside ``[-0.8, 0.8]``. The dynamics, rewards and
+      other defaults are unchanged; the evaluation records keep reason strings.
+    """
+
+    metadata = {"render_modes": available_render_modes(), "render_fps": 2}
 
     #: The task an id without ``task=`` uses (subclasses set their own).
     default_task = "bounce"
@@ -58,9 +157,13 @@ class ImpactEnv(gym.Env[np.ndarray, np.ndarray]):
         for name, value in (("penalty", penalty), ("start_noise", start_noise),
                             (convention.noise_keyword, noise_std)):
             _check_non_negative(name, value)
+        if render_mode is not None and render_mode not in RENDER_MODES:
+            raise ValueError(f"render_mode must be one of {list(RENDER_MODES)}, got {render_mode!r}")
+        # The modes this process can render (none without matplotlib), read at construction.
+        self.metadata = {**type(self).metadata, "render_modes": available_render_modes()}
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(f"render_mode must be one of {self.metadata['render_modes']}, "
-                             f"got {render_mode!r}")
+            raise DependencyNotInstalled(f"render_mode={render_mode!r} needs matplotlib, which is "
+                                         'not installed; run `pip install "parkour-gym[plot]"`')
         self.task: Task = make_task(task, **kwargs)
         system = self.task.system
         self.convention = convention
@@ -105,6 +208,9 @@ class ImpactEnv(gym.Env[np.ndarray, np.ndarray]):
         self._info_inputs = tuple((key, system.input_names.index(name))
                                   for key, name in convention.info_inputs.items())
         self._side = convention.side
+        self.failure_reasons: tuple[str, ...] = tuple(system.failure_reasons)
+        self._failure_codes = {reason: i + 1 for i, reason in enumerate(self.failure_reasons)}
+        self.last_failure_message = ""
         self._x0 = tuple(float(v) for v in self.task.x0)
         self._state: tuple[float, ...] = self._x0
         self._tau = self.task.tau0
@@ -152,16 +258,26 @@ class ImpactEnv(gym.Env[np.ndarray, np.ndarray]):
         return tuple(x0.tolist()), float(start_noise), float(noise)
 
     def _info(self, state, x_minus, impact, tau, duration, side, u, stage, failure):
-        info = {"state": np.array(state), "impact": impact, "impact_time": tau,
-                "flight_time": duration, "pre_impact_state": np.array(x_minus)}
+        """The info dict (the module's schema): Python ints and floats, float64 arrays (``state``,
+        ``x_minus`` and ``u`` hold Python floats, so ``np.array`` makes float64 arrays)."""
+        info = {"state": np.array(state), "impact": impact, "impact_time": float(tau),
+                "flight_time": float(duration), "pre_impact_state": np.array(x_minus)}
         if self._side is not None:
             info[self._side[0]] = side
         for key, i in self._info_inputs:
-            info[key] = u[i]
+            info[key] = float(u[i])
         info["inputs"] = np.array(u)
-        info["stage_cost"] = stage
+        info["stage_cost"] = float(stage)
         info["failure"] = failure
         return info
+
+    def _failure_code(self, err: ImpactError) -> int:
+        """``info["failure"]`` of an error: ``1 +`` its reason's index in ``failure_reasons``."""
+        try:
+            return self._failure_codes[err.reason]
+        except KeyError:
+            raise ValueError(f"the system raised the failure {err.reason!r}, which its "
+                             f"failure_reasons {self.failure_reasons} do not list") from err
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
@@ -175,8 +291,9 @@ class ImpactEnv(gym.Env[np.ndarray, np.ndarray]):
         self._done = False
         self._episode_start = (x0, self._tau)
         self._history = []
+        self.last_failure_message = ""
         info = self._info(x0, x0, 0, self._tau, 0.0, 0, (math.nan,) * len(self._base_inputs[0]),
-                          0.0, None)
+                          0.0, 0)
         if self.render_mode == "human":
             self.render()
         return np.array(x0 + self._context[0], dtype=np.float32), info
@@ -200,21 +317,21 @@ class ImpactEnv(gym.Env[np.ndarray, np.ndarray]):
         for i, value in zip(self.layout.inputs, self.layout.to_inputs(a, x), strict=True):
             u[i] = value
         if self._episode_noise > 0:
-            u[self._noise_index] += self._episode_noise * self.np_random.standard_normal()
+            u[self._noise_index] += self._episode_noise * float(self.np_random.standard_normal())
         side = (1 if x[self._side[1]] > 0 else -1) if self._side is not None else 0
         try:
             duration, x_minus, x_plus = self.task.system.step(k, x, u)
         except ImpactError as err:
             self._done = True
-            info = self._info(x, x, self._k, self._tau, 0.0, side, u, 0.0, err.reason)
-            info["message"] = str(err)
+            self.last_failure_message = str(err)
+            info = self._info(x, x, self._k, self._tau, 0.0, side, u, 0.0, self._failure_code(err))
             reward = -failure_penalty(self.penalty, self._n_impacts, self._k)
             return np.array(x + self._context[self._k], dtype=np.float32), reward, True, False, info
         tau = self._tau + duration
         stage = self.task.stage_cost(k, x_plus, tau)
         self._state, self._tau, self._k = x_plus, tau, k
         self._done = k == self._n_impacts
-        info = self._info(x_plus, x_minus, k, tau, duration, side, u, stage, None)
+        info = self._info(x_plus, x_minus, k, tau, duration, side, u, stage, 0)
         if self.render_mode is not None:
             self._history.append((tau, x_minus, x_plus, tuple(u)))
             if self.render_mode == "human":
@@ -317,9 +434,11 @@ class ImpactVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
     sub-environment (:class:`_NormalStreams`) and nothing is drawn without noise.
 
     ``reset(options=...)`` takes the single env's options and applies them to every
-    sub-environment until its next autoreset. ``info`` is a dict of arrays of length
-    ``num_envs`` with the single env's keys (``failure`` an object array of ``None`` or reason
-    strings; no ``message``); its arrays are read-only and fresh at every step.
+    sub-environment until its next autoreset. ``info`` has the single env's keys, each an array
+    of length ``num_envs`` (:class:`ImpactEnv`'s schema, its vector column: float64, or int64
+    for ``impact``, the side key and ``failure``, the failure codes of ``failure_reasons``); its
+    arrays are read-only and fresh at every step. A sub-environment reset by the autoreset
+    reports its start (``failure`` 0, NaN inputs), as the single env's ``reset``.
 
     Rendering is not supported (``render_modes`` is empty).
     """
@@ -369,9 +488,8 @@ class ImpactVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         self._base_inputs = np.vstack([base, base[-1:]])
         self._noise_index = template._noise_index
         self._noisy = False  # whether some sub-environment has impact noise
-        #: ``info["failure"]`` by failure code of ``step_batch``.
-        self._reasons = np.array((None, *self.task.system.failure_reasons), dtype=object)
-        self._no_failure = np.full(self.num_envs, None, dtype=object)  # shared: it is read-only
+        #: The names of ``info["failure"]``'s codes (the single env's, the system's).
+        self.failure_reasons: tuple[str, ...] = template.failure_reasons
         self._streams: _NormalStreams | None = None
         self._x = np.tile(self.task.x0, (self.num_envs, 1))
         self._tau = np.full(self.num_envs, self.task.tau0)
@@ -426,6 +544,7 @@ class ImpactVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
             noisy = np.flatnonzero(~reset_rows & (self._noise > 0))
             u[noisy, self._noise_index] += self._noise[noisy] * self._streams.take(noisy, 1)[:, 0]
         duration, x_minus, x_plus, failure = self.task.system.step_batch(x, u)
+        failure = np.array(failure, dtype=np.int64)  # ours: made read-only in info
         # Failed rows come back with x_plus = x and duration = 0 (x is finite here), so the
         # state, time and impact count need no masking.
         ok = failure == 0
@@ -480,7 +599,7 @@ class ImpactVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
             info[key] = u[:, i].copy()
         info["inputs"] = u
         info["stage_cost"] = stage
-        info["failure"] = np.take(self._reasons, failure) if failure.any() else self._no_failure
+        info["failure"] = failure
         for value in info.values():
             value.flags.writeable = False
         return info

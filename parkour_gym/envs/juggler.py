@@ -22,19 +22,24 @@ class JugglerEnv(ImpactEnv):
     along the normal. The impact keeps the position and sets `v+ = v - (1 + e) (v . n - u) n`
     with the restitution `e` (0.8). The physics is the definition
     `parkour_gym.systems.juggler`; the stage cost is the `parkour_gym.tasks.Task` the planner
-    optimizes, so over a complete episode the return is exactly `-J` of the controls taken.
+    optimizes, so over a complete episode the return is exactly `-J` of the controls taken
+    plus the failure penalty, if any.
 
-    Registered ids: `Juggler-v0` (`juggle`: a steady 1 m juggle, targets `[0, 0, 0, v*]`,
-    `v* = sqrt(2 g)`), `Juggler-Walk-v0` (`juggle-walk`: carry the ball to `p1 = 0.2 sin(pi
-    (k-1)/(N-1))` and back) and `Juggler-Height-v0` (`juggle-height`: raise the apex by 0.1 m
-    per impact).
+    Registered ids, each in two versions (see Version History): `Juggler-v0/v1` (`juggle`: a
+    steady 1 m juggle, targets `[0, 0, 0, v*]`, `v* = sqrt(2 g)`), `Juggler-Walk-v0/v1`
+    (`juggle-walk`: carry the ball to `p1 = 0.2 sin(pi (k-1)/(N-1))` and back) and
+    `Juggler-Height-v0/v1` (`juggle-height`: raise the apex by 0.1 m per impact). They differ
+    in the failure penalty only: 1 (v0), 100 (v1).
 
     ## Action Space
 
     `Box(shape=(2,), float32)`: `[phi, u]`, the tilt in radians in `[-pi/6, pi/6]` and the
     paddle speed in m/s in `[-2, 2]`. With `height_action=True` a third component sets the
-    paddle height `h` in `height_bounds` (default `[-0.5, 0.5]` m). Actions outside the space
-    are clipped to it; a non-finite action raises `ValueError`.
+    paddle height `h` in `height_bounds` (default `[-0.5, 0.5]` m). The bounds are the float32
+    numbers inside these ranges (`pi/6` is not one: the tilt's bounds are `±0.52359873`, one
+    float32 step inside), and actions outside the space are clipped to those same numbers; a
+    non-finite action raises `ValueError`. Every corner of the space is a feasible first
+    impact from the default start.
 
     ## Observation Space
 
@@ -53,8 +58,20 @@ class JugglerEnv(ImpactEnv):
 
     ## Rewards
 
-    `-L_k(x_k^+)`, the task's stage cost of the impact just made. An infeasible impact gives
-    `-penalty * (N - k + 1)` (`penalty` per impact not flown, default 1).
+    `-L_k(x_k^+)`, the task's stage cost of the impact just made. An infeasible impact `k`
+    gives `-penalty * (N - k + 1)` (`penalty` per impact not flown: 1 in v0, 100 in v1).
+    Rewards are not scaled: the return of a complete episode is `-J`.
+
+    v1's penalty exceeds the stage cost of every feasible impact found, so a failure at impact
+    `k` costs more than flying impacts `k..N` in any way found: crashing is not cheaper than
+    flying on, and failing at the first impact (600) costs more than any feasible episode
+    found (at most 162). The largest stage cost found with the default parameters is 50.4
+    (juggle-height: 48.2), the ball batted up at full paddle speed at every impact (14.4 m/s
+    after the sixth, against `v* = 4.4`), searching 10^6 random control sequences per task,
+    then the cross-entropy method and Powell ascent from the best. This is a measurement, not
+    a bound: the paddle's speed limit bounds the ball's speed after impact 6 by 15.2 m/s and
+    the stage cost by 213, far above what the search reaches. v0's penalty of 1 is cheaper
+    than many bad impacts.
 
     ## Starting State
 
@@ -65,16 +82,37 @@ class JugglerEnv(ImpactEnv):
     ## Episode End
 
     Termination after the task's `N` impacts, or at an infeasible impact: `info["failure"]` is
-    then one of `never_reaches_paddle`, `flight_too_long`, `outside_workspace` (`|p1| > 1` at
-    the impact), `paddle_not_approaching` (`v . n - u >= 0`) or `non_finite_input`, and
-    `info["message"]` the model's message. There is no truncation.
+    then the reason's code, the observation the last feasible state and
+    `env.unwrapped.last_failure_message` the model's message. There is no truncation.
+
+    | `info["failure"]` | `failure_reasons[code - 1]` | the impact that cannot happen |
+    |---|---|---|
+    | 0 | (none) | |
+    | 1 | `non_finite_input` | a state or input is NaN or infinite |
+    | 2 | `never_reaches_paddle` | the ball does not come down to the paddle height |
+    | 3 | `flight_too_long` | the flight exceeds `max_flight_time` |
+    | 4 | `outside_workspace` | `abs(p1) > workspace` at the impact |
+    | 5 | `paddle_not_approaching` | `v . n - u >= 0`: the paddle does not meet the ball |
 
     ## Info
 
-    `state`, `impact`, `impact_time`, `flight_time`, `pre_impact_state`, `stage_cost`,
-    `failure` as the ParkourBot's environments, `inputs` (the impact's full inputs `[phi, u,
-    e, h]` applied, noise included; NaN after `reset`) and the same by name: `tilt`,
-    `paddle_speed`, `restitution`, `paddle_height`.
+    The same keys, types and shapes at every `reset` and `step`, failure or not:
+
+    | Key | Type | Meaning |
+    |---|---|---|
+    | `state` | float64 `(4,)` | exact post-impact state |
+    | `impact` | int | impacts done `k` |
+    | `impact_time` | float | `tau_k` |
+    | `flight_time` | float | duration of the flight just flown (0 after `reset`, failure) |
+    | `pre_impact_state` | float64 `(4,)` | `x_k^-` (after `reset`, failure: the current state) |
+    | `tilt`, `paddle_speed` | float | the inputs applied (NaN after `reset`) |
+    | `restitution`, `paddle_height` | float | the same, noise included (NaN after `reset`) |
+    | `inputs` | float64 `(4,)` | the same as one array `[phi, u, e, h]` |
+    | `stage_cost` | float | `L_k` (0 after `reset` or a failure) |
+    | `failure` | int | 0, or the failure's code (Episode End) |
+
+    The vector environment's info has the same keys as arrays of length `num_envs` (float64;
+    int64 for `impact` and `failure`).
 
     ## Arguments
 
@@ -83,22 +121,26 @@ class JugglerEnv(ImpactEnv):
     | `task` | `"juggle"` | `"juggle"`, `"juggle-walk"` or `"juggle-height"` (set by the id) |
     | `n_impacts`, `x0`, `H`, `walk`, `rise`, `Q`, `targets`, `e`, `h` | task's | `make_juggler_task` |
     | `g`, `workspace`, `max_flight_time`, `height_bounds` | 9.81, 1, 10, (-0.5, 0.5) | parameters |
-    | `penalty` | 1.0 | reward per impact not flown after a failure (>= 0) |
+    | `penalty` | v0: 1.0, v1: 100.0 | reward per impact not flown after a failure (>= 0) |
     | `start_noise` | 0.0 | std of the start-state noise |
     | `restitution_noise` | 0.0 | std of the noise added to each impact's restitution |
     | `height_action` | `False` | add the paddle height as a third action component |
     | `render_mode` | `None` | `"rgb_array"` or `"human"` |
 
-    `reset(options=...)` accepts `x0`, `start_noise` and `restitution_noise` for that episode.
+    A version's defaults are its registered keywords (`gym.spec(id).kwargs`); the class itself,
+    built directly, has v0's. `reset(options=...)` accepts `x0`, `start_noise` and
+    `restitution_noise` for that episode.
 
     ## Rendering
 
     matplotlib (the `plot` extra): the ball's arcs, the tilted paddle at each impact, the
     impact numbers and the targets. `"rgb_array"` returns a `uint8` frame `(480, 480, 3)`.
+    Without matplotlib `metadata["render_modes"]` is empty and a `render_mode` raises
+    `DependencyNotInstalled` naming the extra.
 
     ## Vectorized environment
 
-    `gym.make_vec("Juggler-v0", num_envs=n, vectorization_mode="vector_entry_point")` gives
+    `gym.make_vec("Juggler-v1", num_envs=n, vectorization_mode="vector_entry_point")` gives
     `JugglerVectorEnv`, batched in numpy, equal step by step to `n` of these.
 
     ```python
@@ -110,12 +152,22 @@ class JugglerEnv(ImpactEnv):
     >>> obs, reward, terminated, truncated, info = env.step([0.0, 0.2 / 1.8 * v_star])
     >>> info["state"].round(6).tolist(), abs(reward) < 1e-12
     ([0.0, 0.0, 0.0, 4.429447], True)
+    >>> info["failure"], env.unwrapped.failure_reasons[0]
+    (0, 'non_finite_input')
 
     ```
 
     ## Version History
 
-    * v0: initial release.
+    * v1: a failure penalty of 100 per impact not flown (above every feasible impact's stage
+      cost found, 50.4); rewards unscaled. With every version: the info schema is fixed and the
+      float32 action bounds lie inside the ranges.
+    * v0: initial release (`penalty=1`). Changed since, for every id: the info schema is fixed
+      (`failure` an int code, 0 for none, where it was `None` or the reason string; `message`
+      removed from `info`, kept as `env.unwrapped.last_failure_message`), and the tilt's float32
+      bounds moved one float32 step inside `[-pi/6, pi/6]` (actions within 5e-8 of them clip
+      to them). The dynamics, rewards and other defaults are unchanged, and the evaluation
+      records (`agents.episodes`) keep reason strings, so earlier results reproduce.
     """
 
     default_task = "juggle"

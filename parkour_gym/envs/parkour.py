@@ -24,23 +24,38 @@ class ParkourBotEnv(ImpactEnv):
     chooses the leg angle of the coming impact. The physics is the ParkourBot's definition
     (`parkour_gym.systems.parkourbot`), stepped by the generic `parkour_gym.envs.impact.ImpactEnv`; the
     stage cost is the `parkour_gym.tasks.Task` the planner optimizes, so over a complete
-    episode the return is exactly `-J` of the angles taken.
+    episode the return is exactly `-J` of the angles taken plus the failure penalty, if any.
 
-    Registered ids: `ParkourBot-Bounce-v0` (paper VI-B, tracking the mirrored start state at
-    every impact), `ParkourBot-BounceTerminal-v0` (VI-A, only the last impact counts) and
-    `ParkourBot-Climb-v0` (VI-C, climbing `h` per impact with `E = m g h`).
+    Registered ids, each in two versions (see Version History): `ParkourBot-Bounce-v0/v1`
+    (paper VI-B, tracking the mirrored start state at every impact),
+    `ParkourBot-BounceTerminal-v0/v1` (VI-A, only the last impact counts) and
+    `ParkourBot-Climb-v0/v1` (VI-C, climbing `h` per impact with `E = m g h`). The `-v0` ids
+    keep the paper's convention (`action_mode="paper"`, `penalty=1`) so that earlier results
+    reproduce; the `-v1` ids are the defaults to train on (`action_mode="toward_wall"`,
+    `penalty=100`).
 
     ## Action Space
 
     `Box(shape=(1,), float32)`: the leg angle of the coming impact in radians.
 
-    - `action_mode="paper"` (default): the paper's angle `theta`, clockwise from the +q1 axis,
-      in `[0, pi]`; the right wall needs `theta < pi/2`, the left wall `theta > pi/2`.
-    - `action_mode="toward_wall"`: the angle `phi` below the horizontal, toward the wall being
-      approached, in `[0, pi/2]`; `theta = phi` at the right wall, `pi - phi` at the left.
-      The same number bounces symmetrically off both walls. The training scripts (`agents/`)
-      use this mode: every action in it points the leg at the wall ahead, whereas half of the
-      paper-mode range is infeasible at each impact and which half alternates with the wall.
+    - `action_mode="paper"` (v0's default): the paper's angle `theta`, clockwise from the +q1
+      axis, in `[0, pi)`; the right wall needs `theta < pi/2`, the left wall `theta > pi/2`.
+      Half of the range is infeasible at every impact and which half alternates with the wall,
+      so every constant action fails by the second impact.
+    - `action_mode="toward_wall"` (v1's default): the angle `phi` below the horizontal, toward
+      the wall being approached, in `[0, pi/2)`; `theta = phi` at the right wall, `pi - phi` at
+      the left. The same number bounces symmetrically off both walls and every action points
+      the leg at the wall ahead. The training scripts (`agents/`) use this mode. From the
+      default start every constant `phi` in `[0.13, 0.84]` flies all 6 impacts of bounce
+      (`[0.11, 0.88]` on the climb), `pi/4` (`RescaleAction`'s 0) among them; flatter legs
+      lose height at every bounce (`below_floor` from impact 3), steeper ones fly too long or,
+      near the vertical, push the body up but not away from the wall (`rebound_into_wall`).
+
+    The bounds are float32 numbers inside the mode's range (`parkour_gym.actions.float32_bounds`):
+    `pi` and `pi/2` are not float32 numbers and the nearest ones lie above them, so the
+    spaces' tops are the float32 numbers just below (`3.1415925`, `1.5707963`), and the
+    environment clips to those same numbers. The top of a space, and `RescaleAction`'s `+1`,
+    is therefore an action whose leg still points at its wall.
 
     With `energy_action=True` the action has shape `(2,)`: the angle, then the impact's energy
     input `E` in `energy_bounds` (default `[-0.5, 0.5]`), replacing the task's energy.
@@ -69,9 +84,20 @@ class ParkourBotEnv(ImpactEnv):
     ## Rewards
 
     `-L_k(x_k^+, tau_k)`, the task's stage cost (`Task.stage_cost`, the definition the
-    planner's `J` sums) of the impact just made; for `ParkourBot-BounceTerminal-v0` it is 0
-    before the last impact. An infeasible impact gives `-penalty * (N - k + 1)` (`penalty`
-    per impact not flown, default 1).
+    planner's `J` sums) of the impact just made; for `ParkourBot-BounceTerminal-v*` it is 0
+    before the last impact. An infeasible impact `k` gives `-penalty * (N - k + 1)` (`penalty`
+    per impact not flown: 1 in v0, 100 in v1). Rewards are not scaled: the return of a
+    complete episode is `-J`.
+
+    v1's penalty exceeds the stage cost of every feasible impact, so a failure at impact `k`
+    costs more than any feasible way of flying impacts `k..N`: crashing is never cheaper than
+    flying on, and failing at the first impact (600) costs more than any feasible episode. With
+    the default parameters a feasible impact costs at most 63.2 on bounce and bounce-terminal
+    and 52.6 on climb: the energy per unit mass `|v|^2/2 + g q2` is 1/2 after every bounce
+    impact (`1/2 + 0.15 k` on the climb) and a feasible flight stays above `floor = -10`, so
+    `|v|^2 <= 21` (22.8) and the height error is at most 9.5 (10.25). The largest stage cost
+    found by searching (6 x 10^5 random toward-wall sequences, then the cross-entropy method)
+    is 60.9 and 52.5: falling to the floor. v0's penalty of 1 is cheaper than many bad flights.
 
     ## Starting State
 
@@ -83,25 +109,49 @@ class ParkourBotEnv(ImpactEnv):
     ## Episode End
 
     Termination after the task's `N` impacts, or at an infeasible impact: then
-    `info["failure"]` is the reason (one of `parkour_gym.errors.FAILURE_REASONS`, e.g.
-    `"leg_points_away"`), `info["message"]` the model's error message, the reward the penalty
-    above, and the observation the last feasible state. There is no truncation.
+    `info["failure"]` is the reason's code (table below), the reward the penalty above, the
+    observation the last feasible state, and `env.unwrapped.last_failure_message` the model's
+    message. There is no truncation.
+
+    | `info["failure"]` | `failure_reasons[code - 1]` | the impact that cannot happen |
+    |---|---|---|
+    | 0 | (none) | |
+    | 1 | `non_finite_input` | a state or input is NaN or infinite |
+    | 2 | `no_horizontal_velocity` | `q1dot = 0`: no wall is ever reached |
+    | 3 | `leg_points_away` | the leg does not point at the wall ahead |
+    | 4 | `foot_cannot_reach` | the foot is already at or past the wall |
+    | 5 | `flight_too_long` | the flight exceeds `max_flight_time` |
+    | 6 | `below_floor` | the body falls below `floor` before the wall |
+    | 7 | `leg_not_compressed` | the radial velocity at the impact is not negative |
+    | 8 | `insufficient_energy` | `rdot^2 + 2 E / m < 0` |
+    | 9 | `rebound_into_wall` | after the impact the body still moves into the wall |
+
+    `env.unwrapped.failure_reasons` is the column of names
+    (`parkour_gym.errors.FAILURE_REASONS`); `parkour_gym.envs.impact.failure_reason` turns a
+    code into its name.
 
     ## Info
 
-    | Key | Meaning |
-    |---|---|
-    | `state` | exact post-impact state, float64 `(4,)` |
-    | `impact` | impacts done `k` |
-    | `impact_time` | `tau_k` |
-    | `flight_time` | duration of the flight just flown (0 after `reset`, failure); for semi-MDPs |
-    | `wall` | +1 right, -1 left wall of the impact (0 after `reset`) |
-    | `pre_impact_state` | `x_k^-`, float64 `(4,)` (after `reset`, failure: the current state) |
-    | `angle` | paper-convention `theta` applied (NaN after `reset`) |
-    | `energy` | energy input applied, noise included (NaN after `reset`) |
-    | `inputs` | the impact's full inputs `[theta, E]` applied (NaN after `reset`) |
-    | `stage_cost` | `L_k` (0 after `reset` or a failure) |
-    | `failure` | `None`, or the failure reason |
+    The same keys, types and shapes at every `reset` and `step`, failure or not (a schema
+    Minari's `DataCollector` can record):
+
+    | Key | Type | Meaning |
+    |---|---|---|
+    | `state` | float64 `(4,)` | exact post-impact state |
+    | `impact` | int | impacts done `k` |
+    | `impact_time` | float | `tau_k` |
+    | `flight_time` | float | duration of the flight just flown (0 after `reset`, failure); for semi-MDPs |
+    | `wall` | int | +1 right, -1 left wall of the impact (0 after `reset`) |
+    | `pre_impact_state` | float64 `(4,)` | `x_k^-` (after `reset`, failure: the current state) |
+    | `angle` | float | paper-convention `theta` applied (NaN after `reset`) |
+    | `energy` | float | energy input applied, noise included (NaN after `reset`) |
+    | `inputs` | float64 `(2,)` | the impact's full inputs `[theta, E]` applied (NaN after `reset`) |
+    | `stage_cost` | float | `L_k` (0 after `reset` or a failure) |
+    | `failure` | int | 0, or the failure's code (Episode End) |
+
+    The vector environment's info has the same keys as arrays of length `num_envs`: float64
+    (`(num_envs, 4)` for the states, `(num_envs, 2)` for `inputs`), int64 for `impact`, `wall`
+    and `failure`.
 
     ## Arguments
 
@@ -118,15 +168,17 @@ class ParkourBotEnv(ImpactEnv):
     | `h` | 0.15 | climb step |
     | `Q`, `targets`, `energy`, `time_weight` | task's | see `parkour_gym.tasks.make_task` |
     | `m`, `g`, `l`, `d`, `floor`, `max_flight_time`, `energy_bounds` | paper's | `parkourbot.SPEC` |
-    | `penalty` | 1.0 | reward per impact not flown after a failure (>= 0) |
+    | `penalty` | v0: 1.0, v1: 100.0 | reward per impact not flown after a failure (>= 0) |
     | `start_noise` | 0.0 | std of the start-state noise |
     | `energy_noise` | 0.0 | std of the noise added to each impact's energy input |
-    | `action_mode` | `"paper"` | `"paper"` or `"toward_wall"` |
+    | `action_mode` | v0: `"paper"`, v1: `"toward_wall"` | `"paper"` or `"toward_wall"` |
     | `energy_action` | `False` | add the energy input as a second action component |
-    | `drag` | 0.0 | quadratic air drag per unit mass; > 0 integrates each flight (`DRAG_SPEC`) |
+    | `drag` | 0.0 | quadratic air drag per unit mass; > 0 integrates each flight (`parkour_gym.drag`) |
     | `render_mode` | `None` | `"rgb_array"` or `"human"` |
 
-    `reset(options=...)` accepts `x0`, `start_noise` and `energy_noise` for that episode.
+    The version's defaults are its registered keywords (`gym.spec(id).kwargs`); the class
+    itself, built directly, has v0's. `reset(options=...)` accepts `x0`, `start_noise` and
+    `energy_noise` for that episode.
 
     ## Rendering
 
@@ -135,10 +187,12 @@ class ParkourBotEnv(ImpactEnv):
     drawn by `parkour_gym.plotting.draw_configuration` like the paper's Figs. 3 and 4.
     `"rgb_array"` returns a `uint8` frame of shape `(480, 480, 3)`; `"human"` shows it in a
     window when matplotlib's backend is interactive and does nothing otherwise (headless).
+    Without matplotlib `metadata["render_modes"]` is empty (so Gymnasium's `check_env` passes)
+    and a `render_mode` raises `DependencyNotInstalled` naming the extra.
 
     ## Vectorized environment
 
-    `gym.make_vec("ParkourBot-Bounce-v0", num_envs=n, vectorization_mode="vector_entry_point")`
+    `gym.make_vec("ParkourBot-Bounce-v1", num_envs=n, vectorization_mode="vector_entry_point")`
     gives `ParkourBotVectorEnv`, batched in numpy, equal step by step to `n` of these.
 
     ```python
@@ -152,12 +206,30 @@ class ParkourBotEnv(ImpactEnv):
     >>> obs, reward, terminated, truncated, info = env.step([math.pi / 4])
     >>> info["state"].round(12), abs(reward) < 1e-12
     (array([ 1. , -0.5, -1. ,  1. ]), True)
+    >>> env = gym.make("ParkourBot-Bounce-v1")  # the angle toward the wall ahead
+    >>> _ = env.reset(seed=0)
+    >>> [round(env.step([math.pi / 4])[1], 12) for _ in range(6)]  # both walls: the same action
+    [-0.0, -0.0, -0.0, -0.0, -0.0, -0.0]
+    >>> _ = env.reset(seed=0)
+    >>> obs, reward, terminated, truncated, info = env.step([1.5])  # a leg nearly vertical
+    >>> reward, terminated, info["failure"], env.unwrapped.failure_reasons[info["failure"] - 1]
+    (-600.0, True, 9, 'rebound_into_wall')
 
     ```
 
     ## Version History
 
-    * v0: initial release.
+    * v1: trainable defaults: `action_mode="toward_wall"` (the angle toward the wall ahead) and
+      `penalty=100` per impact not flown (above every feasible impact's stage cost); rewards
+      unscaled. With every version: the info schema is fixed (Info) and the float32 action
+      bounds lie inside the feasible range.
+    * v0: initial release (the paper's angle, `penalty=1`). Changed since, for every id: the
+      info schema is fixed (`failure` an int code, 0 for none, where it was `None` or the reason
+      string; `message` removed from `info`, kept as `env.unwrapped.last_failure_message`), and
+      the float32 bounds of the action space moved one float32 step inside where float32
+      rounded them out (`pi`: 3.1415927 -> 3.1415925; actions within 2e-7 of such a bound
+      clip to it). The dynamics, rewards and other defaults are unchanged, and the evaluation
+      records (`agents.episodes`) keep reason strings, so earlier results reproduce.
     """
 
     default_task = "bounce"

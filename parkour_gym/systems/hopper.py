@@ -65,5 +65,8 @@ def make_hop_task(name, *, n_impacts=6, x0=(0.0, 0.8, 1.5, 0.0), step=0.6, speed
                       targets, guess, success_threshold=success_threshold, options=options)
 
 
+# v1: a failure penalty of 200 per impact not flown, above the largest stage cost of a feasible
+# impact found, 84.1 (parkour_gym.envs.impact.ImpactEnv's Version History).
 register_task(TaskEntry("hop", make_hop_task, "Hopper-Stones-v0", "parkour_gym.envs.impact:ImpactEnv",
-                        "parkour_gym.envs.impact:ImpactVectorEnv", SPEC, success_threshold=1e-2))
+                        "parkour_gym.envs.impact:ImpactVectorEnv", SPEC, success_threshold=1e-2,
+                        versions={0: {}, 1: {"penalty": 200.0}}))

@@ -191,8 +191,14 @@ def make_juggler_task(name: str, *, n_impacts: int = 6, x0=DEFAULT_X0, H: float 
                       success_threshold=success_threshold, options=options)
 
 
+#: The environment ids' default keywords by version (the Version History of
+#: :class:`parkour_gym.envs.juggler.JugglerEnv`): v1 a penalty of 100 per impact not flown, above
+#: the largest stage cost of a feasible impact found, 50.4 (the manual's Rewards section).
+ENV_VERSIONS = {0: {}, 1: {"penalty": 100.0}}
+
 for _name, _env_id in (("juggle", "Juggler-v0"), ("juggle-walk", "Juggler-Walk-v0"),
                        ("juggle-height", "Juggler-Height-v0")):
     register_task(TaskEntry(_name, make_juggler_task, _env_id,
                             "parkour_gym.envs.juggler:JugglerEnv",
-                            "parkour_gym.envs.juggler:JugglerVectorEnv", SPEC))
+                            "parkour_gym.envs.juggler:JugglerVectorEnv", SPEC,
+                            versions=ENV_VERSIONS))

@@ -334,8 +334,16 @@ def make_parkourbot_task(
                       options=options, cold_start=_cold_start)
 
 
+#: The environment ids' default keywords by version (the Version History of
+#: :class:`parkour_gym.envs.parkour.ParkourBotEnv`): v0 the paper's angle and a penalty of 1;
+#: v1 the angle toward the wall ahead and a penalty of 100 per impact not flown, above the
+#: largest stage cost of any feasible impact (at most 63.2 for bounce, 52.6 for climb, from the
+#: energy and the floor; the manual's Rewards section).
+ENV_VERSIONS = {0: {}, 1: {"action_mode": "toward_wall", "penalty": 100.0}}
+
 for _name, _env_id in (("bounce-terminal", "ParkourBot-BounceTerminal-v0"),
                        ("bounce", "ParkourBot-Bounce-v0"), ("climb", "ParkourBot-Climb-v0")):
     register_task(TaskEntry(_name, make_parkourbot_task, _env_id,
                             "parkour_gym.envs.parkour:ParkourBotEnv",
-                            "parkour_gym.envs.parkour:ParkourBotVectorEnv", SPEC))
+                            "parkour_gym.envs.parkour:ParkourBotVectorEnv", SPEC,
+                            versions=ENV_VERSIONS))
