@@ -49,7 +49,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv
 from agents import runs
 from agents.episodes import condition_options, run_episode
 from agents.planner_policy import PlannerPolicy
-from agents.train import fail, load_hyperparams, sb3_kwargs
+from agents.train import fail, load_hyperparams, reward_scale, sb3_kwargs
 
 #: Default start-state noise (std per state component) of the demonstrations.
 DEFAULT_START_NOISE = 0.05
@@ -364,7 +364,7 @@ def main(argv: list[str] | None = None) -> int:
     model = dagger(env, expert, args.episodes, seed=args.seed, n_iterations=n_iterations,
                    beta=args.beta, start_noise=args.start_noise, model=model, history=history,
                    gradient_steps=args.gradient_steps, huber_delta=args.huber_delta or None,
-                   return_scale=float(ppo_hyperparams.get("reward_scale", 1.0)))
+                   return_scale=reward_scale(ppo_hyperparams))
     wall_time = time.perf_counter() - start
     if args.log_std is not None:
         with torch.no_grad():

@@ -13,11 +13,18 @@ the planner policies, imitation), for any registered task of any system:
    system's default mode). ``env_kwargs`` may override ``action_mode``;
 2. optionally :class:`stable_baselines3.common.monitor.Monitor` (episode returns and lengths
    to a csv, when ``monitor_file`` is given; SB3 rounds the returns to 6 decimals there);
-3. :class:`gymnasium.wrappers.RescaleAction` to ``[-1, 1]`` (SB3's recommendation for
+3. :class:`AgentActions`: the action rescaled to ``[-1, 1]`` (SB3's recommendation for
    continuous actions), component by component from the raw action box
-   ``[layout.low, layout.high]``;
+   ``[layout.low, layout.high]`` (a :class:`gymnasium.wrappers.RescaleAction`);
 4. only in training and only when ``reward_scale != 1``: :class:`ScaleReward`, multiplying
    every reward by ``reward_scale``. Evaluation never scales: it reports the true ``J``.
+
+Steps 3 and 4 are :func:`wrap_env`. The hyperparameter files (``agents/hyperparams/<algo>.yml``,
+in RL Baselines3 Zoo's format) name the same two wrappers under ``env_wrapper``
+(``agents.runs.AgentActions: {action_mode: ...}``, ``agents.runs.ScaleReward: {scale: ...}``),
+so that ``python -m rl_zoo3.train`` builds this chain too: there the env is made in its id's
+default action mode and :class:`AgentActions` converts from the agents' mode
+(:class:`ActionModeWrapper`) before rescaling.
 
 So a policy's action is ``a in [-1, 1]^A``. The one home of the map between an action and the
 system's inputs is the env's :class:`~parkour_gym.actions.ActionLayout`
@@ -36,8 +43,11 @@ raises :class:`RunExistsError` unless ``force``):
 =====================  ======================================================================
 ``model.zip``          the SB3 model (``model.save``); imitation runs save a PPO model
 ``config.yaml``        the resolved configuration: ``task, algo, seed, env_kwargs,
-                       hyperparameters, timesteps, n_envs`` (+ ``vec_env``, ``reward_scale``,
-                       ``eval_freq``, ``n_eval_episodes``, ``eval_env_kwargs``, ...)
+                       hyperparameters, timesteps, n_envs`` (+ ``vec_env``, ``env_id``,
+                       ``reward_scale``, ``eval_freq``, ``n_eval_episodes``,
+                       ``eval_env_kwargs``, ...); training runs also name the RL Zoo file
+                       and entry read (``hyperparams_file``, ``hyperparams_entry``), and
+                       ``hyperparameters`` is that entry in RL Zoo's keys, overrides applied
 ``evaluations.npz``    the evaluation history in SB3 ``EvalCallback`` format: ``timesteps (E,)``
                        env steps, ``results (E, n_eval)`` episode returns ``-J`` (true, never
                        scaled; float32 per step), ``ep_lengths (E, n_eval)``
@@ -54,7 +64,9 @@ PPO model). :func:`load_run` returns ``(model, config, summary)`` for any of the
 from __future__ import annotations
 
 import json
+import math
 import shutil
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -63,6 +75,7 @@ import numpy as np
 import yaml
 
 import parkour_gym  # noqa: F401  (registers the systems, their tasks and environments)
+from parkour_gym.actions import ActionLayout
 from parkour_gym.tasks import TASK_IDS, task_entry
 
 #: Task id -> environment id.
@@ -84,14 +97,91 @@ class RunExistsError(FileExistsError):
 
 
 class ScaleReward(gym.RewardWrapper):
-    """Multiply every reward by ``scale`` (training only; the evaluation reports the true J)."""
+    """Multiply every reward by ``scale`` (training only; the evaluation reports the true J).
+
+    Args:
+        env: the env (in :func:`make_env`'s chain, outside the ``Monitor``, so that the monitor
+            logs the true returns).
+        scale: the factor, a finite number > 0.
+    """
 
     def __init__(self, env: gym.Env, scale: float):
         super().__init__(env)
-        self.scale = float(scale)
+        scale = float(scale)
+        if not (math.isfinite(scale) and scale > 0):
+            raise ValueError(f"ScaleReward: scale must be a finite number > 0, got {scale}")
+        self.scale = scale
 
     def reward(self, reward):
         return self.scale * reward
+
+
+class ActionModeWrapper(gym.ActionWrapper):
+    """Act in another action mode of the env's system than the one the env was made with.
+
+    An action of mode ``action_mode`` (e.g. the ParkourBot's ``"toward_wall"``) is turned into
+    the input values it sets at the current state (its :class:`~parkour_gym.actions.ActionLayout`,
+    clipped to its range), then into the env's own action for those values (the env's layout),
+    so ``gym.make("ParkourBot-Climb-v0")`` (the paper's mode) behaves as if made with
+    ``action_mode="toward_wall"``. The state comes from ``info["state"]`` of the last ``reset``
+    or ``step`` (the mirrored modes read their side from it).
+
+    Args:
+        env: an :class:`~parkour_gym.envs.impact.ImpactEnv` (possibly wrapped, e.g. monitored).
+        action_mode: a mode of the env's system convention.
+
+    Raises:
+        ValueError: for a mode the system does not have.
+    """
+
+    def __init__(self, env: gym.Env, action_mode: str):
+        super().__init__(env)
+        base = env.unwrapped
+        self.action_mode = action_mode
+        self.layout = ActionLayout(base.convention, base.task.system, action_mode,
+                                   base.optional_actions)
+        self.action_space = gym.spaces.Box(np.array(self.layout.low, np.float32),
+                                           np.array(self.layout.high, np.float32), dtype=np.float32)
+        self._state = None
+
+    def reset(self, **kwargs):
+        obs, info = self.env.reset(**kwargs)
+        self._state = [float(v) for v in info["state"]]
+        return obs, info
+
+    def step(self, action):
+        obs, reward, terminated, truncated, info = self.env.step(self.action(action))
+        self._state = [float(v) for v in info["state"]]
+        return obs, reward, terminated, truncated, info
+
+    def action(self, action):
+        if self._state is None:
+            raise RuntimeError("step() called before reset(); call reset()")
+        values = self.layout.to_inputs([float(a) for a in np.ravel(action)], self._state)
+        # float64, not the env's float32: a float32 angle may round past the range's end
+        return np.asarray(self.env.unwrapped.layout.from_inputs(values, self._state), dtype=float)
+
+
+class AgentActions(gym.wrappers.RescaleAction):
+    """The agents' action convention on a made env: the action mode ``action_mode``, rescaled to
+    ``[-1, 1]`` component by component (:func:`make_env`'s step 3).
+
+    Where the env was made in that mode (as :func:`make_env` makes it) this is exactly
+    ``RescaleAction(env, float32(-1), float32(1))``; otherwise :class:`ActionModeWrapper`
+    converts first (what an RL Zoo run on an id whose default mode differs gets).
+
+    Args:
+        env: an :class:`~parkour_gym.envs.impact.ImpactEnv`, possibly wrapped.
+        action_mode: the agents' mode (default: the system convention's ``agents_mode``, the
+            ParkourBot's ``"toward_wall"``).
+    """
+
+    def __init__(self, env: gym.Env, action_mode: str | None = None):
+        base = env.unwrapped
+        mode = base.convention.agents_mode if action_mode is None else action_mode
+        self.action_mode = mode
+        inner = env if mode == base.action_mode else ActionModeWrapper(env, mode)
+        super().__init__(inner, np.float32(-1.0), np.float32(1.0))
 
 
 # -- the wrapped environment -----------------------------------------------------------------
@@ -119,6 +209,16 @@ def resolve_env_kwargs(task: str, env_kwargs: dict | None = None) -> dict:
     return {**base_env_kwargs(task), **(env_kwargs or {})}
 
 
+def make_raw_env(env_id: str, **kwargs) -> gym.Env:
+    """``gym.make(env_id, **kwargs)``, without Gymnasium's "out of date, upgrade to v1" warning
+    for the ``-v0`` ids the agents use on purpose (the paper's convention, so that results
+    reproduce; a user of the CLIs cannot act on that warning)."""
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message=r".*is out of date\. You should consider",
+                                category=DeprecationWarning)
+        return gym.make(env_id, **kwargs)
+
+
 def make_env(
     task: str,
     env_kwargs: dict | None = None,
@@ -141,7 +241,7 @@ def make_env(
     """
     env_id = TASK_ENV_IDS[check_task(task)]
     try:
-        env = gym.make(env_id, **resolve_env_kwargs(task, env_kwargs))
+        env = make_raw_env(env_id, **resolve_env_kwargs(task, env_kwargs))
     except (TypeError, ValueError) as exc:  # an unknown keyword, or a bad value
         raise ValueError(f"bad environment keyword for {env_id}: {exc}") from exc
     if monitor_file is not None:
@@ -156,8 +256,10 @@ def make_env(
 
 
 def wrap_env(env: gym.Env, reward_scale: float = 1.0) -> gym.Env:
-    """Steps 3 and 4 of :func:`make_env` on an already made (and monitored) env."""
-    env = gym.wrappers.RescaleAction(env, np.float32(-1.0), np.float32(1.0))
+    """Steps 3 and 4 of :func:`make_env` on an already made (and monitored) env: the
+    :class:`AgentActions` of the env's own action mode, then :class:`ScaleReward` unless
+    ``reward_scale`` is 1."""
+    env = AgentActions(env, env.unwrapped.action_mode)
     if reward_scale != 1.0:
         env = ScaleReward(env, reward_scale)
     return env
@@ -178,7 +280,7 @@ def action_from_inputs(env: gym.Env, values, x) -> np.ndarray:
 
     Args:
         env: an :class:`~parkour_gym.envs.impact.ImpactEnv`, possibly wrapped by affine
-            action rescalings (:func:`make_env`'s ``RescaleAction``).
+            action rescalings (:func:`make_env`'s :class:`AgentActions`, in the env's own mode).
         values: one value per action component, in the units of the inputs the layout's
             components set (``env.unwrapped.layout.inputs``: the ParkourBot's paper angle
             ``theta``, radians clockwise from ``+q1``, then its energy with ``energy_action``).

@@ -1,31 +1,60 @@
 """``parkour-train``: train a stable-baselines3 agent on any registered task into one run folder.
 
-The RL Baselines3 Zoo's habits: hyperparameters come from ``agents/hyperparams/<algo>.yml``
-(keyed by task, with a ``default`` entry the task's entry updates; a task without an entry
-trains with ``default`` alone, :func:`load_hyperparams`), each run writes one folder
-(:mod:`agents.runs`), an ``EvalCallback`` evaluates the deterministic policy during training,
-and the CLI is a thin layer over :func:`train`.
+The RL Baselines3 Zoo's habits: hyperparameters come from ``agents/hyperparams/<algo>.yml``,
+which are RL Zoo files (``python -m rl_zoo3.train --conf-file agents/hyperparams/ppo.yml``
+reads them as they are), each run writes one folder (:mod:`agents.runs`), an ``EvalCallback``
+evaluates the deterministic policy during training, and the CLI is a thin layer over
+:func:`train`.
 
 >>> from agents.train import TrainConfig, train                       # doctest: +SKIP
 >>> folder = train(TrainConfig(task="climb", algo="ppo", timesteps=2000, out="runs/demo"))
 
-Special keys of a hyperparameter entry (the rest go to the SB3 constructor):
+The files (:func:`load_hyperparams`)
+------------------------------------
+Keyed by environment id, as RL Zoo looks them up: the entry of the task's id
+(:data:`agents.runs.TASK_ENV_IDS`), else the ``default`` entry, whole (RL Zoo does not merge
+``default`` into an id's entry, and neither does this; the files share values through YAML
+anchors). ``--hyperparams key=value`` updates the entry (RL Zoo's ``--hyperparams`` too).
+``parkour-train`` translates the RL Zoo keys (:func:`zoo_settings`, :func:`sb3_kwargs`):
 
-* ``n_timesteps``: default env steps; ``n_envs``: default number of training envs;
-* ``reward_scale``: training rewards are multiplied by it (:class:`agents.runs.ScaleReward`);
-  evaluation and the monitor logs keep the unscaled ``-J``;
-* ``train_env_kwargs``: ``gym.make`` keywords of the training envs only, under the CLI's
-  ``--env-kwargs`` (the shipped files raise the failure ``penalty`` there; the evaluation env
-  keeps the default penalty, so evaluations report the task's true ``J``);
-* ``policy``: the SB3 policy name (``MlpPolicy``);
-* ``policy_kwargs``: a mapping; ``activation_fn`` by name (``tanh``, ``relu``, ``elu``);
-* ``noise_type`` (``normal``) and ``noise_std``: Gaussian action noise (TD3, SAC);
-* a learning rate ``lin_<value>`` decays linearly from ``<value>`` to 0 (Zoo style).
+=======================  ===================================================================
+``n_timesteps``          default env steps (``--timesteps`` overrides)
+``n_envs``               default number of training envs (``--n-envs`` overrides)
+``policy``               the SB3 policy name (``MlpPolicy``; no custom class)
+``env_wrapper``          a list of ``{"module.Class": {kwargs}}`` (or names). Two are applied:
+                         ``agents.runs.AgentActions: {action_mode: M}`` (the agents' action
+                         convention; here the envs are made in mode ``M``, which
+                         ``config.yaml``'s ``env_kwargs`` record) and
+                         ``agents.runs.ScaleReward: {scale: s}`` (training rewards times
+                         ``s``; evaluation and the monitor logs keep the true ``-J``). Any
+                         other wrapper is refused: a run folder's evaluation rebuilds its env
+                         from ``env_kwargs`` alone
+``env_kwargs``           ``gym.make`` keywords of the training envs only (as in RL Zoo, whose
+                         evaluation env does not get them), under ``--env-kwargs``: the
+                         shipped files raise the failure ``penalty`` there, so evaluations
+                         report the task's true ``J``
+``normalize``            not supported (``false`` or absent): a run folder has no place for
+                         ``VecNormalize`` statistics, which ``parkour-eval`` would need
+``frame_stack``,         not supported (refused)
+``callback``, ...
+``policy_kwargs``        a mapping, or RL Zoo's string ``"dict(net_arch=[64, 64],
+                         activation_fn=nn.Tanh)"`` (parsed, never evaluated); here also
+                         ``activation_fn`` by name (``tanh``, ``relu``, ``elu``, ``leaky_relu``)
+``noise_type``,          ``normal`` or ``ornstein-uhlenbeck`` action noise (TD3, SAC)
+``noise_std``
+``lin_<value>``          for ``learning_rate``, ``clip_range``, ``clip_range_vf``: a linear
+                         decay from ``<value>`` to 0 (RL Zoo's schedule)
+``train_freq``           a list becomes a tuple (RL Zoo's rule)
+=======================  ===================================================================
+
+Every other key goes to the SB3 constructor. One shorthand only here: the override
+``--hyperparams reward_scale=10`` sets the ``ScaleReward`` entry of ``env_wrapper``.
 """
 
 from __future__ import annotations
 
 import argparse
+import ast
 import copy
 import functools
 import json
@@ -33,6 +62,7 @@ import math
 import shutil
 import sys
 import time
+import warnings
 from dataclasses import dataclass, field
 from datetime import datetime
 from pathlib import Path
@@ -46,10 +76,17 @@ from agents import runs
 ALGOS = ("ppo", "sac", "td3")
 HYPERPARAMS_DIR = Path(__file__).parent / "hyperparams"
 VEC_ENVS = ("dummy", "subproc")
-#: Hyperparameter keys that are not SB3 constructor arguments.
-SPECIAL_KEYS = ("n_timesteps", "n_envs", "reward_scale", "train_env_kwargs", "policy", "noise_type",
-                "noise_std")
+#: RL Zoo keys of an entry that are not SB3 constructor arguments (:func:`zoo_settings`).
+ZOO_KEYS = ("n_timesteps", "n_envs", "policy", "env_wrapper", "env_kwargs", "normalize",
+            "frame_stack", "callback", "vec_env_wrapper", "monitor_kwargs", "noise_type", "noise_std")
+#: RL Zoo keys ``parkour-train`` refuses (its run folders cannot replay them).
+UNSUPPORTED_KEYS = ("frame_stack", "callback", "vec_env_wrapper", "monitor_kwargs")
+#: The wrappers of ``env_wrapper`` that ``parkour-train`` applies.
+AGENT_ACTIONS, SCALE_REWARD = "agents.runs.AgentActions", "agents.runs.ScaleReward"
+#: Keys RL Zoo turns into schedules (``lin_<value>``).
+SCHEDULE_KEYS = ("learning_rate", "clip_range", "clip_range_vf")
 ACTIVATIONS = {"tanh": "Tanh", "relu": "ReLU", "elu": "ELU", "leaky_relu": "LeakyReLU"}
+NOISE_TYPES = {"normal": "NormalActionNoise", "ornstein-uhlenbeck": "OrnsteinUhlenbeckActionNoise"}
 
 
 @dataclass
@@ -65,9 +102,10 @@ class TrainConfig:
         n_envs: parallel training envs (default: the file's ``n_envs``).
         vec_env: ``dummy`` (one process) or ``subproc`` (one process per env).
         env_kwargs: ``gym.make`` keywords of the training and evaluation envs (see the task's
-            environment class); the training envs' start from the file's ``train_env_kwargs``.
+            environment class); the training envs' start from the file's ``env_kwargs``.
         eval_env_kwargs: keywords of the evaluation env (default: ``env_kwargs``).
-        hyperparams: overrides of the hyperparameter file's entry.
+        hyperparams: overrides of the hyperparameter file's entry (RL Zoo keys, and the
+            shorthand ``reward_scale``).
         eval_freq: evaluate every this many env steps (0: only at the end).
         n_eval_episodes: episodes per evaluation.
         out: the run folder (default ``runs/<task>_<algo>_s<seed>_<time>``).
@@ -99,64 +137,222 @@ class TrainConfig:
     warm_start: str | None = None
 
 
-def load_hyperparams(algo: str, task: str, overrides: dict | None = None) -> dict[str, Any]:
-    """The ``default`` entry of ``hyperparams/<algo>.yml`` updated by the task's and ``overrides``.
+# -- the hyperparameter files ----------------------------------------------------------------
 
-    A task without an entry of its own (another system's task) trains with ``default`` alone.
 
-    Raises:
-        ValueError: for an unknown algorithm, or a task with neither an entry nor a ``default``.
-    """
+def hyperparams_path(algo: str) -> Path:
+    """``agents/hyperparams/<algo>.yml``; ``ValueError`` for an unknown algorithm."""
     if algo not in ALGOS:
         raise ValueError(f"unknown algo {algo!r}; choose one of {', '.join(ALGOS)}")
-    path = HYPERPARAMS_DIR / f"{algo}.yml"
+    return HYPERPARAMS_DIR / f"{algo}.yml"
+
+
+def entry_key(algo: str, env_id: str) -> str:
+    """The key of the entry RL Zoo (and :func:`load_hyperparams`) reads for ``env_id``: the id
+    itself, else ``default``.
+
+    Raises:
+        ValueError: if the file has neither.
+    """
+    path = hyperparams_path(algo)
     table = yaml.safe_load(path.read_text()) or {}
-    if task not in table and "default" not in table:
-        raise ValueError(f"{path} has no entry for task {task!r} and no 'default' entry")
-    params = copy.deepcopy(table.get("default") or {})
-    params.update(copy.deepcopy(table.get(task) or {}))
-    params.update(overrides or {})
+    if env_id in table:
+        return env_id
+    if "default" in table:
+        return "default"
+    raise ValueError(f"{path} has no entry for {env_id!r} and no 'default' entry")
+
+
+def load_hyperparams(algo: str, task: str, overrides: dict | None = None) -> dict[str, Any]:
+    """The entry of ``hyperparams/<algo>.yml`` for a task, as RL Zoo reads it, updated by
+    ``overrides``.
+
+    Args:
+        algo: ``ppo``, ``sac`` or ``td3``.
+        task: a task id (its env id :data:`agents.runs.TASK_ENV_IDS` is the key) or an env id
+            (the key itself).
+        overrides: keys that replace the entry's (``reward_scale=s``: the ``ScaleReward``
+            wrapper's scale, added if the entry has none).
+
+    Returns:
+        A fresh dict in RL Zoo's keys (:func:`zoo_settings` translates them).
+
+    Raises:
+        ValueError: for an unknown algorithm, or an id with neither an entry nor ``default``.
+    """
+    env_id = runs.TASK_ENV_IDS.get(task, task)
+    table = yaml.safe_load(hyperparams_path(algo).read_text()) or {}
+    params = copy.deepcopy(table[entry_key(algo, env_id)] or {})
+    overrides = copy.deepcopy(dict(overrides or {}))
+    scale = overrides.pop("reward_scale", None)
+    params.update(overrides)
+    if scale is not None:
+        wrappers = [w for w in _wrapper_list(params.get("env_wrapper")) if _wrapper_name(w) != SCALE_REWARD]
+        params["env_wrapper"] = [*wrappers, {SCALE_REWARD: {"scale": float(scale)}}]
     return params
 
 
-def _learning_rate(value):
-    if isinstance(value, str) and value.startswith("lin_"):
-        initial = float(value[4:])
+def _wrapper_list(value) -> list:
+    """RL Zoo's ``env_wrapper`` value as a list (``None``, one name or mapping, or a list)."""
+    if value is None:
+        return []
+    return list(value) if isinstance(value, list) else [value]
+
+
+def _wrapper_name(item) -> str:
+    if isinstance(item, dict):
+        if len(item) != 1:
+            raise ValueError(f"env_wrapper: each item maps one wrapper to its kwargs, got {item!r}")
+        return str(next(iter(item)))
+    if not isinstance(item, str):
+        raise ValueError(f"env_wrapper: expected a wrapper name or {{name: kwargs}}, got {item!r}")
+    return item
+
+
+def zoo_settings(hyperparams: dict[str, Any]) -> dict[str, Any]:
+    """What ``parkour-train`` takes from an entry's RL Zoo keys besides the SB3 arguments.
+
+    Returns:
+        ``{"action_mode": str | None, "reward_scale": float, "env_kwargs": dict}``: the
+        ``AgentActions`` wrapper's mode (``None``: not named, or the convention's agents' mode),
+        the ``ScaleReward`` wrapper's scale (1 without one), the training envs' keywords.
+
+    Raises:
+        ValueError: for a wrapper or key ``parkour-train`` does not support, naming it.
+    """
+    for key in UNSUPPORTED_KEYS:
+        if hyperparams.get(key) is not None:
+            raise ValueError(f"{key}: parkour-train does not support this RL Zoo key; train with "
+                             "python -m rl_zoo3.train for it")
+    if hyperparams.get("normalize"):
+        raise ValueError("normalize: parkour-train does not support VecNormalize (a run folder "
+                         "keeps no normalization statistics); set normalize: false or use rl_zoo3")
+    action_mode, reward_scale = None, 1.0
+    for item in _wrapper_list(hyperparams.get("env_wrapper")):
+        name = _wrapper_name(item)
+        kwargs = dict(item[name] or {}) if isinstance(item, dict) else {}
+        if name == AGENT_ACTIONS and set(kwargs) <= {"action_mode"}:
+            action_mode = kwargs.get("action_mode")
+        elif name == SCALE_REWARD and set(kwargs) == {"scale"}:
+            reward_scale = float(kwargs["scale"])
+            if not (math.isfinite(reward_scale) and reward_scale > 0):
+                raise ValueError(f"{SCALE_REWARD}: scale must be a finite number > 0, got {reward_scale}")
+        else:
+            raise ValueError(
+                f"env_wrapper {item!r}: parkour-train applies only {AGENT_ACTIONS}: {{action_mode: "
+                f"...}} and {SCALE_REWARD}: {{scale: ...}} (a run folder's evaluation rebuilds its env "
+                "from env_kwargs); train with python -m rl_zoo3.train for other wrappers")
+    env_kwargs = hyperparams.get("env_kwargs") or {}
+    if not isinstance(env_kwargs, dict):
+        raise ValueError(f"env_kwargs must be a mapping, got {env_kwargs!r}")
+    return {"action_mode": action_mode, "reward_scale": reward_scale, "env_kwargs": dict(env_kwargs)}
+
+
+def reward_scale(hyperparams: dict[str, Any]) -> float:
+    """The training reward scale an entry names (its ``ScaleReward`` wrapper; 1 without)."""
+    return zoo_settings(hyperparams)["reward_scale"]
+
+
+def _schedule(key: str, value):
+    """RL Zoo's schedules: ``lin_<value>`` decays linearly to 0 over training; a number stays."""
+    if isinstance(value, str):
+        kind, _, initial = value.partition("_")
+        if kind != "lin":
+            raise ValueError(f"{key}: expected a number or lin_<value>, got {value!r}")
+        initial = float(initial)
         return lambda progress_remaining: progress_remaining * initial
     return float(value)
 
 
-def sb3_kwargs(algo: str, hyperparams: dict[str, Any],
-               action_shape: tuple[int, ...] = (1,)) -> dict[str, Any]:
-    """The SB3 constructor keywords for a resolved hyperparameter entry.
+def _activation(value):
+    import torch
 
-    Args:
-        algo: the algorithm.
-        hyperparams: the resolved entry (:func:`load_hyperparams`).
-        action_shape: the env's action shape (the shape of the action noise, TD3 and SAC).
+    if isinstance(value, str):
+        if value not in ACTIVATIONS:
+            raise ValueError(f"unknown activation_fn {value!r}; choose one of {', '.join(ACTIVATIONS)}")
+        return getattr(torch.nn, ACTIVATIONS[value])
+    return value
+
+
+def parse_policy_kwargs(text: str) -> dict[str, Any]:
+    """RL Zoo's string form of ``policy_kwargs`` without evaluating it: ``dict(k=v, ...)`` or
+    ``{"k": v}`` whose values are literals or ``nn.<Name>`` / ``th.nn.<Name>`` (a torch.nn class).
+
+    Raises:
+        ValueError: for anything else.
     """
     import torch
 
-    kwargs = {k: v for k, v in hyperparams.items() if k not in SPECIAL_KEYS}
-    if "learning_rate" in kwargs:
-        kwargs["learning_rate"] = _learning_rate(kwargs["learning_rate"])
-    policy_kwargs = dict(kwargs.pop("policy_kwargs", None) or {})
+    def value(node):
+        if isinstance(node, ast.Attribute):
+            parts = []
+            while isinstance(node, ast.Attribute):
+                parts.append(node.attr)
+                node = node.value
+            if isinstance(node, ast.Name):
+                path = [node.id, *reversed(parts)]
+                if path[:-1] in (["nn"], ["th", "nn"], ["torch", "nn"]) and hasattr(torch.nn, path[-1]):
+                    return getattr(torch.nn, path[-1])
+            raise ValueError(f"policy_kwargs: only nn.<Name> names are allowed, got {ast.unparse(node)}")
+        if isinstance(node, ast.Call) and isinstance(node.func, ast.Name) and node.func.id == "dict" \
+                and not node.args:
+            return {kw.arg: value(kw.value) for kw in node.keywords}
+        if isinstance(node, ast.Dict):
+            return {ast.literal_eval(k): value(v) for k, v in zip(node.keys, node.values, strict=True)}
+        if isinstance(node, ast.List | ast.Tuple):
+            items = [value(v) for v in node.elts]
+            return items if isinstance(node, ast.List) else tuple(items)
+        return ast.literal_eval(node)
+
+    try:
+        parsed = value(ast.parse(text, mode="eval").body)
+    except (SyntaxError, ValueError, TypeError) as exc:
+        raise ValueError(f"policy_kwargs {text!r}: {exc}") from exc
+    if not isinstance(parsed, dict):
+        raise ValueError(f"policy_kwargs {text!r} is not a dict")
+    return parsed
+
+
+def sb3_kwargs(algo: str, hyperparams: dict[str, Any],
+               action_shape: tuple[int, ...] = (1,)) -> dict[str, Any]:
+    """The SB3 constructor keywords of an entry, as RL Zoo passes them (the module docstring).
+
+    Args:
+        algo: the algorithm.
+        hyperparams: the entry (:func:`load_hyperparams`).
+        action_shape: the env's action shape (the shape of the action noise, TD3 and SAC).
+
+    Raises:
+        ValueError: for a schedule, activation, noise type or ``policy_kwargs`` it cannot read.
+    """
+    hyperparams_path(algo)
+    kwargs = {k: copy.deepcopy(v) for k, v in hyperparams.items() if k not in ZOO_KEYS}
+    for key in SCHEDULE_KEYS:
+        if key in kwargs:
+            kwargs[key] = _schedule(key, kwargs[key])
+    if isinstance(kwargs.get("train_freq"), list):
+        kwargs["train_freq"] = tuple(kwargs["train_freq"])
+    policy_kwargs = kwargs.pop("policy_kwargs", None) or {}
+    if isinstance(policy_kwargs, str):
+        policy_kwargs = parse_policy_kwargs(policy_kwargs)
+    policy_kwargs = dict(policy_kwargs)
     if "activation_fn" in policy_kwargs:
-        name = policy_kwargs["activation_fn"]
-        if name not in ACTIVATIONS:
-            raise ValueError(f"unknown activation_fn {name!r}; choose one of {', '.join(ACTIVATIONS)}")
-        policy_kwargs["activation_fn"] = getattr(torch.nn, ACTIVATIONS[name])
+        policy_kwargs["activation_fn"] = _activation(policy_kwargs["activation_fn"])
     if policy_kwargs:
         kwargs["policy_kwargs"] = policy_kwargs
     noise_type = hyperparams.get("noise_type")
     if noise_type is not None:
-        if noise_type != "normal":
-            raise ValueError(f"unknown noise_type {noise_type!r}; only 'normal' is supported")
-        from stable_baselines3.common.noise import NormalActionNoise
+        noise_type = str(noise_type).strip()
+        if noise_type not in NOISE_TYPES:
+            raise ValueError(f"unknown noise_type {noise_type!r}; choose one of {', '.join(NOISE_TYPES)}")
+        from stable_baselines3.common import noise
 
-        kwargs["action_noise"] = NormalActionNoise(np.zeros(action_shape),
-                                                   float(hyperparams["noise_std"]) * np.ones(action_shape))
+        std = float(hyperparams["noise_std"]) * np.ones(action_shape)
+        kwargs["action_noise"] = getattr(noise, NOISE_TYPES[noise_type])(np.zeros(action_shape), std)
     return kwargs
+
+
+# -- one run ---------------------------------------------------------------------------------
 
 
 def default_run_name(task: str, algo: str, seed: int) -> str:
@@ -173,7 +369,12 @@ def resolve(config: TrainConfig) -> dict[str, Any]:
     runs.check_task(config.task)
     if config.vec_env not in VEC_ENVS:
         raise ValueError(f"unknown vec_env {config.vec_env!r}; choose one of {', '.join(VEC_ENVS)}")
+    env_id = runs.TASK_ENV_IDS[config.task]
     hyperparams = load_hyperparams(config.algo, config.task, config.hyperparams)
+    settings = zoo_settings(hyperparams)
+    policy = hyperparams.get("policy", "MlpPolicy")
+    if not isinstance(policy, str) or "." in policy:
+        raise ValueError(f"policy: parkour-train takes an SB3 policy name such as MlpPolicy, got {policy!r}")
     timesteps = int(config.timesteps if config.timesteps is not None else hyperparams["n_timesteps"])
     n_envs = int(config.n_envs if config.n_envs is not None else hyperparams.get("n_envs", 1))
     for name, value in (("timesteps", timesteps), ("n_envs", n_envs),
@@ -182,14 +383,12 @@ def resolve(config: TrainConfig) -> dict[str, Any]:
             raise ValueError(f"{name} must be >= 1, got {value}")
     if config.eval_freq < 0:
         raise ValueError(f"eval_freq must be >= 0, got {config.eval_freq}")
-    reward_scale = float(hyperparams.get("reward_scale", 1.0))
-    if not (math.isfinite(reward_scale) and reward_scale > 0):
-        raise ValueError(f"reward_scale must be a finite number > 0, got {reward_scale}")
-    env_kwargs = runs.resolve_env_kwargs(
-        config.task, {**(hyperparams.get("train_env_kwargs") or {}), **config.env_kwargs})
+    # The file's AgentActions mode in place of the convention's; --env-kwargs above both.
+    mode = {} if settings["action_mode"] is None else {"action_mode": settings["action_mode"]}
+    env_kwargs = runs.resolve_env_kwargs(config.task, {**mode, **settings["env_kwargs"], **config.env_kwargs})
     eval_env_kwargs = runs.resolve_env_kwargs(
-        config.task, config.env_kwargs if config.eval_env_kwargs is None else config.eval_env_kwargs
-    )
+        config.task, {**mode, **(config.env_kwargs if config.eval_env_kwargs is None
+                                 else config.eval_env_kwargs)})
     if config.warm_start is not None:
         if not runs.is_run_folder(config.warm_start):
             raise ValueError(f"--warm-start {config.warm_start} is not a run folder")
@@ -200,6 +399,7 @@ def resolve(config: TrainConfig) -> dict[str, Any]:
         if source.get("task") != config.task:
             raise ValueError(f"--warm-start {config.warm_start} was trained on {source.get('task')}, "
                              f"not {config.task}")
+    path = hyperparams_path(config.algo)
     return {
         "task": config.task,
         "algo": config.algo,
@@ -208,14 +408,24 @@ def resolve(config: TrainConfig) -> dict[str, Any]:
         "timesteps": timesteps,
         "n_envs": n_envs,
         "vec_env": config.vec_env,
-        "env_id": runs.TASK_ENV_IDS[config.task],
+        "env_id": env_id,
         "env_kwargs": env_kwargs,
         "eval_env_kwargs": eval_env_kwargs,
-        "reward_scale": reward_scale,
+        "reward_scale": settings["reward_scale"],
+        "hyperparams_file": _shown_path(path),
+        "hyperparams_entry": entry_key(config.algo, env_id),
         "hyperparameters": hyperparams,
         "eval_freq": int(config.eval_freq),
         "n_eval_episodes": int(config.n_eval_episodes),
     }
+
+
+def _shown_path(path: Path) -> str:
+    """``path`` relative to the project (``agents/hyperparams/ppo.yml``), else absolute."""
+    try:
+        return str(path.resolve().relative_to(Path(__file__).resolve().parent.parent))
+    except ValueError:
+        return str(path.resolve())
 
 
 def make_vec_env(resolved: dict[str, Any], monitor_dir: Path | None):
@@ -224,7 +434,8 @@ def make_vec_env(resolved: dict[str, Any], monitor_dir: Path | None):
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
     return sb3_make_vec_env(
-        f"parkour_gym:{resolved['env_id']}",  # importable from a fresh subprocess
+        # a module-level function, picklable into a fresh subprocess
+        functools.partial(runs.make_raw_env, resolved["env_id"]),
         n_envs=resolved["n_envs"],
         seed=resolved["seed"],
         monitor_dir=None if monitor_dir is None else str(monitor_dir),
@@ -290,8 +501,12 @@ def train(config: TrainConfig) -> Path:
         deterministic=True, verbose=0, warn=False,
     )
     start = time.perf_counter()
-    model.learn(resolved["timesteps"], callback=callback, progress_bar=config.progress,
-                tb_log_name=f"{config.algo}")
+    with warnings.catch_warnings():
+        # With --vec-env subproc the evaluation env is a DummyVecEnv on purpose (one env, no
+        # processes); SB3 warns that the types differ, which nobody can act on.
+        warnings.filterwarnings("ignore", message="Training and eval env are not of the same type")
+        model.learn(resolved["timesteps"], callback=callback, progress_bar=config.progress,
+                    tb_log_name=f"{config.algo}")
     wall_time = time.perf_counter() - start
 
     n_eval = resolved["n_eval_episodes"]

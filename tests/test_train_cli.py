@@ -110,6 +110,11 @@ def test_existing_folder_is_not_overwritten(tmp_path):
     (["--env-kwargs", "start_noise=-1"], "start_noise must be"),
     (["--hyperparams", "not_an_arg=3"], "not_an_arg"),
     (["--timesteps", "0"], "timesteps must be >= 1"),
+    (["--hyperparams", "normalize=true"], "does not support VecNormalize"),
+    (["--hyperparams", "frame_stack=4"], "frame_stack"),
+    (["--hyperparams", "env_wrapper=[gymnasium.wrappers.ClipAction]"], "parkour-train applies only"),
+    (["--hyperparams", "learning_rate=cos_1e-3"], "lin_<value>"),
+    (["--hyperparams", "reward_scale=0"], "scale must be a finite number > 0"),
 ])
 def test_bad_input_gives_a_message_not_a_traceback(tmp_path, capsys, args, message):
     """Bad input exits with status 2 and one line on stderr (the CLI's own ``main``)."""
@@ -156,14 +161,76 @@ def test_base_env_kwargs_come_from_the_system_convention():
         runs.base_env_kwargs("jump")
 
 
-def test_a_task_without_a_hyperparameter_entry_uses_the_default(tmp_path, monkeypatch):
-    for algo in train.ALGOS:  # every shipped file has a default entry
-        assert load_hyperparams(algo, "no-such-task") == load_hyperparams(algo, "bounce")
-    (tmp_path / "ppo.yml").write_text("climb:\n  n_timesteps: 10\n")
+def test_hyperparameters_are_read_as_rl_zoo_reads_them(tmp_path, monkeypatch):
+    """The entry of the task's env id, else ``default``, whole (no merging), as RL Zoo does."""
+    for algo in train.ALGOS:  # every shipped file has an entry for every task's id
+        for task in TASK_IDS:
+            assert train.entry_key(algo, runs.TASK_ENV_IDS[task]) == runs.TASK_ENV_IDS[task]
+    (tmp_path / "ppo.yml").write_text("ParkourBot-Climb-v0:\n  n_timesteps: 10\n"
+                                      "default:\n  n_timesteps: 20\n  n_envs: 2\n")
     monkeypatch.setattr(train, "HYPERPARAMS_DIR", tmp_path)
     assert load_hyperparams("ppo", "climb") == {"n_timesteps": 10}
-    with pytest.raises(ValueError, match="no entry for task 'bounce' and no 'default'"):
+    assert load_hyperparams("ppo", "bounce") == {"n_timesteps": 20, "n_envs": 2}
+    assert load_hyperparams("ppo", "ParkourBot-Climb-v0", {"n_envs": 3}) == {"n_timesteps": 10, "n_envs": 3}
+    (tmp_path / "ppo.yml").write_text("ParkourBot-Climb-v0:\n  n_timesteps: 10\n")
+    with pytest.raises(ValueError, match="no entry for 'ParkourBot-Bounce-v0' and no 'default'"):
         load_hyperparams("ppo", "bounce")
+
+
+def test_the_files_keep_the_tuned_values():
+    """The tuning study's settings (README), now in RL Zoo's keys: PPO on the ParkourBot with
+    rewards x100 and a training penalty of 20, the juggler x10 and log_std_init -1; SAC and TD3
+    unscaled; every agent in its system's agents' action mode."""
+    climb = load_hyperparams("ppo", "climb")
+    assert train.zoo_settings(climb) == {"action_mode": "toward_wall", "reward_scale": 100.0,
+                                         "env_kwargs": {"penalty": 20.0}}
+    assert (climb["learning_rate"], climb["n_steps"], climb["batch_size"], climb["n_envs"],
+            climb["policy_kwargs"]) == ("lin_1e-3", 64, 128, 8, {"net_arch": [64, 64], "log_std_init": -2.0})
+    for task in ("juggle", "juggle-walk", "juggle-height"):
+        entry = load_hyperparams("ppo", task)
+        assert train.reward_scale(entry) == 10.0 and entry["policy_kwargs"]["log_std_init"] == -1.0
+    for algo in ("sac", "td3"):
+        entry = load_hyperparams(algo, "climb")
+        assert train.zoo_settings(entry)["reward_scale"] == 1.0 and entry["n_timesteps"] == 40000
+    assert load_hyperparams("td3", "climb")["learning_rate"] == 3.0e-4
+    for algo in train.ALGOS:
+        for task in TASK_IDS:
+            mode = train.zoo_settings(load_hyperparams(algo, task))["action_mode"]
+            assert mode in (None, runs.base_env_kwargs(task)["action_mode"]), (algo, task)
+
+
+def test_sb3_kwargs_translate_rl_zoo_keys():
+    kwargs = train.sb3_kwargs("td3", {
+        "n_timesteps": 10, "n_envs": 2, "policy": "MlpPolicy", "normalize": False,
+        "env_wrapper": [{train.SCALE_REWARD: {"scale": 2.0}}], "env_kwargs": {"penalty": 3.0},
+        "learning_rate": "lin_1e-3", "train_freq": [1, "episode"], "noise_type": "ornstein-uhlenbeck",
+        "noise_std": 0.2, "policy_kwargs": "dict(net_arch=[32, 32], activation_fn=nn.Tanh)"},
+        action_shape=(2,))
+    assert set(kwargs) == {"learning_rate", "train_freq", "action_noise", "policy_kwargs"}
+    assert kwargs["learning_rate"](0.5) == pytest.approx(5e-4)
+    assert kwargs["train_freq"] == (1, "episode")
+    import torch
+
+    assert kwargs["policy_kwargs"] == {"net_arch": [32, 32], "activation_fn": torch.nn.Tanh}
+    assert type(kwargs["action_noise"]).__name__ == "OrnsteinUhlenbeckActionNoise"
+    for text in ("__import__('os').system('true')", "dict(a=os.sep)", "[1, 2]"):
+        with pytest.raises(ValueError, match="policy_kwargs"):
+            train.parse_policy_kwargs(text)
+
+
+def test_reward_scale_override_sets_the_wrapper(tmp_path):
+    entry = load_hyperparams("ppo", "climb", {"reward_scale": 10})
+    assert entry["env_wrapper"] == [{train.AGENT_ACTIONS: {"action_mode": "toward_wall"}},
+                                    {train.SCALE_REWARD: {"scale": 10.0}}]
+    out = tmp_path / "run"
+    train_cli("--task", "climb", "--timesteps", "64", "--out", str(out), "--hyperparams",
+              "reward_scale=1", *SMALL["ppo"])
+    config = yaml.safe_load((out / runs.CONFIG_FILE).read_text())
+    assert config["reward_scale"] == 1.0
+    assert (config["hyperparams_file"], config["hyperparams_entry"]) == ("agents/hyperparams/ppo.yml",
+                                                                        "ParkourBot-Climb-v0")
+    assert config["hyperparameters"]["env_kwargs"] == {"penalty": 20.0}
+    assert config["eval_env_kwargs"] == {"action_mode": "toward_wall"}  # the task's own penalty
 
 
 @pytest.mark.skipif("juggle" not in TASK_IDS, reason="the juggler is not registered")

@@ -1,18 +1,28 @@
-# PPO hyperparameters per task (RL Baselines3 Zoo style: a task's entry updates `default`;
-# a task without an entry, such as another system's, trains with `default` alone).
-# Chosen by the tuning study in the README ("How the hyperparameters were chosen"): SB3's
+# PPO hyperparameters in RL Baselines3 Zoo's format, read as they are by both
+#   python -m rl_zoo3.train --algo ppo --env ParkourBot-Climb-v0 --gym-packages parkour_gym \
+#       --conf-file agents/hyperparams/ppo.yml
+#   parkour-train --task climb --algo ppo
+# One entry per environment id: RL Zoo reads the entry of `--env`, else `default`, whole (it does
+# not merge `default` into an id's entry); the entries share their values through YAML anchors
+# and merge keys (`<<: *default`). Besides SB3's arguments (and RL Zoo's n_timesteps, n_envs,
+# policy): `env_wrapper`, applied in order outside the env's Monitor, names
+# agents.runs.AgentActions (the agents' action mode, actions rescaled to [-1, 1]) and
+# agents.runs.ScaleReward (training rewards times `scale`; the evaluations read the true returns);
+# `env_kwargs` are the training envs' gym.make keywords (RL Zoo's evaluation env does not get
+# them, nor does parkour-train's: evaluations report the task's true J with its own penalty).
+#
+# Chosen by the tuning study ("How the hyperparameters were chosen", docs/agents.md): SB3's
 # defaults with a 64x64 net learn the nominal tasks only to J ~ 1e-2 in 100k steps; what got
 # both tasks to the planner's cost in 200k steps was a smaller initial action std
 # (log_std_init -2), a linearly decaying learning rate from 1e-3, rewards scaled by 100, and a
 # training failure penalty of 20 per impact not flown (with the env's default penalty of 1 a
 # crash after the first impact costs less than a poor surviving bounce, and PPO settled there).
-default:
+# `default` (and the hopper, which has no tuned entry) take the same settings in the system's
+# agents' action mode.
+default: &default
   n_timesteps: 200000
   policy: MlpPolicy
   n_envs: 8
-  reward_scale: 100.0
-  train_env_kwargs:
-    penalty: 20.0
   n_steps: 64
   batch_size: 128
   n_epochs: 10
@@ -24,17 +34,43 @@ default:
   policy_kwargs:
     net_arch: [64, 64]
     log_std_init: -2.0
-bounce: {}
-climb: {}
+  env_wrapper:
+    - agents.runs.AgentActions: {}
+    - agents.runs.ScaleReward: {scale: 100.0}
+  env_kwargs:
+    penalty: 20.0
+
+# The ParkourBot: the leg angle toward the wall ahead (one number bounces off both walls).
+ParkourBot-Climb-v0: &parkourbot
+  <<: *default
+  env_wrapper:
+    - agents.runs.AgentActions: {action_mode: toward_wall}
+    - agents.runs.ScaleReward: {scale: 100.0}
+ParkourBot-Bounce-v0: *parkourbot
+ParkourBot-BounceTerminal-v0: *parkourbot
+# The -v1 ids (trainable defaults: this action mode, a failure penalty of 100) train the same.
+ParkourBot-Climb-v1: *parkourbot
+ParkourBot-Bounce-v1: *parkourbot
+ParkourBot-BounceTerminal-v1: *parkourbot
+
 # The juggler's costs per impact are O(1) where the ParkourBot's are O(1e-3): rewards scaled by
 # 10 instead of 100, and a wider first action std (log_std_init -1: 0.37 of the half-range) to
 # find the paddle speed; measured in the README (juggle-height: J = 0.0023 at 100k steps, where
-# the default entry's settings gave J = 24 at 200k steps).
-juggle: &juggler
-  reward_scale: 10.0
+# the ParkourBot's settings gave J = 24 at 200k steps).
+Juggler-v0: &juggler
+  <<: *default
   policy_kwargs:
     net_arch: [64, 64]
     log_std_init: -1.0
-juggle-walk: *juggler
-juggle-height: *juggler
+  env_wrapper:
+    - agents.runs.AgentActions: {action_mode: direct}
+    - agents.runs.ScaleReward: {scale: 10.0}
+Juggler-Walk-v0: *juggler
+Juggler-Height-v0: *juggler
+Juggler-v1: *juggler
+Juggler-Walk-v1: *juggler
+Juggler-Height-v1: *juggler
 
+# The stepping-stone hopper: the generic entry (not tuned).
+Hopper-Stones-v0: *default
+Hopper-Stones-v1: *default

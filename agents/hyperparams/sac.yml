@@ -1,17 +1,18 @@
-# SAC hyperparameters per task (RL Baselines3 Zoo style: a task's entry updates `default`;
-# a task without an entry, such as another system's, trains with `default` alone).
-# Chosen by the tuning study in the README ("How the hyperparameters were chosen"), on climb,
+# SAC hyperparameters in RL Baselines3 Zoo's format, one entry per environment id (see ppo.yml
+# for the format: RL Zoo reads the entry of `--env`, else `default`, whole; `env_wrapper` and
+# `env_kwargs` as there). Read as they are by `python -m rl_zoo3.train --algo sac --conf-file
+# agents/hyperparams/sac.yml ...` and by `parkour-train --algo sac`.
+#
+# Chosen by the tuning study ("How the hyperparameters were chosen", docs/agents.md), on climb,
 # seed 0, 40k env steps (one 64x64 update per 4 env steps: 4 envs, train_freq 1): learning
-# rate 1e-3 (final J 0.108; 3e-4: 0.64), rewards unscaled (x100: 0.198), default entropy target
-# (-4: 0.225), training failure penalty 20 as for PPO. SAC learns (J from ~36 to ~0.1) but not
-# the planner's precision in this budget.
-default:
+# rate 1e-3 (final J 0.108; 3e-4: 0.64), rewards unscaled (x100: 0.198, so no ScaleReward),
+# default entropy target (-4: 0.225), training failure penalty 20 as for PPO. SAC learns (J from
+# ~36 to ~0.1) but not the planner's precision in this budget. The other systems take the same
+# settings in their agents' action mode (not tuned).
+default: &default
   n_timesteps: 40000
   policy: MlpPolicy
   n_envs: 4
-  reward_scale: 1.0
-  train_env_kwargs:
-    penalty: 20.0
   learning_rate: 1.0e-3
   buffer_size: 100000
   learning_starts: 1000
@@ -22,5 +23,27 @@ default:
   gradient_steps: 1
   policy_kwargs:
     net_arch: [64, 64]
-bounce: {}
-climb: {}
+  env_wrapper:
+    - agents.runs.AgentActions: {}
+  env_kwargs:
+    penalty: 20.0
+
+ParkourBot-Climb-v0: &parkourbot
+  <<: *default
+  env_wrapper:
+    - agents.runs.AgentActions: {action_mode: toward_wall}
+ParkourBot-Bounce-v0: *parkourbot
+ParkourBot-BounceTerminal-v0: *parkourbot
+# The -v1 ids (trainable defaults: this action mode, a failure penalty of 100) train the same.
+ParkourBot-Climb-v1: *parkourbot
+ParkourBot-Bounce-v1: *parkourbot
+ParkourBot-BounceTerminal-v1: *parkourbot
+
+Juggler-v0: *default
+Juggler-Walk-v0: *default
+Juggler-Height-v0: *default
+Juggler-v1: *default
+Juggler-Walk-v1: *default
+Juggler-Height-v1: *default
+Hopper-Stones-v0: *default
+Hopper-Stones-v1: *default

@@ -1,0 +1,271 @@
+"""RL Baselines3 Zoo on this project's environments: the command, its entry check and its runs
+evaluated on the project's terms.
+
+``agents/hyperparams/<algo>.yml`` are RL Zoo files (:mod:`agents.train` describes the format),
+so RL Zoo trains on any registered id with them::
+
+    python -m rl_zoo3.train --algo ppo --env ParkourBot-Climb-v0 --gym-packages parkour_gym \\
+        --conf-file agents/hyperparams/ppo.yml --log-folder logs --seed 0
+
+It writes ``logs/ppo/ParkourBot-Climb-v0_1/`` (the model ``ParkourBot-Climb-v0.zip``, the
+entry it used in ``ParkourBot-Climb-v0/config.yml``, its arguments in ``args.yml``, Monitor
+logs, ``evaluations.npz`` whose returns went through SB3's ``Monitor``, rounded to 6 decimals).
+
+* :func:`check_entry`: RL Zoo's own preprocessing of an entry (``ExperimentManager``:
+  schedules, wrappers, action noise, the env and the SB3 model), without training;
+* :func:`load_zoo_run` and :func:`evaluate_zoo_run`: a run folder of RL Zoo, its model loaded
+  by SB3 and evaluated in the env RL Zoo evaluated in (unrounded costs ``J``);
+* :func:`export_run_folder`: the same run as one of the project's run folders
+  (:mod:`agents.runs`), which ``parkour-eval`` evaluates beside the planners::
+
+    python -m agents.zoo logs/ppo/ParkourBot-Climb-v0_1 --run-folder runs/zoo-climb
+    parkour-eval planner mpc runs/zoo-climb --out results/zoo-climb
+
+Needs the ``zoo`` extra (``pip install -e ".[agents,zoo]"``) for :func:`check_entry` and RL Zoo
+itself; the evaluation needs only the ``agents`` extra.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import csv
+import io
+import json
+import shutil
+import sys
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import yaml
+
+import parkour_gym
+from agents import runs, train
+from parkour_gym.tasks import task_entry
+
+#: The wrappers of ``env_wrapper`` an evaluation rebuilds (the reward scale is left out).
+EVALUATION_WRAPPERS = {train.AGENT_ACTIONS: runs.AgentActions}
+
+
+class _ZooLoader(yaml.SafeLoader):
+    """``safe_load`` plus the one tag RL Zoo writes: its ``config.yml`` and ``args.yml`` are
+    ``yaml.dump`` of an ``OrderedDict`` (read here as a plain dict of its pairs)."""
+
+
+def _ordered_dict(loader: yaml.SafeLoader, node: yaml.Node) -> dict:
+    (pairs,) = loader.construct_sequence(node, deep=True)
+    return {key: value for key, value in pairs}
+
+
+_ZooLoader.add_constructor("tag:yaml.org,2002:python/object/apply:collections.OrderedDict",
+                           _ordered_dict)
+
+
+def read_zoo_yaml(path: str | Path) -> dict[str, Any]:
+    """An RL Zoo ``config.yml`` / ``args.yml`` as a dict, read without constructing objects."""
+    return yaml.load(Path(path).read_text(), Loader=_ZooLoader) or {}  # a SafeLoader subclass
+
+
+def zoo_command(algo: str, env_id: str, *extra: str) -> list[str]:
+    """``python -m rl_zoo3.train`` with this project's file for ``algo`` on ``env_id``."""
+    return [sys.executable, "-m", "rl_zoo3.train", "--algo", algo, "--env", env_id,
+            "--gym-packages", "parkour_gym", "--conf-file", str(train.hyperparams_path(algo)), *extra]
+
+
+def check_entry(algo: str, env_id: str, conf_file: str | Path | None = None,
+                log_folder: str | Path = "logs", seed: int = 0):
+    """Let RL Zoo's ``ExperimentManager`` preprocess the entry of ``env_id`` and build its model
+    (what ``rl_zoo3.train`` does before ``learn``); returns ``(model, saved_hyperparams)``.
+
+    Args:
+        algo: ``ppo``, ``sac`` or ``td3``.
+        env_id: a registered environment id.
+        conf_file: the hyperparameter file (default: the project's for ``algo``).
+        log_folder: where RL Zoo writes its (empty) run folder.
+        seed: the run's seed.
+
+    Raises:
+        whatever RL Zoo raises for an entry it rejects (e.g. ``TypeError`` for an unknown SB3
+        keyword, ``ValueError`` for a missing entry).
+    """
+    from rl_zoo3.exp_manager import ExperimentManager
+
+    conf = str(train.hyperparams_path(algo) if conf_file is None else conf_file)
+    args = argparse.Namespace(algo=algo, env=env_id, conf_file=conf, seed=seed,
+                              gym_packages=["parkour_gym"])
+    manager = ExperimentManager(args, algo, env_id, str(log_folder), seed=seed, config=conf,
+                                eval_freq=-1, verbose=0, device="cpu")
+    with contextlib.redirect_stdout(io.StringIO()):
+        model, saved = manager.setup_experiment()
+    model.get_env().close()
+    return model, saved
+
+
+def load_zoo_run(folder: str | Path, device: str = "cpu"):
+    """A run folder of ``rl_zoo3.train`` (``<log>/<algo>/<env_id>_<n>``).
+
+    Returns:
+        ``(model, env_id, hyperparams, args)``: the SB3 model (the final one,
+        ``<env_id>.zip``), the env id, the entry RL Zoo used and its command-line arguments.
+
+    Raises:
+        FileNotFoundError: if ``folder`` is not such a folder.
+    """
+    import stable_baselines3
+
+    folder = Path(folder)
+    configs = sorted(folder.glob("*/config.yml"))
+    if not configs:
+        raise FileNotFoundError(f"{folder} is not an RL Zoo run folder (no <env_id>/config.yml)")
+    env_id = configs[0].parent.name
+    model_path = folder / f"{env_id}.zip"
+    if not model_path.is_file():
+        raise FileNotFoundError(f"{folder} has no {model_path.name}")
+    hyperparams = read_zoo_yaml(configs[0])
+    args = read_zoo_yaml(configs[0].parent / "args.yml")
+    algo = args.get("algo", folder.parent.name)
+    if algo not in runs.ALGO_CLASSES:
+        raise ValueError(f"{folder}: algo {algo!r} is not one of {', '.join(runs.ALGO_CLASSES)}")
+    model = getattr(stable_baselines3, runs.ALGO_CLASSES[algo]).load(model_path, device=device)
+    return model, env_id, hyperparams, args
+
+
+def zoo_eval_env(env_id: str, hyperparams: dict[str, Any], env_kwargs: dict | None = None) -> gym.Env:
+    """The env RL Zoo evaluated an entry in: ``gym.make(env_id, **env_kwargs)`` (RL Zoo gives its
+    evaluation env the command line's keywords, not the entry's ``env_kwargs``), then the
+    entry's ``env_wrapper`` without the reward scale, and no ``Monitor`` (unrounded returns).
+
+    Raises:
+        ValueError: for a wrapper other than the project's (a run's files are data: nothing
+            else is imported from them).
+    """
+    env = gym.make(env_id, **(env_kwargs or {}))
+    for item in train._wrapper_list(hyperparams.get("env_wrapper")):
+        name = train._wrapper_name(item)
+        kwargs = dict(item[name] or {}) if isinstance(item, dict) else {}
+        if name == train.SCALE_REWARD:
+            continue
+        if name not in EVALUATION_WRAPPERS:
+            raise ValueError(f"env_wrapper {name}: only {', '.join(EVALUATION_WRAPPERS)} and "
+                             f"{train.SCALE_REWARD} are rebuilt")
+        env = EVALUATION_WRAPPERS[name](env, **kwargs)
+    return env
+
+
+def evaluate_zoo_run(folder: str | Path, n_episodes: int = 1, seed: int = 0) -> dict[str, Any]:
+    """The deterministic policy of an RL Zoo run on its task: episode costs ``J = -return``.
+
+    Returns:
+        ``{"env_id", "costs" (list), "mean_cost", "failures"}`` (a failure: the episode ended
+        before its last impact).
+    """
+    model, env_id, hyperparams, args = load_zoo_run(folder)
+    env_kwargs = args.get("eval_env_kwargs") or args.get("env_kwargs") or {}
+    env = zoo_eval_env(env_id, hyperparams, env_kwargs)
+    costs, failures = [], 0
+    for episode in range(n_episodes):
+        obs, info = env.reset(seed=seed + episode)
+        total, done = 0.0, False
+        while not done:
+            action, _ = model.predict(obs, deterministic=True)
+            obs, reward, terminated, truncated, info = env.step(action)
+            total += float(reward)
+            done = terminated or truncated
+        failures += int(bool(info.get("failure")))
+        costs.append(-total)
+    env.close()
+    return {"env_id": env_id, "costs": costs, "mean_cost": float(np.mean(costs)), "failures": failures}
+
+
+def _wall_time(folder: Path) -> float | None:
+    """The training's wall time: the last ``t`` (seconds since start) of its Monitor logs."""
+    times = []
+    for path in folder.glob("*.monitor.csv"):
+        with path.open() as f:
+            next(f, None)  # the Monitor's JSON header line
+            times += [float(row["t"]) for row in csv.DictReader(f)]
+    return max(times) if times else None
+
+
+def export_run_folder(folder: str | Path, out: str | Path, force: bool = False) -> Path:
+    """Write an RL Zoo run as a run folder of this project (``model.zip``, ``config.yaml``,
+    ``summary.json``; :mod:`agents.runs`), so that ``parkour-eval`` evaluates it.
+
+    The entry must act through ``agents.runs.AgentActions`` (the project's action convention,
+    which ``parkour-eval``'s env applies); ``config.yaml``'s ``env_kwargs`` are the training
+    envs' (the id's version defaults, the entry's ``env_kwargs``, the wrapper's action mode).
+    ``final_eval_cost`` is the nominal episode's ``J`` in the id's evaluation env, unrounded.
+
+    Raises:
+        ValueError: for an entry without ``AgentActions``, or with a wrapper not the project's.
+        agents.runs.RunExistsError: if ``out`` holds something and not ``force``.
+    """
+    folder = Path(folder)
+    model, env_id, hyperparams, args = load_zoo_run(folder)
+    task = parkour_gym.ENV_IDS.get(env_id)
+    if task is None:
+        raise ValueError(f"{env_id} is not one of this project's ids")
+    actions = [item for item in train._wrapper_list(hyperparams.get("env_wrapper"))
+               if train._wrapper_name(item) == train.AGENT_ACTIONS]
+    if not actions:
+        raise ValueError(f"{folder}: the model acts on {env_id}'s own actions, not through "
+                         f"{train.AGENT_ACTIONS} (the action convention parkour-eval applies)")
+    settings = train.zoo_settings(hyperparams)
+    mode = settings["action_mode"] or task_entry(task).convention.agents_mode
+    defaults = {k: v for k, v in gym.spec(env_id).kwargs.items() if k != "task"}
+    evaluation = evaluate_zoo_run(folder, n_episodes=1)
+    config = {
+        "task": task, "algo": args.get("algo", folder.parent.name), "seed": args.get("seed"),
+        "env_id": env_id,
+        "env_kwargs": runs.resolve_env_kwargs(task, {**defaults, **settings["env_kwargs"],
+                                                     "action_mode": mode}),
+        "eval_env_kwargs": runs.resolve_env_kwargs(task, {**defaults, "action_mode": mode}),
+        "reward_scale": settings["reward_scale"],
+        "hyperparameters": hyperparams,
+        "timesteps": int(model.num_timesteps),
+        "n_envs": int(hyperparams.get("n_envs", 1)),
+        "rl_zoo_folder": str(folder),
+    }
+    summary = {
+        "task": task, "algo": config["algo"], "seed": config["seed"],
+        "env_steps": int(model.num_timesteps), "wall_time": _wall_time(folder),
+        "final_eval_cost": evaluation["mean_cost"], "source": "rl_zoo3",
+    }
+    out = runs.new_folder(out, force=force)
+    shutil.copyfile(folder / f"{env_id}.zip", out / runs.MODEL_FILE)
+    (out / runs.CONFIG_FILE).write_text(yaml.safe_dump(runs._plain(config), sort_keys=False))
+    (out / runs.SUMMARY_FILE).write_text(json.dumps(runs._plain(summary), indent=2) + "\n")
+    evaluations = folder / runs.EVALUATIONS_FILE
+    if evaluations.is_file():  # RL Zoo's EvalCallback history (Monitor returns, 6 decimals)
+        shutil.copyfile(evaluations, out / runs.EVALUATIONS_FILE)
+    return out
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(
+        prog="python -m agents.zoo",
+        description="Evaluate an RL Zoo run folder (<log>/<algo>/<env_id>_<n>) in its env: the "
+                    "deterministic policy's episode costs J, unrounded.")
+    parser.add_argument("folder")
+    parser.add_argument("--episodes", type=int, default=1)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--run-folder", default=None, metavar="OUT",
+                        help="also write the run as a project run folder (for parkour-eval)")
+    parser.add_argument("--force", action="store_true", help="overwrite --run-folder")
+    args = parser.parse_args(argv)
+    try:
+        result = evaluate_zoo_run(args.folder, args.episodes, args.seed)
+        if args.run_folder is not None:
+            export_run_folder(args.folder, args.run_folder, force=args.force)
+    except (FileNotFoundError, FileExistsError, ValueError) as exc:
+        train.fail("agents.zoo", str(exc))
+    print(f"{args.folder}: {result['env_id']}: mean J = {result['mean_cost']:.6g} over "
+          f"{len(result['costs'])} episodes ({result['failures']} failed)")
+    if args.run_folder is not None:
+        print(f"wrote run folder {args.run_folder} (parkour-eval {args.run_folder} ...)")
+
+
+if __name__ == "__main__":
+    main()
