@@ -17,6 +17,9 @@ registered task works.
 
 * :func:`behaviour_cloning`: roll the expert out from perturbed starts (``start_noise``),
   label every observation with its action, regress.
+* :func:`bc_from_dataset`: behaviour cloning from a Minari dataset (``parkour-dataset``'s,
+  :mod:`agents.datasets`): its actions, recorded in its env's own action space, are converted
+  to the learner's env's convention (:func:`demonstrations_from_dataset`), then regressed.
 * :func:`dagger` (Ross, Gordon and Bagnell 2011): iteration ``i`` rolls out the mixture that
   takes the expert's action with probability ``beta**i`` (so iteration 0 is the expert alone)
   and the learner's otherwise, labels every visited observation with the expert's action,
@@ -26,6 +29,7 @@ The imitation package (``imitation``) does not install beside current stable-bas
 this module is the project's own, small implementation.
 
 CLI: ``parkour-imitate --task climb --algo dagger --episodes 40 --seed 0 --out runs/climb-dagger``
+(or ``parkour-imitate --task climb --dataset parkourbot/climb/mpc-v0 --out runs/climb-bc-data``)
 writes a run folder (:func:`agents.runs.save_run`, algo ``"bc"`` / ``"dagger"``) that
 ``agents.runs.load_run`` and ``parkour-eval`` load like any other run. Its PPO model is built
 as ``parkour-train`` builds one (``agents/hyperparams/ppo.yml``, ``n_envs`` training envs) and
@@ -308,18 +312,158 @@ def dagger(
     return model
 
 
+# -- behaviour cloning from a Minari dataset -------------------------------------------------------
+
+
+def load_dataset(dataset):
+    """``dataset`` if it is a ``MinariDataset``, else ``minari.load_dataset(dataset)``.
+
+    Raises:
+        ValueError: without minari (naming the ``datasets`` extra) or for an unknown id.
+    """
+    if not isinstance(dataset, str):
+        return dataset
+    from agents.datasets import import_minari
+
+    minari = import_minari()
+    try:
+        return minari.load_dataset(dataset)
+    except (FileNotFoundError, ValueError) as exc:
+        raise ValueError(f"cannot load dataset {dataset!r}: {exc}") from exc
+
+
+def dataset_task(dataset) -> str:
+    """The task of a dataset's env spec (``kwargs["task"]``), else ``ValueError``."""
+    spec = dataset.env_spec
+    task = None if spec is None else (spec.kwargs or {}).get("task")
+    if task not in runs.TASK_ENV_IDS:
+        raise ValueError(f"dataset {dataset.id}: its env spec names no registered task "
+                         f"({None if spec is None else spec.id})")
+    return task
+
+
+def demonstrations_from_dataset(dataset, env: gym.Env, gamma: float = 0.99) -> Demonstrations:
+    """A Minari dataset (``parkour-dataset``'s) as :class:`Demonstrations` for ``env``.
+
+    The dataset's actions are in its raw env's action space (``dataset.recover_environment()``);
+    each is turned into the input values it applied at the state before its impact (the
+    recorded ``info["state"]``, else the observation's float32 state) by that env's layout,
+    and those into ``env``'s action (:func:`agents.runs.action_from_inputs`): the labels are in
+    ``env``'s convention whatever the dataset env's action mode.
+
+    Args:
+        dataset: a ``MinariDataset`` or its id.
+        env: the env the clone acts in, e.g. ``runs.make_env(task)``: the dataset's task, the
+            same observations and the same action inputs.
+        gamma: discount of the returns-to-go (of the dataset's rewards).
+
+    Raises:
+        ValueError: if the dataset does not fit ``env``.
+    """
+    dataset = load_dataset(dataset)
+    task = dataset_task(dataset)
+    base = env.unwrapped
+    if task != base.task.name:
+        raise ValueError(f"dataset {dataset.id} is of task {task}, the env's is {base.task.name}")
+    if dataset.observation_space.shape != env.observation_space.shape:
+        raise ValueError(f"dataset {dataset.id} has observations of shape "
+                         f"{dataset.observation_space.shape}, the env {env.observation_space.shape}")
+    source_env = runs.make_raw_env(dataset.env_spec.id, **dataset.env_spec.kwargs)
+    source = source_env.unwrapped
+    if tuple(source.layout.inputs) != tuple(base.layout.inputs):
+        raise ValueError(f"dataset {dataset.id}'s actions set the inputs {source.layout.inputs}, the "
+                         f"env's set {base.layout.inputs}")
+    n = base.task.system.state_dim
+    observations, actions, returns, costs = [], [], [], []
+    for episode in dataset.iterate_episodes():
+        states = episode.infos.get("state") if episode.infos else None
+        states = np.asarray(episode.observations[:, :n] if states is None else states, dtype=float)
+        for t, raw_action in enumerate(episode.actions):
+            x = states[t].tolist()
+            values = source.inputs_from_action(raw_action, x)
+            actions.append(runs.action_from_inputs(env, values, x))
+        observations.append(np.asarray(episode.observations[:-1], np.float32))
+        to_go, episode_returns = 0.0, []
+        for reward in reversed(episode.rewards.tolist()):
+            to_go = reward + gamma * to_go
+            episode_returns.append(to_go)
+        returns.extend(reversed(episode_returns))
+        costs.append(-float(np.sum(episode.rewards)))
+    source_env.close()
+    return Demonstrations(np.concatenate(observations), np.array(actions, np.float32),
+                          np.array(returns), costs)
+
+
+def bc_from_dataset(
+    dataset,
+    env: gym.Env | None = None,
+    seed: int = 0,
+    model: PPO | None = None,
+    ppo_kwargs: dict | None = None,
+    history: list | None = None,
+    verbose: int = 1,
+    **fit_kwargs,
+) -> PPO:
+    """Behaviour cloning from a Minari dataset: regress a PPO actor on its actions.
+
+    The data of :func:`demonstrations_from_dataset` replace the expert's rollouts of
+    :func:`behaviour_cloning`; the fit is :func:`fit_policy` (the critic on the dataset's
+    discounted returns-to-go).
+
+    Args:
+        dataset: a ``MinariDataset`` or its id (e.g. ``parkour-dataset``'s
+            ``parkourbot/climb/mpc-v0``).
+        env: the env the clone acts in (default ``runs.make_env(task)`` of the dataset's task).
+        seed: seeds a new PPO model and the minibatches.
+        model: a PPO model to train further (default: :func:`make_learner`).
+        ppo_kwargs: keywords of a new PPO model.
+        history: if given, one record is appended as :func:`dagger`'s (``rollout_cost`` the
+            dataset's mean J).
+        verbose: 1 prints one line.
+        **fit_kwargs: keywords of :func:`fit_policy`.
+
+    Returns:
+        The trained PPO model.
+    """
+    dataset = load_dataset(dataset)
+    env = runs.make_env(dataset_task(dataset)) if env is None else env
+    model = make_learner(env, seed, ppo_kwargs) if model is None else model
+    fit_kwargs.setdefault("seed", seed)
+    start = time.perf_counter()
+    data = demonstrations_from_dataset(dataset, env, gamma=model.gamma)
+    mse = fit_policy(model, data, **fit_kwargs)
+    nominal = _nominal_episode(env, model)
+    record = {
+        "iteration": 0, "samples": len(data), "mse": mse,
+        "rollout_cost": float(np.mean(data.episode_costs)), "nominal_cost": nominal["cost"],
+        "nominal_impacts": nominal["impacts"], "seconds": time.perf_counter() - start,
+    }
+    if history is not None:
+        history.append(record)
+    if verbose:
+        print(f"[imitation] dataset {dataset.id}: {record['samples']} samples, mse {mse:.3g}, "
+              f"dataset J {record['rollout_cost']:.3g}, nominal J {record['nominal_cost']:.3g} "
+              f"({record['seconds']:.1f} s)", flush=True)
+    return model
+
+
 # -- CLI -----------------------------------------------------------------------------------------
 
 
 def main(argv: list[str] | None = None) -> int:
     """``parkour-imitate``: clone the receding-horizon planner into a PPO policy; one run folder.
 
+    With ``--dataset ID`` (``--algo bc``), the clone learns the actions of that Minari dataset
+    (``parkour-dataset``'s; :func:`bc_from_dataset`) instead of flying the expert; ``--task``
+    defaults to the dataset's, and ``--episodes`` and ``--start-noise`` are not used.
+
     The PPO model is built with the project's PPO hyperparameters
     (``agents/hyperparams/ppo.yml`` for the task), so ``parkour-train``-style PPO can continue
     from it.
     """
     parser = argparse.ArgumentParser(prog="parkour-imitate", description=main.__doc__)
-    parser.add_argument("--task", choices=runs.TASK_IDS, default="bounce")
+    parser.add_argument("--task", choices=runs.TASK_IDS, default=None,
+                        help="task (default: the --dataset's, else bounce)")
     parser.add_argument("--algo", choices=("bc", "dagger"), default="bc")
     parser.add_argument("--episodes", type=int, default=40, help="expert-labelled episodes in all")
     parser.add_argument("--iterations", type=int, default=4, help="DAgger rounds")
@@ -331,6 +475,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--log-std", type=float, default=None,
                         help="log std of the saved policy's Gaussian, for PPO to start exploring "
                              "from (default: the PPO file's log_std_init)")
+    parser.add_argument("--dataset", default=None,
+                        help="Minari dataset id to clone (bc only), e.g. parkourbot/climb/mpc-v0")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", required=True, help="run folder to create")
     parser.add_argument("--force", action="store_true", help="overwrite --out")
@@ -346,6 +492,19 @@ def main(argv: list[str] | None = None) -> int:
                      ("--huber-delta must be >= 0", args.huber_delta >= 0.0)):
         if not ok:
             parser.error(name)
+    dataset = None
+    if args.dataset is not None:
+        if args.algo != "bc":
+            parser.error("--dataset trains --algo bc only (DAgger needs the expert online)")
+        try:
+            dataset = load_dataset(args.dataset)
+            task = dataset_task(dataset)
+        except ValueError as exc:
+            parser.error(str(exc))
+        if args.task not in (None, task):
+            parser.error(f"--task {args.task} but dataset {args.dataset} is of task {task}")
+        args.task = task
+    args.task = args.task or "bounce"
     torch.set_num_threads(1)
     try:
         folder = runs.new_run_folder(args.out, force=args.force)
@@ -361,10 +520,15 @@ def main(argv: list[str] | None = None) -> int:
                          sb3_kwargs("ppo", ppo_hyperparams, env.action_space.shape))
     history: list[dict] = []
     start = time.perf_counter()
-    model = dagger(env, expert, args.episodes, seed=args.seed, n_iterations=n_iterations,
-                   beta=args.beta, start_noise=args.start_noise, model=model, history=history,
-                   gradient_steps=args.gradient_steps, huber_delta=args.huber_delta or None,
-                   return_scale=reward_scale(ppo_hyperparams))
+    fit_kwargs = {"gradient_steps": args.gradient_steps, "huber_delta": args.huber_delta or None,
+                  "return_scale": reward_scale(ppo_hyperparams)}
+    if dataset is None:
+        model = dagger(env, expert, args.episodes, seed=args.seed, n_iterations=n_iterations,
+                       beta=args.beta, start_noise=args.start_noise, model=model, history=history,
+                       **fit_kwargs)
+    else:
+        model = bc_from_dataset(dataset, env, seed=args.seed, model=model, history=history,
+                                **fit_kwargs)
     wall_time = time.perf_counter() - start
     if args.log_std is not None:
         with torch.no_grad():
@@ -375,10 +539,13 @@ def main(argv: list[str] | None = None) -> int:
         "task": args.task, "algo": args.algo, "seed": args.seed,
         "env_kwargs": runs.resolve_env_kwargs(args.task), "hyperparameters": ppo_hyperparams,
         "imitation": {
-            "expert": "mpc", "episodes": args.episodes, "iterations": n_iterations,
+            "expert": "mpc" if dataset is None else f"dataset {dataset.id}",
+            "dataset": None if dataset is None else dataset.id,
+            "episodes": args.episodes if dataset is None else dataset.total_episodes,
+            "iterations": n_iterations,
             "beta": args.beta, "start_noise": args.start_noise,
             "gradient_steps": args.gradient_steps, "huber_delta": args.huber_delta,
-            "log_std": float(model.policy.log_std.mean()),
+            "log_std": float(model.policy.log_std.detach().mean()),
         },
         "timesteps": 0, "n_envs": n_envs,
     }
@@ -394,7 +561,8 @@ def main(argv: list[str] | None = None) -> int:
     }
     runs.save_run(folder, model, config, summary, evaluations)
     print(f"{args.algo} on {args.task}: nominal J {history[-1]['nominal_cost']:.4g} "
-          f"(expert {expert_cost:.4g}) from {samples} labelled impacts in {wall_time:.1f} s; "
+          f"({'expert' if dataset is None else 'mpc'} {expert_cost:.4g}) from {samples} labelled "
+          f"impacts in {wall_time:.1f} s; "
           f"saved {folder}")
     return 0
 

@@ -171,3 +171,57 @@ def test_behaviour_cloning_on_climb_with_the_cli_defaults():
                               ppo_kwargs=PPO_KWARGS, verbose=0)
     expert = nominal_cost(env, PlannerPolicy(env, "mpc"))
     assert nominal_cost(env, model) < expert + 5e-3
+
+
+@pytest.fixture
+def climb_dataset(tmp_path, monkeypatch):
+    """A small Minari dataset of the receding-horizon planner on climb (40 episodes from starts
+    perturbed as behaviour cloning's, ``parkour-dataset``'s ``start`` condition)."""
+    pytest.importorskip("minari")
+    from agents import datasets
+
+    monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path / "minari"))
+    collection = datasets.collect("ParkourBot-Climb-v1", "mpc", 40, "start", seed=0)
+    return datasets.write_dataset("parkourbot/climb/mpc-v0", collection)
+
+
+def test_behaviour_cloning_from_a_minari_dataset_comes_near_the_expert_on_climb(climb_dataset):
+    from agents.imitation import bc_from_dataset, demonstrations_from_dataset
+
+    env = runs.make_env("climb")
+    data = demonstrations_from_dataset("parkourbot/climb/mpc-v0", env, gamma=1.0)
+    assert data.observations.shape == (240, 9) and data.actions.shape == (240, 1)
+    # the dataset's raw angles, back in the agents' [-1, 1]: the expert's own labels
+    relabel = PlannerPolicy(env, "mpc")
+    np.testing.assert_allclose(np.stack([relabel.predict(o)[0] for o in data.observations]),
+                               data.actions, atol=1e-6)
+    np.testing.assert_allclose(-data.returns[::6], data.episode_costs, rtol=1e-12)
+    history: list[dict] = []
+    model = bc_from_dataset(climb_dataset, env, seed=0, ppo_kwargs=PPO_KWARGS, history=history,
+                            verbose=0, gradient_steps=2000, learning_rate=1e-3)
+    expert = nominal_cost(env, PlannerPolicy(env, "mpc"))
+    cost = nominal_cost(env, model)
+    # an untrained clone costs 0.02-0.04; model seeds 0-5 gave 3e-4 .. 2.9e-3 (expert 1.6e-4)
+    assert np.isfinite(cost) and cost < expert + 5e-3
+    assert history[-1]["nominal_cost"] == pytest.approx(cost) and history[-1]["samples"] == 240
+
+
+def test_cli_clones_a_dataset_into_a_run_folder(climb_dataset, tmp_path):
+    out = tmp_path / "run"
+    command = [sys.executable, "-m", "agents.imitation", "--dataset", "parkourbot/climb/mpc-v0",
+               "--gradient-steps", "50", "--out", str(out)]
+    proc = subprocess.run(command, capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    assert "dataset parkourbot/climb/mpc-v0: 240 samples" in proc.stdout
+    model, config, summary = runs.load_run(out)
+    assert config["task"] == "climb" and config["algo"] == "bc"
+    assert config["imitation"]["dataset"] == "parkourbot/climb/mpc-v0"
+    assert config["imitation"]["episodes"] == 40 and summary["env_steps"] == 240
+    for args, message in ((["--dataset", "parkourbot/climb/none-v0"], "cannot load dataset"),
+                          (["--dataset", "parkourbot/climb/mpc-v0", "--algo", "dagger"], "bc only"),
+                          (["--dataset", "parkourbot/climb/mpc-v0", "--task", "bounce"],
+                           "is of task climb")):
+        bad = subprocess.run([sys.executable, "-m", "agents.imitation", *args, "--out",
+                              str(tmp_path / "bad")], capture_output=True, text=True, timeout=120)
+        assert bad.returncode == 2 and message in bad.stderr and "Traceback" not in bad.stderr
+        assert not (tmp_path / "bad").exists()

@@ -1,0 +1,590 @@
+"""Minari datasets of the project's policies: ``parkour-dataset``.
+
+``parkour-dataset --env ParkourBot-Climb-v1 --policy mpc --episodes 100 --dataset-id
+parkourbot/climb/mpc-v0`` flies ``--episodes`` episodes of a policy in the environment ``--env``
+and writes them as a `Minari <https://minari.farama.org>`_ dataset into Minari's datasets folder
+(``$MINARI_DATASETS_PATH``, else ``~/.minari/datasets``), so that ::
+
+    dataset = minari.load_dataset("parkourbot/climb/mpc-v0")
+    env = dataset.recover_environment()          # the same environment, noise included
+    seed = next(dataset.storage.get_episode_metadata([0]))["seed"]
+    env.reset(seed=seed)                         # then step dataset[0].actions: same rewards
+
+What a dataset holds (one Minari episode per episode flown, HDF5 backend):
+
+* ``observations`` float32 ``(T + 1, 2 n + 1)``, ``actions`` float32 ``(T, A)``, ``rewards``
+  float64 ``(T,)`` (unscaled: ``-J`` summed), ``terminations``, ``truncations``; ``T`` the
+  impacts flown (the failed one included);
+* ``infos``: every key of the env's fixed info schema
+  (:class:`~parkour_gym.envs.impact.ImpactEnv`), the reset's info first, ``(T + 1, ...)`` arrays
+  of float64 or int64 (``failure`` an int code, names in the dataset metadata); no object dtype;
+* per episode: ``seed`` (episode ``i`` has ``--seed + i``), and as episode metadata its ``cost``
+  ``J``, ``impacts`` made and ``failure`` (the reason, ``""`` for none);
+* the env spec (``gym.make``'s, of the raw env of ``--env``): its registered keywords, the
+  condition's noise as keywords (``start_noise`` and the system's impact noise keyword, e.g.
+  the ParkourBot's ``energy_noise``) and any ``--env-kwargs``; the same spec is the evaluation
+  env (``recover_environment(eval_env=True)``);
+* dataset metadata ``parkour_dataset``: the writer, policy, condition, seeds, env id and
+  keywords, the agents' action mode, the failure reasons.
+
+Design:
+
+* The actions are the raw env's (``--env``'s own action space, not the agents' ``[-1, 1]``):
+  every policy acts in its own wrapped env (:class:`agents.runs.AgentActions` over the raw env),
+  and :class:`EpisodeRecorder`, directly around ``gym.make``'s env and under that wrapper,
+  records the action the raw env receives, cast to its float32 space and clipped to its bounds
+  (what the env clips to anyway) *before* stepping, so the recorded action is exactly the
+  applied one and a replay reproduces the rewards bit for bit.
+* The planner policies and ``random`` act in the env's own action mode (rescaled); a run folder
+  acts in the action mode it was trained in (its ``config.yaml``), converted by
+  :class:`agents.runs.ActionModeWrapper` when that differs from the env's (its float64 action
+  is then rounded to the env's float32 space before it is applied: ~1e-7 rad).
+* The condition's noise is given to ``gym.make`` as keywords, not as reset options: Minari
+  0.5.4 can store an episode's reset options, but ``recover_environment`` rebuilds the env from
+  the spec alone, so with options a replay that resets with the seed only would draw no noise.
+  ``reset(seed=s)`` of an env made with ``start_noise=s0, energy_noise=e`` draws exactly what
+  ``reset(seed=s, options={"start_noise": s0, "energy_noise": e})`` draws, so the episodes are
+  those of ``parkour-eval``'s condition with the same seeds.
+* No jax: Minari's ``DataCollector`` (through ``EpisodeBuffer.add_step_data``) imports jax
+  (``minari[create]``). The recorder keeps plain lists and builds each
+  ``minari.data_collector.EpisodeBuffer`` whole, and :func:`minari.create_dataset_from_buffers`
+  writes them; that path imports no jax. The ``datasets`` extra is ``minari[hdf5]`` (h5py) and
+  pillow (Minari's storage modules import PIL without declaring it).
+
+:func:`replay_dataset` replays every episode in the recovered env (``parkour-dataset --check``
+runs it after writing). :func:`agents.imitation.bc_from_dataset` clones a dataset's actions.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib.metadata
+import json
+import os
+import re
+import shutil
+import sys
+import time
+import warnings
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+import parkour_gym
+from agents import runs
+from agents.episodes import CONDITIONS, condition_options, run_episode
+
+#: The policies by name; anything else must be a run folder.
+POLICY_NAMES = ("planner", "mpc", "random")
+#: The dataset metadata key that marks a dataset this module wrote (``--force`` replaces only those).
+METADATA_KEY = "parkour_dataset"
+#: The writer named in that metadata.
+WRITER = "parkour-dataset"
+#: ``(namespace/)name-vN``: Minari's dataset id with the version required.
+DATASET_ID_RE = re.compile(r"^(?:(?P<namespace>[-_\w][-_\w/]*[-_\w]+)/)?"
+                           r"(?P<name>[-_\w]+?)-v(?P<version>\d+)$")
+#: Minari's metadata warnings for fields left empty (author, email, permalink), which the
+#: command records only when given.
+_UNSET_METADATA = r"`(author|author_email|code_permalink)` is set to None"
+#: The message for a missing extra.
+MISSING_EXTRA = 'Minari is not installed; run `pip install "parkour-gym[datasets]"`'
+
+
+class DatasetError(ValueError):
+    """Bad input to the dataset writer (one line, for the command's exit 2)."""
+
+
+def import_minari():
+    """``minari``, or :class:`DatasetError` naming the ``datasets`` extra."""
+    try:
+        import minari
+    except ImportError as exc:
+        raise DatasetError(MISSING_EXTRA) from exc
+    return minari
+
+
+# -- checks ----------------------------------------------------------------------------------
+
+
+def check_env_id(env_id: str) -> str:
+    """The task of ``env_id`` (:data:`parkour_gym.ENV_IDS`), else :class:`DatasetError`."""
+    if env_id not in parkour_gym.ENV_IDS:
+        raise DatasetError(f"unknown env {env_id!r}; choose one of {', '.join(parkour_gym.ENV_IDS)}")
+    return parkour_gym.ENV_IDS[env_id]
+
+
+def check_dataset_id(dataset_id: str) -> str:
+    """``dataset_id`` if it has the form ``(namespace/)name-vN``, else :class:`DatasetError`."""
+    if not DATASET_ID_RE.fullmatch(dataset_id):
+        raise DatasetError(f"bad dataset id {dataset_id!r}: it must look like "
+                           "NAMESPACE/NAME-vVERSION, e.g. parkourbot/climb/mpc-v0")
+    return dataset_id
+
+
+def datasets_root() -> Path:
+    """Minari's datasets folder: ``$MINARI_DATASETS_PATH``, else ``~/.minari/datasets``
+    (Minari's own rule; nothing is created)."""
+    root = os.environ.get("MINARI_DATASETS_PATH")
+    return Path(root) if root is not None else Path.home() / ".minari" / "datasets"
+
+
+def dataset_path(dataset_id: str) -> Path:
+    """The folder of ``dataset_id`` in :func:`datasets_root`."""
+    return datasets_root() / dataset_id
+
+
+def written_here(path: Path) -> bool:
+    """Whether the dataset folder ``path`` holds a dataset this module wrote (its
+    ``data/metadata.json`` has :data:`METADATA_KEY` with :data:`WRITER`)."""
+    try:
+        metadata = json.loads((path / "data" / "metadata.json").read_text())
+    except (OSError, ValueError):
+        return False
+    mark = metadata.get(METADATA_KEY)
+    return isinstance(mark, dict) and mark.get("writer") == WRITER
+
+
+def check_target(dataset_id: str, force: bool) -> Path:
+    """The dataset's folder, if it is free, or (with ``force``) holds a dataset of this module.
+
+    Raises:
+        DatasetError: if the folder exists and ``force`` is off, or it holds something else.
+    """
+    path = dataset_path(dataset_id)
+    if path.exists():
+        if not force:
+            raise DatasetError(f"dataset {dataset_id} already exists at {path}; choose another "
+                               "--dataset-id or pass --force")
+        if not written_here(path):
+            raise DatasetError(f"{path} exists and was not written by {WRITER}; --force replaces "
+                               "only datasets this command wrote")
+    return path
+
+
+# -- policies --------------------------------------------------------------------------------
+
+
+class RandomPolicy:
+    """Uniform actions on an action space, seeded per episode (:meth:`seed`); SB3's ``predict``."""
+
+    def __init__(self, action_space: gym.spaces.Box):
+        self.action_space = action_space
+
+    def seed(self, seed: int) -> None:
+        self.action_space.seed(seed)
+
+    def predict(self, obs, state=None, episode_start=None, deterministic: bool = True):
+        return self.action_space.sample(), state
+
+
+@dataclass
+class PolicySource:
+    """A policy to record: ``planner``, ``mpc``, ``random`` or a run folder.
+
+    Attributes:
+        name: the spec as given.
+        kind: ``planner``, ``random`` or ``learned``.
+        action_mode: the action mode it acts in (``None``: the env's own).
+        model: the SB3 model of a run folder.
+        description: one line for the dataset's metadata.
+    """
+
+    name: str
+    kind: str
+    action_mode: str | None = None
+    model: Any = None
+    description: str = ""
+    config: dict = field(default_factory=dict)
+
+    def actor(self, env: gym.Env):
+        """An object with SB3's ``predict`` acting in ``env`` (the wrapped env)."""
+        if self.kind == "planner":
+            from agents.planner_policy import PlannerPolicy
+
+            return PlannerPolicy(env, self.name)
+        if self.kind == "random":
+            return RandomPolicy(env.action_space)
+        return self.model
+
+
+def load_policy(spec: str, env: gym.Env) -> PolicySource:
+    """The policy ``spec`` for the raw env ``env`` (a made env of ``--env``).
+
+    A run folder must be trained on ``env``'s task with the same number of impacts and optional
+    action inputs (the same observations and actions); it acts in its training action mode.
+
+    Raises:
+        DatasetError: for a spec that is neither a policy name nor a compatible run folder.
+    """
+    if spec in POLICY_NAMES:
+        kind = "random" if spec == "random" else "planner"
+        return PolicySource(spec, kind, description={"planner": "the open-loop planner",
+                                                     "mpc": "the receding-horizon planner",
+                                                     "random": "uniform random actions"}[spec])
+    if not runs.is_run_folder(spec):
+        raise DatasetError(f"--policy {spec!r} is neither {', '.join(POLICY_NAMES)} nor a run "
+                           f"folder (with {runs.MODEL_FILE} and {runs.CONFIG_FILE})")
+    try:
+        model, config, _ = runs.load_run(spec)
+    except (ValueError, OSError) as exc:
+        raise DatasetError(f"--policy {spec}: {exc}") from exc
+    base = env.unwrapped
+    task = config.get("task")
+    if task != base.task.name:
+        raise DatasetError(f"--policy {spec} was trained on {task}, the env's task is {base.task.name}")
+    try:
+        trained = runs.make_env(task, config.get("env_kwargs"))
+    except ValueError as exc:
+        raise DatasetError(f"--policy {spec}: its training env cannot be made: {exc}") from exc
+    tb = trained.unwrapped
+    for what, mine, theirs in (("n_impacts", base.task.n_impacts, tb.task.n_impacts),
+                               ("optional actions", base.optional_actions, tb.optional_actions),
+                               ("observation shape", base.observation_space.shape,
+                                model.observation_space.shape),
+                               ("action shape", tb.action_space.shape, model.action_space.shape)):
+        if mine != theirs:
+            raise DatasetError(f"--policy {spec} was trained with {what} {theirs}, the env has {mine}")
+    return PolicySource(spec, "learned", action_mode=tb.action_mode, model=model, config=config,
+                        description=f"{config.get('algo')} run folder {spec}")
+
+
+# -- recording -------------------------------------------------------------------------------
+
+
+def _stack(values: list, key: str) -> np.ndarray:
+    """``values`` as one array (float64 / int64 / float32 as given), never of object dtype."""
+    array = np.asarray(values)
+    if array.dtype.kind == "O":
+        raise TypeError(f"info[{key!r}] does not stack into a numeric array")
+    if array.dtype.kind == "b":
+        return array
+    if array.dtype.kind in "iu":
+        return array.astype(np.int64)
+    return array
+
+
+class EpisodeRecorder(gym.Wrapper):
+    """Record what the raw env sees: its observations, the actions it receives, rewards, infos.
+
+    Sits directly around ``gym.make``'s env, under the policy's action wrappers. Each action is
+    cast to the env's action space (its dtype, shape and bounds: the env clips to the same
+    bounds) *before* it is applied, so the recorded action is exactly the applied one.
+    """
+
+    def __init__(self, env: gym.Env):
+        super().__init__(env)
+        self._clear()
+
+    def _clear(self):
+        self.observations, self.actions, self.rewards = [], [], []
+        self.terminations, self.truncations, self.infos = [], [], []
+
+    def reset(self, **kwargs):
+        obs, info = self.env.reset(**kwargs)
+        self._clear()
+        self.observations.append(np.asarray(obs))
+        self.infos.append(info)
+        return obs, info
+
+    def step(self, action):
+        space = self.env.action_space
+        action = np.clip(np.asarray(action, dtype=space.dtype).reshape(space.shape), space.low, space.high)
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        self.actions.append(action)
+        self.observations.append(np.asarray(obs))
+        self.rewards.append(float(reward))
+        self.terminations.append(bool(terminated))
+        self.truncations.append(bool(truncated))
+        self.infos.append(info)
+        return obs, reward, terminated, truncated, info
+
+    def episode_buffer(self, episode_id: int, seed: int):
+        """The episode so far as a ``minari.data_collector.EpisodeBuffer`` (built whole: no jax)."""
+        from minari.data_collector import EpisodeBuffer
+
+        keys = list(self.infos[0])
+        for i, info in enumerate(self.infos):
+            if list(info) != keys:
+                raise ValueError(f"info keys changed at step {i}: {list(info)} != {keys}")
+        infos = {key: _stack([info[key] for info in self.infos], key) for key in keys}
+        return EpisodeBuffer(
+            id=episode_id, seed=seed,
+            observations=np.stack(self.observations).astype(self.env.observation_space.dtype),
+            actions=np.stack(self.actions), rewards=list(self.rewards),
+            terminations=list(self.terminations), truncations=list(self.truncations), infos=infos,
+        )
+
+
+@dataclass
+class Collection:
+    """Episodes flown for a dataset.
+
+    Attributes:
+        buffers: one ``EpisodeBuffer`` per episode.
+        records: :func:`agents.episodes.run_episode`'s record per episode (``cost``, ...).
+        env_spec: the raw env's spec (what ``recover_environment`` makes).
+        metadata: the dataset metadata under :data:`METADATA_KEY`.
+        seconds: wall time of the episodes.
+    """
+
+    buffers: list
+    records: list[dict]
+    env_spec: Any
+    metadata: dict
+    seconds: float
+
+
+def dataset_env_kwargs(env_id: str, condition: str = "nominal", env_kwargs: dict | None = None) -> dict:
+    """The ``gym.make`` keywords of a dataset's env: the condition's noise
+    (:func:`agents.episodes.condition_options`) and ``env_kwargs``.
+
+    Raises:
+        DatasetError: for an unknown env or condition, or noise keywords in ``env_kwargs``.
+    """
+    task = check_env_id(env_id)
+    if condition not in CONDITIONS:
+        raise DatasetError(f"unknown condition {condition!r}; choose from {', '.join(CONDITIONS)}")
+    noise = condition_options(task, condition)
+    clash = sorted(set(noise) & set(env_kwargs or {}))
+    if clash:
+        raise DatasetError(f"--env-kwargs may not set {', '.join(clash)}: the condition sets the noise")
+    return {**(env_kwargs or {}), **noise}
+
+
+def make_dataset_env(env_id: str, condition: str = "nominal", env_kwargs: dict | None = None) -> gym.Env:
+    """``gym.make(env_id, **dataset_env_kwargs(...))``: the raw env a dataset is recorded in.
+
+    Raises:
+        DatasetError: as :func:`dataset_env_kwargs`, or for a keyword the env refuses.
+    """
+    kwargs = dataset_env_kwargs(env_id, condition, env_kwargs)
+    try:
+        return runs.make_raw_env(env_id, **kwargs)
+    except (TypeError, ValueError) as exc:
+        raise DatasetError(f"bad environment keyword for {env_id}: {exc}") from exc
+
+
+def collect(
+    env_id: str,
+    policy: str | PolicySource,
+    n_episodes: int,
+    condition: str = "nominal",
+    seed: int = 0,
+    env_kwargs: dict | None = None,
+    progress=None,
+) -> Collection:
+    """Fly ``n_episodes`` episodes of ``policy`` in ``env_id`` and record them.
+
+    Args:
+        env_id: a registered id (:data:`parkour_gym.ENV_IDS`).
+        policy: ``planner``, ``mpc``, ``random``, a run folder, or a :func:`load_policy` result.
+        n_episodes: episodes, at least 1.
+        condition: a condition of :data:`agents.episodes.CONDITIONS` (its noise becomes env
+            keywords).
+        seed: episode ``i`` is reset with seed ``seed + i`` (and ``random`` seeded with it).
+        env_kwargs: more ``gym.make`` keywords (not the noise's).
+        progress: ``progress(message)`` called now and then.
+
+    Raises:
+        DatasetError: for bad input.
+    """
+    if n_episodes < 1:
+        raise DatasetError(f"--episodes must be >= 1, got {n_episodes}")
+    raw = make_dataset_env(env_id, condition, env_kwargs)
+    source = policy if isinstance(policy, PolicySource) else load_policy(policy, raw)
+    recorder = EpisodeRecorder(raw)
+    acting = runs.AgentActions(recorder, source.action_mode or raw.unwrapped.action_mode)
+    actor = source.actor(acting)
+    buffers, records = [], []
+    start = time.perf_counter()
+    every = max(1, n_episodes // 10)
+    for i in range(n_episodes):
+        if isinstance(actor, RandomPolicy):
+            actor.seed(seed + i)
+        record = run_episode(acting, actor, seed=seed + i)
+        buffers.append(recorder.episode_buffer(i, seed + i))
+        records.append(record)
+        if progress is not None and ((i + 1) % every == 0 or i + 1 == n_episodes):
+            progress(f"{i + 1}/{n_episodes} episodes, mean J {np.mean([r['cost'] for r in records]):.4g} "
+                     f"({time.perf_counter() - start:.1f} s)")
+    seconds = time.perf_counter() - start
+    base = raw.unwrapped
+    metadata = {
+        "writer": WRITER, "policy": source.name, "policy_description": source.description,
+        "condition": condition, "seed": seed, "episodes": n_episodes, "env_id": env_id,
+        "task": base.task.name, "env_kwargs": dataset_env_kwargs(env_id, condition, env_kwargs),
+        "policy_action_mode": acting.action_mode,
+        "actions": "the raw env's action space (gym.make(env_id, **env_kwargs)), as applied",
+        "failure_reasons": list(base.failure_reasons),
+        "parkour_gym_version": _version("parkour-gym"),
+    }
+    spec = raw.spec
+    raw.close()
+    return Collection(buffers, records, spec, metadata, seconds)
+
+
+def _version(package: str) -> str | None:
+    try:
+        return importlib.metadata.version(package)
+    except importlib.metadata.PackageNotFoundError:
+        return None
+
+
+def write_dataset(dataset_id: str, collection: Collection, force: bool = False,
+                  author: str | None = None, author_email: str | None = None,
+                  code_permalink: str | None = None):
+    """Write ``collection`` as the Minari dataset ``dataset_id`` (HDF5); a ``MinariDataset``.
+
+    With ``force``, an existing dataset of that id is deleted first, only if this module wrote it.
+
+    Raises:
+        DatasetError: for a bad id, or an existing dataset (see :func:`check_target`).
+    """
+    minari = import_minari()
+    path = check_target(check_dataset_id(dataset_id), force)
+    if path.exists():
+        shutil.rmtree(path)
+    meta = collection.metadata
+    version = _version("parkour-gym")
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message=_UNSET_METADATA, category=UserWarning)
+        warnings.filterwarnings("ignore", message=r".*is out of date\. You should consider",
+                                category=DeprecationWarning)
+        dataset = minari.create_dataset_from_buffers(
+            dataset_id, collection.buffers, env=collection.env_spec, eval_env=collection.env_spec,
+            algorithm_name=meta["policy"], author=author, author_email=author_email,
+            code_permalink=code_permalink, data_format="hdf5",
+            description=(f"{meta['policy_description']} on {meta['env_id']} "
+                         f"{json.dumps(meta['env_kwargs'])}, condition {meta['condition']}, "
+                         f"{meta['episodes']} episodes with seeds {meta['seed']}.."
+                         f"{meta['seed'] + meta['episodes'] - 1}; actions in the raw env's space"),
+            requirements=[f"parkour-gym>={version}"] if version else None,
+        )
+    storage = dataset.storage
+    storage.update_metadata({METADATA_KEY: meta})
+    storage.update_episode_metadata(
+        [{"cost": float(r["cost"]), "impacts": int(r["impacts"]), "failure": r["failure"] or ""}
+         for r in collection.records])
+    return dataset
+
+
+def episode_seeds(dataset) -> list[int | None]:
+    """The reset seed of every episode of a ``MinariDataset`` (``None`` where none is stored)."""
+    return [m.get("seed") for m in dataset.storage.get_episode_metadata(dataset.episode_indices)]
+
+
+def replay_dataset(dataset, env: gym.Env | None = None) -> list[dict]:
+    """Replay every episode's actions in the recovered env, reset with the episode's seed.
+
+    Args:
+        dataset: a ``MinariDataset``.
+        env: the env to replay in (default ``dataset.recover_environment()``).
+
+    Returns:
+        One dict per episode: ``seed``, ``steps``, ``rewards_equal`` (the rewards reproduce
+        exactly), ``observations_equal``, ``max_reward_error``.
+    """
+    own = env is None
+    if own:
+        with warnings.catch_warnings():
+            warnings.filterwarnings("ignore", message=r".*is out of date\. You should consider",
+                                    category=DeprecationWarning)
+            env = dataset.recover_environment()
+    results = []
+    for episode, seed in zip(dataset.iterate_episodes(), episode_seeds(dataset), strict=True):
+        obs, _ = env.reset(seed=seed)
+        observations, rewards = [obs], []
+        for action in episode.actions:
+            obs, reward, *_ = env.step(action)
+            observations.append(obs)
+            rewards.append(float(reward))
+        rewards = np.asarray(rewards)
+        results.append({
+            "seed": seed, "steps": len(episode),
+            "rewards_equal": bool(np.array_equal(rewards, episode.rewards)),
+            "observations_equal": bool(np.array_equal(np.stack(observations), episode.observations)),
+            "max_reward_error": float(np.max(np.abs(rewards - episode.rewards))) if len(rewards) else 0.0,
+        })
+    if own:
+        env.close()
+    return results
+
+
+# -- command line ----------------------------------------------------------------------------
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="parkour-dataset",
+        description="Fly a policy's episodes in an environment and write them as a Minari dataset "
+                    "(into $MINARI_DATASETS_PATH, else ~/.minari/datasets).")
+    parser.add_argument("--env", required=True, help="environment id, e.g. ParkourBot-Climb-v1")
+    parser.add_argument("--policy", required=True,
+                        help="'planner', 'mpc', 'random' or a run folder")
+    parser.add_argument("--episodes", type=int, required=True, help="episodes to record (>= 1)")
+    parser.add_argument("--dataset-id", required=True,
+                        help="Minari dataset id NAMESPACE/NAME-vVERSION, e.g. parkourbot/climb/mpc-v0")
+    parser.add_argument("--condition", default="nominal", choices=list(CONDITIONS),
+                        help="parkour-eval's conditions: the noise, as env keywords")
+    parser.add_argument("--seed", type=int, default=0, help="episode i is reset with seed SEED + i")
+    parser.add_argument("--env-kwargs", nargs="*", metavar="KEY=VALUE", help="more gym.make keywords")
+    parser.add_argument("--force", action="store_true",
+                        help="replace an existing dataset of this id, if parkour-dataset wrote it")
+    parser.add_argument("--check", action="store_true",
+                        help="replay every episode in the recovered env after writing")
+    parser.add_argument("--author", default=None)
+    parser.add_argument("--author-email", default=None)
+    parser.add_argument("--code-permalink", default=None)
+    parser.add_argument("--quiet", action="store_true", help="no progress lines")
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``parkour-dataset``: see the module docstring."""
+    from agents.train import fail, parse_key_values
+
+    args = build_parser().parse_args(argv)
+    prog = "parkour-dataset"
+    try:
+        check_env_id(args.env)
+        check_dataset_id(args.dataset_id)
+        if args.episodes < 1:
+            raise DatasetError(f"--episodes must be >= 1, got {args.episodes}")
+        import_minari()
+        check_target(args.dataset_id, args.force)
+        env_kwargs = parse_key_values(args.env_kwargs, "--env-kwargs")
+        raw = make_dataset_env(args.env, args.condition, env_kwargs)
+        source = load_policy(args.policy, raw)
+        raw.close()
+    except ValueError as exc:  # DatasetError and parse_key_values' errors
+        fail(prog, str(exc))
+    progress = None if args.quiet else (lambda message: print(f"[{prog}] {message}", flush=True))
+    collection = collect(args.env, source, args.episodes, args.condition, args.seed, env_kwargs,
+                         progress)
+    try:
+        dataset = write_dataset(args.dataset_id, collection, args.force, args.author,
+                                args.author_email, args.code_permalink)
+    except DatasetError as exc:
+        fail(prog, str(exc))
+    costs = [r["cost"] for r in collection.records]
+    failures = sum(r["failure"] is not None for r in collection.records)
+    size = dataset.storage.metadata.get("dataset_size")
+    print(f"wrote {args.dataset_id}: {dataset.total_episodes} episodes, {dataset.total_steps} steps, "
+          f"mean J {np.mean(costs):.4g}, {failures} failed, {size} MB at {dataset_path(args.dataset_id)} "
+          f"({collection.seconds:.1f} s)")
+    if args.check:
+        results = replay_dataset(dataset)
+        exact = sum(r["rewards_equal"] and r["observations_equal"] for r in results)
+        worst = max(r["max_reward_error"] for r in results)
+        print(f"replay: {exact}/{len(results)} episodes reproduce their rewards and observations "
+              f"exactly (max reward error {worst:.3g})")
+        if exact != len(results):
+            return 1
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
