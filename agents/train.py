@@ -6,8 +6,13 @@ reads them as they are), each run writes one folder (:mod:`agents.runs`), an ``E
 evaluates the deterministic policy during training, and the CLI is a thin layer over
 :func:`train`.
 
->>> from agents.train import TrainConfig, train                       # doctest: +SKIP
->>> folder = train(TrainConfig(task="climb", algo="ppo", timesteps=2000, out="runs/demo"))
+>>> import tempfile
+>>> from pathlib import Path
+>>> from agents.train import TrainConfig, train
+>>> out = Path(tempfile.mkdtemp()) / "demo"
+>>> folder = train(TrainConfig(task="climb", algo="ppo", timesteps=512, out=str(out)))
+>>> sorted(p.name for p in folder.iterdir() if p.suffix in (".zip", ".yaml", ".json"))
+['config.yaml', 'model.zip', 'summary.json']
 
 The files (:func:`load_hyperparams`)
 ------------------------------------
@@ -445,6 +450,43 @@ def make_vec_env(resolved: dict[str, Any], monitor_dir: Path | None):
     )
 
 
+def _evaluation_lines(folder: Path, total: int, echo: bool):
+    """A callback writing one line per evaluation to ``folder/progress.log`` (and to stderr when
+    there is no progress bar): env steps so far of the requested total, the evaluation's mean J."""
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    class EvaluationLines(BaseCallback):
+        def _on_step(self) -> bool:
+            cost = -float(self.parent.last_mean_reward)
+            line = (f"{folder.name}: {min(self.num_timesteps, total)}/{total} env steps, "
+                    f"evaluation J = {cost:.4g}")
+            with open(folder / "progress.log", "a") as log:
+                log.write(line + "\n")
+            if echo:
+                print(line, file=sys.stderr, flush=True)
+            return True
+
+    return EvaluationLines()
+
+
+def _progress_bar(total: int):
+    """SB3's rich progress bar, held at the requested total: on-policy algorithms collect whole
+    rollouts and so step past it (200192 of 200000), which the bar would show as overrun."""
+    from stable_baselines3.common.callbacks import ProgressBarCallback
+
+    class ProgressBar(ProgressBarCallback):
+        def _on_training_start(self) -> None:
+            super()._on_training_start()
+            self.pbar.total = total
+
+        def _on_step(self) -> bool:
+            self.pbar.n = min(self.num_timesteps, total)
+            self.pbar.refresh()
+            return True
+
+    return ProgressBar()
+
+
 def train(config: TrainConfig) -> Path:
     """Train one agent and write its run folder; returns the folder.
 
@@ -495,18 +537,19 @@ def train(config: TrainConfig) -> Path:
         shutil.rmtree(folder)
         raise ValueError(f"bad hyperparameters for {config.algo}: {exc}") from exc
     eval_freq = resolved["eval_freq"]
+    lines = _evaluation_lines(folder, resolved["timesteps"], echo=not config.progress)
     callback = EvalCallback(
         eval_env, n_eval_episodes=resolved["n_eval_episodes"], log_path=str(folder),
         eval_freq=max(eval_freq // resolved["n_envs"], 1) if eval_freq else 10**12,
-        deterministic=True, verbose=0, warn=False,
+        deterministic=True, verbose=0, warn=False, callback_after_eval=lines,
     )
+    callbacks = [callback] + ([_progress_bar(resolved["timesteps"])] if config.progress else [])
     start = time.perf_counter()
     with warnings.catch_warnings():
         # With --vec-env subproc the evaluation env is a DummyVecEnv on purpose (one env, no
         # processes); SB3 warns that the types differ, which nobody can act on.
         warnings.filterwarnings("ignore", message="Training and eval env are not of the same type")
-        model.learn(resolved["timesteps"], callback=callback, progress_bar=config.progress,
-                    tb_log_name=f"{config.algo}")
+        model.learn(resolved["timesteps"], callback=callbacks, tb_log_name=f"{config.algo}")
     wall_time = time.perf_counter() - start
 
     n_eval = resolved["n_eval_episodes"]

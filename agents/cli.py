@@ -1,0 +1,52 @@
+"""The agents' console scripts: each imports its command lazily, so that a missing extra is one
+line naming the extra to install, never a traceback.
+
+``parkour-train``, ``parkour-eval``, ``parkour-compare``, ``parkour-imitate`` and
+``parkour-dataset`` point here; ``python -m agents.<module>`` runs a command without this guard.
+"""
+
+from __future__ import annotations
+
+import importlib
+import sys
+
+#: Top-level module -> the extra that installs it.
+EXTRAS = {
+    "yaml": "agents", "torch": "agents", "stable_baselines3": "agents", "tqdm": "agents",
+    "rich": "agents", "matplotlib": "agents", "rl_zoo3": "zoo", "minari": "datasets",
+    "h5py": "datasets",
+}
+
+
+def run(prog: str, module: str) -> None:
+    """Import ``agents.<module>`` and run its ``main``; a missing extra exits 2 with one line."""
+    try:
+        main = importlib.import_module(f"agents.{module}").main
+    except ModuleNotFoundError as exc:
+        top = (exc.name or "").split(".")[0]
+        if top not in EXTRAS:
+            raise
+        print(f"{prog}: error: needs the '{EXTRAS[top]}' extra (module {top!r} is missing): "
+              f"pip install \"parkour-gym[{EXTRAS[top]}]\"", file=sys.stderr)
+        raise SystemExit(2) from None
+    sys.exit(main())
+
+
+def train() -> None:
+    run("parkour-train", "train")
+
+
+def evaluate() -> None:
+    run("parkour-eval", "evaluate")
+
+
+def compare() -> None:
+    run("parkour-compare", "compare")
+
+
+def imitate() -> None:
+    run("parkour-imitate", "imitation")
+
+
+def dataset() -> None:
+    run("parkour-dataset", "datasets")
