@@ -260,13 +260,15 @@ class ImpactEnv(gym.Env[np.ndarray, np.ndarray]):
     def _info(self, state, x_minus, impact, tau, duration, side, u, stage, failure):
         """The info dict (the module's schema): Python ints and floats, float64 arrays (``state``,
         ``x_minus`` and ``u`` hold Python floats, so ``np.array`` makes float64 arrays)."""
-        info = {"state": np.array(state), "impact": impact, "impact_time": float(tau),
-                "flight_time": float(duration), "pre_impact_state": np.array(x_minus)}
+        n = len(state)
+        arrays = np.array((*state, *x_minus, *u))  # one array, three views (the hot path)
+        info = {"state": arrays[:n], "impact": impact, "impact_time": float(tau),
+                "flight_time": float(duration), "pre_impact_state": arrays[n:2 * n]}
         if self._side is not None:
             info[self._side[0]] = side
         for key, i in self._info_inputs:
             info[key] = float(u[i])
-        info["inputs"] = np.array(u)
+        info["inputs"] = arrays[2 * n:]
         info["stage_cost"] = float(stage)
         info["failure"] = failure
         return info
@@ -309,7 +311,7 @@ class ImpactEnv(gym.Env[np.ndarray, np.ndarray]):
             if len(a) != self._action_shape[0]:
                 raise ValueError(f"action must have shape {self.action_space.shape}, got "
                                  f"{np.shape(action)}")
-        if not all(math.isfinite(v) for v in a):
+        if not math.isfinite(sum(a)) and not all(math.isfinite(v) for v in a):
             raise ValueError(f"action {a} is not finite: every component must be a finite number")
         k = self._k + 1
         x = self._state
