@@ -39,10 +39,11 @@ cp "$out/imitate-eval/table.md" docs/imitation.md
 
 # docs/dataset-example.txt: a Minari dataset of the mpc expert, its replay check, BC from it.
 rm -rf "$out/minari" "$out/climb-bc-data"
+minari_path="$(pwd)/$out/minari"  # absolute: Minari doubles a relative path
 {
-    MINARI_DATASETS_PATH="$out/minari" parkour-dataset --env ParkourBot-Climb-v1 --policy mpc \
+    MINARI_DATASETS_PATH="$minari_path" parkour-dataset --env ParkourBot-Climb-v1 --policy mpc \
         --episodes 100 --condition start --dataset-id parkourbot/climb/mpc-v0 --check 2>&1 | tail -2
-    MINARI_DATASETS_PATH="$out/minari" parkour-imitate --task climb \
+    MINARI_DATASETS_PATH="$minari_path" parkour-imitate --task climb \
         --dataset parkourbot/climb/mpc-v0 --out "$out/climb-bc-data" 2>&1 | tail -1
 } > docs/dataset-example.txt
 
