@@ -86,7 +86,7 @@ def compare(
             raise ValueError(f"unknown algo {algo!r}; choose from {', '.join(ALGOS)}")
     for task in tasks:
         runs.check_task(task)
-    out = runs.new_folder(out, force=force)
+    out = runs.new_folder(out, force=force, kind="comparison")
     started = time.perf_counter()
     specs, train_seconds = list(planners), {}
     for task in tasks:
@@ -150,7 +150,8 @@ def build_parser() -> argparse.ArgumentParser:
                         help=f"evaluation episodes per noisy condition (default {DEFAULT_EPISODES})")
     parser.add_argument("--conditions", nargs="+", default=None, choices=list(CONDITIONS))
     parser.add_argument("--quick", action="store_true",
-                        help=f"smoke-sized run: {QUICK_TIMESTEPS} steps per run, "
+                        help=f"smoke-sized run: {QUICK_TIMESTEPS} requested env steps per run "
+                             "(PPO rounds up to whole rollouts: 512 with the shipped files), "
                              f"{QUICK_EPISODES} episodes per condition")
     parser.add_argument("--force", action="store_true", help="overwrite --out")
     add_progress_flags(parser)

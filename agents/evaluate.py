@@ -63,14 +63,14 @@ def main(argv: list[str] | None = None) -> None:
     log = None if args.quiet else (lambda msg: print(msg, file=sys.stderr, flush=True))
     out = Path(args.out)
     try:
-        if out.exists() and (not out.is_dir() or any(out.iterdir())) and not args.force:
-            raise runs.RunExistsError(f"{out} already exists; choose a new --out or pass --force")
+        runs.check_output(out, args.force)  # before any work: refused here, not after it
         policies = load_policies(args.policies)
         results = evaluate(policies, args.tasks, args.conditions, args.n_episodes, args.seed,
                            parse_key_values(args.env_kwargs, "--env-kwargs"), progress=log)
     except (ValueError, FileNotFoundError, FileExistsError) as exc:
         fail("parkour-eval", str(exc))
-    write_results(results, runs.new_folder(out, force=args.force), figures=not args.no_figures)
+    write_results(results, runs.new_folder(out, force=args.force, kind="evaluation"),
+                  figures=not args.no_figures)
     print(markdown_table(results), end="")
 
 

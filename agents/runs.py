@@ -38,7 +38,9 @@ rescaled from ``energy_bounds``.
 The run folder
 --------------
 One run (training or imitation) writes one folder, never overwritten (:func:`new_run_folder`
-raises :class:`RunExistsError` unless ``force``):
+raises :class:`RunExistsError` unless ``force``, and ``force`` replaces only a folder that
+carries the project's marker :data:`MARKER_FILE`, ``.parkour-gym.json``, which every output
+folder of the project gets):
 
 =====================  ======================================================================
 ``model.zip``          the SB3 model (``model.save``); imitation runs save a PPO model
@@ -317,22 +319,57 @@ def inputs_from_action(env: gym.Env, action, x) -> list[float]:
 # -- run folders -----------------------------------------------------------------------------
 
 
-def new_folder(folder: str | Path, force: bool = False) -> Path:
-    """Create an output folder that must not hold anything yet.
+#: The marker file every output folder of the project carries: its kind and format version.
+#: ``--force`` replaces only a folder that has it.
+MARKER_FILE = ".parkour-gym.json"
 
-    Raises:
-        RunExistsError: if ``folder`` exists and is not empty, unless ``force`` (then its
-            contents are removed first).
-    """
+
+def check_output(folder: str | Path, force: bool = False) -> None:
+    """Raise :class:`RunExistsError` now if :func:`new_folder` would refuse ``folder`` (so a
+    command can say so before any work)."""
     folder = Path(folder)
     if folder.exists() and (not folder.is_dir() or any(folder.iterdir())):
         if not force:
             raise RunExistsError(f"{folder} already exists; choose a new --out or pass --force")
-        if folder.is_dir():
-            shutil.rmtree(folder)
-        else:
-            folder.unlink()
+        reason = _refuse_to_replace(folder)
+        if reason is not None:
+            raise RunExistsError(f"--force refuses to replace it: {reason}")
+
+
+def _refuse_to_replace(folder: Path) -> str | None:
+    """Why ``folder`` must not be deleted by ``--force`` (``None``: it may be)."""
+    resolved = folder.resolve()
+    cwd, home = Path.cwd().resolve(), Path.home().resolve()
+    if str(folder) in ("", "."):
+        return f"{str(folder)!r} is the current directory"
+    if resolved == Path(resolved.anchor) or resolved in (home, cwd) or resolved in cwd.parents:
+        return f"{folder} is the root, the home directory, the working directory or a parent of it"
+    if not folder.is_dir():
+        return f"{folder} is a file, not a folder parkour-gym made"
+    if not (folder / MARKER_FILE).is_file():
+        return (f"{folder} was not made by parkour-gym (it has no {MARKER_FILE} marker); "
+                "delete it yourself or choose another --out")
+    return None
+
+
+def new_folder(folder: str | Path, force: bool = False, kind: str = "output") -> Path:
+    """Create an output folder that must not hold anything yet, marked as the project's.
+
+    The folder gets :data:`MARKER_FILE` (``{"kind": kind, "version": 1}``). An existing empty
+    folder is used as it is.
+
+    Raises:
+        RunExistsError: if ``folder`` exists and is not empty, unless ``force``; with ``force``,
+            if it is not a folder this project made (no marker), or is ``""``, ``.``, the
+            working directory or a parent of it, the home directory or ``/``: nothing is
+            deleted then.
+    """
+    folder = Path(folder)
+    check_output(folder, force)
+    if folder.exists() and any(folder.iterdir()):
+        shutil.rmtree(folder)
     folder.mkdir(parents=True, exist_ok=True)
+    (folder / MARKER_FILE).write_text(json.dumps({"kind": kind, "version": 1}) + "\n")
     return folder
 
 
@@ -342,7 +379,7 @@ def new_run_folder(folder: str | Path, force: bool = False) -> Path:
     Raises:
         RunExistsError: if ``folder`` exists and is not empty, unless ``force``.
     """
-    folder = new_folder(folder, force)
+    folder = new_folder(folder, force, kind="run")
     (folder / MONITOR_DIR).mkdir()
     return folder
 

@@ -12,7 +12,7 @@ evaluates the deterministic policy during training, and the CLI is a thin layer 
 >>> out = Path(tempfile.mkdtemp()) / "demo"
 >>> folder = train(TrainConfig(task="climb", algo="ppo", timesteps=512, out=str(out)))
 >>> sorted(p.name for p in folder.iterdir() if p.suffix in (".zip", ".yaml", ".json"))
-['config.yaml', 'model.zip', 'summary.json']
+['.parkour-gym.json', 'config.yaml', 'model.zip', 'summary.json']
 
 The files (:func:`load_hyperparams`)
 ------------------------------------

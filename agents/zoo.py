@@ -233,7 +233,7 @@ def export_run_folder(folder: str | Path, out: str | Path, force: bool = False) 
         "env_steps": int(model.num_timesteps), "wall_time": _wall_time(folder),
         "final_eval_cost": evaluation["mean_cost"], "source": "rl_zoo3",
     }
-    out = runs.new_folder(out, force=force)
+    out = runs.new_folder(out, force=force, kind="zoo-run")
     shutil.copyfile(folder / f"{env_id}.zip", out / runs.MODEL_FILE)
     (out / runs.CONFIG_FILE).write_text(yaml.safe_dump(runs._plain(config), sort_keys=False))
     (out / runs.SUMMARY_FILE).write_text(json.dumps(runs._plain(summary), indent=2) + "\n")

@@ -91,7 +91,13 @@ def test_first_and_second_derivatives_against_finite_differences(phi, u, h, x):
     except errors.ImpactError:
         return
     assert check_gradient(task, guess) < 1e-5
-    assert check_hessian(task, guess) < 1e-4
+    error = check_hessian(task, guess)
+    if error >= 1e-4:
+        # Near a ball that barely clears the paddle the third derivatives are large and the
+        # central difference's truncation error dominates: it must then fall as eps^2.
+        from planners.checks import DEFAULT_EPS
+
+        assert check_hessian(task, guess, eps=DEFAULT_EPS / 4) < error / 8
 
 
 def test_restitution_noise_perturbs_e_and_is_recorded():

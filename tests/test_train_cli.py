@@ -98,8 +98,14 @@ def test_existing_folder_is_not_overwritten(tmp_path):
     assert proc.returncode != 0
     assert "already exists" in proc.stderr and "Traceback" not in proc.stderr
     assert (out / "keep.txt").exists()
-    train_cli("--timesteps", "64", "--out", str(out), "--force", "--hyperparams", *SMALL["ppo"])
-    assert not (out / "keep.txt").exists() and runs.is_run_folder(out)
+    # --force replaces only a folder the project made: this one is the user's.
+    proc = train_cli("--timesteps", "64", "--out", str(out), "--force", check=False)
+    assert proc.returncode == 2 and "not made by parkour-gym" in proc.stderr
+    assert (out / "keep.txt").exists()
+    run = tmp_path / "made"
+    train_cli("--timesteps", "64", "--out", str(run), "--hyperparams", *SMALL["ppo"])
+    train_cli("--timesteps", "64", "--out", str(run), "--force", "--hyperparams", *SMALL["ppo"])
+    assert runs.is_run_folder(run) and (run / runs.MARKER_FILE).is_file()
 
 
 @pytest.mark.parametrize("args, message", [
