@@ -237,6 +237,22 @@ def behaviour_cloning(env: gym.Env, expert, n_episodes: int, seed: int = 0, **kw
     return dagger(env, expert, n_episodes, seed=seed, n_iterations=1, **kwargs)
 
 
+def _fit_round(model, env, data, iteration: int, rollout_cost: float, start: float,
+               history: list | None, fit_kwargs: dict) -> dict:
+    """Fit the policy to ``data``, run the nominal episode, and record the round (appended to
+    ``history`` when given): the one bookkeeping of DAgger's rounds and of BC from a dataset."""
+    mse = fit_policy(model, data, **fit_kwargs)
+    nominal = _nominal_episode(env, model)
+    record = {
+        "iteration": iteration, "samples": len(data), "mse": mse, "rollout_cost": rollout_cost,
+        "nominal_cost": nominal["cost"], "nominal_impacts": nominal["impacts"],
+        "seconds": time.perf_counter() - start,
+    }
+    if history is not None:
+        history.append(record)
+    return record
+
+
 def dagger(
     env: gym.Env,
     expert,
@@ -296,15 +312,9 @@ def dagger(
             learner=None if i == 0 else model, beta=beta**i, gamma=model.gamma,
         )
         data = batch if data is None else data + batch
-        mse = fit_policy(model, data, **fit_kwargs)
-        nominal = _nominal_episode(env, model)
-        record = {
-            "iteration": i, "samples": len(data), "mse": mse,
-            "rollout_cost": float(np.mean(batch.episode_costs)), "nominal_cost": nominal["cost"],
-            "nominal_impacts": nominal["impacts"], "seconds": time.perf_counter() - start,
-        }
-        if history is not None:
-            history.append(record)
+        record = _fit_round(model, env, data, i, float(np.mean(batch.episode_costs)), start,
+                            history, fit_kwargs)
+        mse = record["mse"]
         if verbose:
             print(f"[imitation] round {i + 1}/{n_iterations}: {record['samples']} samples, "
                   f"beta {beta**i:.3g}, mse {mse:.3g}, rollout J {record['rollout_cost']:.3g}, "
@@ -431,15 +441,9 @@ def bc_from_dataset(
     fit_kwargs.setdefault("seed", seed)
     start = time.perf_counter()
     data = demonstrations_from_dataset(dataset, env, gamma=model.gamma)
-    mse = fit_policy(model, data, **fit_kwargs)
-    nominal = _nominal_episode(env, model)
-    record = {
-        "iteration": 0, "samples": len(data), "mse": mse,
-        "rollout_cost": float(np.mean(data.episode_costs)), "nominal_cost": nominal["cost"],
-        "nominal_impacts": nominal["impacts"], "seconds": time.perf_counter() - start,
-    }
-    if history is not None:
-        history.append(record)
+    record = _fit_round(model, env, data, 0, float(np.mean(data.episode_costs)), start, history,
+                        fit_kwargs)
+    mse = record["mse"]
     if verbose:
         print(f"[imitation] dataset {dataset.id}: {record['samples']} samples, mse {mse:.3g}, "
               f"dataset J {record['rollout_cost']:.3g}, nominal J {record['nominal_cost']:.3g} "
