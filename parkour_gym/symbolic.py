@@ -230,7 +230,6 @@ class Symbols:
         state: the state symbols, in order.
         inputs: the input symbols, in order.
         params: the symbols of the numeric parameters, in order.
-        minus: symbols of the pre-impact state in the batched kernels.
         t: time since take-off; T: the flight's duration.
     """
 
@@ -240,7 +239,6 @@ class Symbols:
         self.state = tuple(sp.Symbol(n, real=True) for n in spec.state)
         self.inputs = tuple(sp.Symbol(i.name, real=True) for i in spec.inputs)
         self.params = tuple(sp.Symbol(p.name, real=True) for p in spec.parameters if p.symbolic)
-        self.minus = tuple(sp.Symbol(f"{n}_minus", real=True) for n in spec.state)
         self.t = sp.Symbol("t", real=True)
         self.T = sp.Symbol("T", real=True)
         for s in (*self.state, *self.inputs, *self.params):
