@@ -20,7 +20,7 @@ import numpy as np
 
 from agents import runs
 from agents.episodes import resimulate
-from parkour_gym.plotting import draw_configuration, require_matplotlib
+from parkour_gym.plotting import draw_configuration, require_matplotlib, save_figure
 
 #: Cost floor of the log-scale axes (a bounce optimum is ~1e-11).
 COST_FLOOR = 1e-12
@@ -67,8 +67,7 @@ def trajectories(results: dict, task: str, path: Path) -> Path | None:
     fig.suptitle(f"{task}: nominal episode" + (" (grey: open-loop planner)" if reference else ""),
                  fontsize=10)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save_figure(fig, path)
     env.close()
     return path
 
@@ -111,8 +110,7 @@ def learning_curves(results: dict, task: str, path: Path) -> Path | None:
     ax.set_title(f"{task}: learning curves")
     ax.legend(fontsize=8)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save_figure(fig, path)
     return path
 
 
@@ -140,8 +138,7 @@ def cost_distributions(results: dict, task: str, path: Path) -> Path | None:
     fig.suptitle(f"{task}: episode costs per condition (red: success threshold; "
                  "failed episodes carry the penalty)", fontsize=9)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save_figure(fig, path)
     return path
 
 

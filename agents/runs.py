@@ -67,7 +67,6 @@ from __future__ import annotations
 
 import json
 import math
-import shutil
 import warnings
 from pathlib import Path
 from typing import Any
@@ -78,6 +77,7 @@ import yaml
 
 import parkour_gym  # noqa: F401  (registers the systems, their tasks and environments)
 from parkour_gym.actions import ActionLayout
+from parkour_gym.files import MARKER_FILE, RunExistsError, check_output, new_folder  # noqa: F401
 from parkour_gym.tasks import TASK_IDS, task_entry
 
 #: Task id -> environment id.
@@ -92,10 +92,6 @@ EVALUATIONS_FILE, MONITOR_DIR, TENSORBOARD_DIR = "evaluations.npz", "monitor", "
 
 #: Keys every ``summary.json`` has.
 SUMMARY_KEYS = ("task", "algo", "seed", "env_steps", "wall_time", "final_eval_cost")
-
-
-class RunExistsError(FileExistsError):
-    """The run folder already holds a run (pass ``force`` to overwrite)."""
 
 
 class ScaleReward(gym.RewardWrapper):
@@ -317,60 +313,6 @@ def inputs_from_action(env: gym.Env, action, x) -> list[float]:
 
 
 # -- run folders -----------------------------------------------------------------------------
-
-
-#: The marker file every output folder of the project carries: its kind and format version.
-#: ``--force`` replaces only a folder that has it.
-MARKER_FILE = ".parkour-gym.json"
-
-
-def check_output(folder: str | Path, force: bool = False) -> None:
-    """Raise :class:`RunExistsError` now if :func:`new_folder` would refuse ``folder`` (so a
-    command can say so before any work)."""
-    folder = Path(folder)
-    if folder.exists() and (not folder.is_dir() or any(folder.iterdir())):
-        if not force:
-            raise RunExistsError(f"{folder} already exists; choose a new --out or pass --force")
-        reason = _refuse_to_replace(folder)
-        if reason is not None:
-            raise RunExistsError(f"--force refuses to replace it: {reason}")
-
-
-def _refuse_to_replace(folder: Path) -> str | None:
-    """Why ``folder`` must not be deleted by ``--force`` (``None``: it may be)."""
-    resolved = folder.resolve()
-    cwd, home = Path.cwd().resolve(), Path.home().resolve()
-    if str(folder) in ("", "."):
-        return f"{str(folder)!r} is the current directory"
-    if resolved == Path(resolved.anchor) or resolved in (home, cwd) or resolved in cwd.parents:
-        return f"{folder} is the root, the home directory, the working directory or a parent of it"
-    if not folder.is_dir():
-        return f"{folder} is a file, not a folder parkour-gym made"
-    if not (folder / MARKER_FILE).is_file():
-        return (f"{folder} was not made by parkour-gym (it has no {MARKER_FILE} marker); "
-                "delete it yourself or choose another --out")
-    return None
-
-
-def new_folder(folder: str | Path, force: bool = False, kind: str = "output") -> Path:
-    """Create an output folder that must not hold anything yet, marked as the project's.
-
-    The folder gets :data:`MARKER_FILE` (``{"kind": kind, "version": 1}``). An existing empty
-    folder is used as it is.
-
-    Raises:
-        RunExistsError: if ``folder`` exists and is not empty, unless ``force``; with ``force``,
-            if it is not a folder this project made (no marker), or is ``""``, ``.``, the
-            working directory or a parent of it, the home directory or ``/``: nothing is
-            deleted then.
-    """
-    folder = Path(folder)
-    check_output(folder, force)
-    if folder.exists() and any(folder.iterdir()):
-        shutil.rmtree(folder)
-    folder.mkdir(parents=True, exist_ok=True)
-    (folder / MARKER_FILE).write_text(json.dumps({"kind": kind, "version": 1}) + "\n")
-    return folder
 
 
 def new_run_folder(folder: str | Path, force: bool = False) -> Path:

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from parkour_gym.files import atomic_path
 from parkour_gym.rollout import Trajectory
 from parkour_gym.system import HybridImpactSystem
 
@@ -30,6 +31,15 @@ def require_matplotlib():
             'matplotlib is not installed; run `pip install "parkour-gym[plot]"`'
         ) from exc
     return plt
+
+
+def save_figure(fig, path) -> None:
+    """Save ``fig`` to ``path`` (format from its suffix, 110 dpi) atomically, and close it."""
+    import matplotlib.pyplot as plt
+
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=110)
+    plt.close(fig)
 
 
 def draw_configuration(

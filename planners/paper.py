@@ -17,6 +17,7 @@ import json
 import sys
 from pathlib import Path
 
+from parkour_gym.files import atomic_write, check_output, new_folder
 from parkour_gym.tasks import make_task
 from planners import METHODS, plan
 from planners.result import PlanResult
@@ -67,7 +68,7 @@ def markdown_table(results: dict[str, PlanResult]) -> str:
 
 def plot_case(name: str, result: PlanResult, path: Path) -> None:
     """Initial and optimal configurations of one case side by side (Figs. 3 and 4)."""
-    from parkour_gym.plotting import draw_trajectory, require_matplotlib
+    from parkour_gym.plotting import draw_trajectory, require_matplotlib, save_figure
 
     plt = require_matplotlib()
     task = make_task(name)
@@ -80,8 +81,7 @@ def plot_case(name: str, result: PlanResult, path: Path) -> None:
                         targets=task.targets if name != "bounce-terminal" else task.targets[-1:])
         ax.set_title(f"{name}: {title}, J = {task.cost(controls):.3g}")
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save_figure(fig, path)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -92,10 +92,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--method", default="steepest", choices=METHODS,
                         help="optimization method (default steepest, the paper's)")
     args = parser.parse_args(argv)
-    if args.out is not None and args.out.exists() and not args.force:
-        print(f"parkour-paper: error: {args.out} exists; pass --force to overwrite",
-              file=sys.stderr)
-        return 2
+    if args.out is not None:
+        try:
+            check_output(args.out, args.force)
+        except FileExistsError as exc:
+            print(f"parkour-paper: error: {exc}", file=sys.stderr)
+            return 2
     if args.out is not None:  # the figures need matplotlib: say so before any work
         from gymnasium.error import DependencyNotInstalled
 
@@ -111,11 +113,10 @@ def main(argv: list[str] | None = None) -> int:
     table = markdown_table(results)
     print(table)
     if args.out is not None:
-        args.out.mkdir(parents=True, exist_ok=True)
-        (args.out / "table.md").write_text(table + "\n")
-        (args.out / "results.json").write_text(
-            json.dumps({k: r.to_dict() for k, r in results.items()}, indent=2) + "\n"
-        )
+        new_folder(args.out, args.force, kind="paper")
+        atomic_write(args.out / "table.md", table + "\n")
+        atomic_write(args.out / "results.json",
+                     json.dumps({k: r.to_dict() for k, r in results.items()}, indent=2) + "\n")
         for name, res in results.items():
             plot_case(name, res, args.out / f"{name}.png")
         print(f"wrote {args.out}/table.md, results.json and {len(results)} figures")
