@@ -2,7 +2,7 @@
 line naming the extra to install, never a traceback.
 
 ``parkour-train``, ``parkour-eval``, ``parkour-compare``, ``parkour-imitate`` and
-``parkour-dataset`` point here; ``python -m agents.<module>`` runs a command without this guard.
+``parkour-dataset``, ``parkour-tune`` point here; ``python -m agents.<module>`` runs a command without this guard.
 """
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ import sys
 EXTRAS = {
     "yaml": "agents", "torch": "agents", "stable_baselines3": "agents", "tqdm": "agents",
     "rich": "agents", "matplotlib": "agents", "rl_zoo3": "zoo", "minari": "datasets",
-    "h5py": "datasets",
+    "h5py": "datasets", "optuna": "sweeps", "psycopg": "sweeps",
 }
 
 
@@ -50,3 +50,7 @@ def imitate() -> None:
 
 def dataset() -> None:
     run("parkour-dataset", "datasets")
+
+
+def tune() -> None:
+    run("parkour-tune", "tune")
