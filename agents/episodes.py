@@ -60,6 +60,7 @@ import argparse
 import time
 from collections import Counter
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
@@ -135,14 +136,17 @@ class Policy:
         return PlannerPolicy(env, mode=POLICY_NAMES[self.source])
 
 
-def load_policies(specs: list[str]) -> list[Policy]:
+def load_policies(specs: list[str], allow_pickle: bool = False) -> list[Policy]:
     """``planner``, ``mpc``, run folders or ``LABEL=FOLDER`` -> :class:`Policy` objects.
 
     A run folder is labelled by its algo (``ppo``, ``bc``, ...), or ``LABEL``; labels that
-    repeat on a task get ``-s<seed>`` appended (several seeds of one algo).
+    repeat on a task get ``-s<seed>`` appended (several seeds of one algo). Its model is rebuilt
+    from its ``config.yaml`` and weights, never unpickled, unless ``allow_pickle``
+    (:func:`agents.runs.load_run`).
 
     Raises:
         ValueError: for a spec that is neither a planner name nor a run folder.
+        agents.runs.RunFolderError: for a run folder with a missing or corrupt piece (named).
     """
     policies = []
     for spec in specs:
@@ -152,10 +156,10 @@ def load_policies(specs: list[str]) -> list[Policy]:
         label, sep, path = spec.partition("=")
         if not sep:
             label, path = None, spec
-        if not runs.is_run_folder(path):
-            raise ValueError(f"{spec!r} is neither 'planner', 'mpc' nor a run folder "
+        if not Path(path).is_dir():
+            raise ValueError(f"{spec!r} is neither one of {', '.join(POLICY_NAMES)} nor a run folder "
                              f"(with {runs.MODEL_FILE} and {runs.CONFIG_FILE})")
-        model, config, summary = runs.load_run(path)
+        model, config, summary = runs.load_run(path, allow_pickle=allow_pickle)
         label = label or config["algo"]
         policies.append(Policy(name=label, kind="learned", source=str(path), task=config["task"],
                                group=label, model=model, summary={**summary, "seed": config.get("seed")},
