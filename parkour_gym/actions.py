@@ -10,9 +10,14 @@ convert through :class:`ActionLayout`, built from a convention and an environmen
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
+from numbers import Real
 
 import numpy as np
+
+#: The largest magnitude a float32 observation holds: starts beyond it are refused.
+FLOAT32_MAX = float(np.finfo(np.float32).max)
 
 
 @dataclass(frozen=True)
@@ -156,3 +161,56 @@ class ActionLayout:
                 out[j] = mirror - out[j]
         return out
 
+
+
+def real_array(value, shape: tuple[int, ...], what: str) -> np.ndarray:
+    """``value`` as a float64 array of ``shape``, or a one-line ``ValueError`` naming ``what``.
+
+    Accepted: numbers (Python ``int``/``float``, numpy integer and floating scalars) and
+    sequences or arrays of them with any integer or floating dtype; a scalar where ``shape``
+    holds one number (``()``, ``(1,)`` or ``(B, 1)`` with ``B = 1``), and a ``(B,)`` batch
+    where ``shape`` is ``(B, 1)``. Refused, naming what is wrong: complex numbers, booleans,
+    strings and other non-numbers, a wrong shape, NaN or infinite components.
+    """
+    arr = value if type(value) is np.ndarray else _as_array(value, what)
+    if arr.dtype.kind not in "iuf":
+        if arr.dtype.kind == "O" and all(isinstance(v, Real) and not isinstance(v, bool | np.bool_)
+                                         for v in arr.ravel().tolist()):
+            try:
+                arr = arr.astype(float)
+            except OverflowError:
+                raise ValueError(f"{what} must be finite real numbers, got {_short(value)} "
+                                 "(too large for a float)") from None
+        else:
+            kind = {"c": "complex", "b": "boolean", "U": "text", "S": "bytes"}.get(arr.dtype.kind,
+                                                                                 str(arr.dtype))
+            raise ValueError(f"{what} must be real numbers, got {_short(value)} ({kind})")
+    size = math.prod(shape)
+    if arr.shape != shape:
+        if arr.size != size or not (arr.ndim <= 1 and (size == 1 or shape[-1:] == (1,))):
+            raise ValueError(f"{what} must have shape {shape}, got shape {arr.shape}")
+        arr = arr.reshape(shape)
+    arr = arr.astype(np.float64, copy=False)
+    if not np.isfinite(arr).all():
+        bad = np.argwhere(~np.isfinite(arr))[0]
+        at = f"[{', '.join(str(int(i)) for i in bad)}]" if shape else ""
+        raise ValueError(f"{what} must be finite, got {_short(value)}: entry {at or 'value'} is "
+                         f"{float(arr[tuple(bad)])!r}")
+    return arr
+
+
+def _as_array(value, what: str) -> np.ndarray:
+    if isinstance(value, str | bytes | dict | set):
+        raise ValueError(f"{what} must be real numbers, got {_short(value)} "
+                         f"({type(value).__name__})")
+    try:
+        return np.asarray(value)
+    except (TypeError, ValueError, OverflowError):
+        raise ValueError(f"{what} must be real numbers of one shape, got {_short(value)}") from None
+
+
+def _short(value) -> str:
+    """``value`` on one line of at most 80 characters (an array as its list)."""
+    text = repr(value.tolist()) if isinstance(value, np.ndarray) else repr(value)
+    text = " ".join(text.split())
+    return text if len(text) <= 80 else text[:77] + "..."

@@ -25,6 +25,8 @@ arrays, scalars are Python floats):
 * ``flight(x_1..x_n, u_1..u_M, p_1..) -> (code, T, (x_minus...))``; ``code`` 0 or the 1-based
   index of the first failed condition in ``FAILURE_REASONS``;
 * ``impact(x_1..x_n, u_1..u_M, p_1..) -> (code, (x_plus...))``;
+* ``start_state(x_1..x_n, p_1..) -> (code, 0.0, None)``: the flight conditions in the state
+  and the parameters alone (a start that fails one fails whatever the inputs);
 * ``step_batch(X, U, P) -> (T, X_minus, X_plus, code)``;
 * ``flight_jacobian(X, U, T, P) -> (dT/dx (B, n), dT/dxi (B, m), Phi (B, n, n), f(x) (B, n),
   f(x_minus) (B, n))``;
@@ -220,6 +222,7 @@ def generate_source(spec, controls: tuple[str, ...]) -> str:
     gen.scalar_stage(impact_items, "_i", lines, "0.0, None")
     lines.append("    return 0, 0.0, _out")
     out.append("\n".join(lines))
+    out.append(_start_state_source(sp, gen, eqs, x, params, code_of))
 
     # Batched step: the same stages on columns; the impact stage rebinds the state's names to
     # the pre-impact columns.
@@ -299,6 +302,24 @@ def generate_source(spec, controls: tuple[str, ...]) -> str:
     return "\n\n".join(out) + "\n"
 
 
+def _start_state_source(sp, gen, eqs, x, params, code_of) -> str:
+    """``start_state(x_1..x_n, p_1..) -> (code, 0.0, None)``: the flight conditions that depend
+    on the state and the parameters alone (no input, no flight time), in check order.
+
+    A state that fails one of them fails the next impact whatever the inputs (the ParkourBot's
+    ``q1dot = 0``); the environments refuse it as a start. Constants count as the state's when
+    their own expressions are.
+    """
+    allowed = set(x) | set(params)
+    allowed |= {c for c, value in eqs.constants.items() if sp.sympify(value).free_symbols <= allowed}
+    items = [("check", code_of[r], c) for r, c, _ in eqs.flight_conditions
+             if sp.sympify(c).free_symbols <= allowed]
+    lines = [f"def start_state({', '.join(str(v) for v in x + params)}):"]
+    gen.scalar_stage(items, "_z", lines, "0.0, None")
+    lines.append("    return 0, 0.0, None")
+    return "\n".join(lines)
+
+
 def _dedup(names):
     out = []
     for name in names:
@@ -350,6 +371,7 @@ def _integrated_source(sp, eqs, symbols, controls, xi) -> str:
 
     checks = [("check", code_of[r], c) for r, c, _ in eqs.flight_conditions]
     scalar("takeoff", xs + us + ps, checks, "return 0, 0.0, None", xs + us)
+    out.append(_start_state_source(sp, gen, eqs, x, params, code_of))
     checks = [("check", code_of[r], c) for r, c, _ in eqs.landing_conditions]
     scalar("landing", xs + us + ps + ["T"], checks + [("finite", nf, list(x))], "return 0, 0.0, None")
     checks = [("check", code_of[r], c) for r, c, _ in eqs.impact_conditions]

@@ -381,6 +381,10 @@ class SymbolicSystem(HybridImpactSystem):
         return len(self.spec.state)
 
     @property
+    def state_names(self) -> tuple[str, ...]:
+        return self.spec.state
+
+    @property
     def control_dim(self) -> int:  # type: ignore[override]
         return len(self.controls)
 
@@ -427,6 +431,18 @@ class SymbolicSystem(HybridImpactSystem):
         if self.spec.impact_bounds is not None:
             return self.spec.impact_bounds(self, x0, n_impacts)
         return super().impact_control_bounds(x0, n_impacts)
+
+    def start_failure(self, x) -> str | None:
+        """The first flight condition in the state and the parameters alone (no input, no
+        flight time) that ``x`` fails, as ``"reason: message"``; ``None`` if it fails none."""
+        try:
+            code = self._kernels.start_state(*(float(v) for v in x), *self._P)[0]
+        except (OverflowError, ZeroDivisionError, ValueError):
+            code = self.failure_reasons.index("non_finite_input") + 1
+        if not code:
+            return None
+        reason = self.failure_reasons[code - 1]
+        return f"{reason}: {self._messages.get(reason, 'a state or result is not finite')}"
 
     def sliced(self, start: int, stop: int) -> SymbolicSystem:
         """The same system for impacts ``start+1 .. stop`` (per-impact schedules sliced)."""

@@ -162,6 +162,19 @@ class HybridImpactSystem(ABC):
     def input_bounds(self, name: str) -> tuple[float, float]:
         """The range of input ``name`` as a control (``(-inf, inf)``: unbounded)."""
 
+    @property
+    def state_names(self) -> tuple[str, ...]:
+        """The names of the state's components (default ``x1 .. xn``), for messages."""
+        return tuple(f"x{i + 1}" for i in range(self.state_dim))
+
+    def start_failure(self, x) -> str | None:
+        """Why the state ``x`` (``n`` finite floats) fails the next impact whatever its inputs,
+        as ``"reason: message"``, or ``None`` (the default: nothing is known ahead).
+
+        The environments refuse such a state as a ``reset`` option ``x0``.
+        """
+        return None
+
     def sliced(self, start: int, stop: int) -> HybridImpactSystem:
         """The system for impacts ``start+1 .. stop`` of a plan (per-impact schedules sliced)."""
         return self

@@ -398,9 +398,9 @@ def test_actions_outside_the_space_are_clipped():
 def test_non_finite_actions_raise(bad):
     env = gym.make("ParkourBot-Bounce-v0", energy_action=True).unwrapped
     env.reset(seed=0)
-    with pytest.raises(ValueError, match="not finite"):
+    with pytest.raises(ValueError, match=r"must be finite.*entry \[0\]"):
         env.step(np.array(bad + [0.0]))
-    with pytest.raises(ValueError, match="not finite"):
+    with pytest.raises(ValueError, match=r"must be finite.*entry \[1\]"):
         env.step(np.array([RIGHT] + bad))
     env.step(np.array([RIGHT, 0.0]))  # the env is still usable
 
@@ -440,10 +440,11 @@ def test_reset_options():
 
 # -- failures -------------------------------------------------------------------------------
 
-#: One way to reach each failure of the model through the env: (make kwargs, reset x0, action).
+#: One way to reach each failure of the model through the env: (make kwargs, reset x0, action);
+#: ``None``: a condition of the state alone, whose start ``reset`` refuses (:data:`REFUSED`).
 FAILURES = {
     "non_finite_input": ({"energy": 1e308}, None, RIGHT),  # rdot^2 + 2E/m overflows
-    "no_horizontal_velocity": ({}, [0.0, 0.0, 0.0, 1.0], RIGHT),
+    "no_horizontal_velocity": None,
     "leg_points_away": ({}, None, LEFT),
     "foot_cannot_reach": ({}, [1.1, 0.0, 1.0, 1.0], RIGHT),
     "flight_too_long": ({}, [-1.0, -0.5, 1e-3, 1.0], RIGHT),
@@ -458,7 +459,21 @@ def test_the_failure_table_covers_every_failure_of_the_model():
     assert set(FAILURES) == set(errors.FAILURE_REASONS)
 
 
-@pytest.mark.parametrize("reason", sorted(FAILURES))
+#: A start of each failure that depends on the state alone: ``reset`` refuses it.
+REFUSED = {"no_horizontal_velocity": [0.0, 0.0, 0.0, 1.0]}
+
+
+def test_a_start_that_fails_whatever_the_action_is_refused():
+    assert {r for r, case in FAILURES.items() if case is None} == set(REFUSED)
+    env = gym.make("ParkourBot-Bounce-v0").unwrapped
+    for reason, x0 in REFUSED.items():
+        with pytest.raises(ValueError, match=f"reset option x0 .* cannot start .*{reason}"):
+            env.reset(options={"x0": x0})
+        code = env.task.system.step_batch(np.array([x0]), np.array([[RIGHT, 0.0]]))[3][0]
+        assert env.failure_reasons[code - 1] == reason  # the model fails it at any action
+
+
+@pytest.mark.parametrize("reason", sorted(r for r, case in FAILURES.items() if case is not None))
 def test_every_failure_is_a_clean_termination(reason):
     kwargs, x0, angle = FAILURES[reason]
     env = gym.make("ParkourBot-Bounce-v0", penalty=2.0, **kwargs)
@@ -497,6 +512,10 @@ finite_float = st.floats(allow_nan=False, allow_infinity=False)
 def test_fuzz_no_finite_action_gives_a_non_finite_observation_or_reward(env_id, kwargs, x0, actions,
                                                                         seed):
     env = gym.make(env_id, **kwargs).unwrapped
+    if x0 is not None and x0[2] == 0.0:  # q1dot = 0 never reaches a wall: refused
+        with pytest.raises(ValueError, match="no_horizontal_velocity"):
+            env.reset(seed=seed, options={"x0": x0})
+        x0 = None
     obs, _ = env.reset(seed=seed, options=None if x0 is None else {"x0": x0})
     dim = env.action_space.shape[0]
     for a in actions:

@@ -163,7 +163,10 @@ def test_normal_streams_continue_each_generator_exactly():
 def test_every_failure_ends_its_sub_env_cleanly():
     from test_env import FAILURES  # the same table as the single env (tests/ is on sys.path)
 
-    for reason, (kwargs, x0, angle) in FAILURES.items():
+    for reason, case in FAILURES.items():
+        if case is None:  # refused at reset (test_env.REFUSED)
+            continue
+        kwargs, x0, angle = case
         venv = make_vec("ParkourBot-Bounce-v0", 2, penalty=2.0, **kwargs)
         obs0, _ = venv.reset(seed=0, options=None if x0 is None else {"x0": x0})
         obs, reward, terminated, truncated, info = venv.step(np.array([[angle], [angle]]))
@@ -179,7 +182,7 @@ def test_actions_are_checked_and_clipped():
     with pytest.raises(RuntimeError, match="reset"):
         venv.step(np.zeros((2, 2)))
     venv.reset(seed=0)
-    with pytest.raises(ValueError, match=r"sub-environments \[1\] are not finite"):
+    with pytest.raises(ValueError, match=r"actions must be finite.*entry \[1, 0\] is nan"):
         venv.step(np.array([[0.7, 0.0], [math.nan, 0.0]]))
     with pytest.raises(ValueError, match="shape"):
         venv.step(np.zeros((3, 2)))

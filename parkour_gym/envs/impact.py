@@ -27,13 +27,19 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from parkour_gym.actions import ActionLayout
+from parkour_gym.actions import FLOAT32_MAX, ActionLayout, real_array
 from parkour_gym.errors import ImpactError
 from parkour_gym.tasks import Task, make_task, task_entry
 
 #: Default reward, per impact not flown, of an episode that ends at an infeasible impact (the
 #: classes' default, which the ``-v0`` ids keep; the ``-v1`` ids register their own).
 DEFAULT_PENALTY = 1.0
+
+#: Start and impact noise stds are refused if this many stds leave float32's range.
+NOISE_SIGMAS = 40
+
+#: Action dtypes the single env's fast path takes as they are.
+_FLOAT_DTYPES = (np.dtype(np.float32), np.dtype(np.float64))
 
 #: The render modes an environment with matplotlib (the ``plot`` extra) offers.
 RENDER_MODES = ("human", "rgb_array")
@@ -238,23 +244,46 @@ class ImpactEnv(gym.Env[np.ndarray, np.ndarray]):
     def episode_options(self, options: dict | None) -> tuple[tuple[float, ...], float, float]:
         """Validate ``reset`` options: ``(x0, start_noise, impact noise std)`` of the episode.
 
+        Options: ``x0`` (the start state, ``n`` real numbers), ``start_noise`` and the impact
+        noise keyword (the convention's, e.g. ``energy_noise``; stds, finite numbers >= 0).
+        ``x0`` must be finite, within float32's range (the observation holds it) and pass
+        every flight condition of the system that depends on the state alone (the ParkourBot's
+        ``q1dot != 0``: :meth:`~parkour_gym.system.HybridImpactSystem.start_failure`), and
+        ``x0`` plus 40 start-noise stds must stay within float32's range too. Nothing of the
+        env changes before the options are accepted.
+
         Raises:
-            ValueError: for an unknown option or a value out of range.
+            ValueError: one line naming the option and the value that is wrong.
         """
-        if not options:
+        if options is None:
             return self._x0, self.start_noise, self.impact_noise
+        if not isinstance(options, dict):
+            raise ValueError(f"reset options must be a dict, got {type(options).__name__}")
         names = {"x0", "start_noise", self.noise_keyword}
-        unknown = set(options) - names
+        unknown = [key for key in options if key not in names]
         if unknown:
-            raise ValueError(f"unknown reset options {sorted(unknown)}; use {', '.join(sorted(names))}")
-        n = self.task.system.state_dim
-        x0 = np.asarray(options.get("x0", self.task.x0), dtype=float)
-        if x0.shape != (n,) or not np.isfinite(x0).all():
-            raise ValueError(f"reset option x0 must be {n} finite numbers, got {x0.tolist()}")
+            raise ValueError(f"unknown reset option(s) {unknown!r}; use {', '.join(sorted(names))}")
         start_noise = options.get("start_noise", self.start_noise)
         noise = options.get(self.noise_keyword, self.impact_noise)
         for name, value in (("start_noise", start_noise), (self.noise_keyword, noise)):
             _check_non_negative(f"reset option {name}", value)
+            if value > FLOAT32_MAX / NOISE_SIGMAS:
+                raise ValueError(f"reset option {name} = {value!r} is too large: {NOISE_SIGMAS} "
+                                 f"stds must stay within float32's range ({FLOAT32_MAX:.4g})")
+        if "x0" not in options:
+            return self._x0, float(start_noise), float(noise)
+        x0 = real_array(options["x0"], (self.task.system.state_dim,), "reset option x0")
+        reach = float(np.abs(x0).max()) + NOISE_SIGMAS * float(start_noise)
+        if not reach <= FLOAT32_MAX:
+            i = int(np.argmax(np.abs(x0)))
+            name = self.task.system.state_names[i]
+            raise ValueError(f"reset option x0 = {x0.tolist()} is out of range: {name} = "
+                             f"{float(x0[i])!r}{' plus the start noise' if start_noise else ''} exceeds "
+                             f"float32's range ({FLOAT32_MAX:.4g}) of the observation")
+        failure = self.task.system.start_failure(x0.tolist())
+        if failure is not None:
+            raise ValueError(f"reset option x0 = {x0.tolist()} cannot start an impact whatever "
+                             f"the action ({failure})")
         return tuple(x0.tolist()), float(start_noise), float(noise)
 
     def _info(self, state, x_minus, impact, tau, duration, side, u, stage, failure):
@@ -304,15 +333,13 @@ class ImpactEnv(gym.Env[np.ndarray, np.ndarray]):
         if self._done:
             raise RuntimeError("step() called before reset() or after the episode ended; "
                                "call reset()")
-        if type(action) is np.ndarray and action.shape == self._action_shape:
+        if (type(action) is np.ndarray and action.shape == self._action_shape
+                and action.dtype in _FLOAT_DTYPES):
             a = action.tolist()
+            if not math.isfinite(sum(a)) and not all(math.isfinite(v) for v in a):
+                real_array(action, self._action_shape, "action")  # raises, naming the entry
         else:
-            a = np.asarray(action, dtype=float).reshape(-1).tolist()
-            if len(a) != self._action_shape[0]:
-                raise ValueError(f"action must have shape {self.action_space.shape}, got "
-                                 f"{np.shape(action)}")
-        if not math.isfinite(sum(a)) and not all(math.isfinite(v) for v in a):
-            raise ValueError(f"action {a} is not finite: every component must be a finite number")
+            a = real_array(action, self._action_shape, "action").tolist()
         k = self._k + 1
         x = self._state
         u = list(self._base_inputs[k - 1])
@@ -510,9 +537,9 @@ class ImpactVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
             if len(seeds) != n:
                 raise ValueError(f"reset(seed=...) needs one seed per sub-environment ({n}), "
                                  f"got {len(seeds)}")
+        x0, start_noise, noise = self._template.episode_options(options)
         if self._streams is None or seed is not None:
             self._streams = _NormalStreams(seeds)
-        x0, start_noise, noise = self._template.episode_options(options)
         self._x = np.tile(np.array(x0)[:, None], (1, n)).T  # column-contiguous, as steps give
         self._start_rows(np.arange(n), start_noise)
         self._tau = np.full(n, self.task.tau0)
@@ -529,16 +556,7 @@ class ImpactVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
     def step(self, actions):
         if self._streams is None:
             raise RuntimeError("step() called before reset(); call reset()")
-        a = np.asarray(actions, dtype=np.float64)
-        if a.shape != self.action_space.shape:
-            if a.size != self.num_envs * self.single_action_space.shape[0]:
-                raise ValueError(f"actions must have shape {self.action_space.shape}, got "
-                                 f"{a.shape}")
-            a = a.reshape(self.action_space.shape)
-        if not np.isfinite(a).all():
-            bad = np.flatnonzero(~np.isfinite(a).all(axis=1)).tolist()
-            raise ValueError(f"actions of sub-environments {bad} are not finite: every "
-                             "component must be a finite number")
+        a = real_array(actions, self.action_space.shape, "actions")
         x, k, reset_rows, N = self._x, self._k, self._prev_done, self._n_impacts
         u = np.take(self._base_inputs, k, axis=0)
         u[:, list(self.layout.inputs)] = self.layout.to_inputs_batch(a, x)
