@@ -9,29 +9,70 @@ with the open-loop planner (``planner``) and the receding-horizon planner (``mpc
 conditions of :data:`agents.episodes.CONDITIONS`, and writes ``--out`` (default
 ``results/compare-<time>``). ``--tasks`` takes any registered task (:data:`agents.runs.TASK_IDS`)::
 
+    grid.json                     the settings of the grid (a re-run must match them)
     runs/<task>_<label>_s<seed>/  the run folders (agents.runs); label ppo, ppo-noise, ...
+    units/<task>__<policy>__<condition>.json
+                                  one evaluation unit's results (agents.episodes.evaluate)
     evaluation.json               every episode (re-simulable) and the metrics
     table.md                      the table it prints
     *.png                         trajectories, learning curves, cost distributions
     compare.json                  the settings and wall times of this job
 
-Training runs one at a time (one process, ``torch`` on one thread).
+Units and resume
+----------------
+The grid is a list of units (:func:`grid`): one training run per task, agent and seed, then one
+evaluation per task, policy (the planners and the task's runs) and condition. Each unit is kept
+in ``--out`` as it finishes (a run folder whose :func:`agents.runs.run_status` is
+``"complete"``; an evaluation's JSON written atomically), so ``parkour-compare`` re-run with the
+same ``--out`` and the same settings skips the finished units and does the rest: a run folder
+left unfinished (interrupted, or killed) is the project's and is retrained from scratch with its
+seed, which gives the same run. The table is assembled from the units in the grid's order, so it
+is the uninterrupted run's (apart from the measured wall times and decision times). Other
+settings than ``grid.json``'s are refused (``--force`` replaces the folder, only a folder of the
+project's).
+
+Several workers (``--storage``, ``--study``)
+--------------------------------------------
+With ``--storage URL --study NAME`` (PostgreSQL, ``postgresql://user@host:port/db``, or
+``sqlite:///path``) the units are work items in an Optuna study (Optuna's RDB storage: each unit
+a trial, its id the trial's user attribute ``unit``): any number of workers started with the
+same command and the same ``--out`` (a folder all of them see: the run folders are read by the
+evaluations) claim undone units one at a time (a training unit whenever one waits; an
+evaluation once its task's runs are complete), beat a heartbeat while they work on one, and a
+unit whose worker died is failed after three missed beats and queued again for another
+(Optuna's ``RetryHeartbeatStaleTrialCallback``). Once every unit is complete, every worker
+assembles the same table and writes the results files (one at a time, under a lock). Without
+``--storage``, one process does the units in order.
+
+Training runs one at a time per worker (one process, ``torch`` on one thread).
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
+import fcntl
 import json
 import sys
+import threading
 import time
+from dataclasses import asdict, dataclass
 from datetime import datetime
 from pathlib import Path
 
 from agents import runs
 from agents.episodes import CONDITIONS, DEFAULT_TASKS, condition_options, evaluate, load_policies
 from agents.evaluate import write_results
+from agents.planner_policy import POLICY_NAMES
 from agents.tables import markdown_table
-from agents.train import ALGOS, TrainConfig, add_progress_flags, fail, show_progress, train
+from agents.train import ALGOS, TrainConfig, add_progress_flags, fail, resolve, show_progress, train
+
+try:  # TEMP until the lead's train.py lands
+    from agents.train import TrainingInterrupted
+except ImportError:
+    TrainingInterrupted = KeyboardInterrupt
+from agents.tune import open_storage, shown_url, storage_url, worker_name
+from parkour_gym.files import atomic_write, new_folder, read_marker
 
 #: Algorithms trained on every task by default (chosen by the tuning study in the README).
 DEFAULT_ALGOS = ("ppo",)
@@ -44,8 +85,207 @@ TRAINING_CONDITION = "both"
 DEFAULT_TIMESTEPS: int | None = None
 DEFAULT_SEEDS = (0,)
 DEFAULT_EPISODES = 100
+DEFAULT_PLANNERS = ("planner", "mpc")
 #: The smoke-sized run of ``--quick``: steps per run, episodes per noisy condition.
 QUICK_TIMESTEPS, QUICK_EPISODES = 256, 2
+#: The marker kind of a comparison folder, and its settings file.
+FOLDER_KIND, GRID_FILE, UNITS_DIR = "comparison", "grid.json", "units"
+#: Seconds between a shared worker's looks at the study while no unit can be claimed.
+POLL_SECONDS = 1.0
+
+
+@dataclass(frozen=True)
+class Unit:
+    """One unit of the grid.
+
+    Attributes:
+        kind: ``train`` (one run folder) or ``evaluate`` (one policy on one task under one
+            condition).
+        task: the task.
+        name: ``train``: the run's name ``<task>_<label>_s<seed>``; ``evaluate``: the policy, a
+            planner name or a run's name.
+        condition: the evaluation's condition (``evaluate`` only).
+        label, algo, seed, noisy: the training run's label, algorithm, seed and whether it trains
+            under :func:`training_noise` (``train`` only).
+    """
+
+    kind: str
+    task: str
+    name: str
+    condition: str | None = None
+    label: str | None = None
+    algo: str | None = None
+    seed: int | None = None
+    noisy: bool = False
+
+    @property
+    def id(self) -> str:
+        """``train/<name>`` or ``evaluate/<task>/<name>/<condition>``."""
+        if self.kind == "train":
+            return f"train/{self.name}"
+        return f"evaluate/{self.task}/{self.name}/{self.condition}"
+
+
+def check_settings(tasks, algos=DEFAULT_ALGOS, noise_algos=DEFAULT_NOISE_ALGOS, seeds=DEFAULT_SEEDS,
+                   timesteps=DEFAULT_TIMESTEPS, n_episodes=DEFAULT_EPISODES, conditions=None,
+                   planners=DEFAULT_PLANNERS) -> dict:
+    """The grid's settings as recorded in ``grid.json``, every one checked (and every training
+    run's configuration resolved, so a bad hyperparameter file is named before any work).
+
+    Raises:
+        ValueError: naming the first bad setting.
+    """
+    for algo in [*algos, *noise_algos]:
+        if algo not in ALGOS:
+            raise ValueError(f"unknown algo {algo!r}; choose from {', '.join(ALGOS)}")
+    if not tasks:
+        raise ValueError("--tasks: name at least one task")
+    for task in tasks:
+        runs.check_task(task)
+    for seed in seeds:
+        if seed < 0:
+            raise ValueError(f"--seeds must be >= 0, got {seed}")
+    if len(set(seeds)) != len(seeds):
+        raise ValueError(f"--seeds repeats a seed: {list(seeds)}")
+    if timesteps is not None and timesteps < 1:
+        raise ValueError(f"--timesteps must be >= 1, got {timesteps}")
+    if n_episodes < 1:
+        raise ValueError(f"--n-episodes must be >= 1, got {n_episodes}")
+    conditions = list(CONDITIONS) if conditions is None else list(conditions)
+    for condition in conditions:
+        if condition not in CONDITIONS:
+            raise ValueError(f"unknown condition {condition!r}; choose from {', '.join(CONDITIONS)}")
+    for planner in planners:
+        if planner not in POLICY_NAMES:
+            raise ValueError(f"unknown planner {planner!r}; choose from {', '.join(POLICY_NAMES)}")
+    settings = {"tasks": list(tasks), "algos": list(algos), "noise_algos": list(noise_algos),
+                "seeds": [int(s) for s in seeds], "timesteps": timesteps, "n_episodes": int(n_episodes),
+                "conditions": conditions, "planners": list(planners)}
+    for unit in grid(settings):
+        if unit.kind == "train":
+            resolve(train_config(unit, settings, Path("unused")))
+    return settings
+
+
+def grid(settings: dict) -> list[Unit]:
+    """The units of a grid, training first, in the order one worker does them and the table
+    lists them (task, then policy: planners then runs, then condition)."""
+    agents = [(algo, algo, False) for algo in settings["algos"]]
+    agents += [(f"{algo}-noise", algo, True) for algo in settings["noise_algos"]]
+    training = [Unit("train", task, f"{task}_{label}_s{seed}", label=label, algo=algo, seed=seed, noisy=noisy)
+                for task in settings["tasks"] for label, algo, noisy in agents for seed in settings["seeds"]]
+    evaluation = [Unit("evaluate", task, name, condition)
+                  for task in settings["tasks"]
+                  for name in [*settings["planners"], *(u.name for u in training if u.task == task)]
+                  for condition in settings["conditions"]]
+    return training + evaluation
+
+
+def train_config(unit: Unit, settings: dict, out: Path) -> TrainConfig:
+    """The training configuration of a ``train`` unit, its run folder under ``out/runs``."""
+    return TrainConfig(task=unit.task, algo=unit.algo, seed=unit.seed, timesteps=settings["timesteps"],
+                       env_kwargs=training_noise(unit.task) if unit.noisy else {}, eval_env_kwargs={},
+                       out=str(out / "runs" / unit.name))
+
+
+def unit_done(unit: Unit, out: Path) -> bool:
+    """Whether ``unit`` is finished in ``out``: a complete run folder, or its evaluation file."""
+    if unit.kind == "train":
+        folder = out / "runs" / unit.name
+        if hasattr(runs, "run_status"):  # TEMP until the lead's runs.py lands
+            return runs.run_status(folder) == "complete"
+        return (folder / runs.SUMMARY_FILE).is_file() and (folder / runs.MODEL_FILE).is_file()
+    return evaluation_file(unit, out).is_file()
+
+
+def evaluation_file(unit: Unit, out: Path) -> Path:
+    return out / UNITS_DIR / f"{unit.task}__{unit.name}__{unit.condition}.json"
+
+
+def task_specs(settings: dict, task: str, out: Path) -> list[str]:
+    """The ``load_policies`` specs of a task's policies: the planners, then its runs."""
+    return [*settings["planners"], *(f"{u.label}={out / 'runs' / u.name}" for u in task_runs(settings, task))]
+
+
+def task_runs(settings: dict, task: str) -> list[Unit]:
+    """The ``train`` units of ``task``, in the grid's order."""
+    return [u for u in grid(settings) if u.kind == "train" and u.task == task]
+
+
+def do_unit(unit: Unit, settings: dict, out: Path, progress: bool = False, log=None) -> bool:
+    """Do ``unit`` unless it is finished in ``out``; returns whether it was done now.
+
+    A ``train`` unit whose folder is unfinished replaces it (a folder of the project's) and trains
+    from scratch with the same seed.
+    """
+    log = log or (lambda message: None)
+    if unit_done(unit, out):
+        log(f"kept {unit.id} (finished)")
+        return False
+    if unit.kind == "train":
+        config = train_config(unit, settings, out)
+        config.progress, config.force = progress, Path(config.out).exists()
+        log(f"training {unit.name} ..." + (" (replacing its unfinished folder)" if config.force else ""))
+        folder = train(config)
+        summary = json.loads((folder / runs.SUMMARY_FILE).read_text())
+        log(f"  {unit.name}: {summary['env_steps']} env steps, {summary['wall_time']:.1f} s, "
+            f"final evaluation cost {summary['final_eval_cost']:.3g}")
+        return True
+    names = [*settings["planners"], *(u.name for u in task_runs(settings, unit.task))]
+    policy = load_policies(task_specs(settings, unit.task, out))[names.index(unit.name)]
+    part = evaluate([policy], [unit.task], [unit.condition], settings["n_episodes"],
+                    progress=lambda message: log("  " + message))
+    path = evaluation_file(unit, out)
+    path.parent.mkdir(exist_ok=True)
+    atomic_write(path, json.dumps(part) + "\n")
+    return True
+
+
+def assemble(settings: dict, out: Path) -> dict:
+    """The evaluation results of the whole grid from its units' files, as one
+    :func:`agents.episodes.evaluate` of every policy would return them."""
+    parts = [json.loads(evaluation_file(u, out).read_text()) for u in grid(settings) if u.kind == "evaluate"]
+    tasks, conditions = settings["tasks"], settings["conditions"]
+    by_task = {p["meta"]["tasks"][0]: p["meta"] for p in parts}
+    meta = dict(parts[0]["meta"])
+    meta.update(
+        tasks=list(tasks),
+        conditions={c: {t: next(p["meta"]["conditions"][c][t] for p in parts
+                                if p["meta"]["tasks"] == [t] and c in p["meta"]["conditions"])
+                        for t in tasks} for c in conditions},
+        task_env_kwargs={t: by_task[t]["task_env_kwargs"][t] for t in tasks},
+        success_thresholds={t: by_task[t]["success_thresholds"][t] for t in tasks},
+    )
+    policies = {}
+    for p in parts:
+        for policy in p["policies"]:
+            policies.setdefault((policy["name"], policy["source"], policy["task"]), policy)
+    return {"meta": meta, "policies": list(policies.values()),
+            "metrics": [m for p in parts for m in p["metrics"]],
+            "episodes": [e for p in parts for e in p["episodes"]]}
+
+
+def prepare_folder(out: Path, settings: dict, force: bool = False) -> tuple[Path, bool]:
+    """Make ``out`` for the grid, or resume it: ``(out, resumed)``.
+
+    Raises:
+        ValueError: if ``out`` is a comparison of other settings (naming them; ``force``
+            replaces it).
+        RunExistsError: if ``out`` is something else that is not empty (:func:`new_folder`).
+    """
+    marker = read_marker(out) if out.is_dir() else None
+    if not force and marker is not None and marker.get("kind") == FOLDER_KIND and (out / GRID_FILE).is_file():
+        recorded = json.loads((out / GRID_FILE).read_text())
+        if recorded != settings:
+            differ = [k for k in settings if recorded.get(k) != settings[k]]
+            raise ValueError(f"{out} holds a comparison of other settings ("
+                             + "; ".join(f"{k}: {recorded.get(k)} there, {settings[k]} now" for k in differ)
+                             + "); re-run with its settings to resume it, or choose another --out "
+                               "(--force replaces it)")
+        return out, True
+    out = new_folder(out, force=force, kind=FOLDER_KIND)
+    atomic_write(out / GRID_FILE, json.dumps(settings, indent=2) + "\n")
+    return out, False
 
 
 def compare(
@@ -57,70 +297,183 @@ def compare(
     timesteps: int | None = DEFAULT_TIMESTEPS,
     n_episodes: int = DEFAULT_EPISODES,
     conditions: list[str] | None = None,
-    planners: list[str] = ("planner", "mpc"),
+    planners: list[str] = DEFAULT_PLANNERS,
     progress: bool = False,
     force: bool = False,
     log=None,
+    storage: str | None = None,
+    study: str | None = None,
+    heartbeat: int = 10,
 ) -> dict:
-    """Train, evaluate and write the results folder ``out``; returns the evaluation results.
+    """Train, evaluate and write the results folder ``out`` (new, or resumed: the module
+    docstring); returns the evaluation results.
 
     Args:
-        out: the results folder (new, or emptied with ``force``).
+        out: the results folder (new; the same settings' folder to resume; replaced with
+            ``force``).
         tasks: the tasks.
         algos: algorithms trained on every task (nominal training env).
-        noise_algos: algorithms also trained with :data:`TRAINING_NOISE` (``<algo>-noise``).
+        noise_algos: algorithms also trained with :func:`training_noise` (``<algo>-noise``).
         seeds: training seeds (one run per task, algorithm and seed).
         timesteps: env steps per run (``None``: the hyperparameter files').
         n_episodes: evaluation episodes per noisy condition.
         conditions: evaluation conditions (default all).
         planners: planner policies to evaluate (``planner``, ``mpc``).
         progress: progress bars during training.
-        force: overwrite ``out``.
+        force: replace ``out`` (only a folder the project made).
         log: ``log(message)`` for progress lines.
+        storage: the shared storage's URL (``postgresql://...``): the units are claimed from the
+            study ``study`` there, with other workers.
+        study: the study's name (with ``storage``).
+        heartbeat: seconds between a claimed unit's heartbeats (with ``storage``).
+
+    Raises:
+        ValueError: for a bad setting, a folder of other settings or an unreachable storage.
     """
     log = log or (lambda message: None)
-    agents = [(algo, algo, False) for algo in algos]
-    agents += [(f"{algo}-noise", algo, True) for algo in noise_algos]
-    for _, algo, _ in agents:
-        if algo not in ALGOS:
-            raise ValueError(f"unknown algo {algo!r}; choose from {', '.join(ALGOS)}")
-    for task in tasks:
-        runs.check_task(task)
-    out = runs.new_folder(out, force=force, kind="comparison")
+    settings = check_settings(tasks, algos, noise_algos, seeds, timesteps, n_episodes, conditions, planners)
+    shared = None if storage is None else open_study(storage, study, heartbeat, settings)
+    out, resumed = prepare_folder(Path(out), settings, force)
+    if resumed:
+        log(f"resuming {out}: finished units are kept")
     started = time.perf_counter()
-    specs, train_seconds = list(planners), {}
-    for task in tasks:
-        for label, algo, noisy in agents:
-            env_kwargs = training_noise(task) if noisy else {}
-            for seed in seeds:
-                name = f"{task}_{label}_s{seed}"
-                log(f"training {name} ...")
-                folder = train(TrainConfig(task=task, algo=algo, seed=seed, timesteps=timesteps,
-                                           env_kwargs=env_kwargs, eval_env_kwargs={},
-                                           out=str(out / "runs" / name), progress=progress))
-                summary = json.loads((folder / runs.SUMMARY_FILE).read_text())
-                train_seconds[name] = summary["wall_time"]
-                log(f"  {name}: {summary['env_steps']} env steps, {summary['wall_time']:.1f} s, "
-                    f"final evaluation cost {summary['final_eval_cost']:.3g}")
-                specs.append(f"{label}={folder}")
-    train_wall = time.perf_counter() - started
-    log("evaluating ...")
-    results = evaluate(load_policies(specs), tasks, conditions, n_episodes,
-                       progress=lambda message: log("  " + message))
-    written = write_results(results, out)
-    job = {
-        "command": " ".join(sys.argv) if sys.argv else None,
-        "tasks": tasks, "algos": list(algos), "noise_algos": list(noise_algos),
-        "training_noise": {task: training_noise(task) for task in tasks},
-        "seeds": list(seeds), "timesteps": timesteps, "n_episodes": n_episodes,
-        "conditions": conditions or list(CONDITIONS), "planners": list(planners),
-        "train_wall_time": train_wall, "train_wall_time_per_run": train_seconds,
-        "total_wall_time": time.perf_counter() - started,
-        "files": [str(p.relative_to(out)) for p in written],
-    }
-    (out / "compare.json").write_text(json.dumps(job, indent=2) + "\n")
-    log(f"wrote {out} in {job['total_wall_time']:.0f} s")
+    units = grid(settings)
+    if shared is None:
+        done_now = sum(do_unit(unit, settings, out, progress, log) for unit in units)
+    else:
+        done_now = work_shared(shared, units, settings, out, heartbeat, progress, log)
+    results = assemble(settings, out)
+    train_seconds = {u.name: json.loads((out / "runs" / u.name / runs.SUMMARY_FILE).read_text())["wall_time"]
+                     for u in units if u.kind == "train"}
+    with _lock(out):
+        written = write_results(results, out)
+        job = {
+            "command": " ".join(sys.argv) if sys.argv else None,
+            **settings,
+            "training_noise": {task: training_noise(task) for task in settings["tasks"]},
+            "train_wall_time": sum(train_seconds.values()), "train_wall_time_per_run": train_seconds,
+            "total_wall_time": time.perf_counter() - started,
+            "units": len(units), "units_done_by_this_run": done_now,
+            "storage": None if storage is None else {"study": study},
+            "files": [str(p.relative_to(out)) for p in written],
+        }
+        atomic_write(out / "compare.json", json.dumps(job, indent=2) + "\n")
+    log(f"wrote {out} in {job['total_wall_time']:.0f} s ({done_now} of {len(units)} units done by this run)")
     return results
+
+
+@contextlib.contextmanager
+def _lock(out: Path):
+    """An exclusive lock on ``out/.write.lock`` (workers sharing ``out`` write its files in turn)."""
+    with open(out / ".write.lock", "a") as handle:
+        fcntl.flock(handle, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(handle, fcntl.LOCK_UN)
+
+
+# -- several workers -------------------------------------------------------------------------
+
+
+def open_study(storage: str, study_name: str | None, heartbeat: int, settings: dict):
+    """The shared study of the grid (created with every unit queued, or joined).
+
+    Raises:
+        ValueError: without ``study_name``, for an unreachable storage, or a study of other
+            settings.
+    """
+    import optuna
+
+    if not study_name:
+        raise ValueError("--storage needs --study NAME (the grid's study in the storage)")
+    url = storage_url(storage, Path("."))
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    study = optuna.create_study(storage=open_storage(url, heartbeat), study_name=study_name,
+                                load_if_exists=True)
+    recorded = study.user_attrs.get("compare_grid")
+    if recorded is None:
+        study.set_user_attr("compare_grid", settings)
+    elif recorded != settings:
+        raise ValueError(f"study {study_name!r} in {shown_url(url)} holds a grid of other settings "
+                         f"({recorded}); use its settings or another --study")
+    if not study.get_trials(deepcopy=False):
+        for unit in grid(settings):
+            study.enqueue_trial({}, user_attrs={"unit": unit.id, **asdict(unit)})
+    return study
+
+
+def work_shared(study, units: list[Unit], settings: dict, out: Path, heartbeat: int, progress: bool,
+                log) -> int:
+    """Claim and do units of the shared study until every unit is complete; returns how many
+    this worker did.
+
+    A unit is claimable when its trial waits, no trial of a lower number holds the same unit
+    (two workers that queued the grid at once: the lower copy is the one done), and, for an
+    evaluation, its task's training units are complete.
+    """
+    import warnings
+
+    import optuna
+    from optuna.trial import TrialState
+
+    storage, by_id, done_now = study._storage, {u.id: u for u in units}, 0
+    while True:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+            optuna.storages.fail_stale_trials(study)
+        trials = study.get_trials(deepcopy=False)
+        complete = {t.user_attrs["unit"] for t in trials if t.state == TrialState.COMPLETE}
+        if complete >= set(by_id):
+            return done_now
+        claimed = None
+        for t in trials:
+            if t.state != TrialState.WAITING:
+                continue
+            unit = by_id[t.user_attrs["unit"]]
+            earlier = [o for o in trials if o.user_attrs.get("unit") == unit.id and o.number < t.number
+                       and o.state != TrialState.FAIL]
+            if earlier or unit.id in complete:
+                if storage.set_trial_state_values(t._trial_id, TrialState.RUNNING):
+                    study.tell(t.number, state=TrialState.FAIL)  # a duplicate of the grid's
+                continue
+            if unit.kind == "evaluate" and not all(u.id in complete for u in task_runs(settings, unit.task)):
+                continue
+            if storage.set_trial_state_values(t._trial_id, TrialState.RUNNING):
+                claimed = (t, unit)
+                break
+        if claimed is None:
+            time.sleep(POLL_SECONDS)
+            continue
+        trial, unit = claimed
+        study._storage.set_trial_user_attr(trial._trial_id, "worker", worker_name())
+        start = time.perf_counter()
+        try:
+            with _heartbeat(storage, trial._trial_id, heartbeat):
+                done_now += do_unit(unit, settings, out, progress, log)
+        except BaseException:
+            study.tell(trial.number, state=TrialState.FAIL)
+            raise
+        study.tell(trial.number, time.perf_counter() - start)
+
+
+@contextlib.contextmanager
+def _heartbeat(storage, trial_id: int, seconds: int):
+    """Record the trial's heartbeat now and every ``seconds`` while the block runs."""
+    stop = threading.Event()
+    storage.record_heartbeat(trial_id)
+
+    def beat():
+        while not stop.wait(seconds):
+            storage.record_heartbeat(trial_id)
+
+    thread = threading.Thread(target=beat, daemon=True)
+    thread.start()
+    try:
+        yield
+    finally:
+        stop.set()
+        thread.join()
 
 
 def training_noise(task: str) -> dict[str, float]:
@@ -153,7 +506,15 @@ def build_parser() -> argparse.ArgumentParser:
                         help=f"smoke-sized run: {QUICK_TIMESTEPS} requested env steps per run "
                              "(PPO rounds up to whole rollouts: 512 with the shipped files), "
                              f"{QUICK_EPISODES} episodes per condition")
-    parser.add_argument("--force", action="store_true", help="overwrite --out")
+    parser.add_argument("--force", action="store_true",
+                        help="replace --out (only a folder parkour-gym made); without it, the same "
+                             "settings' --out is resumed")
+    parser.add_argument("--storage", default=None,
+                        help="shared storage of the grid's units (postgresql://user@host:port/db): "
+                             "several workers with the same --out and --study share the grid")
+    parser.add_argument("--study", default=None, help="the grid's study name in --storage")
+    parser.add_argument("--heartbeat", type=int, default=10,
+                        help="seconds between a claimed unit's heartbeats with --storage (default 10)")
     add_progress_flags(parser)
     return parser
 
@@ -162,15 +523,25 @@ def main(argv: list[str] | None = None) -> None:
     args = build_parser().parse_args(argv)
     out = Path(args.out or Path("results") / f"compare-{datetime.now().strftime('%Y%m%d-%H%M%S')}")
     timesteps = args.timesteps if args.timesteps is not None else (QUICK_TIMESTEPS if args.quick else None)
-    n_episodes = args.n_episodes or (QUICK_EPISODES if args.quick else DEFAULT_EPISODES)
+    n_episodes = args.n_episodes if args.n_episodes is not None else (
+        QUICK_EPISODES if args.quick else DEFAULT_EPISODES)
+    if (args.storage is None) != (args.study is None):
+        fail("parkour-compare", "--storage and --study go together (the grid's study in a shared storage)")
+    if args.heartbeat < 1:
+        fail("parkour-compare", f"--heartbeat must be >= 1, got {args.heartbeat}")
     try:
         results = compare(
             out, args.tasks, args.algos, args.noise_algos, args.seeds, timesteps, n_episodes, args.conditions,
             progress=show_progress(args.progress),
             force=args.force, log=lambda message: print(message, file=sys.stderr, flush=True),
+            storage=args.storage, study=args.study, heartbeat=args.heartbeat,
         )
     except (ValueError, FileExistsError) as exc:
         fail("parkour-compare", str(exc))
+    except (KeyboardInterrupt, TrainingInterrupted):
+        print(f"parkour-compare: interrupted; the finished units are kept in {out}: re-run the same "
+              "command to resume", file=sys.stderr)
+        raise SystemExit(130) from None
     print(markdown_table(results), end="")
 
 

@@ -32,9 +32,14 @@ def test_compare_quick_writes_table_json_and_figures(tmp_path):
     assert results["meta"]["conditions"]["energy"]["climb"] == {"start_noise": 0.0, "energy_noise": 0.02}
     job = json.loads((out / "compare.json").read_text())
     assert job["total_wall_time"] > 0 and job["seeds"] == [0]
+    assert job["units_done_by_this_run"] == job["units"]
+    assert len(list((out / "units").glob("*.json"))) == 2 * 4 * 4  # task x policy x condition
     # the -noise agents trained under each task's 'both' condition (the ParkourBot's noise)
     assert job["training_noise"] == {task: {"start_noise": 0.05, "energy_noise": 0.02}
                                      for task in ("bounce", "climb")}
-    again = subprocess.run([sys.executable, "-m", "agents.compare", "--quick", "--out", str(out)],
-                           capture_output=True, text=True, timeout=60)
-    assert again.returncode != 0 and "already exists" in again.stderr
+    # the same --out with other settings is refused before any work (the same settings resume it:
+    # tests/test_compare_resume.py)
+    again = subprocess.run([sys.executable, "-m", "agents.compare", "--quick", "--seeds", "1",
+                            "--out", str(out)], capture_output=True, text=True, timeout=60)
+    assert again.returncode == 2 and "holds a comparison of other settings (seeds: [0] there" in again.stderr
+    assert json.loads((out / "compare.json").read_text()) == job

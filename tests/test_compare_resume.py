@@ -1,0 +1,117 @@
+"""``parkour-compare`` resumes: a SIGINT after the first run folder, a re-run with the same
+``--out``, and the table of an uninterrupted run (issue 10); settings checked before any work."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+from agents import runs
+
+#: One task and two conditions keep the three runs of this file small.
+QUICK = ["--quick", "--no-progress", "--tasks", "bounce", "--conditions", "nominal", "start"]
+#: Columns of table.md that are wall-clock measurements, not results.
+TIMING_COLUMNS = ("decision ms/impact", "train wall s")
+
+
+def compare(*args, timeout=600):
+    return subprocess.run([sys.executable, "-m", "agents.compare", *args], capture_output=True, text=True,
+                          timeout=timeout)
+
+
+def results_table(text: str) -> list[list[str]]:
+    """The rows of a printed table with the timing columns blanked (they are measured, so two runs
+    differ there)."""
+    rows, drop = [], set()
+    for line in text.splitlines():
+        cells = [c.strip() for c in line.strip().strip("|").split("|")]
+        if "policy" in cells and "condition" in cells:
+            drop = {i for i, c in enumerate(cells) if c in TIMING_COLUMNS}
+        elif not line.startswith("|"):
+            drop = set()
+        rows.append([("" if i in drop else c) for i, c in enumerate(cells)])
+    return rows
+
+
+def test_sigint_then_resume_gives_the_uninterrupted_table(tmp_path):
+    whole = compare(*QUICK, "--out", str(tmp_path / "whole"))
+    assert whole.returncode == 0, whole.stderr
+
+    out = tmp_path / "resumed"
+    proc = subprocess.Popen([sys.executable, "-m", "agents.compare", *QUICK, "--out", str(out)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    first = out / "runs" / "bounce_ppo_s0"
+    deadline = time.monotonic() + 300
+    while not (runs.is_run_folder(first) and (first / runs.SUMMARY_FILE).is_file()):
+        assert proc.poll() is None and time.monotonic() < deadline, "the first run never completed"
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGINT)
+    _, stderr = proc.communicate(timeout=120)
+    assert proc.returncode == 130, stderr
+    assert "re-run the same command to resume" in stderr
+    assert not (out / "table.md").exists()
+    model_time = (first / runs.MODEL_FILE).stat().st_mtime_ns
+
+    again = compare(*QUICK, "--out", str(out))
+    assert again.returncode == 0, again.stderr
+    assert "kept train/bounce_ppo_s0" in again.stderr
+    assert (first / runs.MODEL_FILE).stat().st_mtime_ns == model_time  # kept, not retrained
+    assert results_table(again.stdout) == results_table(whole.stdout)
+    job = json.loads((out / "compare.json").read_text())
+    assert 0 < job["units_done_by_this_run"] < job["units"]
+
+    # once finished, a re-run keeps every unit and prints the same table
+    third = compare(*QUICK, "--out", str(out))
+    assert third.returncode == 0, third.stderr
+    assert json.loads((out / "compare.json").read_text())["units_done_by_this_run"] == 0
+    assert results_table(third.stdout) == results_table(whole.stdout)
+
+
+def test_unfinished_run_folder_is_retrained(tmp_path):
+    out = tmp_path / "out"
+    first = compare(*QUICK, "--algos", "--noise-algos", "ppo", "--out", str(out))
+    assert first.returncode == 0, first.stderr
+    folder = out / "runs" / "bounce_ppo-noise_s0"
+    (folder / runs.SUMMARY_FILE).unlink()  # as a run killed before its end leaves it
+    (out / "units" / "bounce__bounce_ppo-noise_s0__start.json").unlink()
+    again = compare(*QUICK, "--algos", "--noise-algos", "ppo", "--out", str(out))
+    assert again.returncode == 0, again.stderr
+    assert "training bounce_ppo-noise_s0 ... (replacing its unfinished folder)" in again.stderr
+    assert results_table(again.stdout) == results_table(first.stdout)
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--n-episodes", "-1"], "--n-episodes must be >= 1, got -1"),
+    (["--n-episodes", "0"], "--n-episodes must be >= 1, got 0"),
+    (["--seeds", "-1"], "--seeds must be >= 0, got -1"),
+    (["--seeds", "0", "0"], "--seeds repeats a seed"),
+    (["--timesteps", "0"], "--timesteps must be >= 1, got 0"),
+    (["--algos", "a2c"], "unknown algo 'a2c'"),
+    (["--storage", "postgresql://nobody@127.0.0.1:1/none"], "--storage and --study go together"),
+    (["--storage", "mysql://x/y", "--study", "s"], "--storage 'mysql://x/y'"),
+])
+def test_bad_settings_are_refused_before_any_work(tmp_path, args, message):
+    out = tmp_path / "out"
+    proc = compare(*QUICK, *args, "--out", str(out), timeout=60)
+    assert proc.returncode == 2
+    assert proc.stderr.startswith("parkour-compare: error: ") and message in proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1
+    assert not out.exists()
+
+
+def test_other_settings_on_a_comparison_folder_are_refused(tmp_path):
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / runs.MARKER_FILE).write_text(json.dumps({"kind": "comparison", "version": 1}))
+    (out / "grid.json").write_text(json.dumps({"tasks": ["climb"]}))
+    before = sorted(os.listdir(out))
+    proc = compare(*QUICK, "--out", str(out), timeout=60)
+    assert proc.returncode == 2 and "holds a comparison of other settings" in proc.stderr
+    assert "tasks: ['climb'] there, ['bounce'] now" in proc.stderr
+    assert sorted(os.listdir(out)) == before
