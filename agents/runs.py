@@ -65,9 +65,11 @@ PPO model). :func:`load_run` returns ``(model, config, summary)`` for any of the
 
 from __future__ import annotations
 
+import importlib
 import json
 import math
 import warnings
+import zipfile
 from pathlib import Path
 from typing import Any
 
@@ -77,7 +79,15 @@ import yaml
 
 import parkour_gym  # noqa: F401  (registers the systems, their tasks and environments)
 from parkour_gym.actions import ActionLayout
-from parkour_gym.files import MARKER_FILE, RunExistsError, check_output, new_folder  # noqa: F401
+from parkour_gym.files import (  # noqa: F401  (RunExistsError, check_output: re-exported)
+    MARKER_FILE,
+    RunExistsError,
+    atomic_path,
+    atomic_write,
+    check_output,
+    new_folder,
+    read_marker,
+)
 from parkour_gym.tasks import TASK_IDS, task_entry
 
 #: Task id -> environment id.
@@ -326,14 +336,32 @@ def new_run_folder(folder: str | Path, force: bool = False) -> Path:
     return folder
 
 
+#: ``summary.json``'s ``status``: a finished run, one stopped by SIGINT/SIGTERM (resumable), a
+#: periodic checkpoint of a run still going or killed (resumable).
+STATUSES = ("complete", "interrupted", "checkpoint")
+#: Off-policy runs' replay buffer (``--resume`` continues with it): plain arrays.
+REPLAY_BUFFER_FILE = "replay_buffer.npz"
+#: The arrays of an SB3 ``ReplayBuffer`` that :func:`save_replay_buffer` keeps.
+REPLAY_ARRAYS = ("observations", "next_observations", "actions", "rewards", "dones", "timeouts")
+#: Where the classes a ``policy_kwargs`` may name are looked up when a model is rebuilt (never
+#: imported from a name a file gives).
+CLASS_HOMES = ("torch.nn", "torch.optim", "stable_baselines3.common.torch_layers")
+
+
+class RunFolderError(ValueError):
+    """A run folder with a missing or corrupt piece (the message names the file and what is wrong)."""
+
+
 def save_run(
     folder: str | Path,
     model,
     config: dict[str, Any],
     summary: dict[str, Any],
     evaluations: dict[str, np.ndarray] | None = None,
+    replay_buffer: bool = False,
 ) -> Path:
-    """Write ``model.zip``, ``config.yaml``, ``summary.json`` (and ``evaluations.npz``).
+    """Write ``model.zip``, ``config.yaml`` (with its ``model`` section), ``summary.json`` (and
+    ``evaluations.npz``, ``replay_buffer.npz``), each atomically.
 
     The folder must come from :func:`new_run_folder` (training writes ``monitor/`` and
     ``evaluations.npz`` there while it runs).
@@ -341,10 +369,12 @@ def save_run(
     Args:
         folder: the run folder.
         model: an SB3 model (``.save``).
-        config: the resolved configuration (see the module docstring); plain YAML types.
-        summary: at least :data:`SUMMARY_KEYS`.
-        evaluations: an evaluation history ``{"timesteps", "results", "ep_lengths"}`` to write
-            (imitation runs); training leaves ``None`` as its ``EvalCallback`` wrote the file.
+        config: the resolved configuration (see the module docstring); plain YAML types. Its
+            ``model`` key is set here (:func:`model_section`): what :func:`load_run` rebuilds the
+            model from.
+        summary: at least :data:`SUMMARY_KEYS`; ``status`` defaults to ``"complete"``.
+        evaluations: an evaluation history ``{"timesteps", "results", "ep_lengths"}`` to write.
+        replay_buffer: also write the model's replay buffer (:func:`save_replay_buffer`).
 
     Raises:
         ValueError: if ``summary`` lacks a key of :data:`SUMMARY_KEYS`.
@@ -353,12 +383,107 @@ def save_run(
     missing = [key for key in SUMMARY_KEYS if key not in summary]
     if missing:
         raise ValueError(f"summary lacks {missing}")
-    model.save(folder / MODEL_FILE)
-    (folder / CONFIG_FILE).write_text(yaml.safe_dump(_plain(config), sort_keys=False))
-    (folder / SUMMARY_FILE).write_text(json.dumps(_plain(summary), indent=2) + "\n")
+    summary = {**summary, "status": summary.get("status", "complete")}
+    with atomic_path(folder / MODEL_FILE) as tmp:
+        model.save(tmp)
+    if replay_buffer and getattr(model, "replay_buffer", None) is not None:
+        save_replay_buffer(model.replay_buffer, folder / REPLAY_BUFFER_FILE)
     if evaluations is not None:
-        np.savez(folder / EVALUATIONS_FILE, **{k: np.asarray(v) for k, v in evaluations.items()})
+        with atomic_path(folder / EVALUATIONS_FILE) as tmp:
+            np.savez(tmp, **{k: np.asarray(v) for k, v in evaluations.items()})
+    atomic_write(folder / CONFIG_FILE,
+                 yaml.safe_dump(_plain({**config, "model": model_section(model)}), sort_keys=False))
+    atomic_write(folder / SUMMARY_FILE, json.dumps(_plain(summary), indent=2) + "\n")
     return folder
+
+
+def model_section(model) -> dict[str, Any]:
+    """The ``model`` section of ``config.yaml``: what rebuilds ``model``'s network without
+    unpickling anything.
+
+    Returns:
+        ``{"class": "PPO", "policy": "MlpPolicy", "policy_kwargs": {...}}``, the classes in
+        ``policy_kwargs`` (``activation_fn``, ...) written as ``"torch.nn.Tanh"`` (a name in
+        :data:`CLASS_HOMES`); ``rebuildable: false`` if one is not (a custom class: only
+        ``--allow-pickle`` loads such a run).
+    """
+    aliases = {cls: name for name, cls in model.policy_aliases.items()}
+    policy = aliases.get(type(model.policy))
+    try:
+        kwargs, rebuildable = _plain_classes(model.policy_kwargs), policy is not None
+    except TypeError:
+        kwargs, rebuildable = {}, False
+    return {"class": type(model).__name__, "policy": policy, "policy_kwargs": kwargs,
+            "rebuildable": rebuildable}
+
+
+def _plain_classes(value):
+    """``value`` with each class replaced by its name in :data:`CLASS_HOMES`; ``TypeError`` for a
+    class found in none."""
+    if isinstance(value, dict):
+        return {str(k): _plain_classes(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_plain_classes(v) for v in value]
+    if isinstance(value, type):
+        for home in CLASS_HOMES:
+            if getattr(importlib.import_module(home), value.__name__, None) is value:
+                return f"{home}.{value.__name__}"
+        raise TypeError(f"{value} is not a class of {', '.join(CLASS_HOMES)}")
+    return _plain(value)
+
+
+def _class_names(value, where: str):
+    """The inverse of :func:`_plain_classes` for the keys that name classes (``*_fn``,
+    ``*_class``): a name is looked up in :data:`CLASS_HOMES` only."""
+    if isinstance(value, dict):
+        out = {}
+        for key, item in value.items():
+            if (key.endswith("_fn") or key.endswith("_class")) and isinstance(item, str):
+                home, _, name = item.rpartition(".")
+                found = getattr(importlib.import_module(home), name, None) if home in CLASS_HOMES else None
+                if not isinstance(found, type):
+                    raise RunFolderError(f"{where}: policy_kwargs.{key} = {item!r} is not a class of "
+                                         f"{', '.join(CLASS_HOMES)}")
+                out[key] = found
+            else:
+                out[key] = _class_names(item, where)
+        return out
+    if isinstance(value, list):
+        return [_class_names(v, where) for v in value]
+    return value
+
+
+def save_replay_buffer(buffer, path: str | Path) -> None:
+    """Write an SB3 replay buffer's arrays and position (``pos``, ``full``) to ``path`` as a
+    plain ``.npz`` (read back with ``allow_pickle=False``)."""
+    arrays = {name: getattr(buffer, name) for name in REPLAY_ARRAYS
+              if isinstance(getattr(buffer, name, None), np.ndarray)}
+    with atomic_path(path) as tmp:
+        np.savez(tmp, pos=np.int64(buffer.pos), full=np.bool_(buffer.full), **arrays)
+
+
+def load_replay_buffer(buffer, path: str | Path) -> None:
+    """Fill ``buffer`` (same size and spaces) from :func:`save_replay_buffer`'s file.
+
+    Raises:
+        RunFolderError: if the file is corrupt or its arrays do not fit ``buffer``.
+    """
+    path = Path(path)
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            arrays = {key: data[key] for key in data.files}
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:
+        raise RunFolderError(f"{path}: not a readable replay buffer ({exc})") from None
+    held = [name for name in REPLAY_ARRAYS if isinstance(getattr(buffer, name, None), np.ndarray)]
+    for name in ("pos", "full", *held):
+        if name not in arrays:
+            raise RunFolderError(f"{path}: lacks the array {name!r}")
+    for name in held:
+        if arrays[name].shape != getattr(buffer, name).shape:
+            raise RunFolderError(f"{path}: {name} has shape {arrays[name].shape}, the run's buffer "
+                                 f"{getattr(buffer, name).shape}")
+        getattr(buffer, name)[...] = arrays[name]
+    buffer.pos, buffer.full = int(arrays["pos"]), bool(arrays["full"])
 
 
 def is_run_folder(path: str | Path) -> bool:
@@ -367,35 +492,207 @@ def is_run_folder(path: str | Path) -> bool:
     return (path / MODEL_FILE).is_file() and (path / CONFIG_FILE).is_file()
 
 
-def load_run(folder: str | Path, device: str = "cpu"):
-    """Load a run folder: ``(model, config, summary)``.
+def run_status(folder: str | Path) -> str | None:
+    """What ``folder`` holds: ``"complete"``, ``"interrupted"``, ``"checkpoint"`` (its
+    ``summary.json``'s status), ``"incomplete"`` (a run folder of the project's with no readable
+    summary: a run still going, or killed before its first checkpoint), or ``None`` (no run)."""
+    folder = Path(folder)
+    if not folder.is_dir() or read_marker(folder) is None:
+        return None
+    try:
+        summary = json.loads((folder / SUMMARY_FILE).read_text())
+    except (OSError, ValueError):
+        return "incomplete"
+    status = summary.get("status", "complete") if isinstance(summary, dict) else None
+    return status if status in STATUSES and is_run_folder(folder) else "incomplete"
+
+
+def read_config(folder: str | Path) -> dict[str, Any]:
+    """A run folder's ``config.yaml``, checked: a mapping with a registered ``task`` and a known
+    ``algo``.
 
     Raises:
-        FileNotFoundError: if ``folder`` is not a run folder.
-        ValueError: if its ``algo`` is unknown.
+        RunFolderError: naming the folder and what is missing or corrupt.
     """
     folder = Path(folder)
-    if not is_run_folder(folder):
-        raise FileNotFoundError(f"{folder} is not a run folder (no {MODEL_FILE} and {CONFIG_FILE})")
-    config = yaml.safe_load((folder / CONFIG_FILE).read_text())
-    summary_path = folder / SUMMARY_FILE
-    summary = json.loads(summary_path.read_text()) if summary_path.is_file() else {}
-    algo = config.get("algo")
-    if algo not in ALGO_CLASSES:
-        raise ValueError(f"{folder}: unknown algo {algo!r}; expected one of {', '.join(ALGO_CLASSES)}")
+    path = folder / CONFIG_FILE
+    if not folder.is_dir():
+        raise RunFolderError(f"{folder} is not a run folder (no such folder)")
+    if not path.is_file():
+        raise RunFolderError(f"{folder} is not a run folder: it has no {CONFIG_FILE}")
+    try:
+        config = yaml.safe_load(path.read_text())
+    except (yaml.YAMLError, UnicodeDecodeError) as exc:
+        reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise RunFolderError(f"{path}: not valid YAML ({reason})") from None
+    if not isinstance(config, dict):
+        raise RunFolderError(f"{path}: expected a mapping of settings, got {type(config).__name__}")
+    for key in ("task", "algo"):
+        if key not in config:
+            raise RunFolderError(f"{path}: has no {key!r}")
+    if config["task"] not in TASK_ENV_IDS:
+        raise RunFolderError(f"{path}: unknown task {config['task']!r}; known: {', '.join(TASK_ENV_IDS)}")
+    if config["algo"] not in ALGO_CLASSES:
+        raise RunFolderError(f"{path}: unknown algo {config['algo']!r}; expected one of "
+                             f"{', '.join(ALGO_CLASSES)}")
+    for key in ("env_kwargs", "eval_env_kwargs"):
+        if config.get(key) is not None and not isinstance(config[key], dict):
+            raise RunFolderError(f"{path}: {key} must be a mapping, got {config[key]!r}")
+    return config
+
+
+def read_summary(folder: str | Path) -> dict[str, Any]:
+    """A run folder's ``summary.json`` (``{}`` if it has none).
+
+    Raises:
+        RunFolderError: if it is not a JSON object.
+    """
+    path = Path(folder) / SUMMARY_FILE
+    if not path.is_file():
+        return {}
+    try:
+        summary = json.loads(path.read_text())
+    except (ValueError, UnicodeDecodeError) as exc:
+        raise RunFolderError(f"{path}: not valid JSON ({exc})") from None
+    if not isinstance(summary, dict):
+        raise RunFolderError(f"{path}: expected a JSON object, got {type(summary).__name__}")
+    return summary
+
+
+def read_parameters(folder: str | Path, device: str = "cpu") -> tuple[dict, dict]:
+    """The tensors of a run's ``model.zip`` without unpickling code: SB3's ``.pth`` entries read
+    with ``torch.load(weights_only=True)``; the pickled ``data`` entry is never read.
+
+    Returns:
+        ``(params, pytorch_variables)``: state dicts by name (``"policy"``,
+        ``"policy.optimizer"``, ...) and extra tensors (SAC's ``log_ent_coef``).
+
+    Raises:
+        RunFolderError: if ``model.zip`` is missing, not a zip, or lacks the policy's weights.
+    """
+    from stable_baselines3.common.save_util import load_from_zip_file
+
+    path = Path(folder) / MODEL_FILE
+    if not path.is_file():
+        raise RunFolderError(f"{Path(folder)} has no {MODEL_FILE}")
+    try:
+        _, params, variables = load_from_zip_file(path, load_data=False, device=device)
+    except Exception as exc:  # zip, torch and SB3 each raise their own kinds on a corrupt file
+        raise RunFolderError(f"{path}: not a readable SB3 model ({type(exc).__name__}: "
+                             f"{str(exc).splitlines()[0] if str(exc) else ''})") from None
+    if "policy" not in (params or {}):
+        raise RunFolderError(f"{path}: has no policy weights (policy.pth)")
+    return params, variables or {}
+
+
+def build_model(config: dict[str, Any], env, device: str = "cpu", folder: str | Path = "", **kwargs):
+    """A fresh SB3 model of a run's class and policy network (its ``config.yaml``'s ``model``
+    section) on ``env``, with the constructor's ``kwargs`` (the run's hyperparameters, when
+    training continues).
+
+    Raises:
+        RunFolderError: if the config has no usable ``model`` section.
+    """
     import stable_baselines3
 
-    model = getattr(stable_baselines3, ALGO_CLASSES[algo]).load(folder / MODEL_FILE, device=device)
+    where = f"{Path(folder) / CONFIG_FILE}"
+    section = config.get("model")
+    if not isinstance(section, dict) or not section.get("policy"):
+        raise RunFolderError(f"{where}: has no model section (written by an older parkour-gym?); "
+                             "re-run it, or load its model.zip with --allow-pickle, which executes "
+                             "code inside the file")
+    if not section.get("rebuildable", True):
+        raise RunFolderError(f"{where}: its policy uses a custom class; only --allow-pickle loads it, "
+                             "which executes code inside model.zip")
+    name = ALGO_CLASSES[config["algo"]]
+    if section.get("class") != name:
+        raise RunFolderError(f"{where}: model class {section.get('class')!r} does not match algo "
+                             f"{config['algo']!r} ({name})")
+    policy_kwargs = _class_names(section.get("policy_kwargs") or {}, where)
+    cls = getattr(stable_baselines3, name)
+    if section["policy"] not in cls.policy_aliases:
+        raise RunFolderError(f"{where}: unknown policy {section['policy']!r} for {name}")
+    return cls(section["policy"], env, device=device, **{**kwargs, "policy_kwargs": policy_kwargs})
+
+
+def set_weights(model, params: dict, variables: dict, folder: str | Path = "",
+                exact: bool = False) -> None:
+    """Load :func:`read_parameters`' tensors into ``model``: the policy (and, with ``exact``,
+    every optimizer state and variable the model has, as SB3's ``load`` does).
+
+    Raises:
+        RunFolderError: if the weights do not fit the model's network.
+    """
+    from stable_baselines3.common.save_util import recursive_setattr
+
+    names, variable_names = model._get_torch_save_params()
+    chosen = {k: v for k, v in params.items() if k in names} if exact else {"policy": params["policy"]}
+    try:
+        model.set_parameters(chosen, exact_match=exact, device=model.device)
+        if exact:
+            for name in variable_names:
+                if name in variables:
+                    recursive_setattr(model, f"{name}.data", variables[name].data)
+    except (RuntimeError, ValueError, KeyError) as exc:
+        raise RunFolderError(f"{Path(folder) / MODEL_FILE}: its weights do not fit the network its "
+                             f"config.yaml describes ({str(exc).splitlines()[0]})") from None
+
+
+def load_run(folder: str | Path, device: str = "cpu", allow_pickle: bool = False):
+    """Load a run folder: ``(model, config, summary)``, without executing anything in it.
+
+    The model is rebuilt from ``config.yaml`` (:func:`build_model`, on the task's agent env)
+    and its weights read from ``model.zip``'s tensor entries (:func:`read_parameters`);
+    ``model.zip``'s pickled entries are never read. With ``allow_pickle``, ``model.zip`` is
+    loaded with SB3's ``load`` instead, which unpickles, and so runs, code inside the file: only
+    for a run you trust whose policy the config cannot describe (a custom class).
+
+    Raises:
+        RunFolderError: naming the missing or corrupt piece (config, summary, model).
+    """
+    folder = Path(folder)
+    config = read_config(folder)
+    summary = read_summary(folder)
+    if allow_pickle:
+        import stable_baselines3
+
+        if not (folder / MODEL_FILE).is_file():
+            raise RunFolderError(f"{folder} has no {MODEL_FILE}")
+        cls = getattr(stable_baselines3, ALGO_CLASSES[config["algo"]])
+        model = cls.load(folder / MODEL_FILE, device=device)
+        return model, config, summary
+    params, variables = read_parameters(folder, device)
+    env = make_env(config["task"], config.get("eval_env_kwargs") or config.get("env_kwargs"))
+    extra = {"buffer_size": 1} if ALGO_CLASSES[config["algo"]] in ("SAC", "TD3") else {}
+    try:
+        model = build_model(config, env, device, folder, **extra)
+    except (TypeError, ValueError) as exc:
+        if isinstance(exc, RunFolderError):
+            raise
+        raise RunFolderError(f"{folder / CONFIG_FILE}: its model section does not build "
+                             f"({str(exc).splitlines()[0]})") from None
+    set_weights(model, params, variables, folder)
     return model, config, summary
 
 
 def load_evaluations(folder: str | Path) -> dict[str, np.ndarray] | None:
-    """The run's ``evaluations.npz`` as a dict, or ``None`` if it has none."""
+    """The run's ``evaluations.npz`` as a dict, or ``None`` if it has none.
+
+    Raises:
+        RunFolderError: if the file is corrupt or lacks SB3's keys.
+    """
     path = Path(folder) / EVALUATIONS_FILE
     if not path.is_file():
         return None
-    with np.load(path) as data:
-        return {key: data[key] for key in data.files}
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            history = {key: data[key] for key in data.files}
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:
+        raise RunFolderError(f"{path}: not a readable evaluation history ({exc})") from None
+    missing = [key for key in ("timesteps", "results", "ep_lengths") if key not in history]
+    if missing:
+        raise RunFolderError(f"{path}: lacks {', '.join(missing)}")
+    return history
 
 
 def _plain(value):

@@ -223,7 +223,7 @@ def test_eval_cli_writes_json_table_and_figures(tmp_path):
 
 
 @pytest.mark.parametrize("args, message", [
-    (["nothing-here"], "neither 'planner', 'mpc' nor a run folder"),
+    (["nothing-here"], "is neither one of planner, mpc"),
     (["planner", "--tasks", "jump"], "unknown task"),
     (["planner", "--n-episodes", "0"], "n_episodes must be >= 1"),
 ])

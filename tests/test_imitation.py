@@ -141,7 +141,7 @@ def test_cli_writes_a_run_folder_that_loads_like_any_run(tmp_path):
     assert config["algo"] == "dagger" and config["task"] == "climb"
     assert summary["env_steps"] == 24 and len(summary["rounds"]) == 2
     assert runs.load_evaluations(out)["results"].shape == (2, 1)
-    assert model.n_envs == config["n_envs"]
+    assert config["n_envs"] == 8 and config["model"]["policy"] == "MlpPolicy"
     assert config["imitation"]["log_std"] == -4.0
     assert torch.all(model.policy.log_std == -4.0)
     again = subprocess.run([sys.executable, "-m", "agents.imitation", "--out", str(out)],
