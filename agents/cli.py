@@ -1,8 +1,9 @@
 """The agents' console scripts: each imports its command lazily, so that a missing extra is one
 line naming the extra to install, never a traceback.
 
-``parkour-train``, ``parkour-eval``, ``parkour-compare``, ``parkour-imitate`` and
-``parkour-dataset``, ``parkour-tune`` point here; ``python -m agents.<module>`` runs a command without this guard.
+``parkour-train``, ``parkour-eval``, ``parkour-compare``, ``parkour-imitate``,
+``parkour-dataset`` and ``parkour-tune`` point here; ``python -m agents.<module>`` runs a command
+without this guard.
 """
 
 from __future__ import annotations

@@ -76,6 +76,7 @@ import numpy as np
 import parkour_gym
 from agents import runs
 from agents.episodes import CONDITIONS, condition_options, run_episode
+from parkour_gym.cli import ArgumentParser
 
 #: The policies by name; anything else must be a run folder.
 POLICY_NAMES = ("planner", "mpc", "random")
@@ -517,7 +518,7 @@ def replay_dataset(dataset, env: gym.Env | None = None) -> list[dict]:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = ArgumentParser(
         prog="parkour-dataset",
         description="Fly a policy's episodes in an environment and write them as a Minari dataset "
                     "(into $MINARI_DATASETS_PATH, else ~/.minari/datasets).")

@@ -19,6 +19,7 @@ from agents.episodes import CONDITIONS, evaluate, load_policies
 from agents.figures import all_figures
 from agents.tables import markdown_table
 from agents.train import fail, parse_key_values
+from parkour_gym.cli import ArgumentParser
 
 
 def write_results(results: dict, out: Path, figures: bool = True) -> list[Path]:
@@ -36,7 +37,7 @@ def write_results(results: dict, out: Path, figures: bool = True) -> list[Path]:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = ArgumentParser(
         prog="parkour-eval",
         description="Evaluate policies (run folders, 'planner', 'mpc') on the same seeded "
                     "episodes under the conditions nominal, start, energy, both.",
@@ -53,6 +54,10 @@ def build_parser() -> argparse.ArgumentParser:
                         help="new folder for evaluation.json, table.md, figures")
     parser.add_argument("--force", action="store_true",
                         help="replace the contents of an existing --out")
+    parser.add_argument("--allow-pickle", action="store_true",
+                        help="load each run's model.zip with SB3's load, which EXECUTES code pickled "
+                             "inside the file: only for runs you trust whose policy config.yaml "
+                             "cannot describe")
     parser.add_argument("--no-figures", action="store_true")
     parser.add_argument("--quiet", action="store_true", help="no progress lines")
     return parser
@@ -63,8 +68,12 @@ def main(argv: list[str] | None = None) -> None:
     log = None if args.quiet else (lambda msg: print(msg, file=sys.stderr, flush=True))
     out = Path(args.out)
     try:
+        if args.n_episodes < 1:
+            raise ValueError(f"--n-episodes must be >= 1, got {args.n_episodes}")
+        if args.seed < 0:
+            raise ValueError(f"--seed must be >= 0, got {args.seed}")
         runs.check_output(out, args.force)  # before any work: refused here, not after it
-        policies = load_policies(args.policies)
+        policies = load_policies(args.policies, allow_pickle=args.allow_pickle)
         results = evaluate(policies, args.tasks, args.conditions, args.n_episodes, args.seed,
                            parse_key_values(args.env_kwargs, "--env-kwargs"), progress=log)
     except (ValueError, FileNotFoundError, FileExistsError) as exc:

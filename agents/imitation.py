@@ -39,8 +39,8 @@ its critic's targets are scaled by that file's ``reward_scale``, so
 
 from __future__ import annotations
 
-import argparse
 import functools
+import math
 import time
 from dataclasses import dataclass
 
@@ -54,6 +54,7 @@ from agents import runs
 from agents.episodes import condition_options, run_episode
 from agents.planner_policy import PlannerPolicy
 from agents.train import fail, load_hyperparams, reward_scale, sb3_kwargs
+from parkour_gym.cli import ArgumentParser
 
 #: Default start-state noise (std per state component) of the demonstrations.
 DEFAULT_START_NOISE = 0.05
@@ -465,7 +466,7 @@ def main(argv: list[str] | None = None) -> int:
     (``agents/hyperparams/ppo.yml`` for the task), so ``parkour-train``-style PPO can continue
     from it.
     """
-    parser = argparse.ArgumentParser(prog="parkour-imitate", description=main.__doc__)
+    parser = ArgumentParser(prog="parkour-imitate", description=main.__doc__)
     parser.add_argument("--task", choices=runs.TASK_IDS, default=None,
                         help="task (default: the --dataset's, else bounce)")
     parser.add_argument("--algo", choices=("bc", "dagger"), default="bc")
@@ -486,16 +487,26 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--force", action="store_true", help="overwrite --out")
     args = parser.parse_args(argv)
     n_iterations = 1 if args.algo == "bc" else args.iterations
+    finite = math.isfinite
     for name, ok in (("--episodes must be >= 1", args.episodes >= 1),
                      ("--iterations must be >= 1", n_iterations >= 1),
                      (f"--episodes ({args.episodes}) must be at least --iterations "
                       f"({n_iterations})", args.episodes >= n_iterations),
                      ("--beta must be in [0, 1]", 0.0 <= args.beta <= 1.0),
-                     ("--start-noise must be >= 0", args.start_noise >= 0.0),
+                     (f"--start-noise must be finite and >= 0, got {args.start_noise}",
+                      finite(args.start_noise) and args.start_noise >= 0.0),
                      ("--gradient-steps must be >= 1", args.gradient_steps >= 1),
-                     ("--huber-delta must be >= 0", args.huber_delta >= 0.0)):
+                     (f"--huber-delta must be finite and >= 0, got {args.huber_delta}",
+                      finite(args.huber_delta) and args.huber_delta >= 0.0),
+                     (f"--log-std must be finite, got {args.log_std}",
+                      args.log_std is None or finite(args.log_std)),
+                     (f"--seed must be >= 0, got {args.seed}", args.seed >= 0)):
         if not ok:
             parser.error(name)
+    try:
+        runs.check_output(args.out, args.force)
+    except FileExistsError as exc:
+        fail("parkour-imitate", str(exc))
     dataset = None
     if args.dataset is not None:
         if args.algo != "bc":

@@ -454,9 +454,10 @@ def _class_names(value, where: str):
 
 
 def save_replay_buffer(buffer, path: str | Path) -> None:
-    """Write an SB3 replay buffer's arrays and position (``pos``, ``full``) to ``path`` as a
+    """Write an SB3 replay buffer's filled rows and position (``pos``, ``full``) to ``path`` as a
     plain ``.npz`` (read back with ``allow_pickle=False``)."""
-    arrays = {name: getattr(buffer, name) for name in REPLAY_ARRAYS
+    rows = buffer.buffer_size if buffer.full else buffer.pos
+    arrays = {name: getattr(buffer, name)[:rows] for name in REPLAY_ARRAYS
               if isinstance(getattr(buffer, name, None), np.ndarray)}
     with atomic_path(path) as tmp:
         np.savez(tmp, pos=np.int64(buffer.pos), full=np.bool_(buffer.full), **arrays)
@@ -479,10 +480,11 @@ def load_replay_buffer(buffer, path: str | Path) -> None:
         if name not in arrays:
             raise RunFolderError(f"{path}: lacks the array {name!r}")
     for name in held:
-        if arrays[name].shape != getattr(buffer, name).shape:
+        target = getattr(buffer, name)
+        if arrays[name].shape[1:] != target.shape[1:] or len(arrays[name]) > len(target):
             raise RunFolderError(f"{path}: {name} has shape {arrays[name].shape}, the run's buffer "
-                                 f"{getattr(buffer, name).shape}")
-        getattr(buffer, name)[...] = arrays[name]
+                                 f"{target.shape}")
+        target[:len(arrays[name])] = arrays[name]
     buffer.pos, buffer.full = int(arrays["pos"]), bool(arrays["full"])
 
 
@@ -559,7 +561,8 @@ def read_summary(folder: str | Path) -> dict[str, Any]:
     return summary
 
 
-def read_parameters(folder: str | Path, device: str = "cpu") -> tuple[dict, dict]:
+def read_parameters(folder: str | Path, device: str = "cpu",
+                    model_file: str = MODEL_FILE) -> tuple[dict, dict]:
     """The tensors of a run's ``model.zip`` without unpickling code: SB3's ``.pth`` entries read
     with ``torch.load(weights_only=True)``; the pickled ``data`` entry is never read.
 
@@ -572,9 +575,9 @@ def read_parameters(folder: str | Path, device: str = "cpu") -> tuple[dict, dict
     """
     from stable_baselines3.common.save_util import load_from_zip_file
 
-    path = Path(folder) / MODEL_FILE
+    path = Path(folder) / model_file
     if not path.is_file():
-        raise RunFolderError(f"{Path(folder)} has no {MODEL_FILE}")
+        raise RunFolderError(f"{Path(folder)} has no {model_file}")
     try:
         _, params, variables = load_from_zip_file(path, load_data=False, device=device)
     except Exception as exc:  # zip, torch and SB3 each raise their own kinds on a corrupt file
@@ -653,6 +656,7 @@ def load_run(folder: str | Path, device: str = "cpu", allow_pickle: bool = False
     folder = Path(folder)
     config = read_config(folder)
     summary = read_summary(folder)
+    load_evaluations(folder)  # a corrupt history is named now, not when a figure needs it
     if allow_pickle:
         import stable_baselines3
 

@@ -32,8 +32,8 @@ import contextlib
 import csv
 import io
 import json
-import shutil
 import sys
+import zipfile
 from pathlib import Path
 from typing import Any
 
@@ -43,6 +43,7 @@ import yaml
 
 import parkour_gym
 from agents import runs, train
+from parkour_gym.cli import ArgumentParser
 from parkour_gym.tasks import task_entry
 
 #: The wrappers of ``env_wrapper`` an evaluation rebuilds (the reward scale is left out).
@@ -126,9 +127,20 @@ def load_zoo_run(folder: str | Path, device: str = "cpu"):
     hyperparams = read_zoo_yaml(configs[0])
     args = read_zoo_yaml(configs[0].parent / "args.yml")
     algo = args.get("algo", folder.parent.name)
-    if algo not in runs.ALGO_CLASSES:
-        raise ValueError(f"{folder}: algo {algo!r} is not one of {', '.join(runs.ALGO_CLASSES)}")
-    model = getattr(stable_baselines3, runs.ALGO_CLASSES[algo]).load(model_path, device=device)
+    if algo not in train.ALGOS:
+        raise ValueError(f"{folder}: algo {algo!r} is not one of {', '.join(train.ALGOS)}")
+    # Rebuilt from the entry (policy_kwargs parsed, never evaluated) and model.zip's tensors;
+    # the zip's pickled data is never read (agents.runs.read_parameters).
+    env = zoo_eval_env(env_id, hyperparams)
+    kwargs = train.sb3_kwargs(algo, hyperparams, env.action_space.shape)
+    cls = getattr(stable_baselines3, runs.ALGO_CLASSES[algo])
+    model = cls(hyperparams.get("policy", "MlpPolicy"), env, device=device,
+                policy_kwargs=kwargs.get("policy_kwargs"),
+                **({"buffer_size": 1} if algo in ("sac", "td3") else {}))
+    params, variables = runs.read_parameters(folder, device, model_file=model_path.name)
+    runs.set_weights(model, params, variables, folder)
+    with zipfile.ZipFile(model_path) as archive:  # the plain JSON fields only
+        model.num_timesteps = int(json.loads(archive.read("data")).get("num_timesteps", 0))
     return model, env_id, hyperparams, args
 
 
@@ -234,17 +246,13 @@ def export_run_folder(folder: str | Path, out: str | Path, force: bool = False) 
         "final_eval_cost": evaluation["mean_cost"], "source": "rl_zoo3",
     }
     out = runs.new_folder(out, force=force, kind="zoo-run")
-    shutil.copyfile(folder / f"{env_id}.zip", out / runs.MODEL_FILE)
-    (out / runs.CONFIG_FILE).write_text(yaml.safe_dump(runs._plain(config), sort_keys=False))
-    (out / runs.SUMMARY_FILE).write_text(json.dumps(runs._plain(summary), indent=2) + "\n")
-    evaluations = folder / runs.EVALUATIONS_FILE
-    if evaluations.is_file():  # RL Zoo's EvalCallback history (Monitor returns, 6 decimals)
-        shutil.copyfile(evaluations, out / runs.EVALUATIONS_FILE)
+    evaluations = runs.load_evaluations(folder)  # RL Zoo's EvalCallback history (Monitor returns)
+    runs.save_run(out, model, config, summary, evaluations)
     return out
 
 
 def main(argv: list[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(
+    parser = ArgumentParser(
         prog="python -m agents.zoo",
         description="Evaluate an RL Zoo run folder (<log>/<algo>/<env_id>_<n>) in its env: the "
                     "deterministic policy's episode costs J, unrounded.")
