@@ -1,36 +1,253 @@
 """Planners for hybrid systems with impacts: the paper's explicit gradient and its optimizers.
 
+One entry point, :func:`plan`, dispatches through :data:`REGISTRY` (a method name -> solver
+table, as :func:`scipy.optimize.minimize`'s ``method=``); each :class:`Method` declares its
+options and their defaults, which ``plan(..., options={...})`` overrides.
+
 >>> from parkour_gym.tasks import make_task
 >>> from planners import plan
 >>> result = plan(make_task("bounce"))  # Gauss-Newton; method="newton", "bfgs", ...
->>> result.grad_norm < 1e-5
+>>> result.success, result.fun < 1e-10, result.nit == result.iterations
+(True, True, True)
+>>> plan(make_task("bounce"), "newton", options={"initial_trust_radius": 0.1}).success
 True
 """
 
 from __future__ import annotations
 
+import functools
+import math
+import numbers
+import os
 import time
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
 
 import numpy as np
 
 from parkour_gym.rollout import as_controls
 from parkour_gym.tasks import Task
-from planners.bounds import check_within, control_bounds, has_system_bounds
+from planners.bounds import check_within, control_bounds
 from planners.least_squares import gauss_newton
 from planners.newton import newton_trust_region
-from planners.objective import Objective
+from planners.objective import GRADIENTS, Objective
 from planners.result import PlanResult
-from planners.scipy_methods import BOUNDED, SCIPY_METHODS, scipy_minimize
+from planners.scipy_methods import scipy_minimize
 from planners.steepest import steepest_descent
 
-#: Methods :func:`plan` accepts.
-METHODS = ("steepest", "gauss-newton", "newton", *SCIPY_METHODS)
-#: Methods that keep the controls within bounds (the others refuse a bounded system).
-BOUNDED_METHODS = ("gauss-newton", "newton", *BOUNDED)
 #: The fastest method that solved every benchmark case (``parkour-bench-plan``).
 DEFAULT_METHOD = "gauss-newton"
 #: The paper's stopping test: ``||D J|| < 1e-5``.
 DEFAULT_TOL = 1e-5
+
+
+@dataclass(frozen=True)
+class Option:
+    """One setting of a method: its default and its valid range.
+
+    Attributes:
+        default: the value used unless ``plan(..., options=...)`` gives another.
+        low, high: the valid range: ``low < value < high`` for a real option, ``low <= value <=
+            high`` for an integer one.
+        doc: what it sets, with its unit.
+    """
+
+    default: float | int
+    low: float
+    high: float
+    doc: str
+
+    @property
+    def integer(self) -> bool:
+        return isinstance(self.default, int)
+
+    def problem(self, name: str, value) -> str | None:
+        """Why ``value`` is not valid for this option (``None``: it is)."""
+        if self.integer:
+            if isinstance(value, bool) or not isinstance(value, numbers.Integral):
+                return f"option {name} must be an integer, got {value!r}"
+            if not self.low <= value <= self.high:
+                return f"option {name} must be in [{self.low:g}, {self.high:g}], got {value!r}"
+            return None
+        if isinstance(value, bool) or not isinstance(value, numbers.Real) or not math.isfinite(value):
+            return f"option {name} must be a finite number, got {value!r}"
+        if not self.low < value < self.high:
+            return f"option {name} must be in ({self.low:g}, {self.high:g}), got {value!r}"
+        return None
+
+
+#: ``(hessians, jacobians, vectors)``: how many dense ``(N m, N m)`` matrices, dense
+#: ``(N (n+1), N m)`` Jacobians and extra ``(N m,)`` vectors a method holds at its peak.
+MemoryModel = Callable[[dict], tuple[float, float, float]]
+
+#: Bytes per impact of a rollout, its linearization and the O(N) bookkeeping around them, per
+#: ``(n + 1 + m)^2`` (measured with :mod:`tracemalloc`: ``tests/test_planner_memory.py``).
+LINEAR_BYTES = 8 * 64.0
+
+
+@dataclass(frozen=True)
+class Method:
+    """A planning method: its solver, its options and what it holds in memory.
+
+    Attributes:
+        name: the name :func:`plan` takes.
+        solve: ``solve(objective, z0, lo, hi, tol, maxiter, callback, **options) -> (z, f, g,
+            iterations, success, message, history)``, keeping every iterate in ``[lo, hi]``.
+        options: option name -> :class:`Option`.
+        memory: ``options -> (hessians, jacobians, vectors)`` (:data:`MemoryModel`).
+        summary: one line for the docs and ``--help``.
+        consistent: ``options -> problem or None``, for constraints between options.
+    """
+
+    name: str
+    solve: Callable
+    options: Mapping[str, Option]
+    memory: MemoryModel
+    summary: str
+    consistent: Callable[[dict], str | None] = lambda options: None
+
+    def resolve(self, options: Mapping | None) -> dict:
+        """The defaults updated by ``options``.
+
+        Raises:
+            ValueError: naming an unknown key (with the valid ones) or an invalid value.
+        """
+        options = dict(options or {})
+        unknown = sorted(set(options) - set(self.options))
+        if unknown:
+            raise ValueError(f"unknown option {unknown[0]!r} for method {self.name!r}; its options "
+                             f"are {', '.join(self.options) or '(none)'}")
+        for key, value in options.items():
+            problem = self.options[key].problem(key, value)
+            if problem:
+                raise ValueError(f"method {self.name!r}: {problem}")
+        resolved = {key: opt.default for key, opt in self.options.items()} | options
+        problem = self.consistent(resolved)
+        if problem:
+            raise ValueError(f"method {self.name!r}: {problem}")
+        return resolved
+
+
+_ARMIJO = {
+    "c1": Option(1e-4, 0.0, 1.0, "Armijo sufficient-decrease constant"),
+    "shrink": Option(0.5, 0.0, 1.0, "backtracking factor after a rejected trial step"),
+    "grow": Option(2.0, 0.0, math.inf, "first trial step over the last accepted one"),
+    "first_step": Option(1.0, 0.0, math.inf, "first trial step of the first iteration"),
+    "min_step": Option(1e-16, 0.0, math.inf, "smallest trial step before the search gives up"),
+}
+_TRUST = {
+    "initial_trust_radius": Option(0.25, 0.0, math.inf, "first trust radius (rad for angles)"),
+    "max_trust_radius": Option(10.0, 0.0, math.inf, "largest trust radius"),
+}
+_DAMPING = {
+    "newton_after": Option(10, 0, 2**62, "Levenberg-Marquardt iterations before an unconverged "
+                           "solve continues with newton (the hand-over)"),
+    "relative_mu": Option(1e-3, 0.0, math.inf, "first damping mu over the largest diagonal entry"
+                          " of R^T R"),
+    "max_step": Option(0.15, 0.0, math.inf, "longest step (Euclidean, rad for angles)"),
+}
+_BARRIER = {"barrier_factor": Option(10.0, 0.0, math.inf, "an infeasible trial point costs 1 + "
+                                     "this times the largest |J| seen")}
+
+
+def _radii_ordered(o: dict) -> str | None:
+    if o["initial_trust_radius"] > o["max_trust_radius"]:
+        return (f"initial_trust_radius {o['initial_trust_radius']:g} exceeds max_trust_radius "
+                f"{o['max_trust_radius']:g}")
+    return None
+
+
+def _wolfe_ordered(o: dict) -> str | None:
+    return None if o["c1"] < o["c2"] else f"needs c1 < c2, got c1 = {o['c1']:g}, c2 = {o['c2']:g}"
+
+
+#: Every method :func:`plan` accepts, by name.
+REGISTRY: dict[str, Method] = {m.name: m for m in (
+    Method("steepest", steepest_descent, _ARMIJO, lambda o: (0, 0, 4),
+           "the paper's: projected steepest descent with Armijo backtracking"),
+    Method("gauss-newton", gauss_newton, _DAMPING | _TRUST, lambda o: (4, 4, 8),
+           "Levenberg-Marquardt on the residuals, then newton after newton_after iterations",
+           _radii_ordered),
+    Method("newton", newton_trust_region, _TRUST, lambda o: (5, 4, 8),
+           "trust-region Newton on the exact Hessian, exact subproblem", _radii_ordered),
+    Method("bfgs", functools.partial(scipy_minimize, method="bfgs"), {
+        "c1": Option(1e-4, 0.0, 1.0, "Wolfe sufficient-decrease constant of scipy's line search"),
+        "c2": Option(0.9, 0.0, 1.0, "Wolfe curvature constant of scipy's line search"),
+        **_BARRIER}, lambda o: (6, 0, 12),
+        "scipy's BFGS (dense inverse Hessian) on the box map", _wolfe_ordered),
+    Method("l-bfgs-b", functools.partial(scipy_minimize, method="l-bfgs-b"), {
+        "maxcor": Option(10, 1, 1000, "correction pairs kept (scipy's maxcor)"),
+        "maxls": Option(20, 1, 1000, "line search steps per iteration (scipy's maxls)"),
+        **_BARRIER}, lambda o: (0, 0, 4 * o["maxcor"] + 16),
+        "scipy's L-BFGS-B with the box as its bounds (memory O(N))"),
+    Method("trust-exact", functools.partial(scipy_minimize, method="trust-exact"), {
+        "initial_trust_radius": Option(1.0, 0.0, math.inf, "first trust radius (scipy's)"),
+        "max_trust_radius": Option(1000.0, 0.0, math.inf, "largest trust radius (scipy's)"),
+        "eta": Option(0.15, 0.0, 0.25, "accept a step whose actual decrease is at least this "
+                      "fraction of the predicted"),
+        **_BARRIER}, lambda o: (7, 4, 12),
+        "scipy's trust-exact on the exact Hessian, on the box map", _radii_ordered),
+)}
+#: Methods :func:`plan` accepts.
+METHODS = tuple(REGISTRY)
+
+
+def memory_estimate(task: Task, method: str = DEFAULT_METHOD, options: Mapping | None = None,
+                    gradient: str = "adjoint") -> int:
+    """Bytes ``plan(task, method, ...)`` needs at its peak, estimated from the problem's size.
+
+    ``8 (a (N m)^2 + b N (n+1) N m + c N m) + LINEAR_BYTES N (n+1+m)^2`` with the method's
+    ``(a, b, c)`` (:attr:`Method.memory`): the dense Hessians or Gauss-Newton matrices, the
+    dense state Jacobians (``b += 2`` for the O(N^2) paper-form gradient) and the vectors it
+    holds, plus the rollout and linearization, which are O(N).
+
+    Raises:
+        ValueError: for an unknown method or option.
+    """
+    resolved = _method(method).resolve(options)
+    N, n1, m = task.n_impacts, task.system.state_dim + 1, task.system.control_dim
+    hessians, jacobians, vectors = REGISTRY[method].memory(resolved)
+    if gradient == "paper":
+        jacobians += 2
+    nm = N * m
+    dense = hessians * nm * nm + jacobians * N * n1 * nm + vectors * nm
+    return int(8 * dense + LINEAR_BYTES * N * (n1 + m) ** 2)
+
+
+def available_memory() -> int | None:
+    """Bytes of memory available now: ``MemAvailable`` of ``/proc/meminfo``, else the free
+    physical pages (``os.sysconf``); ``None`` where neither is known."""
+    try:
+        with open("/proc/meminfo") as fh:
+            for line in fh:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    try:
+        return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (ValueError, OSError, AttributeError):
+        return None
+
+
+def check_memory(task: Task, method: str = DEFAULT_METHOD, options: Mapping | None = None,
+                 gradient: str = "adjoint") -> None:
+    """Raise a one-line ValueError if :func:`memory_estimate` exceeds :func:`available_memory`."""
+    need, have = memory_estimate(task, method, options, gradient), available_memory()
+    if have is not None and need > have:
+        bounded = [name for name, m in REGISTRY.items() if m.memory(m.resolve(None))[:2] == (0, 0)]
+        raise ValueError(
+            f"method {method!r} needs about {need / 2**30:.3g} GiB for {task.n_impacts} impacts "
+            f"({task.n_impacts * task.system.control_dim} controls), more than the "
+            f"{have / 2**30:.3g} GiB of memory available; use a method whose memory is O(N) "
+            f"({', '.join(bounded)}) or fewer impacts"
+        )
+
+
+def _method(method: str) -> Method:
+    if method not in REGISTRY:
+        raise ValueError(f"unknown method {method!r}; choose one of {', '.join(METHODS)}")
+    return REGISTRY[method]
 
 
 def plan(
@@ -41,59 +258,54 @@ def plan(
     maxiter: int = 20000,
     gradient: str = "adjoint",
     callback=None,
+    options: Mapping | None = None,
 ) -> PlanResult:
-    """Find locally optimal impact controls for ``task``.
+    """Find locally optimal impact controls for ``task`` within its feasible box.
+
+    Every method keeps every iterate in the box of :func:`planners.bounds.control_bounds` (the
+    system's bounds and the environments' ranges) and reports ``success`` exactly when the
+    projected gradient norm at the point it returns is below ``tol``, its stopping test.
 
     Args:
         task: the task (system, start, costs).
-        method: one of :data:`METHODS`: ``"steepest"`` (the paper's), ``"gauss-newton"``
+        method: a key of :data:`REGISTRY`: ``"steepest"`` (the paper's), ``"gauss-newton"``
             (Levenberg-Marquardt on the residuals), ``"newton"`` (trust region, exact
             Hessian), or scipy's ``"bfgs"``, ``"l-bfgs-b"``, ``"trust-exact"`` with the exact
             derivatives.
         initial_guess: starting controls, shape ``(N, m)`` or ``(N,)``; default the task's.
-        tol: stop when the (projected) gradient norm is below ``tol``.
-        maxiter: most iterations.
+        tol: stop when the projected gradient norm is below ``tol`` (> 0).
+        maxiter: most iterations (>= 0).
         gradient: ``"adjoint"`` or ``"paper"`` form of the exact gradient.
         callback: ``callback(iteration, z, cost, gradient)`` after every iteration.
+        options: the method's settings (:attr:`Method.options`), e.g. ``{"max_step": 0.1}``.
 
     Raises:
         ImpactError: if the initial guess is infeasible (naming the impact and the reason).
-        ValueError: for an unknown method, a malformed guess, a guess outside the bounds, or a
-            method that cannot keep a bounded control (the energy) within its bounds.
+        ValueError: for an unknown method or option, an invalid option value, a malformed
+            guess, a guess outside the bounds, or a problem whose estimated memory
+            (:func:`memory_estimate`) exceeds the memory available. All before any work.
         NotImplementedError: for ``newton`` or ``trust-exact`` on a system without second slot
             derivatives.
     """
-    if method not in METHODS:
-        raise ValueError(f"unknown method {method!r}; choose one of {', '.join(METHODS)}")
-    if method not in BOUNDED_METHODS and has_system_bounds(task):
-        lo, hi = task.system.control_bounds
-        raise ValueError(
-            f"method {method!r} cannot keep the bounded controls within their bounds (lower "
-            f"{lo.tolist()}, upper {hi.tolist()} per impact); use one of "
-            f"{', '.join(BOUNDED_METHODS)}"
-        )
-    if not (tol > 0.0):
-        raise ValueError(f"tol must be > 0, got {tol!r}")
-    if not isinstance(maxiter, int) or maxiter < 0:
+    spec = _method(method)
+    resolved = spec.resolve(options)
+    if isinstance(tol, bool) or not isinstance(tol, numbers.Real) or not (0.0 < tol < math.inf):
+        raise ValueError(f"tol must be > 0 and finite, got {tol!r}")
+    if isinstance(maxiter, bool) or not isinstance(maxiter, numbers.Integral) or maxiter < 0:
         raise ValueError(f"maxiter must be a non-negative integer, got {maxiter!r}")
+    if gradient not in GRADIENTS:
+        raise ValueError(f"gradient must be one of {GRADIENTS}, got {gradient!r}")
+    check_memory(task, method, resolved, gradient)
     shape = task.initial_guess.shape
     guess = task.initial_guess if initial_guess is None else initial_guess
     z0 = as_controls(guess, task.n_impacts, task.system.control_dim).ravel()
     lo, hi = control_bounds(task)
     objective = Objective(task, gradient)
     start = time.perf_counter()
-    initial_cost = task.cost(z0.reshape(shape))  # raises if infeasible
-    if method in BOUNDED_METHODS:
-        check_within(task, z0, lo, hi)
-    if method == "steepest":
-        out = steepest_descent(objective, z0, tol, maxiter, callback)
-    elif method == "gauss-newton":
-        out = gauss_newton(objective, z0, lo, hi, tol, maxiter, callback)
-    elif method == "newton":
-        out = newton_trust_region(objective, z0, lo, hi, tol, maxiter, callback)
-    else:
-        out = scipy_minimize(objective, z0, lo, hi, tol, maxiter, method, callback)
-    z, f, g, nit, success, message, history = out
+    initial_cost = task.cost(z0.reshape(shape))  # raises if infeasible, naming the impact
+    check_within(task, z0, lo, hi)
+    z, f, g, nit, success, message, history = spec.solve(
+        objective, z0, lo, hi, tol, int(maxiter), callback, **resolved)
     seconds = time.perf_counter() - start
     return PlanResult(
         task=task.name, method=method, x=z.reshape(shape), cost=float(f),

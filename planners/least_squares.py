@@ -13,7 +13,7 @@ rank-deficient problem (the terminal-cost case has 4 residuals for 6 angles) is 
 
 Gauss-Newton converges quadratically only where the residual vanishes at the optimum. Where it
 does not (a climb from a perturbed start: ``J`` of 1e-2 at the optimum) it converges linearly,
-in hundreds of iterations; so a solve that has not converged after :data:`NEWTON_AFTER`
+in hundreds of iterations; so a solve that has not converged after ``newton_after``
 iterations continues from where it is with trust-region Newton on the exact Hessian
 (:func:`planners.newton.newton_trust_region`), when the system has second slot derivatives.
 """
@@ -28,9 +28,6 @@ from planners.hessian import has_second_derivatives
 from planners.newton import newton_trust_region
 from planners.objective import Objective
 from planners.second_order import Damping, model_minimize
-
-#: Levenberg-Marquardt iterations before a solve that has not converged switches to Newton.
-NEWTON_AFTER = 10
 
 
 def _weight_roots(task: Task) -> np.ndarray:
@@ -61,10 +58,18 @@ def residual_jacobian(task: Task, lin: Linearization, roots: np.ndarray | None =
     return (roots @ jac).reshape(N * n1, N * m)
 
 
-def gauss_newton(objective: Objective, z0, lo, hi, tol: float, maxiter: int, callback=None):
+def gauss_newton(objective: Objective, z0, lo, hi, tol: float, maxiter: int, callback=None, *,
+                 newton_after: int, relative_mu: float, max_step: float,
+                 initial_trust_radius: float, max_trust_radius: float):
     """Minimize ``objective`` by Levenberg-Marquardt on ``R^T R`` from ``z0`` within ``[lo, hi]``.
 
-    After :data:`NEWTON_AFTER` iterations without convergence the solve continues with
+    Args:
+        newton_after: Levenberg-Marquardt iterations before an unconverged solve hands over.
+        relative_mu, max_step: the damping (:class:`planners.second_order.Damping`).
+        initial_trust_radius, max_trust_radius: Newton's after the hand-over
+            (:func:`planners.newton.newton_trust_region`).
+
+    After ``newton_after`` iterations without convergence the solve continues with
     trust-region Newton if the system has second slot derivatives (else with more
     Levenberg-Marquardt); iterations, evaluations and history run on across the switch. Each
     evaluation of ``R^T R`` or of the Hessian counts as one Hessian evaluation
@@ -81,12 +86,12 @@ def gauss_newton(objective: Objective, z0, lo, hi, tol: float, maxiter: int, cal
         R = residual_jacobian(objective.task, objective.linearization(z), roots)
         return R.T @ R
 
-    rule = Damping()
+    rule = Damping(relative_mu, max_step)
     z, f, g, nit, success, message, history = model_minimize(
         objective, np.asarray(z0, dtype=float), model, rule, lo, hi, tol,
-        min(maxiter, NEWTON_AFTER), callback,
+        min(maxiter, newton_after), callback,
     )
-    if success or nit < min(maxiter, NEWTON_AFTER) or nit == maxiter:
+    if success or nit < min(maxiter, newton_after) or nit == maxiter:
         return z, f, g, nit, success, message, history
 
     def shifted(it, *args):  # the callback sees one iteration count across the switch
@@ -94,7 +99,9 @@ def gauss_newton(objective: Objective, z0, lo, hi, tol: float, maxiter: int, cal
 
     rest = maxiter - nit
     if has_second_derivatives(objective.task.system):
-        out = newton_trust_region(objective, z, lo, hi, tol, rest, callback and shifted)
+        out = newton_trust_region(objective, z, lo, hi, tol, rest, callback and shifted,
+                                  initial_trust_radius=initial_trust_radius,
+                                  max_trust_radius=max_trust_radius)
     else:
         out = model_minimize(objective, z, model, rule, lo, hi, tol, rest, callback and shifted)
     z, f, g, more, success, message, tail = out

@@ -13,12 +13,15 @@ import numpy as np
 from planners.objective import Objective
 from planners.second_order import TrustRegion, model_minimize
 
-#: First trust radius (radians).
-INITIAL_RADIUS = 0.25
 
-
-def newton_trust_region(objective: Objective, z0, lo, hi, tol: float, maxiter: int, callback=None):
+def newton_trust_region(objective: Objective, z0, lo, hi, tol: float, maxiter: int, callback=None,
+                        *, initial_trust_radius: float, max_trust_radius: float):
     """Minimize ``objective`` by trust-region Newton from ``z0`` within ``[lo, hi]``.
+
+    Args:
+        initial_trust_radius: first trust radius (Euclidean norm over the controls; radians
+            for leg angles).
+        max_trust_radius: largest trust radius.
 
     Returns:
         ``(z, f, g, iterations, success, message, history)``.
@@ -27,4 +30,5 @@ def newton_trust_region(objective: Objective, z0, lo, hi, tol: float, maxiter: i
         NotImplementedError: when the system has no second slot derivatives.
     """
     return model_minimize(objective, np.asarray(z0, dtype=float), objective.hessian,
-                          TrustRegion(INITIAL_RADIUS), lo, hi, tol, maxiter, callback)
+                          TrustRegion(initial_trust_radius, max_trust_radius), lo, hi, tol,
+                          maxiter, callback)

@@ -1,4 +1,9 @@
-"""One result type for every planning method (the shape of ``scipy.optimize.OptimizeResult``)."""
+"""One result type for every planning method, read as ``scipy.optimize.OptimizeResult`` is.
+
+Beside the project's names (``cost``, ``gradient``, ``iterations``) it answers to scipy's
+(``fun``, ``jac``, ``nit``) for the same values; ``x``, ``nfev``, ``njev``, ``nhev``,
+``success`` and ``message`` are scipy's names already.
+"""
 
 from __future__ import annotations
 
@@ -25,9 +30,10 @@ class PlanResult:
         njev: gradient evaluations.
         nhev: Hessian evaluations (0 for first-order methods).
         seconds: wall time of the solve.
-        success: whether the stopping test was met: the projected gradient norm below ``tol``
-            (:func:`planners.bounds.projected_gradient`; ``grad_norm`` itself where no bound
-            is active).
+        success: whether the stopping test holds at ``x``: the projected gradient norm below
+            ``tol`` (:func:`planners.bounds.projected_gradient`; ``grad_norm`` itself where no
+            bound is active). Every method stops on that test, so a method reports success
+            exactly when its own test succeeded.
         message: why it stopped.
         history: ``(cost, grad_norm)`` after every iteration, the initial guess first.
         result_keys: for each control, its column's key in :meth:`to_dict` beside ``controls``
@@ -50,6 +56,23 @@ class PlanResult:
     message: str
     history: list[tuple[float, float]] = field(default_factory=list)
     result_keys: tuple[str | None, ...] = ()
+
+    # scipy.optimize.OptimizeResult's names for the same values.
+
+    @property
+    def fun(self) -> float:
+        """``J`` at ``x`` (scipy's name for :attr:`cost`)."""
+        return self.cost
+
+    @property
+    def jac(self) -> np.ndarray:
+        """``D_xi J`` at ``x``, shape ``(N, m)`` (scipy's name for :attr:`gradient`)."""
+        return self.gradient
+
+    @property
+    def nit(self) -> int:
+        """Iterations (scipy's name for :attr:`iterations`)."""
+        return self.iterations
 
     @property
     def angles(self) -> np.ndarray:

@@ -39,7 +39,7 @@ class TrustRegion:
 
     name = "trust region"
 
-    def __init__(self, radius: float = 1.0, max_radius: float = 10.0):
+    def __init__(self, radius: float, max_radius: float):
         self.radius, self.max_radius = float(radius), float(max_radius)
 
     def propose(self, g: np.ndarray, H: np.ndarray) -> np.ndarray:
@@ -94,7 +94,7 @@ class Damping:
 
     name = "damping"
 
-    def __init__(self, relative_mu: float = 1e-3, max_step: float = 0.15):
+    def __init__(self, relative_mu: float, max_step: float):
         self.relative_mu, self.max_step = relative_mu, max_step
         self.mu: float | None = None
         self.nu = 2.0

@@ -19,7 +19,7 @@ from hypothesis import strategies as st
 
 from parkour_gym.errors import ImpactError
 from parkour_gym.tasks import make_task
-from planners import BOUNDED_METHODS, DEFAULT_METHOD, METHODS, plan
+from planners import DEFAULT_METHOD, METHODS, plan
 from planners.bounds import control_bounds, projected_gradient
 from planners.cli import main as plan_main
 from planners.derivatives import linearize
@@ -84,7 +84,7 @@ def test_unknown_method_and_bad_tolerances_are_named():
 
 
 @settings(max_examples=15)
-@given(method=st.sampled_from(["gauss-newton", "newton", "l-bfgs-b", "bfgs", "trust-exact"]),
+@given(method=st.sampled_from(METHODS),
        offsets=st.lists(st.floats(-0.5, 0.5), min_size=6, max_size=6))
 def test_methods_from_poor_guesses_never_return_nan_or_increase_the_cost(method, offsets):
     """Large steps from far guesses fall into infeasible regions; they must be rejected."""
@@ -98,8 +98,7 @@ def test_methods_from_poor_guesses_never_return_nan_or_increase_the_cost(method,
     assert np.isfinite(result.x).all() and math.isfinite(result.cost)
     assert result.cost <= initial
     lo, hi = control_bounds(task)
-    if method in BOUNDED_METHODS:
-        assert ((result.x.ravel() >= lo) & (result.x.ravel() <= hi)).all()
+    assert ((result.x.ravel() >= lo) & (result.x.ravel() <= hi)).all()
 
 
 def test_infeasible_initial_guess_is_named():
@@ -109,8 +108,12 @@ def test_infeasible_initial_guess_is_named():
 
 # -- energy as a control, and bounds -------------------------------------------------------
 
+#: Steepest descent converges linearly: on the ill-conditioned climbs with the energy as a
+#: control it reaches ``maxiter`` first (its bounds are tested by the property test).
+FAST_METHODS = [m for m in METHODS if m != "steepest"]
 
-@pytest.mark.parametrize("method", BOUNDED_METHODS)
+
+@pytest.mark.parametrize("method", FAST_METHODS)
 def test_climb_with_energy_as_control_reaches_zero_cost_within_the_bounds(method):
     task = make_task("climb", energy_as_control=True)
     result = plan(task, method)
@@ -120,7 +123,7 @@ def test_climb_with_energy_as_control_reaches_zero_cost_within_the_bounds(method
     assert ((result.energies >= lo) & (result.energies <= hi)).all()
 
 
-@pytest.mark.parametrize("method", BOUNDED_METHODS)
+@pytest.mark.parametrize("method", FAST_METHODS)
 def test_active_energy_bounds_are_respected_and_the_result_is_a_kkt_point(method):
     task = make_task("climb", energy_as_control=True, energy=0.13, energy_bounds=(0.12, 0.14))
     result = plan(task, method)
@@ -131,12 +134,6 @@ def test_active_energy_bounds_are_respected_and_the_result_is_a_kkt_point(method
     pg = projected_gradient(result.x.ravel(), result.gradient.ravel(), lo, hi)
     assert np.linalg.norm(pg) < 1e-5
     assert result.grad_norm > 1e-4  # the bound holds the gradient away from zero
-
-
-@pytest.mark.parametrize("method", sorted(set(METHODS) - set(BOUNDED_METHODS)))
-def test_methods_without_bounds_refuse_a_bounded_energy(method):
-    with pytest.raises(ValueError, match="cannot keep the bounded controls"):
-        plan(make_task("climb", energy_as_control=True), method)
 
 
 def test_guess_outside_the_energy_bounds_is_named():
@@ -177,22 +174,21 @@ def test_cli_default_method_and_energy_as_control(capsys):
     code, out, _ = run_cli(capsys, "--task", "climb", "--energy-as-control", "--json")
     data = json.loads(out)
     assert code == 0 and len(data["energies"]) == 6 and data["cost"] < 1e-8
-    code, _, err = run_cli(capsys, "--task", "climb", "--energy-as-control", "--method", "bfgs")
-    assert code == 2 and "cannot keep the bounded controls" in err
+    code, out, _ = run_cli(capsys, "--task", "climb", "--energy-as-control", "--method", "bfgs",
+                           "--json")
+    data = json.loads(out)
+    assert code == 0 and data["cost"] < 1e-8 and data["success"]
 
 
 @pytest.mark.parametrize("x0", [[-1.1163, -0.5109, 0.9377, 0.9634], [-0.9785, -0.4652, 0.9408, 0.9669]])
-def test_gauss_newton_switches_to_newton_on_a_large_residual(x0, monkeypatch):
+def test_gauss_newton_switches_to_newton_on_a_large_residual(x0):
     """Perturbed climbs whose optimum keeps J ~ 1e-2: plain Gauss-Newton needs hundreds of
     iterations (linear convergence); the default continues with Newton and needs few."""
-    import planners.least_squares as least_squares
-
     task = make_task("climb", x0=x0)
     hybrid = plan(task, "gauss-newton")
     assert hybrid.success and hybrid.iterations <= 40
     assert hybrid.cost > 1e-3  # a large-residual optimum indeed
-    monkeypatch.setattr(least_squares, "NEWTON_AFTER", 10**9)
-    plain = plan(task, "gauss-newton", maxiter=5000)
+    plain = plan(task, "gauss-newton", maxiter=5000, options={"newton_after": 10**9})
     assert plain.success and plain.iterations > 100
     assert hybrid.cost == pytest.approx(plain.cost, rel=1e-4)  # the same minimum
     assert [c for c, _ in hybrid.history] == sorted((c for c, _ in hybrid.history), reverse=True)

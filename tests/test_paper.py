@@ -13,7 +13,8 @@ import pytest
 
 from parkour_gym.errors import BelowFloor
 from parkour_gym.tasks import make_task
-from planners import plan, steepest
+from planners import REGISTRY, plan, steepest
+from planners.bounds import control_bounds
 from planners.objective import Objective
 from planners.result import PlanResult
 
@@ -143,15 +144,30 @@ def test_infeasible_trial_step_fails_armijo_and_does_not_crash():
     obj = RecordingObjective(task)
     z = task.initial_guess.ravel()
     f, g = obj.value(z), obj.gradient(z)
-    t, z_new, f_new = steepest.armijo_step(obj, z, f, g, -g, 1e4)
+    lo, hi = np.full(6, -np.inf), np.full(6, np.inf)  # unbounded: the paper's straight step
+    c1 = REGISTRY["steepest"].options["c1"].default
+    t, z_new, f_new = steepest.armijo_step(obj, z, f, g, 1e4, lo, hi, c1=c1, shrink=0.5,
+                                           min_step=1e-16)
     assert math.inf in obj.values  # the huge first trial left the feasible set
     assert 0 < t < 1e4
-    assert math.isfinite(f_new) and f_new <= f - steepest.ARMIJO_C1 * t * (g @ g)
+    assert math.isfinite(f_new) and f_new <= f - c1 * t * (g @ g)
     np.testing.assert_allclose(z_new, z - t * g)
 
 
+def test_armijo_steps_follow_the_projected_path_and_stay_in_the_box():
+    task = make_task("bounce")
+    obj = Objective(task)
+    lo, hi = control_bounds(task)
+    z = task.initial_guess.ravel()
+    f, g = obj.value(z), obj.gradient(z)
+    t, z_new, f_new = steepest.armijo_step(obj, z, f, g, 10.0, lo, hi, c1=1e-4, shrink=0.5,
+                                           min_step=1e-16)
+    assert t > 0 and ((z_new >= lo) & (z_new <= hi)).all()
+    np.testing.assert_array_equal(z_new, np.clip(z - t * g, lo, hi))
+    assert f_new <= f + 1e-4 * g @ (z_new - z) and f_new < f
+
+
 def test_huge_first_step_near_infeasibility_still_converges(monkeypatch):
-    monkeypatch.setattr(steepest, "ARMIJO_FIRST_STEP", 1e6)
     task = make_task("bounce", n_impacts=4)
     # Close to infeasible: 0.02 rad more on the first leg and impact 4 is below the floor.
     guess = np.array([R + 0.2, L, R, L])
@@ -166,7 +182,7 @@ def test_huge_first_step_near_infeasibility_still_converges(monkeypatch):
         return obj_values[-1]
 
     monkeypatch.setattr(Objective, "value", value)
-    res = plan(task, "steepest", initial_guess=guess, maxiter=2000)
+    res = plan(task, "steepest", initial_guess=guess, maxiter=2000, options={"first_step": 1e6})
     assert math.inf in obj_values
     assert res.success, res.message
     np.testing.assert_allclose(res.angles, [R, L, R, L], atol=1e-3)
@@ -186,8 +202,10 @@ def test_line_search_gives_up_without_crashing():
 
     task = make_task("bounce", n_impacts=2)
     start = task.initial_guess.ravel()
+    lo, hi = control_bounds(task)
+    options = REGISTRY["steepest"].resolve(None)
     z, f, g, nit, success, message, history = steepest.steepest_descent(
-        Cliff(task), start, tol=1e-5, maxiter=10
+        Cliff(task), start, lo, hi, tol=1e-5, maxiter=10, **options
     )
     assert not success and nit == 0 and "line search" in message
     np.testing.assert_array_equal(z, start)
