@@ -255,7 +255,8 @@ def shown_url(url: str) -> str:
 
 def open_storage(url: str, heartbeat: int):
     """Optuna's ``RDBStorage`` at ``url`` with a heartbeat every ``heartbeat`` s, a grace period of
-    three beats, and a dead worker's trial re-queued (up to 3 times) with the same values.
+    three beats, and a dead worker's trial re-queued (up to 3 times) with the same values. Workers
+    that start on a new database at once race to create its tables: the losers try again.
 
     Raises:
         ValueError: if the database cannot be reached (its message, one line).
@@ -263,17 +264,27 @@ def open_storage(url: str, heartbeat: int):
     import optuna
     import sqlalchemy.exc
 
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
-        try:
-            return optuna.storages.RDBStorage(
-                url, engine_kwargs={"connect_args": {"timeout": 60}} if url.startswith("sqlite") else None,
-                heartbeat_interval=heartbeat, grace_period=3 * heartbeat,
-                heartbeat_stale_trial_callback=optuna.storages.RetryHeartbeatStaleTrialCallback(max_retry=3),
-            )
-        except (sqlalchemy.exc.SQLAlchemyError, ImportError) as exc:
-            first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-            raise ValueError(f"cannot open the storage {shown_url(url)}: {first}") from exc
+    engine = {"connect_args": {"timeout": 60}} if url.startswith("sqlite") else None
+    for attempt in range(3):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+            try:
+                return optuna.storages.RDBStorage(
+                    url, engine_kwargs=engine,
+                    heartbeat_interval=heartbeat, grace_period=3 * heartbeat,
+                    heartbeat_stale_trial_callback=optuna.storages.RetryHeartbeatStaleTrialCallback(max_retry=3),
+                )
+            except sqlalchemy.exc.IntegrityError as exc:  # workers creating a new database's tables at once
+                if attempt == 2:
+                    raise ValueError(f"cannot open the storage {shown_url(url)}: {_first_line(exc)}") from exc
+                time.sleep(1.0)
+            except (sqlalchemy.exc.SQLAlchemyError, ImportError) as exc:
+                raise ValueError(f"cannot open the storage {shown_url(url)}: {_first_line(exc)}") from exc
+
+
+def _first_line(exc: BaseException) -> str:
+    text = str(exc).strip()
+    return text.splitlines()[0] if text else type(exc).__name__
 
 
 # -- one trial -------------------------------------------------------------------------------

@@ -39,6 +39,7 @@ def results_table(text: str) -> list[list[str]]:
     return rows
 
 
+@pytest.mark.slow
 def test_sigint_then_resume_gives_the_uninterrupted_table(tmp_path):
     whole = compare(*QUICK, "--out", str(tmp_path / "whole"))
     assert whole.returncode == 0, whole.stderr
@@ -96,22 +97,30 @@ def test_unfinished_run_folder_is_retrained(tmp_path):
     (["--storage", "postgresql://nobody@127.0.0.1:1/none"], "--storage and --study go together"),
     (["--storage", "mysql://x/y", "--study", "s"], "--storage 'mysql://x/y'"),
 ])
-def test_bad_settings_are_refused_before_any_work(tmp_path, args, message):
+def test_bad_settings_are_refused_before_any_work(tmp_path, capsys, args, message):
+    from agents.compare import main
+
     out = tmp_path / "out"
-    proc = compare(*QUICK, *args, "--out", str(out), timeout=60)
-    assert proc.returncode == 2
-    assert proc.stderr.startswith("parkour-compare: error: ") and message in proc.stderr
-    assert len(proc.stderr.strip().splitlines()) == 1
+    with pytest.raises(SystemExit) as exit_info:
+        main([*QUICK, *args, "--out", str(out)])
+    stderr = capsys.readouterr().err
+    assert exit_info.value.code == 2, stderr
+    assert stderr.startswith("parkour-compare: error: ") and message in stderr
+    assert len(stderr.strip().splitlines()) == 1
     assert not out.exists()
 
 
-def test_other_settings_on_a_comparison_folder_are_refused(tmp_path):
+def test_other_settings_on_a_comparison_folder_are_refused(tmp_path, capsys):
+    from agents.compare import main
+
     out = tmp_path / "out"
     out.mkdir()
     (out / runs.MARKER_FILE).write_text(json.dumps({"kind": "comparison", "version": 1}))
     (out / "grid.json").write_text(json.dumps({"tasks": ["climb"]}))
     before = sorted(os.listdir(out))
-    proc = compare(*QUICK, "--out", str(out), timeout=60)
-    assert proc.returncode == 2 and "holds a comparison of other settings" in proc.stderr
-    assert "tasks: ['climb'] there, ['bounce'] now" in proc.stderr
+    with pytest.raises(SystemExit) as exit_info:
+        main([*QUICK, "--out", str(out)])
+    stderr = capsys.readouterr().err
+    assert exit_info.value.code == 2 and "holds a comparison of other settings" in stderr
+    assert "tasks: ['climb'] there, ['bounce'] now" in stderr
     assert sorted(os.listdir(out)) == before

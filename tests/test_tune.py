@@ -102,15 +102,16 @@ def test_storage_urls(tmp_path):
     (["--storage", "postgresql://nobody@127.0.0.1:1/none"], "cannot open the storage"),
     (["--study", " "], "--study must not be empty"),
 ])
-def test_bad_arguments_are_refused_before_any_work(tmp_path, args, message):
+def test_bad_arguments_are_refused_before_any_work(tmp_path, capsys, args, message):
+    from agents.tune import main
+
     out = tmp_path / "out"
-    base = {"--task": "bounce", "--algo": "sac", "--trials": "2"}
-    for flag, value in zip(args[::2], args[1::2], strict=True):
-        base[flag] = value
-    proc = tune(*TINY, *[x for kv in base.items() for x in kv], "--out", str(out), timeout=60)
-    assert proc.returncode == 2, proc.stderr
-    assert proc.stderr.startswith("parkour-tune: error: ") and message in proc.stderr
-    assert len(proc.stderr.strip().splitlines()) == 1
+    with pytest.raises(SystemExit) as exit_info:
+        main(["--task", "bounce", "--algo", "sac", "--trials", "2", *TINY, *args, "--out", str(out)])
+    stderr = capsys.readouterr().err
+    assert exit_info.value.code == 2, stderr
+    assert stderr.startswith("parkour-tune: error: ") and message in stderr
+    assert len(stderr.strip().splitlines()) == 1
     assert not out.exists()
 
 
