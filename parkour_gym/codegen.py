@@ -51,7 +51,7 @@ import tempfile
 from pathlib import Path
 
 #: Bump when the generated code's conventions change (it is part of the cache key too).
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
 
 _NUMPY_PREAMBLE = '''import math
 
@@ -77,6 +77,24 @@ def _filled(B, layout):
             _TEMPLATES.clear()
         _TEMPLATES[key] = template
     return template.copy()
+'''
+
+
+_COMPILED_PREAMBLE = '''import math
+
+import numpy
+from numba import float64, njit
+from numba.types import UniTuple
+
+# IEEE semantics as numpy's (a division by zero gives inf or NaN, which the checks catch), no
+# fast-math reassociation: the same operations in the same order as the numpy kernels.
+_jit = njit(cache=True, error_model="numpy")
+
+
+def _scalar(count):
+    """Compiled at import (or loaded from the cache) for ``count`` float64 arguments, so that
+    int arguments are converted, not compiled again."""
+    return njit((float64,) * count, cache=True, error_model="numpy")
 '''
 
 
@@ -108,22 +126,81 @@ def cache_key(spec, controls: tuple[str, ...]) -> str:
     return digest.hexdigest()[:16]
 
 
-def load_kernels(spec, controls: tuple[str, ...]):
-    """The generated kernel module of ``spec`` with ``controls``, generating it on a miss."""
-    key = cache_key(spec, controls)
-    name = f"parkour_gym_kernels_{spec.name.replace('-', '_')}_{key}"
-    if name in sys.modules:
-        return sys.modules[name]
-    path = cache_folder() / f"{name}.py"
-    if not path.exists():
-        source = generate_source(spec, controls)
-        tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-        tmp.write_text(source)
-        os.replace(tmp, path)  # atomic: concurrent generators write the same text
+def _module_name(spec, controls: tuple[str, ...]) -> str:
+    return f"parkour_gym_kernels_{spec.name.replace('-', '_')}_{cache_key(spec, controls)}"
+
+
+def _import(name: str, path: Path):
     module_spec = importlib.util.spec_from_file_location(name, path)
     module = importlib.util.module_from_spec(module_spec)
-    module_spec.loader.exec_module(module)
-    sys.modules[name] = module
+    sys.modules[name] = module  # before running it: numba's cache finds the module by name
+    try:
+        module_spec.loader.exec_module(module)
+    except BaseException:
+        del sys.modules[name]
+        raise
+    return module
+
+
+def _generated(spec, controls: tuple[str, ...]) -> Path:
+    """The numpy kernels' file, with the compiled kernels' file beside it, generated on a miss."""
+    name = _module_name(spec, controls)
+    path = cache_folder() / f"{name}.py"
+    compiled = path.with_name(f"{name}_compiled.py")
+    if not path.exists() or not compiled.exists():
+        sources = generate_sources(spec, controls)
+        for target, source in ((compiled, sources[1]), (path, sources[0])):
+            tmp = target.with_name(f".{target.name}.{os.getpid()}.tmp")
+            tmp.write_text(source)
+            os.replace(tmp, target)  # atomic: concurrent generators write the same text
+    return path
+
+
+def load_kernels(spec, controls: tuple[str, ...]):
+    """The generated numpy kernel module of ``spec`` with ``controls``, generating it on a miss."""
+    name = _module_name(spec, controls)
+    if name in sys.modules:
+        return sys.modules[name]
+    return _import(name, _generated(spec, controls))
+
+
+#: Set to a non-empty value to use the numpy kernels even where numba is installed.
+NO_NUMBA_VARIABLE = "PARKOUR_GYM_NO_NUMBA"
+
+#: Why the compiled kernels of a module name are not used (``load_compiled`` returned None).
+COMPILE_FAILURES: dict[str, str] = {}
+
+
+def load_compiled(spec, controls: tuple[str, ...]):
+    """The numba-compiled kernels of ``spec`` with ``controls`` (``@njit(cache=True)``), or
+    ``None`` where they cannot be used: numba missing, ``$PARKOUR_GYM_NO_NUMBA`` set, a flight
+    integrated at run time (its flight is scipy's), or a kernel that does not compile (the
+    reason is kept in :data:`COMPILE_FAILURES` and warned about once). The callers then use
+    :func:`load_kernels`' numpy kernels, generated from the same expressions.
+
+    The step's kernels (``flight``, ``impact``, ``start_state``, ``step_batch``) are compiled,
+    or loaded from numba's cache beside the source, here; the derivatives on first use.
+    """
+    name = _module_name(spec, controls) + "_compiled"
+    if name in sys.modules or name in COMPILE_FAILURES:
+        return sys.modules.get(name)
+    if os.environ.get(NO_NUMBA_VARIABLE):
+        return None
+    kernels = load_kernels(spec, controls)
+    if kernels.INTEGRATED or importlib.util.find_spec("numba") is None:
+        return None
+    path = _generated(spec, controls).with_name(f"{name}.py")
+    try:
+        module = _import(name, path)
+        module.warm_up()
+    except Exception as err:  # numba's typing and lowering errors have no common base
+        sys.modules.pop(name, None)
+        COMPILE_FAILURES[name] = f"{type(err).__name__}: {str(err).splitlines()[0] if str(err) else ''}"
+        import warnings
+
+        warnings.warn(f"{spec.name}: the compiled kernels failed ({COMPILE_FAILURES[name]}); "
+                      "using the numpy kernels", RuntimeWarning, stacklevel=2)
+        return None
     return module
 
 
@@ -131,7 +208,14 @@ def load_kernels(spec, controls: tuple[str, ...]):
 
 
 def generate_source(spec, controls: tuple[str, ...]) -> str:
-    """The Python source of the kernel module of ``spec`` with ``controls`` (sympy needed)."""
+    """The Python source of the numpy kernel module of ``spec`` with ``controls`` (sympy needed)."""
+    return generate_sources(spec, controls)[0]
+
+
+def generate_sources(spec, controls: tuple[str, ...]) -> tuple[str, str]:
+    """The sources of the numpy kernel module and of the compiled (numba) one, from one
+    derivation: the same common subexpressions, printed as numpy columns and as scalar
+    :mod:`math` code in loops over the rows (sympy needed)."""
     import sympy as sp
 
     from parkour_gym.symbolic import Symbols
@@ -146,7 +230,8 @@ def generate_source(spec, controls: tuple[str, ...]) -> str:
     params = list(symbols.params)
     constants = list(eqs.constants.items())
     if eqs.flow is not None:
-        return _integrated_source(sp, eqs, symbols, controls, xi)
+        return (_integrated_source(sp, eqs, symbols, controls, xi),
+                "# An integrated flight (scipy's solve_ivp): no compiled kernels.\n")
     flight_conditions = list(eqs.flight_conditions) + [
         (r, sp.sympify(c).subs(dict(zip(x, sp.Matrix(eqs.flight).subs(t, T), strict=True)),
                                simultaneous=True), msg) for r, c, msg in eqs.landing_conditions]
@@ -224,6 +309,30 @@ def generate_source(spec, controls: tuple[str, ...]) -> str:
     out.append("\n".join(lines))
     out.append(_start_state_source(sp, gen, eqs, x, params, code_of))
 
+    # The compiled kernels: the same scalar stages (a failure returns zeros, not None, so the
+    # tuple types unify), and the batched functions as loops over the rows.
+    cout = [_COMPILED_PREAMBLE + f"\nN_STATE, N_INPUT, N_PARAM = {n}, {len(u)}, {len(params)}\n"
+            f"GUARD_ONLY = {guard_only!r}\n"]
+    fail = "0.0, (" + "0.0, " * n + ")"
+    lines = [f"@_scalar({len(scalar_args)})", f"def flight({', '.join(scalar_args)}):",
+             f"    if not math.isfinite({' + '.join(str(v) for v in x + u)}):",
+             f"        if not ({' and '.join(f'math.isfinite({v})' for v in x + u)}):",
+             f"            return {nf}, {fail}"]
+    gen.scalar_stage(flight_items, "_f", lines, fail, as_float=True)
+    lines.append("    return 0, T, _out")
+    cout.append("\n".join(lines))
+    lines = [f"@_scalar({n + len(u) + len(params)})",
+             f"def impact({', '.join(str(v) for v in x + u + params)}):"]
+    gen.scalar_stage(impact_items, "_i", lines, fail, as_float=True)
+    lines.append("    return 0, 0.0, _out")
+    cout.append("\n".join(lines))
+    cout.append(_start_state_source(sp, gen, eqs, x, params, code_of, compiled=True))
+
+    def both(name, *args, **kwargs):
+        out.append(gen.batch_function(name, *args, **kwargs))
+        cout.append(gen.loop_function(name, *args, **kwargs))
+
+
     # Batched step: the same stages on columns; the impact stage rebinds the state's names to
     # the pre-impact columns.
     lines = [f"def step_batch(X, U, {'T_, ' if guard_only else ''}P):", "    B = len(X)",
@@ -260,19 +369,17 @@ def generate_source(spec, controls: tuple[str, ...]) -> str:
 
     # Derivatives.
     phi = flight.jacobian(x).subs(t, T)
-    out.append(gen.batch_function(
-        "flight_jacobian", x, u, params, with_T=True,
+    both("flight_jacobian", x, u, params, with_T=True,
         outputs=[("d_tau_d_state", (n,), {(i,): d_T[i] for i in range(n)}),
                  ("d_tau_d_control", (m,), {(j,): d_T[n + j] for j in range(m)}),
                  ("phi", (n, n), {(i, j): phi[i, j] for i in range(n) for j in range(n)}),
                  ("f_start", (n,), {(i,): flow_start[i] for i in range(n)}),
-                 ("f_end", (n,), {(i,): flow_end[i] for i in range(n)})]))
+                 ("f_end", (n,), {(i,): flow_end[i] for i in range(n)})])
     d_delta_x = delta.jacobian(x)
     d_delta_c = delta.jacobian(xi)
-    out.append(gen.batch_function(
-        "impact_jacobian", x, u, params, with_T=False,
+    both("impact_jacobian", x, u, params, with_T=False,
         outputs=[("d_state", (n, n), {(i, j): d_delta_x[i, j] for i in range(n) for j in range(n)}),
-                 ("d_control", (n, m), {(i, j): d_delta_c[i, j] for i in range(n) for j in range(m)})]))
+                 ("d_control", (n, m), {(i, j): d_delta_c[i, j] for i in range(n) for j in range(m)})])
     # Flight Hessian over (x, tau, xi): tau enters linearly, so its rows and columns are zero.
     P = n + 1 + m
     pos = list(range(n)) + list(range(n + 1, P))  # index of w_a among (x, tau, xi)
@@ -284,25 +391,66 @@ def generate_source(spec, controls: tuple[str, ...]) -> str:
     for a in range(n + m):
         for b in range(n + m):
             entries[(n, pos[a], pos[b])] = d2_T[a][b]
-    out.append(gen.batch_function("flight_hessian", x, u, params, with_T=True,
-                                  outputs=[("H", (n + 1, P, P), entries)], symmetric=True))
+    both("flight_hessian", x, u, params, with_T=True,
+         outputs=[("H", (n + 1, P, P), entries)], symmetric=True)
     v = x + xi
     entries = {(i, a, b): sp.diff(delta[i], v[a], v[b])
                for i in range(n) for a in range(n + m) for b in range(n + m)}
-    out.append(gen.batch_function("impact_hessian", x, u, params, with_T=False,
-                                  outputs=[("H", (n, n + m, n + m), entries)], symmetric=True))
-    out.append(gen.batch_function("flight_at", x, [], params, with_T=False, time_arg=True,
-                                  outputs=[("X", (n,), {(i,): flight[i] for i in range(n)})]))
+    both("impact_hessian", x, u, params, with_T=False,
+         outputs=[("H", (n, n + m, n + m), entries)], symmetric=True)
+    both("flight_at", x, [], params, with_T=False, time_arg=True,
+         outputs=[("X", (n,), {(i,): flight[i] for i in range(n)})])
     if eqs.duration is None:
         G_t = sp.sympify(eqs.guard).subs(dict(zip(x, flight, strict=True)), simultaneous=True)
-        out.append(gen.batch_function("guard", x, u, params, with_T=False, time_arg=True,
-                                      outputs=[("g", (), {(): G_t})]))
-        out.append(gen.batch_function("guard_rate", x, u, params, with_T=False, time_arg=True,
-                                      outputs=[("g", (), {(): sp.diff(G_t, t)})]))
-    return "\n\n".join(out) + "\n"
+        both("guard", x, u, params, with_T=False, time_arg=True,
+         outputs=[("g", (), {(): G_t})])
+        both("guard_rate", x, u, params, with_T=False, time_arg=True,
+         outputs=[("g", (), {(): sp.diff(G_t, t)})])
+    cout.append(_compiled_step_batch(x, u, params, guard_only))
+    return "\n\n".join(out) + "\n", "\n\n\n".join(cout) + "\n"
 
 
-def _start_state_source(sp, gen, eqs, x, params, code_of) -> str:
+def _compiled_step_batch(x, u, params, guard_only: bool) -> str:
+    """The compiled ``step_batch``: the scalar ``flight`` and ``impact`` of each row (failed rows
+    hold the row's input state and duration 0; the caller makes them finite)."""
+    n = len(x)
+    xs = ", ".join(f"X[_r, {i}]" for i in range(n))
+    us = ", ".join(f"U[_r, {i}]" for i in range(len(u)))
+    ps = ", ".join(f"P[{i}]" for i in range(len(params)))
+    signature = (f"(float64[:, ::1], float64[:, ::1], {'float64[::1], ' if guard_only else ''}"
+                 f"UniTuple(float64, {len(params)}))")
+    lines = [f"@njit({signature}, cache=True, error_model='numpy')",
+             f"def step_batch(X, U, {'T_, ' if guard_only else ''}P):",
+             "    B = X.shape[0]",
+             "    T = numpy.zeros(B)",
+             f"    X_minus = numpy.empty((B, {n}))",
+             f"    X_plus = numpy.empty((B, {n}))",
+             "    code = numpy.zeros(B, dtype=numpy.int64)",
+             "    for _r in range(B):",
+             f"        _c, _t, _m = flight({xs}, {us}, {ps}{', T_[_r]' if guard_only else ''})",
+             "        if _c == 0:",
+             f"            _c, _, _p = impact({', '.join(f'_m[{i}]' for i in range(n))}, {us}, {ps})",
+             "        if _c == 0:",
+             "            T[_r] = _t"]
+    lines += [f"            X_minus[_r, {i}] = _m[{i}]\n            X_plus[_r, {i}] = _p[{i}]"
+              for i in range(n)]
+    lines += ["        else:", "            code[_r] = _c"]
+    lines += [f"            X_minus[_r, {i}] = X[_r, {i}]\n            X_plus[_r, {i}] = X[_r, {i}]"
+              for i in range(n)]
+    lines.append("    return T, X_minus, X_plus, code")
+    # warm_up: compile (or load from numba's cache) the step's kernels once, on zeros.
+    args = ", ".join(["0.0"] * (n + len(u) + len(params) + (1 if guard_only else 0)))
+    warm = ["def warm_up():",
+            '    """Compile, or load from the cache, the kernels of a step (raises if one fails)."""',
+            f"    flight({args})",
+            f"    impact({', '.join(['0.0'] * (n + len(u) + len(params)))})",
+            f"    start_state({', '.join(['0.0'] * (n + len(params)))})",
+            f"    step_batch(numpy.zeros((1, {n})), numpy.zeros((1, {len(u)})), "
+            f"{'numpy.zeros(1), ' if guard_only else ''}({', '.join(['0.0'] * len(params))},))"]
+    return "\n".join(lines) + "\n\n\n" + "\n".join(warm)
+
+
+def _start_state_source(sp, gen, eqs, x, params, code_of, compiled: bool = False) -> str:
     """``start_state(x_1..x_n, p_1..) -> (code, 0.0, None)``: the flight conditions that depend
     on the state and the parameters alone (no input, no flight time), in check order.
 
@@ -314,9 +462,11 @@ def _start_state_source(sp, gen, eqs, x, params, code_of) -> str:
     allowed |= {c for c, value in eqs.constants.items() if sp.sympify(value).free_symbols <= allowed}
     items = [("check", code_of[r], c) for r, c, _ in eqs.flight_conditions
              if sp.sympify(c).free_symbols <= allowed]
-    lines = [f"def start_state({', '.join(str(v) for v in x + params)}):"]
-    gen.scalar_stage(items, "_z", lines, "0.0, None")
-    lines.append("    return 0, 0.0, None")
+    lines = [f"@_scalar({len(x) + len(params)})"] if compiled else []
+    lines.append(f"def start_state({', '.join(str(v) for v in x + params)}):")
+    result = "0.0" if compiled else "0.0, None"
+    gen.scalar_stage(items, "_z", lines, result)
+    lines.append(f"    return 0, {result}")
     return "\n".join(lines)
 
 
@@ -391,7 +541,7 @@ def _integrated_source(sp, eqs, symbols, controls, xi) -> str:
     entries = {(i, a, b): sp.diff(delta[i], v[a], v[b])
                for i in range(n) for a in range(n + m) for b in range(n + m)}
     out.append(gen.batch_function("impact_hessian", x, u, params, with_T=False,
-                                  outputs=[("H", (n, n + m, n + m), entries)], symmetric=True))
+         outputs=[("H", (n, n + m, n + m), entries)], symmetric=True))
     return "\n\n".join(out) + "\n"
 
 
@@ -472,12 +622,13 @@ class _Writer:
 
     # -- scalar --------------------------------------------------------------------------
 
-    def scalar_stage(self, items, tag, lines, result: str) -> None:
+    def scalar_stage(self, items, tag, lines, result: str, as_float: bool = False) -> None:
         """Append the lines of a stage that returns ``(code, ...)`` at the first failed check.
 
         Each intermediate is computed just before the first item that needs it, so nothing is
         evaluated (no division, no square root) before the conditions listed ahead of it hold.
-        ``result`` is the tuple returned on failure after the code.
+        ``result`` is the tuple returned on failure after the code; ``as_float`` makes each
+        output a float (an integer constant too: numba's tuples then have one type).
         """
         sp, pr = self.sp, self.py_printer
         pending, items = self._stage(items, tag)
@@ -502,7 +653,10 @@ class _Writer:
             else:
                 for item in e:
                     emit(item)
-                lines.append(f"    _out = ({', '.join(pr.doprint(item) for item in e)},)")
+                printed = [pr.doprint(item) for item in e]
+                if as_float:
+                    printed = [f"float({p})" for p in printed]
+                lines.append(f"    _out = ({', '.join(printed)},)")
                 if kind == "finite":
                     # Finite outputs whose sum overflows are finite: check those one by one.
                     total = " + ".join(f"_out[{i}]" for i in range(len(e)))
@@ -554,7 +708,32 @@ class _Writer:
                        symmetric=False) -> str:
         """A function filling ``(B, *shape)`` arrays entry by entry (constant entries come from
         a cached template; only the columns and parameters used are read)."""
-        sp, pr = self.sp, self.np_printer
+        pr = self.np_printer
+        args, flat, fixed, pending, items, used = self._entries(u, with_T, time_arg, outputs,
+                                                                 symmetric)
+        lines = [f"def {name}({', '.join(args)}):", "    B = len(X)"]
+        lines += [line for line, sym in self._column_lines(x, u, params, with_T, time_arg) if sym in used]
+        lines += [f"    {sym} = {pr.doprint(value)}" for sym, value in pending]
+        head = []
+        for label, shape, _ in outputs:  # the arrays are named _<label>: no symbol starts with _
+            layout = f"_{name}_{label}"
+            head.append(f"{layout} = len(_LAYOUTS)\n_LAYOUTS.append(({shape!r}, {tuple(fixed[label])!r}))")
+            lines.append(f"    _{label} = _filled(B, {layout})")
+        for (label, index, _), e in zip(flat, items[0][2] if items else [], strict=True):
+            at = ", ".join(str(i) for i in index)
+            target = f"_{label}[:, {at}]" if index else f"_{label}[:]"
+            lines.append(f"    {target} = {pr.doprint(e)}")
+            if symmetric and len(index) == 3 and index[2] != index[1]:
+                lines.append(f"    _{label}[:, {index[0]}, {index[2]}, {index[1]}] = _{label}[:, {at}]")
+        lines.append(f"    return {', '.join('_' + label for label, _, _ in outputs)}")
+        return "\n".join(head) + "\n\n\n" + "\n".join(lines)
+
+
+    def _entries(self, u, with_T, time_arg, outputs, symmetric):
+        """What a batched function computes: ``(args, flat, fixed, pending, items, used)``: its
+        arguments, the non-constant entries ``(label, index, expr)``, the constant entries per
+        output, the common subexpressions, the entries rewritten in them, the symbols read."""
+        sp = self.sp
         args = (["X"] + (["U"] if u else []) + (["T_"] if with_T else [])
                 + (["t_"] if time_arg else []) + ["P"])
         flat, fixed = [], {label: [] for label, _, _ in outputs}
@@ -572,22 +751,41 @@ class _Writer:
                     flat.append((label, index, e))
         pending, items = self._stage([("output", None, [e for _, _, e in flat])], "_b")
         used = set().union(*(v.free_symbols for _, v in pending), *(e.free_symbols for _, _, e in flat))
-        lines = [f"def {name}({', '.join(args)}):", "    B = len(X)"]
-        lines += [line for line, sym in self._column_lines(x, u, params, with_T, time_arg) if sym in used]
-        lines += [f"    {sym} = {pr.doprint(value)}" for sym, value in pending]
-        head = []
-        for label, shape, _ in outputs:  # the arrays are named _<label>: no symbol starts with _
-            layout = f"_{name}_{label}"
-            head.append(f"{layout} = len(_LAYOUTS)\n_LAYOUTS.append(({shape!r}, {tuple(fixed[label])!r}))")
-            lines.append(f"    _{label} = _filled(B, {layout})")
+        return args, flat, fixed, pending, items, used
+
+    def loop_function(self, name, x, u, params, with_T, outputs, time_arg=False,
+                      symmetric=False) -> str:
+        """:meth:`batch_function`'s function compiled: the same entries in scalar :mod:`math`
+        code, in a loop over the rows (``@njit``)."""
+        pr = self.py_printer
+        args, flat, fixed, pending, items, used = self._entries(u, with_T, time_arg, outputs,
+                                                                 symmetric)
+        lines = ["@_jit", f"def {name}({', '.join(args)}):", "    B = X.shape[0]"]
+        column = {sym: line for line, sym in self._column_lines(x, u, params, with_T, time_arg)}
+        for sym, line in column.items():  # the parameters once, outside the loop
+            if sym in used and "P[" in line:
+                lines.append(line)
+        for label, shape, _ in outputs:
+            lines.append(f"    _{label} = numpy.zeros((B, {', '.join(str(d) for d in shape)}))"
+                         if shape else f"    _{label} = numpy.zeros(B)")
+        lines.append("    for _r in range(B):")
+        for sym, line in column.items():
+            if sym in used and "P[" not in line:
+                lines.append("    " + line.replace("[:, ", "[_r, ").replace("= T_", "= T_[_r]")
+                             .replace("= t_", "= t_[_r]"))
+        lines += [f"        {sym} = {pr.doprint(value)}" for sym, value in pending]
+        for label, _, _ in outputs:
+            for *index, value in fixed[label]:
+                lines.append(f"        _{label}[{', '.join(str(i) for i in ['_r', *index])}] = {value!r}")
         for (label, index, _), e in zip(flat, items[0][2] if items else [], strict=True):
-            at = ", ".join(str(i) for i in index)
-            target = f"_{label}[:, {at}]" if index else f"_{label}[:]"
-            lines.append(f"    {target} = {pr.doprint(e)}")
+            at = ", ".join(str(i) for i in ["_r", *index])
+            lines.append(f"        _{label}[{at}] = {pr.doprint(e)}")
             if symmetric and len(index) == 3 and index[2] != index[1]:
-                lines.append(f"    _{label}[:, {index[0]}, {index[2]}, {index[1]}] = _{label}[:, {at}]")
+                lines.append(f"        _{label}[_r, {index[0]}, {index[2]}, {index[1]}] = _{label}[{at}]")
+        if not flat and not any(fixed.values()):
+            lines.append("        pass")
         lines.append(f"    return {', '.join('_' + label for label, _, _ in outputs)}")
-        return "\n".join(head) + "\n\n\n" + "\n".join(lines)
+        return "\n".join(lines)
 
 
 def _dependency_order(pending):

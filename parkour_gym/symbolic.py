@@ -337,6 +337,9 @@ class SymbolicSystem(HybridImpactSystem):
     def _setup(self):
         spec = self.spec
         self._kernels = codegen.load_kernels(spec, self.controls)
+        #: The kernels the system runs: numba's compiled ones, else the numpy ones (the same
+        #: expressions; :func:`parkour_gym.codegen.load_compiled` says when).
+        self._fast = codegen.load_compiled(spec, self.controls) or self._kernels
         self._P = tuple(self.params._values[p.name] for p in spec.parameters if p.symbolic)
         self._control_index = tuple(spec.input_names.index(c) for c in self.controls)
         self._scheduled = tuple((spec.input_names.index(i.name), self.schedule.get(i.name, i.default))
@@ -436,7 +439,7 @@ class SymbolicSystem(HybridImpactSystem):
         """The first flight condition in the state and the parameters alone (no input, no
         flight time) that ``x`` fails, as ``"reason: message"``; ``None`` if it fails none."""
         try:
-            code = self._kernels.start_state(*(float(v) for v in x), *self._P)[0]
+            code = self._fast.start_state(*(float(v) for v in x), *self._P)[0]
         except (OverflowError, ZeroDivisionError, ValueError):
             code = self.failure_reasons.index("non_finite_input") + 1
         if not code:
@@ -511,9 +514,9 @@ class SymbolicSystem(HybridImpactSystem):
                 if math.isnan(T):
                     code = self._kernels.NO_IMPACT if all(map(math.isfinite, (*x, *u))) else 1
                 else:
-                    code, T, x_minus = self._kernels.flight(*x, *u, *self._P, T)
+                    code, T, x_minus = self._fast.flight(*x, *u, *self._P, T)
             else:
-                code, T, x_minus = self._kernels.flight(*x, *u, *self._P)
+                code, T, x_minus = self._fast.flight(*x, *u, *self._P)
         except (OverflowError, ZeroDivisionError, ValueError):
             code = 1  # math raises where numpy gives inf or NaN
         if code:
@@ -522,7 +525,7 @@ class SymbolicSystem(HybridImpactSystem):
 
     def _impact(self, k: int, x_minus: Sequence[float], u: Sequence[float]) -> tuple:
         try:
-            code, _, x_plus = self._kernels.impact(*x_minus, *u, *self._P)
+            code, _, x_plus = self._fast.impact(*x_minus, *u, *self._P)
         except (OverflowError, ZeroDivisionError, ValueError):
             code = 1
         if code:
@@ -569,19 +572,18 @@ class SymbolicSystem(HybridImpactSystem):
             ``(duration, x_minus, x_plus, failure)``, shapes ``(B,)``, ``(B, n)``, ``(B, n)``,
             ``(B,)``: ``failure`` is 0 or ``1 +`` the index of the reason in
             :attr:`failure_reasons`, the same as :meth:`step` would raise. Failed rows hold
-            finite placeholders (``x_minus = x_plus = x``, ``duration = 0``). The state arrays are
-            column-contiguous.
+            finite placeholders (``x_minus = x_plus = x``, ``duration = 0``).
         """
         if self._integrated:
             return self._integrated_step_batch(x, u)
         with np.errstate(all="ignore"):
             if self._guard_only:
                 T = self._durations(x, u)
-                out = self._kernels.step_batch(x, u, T, self._P)
+                out = self._fast.step_batch(_c(x), _c(u), T, self._P)
                 finite = np.isfinite(x).all(axis=1) & np.isfinite(u).all(axis=1)
                 out[3][np.isnan(T) & finite] = self._kernels.NO_IMPACT  # after non_finite_input
             else:
-                out = self._kernels.step_batch(x, u, self._P)
+                out = self._fast.step_batch(_c(x), _c(u), self._P)
         duration, x_minus, x_plus, failure = out
         if failure.any():
             bad = failure > 0
@@ -602,8 +604,8 @@ class SymbolicSystem(HybridImpactSystem):
         B, G = len(X), 256
         grid = np.linspace(0.0, tmax, G + 1)
         with np.errstate(all="ignore"):
-            g = self._kernels.guard(np.repeat(X, G + 1, axis=0), np.repeat(U, G + 1, axis=0),
-                                    np.tile(grid, B), self._P).reshape(B, G + 1)
+            g = self._fast.guard(_c(np.repeat(X, G + 1, axis=0)), _c(np.repeat(U, G + 1, axis=0)),
+                                 np.tile(grid, B), self._P).reshape(B, G + 1)
             below = np.maximum.accumulate(g < 0, axis=1)  # negative at or before each sample
             hit = (g[:, 1:] >= 0) & below[:, :-1]
             found = hit.any(axis=1)
@@ -611,7 +613,7 @@ class SymbolicSystem(HybridImpactSystem):
             lo, hi = grid[j], grid[j + 1]
             for _ in range(60):
                 mid = 0.5 * (lo + hi)
-                above = self._kernels.guard(X, U, mid, self._P) >= 0
+                above = self._fast.guard(_c(X), _c(U), _c(mid), self._P) >= 0
                 hi = np.where(above, mid, hi)
                 lo = np.where(above, lo, mid)
         return np.where(found, hi, np.nan)
@@ -620,15 +622,15 @@ class SymbolicSystem(HybridImpactSystem):
         if self._integrated:
             return self._integrated_flight_derivatives(k, x_prev, tau_prev, xi, tau, x_minus)
         U = self.impact_inputs_batch(k, xi)
-        d_state, d_control, phi, f_start, f_end = self._kernels.flight_jacobian(
-            x_prev, U, np.asarray(tau) - np.asarray(tau_prev), self._P)
+        d_state, d_control, phi, f_start, f_end = self._fast.flight_jacobian(
+            _c(x_prev), U, _c(np.asarray(tau) - np.asarray(tau_prev)), self._P)
         return FlightDerivatives(d_tau_d_control=d_control, d_tau_d_state=d_state,
                                  d_tau_d_time=np.ones(len(k)), phi=phi, f_start=f_start,
                                  f_end=f_end)
 
     def impact_map_derivatives_batch(self, k, x_minus, xi):
-        d_state, d_control = self._kernels.impact_jacobian(
-            x_minus, self.impact_inputs_batch(k, xi), self._P)
+        d_state, d_control = self._fast.impact_jacobian(
+            _c(x_minus), self.impact_inputs_batch(k, xi), self._P)
         return ImpactMapDerivatives(d_state=d_state, d_control=d_control)
 
     def flight_derivatives(self, k, x_prev, tau_prev, xi, tau, x_minus):
@@ -646,11 +648,11 @@ class SymbolicSystem(HybridImpactSystem):
             raise NotImplementedError(
                 f"{self.spec.name} does not provide flight_second_derivatives (its flight is "
                 "integrated numerically); use a first-order or Gauss-Newton method")
-        return self._kernels.flight_hessian(x_prev, self.impact_inputs_batch(k, xi),
-                                            np.asarray(tau) - np.asarray(tau_prev), self._P)
+        return self._fast.flight_hessian(_c(x_prev), self.impact_inputs_batch(k, xi),
+                                         _c(np.asarray(tau) - np.asarray(tau_prev)), self._P)
 
     def impact_map_second_derivatives(self, k, x_minus, xi):
-        return self._kernels.impact_hessian(x_minus, self.impact_inputs_batch(k, xi), self._P)
+        return self._fast.impact_hessian(_c(x_minus), self.impact_inputs_batch(k, xi), self._P)
 
     def sample_flight(self, x_prev, tau_prev, tau, num=50):
         t = np.linspace(0.0, float(tau) - float(tau_prev), num)
@@ -661,7 +663,7 @@ class SymbolicSystem(HybridImpactSystem):
                             method="DOP853", t_eval=t, rtol=INTEGRATION_RTOL, atol=INTEGRATION_ATOL)
             return sol.y.T
         X = np.tile(np.asarray(x_prev, dtype=float), (num, 1))
-        return self._kernels.flight_at(X, t, self._P)
+        return self._fast.flight_at(X, _c(t), self._P)
 
     def torch_step(self, x: list, u: list):
         """One flight and impact on torch tensors (no checks): ``(duration, x_plus list)``.
@@ -757,6 +759,13 @@ class SymbolicSystem(HybridImpactSystem):
         """Draw the scene (no arguments) or the system at one impact (``spec.draw``)."""
         if self.spec.draw is not None:
             self.spec.draw(ax, self, x_minus, u)
+
+
+def _c(array) -> np.ndarray:
+    """``array`` as a writable C-contiguous float64 array, the one type the compiled kernels
+    are compiled for (a read-only array is copied)."""
+    array = np.ascontiguousarray(array, dtype=np.float64)
+    return array if array.flags.writeable else array.copy()
 
 
 def _single(batch):

@@ -342,7 +342,10 @@ def test_kernels_are_generated_once_and_imported_after(tmp_path):
     assert Path(path).stat().st_mtime_ns == stamp
     other, _ = build_in_a_fresh_process(tmp_path, True)
     assert other != path  # the choice of controls is part of the key
-    assert sorted(p.name for p in tmp_path.iterdir()) == sorted([Path(path).name, Path(other).name])
+    sources = [Path(p).name for p in (path, other)]
+    compiled = [name.replace(".py", "_compiled.py") for name in sources]  # numba's twins
+    assert (sorted(p.name for p in tmp_path.iterdir() if p.suffix == ".py")
+            == sorted(sources + compiled))
 
 
 def test_a_second_system_of_the_same_spec_shares_the_kernels():
