@@ -1,9 +1,10 @@
 """Policies, the one episode loop, evaluation on the same seeded episodes under four conditions.
 
 A policy is a run folder (PPO, SAC, TD3, BC, DAgger: :func:`agents.runs.load_run`), ``planner``
-(the open-loop planner, :class:`agents.planner_policy.PlannerPolicy`) or ``mpc`` (the
-receding-horizon planner). Every policy acts in the env of :func:`agents.runs.make_env` (no
-reward scaling) and answers ``predict(obs, deterministic=True)``.
+(the open-loop planner, :class:`agents.planner_policy.PlannerPolicy`), ``mpc`` (the
+receding-horizon planner) or ``robust-mpc`` (the receding-horizon planner that plans against
+the system's declared impact noise, :mod:`planners.robust`). Every policy acts in the env of
+:func:`agents.runs.make_env` (no reward scaling) and answers ``predict(obs, deterministic=True)``.
 
 * :class:`Policy`, :func:`load_policies`: the policies under evaluation;
 * :func:`run_episode`: the project's one episode loop;
@@ -112,7 +113,7 @@ class Policy:
     Attributes:
         name: its label in the tables (``planner``, ``mpc``, ``ppo``, ``ppo-s1``, ...).
         kind: ``planner`` or ``learned``.
-        source: ``planner``/``mpc`` or the run folder.
+        source: a planner policy name (``planner``, ``mpc``, ``robust-mpc``) or the run folder.
         task: the task it was trained on (``None``: any task).
         group: what several seeds of it share (the algo), for the seed-aggregated table.
         model: the SB3 model (learned policies).
@@ -137,7 +138,8 @@ class Policy:
 
 
 def load_policies(specs: list[str], allow_pickle: bool = False) -> list[Policy]:
-    """``planner``, ``mpc``, run folders or ``LABEL=FOLDER`` -> :class:`Policy` objects.
+    """Planner policy names (:data:`~agents.planner_policy.POLICY_NAMES`: ``planner``, ``mpc``,
+    ``robust-mpc``), run folders or ``LABEL=FOLDER`` -> :class:`Policy` objects.
 
     A run folder is labelled by its algo (``ppo``, ``bc``, ...), or ``LABEL``; labels that
     repeat on a task get ``-s<seed>`` appended (several seeds of one algo). Its model is rebuilt

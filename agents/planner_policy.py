@@ -50,11 +50,16 @@ import planners
 from agents.runs import action_from_inputs
 from parkour_gym.errors import ImpactError
 from parkour_gym.tasks import Task
+from planners.robust import DEFAULT_MARGIN, DEFAULT_SCENARIOS, robust_plan
 
 #: Policy modes.
-MODES = ("open_loop", "receding_horizon")
+MODES = ("open_loop", "receding_horizon", "robust_receding_horizon")
 #: The planner policies' names (on the command line, in the tables) -> their modes.
-POLICY_NAMES = {"planner": "open_loop", "mpc": "receding_horizon"}
+POLICY_NAMES = {"planner": "open_loop", "mpc": "receding_horizon",
+                "robust-mpc": "robust_receding_horizon"}
+
+#: Levenberg-Marquardt steps of robust-mpc's scenario plan from the task's own start (setup).
+SETUP_ITERATIONS = 50
 
 #: What a failed solve may raise; the policy falls back instead of crashing.
 _SOLVE_ERRORS = (ImpactError, ValueError, ArithmeticError)
@@ -70,11 +75,14 @@ class _EpisodeMemory:
         impact: impacts done when the plan was last made or used.
         next_tau: predicted time of the next impact (tracked only for tasks with an
             impact-time cost, else ``None``).
+        nominal: robust-mpc only: the nominal-cost plan beside the scenario plan ``controls``
+            (mpc's plan, warm-started from its own previous tail), shape ``(N, m)``.
     """
 
     controls: np.ndarray
     impact: int
     next_tau: float | None = None
+    nominal: np.ndarray | None = None
 
 
 def _single_env(env):
@@ -149,14 +157,33 @@ class PlannerPolicy:
         method: str | None = None,
         tol: float | None = None,
         maxiter: int | None = None,
+        scenarios: int = DEFAULT_SCENARIOS,
+        margin: float = DEFAULT_MARGIN,
+        noise_std: float | None = None,
+        seed: int = 0,
     ):
         mode = POLICY_NAMES.get(mode, mode)
         if mode not in MODES:
             raise ValueError(f"mode must be one of {MODES + tuple(POLICY_NAMES)}, got {mode!r}")
+        if isinstance(scenarios, bool) or not isinstance(scenarios, int) or scenarios < 0:
+            raise ValueError(f"scenarios must be an integer >= 0, got {scenarios!r}")
+        if not (isinstance(margin, int | float) and math.isfinite(margin) and margin >= 0):
+            raise ValueError(f"margin must be a finite number >= 0, got {margin!r}")
         self.env = _single_env(env)
         self.mode = mode
         self.method = method
         self.task: Task = self.env.unwrapped.task
+        if mode == "robust_receding_horizon" and self.task.system.noise_input is None:
+            raise ValueError(f"robust-mpc plans against the noise of the system's noise input; the "
+                             f"system of task {self.task.name!r} declares none")
+        if noise_std is None:
+            noise_std = self.env.unwrapped.convention.evaluation_noise[1]
+        if not (isinstance(noise_std, int | float) and math.isfinite(noise_std) and noise_std >= 0):
+            raise ValueError(f"noise_std must be a finite number >= 0, got {noise_std!r}")
+        self.noise_std = float(noise_std)
+        self.margin = float(margin)
+        self.scenario_draws = np.random.default_rng(seed).standard_normal(
+            (scenarios, self.task.n_impacts))
         self._n = self.task.system.state_dim
         self.observation_space = self.env.observation_space
         self.action_space = self.env.action_space
@@ -174,6 +201,11 @@ class PlannerPolicy:
         guess = np.array(self.task.initial_guess, dtype=float)
         nominal = self._solve(self.task, None, guess)
         self.nominal_controls = guess if nominal is None else nominal.x
+        self.robust_controls = None
+        if mode == "robust_receding_horizon":  # the episodes' warm start: the scenario plan
+            robust = robust_plan(self.task, self.noise_std, self.scenario_draws,
+                                 [self.nominal_controls, guess], self.margin, maxiter=SETUP_ITERATIONS)
+            self.robust_controls = robust.x if math.isfinite(robust.cost) else self.nominal_controls
         self.setup_seconds = time.perf_counter() - begin
 
     # -- SB3 interface --------------------------------------------------------------------
@@ -236,7 +268,7 @@ class PlannerPolicy:
         memory = None if (episode_start or k == 0) else self._memory.get(row)
         if memory is not None and memory.impact not in (k - 1, k):
             memory = None  # an observation out of sequence: re-plan
-        if memory is None or self.mode == "receding_horizon":
+        if memory is None or self.mode != "open_loop":
             memory = self._replan(x, k, memory)
             self._memory[row] = memory
         memory.impact = k
@@ -246,10 +278,19 @@ class PlannerPolicy:
         """Solve impacts ``k+1..N`` from post-impact state ``x``; the full-horizon plan."""
         tau0 = memory.next_tau if (memory is not None and memory.next_tau is not None) else None
         tail = self.task.with_start(x, first_impact=k + 1, tau0=tau0)
-        previous = None if memory is None else memory.controls
-        controls = (self.nominal_controls if previous is None else previous).copy()
+        robust = self.mode == "robust_receding_horizon"
+        if memory is None:
+            previous, nominal = None, self.nominal_controls.copy()
+            controls = (self.robust_controls if robust else self.nominal_controls).copy()
+        else:
+            previous, controls = memory.controls, memory.controls.copy()
+            nominal = controls if memory.nominal is None else memory.nominal.copy()
         cold = tail.guess_from(x)
-        result = self._solve(tail, controls[k:], cold)
+        result = self._solve(tail, nominal[k:], cold)
+        if robust:
+            if result is not None:
+                nominal[k:] = result.x
+            result = self._robust(tail, [controls[k:], nominal[k:], cold])
         if result is not None:
             controls[k:] = result.x
         elif previous is not None:
@@ -263,7 +304,21 @@ class PlannerPolicy:
                 next_tau = float(tail.rollout(controls[k:]).taus[0])
             except _SOLVE_ERRORS:
                 next_tau = None
-        return _EpisodeMemory(controls=controls, impact=k, next_tau=next_tau)
+        return _EpisodeMemory(controls=controls, impact=k, next_tau=next_tau,
+                              nominal=nominal if robust else None)
+
+    def _robust(self, tail: Task, starts: list[np.ndarray]):
+        """The scenario plan of ``tail`` (:func:`planners.robust.robust_plan`) from the best
+        admissible of ``starts``, or ``None`` if none is admissible even without a margin."""
+        first = self.task.n_impacts - tail.n_impacts
+        robust = robust_plan(tail, self.noise_std, self.scenario_draws[:, first:], starts,
+                             self.margin)
+        if not math.isfinite(robust.cost):
+            self._count("no_admissible_start")
+            return None
+        if robust.margin < self.margin:
+            self._count("reduced_margin")
+        return robust
 
     def _solve(self, task: Task, warm: np.ndarray | None, cold: np.ndarray):
         """The best of a warm-started and (if needed) a cold-started solve, or ``None``."""

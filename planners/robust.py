@@ -1,0 +1,428 @@
+"""Planning under the per-impact noise a system declares: scenario costs and a noise margin.
+
+An environment adds Gaussian noise ``N(0, sigma^2)`` to one impact input of its system at every
+impact (the system's ``noise_input``: the ParkourBot's energy ``E``, the juggler's restitution
+``e``). A plan made for the nominal input can sit on the edge of the feasible set (the
+receding-horizon planner's last climb impact leaves almost no horizontal rebound, and a
+below-nominal energy draw makes it ``rebound_into_wall``). This module plans the remaining
+impacts of a task against that noise, with two ingredients that :func:`robust_plan` combines:
+
+* **Scenario cost** (sample average with common random numbers): ``S`` fixed draws
+  ``eps[s, k] ~ N(0, 1)`` (one row per scenario, one column per impact, drawn once, so the cost is
+  a smooth deterministic function of the controls), each flown with the noise input
+  ``u_k = nominal_k + sigma eps[s, k]``; the cost is ``J_bar(xi) = 1/S sum_s J(xi; eps_s)``.
+  ``S = 0`` is the nominal cost (one scenario, ``eps = 0``).
+* **Margin constraint**: a plan is admissible only if every cost scenario and every *margin
+  scenario* is feasible; the margin scenarios put ``+- margin * sigma`` on one impact at a time
+  (``2 N`` of them), so no draw within ``margin`` standard deviations at any single impact can make
+  the plan's nominal continuation fail. This is the feasibility-aware tail: the last impacts'
+  rebound is checked against the noise even where the cost does not weigh it.
+
+Every ``J(xi; eps_s)`` is a sum of squares (:mod:`planners.least_squares`), so ``J_bar`` is one:
+the residuals of all scenarios stacked and scaled by ``1/sqrt(S)``. The solver is
+Levenberg-Marquardt on that stack, its trial points projected onto the control box
+(:func:`planners.bounds.control_bounds`) and rejected where any scenario is infeasible, like the
+planner's own line searches. All scenarios are flown together by the system's ``step_batch``,
+and the exact slot derivatives of all ``S N`` impacts come from one call of the system's batched
+derivatives (:func:`scenario_linearization`; the system's noise input becomes an extra control
+of a twin system, whose derivative columns for it are dropped).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+import weakref
+from dataclasses import dataclass
+
+import numpy as np
+
+from parkour_gym.tasks import Task
+from planners import DEFAULT_TOL
+from planners.bounds import control_bounds
+from planners.derivatives import flight_jacobian
+
+#: Default number of cost scenarios: 0, the nominal cost (chosen by measurement against 16
+#: scenarios: ``docs/planner-policy.md``).
+DEFAULT_SCENARIOS = 0
+#: Default margin, in standard deviations of the noise at one impact.
+DEFAULT_MARGIN = 3.0
+
+
+def noisy_twin(system):
+    """``(twin, columns, noise_column)``: a system whose controls include the noise input.
+
+    The twin's controls are the system's, then the noise input unless it is one of them already
+    (the ParkourBot with ``energy_as_control``). ``columns`` are the twin's control columns of the
+    system's controls (shape ``(m,)``), ``noise_column`` that of the noise input.
+
+    Raises:
+        ValueError: if the system declares no noise input, or cannot be rebuilt with other
+            controls (a system that is not a definition of :mod:`parkour_gym.symbolic`).
+    """
+    noise = system.noise_input
+    if noise is None:
+        raise ValueError(f"{type(system).__name__} declares no noise input: nothing to plan against")
+    controls = tuple(system.controls)
+    if noise in controls:
+        return system, np.arange(len(controls)), controls.index(noise)
+    state = getattr(system, "__getstate__", lambda: None)()
+    if not isinstance(state, dict) or "controls" not in state:
+        raise ValueError(f"{type(system).__name__} cannot be rebuilt with its noise input "
+                         f"{noise!r} as a control; robust planning needs a symbolic system")
+    twin = object.__new__(type(system))
+    twin.__setstate__({**state, "controls": (*controls, noise)})
+    return twin, np.arange(len(controls)), len(controls)
+
+
+def margin_draws(n_impacts: int, margin: float) -> np.ndarray:
+    """The margin scenarios: ``+-margin`` at one impact at a time, shape ``(2 N, N)`` (in units
+    of the noise's standard deviation); none for ``margin = 0``."""
+    if margin == 0:
+        return np.zeros((0, n_impacts))
+    eye = np.eye(n_impacts)
+    return np.concatenate([-margin * eye, margin * eye])
+
+
+@dataclass(frozen=True, eq=False)
+class ScenarioFlight:
+    """``S`` scenarios of one plan flown together.
+
+    Attributes:
+        controls: the twin system's controls per scenario and impact, shape ``(S, N, m')``.
+        x_minus, x_plus: pre- and post-impact states, shape ``(S, N, n)``.
+        taus: impact times, shape ``(S, N)``.
+        failure: per scenario 0, or the failure code of its first infeasible impact, ``(S,)``.
+        failed_at: per scenario 0, or the index (1-based) of that impact, ``(S,)``.
+    """
+
+    controls: np.ndarray
+    x_minus: np.ndarray
+    x_plus: np.ndarray
+    taus: np.ndarray
+    failure: np.ndarray
+    failed_at: np.ndarray
+
+
+class ScenarioProblem:
+    """The scenario cost ``J_bar`` of a task's controls and its admissibility (module docstring).
+
+    Args:
+        task: the task (usually a receding-horizon tail, ``Task.with_start``); its
+            system declares the noise input.
+        noise_std: ``sigma``, the standard deviation of the noise input at each impact (>= 0).
+        draws: cost scenarios ``eps``, shape ``(S, N)`` standard normal numbers (``S = 0``: the
+            nominal cost).
+        margin: the margin scenarios' size in standard deviations (>= 0; 0: none).
+
+    Attributes:
+        noise: the cost scenarios' noise, ``sigma eps``, shape ``(S', N)`` (``S' = max(S, 1)``).
+        nfev: scenario flights so far (each flies all scenarios).
+        njev: linearizations so far.
+
+    Raises:
+        ValueError: naming the argument that is wrong.
+    """
+
+    def __init__(self, task: Task, noise_std: float, draws, margin: float = 0.0):
+        N = task.n_impacts
+        draws = np.asarray(draws, dtype=float)
+        if draws.ndim != 2 or draws.shape[1] != N or not np.isfinite(draws).all():
+            raise ValueError(f"draws must be finite with shape (S, {N}), got {draws.shape}")
+        if not (math.isfinite(noise_std) and noise_std >= 0):
+            raise ValueError(f"noise_std must be a finite number >= 0, got {noise_std!r}")
+        if not (math.isfinite(margin) and margin >= 0):
+            raise ValueError(f"margin must be a finite number >= 0, got {margin!r}")
+        self.task = task
+        self.twin, self._columns, self._noise_column = _twin_of(task.system)
+        self.noise = noise_std * (draws if len(draws) else np.zeros((1, N)))
+        margins = margin_draws(N, margin)
+        self._all_noise = np.concatenate([self.noise, noise_std * margins])
+        self._margin_impacts = 1 + np.argmax(margins != 0, axis=1) if len(margins) else np.zeros(0)
+        self.shape = task.initial_guess.shape
+        self.lo, self.hi = control_bounds(task)
+        self._nominal_noise = task.system.impact_inputs_batch(np.arange(1, N + 1), task.initial_guess)[
+            :, task.system.input_names.index(task.system.noise_input)]
+        eig, vec = np.linalg.eigh(task.weights)
+        self._roots = vec * np.sqrt(np.clip(eig, 0.0, None))[:, None, :] @ np.swapaxes(vec, 1, 2)
+        self._time_roots = np.sqrt(task.time_weights)
+        self.nfev = self.njev = 0
+        self._last: tuple[bytes, ScenarioFlight] | None = None
+
+    def fly(self, z) -> ScenarioFlight:
+        """Fly the controls ``z`` (shape ``(N m,)`` or ``(N, m)``) in every cost scenario (rows
+        ``:S'``) and every margin scenario (rows ``S'..``); the last flight is kept."""
+        key = np.asarray(z, dtype=float).tobytes()
+        if self._last is None or self._last[0] != key:
+            self._last = (key, self.fly_many(np.asarray(z, dtype=float)[None])[0])
+        return self._last[1]
+
+    def fly_many(self, zs) -> list[ScenarioFlight]:
+        """:meth:`fly` of ``P`` control sequences at once (``zs`` shape ``(P, N m)`` or
+        ``(P, N, m)``): all ``P`` times all scenarios in one batch per impact."""
+        self.nfev += 1
+        noise = self._all_noise
+        S, N = noise.shape
+        xi = np.asarray(zs, dtype=float).reshape(-1, 1, *self.shape)
+        P = len(xi)
+        twin_controls = np.empty((P, S, N, self.twin.control_dim))
+        twin_controls[..., self._columns] = xi
+        if self._noise_column >= len(self._columns):
+            twin_controls[..., self._noise_column] = self._nominal_noise + noise
+        else:
+            twin_controls[..., self._noise_column] += noise
+        twin_controls = twin_controls.reshape(P * S, N, -1)
+        n = self.task.system.state_dim
+        B = P * S
+        x = np.tile(np.asarray(self.task.x0, dtype=float), (B, 1))
+        tau = np.full(B, float(self.task.tau0))
+        x_minus, x_plus, taus = np.empty((B, N, n)), np.empty((B, N, n)), np.empty((B, N))
+        failure = np.zeros(B, dtype=np.int64)
+        failed_at = np.zeros(B, dtype=np.int64)
+        for k in range(N):
+            u = self.twin.impact_inputs_batch(np.full(B, k + 1), twin_controls[:, k])
+            duration, x_minus[:, k], x, code = self.twin.step_batch(x, u)
+            failed_at = np.where((failure == 0) & (code > 0), k + 1, failed_at)
+            failure = np.where(failure == 0, code, failure)
+            tau = tau + duration
+            x_plus[:, k], taus[:, k] = x, tau
+        rows = [slice(p * S, (p + 1) * S) for p in range(P)]
+        return [ScenarioFlight(twin_controls[r], x_minus[r], x_plus[r], taus[r], failure[r],
+                               failed_at[r]) for r in rows]
+
+    def scenario_costs(self, flight: ScenarioFlight) -> np.ndarray:
+        """``J(xi; eps_s)`` of the cost scenarios, shape ``(S',)`` (``inf`` where one failed)."""
+        S, N = self.noise.shape
+        k = np.tile(np.arange(1, N + 1), S)
+        stage = self.task.stage_cost_batch(k, flight.x_plus[:S].reshape(S * N, -1),
+                                           flight.taus[:S].ravel()).reshape(S, N)
+        return np.where(flight.failure[:S] == 0, stage.sum(axis=1), np.inf)
+
+    def admissible(self, flight: ScenarioFlight) -> bool:
+        """Whether every cost scenario is feasible and no margin scenario fails at or before the
+        impact it perturbs (what happens after it is for the later re-planning)."""
+        S = len(self.noise)
+        return not flight.failure[:S].any() and not (
+            (flight.failed_at[S:] > 0) & (flight.failed_at[S:] <= self._margin_impacts)).any()
+
+    def value(self, z) -> float:
+        """``J_bar(z)``, or ``inf`` unless ``z`` is :meth:`admissible`."""
+        return self._value(self.fly(z))
+
+    def values(self, zs) -> np.ndarray:
+        """:meth:`value` of ``P`` control sequences (shape ``(P, N m)``), flown together; the
+        flight of the lowest value is kept (as :meth:`fly` keeps its flight)."""
+        zs = np.asarray(zs, dtype=float)
+        flights = self.fly_many(zs)
+        values = np.array([self._value(flight) for flight in flights])
+        best = int(np.argmin(values))
+        self._last = (zs[best].tobytes(), flights[best])
+        return values
+
+    def _value(self, flight: ScenarioFlight) -> float:
+        if not self.admissible(flight):
+            return math.inf
+        return float(self.scenario_costs(flight).mean())
+
+    def residuals(self, z) -> tuple[np.ndarray, np.ndarray]:
+        """The stacked residuals ``r`` (``J_bar = |r|^2 / 2``) and ``d r / d z``.
+
+        Returns:
+            ``(r, R)``: shapes ``(S' N (n+1),)`` and ``(S' N (n+1), N m)``, scenario-major, each
+            scenario's rows :func:`planners.least_squares.residuals`' divided by ``sqrt(S')``.
+
+        Raises:
+            ImpactError: if a cost scenario is infeasible at ``z`` (naming the impact).
+        """
+        self.njev += 1
+        S, N = self.noise.shape
+        full = self.fly(z)
+        flight = ScenarioFlight(full.controls[:S], full.x_minus[:S], full.x_plus[:S], full.taus[:S],
+                                full.failure[:S], full.failed_at[:S])
+        if flight.failure.any():
+            from parkour_gym.errors import ImpactError
+
+            s = int(np.argmax(flight.failure > 0))
+            reason = self.twin.failure_reasons[flight.failure[s] - 1]
+            raise ImpactError(0, f"scenario {s} is infeasible ({reason})")
+        Gamma, Upsilon = scenario_linearization(self.task, self.twin, flight, self._columns)
+        n1, m = Upsilon.shape[2], Upsilon.shape[3]
+        jac = np.zeros((S, N, n1, N * m))
+        for k in range(N):
+            if k > 0:
+                jac[:, k, :, :k * m] = Gamma[:, k] @ jac[:, k - 1, :, :k * m]
+            jac[:, k, :, k * m:(k + 1) * m] = Upsilon[:, k]
+        n = n1 - 1
+        errors = np.concatenate([flight.x_plus - self.task.targets,
+                                 (flight.taus - self.task.time_targets)[..., None]], axis=2)
+        r = np.empty((S, N, n1))
+        r[..., :n] = (self._roots @ errors[..., :n, None])[..., 0]
+        r[..., n] = self._time_roots * errors[..., n]
+        R = np.empty_like(jac)
+        R[:, :, :n] = self._roots @ jac[:, :, :n]
+        R[:, :, n] = self._time_roots[:, None] * jac[:, :, n]
+        scale = 1.0 / math.sqrt(S)
+        return scale * r.ravel(), scale * R.reshape(S * N * n1, N * m)
+
+    def gradient(self, z) -> np.ndarray:
+        """``D J_bar(z)``, shape ``(N m,)`` (``R^T r``); raises like :meth:`residuals`."""
+        r, R = self.residuals(z)
+        return R.T @ r
+
+
+def scenario_linearization(task: Task, twin, flight: ScenarioFlight,
+                           columns) -> tuple[np.ndarray, np.ndarray]:
+    """``Gamma_k`` and ``Upsilon_k^k`` (:mod:`planners.derivatives`) of every scenario and impact.
+
+    The slot derivatives of all ``S N`` impacts come from one call each of the twin system's
+    ``flight_derivatives_batch`` and ``impact_map_derivatives_batch`` (``twin``, of
+    :func:`noisy_twin`) at its controls (the noise input a control, set to the scenario's value);
+    ``columns`` pick the task's own controls.
+
+    Returns:
+        ``(Gamma, Upsilon)``: shapes ``(S, N, n+1, n+1)`` and ``(S, N, n+1, m)``.
+    """
+    S, N, m_twin = flight.controls.shape
+    n = task.system.state_dim
+    x_prev = np.concatenate([np.broadcast_to(np.asarray(task.x0, float), (S, 1, n)),
+                             flight.x_plus[:, :-1]], axis=1).reshape(S * N, n)
+    tau_prev = np.concatenate([np.full((S, 1), float(task.tau0)), flight.taus[:, :-1]],
+                              axis=1).ravel()
+    k = np.tile(np.arange(1, N + 1), S)
+    xi = flight.controls.reshape(S * N, m_twin)
+    x_minus = flight.x_minus.reshape(S * N, n)
+    fl = twin.flight_derivatives_batch(k, x_prev, tau_prev, xi, flight.taus.ravel(), x_minus)
+    im = twin.impact_map_derivatives_batch(k, x_minus, xi)
+    jac = flight_jacobian(fl)  # (S N, n+1, n+1+m')
+    step = np.empty_like(jac)
+    step[:, :n] = im.d_state @ jac[:, :n]
+    step[:, :n, n + 1:] += im.d_control
+    step[:, n] = jac[:, n]
+    cols = n + 1 + np.asarray(columns)
+    return (step[:, :, :n + 1].reshape(S, N, n + 1, n + 1),
+            step[:, :, cols].reshape(S, N, n + 1, len(columns)))
+
+
+_TWINS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+def _twin_of(system):
+    """:func:`noisy_twin` of ``system``, made once per system object (its kernels load once)."""
+    try:
+        return _TWINS[system]
+    except (KeyError, TypeError):
+        twin = noisy_twin(system)
+    try:
+        _TWINS[system] = twin
+    except TypeError:
+        pass  # a system that cannot be weakly referenced is rebuilt every time
+    return twin
+
+
+@dataclass(frozen=True)
+class RobustResult:
+    """What :func:`robust_plan` found.
+
+    Attributes:
+        x: the controls, shape ``(N, m)``.
+        cost: ``J_bar(x)`` (``inf`` if no admissible start was found; then ``x`` is the best
+            start by nominal cost).
+        margin: the margin, in standard deviations, that ``x`` keeps (the requested one, or the
+            largest of the tried fractions of it that some start met).
+        iterations: accepted Levenberg-Marquardt steps.
+        nfev: scenario flights.
+        success: the projected gradient fell under ``tol`` or no step could lower the cost.
+        seconds: wall time.
+    """
+
+    x: np.ndarray
+    cost: float
+    margin: float
+    iterations: int
+    nfev: int
+    success: bool
+    seconds: float
+
+
+#: The fractions of the requested margin tried, in order, when no start meets it.
+MARGIN_FRACTIONS = (1.0, 0.5, 0.25, 0.0)
+
+
+def robust_plan(task: Task, noise_std: float, draws, starts, margin: float = DEFAULT_MARGIN,
+                tol: float = DEFAULT_TOL, maxiter: int = 4) -> RobustResult:
+    """Minimize the scenario cost of ``task`` subject to the margin constraint.
+
+    Args:
+        task: the task (its system declares the noise input).
+        noise_std: the noise's standard deviation per impact.
+        draws: the cost scenarios, shape ``(S, N)`` of standard normal numbers (common random
+            numbers: pass the same draws for every solve; ``S = 0`` for the nominal cost).
+        starts: candidate starting controls, each ``(N, m)`` (a warm start, the nominal plan, a
+            cold guess); the admissible one (clipped to the box) of lowest ``J_bar`` is the start.
+        margin: the margin in standard deviations (:func:`margin_draws`). If no start meets it,
+            the largest of :data:`MARGIN_FRACTIONS` of it that one meets is used.
+        tol: stop when the projected gradient's norm is below ``tol`` (the planner's test, so a
+            start that :func:`planners.plan` solved and that meets the margin is kept as it is).
+        maxiter: most accepted steps.
+
+    Returns:
+        A :class:`RobustResult`.
+    """
+    begin = time.perf_counter()
+    starts = [np.asarray(s, dtype=float).reshape(task.initial_guess.shape) for s in starts]
+    nfev = 0
+    for fraction in MARGIN_FRACTIONS:
+        problem = ScenarioProblem(task, noise_std, draws, margin * fraction)
+        clipped = np.clip([start.ravel() for start in starts], problem.lo, problem.hi)
+        values = problem.values(clipped)
+        best = int(np.argmin(values))
+        if math.isfinite(values[best]):
+            z, f, iterations, success = _levenberg_marquardt(problem, clipped[best], values[best],
+                                                             tol, maxiter)
+            return RobustResult(z.reshape(problem.shape), f, margin * fraction, iterations,
+                                nfev + problem.nfev, success, time.perf_counter() - begin)
+        nfev += problem.nfev
+    return RobustResult(starts[0].copy(), math.inf, 0.0, 0, nfev, False, time.perf_counter() - begin)
+
+
+def _levenberg_marquardt(problem: ScenarioProblem, z, f: float, tol: float, maxiter: int):
+    """Levenberg-Marquardt on the stacked residuals from an admissible ``z`` of cost ``f``:
+    ``(z, f, accepted steps, converged)``.
+
+    Trial points are clipped to the box; a trial that is inadmissible or does not lower
+    ``J_bar`` is rejected and the damping raised (to at least 1, then tenfold; the damping is
+    relative to the diagonal of ``R^T R``), at most :data:`MAX_REJECTIONS` times in a row.
+    Converged: the projected gradient's norm is under ``tol``, or the model predicts a decrease
+    under :data:`RELATIVE_DECREASE` times ``J_bar``, or no trial is accepted.
+    """
+    mu, iterations = 1e-3, 0
+    lo, hi = problem.lo, problem.hi
+    while iterations < maxiter:
+        r, R = problem.residuals(z)
+        g = R.T @ r
+        free = ~(((z <= lo) & (g > 0)) | ((z >= hi) & (g < 0)))
+        if np.linalg.norm(g[free]) < tol:
+            return z, f, iterations, True
+        H = R.T @ R
+        scale = np.maximum(np.diag(H), 1e-12)
+        for _ in range(MAX_REJECTIONS):
+            step = np.clip(z + np.linalg.solve(H + mu * np.diag(scale), -g), lo, hi) - z
+            predicted = -(g @ step + 0.5 * step @ H @ step)
+            if predicted <= RELATIVE_DECREASE * f:
+                return z, f, iterations, True
+            f_trial = problem.value(z + step)
+            if f_trial < f:
+                z, f, mu = z + step, f_trial, max(mu / 10.0, 1e-6)
+                iterations += 1
+                break
+            mu = max(10.0 * mu, 1.0)
+        else:
+            return z, f, iterations, True  # at the margin constraint: no admissible decrease
+    return z, f, iterations, False
+
+
+#: Rejected trials in a row after which :func:`_levenberg_marquardt` stops.
+MAX_REJECTIONS = 6
+#: :func:`_levenberg_marquardt` stops when the model's predicted decrease is below this
+#: fraction of the cost.
+RELATIVE_DECREASE = 1e-6
