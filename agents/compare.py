@@ -65,12 +65,16 @@ from agents.episodes import CONDITIONS, DEFAULT_TASKS, condition_options, evalua
 from agents.evaluate import write_results
 from agents.planner_policy import POLICY_NAMES
 from agents.tables import markdown_table
-from agents.train import ALGOS, TrainConfig, add_progress_flags, fail, resolve, show_progress, train
-
-try:  # TEMP until the lead's train.py lands
-    from agents.train import TrainingInterrupted
-except ImportError:
-    TrainingInterrupted = KeyboardInterrupt
+from agents.train import (
+    ALGOS,
+    TrainConfig,
+    TrainingInterrupted,
+    add_progress_flags,
+    fail,
+    resolve,
+    show_progress,
+    train,
+)
 from agents.tune import open_storage, shown_url, storage_url, worker_name
 from parkour_gym.files import atomic_write, new_folder, read_marker
 
@@ -191,10 +195,7 @@ def train_config(unit: Unit, settings: dict, out: Path) -> TrainConfig:
 def unit_done(unit: Unit, out: Path) -> bool:
     """Whether ``unit`` is finished in ``out``: a complete run folder, or its evaluation file."""
     if unit.kind == "train":
-        folder = out / "runs" / unit.name
-        if hasattr(runs, "run_status"):  # TEMP until the lead's runs.py lands
-            return runs.run_status(folder) == "complete"
-        return (folder / runs.SUMMARY_FILE).is_file() and (folder / runs.MODEL_FILE).is_file()
+        return runs.run_status(out / "runs" / unit.name) == "complete"
     return evaluation_file(unit, out).is_file()
 
 
