@@ -17,7 +17,7 @@ from agents.planner_policy import PlannerPolicy, action_for_controls
 from parkour_gym.tasks import TASK_IDS, task_entry
 from planners import plan
 
-MODES = ("open_loop", "receding_horizon")
+MODES = ("open_loop", "receding_horizon", "robust_receding_horizon")
 NOMINAL = {"start_noise": 0.0, "energy_noise": 0.0}
 #: The tasks of the systems other than the ParkourBot that are registered.
 OTHER_TASKS = [t for t in TASK_IDS if task_entry(t).spec.name != "parkourbot"]
@@ -137,7 +137,7 @@ def test_batch_predict_matches_single_predictions_row_by_row():
 
 def test_open_loop_replays_its_plan_and_receding_horizon_replans():
     env = runs.make_env("climb")
-    policies = {mode: PlannerPolicy(env, mode) for mode in MODES}
+    policies = {mode: PlannerPolicy(env, mode) for mode in ("open_loop", "receding_horizon")}
     obs, _ = env.reset(seed=0, options={"start_noise": 0.05})
     first = {mode: policy.predict(obs)[0] for mode, policy in policies.items()}
     assert first["open_loop"] == pytest.approx(first["receding_horizon"], abs=1e-6)
@@ -192,6 +192,7 @@ def test_bad_mode_is_refused_and_cli_names_are_accepted():
     env = runs.make_env("bounce")
     assert PlannerPolicy(env, "planner").mode == "open_loop"
     assert PlannerPolicy(env, "mpc").mode == "receding_horizon"
+    assert PlannerPolicy(env, "robust-mpc").mode == "robust_receding_horizon"
     with pytest.raises(ValueError, match="mode must be one of"):
         PlannerPolicy(env, "closed_loop")
 

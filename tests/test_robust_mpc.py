@@ -1,0 +1,179 @@
+"""robust-mpc and the scenario planning behind it (:mod:`planners.robust`): the scenario cost's
+exact gradient against finite differences, the margin the plans keep, determinism given the
+seeds, no crash on the climb episodes where ``mpc`` rebounds into the wall, actions within the
+action space, the juggler under restitution noise, and the refusals of bad arguments."""
+
+from __future__ import annotations
+
+import functools
+import math
+
+import numpy as np
+import pytest
+from hypothesis import assume, given, settings
+from hypothesis import strategies as st
+
+from agents import runs
+from agents.episodes import condition_options, run_episode
+from agents.planner_policy import POLICY_NAMES, PlannerPolicy
+from parkour_gym.tasks import TASK_IDS, make_task
+from planners import plan
+from planners.robust import ScenarioProblem, margin_draws, noisy_twin, robust_plan
+
+SIGMA = 0.02
+#: Climb episodes (seeds of the ``energy`` condition) where mpc's last impact rebounds into the
+#: wall: its one-impact tail optimum sits on the edge of the feasible set (measured, seeds 0-199).
+MPC_CRASH_SEEDS = (12, 16)
+
+
+@pytest.fixture(scope="module")
+def climb_env():
+    return runs.make_env("climb")
+
+
+@functools.cache
+def nominal_plan(task: str):
+    full = make_task(task)
+    controls = plan(full).x
+    return full, controls, full.rollout(controls)
+
+
+@settings(max_examples=15)
+@given(task=st.sampled_from(["bounce", "climb"]), first=st.integers(1, 5), scenarios=st.integers(0, 6),
+       seed=st.integers(0, 2**16), shift=st.floats(-0.05, 0.05))
+def test_scenario_gradient_matches_finite_differences(task, first, scenarios, seed, shift):
+    """``D J_bar = R^T r`` from the batched exact derivatives, against central differences of
+    ``J_bar`` itself (the same draws: common random numbers make it smooth), on tails of the
+    nominal plan with shifted controls."""
+    full, controls, trajectory = nominal_plan(task)
+    rng = np.random.default_rng(seed)
+    start = trajectory.x0 if first == 1 else trajectory.x_plus[first - 2]
+    tail = full.with_start(start, first_impact=first)
+    draws = rng.standard_normal((scenarios, tail.n_impacts))
+    problem = ScenarioProblem(tail, SIGMA, draws)
+    z = controls[first - 1:].ravel() + shift * rng.standard_normal(tail.n_impacts)
+    base = problem.value(z)
+    assume(math.isfinite(base))  # else a scenario is infeasible here: no derivative to check
+    gradient = problem.gradient(z)
+    h, compared = 1e-6, 0
+    for j, e in enumerate(np.eye(len(z))):
+        up, down = problem.value(z + h * e), problem.value(z - h * e)
+        if math.isfinite(up) and math.isfinite(down):
+            assert gradient[j] == pytest.approx((up - down) / (2 * h), rel=1e-4,
+                                                abs=1e-7 * (1 + abs(base)))
+            compared += 1
+    assume(compared > 0)
+
+
+def test_scenario_cost_is_the_mean_of_the_scenarios_flown_one_by_one():
+    """``J_bar`` equals the task's own cost of each scenario, flown by ``system.step`` with the
+    noise added to the noise input, averaged."""
+    task = make_task("bounce")
+    draws = np.random.default_rng(3).standard_normal((4, task.n_impacts))
+    controls = plan(task).x
+    problem = ScenarioProblem(task, SIGMA, draws)
+    system = task.system
+    noise = system.input_names.index(system.noise_input)
+    costs = []
+    for row in draws:
+        x, tau, cost = list(task.x0), task.tau0, 0.0
+        for k in range(1, task.n_impacts + 1):
+            u = list(system.impact_inputs(k, controls[k - 1]))
+            u[noise] += SIGMA * row[k - 1]
+            duration, _, x = system.step(k, x, u)
+            tau += duration
+            cost += task.stage_cost(k, x, tau)
+        costs.append(cost)
+    assert problem.value(controls) == pytest.approx(np.mean(costs), rel=1e-12)
+
+
+def test_robust_plan_keeps_its_margin_at_every_impact():
+    """Each impact of a robust plan survives ``+-margin sigma`` on its own noise input (the
+    scenarios of :func:`margin_draws`), where the nominal plan of the same tail does not."""
+    env = runs.make_env("climb")
+    obs, info = env.reset(seed=MPC_CRASH_SEEDS[0], options=condition_options("climb", "energy"))
+    mpc = PlannerPolicy(env, "mpc")
+    for k in range(5):  # to the last impact, as mpc plays it
+        action, _ = mpc.predict(obs, episode_start=np.array([k == 0]))
+        obs, _, _, _, info = env.step(action)
+    tail = env.unwrapped.task.with_start(info["state"], first_impact=6)
+    nominal = plan(tail, initial_guess=tail.guess_from(tail.x0)).x
+    robust = robust_plan(tail, SIGMA, np.zeros((0, 1)), [nominal, tail.guess_from(tail.x0)], margin=3.0)
+    assert math.isfinite(robust.cost) and robust.margin == 3.0
+
+    def survives(controls, eps):
+        system = tail.system
+        u = list(system.impact_inputs(1, controls[0]))
+        u[system.input_names.index(system.noise_input)] += SIGMA * eps
+        return system.step_batch(np.array([tail.x0]), np.array([u]))[3][0] == 0
+
+    assert all(survives(robust.x, eps) for eps in margin_draws(1, 3.0)[:, 0])
+    assert not survives(nominal, -3.0)
+
+
+def test_robust_mpc_does_not_crash_where_mpc_rebounds_into_the_wall(climb_env):
+    options = condition_options("climb", "energy")
+    mpc, robust = PlannerPolicy(climb_env, "mpc"), PlannerPolicy(climb_env, "robust-mpc")
+    for seed in MPC_CRASH_SEEDS:
+        assert run_episode(climb_env, mpc, seed, options)["failure"] == "rebound_into_wall"
+        episode = run_episode(climb_env, robust, seed, options)
+        assert episode["failure"] is None and episode["impacts"] == 6
+
+
+def test_robust_mpc_is_deterministic_given_the_seeds(climb_env):
+    options = condition_options("climb", "both")
+    first = [run_episode(climb_env, PlannerPolicy(climb_env, "robust-mpc", scenarios=4, seed=7), s,
+                         options) for s in (0, 1)]
+    again = [run_episode(climb_env, PlannerPolicy(climb_env, "robust-mpc", scenarios=4, seed=7), s,
+                         options) for s in (0, 1)]
+    assert [e["inputs"] for e in first] == [e["inputs"] for e in again]
+    draws = {seed: PlannerPolicy(climb_env, "robust-mpc", scenarios=4, seed=seed).scenario_draws
+             for seed in (7, 8)}
+    assert not np.array_equal(draws[7], draws[8])
+
+
+@pytest.mark.parametrize("task", [t for t in ("bounce", "climb", "juggle-walk") if t in TASK_IDS])
+def test_robust_mpc_actions_stay_in_the_action_space(task):
+    env = runs.make_env(task)
+    policy = PlannerPolicy(env, "robust-mpc", scenarios=4)
+    options = condition_options(task, "both")
+    for seed in range(3):
+        obs, _ = env.reset(seed=seed, options=options)
+        done, first = False, True
+        while not done:
+            action, _ = policy.predict(obs, episode_start=np.array([first]))
+            first = False
+            assert env.action_space.contains(action), (task, seed, action)
+            obs, _, terminated, truncated, info = env.step(action)
+            assert not info["failure"]
+            done = terminated or truncated
+
+
+@pytest.mark.skipif("juggle-walk" not in TASK_IDS, reason="the juggler is not registered")
+def test_juggler_restitution_is_the_planned_noise_input():
+    """The juggler's twin system takes the restitution ``e`` as a control, and robust-mpc's
+    episodes under restitution noise fly every impact."""
+    system = make_task("juggle-walk").system
+    twin, columns, noise_column = noisy_twin(system)
+    assert twin.controls == (*system.controls, "e") and noise_column == 2
+    np.testing.assert_array_equal(columns, [0, 1])
+    env = runs.make_env("juggle-walk")
+    policy = PlannerPolicy(env, "robust-mpc")
+    for seed in range(3):
+        episode = run_episode(env, policy, seed, condition_options("juggle-walk", "energy"))
+        assert episode["failure"] is None
+
+
+def test_bad_arguments_are_refused_before_any_solve(climb_env):
+    assert POLICY_NAMES["robust-mpc"] == "robust_receding_horizon"
+    for kwargs, message in (({"margin": -1.0}, "margin must be"),
+                            ({"scenarios": -2}, "scenarios must"),
+                            ({"scenarios": 1.5}, "scenarios must"),
+                            ({"noise_std": math.nan}, "noise_std must")):
+        with pytest.raises(ValueError, match=message):
+            PlannerPolicy(climb_env, "robust-mpc", **kwargs)
+    task = make_task("climb")
+    with pytest.raises(ValueError, match="draws must be finite with shape"):
+        ScenarioProblem(task, SIGMA, np.zeros((3, 2)))
+    with pytest.raises(ValueError, match="noise_std must be"):
+        ScenarioProblem(task, -1.0, np.zeros((0, 6)))
