@@ -43,8 +43,10 @@ carries the project's marker :data:`MARKER_FILE`, ``.parkour-gym.json``, which e
 folder of the project gets):
 
 =====================  ======================================================================
-``model.zip``          the SB3 model (``model.save``); imitation runs save a PPO model
-``config.yaml``        the resolved configuration: ``task, algo, seed, env_kwargs,
+``model.zip``          the SB3 model (``model.save``); imitation runs save a PPO model.
+                       :func:`load_run` reads only its tensors (never its pickled data)
+``config.yaml``        the resolved configuration, with the ``model`` section that rebuilds
+                       the network (:func:`model_section`): ``task, algo, seed, env_kwargs,
                        hyperparameters, timesteps, n_envs`` (+ ``vec_env``, ``env_id``,
                        ``reward_scale``, ``eval_freq``, ``n_eval_episodes``,
                        ``eval_env_kwargs``, ...); training runs also name the RL Zoo file
@@ -55,7 +57,9 @@ folder of the project gets):
                        scaled; float32 per step), ``ep_lengths (E, n_eval)``
 ``monitor/``           Monitor csv logs of the training envs (``<rank>.monitor.csv``: returns
                        of the training env, its penalty, unscaled, rounded to 6 decimals)
-``summary.json``       ``task, algo, seed, env_steps, wall_time, final_eval_cost`` (+ extras)
+``summary.json``       ``task, algo, seed, env_steps, wall_time, final_eval_cost, status``
+                       (+ extras; :data:`STATUSES`)
+``replay_buffer.npz``  SAC and TD3: the replay buffer's filled rows (``--resume`` reads it)
 ``tensorboard/``       optional
 =====================  ======================================================================
 

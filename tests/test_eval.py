@@ -225,7 +225,7 @@ def test_eval_cli_writes_json_table_and_figures(tmp_path):
 @pytest.mark.parametrize("args, message", [
     (["nothing-here"], "is neither one of planner, mpc"),
     (["planner", "--tasks", "jump"], "unknown task"),
-    (["planner", "--n-episodes", "0"], "n_episodes must be >= 1"),
+    (["planner", "--n-episodes", "0"], "--n-episodes must be >= 1"),
 ])
 def test_eval_cli_bad_input(tmp_path, args, message):
     proc = subprocess.run([sys.executable, "-m", "agents.evaluate", *args, "--out", str(tmp_path / "e")],
