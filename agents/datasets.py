@@ -554,6 +554,8 @@ def main(argv: list[str] | None = None) -> int:
         check_dataset_id(args.dataset_id)
         if args.episodes < 1:
             raise DatasetError(f"--episodes must be >= 1, got {args.episodes}")
+        if args.seed < 0:
+            raise DatasetError(f"--seed must be >= 0, got {args.seed}")
         import_minari()
         check_target(args.dataset_id, args.force)
         env_kwargs = parse_key_values(args.env_kwargs, "--env-kwargs")
