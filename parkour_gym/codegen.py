@@ -407,6 +407,8 @@ def generate_sources(spec, controls: tuple[str, ...]) -> tuple[str, str]:
         both("guard_rate", x, u, params, with_T=False, time_arg=True,
          outputs=[("g", (), {(): sp.diff(G_t, t)})])
     cout.append(_compiled_step_batch(x, u, params, guard_only))
+    if not guard_only:
+        cout.append(_compiled_planner(n, m, len(u), len(params)))
     return "\n\n".join(out) + "\n", "\n\n\n".join(cout) + "\n"
 
 
@@ -448,6 +450,143 @@ def _compiled_step_batch(x, u, params, guard_only: bool) -> str:
             f"    step_batch(numpy.zeros((1, {n})), numpy.zeros((1, {len(u)})), "
             f"{'numpy.zeros(1), ' if guard_only else ''}({', '.join(['0.0'] * len(params))},))"]
     return "\n".join(lines) + "\n\n\n" + "\n".join(warm)
+
+
+def _compiled_planner(n: int, m: int, M: int, p: int) -> str:
+    """The planner's kernels, compiled (closed-form flights): ``linearize`` and ``gradient``.
+
+    ``linearize(x0 (n,), tau0, U (N, M), W (N, n, n), R (N, n), TW (N,), TT (N,), P) -> (code,
+    k, taus, X_minus, X_plus, C, Gamma, Upsilon, d_tau_d_state, d_tau_d_control, phi, f_start,
+    f_end, d_state, d_control)``: the rollout (the scalar ``flight`` and
+    ``impact``), the slot derivatives of every impact (the batched kernels) and the per-impact
+    quantities of :mod:`planners.derivatives` (``C_k``, ``Gamma_k``, ``Upsilon_k^k``) for the
+    stage cost ``L_k = 1/2 (x - R_k)^T W_k (x - R_k) + 1/2 TW_k (tau - TT_k)^2``. ``code`` is 0,
+    or the failure code of impact ``k`` (the arrays are then empty). ``gradient(...) -> (code,
+    k, D J (N, m))`` adds the adjoint sweep and returns only the gradient.
+    """
+    xs = ", ".join(f"x[{i}]" for i in range(n))
+    us = ", ".join(f"U[k, {i}]" for i in range(M))
+    ps = ", ".join(f"P[{i}]" for i in range(p))
+    ms = ", ".join(f"_m[{i}]" for i in range(n))
+    return f'''@_jit
+def _linearize(x0, tau0, U, P):
+    N = U.shape[0]
+    X_prev = numpy.empty((N, {n}))
+    tau_prev = numpy.empty(N)
+    taus = numpy.empty(N)
+    X_minus = numpy.empty((N, {n}))
+    X_plus = numpy.empty((N, {n}))
+    x = x0.copy()
+    tau = tau0
+    for k in range(N):
+        X_prev[k] = x
+        tau_prev[k] = tau
+        _c, _t, _m = flight({xs}, {us}, {ps})
+        if _c == 0:
+            _c, _, _p = impact({ms}, {us}, {ps})
+        if _c != 0:
+            return _c, k + 1, X_prev, tau_prev, taus, X_minus, X_plus
+        tau = tau + _t
+        taus[k] = tau
+        for i in range({n}):
+            X_minus[k, i] = _m[i]
+            X_plus[k, i] = _p[i]
+            x[i] = _p[i]
+    return 0, 0, X_prev, tau_prev, taus, X_minus, X_plus
+
+
+@_jit
+def _assemble(U, W, R, TW, TT, P, X_prev, tau_prev, taus, X_minus, X_plus):
+    """C, Gamma, Upsilon (planners.derivatives.linearize) from the slot derivatives."""
+    N = U.shape[0]
+    d_ts, d_tc, phi, f_start, f_end = flight_jacobian(X_prev, U, taus - tau_prev, P)
+    d_state, d_control = impact_jacobian(X_minus, U, P)
+    C = numpy.zeros((N, {n + 1}))
+    Gamma = numpy.zeros((N, {n + 1}, {n + 1}))
+    Upsilon = numpy.zeros((N, {n + 1}, {m}))
+    G = numpy.empty(({n + 1}, {n + 1 + m}))
+    for k in range(N):
+        # the flight's Jacobian [[alpha, beta, f D1 tau], [D2 tau, 1, D1 tau]] (eqs. 11, 22, 25)
+        for j in range({n}):
+            G[{n}, j] = d_ts[k, j]
+        G[{n}, {n}] = 1.0
+        for j in range({m}):
+            G[{n}, {n + 1} + j] = d_tc[k, j]
+        for i in range({n}):
+            for j in range({n + 1 + m}):
+                G[i, j] = f_end[k, i] * G[{n}, j]
+            for j in range({n}):
+                G[i, j] += phi[k, i, j]
+            s = 0.0
+            for j in range({n}):
+                s += phi[k, i, j] * f_start[k, j]
+            G[i, {n}] -= s
+        # the step: D1 Delta times the flight's state rows, plus D2 Delta in the controls
+        for i in range({n}):
+            for j in range({n + 1 + m}):
+                s = 0.0
+                for a in range({n}):
+                    s += d_state[k, i, a] * G[a, j]
+                if j < {n + 1}:
+                    Gamma[k, i, j] = s
+                else:
+                    Upsilon[k, i, j - {n + 1}] = s + d_control[k, i, j - {n + 1}]
+        for j in range({n + 1}):
+            Gamma[k, {n}, j] = G[{n}, j]
+        for j in range({m}):
+            Upsilon[k, {n}, j] = G[{n}, {n + 1} + j]
+        for i in range({n}):
+            s = 0.0
+            for j in range({n}):
+                s += W[k, i, j] * (X_plus[k, j] - R[k, j])
+            C[k, i] = s
+        C[k, {n}] = TW[k] * (taus[k] - TT[k])
+    return C, Gamma, Upsilon, d_ts, d_tc, phi, f_start, f_end, d_state, d_control
+
+
+@_jit
+def linearize(x0, tau0, U, W, R, TW, TT, P):
+    code, k, X_prev, tau_prev, taus, X_minus, X_plus = _linearize(x0, tau0, U, P)
+    if code != 0:
+        N = 0
+        e1, e2 = numpy.zeros((N, {n + 1})), numpy.zeros((N, {n + 1}, {n + 1}))
+        e3 = numpy.zeros((N, {n + 1}, {m}))
+        return (code, k, taus, X_minus, X_plus, e1, e2, e3, numpy.zeros((N, {n})),
+                numpy.zeros((N, {m})),
+                numpy.zeros((N, {n}, {n})), numpy.zeros((N, {n})), numpy.zeros((N, {n})),
+                numpy.zeros((N, {n}, {n})), numpy.zeros((N, {n}, {m})))
+    C, Gamma, Upsilon, d_ts, d_tc, phi, f_start, f_end, d_state, d_control = _assemble(
+        U, W, R, TW, TT, P, X_prev, tau_prev, taus, X_minus, X_plus)
+    return (0, 0, taus, X_minus, X_plus, C, Gamma, Upsilon, d_ts, d_tc, phi, f_start, f_end,
+            d_state, d_control)
+
+
+@_jit
+def gradient(x0, tau0, U, W, R, TW, TT, P):
+    code, k, X_prev, tau_prev, taus, X_minus, X_plus = _linearize(x0, tau0, U, P)
+    N = U.shape[0]
+    grad = numpy.zeros((N, {m}))
+    if code != 0:
+        return code, k, grad
+    C, Gamma, Upsilon = _assemble(U, W, R, TW, TT, P, X_prev, tau_prev, taus, X_minus, X_plus)[:3]
+    # lambda_N = C_N, lambda_k = C_k + lambda_(k+1) Gamma_(k+1); D_xi_k J = lambda_k Upsilon_k
+    lam = C[N - 1].copy()
+    for k in range(N - 1, -1, -1):
+        if k < N - 1:
+            nxt = C[k].copy()
+            for j in range({n + 1}):
+                s = 0.0
+                for i in range({n + 1}):
+                    s += lam[i] * Gamma[k + 1, i, j]
+                nxt[j] += s
+            lam = nxt
+        for j in range({m}):
+            s = 0.0
+            for i in range({n + 1}):
+                s += lam[i] * Upsilon[k, i, j]
+            grad[k, j] = s
+    return 0, 0, grad
+'''
 
 
 def _start_state_source(sp, gen, eqs, x, params, code_of, compiled: bool = False) -> str:

@@ -447,6 +447,16 @@ class SymbolicSystem(HybridImpactSystem):
         reason = self.failure_reasons[code - 1]
         return f"{reason}: {self._messages.get(reason, 'a state or result is not finite')}"
 
+    def compiled_planner(self, job, x0, tau0, xi, weights, targets, time_weights, time_targets):
+        """The generated module's compiled ``linearize`` or ``gradient`` (closed-form flights
+        with numba; else ``None``)."""
+        kernel = getattr(self._fast, job, None) if self._fast is not self._kernels else None
+        if kernel is None:
+            return None
+        U = self.impact_inputs_batch(np.arange(1, len(xi) + 1), xi)
+        return kernel(_c(x0), float(tau0), U, _c(weights), _c(targets), _c(time_weights),
+                      _c(time_targets), self._P)
+
     def sliced(self, start: int, stop: int) -> SymbolicSystem:
         """The same system for impacts ``start+1 .. stop`` (per-impact schedules sliced)."""
         if not any(isinstance(v, tuple) for v in self.schedule.values()):

@@ -175,6 +175,20 @@ class HybridImpactSystem(ABC):
         """
         return None
 
+    def compiled_planner(self, job: str, x0, tau0: float, xi, weights, targets, time_weights,
+                         time_targets):
+        """The planner's compiled kernel ``job`` (optional; default ``None``: not provided).
+
+        ``job`` is ``"linearize"`` (the rollout, the slot derivatives and the per-impact
+        ``C_k, Gamma_k, Upsilon_k^k`` of :func:`planners.derivatives.linearize` in one call) or
+        ``"gradient"`` (the same and the adjoint sweep: ``D J``), for the stage costs ``L_k =
+        1/2 (x - r_k)^T W_k (x - r_k) + 1/2 w_k (tau - t_k)^2`` with ``weights`` ``(N, n, n)``,
+        ``targets`` ``(N, n)``, ``time_weights`` and ``time_targets`` ``(N,)``, controls ``xi``
+        ``(N, m)``. Returns ``(code, k, ...)``: ``code`` 0, or the failure code of impact ``k``
+        (the caller then re-runs the rollout for the error's message).
+        """
+        return None
+
     def sliced(self, start: int, stop: int) -> HybridImpactSystem:
         """The system for impacts ``start+1 .. stop`` of a plan (per-impact schedules sliced)."""
         return self

@@ -27,7 +27,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from parkour_gym.rollout import Trajectory
+from parkour_gym.rollout import Trajectory, as_controls
 from parkour_gym.system import FlightDerivatives, ImpactMapDerivatives
 from parkour_gym.tasks import Task
 
@@ -88,7 +88,9 @@ def linearize(task: Task, controls) -> Linearization:
     """Roll out ``controls`` and compute ``C_k``, ``Gamma_k`` and ``Upsilon_k^k`` for every k.
 
     The rollout is sequential; the slot derivatives of all impacts are then computed at once
-    through the system's batched methods. ``[Gamma_k, Upsilon_k^k]`` is the Jacobian of the
+    through the system's batched methods. A system with a compiled planner kernel
+    (:meth:`~parkour_gym.system.HybridImpactSystem.compiled_planner`) does all of it in one
+    compiled call, the same quantities to rounding. ``[Gamma_k, Upsilon_k^k]`` is the Jacobian of the
     step ``(x_{k-1}^+, tau_{k-1}, xi_k) -> (x_k^+, tau_k)``: ``[[D1 Delta_k, D2 Delta_k], [0,
     0]]`` applied to ``(x_k^-, xi_k)`` of the flight, with the impact time passed through.
 
@@ -96,7 +98,19 @@ def linearize(task: Task, controls) -> Linearization:
         ImpactError: if the controls are infeasible.
     """
     system = task.system
-    traj = task.rollout(controls)
+    xi = as_controls(controls, task.n_impacts, system.control_dim)
+    out = system.compiled_planner("linearize", task.x0, task.tau0, xi, *_stage_arrays(task))
+    if out is not None and out[0] == 0:
+        taus, x_minus, x_plus, C, Gamma, Upsilon, *parts = out[2:]
+        N = len(taus)
+        fl = FlightDerivatives(d_tau_d_state=parts[0], d_tau_d_control=parts[1],
+                               d_tau_d_time=np.ones(N), phi=parts[2], f_start=parts[3],
+                               f_end=parts[4])
+        traj = Trajectory(x0=np.asarray(task.x0, dtype=float), tau0=float(task.tau0), controls=xi,
+                          taus=taus, x_minus=x_minus, x_plus=x_plus)
+        return Linearization(traj, C, Gamma, Upsilon, fl,
+                             ImpactMapDerivatives(d_state=parts[5], d_control=parts[6]))
+    traj = task.rollout(xi)  # the numpy path, or the rollout that raises the failure's error
     N, n = traj.n_impacts, system.state_dim
     k = np.arange(1, N + 1)
     x_prev, tau_prev = trajectory_starts(traj)
@@ -111,6 +125,20 @@ def linearize(task: Task, controls) -> Linearization:
     C = np.empty((N, n + 1))
     C[:, :n], C[:, n] = task.stage_cost_gradient(k, x_plus, tau)
     return Linearization(traj, C, step[:, :, :n + 1], step[:, :, n + 1:], fl, im)
+
+
+def _stage_arrays(task: Task) -> tuple:
+    """``(weights, targets, time_weights, time_targets)`` of the task's stage costs."""
+    return task.weights, task.targets, task.time_weights, task.time_targets
+
+
+def compiled_gradient(task: Task, controls: np.ndarray) -> np.ndarray | None:
+    """``D J`` (shape ``(N, m)``) by the system's compiled rollout, linearization and adjoint
+    sweep in one call; ``None`` where the system has none or an impact fails (the caller's
+    :func:`linearize` then raises the model's error)."""
+    out = task.system.compiled_planner("gradient", task.x0, task.tau0, controls,
+                                       *_stage_arrays(task))
+    return out[2] if out is not None and out[0] == 0 else None
 
 
 def paper_gradient(lin: Linearization) -> tuple[np.ndarray, np.ndarray]:

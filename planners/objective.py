@@ -11,7 +11,13 @@ import numpy as np
 
 from parkour_gym.errors import ImpactError
 from parkour_gym.tasks import Task
-from planners.derivatives import Linearization, adjoint_gradient, linearize, paper_gradient
+from planners.derivatives import (
+    Linearization,
+    adjoint_gradient,
+    compiled_gradient,
+    linearize,
+    paper_gradient,
+)
 from planners.hessian import hessian
 
 GRADIENTS = ("adjoint", "paper")
@@ -22,7 +28,8 @@ class Objective:
 
     Args:
         task: the task.
-        gradient: ``"adjoint"`` (O(N), default) or ``"paper"`` (eqs. 11-12 as written).
+        gradient: ``"adjoint"`` (O(N), default; one compiled call where the system has a
+            compiled planner kernel) or ``"paper"`` (eqs. 11-12 as written).
 
     Attributes:
         nfev: cost evaluations so far.
@@ -60,6 +67,12 @@ class Objective:
     def gradient(self, z: np.ndarray) -> np.ndarray:
         """``D J(z)`` flattened, shape ``(N m,)``."""
         self.njev += 1
+        if self.gradient_form == "adjoint":
+            z = np.asarray(z, dtype=float)
+            if z.tobytes() != self._key:  # a cached linearization is cheaper still
+                grad = compiled_gradient(self.task, z.reshape(self.shape))
+                if grad is not None:
+                    return grad.ravel()
         lin = self.linearization(z)
         if self.gradient_form == "paper":
             return paper_gradient(lin)[0].ravel()

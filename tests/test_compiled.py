@@ -96,15 +96,37 @@ def test_compiled_equals_numpy_step_codes_and_derivatives(name, kwargs, seed, sp
             assert a.shape == b.shape and _close(a, b), fn
 
 
-def test_the_numpy_fallback_gives_the_same_plan(monkeypatch):
-    from planners.derivatives import adjoint_gradient, linearize
+@pytest.mark.parametrize("name, kwargs", [("bounce", {"n_impacts": 12}), ("climb", {}),
+                                          ("bounce", {"energy_as_control": True}),
+                                          ("juggle", {"n_impacts": 4})])
+@given(seed=st.integers(0, 2**32 - 1))
+def test_compiled_planner_kernels_equal_the_numpy_path(name, kwargs, seed):
+    from planners.derivatives import adjoint_gradient, compiled_gradient, linearize
 
-    task = make_task("bounce")
-    compiled = adjoint_gradient(linearize(task, task.initial_guess))
+    task = make_task(name, **kwargs)
+    rng = np.random.default_rng(seed)
+    xi = task.initial_guess + 0.01 * rng.standard_normal(task.initial_guess.shape)
+    try:
+        task.rollout(xi)
+    except ValueError:  # an infeasible draw: both paths raise the same error
+        with pytest.raises(ValueError):
+            linearize(task, xi)
+        assert compiled_gradient(task, xi) is None
+        return
+    compiled = linearize(task, xi)
+    grad = compiled_gradient(task, xi)
     system = task.system
-    monkeypatch.setattr(system, "_fast", system._kernels)
-    numpy_path = adjoint_gradient(linearize(task, task.initial_guess))
-    assert _close(compiled, numpy_path)
+    fast, system._fast = system._fast, system._kernels
+    try:
+        reference = linearize(task, xi)
+    finally:
+        system._fast = fast
+    for field in ("C", "Gamma", "Upsilon"):
+        assert _close(getattr(compiled, field), getattr(reference, field)), field
+    for field in ("taus", "x_minus", "x_plus"):
+        assert np.array_equal(getattr(compiled.trajectory, field),
+                              getattr(reference.trajectory, field)), field  # the same rollout
+    assert _close(grad, adjoint_gradient(reference)) and _close(adjoint_gradient(compiled), grad)
 
 
 FRESH = ("import parkour_gym, gymnasium as gym, numpy as np\n"
