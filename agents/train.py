@@ -753,7 +753,8 @@ def train(config: TrainConfig) -> Path:
         out = Path(config.resume)
     else:
         resolved, previous = resolve(config), {}
-        out = Path(config.out or Path("runs") / default_run_name(config.task, config.algo, config.seed))
+        out = (Path(config.out) if config.out is not None  # "" (an unset $OUT) is refused
+               else Path("runs") / default_run_name(config.task, config.algo, config.seed))
         runs.check_output(out, config.force)
     algo, task = resolved["algo"], resolved["task"]
     if config.tensorboard:

@@ -175,6 +175,7 @@ BAD_TRAIN = [
     (["--timesteps", "0"], "timesteps"),
     (["--n-envs", "0"], "n_envs"),
     (["--out", "/proc/x"], "/proc"),
+    (["--out", ""], "current directory"),
     (["--conf-file", "/nonexistent.yml"], "conf-file"),
     (["--resume", "/nonexistent"], "resume"),
     (["--task", "nope"], "nope"),
