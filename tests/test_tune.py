@@ -3,6 +3,7 @@ checks, a tiny study end to end (the shared-storage tests: tests/test_sweeps_pos
 
 from __future__ import annotations
 
+import importlib.util
 import inspect
 import json
 import subprocess
@@ -135,6 +136,18 @@ def test_tiny_study_writes_a_zoo_entry_and_plots(tmp_path):
         **entry, "n_timesteps": load_hyperparams("sac", "bounce")["n_timesteps"]}
     for name in ("optimization_history", "param_importances", "intermediate_values"):
         assert (out / f"{name}.png").stat().st_size > 1000
+    # the entry as parkour-train --conf-file and RL Zoo read it
+    from agents.train import TrainConfig, train
+
+    run = train(TrainConfig(task="bounce", algo="sac", timesteps=200, conf_file=str(out / "sac.yml"),
+                            out=str(tmp_path / "from-entry")))
+    assert yaml.safe_load((run / runs.CONFIG_FILE).read_text())["hyperparameters"] == entry
+    if importlib.util.find_spec("rl_zoo3") is not None:
+        from agents import zoo
+
+        model, _ = zoo.check_entry("sac", "ParkourBot-Bounce-v0", conf_file=out / "sac.yml",
+                                   log_folder=tmp_path / "zoo")
+        assert model.batch_size == entry["batch_size"] and model.tau == entry["tau"]
     log = (out / "tune.log").read_text()
     assert "queued the baseline trial" in log and "best / baseline = " in log
 
