@@ -10,8 +10,21 @@ treats a planner and a learned policy alike.
 * ``mode="receding_horizon"`` (policy name ``"mpc"``): after every impact ``k`` (``k`` impacts
   done), solve the tail ``task.with_start(x_k^+, first_impact=k+1)`` over the remaining
   ``N - k`` impacts, warm-started from the previous plan's tail, and apply its first control.
+* ``mode="robust_receding_horizon"`` (policy name ``"robust-mpc"``): the same re-planning, then
+  the tail is planned against the impact noise the environment's system declares
+  (``system.noise_input``: the ParkourBot's energy, the juggler's restitution; its standard
+  deviation ``noise_std``, by default the system convention's ``evaluation_noise``) by
+  :func:`planners.robust.robust_plan`: the nominal cost (``scenarios=0``, the default), or the
+  average over ``scenarios`` fixed standard-normal draws (common random numbers, seeded by
+  ``seed``), or with ``recourse`` a two-stage average over ``scenarios`` Gauss-Hermite nodes of
+  the next impact's noise with each node's own later controls; every plan must survive
+  ``+-margin`` standard deviations of the noise at each remaining impact (default 3), the last
+  included, so no tail is planned without looking at what its last impacts leave. It starts
+  from the best admissible of its previous plan, mpc's plan and the cold guess; if none is
+  admissible, from smaller margins (``fallbacks["reduced_margin"]``), else mpc's plan
+  (``fallbacks["no_admissible_start"]``). Measured in ``docs/planner-policy.md``.
 
-Neither knows which system it plans for: everything comes from the env's task and its
+None knows which system it plans for: everything comes from the env's task and its
 system's interface. What a policy reads from an observation (the layout of every
 :class:`~parkour_gym.envs.impact.ImpactEnv`, ``n = task.system.state_dim``): ``obs[:n]`` the
 post-impact state (float32), ``obs[n]`` impacts done ``/ N``, so ``k = round(obs[n] * N)``;
@@ -50,7 +63,7 @@ import planners
 from agents.runs import action_from_inputs
 from parkour_gym.errors import ImpactError
 from parkour_gym.tasks import Task
-from planners.robust import DEFAULT_MARGIN, DEFAULT_SCENARIOS, robust_plan
+from planners.robust import DEFAULT_MARGIN, DEFAULT_SCENARIOS, recourse_draws, robust_plan
 
 #: Policy modes.
 MODES = ("open_loop", "receding_horizon", "robust_receding_horizon")
@@ -130,16 +143,29 @@ class PlannerPolicy:
             :data:`planners.DEFAULT_METHOD` at call time.
         tol: gradient-norm tolerance (``None``: the planner's default).
         maxiter: iteration limit per solve (``None``: the planner's default).
+        scenarios: robust-mpc: cost scenarios (0: the nominal cost), or Gauss-Hermite nodes
+            with ``recourse``.
+        margin: robust-mpc: the margin in standard deviations of the noise (>= 0).
+        noise_std: robust-mpc: the noise input's standard deviation per impact (``None``: the
+            system convention's ``evaluation_noise[1]``, what the evaluation's noisy conditions
+            use; a planner does not see an episode's reset options).
+        seed: robust-mpc: seed of the scenario draws.
+        recourse: robust-mpc: plan the two-stage average (:class:`planners.robust.ScenarioProblem`).
 
     Attributes:
         nominal_controls: the plan from the task's own start ``task.x0``, shape ``(N, m)``,
             solved once here; the warm start of every episode's first solve.
-        setup_seconds: seconds that nominal solve took.
+        robust_controls: robust-mpc: the scenario plan from ``task.x0`` (the warm start of every
+            episode's first scenario solve; ``None`` for the other modes).
+        scenario_draws: robust-mpc: the cost scenarios' draws, shape ``(scenarios, N)``
+            (``(0, N)`` with ``recourse``).
+        setup_seconds: seconds that nominal solve (and the scenario plan) took.
         decision_times: seconds spent in ``predict`` per decision (one per observation row,
             i.e. one per impact), in call order.
         decision_impacts: the impact (1-based) each entry of ``decision_times`` decided.
         fallbacks: how often a solve failed and what was used instead
-            (``"cold_start"``, ``"previous_plan"``, ``"default_guess"``).
+            (``"cold_start"``, ``"previous_plan"``, ``"default_guess"``; robust-mpc's
+            ``"reduced_margin"``, ``"no_admissible_start"``).
 
     A solve first tries the warm start: the previous plan's tail, or at an episode's start the
     nominal plan (so a perturbed start stays on the nominal solution's branch of the local
@@ -161,6 +187,7 @@ class PlannerPolicy:
         margin: float = DEFAULT_MARGIN,
         noise_std: float | None = None,
         seed: int = 0,
+        recourse: bool = False,
     ):
         mode = POLICY_NAMES.get(mode, mode)
         if mode not in MODES:
@@ -182,8 +209,12 @@ class PlannerPolicy:
             raise ValueError(f"noise_std must be a finite number >= 0, got {noise_std!r}")
         self.noise_std = float(noise_std)
         self.margin = float(margin)
+        self.recourse = bool(recourse)
+        if self.recourse and scenarios < 1:
+            raise ValueError(f"recourse needs scenarios >= 1 (Gauss-Hermite nodes), got {scenarios}")
         self.scenario_draws = np.random.default_rng(seed).standard_normal(
-            (scenarios, self.task.n_impacts))
+            (0 if self.recourse else scenarios, self.task.n_impacts))
+        self._nodes = scenarios
         self._n = self.task.system.state_dim
         self.observation_space = self.env.observation_space
         self.action_space = self.env.action_space
@@ -311,8 +342,10 @@ class PlannerPolicy:
         """The scenario plan of ``tail`` (:func:`planners.robust.robust_plan`) from the best
         admissible of ``starts``, or ``None`` if none is admissible even without a margin."""
         first = self.task.n_impacts - tail.n_impacts
-        robust = robust_plan(tail, self.noise_std, self.scenario_draws[:, first:], starts,
-                             self.margin)
+        draws, weights = (recourse_draws(tail.n_impacts, self._nodes) if self.recourse
+                          else (self.scenario_draws[:, first:], None))
+        robust = robust_plan(tail, self.noise_std, draws, starts, self.margin, weights=weights,
+                             recourse=self.recourse)
         if not math.isfinite(robust.cost):
             self._count("no_admissible_start")
             return None

@@ -75,6 +75,20 @@ def noisy_twin(system):
     return twin, np.arange(len(controls)), len(controls)
 
 
+def recourse_draws(n_impacts: int, nodes: int) -> tuple[np.ndarray, np.ndarray]:
+    """Gauss-Hermite scenarios of the first impact's noise: ``(draws (S, N), weights (S,))``.
+
+    ``S = nodes`` points of the probabilists' Gauss-Hermite rule (exact expectations of
+    polynomials of degree ``2 S - 1`` in a standard normal), the central one (0, for odd ``S``)
+    first; the later impacts' noise is 0 (their re-planning will see it).
+    """
+    points, weights = np.polynomial.hermite_e.hermegauss(nodes)
+    order = np.argsort(np.abs(points), kind="stable")
+    draws = np.zeros((nodes, n_impacts))
+    draws[:, 0] = points[order]
+    return draws, weights[order] / weights.sum()
+
+
 def margin_draws(n_impacts: int, margin: float) -> np.ndarray:
     """The margin scenarios: ``+-margin`` at one impact at a time, shape ``(2 N, N)`` (in units
     of the noise's standard deviation); none for ``margin = 0``."""
@@ -114,9 +128,16 @@ class ScenarioProblem:
         draws: cost scenarios ``eps``, shape ``(S, N)`` standard normal numbers (``S = 0``: the
             nominal cost).
         margin: the margin scenarios' size in standard deviations (>= 0; 0: none).
+        weights: the cost scenarios' probabilities, shape ``(S,)`` summing to 1 (default equal:
+            the sample average).
+        recourse: two-stage: the first impact's control is shared, each scenario has its own
+            controls for impacts ``2..N`` (the re-planning after the first impact, which sees
+            the first impact's noise; pair it with draws that put the noise on the first
+            impact, :func:`recourse_draws`). The margin scenarios fly scenario 0's controls.
 
     Attributes:
         noise: the cost scenarios' noise, ``sigma eps``, shape ``(S', N)`` (``S' = max(S, 1)``).
+        size: the number of variables ``z``: ``N m``, or ``m + S' (N - 1) m`` with recourse.
         nfev: scenario flights so far (each flies all scenarios).
         njev: linearizations so far.
 
@@ -124,7 +145,8 @@ class ScenarioProblem:
         ValueError: naming the argument that is wrong.
     """
 
-    def __init__(self, task: Task, noise_std: float, draws, margin: float = 0.0):
+    def __init__(self, task: Task, noise_std: float, draws, margin: float = 0.0, weights=None,
+                 recourse: bool = False):
         N = task.n_impacts
         draws = np.asarray(draws, dtype=float)
         if draws.ndim != 2 or draws.shape[1] != N or not np.isfinite(draws).all():
@@ -133,14 +155,23 @@ class ScenarioProblem:
             raise ValueError(f"noise_std must be a finite number >= 0, got {noise_std!r}")
         if not (math.isfinite(margin) and margin >= 0):
             raise ValueError(f"margin must be a finite number >= 0, got {margin!r}")
+        S = max(len(draws), 1)
+        weights = np.full(S, 1.0 / S) if weights is None else np.asarray(weights, dtype=float)
+        if weights.shape != (S,) or (weights < 0).any() or not math.isclose(weights.sum(), 1.0):
+            raise ValueError(f"weights must be {S} probabilities summing to 1, got {weights.tolist()}")
         self.task = task
+        self.weights = weights
+        self.recourse = bool(recourse) and N > 1
         self.twin, self._columns, self._noise_column = _twin_of(task.system)
         self.noise = noise_std * (draws if len(draws) else np.zeros((1, N)))
         margins = margin_draws(N, margin)
         self._all_noise = np.concatenate([self.noise, noise_std * margins])
         self._margin_impacts = 1 + np.argmax(margins != 0, axis=1) if len(margins) else np.zeros(0)
         self.shape = task.initial_guess.shape
-        self.lo, self.hi = control_bounds(task)
+        m = self.shape[1]
+        lo, hi = (b.reshape(self.shape) for b in control_bounds(task))
+        self.size = m + S * (N - 1) * m if self.recourse else N * m
+        self.lo, self.hi = (self.variables(np.broadcast_to(b, (S, N, m))) for b in (lo, hi))
         self._nominal_noise = task.system.impact_inputs_batch(np.arange(1, N + 1), task.initial_guess)[
             :, task.system.input_names.index(task.system.noise_input)]
         eig, vec = np.linalg.eigh(task.weights)
@@ -148,6 +179,31 @@ class ScenarioProblem:
         self._time_roots = np.sqrt(task.time_weights)
         self.nfev = self.njev = 0
         self._last: tuple[bytes, ScenarioFlight] | None = None
+
+    def variables(self, controls) -> np.ndarray:
+        """``z`` from per-scenario controls ``(S', N, m)``, or from one plan ``(N, m)`` that every
+        scenario follows."""
+        controls = np.asarray(controls, dtype=float)
+        if controls.ndim == 2:
+            controls = np.broadcast_to(controls, (len(self.noise), *controls.shape))
+        if not self.recourse:
+            return controls[0].ravel().copy()
+        return np.concatenate([controls[0, 0], controls[:, 1:].ravel()])
+
+    def scenario_controls(self, z) -> np.ndarray:
+        """Each cost scenario's controls ``(S', N, m)`` of ``z`` (shape ``(size,)``)."""
+        z = np.asarray(z, dtype=float)
+        S, (N, m) = len(self.noise), self.shape
+        if not self.recourse:
+            return np.broadcast_to(z.reshape(N, m), (S, N, m))
+        out = np.empty((S, N, m))
+        out[:, 0] = z[:m]
+        out[:, 1:] = z[m:].reshape(S, N - 1, m)
+        return out
+
+    def plan(self, z) -> np.ndarray:
+        """The plan ``(N, m)`` of ``z``: scenario 0's controls (the first impact's are shared)."""
+        return self.scenario_controls(z)[0].copy()
 
     def fly(self, z) -> ScenarioFlight:
         """Fly the controls ``z`` (shape ``(N m,)`` or ``(N, m)``) in every cost scenario (rows
@@ -158,13 +214,14 @@ class ScenarioProblem:
         return self._last[1]
 
     def fly_many(self, zs) -> list[ScenarioFlight]:
-        """:meth:`fly` of ``P`` control sequences at once (``zs`` shape ``(P, N m)`` or
-        ``(P, N, m)``): all ``P`` times all scenarios in one batch per impact."""
+        """:meth:`fly` of ``P`` points at once (``zs`` shape ``(P, size)``): all ``P`` times all
+        scenarios in one batch per impact."""
         self.nfev += 1
         noise = self._all_noise
         S, N = noise.shape
-        xi = np.asarray(zs, dtype=float).reshape(-1, 1, *self.shape)
-        P = len(xi)
+        cost = np.array([self.scenario_controls(z) for z in np.asarray(zs, dtype=float)])
+        P = len(cost)
+        xi = np.concatenate([cost, np.repeat(cost[:, :1], S - cost.shape[1], axis=1)], axis=1)
         twin_controls = np.empty((P, S, N, self.twin.control_dim))
         twin_controls[..., self._columns] = xi
         if self._noise_column >= len(self._columns):
@@ -191,7 +248,7 @@ class ScenarioProblem:
                                failed_at[r]) for r in rows]
 
     def scenario_costs(self, flight: ScenarioFlight) -> np.ndarray:
-        """``J(xi; eps_s)`` of the cost scenarios, shape ``(S',)`` (``inf`` where one failed)."""
+        """``J(xi_s; eps_s)`` of the cost scenarios, shape ``(S',)`` (``inf`` where one failed)."""
         S, N = self.noise.shape
         k = np.tile(np.arange(1, N + 1), S)
         stage = self.task.stage_cost_batch(k, flight.x_plus[:S].reshape(S * N, -1),
@@ -222,14 +279,14 @@ class ScenarioProblem:
     def _value(self, flight: ScenarioFlight) -> float:
         if not self.admissible(flight):
             return math.inf
-        return float(self.scenario_costs(flight).mean())
+        return float(self.weights @ self.scenario_costs(flight))
 
     def residuals(self, z) -> tuple[np.ndarray, np.ndarray]:
         """The stacked residuals ``r`` (``J_bar = |r|^2 / 2``) and ``d r / d z``.
 
         Returns:
-            ``(r, R)``: shapes ``(S' N (n+1),)`` and ``(S' N (n+1), N m)``, scenario-major, each
-            scenario's rows :func:`planners.least_squares.residuals`' divided by ``sqrt(S')``.
+            ``(r, R)``: shapes ``(S' N (n+1),)`` and ``(S' N (n+1), size)``, scenario-major, each
+            scenario's rows :func:`planners.least_squares.residuals`' times ``sqrt(w_s)``.
 
         Raises:
             ImpactError: if a cost scenario is infeasible at ``z`` (naming the impact).
@@ -261,11 +318,18 @@ class ScenarioProblem:
         R = np.empty_like(jac)
         R[:, :, :n] = self._roots @ jac[:, :, :n]
         R[:, :, n] = self._time_roots[:, None] * jac[:, :, n]
-        scale = 1.0 / math.sqrt(S)
-        return scale * r.ravel(), scale * R.reshape(S * N * n1, N * m)
+        scale = np.sqrt(self.weights)[:, None, None, None]
+        R = (scale * R).reshape(S, N * n1, N * m)
+        if self.recourse:  # the first impact's columns are shared, the others each scenario's
+            shared, own = R[:, :, :m], R[:, :, m:]
+            R = np.zeros((S, N * n1, self.size))
+            R[:, :, :m] = shared
+            for s in range(S):
+                R[s, :, m + s * (N - 1) * m: m + (s + 1) * (N - 1) * m] = own[s]
+        return (scale[:, :, :, 0] * r).ravel(), R.reshape(S * N * n1, self.size)
 
     def gradient(self, z) -> np.ndarray:
-        """``D J_bar(z)``, shape ``(N m,)`` (``R^T r``); raises like :meth:`residuals`."""
+        """``D J_bar(z)``, shape ``(size,)`` (``R^T r``); raises like :meth:`residuals`."""
         r, R = self.residuals(z)
         return R.T @ r
 
@@ -349,7 +413,8 @@ MARGIN_FRACTIONS = (1.0, 0.5, 0.25, 0.0)
 
 
 def robust_plan(task: Task, noise_std: float, draws, starts, margin: float = DEFAULT_MARGIN,
-                tol: float = DEFAULT_TOL, maxiter: int = 4) -> RobustResult:
+                tol: float = DEFAULT_TOL, maxiter: int = 4, weights=None,
+                recourse: bool = False) -> RobustResult:
     """Minimize the scenario cost of ``task`` subject to the margin constraint.
 
     Args:
@@ -361,6 +426,7 @@ def robust_plan(task: Task, noise_std: float, draws, starts, margin: float = DEF
             cold guess); the admissible one (clipped to the box) of lowest ``J_bar`` is the start.
         margin: the margin in standard deviations (:func:`margin_draws`). If no start meets it,
             the largest of :data:`MARGIN_FRACTIONS` of it that one meets is used.
+        weights, recourse: of :class:`ScenarioProblem`.
         tol: stop when the projected gradient's norm is below ``tol`` (the planner's test, so a
             start that :func:`planners.plan` solved and that meets the margin is kept as it is).
         maxiter: most accepted steps.
@@ -372,14 +438,14 @@ def robust_plan(task: Task, noise_std: float, draws, starts, margin: float = DEF
     starts = [np.asarray(s, dtype=float).reshape(task.initial_guess.shape) for s in starts]
     nfev = 0
     for fraction in MARGIN_FRACTIONS:
-        problem = ScenarioProblem(task, noise_std, draws, margin * fraction)
-        clipped = np.clip([start.ravel() for start in starts], problem.lo, problem.hi)
+        problem = ScenarioProblem(task, noise_std, draws, margin * fraction, weights, recourse)
+        clipped = np.clip([problem.variables(start) for start in starts], problem.lo, problem.hi)
         values = problem.values(clipped)
         best = int(np.argmin(values))
         if math.isfinite(values[best]):
             z, f, iterations, success = _levenberg_marquardt(problem, clipped[best], values[best],
                                                              tol, maxiter)
-            return RobustResult(z.reshape(problem.shape), f, margin * fraction, iterations,
+            return RobustResult(problem.plan(z), f, margin * fraction, iterations,
                                 nfev + problem.nfev, success, time.perf_counter() - begin)
         nfev += problem.nfev
     return RobustResult(starts[0].copy(), math.inf, 0.0, 0, nfev, False, time.perf_counter() - begin)

@@ -18,7 +18,7 @@ from agents.episodes import condition_options, run_episode
 from agents.planner_policy import POLICY_NAMES, PlannerPolicy
 from parkour_gym.tasks import TASK_IDS, make_task
 from planners import plan
-from planners.robust import ScenarioProblem, margin_draws, noisy_twin, robust_plan
+from planners.robust import ScenarioProblem, margin_draws, noisy_twin, recourse_draws, robust_plan
 
 SIGMA = 0.02
 #: Climb episodes (seeds of the ``energy`` condition) where mpc's last impact rebounds into the
@@ -38,20 +38,24 @@ def nominal_plan(task: str):
     return full, controls, full.rollout(controls)
 
 
-@settings(max_examples=15)
+@settings(max_examples=20)
 @given(task=st.sampled_from(["bounce", "climb"]), first=st.integers(1, 5), scenarios=st.integers(0, 6),
-       seed=st.integers(0, 2**16), shift=st.floats(-0.05, 0.05))
-def test_scenario_gradient_matches_finite_differences(task, first, scenarios, seed, shift):
+       seed=st.integers(0, 2**16), shift=st.floats(-0.05, 0.05), recourse=st.booleans())
+def test_scenario_gradient_matches_finite_differences(task, first, scenarios, seed, shift, recourse):
     """``D J_bar = R^T r`` from the batched exact derivatives, against central differences of
     ``J_bar`` itself (the same draws: common random numbers make it smooth), on tails of the
-    nominal plan with shifted controls."""
+    nominal plan with shifted controls; with recourse over Gauss-Hermite nodes of the first
+    impact's noise too (each node's own later controls)."""
     full, controls, trajectory = nominal_plan(task)
     rng = np.random.default_rng(seed)
     start = trajectory.x0 if first == 1 else trajectory.x_plus[first - 2]
     tail = full.with_start(start, first_impact=first)
-    draws = rng.standard_normal((scenarios, tail.n_impacts))
-    problem = ScenarioProblem(tail, SIGMA, draws)
-    z = controls[first - 1:].ravel() + shift * rng.standard_normal(tail.n_impacts)
+    if recourse:
+        draws, weights = recourse_draws(tail.n_impacts, max(scenarios, 1))
+    else:
+        draws, weights = rng.standard_normal((scenarios, tail.n_impacts)), None
+    problem = ScenarioProblem(tail, SIGMA, draws, weights=weights, recourse=recourse)
+    z = problem.variables(controls[first - 1:]) + shift * rng.standard_normal(problem.size)
     base = problem.value(z)
     assume(math.isfinite(base))  # else a scenario is infeasible here: no derivative to check
     gradient = problem.gradient(z)
@@ -85,6 +89,15 @@ def test_scenario_cost_is_the_mean_of_the_scenarios_flown_one_by_one():
             cost += task.stage_cost(k, x, tau)
         costs.append(cost)
     assert problem.value(controls) == pytest.approx(np.mean(costs), rel=1e-12)
+
+
+def test_recourse_draws_are_a_gauss_hermite_rule_of_the_first_impact():
+    draws, weights = recourse_draws(4, 5)
+    assert draws[0, 0] == 0 and not draws[:, 1:].any()
+    assert weights.sum() == pytest.approx(1.0)
+    # exact moments of a standard normal up to degree 2 * 5 - 1
+    for degree, moment in ((1, 0.0), (2, 1.0), (4, 3.0), (6, 15.0), (8, 105.0)):
+        assert weights @ draws[:, 0] ** degree == pytest.approx(moment, abs=1e-9)
 
 
 def test_robust_plan_keeps_its_margin_at_every_impact():
@@ -177,3 +190,7 @@ def test_bad_arguments_are_refused_before_any_solve(climb_env):
         ScenarioProblem(task, SIGMA, np.zeros((3, 2)))
     with pytest.raises(ValueError, match="noise_std must be"):
         ScenarioProblem(task, -1.0, np.zeros((0, 6)))
+    with pytest.raises(ValueError, match="weights must be 2 probabilities"):
+        ScenarioProblem(task, SIGMA, np.zeros((2, 6)), weights=[0.7, 0.7])
+    with pytest.raises(ValueError, match="recourse needs scenarios >= 1"):
+        PlannerPolicy(climb_env, "robust-mpc", scenarios=0, recourse=True)
