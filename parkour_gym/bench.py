@@ -1,4 +1,4 @@
-"""``parkour-bench-env``: the ParkourBot environments' speed next to Gymnasium's CartPole.
+"""``parkour-bench-env``: the environments' speed next to Gymnasium's CartPole, with the aims.
 
 Measured in one run on one machine:
 
@@ -6,22 +6,25 @@ Measured in one run on one machine:
   ``gym.make`` (so both carry the same order-enforcing and passive-checker wrappers, and
   CartPole its ``TimeLimit``); each loop resets when an episode ends, so ParkourBot's figure
   includes a ``reset`` every 6 steps;
-* env-steps per second of the native vector environments, both made by
-  ``gym.make_vec(..., vectorization_mode="vector_entry_point")``, at several ``N``; each
-  includes its autoresets (NEXT_STEP: ParkourBot's sub-environments all reset every 7th step).
+* env-steps per second of the native vector environments of both ParkourBot tasks and the
+  juggler, and of CartPole's ``CartPoleVectorEnv``, all made by ``gym.make_vec(...,
+  vectorization_mode="vector_entry_point")``, at several ``N``; each includes its autoresets
+  (NEXT_STEP).
 
 ParkourBot's actions are the paper's period-1 bounce (``pi/4`` at the right wall, ``3 pi/4``
-at the left), so no episode fails; CartPole's alternate 0 and 1. Each figure is the best of
-``--repeats`` timed loops, ParkourBot's and CartPole's taking turns. numpy does no BLAS work
-here, so BLAS thread settings do not matter.
+at the left), so no bounce episode fails; the juggler's are a flat, still paddle; CartPole's
+alternate 0 and 1. Each figure is the best of ``--repeats`` timed loops, ours and CartPole's
+taking turns. numpy does no BLAS work here, so BLAS thread settings do not matter.
 
-Aims (see the README): a single step no slower than CartPole's, and the vectorized
-environment at least 1.5 times CartPole's throughput at N = 1024 and 16384.
+Aims (issue 11), each printed with MET or NOT MET: a single step at most 0.7 times
+CartPole-v1's time, and every vector environment at least 1.5 times ``CartPoleVectorEnv``'s
+steps per second at N = 1024 and 16384.
 
 ``--startup`` measures instead what a user waits for before the first step: ``import
-parkour_gym`` and ``gym.make`` in fresh processes (median of ``--repeats``), with the generated
-kernels cached and on first use (an empty cache folder per process), next to ``gym.make`` of
-CartPole-v1 in the same processes.
+parkour_gym`` and ``gym.make`` in fresh processes (median of ``--repeats``): with the kernels
+cached (the generated sources and numba's compiled code), with the sources cached but numba's
+cache empty (the first call's compilation), and on first use (an empty cache folder: sympy's
+generation and numba's compilation), next to ``gym.make`` of CartPole-v1 in the same processes.
 """
 
 from __future__ import annotations
@@ -30,6 +33,7 @@ import argparse
 import math
 import os
 import platform
+import shutil
 import statistics
 import subprocess
 import sys
@@ -45,8 +49,10 @@ import parkour_gym  # noqa: F401  (registers the environments)
 PARKOUR_ID = "ParkourBot-Bounce-v0"
 CARTPOLE_ID = "CartPole-v1"
 DEFAULT_N_ENVS = (1, 64, 1024, 16384)
-#: The aims: single step time ratio CartPole / ParkourBot, and vector throughput ratio.
-SINGLE_AIM = 1.0
+#: The vector benchmark's ids, with the action each step applies (one per sub-environment).
+VECTOR_IDS = ("ParkourBot-Bounce-v0", "ParkourBot-Climb-v0", "Juggler-v0")
+#: The aims: single step time ours / CartPole's at most, and vector throughput ratio at least.
+SINGLE_AIM = 0.7
 VECTOR_AIM = 1.5
 VECTOR_AIM_N = (1024, 16384)
 #: At most this many vector steps per timed loop (small N would otherwise take long).
@@ -109,20 +115,26 @@ def bench_single(steps: int, repeats: int) -> tuple[float, float]:
     return 1e6 * t_parkour / steps, 1e6 * t_cartpole / steps
 
 
-def bench_vector(n: int, env_steps: int, repeats: int) -> tuple[float, float]:
-    """Env-steps per second ``(ParkourBot, CartPole)`` of the native vector envs at ``n``."""
+def bench_vector(env_id: str, n: int, env_steps: int, repeats: int) -> tuple[float, float]:
+    """Env-steps per second ``(env_id, CartPole)`` of the native vector envs at ``n``."""
     steps = min(max(21, env_steps // n), MAX_VECTOR_STEPS)
-    parkour = gym.make_vec(PARKOUR_ID, num_envs=n, vectorization_mode="vector_entry_point")
+    ours = gym.make_vec(env_id, num_envs=n, vectorization_mode="vector_entry_point")
     cartpole = gym.make_vec(CARTPOLE_ID, num_envs=n, vectorization_mode="vector_entry_point")
-    # Six impacts, then the autoreset step (its action is ignored).
-    parkour_actions = [np.full((n, 1), a, dtype=np.float32) for a in BOUNCE_ANGLES * 3 + (0.0,)]
+    if env_id.startswith("ParkourBot"):
+        # Six impacts, then the autoreset step (its action is ignored).
+        actions = [np.full((n, 1), a, dtype=np.float32) for a in BOUNCE_ANGLES * 3 + (0.0,)]
+    else:
+        actions = [np.zeros(ours.action_space.shape, dtype=np.float32)]
     cartpole_actions = [np.zeros(n, dtype=np.int64), np.ones(n, dtype=np.int64)]
-    t_parkour, t_cartpole = best_times([vector_step_loop(parkour, parkour_actions, steps),
-                                        vector_step_loop(cartpole, cartpole_actions, steps)],
-                                       repeats)
-    parkour.close()
+    t_ours, t_cartpole = best_times([vector_step_loop(ours, actions, steps),
+                                     vector_step_loop(cartpole, cartpole_actions, steps)], repeats)
+    ours.close()
     cartpole.close()
-    return n * steps / t_parkour, n * steps / t_cartpole
+    return n * steps / t_ours, n * steps / t_cartpole
+
+
+def verdict(met: bool) -> str:
+    return "MET" if met else "NOT MET"
 
 
 _STARTUP = """
@@ -139,15 +151,27 @@ print(imported - start, made - ready, time.perf_counter() - made)
 """
 
 
-def startup_times(env_id: str, repeats: int, cold: bool) -> tuple[float, float, float]:
+#: The start-up's cache states: the kernels cached, numba's cache empty, nothing cached.
+STARTUP_STATES = ("cached", "compile", "generated")
+
+
+def startup_times(env_id: str, repeats: int, state: str) -> tuple[float, float, float]:
     """Medians over fresh processes: ``(import parkour_gym, gym.make(env_id), gym.make of
-    CartPole-v1)`` in seconds; ``cold`` gives each process an empty kernel cache."""
+    CartPole-v1)`` in seconds, in a cache ``state`` of :data:`STARTUP_STATES` (``compile``:
+    the generated sources copied into an empty folder, so numba compiles; ``generated``: an
+    empty folder)."""
+    from parkour_gym.codegen import cache_folder
+
+    gym.make(env_id)  # the sources exist in this process's cache
     rows = []
     for _ in range(repeats):
         env = dict(os.environ)
         with tempfile.TemporaryDirectory() as folder:
-            if cold:
+            if state != "cached":
                 env["PARKOUR_GYM_CACHE"] = folder
+            if state == "compile":
+                for path in cache_folder().glob("parkour_gym_kernels_*.py"):
+                    shutil.copy(path, folder)
             out = subprocess.run([sys.executable, "-c", _STARTUP.format(env_id=env_id)], env=env,
                                  capture_output=True, text=True, check=True).stdout
         rows.append([float(v) for v in out.split()])
@@ -159,10 +183,12 @@ def print_startup(repeats: int) -> None:
     print(f"  {'env id':<22} {'kernels':<9} {'import parkour_gym':>19} {'gym.make':>10} "
           f"{'CartPole-v1 make':>17}")
     for env_id in (PARKOUR_ID, "ParkourBot-Climb-v0", "Juggler-v0"):
-        for cold in (False, True):
-            t_import, t_make, t_cartpole = startup_times(env_id, repeats, cold)
-            print(f"  {env_id:<22} {'generated' if cold else 'cached':<9} {t_import * 1e3:>16.0f} ms "
+        for state in STARTUP_STATES:
+            t_import, t_make, t_cartpole = startup_times(env_id, repeats, state)
+            print(f"  {env_id:<22} {state:<9} {t_import * 1e3:>16.0f} ms "
                   f"{t_make * 1e3:>7.1f} ms {t_cartpole * 1e3:>14.2f} ms")
+    print("  (cached: sources and numba's compiled code; compile: numba compiles the step's "
+          "kernels; generated: sympy derives them first)")
 
 
 def main(argv: Sequence[str] | None = None) -> None:
@@ -190,21 +216,22 @@ def main(argv: Sequence[str] | None = None) -> None:
     print(f"best of {args.repeats} timed loops per figure\n")
 
     t_parkour, t_cartpole = bench_single(args.single_steps, args.repeats)
-    ratio = t_cartpole / t_parkour
+    ratio = t_parkour / t_cartpole
     print(f"single env, gym.make, {args.single_steps} steps per loop (resets included)")
     print(f"  {PARKOUR_ID:<22} {t_parkour:8.2f} us/step")
     print(f"  {CARTPOLE_ID:<22} {t_cartpole:8.2f} us/step")
-    print(f"  ratio CartPole/ParkourBot {ratio:.2f} (aim >= {SINGLE_AIM:g}: "
-          f"{'met' if ratio >= SINGLE_AIM else 'not met'})\n")
+    print(f"  time ratio ParkourBot/CartPole {ratio:.2f} (aim <= {SINGLE_AIM:g}: "
+          f"{verdict(ratio <= SINGLE_AIM)})\n")
 
     print(f"vector env, make_vec vector_entry_point, ~{args.env_steps} env-steps per loop")
-    print(f"  {'N':>6} {'ParkourBot steps/s':>19} {'CartPole steps/s':>17} {'ratio':>6}  aim")
-    for n in args.n_envs:
-        sps_parkour, sps_cartpole = bench_vector(n, args.env_steps, args.repeats)
-        ratio = sps_parkour / sps_cartpole
-        aim = (f">= {VECTOR_AIM:g}: {'met' if ratio >= VECTOR_AIM else 'not met'}"
-               if n in VECTOR_AIM_N else "-")
-        print(f"  {n:>6} {sps_parkour:>19.3g} {sps_cartpole:>17.3g} {ratio:>6.2f}  {aim}")
+    print(f"  {'env id':<22} {'N':>6} {'steps/s':>10} {'CartPole steps/s':>17} {'ratio':>6}  aim")
+    for env_id in VECTOR_IDS:
+        for n in args.n_envs:
+            sps, sps_cartpole = bench_vector(env_id, n, args.env_steps, args.repeats)
+            ratio = sps / sps_cartpole
+            aim = (f">= {VECTOR_AIM:g}: {verdict(ratio >= VECTOR_AIM)}" if n in VECTOR_AIM_N
+                   else "-")
+            print(f"  {env_id:<22} {n:>6} {sps:>10.3g} {sps_cartpole:>17.3g} {ratio:>6.2f}  {aim}")
 
 
 if __name__ == "__main__":

@@ -36,7 +36,8 @@ arrays, scalars are Python floats):
 * ``flight_at(X, t, P) -> (B, n)``: the state ``t`` after take-off (plots);
 * guard-only systems also ``guard(X, U, t, P)`` and ``guard_rate(X, U, t, P)`` along the flight;
 * closed-form systems also ``step_torch(x..., u..., p...) -> (T, [x_plus...])`` on torch
-  tensors, without the checks (the autograd peer of ``parkour-bench-plan``).
+  tensors and ``step_jax`` on JAX arrays, without the checks (the autograd peers of
+  ``parkour-bench-plan``).
 """
 
 from __future__ import annotations
@@ -355,17 +356,19 @@ def generate_sources(spec, controls: tuple[str, ...]) -> tuple[str, str]:
     lines.append("    return T + _zero, X_minus, X_plus, code")
     out.append("\n".join(lines))
 
-    # The same step in torch, without the checks (the autograd peer of parkour-bench-plan).
+    # The same step in torch and in JAX, without the checks (the autograd peers of
+    # parkour-bench-plan).
     if not guard_only:
         args = [str(v) for v in x + u + params]
-        lines = [f"def step_torch({', '.join(args)}):", "    import torch", ""]
         items = [("define", T, duration), ("output", None, list(delta.subs(
             dict(zip(x, x_minus, strict=True)), simultaneous=True)))]
         pending, reduced = gen._stage(items, "_t")
-        pr = gen.torch_printer
-        lines += [f"    {sym} = {pr.doprint(value)}" for sym, value in pending]
-        lines.append(f"    return T, [{', '.join(pr.doprint(e) for e in reduced[0][2])}]")
-        out.append("\n".join(lines))
+        for library, pr in (("torch", gen.torch_printer), ("jax", gen.jax_printer)):
+            lines = [f"def step_{library}({', '.join(args)}):",
+                     f"    import {'jax.numpy' if library == 'jax' else library}", ""]
+            lines += [f"    {sym} = {pr.doprint(value)}" for sym, value in pending]
+            lines.append(f"    return T, [{', '.join(pr.doprint(e) for e in reduced[0][2])}]")
+            out.append("\n".join(lines))
 
     # Derivatives.
     phi = flight.jacobian(x).subs(t, T)
@@ -729,6 +732,14 @@ class _Writer:
                 return print_pow(self, expr, "torch.sqrt")
 
         self.torch_printer = Torch()
+
+        from sympy.printing.numpy import JaxPrinter
+
+        class Jax(JaxPrinter):
+            def _print_Pow(self, expr, rational=False):
+                return print_pow(self, expr, "jax.numpy.sqrt")
+
+        self.jax_printer = Jax({"fully_qualified_modules": True})
 
         self.sp = sp
         self.constants = constants

@@ -675,6 +675,12 @@ class SymbolicSystem(HybridImpactSystem):
         X = np.tile(np.asarray(x_prev, dtype=float), (num, 1))
         return self._fast.flight_at(X, _c(t), self._P)
 
+    def jax_step(self, x: list, u: list):
+        """:meth:`torch_step` on JAX arrays (the generated ``step_jax`` kernel)."""
+        if self._guard_only or self._integrated:
+            raise NotImplementedError(f"{self.spec.name} has no closed-form impact time")
+        return self._kernels.step_jax(*x, *u, *self._P)
+
     def torch_step(self, x: list, u: list):
         """One flight and impact on torch tensors (no checks): ``(duration, x_plus list)``.
 

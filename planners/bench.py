@@ -24,6 +24,7 @@ about two seconds per entry).
 from __future__ import annotations
 
 import argparse
+import itertools
 import os
 import platform
 import statistics
@@ -36,6 +37,7 @@ from parkour_gym.tasks import Task, make_task
 from planners import DEFAULT_METHOD, DEFAULT_TOL, METHODS, plan
 from planners.checks import finite_difference_gradient
 from planners.derivatives import adjoint_gradient, linearize, paper_gradient
+from planners.objective import Objective
 from planners.paper import PAPER_RESULTS, PAPER_TASKS
 
 #: Wall-time budget per timed entry (seconds) before the repeats stop.
@@ -43,7 +45,15 @@ TIME_BUDGET_S = 2.0
 #: The issue's aims.
 AIM_ITERATIONS, AIM_SOLVE_S = 10, 5e-3
 AIM_TORCH_RATIO, AIM_FD_RATIO, AIM_GROWTH = 20.0, 5.0, 150.0
-GRADIENT_FORMS = ("adjoint", "paper (eqs. 11-12)", "central FD", "torch autograd")
+#: The project's gradient every other is compared with.
+ADJOINT = "adjoint (compiled)"
+#: The gradients timed, in the table's order.
+GRADIENT_FORMS = (ADJOINT, "adjoint (numpy assembly)", "paper (eqs. 11-12)", "central FD",
+                  "torch autograd", "JAX jit(grad), lax.scan")
+#: The issue's aims against JAX: the compiled gradient's time over JAX's at most, by N.
+AIM_JAX_RATIO = {6: 0.5, 60: 1.0, 600: 1.0}
+#: Gauss-Newton on each paper case, and on the 1000-impact climb (seconds).
+AIM_GN_CASE_S, AIM_GN_LONG_S = 0.5e-3, 0.5
 THREAD_VARIABLES = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
 
 
@@ -98,6 +108,51 @@ def torch_cost(task: Task):
     return cost
 
 
+def jax_gradient(task: Task):
+    """``z -> D J(z)`` by JAX: ``jit(grad)`` of the cost rolled out with ``lax.scan`` over the
+    impacts, each the system's generated ``step_jax`` kernel (the same equations), float64.
+
+    Raises:
+        ImportError: without jax (the ``bench`` extra).
+        NotImplementedError: for a system without a generated JAX step.
+    """
+    import jax
+    import jax.numpy as jnp
+
+    jax.config.update("jax_enable_x64", True)
+    system = task.system
+    if not hasattr(system, "jax_step"):
+        raise NotImplementedError(f"{type(system).__name__} has no JAX step")
+    N, m = task.initial_guess.shape
+    k = np.arange(1, N + 1)
+    fixed = jnp.asarray(system.impact_inputs_batch(k, np.zeros((N, m))))
+    control_index = jnp.asarray([system.input_names.index(c) for c in system.controls])
+    per_impact = (jnp.asarray(task.weights), jnp.asarray(task.targets),
+                  jnp.asarray(task.time_weights), jnp.asarray(task.time_targets))
+
+    def cost(z):
+        U = fixed.at[:, control_index].set(z.reshape(N, m))
+
+        def impact(carry, row):
+            x, tau = carry
+            u, W, r, w, t = row
+            duration, x_plus = system.jax_step(list(x), list(u))
+            x_plus = jnp.stack(x_plus)
+            tau = tau + duration
+            e = x_plus - r
+            return (x_plus, tau), 0.5 * e @ W @ e + 0.5 * w * (tau - t) ** 2
+
+        start = (jnp.asarray(task.x0, dtype=jnp.float64), jnp.asarray(task.tau0, dtype=jnp.float64))
+        return jax.lax.scan(impact, start, (U, *per_impact))[1].sum()
+
+    gradient = jax.jit(jax.grad(cost))
+
+    def call(z):
+        return np.asarray(gradient(jnp.asarray(z)).block_until_ready())
+
+    return call
+
+
 def torch_gradient(task: Task):
     """``z -> D J(z)`` (numpy in, numpy out) by torch autograd through :func:`torch_cost`."""
     import torch
@@ -114,6 +169,44 @@ def torch_gradient(task: Task):
 
 
 # -- the two benchmarks -------------------------------------------------------------------------
+
+
+_FIRST_CALL = """
+import time
+start = time.perf_counter()
+from parkour_gym.tasks import make_task
+from planners.objective import Objective
+task = make_task("bounce", n_impacts=7)
+ready = time.perf_counter()
+Objective(task).gradient(task.initial_guess.ravel())
+print(ready - start, time.perf_counter() - ready)
+"""
+
+
+def first_call_line() -> str:
+    """The first compiled gradient in a fresh process: with numba's cache as it is here (the
+    kernels cached), and with the generated sources only (numba compiles)."""
+    import shutil
+    import subprocess
+    import tempfile
+
+    from parkour_gym.codegen import cache_folder
+
+    make_task("bounce").system  # noqa: B018 (the sources exist in this process's cache)
+    out = []
+    for state in ("cached", "compile"):
+        env = dict(os.environ)
+        with tempfile.TemporaryDirectory() as folder:
+            if state == "compile":
+                env["PARKOUR_GYM_CACHE"] = folder
+                for path in cache_folder().glob("parkour_gym_kernels_parkourbot_*.py"):
+                    shutil.copy(path, folder)
+            run = subprocess.run([sys.executable, "-c", _FIRST_CALL], env=env, capture_output=True,
+                                 text=True, check=True).stdout.split()
+        out.append(f"{state}: import + make_task {float(run[0]):.2f} s, first gradient "
+                   f"{float(run[1]):.2f} s")
+    return ("First compiled gradient in a fresh process (" + "; ".join(out)
+            + "; compile: numba compiles the planner's kernels)\n")
 
 
 def bench_methods(methods, repeats: int) -> list[dict]:
@@ -137,17 +230,24 @@ def gradient_forms(task: Task) -> dict:
     """
     z = task.initial_guess.ravel()
     controls = task.initial_guess
+    objective = Objective(task)
+    # The compiled gradient (Objective.gradient, one compiled call) with its input changed
+    # between calls, as the JAX peer's: no cache of either can answer.
+    nudges = itertools.cycle(z + 1e-12 * np.arange(7)[:, None])
     forms = {
-        "adjoint": lambda: adjoint_gradient(linearize(task, controls)).ravel(),
+        "adjoint (compiled)": lambda: objective.gradient(next(nudges)),
+        "adjoint (numpy assembly)": lambda: adjoint_gradient(linearize(task, controls)).ravel(),
         "paper (eqs. 11-12)": lambda: paper_gradient(linearize(task, controls))[0].ravel(),
         "central FD": lambda: finite_difference_gradient(task, z),
         "torch autograd": None,
+        "JAX jit(grad), lax.scan": None,
     }
-    try:
-        gradient = torch_gradient(task)
-        forms["torch autograd"] = lambda: gradient(z)
-    except ImportError:
-        pass
+    for form, make in (("torch autograd", torch_gradient), ("JAX jit(grad), lax.scan", jax_gradient)):
+        try:
+            gradient = make(task)
+        except ImportError:
+            continue
+        forms[form] = lambda gradient=gradient: gradient(next(nudges))
     return forms
 
 
@@ -156,7 +256,7 @@ def bench_gradients(sizes, repeats: int, task_name: str = "bounce") -> list[dict
     rows = []
     for N in sizes:
         forms = gradient_forms(make_task(task_name, n_impacts=N))
-        reference = forms["adjoint"]()
+        reference = forms[ADJOINT]()
         scale = max(1.0, float(np.abs(reference).max()))
         for form, fn in forms.items():
             if fn is None:
@@ -199,9 +299,10 @@ def gradients_table(rows: list[dict]) -> str:
              "|---|---|---|---|---|---|"]
     for r in rows:
         if r["seconds"] is None:
-            lines.append(f"| {r['N']} | {r['form']} | torch not installed | | | |")
+            extra = "agents" if r["form"].startswith("torch") else "bench"
+            lines.append(f"| {r['N']} | {r['form']} | not installed (the {extra} extra) | | | |")
             continue
-        adjoint = next(a for a in rows if a["N"] == r["N"] and a["form"] == "adjoint")
+        adjoint = next(a for a in rows if a["N"] == r["N"] and a["form"] == ADJOINT)
         lines.append(f"| {r['N']} | {r['form']} | {1e3 * r['seconds']:.3f} | "
                      f"{1e6 * r['seconds'] / r['N']:.1f} | "
                      f"{r['seconds'] / adjoint['seconds']:.1f} | {r['difference']:.1e} |")
@@ -211,23 +312,34 @@ def gradients_table(rows: list[dict]) -> str:
 LONG_METHODS = ("gauss-newton", "l-bfgs-b")
 
 
-def long_climbs_table(sizes) -> str:
+def long_climbs(sizes) -> list[dict]:
     """One solve of the climb per size and method of :data:`LONG_METHODS`."""
-    lines = ["| N | method | iterations | nfev | njev | nhev | seconds | initial cost | "
-             "final cost | grad norm |", "|---|---|---|---|---|---|---|---|---|---|"]
+    rows = []
     for N in sizes:
         task = make_task("climb", n_impacts=N)
         for method in LONG_METHODS:
-            r = plan(task, method)
-            fail = "" if r.success else f" ({r.message})"
-            lines.append(f"| {N} | {method}{fail} | {r.iterations} | {r.nfev} | {r.njev} | "
-                         f"{r.nhev} | {r.seconds:.2f} | {r.initial_cost:.3g} | {r.cost:.4g} | "
-                         f"{r.grad_norm:.1e} |")
+            rows.append(dict(N=N, method=method, result=plan(task, method)))
+    return rows
+
+
+def long_climbs_table(rows: list[dict]) -> str:
+    lines = ["| N | method | iterations | nfev | njev | nhev | seconds | initial cost | "
+             "final cost | grad norm |", "|---|---|---|---|---|---|---|---|---|---|"]
+    for row in rows:
+        r = row["result"]
+        fail = "" if r.success else f" ({r.message})"
+        lines.append(f"| {row['N']} | {row['method']}{fail} | {r.iterations} | {r.nfev} | "
+                     f"{r.njev} | {r.nhev} | {r.seconds:.2f} | {r.initial_cost:.3g} | "
+                     f"{r.cost:.4g} | {r.grad_norm:.1e} |")
     return "\n".join(lines)
 
 
-def aims(method_rows: list[dict], gradient_rows: list[dict]) -> list[str]:
-    """One line per aim of the issue: the measured figure and whether it is met."""
+def verdict(met: bool) -> str:
+    return "MET    " if met else "NOT MET"
+
+
+def aims(method_rows: list[dict], gradient_rows: list[dict], long_rows: list[dict]) -> list[str]:
+    """One line per aim of the issues: the measured figure and whether it is met."""
     out = []
     for method in dict.fromkeys(r["method"] for r in method_rows):
         rows = [r for r in method_rows if r["method"] == method]
@@ -235,9 +347,18 @@ def aims(method_rows: list[dict], gradient_rows: list[dict]) -> list[str]:
         worst = max(r["seconds"] for r in rows)
         ok = all(r["success"] for r in rows) and it <= AIM_ITERATIONS and worst < AIM_SOLVE_S
         default = " (default)" if method == DEFAULT_METHOD else ""
-        out.append(f"{'MET    ' if ok else 'NOT MET'} {method}{default}: every paper case in "
+        out.append(f"{verdict(ok)} {method}{default}: every paper case in "
                    f"<= {AIM_ITERATIONS} iterations and < {1e3 * AIM_SOLVE_S:.0f} ms: at most "
                    f"{it} iterations, slowest {1e3 * worst:.2f} ms")
+    for r in method_rows:
+        if r["method"] == "gauss-newton":
+            out.append(f"{verdict(r['success'] and r['seconds'] < AIM_GN_CASE_S)} Gauss-Newton on "
+                       f"{r['case']} under {1e3 * AIM_GN_CASE_S:.1f} ms: {1e3 * r['seconds']:.3f} ms")
+    for row in long_rows:
+        if row["method"] == "gauss-newton" and row["N"] == 1000:
+            r = row["result"]
+            out.append(f"{verdict(r.success and r.seconds < AIM_GN_LONG_S)} Gauss-Newton on the "
+                       f"1000-impact climb under {AIM_GN_LONG_S:g} s: {r.seconds:.3f} s")
 
     def seconds(N, form):
         return next((r["seconds"] for r in gradient_rows if r["N"] == N and r["form"] == form),
@@ -245,19 +366,32 @@ def aims(method_rows: list[dict], gradient_rows: list[dict]) -> list[str]:
 
     sizes = sorted({r["N"] for r in gradient_rows})
     small, large = sizes[0], sizes[-1]
-    adjoint = seconds(small, "adjoint")
+    adjoint = seconds(small, ADJOINT)
+    for N in sizes:
+        jax_time = seconds(N, "JAX jit(grad), lax.scan")
+        aim = AIM_JAX_RATIO.get(N)
+        if aim is None:
+            continue
+        if jax_time is None:
+            out.append(f"UNKNOWN at N = {N}: jax is not installed (pip install -e .[bench])")
+            continue
+        ratio = seconds(N, ADJOINT) / jax_time
+        out.append(f"{verdict(ratio <= aim)} at N = {N} the compiled gradient takes <= {aim:g}x "
+                   f"JAX jit(grad)'s time: {ratio:.2f}x ({1e6 * seconds(N, ADJOINT):.1f} us vs "
+                   f"{1e6 * jax_time:.1f} us)")
     for form, aim in (("torch autograd", AIM_TORCH_RATIO), ("central FD", AIM_FD_RATIO)):
         other = seconds(small, form)
         if other is None:
             out.append(f"UNKNOWN at N = {small}: {form} not measured")
             continue
         ratio = other / adjoint
-        out.append(f"{'MET    ' if ratio >= aim else 'NOT MET'} at N = {small} the exact "
+        out.append(f"{verdict(ratio >= aim)} at N = {small} the exact "
                    f"(adjoint) gradient is >= {aim:.0f}x faster than {form}: {ratio:.1f}x")
-    growth = seconds(large, "adjoint") / adjoint
-    out.append(f"{'MET    ' if growth <= AIM_GROWTH else 'NOT MET'} the adjoint at N = {large} "
+    growth = seconds(large, ADJOINT) / adjoint
+    out.append(f"{verdict(growth <= AIM_GROWTH)} the adjoint at N = {large} "
                f"within {AIM_GROWTH:.0f}x its N = {small} time: {growth:.1f}x "
                f"({large / small:.0f}x the impacts)")
+    out.append("NOT MEASURED here: the mpc decision per impact (parkour-compare's climb episodes)")
     return out
 
 
@@ -312,13 +446,15 @@ def main(argv: list[str] | None = None) -> int:
     method_rows = bench_methods(methods, args.repeats)
     print(methods_table(method_rows))
     print("\n## One gradient of the bounce cost (paper's guess)\n")
+    print(first_call_line())
     gradient_rows = bench_gradients(sizes, args.repeats)
     print(gradients_table(gradient_rows))
+    long_rows = long_climbs(long_sizes)
     if long_sizes:
         print(f"\n## Long climbs (h = 0.15, the paper's guess) to ||grad|| < {DEFAULT_TOL:g}\n")
-        print(long_climbs_table(long_sizes))
+        print(long_climbs_table(long_rows))
     print("\n## Aims\n")
-    for line in aims(method_rows, gradient_rows):
+    for line in aims(method_rows, gradient_rows, long_rows):
         print(f"    {line}")
     return 0
 

@@ -40,6 +40,23 @@ def test_torch_rollout_is_the_same_cost_and_gradient(name, n_impacts, as_control
                                rtol=1e-9, atol=1e-12)
 
 
+@settings(max_examples=10)
+@given(name=st.sampled_from(PAPER_TASKS), n_impacts=st.sampled_from([1, 4, 7]),
+       as_control=st.booleans(), offset=st.lists(st.floats(-0.1, 0.1), min_size=7, max_size=7))
+def test_jax_peer_is_the_same_gradient(name, n_impacts, as_control, offset):
+    pytest.importorskip("jax")
+    task = make_task(name, n_impacts=n_impacts, energy_as_control=as_control, time_weight=0.4)
+    controls = task.initial_guess.copy()
+    controls[:, 0] += np.array(offset[:n_impacts])
+    try:
+        task.cost(controls)
+    except ImpactError:
+        assume(False)
+    np.testing.assert_allclose(bench.jax_gradient(task)(controls.ravel()),
+                               adjoint_gradient(linearize(task, controls)).ravel(),
+                               rtol=1e-9, atol=1e-12)
+
+
 def test_benchmark_prints_every_case_method_size_and_aim(monkeypatch, capsys):
     monkeypatch.setenv("OPENBLAS_NUM_THREADS", "1")  # no re-execution inside the test
     monkeypatch.setattr(bench, "TIME_BUDGET_S", 0.01)
@@ -55,8 +72,10 @@ def test_benchmark_prints_every_case_method_size_and_aim(monkeypatch, capsys):
             assert f"| {n} | {form} |" in out
     for method in bench.LONG_METHODS:
         assert f"| 12 | {method} |" in out
-    assert out.count("MET") >= 5  # one line per method and three gradient aims
+    assert out.count("MET") >= 9  # methods, Gauss-Newton per case, JAX at N = 6, torch, FD, growth
     assert "the adjoint at N = 6 within 150x its N = 3 time" in out
+    assert "at N = 6 the compiled gradient takes <= 0.5x JAX jit(grad)'s time" in out
+    assert "First compiled gradient in a fresh process (cached:" in out
 
 
 def test_benchmark_rejects_unknown_methods_and_sizes(capsys):

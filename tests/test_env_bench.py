@@ -6,7 +6,7 @@ import re
 
 import pytest
 
-from parkour_gym.bench import main
+from parkour_gym.bench import VECTOR_IDS, main
 
 
 def test_bench_prints_single_and_vector_tables(capsys):
@@ -14,9 +14,11 @@ def test_bench_prints_single_and_vector_tables(capsys):
     out = capsys.readouterr().out
     assert re.search(r"ParkourBot-Bounce-v0 +\d+\.\d+ us/step", out)
     assert re.search(r"CartPole-v1 +\d+\.\d+ us/step", out)
-    assert re.search(r"ratio CartPole/ParkourBot \d+\.\d+ \(aim >= 1: (met|not met)\)", out)
-    rows = re.findall(r"^ +(\d+) +\S+ +\S+ +(\d+\.\d+)  (.*)$", out, flags=re.M)
-    assert [(n, aim.startswith(">= 1.5")) for n, _, aim in rows] == [("1", False), ("1024", True)]
+    assert re.search(r"time ratio ParkourBot/CartPole \d+\.\d+ \(aim <= 0.7: (MET|NOT MET)\)", out)
+    rows = re.findall(r"^  (\S+) +(\d+) +\S+ +\S+ +(\d+\.\d+)  (.*)$", out, flags=re.M)
+    expected = [(env_id, n, n == "1024") for env_id in VECTOR_IDS for n in ("1", "1024")]
+    assert [(env_id, n, aim.startswith(">= 1.5")) for env_id, n, _, aim in rows] == expected
+    assert all(re.fullmatch(r">= 1.5: (MET|NOT MET)", aim) for *_, n, _, aim in rows if n == "1024")
 
 
 def test_bench_rejects_non_positive_options():

@@ -373,7 +373,7 @@ def test_generated_source_is_readable_python_naming_the_failure_reasons():
     # Plain code: only math and numpy imported, nothing evaluated from strings, named arguments.
     imports = {alias.name for node in ast.walk(tree) if isinstance(node, ast.Import | ast.ImportFrom)
                for alias in node.names}
-    assert imports <= {"math", "numpy", "torch"}
+    assert imports <= {"math", "numpy", "torch", "jax.numpy"}
     assert not {"exec", "eval", "lambda"} & {getattr(n, "id", None) for n in ast.walk(tree)}
     flight = next(n for n in tree.body if isinstance(n, ast.FunctionDef) and n.name == "flight")
     assert [a.arg for a in flight.args.args] == ["q1", "q2", "v1", "v2", "theta", "E", "m", "g",
