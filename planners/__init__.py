@@ -82,7 +82,7 @@ MemoryModel = Callable[[dict], tuple[float, float, float]]
 
 #: Bytes per impact of a rollout, its linearization and the O(N) bookkeeping around them, per
 #: ``(n + 1 + m)^2`` (measured with :mod:`tracemalloc`: ``tests/test_planner_memory.py``).
-LINEAR_BYTES = 8 * 64.0
+LINEAR_BYTES = 8 * 12.0
 
 
 @dataclass(frozen=True)
@@ -165,15 +165,15 @@ def _wolfe_ordered(o: dict) -> str | None:
 REGISTRY: dict[str, Method] = {m.name: m for m in (
     Method("steepest", steepest_descent, _ARMIJO, lambda o: (0, 0, 4),
            "the paper's: projected steepest descent with Armijo backtracking"),
-    Method("gauss-newton", gauss_newton, _DAMPING | _TRUST, lambda o: (4, 4, 8),
+    Method("gauss-newton", gauss_newton, _DAMPING | _TRUST, lambda o: (2, 2, 8),
            "Levenberg-Marquardt on the residuals, then newton after newton_after iterations",
            _radii_ordered),
-    Method("newton", newton_trust_region, _TRUST, lambda o: (5, 4, 8),
+    Method("newton", newton_trust_region, _TRUST, lambda o: (5, 3, 8),
            "trust-region Newton on the exact Hessian, exact subproblem", _radii_ordered),
     Method("bfgs", functools.partial(scipy_minimize, method="bfgs"), {
         "c1": Option(1e-4, 0.0, 1.0, "Wolfe sufficient-decrease constant of scipy's line search"),
         "c2": Option(0.9, 0.0, 1.0, "Wolfe curvature constant of scipy's line search"),
-        **_BARRIER}, lambda o: (6, 0, 12),
+        **_BARRIER}, lambda o: (8, 0, 12),
         "scipy's BFGS (dense inverse Hessian) on the box map", _wolfe_ordered),
     Method("l-bfgs-b", functools.partial(scipy_minimize, method="l-bfgs-b"), {
         "maxcor": Option(10, 1, 1000, "correction pairs kept (scipy's maxcor)"),
@@ -185,7 +185,7 @@ REGISTRY: dict[str, Method] = {m.name: m for m in (
         "max_trust_radius": Option(1000.0, 0.0, math.inf, "largest trust radius (scipy's)"),
         "eta": Option(0.15, 0.0, 0.25, "accept a step whose actual decrease is at least this "
                       "fraction of the predicted"),
-        **_BARRIER}, lambda o: (7, 4, 12),
+        **_BARRIER}, lambda o: (8, 3, 12),
         "scipy's trust-exact on the exact Hessian, on the box map", _radii_ordered),
 )}
 #: Methods :func:`plan` accepts.

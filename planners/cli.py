@@ -9,8 +9,12 @@ Examples::
     parkour-plan --task bounce --drag 0.05 --energy-as-control
     parkour-plan --task juggle-walk --json
     parkour-plan --task juggle --controls 0,0.5,0,0.5,0,0.5,0,0.5,0,0.5,0,0.5 --evaluate
+    parkour-plan --task climb --method newton --options initial_trust_radius=0.1
+    parkour-plan --task climb --json --out runs/climb-plan
 
-Infeasible or malformed input exits with status 2 and the model's message on stderr.
+Every input is checked before any work; infeasible or malformed input exits with status 2 and
+one line ``parkour-plan: error: ...`` on stderr (the model's message for an infeasible guess),
+and nothing is written.
 """
 
 from __future__ import annotations
@@ -20,30 +24,84 @@ import json
 import math
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 
+from parkour_gym.cli import ArgumentParser, fail
 from parkour_gym.errors import ImpactError
+from parkour_gym.files import atomic_write, check_output, new_folder
 from parkour_gym.tasks import TASK_IDS, make_task
-from planners import DEFAULT_METHOD, DEFAULT_TOL, METHODS, plan
+from planners import DEFAULT_METHOD, DEFAULT_TOL, METHODS, REGISTRY, plan
 from planners.objective import GRADIENTS, Objective
 
 
 def _float_list(text: str) -> list[float]:
-    try:
-        values = [float(v) for v in text.replace(" ", "").split(",") if v]
-    except ValueError as exc:
-        raise argparse.ArgumentTypeError(f"expected comma-separated numbers, got {text!r}") from exc
-    if not values:
-        raise argparse.ArgumentTypeError("expected at least one number")
-    bad = [i + 1 for i, v in enumerate(values) if not math.isfinite(v)]
-    if bad:
-        raise argparse.ArgumentTypeError(f"value {bad[0]} of {text!r} is not finite")
+    """Comma-separated finite numbers; an empty item (``1,,2``, a trailing comma) is an error."""
+    items = [v.strip() for v in text.split(",")]
+    values = []
+    for i, item in enumerate(items):
+        if not item:
+            raise argparse.ArgumentTypeError(f"value {i + 1} of {text!r} is empty")
+        try:
+            values.append(float(item))
+        except ValueError as exc:
+            raise argparse.ArgumentTypeError(f"value {i + 1} of {text!r} is not a number: "
+                                             f"{item!r}") from exc
+        if not math.isfinite(values[-1]):
+            raise argparse.ArgumentTypeError(f"value {i + 1} of {text!r} is not finite")
     return values
 
 
+def _finite(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from exc
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"expected a finite number, got {text!r}")
+    return value
+
+
+def _positive_finite(text: str) -> float:
+    value = _finite(text)
+    if value <= 0.0:
+        raise argparse.ArgumentTypeError(f"expected a number > 0, got {text!r}")
+    return value
+
+
+def _count(minimum: int):
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError as exc:
+            raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from exc
+        if value < minimum:
+            raise argparse.ArgumentTypeError(f"expected an integer >= {minimum}, got {text!r}")
+        return value
+
+    parse.__name__ = "integer"
+    return parse
+
+
+def _option(text: str) -> tuple[str, int | float]:
+    """``key=value`` with a number (an integer literal stays an int)."""
+    key, sep, value = text.partition("=")
+    if not sep or not key.strip() or not value.strip():
+        raise argparse.ArgumentTypeError(f"expected key=value, got {text!r}")
+    try:
+        number = int(value)
+    except ValueError:
+        try:
+            number = float(value)
+        except ValueError as exc:
+            raise argparse.ArgumentTypeError(f"option {key.strip()}: expected a number, got "
+                                             f"{value!r}") from exc
+    return key.strip(), number
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = ArgumentParser(
         prog="parkour-plan",
         description="Optimal impact controls for the tasks of any system of the class (the "
         "ParkourBot of Long, Murphey and Lynch, the bat juggler, the hopper), by the paper's "
@@ -53,13 +111,13 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--method", default=DEFAULT_METHOD, choices=METHODS,
                         help=f"optimization method (default {DEFAULT_METHOD}, the fastest that "
                         "solved every case of parkour-bench-plan)")
-    parser.add_argument("--drag", type=float, default=0.0,
+    parser.add_argument("--drag", type=_finite, default=0.0,
                         help="ParkourBot: quadratic air drag per unit mass (default 0: the "
                         "closed-form flight); > 0 integrates each flight numerically")
     parser.add_argument("--energy-as-control", action="store_true",
                         help="ParkourBot: optimize the energy inputs E_k too (xi_k = (theta_k, "
-                        "E_k), E_k within the model's energy_bounds); needs a bounded method")
-    parser.add_argument("--n-impacts", type=int, default=None,
+                        "E_k), E_k within the model's energy_bounds)")
+    parser.add_argument("--n-impacts", type=_count(1), default=None,
                         help="number of impacts N (default 6, or as many as --angles/--controls)")
     parser.add_argument("--controls", type=_float_list, default=None,
                         help="comma-separated impact controls, impact-major (xi_1, xi_2, ...: "
@@ -72,14 +130,23 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--evaluate", action="store_true",
                         help="print the cost and gradient at --angles without optimizing")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
-    parser.add_argument("--h", type=float, default=None,
+    parser.add_argument("--h", type=_finite, default=None,
                         help="climb: step per impact (0.15); juggler: the paddle height (0)")
     parser.add_argument("--x0", type=_float_list, default=None,
                         help="start state, comma-separated (default the task's: the "
                         "ParkourBot's -1,-0.5,1,1)")
-    parser.add_argument("--tol", type=float, default=DEFAULT_TOL,
-                        help=f"stop when the gradient norm is below this (default {DEFAULT_TOL:g})")
-    parser.add_argument("--maxiter", type=int, default=20000, help="most iterations")
+    parser.add_argument("--tol", type=_positive_finite, default=DEFAULT_TOL,
+                        help="stop when the projected gradient norm is below this (default "
+                        f"{DEFAULT_TOL:g})")
+    parser.add_argument("--maxiter", type=_count(0), default=20000, help="most iterations")
+    parser.add_argument("--options", type=_option, nargs="+", action="extend", default=[],
+                        metavar="KEY=VALUE",
+                        help="the method's settings, e.g. max_step=0.1 newton_after=5 (each "
+                        "method's options and defaults: docs/planners.md)")
+    parser.add_argument("--out", type=Path, default=None,
+                        help="also write result.json into this new folder")
+    parser.add_argument("--force", action="store_true",
+                        help="replace an --out folder parkour-plan made")
     parser.add_argument("--gradient", choices=GRADIENTS, default="adjoint",
                         help="form of the exact gradient: O(N) adjoint or the paper's eq. 11-12")
     return parser
@@ -132,7 +199,13 @@ def _print_human(out: dict) -> None:
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    # Every input is checked before any work: options, the output folder, then the task.
     try:
+        options = REGISTRY[args.method].resolve(dict(args.options))
+        if args.force and args.out is None:
+            raise ValueError("--force needs --out")
+        if args.out is not None:
+            check_output(args.out, args.force)
         task = _task_from_args(args, parser)
         if args.evaluate:
             start = time.perf_counter()
@@ -151,10 +224,15 @@ def main(argv: list[str] | None = None) -> int:
             }
         else:
             out = plan(task, args.method, tol=args.tol, maxiter=args.maxiter,
-                       gradient=args.gradient).to_dict()
-    except (ImpactError, ValueError, NotImplementedError) as exc:
-        print(f"parkour-plan: error: {exc}", file=sys.stderr)
-        return 2
+                       gradient=args.gradient, options=options).to_dict()
+    except (ImpactError, ValueError, NotImplementedError, FileExistsError) as exc:
+        try:
+            fail(parser.prog, str(exc))
+        except SystemExit as stop:  # in-process callers get the status as a return value
+            return stop.code
+    if args.out is not None:
+        new_folder(args.out, args.force, kind="plan")
+        atomic_write(args.out / "result.json", json.dumps(out, indent=2) + "\n")
     if args.json:
         print(json.dumps(out))
     else:

@@ -12,11 +12,11 @@ The folder must not exist yet unless ``--force`` is given: nothing a user wrote 
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 from pathlib import Path
 
+from parkour_gym.cli import ArgumentParser, fail
 from parkour_gym.files import atomic_write, check_output, new_folder
 from parkour_gym.tasks import make_task
 from planners import METHODS, plan
@@ -85,19 +85,20 @@ def plot_case(name: str, result: PlanResult, path: Path) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="parkour-paper", description=__doc__.split("\n")[1])
+    parser = ArgumentParser(prog="parkour-paper", description=__doc__.split("\n")[1])
     parser.add_argument("--out", type=Path, default=None,
                         help="folder for table.md, results.json and the figures (new)")
     parser.add_argument("--force", action="store_true", help="write into an existing --out")
     parser.add_argument("--method", default="steepest", choices=METHODS,
                         help="optimization method (default steepest, the paper's)")
     args = parser.parse_args(argv)
+    if args.force and args.out is None:
+        fail(parser.prog, "--force needs --out")
     if args.out is not None:
         try:
             check_output(args.out, args.force)
         except FileExistsError as exc:
-            print(f"parkour-paper: error: {exc}", file=sys.stderr)
-            return 2
+            fail(parser.prog, str(exc))
     if args.out is not None:  # the figures need matplotlib: say so before any work
         from gymnasium.error import DependencyNotInstalled
 

@@ -95,7 +95,10 @@ def scipy_minimize(objective: Objective, z0, lo, hi, tol: float, maxiter: int, c
             H = objective.hessian(z)
         except ImpactError:
             return np.zeros((len(v), len(v)))
-        return box.hessian(v, gradient_z(z), H)
+        g = gradient_z(z)
+        if not np.isfinite(H).all():  # a degenerate impact: a gradient-sized model instead
+            return np.eye(len(v)) * max(float(np.linalg.norm(g)), 1.0)
+        return box.hessian(v, g, H)
 
     def converged(z, g):
         return g is not None and bool(np.linalg.norm(projected_gradient(z, g, lo, hi)) < tol)

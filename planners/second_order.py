@@ -64,7 +64,10 @@ class TrustRegion:
             norm_p = math.sqrt(float(np.sum((a / d) ** 2)))
             if abs(norm_p - self.radius) <= 1e-6 * self.radius:
                 break
-            q = float(np.sum(a * a / d**3))
+            with np.errstate(over="ignore"):
+                q = float(np.sum(a * a / d**3))
+            if not (q > 0.0 and math.isfinite(q)):  # |p(s)| flat at this s (d^3 overflowed)
+                break
             s = max(s + norm_p**2 / q * (norm_p - self.radius) / self.radius,
                     0.5 * (s + shift_lo))
         return -(V @ (a / (lam + s)))

@@ -11,7 +11,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+import planners
 from parkour_gym.tasks import make_task
+from planners.cli import main as plan_main
 
 R, L = math.pi / 4, 3 * math.pi / 4
 BIN = Path(sys.executable).parent
@@ -95,16 +97,103 @@ def test_infeasible_angles_exit_nonzero_naming_the_impact(evaluate):
 @pytest.mark.parametrize(
     ("args", "word"),
     [
-        (["--task", "bounce", "--n-impacts", "0"], "n_impacts"),
+        (["--task", "bounce", "--n-impacts", "0"], "--n-impacts"),
+        (["--task", "bounce", "--n-impacts", "-2"], "--n-impacts"),
         (["--task", "bounce", "--n-impacts", "3", "--angles", "0.7,2.4"], "--angles"),
         (["--task", "bounce", "--angles", "0.7,nan"], "not finite"),
+        (["--task", "bounce", "--angles", "1,,2"], "value 2 of '1,,2' is empty"),
+        (["--task", "bounce", "--angles", "0.7,2.4,"], "is empty"),
+        (["--task", "bounce", "--controls", "0.7,x"], "not a number"),
+        (["--task", "bounce", "--x0=-1,-0.5,inf,1"], "not finite"),
+        (["--task", "bounce", "--drag", "inf"], "--drag"),
+        (["--task", "bounce", "--tol", "0"], "--tol"),
+        (["--task", "bounce", "--tol", "-1e-5"], "--tol"),
+        (["--task", "bounce", "--tol", "nan"], "--tol"),
+        (["--task", "bounce", "--maxiter", "-1"], "--maxiter"),
+        (["--task", "bounce", "--maxiter", "2.5"], "--maxiter"),
         (["--task", "jump"], "jump"),
+        (["--task", "bounce", "--method", "newtn"], "newtn"),
+        (["--task", "bounce", "--options", "trust=1"], "unknown option 'trust' for method "
+         "'gauss-newton'; its options are newton_after, relative_mu, max_step"),
+        (["--task", "bounce", "--options", "max_step"], "expected key=value"),
+        (["--task", "bounce", "--options", "max_step=-0.1"], "max_step must be in"),
+        (["--task", "bounce", "--options", "newton_after=1.5"], "must be an integer"),
+        (["--task", "bounce", "--method", "bfgs", "--options", "c1=0.9", "c2=0.5"], "c1 < c2"),
+        (["--task", "bounce", "--out", "/proc/x"], "not writable"),
+        (["--task", "bounce", "--force"], "--force needs --out"),
+        (["--task", "bounce", "--n-impacts", "100000"], "GiB of memory available"),
     ],
 )
-def test_malformed_input_exits_nonzero_without_traceback(args, word):
-    proc = run(*args)
-    assert proc.returncode != 0
-    assert word in proc.stderr and "Traceback" not in proc.stderr
+def test_malformed_input_exits_2_with_one_line_before_any_work(args, word, tmp_path, monkeypatch,
+                                                              capsys):
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setattr(planners, "Objective", None)  # any work would fail with a TypeError
+    try:
+        code = plan_main(args)
+    except SystemExit as stop:  # argparse's errors
+        code = stop.code
+    out = capsys.readouterr()
+    assert code == 2, out.err
+    assert out.out == "" and out.err.count("\n") == 1
+    assert out.err.startswith("parkour-plan: error: ") and word in out.err
+    assert list(tmp_path.iterdir()) == []  # nothing written
+
+
+@pytest.mark.parametrize("args", [["--angles", "1,,2"], ["--tol", "nan"], ["--out", "/proc/x"],
+                                  ["--options", "trust=1"], ["--n-impacts", "100000"]])
+def test_malformed_input_as_a_user_runs_it(args, tmp_path):
+    proc = subprocess.run([sys.executable, "-m", "planners.cli", "--task", "bounce", *args],
+                          capture_output=True, text=True, timeout=120, cwd=tmp_path)
+    assert proc.returncode == 2 and proc.stdout == "" and proc.stderr.count("\n") == 1
+    assert proc.stderr.startswith("parkour-plan: error: ") and "Traceback" not in proc.stderr
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_out_that_is_a_file_or_exists_is_refused_and_left_alone(tmp_path):
+    target = tmp_path / "result"
+    target.write_text("mine")
+    for extra in ([], ["--force"]):
+        proc = run("--task", "bounce", "--out", str(target), *extra)
+        assert proc.returncode == 2 and proc.stderr.count("\n") == 1 and proc.stdout == ""
+        assert target.read_text() == "mine"
+
+
+def test_out_writes_the_json_and_options_reach_the_method(tmp_path):
+    out = tmp_path / "plan"
+    proc = run("--task", "bounce", "--options", "max_step=0.01", "newton_after=1000", "--out",
+               str(out), "--json")
+    assert proc.returncode == 0, proc.stderr
+    data = json.loads((out / "result.json").read_text())
+    assert data == json.loads(proc.stdout) and PLAN_KEYS <= set(data)
+    default = run_json("--task", "bounce")
+    # Steps capped at 0.01 rad: the guess is 0.385 rad (Euclidean) from the optimum.
+    assert data["iterations"] >= 39 > default["iterations"]
+    assert data["success"] and default["success"]
+
+
+@pytest.mark.parametrize(
+    ("args", "word"),
+    [
+        (["--out", "/proc/x"], "not writable"),
+        (["--method", "newtn"], "newtn"),
+        (["--force"], "--force needs --out"),
+    ],
+)
+def test_paper_malformed_input_exits_2_with_one_line_before_any_work(args, word, tmp_path):
+    proc = subprocess.run([sys.executable, "-m", "planners.paper", *args], capture_output=True,
+                          text=True, timeout=120, cwd=tmp_path)
+    assert proc.returncode == 2 and proc.stdout == "" and proc.stderr.count("\n") == 1
+    assert proc.stderr.startswith("parkour-paper: error: ") and word in proc.stderr
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_paper_out_that_is_a_file_is_refused_before_the_compute(tmp_path):
+    target = tmp_path / "paper"
+    target.write_text("mine")
+    for extra in ([], ["--force"]):
+        proc = run("--out", str(target), *extra, module="planners.paper")
+        assert proc.returncode == 2 and proc.stdout == "" and proc.stderr.count("\n") == 1
+        assert target.read_text() == "mine"
 
 
 def test_paper_writes_results_and_refuses_existing_folder(tmp_path):

@@ -1,0 +1,83 @@
+"""The planners' memory estimate (issue 10): an upper bound of what a solve allocates, and a
+refusal, before any work, of a problem that would not fit."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import tracemalloc
+
+import pytest
+
+import planners
+from parkour_gym.tasks import make_task
+from planners import METHODS, REGISTRY, memory_estimate, plan
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_the_estimate_bounds_the_measured_peak_and_is_not_far_above_it(method):
+    task = make_task("climb", n_impacts=150)
+    plan(task, method, maxiter=1)  # compiled kernels and caches warm before measuring
+    tracemalloc.start()
+    try:
+        plan(task, method, maxiter=3)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    estimate = memory_estimate(task, method)
+    # An upper bound, and not a wild one: within 3x (plus 1 MiB for the O(N) part, which the
+    # compiled kernels keep smaller than the estimate's allowance).
+    assert peak <= estimate <= 3 * peak + 2**20
+
+
+def test_the_paper_form_gradient_is_counted_as_quadratic():
+    task = make_task("climb", n_impacts=150)
+    tracemalloc.start()
+    try:
+        plan(task, "steepest", maxiter=3, gradient="paper")
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert memory_estimate(task, "steepest") < peak <= memory_estimate(task, "steepest",
+                                                                       gradient="paper")
+
+
+def test_dense_methods_grow_quadratically_and_the_bounded_ones_linearly():
+    small, large = make_task("bounce", n_impacts=1000), make_task("bounce", n_impacts=100000)
+    for method in METHODS:
+        ratio = memory_estimate(large, method) / memory_estimate(small, method)
+        dense = REGISTRY[method].memory(REGISTRY[method].resolve(None))[:2] != (0, 0)
+        assert ratio > 5000 if dense else ratio == pytest.approx(100, rel=0.01), method
+    assert memory_estimate(large, "l-bfgs-b") < 2**30
+    # l-bfgs-b keeps maxcor pairs of vectors: more pairs, more memory.
+    assert memory_estimate(large, "l-bfgs-b", {"maxcor": 100}) > memory_estimate(large, "l-bfgs-b")
+
+
+def test_a_problem_that_would_not_fit_is_refused_before_any_work(monkeypatch):
+    def no_work(*args, **kwargs):
+        raise AssertionError("the planner started working")
+
+    monkeypatch.setattr(planners, "available_memory", lambda: 8 * 2**30)
+    monkeypatch.setattr(planners, "Objective", no_work)
+    task = make_task("bounce", n_impacts=100000)
+    with pytest.raises(ValueError, match=r"^method 'gauss-newton' needs about 894 GiB for 100000 "
+                       r"impacts .* more than the 8 GiB of memory available; use a method whose "
+                       r"memory is O\(N\) \(steepest, l-bfgs-b\)"):
+        plan(task)
+    for method in ("newton", "bfgs", "trust-exact"):
+        with pytest.raises(ValueError, match="GiB of memory available"):
+            plan(task, method)
+
+
+def test_available_memory_reads_the_system():
+    have = planners.available_memory()
+    assert have is not None and 2**20 < have
+
+
+def test_cli_refuses_the_issues_100000_impacts_with_one_line():
+    proc = subprocess.run([sys.executable, "-m", "planners.cli", "--task", "bounce",
+                           "--n-impacts", "100000"], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2 and proc.stdout == ""
+    assert proc.stderr.count("\n") == 1
+    assert proc.stderr.startswith("parkour-plan: error: method 'gauss-newton' needs about ")
+    assert "GiB of memory available" in proc.stderr
