@@ -75,8 +75,8 @@ from agents.train import (
     show_progress,
     train,
 )
-from agents.tune import open_storage, shown_url, storage_url, worker_name
-from parkour_gym.files import atomic_write, new_folder, read_marker
+from agents.tune import check_folder, make_folder, open_storage, shown_url, storage_url, worker_name
+from parkour_gym.files import atomic_write
 
 #: Algorithms trained on every task by default (chosen by the tuning study in the README).
 DEFAULT_ALGOS = ("ppo",)
@@ -266,29 +266,6 @@ def assemble(settings: dict, out: Path) -> dict:
             "episodes": [e for p in parts for e in p["episodes"]]}
 
 
-def prepare_folder(out: Path, settings: dict, force: bool = False) -> tuple[Path, bool]:
-    """Make ``out`` for the grid, or resume it: ``(out, resumed)``.
-
-    Raises:
-        ValueError: if ``out`` is a comparison of other settings (naming them; ``force``
-            replaces it).
-        RunExistsError: if ``out`` is something else that is not empty (:func:`new_folder`).
-    """
-    marker = read_marker(out) if out.is_dir() else None
-    if not force and marker is not None and marker.get("kind") == FOLDER_KIND and (out / GRID_FILE).is_file():
-        recorded = json.loads((out / GRID_FILE).read_text())
-        if recorded != settings:
-            differ = [k for k in settings if recorded.get(k) != settings[k]]
-            raise ValueError(f"{out} holds a comparison of other settings ("
-                             + "; ".join(f"{k}: {recorded.get(k)} there, {settings[k]} now" for k in differ)
-                             + "); re-run with its settings to resume it, or choose another --out "
-                               "(--force replaces it)")
-        return out, True
-    out = new_folder(out, force=force, kind=FOLDER_KIND)
-    atomic_write(out / GRID_FILE, json.dumps(settings, indent=2) + "\n")
-    return out, False
-
-
 def compare(
     out: Path,
     tasks: list[str],
@@ -333,8 +310,11 @@ def compare(
     """
     log = log or (lambda message: None)
     settings = check_settings(tasks, algos, noise_algos, seeds, timesteps, n_episodes, conditions, planners)
+    out = Path(out)
+    resumed = check_folder(out, FOLDER_KIND, GRID_FILE, settings, force)
     shared = None if storage is None else open_study(storage, study, heartbeat, settings)
-    out, resumed = prepare_folder(Path(out), settings, force)
+    if not resumed:
+        out = make_folder(out, FOLDER_KIND, GRID_FILE, settings, force)
     if resumed:
         log(f"resuming {out}: finished units are kept")
     started = time.perf_counter()
@@ -361,6 +341,24 @@ def compare(
         atomic_write(out / "compare.json", json.dumps(job, indent=2) + "\n")
     log(f"wrote {out} in {job['total_wall_time']:.0f} s ({done_now} of {len(units)} units done by this run)")
     return results
+
+
+#: The columns of :func:`agents.tables.markdown_table` that are measured times, not results.
+TIMING_COLUMNS = ("decision ms/impact", "train wall s")
+
+
+def result_rows(table: str) -> list[list[str]]:
+    """The cells of a printed table (``table.md``), row by row, with the :data:`TIMING_COLUMNS`
+    blanked: what two runs of the same grid (resumed or not, one worker or several) share."""
+    rows, drop = [], set()
+    for line in table.splitlines():
+        cells = [c.strip() for c in line.strip().strip("|").split("|")]
+        if "policy" in cells and "condition" in cells:
+            drop = {i for i, c in enumerate(cells) if c in TIMING_COLUMNS}
+        elif not line.startswith("|"):
+            drop = set()
+        rows.append([("" if i in drop else c) for i, c in enumerate(cells)])
+    return rows
 
 
 @contextlib.contextmanager

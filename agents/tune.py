@@ -81,7 +81,7 @@ import yaml
 
 from agents import runs
 from agents.train import ALGOS, TrainConfig, fail, load_hyperparams, resolve, zoo_settings
-from parkour_gym.files import RunExistsError, atomic_path, atomic_write, new_folder, read_marker
+from parkour_gym.files import RunExistsError, atomic_path, atomic_write, check_output, new_folder, read_marker
 
 #: The search spaces, one RL Zoo-like file per algorithm.
 SEARCH_DIR = Path(__file__).parent / "hyperparams" / "search"
@@ -89,8 +89,8 @@ SAMPLERS = ("tpe", "random")
 PRUNERS = ("median", "halving", "none")
 #: Settings a study and an ``--out`` folder record; a worker must match them to join.
 STUDY_SETTINGS = ("task", "algo", "timesteps", "n_evaluations", "n_eval_episodes", "seed")
-#: The marker kind of a tuning folder.
-FOLDER_KIND = "tune"
+#: The marker kind of a tuning folder, and its settings file.
+FOLDER_KIND, SETTINGS_FILE = "study", "tune.json"
 #: Seconds between a worker's looks at the study while the last trials run elsewhere.
 POLL_SECONDS = 1.0
 #: The line ``parkour-train`` appends to ``progress.log`` after each evaluation.
@@ -444,7 +444,7 @@ def tune(settings: dict, n_trials: int, out: Path, url: str, study_name: str, sa
         settings: :data:`STUDY_SETTINGS` (task, algo, timesteps per trial, evaluations per trial,
             episodes per evaluation, training seed).
         n_trials: the study's total of complete and pruned trials, over all workers.
-        out: this worker's folder (made and checked by :func:`prepare_folder`).
+        out: this worker's folder (:func:`check_folder`, :func:`make_folder`).
         url: the storage (:func:`storage_url`).
         study_name: the study.
         sampler, pruner: :data:`SAMPLERS`, :data:`PRUNERS`.
@@ -576,26 +576,35 @@ def write_plots(study, out: Path, log) -> list[Path]:
 # -- the folder and the command line ---------------------------------------------------------
 
 
-def prepare_folder(out: Path, settings: dict, storage: str | None, study: str, force: bool) -> Path:
-    """Make ``out`` (marked ``tune``), or join it when it is a tuning folder of the same settings.
+def check_folder(out: Path, kind: str, settings_file: str, settings: dict, force: bool = False) -> bool:
+    """Whether ``out`` is a folder of ``kind`` whose ``settings_file`` holds ``settings`` (to join or
+    resume: ``True``); else check that :func:`make_folder` may make it there (``False``). Makes
+    nothing.
 
     Raises:
-        ValueError, RunExistsError: for a folder of other settings, or one that is not a tuning
-        folder (unless ``force``, which replaces only a folder of the project's).
+        ValueError: for a folder of ``kind`` with other settings, naming each (unless ``force``).
+        RunExistsError: for anything else that is not empty (``force`` replaces only a folder the
+            project made), or a path that cannot be written.
     """
-    recorded_file = out / "tune.json"
-    record = {**settings, "study": study, "storage": None if storage is None else shown_url(storage)}
     marker = read_marker(out) if out.is_dir() else None
-    if not force and marker is not None and marker.get("kind") == FOLDER_KIND and recorded_file.is_file():
-        recorded = json.loads(recorded_file.read_text())
-        if recorded != record:
-            differ = [k for k in record if recorded.get(k) != record[k]]
-            raise ValueError(f"{out} holds a study of other settings ({', '.join(differ)}: "
-                             + ", ".join(f"{recorded.get(k)!r}" for k in differ)
-                             + "); use the same settings, another --out, or --force")
-        return out
-    out = new_folder(out, force=force, kind=FOLDER_KIND)
-    atomic_write(recorded_file, json.dumps(record, indent=2) + "\n")
+    if not force and marker is not None and marker.get("kind") == kind and (out / settings_file).is_file():
+        recorded = json.loads((out / settings_file).read_text())
+        if recorded != settings:
+            differ = [k for k in settings if recorded.get(k) != settings[k]]
+            raise ValueError(f"{out} holds a {kind} of other settings ("
+                             + "; ".join(f"{k}: {recorded.get(k)} there, {settings[k]} now" for k in differ)
+                             + "); re-run with its settings to continue it, choose another --out, or "
+                               "--force to replace it")
+        return True
+    check_output(out, force)
+    return False
+
+
+def make_folder(out: Path, kind: str, settings_file: str, settings: dict, force: bool = False) -> Path:
+    """A new folder of ``kind`` (:func:`parkour_gym.files.new_folder`) holding ``settings`` in
+    ``settings_file``."""
+    out = new_folder(out, force=force, kind=kind)
+    atomic_write(out / settings_file, json.dumps(settings, indent=2) + "\n")
     return out
 
 
@@ -663,9 +672,13 @@ def main(argv: list[str] | None = None) -> None:
         settings = check_args(args)
         study_name = args.study or f"{args.task}-{args.algo}"
         url = storage_url(args.storage, out)
+        record = {**settings, "study": study_name,
+                  "storage": None if args.storage is None else shown_url(url)}
+        joining = check_folder(out, FOLDER_KIND, SETTINGS_FILE, record, args.force)
         if args.storage is not None:
             open_storage(url, args.heartbeat)  # reachable before any folder is made
-        out = prepare_folder(out, settings, args.storage, study_name, args.force)
+        if not joining:
+            out = make_folder(out, FOLDER_KIND, SETTINGS_FILE, record, args.force)
     except (ValueError, RunExistsError) as exc:
         fail("parkour-tune", str(exc))
 

@@ -13,30 +13,15 @@ import time
 import pytest
 
 from agents import runs
+from agents.compare import result_rows
 
 #: One task and two conditions keep the three runs of this file small.
 QUICK = ["--quick", "--no-progress", "--tasks", "bounce", "--conditions", "nominal", "start"]
-#: Columns of table.md that are wall-clock measurements, not results.
-TIMING_COLUMNS = ("decision ms/impact", "train wall s")
 
 
 def compare(*args, timeout=600):
     return subprocess.run([sys.executable, "-m", "agents.compare", *args], capture_output=True, text=True,
                           timeout=timeout)
-
-
-def results_table(text: str) -> list[list[str]]:
-    """The rows of a printed table with the timing columns blanked (they are measured, so two runs
-    differ there)."""
-    rows, drop = [], set()
-    for line in text.splitlines():
-        cells = [c.strip() for c in line.strip().strip("|").split("|")]
-        if "policy" in cells and "condition" in cells:
-            drop = {i for i, c in enumerate(cells) if c in TIMING_COLUMNS}
-        elif not line.startswith("|"):
-            drop = set()
-        rows.append([("" if i in drop else c) for i, c in enumerate(cells)])
-    return rows
 
 
 @pytest.mark.slow
@@ -63,7 +48,7 @@ def test_sigint_then_resume_gives_the_uninterrupted_table(tmp_path):
     assert again.returncode == 0, again.stderr
     assert "kept train/bounce_ppo_s0" in again.stderr
     assert (first / runs.MODEL_FILE).stat().st_mtime_ns == model_time  # kept, not retrained
-    assert results_table(again.stdout) == results_table(whole.stdout)
+    assert result_rows(again.stdout) == result_rows(whole.stdout)
     job = json.loads((out / "compare.json").read_text())
     assert 0 < job["units_done_by_this_run"] < job["units"]
 
@@ -71,7 +56,7 @@ def test_sigint_then_resume_gives_the_uninterrupted_table(tmp_path):
     third = compare(*QUICK, "--out", str(out))
     assert third.returncode == 0, third.stderr
     assert json.loads((out / "compare.json").read_text())["units_done_by_this_run"] == 0
-    assert results_table(third.stdout) == results_table(whole.stdout)
+    assert result_rows(third.stdout) == result_rows(whole.stdout)
 
 
 def test_unfinished_run_folder_is_retrained(tmp_path):
@@ -84,7 +69,7 @@ def test_unfinished_run_folder_is_retrained(tmp_path):
     again = compare(*QUICK, "--algos", "--noise-algos", "ppo", "--out", str(out))
     assert again.returncode == 0, again.stderr
     assert "training bounce_ppo-noise_s0 ... (replacing its unfinished folder)" in again.stderr
-    assert results_table(again.stdout) == results_table(first.stdout)
+    assert result_rows(again.stdout) == result_rows(first.stdout)
 
 
 @pytest.mark.parametrize("args, message", [

@@ -18,6 +18,7 @@ import uuid
 import pytest
 
 from agents import runs
+from agents.compare import result_rows
 
 URL = os.environ.get("PARKOUR_GYM_TEST_POSTGRES")
 pytestmark = [pytest.mark.slow, pytest.mark.skipif(
@@ -95,20 +96,6 @@ def test_a_killed_worker_s_trial_is_retried(tmp_path):
 
 
 QUICK = ["--quick", "--no-progress", "--tasks", "bounce", "--conditions", "nominal", "start"]
-TIMING_COLUMNS = ("decision ms/impact", "train wall s")
-
-
-def table_rows(text: str) -> list[list[str]]:
-    """The printed table's rows without the timing columns (measured: runs differ there)."""
-    rows, drop = [], set()
-    for line in text.splitlines():
-        cells = [c.strip() for c in line.strip().strip("|").split("|")]
-        if "policy" in cells and "condition" in cells:
-            drop = {i for i, c in enumerate(cells) if c in TIMING_COLUMNS}
-        elif not line.startswith("|"):
-            drop = set()
-        rows.append([("" if i in drop else c) for i, c in enumerate(cells)])
-    return rows
 
 
 def test_two_compare_workers_give_one_worker_s_table(tmp_path):
@@ -127,7 +114,7 @@ def test_two_compare_workers_give_one_worker_s_table(tmp_path):
     for p, (_, stderr) in zip((first, second), results, strict=True):
         assert p.returncode == 0, stderr
     for stdout, _ in results:
-        assert table_rows(stdout) == table_rows(one.stdout)
+        assert result_rows(stdout) == result_rows(one.stdout)
     # every unit done once, between the two workers
     trainings = [line for _, stderr in results for line in stderr.splitlines()
                  if line.startswith("training ")]

@@ -155,4 +155,5 @@ def test_tiny_study_writes_a_zoo_entry_and_plots(tmp_path):
     assert again.returncode == 0, again.stderr
     assert len(list((out / "trials").glob("trial_*.log"))) == 3
     other = tune(*[("600" if a == "300" else a) for a in args], timeout=60)
-    assert other.returncode == 2 and "holds a study of other settings (timesteps: 300)" in other.stderr
+    assert other.returncode == 2
+    assert "holds a study of other settings (timesteps: 300 there, 600 now)" in other.stderr
