@@ -544,8 +544,8 @@ def write_best(study, settings: dict, out: Path, study_name: str, url: str, log)
 
 
 def write_plots(study, out: Path, log) -> list[Path]:
-    """Optuna's matplotlib plots as PNG: ``optimization_history``, ``param_importances`` (with
-    two or more complete trials), ``intermediate_values``."""
+    """Optuna's matplotlib plots as PNG: ``optimization_history`` and ``intermediate_values`` (J on
+    a log axis), ``param_importances`` (with two or more complete trials)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -564,6 +564,8 @@ def write_plots(study, out: Path, log) -> list[Path]:
                 log(f"no {name} plot: {exc}")
                 continue
         figure = axes.figure if hasattr(axes, "figure") else axes.flat[0].figure
+        if name != "param_importances":  # costs span decades (a crash costs 1e2, a bounce 1e-1)
+            axes.set_yscale("log")
         figure.set_size_inches(7, 4.5)
         figure.tight_layout()
         with atomic_path(out / f"{name}.png") as tmp:
