@@ -409,7 +409,8 @@ def work_shared(study, units: list[Unit], settings: dict, out: Path, heartbeat: 
 
     A unit is claimable when its trial waits, no trial of a lower number holds the same unit
     (two workers that queued the grid at once: the lower copy is the one done), and, for an
-    evaluation, its task's training units are complete.
+    evaluation, its task's training units are complete. A unit this worker stops on (an error,
+    SIGINT) is failed and queued again, as a dead worker's is by the heartbeat.
     """
     import warnings
 
@@ -450,8 +451,9 @@ def work_shared(study, units: list[Unit], settings: dict, out: Path, heartbeat: 
         try:
             with _heartbeat(storage, trial._trial_id, heartbeat):
                 done_now += do_unit(unit, settings, out, progress, log)
-        except BaseException:
+        except BaseException:  # an error or an interrupt: the unit goes back to the queue
             study.tell(trial.number, state=TrialState.FAIL)
+            study.enqueue_trial({}, user_attrs={"unit": unit.id, **asdict(unit)})
             raise
         study.tell(trial.number, time.perf_counter() - start)
 
