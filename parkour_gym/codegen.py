@@ -99,6 +99,11 @@ def _scalar(count):
 '''
 
 
+#: This module's source as imported (read once: a process keeps the key of the code it runs
+#: even if the file changes on disk meanwhile).
+_OWN_SOURCE = Path(__file__).read_bytes()
+
+
 def cache_folder() -> Path:
     """Where generated kernels are kept (created if needed)."""
     root = os.environ.get("PARKOUR_GYM_CACHE")
@@ -121,8 +126,8 @@ def cache_folder() -> Path:
 def cache_key(spec, controls: tuple[str, ...]) -> str:
     """A digest of everything the generated kernels depend on."""
     digest = hashlib.sha256()
-    for module in (sys.modules[spec.equations.__module__], sys.modules[__name__]):
-        digest.update(inspect.getsource(module).encode())
+    digest.update(inspect.getsource(sys.modules[spec.equations.__module__]).encode())
+    digest.update(_OWN_SOURCE)
     digest.update(repr((FORMAT_VERSION, spec.name, controls)).encode())
     return digest.hexdigest()[:16]
 
@@ -412,6 +417,7 @@ def generate_sources(spec, controls: tuple[str, ...]) -> tuple[str, str]:
     cout.append(_compiled_step_batch(x, u, params, guard_only))
     if not guard_only:
         cout.append(_compiled_planner(n, m, len(u), len(params)))
+        cout.append(_compiled_vector_step(n, len(u), len(params)))
     return "\n\n".join(out) + "\n", "\n\n\n".join(cout) + "\n"
 
 
@@ -589,6 +595,93 @@ def gradient(x0, tau0, U, W, R, TW, TT, P):
                 s += lam[i] * Upsilon[k, i, j]
             grad[k, j] = s
     return 0, 0, grad
+'''
+
+
+def _compiled_vector_step(n: int, M: int, p: int) -> str:
+    """The vector environment's whole step in one compiled pass over the rows (closed-form
+    flights): the action to inputs (clipped, mirrored by the side), the impact noise, the
+    flight and impact (the scalar kernels the single environment steps), the failure code, the
+    stage cost (the task's terms in :meth:`~parkour_gym.tasks.Task.stage_cost`'s order), the
+    reward, the autoreset of the rows whose episode ended at the previous step, and the
+    observation. ``parkour_gym.envs.impact.ImpactVectorEnv._fused_step`` documents the
+    arguments; the noise draws come in (the environment draws them from its streams)."""
+    us = ", ".join(f"u[{i}]" for i in range(M))
+    ps = ", ".join(f"P[{i}]" for i in range(p))
+    xs = ", ".join(f"X[r, {i}]" for i in range(n))
+    ms = ", ".join(f"_m[{i}]" for i in range(n))
+    return f'''@_jit
+def vector_step(X, K, TAU, PREV, A, BASE, LIN, LO, HI, MIRROR, MSIDE, NOISY, DU, NOISE_INDEX,
+                X0, DX0, TAU0, N, PENALTY, TI, TJ, TQ, TARGETS, TW, TT, OBS_ROWS, SIDE, P,
+                X_OUT, X_MINUS, U_OUT, K_OUT, TAU_OUT, DURATION, STAGE, REWARD, TERMINATED,
+                SIDES, FAILURE, OBS):
+    B = X.shape[0]
+    u = numpy.empty({M})
+    for r in range(B):
+        if PREV[r]:  # the autoreset: the start, reward 0, the action ignored
+            for i in range({n}):
+                X_OUT[r, i] = X0[i] + DX0[r, i]
+                X_MINUS[r, i] = X_OUT[r, i]
+            for i in range({M}):
+                U_OUT[r, i] = numpy.nan
+            K_OUT[r] = 0
+            TAU_OUT[r] = TAU0
+            DURATION[r] = 0.0
+            STAGE[r] = 0.0
+            REWARD[r] = 0.0
+            TERMINATED[r] = False
+            SIDES[r] = 0
+            FAILURE[r] = 0
+        else:
+            k = K[r] + 1
+            for i in range({M}):
+                u[i] = BASE[K[r], i]
+            for j in range(LIN.shape[0]):
+                a = A[r, j]
+                a = LO[j] if a < LO[j] else HI[j] if a > HI[j] else a
+                if not numpy.isnan(MIRROR[j]) and not X[r, MSIDE[j]] > 0:
+                    a = MIRROR[j] - a
+                u[LIN[j]] = a
+            if NOISY[r]:
+                u[NOISE_INDEX] += DU[r]
+            for i in range({M}):
+                U_OUT[r, i] = u[i]
+            SIDES[r] = (1 if X[r, SIDE] > 0 else -1) if SIDE >= 0 else 0
+            _c, _t, _m = flight({xs}, {us}, {ps})
+            if _c == 0:
+                _c, _, _p = impact({ms}, {us}, {ps})
+            FAILURE[r] = _c
+            TERMINATED[r] = True
+            if _c != 0:
+                for i in range({n}):
+                    X_OUT[r, i] = X[r, i]
+                    X_MINUS[r, i] = X[r, i]
+                K_OUT[r] = K[r]
+                TAU_OUT[r] = TAU[r]
+                DURATION[r] = 0.0
+                STAGE[r] = 0.0
+                REWARD[r] = -(PENALTY * (N - K[r]))
+            else:
+                for i in range({n}):
+                    X_OUT[r, i] = _p[i]
+                    X_MINUS[r, i] = _m[i]
+                tau = TAU[r] + _t
+                K_OUT[r] = k
+                TAU_OUT[r] = tau
+                DURATION[r] = _t
+                quad = 0.0
+                for t in range(TI.shape[0]):
+                    i, j = TI[t], TJ[t]
+                    quad += TQ[k - 1, t] * (_p[i] - TARGETS[k - 1, i]) * (_p[j] - TARGETS[k - 1, j])
+                dt = tau - TT[k - 1]
+                stage = 0.5 * quad + 0.5 * TW[k - 1] * dt * dt
+                STAGE[r] = stage
+                REWARD[r] = -stage
+                TERMINATED[r] = k == N
+        for i in range(OBS.shape[1]):
+            OBS[r, i] = OBS_ROWS[K_OUT[r], i]
+        for i in range({n}):
+            OBS[r, i] = X_OUT[r, i]
 '''
 
 

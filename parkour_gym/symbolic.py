@@ -447,10 +447,15 @@ class SymbolicSystem(HybridImpactSystem):
         reason = self.failure_reasons[code - 1]
         return f"{reason}: {self._messages.get(reason, 'a state or result is not finite')}"
 
+    def compiled_kernel(self, name: str):
+        """The compiled kernel ``name`` of the generated module (``None``: numpy kernels, or a
+        system without it)."""
+        return getattr(self._fast, name, None) if self._fast is not self._kernels else None
+
     def compiled_planner(self, job, x0, tau0, xi, weights, targets, time_weights, time_targets):
         """The generated module's compiled ``linearize`` or ``gradient`` (closed-form flights
         with numba; else ``None``)."""
-        kernel = getattr(self._fast, job, None) if self._fast is not self._kernels else None
+        kernel = self.compiled_kernel(job)
         if kernel is None:
             return None
         U = self.impact_inputs_batch(np.arange(1, len(xi) + 1), xi)

@@ -175,6 +175,12 @@ class HybridImpactSystem(ABC):
         """
         return None
 
+    def compiled_kernel(self, name: str):
+        """A compiled kernel of the system by name (optional; default ``None``): the vector
+        environment's fused ``vector_step`` (:class:`~parkour_gym.envs.impact.ImpactVectorEnv`
+        documents its arguments)."""
+        return None
+
     def compiled_planner(self, job: str, x0, tau0: float, xi, weights, targets, time_weights,
                          time_targets):
         """The planner's compiled kernel ``job`` (optional; default ``None``: not provided).

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib.util
 import math
 
 import gymnasium as gym
@@ -30,14 +31,18 @@ def make_vec(env_id, n, **kwargs):
     return gym.make_vec(env_id, num_envs=n, vectorization_mode="vector_entry_point", **kwargs)
 
 
-def assert_equal_to_singles(env_id, kwargs, actions, seed, options=None):
+def assert_equal_to_singles(env_id, kwargs, actions, seed, options=None, fused=True):
     """Step the vector env and ``n`` single envs (sub-env ``i`` seeded ``seed + i``) together.
 
     The singles follow the vector env's NEXT_STEP autoreset: the step after an episode ends
-    is a ``reset()`` (no seed, no options) whose action is ignored.
+    is a ``reset()`` (no seed, no options) whose action is ignored. ``fused``: the compiled
+    one-pass step (the default where the system has it), else the numpy path.
     """
     n = actions.shape[1]
     venv = make_vec(env_id, n, **kwargs)
+    assert (venv._fused is not None) == (importlib.util.find_spec("numba") is not None)
+    if not fused:
+        venv._fused = None
     singles = [gym.make(env_id, **kwargs) for _ in range(n)]
     obs, info = venv.reset(seed=seed, options=options)
     firsts = [env.reset(seed=seed + i, options=options) for i, env in enumerate(singles)]
@@ -103,6 +108,18 @@ def test_vector_env_equals_single_envs_through_failures_and_autoresets(env_id, k
     else:
         actions[:, ::2, 0] = np.where(np.arange(20)[:, None] % 2 == 0, 0.7, 2.45)
     assert_equal_to_singles(env_id, kwargs, actions, seed=3)
+
+
+@pytest.mark.parametrize("kwargs", [{"action_mode": "toward_wall", "start_noise": 0.02,
+                                     "energy_noise": 0.03}, {"energy_action": True}])
+def test_the_numpy_vector_step_equals_the_single_envs_too(kwargs):
+    rng = np.random.default_rng(11)
+    venv = make_vec("ParkourBot-Bounce-v0", 1, **kwargs)
+    low, high = venv.single_action_space.low, venv.single_action_space.high
+    actions = rng.uniform(low, high, size=(16, 4, len(low)))
+    actions[:, ::2, 0] = 0.7 if "action_mode" in kwargs else np.where(
+        np.arange(16)[:, None] % 2 == 0, 0.7, 2.45)
+    assert_equal_to_singles("ParkourBot-Bounce-v0", kwargs, actions, seed=5, fused=False)
 
 
 @given(seed=st.integers(0, 2**20), data=st.data())

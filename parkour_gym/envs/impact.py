@@ -440,12 +440,16 @@ class ImpactEnv(gym.Env[np.ndarray, np.ndarray]):
 
 
 class ImpactVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
-    """``num_envs`` copies of :class:`ImpactEnv` stepped together in numpy, one impact per step.
+    """``num_envs`` copies of :class:`ImpactEnv` stepped together, one impact per step.
 
     Each sub-environment is exactly the single environment with the same keyword arguments
-    (the vector env keeps one as its template for the task, spaces and options), stepped by
-    the system's ``step_batch`` with rewards from
-    :meth:`~parkour_gym.tasks.Task.stage_cost_batch`.
+    (the vector env keeps one as its template for the task, spaces and options). A system with
+    a compiled ``vector_step`` (closed-form flights with numba) is stepped by it: one compiled
+    pass over the rows doing the action's inputs, the impact noise, the flight and impact (the
+    scalar kernels the single env steps), the failure code, the stage cost, the reward, the
+    autoreset and the observation. Otherwise the system's ``step_batch`` with rewards from
+    :meth:`~parkour_gym.tasks.Task.stage_cost_batch` (numpy). Both give the single env's
+    numbers bit for bit.
 
     Autoreset: ``metadata["autoreset_mode"] = AutoresetMode.NEXT_STEP``, like Gymnasium's
     ``CartPoleVectorEnv``: the step that ends a sub-environment's episode returns its last
@@ -520,6 +524,7 @@ class ImpactVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         #: The names of ``info["failure"]``'s codes (the single env's, the system's).
         self.failure_reasons: tuple[str, ...] = template.failure_reasons
         self._streams: _NormalStreams | None = None
+        self._fused = self._fused_arguments(template)
         self._x = np.tile(self.task.x0, (self.num_envs, 1))
         self._tau = np.full(self.num_envs, self.task.tau0)
         self._k = np.zeros(self.num_envs, dtype=np.int64)
@@ -540,7 +545,7 @@ class ImpactVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         x0, start_noise, noise = self._template.episode_options(options)
         if self._streams is None or seed is not None:
             self._streams = _NormalStreams(seeds)
-        self._x = np.tile(np.array(x0)[:, None], (1, n)).T  # column-contiguous, as steps give
+        self._x = np.tile(np.array(x0), (n, 1))
         self._start_rows(np.arange(n), start_noise)
         self._tau = np.full(n, self.task.tau0)
         self._k = np.zeros(n, dtype=np.int64)
@@ -557,6 +562,8 @@ class ImpactVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         if self._streams is None:
             raise RuntimeError("step() called before reset(); call reset()")
         a = real_array(actions, self.action_space.shape, "actions")
+        if self._fused is not None:
+            return self._fused_step(np.ascontiguousarray(a))
         x, k, reset_rows, N = self._x, self._k, self._prev_done, self._n_impacts
         u = np.take(self._base_inputs, k, axis=0)
         u[:, list(self.layout.inputs)] = self.layout.to_inputs_batch(a, x)
@@ -597,6 +604,73 @@ class ImpactVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         self._prev_done = terminated
         info = self._info(x_plus, x_minus, u, stage, duration, sides, failure)
         return self._observation(), reward, terminated, np.zeros(self.num_envs, dtype=bool), info
+
+    def _fused_arguments(self, template: ImpactEnv) -> dict | None:
+        """The constant arguments of the system's compiled ``vector_step`` (``None``: the system
+        has none, e.g. numba missing or a flight not in closed form; :meth:`step` then runs
+        ``step_batch`` and numpy)."""
+        kernel = self.task.system.compiled_kernel("vector_step")
+        if kernel is None:
+            return None
+        task, layout = self.task, self.layout
+        terms = task._batch_terms
+        mirror = np.full(len(layout.inputs), np.nan)
+        mirror_side = np.zeros(len(layout.inputs), dtype=np.int64)
+        for j, value, side in layout._mirrored:
+            mirror[j], mirror_side[j] = value, side
+        return dict(
+            kernel=kernel, BASE=np.ascontiguousarray(self._base_inputs),
+            LIN=np.array(layout.inputs, dtype=np.int64), LO=np.array(layout.low),
+            HI=np.array(layout.high), MIRROR=mirror, MSIDE=mirror_side,
+            NOISE_INDEX=-1 if self._noise_index is None else self._noise_index,
+            X0=np.array(task.x0, dtype=float), TAU0=float(task.tau0), N=int(task.n_impacts),
+            PENALTY=float(self.penalty), TI=np.array([t[0] for t in terms], dtype=np.int64),
+            TJ=np.array([t[1] for t in terms], dtype=np.int64),
+            TQ=np.ascontiguousarray(np.column_stack([np.broadcast_to(t[2], task.n_impacts)
+                                                     for t in terms]).reshape(task.n_impacts, -1)),
+            TARGETS=np.ascontiguousarray(task.targets, dtype=float),
+            TW=np.ascontiguousarray(task.time_weights, dtype=float),
+            TT=np.ascontiguousarray(task.time_targets, dtype=float),
+            OBS_ROWS=self._observation_rows,
+            SIDE=-1 if template._side is None else int(template._side[1]),
+            P=self.task.system._P)
+
+    def _fused_step(self, a: np.ndarray):
+        """:meth:`step` as one compiled pass over the rows (the system's ``vector_step``): the
+        same numbers as the numpy path and the single env. The impact and start noise are
+        drawn here first, from each row's stream in the single env's order."""
+        f = self._fused
+        B, n = self.num_envs, self._n
+        reset_rows = self._prev_done
+        du = np.zeros(B)
+        noisy = np.zeros(B, dtype=bool)
+        if self._noisy:
+            noisy = ~reset_rows & (self._noise > 0)
+            rows = np.flatnonzero(noisy)
+            du[rows] = self._noise[rows] * self._streams.take(rows, 1)[:, 0]
+        dx0 = np.zeros((B, n))
+        any_reset = bool(reset_rows.any())
+        if any_reset and self.start_noise > 0:
+            rows = np.flatnonzero(reset_rows)
+            dx0[rows] = self.start_noise * self._streams.take(rows, n)
+        M = f["BASE"].shape[1]
+        x_out, x_minus, u = np.empty((B, n)), np.empty((B, n)), np.empty((B, M))
+        k, tau, duration = np.empty(B, dtype=np.int64), np.empty(B), np.empty(B)
+        stage, reward, terminated = np.empty(B), np.empty(B), np.empty(B, dtype=bool)
+        sides, failure = np.empty(B, dtype=np.int64), np.empty(B, dtype=np.int64)
+        obs = np.empty((B, self._observation_rows.shape[1]), dtype=np.float32)
+        f["kernel"](self._x, self._k, self._tau, reset_rows, a, f["BASE"], f["LIN"], f["LO"],
+                    f["HI"], f["MIRROR"], f["MSIDE"], noisy, du, f["NOISE_INDEX"], f["X0"], dx0,
+                    f["TAU0"], f["N"], f["PENALTY"], f["TI"], f["TJ"], f["TQ"], f["TARGETS"],
+                    f["TW"], f["TT"], f["OBS_ROWS"], f["SIDE"], f["P"], x_out, x_minus, u, k, tau,
+                    duration, stage, reward, terminated, sides, failure, obs)
+        if any_reset:
+            self._noise = self._noise.copy()
+            self._noise[reset_rows] = self.impact_noise
+            self._noisy = bool(self._noise.any())
+        self._x, self._k, self._tau, self._prev_done = x_out, k, tau, terminated.copy()
+        info = self._info(x_out, x_minus, u, stage, duration, sides, failure)
+        return obs, reward, terminated, np.zeros(B, dtype=bool), info
 
     def _start_rows(self, rows: np.ndarray, start_noise: float, x: np.ndarray | None = None):
         """Add the start-state noise to ``x[rows]`` (default ``self._x``), drawn per row."""
