@@ -24,6 +24,10 @@ from hypothesis import strategies as st
 from parkour_gym import codegen
 from parkour_gym.tasks import make_task
 
+pytest.importorskip("numba")
+pytestmark = pytest.mark.skipif(bool(os.environ.get(codegen.NO_NUMBA_VARIABLE)),
+                                reason=f"{codegen.NO_NUMBA_VARIABLE} selects the numpy kernels")
+
 #: One task of each system and control choice.
 TASKS = [("bounce", {}), ("bounce", {"energy_as_control": True}), ("juggle", {}),
          ("juggle-height", {}), ("hop", {})]

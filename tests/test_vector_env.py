@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import importlib.util
 import math
+import os
 
 import gymnasium as gym
 import numpy as np
@@ -14,6 +15,7 @@ from hypothesis import strategies as st
 
 import parkour_gym
 from parkour_gym import errors
+from parkour_gym.codegen import NO_NUMBA_VARIABLE
 from parkour_gym.envs.impact import ImpactVectorEnv, _NormalStreams
 from parkour_gym.envs.parkour import ParkourBotVectorEnv
 from parkour_gym.systems.parkourbot import SPEC
@@ -40,7 +42,8 @@ def assert_equal_to_singles(env_id, kwargs, actions, seed, options=None, fused=T
     """
     n = actions.shape[1]
     venv = make_vec(env_id, n, **kwargs)
-    assert (venv._fused is not None) == (importlib.util.find_spec("numba") is not None)
+    numba = importlib.util.find_spec("numba") is not None and not os.environ.get(NO_NUMBA_VARIABLE)
+    assert (venv._fused is not None) == numba
     if not fused:
         venv._fused = None
     singles = [gym.make(env_id, **kwargs) for _ in range(n)]
