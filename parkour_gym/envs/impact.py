@@ -139,8 +139,9 @@ class ImpactEnv(gym.Env[np.ndarray, np.ndarray]):
       random control sequences, then the cross-entropy method and Powell ascent; a
       measurement, not a bound), so crashing is not cheaper than hopping on and failing at
       the first impact (1200) costs more than any feasible episode found (at most 165);
-      rewards unscaled. With every version: the info schema is fixed and the float32 action
-      bounds lie inside the ranges.
+      rewards unscaled. With every version: the info schema is fixed, the float32 action
+      bounds lie inside the ranges, and bad reset options and actions are refused with a
+      one-line ``ValueError`` (``docs/environments.md``).
     * v0: initial release (``penalty=1``). Changed since: the info schema is fixed
       (``failure`` an int code, 0 for none, where it was ``None`` or the reason string;
       ``message`` removed from ``info``, kept as ``last_failure_message``), and the angle's

@@ -160,8 +160,9 @@ class JugglerEnv(ImpactEnv):
     ## Version History
 
     * v1: a failure penalty of 100 per impact not flown (above every feasible impact's stage
-      cost found, 50.4); rewards unscaled. With every version: the info schema is fixed and the
-      float32 action bounds lie inside the ranges.
+      cost found, 50.4); rewards unscaled. With every version: the info schema is fixed, the
+      float32 action bounds lie inside the ranges, and bad reset options and actions are
+      refused with a one-line ``ValueError``.
     * v0: initial release (`penalty=1`). Changed since, for every id: the info schema is fixed
       (`failure` an int code, 0 for none, where it was `None` or the reason string; `message`
       removed from `info`, kept as `env.unwrapped.last_failure_message`), and the tilt's float32

@@ -221,8 +221,10 @@ class ParkourBotEnv(ImpactEnv):
 
     * v1: trainable defaults: `action_mode="toward_wall"` (the angle toward the wall ahead) and
       `penalty=100` per impact not flown (above every feasible impact's stage cost); rewards
-      unscaled. With every version: the info schema is fixed (Info) and the float32 action
-      bounds lie inside the feasible range.
+      unscaled. With every version: the info schema is fixed (Info), the float32 action
+      bounds lie inside the feasible range, and bad reset options and actions are refused
+      with a one-line `ValueError`, a start with `q1dot = 0` too (no action reaches a wall;
+      it used to fail at the first step with `no_horizontal_velocity`).
     * v0: initial release (the paper's angle, `penalty=1`). Changed since, for every id: the
       info schema is fixed (`failure` an int code, 0 for none, where it was `None` or the reason
       string; `message` removed from `info`, kept as `env.unwrapped.last_failure_message`), and
