@@ -35,11 +35,30 @@ ParkourBot-Climb-v0: &parkourbot
   <<: *default
   env_wrapper:
     - agents.runs.AgentActions: {action_mode: toward_wall}
-ParkourBot-Bounce-v0: *parkourbot
 ParkourBot-BounceTerminal-v0: *parkourbot
+# Bounce: the best trial of the parkour-tune study bounce-td3 (docs/hyperparameters.md, "Optuna
+# studies": 8 trials of 40k steps, seed 0), final J 0.31, 0.42, 0.12 on seeds 0, 1, 2 where the
+# entry above gives 0.74, 0.91, 1.41. On climb the same values gave 0.051, 0.022 and a crash
+# (4.0) against 0.068, 0.196, 0.089: not adopted there.
+ParkourBot-Bounce-v0: &bounce
+  <<: *parkourbot
+  learning_rate: 0.0026555610849989405
+  learning_starts: 200
+  batch_size: 64
+  tau: 0.016513049705262805
+  train_freq: 2
+  noise_std: 0.02814958842683492
+  target_policy_noise: 0.16277941009083055
+  policy_kwargs:
+    net_arch: [256, 256]
+  env_wrapper:
+    - agents.runs.AgentActions: {action_mode: toward_wall}
+    - agents.runs.ScaleReward: {scale: 10.0}
+  env_kwargs:
+    penalty: 1.0
 # The -v1 ids (trainable defaults: this action mode, a failure penalty of 100) train the same.
 ParkourBot-Climb-v1: *parkourbot
-ParkourBot-Bounce-v1: *parkourbot
+ParkourBot-Bounce-v1: *bounce
 ParkourBot-BounceTerminal-v1: *parkourbot
 
 Juggler-v0: *default
