@@ -414,21 +414,25 @@ def check_not_surplus(study, trial, n_trials: int) -> None:
         raise Surplus(f"trial {trial.number}: the study's {n_trials} trials are finished or under way")
 
 
-def make_sampler(name: str, seed: int | None):
+def make_sampler(name: str, seed: int | None, n_startup_trials: int = 5):
+    """``tpe`` (multivariate, with a constant liar for parallel workers; random for the first
+    ``n_startup_trials``) or ``random``."""
     import optuna
 
     if name == "random":
         return optuna.samplers.RandomSampler(seed=seed)
-    return optuna.samplers.TPESampler(seed=seed, n_startup_trials=5, multivariate=True, constant_liar=True)
+    return optuna.samplers.TPESampler(seed=seed, n_startup_trials=n_startup_trials, multivariate=True,
+                                      constant_liar=True)
 
 
-def make_pruner(name: str, timesteps: int):
-    """RL Zoo's pruners: ``median`` (after 5 trials, from a third of the ``timesteps`` env steps
-    on; the reported steps are env steps), ``halving`` (successive halving), ``none``."""
+def make_pruner(name: str, timesteps: int, n_startup_trials: int = 5):
+    """RL Zoo's pruners: ``median`` (after ``n_startup_trials`` trials, from a third of the
+    ``timesteps`` env steps on; the reported steps are env steps), ``halving`` (successive
+    halving), ``none``."""
     import optuna
 
     if name == "median":
-        return optuna.pruners.MedianPruner(n_startup_trials=5, n_warmup_steps=timesteps // 3)
+        return optuna.pruners.MedianPruner(n_startup_trials=n_startup_trials, n_warmup_steps=timesteps // 3)
     if name == "halving":
         return optuna.pruners.SuccessiveHalvingPruner(min_resource=1, reduction_factor=4)
     return optuna.pruners.NopPruner()
@@ -436,7 +440,7 @@ def make_pruner(name: str, timesteps: int):
 
 def tune(settings: dict, n_trials: int, out: Path, url: str, study_name: str, sampler: str = "tpe",
          pruner: str = "median", sampler_seed: int | None = None, heartbeat: int = 10,
-         baseline: bool = False, log=None):
+         baseline: bool = False, n_startup_trials: int = 5, log=None):
     """Join (or create) the study and run trials until it holds ``n_trials`` finished ones; then
     write the best entry, ``best.json`` and the plots into ``out``. Returns the study.
 
@@ -453,6 +457,8 @@ def tune(settings: dict, n_trials: int, out: Path, url: str, study_name: str, sa
         baseline: queue the hyperparameter file's entry (:func:`entry_params`) as the study's
             first trial, when the study has no trial yet: the peer the tuned trials are read
             against, on the same evaluation.
+        n_startup_trials: trials before TPE models and the median pruner prunes (RL Zoo's
+            ``--n-startup-trials``).
         log: ``log(message)``.
 
     Raises:
@@ -465,8 +471,9 @@ def tune(settings: dict, n_trials: int, out: Path, url: str, study_name: str, sa
     space = load_search_space(search_space_path(settings["algo"]))
     storage = open_storage(url, heartbeat)
     study = optuna.create_study(storage=storage, study_name=study_name, direction="minimize",
-                                sampler=make_sampler(sampler, sampler_seed),
-                                pruner=make_pruner(pruner, settings["timesteps"]), load_if_exists=True)
+                                sampler=make_sampler(sampler, sampler_seed, n_startup_trials),
+                                pruner=make_pruner(pruner, settings["timesteps"], n_startup_trials),
+                                load_if_exists=True)
     recorded = {k: study.user_attrs[k] for k in STUDY_SETTINGS if k in study.user_attrs}
     if recorded and recorded != {k: settings[k] for k in recorded}:
         raise ValueError(f"study {study_name!r} in {shown_url(url)} was made with "
@@ -624,7 +631,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--timesteps", type=int, required=True, help="env steps per trial")
     parser.add_argument("--storage", default=None,
                         help="postgresql://user@host:port/db or sqlite:///path (default: <out>/study.db)")
-    parser.add_argument("--study", default=None, help="study name (default <task>-<algo>)")
+    parser.add_argument("--study", "--study-name", default=None, help="study name (default <task>-<algo>)")
     parser.add_argument("--out", required=True, help="this worker's folder (a new one, or the same "
                                                      "settings' folder to join)")
     parser.add_argument("--seed", type=int, default=0, help="training seed of every trial (default 0)")
@@ -635,6 +642,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--n-eval-episodes", type=int, default=5, help="episodes per evaluation (default 5)")
     parser.add_argument("--sampler", default="tpe", choices=SAMPLERS)
     parser.add_argument("--pruner", default="median", choices=PRUNERS)
+    parser.add_argument("--n-startup-trials", type=int, default=5,
+                        help="trials before TPE models the space and the median pruner prunes (default 5)")
     parser.add_argument("--heartbeat", type=int, default=10,
                         help="seconds between a running trial's heartbeats; a trial silent for 3 beats is "
                              "failed and re-queued (default 10)")
@@ -648,6 +657,8 @@ def check_args(args) -> dict:
     """The study's settings from the parsed arguments; ``ValueError`` naming the first bad one."""
     runs.check_task(args.task)
     search_space_path(args.algo)
+    if args.n_startup_trials < 0:
+        raise ValueError(f"--n-startup-trials must be >= 0, got {args.n_startup_trials}")
     for name in ("trials", "timesteps", "n_evaluations", "n_eval_episodes", "heartbeat"):
         if getattr(args, name) < 1:
             raise ValueError(f"--{name.replace('_', '-')} must be >= 1, got {getattr(args, name)}")
@@ -692,7 +703,7 @@ def main(argv: list[str] | None = None) -> None:
 
     try:
         study = tune(settings, args.trials, out, url, study_name, args.sampler, args.pruner,
-                     args.sampler_seed, args.heartbeat, args.baseline, log)
+                     args.sampler_seed, args.heartbeat, args.baseline, args.n_startup_trials, log)
     except ValueError as exc:
         fail("parkour-tune", str(exc))
     c = counts(study)

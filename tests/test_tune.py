@@ -102,6 +102,7 @@ def test_storage_urls(tmp_path):
     (["--storage", "mysql://h/db"], "--storage 'mysql://h/db'"),
     (["--storage", "postgresql://nobody@127.0.0.1:1/none"], "cannot open the storage"),
     (["--study", " "], "--study must not be empty"),
+    (["--n-startup-trials", "-1"], "--n-startup-trials must be >= 0, got -1"),
 ])
 def test_bad_arguments_are_refused_before_any_work(tmp_path, capsys, args, message):
     from agents.tune import main
