@@ -24,10 +24,10 @@ def _inside(z, lo, hi) -> bool:
     return bool(((z >= lo) & (z <= hi)).all())
 
 
-@settings(max_examples=20, deadline=None,
+@settings(max_examples=40, deadline=None,
           suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much])
 @given(data=st.data(), name=st.sampled_from(TASK_IDS), method=st.sampled_from(METHODS),
-       maxiter=st.sampled_from([2, 15]))
+       maxiter=st.sampled_from([2, 30]))
 def test_every_method_stays_in_the_box_and_success_is_the_projected_gradient_test(
         data, name, method, maxiter):
     task = make_task(name, n_impacts=3)
