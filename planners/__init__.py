@@ -239,8 +239,9 @@ def check_memory(task: Task, method: str = DEFAULT_METHOD, options: Mapping | No
         raise ValueError(
             f"method {method!r} needs about {need / 2**30:.3g} GiB for {task.n_impacts} impacts "
             f"({task.n_impacts * task.system.control_dim} controls), more than the "
-            f"{have / 2**30:.3g} GiB of memory available; use a method whose memory is O(N) "
-            f"({', '.join(bounded)}) or fewer impacts"
+            f"{have / 2**30:.3g} GiB of memory available; use "
+            f"{'the adjoint gradient and ' if gradient == 'paper' else ''}a method whose memory "
+            f"is O(N) ({', '.join(bounded)}) or fewer impacts"
         )
 
 

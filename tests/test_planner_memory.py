@@ -67,6 +67,8 @@ def test_a_problem_that_would_not_fit_is_refused_before_any_work(monkeypatch):
     for method in ("newton", "bfgs", "trust-exact"):
         with pytest.raises(ValueError, match="GiB of memory available"):
             plan(task, method)
+    with pytest.raises(ValueError, match="use the adjoint gradient and a method whose memory"):
+        plan(task, "steepest", gradient="paper")
 
 
 def test_available_memory_reads_the_system():
