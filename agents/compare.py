@@ -528,6 +528,9 @@ def main(argv: list[str] | None = None) -> None:
         QUICK_EPISODES if args.quick else DEFAULT_EPISODES)
     if (args.storage is None) != (args.study is None):
         fail("parkour-compare", "--storage and --study go together (the grid's study in a shared storage)")
+    if args.force and args.storage is not None:
+        fail("parkour-compare", "--force with --storage would replace the folder other workers share; "
+                                "start over with a new --study and --out instead")
     if args.heartbeat < 1:
         fail("parkour-compare", f"--heartbeat must be >= 1, got {args.heartbeat}")
     try:

@@ -81,6 +81,7 @@ def test_unfinished_run_folder_is_retrained(tmp_path):
     (["--algos", "a2c"], "unknown algo 'a2c'"),
     (["--storage", "postgresql://nobody@127.0.0.1:1/none"], "--storage and --study go together"),
     (["--storage", "mysql://x/y", "--study", "s"], "--storage 'mysql://x/y'"),
+    (["--storage", "sqlite:///x.db", "--study", "s", "--force"], "--force with --storage"),
 ])
 def test_bad_settings_are_refused_before_any_work(tmp_path, capsys, args, message):
     from agents.compare import main
