@@ -32,11 +32,26 @@ ParkourBot-Climb-v0: &parkourbot
   <<: *default
   env_wrapper:
     - agents.runs.AgentActions: {action_mode: toward_wall}
-ParkourBot-Bounce-v0: *parkourbot
 ParkourBot-BounceTerminal-v0: *parkourbot
+# Bounce: the best trial of the parkour-tune study bounce-sac (docs/hyperparameters.md, "Optuna
+# studies": 8 trials of 40k steps, seed 0), final J 0.40, 0.36, 0.18 on seeds 0, 1, 2 where the
+# entry above gives 0.74, 0.86, 0.58.
+ParkourBot-Bounce-v0: &bounce
+  <<: *parkourbot
+  learning_rate: 0.0020925734022152094
+  tau: 0.008139164075574508
+  train_freq: 4
+  ent_coef: auto
+  policy_kwargs:
+    net_arch: [400, 300]
+  env_wrapper:
+    - agents.runs.AgentActions: {action_mode: toward_wall}
+    - agents.runs.ScaleReward: {scale: 10.0}
+  env_kwargs:
+    penalty: 1.0
 # The -v1 ids (trainable defaults: this action mode, a failure penalty of 100) train the same.
 ParkourBot-Climb-v1: *parkourbot
-ParkourBot-Bounce-v1: *parkourbot
+ParkourBot-Bounce-v1: *bounce
 ParkourBot-BounceTerminal-v1: *parkourbot
 
 Juggler-v0: *default
