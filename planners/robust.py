@@ -12,14 +12,19 @@ impacts of a task against that noise, with two ingredients that :func:`robust_pl
   a smooth deterministic function of the controls), each flown with the noise input
   ``u_k = nominal_k + sigma eps[s, k]``; the cost is ``J_bar(xi) = 1/S sum_s J(xi; eps_s)``.
   ``S = 0`` is the nominal cost (one scenario, ``eps = 0``).
-* **Margin constraint**: a plan is admissible only if every cost scenario and every *margin
-  scenario* is feasible; the margin scenarios put ``+- margin * sigma`` on one impact at a time
-  (``2 N`` of them), so no draw within ``margin`` standard deviations at any single impact can make
-  the plan's nominal continuation fail. This is the feasibility-aware tail: the last impacts'
-  rebound is checked against the noise even where the cost does not weigh it.
+  Optionally weighted (``weights``) and two-stage (``recourse``: the first impact's control
+  shared, each scenario with its own later controls, over Gauss-Hermite nodes of the first
+  impact's noise, :func:`recourse_draws`), which models the re-planning after the next impact.
+* **Margin constraint**: a plan is admissible only if every cost scenario is feasible and no
+  *margin scenario* fails at or before the impact it perturbs; the margin scenarios put
+  ``+- margin * sigma`` on one impact at a time (``2 N`` of them), so no draw within ``margin``
+  standard deviations at any single remaining impact, the last included, makes that impact
+  fail. This is the feasibility-aware tail: the last impacts' rebound is checked against the
+  noise even where the cost does not weigh it; what follows a perturbed impact is left to the
+  re-planning after it.
 
 Every ``J(xi; eps_s)`` is a sum of squares (:mod:`planners.least_squares`), so ``J_bar`` is one:
-the residuals of all scenarios stacked and scaled by ``1/sqrt(S)``. The solver is
+the residuals of all scenarios stacked and scaled by ``sqrt(w_s)``. The solver is
 Levenberg-Marquardt on that stack, its trial points projected onto the control box
 (:func:`planners.bounds.control_bounds`) and rejected where any scenario is infeasible, like the
 planner's own line searches. All scenarios are flown together by the system's ``step_batch``,
@@ -37,6 +42,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from parkour_gym.errors import impact_error_type
 from parkour_gym.tasks import Task
 from planners import DEFAULT_TOL
 from planners.bounds import control_bounds
@@ -297,11 +303,10 @@ class ScenarioProblem:
         flight = ScenarioFlight(full.controls[:S], full.x_minus[:S], full.x_plus[:S], full.taus[:S],
                                 full.failure[:S], full.failed_at[:S])
         if flight.failure.any():
-            from parkour_gym.errors import ImpactError
-
             s = int(np.argmax(flight.failure > 0))
             reason = self.twin.failure_reasons[flight.failure[s] - 1]
-            raise ImpactError(0, f"scenario {s} is infeasible ({reason})")
+            raise impact_error_type(reason)(int(flight.failed_at[s]),
+                                            f"scenario {s} of the scenario cost fails")
         Gamma, Upsilon = scenario_linearization(self.task, self.twin, flight, self._columns)
         n1, m = Upsilon.shape[2], Upsilon.shape[3]
         jac = np.zeros((S, N, n1, N * m))
