@@ -194,3 +194,18 @@ def test_bad_arguments_are_refused_before_any_solve(climb_env):
         ScenarioProblem(task, SIGMA, np.zeros((2, 6)), weights=[0.7, 0.7])
     with pytest.raises(ValueError, match="recourse needs scenarios >= 1"):
         PlannerPolicy(climb_env, "robust-mpc", scenarios=0, recourse=True)
+
+
+def test_parkour_eval_loads_robust_mpc_by_name():
+    """``parkour-eval robust-mpc`` (:func:`agents.episodes.load_policies` picks planner names from
+    ``POLICY_NAMES``): evaluated beside mpc on the same seeded noisy episodes."""
+    from agents.episodes import evaluate, load_policies
+
+    policies = load_policies(["mpc", "robust-mpc"])
+    assert [(p.name, p.kind) for p in policies] == [("mpc", "planner"), ("robust-mpc", "planner")]
+    results = evaluate(policies, ["climb"], ["energy"], n_episodes=2, seed=MPC_CRASH_SEEDS[0])
+    rows = {row["policy"]: row for row in results["metrics"]}
+    assert rows["mpc"]["failures"] == {"rebound_into_wall": 1}
+    assert rows["robust-mpc"]["failures"] == {}
+    with pytest.raises(ValueError, match="neither .*robust-mpc"):
+        load_policies(["robust_mpc"])
