@@ -59,6 +59,7 @@ def test_sigint_then_resume_gives_the_uninterrupted_table(tmp_path):
     assert result_rows(third.stdout) == result_rows(whole.stdout)
 
 
+@pytest.mark.slow
 def test_unfinished_run_folder_is_retrained(tmp_path):
     out = tmp_path / "out"
     first = compare(*QUICK, "--algos", "--noise-algos", "ppo", "--out", str(out))
