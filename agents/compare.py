@@ -75,8 +75,8 @@ from agents.train import (
     show_progress,
     train,
 )
-from agents.tune import open_storage, shown_url, storage_url, worker_name
-from parkour_gym.files import atomic_write, new_folder, read_marker
+from agents.tune import check_folder, make_folder, open_storage, shown_url, storage_url, worker_name
+from parkour_gym.files import atomic_write
 
 #: Algorithms trained on every task by default (chosen by the tuning study in the README).
 DEFAULT_ALGOS = ("ppo",)
@@ -266,29 +266,6 @@ def assemble(settings: dict, out: Path) -> dict:
             "episodes": [e for p in parts for e in p["episodes"]]}
 
 
-def prepare_folder(out: Path, settings: dict, force: bool = False) -> tuple[Path, bool]:
-    """Make ``out`` for the grid, or resume it: ``(out, resumed)``.
-
-    Raises:
-        ValueError: if ``out`` is a comparison of other settings (naming them; ``force``
-            replaces it).
-        RunExistsError: if ``out`` is something else that is not empty (:func:`new_folder`).
-    """
-    marker = read_marker(out) if out.is_dir() else None
-    if not force and marker is not None and marker.get("kind") == FOLDER_KIND and (out / GRID_FILE).is_file():
-        recorded = json.loads((out / GRID_FILE).read_text())
-        if recorded != settings:
-            differ = [k for k in settings if recorded.get(k) != settings[k]]
-            raise ValueError(f"{out} holds a comparison of other settings ("
-                             + "; ".join(f"{k}: {recorded.get(k)} there, {settings[k]} now" for k in differ)
-                             + "); re-run with its settings to resume it, or choose another --out "
-                               "(--force replaces it)")
-        return out, True
-    out = new_folder(out, force=force, kind=FOLDER_KIND)
-    atomic_write(out / GRID_FILE, json.dumps(settings, indent=2) + "\n")
-    return out, False
-
-
 def compare(
     out: Path,
     tasks: list[str],
@@ -333,8 +310,11 @@ def compare(
     """
     log = log or (lambda message: None)
     settings = check_settings(tasks, algos, noise_algos, seeds, timesteps, n_episodes, conditions, planners)
+    out = Path(out)
+    resumed = check_folder(out, FOLDER_KIND, GRID_FILE, settings, force)
     shared = None if storage is None else open_study(storage, study, heartbeat, settings)
-    out, resumed = prepare_folder(Path(out), settings, force)
+    if not resumed:
+        out = make_folder(out, FOLDER_KIND, GRID_FILE, settings, force)
     if resumed:
         log(f"resuming {out}: finished units are kept")
     started = time.perf_counter()
@@ -361,6 +341,24 @@ def compare(
         atomic_write(out / "compare.json", json.dumps(job, indent=2) + "\n")
     log(f"wrote {out} in {job['total_wall_time']:.0f} s ({done_now} of {len(units)} units done by this run)")
     return results
+
+
+#: The columns of :func:`agents.tables.markdown_table` that are measured times, not results.
+TIMING_COLUMNS = ("decision ms/impact", "train wall s")
+
+
+def result_rows(table: str) -> list[list[str]]:
+    """The cells of a printed table (``table.md``), row by row, with the :data:`TIMING_COLUMNS`
+    blanked: what two runs of the same grid (resumed or not, one worker or several) share."""
+    rows, drop = [], set()
+    for line in table.splitlines():
+        cells = [c.strip() for c in line.strip().strip("|").split("|")]
+        if "policy" in cells and "condition" in cells:
+            drop = {i for i, c in enumerate(cells) if c in TIMING_COLUMNS}
+        elif not line.startswith("|"):
+            drop = set()
+        rows.append([("" if i in drop else c) for i, c in enumerate(cells)])
+    return rows
 
 
 @contextlib.contextmanager
@@ -411,7 +409,8 @@ def work_shared(study, units: list[Unit], settings: dict, out: Path, heartbeat: 
 
     A unit is claimable when its trial waits, no trial of a lower number holds the same unit
     (two workers that queued the grid at once: the lower copy is the one done), and, for an
-    evaluation, its task's training units are complete.
+    evaluation, its task's training units are complete. A unit this worker stops on (an error,
+    SIGINT) is failed and queued again, as a dead worker's is by the heartbeat.
     """
     import warnings
 
@@ -452,8 +451,9 @@ def work_shared(study, units: list[Unit], settings: dict, out: Path, heartbeat: 
         try:
             with _heartbeat(storage, trial._trial_id, heartbeat):
                 done_now += do_unit(unit, settings, out, progress, log)
-        except BaseException:
+        except BaseException:  # an error or an interrupt: the unit goes back to the queue
             study.tell(trial.number, state=TrialState.FAIL)
+            study.enqueue_trial({}, user_attrs={"unit": unit.id, **asdict(unit)})
             raise
         study.tell(trial.number, time.perf_counter() - start)
 
@@ -528,6 +528,9 @@ def main(argv: list[str] | None = None) -> None:
         QUICK_EPISODES if args.quick else DEFAULT_EPISODES)
     if (args.storage is None) != (args.study is None):
         fail("parkour-compare", "--storage and --study go together (the grid's study in a shared storage)")
+    if args.force and args.storage is not None:
+        fail("parkour-compare", "--force with --storage would replace the folder other workers share; "
+                                "start over with a new --study and --out instead")
     if args.heartbeat < 1:
         fail("parkour-compare", f"--heartbeat must be >= 1, got {args.heartbeat}")
     try:

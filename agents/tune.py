@@ -81,7 +81,7 @@ import yaml
 
 from agents import runs
 from agents.train import ALGOS, TrainConfig, fail, load_hyperparams, resolve, zoo_settings
-from parkour_gym.files import RunExistsError, atomic_path, atomic_write, new_folder, read_marker
+from parkour_gym.files import RunExistsError, atomic_path, atomic_write, check_output, new_folder, read_marker
 
 #: The search spaces, one RL Zoo-like file per algorithm.
 SEARCH_DIR = Path(__file__).parent / "hyperparams" / "search"
@@ -89,8 +89,8 @@ SAMPLERS = ("tpe", "random")
 PRUNERS = ("median", "halving", "none")
 #: Settings a study and an ``--out`` folder record; a worker must match them to join.
 STUDY_SETTINGS = ("task", "algo", "timesteps", "n_evaluations", "n_eval_episodes", "seed")
-#: The marker kind of a tuning folder.
-FOLDER_KIND = "tune"
+#: The marker kind of a tuning folder, and its settings file.
+FOLDER_KIND, SETTINGS_FILE = "study", "tune.json"
 #: Seconds between a worker's looks at the study while the last trials run elsewhere.
 POLL_SECONDS = 1.0
 #: The line ``parkour-train`` appends to ``progress.log`` after each evaluation.
@@ -414,21 +414,25 @@ def check_not_surplus(study, trial, n_trials: int) -> None:
         raise Surplus(f"trial {trial.number}: the study's {n_trials} trials are finished or under way")
 
 
-def make_sampler(name: str, seed: int | None):
+def make_sampler(name: str, seed: int | None, n_startup_trials: int = 5):
+    """``tpe`` (multivariate, with a constant liar for parallel workers; random for the first
+    ``n_startup_trials``) or ``random``."""
     import optuna
 
     if name == "random":
         return optuna.samplers.RandomSampler(seed=seed)
-    return optuna.samplers.TPESampler(seed=seed, n_startup_trials=5, multivariate=True, constant_liar=True)
+    return optuna.samplers.TPESampler(seed=seed, n_startup_trials=n_startup_trials, multivariate=True,
+                                      constant_liar=True)
 
 
-def make_pruner(name: str, timesteps: int):
-    """RL Zoo's pruners: ``median`` (after 5 trials, from a third of the ``timesteps`` env steps
-    on; the reported steps are env steps), ``halving`` (successive halving), ``none``."""
+def make_pruner(name: str, timesteps: int, n_startup_trials: int = 5):
+    """RL Zoo's pruners: ``median`` (after ``n_startup_trials`` trials, from a third of the
+    ``timesteps`` env steps on; the reported steps are env steps), ``halving`` (successive
+    halving), ``none``."""
     import optuna
 
     if name == "median":
-        return optuna.pruners.MedianPruner(n_startup_trials=5, n_warmup_steps=timesteps // 3)
+        return optuna.pruners.MedianPruner(n_startup_trials=n_startup_trials, n_warmup_steps=timesteps // 3)
     if name == "halving":
         return optuna.pruners.SuccessiveHalvingPruner(min_resource=1, reduction_factor=4)
     return optuna.pruners.NopPruner()
@@ -436,7 +440,7 @@ def make_pruner(name: str, timesteps: int):
 
 def tune(settings: dict, n_trials: int, out: Path, url: str, study_name: str, sampler: str = "tpe",
          pruner: str = "median", sampler_seed: int | None = None, heartbeat: int = 10,
-         baseline: bool = False, log=None):
+         baseline: bool = False, n_startup_trials: int = 5, log=None):
     """Join (or create) the study and run trials until it holds ``n_trials`` finished ones; then
     write the best entry, ``best.json`` and the plots into ``out``. Returns the study.
 
@@ -444,7 +448,7 @@ def tune(settings: dict, n_trials: int, out: Path, url: str, study_name: str, sa
         settings: :data:`STUDY_SETTINGS` (task, algo, timesteps per trial, evaluations per trial,
             episodes per evaluation, training seed).
         n_trials: the study's total of complete and pruned trials, over all workers.
-        out: this worker's folder (made and checked by :func:`prepare_folder`).
+        out: this worker's folder (:func:`check_folder`, :func:`make_folder`).
         url: the storage (:func:`storage_url`).
         study_name: the study.
         sampler, pruner: :data:`SAMPLERS`, :data:`PRUNERS`.
@@ -453,6 +457,8 @@ def tune(settings: dict, n_trials: int, out: Path, url: str, study_name: str, sa
         baseline: queue the hyperparameter file's entry (:func:`entry_params`) as the study's
             first trial, when the study has no trial yet: the peer the tuned trials are read
             against, on the same evaluation.
+        n_startup_trials: trials before TPE models and the median pruner prunes (RL Zoo's
+            ``--n-startup-trials``).
         log: ``log(message)``.
 
     Raises:
@@ -465,8 +471,9 @@ def tune(settings: dict, n_trials: int, out: Path, url: str, study_name: str, sa
     space = load_search_space(search_space_path(settings["algo"]))
     storage = open_storage(url, heartbeat)
     study = optuna.create_study(storage=storage, study_name=study_name, direction="minimize",
-                                sampler=make_sampler(sampler, sampler_seed),
-                                pruner=make_pruner(pruner, settings["timesteps"]), load_if_exists=True)
+                                sampler=make_sampler(sampler, sampler_seed, n_startup_trials),
+                                pruner=make_pruner(pruner, settings["timesteps"], n_startup_trials),
+                                load_if_exists=True)
     recorded = {k: study.user_attrs[k] for k in STUDY_SETTINGS if k in study.user_attrs}
     if recorded and recorded != {k: settings[k] for k in recorded}:
         raise ValueError(f"study {study_name!r} in {shown_url(url)} was made with "
@@ -544,8 +551,8 @@ def write_best(study, settings: dict, out: Path, study_name: str, url: str, log)
 
 
 def write_plots(study, out: Path, log) -> list[Path]:
-    """Optuna's matplotlib plots as PNG: ``optimization_history``, ``param_importances`` (with
-    two or more complete trials), ``intermediate_values``."""
+    """Optuna's matplotlib plots as PNG: ``optimization_history`` and ``intermediate_values`` (J on
+    a log axis), ``param_importances`` (with two or more complete trials)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -564,6 +571,8 @@ def write_plots(study, out: Path, log) -> list[Path]:
                 log(f"no {name} plot: {exc}")
                 continue
         figure = axes.figure if hasattr(axes, "figure") else axes.flat[0].figure
+        if name != "param_importances":  # costs span decades (a crash costs 1e2, a bounce 1e-1)
+            axes.set_yscale("log")
         figure.set_size_inches(7, 4.5)
         figure.tight_layout()
         with atomic_path(out / f"{name}.png") as tmp:
@@ -576,26 +585,35 @@ def write_plots(study, out: Path, log) -> list[Path]:
 # -- the folder and the command line ---------------------------------------------------------
 
 
-def prepare_folder(out: Path, settings: dict, storage: str | None, study: str, force: bool) -> Path:
-    """Make ``out`` (marked ``tune``), or join it when it is a tuning folder of the same settings.
+def check_folder(out: Path, kind: str, settings_file: str, settings: dict, force: bool = False) -> bool:
+    """Whether ``out`` is a folder of ``kind`` whose ``settings_file`` holds ``settings`` (to join or
+    resume: ``True``); else check that :func:`make_folder` may make it there (``False``). Makes
+    nothing.
 
     Raises:
-        ValueError, RunExistsError: for a folder of other settings, or one that is not a tuning
-        folder (unless ``force``, which replaces only a folder of the project's).
+        ValueError: for a folder of ``kind`` with other settings, naming each (unless ``force``).
+        RunExistsError: for anything else that is not empty (``force`` replaces only a folder the
+            project made), or a path that cannot be written.
     """
-    recorded_file = out / "tune.json"
-    record = {**settings, "study": study, "storage": None if storage is None else shown_url(storage)}
     marker = read_marker(out) if out.is_dir() else None
-    if not force and marker is not None and marker.get("kind") == FOLDER_KIND and recorded_file.is_file():
-        recorded = json.loads(recorded_file.read_text())
-        if recorded != record:
-            differ = [k for k in record if recorded.get(k) != record[k]]
-            raise ValueError(f"{out} holds a study of other settings ({', '.join(differ)}: "
-                             + ", ".join(f"{recorded.get(k)!r}" for k in differ)
-                             + "); use the same settings, another --out, or --force")
-        return out
-    out = new_folder(out, force=force, kind=FOLDER_KIND)
-    atomic_write(recorded_file, json.dumps(record, indent=2) + "\n")
+    if not force and marker is not None and marker.get("kind") == kind and (out / settings_file).is_file():
+        recorded = json.loads((out / settings_file).read_text())
+        if recorded != settings:
+            differ = [k for k in settings if recorded.get(k) != settings[k]]
+            raise ValueError(f"{out} holds a {kind} of other settings ("
+                             + "; ".join(f"{k}: {recorded.get(k)} there, {settings[k]} now" for k in differ)
+                             + "); re-run with its settings to continue it, choose another --out, or "
+                               "--force to replace it")
+        return True
+    check_output(out, force)
+    return False
+
+
+def make_folder(out: Path, kind: str, settings_file: str, settings: dict, force: bool = False) -> Path:
+    """A new folder of ``kind`` (:func:`parkour_gym.files.new_folder`) holding ``settings`` in
+    ``settings_file``."""
+    out = new_folder(out, force=force, kind=kind)
+    atomic_write(out / settings_file, json.dumps(settings, indent=2) + "\n")
     return out
 
 
@@ -613,7 +631,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--timesteps", type=int, required=True, help="env steps per trial")
     parser.add_argument("--storage", default=None,
                         help="postgresql://user@host:port/db or sqlite:///path (default: <out>/study.db)")
-    parser.add_argument("--study", default=None, help="study name (default <task>-<algo>)")
+    parser.add_argument("--study", "--study-name", default=None, help="study name (default <task>-<algo>)")
     parser.add_argument("--out", required=True, help="this worker's folder (a new one, or the same "
                                                      "settings' folder to join)")
     parser.add_argument("--seed", type=int, default=0, help="training seed of every trial (default 0)")
@@ -624,6 +642,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--n-eval-episodes", type=int, default=5, help="episodes per evaluation (default 5)")
     parser.add_argument("--sampler", default="tpe", choices=SAMPLERS)
     parser.add_argument("--pruner", default="median", choices=PRUNERS)
+    parser.add_argument("--n-startup-trials", type=int, default=5,
+                        help="trials before TPE models the space and the median pruner prunes (default 5)")
     parser.add_argument("--heartbeat", type=int, default=10,
                         help="seconds between a running trial's heartbeats; a trial silent for 3 beats is "
                              "failed and re-queued (default 10)")
@@ -637,6 +657,8 @@ def check_args(args) -> dict:
     """The study's settings from the parsed arguments; ``ValueError`` naming the first bad one."""
     runs.check_task(args.task)
     search_space_path(args.algo)
+    if args.n_startup_trials < 0:
+        raise ValueError(f"--n-startup-trials must be >= 0, got {args.n_startup_trials}")
     for name in ("trials", "timesteps", "n_evaluations", "n_eval_episodes", "heartbeat"):
         if getattr(args, name) < 1:
             raise ValueError(f"--{name.replace('_', '-')} must be >= 1, got {getattr(args, name)}")
@@ -663,9 +685,13 @@ def main(argv: list[str] | None = None) -> None:
         settings = check_args(args)
         study_name = args.study or f"{args.task}-{args.algo}"
         url = storage_url(args.storage, out)
+        record = {**settings, "study": study_name,
+                  "storage": None if args.storage is None else shown_url(url)}
+        joining = check_folder(out, FOLDER_KIND, SETTINGS_FILE, record, args.force)
         if args.storage is not None:
             open_storage(url, args.heartbeat)  # reachable before any folder is made
-        out = prepare_folder(out, settings, args.storage, study_name, args.force)
+        if not joining:
+            out = make_folder(out, FOLDER_KIND, SETTINGS_FILE, record, args.force)
     except (ValueError, RunExistsError) as exc:
         fail("parkour-tune", str(exc))
 
@@ -677,7 +703,7 @@ def main(argv: list[str] | None = None) -> None:
 
     try:
         study = tune(settings, args.trials, out, url, study_name, args.sampler, args.pruner,
-                     args.sampler_seed, args.heartbeat, args.baseline, log)
+                     args.sampler_seed, args.heartbeat, args.baseline, args.n_startup_trials, log)
     except ValueError as exc:
         fail("parkour-tune", str(exc))
     c = counts(study)

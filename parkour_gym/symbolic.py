@@ -447,10 +447,15 @@ class SymbolicSystem(HybridImpactSystem):
         reason = self.failure_reasons[code - 1]
         return f"{reason}: {self._messages.get(reason, 'a state or result is not finite')}"
 
+    def compiled_kernel(self, name: str):
+        """The compiled kernel ``name`` of the generated module (``None``: numpy kernels, or a
+        system without it)."""
+        return getattr(self._fast, name, None) if self._fast is not self._kernels else None
+
     def compiled_planner(self, job, x0, tau0, xi, weights, targets, time_weights, time_targets):
         """The generated module's compiled ``linearize`` or ``gradient`` (closed-form flights
         with numba; else ``None``)."""
-        kernel = getattr(self._fast, job, None) if self._fast is not self._kernels else None
+        kernel = self.compiled_kernel(job)
         if kernel is None:
             return None
         U = self.impact_inputs_batch(np.arange(1, len(xi) + 1), xi)
@@ -674,6 +679,12 @@ class SymbolicSystem(HybridImpactSystem):
             return sol.y.T
         X = np.tile(np.asarray(x_prev, dtype=float), (num, 1))
         return self._fast.flight_at(X, _c(t), self._P)
+
+    def jax_step(self, x: list, u: list):
+        """:meth:`torch_step` on JAX arrays (the generated ``step_jax`` kernel)."""
+        if self._guard_only or self._integrated:
+            raise NotImplementedError(f"{self.spec.name} has no closed-form impact time")
+        return self._kernels.step_jax(*x, *u, *self._P)
 
     def torch_step(self, x: list, u: list):
         """One flight and impact on torch tensors (no checks): ``(duration, x_plus list)``.

@@ -3,6 +3,7 @@ checks, a tiny study end to end (the shared-storage tests: tests/test_sweeps_pos
 
 from __future__ import annotations
 
+import importlib.util
 import inspect
 import json
 import subprocess
@@ -101,6 +102,7 @@ def test_storage_urls(tmp_path):
     (["--storage", "mysql://h/db"], "--storage 'mysql://h/db'"),
     (["--storage", "postgresql://nobody@127.0.0.1:1/none"], "cannot open the storage"),
     (["--study", " "], "--study must not be empty"),
+    (["--n-startup-trials", "-1"], "--n-startup-trials must be >= 0, got -1"),
 ])
 def test_bad_arguments_are_refused_before_any_work(tmp_path, capsys, args, message):
     from agents.tune import main
@@ -135,6 +137,18 @@ def test_tiny_study_writes_a_zoo_entry_and_plots(tmp_path):
         **entry, "n_timesteps": load_hyperparams("sac", "bounce")["n_timesteps"]}
     for name in ("optimization_history", "param_importances", "intermediate_values"):
         assert (out / f"{name}.png").stat().st_size > 1000
+    # the entry as parkour-train --conf-file and RL Zoo read it
+    from agents.train import TrainConfig, train
+
+    run = train(TrainConfig(task="bounce", algo="sac", timesteps=200, conf_file=str(out / "sac.yml"),
+                            out=str(tmp_path / "from-entry")))
+    assert yaml.safe_load((run / runs.CONFIG_FILE).read_text())["hyperparameters"] == entry
+    if importlib.util.find_spec("rl_zoo3") is not None:
+        from agents import zoo
+
+        model, _ = zoo.check_entry("sac", "ParkourBot-Bounce-v0", conf_file=out / "sac.yml",
+                                   log_folder=tmp_path / "zoo")
+        assert model.batch_size == entry["batch_size"] and model.tau == entry["tau"]
     log = (out / "tune.log").read_text()
     assert "queued the baseline trial" in log and "best / baseline = " in log
 
@@ -142,4 +156,5 @@ def test_tiny_study_writes_a_zoo_entry_and_plots(tmp_path):
     assert again.returncode == 0, again.stderr
     assert len(list((out / "trials").glob("trial_*.log"))) == 3
     other = tune(*[("600" if a == "300" else a) for a in args], timeout=60)
-    assert other.returncode == 2 and "holds a study of other settings (timesteps: 300)" in other.stderr
+    assert other.returncode == 2
+    assert "holds a study of other settings (timesteps: 300 there, 600 now)" in other.stderr
