@@ -177,3 +177,12 @@ def test_messages_name_what_is_wrong():
         results.append(env.step(action)[1])
     assert results[0] == results[2] == results[3] == results[4] == results[5] == results[6]
     assert results[1] == results[7]
+
+
+def test_the_x0_keyword_passes_the_reset_options_checks():
+    with pytest.raises(ValueError, match=r"^x0 = .* exceeds float32's range"):
+        gym.make("ParkourBot-Climb-v1", x0=[-1, -0.5, 1e300, 1])
+    with pytest.raises(ValueError, match=r"^x0 must be 4 finite numbers"):
+        gym.make("Juggler-v1", x0=[0, 1, float("nan"), 0])
+    env = gym.make("ParkourBot-Climb-v1", x0=[-1, -0.5, 1.5, 1])
+    assert env.reset(seed=0)[1]["state"].tolist() == [-1, -0.5, 1.5, 1]

@@ -218,7 +218,8 @@ class ImpactEnv(gym.Env[np.ndarray, np.ndarray]):
         self.failure_reasons: tuple[str, ...] = tuple(system.failure_reasons)
         self._failure_codes = {reason: i + 1 for i, reason in enumerate(self.failure_reasons)}
         self.last_failure_message = ""
-        self._x0 = tuple(float(v) for v in self.task.x0)
+        # the x0 keyword passes the same checks as the reset option, before any episode
+        self._x0 = self._check_start(self.task.x0, self.start_noise, "x0")
         self._state: tuple[float, ...] = self._x0
         self._tau = self.task.tau0
         self._k = 0
@@ -273,19 +274,25 @@ class ImpactEnv(gym.Env[np.ndarray, np.ndarray]):
                                  f"stds must stay within float32's range ({FLOAT32_MAX:.4g})")
         if "x0" not in options:
             return self._x0, float(start_noise), float(noise)
-        x0 = real_array(options["x0"], (self.task.system.state_dim,), "reset option x0")
+        return self._check_start(options["x0"], start_noise, "reset option x0"), float(start_noise), \
+            float(noise)
+
+    def _check_start(self, value, start_noise: float, what: str) -> tuple[float, ...]:
+        """``value`` as a start state :meth:`episode_options` accepts, else one-line
+        ``ValueError`` starting with ``what`` (the reset option, or the ``x0`` keyword)."""
+        x0 = real_array(value, (self.task.system.state_dim,), what)
         reach = float(np.abs(x0).max()) + NOISE_SIGMAS * float(start_noise)
         if not reach <= FLOAT32_MAX:
             i = int(np.argmax(np.abs(x0)))
             name = self.task.system.state_names[i]
-            raise ValueError(f"reset option x0 = {x0.tolist()} is out of range: {name} = "
+            raise ValueError(f"{what} = {x0.tolist()} is out of range: {name} = "
                              f"{float(x0[i])!r}{' plus the start noise' if start_noise else ''} exceeds "
                              f"float32's range ({FLOAT32_MAX:.4g}) of the observation")
         failure = self.task.system.start_failure(x0.tolist())
         if failure is not None:
-            raise ValueError(f"reset option x0 = {x0.tolist()} cannot start an impact whatever "
+            raise ValueError(f"{what} = {x0.tolist()} cannot start an impact whatever "
                              f"the action ({failure})")
-        return tuple(x0.tolist()), float(start_noise), float(noise)
+        return tuple(x0.tolist())
 
     def _info(self, state, x_minus, impact, tau, duration, side, u, stage, failure):
         """The info dict (the module's schema): Python ints and floats, float64 arrays (``state``,
