@@ -17,6 +17,7 @@ from pathlib import Path
 from agents import runs
 from agents.episodes import CONDITIONS, evaluate, load_policies
 from agents.figures import all_figures
+from agents.planner_policy import POLICY_NAMES
 from agents.tables import markdown_table
 from agents.train import fail, parse_key_values
 from parkour_gym.cli import ArgumentParser
@@ -39,11 +40,11 @@ def write_results(results: dict, out: Path, figures: bool = True) -> list[Path]:
 def build_parser() -> argparse.ArgumentParser:
     parser = ArgumentParser(
         prog="parkour-eval",
-        description="Evaluate policies (run folders, 'planner', 'mpc') on the same seeded "
-                    "episodes under the conditions nominal, start, energy, both.",
+        description=f"Evaluate policies (run folders, {', '.join(POLICY_NAMES)}) on the same "
+                    "seeded episodes under the conditions nominal, start, energy, both.",
     )
     parser.add_argument("policies", nargs="+",
-                        help="run folders (optionally LABEL=FOLDER), 'planner' or 'mpc'")
+                        help=f"run folders (optionally LABEL=FOLDER) or {', '.join(POLICY_NAMES)}")
     parser.add_argument("--tasks", nargs="+", default=None,
                         help="tasks for the planners (default: the run folders' tasks, else bounce climb)")
     parser.add_argument("--conditions", nargs="+", default=None, choices=list(CONDITIONS))
