@@ -76,6 +76,7 @@ def test_replaying_the_actions_in_the_recovered_env_reproduces_the_rewards(env_i
 
 
 def test_the_env_spec_holds_the_condition_noise_and_recovers_the_same_env():
+    had_jax = "jax" in sys.modules
     dataset = make("ParkourBot-Climb-v1", "planner", 1, "energy")
     spec = dataset.env_spec
     registered = gym.spec("ParkourBot-Climb-v1").kwargs
@@ -88,7 +89,9 @@ def test_the_env_spec_holds_the_condition_noise_and_recovers_the_same_env():
     meta = dataset.storage.metadata[datasets.METADATA_KEY]
     assert meta["writer"] == datasets.WRITER and meta["condition"] == "energy"
     assert meta["env_kwargs"] == condition_options("climb", "energy")
-    assert "jax" not in sys.modules  # built from EpisodeBuffers, not Minari's DataCollector
+    # built from EpisodeBuffers, not with Minari's DataCollector, so no jax (unless another test
+    # in this process imported it first: the bench extra's peer)
+    assert "jax" not in sys.modules or had_jax
 
 
 def test_env_kwargs_go_into_the_spec_but_not_the_noise():

@@ -5,6 +5,7 @@ deleted, nothing executed)."""
 from __future__ import annotations
 
 import base64
+import contextlib
 import json
 import os
 import pickle
@@ -106,8 +107,10 @@ def test_a_poisoned_model_zip_is_evaluated_and_warm_started_without_running(run_
                    "--n-eval-episodes", 1, "--out", tmp_path / "warm")
     assert warm.returncode == 0, warm.stderr
     assert not witness.exists()
-    # the payload is real: SB3's own load (behind the explicit flag) runs it
-    runs.load_run(run, allow_pickle=True)
+    # the payload is real: SB3's own load (behind the explicit flag) runs it, and then fails on
+    # the policy class the payload replaced (os.system's exit status)
+    with contextlib.suppress(TypeError):
+        runs.load_run(run, allow_pickle=True)
     assert witness.exists()
 
 
