@@ -79,7 +79,7 @@ from agents.episodes import CONDITIONS, condition_options, run_episode
 from parkour_gym.cli import ArgumentParser
 
 #: The policies by name; anything else must be a run folder.
-POLICY_NAMES = ("planner", "mpc", "random")
+POLICY_NAMES = ("planner", "mpc", "robust-mpc", "random")
 #: The dataset metadata key that marks a dataset this module wrote (``--force`` replaces only those).
 METADATA_KEY = "parkour_dataset"
 #: The writer named in that metadata.
@@ -224,6 +224,8 @@ def load_policy(spec: str, env: gym.Env) -> PolicySource:
         kind = "random" if spec == "random" else "planner"
         return PolicySource(spec, kind, description={"planner": "the open-loop planner",
                                                      "mpc": "the receding-horizon planner",
+                                                     "robust-mpc": "the receding-horizon planner "
+                                                                   "that plans under the noise",
                                                      "random": "uniform random actions"}[spec])
     if not runs.is_run_folder(spec):
         raise DatasetError(f"--policy {spec!r} is neither {', '.join(POLICY_NAMES)} nor a run "
