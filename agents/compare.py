@@ -5,7 +5,8 @@ the planners, evaluate everything on the same seeded episodes and write a result
 nominal task and :data:`DEFAULT_NOISE_ALGOS` under the ``both`` condition's noise (the task's
 :func:`agents.episodes.condition_options`; one run per task, agent and seed, with the
 hyperparameter files' settings and env steps), evaluates them
-with the open-loop planner (``planner``) and the receding-horizon planner (``mpc``) under the
+with the open-loop planner (``planner``), the receding-horizon planner (``mpc``) and the
+receding-horizon planner that plans under the declared noise (``robust-mpc``) under the
 conditions of :data:`agents.episodes.CONDITIONS`, and writes ``--out`` (default
 ``results/compare-<time>``). ``--tasks`` takes any registered task (:data:`agents.runs.TASK_IDS`)::
 
@@ -76,6 +77,7 @@ from agents.train import (
     train,
 )
 from agents.tune import check_folder, make_folder, open_storage, shown_url, storage_url, worker_name
+from parkour_gym.cli import ArgumentParser
 from parkour_gym.files import atomic_write
 
 #: Algorithms trained on every task by default (chosen by the tuning study in the README).
@@ -89,7 +91,7 @@ TRAINING_CONDITION = "both"
 DEFAULT_TIMESTEPS: int | None = None
 DEFAULT_SEEDS = (0,)
 DEFAULT_EPISODES = 100
-DEFAULT_PLANNERS = ("planner", "mpc")
+DEFAULT_PLANNERS = ("planner", "mpc", "robust-mpc")
 #: The smoke-sized run of ``--quick``: steps per run, episodes per noisy condition.
 QUICK_TIMESTEPS, QUICK_EPISODES = 256, 2
 #: The marker kind of a comparison folder, and its settings file.
@@ -296,7 +298,7 @@ def compare(
         timesteps: env steps per run (``None``: the hyperparameter files').
         n_episodes: evaluation episodes per noisy condition.
         conditions: evaluation conditions (default all).
-        planners: planner policies to evaluate (``planner``, ``mpc``).
+        planners: planner policies to evaluate (``planner``, ``mpc``, ``robust-mpc``).
         progress: progress bars during training.
         force: replace ``out`` (only a folder the project made).
         log: ``log(message)`` for progress lines.
@@ -484,7 +486,7 @@ def training_noise(task: str) -> dict[str, float]:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = ArgumentParser(
         prog="parkour-compare",
         description="The main job: train the default agents on the tasks (default bounce and climb), "
                     "run the planners, "

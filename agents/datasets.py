@@ -526,7 +526,7 @@ def build_parser() -> argparse.ArgumentParser:
                     "(into $MINARI_DATASETS_PATH, else ~/.minari/datasets).")
     parser.add_argument("--env", required=True, help="environment id, e.g. ParkourBot-Climb-v1")
     parser.add_argument("--policy", required=True,
-                        help="'planner', 'mpc', 'random' or a run folder")
+                        help=f"{', '.join(POLICY_NAMES)} or a run folder")
     parser.add_argument("--episodes", type=int, required=True, help="episodes to record (>= 1)")
     parser.add_argument("--dataset-id", required=True,
                         help="Minari dataset id NAMESPACE/NAME-vVERSION, e.g. parkourbot/climb/mpc-v0")

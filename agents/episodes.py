@@ -57,7 +57,6 @@ readers of those keys.
 
 from __future__ import annotations
 
-import argparse
 import time
 from collections import Counter
 from dataclasses import dataclass, field
@@ -70,6 +69,7 @@ import numpy as np
 import planners
 from agents import runs
 from agents.planner_policy import POLICY_NAMES, PlannerPolicy
+from parkour_gym.cli import ArgumentParser
 from parkour_gym.envs.impact import failure_penalty, failure_reason
 from parkour_gym.errors import ImpactError
 from parkour_gym.rollout import Trajectory
@@ -477,7 +477,7 @@ def measure_main(argv: list[str] | None = None) -> int:
 
     ``python -m agents.planner_policy`` runs it.
     """
-    parser = argparse.ArgumentParser(prog="python -m agents.planner_policy",
+    parser = ArgumentParser(prog="python -m agents.planner_policy",
                                      description=measure_main.__doc__.splitlines()[0])
     parser.add_argument("--tasks", nargs="+", default=list(DEFAULT_TASKS), choices=runs.TASK_IDS)
     parser.add_argument("--episodes", type=int, default=20, help="start-noise episodes")

@@ -21,13 +21,14 @@ from agents.planner_policy import POLICY_NAMES
 from agents.tables import markdown_table
 from agents.train import fail, parse_key_values
 from parkour_gym.cli import ArgumentParser
+from parkour_gym.files import atomic_write
 
 
 def write_results(results: dict, out: Path, figures: bool = True) -> list[Path]:
     """Write ``evaluation.json``, ``table.md`` and (optionally) the figures into ``out``."""
     out.mkdir(parents=True, exist_ok=True)
-    (out / "evaluation.json").write_text(json.dumps(results, indent=1) + "\n")
-    (out / "table.md").write_text(markdown_table(results))
+    atomic_write(out / "evaluation.json", json.dumps(results, indent=1) + "\n")
+    atomic_write(out / "table.md", markdown_table(results))
     written = [out / "evaluation.json", out / "table.md"]
     if figures:
         written += all_figures(results, out)

@@ -81,6 +81,7 @@ import yaml
 
 from agents import runs
 from agents.train import ALGOS, TrainConfig, fail, load_hyperparams, resolve, zoo_settings
+from parkour_gym.cli import ArgumentParser
 from parkour_gym.files import RunExistsError, atomic_path, atomic_write, check_output, new_folder, read_marker
 
 #: The search spaces, one RL Zoo-like file per algorithm.
@@ -618,7 +619,7 @@ def make_folder(out: Path, kind: str, settings_file: str, settings: dict, force:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = ArgumentParser(
         prog="parkour-tune",
         description="Tune an algorithm's hyperparameters with Optuna (RL Zoo style): trials trained by "
                     "parkour-train, pruned on their periodic evaluations, minimizing the final evaluation "

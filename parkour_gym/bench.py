@@ -29,7 +29,6 @@ generation and numba's compilation), next to ``gym.make`` of CartPole-v1 in the 
 
 from __future__ import annotations
 
-import argparse
 import math
 import os
 import platform
@@ -45,6 +44,7 @@ import gymnasium as gym
 import numpy as np
 
 import parkour_gym  # noqa: F401  (registers the environments)
+from parkour_gym.cli import ArgumentParser
 
 PARKOUR_ID = "ParkourBot-Bounce-v0"
 CARTPOLE_ID = "CartPole-v1"
@@ -192,7 +192,7 @@ def print_startup(repeats: int) -> None:
 
 
 def main(argv: Sequence[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(prog="parkour-bench-env", description=__doc__.split("\n")[0])
+    parser = ArgumentParser(prog="parkour-bench-env", description=__doc__.split("\n")[0])
     parser.add_argument("--n-envs", type=int, nargs="+", default=list(DEFAULT_N_ENVS),
                         help="numbers of sub-environments of the vector benchmark")
     parser.add_argument("--repeats", type=int, default=5, help="timed loops per figure (best)")

@@ -33,6 +33,7 @@ import time
 
 import numpy as np
 
+from parkour_gym.cli import ArgumentParser
 from parkour_gym.tasks import Task, make_task
 from planners import DEFAULT_METHOD, DEFAULT_TOL, METHODS, plan
 from planners.checks import finite_difference_gradient
@@ -404,7 +405,7 @@ def _single_threaded(argv: list[str] | None) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="parkour-bench-plan", description=__doc__.split("\n")[0])
+    parser = ArgumentParser(prog="parkour-bench-plan", description=__doc__.split("\n")[0])
     parser.add_argument("--repeats", type=int, default=101, help="most timed repeats per entry")
     parser.add_argument("--sizes", default="6,60,600",
                         help="comma-separated N for the gradient timings (default 6,60,600)")

@@ -19,7 +19,7 @@ def test_compare_quick_writes_table_json_and_figures(tmp_path):
     table = (out / "table.md").read_text()
     assert table in proc.stdout
     for task in ("bounce", "climb"):
-        for policy in ("planner", "mpc", "ppo", "ppo-noise"):
+        for policy in ("planner", "mpc", "robust-mpc", "ppo", "ppo-noise"):
             for condition in ("nominal", "start", "energy", "both"):
                 assert f"| {task} | {policy} | {condition} |" in table
         for stem in ("trajectories", "learning", "costs"):
@@ -28,12 +28,12 @@ def test_compare_quick_writes_table_json_and_figures(tmp_path):
         noisy = yaml.safe_load((out / "runs" / f"{task}_ppo-noise_s0" / runs.CONFIG_FILE).read_text())
         assert noisy["env_kwargs"]["energy_noise"] > 0 and "energy_noise" not in noisy["eval_env_kwargs"]
     results = json.loads((out / "evaluation.json").read_text())
-    assert {e["policy"] for e in results["episodes"]} == {"planner", "mpc", "ppo", "ppo-noise"}
+    assert {e["policy"] for e in results["episodes"]} == {"planner", "mpc", "robust-mpc", "ppo", "ppo-noise"}
     assert results["meta"]["conditions"]["energy"]["climb"] == {"start_noise": 0.0, "energy_noise": 0.02}
     job = json.loads((out / "compare.json").read_text())
     assert job["total_wall_time"] > 0 and job["seeds"] == [0]
     assert job["units_done_by_this_run"] == job["units"]
-    assert len(list((out / "units").glob("*.json"))) == 2 * 4 * 4  # task x policy x condition
+    assert len(list((out / "units").glob("*.json"))) == 2 * 5 * 4  # task x policy x condition
     # the -noise agents trained under each task's 'both' condition (the ParkourBot's noise)
     assert job["training_noise"] == {task: {"start_noise": 0.05, "energy_noise": 0.02}
                                      for task in ("bounce", "climb")}
