@@ -49,23 +49,25 @@ def markdown_table(results: dict) -> str:
 def versus_table(results: dict) -> str:
     """Every learned policy against each planner on the same episodes, with a verdict in words.
 
-    For ``planner`` (open loop) and ``mpc`` (receding horizon): the ratios of the mean and of
-    the median costs (policy / planner), and ``wins``, the share of episodes (same seed) where
-    the policy's ``J`` is lower. The verdict says "beats" only when the mean is lower and the
-    policy wins most episodes, "worse" when neither, "mixed" otherwise.
+    For each planner policy evaluated (``planner``, ``mpc``, ``robust-mpc``: a column pair each):
+    the ratios of the mean and of the median costs (policy / planner), and ``wins``, the share of
+    episodes (same seed) where the policy's ``J`` is lower. The verdict says "beats" only when
+    the mean is lower and the policy wins most episodes, "worse" when neither, "mixed" otherwise.
     """
     by_key = {(m["task"], m["policy"], m["condition"]): m for m in results["metrics"]}
     costs: dict[tuple, dict[int, float]] = {}
     for e in results["episodes"]:
         costs.setdefault((e["task"], e["policy"], e["condition"]), {})[e["seed"]] = e["cost"]
-    lines = ["| task | condition | policy | mean J | median J | x planner mean / median | wins vs planner "
-             "| x mpc mean / median | wins vs mpc | verdict |", "|---|---|---|---|---|---|---|---|---|---|"]
+    planners = [p for p in POLICY_NAMES if any(m["policy"] == p for m in results["metrics"])]
+    header = "".join(f" x {p} mean / median | wins vs {p} |" for p in planners)
+    lines = [f"| task | condition | policy | mean J | median J |{header} verdict |",
+             "|---" * (6 + 2 * len(planners)) + "|"]
     for m in results["metrics"]:
         if m["kind"] != "learned":
             continue
         own = costs[(m["task"], m["policy"], m["condition"])]
         cells, verdicts = [], []
-        for planner in POLICY_NAMES:
+        for planner in planners:
             other = by_key.get((m["task"], planner, m["condition"]))
             if other is None:
                 cells += ["", ""]

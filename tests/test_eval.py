@@ -276,3 +276,21 @@ def test_a_run_that_cannot_act_in_the_evaluation_env_is_refused(tmp_path):
     with pytest.raises(ValueError, match="not among the tasks evaluated"):
         evaluate(load_policies([str(noisy)]), tasks=["climb"], conditions=["nominal"])
     assert evaluate(load_policies([str(noisy)]), conditions=["nominal"])["episodes"]
+
+
+def test_the_versus_table_has_a_column_pair_per_planner_evaluated():
+    from agents.tables import versus_table
+
+    def metric(policy, kind, mean):
+        return {"task": "bounce", "policy": policy, "condition": "energy", "kind": kind,
+                "mean": mean, "median": mean}
+
+    results = {"metrics": [metric("planner", "planner", 2.0), metric("robust-mpc", "planner", 4.0),
+                           metric("ppo", "learned", 1.0)],
+               "episodes": [{"task": "bounce", "policy": p, "condition": "energy", "seed": s, "cost": c}
+                            for p, c in (("planner", 2.0), ("robust-mpc", 4.0), ("ppo", 1.0))
+                            for s in range(3)]}
+    header, rule, row = versus_table(results).splitlines()
+    assert header.count("|") == rule.count("|") == row.count("|") == 11  # 10 columns
+    assert "wins vs robust-mpc" in header and "wins vs mpc" not in header
+    assert row.endswith("| beats planner; beats robust-mpc |") and "0.25 / 0.25" in row
