@@ -5,6 +5,8 @@ Timings are printed, never asserted.
 
 from __future__ import annotations
 
+import importlib.util
+
 import numpy as np
 import pytest
 from hypothesis import assume, given, settings
@@ -72,9 +74,12 @@ def test_benchmark_prints_every_case_method_size_and_aim(monkeypatch, capsys):
             assert f"| {n} | {form} |" in out
     for method in bench.LONG_METHODS:
         assert f"| 12 | {method} |" in out
-    assert out.count("MET") >= 9  # methods, Gauss-Newton per case, JAX at N = 6, torch, FD, growth
+    has_jax = importlib.util.find_spec("jax") is not None  # the bench extra
+    # methods, Gauss-Newton per case, JAX at N = 6 (with jax), torch, FD, growth
+    assert out.count("MET") >= (9 if has_jax else 8)
     assert "the adjoint at N = 6 within 150x its N = 3 time" in out
-    assert "at N = 6 the compiled gradient takes <= 0.5x JAX jit(grad)'s time" in out
+    assert ("at N = 6 the compiled gradient takes <= 0.5x JAX jit(grad)'s time" if has_jax
+            else "UNKNOWN at N = 6: jax is not installed") in out
     assert "First compiled gradient in a fresh process (cached:" in out
 
 
