@@ -794,14 +794,6 @@ def train(config: TrainConfig) -> Path:
     history = (runs.load_evaluations(folder) if config.resume is not None else None) or {
         "timesteps": np.zeros(0, int), "results": np.zeros((0, n_eval)),
         "ep_lengths": np.zeros((0, n_eval), int)}
-    callback = EvalCallback(
-        eval_env, n_eval_episodes=n_eval, log_path=str(folder / ".sb3-eval"),
-        eval_freq=max(eval_freq // resolved["n_envs"], 1) if eval_freq else 10**12,
-        deterministic=True, verbose=0, warn=False,
-    )
-    callback.evaluations_timesteps = list(history["timesteps"])
-    callback.evaluations_results = [list(r) for r in history["results"]]
-    callback.evaluations_length = [list(r) for r in history["ep_lengths"]]
     resumed = [*previous.get("resumed", []), {"from_env_steps": done}] if config.resume else []
     start, wall_before = time.perf_counter(), float(previous.get("wall_time", 0.0))
     off_policy = hasattr(model, "replay_buffer")
@@ -821,42 +813,44 @@ def train(config: TrainConfig) -> Path:
 
     with _signals_stop_training() as state:
         after_eval, stop = _training_callbacks(folder, resolved, state, save, echo=not config.progress)
-        callback.callback = after_eval
-        after_eval.init_callback(model)
-        after_eval.parent = callback
+        callback = EvalCallback(
+            eval_env, n_eval_episodes=n_eval, log_path=str(folder / ".sb3-eval"),
+            eval_freq=max(eval_freq // resolved["n_envs"], 1) if eval_freq else 10**12,
+            deterministic=True, verbose=0, warn=False, callback_after_eval=after_eval,
+        )
+        callback.evaluations_timesteps = list(history["timesteps"])
+        callback.evaluations_results = [list(r) for r in history["results"]]
+        callback.evaluations_length = [list(r) for r in history["ep_lengths"]]
         callbacks = [callback, stop] + ([_progress_bar(resolved["timesteps"])] if config.progress else [])
-        with warnings.catch_warnings():
-            # With --vec-env subproc the evaluation env is a DummyVecEnv on purpose (one env, no
-            # processes); SB3 warns that the types differ, which nobody can act on.
-            warnings.filterwarnings("ignore", message="Training and eval env are not of the same type")
-            model.learn(resolved["timesteps"] - done, callback=callbacks, tb_log_name=f"{algo}",
-                        reset_num_timesteps=config.resume is None)
-        if state["signal"] is not None:
-            save("interrupted")
+        try:
+            with warnings.catch_warnings():
+                # With --vec-env subproc the evaluation env is a DummyVecEnv on purpose (one env,
+                # no processes); SB3 warns that the types differ, which nobody can act on.
+                warnings.filterwarnings("ignore", message="Training and eval env are not of the same type")
+                model.learn(resolved["timesteps"] - done, callback=callbacks, tb_log_name=f"{algo}",
+                            reset_num_timesteps=config.resume is None)
+            if state["signal"] is not None:
+                save("interrupted")
+                raise TrainingInterrupted(folder, state["signal"], int(model.num_timesteps))
+            # Evaluate the model as saved. The callback's last evaluation may predate the last
+            # gradient steps (off-policy algorithms train after the callback of their last env
+            # step): an evaluation at the final step count is replaced, any other kept.
+            history = _history(callback)
+            returns, lengths = evaluate_policy(model, eval_env, n_eval, deterministic=True,
+                                               return_episode_rewards=True, warn=False)
+            keep = len(history["timesteps"]) - (len(history["timesteps"]) > 0
+                                                and history["timesteps"][-1] == model.num_timesteps)
+            _write_history(folder, {
+                "timesteps": np.append(history["timesteps"][:keep], model.num_timesteps),
+                "results": np.vstack([history["results"][:keep], [returns]]),
+                "ep_lengths": np.vstack([history["ep_lengths"][:keep], [lengths]]),
+            })
+            runs.save_run(folder, model, resolved, summary("complete", float(-np.mean(returns))),
+                          replay_buffer=off_policy)
+        finally:
+            shutil.rmtree(folder / ".sb3-eval", ignore_errors=True)
             train_env.close()
             eval_env.close()
-            shutil.rmtree(folder / ".sb3-eval", ignore_errors=True)
-            raise TrainingInterrupted(folder, state["signal"], int(model.num_timesteps))
-
-    # Evaluate the model as saved. The callback's last evaluation may predate the last
-    # gradient steps (off-policy algorithms train after the callback of their last env step):
-    # an evaluation at the final step count is replaced, any other kept.
-    history = _history(callback)
-    returns, lengths = evaluate_policy(model, eval_env, n_eval, deterministic=True,
-                                       return_episode_rewards=True, warn=False)
-    keep = len(history["timesteps"]) - (len(history["timesteps"]) > 0
-                                        and history["timesteps"][-1] == model.num_timesteps)
-    history = {
-        "timesteps": np.append(history["timesteps"][:keep], model.num_timesteps),
-        "results": np.vstack([history["results"][:keep], [returns]]),
-        "ep_lengths": np.vstack([history["ep_lengths"][:keep], [lengths]]),
-    }
-    _write_history(folder, history)
-    runs.save_run(folder, model, resolved, summary("complete", float(-np.mean(returns))),
-                  replay_buffer=off_policy)
-    shutil.rmtree(folder / ".sb3-eval", ignore_errors=True)
-    train_env.close()
-    eval_env.close()
     return folder
 
 

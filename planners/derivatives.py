@@ -115,16 +115,35 @@ def linearize(task: Task, controls) -> Linearization:
     k = np.arange(1, N + 1)
     x_prev, tau_prev = trajectory_starts(traj)
     xi, tau, x_plus = traj.controls, traj.taus, traj.x_plus
-    fl = system.flight_derivatives_batch(k, x_prev, tau_prev, xi, tau, traj.x_minus)
-    im = system.impact_map_derivatives_batch(k, traj.x_minus, xi)
+    step, fl, im = step_jacobians(system, k, x_prev, tau_prev, xi, tau, traj.x_minus)
+    C = np.empty((N, n + 1))
+    C[:, :n], C[:, n] = task.stage_cost_gradient(k, x_plus, tau)
+    return Linearization(traj, C, step[:, :, :n + 1], step[:, :, n + 1:], fl, im)
+
+
+def step_jacobians(system, k, x_prev, tau_prev, xi, tau, x_minus):
+    """The Jacobians of rows of impact steps ``(x_{k-1}^+, tau_{k-1}, xi_k) -> (x_k^+, tau_k)``
+    from the system's batched slot derivatives (one call each, any rows).
+
+    Args:
+        system: a :class:`~parkour_gym.system.HybridImpactSystem`.
+        k, x_prev, tau_prev, xi, tau, x_minus: per row, the impact index ``(B,)``, the flight's
+            start state ``(B, n)`` and time ``(B,)``, the impact inputs ``(B, m)``, the impact
+            time ``(B,)`` and the pre-impact state ``(B, n)``.
+
+    Returns:
+        ``(step, fl, im)``: ``step`` shape ``(B, n+1, n+1+m)``, ``[Gamma_k, Upsilon_k^k]`` per
+        row, and the flight's and impact map's slot derivatives it was made from.
+    """
+    n = system.state_dim
+    fl = system.flight_derivatives_batch(k, x_prev, tau_prev, xi, tau, x_minus)
+    im = system.impact_map_derivatives_batch(k, x_minus, xi)
     flight = flight_jacobian(fl)
     step = np.empty_like(flight)
     step[:, :n] = im.d_state @ flight[:, :n]
     step[:, :n, n + 1:] += im.d_control
     step[:, n] = flight[:, n]
-    C = np.empty((N, n + 1))
-    C[:, :n], C[:, n] = task.stage_cost_gradient(k, x_plus, tau)
-    return Linearization(traj, C, step[:, :, :n + 1], step[:, :, n + 1:], fl, im)
+    return step, fl, im
 
 
 def _stage_arrays(task: Task) -> tuple:

@@ -46,7 +46,7 @@ from parkour_gym.errors import impact_error_type
 from parkour_gym.tasks import Task
 from planners import DEFAULT_TOL
 from planners.bounds import control_bounds
-from planners.derivatives import flight_jacobian
+from planners.derivatives import step_jacobians
 
 #: Default number of cost scenarios: 0, the nominal cost (chosen by measurement against 16
 #: scenarios: ``docs/planner-policy.md``).
@@ -360,13 +360,7 @@ def scenario_linearization(task: Task, twin, flight: ScenarioFlight,
     k = np.tile(np.arange(1, N + 1), S)
     xi = flight.controls.reshape(S * N, m_twin)
     x_minus = flight.x_minus.reshape(S * N, n)
-    fl = twin.flight_derivatives_batch(k, x_prev, tau_prev, xi, flight.taus.ravel(), x_minus)
-    im = twin.impact_map_derivatives_batch(k, x_minus, xi)
-    jac = flight_jacobian(fl)  # (S N, n+1, n+1+m')
-    step = np.empty_like(jac)
-    step[:, :n] = im.d_state @ jac[:, :n]
-    step[:, :n, n + 1:] += im.d_control
-    step[:, n] = jac[:, n]
+    step = step_jacobians(twin, k, x_prev, tau_prev, xi, flight.taus.ravel(), x_minus)[0]
     cols = n + 1 + np.asarray(columns)
     return (step[:, :, :n + 1].reshape(S, N, n + 1, n + 1),
             step[:, :, cols].reshape(S, N, n + 1, len(columns)))
