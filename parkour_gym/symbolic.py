@@ -1,248 +1,38 @@
-"""Define a hybrid system with impacts by its equations; get every derivative the planners use.
+"""A system of the class served from its definition's generated kernels.
 
-A system of the paper's class (eq. 3) is written once, as expressions, the way the paper derived
-its own in Mathematica:
-
-* a :class:`SystemSpec`: the names of the state components, of the per-impact inputs (each
-  either an impact control ``xi_k`` or a scheduled value such as an energy input or a
-  restitution), the parameters with their defaults and checks: plain Python, no sympy;
-* an ``equations(s)`` function that receives the sympy symbols (:class:`Symbols`: ``s.q1``,
-  ``s.theta``, ``s.g``, the flight time ``s.t`` and the flight duration ``s.T``) and returns
-  :class:`Equations`: the closed-form flight ``x(t)`` from the take-off state, the flight's
-  duration ``T(x, u)`` or only the impact surface as a guard ``phi(x, u)`` reaching 0 from
-  below, the impact map ``Delta(x, u)``, and the named feasibility conditions, in the order they
-  are checked, that become the typed failure reasons.
-
-:mod:`parkour_gym.codegen` derives the first and second slot derivatives (the impact time's by
-the implicit function theorem when only the guard is given) and generates the kernels once;
+The definition (:class:`SystemSpec`, :class:`Equations`, :class:`ImpactInput`,
+:class:`Parameter`, :class:`Symbols`) lives in :mod:`parkour_gym.definition` and is re-exported
+here, the import every system module uses. :mod:`parkour_gym.codegen` derives the first and
+second slot derivatives (the impact time's by the implicit function theorem when only the guard
+is given, the variational equation for an integrated flight) and generates the kernels once;
 :class:`SymbolicSystem` serves them through :class:`~parkour_gym.system.HybridImpactSystem`, so
 the planners, the environments and the evaluation work on any such system unchanged.
 
 Conventions: the flight is autonomous and does not depend on the inputs (the inputs act at the
 impact and on when it happens, as in eq. 3); states ``x`` have the spec's order, inputs ``u`` the
-spec's order, of which the ``controls`` (in the order given) form ``xi_k``. A condition holds
-where the system is feasible; its ``reason`` is what the :class:`~parkour_gym.errors.ImpactError`
-carries, and the environments' ``info["failure"]`` is its code (1 + its index in
-``failure_reasons``). ``non_finite_input`` (a NaN or infinite state,
-input or result) comes first, and a guard-only system also has ``no_impact`` (the guard is not
-crossed within ``max_flight_time``).
+spec's order, of which the ``controls`` (in the order given) form ``xi_k``. A guard is negative
+in flight and 0 at the impact: the impact is its first crossing from below after take-off. A
+condition holds where the system is feasible; its ``reason`` is what the
+:class:`~parkour_gym.errors.ImpactError` carries, and the environments' ``info["failure"]`` is
+its code (1 + its index in ``failure_reasons``). ``non_finite_input`` (a NaN or infinite state,
+input or result) comes first, and a guard-only or integrated system also has ``no_impact`` (the
+guard is not crossed within ``max_flight_time``).
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from collections.abc import Sequence
 from numbers import Real
-from typing import Any
 
 import numpy as np
 
 from parkour_gym import codegen, errors
+from parkour_gym.definition import Equations, ImpactInput, Parameter, Symbols, SystemSpec
 from parkour_gym.system import FlightDerivatives, HybridImpactSystem, ImpactMapDerivatives
 
-
-@dataclass(frozen=True)
-class Parameter:
-    """A constant of the system.
-
-    Attributes:
-        name: its symbol's name in the equations and its keyword.
-        default: a number, a pair (a setting that is not in the equations, such as an input's
-            bounds), or a function of the other parameters' values (a dict) returning a number.
-        doc: meaning and units.
-        check: ``"positive"``, ``"nonnegative"`` or ``None``.
-    """
-
-    name: str
-    default: float | tuple[float, float] | Callable[[dict], float]
-    doc: str = ""
-    check: str | None = None
-
-    @property
-    def symbolic(self) -> bool:
-        """Whether it appears in the equations (pairs do not)."""
-        return not isinstance(self.default, tuple)
-
-
-@dataclass(frozen=True)
-class ImpactInput:
-    """One per-impact input ``u_k``: an impact control, or a scheduled value.
-
-    Attributes:
-        name: its symbol's name and its keyword in schedules.
-        doc: meaning and units.
-        default: its value at every impact when it is not a control (and the initial guess).
-        bounds: its range as a control: a pair of numbers, the name of a pair parameter, or
-            ``None`` (unbounded).
-        result_key: the key of its column in a plan's JSON (``parkour-plan --json``) beside
-            ``controls``, e.g. the ParkourBot's ``angles``; ``None``: none.
-    """
-
-    name: str
-    doc: str = ""
-    default: float = 0.0
-    bounds: tuple[float, float] | str | None = None
-    result_key: str | None = None
-
-
-@dataclass(frozen=True)
-class Equations:
-    """The equations of a system, as sympy expressions (returned by a spec's ``equations``).
-
-    Attributes:
-        flight: ``x(t)``, ``n`` expressions of the take-off state and the time ``t`` since it.
-        impact_map: ``Delta(x, u)``, ``n`` expressions of the pre-impact state and the inputs.
-        duration: the flight's duration ``T(x, u)`` in closed form; or ``None`` with a guard.
-        guard: ``phi(x, u)``, negative in flight, 0 at the impact (when ``duration`` is None).
-        flight_conditions: ``(reason, condition, message)`` of the flight, in check order; the
-            condition is a sympy relational of the take-off state, the inputs, ``T`` and
-            expressions built from them.
-        impact_conditions: the same for the impact, in the pre-impact state and the inputs.
-        constants: ``{symbol: expression}``, quantities constant where the system is feasible
-            (the sign of a velocity that picks a wall): evaluated, but not differentiated.
-        flow: instead of ``flight``, the vector field ``f(x)`` (``n`` expressions of the state):
-            the flight is integrated numerically (``scipy.integrate.solve_ivp``, DOP853) to the
-            guard's event; ``Phi`` comes from the variational equation and the impact time's
-            derivatives from the implicit function theorem; no second derivatives. Its
-            ``flight_conditions`` are checked at take-off (the state and inputs only).
-        landing_conditions: ``(reason, condition, message)`` in the pre-impact state (the state
-            symbols), the inputs and ``T``, checked after the flight.
-        no_impact_reason: the reason when the guard is not crossed within ``max_flight_time``.
-    """
-
-    flight: Sequence[Any] | None
-    impact_map: Sequence[Any]
-    duration: Any = None
-    guard: Any = None
-    flight_conditions: Sequence[tuple[str, Any, str]] = ()
-    impact_conditions: Sequence[tuple[str, Any, str]] = ()
-    constants: dict = field(default_factory=dict)
-    flow: Sequence[Any] | None = None
-    landing_conditions: Sequence[tuple[str, Any, str]] = ()
-    no_impact_reason: str = "no_impact"
-
-
-@dataclass(frozen=True)
-class SystemSpec:
-    """What a system is, without its equations' algebra (importing it needs no sympy).
-
-    Attributes:
-        name: short id (file names of the generated kernels).
-        state: names of the state components, in order.
-        inputs: the per-impact inputs, in order.
-        parameters: the constants.
-        equations: ``equations(symbols) -> Equations``.
-        controls: the default impact controls (input names).
-        noise_input: the input an environment's impact noise perturbs (``None``: none).
-        impact_bounds: optional ``impact_bounds(system, x0, n_impacts) -> (lo, hi)`` (each
-            ``(N, m)``), for controls whose feasible range changes from impact to impact.
-        draw: optional ``draw(ax, system, x_minus, u)`` drawing the system at one impact
-            (``u`` the impact's full inputs), and ``draw(ax, system, None, None)`` its scene.
-        convention: the environments' :class:`~parkour_gym.actions.EnvConvention` (actions,
-            noise keyword, info keys); ``None``: the controls themselves, unbounded.
-    """
-
-    name: str
-    state: tuple[str, ...]
-    inputs: tuple[ImpactInput, ...]
-    parameters: tuple[Parameter, ...]
-    equations: Callable[[Symbols], Equations]
-    controls: tuple[str, ...]
-    noise_input: str | None = None
-    impact_bounds: Callable | None = None
-    draw: Callable | None = None
-    convention: Any = None
-
-    def __post_init__(self):
-        names = [*self.state, *self.input_names, *(p.name for p in self.parameters)]
-        reserved = {"t", "T", "B", "P", "X", "U", "numpy", "math", "torch"}
-        clash = ({n for n in names if names.count(n) > 1} | (reserved & set(names))
-                 | {n for n in names if not n.isidentifier() or n.startswith("_")})
-        if clash:
-            raise ValueError(f"system {self.name!r}: names {sorted(clash)} repeat or are reserved")
-
-    @property
-    def input_names(self) -> tuple[str, ...]:
-        return tuple(i.name for i in self.inputs)
-
-    def env_convention(self):
-        """:attr:`convention`, or by default: the action is the default controls, each within
-        its bounds, the impact noise keyword ``impact_noise``."""
-        if self.convention is not None:
-            return self.convention
-        from parkour_gym.actions import ActionMode, EnvConvention
-
-        defaults = self.resolve_parameters({})
-        modes = {}
-        for name in self.controls:
-            bounds = self.inputs[self.input_names.index(name)].bounds
-            bounds = defaults[bounds] if isinstance(bounds, str) else bounds
-            modes[name] = ActionMode(*(bounds or (-math.inf, math.inf)))
-        return EnvConvention(modes={"direct": modes}, title=self.name)
-
-    def resolve_parameters(self, values: dict) -> dict:
-        """Defaults filled in and every value checked; raises ``ValueError`` naming the first bad one."""
-        known = {p.name for p in self.parameters}
-        unknown = set(values) - known
-        if unknown:
-            raise ValueError(f"{self.name}: unknown parameter(s) {sorted(unknown)}; "
-                             f"known: {', '.join(sorted(known))}")
-        out: dict[str, Any] = {}
-        derived = []
-        for p in self.parameters:
-            value = values.get(p.name)
-            if value is None:
-                if callable(p.default):
-                    derived.append(p)
-                    continue
-                value = p.default
-            out[p.name] = _checked(self.name, p, value)
-        for p in derived:
-            out[p.name] = _checked(self.name, p, p.default(out))
-        return {p.name: out[p.name] for p in self.parameters}
-
-
-def _checked(system: str, p: Parameter, value):
-    if not p.symbolic:
-        try:
-            pair = tuple(float(v) for v in value)
-        except (TypeError, ValueError):
-            pair = ()
-        if len(pair) != 2 or not all(math.isfinite(v) for v in pair) or pair[0] > pair[1]:
-            raise ValueError(f"{system} parameter {p.name!r} must be two finite numbers (low, high) "
-                             f"with low <= high, got {value!r}")
-        return pair
-    if isinstance(value, bool) or not isinstance(value, Real) or not math.isfinite(value):
-        raise ValueError(f"{system} parameter {p.name!r} must be a finite number, got {value!r}")
-    value = float(value)
-    if p.check == "positive" and not value > 0:
-        raise ValueError(f"{system} parameter {p.name!r} must be > 0, got {value!r}")
-    if p.check == "nonnegative" and not value >= 0:
-        raise ValueError(f"{system} parameter {p.name!r} must be >= 0, got {value!r}")
-    return value
-
-
-class Symbols:
-    """The sympy symbols of a spec, by name (``s.q1``, ``s.theta``, ``s.g``), plus ``t`` and ``T``.
-
-    Attributes:
-        state: the state symbols, in order.
-        inputs: the input symbols, in order.
-        params: the symbols of the numeric parameters, in order.
-        t: time since take-off; T: the flight's duration.
-    """
-
-    def __init__(self, spec: SystemSpec):
-        import sympy as sp
-
-        self.state = tuple(sp.Symbol(n, real=True) for n in spec.state)
-        self.inputs = tuple(sp.Symbol(i.name, real=True) for i in spec.inputs)
-        self.params = tuple(sp.Symbol(p.name, real=True) for p in spec.parameters if p.symbolic)
-        self.t = sp.Symbol("t", real=True)
-        self.T = sp.Symbol("T", real=True)
-        for s in (*self.state, *self.inputs, *self.params):
-            setattr(self, s.name, s)
+__all__ = ["Equations", "ImpactInput", "Parameter", "Params", "Symbols", "SymbolicSystem",
+           "SystemSpec"]
 
 
 class Params:
@@ -524,14 +314,7 @@ class SymbolicSystem(HybridImpactSystem):
         if self._integrated:
             return self._integrated_fly(k, x, u)
         try:
-            if self._guard_only:
-                T = float(self._durations(np.array([x], float), np.array([u], float))[0])
-                if math.isnan(T):
-                    code = self._kernels.NO_IMPACT if all(map(math.isfinite, (*x, *u))) else 1
-                else:
-                    code, T, x_minus = self._fast.flight(*x, *u, *self._P, T)
-            else:
-                code, T, x_minus = self._fast.flight(*x, *u, *self._P)
+            code, T, x_minus = self._fast.flight(*x, *u, *self._P)
         except (OverflowError, ZeroDivisionError, ValueError):
             code = 1  # math raises where numpy gives inf or NaN
         if code:
@@ -592,13 +375,7 @@ class SymbolicSystem(HybridImpactSystem):
         if self._integrated:
             return self._integrated_step_batch(x, u)
         with np.errstate(all="ignore"):
-            if self._guard_only:
-                T = self._durations(x, u)
-                out = self._fast.step_batch(_c(x), _c(u), T, self._P)
-                finite = np.isfinite(x).all(axis=1) & np.isfinite(u).all(axis=1)
-                out[3][np.isnan(T) & finite] = self._kernels.NO_IMPACT  # after non_finite_input
-            else:
-                out = self._fast.step_batch(_c(x), _c(u), self._P)
+            out = self._fast.step_batch(_c(x), _c(u), self._P)
         duration, x_minus, x_plus, failure = out
         if failure.any():
             bad = failure > 0
@@ -607,31 +384,6 @@ class SymbolicSystem(HybridImpactSystem):
             x_minus[bad] = safe
             x_plus[bad] = safe
         return duration, x_minus, x_plus, failure
-
-    def _durations(self, X: np.ndarray, U: np.ndarray) -> np.ndarray:
-        """Guard-only flights: the first time the guard reaches 0 from below (NaN: none).
-
-        The guard is sampled on 256 steps up to ``max_flight_time``; the impact is its first
-        crossing to ``>= 0`` after a sample where it is negative (a flight may start on the
-        impact surface, as a hop starts on its stone), bisected to machine precision.
-        """
-        tmax = float(self.params.max_flight_time)
-        B, G = len(X), 256
-        grid = np.linspace(0.0, tmax, G + 1)
-        with np.errstate(all="ignore"):
-            g = self._fast.guard(_c(np.repeat(X, G + 1, axis=0)), _c(np.repeat(U, G + 1, axis=0)),
-                                 np.tile(grid, B), self._P).reshape(B, G + 1)
-            below = np.maximum.accumulate(g < 0, axis=1)  # negative at or before each sample
-            hit = (g[:, 1:] >= 0) & below[:, :-1]
-            found = hit.any(axis=1)
-            j = np.argmax(hit, axis=1)
-            lo, hi = grid[j], grid[j + 1]
-            for _ in range(60):
-                mid = 0.5 * (lo + hi)
-                above = self._fast.guard(_c(X), _c(U), _c(mid), self._P) >= 0
-                hi = np.where(above, mid, hi)
-                lo = np.where(above, lo, mid)
-        return np.where(found, hi, np.nan)
 
     def flight_derivatives_batch(self, k, x_prev, tau_prev, xi, tau, x_minus):
         if self._integrated:

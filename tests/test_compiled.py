@@ -71,7 +71,7 @@ def test_compiled_equals_numpy_step_codes_and_derivatives(name, kwargs, seed, sp
     x, xi = _rows(task, seed, 16, spread)
     k = np.ones(len(x), dtype=int)
     u = system.impact_inputs_batch(k, xi)
-    args = (x, u, system._durations(x, u), P) if system._guard_only else (x, u, P)
+    args = (x, u, P)
     with np.errstate(all="ignore"):
         slow_step = slow.step_batch(*args)
     fast_step = fast.step_batch(*args)
@@ -81,7 +81,7 @@ def test_compiled_equals_numpy_step_codes_and_derivatives(name, kwargs, seed, sp
         assert _close(a[ok], b[ok])
     # The scalar kernels are the batch's rows.
     for i in range(len(x)):
-        code, _, x_minus = fast.flight(*x[i], *u[i], *P, *([args[2][i]] if system._guard_only else []))
+        code, _, x_minus = fast.flight(*x[i], *u[i], *P)
         if code == 0:
             code, _, x_plus = fast.impact(*x_minus, *u[i], *P)
         assert code == fast_step[3][i]

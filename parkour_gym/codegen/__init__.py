@@ -1,0 +1,89 @@
+"""From a system's equations (sympy) to plain Python kernels, generated once and cached.
+
+:mod:`parkour_gym.definition` states a system as expressions; this package turns them into
+kernels, in layers that import only downward:
+
+* :mod:`~parkour_gym.codegen.derivation`: the definition's checks and the derivation (sympy):
+  the slot derivatives, the implicit function theorem for an impact time given only by its
+  guard, the guard along the flight as a polynomial in ``t``;
+* :mod:`~parkour_gym.codegen.printers`: one ``sympy.cse`` per stage, printed as scalar
+  :mod:`math` code, numpy columns, torch or JAX;
+* one backend a module: :mod:`~parkour_gym.codegen.numpy_kernels` (scalar and batched, the
+  fallback), :mod:`~parkour_gym.codegen.numba_kernels` (compiled with ``@njit``, the whole step,
+  the planner's linearization and adjoint, the fused vector step),
+  :mod:`~parkour_gym.codegen.autograd` (torch and JAX steps), and
+  :mod:`~parkour_gym.codegen.integrated` (a flight given by its vector field);
+* :mod:`~parkour_gym.codegen.roots`: the exact first crossing of a polynomial guard;
+* :mod:`~parkour_gym.codegen.cache`: the cache folder, the key and the loading.
+
+Kernel signatures (``n`` states, ``M`` impact inputs of which ``m`` are controls, ``p`` the
+parameters in the order of the specification; batched arguments are ``(B, n)`` / ``(B, M)``
+arrays, scalars are Python floats):
+
+* ``flight(x_1..x_n, u_1..u_M, p_1..) -> (code, T, (x_minus...))``; ``code`` 0 or the 1-based
+  index of the first failed condition in ``FAILURE_REASONS`` (for a guard-only flight ``T`` is
+  the guard's first crossing from below within ``max_flight_time``, else ``no_impact``);
+* ``impact(x_1..x_n, u_1..u_M, p_1..) -> (code, (x_plus...))``;
+* ``start_state(x_1..x_n, p_1..) -> (code, 0.0, None)``: the flight conditions in the state
+  and the parameters alone (a start that fails one fails whatever the inputs);
+* ``step_batch(X, U, P) -> (T, X_minus, X_plus, code)``;
+* ``flight_jacobian(X, U, T, P) -> (dT/dx (B, n), dT/dxi (B, m), Phi (B, n, n), f(x) (B, n),
+  f(x_minus) (B, n))``;
+* ``impact_jacobian(X_minus, U, P) -> (D1 Delta (B, n, n), D2 Delta (B, n, m))``;
+* ``flight_hessian(X, U, T, P) -> (B, n+1, n+1+m, n+1+m)`` over ``(x, tau, xi)``;
+* ``impact_hessian(X_minus, U, P) -> (B, n, n+m, n+m)`` over ``(x_minus, xi)``;
+* ``flight_at(X, t, P) -> (B, n)``: the state ``t`` after take-off (plots);
+* guard-only systems also ``guard(X, U, t, P)`` and ``guard_rate(X, U, t, P)`` along the flight;
+* closed-form systems also ``step_torch(x..., u..., p...) -> (T, [x_plus...])`` on torch
+  tensors and ``step_jax`` on JAX arrays, without the checks (the autograd peers of
+  ``parkour-bench-plan``).
+"""
+
+from __future__ import annotations
+
+from parkour_gym.codegen.cache import (
+    COMPILE_FAILURES,
+    FORMAT_VERSION,
+    NO_NUMBA_VARIABLE,
+    cache_folder,
+    cache_key,
+    load_compiled,
+    load_kernels,
+)
+
+__all__ = ["COMPILE_FAILURES", "FORMAT_VERSION", "NO_NUMBA_VARIABLE", "cache_folder", "cache_key",
+           "generate_source", "generate_sources", "load_compiled", "load_kernels"]
+
+
+def generate_sources(spec, controls: tuple[str, ...]) -> tuple[str, str]:
+    """The sources of the numpy kernel module and of the compiled (numba) one, from one
+    derivation (sympy needed); a definition error is one ``ValueError`` line."""
+    import sympy as sp
+
+    from parkour_gym.codegen.autograd import autograd_source
+    from parkour_gym.codegen.derivation import derive, equations_of
+    from parkour_gym.codegen.numba_kernels import numba_source
+    from parkour_gym.codegen.numpy_kernels import numpy_source
+    from parkour_gym.codegen.printers import Writer
+    from parkour_gym.definition import Symbols
+
+    probe = equations_of(spec, Symbols(spec))
+    if probe.flow is not None:
+        from parkour_gym.codegen.integrated import integrated_source
+
+        return (integrated_source(spec, tuple(controls)),
+                "# An integrated flight (scipy's solve_ivp): no compiled kernels.\n")
+    d = derive(spec, tuple(controls))
+    if d.guard_only and d.guard_coefficients is None:
+        raise ValueError(
+            f"system {spec.name!r}: the guard along the flight is not a polynomial in t, so its "
+            "first crossing cannot be bracketed exactly; give the flight as flow=[f(x)...] "
+            "(integrated, with event location) or the duration in closed form")
+    gen = Writer(sp, d.constants)
+    numpy_module = numpy_source(d, gen) + "\n\n" + autograd_source(d, gen)
+    return numpy_module, numba_source(d, gen)
+
+
+def generate_source(spec, controls: tuple[str, ...]) -> str:
+    """The Python source of the numpy kernel module of ``spec`` with ``controls`` (sympy needed)."""
+    return generate_sources(spec, controls)[0]
