@@ -305,13 +305,19 @@ class SymbolicSystem(HybridImpactSystem):
     def _raise(self, k: int, code: int, x, u) -> None:
         reason = self.failure_reasons[code - 1]
         detail = self._messages.get(reason, "a state, input or result is not finite")
+        if code == self._kernels.NO_IMPACT and self._guard_only:
+            with np.errstate(all="ignore"):
+                start = float(self._kernels.guard(_c([x]), _c([u]), np.zeros(1), self._P)[0])
+            if start > 0:
+                detail += (f"; the guard is positive at take-off ({start:.6g}): a guard is "
+                           "negative in flight and 0 at the impact (is its sign reversed?)")
         names = self.spec.input_names
         raise errors.impact_error_type(reason)(
             k, f"{detail} (state {[float(v) for v in x]}, "
                f"{', '.join(f'{n} = {float(v):.6g}' for n, v in zip(names, u, strict=True))})")
 
     def _fly(self, k: int, x: Sequence[float], u: Sequence[float]) -> tuple[float, tuple]:
-        if self._integrated:
+        if self._integrated and self._fast is self._kernels:  # no compiled integrator: scipy's
             return self._integrated_fly(k, x, u)
         try:
             code, T, x_minus = self._fast.flight(*x, *u, *self._P)
@@ -372,7 +378,7 @@ class SymbolicSystem(HybridImpactSystem):
             :attr:`failure_reasons`, the same as :meth:`step` would raise. Failed rows hold
             finite placeholders (``x_minus = x_plus = x``, ``duration = 0``).
         """
-        if self._integrated:
+        if self._integrated and self._fast is self._kernels:
             return self._integrated_step_batch(x, u)
         with np.errstate(all="ignore"):
             out = self._fast.step_batch(_c(x), _c(u), self._P)
@@ -386,7 +392,7 @@ class SymbolicSystem(HybridImpactSystem):
         return duration, x_minus, x_plus, failure
 
     def flight_derivatives_batch(self, k, x_prev, tau_prev, xi, tau, x_minus):
-        if self._integrated:
+        if self._integrated and self._fast is self._kernels:
             return self._integrated_flight_derivatives(k, x_prev, tau_prev, xi, tau, x_minus)
         U = self.impact_inputs_batch(k, xi)
         d_state, d_control, phi, f_start, f_end = self._fast.flight_jacobian(
@@ -453,7 +459,9 @@ class SymbolicSystem(HybridImpactSystem):
         return self._kernels.flow(*y, *self._P)
 
     def _integrated_fly(self, k, x, u):
-        """Take-off conditions, the integration to the guard's event, landing conditions."""
+        """Take-off conditions, the integration to the guard's event, landing conditions, with
+        scipy's ``solve_ivp``: the fallback of the compiled integrator
+        (:mod:`parkour_gym.codegen.integrator`, the same method, tolerances and codes)."""
         from scipy.integrate import solve_ivp
 
         K, P = self._kernels, self._P

@@ -69,10 +69,9 @@ def generate_sources(spec, controls: tuple[str, ...]) -> tuple[str, str]:
 
     probe = equations_of(spec, Symbols(spec))
     if probe.flow is not None:
-        from parkour_gym.codegen.integrated import integrated_source
+        from parkour_gym.codegen.integrated import integrated_sources
 
-        return (integrated_source(spec, tuple(controls)),
-                "# An integrated flight (scipy's solve_ivp): no compiled kernels.\n")
+        return integrated_sources(spec, tuple(controls))
     d = derive(spec, tuple(controls))
     if d.guard_only and d.guard_coefficients is None:
         raise ValueError(
