@@ -1,25 +1,61 @@
 """Where the generated kernels are kept, and loading them (numpy's, then numba's compiled).
 
-The sources are written to a cache folder (``$PARKOUR_GYM_CACHE``, else
-``$XDG_CACHE_HOME/parkour-gym`` or ``~/.cache/parkour-gym``; a temporary folder if that is not
-writable) under a name keyed by the source of the module that defines the system, the code
-generator's own sources and the choice of controls, so a changed definition regenerates and an
-unchanged one is imported without sympy. The files are ordinary, readable Python
-(:attr:`parkour_gym.symbolic.SymbolicSystem.kernel_path` names the file).
+The sources are written to a cache folder under a name keyed by the source of the module that
+defines the system, the code generator's own sources and the choice of controls, so a changed
+definition regenerates and an unchanged one is imported without sympy. The files are ordinary,
+readable Python (:attr:`parkour_gym.symbolic.SymbolicSystem.kernel_path` names the file).
+
+Trust. A cached kernel file is code that every later ``gym.make`` runs, and numba's cache
+beside it (``__pycache__/*.nbi``, ``*.nbc``) is pickles, so both are only as trustworthy as
+the folder that holds them. A folder is used only if it is the current user's own (as ``ssh``
+and pip's cache require):
+
+* the folder and its ``__pycache__`` are owned by the current user (a symbolic link to them
+  too) and not writable by group or others; the project creates them, and any missing folder
+  on the path down to them, with mode ``0o700``;
+* every folder above it is owned by the current user or root and not writable by group or
+  others unless sticky (``/tmp``), so nobody else can rename it away and put another in its
+  place.
+
+The candidates, in order: ``$PARKOUR_GYM_CACHE`` if set; else ``$XDG_CACHE_HOME/parkour-gym``
+(``~/.cache/parkour-gym``), then ``$TMPDIR/parkour-gym-<uid>``. A candidate that fails a check
+is refused; where none passes, a private folder of this process (``tempfile.mkdtemp``, removed
+at exit: the kernels are regenerated in every process), and where even that cannot be made, or
+a write fails (a full disk), the kernels are compiled in memory (numba without its cache). A
+refusal or a fallback is one ``RuntimeWarning`` line, once per process. The numba cache lives
+in ``__pycache__`` inside the checked folder, so the checks protect it; where
+``$NUMBA_CACHE_DIR`` is set numba keeps it there instead, outside these checks.
+
+Integrity. Each generated file's first line records the sha256 of the rest of it, and a file
+is imported only from the bytes read and checked (never read twice): a file whose content does
+not match (changed after generation, truncated, empty, garbage) is regenerated, never
+imported. Files are written to a temporary file in the same folder, fsynced and renamed over
+the target (``os.replace``); the temporary file is removed on any error, so a full disk leaves
+nothing behind. The bytecode of a checked source is kept in ``__pycache__`` too
+(``<name>.<digest>.<tag>.code``, marshal data under its own sha256), so a cached start-up does
+not recompile the module.
 """
 
 from __future__ import annotations
 
+import atexit
+import contextlib
+import errno
 import hashlib
 import importlib.util
 import inspect
+import marshal
 import os
+import shutil
+import stat
 import sys
 import tempfile
+import types
+import warnings
 from pathlib import Path
 
 #: Bump when the generated code's conventions change (it is part of the cache key too).
-FORMAT_VERSION = 3
+FORMAT_VERSION = 4
 
 #: The code generator's sources as imported (read once: a process keeps the key of the code it
 #: runs even if the files change on disk meanwhile).
@@ -31,25 +67,143 @@ NO_NUMBA_VARIABLE = "PARKOUR_GYM_NO_NUMBA"
 #: Why the compiled kernels of a module name are not used (``load_compiled`` returned None).
 COMPILE_FAILURES: dict[str, str] = {}
 
+#: The first line of every generated file: the sha256 (hex) of the bytes after that line.
+STAMP_PREFIX = b"# parkour-gym generated kernels; sha256 of the lines below: "
 
-def cache_folder() -> Path:
-    """Where generated kernels are kept (created if needed)."""
+_UID = os.getuid() if hasattr(os, "getuid") else None
+#: This process's private fallback folder (``tempfile.mkdtemp``), made on first need.
+_PROCESS_FOLDER: list[Path] = []
+#: The generated sources of a module name (stamped bytes of the numpy and the compiled module),
+#: kept so that a second regeneration in one process does not run sympy again.
+_SOURCES: dict[str, tuple[bytes, bytes]] = {}
+_WARNED: list[str] = []
+
+
+def _warn_once(message: str) -> None:
+    if not _WARNED:
+        _WARNED.append(message)
+        warnings.warn(message, RuntimeWarning, stacklevel=2)
+
+
+# -- the folder ----------------------------------------------------------------------------------
+
+def _refusal(path: Path, *, own: bool) -> str | None:
+    """Why ``path`` may not hold (``own``) or lie above (not ``own``) the cache, or None."""
+    if _UID is None:  # no POSIX owners (Windows): the user's profile folders are private
+        return None
+    st = os.lstat(path)
+    if stat.S_ISLNK(st.st_mode):
+        if st.st_uid not in (_UID, 0):
+            return f"{path} is a symbolic link owned by uid {st.st_uid}"
+        st = os.stat(path)
+    if not stat.S_ISDIR(st.st_mode):
+        return f"{path} is not a folder"
+    if own:
+        if st.st_uid != _UID:
+            return f"{path} is owned by uid {st.st_uid}, not by you (uid {_UID})"
+        if st.st_mode & 0o022:
+            return f"{path} is writable by group or others (mode {stat.S_IMODE(st.st_mode):#o})"
+    else:
+        if st.st_uid not in (_UID, 0):
+            return f"{path}, above the cache, is owned by uid {st.st_uid}"
+        if st.st_mode & 0o022 and not st.st_mode & stat.S_ISVTX:
+            return (f"{path}, above the cache, is writable by group or others and not sticky "
+                    f"(mode {stat.S_IMODE(st.st_mode):#o})")
+    return None
+
+
+def _make_private(folder: Path) -> tuple[str, bool] | None:
+    """Create ``folder`` (mode 0o700, with any missing parents) and its ``__pycache__`` if
+    needed; None if it is fit to hold the cache, else why not (one line) and whether that is
+    about trust (someone else's, open to others) rather than a folder that cannot be written."""
+    try:
+        folder = Path(os.path.abspath(folder))
+        missing = []
+        for path in (folder, *folder.parents):
+            if os.path.lexists(path):
+                break
+            missing.append(path)
+        for path in reversed(missing):
+            with contextlib.suppress(FileExistsError):
+                path.mkdir(mode=0o700)
+        above = dict.fromkeys((*folder.parents, *Path(os.path.realpath(folder)).parents))
+        for path, own in ((folder, True), *((parent, False) for parent in above)):
+            problem = _refusal(path, own=own)
+            if problem:
+                return problem, True
+        pycache = folder / "__pycache__"
+        with contextlib.suppress(FileExistsError):
+            pycache.mkdir(mode=0o700)
+        problem = _refusal(pycache, own=True)
+        if problem:
+            return problem, True
+        fd, probe = tempfile.mkstemp(dir=folder, prefix=".probe-")  # root passes os.access
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as err:
+        return f"{folder} cannot be written ({err.strerror or err})", False
+    return None
+
+
+def _process_folder() -> Path | None:
+    """This process's private folder (``tempfile.mkdtemp``: mode 0o700, a random name, removed
+    at exit), or None where none can be made."""
+    if not _PROCESS_FOLDER:
+        try:
+            folder = Path(tempfile.mkdtemp(prefix=f"parkour-gym-{_UID}-"))
+        except OSError:
+            return None
+        if _make_private(folder) is not None:
+            shutil.rmtree(folder, ignore_errors=True)
+            return None
+        atexit.register(shutil.rmtree, folder, ignore_errors=True)
+        _PROCESS_FOLDER.append(folder)
+    return _PROCESS_FOLDER[0]
+
+
+def _candidates() -> list[tuple[Path, bool]]:
+    """The cache folders to try, in order, each with whether it was asked for by name."""
     root = os.environ.get("PARKOUR_GYM_CACHE")
     if root:
-        folder = Path(root)
-    else:
-        base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
-        folder = Path(base) / "parkour-gym"
-    try:
-        folder.mkdir(parents=True, exist_ok=True)
-        probe = folder / f".probe-{os.getpid()}"
-        probe.write_text("")
-        probe.unlink()
-    except OSError:
-        folder = Path(tempfile.gettempdir()) / f"parkour-gym-{os.getuid()}"
-        folder.mkdir(parents=True, exist_ok=True)
+        return [(Path(root), True)]
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return [(Path(base) / "parkour-gym", False),
+            (Path(tempfile.gettempdir()) / f"parkour-gym-{_UID}", False)]
+
+
+def _usable_folder() -> Path | None:
+    """The first candidate fit to hold the cache, else this process's private folder, else
+    None (compile in memory); a refusal worth saying is one warning line a process."""
+    refusals = []
+    for folder, explicit in _candidates():
+        refusal = _make_private(folder)
+        if refusal is None:
+            # the default folder merely not writable (a read-only home) is not worth a
+            # warning; one owned by someone else or open to others is
+            if any(about_trust for _, about_trust in refusals):
+                _warn_once(f"parkour-gym: kernel cache refused: {refusals[0][0]}; "
+                           f"using {folder}")
+            return folder
+        refusals.append((refusal[0], refusal[1] or explicit))
+    fallback = _process_folder()
+    where = (f"this process's private folder {fallback} (regenerated in every process)"
+             if fallback else "kernels compiled in memory (not cached)")
+    _warn_once(f"parkour-gym: kernel cache refused: {refusals[0][0]}; using {where}")
+    return fallback
+
+
+def cache_folder() -> Path:
+    """Where generated kernels are kept (created if needed): the first candidate folder that is
+    the current user's own and closed to others, else this process's private folder (see the
+    module's docstring); ``OSError`` where there is none (the kernels are then compiled in
+    memory)."""
+    folder = _usable_folder()
+    if folder is None:
+        raise OSError(errno.EACCES, "no private folder for the parkour-gym kernel cache")
     return folder
 
+
+# -- the files -----------------------------------------------------------------------------------
 
 def cache_key(spec, controls: tuple[str, ...]) -> str:
     """A digest of everything the generated kernels depend on."""
@@ -64,32 +218,126 @@ def _module_name(spec, controls: tuple[str, ...]) -> str:
     return f"parkour_gym_kernels_{spec.name.replace('-', '_')}_{cache_key(spec, controls)}"
 
 
-def _import(name: str, path: Path):
-    module_spec = importlib.util.spec_from_file_location(name, path)
-    module = importlib.util.module_from_spec(module_spec)
+def stamped(source: str) -> bytes:
+    """``source`` as written to the cache: a first line with the sha256 of the rest."""
+    body = source.encode()
+    return STAMP_PREFIX + hashlib.sha256(body).hexdigest().encode() + b"\n" + body
+
+
+def checked(data: bytes) -> str | None:
+    """The sha256 recorded in the first line of ``data`` if the rest of ``data`` matches it,
+    else None (changed after generation, truncated, empty, garbage, unstamped)."""
+    head, newline, body = data.partition(b"\n")
+    if not newline or not head.startswith(STAMP_PREFIX):
+        return None
+    recorded = head[len(STAMP_PREFIX):].decode("ascii", "replace")
+    return recorded if recorded == hashlib.sha256(body).hexdigest() else None
+
+
+def _read_checked(path: Path) -> tuple[bytes, str] | None:
+    """The bytes of ``path`` and their recorded digest if they pass :func:`checked`."""
+    try:
+        data = path.read_bytes()
+    except OSError:
+        return None
+    digest = checked(data)
+    return (data, digest) if digest else None
+
+
+def _write_all(fd: int, data: bytes) -> None:
+    view = memoryview(data)
+    while view:
+        view = view[os.write(fd, view):]
+
+
+def _write_atomic(path: Path, data: bytes) -> None:
+    """Write ``data`` to ``path`` through a temporary file in the same folder (fsync, then
+    ``os.replace``: readers see the old file or the whole new one); the temporary file is
+    removed on any error, which is raised."""
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        try:
+            _write_all(fd, data)
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+        os.replace(tmp, path)  # concurrent generators write the same bytes
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        raise
+
+
+def _sources(spec, controls: tuple[str, ...]) -> tuple[bytes, bytes]:
+    """The stamped sources of the numpy and the compiled module, generated once a process."""
+    name = _module_name(spec, controls)
+    if name not in _SOURCES:
+        from parkour_gym.codegen import generate_sources
+
+        _SOURCES[name] = tuple(stamped(source) for source in generate_sources(spec, controls))
+    return _SOURCES[name]
+
+
+def _code(data: bytes, digest: str, filename: str, folder: Path | None):
+    """``data`` compiled (as ``filename``), its bytecode kept in ``folder/__pycache__``."""
+    if folder is None:
+        return compile(data, filename, "exec", dont_inherit=True)
+    key = hashlib.sha256(f"{digest}\0{filename}\0{sys.version}".encode()).hexdigest()[:16]
+    path = folder / "__pycache__" / f"{Path(filename).stem}.{key}.{sys.implementation.cache_tag}.code"
+    with contextlib.suppress(OSError, ValueError, EOFError, TypeError):
+        cached = path.read_bytes()
+        payload = cached[32:]
+        if len(cached) > 32 and cached[:32] == hashlib.sha256(payload).digest():
+            return marshal.loads(payload)
+    code = compile(data, filename, "exec", dont_inherit=True)
+    payload = marshal.dumps(code)
+    with contextlib.suppress(OSError):  # only a speed-up: a full disk compiles next time too
+        _write_atomic(path, hashlib.sha256(payload).digest() + payload)
+    return code
+
+
+def _exec(name: str, code, filename: str):
+    module = types.ModuleType(name)
+    module.__file__ = filename
     sys.modules[name] = module  # before running it: numba's cache finds the module by name
     try:
-        module_spec.loader.exec_module(module)
+        exec(code, module.__dict__)
     except BaseException:
         del sys.modules[name]
         raise
     return module
 
 
-def _generated(spec, controls: tuple[str, ...]) -> Path:
-    """The numpy kernels' file, with the compiled kernels' file beside it, generated on a miss."""
-    from parkour_gym.codegen import generate_sources
-
-    name = _module_name(spec, controls)
-    path = cache_folder() / f"{name}.py"
-    compiled = path.with_name(f"{name}_compiled.py")
-    if not path.exists() or not compiled.exists():
-        sources = generate_sources(spec, controls)
-        for target, source in ((compiled, sources[1]), (path, sources[0])):
-            tmp = target.with_name(f".{target.name}.{os.getpid()}.tmp")
-            tmp.write_text(source)
-            os.replace(tmp, target)  # atomic: concurrent generators write the same text
-    return path
+def _load(spec, controls: tuple[str, ...], name: str, which: int):
+    """Import module ``name`` (``which`` 0: the numpy kernels, 1: the compiled ones) from the
+    cache if its file passes the check, else generate it (both files) and import the generated
+    bytes, from the cache folder or, where it cannot be written, from memory."""
+    folder = _usable_folder()
+    path = folder / f"{name}.py" if folder is not None else None
+    found = _read_checked(path) if path is not None else None
+    if found is not None:
+        data, digest = found
+    else:
+        sources = _sources(spec, controls)
+        data = sources[which]
+        digest = checked(data)
+        if folder is not None:
+            base = _module_name(spec, controls)
+            targets = (folder / f"{base}_compiled.py", folder / f"{base}.py")
+            try:
+                for target, source in zip(targets, sources[::-1], strict=True):
+                    if target == path or _read_checked(target) is None:
+                        _write_atomic(target, source)
+            except OSError as err:
+                _warn_once(f"parkour-gym: the kernel cache {folder} cannot be written "
+                           f"({err.strerror or err}); using kernels compiled in memory")
+                folder = path = None
+    if path is None:
+        filename = f"<parkour-gym kernels {name}>"
+        if which == 1:  # numba caches only functions with a source file
+            data = data.replace(b"cache=True", b"cache=False")
+        return _exec(name, compile(data, filename, "exec", dont_inherit=True), filename)
+    return _exec(name, _code(data, digest, str(path), folder), str(path))
 
 
 def load_kernels(spec, controls: tuple[str, ...]):
@@ -97,7 +345,7 @@ def load_kernels(spec, controls: tuple[str, ...]):
     name = _module_name(spec, controls)
     if name in sys.modules:
         return sys.modules[name]
-    return _import(name, _generated(spec, controls))
+    return _load(spec, controls, name, 0)
 
 
 def load_compiled(spec, controls: tuple[str, ...]):
@@ -117,15 +365,12 @@ def load_compiled(spec, controls: tuple[str, ...]):
         return None
     if importlib.util.find_spec("numba") is None:
         return None
-    path = _generated(spec, controls).with_name(f"{name}.py")
     try:
-        module = _import(name, path)
+        module = _load(spec, controls, name, 1)
         module.warm_up()
     except Exception as err:  # numba's typing and lowering errors have no common base
         sys.modules.pop(name, None)
         COMPILE_FAILURES[name] = f"{type(err).__name__}: {str(err).splitlines()[0] if str(err) else ''}"
-        import warnings
-
         warnings.warn(f"{spec.name}: the compiled kernels failed ({COMPILE_FAILURES[name]}); "
                       "using the numpy kernels", RuntimeWarning, stacklevel=2)
         return None
