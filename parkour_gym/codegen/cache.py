@@ -171,6 +171,11 @@ def _candidates() -> list[tuple[Path, bool]]:
             (Path(tempfile.gettempdir()) / f"parkour-gym-{_UID}", False)]
 
 
+def _worst(refusals: list[tuple[str, bool]]) -> str:
+    """The refusal to name: the first about trust, else the first."""
+    return next((problem for problem, about_trust in refusals if about_trust), refusals[0][0])
+
+
 def _usable_folder() -> Path | None:
     """The first candidate fit to hold the cache, else this process's private folder, else
     None (compile in memory); a refusal worth saying is one warning line a process."""
@@ -181,14 +186,14 @@ def _usable_folder() -> Path | None:
             # the default folder merely not writable (a read-only home) is not worth a
             # warning; one owned by someone else or open to others is
             if any(about_trust for _, about_trust in refusals):
-                _warn_once(f"parkour-gym: kernel cache refused: {refusals[0][0]}; "
+                _warn_once(f"parkour-gym: kernel cache refused: {_worst(refusals)}; "
                            f"using {folder}")
             return folder
         refusals.append((refusal[0], refusal[1] or explicit))
     fallback = _process_folder()
     where = (f"this process's private folder {fallback} (regenerated in every process)"
              if fallback else "kernels compiled in memory (not cached)")
-    _warn_once(f"parkour-gym: kernel cache refused: {refusals[0][0]}; using {where}")
+    _warn_once(f"parkour-gym: kernel cache refused: {_worst(refusals)}; using {where}")
     return fallback
 
 
