@@ -305,6 +305,12 @@ class SymbolicSystem(HybridImpactSystem):
     def _raise(self, k: int, code: int, x, u) -> None:
         reason = self.failure_reasons[code - 1]
         detail = self._messages.get(reason, "a state, input or result is not finite")
+        if code == self._kernels.NO_IMPACT and self._guard_only:
+            with np.errstate(all="ignore"):
+                start = float(self._kernels.guard(_c([x]), _c([u]), np.zeros(1), self._P)[0])
+            if start > 0:
+                detail += (f"; the guard is positive at take-off ({start:.6g}): a guard is "
+                           "negative in flight and 0 at the impact (is its sign reversed?)")
         names = self.spec.input_names
         raise errors.impact_error_type(reason)(
             k, f"{detail} (state {[float(v) for v in x]}, "

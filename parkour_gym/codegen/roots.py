@@ -53,11 +53,15 @@ def _refine(c, s, deg, lo, hi, f_lo, f_hi):
             lo = t
         step = value / rate if rate != 0.0 else math.inf
         if abs(step) <= 4.0e-16 * abs(t):
-            # Newton has converged to rounding: the root is t or its float neighbour above.
-            if value >= 0.0:
-                return t
-            up = numpy.nextafter(t, math.inf)
-            return up if up <= hi else hi
+            # Newton has converged to rounding: the root is t or a few floats above it.
+            for _ in range(16):
+                if value >= 0.0:
+                    return t
+                t = numpy.nextafter(t, math.inf)
+                if t >= hi:
+                    return hi
+                value = _horner(c, s, deg, t)[0]
+            return hi
         t = t - step
     return hi
 
