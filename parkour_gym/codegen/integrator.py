@@ -234,11 +234,9 @@ _RK_D[3, 13] = 0.96324553959188282948394950600e+2
 _RK_D[3, 14] = -0.39177261675615439165231486172e+2
 _RK_D[3, 15] = -0.14972683625798562581422125276e+3
 
-#: The named constants' values, printed into the generated modules (numba freezes global
-#: arrays as constants).
-TABLEAU = ("_RK_N_STAGES", "_RK_N_STAGES_EXTENDED", "_RK_INTERPOLATOR_POWER", "_RTOL", "_ATOL",
-           "_SAFETY", "_MIN_FACTOR", "_MAX_FACTOR", "_ERROR_EXPONENT", "_RK_A", "_RK_B", "_RK_C",
-           "_RK_E3", "_RK_E5", "_RK_D")
+#: The scalar constants the copied functions read (printed into the generated modules).
+CONSTANTS = ("_RK_N_STAGES", "_RK_N_STAGES_EXTENDED", "_RK_INTERPOLATOR_POWER", "_RTOL", "_ATOL",
+             "_SAFETY", "_MIN_FACTOR", "_MAX_FACTOR", "_ERROR_EXPONENT")
 
 
 def _initial_step(y, f, t_end, P):
@@ -272,67 +270,6 @@ def _initial_step(y, f, t_end, P):
     else:
         h1 = (0.01 / max(d1, d2)) ** (1.0 / 8.0)
     return min(100.0 * h0, h1, t_end)
-
-
-def _stages(y, h, K, first, last, P, work):
-    """The stages ``K[first:last]`` of a step of size ``h`` from ``y`` (``K[:first]`` known)."""
-    size = y.shape[0]
-    for s in range(first, last):
-        for i in range(size):
-            acc = 0.0
-            for j in range(s):
-                acc += _RK_A[s, j] * K[j, i]
-            work[i] = y[i] + acc * h
-        _rhs(work, P, K[s])
-
-
-def _rk_step(y, h, K, y_new, P, work):
-    """One DOP853 step of size ``h`` from ``y`` with ``K[0] = y'``: ``y_new``, and ``K[12]`` its
-    derivative (the next step's first stage)."""
-    size = y.shape[0]
-    _stages(y, h, K, 1, _RK_N_STAGES, P, work)
-    for i in range(size):
-        acc = 0.0
-        for j in range(_RK_N_STAGES):
-            acc += _RK_B[j] * K[j, i]
-        y_new[i] = y[i] + h * acc
-    _rhs(y_new, P, K[_RK_N_STAGES])
-
-
-def _error_norm(K, h, y, y_new):
-    """The step's scaled error (accepted below 1): the 5th-order estimate, corrected by the
-    3rd-order one, in the RMS norm over ``atol + rtol max(|y|, |y_new|)``."""
-    size = y.shape[0]
-    err5 = 0.0
-    err3 = 0.0
-    for i in range(size):
-        scale = _ATOL + max(abs(y[i]), abs(y_new[i])) * _RTOL
-        e5 = 0.0
-        e3 = 0.0
-        for j in range(_RK_N_STAGES + 1):
-            e5 += K[j, i] * _RK_E5[j]
-            e3 += K[j, i] * _RK_E3[j]
-        err5 += (e5 / scale) ** 2
-        err3 += (e3 / scale) ** 2
-    if err5 == 0.0 and err3 == 0.0:
-        return 0.0
-    return abs(h) * err5 / math.sqrt((err5 + 0.01 * err3) * size)
-
-
-def _dense_output(y, y_new, h, K, F, P, work):
-    """The coefficients ``F`` (7, size) of the step's 7th-order interpolant (three more stages)."""
-    size = y.shape[0]
-    _stages(y, h, K, _RK_N_STAGES + 1, _RK_N_STAGES_EXTENDED, P, work)
-    for i in range(size):
-        dy = y_new[i] - y[i]
-        F[0, i] = dy
-        F[1, i] = h * K[0, i] - dy
-        F[2, i] = 2.0 * dy - h * (K[_RK_N_STAGES, i] + K[0, i])
-        for r in range(_RK_INTERPOLATOR_POWER - 3):
-            acc = 0.0
-            for j in range(_RK_N_STAGES_EXTENDED):
-                acc += _RK_D[r, j] * K[j, i]
-            F[3 + r, i] = h * acc
 
 
 def _interpolate(F, y, x, count, out):
@@ -450,18 +387,66 @@ def integrate(y0, t_end, n, U, P, locate):
     return 0, t, y
 
 
+def _combination(row, count) -> str:
+    """``c_0 * K[0, i] + c_1 * K[1, i] ...`` over the nonzero ``row[:count]`` (exact literals)."""
+    terms = [f"{abs(float(c))!r} * K[{j}, i]" for j, c in enumerate(row[:count]) if c != 0.0]
+    signs = ["-" if c < 0.0 else "+" for c in row[:count] if c != 0.0]
+    text = ("-" if signs[0] == "-" else "") + terms[0]
+    for sign, term in zip(signs[1:], terms[1:], strict=True):
+        text += f" {sign} {term}"
+    return text
+
+
+def _stage_lines(first, last) -> list[str]:
+    """The lines computing the stages ``K[first:last]`` from ``y`` with the step ``h``."""
+    lines = []
+    for s in range(first, last):
+        lines += ["    for i in range(size):",
+                  f"        work[i] = y[i] + h * ({_combination(_RK_A[s], s)})",
+                  f"    _rhs(work, P, K[{s}])"]
+    return lines
+
+
+def tableau_source(decorator: str = "@_jit") -> str:
+    """The step, its error and its dense output with the tableau's nonzero coefficients printed
+    in as literals (numba then keeps them in registers and skips the zeros)."""
+    step = [decorator, "def _rk_step(y, h, K, y_new, P, work):",
+            '    """One DOP853 step of size ``h`` from ``y`` with ``K[0]`` its derivative: ``y_new``,',
+            '    and ``K[12]`` the derivative there (the next step\'s first stage)."""',
+            "    size = y.shape[0]", *_stage_lines(1, _RK_N_STAGES),
+            "    for i in range(size):",
+            f"        y_new[i] = y[i] + h * ({_combination(_RK_B, _RK_N_STAGES)})",
+            f"    _rhs(y_new, P, K[{_RK_N_STAGES}])"]
+    error = [decorator, "def _error_norm(K, h, y, y_new):",
+             '    """The step\'s scaled error (accepted below 1): the 5th-order estimate, corrected',
+             '    by the 3rd-order one, in the RMS norm over ``atol + rtol max(|y|, |y_new|)``."""',
+             "    size = y.shape[0]", "    err5 = 0.0", "    err3 = 0.0",
+             "    for i in range(size):",
+             "        scale = _ATOL + max(abs(y[i]), abs(y_new[i])) * _RTOL",
+             f"        e5 = ({_combination(_RK_E5, _RK_N_STAGES + 1)}) / scale",
+             f"        e3 = ({_combination(_RK_E3, _RK_N_STAGES + 1)}) / scale",
+             "        err5 += e5 * e5", "        err3 += e3 * e3",
+             "    if err5 == 0.0 and err3 == 0.0:", "        return 0.0",
+             "    return abs(h) * err5 / math.sqrt((err5 + 0.01 * err3) * size)"]
+    dense = [decorator, "def _dense_output(y, y_new, h, K, F, P, work):",
+             '    """The coefficients ``F`` (7, size) of the step\'s 7th-order interpolant (three',
+             '    more stages, ``K[13:16]``)."""',
+             "    size = y.shape[0]", *_stage_lines(_RK_N_STAGES + 1, _RK_N_STAGES_EXTENDED),
+             "    for i in range(size):", "        dy = y_new[i] - y[i]", "        F[0, i] = dy",
+             "        F[1, i] = h * K[0, i] - dy",
+             f"        F[2, i] = 2.0 * dy - h * (K[{_RK_N_STAGES}, i] + K[0, i])"]
+    dense += [f"        F[{3 + r}, i] = h * ({_combination(_RK_D[r], _RK_N_STAGES_EXTENDED)})"
+              for r in range(_RK_INTERPOLATOR_POWER - 3)]
+    return "\n\n\n".join("\n".join(block) for block in (step, error, dense))
+
+
 def integrator_source(decorator: str = "@_jit") -> str:
-    """This module's integrator as source for a generated module: the tableau's values and the
-    functions, each under ``decorator``."""
+    """This module's integrator as source for a generated module: the constants, the printed
+    step (:func:`tableau_source`) and the functions, each under ``decorator``."""
     import inspect
 
     namespace = globals()
-    lines = []
-    for name in TABLEAU:
-        value = namespace[name]
-        lines.append(f"{name} = numpy.array({value.tolist()!r})" if isinstance(value, numpy.ndarray)
-                     else f"{name} = {value!r}")
-    functions = (_initial_step, _stages, _rk_step, _error_norm, _dense_output, _interpolate,
-                 _locate, integrate)
+    constants = "\n".join(f"{name} = {namespace[name]!r}" for name in CONSTANTS)
+    functions = (_initial_step, _interpolate, _locate, integrate)
     sources = [f"{decorator}\n{inspect.getsource(function)}" for function in functions]
-    return "\n".join(lines) + "\n\n\n" + "\n\n".join(sources)
+    return constants + "\n\n\n" + tableau_source(decorator) + "\n\n\n" + "\n\n".join(sources)
