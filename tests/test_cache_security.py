@@ -118,7 +118,7 @@ def no_temporaries(folder: Path) -> list[str]:
 @needs_root
 def test_a_predictable_tmp_folder_of_another_user_is_refused(tmp_path, reference):
     name, _ = reference
-    planted = tmp_path / "tmp" / f"parkour-gym-{os.getuid()}"
+    planted = tmp_path / "tmp" / f"parkour-gym-{os.geteuid()}"
     plant(planted, name, tmp_path / "MARKER")
     os.chmod(planted, 0o755)
     for path in (planted, *planted.iterdir()):
@@ -182,7 +182,7 @@ def test_a_symbolic_link_of_another_user_is_refused(tmp_path):
 
 
 def test_an_empty_unwritable_folder_does_not_make_gym_make_fail(tmp_path, reference):
-    blocker = tmp_path / "tmp" / f"parkour-gym-{os.getuid()}"
+    blocker = tmp_path / "tmp" / f"parkour-gym-{os.geteuid()}"
     blocker.mkdir(parents=True)
     if AS_ROOT:  # root writes anywhere: the blocker is another user's, as in the attack
         os.chown(blocker, OTHER_UID, OTHER_UID)

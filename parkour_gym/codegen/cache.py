@@ -70,7 +70,7 @@ COMPILE_FAILURES: dict[str, str] = {}
 #: The first line of every generated file: the sha256 (hex) of the bytes after that line.
 STAMP_PREFIX = b"# parkour-gym generated kernels; sha256 of the lines below: "
 
-_UID = os.getuid() if hasattr(os, "getuid") else None
+_UID = os.geteuid() if hasattr(os, "geteuid") else None  # who owns what this process makes
 #: This process's private fallback folder (``tempfile.mkdtemp``), made on first need.
 _PROCESS_FOLDER: list[Path] = []
 #: The generated sources of a module name (stamped bytes of the numpy and the compiled module),
