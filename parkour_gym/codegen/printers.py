@@ -136,8 +136,7 @@ class Writer:
                 for item in e:
                     emit(item)
                 *coefficients, t_max = (pr.doprint(item) for item in e)
-                lines.append("    T = _first_crossing(numpy.array(("
-                             + ", ".join(f"float({c})" for c in coefficients) + f",)), {t_max})")
+                lines.append(f"    T = {_crossing_call(coefficients, t_max)}")
                 lines.append("    if not T == T:")
                 lines.append(f"        return {label}, {result}")
             else:
@@ -174,7 +173,8 @@ class Writer:
                 lines.append("    _coefficients = numpy.array((" + ", ".join(
                     f"({c}) + _zero" for c in coefficients) + ",)).T")
                 lines.append(f"    _t_max = ({t_max}) + _zero")
-                lines.append("    T = numpy.array([_first_crossing(_coefficients[_r], _t_max[_r]) "
+                rows = [f"_coefficients[_r, {i}]" for i in range(len(coefficients))]
+                lines.append(f"    T = numpy.array([{_crossing_call(rows, '_t_max[_r]')} "
                              "for _r in range(B)])")
                 name = f"_c{len(checks)}"
                 lines.append(f"    {name} = ~numpy.isnan(T)")
@@ -319,6 +319,16 @@ class Writer:
             lines.append("        pass")
         lines.append(f"    return {', '.join('_' + label for label, _, _ in outputs)}")
         return "\n".join(lines)
+
+
+def _crossing_call(coefficients: list[str], t_max: str) -> str:
+    """The call finding a guard's first crossing (:mod:`parkour_gym.codegen.roots`): on scalars
+    for a polynomial of degree <= 2 (no array), on an array of coefficients above."""
+    floats = [f"float({c})" for c in coefficients]
+    if len(floats) <= 3:
+        floats = ["0.0"] * (3 - len(floats)) + floats
+        return f"_first_crossing_quadratic({', '.join(floats)}, {t_max})"
+    return f"_first_crossing(numpy.array(({', '.join(floats)},)), {t_max})"
 
 
 def dependency_order(pending):

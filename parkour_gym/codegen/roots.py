@@ -66,6 +66,63 @@ def _refine(c, s, deg, lo, hi, f_lo, f_hi):
     return hi
 
 
+def _quadratic(a, b, c, t):
+    return (a * t + b) * t + c
+
+
+def _polish(a, b, c, t, lo, hi):
+    """The crossing of ``a t^2 + b t + c`` on ``[lo, hi]`` (``p(lo) < 0 <= p(hi)``) from its
+    estimate ``t`` (the quadratic formula's, correct to a few floats): ``t`` if ``p(t) >= 0``,
+    else moved up float by float to the first with ``p >= 0``; bisected if that takes long."""
+    t = min(max(t, lo), hi)
+    for _ in range(16):
+        if _quadratic(a, b, c, t) >= 0.0:
+            return t
+        t = numpy.nextafter(t, math.inf)
+        if t >= hi:
+            return hi
+    for _ in range(1100):  # the estimate was off (rounding near a double root): bisect
+        mid = 0.5 * (lo + hi)
+        if not lo < mid < hi:
+            return hi
+        if _quadratic(a, b, c, mid) >= 0.0:
+            hi = mid
+        else:
+            lo = mid
+    return hi
+
+
+def first_crossing_quadratic(a, b, c, t_max):
+    """:func:`first_crossing` of ``a t^2 + b t + c`` (``a`` may be 0) on scalars, no array: the
+    monotone pieces split at the vertex, the root of the rising piece from the stable quadratic
+    formula, moved to the first float with ``p >= 0`` (every ballistic flight's guard of degree
+    1 in the state is such a quadratic)."""
+    if not t_max > 0.0:
+        return math.nan
+    if a == 0.0:
+        if not (b > 0.0 and c < 0.0):
+            return math.nan  # constant or falling, or not below at take-off
+        r = -c / b
+        return _polish(a, b, c, r, 0.0, t_max) if r <= t_max else math.nan
+    vertex = -b / (2.0 * a)
+    lo, f_lo = 0.0, c
+    for piece in range(2):
+        hi = vertex if piece == 0 and 0.0 < vertex < t_max else t_max
+        f_hi = _quadratic(a, b, c, hi)
+        if f_lo < 0.0 <= f_hi:
+            disc = b * b - 4.0 * a * c
+            r = 0.5 * (lo + hi)
+            if disc >= 0.0:
+                q = -0.5 * (b + math.copysign(math.sqrt(disc), b))
+                r1, r2 = q / a, (c / q if q != 0.0 else q / a)
+                r = r1 if lo <= r1 <= hi else r2
+            return _polish(a, b, c, r, lo, hi)
+        if hi == t_max:
+            break
+        lo, f_lo = hi, f_hi
+    return math.nan
+
+
 def first_crossing(c, t_max):
     """The first ``t`` in ``(0, t_max]`` where ``p(t) = sum_j c[j] t^(d - j)`` goes from ``< 0`` to
     ``>= 0``; NaN when there is none.
@@ -85,6 +142,8 @@ def first_crossing(c, t_max):
     d -= s
     if d == 0 or not t_max > 0.0:
         return math.nan
+    if d <= 2:
+        return first_crossing_quadratic(c[s] if d == 2 else 0.0, c[s + d - 1], c[s + d], t_max)
     # D[k]: the k-th derivative's coefficients, highest first, in D[k, 0 : d - k + 1].
     D = numpy.zeros((d, d + 1))
     for j in range(d + 1):
