@@ -237,6 +237,24 @@ class SymbolicSystem(HybridImpactSystem):
         reason = self.failure_reasons[code - 1]
         return f"{reason}: {self._messages.get(reason, 'a state or result is not finite')}"
 
+    def guard_failure(self, x, u) -> str | None:
+        """The guard at take-off, when it is positive (the impact is the guard's first crossing
+        from below: a positive guard at the start is the convention reversed or a start past
+        the impact surface)."""
+        if self._kernels.HAS_DURATION:
+            return None
+        x, u = [float(v) for v in x], [float(v) for v in u]
+        with np.errstate(all="ignore"):
+            if self._integrated:
+                start = float(self._kernels.guard(*x, *u, *self._P))
+            else:
+                start = float(self._kernels.guard(_c([x]), _c([u]), np.zeros(1), self._P)[0])
+        if not start > 0:
+            return None
+        return (f"the guard is positive at take-off ({start:.6g}, state {x}): a guard is negative "
+                "in flight and 0 at the impact (is its sign reversed, or the start past the "
+                "impact surface?)")
+
     def compiled_kernel(self, name: str):
         """The compiled kernel ``name`` of the generated module (``None``: numpy kernels, or a
         system without it)."""
@@ -305,12 +323,9 @@ class SymbolicSystem(HybridImpactSystem):
     def _raise(self, k: int, code: int, x, u) -> None:
         reason = self.failure_reasons[code - 1]
         detail = self._messages.get(reason, "a state, input or result is not finite")
-        if code == self._kernels.NO_IMPACT and self._guard_only:
-            with np.errstate(all="ignore"):
-                start = float(self._kernels.guard(_c([x]), _c([u]), np.zeros(1), self._P)[0])
-            if start > 0:
-                detail += (f"; the guard is positive at take-off ({start:.6g}): a guard is "
-                           "negative in flight and 0 at the impact (is its sign reversed?)")
+        problem = self.guard_failure(x, u) if code == self._kernels.NO_IMPACT else None
+        if problem:
+            detail += f"; {problem}"
         names = self.spec.input_names
         raise errors.impact_error_type(reason)(
             k, f"{detail} (state {[float(v) for v in x]}, "

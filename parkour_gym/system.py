@@ -175,6 +175,13 @@ class HybridImpactSystem(ABC):
         """
         return None
 
+    def guard_failure(self, x, u) -> str | None:
+        """Why the guard's sign at the take-off state ``x`` with the impact inputs ``u`` says
+        the definition writes it reversed (a guard is negative in flight and 0 at the impact),
+        or ``None`` (the default: no guard, or its sign is right). :func:`parkour_gym.tasks.
+        build_task` asks it of every task's start."""
+        return None
+
     def compiled_kernel(self, name: str):
         """A compiled kernel of the system by name (optional; default ``None``): the vector
         environment's fused ``vector_step`` (:class:`~parkour_gym.envs.impact.ImpactVectorEnv`

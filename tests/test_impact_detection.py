@@ -167,3 +167,17 @@ def test_a_guard_with_the_sign_reversed_says_so():
 
     with pytest.raises(ImpactError, match="positive at take-off.*negative in flight"):
         system.step(1, [1.0, 0.0], [0.0])
+
+
+def test_a_task_whose_start_has_a_positive_guard_is_refused_when_built():
+    from dataclasses import replace
+
+    from parkour_gym.tasks import build_task
+
+    spec = _ball(lambda s: replace(_guarded(s), guard=s.z),
+                 (*GRAVITY, Parameter("max_flight_time", 5.0, "s", "positive")))
+    system = SymbolicSystem(spec)
+    with pytest.raises(ValueError, match="task 'ball': the guard is positive at take-off") as err:
+        build_task("ball", system, np.array([1.0, 0.0]), np.ones((2, 2, 2)), np.zeros((2, 2)),
+                   np.zeros((2, 1)), success_threshold=1.0)
+    assert "\n" not in str(err.value)

@@ -211,11 +211,15 @@ def cache_folder() -> Path:
 # -- the files -----------------------------------------------------------------------------------
 
 def cache_key(spec, controls: tuple[str, ...]) -> str:
-    """A digest of everything the generated kernels depend on."""
+    """A digest of everything the generated kernels depend on: the defining module's source,
+    the code generator's, and which of the module's definitions (its equations function, names and
+    controls)."""
     digest = hashlib.sha256()
     digest.update(inspect.getsource(sys.modules[spec.equations.__module__]).encode())
     digest.update(_OWN_SOURCE)
-    digest.update(repr((FORMAT_VERSION, spec.name, controls)).encode())
+    digest.update(repr((FORMAT_VERSION, spec.name, spec.equations.__qualname__, spec.state,
+                        spec.input_names, tuple(p.name for p in spec.parameters),
+                        controls)).encode())
     return digest.hexdigest()[:16]
 
 
