@@ -4,8 +4,9 @@ A user adding a :class:`~parkour_gym.system.HybridImpactSystem` calls these at a
 controls: :func:`check_gradient` compares the exact gradient (adjoint and the paper's eqs.
 11-12) with central finite differences of ``J``; :func:`check_hessian` compares the exact
 second derivative with central finite differences of the exact gradient. Both return the
-largest absolute error; a correct implementation gives errors of order ``eps^2`` times the
-third derivative (about ``1e-8`` for the ParkourBot at the default ``eps``).
+largest *absolute* error over the entries (not a relative one: near an optimum the gradient
+itself is near 0); a correct implementation gives errors of order ``eps^2`` times the third
+derivative (about ``1e-8`` for the ParkourBot at the default ``eps``).
 """
 
 from __future__ import annotations

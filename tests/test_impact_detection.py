@@ -181,3 +181,16 @@ def test_a_task_whose_start_has_a_positive_guard_is_refused_when_built():
         build_task("ball", system, np.array([1.0, 0.0]), np.ones((2, 2, 2)), np.zeros((2, 2)),
                    np.zeros((2, 1)), success_threshold=1.0)
     assert "\n" not in str(err.value)
+
+
+def test_a_guard_that_is_not_polynomial_along_the_flight_says_how_to_write_it():
+    import sympy as sp
+
+    def round_bowl(s):
+        return replace(_guarded(s), guard=sp.sqrt(s.z**2 + 1) - 2)
+
+    from dataclasses import replace
+
+    spec = _ball(round_bowl, (*GRAVITY, Parameter("max_flight_time", 5.0, "s", "positive")))
+    with pytest.raises(ValueError, match="not a polynomial in t.*as a polynomial in the state"):
+        SymbolicSystem(spec)

@@ -76,8 +76,9 @@ def generate_sources(spec, controls: tuple[str, ...]) -> tuple[str, str]:
     if d.guard_only and d.guard_coefficients is None:
         raise ValueError(
             f"system {spec.name!r}: the guard along the flight is not a polynomial in t, so its "
-            "first crossing cannot be bracketed exactly; give the flight as flow=[f(x)...] "
-            "(integrated, with event location) or the duration in closed form")
+            "first crossing cannot be bracketed exactly; write the guard as a polynomial in the "
+            "state (q1**2 + q2**2 - R**2, not sqrt(q1**2 + q2**2) - R), give the duration in "
+            "closed form, or the flight as flow=[f(x)...] (integrated, with event location)")
     gen = Writer(sp, d.constants)
     numpy_module = numpy_source(d, gen) + "\n\n" + autograd_source(d, gen)
     return numpy_module, numba_source(d, gen)
