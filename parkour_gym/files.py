@@ -5,7 +5,9 @@ Every command that writes results (``parkour-train``, ``parkour-eval``, ``parkou
 ``parkour-paper``, ...) writes into a folder made by :func:`new_folder`, which carries
 :data:`MARKER_FILE` (``{"kind": ..., "version": 1}``). ``--force`` deletes an existing folder only
 if it carries that marker, and never ``""``, ``.``, the working directory or a parent of it, the
-home directory or ``/`` (:func:`check_output` says so before any work).
+home directory or a parent of it, ``/``, a symbolic link, a folder with a mount point inside, nor
+an output that is, holds or lies in an input of the same command (:func:`check_output` says so
+before any work).
 
 Every file is written to a temporary sibling and moved into place with :func:`os.replace`
 (:func:`atomic_write`, :func:`atomic_path`), so an interrupted write never leaves a half file
@@ -66,17 +68,24 @@ def atomic_write(path: str | Path, data: str | bytes) -> Path:
     return Path(path)
 
 
-def check_output(folder: str | Path, force: bool = False) -> None:
+def check_output(folder: str | Path, force: bool = False, inputs=()) -> None:
     """Raise :class:`RunExistsError` now if :func:`new_folder` would refuse ``folder`` (so a
     command can say so before any work).
 
     Also refuses a path whose nearest existing parent is not a writable folder (a file, or
-    ``/proc``), naming it.
+    ``/proc``), naming it, and an output that is, contains or lies inside one of ``inputs``
+    (the paths the same command reads: ``--force`` would delete its own input first).
     """
     folder = Path(folder)
     if str(folder) in ("", "."):
         raise RunExistsError(f"refuses --out {str(folder)!r}: it is the current directory; "
                              "name a new folder")
+    resolved = folder.resolve()
+    for path in inputs:
+        source = Path(path).resolve()
+        if resolved == source or resolved in source.parents or source in resolved.parents:
+            raise RunExistsError(f"--out {folder} is, contains or lies inside the input {path}; "
+                                 "write the output elsewhere")
     if folder.exists() and (not folder.is_dir() or any(folder.iterdir())):
         if not force:
             raise RunExistsError(f"{folder} already exists; choose a new --out or pass --force")
@@ -103,13 +112,23 @@ def _refuse_to_replace(folder: Path) -> str | None:
     """Why ``folder`` must not be deleted by ``--force`` (``None``: it may be)."""
     resolved = folder.resolve()
     cwd, home = Path.cwd().resolve(), Path.home().resolve()
-    if resolved == Path(resolved.anchor) or resolved in (home, cwd) or resolved in cwd.parents:
-        return f"{folder} is the root, the home directory, the working directory or a parent of it"
+    if (resolved == Path(resolved.anchor) or resolved in (home, cwd) or resolved in cwd.parents
+            or resolved in home.parents):
+        return (f"{folder} is the root, the home directory or a parent of it, or the working "
+                "directory or a parent of it")
     if not folder.is_dir():
         return f"{folder} is a file, not a folder parkour-gym made"
+    if folder.is_symlink():
+        return f"{folder} is a symbolic link; --force replaces only a folder itself"
     if not (folder / MARKER_FILE).is_file():
         return (f"{folder} was not made by parkour-gym (it has no {MARKER_FILE} marker); "
                 "delete it yourself or choose another --out")
+    device = folder.stat().st_dev
+    for root, dirs, _ in os.walk(folder):
+        for name in dirs:
+            inner = Path(root) / name
+            if os.path.ismount(inner) or inner.stat().st_dev != device:
+                return f"{inner} inside it is a mount point (another file system)"
     return None
 
 
@@ -124,7 +143,7 @@ def read_marker(folder: str | Path) -> dict | None:
     return marker if isinstance(marker, dict) else None
 
 
-def new_folder(folder: str | Path, force: bool = False, kind: str = "output") -> Path:
+def new_folder(folder: str | Path, force: bool = False, kind: str = "output", inputs=()) -> Path:
     """Create an output folder that must not hold anything yet, marked as the project's.
 
     The folder gets :data:`MARKER_FILE` (``{"kind": kind, "version": 1}``). An existing empty
@@ -133,11 +152,13 @@ def new_folder(folder: str | Path, force: bool = False, kind: str = "output") ->
     Raises:
         RunExistsError: if ``folder`` exists and is not empty, unless ``force``; with ``force``,
             if it is not a folder this project made (no marker), or is ``""``, ``.``, the
-            working directory or a parent of it, the home directory or ``/``: nothing is
-            deleted then. Also if it cannot be written (:func:`check_output`).
+            working directory or a parent of it, the home directory or a parent of it, ``/``,
+            a symbolic link or a folder with a mount point inside: nothing is deleted then.
+            Also if it cannot be written or is, holds or lies in one of ``inputs``
+            (:func:`check_output`).
     """
     folder = Path(folder)
-    check_output(folder, force)
+    check_output(folder, force, inputs)
     if folder.exists() and any(folder.iterdir()):
         shutil.rmtree(folder)
     folder.mkdir(parents=True, exist_ok=True)

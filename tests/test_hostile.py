@@ -1,0 +1,75 @@
+"""The hostile campaign of issue 18, one case per line of the issue (the cases of this file so
+far: what ``--force`` must not delete)."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+from pathlib import Path
+
+import pytest
+
+from parkour_gym.files import MARKER_FILE, RunExistsError, check_output, mark, new_folder
+
+
+def _marked(folder: Path) -> Path:
+    folder.mkdir(parents=True, exist_ok=True)
+    mark(folder, "run")
+    (folder / "data.txt").write_text("keep me")
+    return folder
+
+
+def test_force_refuses_every_ancestor_of_the_home_folder(tmp_path, monkeypatch):
+    home = tmp_path / "users" / "alice"
+    home.mkdir(parents=True)
+    monkeypatch.setenv("HOME", str(home))
+    monkeypatch.chdir(home)
+    for ancestor, spelled in ((tmp_path / "users", home / ".."), (tmp_path, tmp_path)):
+        _marked(ancestor)
+        with pytest.raises(RunExistsError, match="home directory or a parent of it"):
+            new_folder(spelled, force=True)
+        assert (ancestor / "data.txt").read_text() == "keep me"
+    assert home.is_dir()
+
+
+@pytest.mark.parametrize("where", ["same", "inside", "around"])
+def test_an_output_may_not_be_contain_or_lie_inside_an_input(tmp_path, where):
+    run = _marked(tmp_path / "runs" / "ws")
+    out = {"same": run, "inside": run / "eval", "around": tmp_path / "runs"}[where]
+    with pytest.raises(RunExistsError, match="is, contains or lies inside the input"):
+        new_folder(out, force=True, inputs=[run])
+    assert (run / "data.txt").read_text() == "keep me"
+
+
+def test_force_refuses_a_symbolic_link_to_a_marked_folder(tmp_path):
+    run = _marked(tmp_path / "run")
+    link = tmp_path / "link"
+    link.symlink_to(run)
+    with pytest.raises(RunExistsError, match="symbolic link"):
+        check_output(link, force=True)
+    assert (run / "data.txt").exists()
+
+
+def test_force_does_not_cross_into_a_mount_point(tmp_path):
+    run = _marked(tmp_path / "run")
+    inner = run / "mnt"
+    inner.mkdir()
+    done = subprocess.run(["mount", "-t", "tmpfs", "none", str(inner)], capture_output=True)
+    if done.returncode != 0:
+        pytest.skip("cannot mount a tmpfs here")
+    try:
+        (inner / "other-fs.txt").write_text("keep me too")
+        with pytest.raises(RunExistsError, match="mount point"):
+            new_folder(run, force=True)
+        assert (inner / "other-fs.txt").exists()
+    finally:
+        subprocess.run(["umount", str(inner)], check=False)
+
+
+def test_a_marked_folder_of_the_project_is_still_replaced(tmp_path):
+    run = _marked(tmp_path / "run")
+    new_folder(run, force=True, inputs=[tmp_path / "elsewhere"])
+    assert not (run / "data.txt").exists()
+    assert json.loads((run / MARKER_FILE).read_text())["kind"] == "output"
+    assert os.listdir(run) == [MARKER_FILE]
