@@ -34,7 +34,7 @@ def run(prog: str, module: str) -> None:
 
 
 def train() -> None:
-    run("parkour-train", "train")
+    run("parkour-train", "train_cli")
 
 
 def evaluate() -> None:

@@ -64,20 +64,13 @@ from pathlib import Path
 from agents import runs
 from agents.episodes import CONDITIONS, DEFAULT_TASKS, condition_options, evaluate, load_policies
 from agents.evaluate import write_results
+from agents.hyperparameters import ALGOS
 from agents.planner_policy import POLICY_NAMES
 from agents.tables import markdown_table
-from agents.train import (
-    ALGOS,
-    TrainConfig,
-    TrainingInterrupted,
-    add_progress_flags,
-    fail,
-    resolve,
-    show_progress,
-    train,
-)
+from agents.train import TrainConfig, TrainingInterrupted, resolve, train
+from agents.train_cli import add_progress_flags, show_progress
 from agents.tune import check_folder, make_folder, open_storage, shown_url, storage_url, worker_name
-from parkour_gym.cli import ArgumentParser
+from parkour_gym.cli import ArgumentParser, fail, task_id, tasks_help
 from parkour_gym.files import atomic_write
 
 #: Algorithms trained on every task by default (chosen by the tuning study in the README).
@@ -493,7 +486,9 @@ def build_parser() -> argparse.ArgumentParser:
                     "evaluate everything and write a results folder (table, evaluation JSON, figures).",
     )
     parser.add_argument("--out", default=None, help="results folder (default results/compare-<time>)")
-    parser.add_argument("--tasks", nargs="+", default=list(DEFAULT_TASKS), choices=runs.TASK_IDS)
+    parser.add_import_option()
+    parser.add_argument("--tasks", nargs="+", default=list(DEFAULT_TASKS), type=task_id, metavar="TASK",
+                        help=f"{tasks_help()}; default {' '.join(DEFAULT_TASKS)}")
     parser.add_argument("--algos", nargs="*", default=list(DEFAULT_ALGOS),
                         help=f"algorithms trained on every task (default {' '.join(DEFAULT_ALGOS)})")
     parser.add_argument("--noise-algos", nargs="*", default=list(DEFAULT_NOISE_ALGOS),

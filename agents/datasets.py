@@ -73,10 +73,11 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-import parkour_gym
+import parkour_gym  # noqa: F401  (registers the systems, their tasks and environments)
 from agents import runs
 from agents.episodes import CONDITIONS, condition_options, run_episode
 from parkour_gym.cli import ArgumentParser
+from parkour_gym.tasks import env_task
 
 #: The policies by name; anything else must be a run folder.
 POLICY_NAMES = ("planner", "mpc", "robust-mpc", "random")
@@ -111,10 +112,12 @@ def import_minari():
 
 
 def check_env_id(env_id: str) -> str:
-    """The task of ``env_id`` (:data:`parkour_gym.ENV_IDS`), else :class:`DatasetError`."""
-    if env_id not in parkour_gym.ENV_IDS:
-        raise DatasetError(f"unknown env {env_id!r}; choose one of {', '.join(parkour_gym.ENV_IDS)}")
-    return parkour_gym.ENV_IDS[env_id]
+    """The task of ``env_id`` (:func:`parkour_gym.tasks.env_task`), else :class:`DatasetError`
+    naming the known ids and ``--import``."""
+    try:
+        return env_task(env_id)
+    except ValueError as exc:
+        raise DatasetError(str(exc)) from None
 
 
 def check_dataset_id(dataset_id: str) -> str:
@@ -524,6 +527,7 @@ def build_parser() -> argparse.ArgumentParser:
         prog="parkour-dataset",
         description="Fly a policy's episodes in an environment and write them as a Minari dataset "
                     "(into $MINARI_DATASETS_PATH, else ~/.minari/datasets).")
+    parser.add_import_option()
     parser.add_argument("--env", required=True, help="environment id, e.g. ParkourBot-Climb-v1")
     parser.add_argument("--policy", required=True,
                         help=f"{', '.join(POLICY_NAMES)} or a run folder")
@@ -547,7 +551,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     """``parkour-dataset``: see the module docstring."""
-    from agents.train import fail, parse_key_values
+    from agents.train_cli import parse_key_values
+    from parkour_gym.cli import fail
 
     args = build_parser().parse_args(argv)
     prog = "parkour-dataset"

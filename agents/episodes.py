@@ -12,8 +12,8 @@ the system's declared impact noise, :mod:`planners.robust`). Every policy acts i
   evaluation JSON that ``parkour-eval`` (:mod:`agents.evaluate`) writes and
   :mod:`agents.tables` and :mod:`agents.figures` read;
 * :func:`resimulate`: a recorded episode rolled through the model again;
-* :func:`measure`, :func:`measure_main`: the planner policies' costs and decision times (the
-  README's table, ``python -m agents.planner_policy``).
+* the planner policies' costs and decision times (the README's table) are measured by
+  :mod:`agents.measure` (``python -m agents.measure``), on this loop.
 
 Conditions (the env's reset options, from the task's system convention
 :class:`~parkour_gym.actions.EnvConvention`: ``(s, e) = convention.evaluation_noise`` and its
@@ -37,8 +37,9 @@ Episode ``i`` of every condition uses seed ``seed + i``. The episode cost is ``J
 the sum of the task's stage costs over the impacts flown, plus, for an episode that ends at an
 infeasible impact ``k``, the env's penalty ``penalty * (N - k + 1)``
 (:func:`parkour_gym.envs.impact.failure_penalty`; recorded separately as ``penalty`` with the
-``failure`` reason). Success: no failure and ``J`` under the task's
-:data:`parkour_gym.tasks.SUCCESS_THRESHOLDS`.
+``failure`` reason). Success: no failure and ``J`` under the task's success threshold
+(:func:`success_threshold`: the registered task's ``success_threshold``, else twice the cost of
+the task's own optimal plan, at least ``1e-3``).
 
 Re-simulating a recorded episode
 --------------------------------
@@ -57,7 +58,9 @@ readers of those keys.
 
 from __future__ import annotations
 
+import math
 import time
+import weakref
 from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -69,11 +72,10 @@ import numpy as np
 import planners
 from agents import runs
 from agents.planner_policy import POLICY_NAMES, PlannerPolicy
-from parkour_gym.cli import ArgumentParser
 from parkour_gym.envs.impact import failure_penalty, failure_reason
 from parkour_gym.errors import ImpactError
 from parkour_gym.rollout import Trajectory
-from parkour_gym.tasks import task_entry
+from parkour_gym.tasks import Task, task_entry
 
 #: Condition name -> ``(start noise on, impact noise on)``; the amounts and the impact noise's
 #: keyword are the task's (:func:`condition_options`).
@@ -85,6 +87,34 @@ CONDITIONS = {
 }
 #: Tasks the planner policies are evaluated on when neither tasks nor run folders say.
 DEFAULT_TASKS = ("bounce", "climb")
+
+#: The smallest success threshold the default rule gives (:func:`success_threshold`).
+MIN_SUCCESS_THRESHOLD = 1e-3
+
+#: Task -> the threshold :func:`success_threshold` computed for it (while the task lives).
+_DEFAULT_THRESHOLDS: weakref.WeakKeyDictionary[Task, float] = weakref.WeakKeyDictionary()
+
+
+def success_threshold(task: Task) -> float:
+    """The cost under which an episode of ``task`` counts as a success.
+
+    ``task.success_threshold`` when it is set (every built-in task's, from its
+    :class:`~parkour_gym.tasks.TaskEntry`); otherwise (a task registered with
+    ``success_threshold=None``, the default) ``max(1e-3, 2 J*)``, with ``J*`` the cost of
+    ``planners.plan(task)`` (the default method, from the task's initial guess): the task's own
+    optimal plan always succeeds, and a policy succeeds within twice its cost. Computed on first
+    use, once per task object (the evaluation's env's); ``1e-3`` if the plan fails.
+    """
+    if task.success_threshold is not None:
+        return float(task.success_threshold)
+    if task not in _DEFAULT_THRESHOLDS:
+        try:
+            cost = planners.plan(task).cost
+        except (ImpactError, ValueError, np.linalg.LinAlgError):
+            cost = math.nan
+        _DEFAULT_THRESHOLDS[task] = (max(MIN_SUCCESS_THRESHOLD, 2.0 * cost) if math.isfinite(cost)
+                                     else MIN_SUCCESS_THRESHOLD)
+    return _DEFAULT_THRESHOLDS[task]
 
 
 def condition_options(task: str, condition: str) -> dict[str, float]:
@@ -278,7 +308,7 @@ def evaluate(
     episodes, metrics, thresholds = [], [], {}
     for task in tasks:
         env = runs.make_env(task, env_kwargs)
-        thresholds[task] = env.unwrapped.task.success_threshold
+        thresholds[task] = success_threshold(env.unwrapped.task)
         for policy in policies:
             if policy.task not in (None, task):
                 continue
@@ -420,87 +450,3 @@ def resimulate(episode: dict, env_kwargs: dict | None = None) -> tuple[float, Tr
     trajectory = Trajectory(x0=np.asarray(episode["x0"], dtype=float), tau0=float(task.tau0),
                             controls=controls, taus=taus, x_minus=x_minus, x_plus=x_plus)
     return cost, trajectory
-
-
-# -- the planner policies' measurement (the README's table) ------------------------------------
-
-
-class ExactStateObservation(gym.Wrapper):
-    """Observations with ``obs[:n]`` (the state) replaced by the exact float64 ``info["state"]``.
-
-    Only for measuring what the float32 observation costs a planner policy; the observation is
-    float64 and so outside the env's float32 observation space.
-    """
-
-    def _exact(self, obs, info):
-        n = len(info["state"])
-        return np.concatenate([info["state"], np.asarray(obs[n:], dtype=float)])
-
-    def reset(self, **kwargs):
-        obs, info = self.env.reset(**kwargs)
-        return self._exact(obs, info), info
-
-    def step(self, action):
-        obs, reward, terminated, truncated, info = self.env.step(action)
-        return self._exact(obs, info), reward, terminated, truncated, info
-
-
-def measure(task: str, mode: str, condition: str = "nominal", repeats: int = 1,
-            exact_state: bool = False) -> dict:
-    """Episodes of a planner policy in :func:`agents.runs.make_env`'s env.
-
-    Args:
-        task: task id.
-        mode: policy mode (or CLI name).
-        condition: a condition of :data:`CONDITIONS` (reset options).
-        repeats: episodes, seeds ``0 .. repeats - 1``.
-        exact_state: feed the policy ``info["state"]`` (float64) instead of the float32
-            ``obs[:n]`` (:class:`ExactStateObservation`), to measure what the rounding costs.
-
-    Returns:
-        ``costs`` (``J = -return`` per episode), ``failures``, ``setup_s`` (the policy's
-        nominal solve), ``fallbacks``, and :meth:`PlannerPolicy.timing_summary` over all
-        episodes.
-    """
-    env = runs.make_env(task)
-    policy = PlannerPolicy(env, mode)
-    episodes = [run_episode(ExactStateObservation(env) if exact_state else env, policy, seed=seed,
-                            options=condition_options(task, condition)) for seed in range(repeats)]
-    return {"costs": [e["cost"] for e in episodes],
-            "failures": sum(e["failure"] is not None for e in episodes),
-            "setup_s": policy.setup_seconds, "fallbacks": dict(policy.fallbacks),
-            **policy.timing_summary()}
-
-
-def measure_main(argv: list[str] | None = None) -> int:
-    """Print the README's table: cost and decision time per impact of both planner policies.
-
-    ``python -m agents.planner_policy`` runs it.
-    """
-    parser = ArgumentParser(prog="python -m agents.planner_policy",
-                                     description=measure_main.__doc__.splitlines()[0])
-    parser.add_argument("--tasks", nargs="+", default=list(DEFAULT_TASKS), choices=runs.TASK_IDS)
-    parser.add_argument("--episodes", type=int, default=20, help="start-noise episodes")
-    args = parser.parse_args(argv)
-    noise = {task: condition_options(task, "start")["start_noise"] for task in args.tasks}
-    print(f"planner method: {planners.DEFAULT_METHOD}; timings over {args.episodes} episodes "
-          "of the 'start' condition (start noise "
-          + ", ".join(f"{task} {std:g}" for task, std in noise.items()) + ")\n")
-    print("| task | policy | nominal J | `plan` J | float64 state: change of J | nominal solve "
-          "(setup) | decision, impact 1 | decision, impacts 2-N | start-noise J (mean) | "
-          "fallbacks |")
-    print("|---|---|---|---|---|---|---|---|---|---|")
-    measure(args.tasks[0], "mpc")  # warm-up: imports and first-call costs
-    for task in args.tasks:
-        reference = planners.plan(runs.make_env(task).unwrapped.task).cost
-        for name, mode in POLICY_NAMES.items():
-            nominal = measure(task, mode)["costs"][0]
-            exact = measure(task, mode, exact_state=True)["costs"][0]
-            start = measure(task, mode, "start", repeats=args.episodes)
-            by_impact = start["mean_by_impact_s"]
-            later = np.mean([t for k, t in by_impact.items() if k > 1])
-            print(f"| {task} | `{name}` | {nominal:.3g} | {reference:.3g} | {exact - nominal:.1e} | "
-                  f"{1e3 * start['setup_s']:.3g} ms | {1e3 * by_impact[1]:.3g} ms | "
-                  f"{1e3 * later:.3g} ms | {np.mean(start['costs']):.3g} | "
-                  f"{sum(start['fallbacks'].values())} |")
-    return 0

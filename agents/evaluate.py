@@ -19,8 +19,8 @@ from agents.episodes import CONDITIONS, evaluate, load_policies
 from agents.figures import all_figures
 from agents.planner_policy import POLICY_NAMES
 from agents.tables import markdown_table
-from agents.train import fail, parse_key_values
-from parkour_gym.cli import ArgumentParser
+from agents.train_cli import parse_key_values
+from parkour_gym.cli import ArgumentParser, fail, task_id
 from parkour_gym.files import atomic_write
 
 
@@ -44,9 +44,10 @@ def build_parser() -> argparse.ArgumentParser:
         description=f"Evaluate policies (run folders, {', '.join(POLICY_NAMES)}) on the same "
                     "seeded episodes under the conditions nominal, start, energy, both.",
     )
+    parser.add_import_option()
     parser.add_argument("policies", nargs="+",
                         help=f"run folders (optionally LABEL=FOLDER) or {', '.join(POLICY_NAMES)}")
-    parser.add_argument("--tasks", nargs="+", default=None,
+    parser.add_argument("--tasks", nargs="+", default=None, type=task_id, metavar="TASK",
                         help="tasks for the planners (default: the run folders' tasks, else bounce climb)")
     parser.add_argument("--conditions", nargs="+", default=None, choices=list(CONDITIONS))
     parser.add_argument("--n-episodes", type=int, default=20, help="episodes per noisy condition")

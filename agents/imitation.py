@@ -52,9 +52,9 @@ from stable_baselines3.common.vec_env import DummyVecEnv
 
 from agents import runs
 from agents.episodes import condition_options, run_episode
+from agents.hyperparameters import load_hyperparams, reward_scale, sb3_kwargs
 from agents.planner_policy import PlannerPolicy
-from agents.train import fail, load_hyperparams, reward_scale, sb3_kwargs
-from parkour_gym.cli import ArgumentParser
+from parkour_gym.cli import ArgumentParser, fail, task_id, tasks_help
 
 #: Default start-state noise (std per state component) of the demonstrations.
 DEFAULT_START_NOISE = 0.05
@@ -467,8 +467,9 @@ def main(argv: list[str] | None = None) -> int:
     from it.
     """
     parser = ArgumentParser(prog="parkour-imitate", description=main.__doc__)
-    parser.add_argument("--task", choices=runs.TASK_IDS, default=None,
-                        help="task (default: the --dataset's, else bounce)")
+    parser.add_import_option()
+    parser.add_argument("--task", type=task_id, default=None, metavar="TASK",
+                        help=f"{tasks_help()}; default: the --dataset's, else bounce")
     parser.add_argument("--algo", choices=("bc", "dagger"), default="bc")
     parser.add_argument("--episodes", type=int, default=40, help="expert-labelled episodes in all")
     parser.add_argument("--iterations", type=int, default=4, help="DAgger rounds")

@@ -30,8 +30,7 @@ system's interface. What a policy reads from an observation (the layout of every
 post-impact state (float32), ``obs[n]`` impacts done ``/ N``, so ``k = round(obs[n] * N)``;
 ``obs[n] == 0`` (or ``episode_start``) starts a new episode. The float32 state carries a
 relative error of about ``1e-7``; its effect on the cost is far below the planner's tolerance
-(measured in the README, by ``python -m agents.planner_policy``:
-:func:`agents.episodes.measure`), so ``info["state"]`` is not needed.
+(measured in the README, by ``python -m agents.measure``), so ``info["state"]`` is not needed.
 
 Actions come back in the convention of the environment the policy was built for: the planned
 controls of impact ``k`` become its full inputs ``task.system.impact_inputs(k, controls)`` (the
@@ -373,10 +372,3 @@ class PlannerPolicy:
     def _count(self, what: str) -> None:
         self.fallbacks[what] = self.fallbacks.get(what, 0) + 1
 
-
-if __name__ == "__main__":
-    # The README's measurement runs episodes (agents.episodes, which imports this module), so it
-    # lives there; run as a script, this file is __main__ and the import makes no cycle.
-    from agents.episodes import measure_main
-
-    raise SystemExit(measure_main())

@@ -92,10 +92,24 @@ from parkour_gym.files import (  # noqa: F401  (RunExistsError, check_output: re
     new_folder,
     read_marker,
 )
-from parkour_gym.tasks import TASK_IDS, task_entry
+from parkour_gym.plugins import IMPORT_HINT
+from parkour_gym.tasks import task_entry, task_ids
 
-#: Task id -> environment id.
-TASK_ENV_IDS = {task: task_entry(task).env_id for task in TASK_IDS}
+
+def task_env_ids() -> dict[str, str]:
+    """Task id -> environment id (its first version's, ``...-v0``), every registered task, read
+    now (also as ``TASK_ENV_IDS``; ``TASK_IDS`` is :func:`parkour_gym.tasks.task_ids`)."""
+    return {task: task_entry(task).env_id for task in task_ids()}
+
+
+def __getattr__(name: str):
+    """``TASK_ENV_IDS`` (:func:`task_env_ids`) and ``TASK_IDS`` (the registered task ids), read
+    from the registry when asked: import order does not decide which tasks they hold."""
+    if name == "TASK_ENV_IDS":
+        return task_env_ids()
+    if name == "TASK_IDS":
+        return task_ids()
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 #: ``algo`` name -> the SB3 class its ``model.zip`` loads with.
 ALGO_CLASSES = {"ppo": "PPO", "sac": "SAC", "td3": "TD3", "bc": "PPO", "dagger": "PPO"}
@@ -200,10 +214,9 @@ class AgentActions(gym.wrappers.RescaleAction):
 
 
 def check_task(task: str) -> str:
-    """``task`` if it is registered, else ``ValueError`` naming the registered tasks."""
-    if task not in TASK_ENV_IDS:
-        raise ValueError(f"unknown task {task!r}; choose one of {', '.join(TASK_ENV_IDS)}")
-    return task
+    """``task`` if it is registered, else ``ValueError`` naming the registered tasks and how to
+    load another (``--import``)."""
+    return task_entry(task).name
 
 
 def base_env_kwargs(task: str) -> dict:
@@ -241,7 +254,7 @@ def make_env(
     """The environment every agent and planner policy acts in (see the module docstring).
 
     Args:
-        task: a registered task id (:data:`TASK_IDS`).
+        task: a registered task id (:func:`parkour_gym.tasks.task_ids`).
         env_kwargs: keywords of ``gym.make`` (``start_noise``, the impact noise keyword,
             ``penalty``, ``n_impacts``, ...), on top of :func:`base_env_kwargs`.
         seed: if given, the env is reset once with it and its action space seeded.
@@ -251,7 +264,7 @@ def make_env(
     Raises:
         ValueError: for an unknown task, or a keyword the env refuses (named with its message).
     """
-    env_id = TASK_ENV_IDS[check_task(task)]
+    env_id = task_entry(check_task(task)).env_id
     try:
         env = make_raw_env(env_id, **resolve_env_kwargs(task, env_kwargs))
     except (TypeError, ValueError) as exc:  # an unknown keyword, or a bad value
@@ -536,8 +549,9 @@ def read_config(folder: str | Path) -> dict[str, Any]:
     for key in ("task", "algo"):
         if key not in config:
             raise RunFolderError(f"{path}: has no {key!r}")
-    if config["task"] not in TASK_ENV_IDS:
-        raise RunFolderError(f"{path}: unknown task {config['task']!r}; known: {', '.join(TASK_ENV_IDS)}")
+    if config["task"] not in task_ids():
+        raise RunFolderError(f"{path}: unknown task {config['task']!r}; known: {', '.join(task_ids())} "
+                             f"({IMPORT_HINT})")
     if config["algo"] not in ALGO_CLASSES:
         raise RunFolderError(f"{path}: unknown algo {config['algo']!r}; expected one of "
                              f"{', '.join(ALGO_CLASSES)}")

@@ -3,8 +3,9 @@
 The RL Baselines3 Zoo's habits: hyperparameters come from ``agents/hyperparams/<algo>.yml``,
 which are RL Zoo files (``python -m rl_zoo3.train --conf-file agents/hyperparams/ppo.yml``
 reads them as they are), each run writes one folder (:mod:`agents.runs`), an ``EvalCallback``
-evaluates the deterministic policy during training, and the CLI is a thin layer over
-:func:`train`.
+evaluates the deterministic policy during training, and the CLI (:mod:`agents.train_cli`) is a
+thin layer over :func:`train`. The hyperparameter files' format and their translation into SB3's
+arguments: :mod:`agents.hyperparameters` (its names are importable from here too).
 
 >>> import tempfile
 >>> from pathlib import Path
@@ -13,58 +14,12 @@ evaluates the deterministic policy during training, and the CLI is a thin layer 
 >>> folder = train(TrainConfig(task="climb", algo="ppo", timesteps=512, out=str(out)))
 >>> sorted(p.name for p in folder.iterdir() if p.suffix in (".zip", ".yaml", ".json"))
 ['.parkour-gym.json', 'config.yaml', 'model.zip', 'summary.json']
-
-The files (:func:`load_hyperparams`)
-------------------------------------
-Keyed by environment id, as RL Zoo looks them up: the entry of the task's id
-(:data:`agents.runs.TASK_ENV_IDS`), else the ``default`` entry, whole (RL Zoo does not merge
-``default`` into an id's entry, and neither does this; the files share values through YAML
-anchors). ``--hyperparams key=value`` updates the entry (RL Zoo's ``--hyperparams`` too).
-``parkour-train`` translates the RL Zoo keys (:func:`zoo_settings`, :func:`sb3_kwargs`):
-
-=======================  ===================================================================
-``n_timesteps``          default env steps (``--timesteps`` overrides)
-``n_envs``               default number of training envs (``--n-envs`` overrides)
-``policy``               the SB3 policy name (``MlpPolicy``; no custom class)
-``env_wrapper``          a list of ``{"module.Class": {kwargs}}`` (or names). Two are applied:
-                         ``agents.runs.AgentActions: {action_mode: M}`` (the agents' action
-                         convention; here the envs are made in mode ``M``, which
-                         ``config.yaml``'s ``env_kwargs`` record) and
-                         ``agents.runs.ScaleReward: {scale: s}`` (training rewards times
-                         ``s``; evaluation and the monitor logs keep the true ``-J``). Any
-                         other wrapper is refused: a run folder's evaluation rebuilds its env
-                         from ``env_kwargs`` alone
-``env_kwargs``           ``gym.make`` keywords of the training envs only (as in RL Zoo, whose
-                         evaluation env does not get them), under ``--env-kwargs``: the
-                         shipped files raise the failure ``penalty`` there, so evaluations
-                         report the task's true ``J``
-``normalize``            not supported (``false`` or absent): a run folder has no place for
-                         ``VecNormalize`` statistics, which ``parkour-eval`` would need
-``frame_stack``,         not supported (refused)
-``callback``, ...
-``policy_kwargs``        a mapping, or RL Zoo's string ``"dict(net_arch=[64, 64],
-                         activation_fn=nn.Tanh)"`` (parsed, never evaluated); here also
-                         ``activation_fn`` by name (``tanh``, ``relu``, ``elu``, ``leaky_relu``)
-``noise_type``,          ``normal`` or ``ornstein-uhlenbeck`` action noise (TD3, SAC)
-``noise_std``
-``lin_<value>``          for ``learning_rate``, ``clip_range``, ``clip_range_vf``: a linear
-                         decay from ``<value>`` to 0 (RL Zoo's schedule)
-``train_freq``           a list becomes a tuple (RL Zoo's rule)
-=======================  ===================================================================
-
-Every other key goes to the SB3 constructor. One shorthand only here: the override
-``--hyperparams reward_scale=10`` sets the ``ScaleReward`` entry of ``env_wrapper``.
 """
 
 from __future__ import annotations
 
-import argparse
-import ast
 import contextlib
-import copy
 import functools
-import json
-import math
 import shutil
 import signal
 import sys
@@ -77,26 +32,33 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import yaml
 
 from agents import runs
-from parkour_gym.cli import ArgumentParser, fail
+
+# The hyperparameter files (agents.hyperparameters), importable from here as before.
+from agents.hyperparameters import (  # noqa: F401
+    ACTIVATIONS,
+    AGENT_ACTIONS,
+    ALGOS,
+    HYPERPARAMS_DIR,
+    NOISE_TYPES,
+    RANGES,
+    SCALE_REWARD,
+    SCHEDULE_KEYS,
+    UNSUPPORTED_KEYS,
+    ZOO_KEYS,
+    check_sb3_kwargs,
+    entry_key,
+    hyperparams_path,
+    load_hyperparams,
+    parse_policy_kwargs,
+    reward_scale,
+    sb3_kwargs,
+    zoo_settings,
+)
 from parkour_gym.files import atomic_path
 
-ALGOS = ("ppo", "sac", "td3")
-HYPERPARAMS_DIR = Path(__file__).parent / "hyperparams"
 VEC_ENVS = ("dummy", "subproc")
-#: RL Zoo keys of an entry that are not SB3 constructor arguments (:func:`zoo_settings`).
-ZOO_KEYS = ("n_timesteps", "n_envs", "policy", "env_wrapper", "env_kwargs", "normalize",
-            "frame_stack", "callback", "vec_env_wrapper", "monitor_kwargs", "noise_type", "noise_std")
-#: RL Zoo keys ``parkour-train`` refuses (its run folders cannot replay them).
-UNSUPPORTED_KEYS = ("frame_stack", "callback", "vec_env_wrapper", "monitor_kwargs")
-#: The wrappers of ``env_wrapper`` that ``parkour-train`` applies.
-AGENT_ACTIONS, SCALE_REWARD = "agents.runs.AgentActions", "agents.runs.ScaleReward"
-#: Keys RL Zoo turns into schedules (``lin_<value>``).
-SCHEDULE_KEYS = ("learning_rate", "clip_range", "clip_range_vf")
-ACTIVATIONS = {"tanh": "Tanh", "relu": "ReLU", "elu": "ELU", "leaky_relu": "LeakyReLU"}
-NOISE_TYPES = {"normal": "NormalActionNoise", "ornstein-uhlenbeck": "OrnsteinUhlenbeckActionNoise"}
 
 
 @dataclass
@@ -162,327 +124,6 @@ class TrainConfig:
     resume: str | None = None
     allow_pickle: bool = False
 
-
-# -- the hyperparameter files ----------------------------------------------------------------
-
-
-def hyperparams_path(algo: str, conf_file: str | Path | None = None) -> Path:
-    """``agents/hyperparams/<algo>.yml``, or ``conf_file`` (an RL Zoo-format file, as RL Zoo's
-    ``--conf-file``); ``ValueError`` for an unknown algorithm or a missing file."""
-    if algo not in ALGOS:
-        raise ValueError(f"unknown algo {algo!r}; choose one of {', '.join(ALGOS)}")
-    if conf_file is None:
-        return HYPERPARAMS_DIR / f"{algo}.yml"
-    path = Path(conf_file)
-    if not path.is_file():
-        raise ValueError(f"--conf-file {path}: no such file")
-    return path
-
-
-def _hyperparams_table(path: Path) -> dict:
-    """An RL Zoo hyperparameter file as a mapping (safe YAML; one-line errors)."""
-    try:
-        table = yaml.safe_load(path.read_text()) or {}
-    except (yaml.YAMLError, UnicodeDecodeError) as exc:
-        raise ValueError(f"{path}: not valid YAML ({str(exc).splitlines()[0]})") from None
-    if not isinstance(table, dict):
-        raise ValueError(f"{path}: expected a mapping of env ids to entries, got {type(table).__name__}")
-    return table
-
-
-def entry_key(algo: str, env_id: str, conf_file: str | Path | None = None) -> str:
-    """The key of the entry RL Zoo (and :func:`load_hyperparams`) reads for ``env_id``: the id
-    itself, else ``default``.
-
-    Raises:
-        ValueError: if the file has neither.
-    """
-    path = hyperparams_path(algo, conf_file)
-    table = _hyperparams_table(path)
-    if env_id in table:
-        return env_id
-    if "default" in table:
-        return "default"
-    raise ValueError(f"{path} has no entry for {env_id!r} and no 'default' entry")
-
-
-def load_hyperparams(algo: str, task: str, overrides: dict | None = None,
-                     conf_file: str | Path | None = None) -> dict[str, Any]:
-    """The entry of ``hyperparams/<algo>.yml`` (or ``conf_file``) for a task, as RL Zoo reads
-    it, updated by ``overrides``.
-
-    Args:
-        algo: ``ppo``, ``sac`` or ``td3``.
-        task: a task id (its env id :data:`agents.runs.TASK_ENV_IDS` is the key) or an env id
-            (the key itself).
-        overrides: keys that replace the entry's (``reward_scale=s``: the ``ScaleReward``
-            wrapper's scale, added if the entry has none).
-        conf_file: another RL Zoo-format file (``parkour-tune``'s result, say).
-
-    Returns:
-        A fresh dict in RL Zoo's keys (:func:`zoo_settings` translates them).
-
-    Raises:
-        ValueError: for an unknown algorithm, or an id with neither an entry nor ``default``.
-    """
-    env_id = runs.TASK_ENV_IDS.get(task, task)
-    table = _hyperparams_table(hyperparams_path(algo, conf_file))
-    params = table[entry_key(algo, env_id, conf_file)] or {}
-    if not isinstance(params, dict):
-        raise ValueError(f"{hyperparams_path(algo, conf_file)}: the entry of {env_id} is not a mapping")
-    params = copy.deepcopy(params)
-    overrides = copy.deepcopy(dict(overrides or {}))
-    scale = overrides.pop("reward_scale", None)
-    params.update(overrides)
-    if scale is not None:
-        wrappers = [w for w in _wrapper_list(params.get("env_wrapper")) if _wrapper_name(w) != SCALE_REWARD]
-        params["env_wrapper"] = [*wrappers, {SCALE_REWARD: {"scale": _number("reward_scale", scale)}}]
-    return params
-
-
-def _number(key: str, value) -> float:
-    """``value`` as a finite float, else ``ValueError`` naming ``key``."""
-    if isinstance(value, bool) or not isinstance(value, int | float):
-        raise ValueError(f"{key} must be a number, got {value!r}")
-    if not math.isfinite(value):
-        raise ValueError(f"{key} must be finite, got {value!r}")
-    return float(value)
-
-
-def _wrapper_list(value) -> list:
-    """RL Zoo's ``env_wrapper`` value as a list (``None``, one name or mapping, or a list)."""
-    if value is None:
-        return []
-    return list(value) if isinstance(value, list) else [value]
-
-
-def _wrapper_name(item) -> str:
-    if isinstance(item, dict):
-        if len(item) != 1:
-            raise ValueError(f"env_wrapper: each item maps one wrapper to its kwargs, got {item!r}")
-        return str(next(iter(item)))
-    if not isinstance(item, str):
-        raise ValueError(f"env_wrapper: expected a wrapper name or {{name: kwargs}}, got {item!r}")
-    return item
-
-
-def zoo_settings(hyperparams: dict[str, Any]) -> dict[str, Any]:
-    """What ``parkour-train`` takes from an entry's RL Zoo keys besides the SB3 arguments.
-
-    Returns:
-        ``{"action_mode": str | None, "reward_scale": float, "env_kwargs": dict}``: the
-        ``AgentActions`` wrapper's mode (``None``: not named, or the convention's agents' mode),
-        the ``ScaleReward`` wrapper's scale (1 without one), the training envs' keywords.
-
-    Raises:
-        ValueError: for a wrapper or key ``parkour-train`` does not support, naming it.
-    """
-    for key in UNSUPPORTED_KEYS:
-        if hyperparams.get(key) is not None:
-            raise ValueError(f"{key}: parkour-train does not support this RL Zoo key; train with "
-                             "python -m rl_zoo3.train for it")
-    if hyperparams.get("normalize"):
-        raise ValueError("normalize: parkour-train does not support VecNormalize (a run folder "
-                         "keeps no normalization statistics); set normalize: false or use rl_zoo3")
-    action_mode, reward_scale = None, 1.0
-    for item in _wrapper_list(hyperparams.get("env_wrapper")):
-        name = _wrapper_name(item)
-        kwargs = dict(item[name] or {}) if isinstance(item, dict) else {}
-        if name == AGENT_ACTIONS and set(kwargs) <= {"action_mode"}:
-            action_mode = kwargs.get("action_mode")
-        elif name == SCALE_REWARD and set(kwargs) == {"scale"}:
-            reward_scale = float(kwargs["scale"])
-            if not (math.isfinite(reward_scale) and reward_scale > 0):
-                raise ValueError(f"{SCALE_REWARD}: scale must be a finite number > 0, got {reward_scale}")
-        else:
-            raise ValueError(
-                f"env_wrapper {item!r}: parkour-train applies only {AGENT_ACTIONS}: {{action_mode: "
-                f"...}} and {SCALE_REWARD}: {{scale: ...}} (a run folder's evaluation rebuilds its env "
-                "from env_kwargs); train with python -m rl_zoo3.train for other wrappers")
-    env_kwargs = hyperparams.get("env_kwargs") or {}
-    if not isinstance(env_kwargs, dict):
-        raise ValueError(f"env_kwargs must be a mapping, got {env_kwargs!r}")
-    return {"action_mode": action_mode, "reward_scale": reward_scale, "env_kwargs": dict(env_kwargs)}
-
-
-def reward_scale(hyperparams: dict[str, Any]) -> float:
-    """The training reward scale an entry names (its ``ScaleReward`` wrapper; 1 without)."""
-    return zoo_settings(hyperparams)["reward_scale"]
-
-
-def _schedule(key: str, value):
-    """RL Zoo's schedules: ``lin_<value>`` decays linearly to 0 over training; a number stays."""
-    if isinstance(value, str):
-        kind, _, initial = value.partition("_")
-        if kind != "lin":
-            raise ValueError(f"{key}: expected a number or lin_<value>, got {value!r}")
-        try:
-            initial = float(initial)
-        except ValueError:
-            raise ValueError(f"{key}: expected a number or lin_<value>, got {value!r}") from None
-        return lambda progress_remaining: progress_remaining * initial
-    return _number(key, value)
-
-
-def _activation(value):
-    import torch
-
-    if isinstance(value, str):
-        if value not in ACTIVATIONS:
-            raise ValueError(f"unknown activation_fn {value!r}; choose one of {', '.join(ACTIVATIONS)}")
-        return getattr(torch.nn, ACTIVATIONS[value])
-    return value
-
-
-def parse_policy_kwargs(text: str) -> dict[str, Any]:
-    """RL Zoo's string form of ``policy_kwargs`` without evaluating it: ``dict(k=v, ...)`` or
-    ``{"k": v}`` whose values are literals or ``nn.<Name>`` / ``th.nn.<Name>`` (a torch.nn class).
-
-    Raises:
-        ValueError: for anything else.
-    """
-    import torch
-
-    def value(node):
-        if isinstance(node, ast.Attribute):
-            parts = []
-            while isinstance(node, ast.Attribute):
-                parts.append(node.attr)
-                node = node.value
-            if isinstance(node, ast.Name):
-                path = [node.id, *reversed(parts)]
-                if path[:-1] in (["nn"], ["th", "nn"], ["torch", "nn"]) and hasattr(torch.nn, path[-1]):
-                    return getattr(torch.nn, path[-1])
-            raise ValueError(f"policy_kwargs: only nn.<Name> names are allowed, got {ast.unparse(node)}")
-        if isinstance(node, ast.Call) and isinstance(node.func, ast.Name) and node.func.id == "dict" \
-                and not node.args:
-            return {kw.arg: value(kw.value) for kw in node.keywords}
-        if isinstance(node, ast.Dict):
-            return {ast.literal_eval(k): value(v) for k, v in zip(node.keys, node.values, strict=True)}
-        if isinstance(node, ast.List | ast.Tuple):
-            items = [value(v) for v in node.elts]
-            return items if isinstance(node, ast.List) else tuple(items)
-        return ast.literal_eval(node)
-
-    try:
-        parsed = value(ast.parse(text, mode="eval").body)
-    except (SyntaxError, ValueError, TypeError) as exc:
-        raise ValueError(f"policy_kwargs {text!r}: {exc}") from exc
-    if not isinstance(parsed, dict):
-        raise ValueError(f"policy_kwargs {text!r} is not a dict")
-    return parsed
-
-
-def sb3_kwargs(algo: str, hyperparams: dict[str, Any],
-               action_shape: tuple[int, ...] = (1,)) -> dict[str, Any]:
-    """The SB3 constructor keywords of an entry, as RL Zoo passes them (the module docstring).
-
-    Args:
-        algo: the algorithm.
-        hyperparams: the entry (:func:`load_hyperparams`).
-        action_shape: the env's action shape (the shape of the action noise, TD3 and SAC).
-
-    Raises:
-        ValueError: for a schedule, activation, noise type or ``policy_kwargs`` it cannot read.
-    """
-    hyperparams_path(algo)
-    kwargs = {k: copy.deepcopy(v) for k, v in hyperparams.items() if k not in ZOO_KEYS}
-    for key in SCHEDULE_KEYS:
-        if key in kwargs:
-            kwargs[key] = _schedule(key, kwargs[key])
-    if isinstance(kwargs.get("train_freq"), list):
-        kwargs["train_freq"] = tuple(kwargs["train_freq"])
-    policy_kwargs = kwargs.pop("policy_kwargs", None) or {}
-    if isinstance(policy_kwargs, str):
-        policy_kwargs = parse_policy_kwargs(policy_kwargs)
-    policy_kwargs = dict(policy_kwargs)
-    if "activation_fn" in policy_kwargs:
-        policy_kwargs["activation_fn"] = _activation(policy_kwargs["activation_fn"])
-    if policy_kwargs:
-        kwargs["policy_kwargs"] = policy_kwargs
-    noise_type = hyperparams.get("noise_type")
-    if noise_type is not None:
-        noise_type = str(noise_type).strip()
-        if noise_type not in NOISE_TYPES:
-            raise ValueError(f"unknown noise_type {noise_type!r}; choose one of {', '.join(NOISE_TYPES)}")
-        from stable_baselines3.common import noise
-
-        if "noise_std" not in hyperparams:
-            raise ValueError(f"noise_type {noise_type} needs noise_std (the noise's standard deviation)")
-        std = _number("noise_std", hyperparams["noise_std"])
-        if std < 0:
-            raise ValueError(f"noise_std must be >= 0, got {std}")
-        kwargs["action_noise"] = getattr(noise, NOISE_TYPES[noise_type])(
-            np.zeros(action_shape), std * np.ones(action_shape))
-    check_sb3_kwargs(algo, kwargs)
-    return kwargs
-
-
-#: Ranges of the SB3 constructor arguments :func:`check_sb3_kwargs` checks: ``(kind, low, high,
-#: low included, high included)``; ``kind`` ``int`` or ``float``; ``None``: unbounded.
-RANGES = {
-    "n_steps": ("int", 1, None, True, True), "batch_size": ("int", 1, None, True, True),
-    "n_epochs": ("int", 1, None, True, True), "buffer_size": ("int", 1, None, True, True),
-    "learning_starts": ("int", 0, None, True, True), "policy_delay": ("int", 1, None, True, True),
-    "stats_window_size": ("int", 1, None, True, True),
-    "gamma": ("float", 0, 1, False, True), "gae_lambda": ("float", 0, 1, True, True),
-    "tau": ("float", 0, 1, False, True), "vf_coef": ("float", 0, None, True, True),
-    "max_grad_norm": ("float", 0, None, False, True), "target_kl": ("float", 0, None, False, True),
-    "target_policy_noise": ("float", 0, None, True, True),
-    "target_noise_clip": ("float", 0, None, True, True),
-    "learning_rate": ("float", 0, None, False, True), "clip_range": ("float", 0, None, False, True),
-    "clip_range_vf": ("float", 0, None, False, True), "ent_coef": ("float", 0, None, True, True),
-}
-
-
-def check_sb3_kwargs(algo: str, kwargs: dict[str, Any]) -> None:
-    """Check SB3 constructor keywords before any work: each a parameter of the algorithm's
-    constructor, and each value of :data:`RANGES` of its kind and in its range (a schedule
-    ``lin_<value>`` by its initial value; SAC's ``ent_coef`` may be ``auto`` / ``auto_<value>``;
-    ``gradient_steps`` an integer >= 1 or -1; ``train_freq`` an integer >= 1 or ``[n, unit]``).
-
-    Raises:
-        ValueError: naming the key, the value and what is allowed.
-    """
-    import inspect
-
-    import stable_baselines3
-
-    cls = getattr(stable_baselines3, runs.ALGO_CLASSES[algo])
-    allowed = set(inspect.signature(cls.__init__).parameters) - {"self", "policy", "env"}
-    for key in kwargs:
-        if key not in allowed:
-            raise ValueError(f"unknown hyperparameter {key!r} for {cls.__name__}; its constructor takes "
-                             f"{', '.join(sorted(allowed))}")
-    for key, value in kwargs.items():
-        if value is None and key in ("clip_range_vf", "target_kl"):
-            continue
-        if key == "ent_coef" and isinstance(value, str) and value.startswith("auto"):
-            continue
-        if callable(value) and key in SCHEDULE_KEYS:
-            value = value(1.0)
-        if key == "gradient_steps":
-            if isinstance(value, bool) or not isinstance(value, int) or not (value >= 1 or value == -1):
-                raise ValueError(f"gradient_steps must be an integer >= 1 or -1, got {value!r}")
-        elif key == "train_freq":
-            n = value[0] if isinstance(value, tuple) and len(value) == 2 else value
-            unit_ok = not isinstance(value, tuple) or value[1] in ("step", "episode")
-            if isinstance(n, bool) or not isinstance(n, int) or n < 1 or not unit_ok:
-                raise ValueError(f"train_freq must be an integer >= 1 or [n, 'step' | 'episode'], "
-                                 f"got {value!r}")
-        elif key in RANGES:
-            kind, low, high, low_in, high_in = RANGES[key]
-            if kind == "int" and (isinstance(value, bool) or not isinstance(value, int)):
-                raise ValueError(f"{key} must be an integer, got {value!r}")
-            number = _number(key, value)
-            if (low is not None and (number < low or (number == low and not low_in))) or \
-                    (high is not None and (number > high or (number == high and not high_in))):
-                interval = f"{'[' if low_in else '('}{low}, {'inf' if high is None else high}" \
-                           f"{']' if high_in else ')'}"
-                raise ValueError(f"{key} must be in {interval}, got {value!r}")
-    if algo == "ppo" and kwargs.get("batch_size", 64) < 2:
-        raise ValueError(f"batch_size must be > 1 for PPO (it normalizes advantages), "
-                         f"got {kwargs['batch_size']}")
 
 
 # -- one run ---------------------------------------------------------------------------------
@@ -883,123 +524,6 @@ def _model(config: TrainConfig, resolved: dict, folder: Path, train_env, common:
     return model
 
 
-# -- command line ----------------------------------------------------------------------------
-
-
-def parse_key_values(items: list[str] | None, what: str) -> dict[str, Any]:
-    """``["a=1", "b=[1, 2]"]`` -> ``{"a": 1, "b": [1, 2]}`` (values parsed as YAML).
-
-    Raises:
-        ValueError: for an item without ``=``.
-    """
-    out = {}
-    for item in items or []:
-        key, sep, value = item.partition("=")
-        if not sep or not key:
-            raise ValueError(f"{what} must look like key=value, got {item!r}")
-        try:
-            out[key] = yaml.safe_load(value)
-        except yaml.YAMLError as exc:
-            reason = str(getattr(exc, "problem", None) or exc).splitlines()[0]
-            raise ValueError(f"{what} {key}: cannot read the value {value!r} ({reason})") from None
-    return out
-
-
-def add_progress_flags(parser: argparse.ArgumentParser) -> None:
-    """``--progress`` / ``--no-progress``; :func:`show_progress` resolves the default."""
-    group = parser.add_mutually_exclusive_group()
-    group.add_argument("--progress", dest="progress", action="store_true", default=None,
-                       help="progress bars while training (default: when stdout is a terminal)")
-    group.add_argument("--no-progress", dest="progress", action="store_false")
-
-
-def show_progress(flag: bool | None) -> bool:
-    """The ``--progress`` flag, or whether stdout is a terminal when it was not given."""
-    return sys.stdout.isatty() if flag is None else flag
-
-
-def build_parser() -> argparse.ArgumentParser:
-    parser = ArgumentParser(
-        prog="parkour-train",
-        description="Train a stable-baselines3 agent on a registered task into one run folder "
-                    "(model.zip, config.yaml, evaluations.npz, monitor/, summary.json).",
-    )
-    parser.add_argument("--task", default="climb",
-                        help=f"one of {', '.join(runs.TASK_IDS)} (default climb)")
-    parser.add_argument("--algo", default="ppo", help=f"one of {', '.join(ALGOS)} (default ppo)")
-    parser.add_argument("--timesteps", type=int, default=None,
-                        help="env steps (default: n_timesteps of the hyperparameter file)")
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--n-envs", type=int, default=None, help="training envs (default: the file's)")
-    parser.add_argument("--vec-env", default="dummy", choices=VEC_ENVS)
-    parser.add_argument("--env-kwargs", nargs="*", metavar="KEY=VALUE",
-                        help="gym.make keywords, e.g. start_noise=0.05 penalty=1")
-    parser.add_argument("--eval-env-kwargs", nargs="*", metavar="KEY=VALUE",
-                        help="keywords of the evaluation env (default: --env-kwargs)")
-    parser.add_argument("--hyperparams", "-params", nargs="*", metavar="KEY=VALUE",
-                        help="override hyperparameters, e.g. learning_rate=1e-3 n_steps=64")
-    parser.add_argument("--eval-freq", type=int, default=5000, help="env steps between evaluations")
-    parser.add_argument("--n-eval-episodes", type=int, default=5)
-    parser.add_argument("--out", default=None, help="run folder (default runs/<task>_<algo>_s<seed>_<time>)")
-    parser.add_argument("--force", action="store_true", help="overwrite an existing run folder")
-    parser.add_argument("--tensorboard", action="store_true", help="log to <out>/tensorboard")
-    parser.add_argument("--warm-start", default=None, metavar="RUN_FOLDER",
-                        help="continue from this run's model (e.g. a bc/dagger imitation run for ppo)")
-    parser.add_argument("--conf-file", default=None, metavar="PATH",
-                        help="an RL Zoo-format hyperparameter file instead of agents/hyperparams/<algo>.yml")
-    parser.add_argument("--resume", default=None, metavar="RUN_FOLDER",
-                        help="continue an interrupted (or checkpointed) run in place to --timesteps; "
-                             "every other setting comes from its config.yaml")
-    parser.add_argument("--checkpoint-every", type=int, default=5, metavar="N",
-                        help="save a resumable checkpoint every N evaluations (0: never; default 5)")
-    parser.add_argument("--allow-pickle", action="store_true",
-                        help="load --warm-start's model.zip with SB3's load, which EXECUTES code "
-                             "pickled inside the file: only for a run you trust")
-    add_progress_flags(parser)
-    parser.add_argument("--verbose", type=int, default=0)
-    return parser
-
-
-#: The options ``--resume`` takes beside the run folder (the rest come from its config.yaml).
-RESUME_OPTIONS = ("resume", "timesteps", "progress", "verbose")
-
-
-def main(argv: list[str] | None = None) -> None:
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    if args.resume is not None:
-        given = [f"--{k.replace('_', '-')}" for k, v in vars(args).items()
-                 if k not in RESUME_OPTIONS and v != parser.get_default(k)]
-        if given:
-            fail("parkour-train", f"--resume takes its settings from the run's config.yaml; drop "
-                                  f"{', '.join(given)} (only --timesteps, --progress, --verbose go with it)")
-    try:
-        config = TrainConfig(
-            task=args.task, algo=args.algo, timesteps=args.timesteps, seed=args.seed,
-            n_envs=args.n_envs, vec_env=args.vec_env,
-            env_kwargs=parse_key_values(args.env_kwargs, "--env-kwargs"),
-            eval_env_kwargs=(None if args.eval_env_kwargs is None
-                             else parse_key_values(args.eval_env_kwargs, "--eval-env-kwargs")),
-            hyperparams=parse_key_values(args.hyperparams, "--hyperparams"),
-            eval_freq=args.eval_freq, n_eval_episodes=args.n_eval_episodes, out=args.out,
-            force=args.force, tensorboard=args.tensorboard,
-            progress=show_progress(args.progress),
-            verbose=args.verbose, warm_start=args.warm_start, conf_file=args.conf_file,
-            checkpoint_every=args.checkpoint_every, resume=args.resume,
-            allow_pickle=args.allow_pickle,
-        )
-        folder = train(config)
-    except TrainingInterrupted as exc:
-        print(f"parkour-train: {exc}", file=sys.stderr)
-        raise SystemExit(130) from None
-    except (ValueError, FileExistsError) as exc:
-        fail("parkour-train", str(exc))
-    summary = json.loads((folder / runs.SUMMARY_FILE).read_text())
-    resumed = f" (resumed {len(summary['resumed'])}x)" if summary.get("resumed") else ""
-    print(f"{folder}: {summary['task']} {summary['algo']} seed {summary['seed']}: "
-          f"{summary['env_steps']} env steps in {summary['wall_time']:.1f} s{resumed}, "
-          f"final evaluation cost {summary['final_eval_cost']:.4g}")
-
-
-if __name__ == "__main__":
-    main()
+if __name__ == "__main__":  # the command line lives apart (agents.train_cli), with no import back
+    sys.exit("agents.train is the training loop; its command line is parkour-train "
+             "(python -m agents.train_cli)")

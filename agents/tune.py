@@ -80,9 +80,11 @@ from typing import Any
 import yaml
 
 from agents import runs
-from agents.train import ALGOS, TrainConfig, fail, load_hyperparams, resolve, zoo_settings
-from parkour_gym.cli import ArgumentParser
+from agents.hyperparameters import ALGOS, load_hyperparams, zoo_settings
+from agents.train import TrainConfig, resolve
+from parkour_gym.cli import ArgumentParser, fail, task_id, tasks_help
 from parkour_gym.files import RunExistsError, atomic_path, atomic_write, check_output, new_folder, read_marker
+from parkour_gym.plugins import imported
 
 #: The search spaces, one RL Zoo-like file per algorithm.
 SEARCH_DIR = Path(__file__).parent / "hyperparams" / "search"
@@ -301,10 +303,13 @@ def _die_with_parent() -> None:
 def train_command(settings: dict, trial_values: dict, folder: Path) -> list[str]:
     """The ``parkour-train`` command line of one trial into ``folder``."""
     eval_freq = max(settings["timesteps"] // settings["n_evaluations"], 1)
-    command = [sys.executable, "-m", "agents.train", "--task", settings["task"], "--algo", settings["algo"],
+    command = [sys.executable, "-m", "agents.train_cli", "--task", settings["task"],
+               "--algo", settings["algo"],
                "--timesteps", str(settings["timesteps"]), "--seed", str(settings["seed"]),
                "--eval-freq", str(eval_freq), "--n-eval-episodes", str(settings["n_eval_episodes"]),
                "--out", str(folder), "--no-progress"]
+    for name in imported():  # the systems this worker imported (also in PARKOUR_GYM_IMPORT)
+        command += ["--import", name]
     extra = overrides(settings["algo"], settings["task"], trial_values)
     if extra:
         command += ["--hyperparams"] + [
@@ -626,7 +631,8 @@ def build_parser() -> argparse.ArgumentParser:
                     "cost J. Several workers (several machines with --storage postgresql://...) share one "
                     "study; --trials is the study's total.",
     )
-    parser.add_argument("--task", required=True, help=f"one of {', '.join(runs.TASK_IDS)}")
+    parser.add_import_option()
+    parser.add_argument("--task", required=True, type=task_id, metavar="TASK", help=tasks_help())
     parser.add_argument("--algo", required=True, help=f"one of {', '.join(ALGOS)}")
     parser.add_argument("--trials", type=int, required=True, help="the study's total of finished trials")
     parser.add_argument("--timesteps", type=int, required=True, help="env steps per trial")

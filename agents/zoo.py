@@ -42,12 +42,12 @@ import numpy as np
 import yaml
 
 import parkour_gym
-from agents import runs, train
-from parkour_gym.cli import ArgumentParser
+from agents import hyperparameters, runs
+from parkour_gym.cli import ArgumentParser, fail
 from parkour_gym.tasks import task_entry
 
 #: The wrappers of ``env_wrapper`` an evaluation rebuilds (the reward scale is left out).
-EVALUATION_WRAPPERS = {train.AGENT_ACTIONS: runs.AgentActions}
+EVALUATION_WRAPPERS = {hyperparameters.AGENT_ACTIONS: runs.AgentActions}
 
 
 class _ZooLoader(yaml.SafeLoader):
@@ -72,7 +72,8 @@ def read_zoo_yaml(path: str | Path) -> dict[str, Any]:
 def zoo_command(algo: str, env_id: str, *extra: str) -> list[str]:
     """``python -m rl_zoo3.train`` with this project's file for ``algo`` on ``env_id``."""
     return [sys.executable, "-m", "rl_zoo3.train", "--algo", algo, "--env", env_id,
-            "--gym-packages", "parkour_gym", "--conf-file", str(train.hyperparams_path(algo)), *extra]
+            "--gym-packages", "parkour_gym", "--conf-file", str(hyperparameters.hyperparams_path(algo)),
+            *extra]
 
 
 def check_entry(algo: str, env_id: str, conf_file: str | Path | None = None,
@@ -93,7 +94,7 @@ def check_entry(algo: str, env_id: str, conf_file: str | Path | None = None,
     """
     from rl_zoo3.exp_manager import ExperimentManager
 
-    conf = str(train.hyperparams_path(algo) if conf_file is None else conf_file)
+    conf = str(hyperparameters.hyperparams_path(algo) if conf_file is None else conf_file)
     args = argparse.Namespace(algo=algo, env=env_id, conf_file=conf, seed=seed,
                               gym_packages=["parkour_gym"])
     manager = ExperimentManager(args, algo, env_id, str(log_folder), seed=seed, config=conf,
@@ -127,12 +128,12 @@ def load_zoo_run(folder: str | Path, device: str = "cpu"):
     hyperparams = read_zoo_yaml(configs[0])
     args = read_zoo_yaml(configs[0].parent / "args.yml")
     algo = args.get("algo", folder.parent.name)
-    if algo not in train.ALGOS:
-        raise ValueError(f"{folder}: algo {algo!r} is not one of {', '.join(train.ALGOS)}")
+    if algo not in hyperparameters.ALGOS:
+        raise ValueError(f"{folder}: algo {algo!r} is not one of {', '.join(hyperparameters.ALGOS)}")
     # Rebuilt from the entry (policy_kwargs parsed, never evaluated) and model.zip's tensors;
     # the zip's pickled data is never read (agents.runs.read_parameters).
     env = zoo_eval_env(env_id, hyperparams)
-    kwargs = train.sb3_kwargs(algo, hyperparams, env.action_space.shape)
+    kwargs = hyperparameters.sb3_kwargs(algo, hyperparams, env.action_space.shape)
     cls = getattr(stable_baselines3, runs.ALGO_CLASSES[algo])
     model = cls(hyperparams.get("policy", "MlpPolicy"), env, device=device,
                 policy_kwargs=kwargs.get("policy_kwargs"),
@@ -154,14 +155,14 @@ def zoo_eval_env(env_id: str, hyperparams: dict[str, Any], env_kwargs: dict | No
             else is imported from them).
     """
     env = gym.make(env_id, **(env_kwargs or {}))
-    for item in train._wrapper_list(hyperparams.get("env_wrapper")):
-        name = train._wrapper_name(item)
+    for item in hyperparameters._wrapper_list(hyperparams.get("env_wrapper")):
+        name = hyperparameters._wrapper_name(item)
         kwargs = dict(item[name] or {}) if isinstance(item, dict) else {}
-        if name == train.SCALE_REWARD:
+        if name == hyperparameters.SCALE_REWARD:
             continue
         if name not in EVALUATION_WRAPPERS:
             raise ValueError(f"env_wrapper {name}: only {', '.join(EVALUATION_WRAPPERS)} and "
-                             f"{train.SCALE_REWARD} are rebuilt")
+                             f"{hyperparameters.SCALE_REWARD} are rebuilt")
         env = EVALUATION_WRAPPERS[name](env, **kwargs)
     return env
 
@@ -219,12 +220,12 @@ def export_run_folder(folder: str | Path, out: str | Path, force: bool = False) 
     task = parkour_gym.ENV_IDS.get(env_id)
     if task is None:
         raise ValueError(f"{env_id} is not one of this project's ids")
-    actions = [item for item in train._wrapper_list(hyperparams.get("env_wrapper"))
-               if train._wrapper_name(item) == train.AGENT_ACTIONS]
+    actions = [item for item in hyperparameters._wrapper_list(hyperparams.get("env_wrapper"))
+               if hyperparameters._wrapper_name(item) == hyperparameters.AGENT_ACTIONS]
     if not actions:
         raise ValueError(f"{folder}: the model acts on {env_id}'s own actions, not through "
-                         f"{train.AGENT_ACTIONS} (the action convention parkour-eval applies)")
-    settings = train.zoo_settings(hyperparams)
+                         f"{hyperparameters.AGENT_ACTIONS} (the action convention parkour-eval applies)")
+    settings = hyperparameters.zoo_settings(hyperparams)
     mode = settings["action_mode"] or task_entry(task).convention.agents_mode
     defaults = {k: v for k, v in gym.spec(env_id).kwargs.items() if k != "task"}
     evaluation = evaluate_zoo_run(folder, n_episodes=1)
@@ -256,6 +257,7 @@ def main(argv: list[str] | None = None) -> None:
         prog="python -m agents.zoo",
         description="Evaluate an RL Zoo run folder (<log>/<algo>/<env_id>_<n>) in its env: the "
                     "deterministic policy's episode costs J, unrounded.")
+    parser.add_import_option()
     parser.add_argument("folder")
     parser.add_argument("--episodes", type=int, default=1)
     parser.add_argument("--seed", type=int, default=0)
@@ -268,7 +270,7 @@ def main(argv: list[str] | None = None) -> None:
         if args.run_folder is not None:
             export_run_folder(args.folder, args.run_folder, force=args.force)
     except (FileNotFoundError, FileExistsError, ValueError) as exc:
-        train.fail("agents.zoo", str(exc))
+        fail("agents.zoo", str(exc))
     print(f"{args.folder}: {result['env_id']}: mean J = {result['mean_cost']:.6g} over "
           f"{len(result['costs'])} episodes ({result['failures']} failed)")
     if args.run_folder is not None:

@@ -26,7 +26,7 @@ for job in "compare:" "compare-juggler:--tasks juggle-walk juggle-height"; do
 done
 
 # docs/planner-policy.md: the planner policies' costs and decision times.
-python -m agents.planner_policy --tasks bounce climb juggle-walk juggle-height > docs/planner-policy.md
+python -m agents.measure --tasks bounce climb juggle-walk juggle-height > docs/planner-policy.md
 
 # docs/imitation.md: behaviour cloning and DAgger from the mpc expert, two seeds, evaluated.
 rm -rf "$out/imitate" "$out/imitate-eval"

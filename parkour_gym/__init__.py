@@ -14,30 +14,36 @@ above any feasible impact's cost; the environment classes' Version History says 
 * ``Hopper-Stones-v0/v1``: the hopper on stepping stones.
 
 ``gym.make("parkour_gym:ParkourBot-Climb-v1")`` imports and registers in a fresh process.
+
+Then the systems from outside the package (:mod:`parkour_gym.plugins`): the installed
+``parkour_gym.systems`` entry points and the modules named in ``PARKOUR_GYM_IMPORT`` (what
+``--import`` passes on to the processes a command starts). ``ENV_IDS`` and ``TASK_IDS`` are read
+from the registry when asked, so they include every task registered so far.
 """
 
-from gymnasium.envs.registration import register, registry
-
+# The systems first, in the order of the task ids (the paper's system first): each module
+# registers its tasks and their environment ids (parkour_gym.tasks.register_task).
+from parkour_gym import systems as _systems  # noqa: F401,I001
 from parkour_gym.errors import ImpactError
+from parkour_gym.plugins import load_plugins
 from parkour_gym.symbolic import SymbolicSystem, SystemSpec
-from parkour_gym.systems.parkourbot import PAPER_X0, parkourbot  # noqa: I001 (after tasks)
-from parkour_gym.tasks import TASK_IDS, Task, make_task, task_entry
+from parkour_gym.systems.parkourbot import PAPER_X0, parkourbot
+from parkour_gym.tasks import Task, env_ids, make_task, task_entry, task_ids
 
 __all__ = [
     "ENV_IDS", "ImpactError", "PAPER_X0", "SymbolicSystem", "SystemSpec", "TASK_IDS", "Task",
-    "make_task", "parkourbot",
+    "env_ids", "make_task", "parkourbot", "task_entry", "task_ids",
 ]
 
-#: Environment id -> task id, every version of every task (each task's ids oldest first).
-ENV_IDS = {env_id: name for name in TASK_IDS for env_id in task_entry(name).env_ids}
 
-for _task in TASK_IDS:
-    _entry = task_entry(_task)
-    for _env_id, _defaults in _entry.env_ids.items():
-        if _env_id not in registry:
-            register(
-                id=_env_id,
-                entry_point=_entry.entry_point,
-                vector_entry_point=_entry.vector_entry_point,
-                kwargs={"task": _task, **_defaults},
-            )
+def __getattr__(name: str):
+    """``ENV_IDS`` (environment id -> task id, every version of every registered task, each
+    task's ids oldest first) and ``TASK_IDS`` (the registered task ids), read when asked."""
+    if name == "ENV_IDS":
+        return env_ids()
+    if name == "TASK_IDS":
+        return task_ids()
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+load_plugins()

@@ -193,6 +193,7 @@ def print_startup(repeats: int) -> None:
 
 def main(argv: Sequence[str] | None = None) -> None:
     parser = ArgumentParser(prog="parkour-bench-env", description=__doc__.split("\n")[0])
+    parser.add_import_option()
     parser.add_argument("--n-envs", type=int, nargs="+", default=list(DEFAULT_N_ENVS),
                         help="numbers of sub-environments of the vector benchmark")
     parser.add_argument("--repeats", type=int, default=5, help="timed loops per figure (best)")

@@ -1,5 +1,8 @@
 """What every command line of the project shares: errors are one line, ``prog: error: ...`` on
-stderr with exit status 2, never a usage dump or a traceback.
+stderr with exit status 2, never a usage dump or a traceback; ``--import MODULE`` loads a system
+of your own before any task or environment id is read (:meth:`ArgumentParser.add_import_option`,
+:mod:`parkour_gym.plugins`); an option's value may start with a negative number (``--controls
+-0.1,0.5``, ``--x0=-1,-0.5,1,1``, ``--options -1e-3``).
 
 >>> parser = ArgumentParser(prog="demo")
 >>> _ = parser.add_argument("--n", type=int)
@@ -11,7 +14,16 @@ SystemExit: 2
 from __future__ import annotations
 
 import argparse
+import re
 import sys
+
+from parkour_gym.plugins import SystemImportError, import_systems
+from parkour_gym.tasks import env_task, task_entry, task_ids
+
+#: What argparse takes for a value, not an option, though it starts with ``-``: a negative
+#: number (``-1``, ``-.5``, ``-1e-3``) and anything after it (a comma list ``-0.1,0.5``).
+#: Python 3.11's own matcher takes only ``-1`` and ``-1.5`` whole.
+NEGATIVE_NUMBER = re.compile(r"^-\.?\d")
 
 
 def fail(prog: str, message: str) -> None:
@@ -21,9 +33,89 @@ def fail(prog: str, message: str) -> None:
     raise SystemExit(2)
 
 
+def scan_imports(argv: list[str]) -> list[str]:
+    """The values of ``--import X`` and ``--import=X`` in ``argv`` (up to a ``--``), in order."""
+    names = []
+    i = 0
+    while i < len(argv):
+        arg = argv[i]
+        if arg == "--":
+            break
+        if arg == "--import" and i + 1 < len(argv):
+            names.append(argv[i + 1])
+            i += 1
+        elif arg.startswith("--import="):
+            names.append(arg.partition("=")[2])
+        i += 1
+    return names
+
+
+def task_id(text: str) -> str:
+    """argparse type of a registered task id; the error names the known ones and ``--import``."""
+    try:
+        return task_entry(text).name
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+def env_id(text: str) -> str:
+    """argparse type of a registered environment id (:func:`parkour_gym.tasks.env_task`)."""
+    try:
+        env_task(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+    return text
+
+
+def tasks_help() -> str:
+    """``"a registered task: bounce, climb, ... (or your own: --import MODULE)"``, read now."""
+    return f"a registered task: {', '.join(task_ids())} (or your own: --import MODULE)"
+
+
 class ArgumentParser(argparse.ArgumentParser):
     """``argparse.ArgumentParser`` whose errors are one line (:func:`fail`); ``--help`` still
-    prints the usage."""
+    prints the usage.
+
+    A value may start with a negative number (:data:`NEGATIVE_NUMBER`), with or without ``=``:
+    no option of the project's commands looks like one.
+
+    >>> parser = ArgumentParser(prog="demo")
+    >>> _ = parser.add_argument("--x0")
+    >>> parser.parse_args(["--x0", "-1e-3,0.5"]).x0
+    '-1e-3,0.5'
+    """
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        self._negative_number_matcher = NEGATIVE_NUMBER
+        self._imports = False
+
+    def add_import_option(self) -> None:
+        """Add ``--import MODULE`` (repeatable, ``args.imports``): each module is imported
+        (:func:`parkour_gym.plugins.import_systems`) before anything else is parsed, so that
+        its tasks are known to every option and check; one that cannot be imported is the
+        one-line error naming it."""
+        self.add_argument("--import", dest="imports", metavar="MODULE", action="append", default=[],
+                          help="import this module first (repeatable): your own system's, a dotted "
+                          "name on sys.path or a .py file's path; its tasks register on import "
+                          "(docs/systems.md)")
+        self._imports = True
+
+    def parse_known_args(self, args=None, namespace=None):
+        if self._imports:
+            args = sys.argv[1:] if args is None else list(args)
+            self._import(scan_imports(args))
+        namespace, extras = super().parse_known_args(args, namespace)
+        if self._imports:
+            self._import(getattr(namespace, "imports", []))  # an abbreviation (--imp) too
+        return namespace, extras
+
+    def _import(self, names: list[str]) -> None:
+        try:
+            import_systems(names)
+        except SystemImportError as exc:
+            fail(self.prog, str(exc))
 
     def error(self, message: str):
         fail(self.prog, f"{message} (see {self.prog} --help)")
+

@@ -9,14 +9,20 @@ A :class:`Task` holds the system, the start state, the number of impacts and the
 cost ``J = sum_k L_k`` and the environment's reward ``-L_k`` both come from
 :meth:`Task.stage_cost`.
 
-Each system's module registers its tasks (:func:`register_task`) with the environment id that
-serves them; :func:`make_task` builds any of them by id, with every parameter as a keyword:
+Each system's module registers its tasks (:func:`register_task`) with the environment ids that
+serve them (registered with Gymnasium by that call); :func:`make_task` builds any of them by id,
+with every parameter as a keyword:
 
 * the ParkourBot (:mod:`parkour_gym.systems.parkourbot`): ``bounce-terminal``, ``bounce``,
   ``climb`` (the paper's Section VI);
 * the bat juggler (:mod:`parkour_gym.systems.juggler`): ``juggle``, ``juggle-walk``,
   ``juggle-height``;
-* the stepping-stone hopper (:mod:`parkour_gym.systems.hopper`): ``hop``.
+* the stepping-stone hopper (:mod:`parkour_gym.systems.hopper`): ``hop``;
+* a system of your own: any module that calls :func:`register_task`, loaded with ``--import``
+  (:mod:`parkour_gym.plugins`).
+
+The tables (:func:`task_ids`, :func:`env_ids`, ``TASK_IDS``) are read from the registry when
+asked, so a task registered later is seen by everything that asks later.
 
 :func:`build_task` checks and assembles the arrays of any system's task, so a task definition
 only says its defaults.
@@ -30,7 +36,10 @@ from functools import cached_property
 from typing import Any
 
 import numpy as np
+from gymnasium.envs.registration import register as gym_register
+from gymnasium.envs.registration import registry as gym_registry
 
+from parkour_gym.plugins import IMPORT_HINT
 from parkour_gym.rollout import Trajectory, as_controls, rollout
 from parkour_gym.system import HybridImpactSystem
 
@@ -47,10 +56,14 @@ class TaskEntry:
         entry_point, vector_entry_point: the environment classes (``"module:Class"``).
         spec: the system's :class:`~parkour_gym.symbolic.SystemSpec` (its environment
             convention).
-        success_threshold: cost under which an episode counts as a success.
+        success_threshold: cost under which an episode counts as a success; ``None`` (the
+            default): twice the cost of the task's own optimal plan, at least ``1e-3``,
+            computed on first use (:func:`agents.episodes.success_threshold`;
+            ``docs/systems.md``).
         versions: version number -> the default keywords of that version's id (the registered
             ``kwargs`` besides ``task``; ``gym.make`` keywords override them). Gymnasium's
             rule: a change of defaults is a new version, and an old id keeps its defaults.
+            :func:`register_task` registers every one of them with Gymnasium.
     """
 
     name: str
@@ -59,7 +72,7 @@ class TaskEntry:
     entry_point: str
     vector_entry_point: str
     spec: Any
-    success_threshold: float = 1e-3
+    success_threshold: float | None = None
     versions: Mapping[int, Mapping[str, Any]] = field(default_factory=lambda: {0: {}})
 
     def __post_init__(self):
@@ -89,15 +102,44 @@ _REGISTRY: dict[str, TaskEntry] = {}
 
 
 def register_task(entry: TaskEntry) -> None:
-    """Add a task (a system's module calls this for each of its tasks, once, on import)."""
+    """Add a task and register its environment ids with Gymnasium (a system's module calls this
+    for each of its tasks, once, on import).
+
+    Every version of :attr:`TaskEntry.env_ids` (``<Id>-v0``, ``<Id>-v1``, ...) is registered
+    with ``entry_point``, ``vector_entry_point`` and ``kwargs={"task": name, **defaults}``, so
+    ``gym.make("<Id>-v1")`` works with no ``gym.register`` by hand. Idempotent: an id already in
+    Gymnasium's registry is left as it is.
+    """
     _REGISTRY[entry.name] = entry
+    for env_id, defaults in entry.env_ids.items():
+        if env_id not in gym_registry:
+            gym_register(id=env_id, entry_point=entry.entry_point,
+                         vector_entry_point=entry.vector_entry_point,
+                         kwargs={"task": entry.name, **defaults})
 
 
 def task_entry(name: str) -> TaskEntry:
-    """The registered :class:`TaskEntry` of ``name``; ``ValueError`` naming the known ids."""
+    """The registered :class:`TaskEntry` of ``name``; ``ValueError`` naming the known ids and
+    how to load another (``--import``)."""
     if name not in _REGISTRY:
-        raise ValueError(f"unknown task {name!r}; choose one of {', '.join(_REGISTRY)}")
+        raise ValueError(f"unknown task {name!r}; choose one of {', '.join(_REGISTRY)} ({IMPORT_HINT})")
     return _REGISTRY[name]
+
+
+def env_ids() -> dict[str, str]:
+    """Every registered task's environment ids (each task's versions oldest first) -> task id,
+    read now."""
+    return {env_id: name for name, entry in _REGISTRY.items() for env_id in entry.env_ids}
+
+
+def env_task(env_id: str) -> str:
+    """The task id of environment id ``env_id``; ``ValueError`` naming the known ids and how to
+    load another (``--import``)."""
+    ids = env_ids()
+    if env_id not in ids:
+        raise ValueError(f"unknown environment id {env_id!r}; choose one of {', '.join(ids)} "
+                         f"({IMPORT_HINT})")
+    return ids[env_id]
 
 
 @dataclass(frozen=True, eq=False)
@@ -114,7 +156,8 @@ class Task:
         time_weights: ``w_k``, shape ``(N,)``.
         time_targets: ``tau_{k,d}``, shape ``(N,)``.
         tau0: start time.
-        success_threshold: cost under which an episode counts as a success.
+        success_threshold: cost under which an episode counts as a success; ``None``: the
+            registered task's rule (:attr:`TaskEntry.success_threshold`).
         options: the keyword arguments :func:`make_task` was called with (JSON-serializable).
         cold_start: optional ``cold_start(task, x0) -> (N, m)``: a guess from another start
             (:meth:`guess_from`).
@@ -129,7 +172,7 @@ class Task:
     time_weights: np.ndarray
     time_targets: np.ndarray
     tau0: float = 0.0
-    success_threshold: float = 1e-3
+    success_threshold: float | None = None
     options: dict = field(default_factory=dict)
     cold_start: Callable | None = None
 
@@ -384,7 +427,7 @@ def build_task(
         name=name, system=system, x0=x0, weights=weights, targets=targets, initial_guess=guess,
         time_weights=np.full(n_impacts, float(time_weight)), time_targets=time_targets,
         success_threshold=(task_entry(name).success_threshold if success_threshold is None
-                           else float(success_threshold)),
+                           else float(success_threshold)),  # None: the task's rule, on first use
         options=dict(options or {}), cold_start=cold_start,
     )
 
@@ -408,15 +451,14 @@ def task_ids() -> tuple[str, ...]:
 
 
 def __getattr__(name: str):
-    """``TASK_IDS`` (the registered task ids: the ParkourBot's, the juggler's, the hopper's) and
-    ``SUCCESS_THRESHOLDS`` (cost under which an episode counts a success, per task), read from
-    the registry when asked: the systems' modules import this one to register their tasks, so
-    constants computed at import time here would miss them."""
+    """``TASK_IDS`` (the registered task ids: the ParkourBot's, the juggler's, the hopper's,
+    then any other system's) and ``SUCCESS_THRESHOLDS`` (cost under which an episode counts a
+    success, per task; ``None``: twice the optimal plan's, computed on use), read from the
+    registry when asked: a constant computed at import time would miss the tasks registered
+    after it (``from parkour_gym.tasks import TASK_IDS`` copies the tuple of that moment)."""
     if name == "TASK_IDS":
         return task_ids()
     if name == "SUCCESS_THRESHOLDS":
         return {task: entry.success_threshold for task, entry in _REGISTRY.items()}
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
-
-from parkour_gym import systems as _systems  # noqa: E402,F401  (each system registers its tasks)

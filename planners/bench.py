@@ -406,6 +406,7 @@ def _single_threaded(argv: list[str] | None) -> None:
 
 def build_parser() -> argparse.ArgumentParser:
     parser = ArgumentParser(prog="parkour-bench-plan", description=__doc__.split("\n")[0])
+    parser.add_import_option()
     parser.add_argument("--repeats", type=int, default=101, help="most timed repeats per entry")
     parser.add_argument("--sizes", default="6,60,600",
                         help="comma-separated N for the gradient timings (default 6,60,600)")

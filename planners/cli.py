@@ -9,6 +9,8 @@ Examples::
     parkour-plan --task bounce --drag 0.05 --energy-as-control
     parkour-plan --task juggle-walk --json
     parkour-plan --task juggle --controls 0,0.5,0,0.5,0,0.5,0,0.5,0,0.5,0,0.5 --evaluate
+    parkour-plan --task juggle --controls -0.1,0.5,0.1,0.5 --evaluate
+    parkour-plan --import ./my_system.py --task my-task --json
     parkour-plan --task climb --method newton --options initial_trust_radius=0.1
     parkour-plan --task climb --json --out runs/climb-plan
 
@@ -28,10 +30,10 @@ from pathlib import Path
 
 import numpy as np
 
-from parkour_gym.cli import ArgumentParser, fail
+from parkour_gym.cli import ArgumentParser, fail, task_id, tasks_help
 from parkour_gym.errors import ImpactError
 from parkour_gym.files import atomic_write, check_output, new_folder
-from parkour_gym.tasks import TASK_IDS, make_task
+from parkour_gym.tasks import make_task
 from planners import DEFAULT_METHOD, DEFAULT_TOL, METHODS, REGISTRY, plan
 from planners.objective import GRADIENTS, Objective
 
@@ -107,7 +109,9 @@ def build_parser() -> argparse.ArgumentParser:
         "ParkourBot of Long, Murphey and Lynch, the bat juggler, the hopper), by the paper's "
         "explicit gradient.",
     )
-    parser.add_argument("--task", required=True, choices=TASK_IDS, help="the objective")
+    parser.add_import_option()
+    parser.add_argument("--task", required=True, type=task_id, metavar="TASK",
+                        help=f"the objective: {tasks_help()}")
     parser.add_argument("--method", default=DEFAULT_METHOD, choices=METHODS,
                         help=f"optimization method (default {DEFAULT_METHOD}, the fastest that "
                         "solved every case of parkour-bench-plan)")
@@ -169,7 +173,8 @@ def _task_from_args(args, parser):
     given = args.controls if args.controls is not None else args.angles
     if given is None:
         return make_task(args.task, **kwargs)
-    m = make_task(args.task, **{**kwargs, "n_impacts": 1}).system.control_dim
+    # the controls per impact of the task as the user asks for it (a task may need N >= 2)
+    m = make_task(args.task, **kwargs).system.control_dim
     per_impact = m if args.controls is not None else 1
     flag = "--controls" if args.controls is not None else "--angles"
     if len(given) % per_impact:

@@ -86,6 +86,7 @@ def plot_case(name: str, result: PlanResult, path: Path) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     parser = ArgumentParser(prog="parkour-paper", description=__doc__.split("\n")[1])
+    parser.add_import_option()
     parser.add_argument("--out", type=Path, default=None,
                         help="folder for table.md, results.json and the figures (new)")
     parser.add_argument("--force", action="store_true", help="write into an existing --out")

@@ -75,6 +75,55 @@ def test_evaluate_prints_cost_and_gradient_without_optimizing():
     assert out["grad_norm"] == pytest.approx(np.linalg.norm(out["gradient"]))
 
 
+@pytest.mark.parametrize("form", ["space", "equals"])
+def test_a_list_may_start_with_a_negative_number(form):
+    """``--controls -0.1,0.5`` (a tilt is negative as often as not), with or without ``=``, and
+    exponents: argparse alone takes ``-0.1,0.5`` for an unknown option."""
+    def option(name, value):
+        return [f"{name}={value}"] if form == "equals" else [name, value]
+
+    out = run_json("--task", "juggle", *option("--controls", "-0.1,0.5,-1e-2,5e-1"),
+                   *option("--x0", "-0.05,1,-.1,0"), "--evaluate")
+    assert out["controls"] == [-0.1, 0.5, -0.01, 0.5]
+    task = make_task("juggle", n_impacts=2, x0=[-0.05, 1.0, -0.1, 0.0])
+    assert out["cost"] == pytest.approx(task.cost([[-0.1, 0.5], [-0.01, 0.5]]), rel=1e-12)
+    out = run_json("--task", "juggle", *option("--angles", "-0.1,-2e-2"), "--evaluate")
+    assert out["controls"] == [-0.1, 0.0, -0.02, 0.0]
+
+
+@pytest.mark.parametrize("n", [2, 3, 5])
+def test_juggle_walk_takes_controls_for_every_n(n):
+    controls = [v for k in range(n) for v in ((-1) ** k * 0.05, 0.5)]  # tilts back and forth
+    out = run_json("--task", "juggle-walk", f"--controls={','.join(map(str, controls))}", "--evaluate")
+    assert out["controls"] == controls
+    assert out["cost"] == pytest.approx(make_task("juggle-walk", n_impacts=n).cost(
+        np.reshape(controls, (n, 2))), rel=1e-12)
+    out = run_json("--task", "juggle-walk", "--n-impacts", str(n), "--controls",
+                   ",".join(map(str, controls)), "--evaluate")
+    assert out["controls"] == controls
+
+
+def test_every_command_takes_a_negative_number_as_a_value():
+    """No option of any command looks like a negative number, so argparse gives every value
+    that starts with one (``-1``, ``-.5``, ``-1e-3``, ``-0.1,0.5``) to its option."""
+    from agents import compare, datasets, evaluate, train_cli, tune
+    from parkour_gym.cli import NEGATIVE_NUMBER, ArgumentParser
+    from planners import bench
+    from planners.cli import build_parser
+
+    for parser in (build_parser(), bench.build_parser(), train_cli.build_parser(), compare.build_parser(),
+                   evaluate.build_parser(), datasets.build_parser(), tune.build_parser()):
+        assert parser._negative_number_matcher is NEGATIVE_NUMBER
+        assert not parser._has_negative_number_optionals
+    parser = ArgumentParser(prog="demo")
+    parser.add_argument("--values", type=float, nargs="+")
+    parser.add_argument("--list")
+    args = parser.parse_args(["--values", "-1e-3", "-.5", "2", "--list", "-1,-2e3"])
+    assert args.values == [-1e-3, -0.5, 2.0] and args.list == "-1,-2e3"
+    with pytest.raises(SystemExit):
+        parser.parse_args(["--values", "1", "-x"])  # an unknown option is still one
+
+
 def test_console_script_human_output():
     proc = subprocess.run([str(BIN / "parkour-plan"), "--task", "bounce", "--n-impacts", "2",
                            "--angles", "0.785398,2.356194", "--evaluate"],

@@ -102,7 +102,7 @@ def test_a_poisoned_model_zip_is_evaluated_and_warm_started_without_running(run_
     proc = command("evaluate", run, "--conditions", "nominal", "--out", tmp_path / "eval",
                    "--no-figures", "--quiet")
     assert proc.returncode == 0, proc.stderr
-    warm = command("train", "--task", "bounce", "--warm-start", run, "--timesteps", 64,
+    warm = command("train_cli", "--task", "bounce", "--warm-start", run, "--timesteps", 64,
                    "--hyperparams", "n_steps=32", "batch_size=32", "--n-envs", 2, "--eval-freq", 0,
                    "--n-eval-episodes", 1, "--out", tmp_path / "warm")
     assert warm.returncode == 0, warm.stderr
@@ -189,13 +189,13 @@ BAD_TRAIN = [
 def test_train_refuses_bad_input_before_any_work(tmp_path, args, word, capsys):
     out = [] if "--out" in args else ["--out", str(tmp_path / "run")]
     steps = [] if "--timesteps" in args else ["--timesteps", "64"]
-    proc = in_process("train", *args, *out, *steps, cwd=tmp_path, capsys=capsys)
+    proc = in_process("train_cli", *args, *out, *steps, cwd=tmp_path, capsys=capsys)
     refused(proc, word)
     assert not (tmp_path / "run").exists()
 
 
 def test_resume_refuses_other_settings(run_folder, capsys):
-    refused(in_process("train", "--resume", run_folder, "--algo", "sac", capsys=capsys), "--algo")
+    refused(in_process("train_cli", "--resume", run_folder, "--algo", "sac", capsys=capsys), "--algo")
 
 
 def test_imitate_refuses_non_finite_noise(tmp_path, capsys):
@@ -219,7 +219,7 @@ def test_sigint_saves_and_resume_continues(tmp_path):
     out = tmp_path / "run"
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     proc = subprocess.Popen(
-        [sys.executable, "-m", "agents.train", "--task", "bounce", "--algo", "sac", "--timesteps", "100000",
+        [sys.executable, "-m", "agents.train_cli", "--task", "bounce", "--algo", "sac", "--timesteps", "100000",
          "--eval-freq", "100", "--n-eval-episodes", "1", "--n-envs", "1", "--checkpoint-every", "1",
          "--hyperparams", "learning_starts=50", "buffer_size=5000", "--out", str(out)],
         cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
@@ -237,7 +237,7 @@ def test_sigint_saves_and_resume_continues(tmp_path):
     model, _, _ = runs.load_run(out)
     before = runs.load_evaluations(out)["timesteps"]
     done = summary["env_steps"]
-    resumed = command("train", "--resume", out, "--timesteps", done + 200)
+    resumed = command("train_cli", "--resume", out, "--timesteps", done + 200)
     assert resumed.returncode == 0, resumed.stderr
     assert "resumed" in resumed.stdout
     summary = runs.read_summary(out)

@@ -12,12 +12,13 @@ import numpy as np
 import pytest
 import yaml
 
-from agents import runs, train
+from agents import hyperparameters, runs, train
 from agents.episodes import evaluate, load_policies
-from agents.train import load_hyperparams, main
+from agents.hyperparameters import load_hyperparams
+from agents.train_cli import main
 from parkour_gym.tasks import TASK_IDS
 
-TRAIN = [sys.executable, "-m", "agents.train", "--no-progress", "--n-eval-episodes", "1"]
+TRAIN = [sys.executable, "-m", "agents.train_cli", "--no-progress", "--n-eval-episodes", "1"]
 #: Off-policy algorithms start learning after 100 steps so a 300-step run does update.
 SMALL = {"ppo": ["n_steps=32", "batch_size=32"], "sac": ["learning_starts=100", "batch_size=32"],
          "td3": ["learning_starts=100", "batch_size=32"]}
@@ -174,7 +175,7 @@ def test_hyperparameters_are_read_as_rl_zoo_reads_them(tmp_path, monkeypatch):
             assert train.entry_key(algo, runs.TASK_ENV_IDS[task]) == runs.TASK_ENV_IDS[task]
     (tmp_path / "ppo.yml").write_text("ParkourBot-Climb-v0:\n  n_timesteps: 10\n"
                                       "default:\n  n_timesteps: 20\n  n_envs: 2\n")
-    monkeypatch.setattr(train, "HYPERPARAMS_DIR", tmp_path)
+    monkeypatch.setattr(hyperparameters, "HYPERPARAMS_DIR", tmp_path)
     assert load_hyperparams("ppo", "climb") == {"n_timesteps": 10}
     assert load_hyperparams("ppo", "bounce") == {"n_timesteps": 20, "n_envs": 2}
     assert load_hyperparams("ppo", "ParkourBot-Climb-v0", {"n_envs": 3}) == {"n_timesteps": 10, "n_envs": 3}

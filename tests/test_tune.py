@@ -59,7 +59,7 @@ def test_dotted_keys_merge_into_the_entry():
 
 
 def test_train_command_round_trips_the_values(tmp_path):
-    from agents.train import parse_key_values
+    from agents.train_cli import parse_key_values
 
     settings = {"task": "climb", "algo": "ppo", "timesteps": 1000, "n_evaluations": 4, "n_eval_episodes": 1,
                 "seed": 3}

@@ -57,10 +57,7 @@ if __name__ == "__main__":
     result = plan(task, method="newton")                              # exact Hessian, generated
     print("energies:", result.x[:, 0].round(4), "cost:", result.cost)
 
-    gym.register("BouncingBall-Apex-v0", entry_point="parkour_gym.envs.impact:ImpactEnv",
-                 vector_entry_point="parkour_gym.envs.impact:ImpactVectorEnv",
-                 kwargs={"task": "ball-apex"})
-    env = gym.make("BouncingBall-Apex-v0")
+    env = gym.make("BouncingBall-Apex-v0")                             # register_task registered it
     obs, info = env.reset(seed=0)
     total = sum(env.step(action)[1] for action in result.x)             # replay the plan
     print("return:", total, "= -J:", -result.cost)

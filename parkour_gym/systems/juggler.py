@@ -200,5 +200,5 @@ for _name, _env_id in (("juggle", "Juggler-v0"), ("juggle-walk", "Juggler-Walk-v
                        ("juggle-height", "Juggler-Height-v0")):
     register_task(TaskEntry(_name, make_juggler_task, _env_id,
                             "parkour_gym.envs.juggler:JugglerEnv",
-                            "parkour_gym.envs.juggler:JugglerVectorEnv", SPEC,
+                            "parkour_gym.envs.juggler:JugglerVectorEnv", SPEC, success_threshold=1e-3,
                             versions=ENV_VERSIONS))

@@ -345,5 +345,5 @@ for _name, _env_id in (("bounce-terminal", "ParkourBot-BounceTerminal-v0"),
                        ("bounce", "ParkourBot-Bounce-v0"), ("climb", "ParkourBot-Climb-v0")):
     register_task(TaskEntry(_name, make_parkourbot_task, _env_id,
                             "parkour_gym.envs.parkour:ParkourBotEnv",
-                            "parkour_gym.envs.parkour:ParkourBotVectorEnv", SPEC,
+                            "parkour_gym.envs.parkour:ParkourBotVectorEnv", SPEC, success_threshold=1e-3,
                             versions=ENV_VERSIONS))
