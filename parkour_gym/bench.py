@@ -133,6 +133,37 @@ def bench_vector(env_id: str, n: int, env_steps: int, repeats: int) -> tuple[flo
     return n * steps / t_ours, n * steps / t_cartpole
 
 
+#: (label, env id measured, its keywords, closed-form env id, aim): the guard-only and integrated
+#: paths against the closed form of the same system (planners.twin_bench has the planner's).
+TWIN_PAIRS = (
+    ("juggler, guard only", "JugglerGuard-v1", {}, "Juggler-v1", 2.0),
+    ("ParkourBot, guard only", "ParkourBotGuard-Bounce-v1", {}, "ParkourBot-Bounce-v1", 2.0),
+    ("hopper, guard only", "Hopper-Stones-v1", {}, "HopperClosed-Stones-v1", 2.0),
+    ("ParkourBot, integrated drag flight", "ParkourBot-Bounce-v1", {"drag": 0.05},
+     "ParkourBot-Bounce-v1", None),
+)
+
+
+def bench_twins(n: int, env_steps: int, repeats: int) -> list[tuple]:
+    """``(label, env id, steps/s, closed-form steps/s, aim)`` of :data:`TWIN_PAIRS` at ``n``
+    sub-environments, the two vector envs taking turns (random actions in the box, fixed)."""
+    import parkour_gym.systems.twins  # noqa: F401  (registers the twins' ids)
+
+    steps = min(max(21, env_steps // n), MAX_VECTOR_STEPS)
+    rows = []
+    for label, env_id, kwargs, peer_id, aim in TWIN_PAIRS:
+        envs = [gym.make_vec(env_id, num_envs=n, vectorization_mode="vector_entry_point", **kwargs),
+                gym.make_vec(peer_id, num_envs=n, vectorization_mode="vector_entry_point")]
+        space = envs[0].action_space
+        space.seed(0)
+        actions = [space.sample() for _ in range(7)]
+        times = best_times([vector_step_loop(env, actions, steps) for env in envs], repeats)
+        rows.append((label, env_id, n * steps / times[0], n * steps / times[1], aim))
+        for env in envs:
+            env.close()
+    return rows
+
+
 def verdict(met: bool) -> str:
     return "MET" if met else "NOT MET"
 
@@ -203,6 +234,9 @@ def main(argv: Sequence[str] | None = None) -> None:
                         help="env-steps (N x steps) per timed loop of the vector benchmark")
     parser.add_argument("--startup", action="store_true",
                         help="measure import and gym.make in fresh processes instead")
+    parser.add_argument("--twins", action="store_true",
+                        help="step only the guard-only and integrated-flight vector envs "
+                             "against the closed form of the same system (N = 1024)")
     args = parser.parse_args(argv)
     if args.repeats < 1 or args.single_steps < 1 or args.env_steps < 1 or min(args.n_envs) < 1:
         parser.error("--repeats, --single-steps, --env-steps and --n-envs must be positive")
@@ -215,6 +249,16 @@ def main(argv: Sequence[str] | None = None) -> None:
           f"load average {load}; Python {platform.python_version()}, numpy {np.__version__}, "
           f"gymnasium {gym.__version__}")
     print(f"best of {args.repeats} timed loops per figure\n")
+
+    if args.twins:
+        print("vector env, N = 1024: each path against the closed form of the same system "
+              "(time ratio)")
+        for label, env_id, sps, sps_closed, aim in bench_twins(1024, args.env_steps, args.repeats):
+            ratio = sps_closed / sps
+            target = f"<= {aim:g}: {verdict(ratio <= aim)}" if aim else "compiled (no aim)"
+            print(f"  {label:<36} {env_id:<26} {sps:>10.3g} vs {sps_closed:>10.3g} steps/s "
+                  f"{ratio:5.2f}x  {target}")
+        return
 
     t_parkour, t_cartpole = bench_single(args.single_steps, args.repeats)
     ratio = t_parkour / t_cartpole

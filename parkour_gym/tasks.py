@@ -423,6 +423,9 @@ def build_task(
     if time_targets.shape != (n_impacts,) or not np.isfinite(time_targets).all():
         raise ValueError(f"time_targets must be finite with shape ({n_impacts},), got "
                          f"{time_targets.tolist()}")
+    reversed_guard = system.guard_failure(x0, system.impact_inputs(1, guess[0]))
+    if reversed_guard:
+        raise ValueError(f"task {name!r}: {reversed_guard}")
     return Task(
         name=name, system=system, x0=x0, weights=weights, targets=targets, initial_guess=guess,
         time_weights=np.full(n_impacts, float(time_weight)), time_targets=time_targets,

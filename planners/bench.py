@@ -414,6 +414,9 @@ def build_parser() -> argparse.ArgumentParser:
                         help="comma-separated N of the long climbs (default 100,1000; '' skips)")
     parser.add_argument("--methods", default=",".join(METHODS),
                         help=f"comma-separated methods (default all: {','.join(METHODS)})")
+    parser.add_argument("--twins", action="store_true",
+                        help="time only the guard-only and integrated-flight gradients and "
+                             "rollouts against the closed form of the same system (N = 8)")
     return parser
 
 
@@ -444,6 +447,13 @@ def main(argv: list[str] | None = None) -> int:
     threads = ", ".join(f"{v}={os.environ.get(v)}" for v in THREAD_VARIABLES)
     print(f"# parkour-bench-plan: Python {platform.python_version()}, numpy {np.__version__}, "
           f"torch {torch_version}, {os.cpu_count()} CPUs, {threads}")
+    if args.twins:
+        from planners.twin_bench import twin_rows, twins_table
+
+        print("\n## Each path against the closed form of the same system (Objective.gradient, "
+              "task.rollout; the two take turns)\n")
+        print(twins_table(twin_rows()))
+        return 0
     print(f"\n## The paper's cases to ||grad|| < {DEFAULT_TOL:g}\n")
     method_rows = bench_methods(methods, args.repeats)
     print(methods_table(method_rows))
