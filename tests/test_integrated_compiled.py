@@ -151,6 +151,20 @@ def test_no_crossing_within_max_flight_time(pair):
         assert err.value.reason == "flight_too_long"  # the drag ParkourBot's no_impact_reason
 
 
+def test_a_non_finite_flow_ends_the_integration(pair):
+    """A flow that overflows fails as the fallback fails (``no_impact``), and a NaN Jacobian
+    gives a NaN row; neither hangs (a NaN step size is rejected to the end)."""
+    system, twin = pair
+    x, u = [0.0, 0.0, 1e200, 1e200], [0.7, 0.0]
+    for s in (system, twin):
+        with pytest.raises(ImpactError) as err, np.errstate(all="ignore"):
+            s.step(1, x, u)
+        assert err.value.reason == "flight_too_long"
+    d_tau_d_state = system.compiled_kernel("flight_jacobian")(
+        np.zeros((1, 4)), np.zeros((1, 2)), np.ones(1), system._P)[0]
+    assert np.isnan(d_tau_d_state).all()
+
+
 def test_flight_derivatives_equal_scipy(pair):
     system, twin = pair
     X, U = random_rows(np.random.default_rng(1), 200)

@@ -349,10 +349,11 @@ def integrate(y0, t_end, n, U, P, locate):
     g = _event(y, U, P) if locate else 0.0
     while t < t_end:
         min_step = 10.0 * (numpy.nextafter(t, math.inf) - t)
-        h_abs = max(h_abs, min_step)
+        if not h_abs >= min_step:  # a NaN estimate too (the comparisons are written so)
+            h_abs = min_step
         rejected = False
         while True:
-            if h_abs < min_step:
+            if not h_abs >= min_step:
                 return -1, t, y
             t_new = min(t + h_abs, t_end)
             h = t_new - t
@@ -369,7 +370,8 @@ def integrate(y0, t_end, n, U, P, locate):
                 h_abs *= factor
                 break
             # a NaN error is rejected too, and shrinks the step until it is below rounding
-            h_abs *= max(_MIN_FACTOR, _SAFETY * error ** _ERROR_EXPONENT)
+            factor = _SAFETY * error ** _ERROR_EXPONENT
+            h_abs *= factor if factor > _MIN_FACTOR else _MIN_FACTOR
             rejected = True
         if locate:
             g_new = _event(y_new, U, P)
