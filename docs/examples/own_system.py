@@ -53,7 +53,7 @@ if __name__ == "__main__":
     from planners.checks import check_gradient
 
     task = make_task("ball-apex")
-    print("gradient check (relative error):", check_gradient(task, task.initial_guess))
+    print("gradient check (largest absolute error):", check_gradient(task, task.initial_guess))
     result = plan(task, method="newton")                              # exact Hessian, generated
     print("energies:", result.x[:, 0].round(4), "cost:", result.cost)
 
