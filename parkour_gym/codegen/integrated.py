@@ -24,11 +24,6 @@ from parkour_gym.codegen.numpy_kernels import PREAMBLE
 from parkour_gym.codegen.printers import Writer
 
 
-def integrated_source(spec, controls: tuple[str, ...]) -> str:
-    """The numpy kernel module of a flight given by its vector field (:func:`integrated_sources`)."""
-    return integrated_sources(spec, controls)[0]
-
-
 def integrated_sources(spec, controls: tuple[str, ...]) -> tuple[str, str]:
     """The numpy and the compiled (numba) kernel modules of a flight given by its vector field.
 
