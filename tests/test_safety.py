@@ -219,7 +219,8 @@ def test_sigint_saves_and_resume_continues(tmp_path):
     out = tmp_path / "run"
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     proc = subprocess.Popen(
-        [sys.executable, "-m", "agents.train_cli", "--task", "bounce", "--algo", "sac", "--timesteps", "100000",
+        [sys.executable, "-m", "agents.train_cli", "--task", "bounce", "--algo", "sac",
+         "--timesteps", "100000",
          "--eval-freq", "100", "--n-eval-episodes", "1", "--n-envs", "1", "--checkpoint-every", "1",
          "--hyperparams", "learning_starts=50", "buffer_size=5000", "--out", str(out)],
         cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)

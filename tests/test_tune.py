@@ -71,6 +71,18 @@ def test_train_command_round_trips_the_values(tmp_path):
     assert given == overrides("ppo", "climb", values)
 
 
+def test_a_trial_imports_what_its_worker_imported(tmp_path, monkeypatch):
+    """``parkour-tune --import M`` passes ``--import M`` on to every trial's ``parkour-train``."""
+    from parkour_gym import plugins
+
+    settings = {"task": "climb", "algo": "ppo", "timesteps": 1000, "n_evaluations": 4, "n_eval_episodes": 1,
+                "seed": 3}
+    assert "--import" not in train_command(settings, {}, tmp_path / "run")
+    monkeypatch.setitem(plugins._IMPORTED, "/elsewhere/my_system.py", plugins)
+    command = train_command(settings, {}, tmp_path / "run")
+    assert command[command.index("--import") + 1] == "/elsewhere/my_system.py"
+
+
 @pytest.mark.parametrize("text, message", [
     ("lr: {float: [1, 0]}", "lr: expected [low, high]"),
     ("lr: {float: [0, 1], log: true}", "low > 0 with log"),
