@@ -133,6 +133,25 @@ def test_the_event_is_found_for_short_flights(pair, duration):
     assert crossing(system, twin, x, theta) == pytest.approx(duration, rel=0.1)
 
 
+@settings(max_examples=40, deadline=None)
+@given(exponent=st.floats(-6.0, 0.5), v1=st.floats(0.2, 3.0), v2=st.floats(-3.0, 3.0),
+       theta=st.floats(0.05, math.pi / 2 - 0.05), right=st.booleans())
+def test_the_event_is_found_for_any_duration(pair, exponent, v1, v2, theta, right):
+    """The foot ``v1 10^exponent`` short of the wall ahead (right or left, mirrored): the
+    crossing of both systems agrees, near that duration while drag has not acted yet."""
+    system, twin = pair
+    gap = v1 * 10.0**exponent
+    side = 1.0 if right else -1.0
+    x = [side * (system.params.d - system.params.l * math.cos(theta) - gap), 0.0, side * v1, v2]
+    theta = theta if right else math.pi - theta
+    T, x_minus = system.flight(1, x, 0.0, [theta, 0.0])  # the flight alone (no impact checks)
+    T_ref, x_minus_ref = twin.flight(1, x, 0.0, [theta, 0.0])
+    assert T == pytest.approx(T_ref, rel=1e-9, abs=1e-15)
+    np.testing.assert_allclose(x_minus, x_minus_ref, rtol=1e-9, atol=1e-12)
+    if exponent < -2:
+        assert T == pytest.approx(10.0**exponent, rel=1e-2)
+
+
 def test_the_event_is_found_for_long_flights():
     """Drifting 0.05 m/s toward a wall 0.3 away, through a deep floor: about 9.7 s (drag slows
     the drift as the body falls; 0.4 away it never arrives within the 20 s)."""
