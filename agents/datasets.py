@@ -482,12 +482,26 @@ def episode_seeds(dataset) -> list[int | None]:
     return [m.get("seed") for m in dataset.storage.get_episode_metadata(dataset.episode_indices)]
 
 
+def recovered_env(dataset) -> gym.Env:
+    """The env a dataset was recorded in, as ``dataset.recover_environment()`` makes it, but from
+    the project's registry: its env spec's id must be registered with the same entry point
+    (a dataset is data: its spec names no module to import), ``ValueError`` otherwise."""
+    spec = dataset.env_spec
+    if spec is None:
+        raise ValueError(f"dataset {dataset.id} has no env spec")
+    env_id = runs.registered_env_id(spec.id, f"dataset {dataset.id}")
+    if gym.spec(env_id).entry_point != spec.entry_point:
+        raise ValueError(f"dataset {dataset.id}: its env spec's entry point {spec.entry_point!r} "
+                         f"is not {env_id}'s ({gym.spec(env_id).entry_point!r})")
+    return runs.make_raw_env(env_id, **(spec.kwargs or {}))
+
+
 def replay_dataset(dataset, env: gym.Env | None = None) -> list[dict]:
     """Replay every episode's actions in the recovered env, reset with the episode's seed.
 
     Args:
         dataset: a ``MinariDataset``.
-        env: the env to replay in (default ``dataset.recover_environment()``).
+        env: the env to replay in (default :func:`recovered_env`).
 
     Returns:
         One dict per episode: ``seed``, ``steps``, ``rewards_equal`` (the rewards reproduce
@@ -495,10 +509,7 @@ def replay_dataset(dataset, env: gym.Env | None = None) -> list[dict]:
     """
     own = env is None
     if own:
-        with warnings.catch_warnings():
-            warnings.filterwarnings("ignore", message=r".*is out of date\. You should consider",
-                                    category=DeprecationWarning)
-            env = dataset.recover_environment()
+        env = recovered_env(dataset)
     results = []
     for episode, seed in zip(dataset.iterate_episodes(), episode_seeds(dataset), strict=True):
         obs, _ = env.reset(seed=seed)

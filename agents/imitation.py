@@ -346,6 +346,8 @@ def load_dataset(dataset):
 def dataset_task(dataset) -> str:
     """The task of a dataset's env spec (``kwargs["task"]``), else ``ValueError``."""
     spec = dataset.env_spec
+    if spec is not None:
+        runs.registered_env_id(spec.id, f"dataset {dataset.id}")
     task = None if spec is None else (spec.kwargs or {}).get("task")
     if task not in runs.TASK_ENV_IDS:
         raise ValueError(f"dataset {dataset.id}: its env spec names no registered task "
@@ -379,7 +381,9 @@ def demonstrations_from_dataset(dataset, env: gym.Env, gamma: float = 0.99) -> D
     if dataset.observation_space.shape != env.observation_space.shape:
         raise ValueError(f"dataset {dataset.id} has observations of shape "
                          f"{dataset.observation_space.shape}, the env {env.observation_space.shape}")
-    source_env = runs.make_raw_env(dataset.env_spec.id, **dataset.env_spec.kwargs)
+    from agents.datasets import recovered_env
+
+    source_env = recovered_env(dataset)
     source = source_env.unwrapped
     if tuple(source.layout.inputs) != tuple(base.layout.inputs):
         raise ValueError(f"dataset {dataset.id}'s actions set the inputs {source.layout.inputs}, the "

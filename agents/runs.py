@@ -234,10 +234,32 @@ def resolve_env_kwargs(task: str, env_kwargs: dict | None = None) -> dict:
     return {**base_env_kwargs(task), **(env_kwargs or {})}
 
 
+def registered_env_id(env_id, source: str = "") -> str:
+    """``env_id`` if it is one of the project's registered ids (the built-in systems' and the
+    ``--import``ed ones'), else ``ValueError`` naming ``source`` (the file it was read from).
+
+    An id read from a file is looked up, never imported: Gymnasium's ``module:Env`` syntax would
+    import ``module`` from a string someone else wrote (a run's ``config.yaml``, a Minari
+    dataset's env spec, an RL Zoo folder's name).
+    """
+    from parkour_gym.tasks import env_ids
+
+    where = f"{source}: " if source else ""
+    if not isinstance(env_id, str) or ":" in env_id:
+        raise ValueError(f"{where}environment id {env_id!r} names a module to import; only the "
+                         "registered ids are used (load your own system's module with --import)")
+    if env_id not in env_ids():
+        raise ValueError(f"{where}unknown environment id {env_id!r}; known: "
+                         f"{', '.join(env_ids())} (load your own system's module with --import)")
+    return env_id
+
+
 def make_raw_env(env_id: str, **kwargs) -> gym.Env:
-    """``gym.make(env_id, **kwargs)``, without Gymnasium's "out of date, upgrade to v1" warning
-    for the ``-v0`` ids the agents use on purpose (the paper's convention, so that results
-    reproduce; a user of the CLIs cannot act on that warning)."""
+    """``gym.make(env_id, **kwargs)`` of a registered id (:func:`registered_env_id`), without
+    Gymnasium's "out of date, upgrade to v1" warning for the ``-v0`` ids the agents use on
+    purpose (the paper's convention, so that results reproduce; a user of the CLIs cannot act
+    on that warning)."""
+    registered_env_id(env_id)
     with warnings.catch_warnings():
         warnings.filterwarnings("ignore", message=r".*is out of date\. You should consider",
                                 category=DeprecationWarning)

@@ -121,7 +121,7 @@ def load_zoo_run(folder: str | Path, device: str = "cpu"):
     configs = sorted(folder.glob("*/config.yml"))
     if not configs:
         raise FileNotFoundError(f"{folder} is not an RL Zoo run folder (no <env_id>/config.yml)")
-    env_id = configs[0].parent.name
+    env_id = runs.registered_env_id(configs[0].parent.name, str(configs[0].parent))
     model_path = folder / f"{env_id}.zip"
     if not model_path.is_file():
         raise FileNotFoundError(f"{folder} has no {model_path.name}")
@@ -154,7 +154,7 @@ def zoo_eval_env(env_id: str, hyperparams: dict[str, Any], env_kwargs: dict | No
         ValueError: for a wrapper other than the project's (a run's files are data: nothing
             else is imported from them).
     """
-    env = gym.make(env_id, **(env_kwargs or {}))
+    env = runs.make_raw_env(env_id, **(env_kwargs or {}))
     for item in hyperparameters._wrapper_list(hyperparams.get("env_wrapper")):
         name = hyperparameters._wrapper_name(item)
         kwargs = dict(item[name] or {}) if isinstance(item, dict) else {}

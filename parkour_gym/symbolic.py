@@ -261,8 +261,8 @@ class SymbolicSystem(HybridImpactSystem):
         return getattr(self._fast, name, None) if self._fast is not self._kernels else None
 
     def compiled_planner(self, job, x0, tau0, xi, weights, targets, time_weights, time_targets):
-        """The generated module's compiled ``linearize`` or ``gradient`` (closed-form flights
-        with numba; else ``None``)."""
+        """The generated module's compiled ``linearize`` or ``gradient`` (with numba, for every
+        kind of flight; else ``None``)."""
         kernel = self.compiled_kernel(job)
         if kernel is None:
             return None

@@ -73,3 +73,60 @@ def test_a_marked_folder_of_the_project_is_still_replaced(tmp_path):
     assert not (run / "data.txt").exists()
     assert json.loads((run / MARKER_FILE).read_text())["kind"] == "output"
     assert os.listdir(run) == [MARKER_FILE]
+
+
+# -- files choose no module to import ----------------------------------------------------------
+
+
+@pytest.fixture
+def planted(tmp_path, monkeypatch):
+    """A module on sys.path whose import leaves a marker file (it must never run)."""
+    marker = tmp_path / "ran"
+    for name in ("run_helpers", "zoohelpers", "this_helper"):
+        (tmp_path / f"{name}.py").write_text(f"open({str(marker)!r}, 'w').write('ran')\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    return marker
+
+
+def test_an_env_id_from_a_run_config_is_looked_up_not_imported(planted):
+    from agents import runs
+
+    with pytest.raises(ValueError, match="names a module to import"):
+        runs.make_raw_env("run_helpers:ParkourBot-Bounce-v0")
+    with pytest.raises(ValueError, match="unknown environment id 'Nope-v0'.*--import"):
+        runs.registered_env_id("Nope-v0", "config.yaml")
+    assert not planted.exists()
+
+
+def test_a_zoo_folder_name_imports_nothing(planted, tmp_path):
+    pytest.importorskip("stable_baselines3")
+    from agents.zoo import load_zoo_run
+
+    run = tmp_path / "logs" / "ppo" / "zoo_1"
+    (run / "zoohelpers:ParkourBot-Climb-v0").mkdir(parents=True)
+    (run / "zoohelpers:ParkourBot-Climb-v0" / "config.yml").write_text("[]\n")
+    with pytest.raises(ValueError, match="names a module to import"):
+        load_zoo_run(run)
+    assert not planted.exists()
+
+
+def test_a_dataset_env_spec_imports_nothing(planted):
+    from types import SimpleNamespace
+
+    from gymnasium.envs.registration import EnvSpec
+
+    pytest.importorskip("minari")
+    from agents.datasets import recovered_env
+    from agents.imitation import dataset_task
+
+    spec = EnvSpec("this_helper:ParkourBot-Bounce-v1", entry_point="this_helper:Env",
+                   kwargs={"task": "bounce"})
+    dataset = SimpleNamespace(id="planted/bounce-v0", env_spec=spec)
+    for load in (dataset_task, recovered_env):
+        with pytest.raises(ValueError, match="planted/bounce-v0.*names a module to import"):
+            load(dataset)
+    other = SimpleNamespace(id="planted/bounce-v0", env_spec=EnvSpec(
+        "ParkourBot-Bounce-v1", entry_point="this_helper:Env", kwargs={"task": "bounce"}))
+    with pytest.raises(ValueError, match="entry point 'this_helper:Env' is not"):
+        recovered_env(other)
+    assert not planted.exists()

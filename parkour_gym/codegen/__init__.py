@@ -14,6 +14,8 @@ kernels, in layers that import only downward:
   :mod:`~parkour_gym.codegen.autograd` (torch and JAX steps), and
   :mod:`~parkour_gym.codegen.integrated` (a flight given by its vector field);
 * :mod:`~parkour_gym.codegen.roots`: the exact first crossing of a polynomial guard;
+  :mod:`~parkour_gym.codegen.integrator`: the compiled DOP853 with event location of an
+  integrated flight (both copied into the generated modules);
 * :mod:`~parkour_gym.codegen.cache`: the cache folder, the key and the loading.
 
 Kernel signatures (``n`` states, ``M`` impact inputs of which ``m`` are controls, ``p`` the

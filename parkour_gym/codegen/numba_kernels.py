@@ -71,7 +71,7 @@ def compiled_step_batch(x, u, params) -> str:
 
 
 def compiled_planner(n: int, m: int, M: int, p: int) -> str:
-    """The planner's kernels, compiled (closed-form flights): ``linearize`` and ``gradient``.
+    """The planner's kernels, compiled (every flight): ``linearize`` and ``gradient``.
 
     ``linearize(x0 (n,), tau0, U (N, M), W (N, n, n), R (N, n), TW (N,), TT (N,), P) -> (code,
     k, taus, X_minus, X_plus, C, Gamma, Upsilon, d_tau_d_state, d_tau_d_control, phi, f_start,

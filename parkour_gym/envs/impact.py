@@ -452,7 +452,7 @@ class ImpactVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
 
     Each sub-environment is exactly the single environment with the same keyword arguments
     (the vector env keeps one as its template for the task, spaces and options). A system with
-    a compiled ``vector_step`` (closed-form flights with numba) is stepped by it: one compiled
+    a compiled ``vector_step`` (every system with numba) is stepped by it: one compiled
     pass over the rows doing the action's inputs, the impact noise, the flight and impact (the
     scalar kernels the single env steps), the failure code, the stage cost, the reward, the
     autoreset and the observation. Otherwise the system's ``step_batch`` with rewards from
@@ -615,7 +615,7 @@ class ImpactVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
 
     def _fused_arguments(self, template: ImpactEnv) -> dict | None:
         """The constant arguments of the system's compiled ``vector_step`` (``None``: the system
-        has none, e.g. numba missing or a flight not in closed form; :meth:`step` then runs
+        has none, e.g. numba missing or PARKOUR_GYM_NO_NUMBA set; :meth:`step` then runs
         ``step_batch`` and numpy)."""
         kernel = self.task.system.compiled_kernel("vector_step")
         if kernel is None:
