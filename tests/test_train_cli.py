@@ -16,7 +16,7 @@ from agents import hyperparameters, runs, train
 from agents.episodes import evaluate, load_policies
 from agents.hyperparameters import load_hyperparams
 from agents.train_cli import main
-from parkour_gym.tasks import TASK_IDS
+from parkour_gym.tasks import TASK_IDS, task_ids
 
 TRAIN = [sys.executable, "-m", "agents.train_cli", "--no-progress", "--n-eval-episodes", "1"]
 #: Off-policy algorithms start learning after 100 steps so a 300-step run does update.
@@ -158,8 +158,9 @@ def test_base_env_kwargs_come_from_the_system_convention():
     assert runs.resolve_env_kwargs("bounce", {"penalty": 2.0}) == {"action_mode": "toward_wall",
                                                                    "penalty": 2.0}
     assert runs.resolve_env_kwargs("bounce", {"action_mode": "paper"}) == {"action_mode": "paper"}
-    assert set(runs.TASK_ENV_IDS) == set(TASK_IDS)
-    for task in TASK_IDS:
+    # read when used: the tasks registered now (other tests' imports add theirs)
+    assert set(runs.TASK_ENV_IDS) == set(task_ids())
+    for task in TASK_IDS:  # the built-in tasks, as collected
         env = runs.make_env(task)
         convention = env.unwrapped.convention
         assert env.unwrapped.action_mode == convention.agents_mode

@@ -14,8 +14,8 @@ The functions use only floats, loops and one array, so the same source runs as p
 numpy kernels) and compiled by numba (the generated modules copy it; see
 :func:`parkour_gym.codegen.numba_kernels.numba_source`).
 
->>> first_crossing(numpy.array([4.905, -0.05, -1e-12]), 3.0)  # a ball rising at 0.05 m/s
-0.010193679918451...
+>>> round(float(first_crossing(numpy.array([4.905, -0.05, -1e-12]), 3.0)), 9)  # rising at 0.05 m/s
+0.01019368
 >>> math.isnan(first_crossing(numpy.array([1.0, 0.0, 1.0]), 3.0))  # never negative
 True
 """
