@@ -75,7 +75,8 @@ def main(argv: list[str] | None = None) -> None:
             raise ValueError(f"--n-episodes must be >= 1, got {args.n_episodes}")
         if args.seed < 0:
             raise ValueError(f"--seed must be >= 0, got {args.seed}")
-        runs.check_output(out, args.force)  # before any work: refused here, not after it
+        # before any work: refused here, not after it (never onto a run it evaluates)
+        runs.check_output(out, args.force, inputs=[p for p in args.policies if Path(p).exists()])
         policies = load_policies(args.policies, allow_pickle=args.allow_pickle)
         results = evaluate(policies, args.tasks, args.conditions, args.n_episodes, args.seed,
                            parse_key_values(args.env_kwargs, "--env-kwargs"), progress=log)

@@ -396,7 +396,7 @@ def train(config: TrainConfig) -> Path:
         resolved, previous = resolve(config), {}
         out = (Path(config.out) if config.out is not None  # "" (an unset $OUT) is refused
                else Path("runs") / default_run_name(config.task, config.algo, config.seed))
-        runs.check_output(out, config.force)
+        runs.check_output(out, config.force, inputs=[config.warm_start] if config.warm_start else [])
     algo, task = resolved["algo"], resolved["task"]
     if config.tensorboard:
         try:

@@ -130,3 +130,21 @@ def test_a_dataset_env_spec_imports_nothing(planted):
     with pytest.raises(ValueError, match="entry point 'this_helper:Env' is not"):
         recovered_env(other)
     assert not planted.exists()
+
+
+def _run_command(*args):
+    import sys
+
+    return subprocess.run([sys.executable, "-m", *args], capture_output=True, text=True,
+                          cwd=Path(__file__).resolve().parents[1])
+
+
+def test_eval_and_train_refuse_an_output_onto_their_own_input(tmp_path):
+    run = _marked(tmp_path / "ws")
+    done = _run_command("agents.evaluate", str(run), "planner", "--out", str(run), "--force")
+    assert done.returncode == 2 and "lies inside the input" in done.stderr
+    assert done.stderr.count("\n") == 1
+    done = _run_command("agents.train_cli", "--task", "bounce", "--algo", "ppo", "--warm-start",
+                        str(run), "--out", str(run), "--force")
+    assert done.returncode == 2  # (this one is not a run folder: refused for that first)
+    assert (run / "data.txt").read_text() == "keep me"
