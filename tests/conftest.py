@@ -31,3 +31,7 @@ settings.register_profile(
     suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much],
 )
 settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "parkour"))
+
+# tests/outside_system.py registers its tasks on import: only ``--import`` loads it (the doctest
+# collection would import it into every worker).
+collect_ignore = ["outside_system.py"]

@@ -13,6 +13,7 @@ import warnings
 import gymnasium as gym
 import numpy as np
 import pytest
+import shipped
 from gymnasium.envs.registration import EnvSpec
 from hypothesis import given
 from hypothesis import strategies as st
@@ -24,7 +25,7 @@ from parkour_gym.systems.parkourbot import SPEC
 from parkour_gym.tasks import make_task, task_entry
 
 #: The ParkourBot's environment ids, every version (other systems' are tested with them).
-ALL_IDS = [env_id for env_id, task in parkour_gym.ENV_IDS.items() if task_entry(task).spec is SPEC]
+ALL_IDS = [env_id for env_id, task in shipped.ENV_IDS.items() if task_entry(task).spec is SPEC]
 #: The paper's ids (-v0), which the detailed tests below step with the paper's angles; the -v1
 #: ids differ only in their defaults (test_registration..., test_info_schema.py, and the
 #: contract over every id in test_systems_envs.py).
@@ -72,7 +73,7 @@ def test_registration_is_idempotent_and_complete():
         warnings.simplefilter("error")
         importlib.reload(parkour_gym)  # registering again must neither raise nor warn
     for env_id in ALL_IDS:
-        task = parkour_gym.ENV_IDS[env_id]
+        task = shipped.ENV_IDS[env_id]
         spec = gym.spec(env_id)
         assert spec.entry_point == "parkour_gym.envs.parkour:ParkourBotEnv"
         assert spec.vector_entry_point == "parkour_gym.envs.parkour:ParkourBotVectorEnv"
@@ -327,7 +328,7 @@ def test_reset_observation_and_info():
 def test_planner_optimum_rolled_through_the_env_returns_minus_its_cost(env_id):
     from planners import plan
 
-    task_name = parkour_gym.ENV_IDS[env_id]
+    task_name = shipped.ENV_IDS[env_id]
     result = plan(make_task(task_name))
     steps = rollout(gym.make(env_id), result.x[:, 0])[1:]
     assert len(steps) == 6 and steps[-1][2]

@@ -11,6 +11,7 @@ import sys
 
 import numpy as np
 import pytest
+from shipped import TASK_IDS
 
 from agents import runs
 from agents.episodes import (
@@ -22,7 +23,7 @@ from agents.episodes import (
     resimulate,
 )
 from agents.tables import markdown_table
-from parkour_gym.tasks import TASK_IDS, make_task, task_entry
+from parkour_gym.tasks import make_task, task_entry
 from planners import plan
 
 #: The juggler's tasks that are registered (none before the juggler is added).

@@ -14,10 +14,11 @@ import pytest
 import scipy.linalg
 from hypothesis import assume, given
 from hypothesis import strategies as st
+from shipped import TASK_IDS
 
 from parkour_gym.errors import ImpactError
 from parkour_gym.systems.parkourbot import SPEC, parkourbot
-from parkour_gym.tasks import TASK_IDS, make_task, task_entry
+from parkour_gym.tasks import make_task, task_entry
 from planners.derivatives import adjoint_gradient, linearize, paper_gradient, state_jacobian
 from planners.objective import Objective
 

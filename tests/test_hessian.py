@@ -16,11 +16,12 @@ import numpy as np
 import pytest
 from hypothesis import assume, given
 from hypothesis import strategies as st
+from shipped import TASK_IDS
 
 from parkour_gym.errors import ImpactError
 from parkour_gym.system import HybridImpactSystem
 from parkour_gym.systems.parkourbot import SPEC, parkourbot
-from parkour_gym.tasks import TASK_IDS, make_task, task_entry
+from parkour_gym.tasks import make_task, task_entry
 from planners.checks import check_gradient, check_hessian
 from planners.derivatives import adjoint_gradient, linearize
 from planners.hessian import hessian

@@ -10,13 +10,13 @@ import sys
 import numpy as np
 import pytest
 import torch
+from shipped import TASK_IDS
 from stable_baselines3 import PPO
 
 from agents import runs
 from agents.episodes import condition_options, run_episode
 from agents.imitation import behaviour_cloning, collect_demonstrations, dagger, make_learner
 from agents.planner_policy import PlannerPolicy
-from parkour_gym.tasks import TASK_IDS
 
 torch.set_num_threads(1)
 

@@ -15,15 +15,15 @@ import sys
 import gymnasium as gym
 import numpy as np
 import pytest
+import shipped
 from gymnasium.wrappers import RescaleAction
 
-import parkour_gym
 from parkour_gym.envs.impact import ImpactEnv, failure_reason
 from parkour_gym.envs.juggler import JugglerEnv
 from parkour_gym.envs.parkour import ParkourBotEnv
 from parkour_gym.tasks import task_entry
 
-IDS = list(parkour_gym.ENV_IDS)
+IDS = list(shipped.ENV_IDS)
 
 
 def single_schema(info: dict) -> dict:
@@ -230,7 +230,7 @@ def test_render_modes_with_matplotlib():
 # -- v1's penalty ----------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("task", list(parkour_gym.TASK_IDS))
+@pytest.mark.parametrize("task", list(shipped.TASK_IDS))
 def test_v1_penalty_exceeds_every_sampled_feasible_stage_cost(task):
     """The manuals' figures (bound or search) hold on 4000 random episodes of each task."""
     n, rng = 4000, np.random.default_rng(5)

@@ -10,9 +10,10 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
+from shipped import TASK_IDS
 
 from parkour_gym.errors import ImpactError
-from parkour_gym.tasks import TASK_IDS, make_task
+from parkour_gym.tasks import make_task
 from planners import METHODS, plan
 from planners.bounds import BoxMap, control_bounds, environment_bounds, projected_gradient
 from planners.objective import Objective

@@ -9,12 +9,13 @@ import math
 import gymnasium as gym
 import numpy as np
 import pytest
+from shipped import TASK_IDS
 
 import parkour_gym  # noqa: F401  (registers the environments)
 from agents import runs
 from agents.episodes import condition_options, resimulate, run_episode
 from agents.planner_policy import PlannerPolicy, action_for_controls
-from parkour_gym.tasks import TASK_IDS, task_entry
+from parkour_gym.tasks import task_entry
 from planners import plan
 
 MODES = ("open_loop", "receding_horizon", "robust_receding_horizon")

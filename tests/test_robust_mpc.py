@@ -12,11 +12,12 @@ import numpy as np
 import pytest
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
+from shipped import TASK_IDS
 
 from agents import runs
 from agents.episodes import condition_options, run_episode
 from agents.planner_policy import POLICY_NAMES, PlannerPolicy
-from parkour_gym.tasks import TASK_IDS, make_task
+from parkour_gym.tasks import make_task
 from planners import plan
 from planners.robust import ScenarioProblem, margin_draws, noisy_twin, recourse_draws, robust_plan
 

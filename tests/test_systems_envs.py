@@ -13,19 +13,19 @@ import warnings
 import gymnasium as gym
 import numpy as np
 import pytest
+import shipped
 from gymnasium.utils.env_checker import check_env
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-import parkour_gym
 from parkour_gym.tasks import task_entry
 
-IDS = list(parkour_gym.ENV_IDS)
+IDS = list(shipped.ENV_IDS)
 
 
 def noise_kwargs(env_id: str) -> dict:
     """Start and impact noise in the keyword the system's convention names."""
-    keyword = task_entry(parkour_gym.ENV_IDS[env_id]).convention.noise_keyword
+    keyword = task_entry(shipped.ENV_IDS[env_id]).convention.noise_keyword
     return {"start_noise": 0.01, keyword: 0.02}
 
 

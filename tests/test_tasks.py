@@ -8,13 +8,14 @@ import numpy as np
 import pytest
 from hypothesis import assume, given
 from hypothesis import strategies as st
+from shipped import TASK_IDS
 
 from parkour_gym import tasks
 from parkour_gym.errors import ImpactError
 from parkour_gym.rollout import rollout
 from parkour_gym.symbolic import SymbolicSystem
 from parkour_gym.systems.parkourbot import SPEC
-from parkour_gym.tasks import TASK_IDS, make_task, task_entry
+from parkour_gym.tasks import make_task, task_entry
 
 #: The ParkourBot's registered tasks (the paper's three cases).
 PARKOURBOT_TASKS = tuple(t for t in TASK_IDS if task_entry(t).spec is SPEC)
@@ -238,8 +239,9 @@ def test_trajectory_cost_is_the_sum_of_stage_costs():
 def test_task_ids_and_system():
     assert PARKOURBOT_TASKS == ("bounce-terminal", "bounce", "climb")
     # The module's constants are read from the registry: every system's tasks are there.
-    assert tasks.TASK_IDS == tasks.task_ids() == TASK_IDS
-    assert set(tasks.SUCCESS_THRESHOLDS) == set(TASK_IDS)
+    assert tasks.TASK_IDS == tasks.task_ids()
+    assert tasks.task_ids()[:len(TASK_IDS)] == TASK_IDS  # the built-in ones first
+    assert set(tasks.SUCCESS_THRESHOLDS) == set(tasks.task_ids())
     for name in PARKOURBOT_TASKS:
         task = make_task(name)
         assert task.name == name and task.n_impacts == 6

@@ -11,12 +11,13 @@ import sys
 import numpy as np
 import pytest
 import yaml
+from shipped import TASK_IDS
 
 from agents import hyperparameters, runs, train
 from agents.episodes import evaluate, load_policies
 from agents.hyperparameters import load_hyperparams
 from agents.train_cli import main
-from parkour_gym.tasks import TASK_IDS, task_ids
+from parkour_gym.tasks import task_ids
 
 TRAIN = [sys.executable, "-m", "agents.train_cli", "--no-progress", "--n-eval-episodes", "1"]
 #: Off-policy algorithms start learning after 100 steps so a 300-step run does update.

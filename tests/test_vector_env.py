@@ -9,11 +9,11 @@ import os
 import gymnasium as gym
 import numpy as np
 import pytest
+import shipped
 from gymnasium.vector import AutoresetMode
 from hypothesis import given
 from hypothesis import strategies as st
 
-import parkour_gym
 from parkour_gym import errors
 from parkour_gym.codegen import NO_NUMBA_VARIABLE
 from parkour_gym.envs.impact import ImpactVectorEnv, _NormalStreams
@@ -23,7 +23,7 @@ from parkour_gym.tasks import task_entry
 
 #: The ParkourBot's paper-convention ids (-v0); the -v1 ids are the same classes with other
 #: defaults (every id's vector env is checked in test_systems_envs.py and test_info_schema.py).
-IDS = [env_id for env_id, task in parkour_gym.ENV_IDS.items()
+IDS = [env_id for env_id, task in shipped.ENV_IDS.items()
        if task_entry(task).spec is SPEC and env_id.endswith("-v0")]
 INFO_KEYS = ("state", "impact", "impact_time", "flight_time", "wall", "pre_impact_state", "angle",
              "energy", "inputs", "stage_cost", "failure")

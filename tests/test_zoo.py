@@ -10,15 +10,16 @@ import subprocess
 import gymnasium as gym
 import numpy as np
 import pytest
+import shipped
 import yaml
+from shipped import TASK_IDS
 
-import parkour_gym
 from agents import runs, train, zoo
-from parkour_gym.tasks import TASK_IDS, task_entry
+from parkour_gym.tasks import task_entry
 
 pytest.importorskip("rl_zoo3", reason="needs the zoo extra: pip install -e '.[zoo]'")
 
-ENV_IDS = list(parkour_gym.ENV_IDS)
+ENV_IDS = list(shipped.ENV_IDS)
 
 
 def _fast_ids() -> set[str]:
@@ -96,7 +97,7 @@ def test_the_zoo_chain_is_the_agents_env(env_id):
     """RL Zoo's env of an entry (``gym.make(env_id)`` and its ``env_wrapper``) steps exactly as
     :func:`agents.runs.make_env` for the task: on ``-v0`` (the paper's angle) ``AgentActions``
     converts from the leg angle toward the wall, so both see the same actions and rewards."""
-    task = parkour_gym.ENV_IDS[env_id]
+    task = shipped.ENV_IDS[env_id]
     entry = train.load_hyperparams("ppo", env_id)
     zoo_env = zoo.zoo_eval_env(env_id, entry)
     defaults = {k: v for k, v in gym.spec(env_id).kwargs.items() if k != "task"}  # the id's version
