@@ -71,7 +71,7 @@ from agents.train import TrainConfig, TrainingInterrupted, resolve, train
 from agents.train_cli import add_progress_flags, show_progress
 from agents.tune import check_folder, make_folder, open_storage, shown_url, storage_url, worker_name
 from parkour_gym.cli import ArgumentParser, fail, task_id, tasks_help
-from parkour_gym.files import atomic_write
+from parkour_gym.files import atomic_write, folder_lock
 
 #: Algorithms trained on every task by default (chosen by the tuning study in the README).
 DEFAULT_ALGOS = ("ppo",)
@@ -300,14 +300,28 @@ def compare(
         study: the study's name (with ``storage``).
         heartbeat: seconds between a claimed unit's heartbeats (with ``storage``).
 
+    Without ``storage``, ``out`` is locked while the job runs
+    (:func:`parkour_gym.files.folder_lock`): a second ``parkour-compare`` on it is refused,
+    naming this one's pid, rather than replacing the unit this one trains.
+
     Raises:
         ValueError: for a bad setting, a folder of other settings or an unreachable storage.
+        parkour_gym.files.FolderLockedError: another process writes ``out``.
     """
     log = log or (lambda message: None)
     settings = check_settings(tasks, algos, noise_algos, seeds, timesteps, n_episodes, conditions, planners)
     out = Path(out)
     resumed = check_folder(out, FOLDER_KIND, GRID_FILE, settings, force)
     shared = None if storage is None else open_study(storage, study, heartbeat, settings)
+    with contextlib.ExitStack() as held:
+        if shared is None:  # workers of a shared study write one folder together, unit by unit
+            held.enter_context(folder_lock(out, "parkour-compare"))
+        return _compare(out, settings, resumed, shared, storage, study, heartbeat, progress, force, log)
+
+
+def _compare(out: Path, settings: dict, resumed: bool, shared, storage, study, heartbeat: int,
+             progress: bool, force: bool, log) -> dict:
+    """:func:`compare`'s work, in ``out`` (locked by this process unless ``shared``)."""
     if not resumed:
         out = make_folder(out, FOLDER_KIND, GRID_FILE, settings, force)
     if resumed:

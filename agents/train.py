@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import contextlib
 import functools
+import os
 import shutil
 import signal
 import sys
@@ -56,7 +57,7 @@ from agents.hyperparameters import (  # noqa: F401
     sb3_kwargs,
     zoo_settings,
 )
-from parkour_gym.files import atomic_path
+from parkour_gym.files import atomic_path, folder_lock
 
 VEC_ENVS = ("dummy", "subproc")
 
@@ -258,16 +259,32 @@ class TrainingInterrupted(Exception):
         self.folder, self.signal_name, self.env_steps = folder, signal_name, env_steps
 
 
+class _StopEvaluation(Exception):
+    """A signal during the final evaluation (raised by the handler; the run is saved interrupted)."""
+
+
 @contextlib.contextmanager
 def _signals_stop_training():
-    """While the block runs, SIGINT and SIGTERM set ``state["signal"]`` (training stops at its
-    next env step and saves) instead of killing; a second one interrupts at once."""
-    state: dict[str, str | None] = {"signal": None}
+    """While the block runs, SIGINT and SIGTERM set ``state["signal"]`` instead of killing:
+    training stops at its next env step and saves.
+
+    The handler never interrupts a save: a second (third, ...) signal only says, on stderr,
+    that the run is being saved (SIGKILL stops without saving). During the final evaluation
+    (``state["phase"] == "evaluate"``) it raises :class:`_StopEvaluation`, so that the run is
+    saved as interrupted at once rather than after the evaluation."""
+    state: dict[str, str | None] = {"signal": None, "phase": "train"}
 
     def handler(signum, frame):
-        if state["signal"] is not None:
-            raise KeyboardInterrupt
-        state["signal"] = signal.Signals(signum).name
+        name = signal.Signals(signum).name
+        if state["signal"] is None:
+            state["signal"] = name
+        elif state["phase"] != "evaluate":
+            # os.write, not print: a print inside a print raises RuntimeError (reentrant call)
+            os.write(2, f"parkour-train: {name} again: already stopping, the run is being saved "
+                        "(SIGKILL stops without saving)\n".encode())
+        if state["phase"] == "evaluate":
+            state["phase"] = "stopping"
+            raise _StopEvaluation
 
     previous = {}
     if threading.current_thread() is threading.main_thread():
@@ -364,7 +381,10 @@ def _resume_settings(config: TrainConfig) -> tuple[dict[str, Any], dict[str, Any
     timesteps = (resolved["timesteps"] if config.timesteps is None
                  else _integer("timesteps", config.timesteps, 1))
     done = int(summary.get("env_steps", 0))
-    if timesteps <= done:
+    # A run stopped in its final evaluation (or killed after its last env step) has its env
+    # steps: resumed with its own timesteps, it does only the final evaluation.
+    finishing = status != "complete" and config.timesteps in (None, resolved["timesteps"])
+    if timesteps <= done and not finishing:
         raise ValueError(f"--resume {folder}: it has {done} env steps already ({status}); ask for more "
                          f"with --timesteps")
     return {**resolved, "timesteps": timesteps, "checkpoint_every": resolved.get("checkpoint_every", 5),
@@ -378,10 +398,32 @@ def train(config: TrainConfig) -> Path:
     evaluations and the summary (status ``"interrupted"``) are saved, then
     :class:`TrainingInterrupted` is raised. ``config.resume`` continues such a run in place.
 
+    Signals (the hostile cases of issue 18):
+
+    - a second signal never interrupts the save (it is noted on stderr): two Ctrl-C 50 ms apart
+      save the run as one does;
+    - a signal during a checkpoint lets the checkpoint finish, then stops as above;
+    - a signal during the final evaluation stops it: the trained model is saved with status
+      ``"interrupted"`` and ``--resume`` with the same timesteps does only the final evaluation;
+    - a signal during the final save lets it finish: the run is complete;
+    - after a SIGKILL, ``--resume`` continues from the last checkpoint, and the evaluations
+      recorded after it (which the resumed run does again) are dropped, so no evaluation
+      timestep appears twice.
+
+    The run folder is locked while training (:func:`parkour_gym.files.folder_lock`, a new run
+    and ``--resume`` alike): a second writer of it is refused, naming this process's pid.
+
     Raises:
         ValueError: for a bad setting; :class:`agents.runs.RunExistsError` if the folder exists;
+            :class:`parkour_gym.files.FolderLockedError` if another process writes it;
             :class:`TrainingInterrupted` after a signal.
     """
+    with contextlib.ExitStack() as held:
+        return _train(config, held)
+
+
+def _train(config: TrainConfig, held: contextlib.ExitStack) -> Path:
+    """:func:`train`'s work; the folder's lock is entered into ``held``."""
     import stable_baselines3
     import torch
     from stable_baselines3.common.callbacks import EvalCallback
@@ -390,6 +432,8 @@ def train(config: TrainConfig) -> Path:
 
     torch.set_num_threads(1)
     if config.resume is not None:
+        if Path(config.resume).is_dir():  # (else _resume_settings says what is wrong)
+            held.enter_context(folder_lock(config.resume, "parkour-train", create=False))
         resolved, previous = _resume_settings(config)
         out = Path(config.resume)
     else:
@@ -408,6 +452,8 @@ def train(config: TrainConfig) -> Path:
     kwargs = sb3_kwargs(algo, resolved["hyperparameters"], check_env.action_space.shape)
     check_env.close()
     runs.make_env(task, resolved["eval_env_kwargs"]).close()
+    if config.resume is None:
+        held.enter_context(folder_lock(out, "parkour-train"))
     folder = out if config.resume is not None else runs.new_run_folder(out, force=config.force)
     done = int(previous.get("env_steps", 0))
     # A resumed run draws new episodes: its seeds move on by the env steps already done.
@@ -435,6 +481,10 @@ def train(config: TrainConfig) -> Path:
     history = (runs.load_evaluations(folder) if config.resume is not None else None) or {
         "timesteps": np.zeros(0, int), "results": np.zeros((0, n_eval)),
         "ep_lengths": np.zeros((0, n_eval), int)}
+    # Evaluations after the resumed checkpoint (a run killed between checkpoints) are done again.
+    later = np.asarray(history["timesteps"]) > done
+    if later.any():
+        history = {key: np.asarray(value)[~later] for key, value in history.items()}
     resumed = [*previous.get("resumed", []), {"from_env_steps": done}] if config.resume else []
     start, wall_before = time.perf_counter(), float(previous.get("wall_time", 0.0))
     off_policy = hasattr(model, "replay_buffer")
@@ -464,21 +514,29 @@ def train(config: TrainConfig) -> Path:
         callback.evaluations_length = [list(r) for r in history["ep_lengths"]]
         callbacks = [callback, stop] + ([_progress_bar(resolved["timesteps"])] if config.progress else [])
         try:
-            with warnings.catch_warnings():
-                # With --vec-env subproc the evaluation env is a DummyVecEnv on purpose (one env,
-                # no processes); SB3 warns that the types differ, which nobody can act on.
-                warnings.filterwarnings("ignore", message="Training and eval env are not of the same type")
-                model.learn(resolved["timesteps"] - done, callback=callbacks, tb_log_name=f"{algo}",
-                            reset_num_timesteps=config.resume is None)
-            if state["signal"] is not None:
-                save("interrupted")
-                raise TrainingInterrupted(folder, state["signal"], int(model.num_timesteps))
+            if resolved["timesteps"] > done:
+                with warnings.catch_warnings():
+                    # With --vec-env subproc the evaluation env is a DummyVecEnv on purpose (one
+                    # env, no processes); SB3 warns that the types differ, which nobody can act on.
+                    warnings.filterwarnings("ignore",
+                                            message="Training and eval env are not of the same type")
+                    model.learn(resolved["timesteps"] - done, callback=callbacks, tb_log_name=f"{algo}",
+                                reset_num_timesteps=config.resume is None)
             # Evaluate the model as saved. The callback's last evaluation may predate the last
             # gradient steps (off-policy algorithms train after the callback of their last env
             # step): an evaluation at the final step count is replaced, any other kept.
             history = _history(callback)
-            returns, lengths = evaluate_policy(model, eval_env, n_eval, deterministic=True,
-                                               return_episode_rewards=True, warn=False)
+            try:
+                state["phase"] = "evaluate"
+                if state["signal"] is not None:
+                    raise _StopEvaluation
+                returns, lengths = evaluate_policy(model, eval_env, n_eval, deterministic=True,
+                                                   return_episode_rewards=True, warn=False)
+                state["phase"] = "save"
+            except _StopEvaluation:
+                state["phase"] = "save"
+                save("interrupted")
+                raise TrainingInterrupted(folder, state["signal"], int(model.num_timesteps)) from None
             keep = len(history["timesteps"]) - (len(history["timesteps"]) > 0
                                                 and history["timesteps"][-1] == model.num_timesteps)
             _write_history(folder, {

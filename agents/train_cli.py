@@ -1,12 +1,17 @@
 """``parkour-train``'s command line: a thin layer over :func:`agents.train.train` (``python -m
 agents.train_cli`` runs it; the options: ``parkour-train --help``, docs/agents.md), and the
 helpers the other agents' commands share (:func:`parse_key_values`, the progress flags).
+
+Exit status: 0 for a finished run, 2 for an error (one line; a run folder another process
+writes is one, naming its pid), 130 after SIGINT and 143 after SIGTERM (128 + the signal: the
+run saved, ``--resume`` continues it).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import signal
 import sys
 from typing import Any
 
@@ -124,7 +129,12 @@ def main(argv: list[str] | None = None) -> None:
         )
         folder = train(config)
     except TrainingInterrupted as exc:
+        for sig in (signal.SIGINT, signal.SIGTERM):  # the run is saved: nothing to interrupt
+            signal.signal(sig, signal.SIG_IGN)
         print(f"parkour-train: {exc}", file=sys.stderr)
+        raise SystemExit(128 + signal.Signals[exc.signal_name].value) from None
+    except KeyboardInterrupt:
+        print("parkour-train: SIGINT before training started; nothing was trained", file=sys.stderr)
         raise SystemExit(130) from None
     except (ValueError, FileExistsError) as exc:
         fail("parkour-train", str(exc))

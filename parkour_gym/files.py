@@ -12,14 +12,27 @@ before any work).
 Every file is written to a temporary sibling and moved into place with :func:`os.replace`
 (:func:`atomic_write`, :func:`atomic_path`), so an interrupted write never leaves a half file
 where a good one was: the old file or the new one, nothing in between.
+
+Locks
+-----
+Every writer of a folder (``parkour-train``, new run or ``--resume``; ``parkour-compare --out``;
+``parkour-eval --out``; ``parkour-dataset``) holds :func:`folder_lock` on it while it works: an
+exclusive ``fcntl.flock`` on :data:`LOCK_FILE` inside, which records the holder's pid. A second
+writer (or ``--force`` onto the folder) is refused at once with :class:`FolderLockedError`, one
+line naming that pid. The kernel drops a flock when its process dies, so a lock file left by a
+killed process is stale and simply taken over. The lock file is the project's own: a folder
+holding only it counts as empty, ``--force`` replaces the rest of a folder whose lock this
+process holds, and the file is removed when the lock is let go.
 """
 
 from __future__ import annotations
 
 import contextlib
+import fcntl
 import json
 import os
 import shutil
+import sys
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -29,8 +42,184 @@ MARKER_FILE = ".parkour-gym.json"
 MARKER_VERSION = 1
 
 
+#: The lock file of a folder being written (:func:`folder_lock`): the holder's pid and command.
+LOCK_FILE = ".parkour-gym.lock"
+
+
 class RunExistsError(FileExistsError):
     """The output folder already holds something (pass ``force`` to replace a project folder)."""
+
+
+class FolderLockedError(RunExistsError):
+    """Another live process holds the folder's lock (:func:`folder_lock`); the message names its pid."""
+
+
+#: The folders whose lock this process holds: resolved path -> [fd, depth].
+_HELD: dict[Path, list[int]] = {}
+
+
+def _locked_message(folder: Path, holder: str) -> str:
+    return (f"{folder} is in use by another process ({holder}); wait for it to finish, stop it, "
+            "or choose another folder")
+
+
+def _holder(fd: int) -> str:
+    """What a lock file records: ``pid N (command)``, or ``pid unknown`` while it is being written."""
+    try:
+        text = os.pread(fd, 200, 0).decode(errors="replace").split()
+    except OSError:
+        text = []
+    if not text or not text[0].isdigit():
+        return "pid unknown"
+    return f"pid {text[0]}" + (f", {' '.join(text[1:])}" if len(text) > 1 else "")
+
+
+def lock_holder(folder: str | Path) -> str | None:
+    """``"pid N, command"`` of another live process holding ``folder``'s lock, else ``None`` (no
+    lock file, a stale one of a dead process, or this process's own lock). Takes nothing."""
+    folder = Path(folder)
+    if _key(folder) in _HELD:
+        return None
+    try:
+        fd = os.open(folder / LOCK_FILE, os.O_RDONLY)
+    except OSError:
+        return None
+    try:
+        fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
+    except BlockingIOError:
+        return _holder(fd)
+    except OSError:
+        return None
+    finally:
+        os.close(fd)
+    return None
+
+
+def _key(folder: Path) -> Path:
+    return Path(os.path.abspath(folder)).resolve()
+
+
+def _same_file(fd: int, path: Path) -> bool:
+    try:
+        here, there = os.fstat(fd), os.stat(path)
+    except OSError:
+        return False
+    return (here.st_ino, here.st_dev) == (there.st_ino, there.st_dev)
+
+
+def acquire_lock(folder: str | Path, prog: str | None = None) -> None:
+    """Take ``folder``'s lock (:func:`folder_lock`); re-entrant within one process.
+
+    Raises:
+        FolderLockedError: if another live process holds it (naming its pid), or the lock file
+            cannot be made.
+    """
+    folder = Path(folder)
+    key = _key(folder)
+    if key in _HELD:
+        _HELD[key][1] += 1
+        return
+    path = folder / LOCK_FILE
+    for _ in range(100):
+        try:
+            fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+        except OSError as exc:
+            raise FolderLockedError(f"cannot lock {folder}: {exc.strerror or exc}") from None
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            holder = _holder(fd)
+            os.close(fd)
+            raise FolderLockedError(_locked_message(folder, holder)) from None
+        except OSError as exc:
+            os.close(fd)
+            raise FolderLockedError(f"cannot lock {folder}: {exc.strerror or exc}") from None
+        if _same_file(fd, path):  # not a file its last holder removed as it let go
+            break
+        os.close(fd)
+    else:
+        raise FolderLockedError(f"cannot lock {folder}: its lock file keeps changing")
+    command = Path(prog or (sys.argv[0] if sys.argv and sys.argv[0] else "python")).name
+    os.ftruncate(fd, 0)
+    os.pwrite(fd, f"{os.getpid()} {command}\n".encode(), 0)
+    _HELD[key] = [fd, 1]
+
+
+def release_lock(folder: str | Path) -> None:
+    """Let go of ``folder``'s lock taken by :func:`acquire_lock` (its file removed with the last)."""
+    key = _key(Path(folder))
+    held = _HELD.get(key)
+    if held is None:
+        return
+    held[1] -= 1
+    if held[1] > 0:
+        return
+    del _HELD[key]
+    fd, path = held[0], Path(folder) / LOCK_FILE
+    try:
+        if _same_file(fd, path):
+            path.unlink()
+    except OSError:
+        pass
+    os.close(fd)
+
+
+def holds_lock(folder: str | Path) -> bool:
+    """Whether this process holds ``folder``'s lock."""
+    return _key(Path(folder)) in _HELD
+
+
+@contextlib.contextmanager
+def folder_lock(folder: str | Path, prog: str | None = None, create: bool = True) -> Iterator[Path]:
+    """Hold an exclusive advisory lock on ``folder`` while the block runs.
+
+    ``folder`` is made first (with ``create``; its parents too; removed again if it is left
+    empty). The lock is an ``fcntl.flock``
+    on ``folder/``:data:`LOCK_FILE`, which records this process's pid and ``prog``; it dies with
+    the process, so a killed writer's lock is taken over by the next. Re-entrant within one
+    process.
+
+    Raises:
+        FolderLockedError: another live process holds it (one line naming its pid).
+
+    >>> import tempfile
+    >>> folder = Path(tempfile.mkdtemp()) / "out"
+    >>> with folder_lock(folder, "demo"):
+    ...     lock_holder(folder) is None, (folder / LOCK_FILE).read_text().split()[1]
+    (True, 'demo')
+    >>> folder.exists()  # made for the lock and left empty
+    False
+    """
+    folder = Path(folder)
+    made = create and not folder.exists()
+    if create:
+        try:
+            folder.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise FolderLockedError(f"cannot make {folder}: {exc.strerror or exc}") from None
+    try:
+        acquire_lock(folder, prog)
+    except FolderLockedError:
+        if made:
+            _remove_if_empty(folder)
+        raise
+    try:
+        yield folder
+    finally:
+        outer = _HELD.get(_key(folder), [0, 1])[1] > 1
+        release_lock(folder)
+        if made and not outer:  # a folder made for the lock and left empty is removed
+            _remove_if_empty(folder)
+
+
+def _remove_if_empty(folder: Path) -> None:
+    with contextlib.suppress(OSError):
+        folder.rmdir()
+
+
+def _entries(folder: Path) -> list[Path]:
+    """What ``folder`` holds, its lock file aside."""
+    return [p for p in folder.iterdir() if p.name != LOCK_FILE]
 
 
 @contextlib.contextmanager
@@ -86,7 +275,11 @@ def check_output(folder: str | Path, force: bool = False, inputs=()) -> None:
         if resolved == source or resolved in source.parents or source in resolved.parents:
             raise RunExistsError(f"--out {folder} is, contains or lies inside the input {path}; "
                                  "write the output elsewhere")
-    if folder.exists() and (not folder.is_dir() or any(folder.iterdir())):
+    if folder.is_dir() and not folder.is_symlink():
+        holder = lock_holder(folder)
+        if holder is not None:
+            raise FolderLockedError(_locked_message(folder, holder))
+    if folder.exists() and (not folder.is_dir() or _entries(folder)):
         if not force:
             raise RunExistsError(f"{folder} already exists; choose a new --out or pass --force")
         reason = _refuse_to_replace(folder)
@@ -156,11 +349,20 @@ def new_folder(folder: str | Path, force: bool = False, kind: str = "output", in
             a symbolic link or a folder with a mount point inside: nothing is deleted then.
             Also if it cannot be written or is, holds or lies in one of ``inputs``
             (:func:`check_output`).
+        FolderLockedError: if another live process holds its lock (:func:`folder_lock`), even
+            with ``force``. A lock this process holds is kept (the rest is replaced).
     """
     folder = Path(folder)
     check_output(folder, force, inputs)
-    if folder.exists() and any(folder.iterdir()):
-        shutil.rmtree(folder)
+    if folder.exists() and _entries(folder):
+        if holds_lock(folder):
+            for entry in _entries(folder):
+                if entry.is_dir() and not entry.is_symlink():
+                    shutil.rmtree(entry)
+                else:
+                    entry.unlink()
+        else:
+            shutil.rmtree(folder)
     folder.mkdir(parents=True, exist_ok=True)
     mark(folder, kind)
     return folder

@@ -1,0 +1,227 @@
+"""The hostile campaign of issue 18: locks and signals. Real subprocesses, real signals, small
+budgets (a 64-step PPO with an 8-unit net on bounce); each command's start (imports) takes most
+of a test's time."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from parkour_gym.files import (
+    LOCK_FILE,
+    MARKER_FILE,
+    FolderLockedError,
+    check_output,
+    folder_lock,
+    lock_holder,
+    mark,
+    new_folder,
+)
+
+ROOT = Path(__file__).resolve().parents[1]
+ENV = {**os.environ, "PYTHONPATH": str(ROOT)}
+#: A tiny PPO: one 64-step rollout per update, an 8-unit net.
+TINY = ["--task", "bounce", "--algo", "ppo", "--n-envs", "1", "--hyperparams", "n_steps=64",
+        "batch_size=64", "policy_kwargs=dict(net_arch=[8])"]
+
+
+def start(module: str, *args: str) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-m", module, *args], cwd=ROOT, env=ENV,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def run(module: str, *args: str, timeout: float = 300) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", module, *args], cwd=ROOT, env=ENV,
+                          capture_output=True, text=True, timeout=timeout)
+
+
+def wait_for(condition, proc: subprocess.Popen | None = None, seconds: float = 240, what: str = ""):
+    deadline = time.monotonic() + seconds
+    while not condition():
+        if proc is not None and proc.poll() is not None:
+            out, err = proc.communicate()
+            pytest.fail(f"the process ended ({proc.returncode}) before {what}: {err[-3000:]}")
+        assert time.monotonic() < deadline, f"timed out waiting for {what}"
+        time.sleep(0.02)
+
+
+def summary(folder: Path) -> dict:
+    try:
+        return json.loads((folder / "summary.json").read_text())
+    except (OSError, ValueError):
+        return {}
+
+
+def evaluations(folder: Path) -> np.ndarray:
+    with np.load(folder / "evaluations.npz") as data:
+        return data["timesteps"]
+
+
+def one_line_error(done, *needles: str) -> None:
+    assert done.returncode == 2, done.stderr
+    assert done.stderr.count("\n") == 1 and "Traceback" not in done.stderr, done.stderr
+    for needle in needles:
+        assert needle in done.stderr, done.stderr
+
+
+@pytest.fixture
+def holder(tmp_path):
+    """A live process holding the lock of ``tmp_path/held`` (a marked folder with a file)."""
+    folder = tmp_path / "held"
+    folder.mkdir()
+    mark(folder, "run")
+    (folder / "data.txt").write_text("keep me")
+    proc = subprocess.Popen(
+        [sys.executable, "-c", "import sys, time\nfrom parkour_gym.files import folder_lock\n"
+         f"with folder_lock({str(folder)!r}, 'holder'):\n    print('held', flush=True)\n"
+         "    time.sleep(600)\n"], cwd=ROOT, env=ENV, stdout=subprocess.PIPE, text=True)
+    assert proc.stdout.readline().strip() == "held"
+    yield folder, proc
+    proc.kill()
+    proc.wait()
+
+
+# -- locks -----------------------------------------------------------------------------------
+
+
+def test_a_held_lock_refuses_a_second_writer_and_force_naming_the_pid(holder):
+    folder, proc = holder
+    assert lock_holder(folder) == f"pid {proc.pid}, holder"
+    for force in (False, True):
+        with pytest.raises(FolderLockedError, match=f"pid {proc.pid}"):
+            check_output(folder, force=force)
+        with pytest.raises(FolderLockedError, match=f"pid {proc.pid}"):
+            new_folder(folder, force=force)
+    with pytest.raises(FolderLockedError, match=f"pid {proc.pid}"), folder_lock(folder):
+        pass
+    assert (folder / "data.txt").read_text() == "keep me"
+
+
+def test_a_dead_holders_lock_is_taken_over(holder):
+    folder, proc = holder
+    proc.kill()
+    proc.wait()
+    assert (folder / LOCK_FILE).exists()  # left behind by the killed process
+    assert lock_holder(folder) is None
+    with folder_lock(folder, "next"):
+        assert (folder / LOCK_FILE).read_text().split() == [str(os.getpid()), "next"]
+        new_folder(folder, force=True)  # --force keeps working, and keeps the lock it holds
+        assert sorted(os.listdir(folder)) == sorted([LOCK_FILE, MARKER_FILE])
+    assert os.listdir(folder) == [MARKER_FILE]
+
+
+def test_a_folder_holding_only_a_lock_counts_as_empty(tmp_path):
+    with folder_lock(tmp_path / "new"):
+        check_output(tmp_path / "new")
+        new_folder(tmp_path / "new", kind="run")
+    assert os.listdir(tmp_path / "new") == [MARKER_FILE]
+    with folder_lock(tmp_path / "unused"):
+        pass
+    assert not (tmp_path / "unused").exists()
+
+
+def test_commands_refuse_a_folder_another_process_writes(holder):
+    folder, proc = holder
+    for done in (
+        run("agents.train_cli", *TINY, "--timesteps", "64", "--out", str(folder), "--force"),
+        run("agents.train_cli", "--resume", str(folder)),
+        run("agents.evaluate", "planner", "--out", str(folder), "--force", "--quiet"),
+        run("agents.compare", "--tasks", "bounce", "--timesteps", "64", "--out", str(folder),
+            "--force"),
+    ):
+        one_line_error(done, f"pid {proc.pid}")
+    assert (folder / "data.txt").read_text() == "keep me"
+
+
+# -- parkour-train and signals ---------------------------------------------------------------
+
+
+@pytest.mark.slow
+def test_two_ctrl_c_50_ms_apart_save_the_run_and_resume_continues(tmp_path):
+    out = tmp_path / "run"
+    proc = start("agents.train_cli", *TINY, "--timesteps", "1000000", "--eval-freq", "64",
+                 "--n-eval-episodes", "50", "--checkpoint-every", "1", "--out", str(out))
+    wait_for(lambda: summary(out).get("status") == "checkpoint", proc, what="a checkpoint")
+    # a second training process on the same folder is refused while this one runs
+    one_line_error(run("agents.train_cli", "--resume", str(out)), f"pid {proc.pid}")
+    proc.send_signal(signal.SIGINT)
+    time.sleep(0.05)
+    proc.send_signal(signal.SIGINT)
+    _, stderr = proc.communicate(timeout=120)
+    assert proc.returncode == 130, stderr
+    assert "Traceback" not in stderr and "--resume" in stderr, stderr
+    saved = summary(out)
+    assert saved["status"] == "interrupted" and 0 < saved["env_steps"] < 1000000
+    assert not (out / LOCK_FILE).exists()
+    done = run("agents.train_cli", "--resume", str(out), "--timesteps", str(saved["env_steps"] + 128))
+    assert done.returncode == 0, done.stderr
+    assert summary(out)["status"] == "complete"
+    steps = evaluations(out)
+    assert len(steps) == len(set(steps.tolist())) and (np.diff(steps) > 0).all()
+
+
+@pytest.mark.slow
+def test_two_sigterms_during_checkpoints_exit_143_with_the_run_saved(tmp_path):
+    out = tmp_path / "run"
+    proc = start("agents.train_cli", *TINY, "--timesteps", "1000000", "--eval-freq", "64",
+                 "--n-eval-episodes", "1", "--checkpoint-every", "1", "--out", str(out))
+    wait_for(lambda: summary(out).get("status") == "checkpoint", proc, what="a checkpoint")
+    proc.send_signal(signal.SIGTERM)
+    time.sleep(0.05)
+    proc.send_signal(signal.SIGTERM)
+    _, stderr = proc.communicate(timeout=120)
+    assert proc.returncode == 143, stderr
+    assert "Traceback" not in stderr and "RuntimeError" not in stderr, stderr
+    assert summary(out)["status"] == "interrupted"
+    from agents import runs
+
+    runs.load_run(out)  # every file whole
+
+
+@pytest.mark.slow
+def test_sigterm_in_the_final_evaluation_stops_and_resume_finishes_it(tmp_path):
+    out = tmp_path / "run"
+    # the periodic evaluation at the last step is a checkpoint; the final evaluation follows
+    proc = start("agents.train_cli", *TINY, "--timesteps", "64", "--eval-freq", "64",
+                 "--n-eval-episodes", "400", "--checkpoint-every", "1", "--out", str(out))
+    wait_for(lambda: summary(out).get("env_steps") == 64, proc, what="the last checkpoint")
+    proc.send_signal(signal.SIGTERM)
+    _, stderr = proc.communicate(timeout=120)
+    assert proc.returncode == 143, stderr
+    assert "Traceback" not in stderr, stderr
+    assert summary(out)["status"] == "interrupted" and summary(out)["env_steps"] == 64
+    done = run("agents.train_cli", "--resume", str(out))  # the same timesteps: the final evaluation
+    assert done.returncode == 0, done.stderr
+    assert summary(out)["status"] == "complete"
+    assert evaluations(out).tolist() == [64]
+
+
+@pytest.mark.slow
+def test_sigkill_between_checkpoints_then_resume_repeats_no_evaluation_timestep(tmp_path):
+    out = tmp_path / "run"
+    proc = start("agents.train_cli", *TINY, "--timesteps", "1000000", "--eval-freq", "64",
+                 "--n-eval-episodes", "20", "--checkpoint-every", "3", "--out", str(out))
+
+    def evaluated_past_checkpoint():
+        try:
+            return summary(out).get("status") == "checkpoint" and len(evaluations(out)) % 3 == 1
+        except (OSError, ValueError, KeyError):
+            return False
+
+    wait_for(evaluated_past_checkpoint, proc, what="an evaluation after a checkpoint")
+    proc.kill()
+    proc.wait()
+    done_steps = summary(out)["env_steps"]
+    assert evaluations(out)[-1] > done_steps  # recorded after the checkpoint the run resumes from
+    done = run("agents.train_cli", "--resume", str(out), "--timesteps", str(done_steps + 256))
+    assert done.returncode == 0, done.stderr  # the dead process's lock is taken over
+    steps = evaluations(out).tolist()
+    assert len(steps) == len(set(steps)) and steps == sorted(steps), steps
