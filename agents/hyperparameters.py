@@ -88,7 +88,7 @@ def hyperparams_path(algo: str, conf_file: str | Path | None = None) -> Path:
 def _hyperparams_table(path: Path) -> dict:
     """An RL Zoo hyperparameter file as a mapping (safe YAML; one-line errors)."""
     try:
-        table = yaml.safe_load(path.read_text()) or {}
+        table = runs.load_yaml(path.read_text()) or {}
     except (yaml.YAMLError, UnicodeDecodeError) as exc:
         raise ValueError(f"{path}: not valid YAML ({str(exc).splitlines()[0]})") from None
     if not isinstance(table, dict):
@@ -324,11 +324,18 @@ def sb3_kwargs(algo: str, hyperparams: dict[str, Any],
     return kwargs
 
 
+#: The largest ``n_steps`` (PPO's rollout per env) and ``buffer_size`` (SAC's and TD3's replay
+#: buffer) accepted: SB3 allocates them at once when the model is built (a rollout of ``2**20``
+#: steps or a buffer of ``10**7`` transitions is some hundred MB to a GB on the project's
+#: tasks), so a larger one is refused before the run folder is made, not by SB3 after it.
+MAX_ROLLOUT_STEPS, MAX_BUFFER_SIZE = 2**20, 10**7
+
 #: Ranges of the SB3 constructor arguments :func:`check_sb3_kwargs` checks: ``(kind, low, high,
 #: low included, high included)``; ``kind`` ``int`` or ``float``; ``None``: unbounded.
 RANGES = {
-    "n_steps": ("int", 1, None, True, True), "batch_size": ("int", 1, None, True, True),
-    "n_epochs": ("int", 1, None, True, True), "buffer_size": ("int", 1, None, True, True),
+    "n_steps": ("int", 1, MAX_ROLLOUT_STEPS, True, True),
+    "batch_size": ("int", 1, MAX_BUFFER_SIZE, True, True),
+    "n_epochs": ("int", 1, 10**4, True, True), "buffer_size": ("int", 1, MAX_BUFFER_SIZE, True, True),
     "learning_starts": ("int", 0, None, True, True), "policy_delay": ("int", 1, None, True, True),
     "stats_window_size": ("int", 1, None, True, True),
     "gamma": ("float", 0, 1, False, True), "gae_lambda": ("float", 0, 1, True, True),

@@ -391,6 +391,70 @@ class RunFolderError(ValueError):
     """A run folder with a missing or corrupt piece (the message names the file and what is wrong)."""
 
 
+# -- the one YAML loader of files someone else wrote -----------------------------------------
+
+#: The most YAML nodes the aliases (``*name``, and ``<<: *name`` merges) of one document may add
+#: by repeating what they name: a file whose aliases would expand past it (a "billion laughs"
+#: alias bomb, or an alias inside the very node it names) is refused before anything is built
+#: from it. The project's own files use a handful of aliases (``yaml.safe_dump`` writes one
+#: where two keys share an object).
+MAX_YAML_ALIAS_NODES = 10_000
+
+
+class YAMLAliasBomb(yaml.YAMLError):
+    """A YAML document whose aliases expand past :data:`MAX_YAML_ALIAS_NODES` (or into themselves)."""
+
+
+class BoundedLoader(yaml.SafeLoader):
+    """``yaml.SafeLoader`` that counts what its aliases expand to (:data:`MAX_YAML_ALIAS_NODES`).
+
+    The one loader of every YAML file the project reads that someone else may have written (a
+    run's ``config.yaml``, hyperparameter and search-space files, RL Zoo's ``config.yml`` and
+    ``args.yml``): :func:`load_yaml`. The size of a node (1 per scalar, sequence or mapping,
+    plus its children's) is computed once when it is complete, so counting costs as much as
+    reading.
+    """
+
+    def __init__(self, stream):
+        super().__init__(stream)
+        self._sizes: dict[int, int] = {}
+        self._expanded = 0
+
+    def compose_node(self, parent, index):
+        if self.check_event(yaml.AliasEvent):
+            anchor = self.peek_event().anchor
+            target = self.anchors.get(anchor)
+            if target is not None:
+                size = self._sizes.get(id(target))
+                if size is None:
+                    raise YAMLAliasBomb(f"the alias *{anchor} lies inside the node it names "
+                                        "(a document that never ends); refused")
+                self._expanded += size
+                if self._expanded > MAX_YAML_ALIAS_NODES:
+                    raise YAMLAliasBomb(f"its aliases expand past {MAX_YAML_ALIAS_NODES} nodes (an "
+                                        "alias bomb?); refused")
+            return super().compose_node(parent, index)
+        node = super().compose_node(parent, index)
+        if id(node) not in self._sizes:
+            if isinstance(node, yaml.MappingNode):
+                children = [item for pair in node.value for item in pair]
+            elif isinstance(node, yaml.SequenceNode):
+                children = node.value
+            else:
+                children = []
+            self._sizes[id(node)] = 1 + sum(self._sizes.get(id(child), 1) for child in children)
+        return node
+
+
+def load_yaml(text: str, loader: type[BoundedLoader] = BoundedLoader):
+    """``text`` read as safe YAML by ``loader`` (:class:`BoundedLoader` or a subclass).
+
+    Raises:
+        yaml.YAMLError: for invalid YAML, or :class:`YAMLAliasBomb` for aliases past the bound.
+    """
+    return yaml.load(text, Loader=loader)  # noqa: S506  (a SafeLoader subclass)
+
+
 def save_run(
     folder: str | Path,
     model,
@@ -509,6 +573,9 @@ def load_replay_buffer(buffer, path: str | Path) -> None:
         RunFolderError: if the file is corrupt or its arrays do not fit ``buffer``.
     """
     path = Path(path)
+    if not path.is_file():
+        raise RunFolderError(f"{path}: no such file; the run's replay buffer is missing (resuming "
+                             "would start from an empty buffer)")
     try:
         with np.load(path, allow_pickle=False) as data:
             arrays = {key: data[key] for key in data.files}
@@ -518,13 +585,23 @@ def load_replay_buffer(buffer, path: str | Path) -> None:
     for name in ("pos", "full", *held):
         if name not in arrays:
             raise RunFolderError(f"{path}: lacks the array {name!r}")
+    pos, full = arrays["pos"], arrays["full"]
+    size = int(buffer.buffer_size)
+    if pos.shape != () or pos.dtype.kind not in "iu" or not 0 <= int(pos) < max(size, 1):
+        raise RunFolderError(f"{path}: pos must be an integer in [0, {size}), got {_shown(pos.tolist())}")
+    if full.shape != () or full.dtype.kind != "b":
+        raise RunFolderError(f"{path}: full must be a boolean, got {_shown(full.tolist())}")
+    rows = size if bool(full) else int(pos)
     for name in held:
         target = getattr(buffer, name)
-        if arrays[name].shape[1:] != target.shape[1:] or len(arrays[name]) > len(target):
-            raise RunFolderError(f"{path}: {name} has shape {arrays[name].shape}, the run's buffer "
-                                 f"{target.shape}")
-        target[:len(arrays[name])] = arrays[name]
-    buffer.pos, buffer.full = int(arrays["pos"]), bool(arrays["full"])
+        if arrays[name].shape[1:] != target.shape[1:] or len(arrays[name]) != rows:
+            raise RunFolderError(f"{path}: {name} has shape {arrays[name].shape}; pos {int(pos)} and "
+                                 f"full {bool(full)} of the run's buffer {target.shape} need {rows} rows")
+        if arrays[name].dtype.kind not in "iufb":
+            raise RunFolderError(f"{path}: {name} must hold numbers, got dtype {arrays[name].dtype}")
+    for name in held:
+        getattr(buffer, name)[:rows] = arrays[name]
+    buffer.pos, buffer.full = int(pos), bool(full)
 
 
 def is_run_folder(path: str | Path) -> bool:
@@ -562,7 +639,7 @@ def read_config(folder: str | Path) -> dict[str, Any]:
     if not path.is_file():
         raise RunFolderError(f"{folder} is not a run folder: it has no {CONFIG_FILE}")
     try:
-        config = yaml.safe_load(path.read_text())
+        config = load_yaml(path.read_text())
     except (yaml.YAMLError, UnicodeDecodeError) as exc:
         reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         raise RunFolderError(f"{path}: not valid YAML ({reason})") from None
@@ -577,10 +654,41 @@ def read_config(folder: str | Path) -> dict[str, Any]:
     if config["algo"] not in ALGO_CLASSES:
         raise RunFolderError(f"{path}: unknown algo {config['algo']!r}; expected one of "
                              f"{', '.join(ALGO_CLASSES)}")
-    for key in ("env_kwargs", "eval_env_kwargs"):
+    for key in ("env_kwargs", "eval_env_kwargs", "hyperparameters", "model"):
         if config.get(key) is not None and not isinstance(config[key], dict):
-            raise RunFolderError(f"{path}: {key} must be a mapping, got {config[key]!r}")
+            raise RunFolderError(f"{path}: {key} must be a mapping, got {_shown(config[key])}")
+    for key, (low, high) in CONFIG_INTEGERS.items():
+        value = config.get(key)
+        if value is not None and not _is_integer(value, low, high):
+            raise RunFolderError(f"{path}: {key} must be an integer in [{low}, {high}], got "
+                                 f"{_shown(value)}")
+    for key in ("env_kwargs", "eval_env_kwargs"):
+        if (config.get(key) or {}).get("n_impacts") is not None:
+            from parkour_gym.tasks import check_count
+
+            try:
+                check_count(config[key]["n_impacts"])
+            except ValueError as exc:
+                raise RunFolderError(f"{path}: {key}.{exc}") from None
     return config
+
+
+#: The integer settings of ``config.yaml`` and their ranges (``n_envs``: ``parkour-train``'s
+#: own bound), checked by :func:`read_config` before anything is built from them.
+CONFIG_INTEGERS = {"seed": (0, 2**32 - 1), "timesteps": (0, 10**12), "n_envs": (1, 1024),
+                   "eval_freq": (0, 10**12), "n_eval_episodes": (1, 10**6),
+                   "checkpoint_every": (0, 10**12)}
+
+
+def _is_integer(value, low, high) -> bool:
+    return (not isinstance(value, bool) and isinstance(value, int | np.integer)
+            and low <= value <= high)
+
+
+def _shown(value) -> str:
+    """``repr(value)``, cut to 60 characters (a message stays one short line)."""
+    text = repr(value)
+    return text if len(text) <= 60 else text[:57] + "..."
 
 
 def read_summary(folder: str | Path) -> dict[str, Any]:
@@ -598,34 +706,103 @@ def read_summary(folder: str | Path) -> dict[str, Any]:
         raise RunFolderError(f"{path}: not valid JSON ({exc})") from None
     if not isinstance(summary, dict):
         raise RunFolderError(f"{path}: expected a JSON object, got {type(summary).__name__}")
+    for key, kinds in (("task", str), ("algo", str), ("status", str)):
+        if summary.get(key) is not None and not isinstance(summary[key], kinds):
+            raise RunFolderError(f"{path}: {key} must be a string, got {_shown(summary[key])}")
+    if summary.get("status") is not None and summary["status"] not in STATUSES:
+        raise RunFolderError(f"{path}: status must be one of {', '.join(STATUSES)}, got "
+                             f"{_shown(summary['status'])}")
+    for key, (low, high) in (("seed", (0, 2**32 - 1)), ("env_steps", (0, 10**15))):
+        if summary.get(key) is not None and not _is_integer(summary[key], low, high):
+            raise RunFolderError(f"{path}: {key} must be an integer in [{low}, {high}], got "
+                                 f"{_shown(summary[key])}")
+    for key in ("wall_time", "final_eval_cost"):
+        value = summary.get(key)
+        if value is not None and (isinstance(value, bool) or not isinstance(value, int | float)):
+            raise RunFolderError(f"{path}: {key} must be a number, got {_shown(value)}")
     return summary
 
 
-def read_parameters(folder: str | Path, device: str = "cpu",
-                    model_file: str = MODEL_FILE) -> tuple[dict, dict]:
-    """The tensors of a run's ``model.zip`` without unpickling code: SB3's ``.pth`` entries read
-    with ``torch.load(weights_only=True)``; the pickled ``data`` entry is never read.
+#: The ``.pth`` entries of an SB3 ``model.zip`` that each class saves (its
+#: ``_get_torch_save_params`` state dicts) and may be read; every other entry (another
+#: ``*.pth``, the pickled ``data``) is never read.
+MODEL_ENTRIES = {
+    "PPO": ("policy", "policy.optimizer"),
+    "SAC": ("policy", "actor.optimizer", "critic.optimizer", "ent_coef_optimizer"),
+    "TD3": ("policy", "actor.optimizer", "critic.optimizer"),
+}
+#: SB3's entry of extra tensors (SAC's ``log_ent_coef``).
+VARIABLES_ENTRY = "pytorch_variables"
+#: The largest uncompressed size of one ``model.zip`` entry read when no model gives a bound
+#: (:func:`entry_limit`), checked from the zip's directory before reading: the project's
+#: networks are a few MB.
+MAX_MODEL_ENTRY_BYTES = 256 * 2**20
+
+
+def entry_limit(model) -> int:
+    """The largest ``model.zip`` entry ``model`` may load: 3x its tensors' bytes (an Adam
+    optimizer's state is 2x the parameters it steps) + 1 MiB of framing."""
+    import torch
+
+    tensors = [*model.policy.state_dict().values()]
+    size = sum(t.numel() * t.element_size() for t in tensors if isinstance(t, torch.Tensor))
+    return 3 * size + 2**20
+
+
+def read_parameters(folder: str | Path, device: str = "cpu", model_file: str = MODEL_FILE,
+                    names=None, max_bytes: int | None = None) -> tuple[dict, dict]:
+    """The tensors of a run's ``model.zip`` without unpickling code: only the ``.pth`` entries
+    named (``names``, default every entry of :data:`MODEL_ENTRIES`, and
+    :data:`VARIABLES_ENTRY`), each read with ``torch.load(weights_only=True)`` after its size in
+    the zip's directory is checked against ``max_bytes`` (default
+    :data:`MAX_MODEL_ENTRY_BYTES`; :func:`entry_limit` of the rebuilt model). The pickled
+    ``data`` entry and any other entry are never read.
 
     Returns:
         ``(params, pytorch_variables)``: state dicts by name (``"policy"``,
         ``"policy.optimizer"``, ...) and extra tensors (SAC's ``log_ent_coef``).
 
     Raises:
-        RunFolderError: if ``model.zip`` is missing, not a zip, or lacks the policy's weights.
+        RunFolderError: if ``model.zip`` is missing, not a zip, has an entry larger than the
+            bound, or lacks the policy's weights.
     """
-    from stable_baselines3.common.save_util import load_from_zip_file
+    import io
+
+    import torch
 
     path = Path(folder) / model_file
     if not path.is_file():
         raise RunFolderError(f"{Path(folder)} has no {model_file}")
+    if names is None:
+        names = {name for entries in MODEL_ENTRIES.values() for name in entries} | {VARIABLES_ENTRY}
+    limit = MAX_MODEL_ENTRY_BYTES if max_bytes is None else int(max_bytes)
+    params, variables = {}, {}
     try:
-        _, params, variables = load_from_zip_file(path, load_data=False, device=device)
-    except Exception as exc:  # zip, torch and SB3 each raise their own kinds on a corrupt file
+        with zipfile.ZipFile(path) as archive:
+            directory = {info.filename: info for info in archive.infolist()}
+            for name in sorted(set(names)):
+                info = directory.get(f"{name}.pth")
+                if info is None:
+                    continue
+                if info.file_size > limit:
+                    raise RunFolderError(f"{path}: its entry {info.filename} holds {info.file_size} "
+                                         f"bytes, more than the {limit} bytes the run's network "
+                                         "needs; refused")
+                with archive.open(info) as handle:
+                    loaded = torch.load(io.BytesIO(handle.read(limit + 1)), map_location=device,
+                                        weights_only=True)
+                if name == VARIABLES_ENTRY:
+                    variables = loaded if isinstance(loaded, dict) else {}
+                else:
+                    params[name] = loaded
+    except RunFolderError:
+        raise
+    except Exception as exc:  # zip, torch and pickle each raise their own kinds on a corrupt file
         raise RunFolderError(f"{path}: not a readable SB3 model ({type(exc).__name__}: "
-                             f"{str(exc).splitlines()[0] if str(exc) else ''})") from None
-    if "policy" not in (params or {}):
+                             f"{str(exc).strip().splitlines()[0] if str(exc).strip() else ''})") from None
+    if not isinstance(params.get("policy"), dict):
         raise RunFolderError(f"{path}: has no policy weights (policy.pth)")
-    return params, variables or {}
+    return params, variables
 
 
 def build_model(config: dict[str, Any], env, device: str = "cpu", folder: str | Path = "", **kwargs):
@@ -705,8 +882,12 @@ def load_run(folder: str | Path, device: str = "cpu", allow_pickle: bool = False
         cls = getattr(stable_baselines3, ALGO_CLASSES[config["algo"]])
         model = cls.load(folder / MODEL_FILE, device=device)
         return model, config, summary
-    params, variables = read_parameters(folder, device)
-    env = make_env(config["task"], config.get("eval_env_kwargs") or config.get("env_kwargs"))
+    if not (folder / MODEL_FILE).is_file():
+        raise RunFolderError(f"{folder} has no {MODEL_FILE}")
+    try:
+        env = make_env(config["task"], config.get("eval_env_kwargs") or config.get("env_kwargs"))
+    except ValueError as exc:
+        raise RunFolderError(f"{folder / CONFIG_FILE}: {exc}") from None
     extra = {"buffer_size": 1} if ALGO_CLASSES[config["algo"]] in ("SAC", "TD3") else {}
     try:
         model = build_model(config, env, device, folder, **extra)
@@ -715,6 +896,8 @@ def load_run(folder: str | Path, device: str = "cpu", allow_pickle: bool = False
             raise
         raise RunFolderError(f"{folder / CONFIG_FILE}: its model section does not build "
                              f"({str(exc).splitlines()[0]})") from None
+    params, variables = read_parameters(folder, device, names=("policy", VARIABLES_ENTRY),
+                                        max_bytes=entry_limit(model))
     set_weights(model, params, variables, folder)
     return model, config, summary
 
@@ -736,6 +919,20 @@ def load_evaluations(folder: str | Path) -> dict[str, np.ndarray] | None:
     missing = [key for key in ("timesteps", "results", "ep_lengths") if key not in history]
     if missing:
         raise RunFolderError(f"{path}: lacks {', '.join(missing)}")
+    for key in ("timesteps", "results", "ep_lengths"):
+        if history[key].dtype.kind not in "iuf":
+            raise RunFolderError(f"{path}: {key} must hold numbers, got dtype {history[key].dtype}")
+    timesteps, results, lengths = history["timesteps"], history["results"], history["ep_lengths"]
+    evaluations = len(timesteps) if timesteps.ndim == 1 else -1
+    if evaluations == 0 and results.size == 0 and lengths.size == 0:
+        return history
+    if evaluations < 0 or results.ndim != 2 or results.shape[0] != evaluations:
+        raise RunFolderError(f"{path}: timesteps must have shape (E,) and results (E, episodes), "
+                             f"got {timesteps.shape} and {results.shape}")
+    if lengths.shape != results.shape:
+        raise RunFolderError(f"{path}: ep_lengths has shape {lengths.shape}, results {results.shape}")
+    if not (np.isfinite(timesteps).all() and (timesteps >= 0).all()):
+        raise RunFolderError(f"{path}: timesteps must be finite env step counts >= 0")
     return history
 
 

@@ -125,9 +125,9 @@ def load_search_space(path: str | Path) -> dict[str, dict]:
     """
     path = Path(path)
     try:
-        space = yaml.safe_load(path.read_text())
-    except (OSError, yaml.YAMLError) as exc:
-        raise ValueError(f"cannot read the search space {path}: {exc}") from exc
+        space = runs.load_yaml(path.read_text())
+    except (OSError, UnicodeDecodeError, yaml.YAMLError) as exc:
+        raise ValueError(f"cannot read the search space {path}: {_first_line(exc)}") from None
     if not isinstance(space, dict) or not space:
         raise ValueError(f"{path}: expected a mapping of hyperparameters to distributions")
     for key, spec in space.items():
@@ -256,18 +256,68 @@ def shown_url(url: str) -> str:
     return re.sub(r"://([^:/@]+):[^@]*@", r"://\1:***@", url)
 
 
+#: Seconds a PostgreSQL storage may take to connect (``PARKOUR_GYM_STORAGE_CONNECT_TIMEOUT``
+#: overrides): a server that accepts and never answers is an error after it, not a hang.
+CONNECT_TIMEOUT = 10
+#: Seconds one statement may run on a PostgreSQL storage (its ``statement_timeout``;
+#: ``PARKOUR_GYM_STORAGE_STATEMENT_TIMEOUT`` overrides). Optuna's statements take milliseconds;
+#: one held up past this (a locked table, a stuck server) fails with a one-line error.
+STATEMENT_TIMEOUT = 60
+#: Seconds an SQLite storage waits for another worker's lock on its file.
+SQLITE_TIMEOUT = 60
+
+
+def storage_timeouts() -> tuple[float, float]:
+    """``(connect, statement)`` timeouts in seconds: :data:`CONNECT_TIMEOUT` and
+    :data:`STATEMENT_TIMEOUT`, or the environment's ``PARKOUR_GYM_STORAGE_CONNECT_TIMEOUT`` and
+    ``PARKOUR_GYM_STORAGE_STATEMENT_TIMEOUT`` (positive numbers of seconds).
+
+    Raises:
+        ValueError: for a variable that is not a positive number.
+    """
+    values = []
+    for name, default in (("PARKOUR_GYM_STORAGE_CONNECT_TIMEOUT", CONNECT_TIMEOUT),
+                          ("PARKOUR_GYM_STORAGE_STATEMENT_TIMEOUT", STATEMENT_TIMEOUT)):
+        text = os.environ.get(name, "").strip()
+        try:
+            value = float(text) if text else float(default)
+        except ValueError:
+            value = math.nan
+        if not (math.isfinite(value) and 0 < value <= 86400):
+            raise ValueError(f"{name}={text!r}: expected a number of seconds in (0, 86400]")
+        values.append(value)
+    return values[0], values[1]
+
+
+def engine_kwargs(url: str) -> dict:
+    """SQLAlchemy's ``engine_kwargs`` of the storage at ``url``: the timeouts
+    (:func:`storage_timeouts`) as the driver takes them (PostgreSQL: ``connect_timeout`` and
+    ``-c statement_timeout``; SQLite: :data:`SQLITE_TIMEOUT` for a lock)."""
+    if url.startswith("sqlite"):
+        return {"connect_args": {"timeout": SQLITE_TIMEOUT}}
+    connect, statement = storage_timeouts()
+    return {"connect_args": {"connect_timeout": max(int(math.ceil(connect)), 2),
+                             "options": f"-c statement_timeout={int(statement * 1000)}"},
+            "pool_pre_ping": True}
+
+
 def open_storage(url: str, heartbeat: int):
     """Optuna's ``RDBStorage`` at ``url`` with a heartbeat every ``heartbeat`` s, a grace period of
     three beats, and a dead worker's trial re-queued (up to 3 times) with the same values. Workers
     that start on a new database at once race to create its tables: the losers try again.
 
+    The one place a storage is opened (``parkour-tune``, ``parkour-compare --storage``): a
+    PostgreSQL server must connect within :data:`CONNECT_TIMEOUT` seconds and each statement end
+    within :data:`STATEMENT_TIMEOUT` (``PARKOUR_GYM_STORAGE_CONNECT_TIMEOUT`` and
+    ``PARKOUR_GYM_STORAGE_STATEMENT_TIMEOUT`` override them; :func:`engine_kwargs`).
+
     Raises:
-        ValueError: if the database cannot be reached (its message, one line).
+        ValueError: if the database cannot be reached in time (its message, one line).
     """
     import optuna
     import sqlalchemy.exc
 
-    engine = {"connect_args": {"timeout": 60}} if url.startswith("sqlite") else None
+    engine = engine_kwargs(url)
     for attempt in range(3):
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
@@ -281,7 +331,7 @@ def open_storage(url: str, heartbeat: int):
                 if attempt == 2:
                     raise ValueError(f"cannot open the storage {shown_url(url)}: {_first_line(exc)}") from exc
                 time.sleep(1.0)
-            except (sqlalchemy.exc.SQLAlchemyError, ImportError) as exc:
+            except (sqlalchemy.exc.SQLAlchemyError, ImportError, OSError) as exc:
                 raise ValueError(f"cannot open the storage {shown_url(url)}: {_first_line(exc)}") from exc
 
 
@@ -529,8 +579,17 @@ def write_best(study, settings: dict, out: Path, study_name: str, url: str, log)
         return
     best = min(complete, key=lambda t: t.value)
     space = load_search_space(search_space_path(settings["algo"]))
-    values = {key: (space[key]["categorical"][v] if isinstance(space[key].get("categorical"), dict) else v)
-              for key, v in best.params.items() if key in space}
+    values = {}
+    for key, v in best.params.items():  # a trial's values as the shared storage holds them
+        if key not in space:
+            continue
+        choices = space[key].get("categorical")
+        if isinstance(choices, dict):
+            if not isinstance(v, str) or v not in choices:
+                raise ValueError(f"study {study_name!r} in {shown_url(url)}: trial {best.number}'s "
+                                 f"{key} = {v!r} is not one of {', '.join(choices)} (the search space's)")
+            v = choices[v]
+        values[key] = v
     task, algo = settings["task"], settings["algo"]
     entry = zoo_entry(algo, task, values, settings["timesteps"])
     env_id = runs.TASK_ENV_IDS[task]
@@ -603,7 +662,13 @@ def check_folder(out: Path, kind: str, settings_file: str, settings: dict, force
     """
     marker = read_marker(out) if out.is_dir() else None
     if not force and marker is not None and marker.get("kind") == kind and (out / settings_file).is_file():
-        recorded = json.loads((out / settings_file).read_text())
+        path = out / settings_file
+        try:
+            recorded = json.loads(path.read_text())
+        except (OSError, UnicodeDecodeError, ValueError) as exc:
+            raise ValueError(f"{path}: not valid JSON ({_first_line(exc)})") from None
+        if not isinstance(recorded, dict):
+            raise ValueError(f"{path}: expected a JSON object of settings, got {type(recorded).__name__}")
         if recorded != settings:
             differ = [k for k in settings if recorded.get(k) != settings[k]]
             raise ValueError(f"{out} holds a {kind} of other settings ("

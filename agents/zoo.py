@@ -50,9 +50,10 @@ from parkour_gym.tasks import task_entry
 EVALUATION_WRAPPERS = {hyperparameters.AGENT_ACTIONS: runs.AgentActions}
 
 
-class _ZooLoader(yaml.SafeLoader):
-    """``safe_load`` plus the one tag RL Zoo writes: its ``config.yml`` and ``args.yml`` are
-    ``yaml.dump`` of an ``OrderedDict`` (read here as a plain dict of its pairs)."""
+class _ZooLoader(runs.BoundedLoader):
+    """``safe_load`` (its aliases bounded: :class:`agents.runs.BoundedLoader`) plus the one
+    tag RL Zoo writes: its ``config.yml`` and ``args.yml`` are ``yaml.dump`` of an
+    ``OrderedDict`` (read here as a plain dict of its pairs)."""
 
 
 def _ordered_dict(loader: yaml.SafeLoader, node: yaml.Node) -> dict:
@@ -64,9 +65,27 @@ _ZooLoader.add_constructor("tag:yaml.org,2002:python/object/apply:collections.Or
                            _ordered_dict)
 
 
+class ZooFileError(ValueError, yaml.YAMLError):
+    """An RL Zoo file that cannot be read (a ``ValueError`` for the commands' one-line error path,
+    and a ``yaml.YAMLError``)."""
+
+
 def read_zoo_yaml(path: str | Path) -> dict[str, Any]:
-    """An RL Zoo ``config.yml`` / ``args.yml`` as a dict, read without constructing objects."""
-    return yaml.load(Path(path).read_text(), Loader=_ZooLoader) or {}  # a SafeLoader subclass
+    """An RL Zoo ``config.yml`` / ``args.yml`` as a dict, read without constructing objects.
+
+    Raises:
+        ZooFileError: naming the file, if it cannot be read, is not valid YAML, its aliases expand
+            past :data:`agents.runs.MAX_YAML_ALIAS_NODES`, or it is not a mapping.
+    """
+    path = Path(path)
+    try:
+        value = runs.load_yaml(path.read_text(), _ZooLoader) or {}
+    except (OSError, UnicodeDecodeError, yaml.YAMLError) as exc:
+        reason = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise ZooFileError(f"{path}: not valid YAML ({reason})") from None
+    if not isinstance(value, dict):
+        raise ZooFileError(f"{path}: expected a mapping, got {type(value).__name__}")
+    return value
 
 
 def zoo_command(algo: str, env_id: str, *extra: str) -> list[str]:
@@ -138,11 +157,35 @@ def load_zoo_run(folder: str | Path, device: str = "cpu"):
     model = cls(hyperparams.get("policy", "MlpPolicy"), env, device=device,
                 policy_kwargs=kwargs.get("policy_kwargs"),
                 **({"buffer_size": 1} if algo in ("sac", "td3") else {}))
-    params, variables = runs.read_parameters(folder, device, model_file=model_path.name)
+    params, variables = runs.read_parameters(folder, device, model_file=model_path.name,
+                                             names=("policy", runs.VARIABLES_ENTRY),
+                                             max_bytes=runs.entry_limit(model))
     runs.set_weights(model, params, variables, folder)
-    with zipfile.ZipFile(model_path) as archive:  # the plain JSON fields only
-        model.num_timesteps = int(json.loads(archive.read("data")).get("num_timesteps", 0))
+    model.num_timesteps = _num_timesteps(model_path)
     return model, env_id, hyperparams, args
+
+
+#: The largest ``data`` entry (SB3's JSON of the model's settings, a few kB) read from an RL Zoo
+#: model, checked from the zip's directory before reading.
+MAX_DATA_BYTES = 16 * 2**20
+
+
+def _num_timesteps(model_path: Path) -> int:
+    """``num_timesteps`` of an SB3 zip's ``data`` entry (its plain JSON fields only, never its
+    pickled ones); ``ValueError`` for a missing, oversized or corrupt entry."""
+    try:
+        with zipfile.ZipFile(model_path) as archive:
+            info = archive.getinfo("data")
+            if info.file_size > MAX_DATA_BYTES:
+                raise ValueError(f"{model_path}: its data entry holds {info.file_size} bytes, more "
+                                 f"than {MAX_DATA_BYTES}; refused")
+            data = json.loads(archive.read(info))
+        value = data.get("num_timesteps", 0) if isinstance(data, dict) else 0
+        if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+            raise ValueError(f"{model_path}: data.num_timesteps must be an integer >= 0, got {value!r}")
+        return value
+    except (KeyError, OSError, UnicodeDecodeError, zipfile.BadZipFile, json.JSONDecodeError) as exc:
+        raise ValueError(f"{model_path}: not a readable SB3 model ({type(exc).__name__})") from None
 
 
 def zoo_eval_env(env_id: str, hyperparams: dict[str, Any], env_kwargs: dict | None = None) -> gym.Env:

@@ -30,6 +30,7 @@ only says its defaults.
 
 from __future__ import annotations
 
+import os
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from functools import cached_property
@@ -357,11 +358,53 @@ def per_impact_weights(Q, n_impacts: int, n: int, default: np.ndarray, name: str
     return Q
 
 
-def check_count(n_impacts) -> int:
-    """``n_impacts`` as a positive int, or ``ValueError``."""
+#: The most impacts a task may have (``PARKOUR_GYM_MAX_IMPACTS`` overrides it): checked from the
+#: argument before any array is made, on every path to a task (:func:`make_task`,
+#: ``gym.make(..., n_impacts=...)``, a run's ``config.yaml``, ``parkour-plan --n-impacts``), so a
+#: horizon of ``10**8`` is one line, not gigabytes of arrays. A task's own arrays take
+#: :func:`task_bytes` (a few hundred bytes an impact); what a planner holds on top is its own
+#: estimate (:func:`planners.memory_estimate`).
+MAX_IMPACTS = 100_000
+
+
+def max_impacts() -> int:
+    """:data:`MAX_IMPACTS`, or the environment's ``PARKOUR_GYM_MAX_IMPACTS`` (a positive integer;
+    ``ValueError`` otherwise)."""
+    text = os.environ.get("PARKOUR_GYM_MAX_IMPACTS", "").strip()
+    if not text:
+        return MAX_IMPACTS
+    if not text.isdigit() or int(text) < 1:
+        raise ValueError(f"PARKOUR_GYM_MAX_IMPACTS={text!r}: expected a positive integer")
+    return int(text)
+
+
+def task_bytes(n_impacts: int, n: int = 4, m: int = 2) -> int:
+    """Bytes of a task's per-impact arrays (``Q_k``, targets, guess, time weights and targets,
+    float64) and of its environment's per-impact rows, for ``n`` states and ``m`` controls."""
+    return int(n_impacts) * 8 * (n * n + n + m + 2 + (2 * n + 1) + m)
+
+
+def check_count(n_impacts, n: int = 4, m: int = 2) -> int:
+    """``n_impacts`` as a positive int at most :func:`max_impacts`, or a one-line ``ValueError``
+    naming the argument, the estimate (:func:`task_bytes` of ``n`` states, ``m`` controls) and the
+    cap, before anything is allocated."""
     if isinstance(n_impacts, bool) or not isinstance(n_impacts, int | np.integer) or n_impacts < 1:
         raise ValueError(f"n_impacts must be a positive integer, got {n_impacts!r}")
+    cap = max_impacts()
+    if n_impacts > cap:
+        raise ValueError(f"n_impacts = {int(n_impacts)} exceeds the cap of {cap} impacts (its task "
+                         f"alone would take about {_size(task_bytes(n_impacts, n, m))}; "
+                         "PARKOUR_GYM_MAX_IMPACTS raises the cap)")
     return int(n_impacts)
+
+
+def _size(nbytes: float) -> str:
+    """``nbytes`` in the largest unit that keeps a number >= 1 (``"2.3 GiB"``)."""
+    for unit in ("B", "KiB", "MiB", "GiB"):
+        if nbytes < 1024 or unit == "GiB":
+            return f"{nbytes:.3g} {unit}"
+        nbytes /= 1024
+    return f"{nbytes:.3g} TiB"
 
 
 def check_start(x0, n: int, names) -> np.ndarray:
@@ -445,7 +488,13 @@ def make_task(name: str, **kwargs) -> Task:
     Raises:
         ValueError: for an unknown task, or naming the keyword that is wrong.
     """
-    return task_entry(name).build(name, **kwargs)
+    entry = task_entry(name)
+    if "n_impacts" in kwargs:  # before the builder makes any per-impact array
+        spec = entry.spec
+        n = len(getattr(spec, "state", ()) or ()) or 4
+        m = len(getattr(spec, "controls", ()) or ()) or 2
+        check_count(kwargs["n_impacts"], n, m)
+    return entry.build(name, **kwargs)
 
 
 def task_ids() -> tuple[str, ...]:

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import importlib.util
 import math
+import os
 from numbers import Real
 from typing import Any
 
@@ -319,7 +320,7 @@ class ImpactEnv(gym.Env[np.ndarray, np.ndarray]):
                              f"failure_reasons {self.failure_reasons} do not list") from err
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
-        super().reset(seed=seed)
+        super().reset(seed=None if seed is None else _check_seed(seed))
         x0, start_noise, self._episode_noise = self.episode_options(options)
         n = len(x0)
         if start_noise > 0:
@@ -447,6 +448,37 @@ class ImpactEnv(gym.Env[np.ndarray, np.ndarray]):
         return state
 
 
+#: The most sub-environments a vector env may have (``PARKOUR_GYM_MAX_ENVS`` overrides it),
+#: checked from the argument before anything is made: each takes about :data:`ENV_BYTES`.
+MAX_NUM_ENVS = 2**20
+#: Bytes one sub-environment of a vector env holds about (its state, noise streams, info rows).
+ENV_BYTES = 1024
+
+
+def check_num_envs(num_envs) -> int:
+    """``num_envs`` as a positive int at most :data:`MAX_NUM_ENVS` (or
+    ``PARKOUR_GYM_MAX_ENVS``), else a one-line ``ValueError`` naming the argument, the estimate
+    and the cap."""
+    if isinstance(num_envs, bool) or not isinstance(num_envs, int | np.integer) or num_envs < 1:
+        raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
+    text = os.environ.get("PARKOUR_GYM_MAX_ENVS", "").strip()
+    if text and (not text.isdigit() or int(text) < 1):
+        raise ValueError(f"PARKOUR_GYM_MAX_ENVS={text!r}: expected a positive integer")
+    cap = int(text) if text else MAX_NUM_ENVS
+    if num_envs > cap:
+        raise ValueError(f"num_envs = {int(num_envs)} exceeds the cap of {cap} sub-environments "
+                         f"(they would take about {int(num_envs) * ENV_BYTES / 2**30:.3g} GiB; "
+                         "PARKOUR_GYM_MAX_ENVS raises the cap)")
+    return int(num_envs)
+
+
+def _check_seed(seed) -> int:
+    """A seed as an int >= 0 (Gymnasium's rule), else a one-line ``ValueError``."""
+    if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
+        raise ValueError(f"a seed must be an integer >= 0 or None, got {seed!r}")
+    return int(seed)
+
+
 class ImpactVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
     """``num_envs`` copies of :class:`ImpactEnv` stepped together, one impact per step.
 
@@ -494,8 +526,7 @@ class ImpactVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
             num_envs: number of sub-environments (>= 1).
             **kwargs: the keyword arguments of the single environment (no ``render_mode``).
         """
-        if isinstance(num_envs, bool) or not isinstance(num_envs, int | np.integer) or num_envs < 1:
-            raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
+        check_num_envs(num_envs)
         if kwargs.get("render_mode") is not None:
             raise ValueError(f"{type(self).__name__} does not render; use the single env with "
                              "render_mode")
@@ -543,13 +574,18 @@ class ImpactVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         n = self.num_envs
         if seed is None:
             seeds = [None] * n
-        elif isinstance(seed, int | np.integer):
+        elif isinstance(seed, int | np.integer) and not isinstance(seed, bool):
+            _check_seed(seed)
             seeds = [int(seed) + i for i in range(n)]
-        else:
+        elif isinstance(seed, list | tuple | np.ndarray):
             seeds = list(seed)
             if len(seeds) != n:
                 raise ValueError(f"reset(seed=...) needs one seed per sub-environment ({n}), "
                                  f"got {len(seeds)}")
+            seeds = [None if s is None else _check_seed(s) for s in seeds]
+        else:
+            raise ValueError(f"reset(seed=...) must be an integer >= 0, a list of one per "
+                             f"sub-environment or None, got {seed!r}")
         x0, start_noise, noise = self._template.episode_options(options)
         if self._streams is None or seed is not None:
             self._streams = _NormalStreams(seeds)
