@@ -11,6 +11,8 @@ from __future__ import annotations
 import importlib
 import sys
 
+from parkour_gym.cli import console
+
 #: Top-level module -> the extra that installs it.
 EXTRAS = {
     "yaml": "agents", "torch": "agents", "stable_baselines3": "agents", "tqdm": "agents",
@@ -30,7 +32,7 @@ def run(prog: str, module: str) -> None:
         print(f"{prog}: error: needs the '{EXTRAS[top]}' extra (module {top!r} is missing): "
               f"pip install \"parkour-gym[{EXTRAS[top]}]\"", file=sys.stderr)
         raise SystemExit(2) from None
-    sys.exit(main())
+    sys.exit(console(main)())
 
 
 def train() -> None:

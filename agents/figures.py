@@ -25,6 +25,10 @@ from parkour_gym.plotting import draw_configuration, require_matplotlib, save_fi
 #: Cost floor of the log-scale axes (a bounce optimum is ~1e-11).
 COST_FLOOR = 1e-12
 
+#: The line styles of the planners' nominal costs, one each (the learning curves are solid, the
+#: "2 x planner" line dash-dot): dashed, dotted, dash-dot-dot, loosely dotted.
+PLANNER_LINES = ("--", ":", (0, (6, 2, 1, 2, 1, 2)), (0, (1, 4)))
+
 
 def _episodes(results: dict, task: str, condition: str | None = None) -> list[dict]:
     return [e for e in results["episodes"]
@@ -97,7 +101,7 @@ def learning_curves(results: dict, task: str, path: Path) -> Path | None:
             ax.fill_between(steps, costs.min(axis=0), costs.max(axis=0), color=f"C{i}", alpha=0.2)
     for j, m in enumerate(m for m in results["metrics"]
                           if m["task"] == task and m["kind"] == "planner" and m["condition"] == "nominal"):
-        ax.axhline(max(m["mean"], COST_FLOOR), color="k", ls=["--", ":"][j % 2],
+        ax.axhline(max(m["mean"], COST_FLOOR), color="k", ls=PLANNER_LINES[j % len(PLANNER_LINES)],
                    label=f"{m['policy']} (nominal)")
         if m["policy"] == "planner":
             ax.axhline(max(2 * m["mean"], COST_FLOOR), color="0.5", lw=0.8, ls="-.",

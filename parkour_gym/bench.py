@@ -38,13 +38,14 @@ import subprocess
 import sys
 import tempfile
 import time
+import warnings
 from collections.abc import Callable, Sequence
 
 import gymnasium as gym
 import numpy as np
 
 import parkour_gym  # noqa: F401  (registers the environments)
-from parkour_gym.cli import ArgumentParser
+from parkour_gym.cli import ArgumentParser, console
 
 PARKOUR_ID = "ParkourBot-Bounce-v0"
 CARTPOLE_ID = "CartPole-v1"
@@ -193,7 +194,9 @@ def startup_times(env_id: str, repeats: int, state: str) -> tuple[float, float, 
     empty folder)."""
     from parkour_gym.codegen import cache_folder
 
-    gym.make(env_id)  # the sources exist in this process's cache
+    with warnings.catch_warnings():  # the -v0 ids on purpose: no "out of date" line mid-table
+        warnings.simplefilter("ignore", DeprecationWarning)
+        gym.make(env_id)  # the sources exist in this process's cache
     rows = []
     for _ in range(repeats):
         env = dict(os.environ)
@@ -222,6 +225,7 @@ def print_startup(repeats: int) -> None:
           "kernels; generated: sympy derives them first)")
 
 
+@console
 def main(argv: Sequence[str] | None = None) -> None:
     parser = ArgumentParser(prog="parkour-bench-env", description=__doc__.split("\n")[0])
     parser.add_import_option()

@@ -14,7 +14,10 @@ SystemExit: 2
 from __future__ import annotations
 
 import argparse
+import functools
+import os
 import re
+import signal
 import sys
 
 from parkour_gym.plugins import SystemImportError, import_systems
@@ -70,6 +73,25 @@ def env_id(text: str) -> str:
 def tasks_help() -> str:
     """``"a registered task: bounce, climb, ... (or your own: --import MODULE)"``, read now."""
     return f"a registered task: {', '.join(task_ids())} (or your own: --import MODULE)"
+
+
+def console(main):
+    """A command's ``main``, ended quietly when its reader closes the pipe (``parkour-plan --json |
+    head``): exit status 141 (128 + SIGPIPE) and nothing on stderr, as ``cat`` does, never a
+    ``BrokenPipeError`` traceback. Every console script's ``main`` is wrapped in it."""
+
+    @functools.wraps(main)
+    def run(*args, **kwargs):
+        try:
+            result = main(*args, **kwargs)
+            sys.stdout.flush()
+        except BrokenPipeError:
+            # Python flushes stdout again at exit: point it at /dev/null first
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+            raise SystemExit(128 + signal.SIGPIPE) from None
+        return result
+
+    return run
 
 
 class ArgumentParser(argparse.ArgumentParser):

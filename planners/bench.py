@@ -33,9 +33,9 @@ import time
 
 import numpy as np
 
-from parkour_gym.cli import ArgumentParser
+from parkour_gym.cli import ArgumentParser, console
 from parkour_gym.tasks import Task, make_task
-from planners import DEFAULT_METHOD, DEFAULT_TOL, METHODS, plan
+from planners import DEFAULT_METHOD, DEFAULT_TOL, METHODS, check_memory, plan
 from planners.checks import finite_difference_gradient
 from planners.derivatives import adjoint_gradient, linearize, paper_gradient
 from planners.objective import Objective
@@ -420,6 +420,7 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+@console
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -437,6 +438,12 @@ def main(argv: list[str] | None = None) -> int:
         parser.error("--sizes needs at least one N, and every N must be >= 1")
     if args.repeats < 1:
         parser.error("--repeats must be >= 1")
+    for N in long_sizes:  # before any timing: a climb the memory cannot hold is refused now
+        for method in LONG_METHODS:
+            try:
+                check_memory(make_task("climb", n_impacts=N), method)
+            except ValueError as exc:
+                parser.error(f"--long {N}: {exc}")
     _single_threaded(argv)
     try:
         import torch

@@ -30,7 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
-from parkour_gym.cli import ArgumentParser, fail, task_id, tasks_help
+from parkour_gym.cli import ArgumentParser, console, fail, task_id, tasks_help
 from parkour_gym.errors import ImpactError
 from parkour_gym.files import atomic_write, check_output, new_folder
 from parkour_gym.tasks import make_task
@@ -201,6 +201,7 @@ def _print_human(out: dict) -> None:
         print(f"{key:<{width}}  {value}")
 
 
+@console
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)

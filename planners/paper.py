@@ -16,7 +16,7 @@ import json
 import sys
 from pathlib import Path
 
-from parkour_gym.cli import ArgumentParser, fail
+from parkour_gym.cli import ArgumentParser, console, fail
 from parkour_gym.files import atomic_write, check_output, new_folder
 from parkour_gym.tasks import make_task
 from planners import METHODS, plan
@@ -84,6 +84,7 @@ def plot_case(name: str, result: PlanResult, path: Path) -> None:
     save_figure(fig, path)
 
 
+@console
 def main(argv: list[str] | None = None) -> int:
     parser = ArgumentParser(prog="parkour-paper", description=__doc__.split("\n")[1])
     parser.add_import_option()

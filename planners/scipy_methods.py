@@ -18,7 +18,6 @@ holds at the point it returns; so their iteration counts compare with the others
 from __future__ import annotations
 
 import numpy as np
-from scipy.optimize import Bounds, minimize
 
 from parkour_gym.errors import ImpactError
 from planners.bounds import BoxMap, projected_gradient
@@ -54,6 +53,8 @@ def scipy_minimize(objective: Objective, z0, lo, hi, tol: float, maxiter: int, c
     Returns:
         ``(z, f, g, iterations, success, message, history)``.
     """
+    from scipy.optimize import Bounds, minimize  # here: scipy.optimize costs ~0.5 s to import
+
     box = None if method in NATIVE_BOUNDS else BoxMap(lo, hi)
     to_z = (lambda v: np.asarray(v, dtype=float)) if box is None else box.to_box
     highest = [0.0]

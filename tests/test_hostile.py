@@ -1,16 +1,20 @@
-"""The hostile campaign of issue 18, one case per line of the issue (the cases of this file so
-far: what ``--force`` must not delete)."""
+"""The hostile campaign of issue 18, one case per line of the issue (the cases of this file: what
+``--force`` must not delete, ids from files, and the remaining tracebacks of the command lines;
+the locks and signals are in ``tests/test_hostile_signals.py``, the files and inputs in
+``tests/test_hostile_inputs.py``)."""
 
 from __future__ import annotations
 
 import json
 import os
 import subprocess
+import sys
 from pathlib import Path
 
 import pytest
 
 from parkour_gym.files import MARKER_FILE, RunExistsError, check_output, mark, new_folder
+from parkour_gym.tasks import make_task
 
 
 def _marked(folder: Path) -> Path:
@@ -148,3 +152,38 @@ def test_eval_and_train_refuse_an_output_onto_their_own_input(tmp_path):
                         str(run), "--out", str(run), "--force")
     assert done.returncode == 2  # (this one is not a run folder: refused for that first)
     assert (run / "data.txt").read_text() == "keep me"
+
+
+# --- every remaining traceback (LOW) -----------------------------------------------------------
+
+def _console(script: str, *args: str, stdin=None) -> subprocess.CompletedProcess:
+    """A console script of the venv (as a user runs it), with a private kernel cache."""
+    exe = Path(sys.executable).with_name(script)
+    return subprocess.run([str(exe), *args], capture_output=True, text=True, timeout=300,
+                          env={**os.environ, "PYTHONWARNINGS": "ignore"}, stdin=stdin)
+
+
+@pytest.mark.parametrize("reader", ["head -c 1", "true"])
+def test_a_closed_pipe_ends_a_command_quietly(reader):
+    exe = Path(sys.executable).with_name("parkour-plan")
+    done = subprocess.run(f"'{exe}' --task bounce --json | {reader}; exit ${{PIPESTATUS[0]}}",
+                          shell=True, executable="/bin/bash", capture_output=True, text=True,
+                          timeout=300)
+    # 128 + SIGPIPE, as cat; head may read the whole small write before it exits, then 0
+    assert done.returncode in ((141,) if reader == "true" else (0, 141)), done.stderr
+    assert done.stderr == ""
+    assert "Traceback" not in done.stderr and "BrokenPipe" not in done.stderr
+
+
+def test_a_climb_step_whose_heights_overflow_is_refused():
+    with pytest.raises(ValueError, match="h must be finite and its 5 steps a finite height"):
+        make_task("climb", h=1e308)
+    done = _console("parkour-plan", "--task", "climb", "--h", "1e308")
+    assert done.returncode == 2 and done.stderr.count("\n") == 1 and "h must be finite" in done.stderr
+
+
+def test_bench_plan_refuses_a_long_climb_beyond_memory_before_timing_anything():
+    done = _console("parkour-bench-plan", "--long", "100000")
+    assert done.returncode == 2, done.stderr
+    assert done.stderr.startswith("parkour-bench-plan: error: --long 100000: method 'gauss-newton' needs")
+    assert done.stderr.count("\n") == 1 and done.stdout == ""

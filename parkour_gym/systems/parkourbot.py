@@ -293,8 +293,9 @@ def make_parkourbot_task(
     n_impacts = check_count(n_impacts)
     resolved = SPEC.resolve_parameters(params)
     x0 = check_start(x0, 4, SPEC.state)
-    if isinstance(h, bool) or not (isinstance(h, int | float) and math.isfinite(h)):
-        raise ValueError(f"h must be finite, got {h!r}")
+    if (isinstance(h, bool) or not (isinstance(h, int | float) and math.isfinite(h))
+            or not math.isfinite(x0[1] + abs(h) * (n_impacts - 1))):
+        raise ValueError(f"h must be finite and its {n_impacts - 1} steps a finite height, got {h!r}")
     climb = name == "climb"
     weights = per_impact_weights(Q, n_impacts, 4, np.diag([0.0, 1.0, 0.0, 0.0]) if climb
                                  else np.eye(4))
