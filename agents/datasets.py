@@ -51,6 +51,14 @@ Design:
   writes them; that path imports no jax. The ``datasets`` extra is ``minari[hdf5]`` (h5py) and
   pillow (Minari's storage modules import PIL without declaring it).
 
+Interruptions and locks (issue 18): the command locks its :func:`work_folder` (a second
+``parkour-dataset`` of the same id is refused with one line naming the first one's pid) and
+keeps each episode there as it is flown. SIGINT or SIGTERM stops it with one line (exit 130 or
+143), the episodes flown kept; the same command again flies only the rest (the episodes are
+seeded, so the dataset is the uninterrupted one's). The dataset is written whole under the work
+folder and moved to its id only when complete, so a killed command never leaves a half dataset
+that Minari cannot load and ``--force`` refuses to replace.
+
 :func:`replay_dataset` replays every episode in the recovered env (``parkour-dataset --check``
 runs it after writing). :func:`agents.imitation.bc_from_dataset` clones a dataset's actions.
 """
@@ -58,12 +66,15 @@ runs it after writing). :func:`agents.imitation.bc_from_dataset` clones a datase
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib.metadata
 import json
 import os
 import re
 import shutil
+import signal
 import sys
+import threading
 import time
 import warnings
 from dataclasses import dataclass, field
@@ -77,6 +88,7 @@ import parkour_gym  # noqa: F401  (registers the systems, their tasks and enviro
 from agents import runs
 from agents.episodes import CONDITIONS, condition_options, run_episode
 from parkour_gym.cli import ArgumentParser
+from parkour_gym.files import atomic_path, atomic_write, folder_lock
 from parkour_gym.tasks import env_task
 
 #: The policies by name; anything else must be a run folder.
@@ -138,6 +150,49 @@ def datasets_root() -> Path:
 def dataset_path(dataset_id: str) -> Path:
     """The folder of ``dataset_id`` in :func:`datasets_root`."""
     return datasets_root() / dataset_id
+
+
+def work_folder(dataset_id: str) -> Path:
+    """Where ``parkour-dataset`` keeps a dataset's work until it is whole: the episodes flown so
+    far (``episodes/``, so that an interrupted command resumes) and the dataset being written
+    (``staging/``, moved into :func:`dataset_path` when complete). A hidden sibling of
+    :func:`datasets_root` (the same file system, outside Minari's listing)."""
+    root = datasets_root()
+    return root.parent / f".{root.name}.parkour-dataset" / dataset_id
+
+
+def _save_episode(folder: Path, index: int, buffer, record: dict) -> None:
+    """Keep episode ``index`` (its ``EpisodeBuffer`` as plain arrays, its record as JSON)."""
+    arrays = {"observations": buffer.observations, "actions": buffer.actions,
+              "rewards": np.asarray(buffer.rewards, dtype=float),
+              "terminations": np.asarray(buffer.terminations, dtype=bool),
+              "truncations": np.asarray(buffer.truncations, dtype=bool),
+              **{f"info.{key}": value for key, value in buffer.infos.items()}}
+    with atomic_path(folder / f"episode-{index:06d}.npz") as tmp:
+        np.savez(tmp, **arrays)
+    atomic_write(folder / f"episode-{index:06d}.json",
+                 json.dumps({"seed": buffer.seed, "record": record}) + "\n")
+
+
+def _kept_episodes(folder: Path) -> list[tuple[Any, dict]]:
+    """The episodes :func:`_save_episode` kept in ``folder``, 0, 1, ... up to the first missing."""
+    from minari.data_collector import EpisodeBuffer
+
+    kept = []
+    while True:
+        stem = folder / f"episode-{len(kept):06d}"
+        try:
+            part = json.loads(stem.with_suffix(".json").read_text())
+            with np.load(stem.with_suffix(".npz"), allow_pickle=False) as data:
+                arrays = {key: data[key] for key in data.files}
+        except (OSError, ValueError, EOFError):
+            return kept
+        infos = {key[len("info."):]: value for key, value in arrays.items() if key.startswith("info.")}
+        kept.append((EpisodeBuffer(
+            id=len(kept), seed=part["seed"], observations=arrays["observations"],
+            actions=arrays["actions"], rewards=arrays["rewards"].tolist(),
+            terminations=arrays["terminations"].tolist(), truncations=arrays["truncations"].tolist(),
+            infos=infos), part["record"]))
 
 
 def written_here(path: Path) -> bool:
@@ -381,6 +436,8 @@ def collect(
     seed: int = 0,
     env_kwargs: dict | None = None,
     progress=None,
+    done: list | None = None,
+    saved=None,
 ) -> Collection:
     """Fly ``n_episodes`` episodes of ``policy`` in ``env_id`` and record them.
 
@@ -393,6 +450,9 @@ def collect(
         seed: episode ``i`` is reset with seed ``seed + i`` (and ``random`` seeded with it).
         env_kwargs: more ``gym.make`` keywords (not the noise's).
         progress: ``progress(message)`` called now and then.
+        done: the first episodes, already flown (``(EpisodeBuffer, record)`` pairs of an
+            interrupted command): used as they are.
+        saved: ``saved(i, buffer, record)`` after each episode flown now.
 
     Raises:
         DatasetError: for bad input.
@@ -407,12 +467,19 @@ def collect(
     buffers, records = [], []
     start = time.perf_counter()
     every = max(1, n_episodes // 10)
+    done = list(done or [])[:n_episodes]
     for i in range(n_episodes):
+        if i < len(done):
+            buffers.append(done[i][0])
+            records.append(done[i][1])
+            continue
         if isinstance(actor, RandomPolicy):
             actor.seed(seed + i)
         record = run_episode(acting, actor, seed=seed + i)
         buffers.append(recorder.episode_buffer(i, seed + i))
         records.append(record)
+        if saved is not None:
+            saved(i, buffers[-1], record)
         if progress is not None and ((i + 1) % every == 0 or i + 1 == n_episodes):
             progress(f"{i + 1}/{n_episodes} episodes, mean J {np.mean([r['cost'] for r in records]):.4g} "
                      f"({time.perf_counter() - start:.1f} s)")
@@ -444,37 +511,62 @@ def write_dataset(dataset_id: str, collection: Collection, force: bool = False,
                   code_permalink: str | None = None):
     """Write ``collection`` as the Minari dataset ``dataset_id`` (HDF5); a ``MinariDataset``.
 
-    With ``force``, an existing dataset of that id is deleted first, only if this module wrote it.
+    The dataset is written whole into ``staging/`` of :func:`work_folder` and then moved into
+    place, so a killed writer never leaves a half dataset at the id. With ``force``, an existing
+    dataset of that id is replaced, only if this module wrote it.
 
     Raises:
         DatasetError: for a bad id, or an existing dataset (see :func:`check_target`).
     """
     minari = import_minari()
     path = check_target(check_dataset_id(dataset_id), force)
-    if path.exists():
-        shutil.rmtree(path)
+    work = work_folder(dataset_id)
+    staging, replaced = work / "staging", work / "replaced"
+    for leftover in (staging, replaced):  # a killed writer's
+        if leftover.exists():
+            shutil.rmtree(leftover)
+    staging.mkdir(parents=True)
     meta = collection.metadata
     version = _version("parkour-gym")
-    with warnings.catch_warnings():
-        warnings.filterwarnings("ignore", message=_UNSET_METADATA, category=UserWarning)
-        warnings.filterwarnings("ignore", message=r".*is out of date\. You should consider",
-                                category=DeprecationWarning)
-        dataset = minari.create_dataset_from_buffers(
-            dataset_id, collection.buffers, env=collection.env_spec, eval_env=collection.env_spec,
-            algorithm_name=meta["policy"], author=author, author_email=author_email,
-            code_permalink=code_permalink, data_format="hdf5",
-            description=(f"{meta['policy_description']} on {meta['env_id']} "
-                         f"{json.dumps(meta['env_kwargs'])}, condition {meta['condition']}, "
-                         f"{meta['episodes']} episodes with seeds {meta['seed']}.."
-                         f"{meta['seed'] + meta['episodes'] - 1}; actions in the raw env's space"),
-            requirements=[f"parkour-gym>={version}"] if version else None,
-        )
-    storage = dataset.storage
-    storage.update_metadata({METADATA_KEY: meta})
-    storage.update_episode_metadata(
-        [{"cost": float(r["cost"]), "impacts": int(r["impacts"]), "failure": r["failure"] or ""}
-         for r in collection.records])
-    return dataset
+    root = os.environ.get("MINARI_DATASETS_PATH")
+    os.environ["MINARI_DATASETS_PATH"] = str(staging)
+    try:
+        with warnings.catch_warnings():
+            warnings.filterwarnings("ignore", message=_UNSET_METADATA, category=UserWarning)
+            warnings.filterwarnings("ignore", message=r".*is out of date\. You should consider",
+                                    category=DeprecationWarning)
+            dataset = minari.create_dataset_from_buffers(
+                dataset_id, collection.buffers, env=collection.env_spec, eval_env=collection.env_spec,
+                algorithm_name=meta["policy"], author=author, author_email=author_email,
+                code_permalink=code_permalink, data_format="hdf5",
+                description=(f"{meta['policy_description']} on {meta['env_id']} "
+                             f"{json.dumps(meta['env_kwargs'])}, condition {meta['condition']}, "
+                             f"{meta['episodes']} episodes with seeds {meta['seed']}.."
+                             f"{meta['seed'] + meta['episodes'] - 1}; actions in the raw env's space"),
+                requirements=[f"parkour-gym>={version}"] if version else None,
+            )
+        storage = dataset.storage
+        storage.update_metadata({METADATA_KEY: meta})
+        storage.update_episode_metadata(
+            [{"cost": float(r["cost"]), "impacts": int(r["impacts"]), "failure": r["failure"] or ""}
+             for r in collection.records])
+        del dataset, storage
+    finally:
+        if root is None:
+            del os.environ["MINARI_DATASETS_PATH"]
+        else:
+            os.environ["MINARI_DATASETS_PATH"] = root
+    if path.exists():  # (force, and checked: a dataset of this module's)
+        os.replace(path, replaced)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        os.replace(staging / dataset_id, path)
+    except OSError:  # another file system after all
+        shutil.move(str(staging / dataset_id), str(path))
+    for leftover in (staging, replaced):
+        shutil.rmtree(leftover, ignore_errors=True)
+    _remove_empty(work, datasets_root().parent)  # (kept while the command holds its lock)
+    return minari.load_dataset(dataset_id)
 
 
 def episode_seeds(dataset) -> list[int | None]:
@@ -533,6 +625,36 @@ def replay_dataset(dataset, env: gym.Env | None = None) -> list[dict]:
 # -- command line ----------------------------------------------------------------------------
 
 
+class _Stopped(BaseException):  # (not an Exception: nothing on the way may swallow it)
+    def __init__(self, signum: int):
+        super().__init__(signal.Signals(signum).name)
+        self.signum = signum
+
+
+def _stop(signum, frame):
+    for sig in (signal.SIGINT, signal.SIGTERM):  # one stop: a second signal waits for the exit
+        signal.signal(sig, signal.SIG_IGN)
+    raise _Stopped(signum)
+
+
+def _catch_signals() -> dict:
+    """SIGINT and SIGTERM raise :class:`_Stopped` (in the main thread); the previous handlers."""
+    if threading.current_thread() is not threading.main_thread():
+        return {}
+    return {sig: signal.signal(sig, _stop) for sig in (signal.SIGINT, signal.SIGTERM)}
+
+
+def _remove_empty(folder: Path, top: Path) -> None:
+    """Remove ``folder`` and its parents below ``top`` while they are empty."""
+    folder, top = Path(os.path.abspath(folder)), Path(os.path.abspath(top))
+    while folder != top and top in folder.parents:
+        try:
+            folder.rmdir()
+        except OSError:
+            return
+        folder = folder.parent
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = ArgumentParser(
         prog="parkour-dataset",
@@ -583,13 +705,48 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError as exc:  # DatasetError and parse_key_values' errors
         fail(prog, str(exc))
     progress = None if args.quiet else (lambda message: print(f"[{prog}] {message}", flush=True))
-    collection = collect(args.env, source, args.episodes, args.condition, args.seed, env_kwargs,
-                         progress)
+    settings = {"env": args.env, "policy": args.policy, "episodes": args.episodes,
+                "condition": args.condition, "seed": args.seed, "env_kwargs": env_kwargs}
+    work = work_folder(args.dataset_id)
+    previous = _catch_signals()
     try:
-        dataset = write_dataset(args.dataset_id, collection, args.force, args.author,
-                                args.author_email, args.code_permalink)
-    except DatasetError as exc:
-        fail(prog, str(exc))
+        with contextlib.ExitStack() as held:
+            try:
+                held.enter_context(folder_lock(work, prog))
+            except FileExistsError as exc:
+                fail(prog, str(exc))
+            episodes = work / "episodes"
+            try:
+                kept = json.loads((work / "settings.json").read_text()) == settings
+            except (OSError, ValueError):
+                kept = False
+            if not kept:
+                shutil.rmtree(episodes, ignore_errors=True)
+                episodes.mkdir(parents=True)
+                atomic_write(work / "settings.json", json.dumps(settings) + "\n")
+            done = _kept_episodes(episodes) if kept else []
+            if done and progress is not None:
+                progress(f"resuming: {len(done)} episodes kept in {episodes}")
+            collection = collect(args.env, source, args.episodes, args.condition, args.seed,
+                                 env_kwargs, progress, done=done,
+                                 saved=lambda i, buffer, record: _save_episode(episodes, i, buffer, record))
+            try:
+                dataset = write_dataset(args.dataset_id, collection, args.force, args.author,
+                                        args.author_email, args.code_permalink)
+            except DatasetError as exc:
+                fail(prog, str(exc))
+            shutil.rmtree(episodes, ignore_errors=True)
+            (work / "settings.json").unlink(missing_ok=True)
+    except _Stopped as stopped:
+        previous = {}  # (after a stop they stay ignored until the exit)
+        count = len(list((work / "episodes").glob("episode-*.json")))
+        print(f"{prog}: {stopped}: stopped; {count} of {args.episodes} episodes kept in "
+              f"{work / 'episodes'}: re-run the same command to resume", file=sys.stderr)
+        return 128 + stopped.signum
+    finally:
+        for sig, old in previous.items():
+            signal.signal(sig, old)
+    _remove_empty(work, datasets_root().parent)
     costs = [r["cost"] for r in collection.records]
     failures = sum(r["failure"] is not None for r in collection.records)
     size = dataset.storage.metadata.get("dataset_size")

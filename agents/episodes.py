@@ -270,6 +270,8 @@ def evaluate(
     seed: int = 0,
     env_kwargs: dict | None = None,
     progress=None,
+    done: dict[str, list[dict]] | None = None,
+    saved=None,
 ) -> dict[str, Any]:
     """Evaluate every policy on every task it applies to, under every condition.
 
@@ -283,6 +285,10 @@ def evaluate(
         env_kwargs: extra ``gym.make`` keywords of the evaluation env (same for all policies
             and tasks, on top of each task's :func:`agents.runs.base_env_kwargs`).
         progress: ``progress(message)`` called after each (policy, task, condition).
+        done: batches already flown (an interrupted evaluation's, :func:`batch_key` -> its
+            episodes), used as they are instead of flying them again.
+        saved: ``saved(key, episodes)`` called after each batch flown now (``parkour-eval``
+            keeps them, so that an interrupted evaluation resumes).
 
     Returns:
         ``{"meta", "policies", "metrics", "episodes"}`` (the evaluation JSON). ``meta`` holds
@@ -316,11 +322,16 @@ def evaluate(
             for condition in conditions:
                 count = 1 if condition == "nominal" else n_episodes
                 start = time.perf_counter()
-                batch = []
-                for i in range(count):
-                    record = run_episode(env, actor, seed + i, options[task][condition])
-                    batch.append({"policy": policy.name, "task": task, "condition": condition,
-                                  "seed": seed + i, **record})
+                key = batch_key(policy.name, task, condition)
+                batch = (done or {}).get(key)
+                if batch is None:
+                    batch = []
+                    for i in range(count):
+                        record = run_episode(env, actor, seed + i, options[task][condition])
+                        batch.append({"policy": policy.name, "task": task, "condition": condition,
+                                      "seed": seed + i, **record})
+                    if saved is not None:
+                        saved(key, batch)
                 episodes += batch
                 row = summarize(batch, thresholds[task])
                 row.update(policy=policy.name, group=policy.group, kind=policy.kind, task=task,
@@ -346,6 +357,11 @@ def evaluate(
         "metrics": metrics,
         "episodes": episodes,
     }
+
+
+def batch_key(policy: str, task: str, condition: str) -> str:
+    """The name of one (policy, task, condition) batch of :func:`evaluate`."""
+    return f"{task}__{policy}__{condition}"
 
 
 #: Env keywords a policy may have been trained with that do not change what it observes or does

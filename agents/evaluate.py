@@ -5,13 +5,24 @@
 the episode cost and the re-simulable records are described in :mod:`agents.episodes`) and
 writes ``--out``: ``evaluation.json``, ``table.md`` (:func:`agents.tables.markdown_table`, also
 printed) and the figures of :mod:`agents.figures`.
+
+While it works, ``--out`` is locked (:func:`parkour_gym.files.folder_lock`: a second writer is
+refused, naming this process's pid) and each finished (policy, task, condition) batch is kept
+in ``--out/partial/``. SIGINT or SIGTERM stops it with one line (exit 130 or 143), the batches
+done kept; the same command again resumes: it flies only the batches not done (the episodes
+are seeded, so the results are the uninterrupted run's) and removes ``partial/`` when it has
+written the results. Other settings onto that folder are refused (``--force`` starts over).
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
+import shutil
+import signal
 import sys
+import threading
 from pathlib import Path
 
 from agents import runs
@@ -21,7 +32,7 @@ from agents.planner_policy import POLICY_NAMES
 from agents.tables import markdown_table
 from agents.train_cli import parse_key_values
 from parkour_gym.cli import ArgumentParser, fail, task_id
-from parkour_gym.files import atomic_write
+from parkour_gym.files import atomic_write, folder_lock, read_marker
 
 
 def write_results(results: dict, out: Path, figures: bool = True) -> list[Path]:
@@ -66,24 +77,114 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+#: The folder of ``--out`` that keeps an unfinished evaluation's batches.
+PARTIAL_DIR = "partial"
+#: The settings of those batches (a resumed evaluation must have the same).
+PARTIAL_SETTINGS = "settings.json"
+
+
+class _Stopped(BaseException):  # (not an Exception: nothing on the way may swallow it)
+    def __init__(self, signum: int):
+        super().__init__(signal.Signals(signum).name)
+        self.signum = signum
+
+
+def _stop(signum, frame):
+    for sig in (signal.SIGINT, signal.SIGTERM):  # one stop: a second signal waits for the exit
+        signal.signal(sig, signal.SIG_IGN)
+    raise _Stopped(signum)
+
+
+def _catch_signals() -> dict:
+    """SIGINT and SIGTERM raise :class:`_Stopped` (in the main thread); the previous handlers."""
+    if threading.current_thread() is not threading.main_thread():
+        return {}
+    return {sig: signal.signal(sig, _stop) for sig in (signal.SIGINT, signal.SIGTERM)}
+
+
+def _partial(out: Path, settings: dict) -> dict[str, list[dict]] | None:
+    """The batches an interrupted evaluation of ``settings`` kept in ``out``, else ``None``."""
+    folder = out / PARTIAL_DIR
+    marker = read_marker(out) if out.is_dir() else None
+    try:
+        if marker is None or marker.get("kind") != "evaluation" or json.loads(
+                (folder / PARTIAL_SETTINGS).read_text()) != settings:
+            return None
+    except (OSError, ValueError):
+        return None
+    done = {}
+    for path in sorted(folder.glob("batch-*.json")):
+        try:
+            part = json.loads(path.read_text())
+            done[part["key"]] = part["episodes"]
+        except (OSError, ValueError, KeyError, TypeError):
+            continue  # (written atomically: only a foreign file is unreadable)
+    return done
+
+
 def main(argv: list[str] | None = None) -> None:
     args = build_parser().parse_args(argv)
     log = None if args.quiet else (lambda msg: print(msg, file=sys.stderr, flush=True))
     out = Path(args.out)
+    settings = {"policies": args.policies, "tasks": args.tasks, "conditions": args.conditions,
+                "n_episodes": args.n_episodes, "seed": args.seed, "env_kwargs": args.env_kwargs}
+    previous = _catch_signals()
+    try:
+        with contextlib.ExitStack() as held:
+            _evaluate(args, out, settings, log, held)
+    except _Stopped as stopped:
+        previous = {}  # (after a stop they stay ignored until the exit)
+        kept = len(list((out / PARTIAL_DIR).glob("batch-*.json"))) if out.is_dir() else 0
+        print(f"parkour-eval: {stopped}: stopped; {kept} finished (policy, task, condition) batches "
+              f"kept in {out / PARTIAL_DIR}: re-run the same command to resume", file=sys.stderr)
+        raise SystemExit(128 + stopped.signum) from None
+    finally:
+        for sig, old in previous.items():
+            signal.signal(sig, old)
+
+
+def _evaluate(args, out: Path, settings: dict, log, held: contextlib.ExitStack) -> None:
+    """``main``'s work (``--out`` locked into ``held``)."""
+    inputs = [p for p in args.policies if Path(p).exists()]
     try:
         if args.n_episodes < 1:
             raise ValueError(f"--n-episodes must be >= 1, got {args.n_episodes}")
         if args.seed < 0:
             raise ValueError(f"--seed must be >= 0, got {args.seed}")
+        done = None if args.force else _partial(out, settings)
         # before any work: refused here, not after it (never onto a run it evaluates)
-        runs.check_output(out, args.force, inputs=[p for p in args.policies if Path(p).exists()])
+        runs.check_output(out, args.force or done is not None, inputs=inputs)
+        held.enter_context(folder_lock(out, "parkour-eval"))
+        if done is None:  # re-read under the lock
+            done = None if args.force else _partial(out, settings)
         policies = load_policies(args.policies, allow_pickle=args.allow_pickle)
-        results = evaluate(policies, args.tasks, args.conditions, args.n_episodes, args.seed,
-                           parse_key_values(args.env_kwargs, "--env-kwargs"), progress=log)
+        env_kwargs = parse_key_values(args.env_kwargs, "--env-kwargs")
     except (ValueError, FileNotFoundError, FileExistsError) as exc:
         fail("parkour-eval", str(exc))
-    write_results(results, runs.new_folder(out, force=args.force, kind="evaluation"),
-                  figures=not args.no_figures)
+    if done:
+        if log is not None:
+            log(f"resuming {out}: {len(done)} batches kept")
+    state = {"made": done is not None}
+
+    def saved(key: str, episodes: list[dict]) -> None:
+        if not state["made"]:
+            runs.new_folder(out, force=args.force, kind="evaluation", inputs=inputs)
+            (out / PARTIAL_DIR).mkdir()
+            atomic_write(out / PARTIAL_DIR / PARTIAL_SETTINGS, json.dumps(settings) + "\n")
+            state["made"] = True
+        number = len(list((out / PARTIAL_DIR).glob("batch-*.json")))
+        atomic_write(out / PARTIAL_DIR / f"batch-{number:05d}.json",
+                     json.dumps({"key": key, "episodes": episodes}) + "\n")
+
+    try:
+        results = evaluate(policies, args.tasks, args.conditions, args.n_episodes, args.seed,
+                           env_kwargs, progress=log, done=done, saved=saved)
+    except (ValueError, FileNotFoundError, FileExistsError) as exc:
+        fail("parkour-eval", str(exc))
+    if not state["made"]:
+        runs.new_folder(out, force=args.force, kind="evaluation", inputs=inputs)
+    write_results(results, out, figures=not args.no_figures)
+    shutil.rmtree(out / PARTIAL_DIR, ignore_errors=True)
     print(markdown_table(results), end="")
 
 

@@ -72,6 +72,16 @@ def one_line_error(done, *needles: str) -> None:
         assert needle in done.stderr, done.stderr
 
 
+def hold(folder: Path) -> subprocess.Popen:
+    """A live process holding ``folder``'s lock."""
+    proc = subprocess.Popen(
+        [sys.executable, "-c", "import sys, time\nfrom parkour_gym.files import folder_lock\n"
+         f"with folder_lock({str(folder)!r}, 'holder'):\n    print('held', flush=True)\n"
+         "    time.sleep(600)\n"], cwd=ROOT, env=ENV, stdout=subprocess.PIPE, text=True)
+    assert proc.stdout.readline().strip() == "held"
+    return proc
+
+
 @pytest.fixture
 def holder(tmp_path):
     """A live process holding the lock of ``tmp_path/held`` (a marked folder with a file)."""
@@ -79,11 +89,7 @@ def holder(tmp_path):
     folder.mkdir()
     mark(folder, "run")
     (folder / "data.txt").write_text("keep me")
-    proc = subprocess.Popen(
-        [sys.executable, "-c", "import sys, time\nfrom parkour_gym.files import folder_lock\n"
-         f"with folder_lock({str(folder)!r}, 'holder'):\n    print('held', flush=True)\n"
-         "    time.sleep(600)\n"], cwd=ROOT, env=ENV, stdout=subprocess.PIPE, text=True)
-    assert proc.stdout.readline().strip() == "held"
+    proc = hold(folder)
     yield folder, proc
     proc.kill()
     proc.wait()
@@ -128,17 +134,34 @@ def test_a_folder_holding_only_a_lock_counts_as_empty(tmp_path):
     assert not (tmp_path / "unused").exists()
 
 
-def test_commands_refuse_a_folder_another_process_writes(holder):
+@pytest.mark.parametrize("command", [
+    ("agents.train_cli", *TINY, "--timesteps", "64", "--out", "{held}", "--force"),
+    ("agents.train_cli", "--resume", "{held}"),
+    ("agents.evaluate", "planner", "--out", "{held}", "--force", "--quiet"),
+    ("agents.compare", "--tasks", "bounce", "--timesteps", "64", "--out", "{held}", "--force"),
+], ids=["train-force", "train-resume", "eval", "compare"])
+def test_commands_refuse_a_folder_another_process_writes(holder, command):
     folder, proc = holder
-    for done in (
-        run("agents.train_cli", *TINY, "--timesteps", "64", "--out", str(folder), "--force"),
-        run("agents.train_cli", "--resume", str(folder)),
-        run("agents.evaluate", "planner", "--out", str(folder), "--force", "--quiet"),
-        run("agents.compare", "--tasks", "bounce", "--timesteps", "64", "--out", str(folder),
-            "--force"),
-    ):
-        one_line_error(done, f"pid {proc.pid}")
+    one_line_error(run(*(arg.format(held=folder) for arg in command)), f"pid {proc.pid}")
     assert (folder / "data.txt").read_text() == "keep me"
+
+
+def test_a_second_dataset_writer_of_one_id_is_refused(tmp_path, monkeypatch):
+    pytest.importorskip("minari")
+    from agents import datasets
+
+    root = tmp_path / "minari" / "datasets"
+    monkeypatch.setenv("MINARI_DATASETS_PATH", str(root))
+    work = datasets.work_folder("tests/climb-v0")
+    proc = hold(work)
+    try:
+        command, env = _dataset_command(root)
+        done = subprocess.run(command, cwd=ROOT, env=env, capture_output=True, text=True,
+                              timeout=300)
+        one_line_error(done, f"pid {proc.pid}")
+    finally:
+        proc.kill()
+        proc.wait()
 
 
 # -- parkour-train and signals ---------------------------------------------------------------
@@ -225,3 +248,80 @@ def test_sigkill_between_checkpoints_then_resume_repeats_no_evaluation_timestep(
     assert done.returncode == 0, done.stderr  # the dead process's lock is taken over
     steps = evaluations(out).tolist()
     assert len(steps) == len(set(steps)) and steps == sorted(steps), steps
+
+
+# -- parkour-eval ----------------------------------------------------------------------------
+
+
+@pytest.mark.slow
+def test_eval_sigint_keeps_the_batches_done_and_the_same_command_resumes(tmp_path):
+    out = tmp_path / "eval"
+    args = ("planner", "mpc", "--tasks", "bounce", "--n-episodes", "30", "--out", str(out),
+            "--no-figures", "--quiet")
+    proc = start("agents.evaluate", *args)
+    wait_for(lambda: len(list((out / "partial").glob("batch-*.json"))) >= 2, proc,
+             what="two finished batches")
+    proc.send_signal(signal.SIGINT)
+    time.sleep(0.05)
+    proc.send_signal(signal.SIGINT)
+    _, stderr = proc.communicate(timeout=120)
+    assert proc.returncode == 130, stderr
+    assert stderr.count("\n") == 1 and "re-run the same command" in stderr, stderr
+    kept = [json.loads(p.read_text()) for p in sorted((out / "partial").glob("batch-*.json"))]
+    assert kept and not (out / "evaluation.json").exists()
+    done = run("agents.evaluate", *args[:-1])
+    assert done.returncode == 0, done.stderr
+    assert f"{len(kept)} batches kept" in done.stderr
+    results = json.loads((out / "evaluation.json").read_text())
+    assert len(results["episodes"]) == 2 * (1 + 3 * 30)
+    assert not (out / "partial").exists() and not (out / LOCK_FILE).exists()
+    for part in kept:  # used as they were, not flown again
+        assert all(e in results["episodes"] for e in part["episodes"])
+
+
+# -- parkour-dataset -------------------------------------------------------------------------
+
+
+def _dataset_command(root: Path, *extra: str):
+    args = ("agents.datasets", "--env", "ParkourBot-Climb-v1", "--policy", "mpc", "--episodes",
+            "40", "--dataset-id", "tests/climb-v0", "--condition", "start", "--quiet", *extra)
+    env = {**ENV, "MINARI_DATASETS_PATH": str(root)}
+    return [sys.executable, "-m", *args], env
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("how", ["sigint", "sigkill"])
+def test_an_interrupted_dataset_keeps_its_episodes_and_the_same_command_resumes(tmp_path, how,
+                                                                                monkeypatch):
+    pytest.importorskip("minari")
+    from agents import datasets
+
+    root = tmp_path / "minari" / "datasets"
+    command, env = _dataset_command(root)
+    proc = subprocess.Popen(command, cwd=ROOT, env=env, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    monkeypatch.setenv("MINARI_DATASETS_PATH", str(root))
+    work = datasets.work_folder("tests/climb-v0") / "episodes"
+    wait_for(lambda: len(list(work.glob("episode-*.json"))) >= 3, proc, what="three episodes")
+    if how == "sigint":
+        proc.send_signal(signal.SIGINT)
+        time.sleep(0.05)
+        proc.send_signal(signal.SIGINT)
+    else:
+        proc.kill()
+    _, stderr = proc.communicate(timeout=120)
+    if how == "sigint":
+        assert proc.returncode == 130, stderr
+        assert stderr.count("\n") == 1 and "re-run the same command" in stderr, stderr
+    kept = len(list(work.glob("episode-*.json")))
+    assert 3 <= kept < 40
+    assert not (root / "tests" / "climb-v0").exists()  # no half dataset at the id
+    done = subprocess.run(command, cwd=ROOT, env=env, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    assert "Traceback" not in done.stderr
+    import minari
+
+    dataset = minari.load_dataset("tests/climb-v0")
+    assert dataset.total_episodes == 40
+    assert datasets.episode_seeds(dataset) == list(range(40))
+    assert not datasets.work_folder("tests/climb-v0").exists()
