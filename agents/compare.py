@@ -54,6 +54,7 @@ import argparse
 import contextlib
 import fcntl
 import json
+import signal
 import sys
 import threading
 import time
@@ -553,10 +554,12 @@ def main(argv: list[str] | None = None) -> None:
         )
     except (ValueError, FileExistsError) as exc:
         fail("parkour-compare", str(exc))
-    except (KeyboardInterrupt, TrainingInterrupted):
+    except (KeyboardInterrupt, TrainingInterrupted) as exc:
         print(f"parkour-compare: interrupted; the finished units are kept in {out}: re-run the same "
               "command to resume", file=sys.stderr)
-        raise SystemExit(130) from None
+        # 128 + the signal: 130 for SIGINT, 143 for a SIGTERM that stopped a training unit
+        raise SystemExit(128 + (signal.Signals[exc.signal_name].value
+                                if isinstance(exc, TrainingInterrupted) else signal.SIGINT)) from None
     print(markdown_table(results), end="")
 
 
