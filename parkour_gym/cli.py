@@ -94,9 +94,47 @@ def console(main):
     return run
 
 
+#: A Sphinx role in a docstring (``:func:`~a.b.name```, ``:mod:`name```, ``:ref:`text <t>```).
+_ROLE = re.compile(r":[a-z]+:`(~?)([^`<]*?)\s*(?:<[^>]*>)?`")
+
+#: The one rule of every ``--force``, in every command's help.
+FORCE_HELP = ("replace {what} if this project made it; never a folder (or dataset) it did not "
+              "make, one a running command holds, or an input of this command")
+
+
+def plain(text: str | None) -> str | None:
+    """A docstring's text as ``--help`` prints it: Sphinx roles and double backquotes removed.
+
+    >>> plain("``parkour-imitate``: see :func:`~agents.imitation.bc_from_dataset`")
+    'parkour-imitate: see bc_from_dataset'
+    """
+    if text is None:
+        return None
+    text = _ROLE.sub(lambda m: m.group(2).rsplit(".", 1)[-1] if m.group(1) else m.group(2), text)
+    return text.replace("``", "")
+
+
+class HelpFormatter(argparse.HelpFormatter):
+    """The project's ``--help``: the description as plain text (:func:`plain`), and every
+    option's default said after its help, unless the help says it already or there is none
+    (``None``, a flag's ``False``, an empty list)."""
+
+    def _format_text(self, text):
+        return super()._format_text(plain(text))
+
+    def _get_help_string(self, action):
+        text = action.help or ""
+        default = action.default
+        if ("default" in text or default in (None, False, argparse.SUPPRESS) or default == []
+                or not action.option_strings or "%(default)" in text):
+            return text
+        shown = ",".join(map(str, default)) if isinstance(default, list | tuple) else default
+        return f"{text} (default: {str(shown).replace('%', '%%')})"
+
+
 class ArgumentParser(argparse.ArgumentParser):
     """``argparse.ArgumentParser`` whose errors are one line (:func:`fail`); ``--help`` still
-    prints the usage.
+    prints the usage, in the project's :class:`HelpFormatter`.
 
     A value may start with a negative number (:data:`NEGATIVE_NUMBER`), with or without ``=``:
     no option of the project's commands looks like one.
@@ -108,6 +146,7 @@ class ArgumentParser(argparse.ArgumentParser):
     """
 
     def __init__(self, *args, **kwargs):
+        kwargs.setdefault("formatter_class", HelpFormatter)
         super().__init__(*args, **kwargs)
         self._negative_number_matcher = NEGATIVE_NUMBER
         self._imports = False
@@ -122,6 +161,11 @@ class ArgumentParser(argparse.ArgumentParser):
                           "name on sys.path or a .py file's path; its tasks register on import "
                           "(docs/systems.md)")
         self._imports = True
+
+    def add_force_option(self, what: str = "--out") -> None:
+        """Add ``--force`` with the one rule every command keeps (:data:`FORCE_HELP`,
+        :func:`parkour_gym.files.check_output`); ``what`` names what it replaces."""
+        self.add_argument("--force", action="store_true", help=FORCE_HELP.format(what=what))
 
     def parse_known_args(self, args=None, namespace=None):
         if self._imports:
