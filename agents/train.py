@@ -259,7 +259,7 @@ class TrainingInterrupted(Exception):
         self.folder, self.signal_name, self.env_steps = folder, signal_name, env_steps
 
 
-class _StopEvaluation(Exception):
+class _StopEvaluation(BaseException):  # (not an Exception: nothing on the way may swallow it)
     """A signal during the final evaluation (raised by the handler; the run is saved interrupted)."""
 
 
