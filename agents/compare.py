@@ -500,7 +500,9 @@ def build_parser() -> argparse.ArgumentParser:
                     "run the planners, "
                     "evaluate everything and write a results folder (table, evaluation JSON, figures).",
     )
-    parser.add_argument("--out", default=None, help="results folder (default results/compare-<time>)")
+    parser.add_argument("--out", default=None,
+                        help="results folder (default results/compare-<time>); an existing --out of the "
+                             "same settings is resumed")
     parser.add_import_option()
     parser.add_argument("--tasks", nargs="+", default=list(DEFAULT_TASKS), type=task_id, metavar="TASK",
                         help=f"{tasks_help()}; default {' '.join(DEFAULT_TASKS)}")
@@ -509,19 +511,19 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--noise-algos", nargs="*", default=list(DEFAULT_NOISE_ALGOS),
                         help="algorithms also trained under the 'both' condition's noise, labelled "
                              f"<algo>-noise (default {' '.join(DEFAULT_NOISE_ALGOS)})")
-    parser.add_argument("--seeds", nargs="+", type=int, default=list(DEFAULT_SEEDS))
+    parser.add_argument("--seeds", nargs="+", type=int, default=list(DEFAULT_SEEDS),
+                        help="training seeds: one agent per task, algorithm and seed")
     parser.add_argument("--timesteps", type=int, default=None,
                         help="env steps per run (default: the hyperparameter files' n_timesteps)")
     parser.add_argument("--n-episodes", type=int, default=None,
                         help=f"evaluation episodes per noisy condition (default {DEFAULT_EPISODES})")
-    parser.add_argument("--conditions", nargs="+", default=None, choices=list(CONDITIONS))
+    parser.add_argument("--conditions", nargs="+", default=None, choices=list(CONDITIONS),
+                        help="evaluation conditions (default: all)")
     parser.add_argument("--quick", action="store_true",
                         help=f"smoke-sized run: {QUICK_TIMESTEPS} requested env steps per run "
                              "(PPO rounds up to whole rollouts: 512 with the shipped files), "
                              f"{QUICK_EPISODES} episodes per condition")
-    parser.add_argument("--force", action="store_true",
-                        help="replace --out (only a folder parkour-gym made); without it, the same "
-                             "settings' --out is resumed")
+    parser.add_force_option()
     parser.add_argument("--storage", default=None,
                         help="shared storage of the grid's units (postgresql://user@host:port/db): "
                              "several workers with the same --out and --study share the grid")

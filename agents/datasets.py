@@ -671,13 +671,13 @@ def build_parser() -> argparse.ArgumentParser:
                         help="parkour-eval's conditions: the noise, as env keywords")
     parser.add_argument("--seed", type=int, default=0, help="episode i is reset with seed SEED + i")
     parser.add_argument("--env-kwargs", nargs="*", metavar="KEY=VALUE", help="more gym.make keywords")
-    parser.add_argument("--force", action="store_true",
-                        help="replace an existing dataset of this id, if parkour-dataset wrote it")
+    parser.add_force_option("the dataset of --dataset-id")
     parser.add_argument("--check", action="store_true",
                         help="replay every episode in the recovered env after writing")
-    parser.add_argument("--author", default=None)
-    parser.add_argument("--author-email", default=None)
-    parser.add_argument("--code-permalink", default=None)
+    parser.add_argument("--author", default=None, help="the dataset's author (Minari metadata)")
+    parser.add_argument("--author-email", default=None, help="the author's e-mail (Minari metadata)")
+    parser.add_argument("--code-permalink", default=None,
+                        help="a link to the code that made it (Minari metadata)")
     parser.add_argument("--quiet", action="store_true", help="no progress lines")
     return parser
 

@@ -60,19 +60,22 @@ def build_parser() -> argparse.ArgumentParser:
                         help=f"run folders (optionally LABEL=FOLDER) or {', '.join(POLICY_NAMES)}")
     parser.add_argument("--tasks", nargs="+", default=None, type=task_id, metavar="TASK",
                         help="tasks for the planners (default: the run folders' tasks, else bounce climb)")
-    parser.add_argument("--conditions", nargs="+", default=None, choices=list(CONDITIONS))
-    parser.add_argument("--n-episodes", type=int, default=20, help="episodes per noisy condition")
+    parser.add_argument("--conditions", nargs="+", default=None, choices=list(CONDITIONS),
+                        help="conditions to evaluate (default: all)")
+    parser.add_argument("--n-episodes", type=int, default=20,
+                        help="episodes per noisy condition; the nominal condition is one episode "
+                             "(deterministic)")
     parser.add_argument("--seed", type=int, default=0, help="episode i uses seed SEED + i")
     parser.add_argument("--env-kwargs", nargs="*", metavar="KEY=VALUE", help="gym.make keywords")
     parser.add_argument("--out", required=True,
                         help="new folder for evaluation.json, table.md, figures")
-    parser.add_argument("--force", action="store_true",
-                        help="replace the contents of an existing --out")
+    parser.add_force_option()
     parser.add_argument("--allow-pickle", action="store_true",
                         help="load each run's model.zip with SB3's load, which EXECUTES code pickled "
                              "inside the file: only for runs you trust whose policy config.yaml "
                              "cannot describe")
-    parser.add_argument("--no-figures", action="store_true")
+    parser.add_argument("--no-figures", action="store_true",
+                        help="write no figures (the tables and JSON only)")
     parser.add_argument("--quiet", action="store_true", help="no progress lines")
     return parser
 

@@ -43,18 +43,19 @@ import functools
 import math
 import time
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import gymnasium as gym
 import numpy as np
-import torch
-from stable_baselines3 import PPO
-from stable_baselines3.common.vec_env import DummyVecEnv
 
 from agents import runs
 from agents.episodes import condition_options, run_episode
 from agents.hyperparameters import load_hyperparams, reward_scale, sb3_kwargs
 from agents.planner_policy import PlannerPolicy
 from parkour_gym.cli import ArgumentParser, fail, task_id, tasks_help
+
+if TYPE_CHECKING:  # torch and SB3 are imported where used: --help answers without them
+    from stable_baselines3 import PPO
 
 #: Default start-state noise (std per state component) of the demonstrations.
 DEFAULT_START_NOISE = 0.05
@@ -150,6 +151,8 @@ def make_learner(env, seed: int, ppo_kwargs: dict | None = None) -> PPO:
     ``env`` is the env (or VecEnv) PPO would train on; imitation only needs its spaces.
     """
     kwargs = {"verbose": 0, "device": "cpu", **(ppo_kwargs or {})}
+    from stable_baselines3 import PPO
+
     return PPO("MlpPolicy", env, seed=seed, **kwargs)
 
 
@@ -189,6 +192,8 @@ def fit_policy(
     """
     policy = model.policy
     policy.set_training_mode(True)
+    import torch
+
     obs = torch.as_tensor(demonstrations.observations, device=policy.device)
     target = torch.as_tensor(demonstrations.actions, device=policy.device)
     returns = torch.as_tensor(return_scale * demonstrations.returns, dtype=torch.float32,
@@ -474,11 +479,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_import_option()
     parser.add_argument("--task", type=task_id, default=None, metavar="TASK",
                         help=f"{tasks_help()}; default: the --dataset's, else bounce")
-    parser.add_argument("--algo", choices=("bc", "dagger"), default="bc")
+    parser.add_argument("--algo", choices=("bc", "dagger"), default="bc",
+                        help="behaviour cloning of the expert's episodes, or DAgger")
     parser.add_argument("--episodes", type=int, default=40, help="expert-labelled episodes in all")
     parser.add_argument("--iterations", type=int, default=4, help="DAgger rounds")
     parser.add_argument("--beta", type=float, default=0.5, help="DAgger mixture decay")
-    parser.add_argument("--start-noise", type=float, default=DEFAULT_START_NOISE)
+    parser.add_argument("--start-noise", type=float, default=DEFAULT_START_NOISE,
+                        help="standard deviation of the start states' noise of the expert's episodes")
     parser.add_argument("--gradient-steps", type=int, default=2000, help="per training round")
     parser.add_argument("--huber-delta", type=float, default=DEFAULT_HUBER_DELTA,
                         help="width of the actor's Huber loss, action units (0: squared error)")
@@ -487,9 +494,9 @@ def main(argv: list[str] | None = None) -> int:
                              "from (default: the PPO file's log_std_init)")
     parser.add_argument("--dataset", default=None,
                         help="Minari dataset id to clone (bc only), e.g. parkourbot/climb/mpc-v0")
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--seed", type=int, default=0, help="seed of the episodes and the policy")
     parser.add_argument("--out", required=True, help="run folder to create")
-    parser.add_argument("--force", action="store_true", help="overwrite --out")
+    parser.add_force_option()
     args = parser.parse_args(argv)
     n_iterations = 1 if args.algo == "bc" else args.iterations
     finite = math.isfinite
@@ -525,6 +532,9 @@ def main(argv: list[str] | None = None) -> int:
             parser.error(f"--task {args.task} but dataset {args.dataset} is of task {task}")
         args.task = task
     args.task = args.task or "bounce"
+    import torch
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
     torch.set_num_threads(1)
     try:
         folder = runs.new_run_folder(args.out, force=args.force)

@@ -47,7 +47,8 @@ def add_progress_flags(parser: argparse.ArgumentParser) -> None:
     group = parser.add_mutually_exclusive_group()
     group.add_argument("--progress", dest="progress", action="store_true", default=None,
                        help="progress bars while training (default: when stdout is a terminal)")
-    group.add_argument("--no-progress", dest="progress", action="store_false")
+    group.add_argument("--no-progress", dest="progress", action="store_false",
+                       help="no progress bar (the log still gets the progress lines)")
 
 
 def show_progress(flag: bool | None) -> bool:
@@ -67,9 +68,11 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--algo", default="ppo", help=f"one of {', '.join(ALGOS)} (default ppo)")
     parser.add_argument("--timesteps", type=int, default=None,
                         help="env steps (default: n_timesteps of the hyperparameter file)")
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--seed", type=int, default=0, help="seed of the agent, its envs and its evaluations")
     parser.add_argument("--n-envs", type=int, default=None, help="training envs (default: the file's)")
-    parser.add_argument("--vec-env", default="dummy", choices=VEC_ENVS)
+    parser.add_argument("--vec-env", default="dummy", choices=VEC_ENVS,
+                        help="how the training envs run: in this process (dummy) or one process "
+                             "each (subproc)")
     parser.add_argument("--env-kwargs", nargs="*", metavar="KEY=VALUE",
                         help="gym.make keywords, e.g. start_noise=0.05 penalty=1")
     parser.add_argument("--eval-env-kwargs", nargs="*", metavar="KEY=VALUE",
@@ -77,9 +80,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--hyperparams", "-params", nargs="*", metavar="KEY=VALUE",
                         help="override hyperparameters, e.g. learning_rate=1e-3 n_steps=64")
     parser.add_argument("--eval-freq", type=int, default=5000, help="env steps between evaluations")
-    parser.add_argument("--n-eval-episodes", type=int, default=5)
+    parser.add_argument("--n-eval-episodes", type=int, default=5, help="episodes per periodic evaluation")
     parser.add_argument("--out", default=None, help="run folder (default runs/<task>_<algo>_s<seed>_<time>)")
-    parser.add_argument("--force", action="store_true", help="overwrite an existing run folder")
+    parser.add_force_option("the --out run folder")
     parser.add_argument("--tensorboard", action="store_true", help="log to <out>/tensorboard")
     parser.add_argument("--warm-start", default=None, metavar="RUN_FOLDER",
                         help="continue from this run's model (e.g. a bc/dagger imitation run for ppo)")
@@ -94,7 +97,7 @@ def build_parser() -> argparse.ArgumentParser:
                         help="load --warm-start's model.zip with SB3's load, which EXECUTES code "
                              "pickled inside the file: only for a run you trust")
     add_progress_flags(parser)
-    parser.add_argument("--verbose", type=int, default=0)
+    parser.add_argument("--verbose", type=int, default=0, help="SB3's verbosity (0, 1 or 2)")
     return parser
 
 

@@ -712,8 +712,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--n-evaluations", type=int, default=10,
                         help="evaluations per trial, the pruner's steps (default 10)")
     parser.add_argument("--n-eval-episodes", type=int, default=5, help="episodes per evaluation (default 5)")
-    parser.add_argument("--sampler", default="tpe", choices=SAMPLERS)
-    parser.add_argument("--pruner", default="median", choices=PRUNERS)
+    parser.add_argument("--sampler", default="tpe", choices=SAMPLERS, help="Optuna's sampler")
+    parser.add_argument("--pruner", default="median", choices=PRUNERS, help="Optuna's pruner")
     parser.add_argument("--n-startup-trials", type=int, default=5,
                         help="trials before TPE models the space and the median pruner prunes (default 5)")
     parser.add_argument("--heartbeat", type=int, default=10,
@@ -721,7 +721,7 @@ def build_parser() -> argparse.ArgumentParser:
                              "failed and re-queued (default 10)")
     parser.add_argument("--baseline", action="store_true",
                         help="a new study's first trial is the hyperparameter file's entry (the peer)")
-    parser.add_argument("--force", action="store_true", help="replace --out (only a folder parkour-gym made)")
+    parser.add_force_option()
     return parser
 
 

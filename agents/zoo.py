@@ -303,10 +303,10 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_import_option()
     parser.add_argument("folder")
     parser.add_argument("--episodes", type=int, default=1)
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--seed", type=int, default=0, help="RL Zoo's --seed")
     parser.add_argument("--run-folder", default=None, metavar="OUT",
                         help="also write the run as a project run folder (for parkour-eval)")
-    parser.add_argument("--force", action="store_true", help="overwrite --run-folder")
+    parser.add_force_option("--run-folder")
     args = parser.parse_args(argv)
     try:
         result = evaluate_zoo_run(args.folder, args.episodes, args.seed)

@@ -149,8 +149,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "method's options and defaults: docs/planners.md)")
     parser.add_argument("--out", type=Path, default=None,
                         help="also write result.json into this new folder")
-    parser.add_argument("--force", action="store_true",
-                        help="replace an --out folder parkour-plan made")
+    parser.add_force_option()
     parser.add_argument("--gradient", choices=GRADIENTS, default="adjoint",
                         help="form of the exact gradient: O(N) adjoint or the paper's eq. 11-12")
     return parser

@@ -86,11 +86,11 @@ def plot_case(name: str, result: PlanResult, path: Path) -> None:
 
 @console
 def main(argv: list[str] | None = None) -> int:
-    parser = ArgumentParser(prog="parkour-paper", description=__doc__.split("\n")[1])
+    parser = ArgumentParser(prog="parkour-paper", description=__doc__.split("\n")[0])
     parser.add_import_option()
     parser.add_argument("--out", type=Path, default=None,
                         help="folder for table.md, results.json and the figures (new)")
-    parser.add_argument("--force", action="store_true", help="write into an existing --out")
+    parser.add_force_option()
     parser.add_argument("--method", default="steepest", choices=METHODS,
                         help="optimization method (default steepest, the paper's)")
     args = parser.parse_args(argv)

@@ -187,3 +187,70 @@ def test_bench_plan_refuses_a_long_climb_beyond_memory_before_timing_anything():
     assert done.returncode == 2, done.stderr
     assert done.stderr.startswith("parkour-bench-plan: error: --long 100000: method 'gauss-newton' needs")
     assert done.stderr.count("\n") == 1 and done.stdout == ""
+
+
+# --- the newcomer's findings: --help ------------------------------------------------------------
+
+#: Every console script -> its module (pyproject.toml's [project.scripts]).
+COMMANDS = {"parkour-plan": "planners.cli", "parkour-paper": "planners.paper",
+            "parkour-bench-plan": "planners.bench", "parkour-bench-env": "parkour_gym.bench",
+            "parkour-train": "agents.train_cli", "parkour-eval": "agents.evaluate",
+            "parkour-compare": "agents.compare", "parkour-imitate": "agents.imitation",
+            "parkour-dataset": "agents.datasets", "parkour-tune": "agents.tune"}
+
+#: What --help must not wait for (each costs from 0.3 s to several seconds to import).
+HEAVY = ("torch", "stable_baselines3", "sympy", "numba", "scipy.optimize", "matplotlib", "minari",
+         "optuna", "rl_zoo3")
+
+
+def test_the_console_scripts_are_the_commands_listed_here():
+    import tomllib
+
+    scripts = tomllib.loads((Path(__file__).resolve().parents[1] / "pyproject.toml").read_text())
+    assert set(scripts["project"]["scripts"]) == set(COMMANDS)
+
+
+def _parser_of(module: str):
+    """The parser ``main`` of ``module`` builds, caught as it parses."""
+    import argparse
+    import importlib
+
+    caught = []
+
+    def grab(self, *args, **kwargs):
+        caught.append(self)
+        raise SystemExit(0)
+
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(argparse.ArgumentParser, "parse_known_args", grab)
+        with pytest.raises(SystemExit):
+            importlib.import_module(module).main([])
+    return caught[0]
+
+
+@pytest.mark.parametrize("prog", COMMANDS)
+def test_help_describes_every_option_in_plain_text(prog):
+    from parkour_gym.cli import FORCE_HELP
+
+    parser = _parser_of(COMMANDS[prog])
+    assert parser.prog == prog and parser.description
+    for action in parser._actions:
+        assert action.help, f"{prog} {'/'.join(action.option_strings) or action.dest} has no help"
+        if "--force" in action.option_strings:
+            rule = FORCE_HELP.split("{what}")[1]
+            assert action.help.endswith(rule), f"{prog} --force: {action.help!r}"
+    text = parser.format_help()
+    assert "``" not in text and ":func:" not in text and ":mod:" not in text
+
+
+@pytest.mark.parametrize("prog", COMMANDS)
+def test_help_imports_nothing_heavy(prog):
+    """--help answers in well under a second: it imports none of :data:`HEAVY` (a proxy for the
+    time, which the tests do not assert)."""
+    code = (f"import sys\nfrom {COMMANDS[prog]} import main\ntry:\n    main(['--help'])\n"
+            "except SystemExit:\n    pass\n"
+            f"print('imported:', *(m for m in {HEAVY!r} if m in sys.modules))")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    imported = done.stdout.strip().splitlines()[-1]
+    assert imported == "imported:", f"{prog} --help {imported}"
