@@ -587,6 +587,15 @@ def load_replay_buffer(buffer, path: str | Path) -> None:
             raise RunFolderError(f"{path}: lacks the array {name!r}")
     pos, full = arrays["pos"], arrays["full"]
     size = int(buffer.buffer_size)
+    # The arrays' shapes first: a file from a buffer of another size or other spaces is told as
+    # such (its pos may well lie past this buffer's end: that is the size, not a corrupt pos).
+    for name in held:
+        target = getattr(buffer, name)
+        if arrays[name].ndim < 1 or arrays[name].shape[1:] != target.shape[1:] or len(arrays[name]) > size:
+            raise RunFolderError(f"{path}: {name} has shape {arrays[name].shape}; the run's buffer "
+                                 f"{target.shape} holds at most {size} rows of shape {target.shape[1:]}")
+    # SB3's ReplayBuffer.add wraps pos to 0 when it reaches buffer_size (and sets full), so a
+    # saved pos is always in [0, buffer_size).
     if pos.shape != () or pos.dtype.kind not in "iu" or not 0 <= int(pos) < max(size, 1):
         raise RunFolderError(f"{path}: pos must be an integer in [0, {size}), got {_shown(pos.tolist())}")
     if full.shape != () or full.dtype.kind != "b":
