@@ -86,7 +86,7 @@ import numpy as np
 
 import parkour_gym  # noqa: F401  (registers the systems, their tasks and environments)
 from agents import runs
-from agents.episodes import CONDITIONS, condition_options, run_episode
+from agents.episodes import CONDITIONS, MAX_EPISODES, condition_options, run_episode
 from parkour_gym.cli import ArgumentParser
 from parkour_gym.files import atomic_path, atomic_write, folder_lock
 from parkour_gym.tasks import env_task
@@ -145,6 +145,44 @@ def datasets_root() -> Path:
     (Minari's own rule; nothing is created)."""
     root = os.environ.get("MINARI_DATASETS_PATH")
     return Path(root) if root is not None else Path.home() / ".minari" / "datasets"
+
+
+def check_datasets_root() -> Path:
+    """:func:`datasets_root`, checked before any episode is flown: ``$MINARI_DATASETS_PATH``
+    set must not be empty, and the datasets folder (or its nearest existing parent) and the
+    folder beside it that :func:`work_folder` uses must be folders one can write in (not a file,
+    not ``/proc`` or ``/sys``, not read-only): a file is made and removed in each to know.
+
+    Raises:
+        DatasetError: naming ``$MINARI_DATASETS_PATH`` (or the folder) and what is wrong.
+    """
+    import tempfile
+
+    value = os.environ.get("MINARI_DATASETS_PATH")
+    where = f"$MINARI_DATASETS_PATH {value!r}" if value is not None else str(datasets_root())
+    if value is not None and not value.strip():
+        raise DatasetError("$MINARI_DATASETS_PATH is set but empty: unset it (~/.minari/datasets) "
+                           "or name a folder")
+    root = datasets_root()
+    for folder in dict.fromkeys([root, root.parent]):
+        try:
+            near = folder
+            while not near.exists() and not near.is_symlink() and near != near.parent:
+                near = near.parent
+            if not near.is_dir():
+                raise DatasetError(f"{where}: {near} is not a folder" + (
+                    " (a file)" if near.is_file() else ""))
+            resolved = near.resolve()
+            if any(resolved == Path(p) or Path(p) in resolved.parents for p in ("/proc", "/sys")):
+                raise DatasetError(f"{where}: {near} lies on a kernel file system; nothing can be "
+                                   "written there")
+            fd, probe = tempfile.mkstemp(prefix=".parkour-dataset-probe-", dir=near)
+            os.close(fd)
+            os.unlink(probe)
+        except (OSError, RuntimeError) as exc:
+            reason = getattr(exc, "strerror", None) or exc
+            raise DatasetError(f"{where}: cannot write in {near} ({reason})") from None
+    return root
 
 
 def dataset_path(dataset_id: str) -> Path:
@@ -457,8 +495,8 @@ def collect(
     Raises:
         DatasetError: for bad input.
     """
-    if n_episodes < 1:
-        raise DatasetError(f"--episodes must be >= 1, got {n_episodes}")
+    if not 1 <= n_episodes <= MAX_EPISODES:
+        raise DatasetError(f"--episodes must be in [1, {MAX_EPISODES}] (at most 10**6), got {n_episodes}")
     raw = make_dataset_env(env_id, condition, env_kwargs)
     source = policy if isinstance(policy, PolicySource) else load_policy(policy, raw)
     recorder = EpisodeRecorder(raw)
@@ -664,7 +702,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--env", required=True, help="environment id, e.g. ParkourBot-Climb-v1")
     parser.add_argument("--policy", required=True,
                         help=f"{', '.join(POLICY_NAMES)} or a run folder")
-    parser.add_argument("--episodes", type=int, required=True, help="episodes to record (>= 1)")
+    parser.add_argument("--episodes", type=int, required=True, help="episodes to record, 1 to 10**6")
     parser.add_argument("--dataset-id", required=True,
                         help="Minari dataset id NAMESPACE/NAME-vVERSION, e.g. parkourbot/climb/mpc-v0")
     parser.add_argument("--condition", default="nominal", choices=list(CONDITIONS),
@@ -692,10 +730,12 @@ def main(argv: list[str] | None = None) -> int:
     try:
         check_env_id(args.env)
         check_dataset_id(args.dataset_id)
-        if args.episodes < 1:
-            raise DatasetError(f"--episodes must be >= 1, got {args.episodes}")
+        if not 1 <= args.episodes <= MAX_EPISODES:
+            raise DatasetError(f"--episodes must be in [1, {MAX_EPISODES}] (at most 10**6), "
+                               f"got {args.episodes}")
         if args.seed < 0:
             raise DatasetError(f"--seed must be >= 0, got {args.seed}")
+        check_datasets_root()
         import_minari()
         check_target(args.dataset_id, args.force)
         env_kwargs = parse_key_values(args.env_kwargs, "--env-kwargs")

@@ -87,6 +87,10 @@ CONDITIONS = {
 }
 #: Tasks the planner policies are evaluated on when neither tasks nor run folders say.
 DEFAULT_TASKS = ("bounce", "climb")
+#: The most episodes one count may ask for (``parkour-eval --n-episodes``, ``parkour-dataset
+#: --episodes``): a million episodes are days of flying; a count past it is a typo (``1e13``),
+#: refused before any work.
+MAX_EPISODES = 10**6
 
 #: The smallest success threshold the default rule gives (:func:`success_threshold`).
 MIN_SUCCESS_THRESHOLD = 1e-3
@@ -301,8 +305,8 @@ def evaluate(
     for name in conditions:
         if name not in CONDITIONS:
             raise ValueError(f"unknown condition {name!r}; choose from {', '.join(CONDITIONS)}")
-    if n_episodes < 1:
-        raise ValueError(f"n_episodes must be >= 1, got {n_episodes}")
+    if not 1 <= n_episodes <= MAX_EPISODES:
+        raise ValueError(f"n_episodes must be in [1, {MAX_EPISODES}], got {n_episodes}")
     if tasks is None:
         tasks = sorted({p.task for p in policies if p.task}) or list(DEFAULT_TASKS)
     for task in tasks:

@@ -26,7 +26,7 @@ import threading
 from pathlib import Path
 
 from agents import runs
-from agents.episodes import CONDITIONS, evaluate, load_policies
+from agents.episodes import CONDITIONS, MAX_EPISODES, evaluate, load_policies
 from agents.figures import all_figures
 from agents.planner_policy import POLICY_NAMES
 from agents.tables import markdown_table
@@ -63,8 +63,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--conditions", nargs="+", default=None, choices=list(CONDITIONS),
                         help="conditions to evaluate (default: all)")
     parser.add_argument("--n-episodes", type=int, default=20,
-                        help="episodes per noisy condition; the nominal condition is one episode "
-                             "(deterministic)")
+                        help="episodes per noisy condition, 1 to 10**6 (default 20); the nominal "
+                             "condition is one episode (deterministic)")
     parser.add_argument("--seed", type=int, default=0, help="episode i uses seed SEED + i")
     parser.add_argument("--env-kwargs", nargs="*", metavar="KEY=VALUE", help="gym.make keywords")
     parser.add_argument("--out", required=True,
@@ -108,8 +108,8 @@ def _catch_signals() -> dict:
 def _partial(out: Path, settings: dict) -> dict[str, list[dict]] | None:
     """The batches an interrupted evaluation of ``settings`` kept in ``out``, else ``None``."""
     folder = out / PARTIAL_DIR
-    marker = read_marker(out) if out.is_dir() else None
     try:
+        marker = read_marker(out) if out.is_dir() else None  # (a name too long: check_output says so)
         if marker is None or marker.get("kind") != "evaluation" or json.loads(
                 (folder / PARTIAL_SETTINGS).read_text()) != settings:
             return None
@@ -150,8 +150,9 @@ def _evaluate(args, out: Path, settings: dict, log, held: contextlib.ExitStack) 
     """``main``'s work (``--out`` locked into ``held``)."""
     inputs = [p for p in args.policies if Path(p).exists()]
     try:
-        if args.n_episodes < 1:
-            raise ValueError(f"--n-episodes must be >= 1, got {args.n_episodes}")
+        if not 1 <= args.n_episodes <= MAX_EPISODES:
+            raise ValueError(f"--n-episodes must be in [1, {MAX_EPISODES}] (at most 10**6), "
+                             f"got {args.n_episodes}")
         if args.seed < 0:
             raise ValueError(f"--seed must be >= 0, got {args.seed}")
         done = None if args.force else _partial(out, settings)

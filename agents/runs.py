@@ -376,8 +376,9 @@ def new_run_folder(folder: str | Path, force: bool = False) -> Path:
 
 
 #: ``summary.json``'s ``status``: a finished run, one stopped by SIGINT/SIGTERM (resumable), a
-#: periodic checkpoint of a run still going or killed (resumable).
-STATUSES = ("complete", "interrupted", "checkpoint")
+#: periodic checkpoint of a run still going or killed (resumable), one whose training made its
+#: parameters non-finite (saved as it stood; not resumable).
+STATUSES = ("complete", "interrupted", "checkpoint", "diverged")
 #: Off-policy runs' replay buffer (``--resume`` continues with it): plain arrays.
 REPLAY_BUFFER_FILE = "replay_buffer.npz"
 #: The arrays of an SB3 ``ReplayBuffer`` that :func:`save_replay_buffer` keeps.
@@ -620,7 +621,7 @@ def is_run_folder(path: str | Path) -> bool:
 
 
 def run_status(folder: str | Path) -> str | None:
-    """What ``folder`` holds: ``"complete"``, ``"interrupted"``, ``"checkpoint"`` (its
+    """What ``folder`` holds: ``"complete"``, ``"interrupted"``, ``"checkpoint"``, ``"diverged"`` (its
     ``summary.json``'s status), ``"incomplete"`` (a run folder of the project's with no readable
     summary: a run still going, or killed before its first checkpoint), or ``None`` (no run)."""
     folder = Path(folder)

@@ -242,6 +242,46 @@ def make_vec_env(resolved: dict[str, Any], monitor_dir: Path | None, append: boo
     )
 
 
+class TrainingDiverged(ValueError):
+    """Training made the model's parameters non-finite (e.g. ``learning_rate=1e5``); the run was
+    saved as it stood (status ``"diverged"``, which ``--resume`` refuses) in ``folder``.
+
+    Attributes:
+        folder: the run folder.
+        env_steps: env steps done.
+    """
+
+    def __init__(self, folder: Path, env_steps: int):
+        super().__init__(f"training diverged at {env_steps} env steps (non-finite parameters or "
+                         f"losses): saved the run as it stood in {folder} (status diverged); lower "
+                         "the learning rate and train again")
+        self.folder, self.env_steps = folder, env_steps
+
+
+def _finite(model) -> bool:
+    """Whether every parameter (and the last logged losses) of ``model`` is finite."""
+    import torch
+
+    with torch.no_grad():
+        if not all(bool(torch.isfinite(p).all()) for p in model.policy.parameters()):
+            return False
+    values = getattr(getattr(model, "logger", None), "name_to_value", {}) or {}
+    return all(np.isfinite(v) for k, v in values.items()
+               if "loss" in k and isinstance(v, (int, float, np.floating)))
+
+
+def _logger(config: TrainConfig, folder: Path, algo: str):
+    """The model's SB3 logger: SB3's own where ``--tensorboard`` logs (into the run folder), else
+    one that writes no file (SB3's default makes an empty ``$TMPDIR/SB3-<time>`` folder)."""
+    from stable_baselines3.common.logger import HumanOutputFormat, Logger
+    from stable_baselines3.common.utils import configure_logger
+
+    if config.tensorboard:
+        return configure_logger(config.verbose, str(folder / runs.TENSORBOARD_DIR), algo,
+                                reset_num_timesteps=config.resume is None)
+    return Logger(None, [HumanOutputFormat(sys.stdout)] if config.verbose >= 1 else [])
+
+
 class TrainingInterrupted(Exception):
     """Training stopped by SIGINT or SIGTERM; the run was saved (status ``"interrupted"``) in
     ``folder`` and ``parkour-train --resume folder`` continues it.
@@ -372,6 +412,9 @@ def _resume_settings(config: TrainConfig) -> tuple[dict[str, Any], dict[str, Any
     if status in (None, "incomplete"):
         raise runs.RunFolderError(f"--resume {folder}: not a saved run of parkour-train "
                                   "(no model, config and summary yet)")
+    if status == "diverged":
+        raise runs.RunFolderError(f"--resume {folder}: the run diverged (non-finite parameters); "
+                                  "there is nothing to continue: train it again")
     resolved, summary = runs.read_config(folder), runs.read_summary(folder)
     missing = [k for k in ("timesteps", "n_envs", "env_id", "env_kwargs", "eval_env_kwargs",
                            "hyperparameters", "seed", "n_eval_episodes", "eval_freq") if k not in resolved]
@@ -513,15 +556,22 @@ def _train(config: TrainConfig, held: contextlib.ExitStack) -> Path:
         callback.evaluations_results = [list(r) for r in history["results"]]
         callback.evaluations_length = [list(r) for r in history["ep_lengths"]]
         callbacks = [callback, stop] + ([_progress_bar(resolved["timesteps"])] if config.progress else [])
+        model.set_logger(_logger(config, folder, algo))
         try:
             if resolved["timesteps"] > done:
-                with warnings.catch_warnings():
-                    # With --vec-env subproc the evaluation env is a DummyVecEnv on purpose (one
-                    # env, no processes); SB3 warns that the types differ, which nobody can act on.
-                    warnings.filterwarnings("ignore",
-                                            message="Training and eval env are not of the same type")
-                    model.learn(resolved["timesteps"] - done, callback=callbacks, tb_log_name=f"{algo}",
-                                reset_num_timesteps=config.resume is None)
+                diverged = False
+                try:
+                    _learn(model, resolved["timesteps"] - done, callbacks, algo, config.resume is None)
+                except (ValueError, RuntimeError, FloatingPointError) as exc:
+                    # torch's distributions refuse a policy whose outputs went non-finite (or a
+                    # std of exp(-1e5) = 0) with "Expected parameter ... invalid values".
+                    diverged = _finite(model) is False or "invalid values" in str(exc)
+                    if not diverged:
+                        raise
+                if diverged or not _finite(model):  # (TD3 flies on with NaN weights)
+                    state["phase"] = "save"
+                    save("diverged")
+                    raise TrainingDiverged(folder, int(model.num_timesteps))
             # Evaluate the model as saved. The callback's last evaluation may predate the last
             # gradient steps (off-policy algorithms train after the callback of their last env
             # step): an evaluation at the final step count is replaced, any other kept.
@@ -553,6 +603,15 @@ def _train(config: TrainConfig, held: contextlib.ExitStack) -> Path:
     return folder
 
 
+def _learn(model, timesteps: int, callbacks: list, algo: str, fresh: bool) -> None:
+    """``model.learn`` for ``timesteps`` more env steps."""
+    with warnings.catch_warnings():
+        # With --vec-env subproc the evaluation env is a DummyVecEnv on purpose (one env, no
+        # processes); SB3 warns that the types differ, which nobody can act on.
+        warnings.filterwarnings("ignore", message="Training and eval env are not of the same type")
+        model.learn(timesteps, callback=callbacks, tb_log_name=f"{algo}", reset_num_timesteps=fresh)
+
+
 def _model(config: TrainConfig, resolved: dict, folder: Path, train_env, common: dict, kwargs: dict):
     """The model a run trains: fresh, warm-started from another run (its network and weights,
     this run's hyperparameters), or resumed (its own weights, optimizer states and replay
@@ -565,7 +624,7 @@ def _model(config: TrainConfig, resolved: dict, folder: Path, train_env, common:
                                  **{k: v for k, v in kwargs.items() if k != "policy_kwargs"})
         params, variables = runs.read_parameters(folder)
         runs.set_weights(model, params, variables, folder, exact=True)
-        if hasattr(model, "replay_buffer") and (folder / runs.REPLAY_BUFFER_FILE).is_file():
+        if hasattr(model, "replay_buffer"):  # every saved off-policy run has one: missing, refused
             runs.load_replay_buffer(model.replay_buffer, folder / runs.REPLAY_BUFFER_FILE)
         return model
     if config.warm_start is None:

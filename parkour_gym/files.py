@@ -28,6 +28,7 @@ process holds, and the file is removed when the lock is let go.
 from __future__ import annotations
 
 import contextlib
+import errno
 import fcntl
 import json
 import os
@@ -257,15 +258,40 @@ def atomic_write(path: str | Path, data: str | bytes) -> Path:
     return Path(path)
 
 
+def _path_error(folder: Path, exc: BaseException) -> RunExistsError:
+    """The one-line :class:`RunExistsError` of a path the OS refuses to look at (a loop of
+    symbolic links, a name longer than the file system allows)."""
+    shown = str(folder)
+    if len(shown) > 120:
+        shown = f"{shown[:100]}... ({len(shown)} characters)"
+    if isinstance(exc, RuntimeError) or getattr(exc, "errno", None) == errno.ELOOP:  # 3.11's resolve()
+        return RunExistsError(f"cannot write {shown}: it goes through a loop of symbolic links")
+    if getattr(exc, "errno", None) == errno.ENAMETOOLONG:
+        return RunExistsError(f"cannot write {shown}: a name in it is longer than the file system "
+                              "allows (File name too long)")
+    return RunExistsError(f"cannot write {shown}: {getattr(exc, 'strerror', None) or exc}")
+
+
 def check_output(folder: str | Path, force: bool = False, inputs=()) -> None:
     """Raise :class:`RunExistsError` now if :func:`new_folder` would refuse ``folder`` (so a
     command can say so before any work).
 
     Also refuses a path whose nearest existing parent is not a writable folder (a file, or
-    ``/proc``), naming it, and an output that is, contains or lies inside one of ``inputs``
-    (the paths the same command reads: ``--force`` would delete its own input first).
+    ``/proc``), naming it, a path the OS cannot follow (a loop of symbolic links, a name longer
+    than the file system allows), and an output that is, contains or lies inside one of
+    ``inputs`` (the paths the same command reads: ``--force`` would delete its own input first).
     """
     folder = Path(folder)
+    try:
+        _check_output(folder, force, inputs)
+    except (OSError, RuntimeError) as exc:
+        if isinstance(exc, FileExistsError):  # RunExistsError and FolderLockedError
+            raise
+        raise _path_error(folder, exc) from None
+
+
+def _check_output(folder: Path, force: bool, inputs) -> None:
+    """:func:`check_output`'s checks."""
     if str(folder) in ("", "."):
         raise RunExistsError(f"refuses --out {str(folder)!r}: it is the current directory; "
                              "name a new folder")
@@ -285,8 +311,16 @@ def check_output(folder: str | Path, force: bool = False, inputs=()) -> None:
         reason = _refuse_to_replace(folder)
         if reason is not None:
             raise RunExistsError(f"--force refuses to replace it: {reason}")
+    if folder.is_symlink() and not folder.exists():
+        try:
+            os.stat(folder)  # ELOOP: a loop
+        except FileNotFoundError:
+            raise RunExistsError(f"cannot write {folder}: it is a symbolic link to a missing "
+                                 f"{os.readlink(folder)}") from None
     parent = folder if folder.is_dir() else folder.parent
     while not parent.exists():
+        if parent.is_symlink():
+            os.stat(parent)
         parent = parent.parent
     if not parent.is_dir():
         raise RunExistsError(f"cannot write {folder}: {parent} is a file, not a folder")
@@ -363,7 +397,10 @@ def new_folder(folder: str | Path, force: bool = False, kind: str = "output", in
                     entry.unlink()
         else:
             shutil.rmtree(folder)
-    folder.mkdir(parents=True, exist_ok=True)
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise _path_error(folder, exc) from None
     mark(folder, kind)
     return folder
 
