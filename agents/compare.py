@@ -32,6 +32,13 @@ is the uninterrupted run's (apart from the measured wall times and decision time
 settings than ``grid.json``'s are refused (``--force`` replaces the folder, only a folder of the
 project's).
 
+SIGINT or SIGTERM stops the job with one line and exit 130 or 143 (128 + the signal), in a
+training unit (its run is saved interrupted and retrained on resume) or an evaluation unit (the
+unit's file is not written; the finished units' are kept); a second signal never interrupts the
+exit. The same command resumes. A value given twice to ``--tasks``, ``--algos``,
+``--noise-algos``, ``--seeds`` or ``--conditions`` is refused (one line naming it, exit 2) before
+any work.
+
 Several workers (``--storage``, ``--study``)
 --------------------------------------------
 With ``--storage URL --study NAME`` (PostgreSQL, ``postgresql://user@host:port/db``, or
@@ -145,13 +152,14 @@ def check_settings(tasks, algos=DEFAULT_ALGOS, noise_algos=DEFAULT_NOISE_ALGOS, 
     for seed in seeds:
         if seed < 0:
             raise ValueError(f"--seeds must be >= 0, got {seed}")
-    if len(set(seeds)) != len(seeds):
-        raise ValueError(f"--seeds repeats a seed: {list(seeds)}")
+    conditions = list(CONDITIONS) if conditions is None else list(conditions)
+    for option, values in (("--tasks", tasks), ("--algos", algos), ("--noise-algos", noise_algos),
+                           ("--seeds", seeds), ("--conditions", conditions)):
+        check_unique(option, values)
     if timesteps is not None and timesteps < 1:
         raise ValueError(f"--timesteps must be >= 1, got {timesteps}")
     if n_episodes < 1:
         raise ValueError(f"--n-episodes must be >= 1, got {n_episodes}")
-    conditions = list(CONDITIONS) if conditions is None else list(conditions)
     for condition in conditions:
         if condition not in CONDITIONS:
             raise ValueError(f"unknown condition {condition!r}; choose from {', '.join(CONDITIONS)}")
@@ -165,6 +173,18 @@ def check_settings(tasks, algos=DEFAULT_ALGOS, noise_algos=DEFAULT_NOISE_ALGOS, 
         if unit.kind == "train":
             resolve(train_config(unit, settings, Path("unused")))
     return settings
+
+
+def check_unique(option: str, values) -> None:
+    """``ValueError`` naming the first value ``option`` lists twice (a duplicate would be a
+    duplicate row of the table, or a unit done twice)."""
+    seen = set()
+    for value in values:
+        if value in seen:
+            what = "a seed" if option == "--seeds" else "a value"
+            raise ValueError(f"{option} repeats {what}: {value} (given {' '.join(map(str, values))}); "
+                             "name each once")
+        seen.add(value)
 
 
 def grid(settings: dict) -> list[Unit]:
@@ -493,6 +513,29 @@ def training_noise(task: str) -> dict[str, float]:
     return condition_options(task, TRAINING_CONDITION)
 
 
+class Stopped(BaseException):  # (not an Exception: nothing on the way may swallow it)
+    """SIGINT or SIGTERM outside a training unit (a training unit saves its run and raises
+    :class:`agents.train.TrainingInterrupted`): the finished units are kept."""
+
+    def __init__(self, signum: int):
+        super().__init__(signal.Signals(signum).name)
+        self.signum = signum
+
+
+def _stop(signum, frame):
+    for sig in (signal.SIGINT, signal.SIGTERM):  # one stop: a second signal waits for the exit
+        signal.signal(sig, signal.SIG_IGN)
+    raise Stopped(signum)
+
+
+def _catch_signals() -> dict:
+    """SIGINT and SIGTERM raise :class:`Stopped` (in the main thread; a training unit's
+    :func:`agents.train.train` handles them itself while it runs); the previous handlers."""
+    if threading.current_thread() is not threading.main_thread():
+        return {}
+    return {sig: signal.signal(sig, _stop) for sig in (signal.SIGINT, signal.SIGTERM)}
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = ArgumentParser(
         prog="parkour-compare",
@@ -547,6 +590,7 @@ def main(argv: list[str] | None = None) -> None:
                                 "start over with a new --study and --out instead")
     if args.heartbeat < 1:
         fail("parkour-compare", f"--heartbeat must be >= 1, got {args.heartbeat}")
+    previous = _catch_signals()
     try:
         results = compare(
             out, args.tasks, args.algos, args.noise_algos, args.seeds, timesteps, n_episodes, args.conditions,
@@ -556,12 +600,21 @@ def main(argv: list[str] | None = None) -> None:
         )
     except (ValueError, FileExistsError) as exc:
         fail("parkour-compare", str(exc))
-    except (KeyboardInterrupt, TrainingInterrupted) as exc:
-        print(f"parkour-compare: interrupted; the finished units are kept in {out}: re-run the same "
-              "command to resume", file=sys.stderr)
-        # 128 + the signal: 130 for SIGINT, 143 for a SIGTERM that stopped a training unit
-        raise SystemExit(128 + (signal.Signals[exc.signal_name].value
-                                if isinstance(exc, TrainingInterrupted) else signal.SIGINT)) from None
+    except (KeyboardInterrupt, TrainingInterrupted, Stopped) as exc:
+        for sig in (signal.SIGINT, signal.SIGTERM):  # (the exit is never interrupted)
+            signal.signal(sig, signal.SIG_IGN)
+        previous = {}
+        # 128 + the signal: 130 for SIGINT, 143 for SIGTERM (in a training or an evaluation unit)
+        if isinstance(exc, TrainingInterrupted):
+            signum = signal.Signals[exc.signal_name].value
+        else:
+            signum = exc.signum if isinstance(exc, Stopped) else signal.SIGINT.value
+        print(f"parkour-compare: {signal.Signals(signum).name}: interrupted; the finished units are kept in "
+              f"{out}: re-run the same command to resume", file=sys.stderr)
+        raise SystemExit(128 + signum) from None
+    finally:
+        for sig, old in previous.items():
+            signal.signal(sig, old)
     print(markdown_table(results), end="")
 
 

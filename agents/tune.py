@@ -83,7 +83,19 @@ from agents import runs
 from agents.hyperparameters import ALGOS, load_hyperparams, zoo_settings
 from agents.train import TrainConfig, resolve
 from parkour_gym.cli import ArgumentParser, fail, task_id, tasks_help
-from parkour_gym.files import RunExistsError, atomic_path, atomic_write, check_output, new_folder, read_marker
+from parkour_gym.files import (
+    FolderLockedError,
+    RunExistsError,
+    acquire_lock,
+    atomic_path,
+    atomic_write,
+    check_output,
+    holds_lock,
+    lock_holder,
+    new_folder,
+    read_marker,
+    release_lock,
+)
 from parkour_gym.plugins import imported
 
 #: The search spaces, one RL Zoo-like file per algorithm.
@@ -102,6 +114,40 @@ EVALUATION_LINE = re.compile(r": (\d+)/\d+ env steps, evaluation J = (\S+)$")
 
 class Surplus(Exception):
     """A trial started while the study already had its N trials finished or under way."""
+
+
+class Stopped(BaseException):  # (not an Exception: neither Optuna nor anything else swallows it)
+    """SIGINT or SIGTERM stopped the worker (:func:`catch_signals`); its running trial was failed
+    and queued again with the same values."""
+
+    def __init__(self, signum: int):
+        super().__init__(signal.Signals(signum).name)
+        self.signum = signum
+
+
+#: The signal that stopped this worker (set by :func:`catch_signals`' handler), else ``None``.
+_STOP: dict[str, int | None] = {"signal": None}
+
+
+def catch_signals() -> dict:
+    """SIGINT and SIGTERM only note the signal (in the main thread): the worker stops at its next
+    safe point (never inside a write to the storage), raising :class:`Stopped`; a second signal
+    is ignored. Returns the previous handlers."""
+    import threading
+
+    def handler(signum, frame):
+        if _STOP["signal"] is None:
+            _STOP["signal"] = signum
+
+    if threading.current_thread() is not threading.main_thread():
+        return {}
+    return {sig: signal.signal(sig, handler) for sig in (signal.SIGINT, signal.SIGTERM)}
+
+
+def check_stop() -> None:
+    """Raise :class:`Stopped` if a signal came (:func:`catch_signals`)."""
+    if _STOP["signal"] is not None:
+        raise Stopped(_STOP["signal"])
 
 
 # -- the search space ------------------------------------------------------------------------
@@ -387,6 +433,7 @@ def run_trial(trial, settings: dict, space: dict, out: Path, log) -> float:
     trial.set_user_attr("run_folder", str(folder.resolve()))
     log(f"trial {trial.number}: " + ", ".join(f"{k}={v}" for k, v in values.items()))
     folder.parent.mkdir(parents=True, exist_ok=True)
+    check_stop()
     reported, started = set(), time.perf_counter()
     with open(folder.parent / f"{folder.name}.log", "w") as stderr:
         child = subprocess.Popen(train_command(settings, values, folder), stdout=stderr, stderr=stderr,
@@ -394,6 +441,9 @@ def run_trial(trial, settings: dict, space: dict, out: Path, log) -> float:
         try:
             while True:
                 done = child.poll() is not None
+                if _STOP["signal"] is not None and not (done and child.returncode == 0):
+                    _stop_child(child)
+                    raise Stopped(_STOP["signal"])
                 for step, cost in _evaluations(folder / "progress.log"):
                     if step not in reported:
                         reported.add(step)
@@ -419,6 +469,34 @@ def run_trial(trial, settings: dict, space: dict, out: Path, log) -> float:
     cost = float(json.loads(summary_file.read_text())["final_eval_cost"])
     log(f"trial {trial.number}: J = {cost:.4g} ({time.perf_counter() - started:.0f} s)")
     return cost
+
+
+def _stop_child(child: subprocess.Popen) -> None:
+    """Stop a trial's training: SIGTERM (it saves its run), SIGKILL after 30 s."""
+    if child.poll() is None:
+        child.send_signal(signal.SIGTERM)
+        try:
+            child.wait(timeout=30)
+        except subprocess.TimeoutExpired:
+            child.kill()
+            child.wait()
+
+
+def requeue_interrupted(study, trial, signum: int, log) -> None:
+    """Fail ``trial`` (stopped by ``signum``; never left ``RUNNING``) and queue its values again,
+    so that the next worker, or the same command re-run, trains it (the baseline stays the
+    baseline)."""
+    from optuna.trial import TrialState
+
+    name = signal.Signals(signum).name
+    storage = study._storage
+    storage.set_trial_user_attr(trial._trial_id, "interrupted", name)
+    if storage.get_trial(trial._trial_id).state == TrialState.RUNNING:
+        storage.set_trial_state_values(trial._trial_id, TrialState.FAIL)
+    attrs = {k: v for k, v in trial.user_attrs.items() if k == "baseline"}
+    study.enqueue_trial(dict(trial.params), user_attrs={**attrs, "retry_of": trial.number},
+                        skip_if_exists=False)
+    log(f"trial {trial.number}: stopped by {name}; failed and queued again with the same values")
 
 
 def _evaluations(progress_log: Path) -> list[tuple[int, float]]:
@@ -496,7 +574,7 @@ def make_pruner(name: str, timesteps: int, n_startup_trials: int = 5):
 
 def tune(settings: dict, n_trials: int, out: Path, url: str, study_name: str, sampler: str = "tpe",
          pruner: str = "median", sampler_seed: int | None = None, heartbeat: int = 10,
-         baseline: bool = False, n_startup_trials: int = 5, log=None):
+         baseline: bool = False, n_startup_trials: int = 5, log=None, keep_lock=None):
     """Join (or create) the study and run trials until it holds ``n_trials`` finished ones; then
     write the best entry, ``best.json`` and the plots into ``out``. Returns the study.
 
@@ -516,9 +594,15 @@ def tune(settings: dict, n_trials: int, out: Path, url: str, study_name: str, sa
         n_startup_trials: trials before TPE models and the median pruner prunes (RL Zoo's
             ``--n-startup-trials``).
         log: ``log(message)``.
+        keep_lock: called before each trial (``parkour-tune`` takes ``out``'s lock there once the
+            worker that held it is gone).
+
+    A signal noted by :func:`catch_signals` stops the worker before its next trial, or its
+    running trial at once (:func:`requeue_interrupted`): the finished trials stay in the study.
 
     Raises:
         ValueError: if the study exists with other settings, or the storage cannot be opened.
+        Stopped: after SIGINT or SIGTERM (:func:`catch_signals`).
     """
     import optuna
 
@@ -547,11 +631,19 @@ def tune(settings: dict, n_trials: int, out: Path, url: str, study_name: str, sa
 
     def objective(trial):
         check_not_surplus(study, trial, n_trials)
-        return run_trial(trial, settings, space, out, log)
+        try:
+            return run_trial(trial, settings, space, out, log)
+        except Stopped as stopped:
+            requeue_interrupted(study, trial, stopped.signum, log)
+            raise
+
+    keep_lock = keep_lock or (lambda: None)
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
         while True:
+            check_stop()
+            keep_lock()
             optuna.storages.fail_stale_trials(study)
             c = counts(study)
             done = c.get("COMPLETE", 0) + c.get("PRUNED", 0)
@@ -750,9 +842,60 @@ def check_args(args) -> dict:
             "n_evaluations": args.n_evaluations, "n_eval_episodes": args.n_eval_episodes, "seed": args.seed}
 
 
+def take_lock(out: Path, joining: bool) -> str | None:
+    """Take ``out``'s lock (:func:`parkour_gym.files.folder_lock`'s, held until the worker ends);
+    returns ``None``, or the holder (``"pid N, parkour-tune"``) when another live worker of the same
+    study holds it and this one joins (``joining``) the folder without it.
+
+    Raises:
+        FolderLockedError: another process holds it that is not a worker joining the same
+            study's folder.
+    """
+    if holds_lock(out):
+        return None
+    try:
+        acquire_lock(out, "parkour-tune")
+        return None
+    except FolderLockedError:
+        holder = lock_holder(out)
+        if holder is None:  # let go just now: take it
+            acquire_lock(out, "parkour-tune")
+            return None
+        if joining and holder.endswith(", parkour-tune"):
+            return holder
+        raise
+
+
 def main(argv: list[str] | None = None) -> None:
+    """``parkour-tune``. SIGINT or SIGTERM stops the worker (one line, exit 130 or 143): the
+    finished trials stay in the study, the running one is failed and queued again with the same
+    values (:func:`requeue_interrupted`), and the same command resumes, running only the trials
+    missing to ``--trials`` finished ones. ``--out`` is locked while the worker runs
+    (:func:`parkour_gym.files.folder_lock`'s lock, so ``--force`` and the other commands refuse
+    it): a second worker joining the same study's folder works beside the holder, and takes the
+    lock when the holder is gone."""
     args = build_parser().parse_args(argv)
     out = Path(args.out)
+    _STOP["signal"] = None
+    previous = catch_signals()
+    try:
+        _main(args, out)
+    except Stopped as stopped:
+        for sig in (signal.SIGINT, signal.SIGTERM):  # (the exit is never interrupted)
+            signal.signal(sig, signal.SIG_IGN)
+        previous = {}
+        print(f"parkour-tune: {stopped}: stopped; the finished trials are kept in the study "
+              f"(the running one is queued again): re-run the same command to resume", file=sys.stderr)
+        raise SystemExit(128 + stopped.signum) from None
+    finally:
+        while holds_lock(out):
+            release_lock(out)
+        for sig, old in previous.items():
+            signal.signal(sig, old)
+
+
+def _main(args, out: Path) -> None:
+    """:func:`main`'s work (signals noted by :func:`catch_signals`)."""
     try:
         settings = check_args(args)
         study_name = args.study or f"{args.task}-{args.algo}"
@@ -762,6 +905,17 @@ def main(argv: list[str] | None = None) -> None:
         joining = check_folder(out, FOLDER_KIND, SETTINGS_FILE, record, args.force)
         if args.storage is not None:
             open_storage(url, args.heartbeat)  # reachable before any folder is made
+        check_stop()
+        made = not out.exists()
+        if made:
+            out.mkdir(parents=True)
+        try:
+            holder = take_lock(out, joining)
+        except FolderLockedError:
+            if made:
+                with contextlib.suppress(OSError):
+                    out.rmdir()
+            raise
         if not joining:
             out = make_folder(out, FOLDER_KIND, SETTINGS_FILE, record, args.force)
     except (ValueError, RunExistsError) as exc:
@@ -773,9 +927,17 @@ def main(argv: list[str] | None = None) -> None:
         with open(out / "tune.log", "a") as handle:
             handle.write(line + "\n")
 
+    if holder is not None:
+        log(f"joining {out} beside the worker that holds its lock ({holder})")
+
+    def keep_lock() -> None:
+        with contextlib.suppress(FolderLockedError):
+            take_lock(out, True)
+
     try:
         study = tune(settings, args.trials, out, url, study_name, args.sampler, args.pruner,
-                     args.sampler_seed, args.heartbeat, args.baseline, args.n_startup_trials, log)
+                     args.sampler_seed, args.heartbeat, args.baseline, args.n_startup_trials, log,
+                     keep_lock=keep_lock)
     except ValueError as exc:
         fail("parkour-tune", str(exc))
     c = counts(study)
