@@ -476,9 +476,9 @@ def work_shared(study, units: list[Unit], settings: dict, out: Path, heartbeat: 
             time.sleep(POLL_SECONDS)
             continue
         trial, unit = claimed
-        study._storage.set_trial_user_attr(trial._trial_id, "worker", worker_name())
         start = time.perf_counter()
-        try:
+        try:  # (from the claim on: a signal before the first heartbeat must not leave it RUNNING)
+            study._storage.set_trial_user_attr(trial._trial_id, "worker", worker_name())
             with _heartbeat(storage, trial._trial_id, heartbeat):
                 done_now += do_unit(unit, settings, out, progress, log)
         except BaseException:  # an error or an interrupt: the unit goes back to the queue

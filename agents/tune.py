@@ -25,6 +25,14 @@ command, started on any number of machines (each with its own ``--out``), joins 
   the same hyperparameters (Optuna's ``RetryHeartbeatStaleTrialCallback``), for another worker.
 * A study's settings (task, algo, timesteps, evaluations) are stored in it: a worker with other
   settings is refused.
+* SIGINT or SIGTERM stops a worker at its next safe point (never inside a write to the storage):
+  its running trial's training is stopped, the trial is failed (user attribute ``interrupted``)
+  and queued again with the same values, the finished trials stay in the study, and the worker
+  exits with one line, 130 or 143 (128 + the signal; a second signal changes nothing). The same
+  command resumes: it runs only the trials missing to ``--trials`` finished ones.
+* ``--out`` is locked while a worker runs (:func:`parkour_gym.files.folder_lock`'s lock, so
+  ``--force`` and the other commands refuse it, naming the pid); another worker of the same
+  study joining the same ``--out`` works beside the holder and takes the lock once it is gone.
 
 The folder ``--out``
 --------------------

@@ -61,6 +61,16 @@ def stopped_cleanly(stderr: str, prog: str, name: str) -> None:
     assert last.startswith(f"{prog}: {name}: ") and "re-run the same command" in last, stderr
 
 
+def hold(folder: Path, prog: str) -> subprocess.Popen:
+    """A live process holding ``folder``'s lock under the name ``prog``."""
+    proc = subprocess.Popen(
+        [sys.executable, "-c", "import time\nfrom parkour_gym.files import folder_lock\n"
+         f"with folder_lock({str(folder)!r}, {prog!r}):\n    print('held', flush=True)\n"
+         "    time.sleep(600)\n"], cwd=ROOT, env=ENV, stdout=subprocess.PIPE, text=True)
+    assert proc.stdout.readline().strip() == "held"
+    return proc
+
+
 def trials(out: Path):
     import optuna
 
@@ -100,12 +110,8 @@ def test_tune_refuses_an_out_another_process_writes(tmp_path):
     folder.mkdir()
     mark(folder, "study")
     (folder / "data.txt").write_text("keep me")
-    holder = subprocess.Popen(
-        [sys.executable, "-c", "import time\nfrom parkour_gym.files import folder_lock\n"
-         f"with folder_lock({str(folder)!r}, 'holder'):\n    print('held', flush=True)\n"
-         "    time.sleep(600)\n"], cwd=ROOT, env=ENV, stdout=subprocess.PIPE, text=True)
+    holder = hold(folder, "holder")
     try:
-        assert holder.stdout.readline().strip() == "held"
         for extra in ([], ["--force"]):
             done = run("agents.tune", *TUNE, "--trials", "1", "--out", str(folder), *extra, timeout=120)
             one_line_error(done, f"pid {holder.pid}")
@@ -171,6 +177,20 @@ def test_tune_sigint_keeps_the_finished_trials_and_resumes_the_missing_ones(tmp_
     assert again[2].params == first[1].params and again[2].state.name == "COMPLETE"
     # one training per finished trial, plus the interrupted one's folder
     assert len(list((out / "trials").glob("trial_*.log"))) == 3
+
+    # a worker of the same study joins beside the live holder of the folder's lock; anything
+    # else holding it is refused
+    for prog, code in (("parkour-tune", 0), ("holder", 2)):
+        proc = hold(out, prog)
+        try:
+            joined = run("agents.tune", *args)
+        finally:
+            proc.kill()
+            proc.wait()
+        assert joined.returncode == code, joined.stderr
+        assert ("joining" in joined.stderr) == (code == 0) and f"pid {proc.pid}" in joined.stderr
+        assert "Traceback" not in joined.stderr
+    assert len(list((out / "trials").glob("trial_*.log"))) == 3  # nothing trained again
 
 
 # -- parkour-compare -------------------------------------------------------------------------
