@@ -196,19 +196,20 @@ def test_tune_sigint_keeps_the_finished_trials_and_resumes_the_missing_ones(tmp_
 # -- parkour-compare -------------------------------------------------------------------------
 
 
-@pytest.mark.slow
-def test_compare_sigterm_in_the_evaluation_units_keeps_them_and_resumes(tmp_path):
+@pytest.mark.parametrize("sig", [signal.SIGTERM, pytest.param(signal.SIGINT, marks=pytest.mark.slow)],
+                         ids=["sigterm", "sigint"])  # (about 10 s each)
+def test_compare_signal_in_the_evaluation_units_keeps_them_and_resumes(tmp_path, sig):
     out = tmp_path / "compare"
     args = (*EVAL_ONLY, "--n-episodes", "10", "--out", str(out))
     proc = start("agents.compare", *args)
     units = out / "units"
     wait_for(lambda: len(list(units.glob("*.json"))) >= 2, proc, what="two evaluation units")
-    proc.send_signal(signal.SIGTERM)
+    proc.send_signal(sig)
     time.sleep(0.05)
-    proc.send_signal(signal.SIGTERM)
+    proc.send_signal(sig)  # a second one never interrupts the exit
     _, stderr = proc.communicate(timeout=120)
-    assert proc.returncode == 143, stderr
-    stopped_cleanly(stderr, "parkour-compare", "SIGTERM")
+    assert proc.returncode == 128 + sig, stderr
+    stopped_cleanly(stderr, "parkour-compare", sig.name)
     kept = {p.name: p.stat().st_mtime_ns for p in units.glob("*.json")}
     assert 2 <= len(kept) < 6 and not (out / "table.md").exists()
     assert not (out / LOCK_FILE).exists()
