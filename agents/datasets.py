@@ -495,8 +495,10 @@ def collect(
     Raises:
         DatasetError: for bad input.
     """
-    if not 1 <= n_episodes <= MAX_EPISODES:
-        raise DatasetError(f"--episodes must be in [1, {MAX_EPISODES}] (at most 10**6), got {n_episodes}")
+    if n_episodes < 1:
+        raise DatasetError(f"--episodes must be >= 1, got {n_episodes}")
+    if n_episodes > MAX_EPISODES:
+        raise DatasetError(f"--episodes must be at most {MAX_EPISODES} (10**6), got {n_episodes}")
     raw = make_dataset_env(env_id, condition, env_kwargs)
     source = policy if isinstance(policy, PolicySource) else load_policy(policy, raw)
     recorder = EpisodeRecorder(raw)
@@ -730,9 +732,10 @@ def main(argv: list[str] | None = None) -> int:
     try:
         check_env_id(args.env)
         check_dataset_id(args.dataset_id)
-        if not 1 <= args.episodes <= MAX_EPISODES:
-            raise DatasetError(f"--episodes must be in [1, {MAX_EPISODES}] (at most 10**6), "
-                               f"got {args.episodes}")
+        if args.episodes < 1:
+            raise DatasetError(f"--episodes must be >= 1, got {args.episodes}")
+        if args.episodes > MAX_EPISODES:
+            raise DatasetError(f"--episodes must be at most {MAX_EPISODES} (10**6), got {args.episodes}")
         if args.seed < 0:
             raise DatasetError(f"--seed must be >= 0, got {args.seed}")
         check_datasets_root()

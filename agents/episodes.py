@@ -305,8 +305,10 @@ def evaluate(
     for name in conditions:
         if name not in CONDITIONS:
             raise ValueError(f"unknown condition {name!r}; choose from {', '.join(CONDITIONS)}")
-    if not 1 <= n_episodes <= MAX_EPISODES:
-        raise ValueError(f"n_episodes must be in [1, {MAX_EPISODES}], got {n_episodes}")
+    if n_episodes < 1:
+        raise ValueError(f"n_episodes must be >= 1, got {n_episodes}")
+    if n_episodes > MAX_EPISODES:
+        raise ValueError(f"n_episodes must be at most {MAX_EPISODES} (10**6), got {n_episodes}")
     if tasks is None:
         tasks = sorted({p.task for p in policies if p.task}) or list(DEFAULT_TASKS)
     for task in tasks:

@@ -150,9 +150,10 @@ def _evaluate(args, out: Path, settings: dict, log, held: contextlib.ExitStack) 
     """``main``'s work (``--out`` locked into ``held``)."""
     inputs = [p for p in args.policies if Path(p).exists()]
     try:
-        if not 1 <= args.n_episodes <= MAX_EPISODES:
-            raise ValueError(f"--n-episodes must be in [1, {MAX_EPISODES}] (at most 10**6), "
-                             f"got {args.n_episodes}")
+        if args.n_episodes < 1:
+            raise ValueError(f"--n-episodes must be >= 1, got {args.n_episodes}")
+        if args.n_episodes > MAX_EPISODES:
+            raise ValueError(f"--n-episodes must be at most {MAX_EPISODES} (10**6), got {args.n_episodes}")
         if args.seed < 0:
             raise ValueError(f"--seed must be >= 0, got {args.seed}")
         done = None if args.force else _partial(out, settings)

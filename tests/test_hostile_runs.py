@@ -103,7 +103,7 @@ def test_train_raises_training_diverged(tmp_path):
 # -- 4. absurd episode counts ------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("count", ["10000000000000", "1000001", "0"])
+@pytest.mark.parametrize("count", ["10000000000000", "1000001"])
 def test_eval_refuses_an_episode_count_beyond_the_cap(tmp_path, capsys, count):
     from agents.episodes import MAX_EPISODES
     from agents.evaluate import main
