@@ -459,7 +459,9 @@ def train(config: TrainConfig) -> Path:
     Raises:
         ValueError: for a bad setting; :class:`agents.runs.RunExistsError` if the folder exists;
             :class:`parkour_gym.files.FolderLockedError` if another process writes it;
-            :class:`TrainingInterrupted` after a signal.
+            :class:`TrainingInterrupted` after a signal; :class:`TrainingDiverged` (a
+            ``ValueError``) when training made the parameters non-finite: the run is saved
+            with status ``"diverged"``, which ``--resume`` refuses.
     """
     with contextlib.ExitStack() as held:
         return _train(config, held)

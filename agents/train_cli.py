@@ -3,8 +3,9 @@ agents.train_cli`` runs it; the options: ``parkour-train --help``, docs/agents.m
 helpers the other agents' commands share (:func:`parse_key_values`, the progress flags).
 
 Exit status: 0 for a finished run, 2 for an error (one line; a run folder another process
-writes is one, naming its pid), 130 after SIGINT and 143 after SIGTERM (128 + the signal: the
-run saved, ``--resume`` continues it).
+writes is one, naming its pid; a diverging run is one too, saved with status ``diverged``),
+130 after SIGINT and 143 after SIGTERM (128 + the signal: the run saved, ``--resume``
+continues it).
 """
 
 from __future__ import annotations
