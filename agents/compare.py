@@ -258,10 +258,25 @@ def do_unit(unit: Unit, settings: dict, out: Path, progress: bool = False, log=N
     return True
 
 
+def read_unit(path: Path) -> dict:
+    """An evaluation unit's file, checked: a ``ValueError`` naming the file if it is not one
+    (truncated, not JSON, no ``meta`` and ``episodes``)."""
+    try:
+        part = json.loads(path.read_text())
+    except (OSError, ValueError) as exc:
+        raise ValueError(f"{path} is not a unit file of parkour-compare ({type(exc).__name__}); "
+                         "delete it and re-run to evaluate the unit again") from None
+    if not (isinstance(part, dict) and isinstance(part.get("meta"), dict)
+            and isinstance(part.get("episodes"), list)):
+        raise ValueError(f"{path} is not a unit file of parkour-compare (no meta and episodes); "
+                         "delete it and re-run to evaluate the unit again")
+    return part
+
+
 def assemble(settings: dict, out: Path) -> dict:
     """The evaluation results of the whole grid from its units' files, as one
     :func:`agents.episodes.evaluate` of every policy would return them."""
-    parts = [json.loads(evaluation_file(u, out).read_text()) for u in grid(settings) if u.kind == "evaluate"]
+    parts = [read_unit(evaluation_file(u, out)) for u in grid(settings) if u.kind == "evaluate"]
     tasks, conditions = settings["tasks"], settings["conditions"]
     by_task = {p["meta"]["tasks"][0]: p["meta"] for p in parts}
     meta = dict(parts[0]["meta"])

@@ -64,7 +64,8 @@ def test_the_measured_docs_are_not_older_than_the_code_they_measure():
 #: The pages a person writes (the rest of docs/ is written by ./run docs or names its command).
 HAND_WRITTEN = ("README.md", *(f"docs/{name}" for name in (
     "README.md", "agents.md", "benchmarks.md", "datasets.md", "environments.md",
-    "hyperparameters.md", "planners.md", "results.md", "robust-mpc.md", "sweeps.md", "systems.md")))
+    "hyperparameters.md", "planners.md", "results.md", "robust-mpc.md", "safety.md", "sweeps.md",
+    "systems.md")))
 #: What docs/regenerate.sh (./run docs) writes.
 GENERATED = ("docs/bench-plan.md", "docs/bench-env.md", "docs/bench-startup.md",
              "docs/planner-policy.md", "docs/imitation.md", "docs/dataset-example.txt",

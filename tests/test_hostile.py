@@ -254,3 +254,14 @@ def test_help_imports_nothing_heavy(prog):
     assert done.returncode == 0, done.stderr
     imported = done.stdout.strip().splitlines()[-1]
     assert imported == "imported:", f"{prog} --help {imported}"
+
+
+@pytest.mark.parametrize("text", ['{"meta": {"tasks": ["bou', "[]", '{"meta": 1, "episodes": []}', ""])
+def test_a_truncated_or_foreign_comparison_unit_names_its_file(tmp_path, text):
+    from agents.compare import read_unit
+
+    path = tmp_path / "bounce__planner__nominal.json"
+    path.write_text(text)
+    with pytest.raises(ValueError, match=r"bounce__planner__nominal\.json is not a unit file") as info:
+        read_unit(path)
+    assert "\n" not in str(info.value)
