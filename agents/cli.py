@@ -22,9 +22,10 @@ EXTRAS = {
 
 
 def run(prog: str, module: str) -> None:
-    """Import ``agents.<module>`` and run its ``main``; a missing extra exits 2 with one line."""
+    """Import ``agents.<module>`` and run its ``main``; a missing extra, met on import or later
+    (a command that imports an extra only when it needs it), exits 2 with one line."""
     try:
-        main = importlib.import_module(f"agents.{module}").main
+        code = console(importlib.import_module(f"agents.{module}").main)()
     except ModuleNotFoundError as exc:
         top = (exc.name or "").split(".")[0]
         if top not in EXTRAS:
@@ -32,7 +33,7 @@ def run(prog: str, module: str) -> None:
         print(f"{prog}: error: needs the '{EXTRAS[top]}' extra (module {top!r} is missing): "
               f"pip install \"parkour-gym[{EXTRAS[top]}]\"", file=sys.stderr)
         raise SystemExit(2) from None
-    sys.exit(console(main)())
+    sys.exit(code)
 
 
 def train() -> None:

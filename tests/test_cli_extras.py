@@ -1,4 +1,6 @@
-"""A command whose extra is missing says which extra in one line (exit 2), never a traceback."""
+"""A command whose extra is missing says which extra in one line (exit 2), never a traceback:
+when its module is imported, or (``parkour-imitate``, which imports torch and SB3 only to train,
+so that ``--help`` answers without them) when it first needs the extra."""
 
 from __future__ import annotations
 
@@ -15,24 +17,28 @@ BLOCK = (
     "        raise ModuleNotFoundError(f'No module named {{name!r}}', name=name)\n"
     "    return real(name, *args, **kwargs)\n"
     "builtins.__import__ = fake\n"
-    "sys.argv = [{prog!r}, '--help']\n"
+    "sys.argv = [{prog!r}, *{args!r}]\n"
     "from agents import cli\n"
     "cli.{function}()\n"
 )
 
 
-@pytest.mark.parametrize(("function", "prog", "module", "extra"), [
-    ("train", "parkour-train", "yaml", "agents"),
-    ("evaluate", "parkour-eval", "yaml", "agents"),
-    ("compare", "parkour-compare", "yaml", "agents"),
-    ("imitate", "parkour-imitate", "stable_baselines3", "agents"),
+@pytest.mark.parametrize(("function", "prog", "module", "extra", "args"), [
+    ("train", "parkour-train", "yaml", "agents", ["--help"]),
+    ("evaluate", "parkour-eval", "yaml", "agents", ["--help"]),
+    ("compare", "parkour-compare", "yaml", "agents", ["--help"]),
+    ("imitate", "parkour-imitate", "stable_baselines3", "agents", ["--out", "{out}"]),
+    ("imitate", "parkour-imitate", "torch", "agents", ["--out", "{out}"]),
 ])
-def test_missing_extra_is_one_line(function, prog, module, extra):
-    code = BLOCK.format(module=module, prog=prog, function=function)
+def test_missing_extra_is_one_line(tmp_path, function, prog, module, extra, args):
+    out = tmp_path / "run"
+    args = [a.format(out=out) for a in args]
+    code = BLOCK.format(module=module, prog=prog, function=function, args=args)
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert proc.returncode == 2, proc.stderr
     assert proc.stderr.count("\n") == 1 and f"parkour-gym[{extra}]" in proc.stderr
     assert proc.stderr.startswith(f"{prog}: error:")
+    assert not out.exists()  # refused before the run folder is made
 
 
 def test_with_the_extras_the_command_runs():
