@@ -49,6 +49,13 @@ def pair():
     return system, scipy_twin(system)
 
 
+@pytest.fixture(scope="module")
+def deep_pair():
+    """The pair with a floor no flight of 10**0.5 s reaches (falling at up to 3 m/s, g = 1)."""
+    system = SymbolicSystem(DRAG_SPEC, controls=("theta", "E"), drag=DRAG, floor=-1e6)
+    return system, scipy_twin(system)
+
+
 def test_tolerances_are_the_fallbacks():
     assert (integrator._RTOL, integrator._ATOL) == (INTEGRATION_RTOL, INTEGRATION_ATOL)
 
@@ -136,10 +143,11 @@ def test_the_event_is_found_for_short_flights(pair, duration):
 @settings(max_examples=40, deadline=None)
 @given(exponent=st.floats(-6.0, 0.5), v1=st.floats(0.2, 3.0), v2=st.floats(-3.0, 3.0),
        theta=st.floats(0.05, math.pi / 2 - 0.05), right=st.booleans())
-def test_the_event_is_found_for_any_duration(pair, exponent, v1, v2, theta, right):
+def test_the_event_is_found_for_any_duration(deep_pair, exponent, v1, v2, theta, right):
     """The foot ``v1 10^exponent`` short of the wall ahead (right or left, mirrored): the
-    crossing of both systems agrees, near that duration while drag has not acted yet."""
-    system, twin = pair
+    crossing of both systems agrees, near that duration while drag has not acted yet (through
+    a deep floor: the shallow one ends a 3 s flight falling at 2 m/s before the wall)."""
+    system, twin = deep_pair
     gap = v1 * 10.0**exponent
     side = 1.0 if right else -1.0
     x = [side * (system.params.d - system.params.l * math.cos(theta) - gap), 0.0, side * v1, v2]
