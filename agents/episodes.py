@@ -241,6 +241,7 @@ def run_episode(env: gym.Env, policy, seed: int | None = None, options: dict | N
     x0 = info["state"].tolist()
     inputs, stage_costs, decision_times = [], [], []
     total_reward, failure, failure_impact, penalty = 0.0, None, None, 0.0
+    scale = getattr(env.unwrapped, "reward_scale", 1.0)  # a -v2 id's rewards are -scale L_k
     done, first = False, True
     while not done:
         start = time.perf_counter()
@@ -253,11 +254,11 @@ def run_episode(env: gym.Env, policy, seed: int | None = None, options: dict | N
         stage_costs.append(float(info["stage_cost"]))
         if info["failure"]:
             failure, failure_impact = failure_reason(reasons, info["failure"]), len(inputs)
-            penalty = -float(reward)
+            penalty = -float(reward) / scale
         done = terminated or truncated
     record = {
         "x0": x0, "inputs": inputs, "actions": [u[0] for u in inputs],
-        "stage_costs": stage_costs, "cost": -total_reward, "stage_cost": float(sum(stage_costs)),
+        "stage_costs": stage_costs, "cost": -total_reward / scale, "stage_cost": float(sum(stage_costs)),
         "penalty": penalty, "impacts": len(inputs) - (failure is not None), "failure": failure,
         "failure_impact": failure_impact, "decision_times": decision_times,
     }

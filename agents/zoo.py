@@ -191,13 +191,15 @@ def _num_timesteps(model_path: Path) -> int:
 def zoo_eval_env(env_id: str, hyperparams: dict[str, Any], env_kwargs: dict | None = None) -> gym.Env:
     """The env RL Zoo evaluated an entry in: ``gym.make(env_id, **env_kwargs)`` (RL Zoo gives its
     evaluation env the command line's keywords, not the entry's ``env_kwargs``), then the
-    entry's ``env_wrapper`` without the reward scale, and no ``Monitor`` (unrounded returns).
+    entry's ``env_wrapper`` without the reward scale, and no ``Monitor`` (unrounded returns);
+    the id's own reward scale (``-v2``) set to 1 unless ``env_kwargs`` name one, so that the
+    return is ``-J``.
 
     Raises:
         ValueError: for a wrapper other than the project's (a run's files are data: nothing
             else is imported from them).
     """
-    env = runs.make_raw_env(env_id, **(env_kwargs or {}))
+    env = runs.make_raw_env(env_id, **{"reward_scale": 1.0, **(env_kwargs or {})})
     for item in hyperparameters._wrapper_list(hyperparams.get("env_wrapper")):
         name = hyperparameters._wrapper_name(item)
         kwargs = dict(item[name] or {}) if isinstance(item, dict) else {}

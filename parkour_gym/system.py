@@ -291,6 +291,22 @@ class HybridImpactSystem(ABC):
         lo, hi = self.control_bounds
         return np.tile(lo, (n_impacts, 1)), np.tile(hi, (n_impacts, 1))
 
+    def feasible_controls(self, x, k: int = 1, lookahead: bool = False) -> np.ndarray:
+        """Each control's interval that keeps impact ``k`` from state ``x`` feasible, ``(m, 2)``.
+
+        Found from the system's own conditions by :mod:`parkour_gym.feasible`'s bracketing
+        search (the exact boundary to 8e-6 of the range, less a margin of 1e-3 of it): with one
+        control, every value in its row flies the impact; with several, row ``j`` holds control
+        ``j``'s values that fly with the earlier controls at their rows' middles (the map of
+        the ``-v2`` environments, component by component). ``lookahead``: impact ``k + 1`` must
+        stay flyable from the post-impact state too. ``NaN`` rows: no value flies. Controls in
+        their own units (the ParkourBot's ``theta``), searched over the agents' action range
+        (its ``toward_wall`` side) or, without one, :attr:`control_bounds`.
+        """
+        from parkour_gym.feasible import controls_intervals
+
+        return controls_intervals(self, x, k, lookahead)
+
     def sample_flight(
         self, x_prev: np.ndarray, tau_prev: float, tau: float, num: int = 50
     ) -> np.ndarray:

@@ -99,6 +99,15 @@ class TaskEntry:
         return self.spec.env_convention()
 
 
+def feasible_version(action_mode: str | None, reward_scale: float, penalty: float) -> dict:
+    """The keywords of a ``-v2`` id, any system's: the action in ``[-1, 1]`` across the feasible
+    box of the coming impact (``feasible_actions``, :mod:`parkour_gym.feasible`) in
+    ``action_mode`` (``None``: the environment's default mode), rewards times
+    ``reward_scale``, ``penalty`` per impact not flown (in ``J``'s units, before the scale)."""
+    out = {"feasible_actions": True, "reward_scale": float(reward_scale), "penalty": float(penalty)}
+    return out if action_mode is None else {"action_mode": action_mode, **out}
+
+
 _REGISTRY: dict[str, TaskEntry] = {}
 
 

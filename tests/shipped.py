@@ -19,3 +19,8 @@ TASK_IDS = tuple(t for t in task_ids() if task_entry(t).build.__module__ in BUIL
 
 #: The built-in environment ids (every version) -> task id.
 ENV_IDS = {env_id: task for env_id, task in env_ids().items() if task in TASK_IDS}
+
+
+def version_id(task: str, version: int) -> str:
+    """The Gymnasium id of ``task``'s environment version ``version`` (``ParkourBot-Climb-v1``)."""
+    return f"{task_entry(task).env_id[:-len('-v0')]}-v{version}"

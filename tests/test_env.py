@@ -21,7 +21,7 @@ from hypothesis import strategies as st
 import parkour_gym
 from parkour_gym import errors
 from parkour_gym.envs.parkour import ParkourBotEnv
-from parkour_gym.systems.parkourbot import SPEC
+from parkour_gym.systems.parkourbot import SPEC, V2
 from parkour_gym.tasks import make_task, task_entry
 
 #: The ParkourBot's environment ids, every version (other systems' are tested with them).
@@ -77,21 +77,27 @@ def test_registration_is_idempotent_and_complete():
         spec = gym.spec(env_id)
         assert spec.entry_point == "parkour_gym.envs.parkour:ParkourBotEnv"
         assert spec.vector_entry_point == "parkour_gym.envs.parkour:ParkourBotVectorEnv"
-        v1 = {"action_mode": "toward_wall", "penalty": 100.0}
-        assert spec.kwargs == ({"task": task} if env_id.endswith("-v0") else {"task": task, **v1})
+        scale, penalty = V2[task]
+        version = {"-v0": {}, "-v1": {"action_mode": "toward_wall", "penalty": 100.0},
+                   "-v2": {"action_mode": "toward_wall", "feasible_actions": True,
+                           "reward_scale": scale, "penalty": penalty}}[env_id[-3:]]
+        assert spec.kwargs == {"task": task, **version}
         env = gym.make(env_id).unwrapped
         assert env.task.name == task
         assert (env.action_mode, env.penalty) == (("paper", 1.0) if env_id.endswith("-v0")
-                                                  else ("toward_wall", 100.0))
+                                                  else ("toward_wall", version["penalty"]))
     assert set(ALL_IDS) == {f"ParkourBot-{name}-v{n}" for name in ("Bounce", "BounceTerminal", "Climb")
-                            for n in (0, 1)}
+                            for n in (0, 1, 2)}
 
 
 def test_v1_defaults_are_data_and_keywords_still_override_them():
     entry = task_entry("climb")
     assert entry.env_ids == {"ParkourBot-Climb-v0": {}, "ParkourBot-Climb-v1":
-                             {"action_mode": "toward_wall", "penalty": 100.0}}
-    assert entry.latest_env_id == "ParkourBot-Climb-v1"
+                             {"action_mode": "toward_wall", "penalty": 100.0},
+                             "ParkourBot-Climb-v2": {"action_mode": "toward_wall",
+                                                     "feasible_actions": True,
+                                                     "reward_scale": 0.1, "penalty": 30.0}}
+    assert entry.latest_env_id == "ParkourBot-Climb-v2"
     env = gym.make("ParkourBot-Climb-v1", action_mode="paper", penalty=2.0).unwrapped
     assert (env.action_mode, env.penalty) == ("paper", 2.0)
     assert json.loads(gym.make("ParkourBot-Climb-v1").spec.to_json())["kwargs"] == {
@@ -100,7 +106,7 @@ def test_v1_defaults_are_data_and_keywords_still_override_them():
 
 @pytest.mark.parametrize("task", ["bounce", "bounce-terminal", "climb"])
 def test_v1_constant_actions_in_the_middle_of_the_space_never_fail(task):
-    env_id = task_entry(task).latest_env_id
+    env_id = shipped.version_id(task, 1)
     phis = np.linspace(0.13, 0.84, 72)
     venv = gym.make_vec(env_id, num_envs=len(phis), vectorization_mode="vector_entry_point")
     venv.reset(seed=0)
@@ -123,7 +129,7 @@ def test_v1_penalty_exceeds_every_feasible_stage_cost_found():
     """The bound of the manual (energy and floor) holds on 20000 random toward-wall episodes."""
     rng = np.random.default_rng(0)
     for task, bound in (("bounce", 63.2), ("climb", 52.6)):
-        venv = gym.make_vec(task_entry(task).latest_env_id, num_envs=20000,
+        venv = gym.make_vec(shipped.version_id(task, 1), num_envs=20000,
                             vectorization_mode="vector_entry_point")
         venv.reset(seed=0)
         worst = 0.0
@@ -222,8 +228,10 @@ def sb3_check_env(env):
 @pytest.mark.parametrize("kwargs", CONFIGS)
 @pytest.mark.parametrize("env_id", ALL_IDS)
 def test_check_env_warns_only_the_explained_warnings(env_id, kwargs, check_env, expected):
-    if env_id.endswith("-v0"):  # Gymnasium's note on an id with a newer version (gym.make)
-        expected = expected | {"is out of date. You should consider upgrading to version `v1`"}
+    if not env_id.endswith("-v2"):  # Gymnasium's note on an id with a newer version (gym.make)
+        expected = expected | {"is out of date. You should consider upgrading to version `v2`"}
+    else:  # -v2's action space is Box(-1, 1): the checkers' recommendation, so no warning
+        expected = {w for w in expected if "symmetric and normalized" not in w}
     with warnings.catch_warnings(record=True) as record:
         warnings.simplefilter("always")
         check_env(gym.make(env_id, **kwargs).unwrapped)
@@ -234,8 +242,8 @@ def test_check_env_warns_only_the_explained_warnings(env_id, kwargs, check_env, 
 def test_passive_checker_through_make_is_silent(env_id):
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        if env_id.endswith("-v0"):  # Gymnasium's note on every id with a newer version
-            warnings.filterwarnings("ignore", "(?s).*is out of date.*upgrading to version `v1`",
+        if not env_id.endswith("-v2"):  # Gymnasium's note on every id with a newer version
+            warnings.filterwarnings("ignore", "(?s).*is out of date.*upgrading to version `v2`",
                                     DeprecationWarning)
         env = gym.make(env_id)
         assert any(isinstance(w, gym.wrappers.PassiveEnvChecker) for w in _wrappers(env))

@@ -62,7 +62,9 @@ def test_single_env_info_schema_never_changes(env_id):
     env = gym.make(env_id)
     base = env.unwrapped
     rng = np.random.default_rng(0)
-    obs, info = env.reset(seed=0)
+    # -v2's actions all fly: failures come from a strong impact noise there
+    noisy = {base.noise_keyword: 1.0} if base.feasible_actions else None
+    obs, info = env.reset(seed=0, options=noisy)
     schema = single_schema(info)
     keys = ["state", "impact", "impact_time", "flight_time", "pre_impact_state"]
     assert list(info)[:5] == keys and list(info)[-3:] == ["inputs", "stage_cost", "failure"]
@@ -81,7 +83,7 @@ def test_single_env_info_schema_never_changes(env_id):
             assert base.last_failure_message.startswith(f"impact {info['impact'] + 1}: ")
             assert terminated and info["stage_cost"] == 0.0
         if terminated or truncated:
-            obs, info = env.reset()
+            obs, info = env.reset(options=noisy)
             assert single_schema(info) == schema and base.last_failure_message == ""
     assert 0 in codes and len(codes) > 1  # successes and failures both seen
     assert all(0 <= c <= len(base.failure_reasons) for c in codes)
@@ -90,8 +92,11 @@ def test_single_env_info_schema_never_changes(env_id):
 @pytest.mark.parametrize("env_id", IDS)
 def test_vector_env_info_schema_never_changes_and_matches_the_single_env(env_id):
     n = 16
-    venv = gym.make_vec(env_id, num_envs=n, vectorization_mode="vector_entry_point")
-    single = gym.make(env_id)
+    convention = task_entry(shipped.ENV_IDS[env_id]).convention
+    # -v2's actions all fly: failures come from a strong impact noise there
+    noisy = {convention.noise_keyword: 1.0} if env_id.endswith("-v2") else {}
+    venv = gym.make_vec(env_id, num_envs=n, vectorization_mode="vector_entry_point", **noisy)
+    single = gym.make(env_id, **noisy)
     _, single_info = single.reset(seed=0)
     rng = np.random.default_rng(1)
     obs, info = venv.reset(seed=0)
@@ -132,8 +137,12 @@ def test_float32_bounds_lie_inside_every_range():
         for mode, low, high in zip(base.layout.modes, base.layout.low, base.layout.high, strict=True):
             assert mode.low <= low <= high <= mode.high
             assert np.float32(low) == low and np.float32(high) == high  # float32 numbers exactly
-            assert np.array_equal(base.action_space.low, np.array(base.layout.low, np.float32))
-            assert np.array_equal(base.action_space.high, np.array(base.layout.high, np.float32))
+            if base.feasible_actions:  # -v2: [-1, 1] across the feasible part of the range
+                assert (base.action_space.low == -1).all() and (base.action_space.high == 1).all()
+            else:
+                assert np.array_equal(base.action_space.low, np.array(base.layout.low, np.float32))
+                assert np.array_equal(base.action_space.high,
+                                      np.array(base.layout.high, np.float32))
             if not np.float32(mode.high) == mode.high:  # rounded: one float32 step inside
                 assert np.nextafter(np.float32(high), np.float32(np.inf)) == np.float32(mode.high)
 
@@ -165,6 +174,15 @@ def test_corners_of_every_action_space(env_id, rescaled):
         low, high = -np.ones_like(low), np.ones_like(high)
     base = env.unwrapped
     name = env_id.rsplit("-v", 1)[0]
+    if base.feasible_actions:  # -v2: every corner flies, at the ends of the feasible map
+        for corner in itertools.product(*zip(low, high, strict=True)):
+            corner = np.array(corner, np.float32)
+            env.reset(seed=0)
+            expected = base.inputs_from_action(corner, base.task.x0)
+            reasons, info = first_impacts(env, [corner])
+            assert reasons == [None], corner
+            assert [info["inputs"][i] for i in base.layout.inputs] == expected, corner
+        return
     if name.startswith("ParkourBot"):
         if base.action_mode == "toward_wall":
             assert first_impacts(env, [low, low])[0] == [None, None]
@@ -234,7 +252,7 @@ def test_render_modes_with_matplotlib():
 def test_v1_penalty_exceeds_every_sampled_feasible_stage_cost(task):
     """The manuals' figures (bound or search) hold on 4000 random episodes of each task."""
     n, rng = 4000, np.random.default_rng(5)
-    venv = gym.make_vec(task_entry(task).latest_env_id, num_envs=n,
+    venv = gym.make_vec(shipped.version_id(task, 1), num_envs=n,
                         vectorization_mode="vector_entry_point")
     space = venv.single_action_space
     venv.reset(seed=0)

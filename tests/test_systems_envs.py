@@ -66,7 +66,8 @@ def test_same_seed_same_episode_and_pickle_round_trip(env_id):
 
 @pytest.mark.parametrize("env_id", IDS)
 def test_return_is_minus_the_planners_cost(env_id):
-    """Replaying the planned controls in the env: the return is -J, the info the model's."""
+    """Replaying the planned controls in the env: each action lies in the action space (for a
+    -v2 id: the optimum maps into [-1, 1]), the return is -J times the id's reward scale."""
     from planners import plan
 
     env = gym.make(env_id)

@@ -17,7 +17,7 @@ derivatives: an integrated system is first order.
 
 from __future__ import annotations
 
-from parkour_gym.codegen import numba_kernels
+from parkour_gym.codegen import feasible_source, numba_kernels
 from parkour_gym.codegen.derivation import dedup, equations_of
 from parkour_gym.codegen.integrator import integrator_source
 from parkour_gym.codegen.numpy_kernels import PREAMBLE
@@ -118,6 +118,8 @@ def integrated_sources(spec, controls: tuple[str, ...]) -> tuple[str, str]:
     numba_out.append(numba_kernels.compiled_step_batch(x, u, params))
     numba_out.append(numba_kernels.compiled_planner(n, m, M, len(params)))
     numba_out.append(numba_kernels.compiled_vector_step(n, M, len(params)))
+    numba_out.append(numba_kernels.compiled_step_row(x, u, params))
+    numba_out.append(feasible_source.compiled_source())
     return "\n\n".join(numpy_out) + "\n", "\n\n\n".join(numba_out) + "\n"
 
 

@@ -11,6 +11,7 @@ systems share every kernel signature.
 
 from __future__ import annotations
 
+from parkour_gym.codegen import feasible_source
 from parkour_gym.codegen.numpy_kernels import roots_source
 
 PREAMBLE = '''import math
@@ -68,6 +69,24 @@ def compiled_step_batch(x, u, params) -> str:
             f"    step_batch(numpy.zeros((1, {n})), numpy.zeros((1, {len(u)})), "
             f"({', '.join(['0.0'] * len(params))},))"]
     return "\n".join(lines) + "\n\n\n" + "\n".join(warm)
+
+
+def compiled_step_row(x, u, params) -> str:
+    """The compiled ``step_row(X, U, P, r, XP) -> code``: the scalar ``flight`` and ``impact`` of
+    row ``r``, writing the post-impact state to ``XP[r]`` when it flies (no allocation: the
+    feasible-action search calls it per action)."""
+    n = len(x)
+    xs = ", ".join(f"X[r, {i}]" for i in range(n))
+    us = ", ".join(f"U[r, {i}]" for i in range(len(u)))
+    ps = ", ".join(f"P[{i}]" for i in range(len(params)))
+    lines = ["@_jit", "def step_row(X, U, P, r, XP):",
+             f"    _c, _t, _m = flight({xs}, {us}, {ps})",
+             "    if _c != 0:", "        return _c",
+             f"    _c, _, _p = impact({', '.join(f'_m[{i}]' for i in range(n))}, {us}, {ps})",
+             "    if _c == 0:"]
+    lines += [f"        XP[r, {i}] = _p[{i}]" for i in range(n)]
+    lines.append("    return _c")
+    return "\n".join(lines)
 
 
 def compiled_planner(n: int, m: int, M: int, p: int) -> str:
@@ -319,4 +338,6 @@ def numba_source(d, gen) -> str:
     out.append(compiled_step_batch(x, u, params))
     out.append(compiled_planner(n, m, len(u), len(params)))
     out.append(compiled_vector_step(n, len(u), len(params)))
+    out.append(compiled_step_row(x, u, params))
+    out.append(feasible_source.compiled_source())
     return "\n\n\n".join(out) + "\n"

@@ -30,6 +30,7 @@ from gymnasium.vector.utils import batch_space
 
 from parkour_gym.actions import FLOAT32_MAX, ActionLayout, real_array
 from parkour_gym.errors import ImpactError
+from parkour_gym.feasible import FeasibleActions
 from parkour_gym.tasks import Task, make_task, task_entry
 
 #: Default reward, per impact not flown, of an episode that ends at an infeasible impact (the
@@ -157,14 +158,19 @@ class ImpactEnv(gym.Env[np.ndarray, np.ndarray]):
 
     def __init__(self, task: str | None = None, *, penalty: float = DEFAULT_PENALTY,
                  start_noise: float = 0.0, action_mode: str | None = None,
+                 feasible_actions: bool = False, reward_scale: float = 1.0,
                  render_mode: str | None = None, **kwargs):
         task = self.default_task if task is None else task
         convention = task_entry(task).convention
         noise_std = kwargs.pop(convention.noise_keyword, 0.0)
         optional = {key: kwargs.pop(key, False) for key in convention.optional_inputs}
         for name, value in (("penalty", penalty), ("start_noise", start_noise),
-                            (convention.noise_keyword, noise_std)):
+                            (convention.noise_keyword, noise_std), ("reward_scale", reward_scale)):
             _check_non_negative(name, value)
+        if not isinstance(feasible_actions, bool | np.bool_):
+            raise ValueError(f"feasible_actions must be True or False, got {feasible_actions!r}")
+        if not reward_scale > 0:
+            raise ValueError(f"reward_scale must be > 0, got {reward_scale!r}")
         if render_mode is not None and render_mode not in RENDER_MODES:
             raise ValueError(f"render_mode must be one of {list(RENDER_MODES)}, got {render_mode!r}")
         # The modes this process can render (none without matplotlib), read at construction.
@@ -183,18 +189,30 @@ class ImpactEnv(gym.Env[np.ndarray, np.ndarray]):
         self.action_mode = convention.default_mode if action_mode is None else action_mode
         self.optional_actions = {k: bool(v) for k, v in optional.items()}
         self.layout = ActionLayout(convention, system, self.action_mode, optional)
+        self.feasible_actions = bool(feasible_actions)
+        self.reward_scale = float(reward_scale)
+        #: The feasible-action map (:mod:`parkour_gym.feasible`) with ``feasible_actions``.
+        self.feasible = FeasibleActions(system, self.layout) if self.feasible_actions else None
         # The convention's own keywords as attributes too (the ParkourBot's ``energy_noise``,
         # ``energy_action``).
         self.__dict__[convention.noise_keyword] = self.impact_noise
         self.__dict__.update(self.optional_actions)
         self.render_mode = render_mode
 
-        self.action_space = spaces.Box(np.array(self.layout.low, np.float32),
-                                       np.array(self.layout.high, np.float32), dtype=np.float32)
+        a = len(self.layout.inputs)
+        if self.feasible_actions:
+            self.action_space = spaces.Box(-1.0, 1.0, (a,), dtype=np.float32)
+        else:
+            self.action_space = spaces.Box(np.array(self.layout.low, np.float32),
+                                           np.array(self.layout.high, np.float32), dtype=np.float32)
         n = system.state_dim
-        obs_low = np.full(2 * n + 1, -np.inf, np.float32)
-        obs_high = np.full(2 * n + 1, np.inf, np.float32)
+        size = 2 * n + 1 + (2 * a if self.feasible_actions else 0)
+        obs_low = np.full(size, -np.inf, np.float32)
+        obs_high = np.full(size, np.inf, np.float32)
         obs_low[n], obs_high[n] = 0.0, 1.0
+        if self.feasible_actions:  # the box's ends, each within the action mode's range
+            obs_low[2 * n + 1:] = np.tile(np.array(self.layout.low, np.float32), 2)
+            obs_high[2 * n + 1:] = np.tile(np.array(self.layout.high, np.float32), 2)
         self.observation_space = spaces.Box(obs_low, obs_high, dtype=np.float32)
 
         # The hot path works on Python floats, precomputed here.
@@ -227,6 +245,9 @@ class ImpactEnv(gym.Env[np.ndarray, np.ndarray]):
         self._done = True
         self._episode_noise = self.impact_noise
         self._episode_start = (self._state, self._tau)
+        #: The feasible intervals at the current state (``feasible_actions``), fractions of the
+        #: range ``(1, a, 2)`` (NaN: none; after the last impact: the whole range).
+        self._intervals = self._whole = np.tile([0.0, 1.0], (1, len(self.layout.inputs), 1))
         #: ``(tau_k, x_k^-, x_k^+, u_k)`` of the impacts so far, kept only for rendering.
         self._history: list[tuple[float, tuple, tuple, tuple]] = []
         self._figure = None
@@ -235,12 +256,79 @@ class ImpactEnv(gym.Env[np.ndarray, np.ndarray]):
     # -- conversions -------------------------------------------------------------------
 
     def inputs_from_action(self, action, x) -> list[float]:
-        """The input values (the layout's, e.g. the paper's ``theta``) an action applies at ``x``."""
-        return self.layout.to_inputs([float(a) for a in np.ravel(action)], x)
+        """The input values (the layout's, e.g. the paper's ``theta``) an action applies at ``x``
+        (with ``feasible_actions``: at the coming impact, through the feasible map at ``x``)."""
+        a = [float(v) for v in np.ravel(action)]
+        if self.feasible_actions:
+            a = self._feasible_action(a, x).tolist()
+        return self.layout.to_inputs(a, x)
 
     def action_from_inputs(self, values, x) -> np.ndarray:
-        """The action that applies the input ``values`` (the layout's inputs) at state ``x``."""
-        return self.layout.from_inputs(values, x)
+        """The action that applies the input ``values`` (the layout's inputs) at state ``x``
+        (unclipped). With ``feasible_actions`` the inverse of the feasible map at the coming
+        impact: outside ``[-1, 1]`` where a value lies outside its feasible interval (the
+        components one by one, each interval given the earlier values)."""
+        action = self.layout.from_inputs(values, x)
+        if not self.feasible_actions:
+            return action
+        f = self.feasible
+        target = (action - f.low) / (f.high - f.low)
+        args = self._feasible_args(x, self._k)
+        unit = np.zeros(len(action))
+        for j in range(len(action)):
+            # the interval of component j given the earlier ones: map with them fixed
+            box = f.intervals(*args) if j == 0 else self._intervals_given(args, unit, j)
+            lo, hi = box[0, j]
+            unit[j] = 0.0 if not hi > lo else 2.0 * (target[j] - lo) / (hi - lo) - 1.0
+        return unit
+
+    def _intervals_given(self, args, unit, j):
+        """The intervals with components ``< j`` at the actions ``unit[:j]`` (clipped)."""
+        f = self.feasible
+        return f._run(*args, np.clip(unit, -1.0, 1.0)[None, :])[1]
+
+    # -- the feasible map ----------------------------------------------------------------
+
+    def _feasible_args(self, x, impacts_done: int):
+        """``(x, base, next_base, look)`` of the coming impact after ``impacts_done`` impacts."""
+        k = impacts_done
+        look = k + 1 < self._n_impacts
+        base = np.array([self._base_inputs[k]])
+        nxt = np.array([self._base_inputs[k + 1]]) if look else base
+        return np.array([x], dtype=float), base, nxt, np.array([look])
+
+    def feasible_intervals(self, x, impacts_done: int) -> np.ndarray:
+        """Each action component's feasible interval at the coming impact from ``x`` after
+        ``impacts_done`` impacts (:mod:`parkour_gym.feasible`), as fractions of the action
+        mode's range, ``(1, a, 2)``: ``NaN`` where no value flies, the whole range after the
+        last impact."""
+        if impacts_done >= self._n_impacts:
+            return self._whole
+        return self.feasible.intervals(*self._feasible_args(x, impacts_done))
+
+    def _feasible_action(self, a, x) -> np.ndarray:
+        """The layout action (``(a,)``) the unit action ``a`` maps to at ``x``."""
+        at_state = tuple(float(v) for v in x) == self._state
+        intervals = self._intervals if at_state else self.feasible_intervals(x, self._k)
+        if self._k >= self._n_impacts:
+            return self.feasible.to_actions(0.5 * (np.clip(a, -1, 1) + 1.0))
+        frac = self.feasible.fractions(*self._feasible_args(x, self._k), np.array([a]),
+                                       intervals=intervals)
+        return self.feasible.to_actions(frac)[0]
+
+    def _observe(self, x, k: int) -> np.ndarray:
+        """The observation after ``k`` impacts at state ``x`` (and, with ``feasible_actions``,
+        the intervals of the coming impact, computed here)."""
+        if not self.feasible_actions:
+            return np.array(x + self._context[k], dtype=np.float32)
+        self._intervals = self.feasible_intervals(x, k) if not self._done else self._whole
+        return self._with_intervals(x, k)
+
+    def _with_intervals(self, x, k: int) -> np.ndarray:
+        shown = np.where(np.isnan(self._intervals), self._whole, self._intervals)
+        box = self.feasible.to_actions(shown)[0]
+        return np.array(x + self._context[k] + tuple(box[:, 0]) + tuple(box[:, 1]),
+                        dtype=np.float32)
 
     # -- Gymnasium API -----------------------------------------------------------------
 
@@ -336,7 +424,7 @@ class ImpactEnv(gym.Env[np.ndarray, np.ndarray]):
                           0.0, 0)
         if self.render_mode == "human":
             self.render()
-        return np.array(x0 + self._context[0], dtype=np.float32), info
+        return self._observe(x0, 0), info
 
     def step(self, action):
         if self._done:
@@ -352,6 +440,8 @@ class ImpactEnv(gym.Env[np.ndarray, np.ndarray]):
         k = self._k + 1
         x = self._state
         u = list(self._base_inputs[k - 1])
+        if self.feasible_actions:
+            a = self._feasible_action(a, x).tolist()
         for i, value in zip(self.layout.inputs, self.layout.to_inputs(a, x), strict=True):
             u[i] = value
         if self._episode_noise > 0:
@@ -363,8 +453,13 @@ class ImpactEnv(gym.Env[np.ndarray, np.ndarray]):
             self._done = True
             self.last_failure_message = str(err)
             info = self._info(x, x, self._k, self._tau, 0.0, side, u, 0.0, self._failure_code(err))
-            reward = -failure_penalty(self.penalty, self._n_impacts, self._k)
-            return np.array(x + self._context[self._k], dtype=np.float32), reward, True, False, info
+            reward = -self.reward_scale * failure_penalty(self.penalty, self._n_impacts, self._k)
+            if self.feasible_actions:  # the episode is over: no coming impact
+                self._intervals = self._whole
+                obs = self._with_intervals(x, self._k)
+            else:
+                obs = np.array(x + self._context[self._k], dtype=np.float32)
+            return obs, reward, True, False, info
         tau = self._tau + duration
         stage = self.task.stage_cost(k, x_plus, tau)
         self._state, self._tau, self._k = x_plus, tau, k
@@ -374,7 +469,7 @@ class ImpactEnv(gym.Env[np.ndarray, np.ndarray]):
             self._history.append((tau, x_minus, x_plus, tuple(u)))
             if self.render_mode == "human":
                 self.render()
-        return np.array(x_plus + self._context[k], dtype=np.float32), -stage, self._done, False, info
+        return self._observe(x_plus, k), -self.reward_scale * stage, self._done, False, info
 
     # -- rendering ---------------------------------------------------------------------
 
@@ -540,6 +635,9 @@ class ImpactVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         self.impact_noise = template.impact_noise
         self.action_mode = template.action_mode
         self.layout = template.layout
+        self.feasible_actions = template.feasible_actions
+        self.reward_scale = template.reward_scale
+        self.feasible = template.feasible
         self.__dict__[template.noise_keyword] = template.impact_noise
         self.__dict__.update(template.optional_actions)
         self.render_mode = None
@@ -569,6 +667,9 @@ class ImpactVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         self._k = np.zeros(self.num_envs, dtype=np.int64)
         self._noise = np.full(self.num_envs, self.impact_noise)
         self._prev_done = np.zeros(self.num_envs, dtype=bool)
+        #: Each row's feasible intervals of its coming impact (``feasible_actions``), fractions
+        #: of the range ``(B, a, 2)`` (the single env's ``_intervals``).
+        self._intervals = np.tile(template._whole, (self.num_envs, 1, 1))
 
     def reset(self, *, seed: int | list[int | None] | None = None, options: dict | None = None):
         n = self.num_envs
@@ -600,14 +701,57 @@ class ImpactVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         u = np.full((n, self._base_inputs.shape[1]), np.nan)
         info = self._info(self._x, self._x, u, np.zeros(n), np.zeros(n),
                           np.zeros(n, dtype=np.int64), np.zeros(n, dtype=np.int64))
-        return self._observation(), info
+        return self._with_intervals(self._observation(), self._prev_done), info
 
     def step(self, actions):
         if self._streams is None:
             raise RuntimeError("step() called before reset(); call reset()")
         a = real_array(actions, self.action_space.shape, "actions")
+        if self.feasible_actions:
+            a = self._feasible_actions(a)
         if self._fused is not None:
-            return self._fused_step(np.ascontiguousarray(a))
+            obs, reward, terminated, truncated, info = self._fused_step(np.ascontiguousarray(a))
+        else:
+            obs, reward, terminated, truncated, info = self._numpy_step(a)
+        if self.reward_scale != 1.0:
+            reward = self.reward_scale * reward
+        return self._with_intervals(obs, terminated), reward, terminated, truncated, info
+
+    def _feasible_rows(self, rows: np.ndarray):
+        """``(x, base, next_base, look)`` of the coming impacts of ``rows``."""
+        N, k = self._n_impacts, self._k[rows]
+        return (self._x[rows], self._base_inputs[k], self._base_inputs[np.minimum(k + 1, N)],
+                k + 1 < N)
+
+    def _feasible_actions(self, a: np.ndarray) -> np.ndarray:
+        """The unit actions ``(B, a)`` mapped onto each row's feasible set (the single env's
+        map; rows the autoreset resets, whose actions are ignored, across the whole range)."""
+        f = self.feasible
+        frac = 0.5 * (np.clip(a, -1.0, 1.0) + 1.0)
+        rows = np.flatnonzero(~self._prev_done & (self._k < self._n_impacts))
+        if len(rows):
+            frac[rows] = f.fractions(*self._feasible_rows(rows), a[rows],
+                                     intervals=self._intervals[rows])
+        return f.to_actions(frac)
+
+    def _with_intervals(self, obs: np.ndarray, terminated: np.ndarray) -> np.ndarray:
+        """The observation with each row's feasible intervals of its coming impact (computed
+        here; the whole range for an ended row), or as it is without ``feasible_actions``."""
+        if not self.feasible_actions:
+            return obs
+        whole = self._template._whole
+        intervals = np.tile(whole, (self.num_envs, 1, 1))
+        rows = np.flatnonzero(~terminated & (self._k < self._n_impacts))
+        if len(rows):
+            intervals[rows] = self.feasible.intervals(*self._feasible_rows(rows))
+        self._intervals = intervals
+        shown = self.feasible.to_actions(np.where(np.isnan(intervals), whole, intervals))
+        return np.hstack([obs, shown.transpose(0, 2, 1).reshape(self.num_envs, -1)]).astype(
+            np.float32)
+
+    def _numpy_step(self, a: np.ndarray):
+        """:meth:`step` by the system's ``step_batch`` and numpy (no compiled ``vector_step``),
+        ``a`` in the layout's coordinates."""
         x, k, reset_rows, N = self._x, self._k, self._prev_done, self._n_impacts
         u = np.take(self._base_inputs, k, axis=0)
         u[:, list(self.layout.inputs)] = self.layout.to_inputs_batch(a, x)

@@ -46,6 +46,7 @@ from parkour_gym.tasks import (
     build_task,
     check_count,
     check_start,
+    feasible_version,
     per_impact_weights,
     register_task,
 )
@@ -339,12 +340,20 @@ def make_parkourbot_task(
 #: :class:`parkour_gym.envs.parkour.ParkourBotEnv`): v0 the paper's angle and a penalty of 1;
 #: v1 the angle toward the wall ahead and a penalty of 100 per impact not flown, above the
 #: largest stage cost of any feasible impact (at most 63.2 for bounce, 52.6 for climb, from the
-#: energy and the floor; the manual's Rewards section).
+#: energy and the floor; the manual's Rewards section); v2 (:func:`feasible_version`) the
+#: action in ``[-1, 1]`` across the feasible box of the coming impact, rewards scaled
+#: (:func:`parkour_gym.tasks.feasible_version`).
 ENV_VERSIONS = {0: {}, 1: {"action_mode": "toward_wall", "penalty": 100.0}}
+
+#: v2's reward scale and penalty per task: the scale about 1 / the median J of a uniform random
+#: policy on v2 (7.8 climb, 15.4 bounce, 2.1 bounce-terminal over 300 episodes), the penalty per
+#: impact not flown about 1 / N of the worst random v2 episode's J (166, 181, 53).
+V2 = {"climb": (0.1, 30.0), "bounce": (0.05, 30.0), "bounce-terminal": (0.5, 10.0)}
+
 
 for _name, _env_id in (("bounce-terminal", "ParkourBot-BounceTerminal-v0"),
                        ("bounce", "ParkourBot-Bounce-v0"), ("climb", "ParkourBot-Climb-v0")):
     register_task(TaskEntry(_name, make_parkourbot_task, _env_id,
                             "parkour_gym.envs.parkour:ParkourBotEnv",
                             "parkour_gym.envs.parkour:ParkourBotVectorEnv", SPEC, success_threshold=1e-3,
-                            versions=ENV_VERSIONS))
+                            versions={**ENV_VERSIONS, 2: feasible_version("toward_wall", *V2[_name])}))

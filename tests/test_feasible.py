@@ -1,0 +1,91 @@
+"""The feasible-action map of the -v2 environments (parkour_gym.feasible) against brute force."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+import shipped
+from parkour_gym import feasible
+from parkour_gym.errors import ImpactError
+from parkour_gym.tasks import make_task
+
+V2_IDS = [env_id for env_id in shipped.ENV_IDS if env_id.endswith("-v2")]
+
+
+def _flies(system, k, x, theta) -> bool:
+    try:
+        system.step(k, list(x), list(system.impact_inputs(k, [theta])))
+    except ImpactError:
+        return False
+    return True
+
+
+@pytest.mark.parametrize("task", ["climb", "bounce"])
+def test_one_control_interval_is_the_brute_force_feasible_run(task):
+    """On random states: every angle inside the interval flies; the interval's ends lie within
+    the margin (plus the search's resolution) of the feasible run found on 4001 angles."""
+    t = make_task(task)
+    system, rng = t.system, np.random.default_rng(3)
+    checked = 0
+    for _ in range(30):
+        x = np.array(t.x0) + rng.normal(0.0, [0.3, 0.5, 0.5, 1.0])
+        if system.start_failure(x.tolist()):
+            continue
+        box = system.feasible_controls(x)[0]
+        right = x[2] > 0
+        grid = np.linspace(0.0, np.pi / 2, 4001)
+        thetas = grid if right else np.pi - grid
+        ok = np.array([_flies(system, 1, x, th) for th in thetas])
+        if np.isnan(box).any():
+            assert not ok.any()
+            continue
+        inside = rng.uniform(box[0], box[1], 50)
+        assert all(_flies(system, 1, x, th) for th in inside)
+        feasible_thetas = np.sort(thetas[ok])
+        near = feasible_thetas[(feasible_thetas >= box[0] - 0.01) & (feasible_thetas <= box[1] + 0.01)]
+        tolerance = (feasible.MARGIN + 2e-5) * np.pi / 2 + np.pi / 2 / 4000
+        assert near.min() == pytest.approx(box[0], abs=tolerance)
+        assert near.max() == pytest.approx(box[1], abs=tolerance)
+        checked += 1
+    assert checked >= 10
+
+
+@pytest.mark.parametrize("env_id", V2_IDS)
+@settings(max_examples=15, deadline=None)
+@given(seed=st.integers(0, 2**16), data=st.data())
+def test_every_action_flies_where_a_feasible_value_exists(env_id, seed, data):
+    """Random unit actions from random reached states: an impact fails only where the
+    observation's intervals said no value flies (NaN, shown as the whole range) or from the
+    lookahead's horizon (a later impact), never at an impact whose map had feasible values."""
+    env = gym.make(env_id).unwrapped
+    env.reset(seed=seed)
+    rng = np.random.default_rng(seed)
+    done = False
+    while not done:
+        had_values = not np.isnan(env._intervals).any()
+        a = data.draw(st.sampled_from([-1.0, 1.0, 0.0])) if rng.random() < 0.3 else None
+        action = np.full(env.action_space.shape, a) if a is not None else rng.uniform(-1, 1, env.action_space.shape)
+        _, _, done, _, info = env.step(action.astype(np.float32))
+        if had_values:
+            assert info["failure"] == 0, (env_id, env.last_failure_message)
+
+
+@pytest.mark.parametrize("env_id", ["Juggler-Walk-v2", "Hopper-Stones-v2"])
+def test_two_controls_map_component_by_component(env_id):
+    """Each component's interval given the earlier ones: the action's first component sweeps
+    values the second can complete, every sampled pair flies, and the inverse map returns it."""
+    env = gym.make(env_id).unwrapped
+    env.reset(seed=0)
+    rng = np.random.default_rng(0)
+    for a in rng.uniform(-1, 1, (40, 2)):
+        values = env.inputs_from_action(a, env._state)
+        u = list(env._base_inputs[0])
+        for i, v in zip(env.layout.inputs, values, strict=True):
+            u[i] = v
+        env.task.system.step(1, list(env._state), u)  # raises if infeasible
+        back = env.action_from_inputs(values, env._state)
+        assert back == pytest.approx(a, abs=1e-9)
