@@ -135,9 +135,11 @@ class Unit:
 
 def check_settings(tasks, algos=DEFAULT_ALGOS, noise_algos=DEFAULT_NOISE_ALGOS, seeds=DEFAULT_SEEDS,
                    timesteps=DEFAULT_TIMESTEPS, n_episodes=DEFAULT_EPISODES, conditions=None,
-                   planners=DEFAULT_PLANNERS) -> dict:
+                   planners=DEFAULT_PLANNERS, env_version=None) -> dict:
     """The grid's settings as recorded in ``grid.json``, every one checked (and every training
     run's configuration resolved, so a bad hyperparameter file is named before any work).
+    ``env_version`` (recorded only when given): train and evaluate on that version of each
+    task's environment id (:func:`evaluation_kwargs`).
 
     Raises:
         ValueError: naming the first bad setting.
@@ -169,6 +171,10 @@ def check_settings(tasks, algos=DEFAULT_ALGOS, noise_algos=DEFAULT_NOISE_ALGOS, 
     settings = {"tasks": list(tasks), "algos": list(algos), "noise_algos": list(noise_algos),
                 "seeds": [int(s) for s in seeds], "timesteps": timesteps, "n_episodes": int(n_episodes),
                 "conditions": conditions, "planners": list(planners)}
+    if env_version is not None:
+        for task in tasks:
+            runs.version_env(task, env_version)
+        settings["env_version"] = int(env_version)
     for unit in grid(settings):
         if unit.kind == "train":
             resolve(train_config(unit, settings, Path("unused")))
@@ -204,8 +210,19 @@ def grid(settings: dict) -> list[Unit]:
 def train_config(unit: Unit, settings: dict, out: Path) -> TrainConfig:
     """The training configuration of a ``train`` unit, its run folder under ``out/runs``."""
     return TrainConfig(task=unit.task, algo=unit.algo, seed=unit.seed, timesteps=settings["timesteps"],
-                       env_kwargs=training_noise(unit.task) if unit.noisy else {}, eval_env_kwargs={},
-                       out=str(out / "runs" / unit.name))
+                       env_kwargs=training_noise(unit.task) if unit.noisy else {},
+                       eval_env_kwargs=evaluation_kwargs(settings, unit.task),
+                       out=str(out / "runs" / unit.name), env_version=settings.get("env_version"))
+
+
+def evaluation_kwargs(settings: dict, task: str) -> dict:
+    """The keywords of every policy's evaluation env of ``task``: none (the first version, in
+    the agents' action mode), or the ``env_version``'s defaults less its reward scale (the
+    evaluations report the true ``J``; a ``-v2`` id's penalty applies to every policy)."""
+    if settings.get("env_version") is None:
+        return {}
+    _, version = runs.version_env(task, settings["env_version"])
+    return {k: v for k, v in version.items() if k != "reward_scale"}
 
 
 def unit_done(unit: Unit, out: Path) -> bool:
@@ -251,6 +268,7 @@ def do_unit(unit: Unit, settings: dict, out: Path, progress: bool = False, log=N
     names = [*settings["planners"], *(u.name for u in task_runs(settings, unit.task))]
     policy = load_policies(task_specs(settings, unit.task, out))[names.index(unit.name)]
     part = evaluate([policy], [unit.task], [unit.condition], settings["n_episodes"],
+                    env_kwargs=evaluation_kwargs(settings, unit.task),
                     progress=lambda message: log("  " + message))
     path = evaluation_file(unit, out)
     path.parent.mkdir(exist_ok=True)
@@ -313,6 +331,7 @@ def compare(
     storage: str | None = None,
     study: str | None = None,
     heartbeat: int = 10,
+    env_version: int | None = None,
 ) -> dict:
     """Train, evaluate and write the results folder ``out`` (new, or resumed: the module
     docstring); returns the evaluation results.
@@ -335,6 +354,8 @@ def compare(
             study ``study`` there, with other workers.
         study: the study's name (with ``storage``).
         heartbeat: seconds between a claimed unit's heartbeats (with ``storage``).
+        env_version: train and evaluate on this version of each task's id (2: the ``-v2``
+            ids); default: the first version in the agents' action mode, as before ``-v2``.
 
     Without ``storage``, ``out`` is locked while the job runs
     (:func:`parkour_gym.files.folder_lock`): a second ``parkour-compare`` on it is refused,
@@ -345,7 +366,8 @@ def compare(
         parkour_gym.files.FolderLockedError: another process writes ``out``.
     """
     log = log or (lambda message: None)
-    settings = check_settings(tasks, algos, noise_algos, seeds, timesteps, n_episodes, conditions, planners)
+    settings = check_settings(tasks, algos, noise_algos, seeds, timesteps, n_episodes, conditions, planners,
+                              env_version)
     out = Path(out)
     resumed = check_folder(out, FOLDER_KIND, GRID_FILE, settings, force)
     shared = None if storage is None else open_study(storage, study, heartbeat, settings)
@@ -577,6 +599,10 @@ def build_parser() -> argparse.ArgumentParser:
                         help=f"evaluation episodes per noisy condition (default {DEFAULT_EPISODES})")
     parser.add_argument("--conditions", nargs="+", default=None, choices=list(CONDITIONS),
                         help="evaluation conditions (default: all)")
+    parser.add_argument("--env-version", type=int, default=None, metavar="N",
+                        help="train and evaluate on version N of each task's environment id (2: "
+                             "the -v2 ids, actions across the feasible set, the hyperparameter "
+                             "files' -v2 entries); default: -v0 in the agents' action mode")
     parser.add_argument("--quick", action="store_true",
                         help=f"smoke-sized run: {QUICK_TIMESTEPS} requested env steps per run "
                              "(PPO rounds up to whole rollouts: 512 with the shipped files), "
@@ -612,6 +638,7 @@ def main(argv: list[str] | None = None) -> None:
             progress=show_progress(args.progress),
             force=args.force, log=lambda message: print(message, file=sys.stderr, flush=True),
             storage=args.storage, study=args.study, heartbeat=args.heartbeat,
+            env_version=args.env_version,
         )
     except (ValueError, FileExistsError) as exc:
         fail("parkour-compare", str(exc))

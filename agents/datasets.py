@@ -571,10 +571,8 @@ def write_dataset(dataset_id: str, collection: Collection, force: bool = False,
     root = os.environ.get("MINARI_DATASETS_PATH")
     os.environ["MINARI_DATASETS_PATH"] = str(staging)
     try:
-        with warnings.catch_warnings():
+        with warnings.catch_warnings(), runs.older_versions_quiet():
             warnings.filterwarnings("ignore", message=_UNSET_METADATA, category=UserWarning)
-            warnings.filterwarnings("ignore", message=r".*is out of date\. You should consider",
-                                    category=DeprecationWarning)
             dataset = minari.create_dataset_from_buffers(
                 dataset_id, collection.buffers, env=collection.env_spec, eval_env=collection.env_spec,
                 algorithm_name=meta["policy"], author=author, author_email=author_email,

@@ -373,7 +373,7 @@ def batch_key(policy: str, task: str, condition: str) -> str:
 
 #: Env keywords a policy may have been trained with that do not change what it observes or does
 #: (with the task's impact noise keyword, :func:`training_only_kwargs`).
-TRAINING_ONLY_KWARGS = frozenset({"penalty", "start_noise"})
+TRAINING_ONLY_KWARGS = frozenset({"penalty", "start_noise", "reward_scale"})
 
 
 def training_only_kwargs(task: str) -> frozenset[str]:

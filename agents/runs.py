@@ -69,6 +69,7 @@ PPO model). :func:`load_run` returns ``(model, config, summary)`` for any of the
 
 from __future__ import annotations
 
+import contextlib
 import importlib
 import json
 import math
@@ -100,6 +101,20 @@ def task_env_ids() -> dict[str, str]:
     """Task id -> environment id (its first version's, ``...-v0``), every registered task, read
     now (also as ``TASK_ENV_IDS``; ``TASK_IDS`` is :func:`parkour_gym.tasks.task_ids`)."""
     return {task: task_entry(task).env_id for task in task_ids()}
+
+
+def version_env(task: str, version: int | None) -> tuple[str, dict]:
+    """The environment id of ``task``'s version ``version`` and that version's default keywords
+    (``None``: the first version, ``...-v0``, the agents' default); ``ValueError`` naming the
+    task's versions."""
+    entry = task_entry(check_task(task))
+    ids = list(entry.env_ids)
+    if version is None:
+        return entry.env_id, {}
+    if isinstance(version, bool) or not isinstance(version, int) or not 0 <= version < len(ids):
+        raise ValueError(f"env version {version!r}: {task} has versions 0-{len(ids) - 1} "
+                         f"({', '.join(ids)})")
+    return ids[version], dict(entry.env_ids[ids[version]])
 
 
 def __getattr__(name: str):
@@ -260,10 +275,18 @@ def make_raw_env(env_id: str, **kwargs) -> gym.Env:
     purpose (the paper's convention, so that results reproduce; a user of the CLIs cannot act
     on that warning)."""
     registered_env_id(env_id)
+    with older_versions_quiet():
+        return gym.make(env_id, **kwargs)
+
+
+@contextlib.contextmanager
+def older_versions_quiet():
+    """Inside: no Gymnasium "is out of date, consider upgrading" warning (the agents make the
+    older versions on purpose: the paper's convention, or a version compared with the newest)."""
     with warnings.catch_warnings():
         warnings.filterwarnings("ignore", message=r".*is out of date\. You should consider",
                                 category=DeprecationWarning)
-        return gym.make(env_id, **kwargs)
+        yield
 
 
 def make_env(
@@ -334,12 +357,14 @@ def action_from_inputs(env: gym.Env, values, x) -> np.ndarray:
         x: the state before the flight, ``n`` numbers (a mirrored mode reads its side from it).
 
     Returns:
-        float32, shape ``env.action_space.shape``: ``layout.from_inputs`` (the raw env's
-        action), then the affine map from the raw env's action box to ``env``'s (the identity
-        where a box is unbounded), clipped to ``env.action_space``. A value outside the range
-        maps outside ``[-1, 1]`` first and is clipped, as the env would clip it.
+        float32, shape ``env.action_space.shape``: the raw env's action
+        (``env.unwrapped.action_from_inputs``: ``layout.from_inputs``, and for a ``-v2`` env the
+        inverse of its feasible map at its coming impact), then the affine map from the raw
+        env's action box to ``env``'s (the identity where a box is unbounded), clipped to
+        ``env.action_space``. A value outside the range maps outside ``[-1, 1]`` first and is
+        clipped, as the env would clip it.
     """
-    action = np.asarray(env.unwrapped.layout.from_inputs(values, x), dtype=float)
+    action = np.asarray(env.unwrapped.action_from_inputs(values, x), dtype=float)
     low, high, out_low, out_high, rescaled = _action_boxes(env)
     with np.errstate(all="ignore"):
         mapped = np.clip(out_low + (action - low) * (out_high - out_low) / (high - low),
@@ -351,14 +376,14 @@ def inputs_from_action(env: gym.Env, action, x) -> list[float]:
     """The input values (the layout's inputs) that ``env``'s action applies at state ``x``.
 
     The inverse of :func:`action_from_inputs`: the affine map back to the raw env's action box,
-    then ``layout.to_inputs`` (which clips to the raw box, as the env does).
+    then ``env.unwrapped.inputs_from_action`` (which clips to the raw box, as the env does).
     """
     a = np.asarray(action, dtype=float).reshape(-1)
     low, high, out_low, out_high, rescaled = _action_boxes(env)
     with np.errstate(all="ignore"):
         mapped = low + (a - out_low) * (high - low) / (out_high - out_low)
     raw = np.where(rescaled, mapped, a)
-    return env.unwrapped.layout.to_inputs(raw.tolist(), [float(v) for v in x])
+    return env.unwrapped.inputs_from_action(raw.tolist(), [float(v) for v in x])
 
 
 # -- run folders -----------------------------------------------------------------------------

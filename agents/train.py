@@ -101,6 +101,10 @@ class TrainConfig:
             ``config.yaml``.
         allow_pickle: load ``warm_start``'s ``model.zip`` with SB3's ``load``, which unpickles,
             and so runs, code inside the file (for a policy with a custom class only).
+        env_version: train on this version of the task's environment id (``2``:
+            ``ParkourBot-Climb-v2``): its default keywords join the training and evaluation
+            envs' (below the file's and ``env_kwargs``), and the hyperparameter entry is that
+            id's. ``None`` (default): the first version (``-v0``) in the agents' action mode.
     """
 
     task: str = "climb"
@@ -124,6 +128,7 @@ class TrainConfig:
     checkpoint_every: int = 5
     resume: str | None = None
     allow_pickle: bool = False
+    env_version: int | None = None
 
 
 
@@ -161,8 +166,8 @@ def resolve(config: TrainConfig) -> dict[str, Any]:
     if config.vec_env not in VEC_ENVS:
         raise ValueError(f"unknown vec_env {config.vec_env!r}; choose one of {', '.join(VEC_ENVS)}")
     seed = _integer("seed", config.seed, 0, MAX_SEED)
-    env_id = runs.TASK_ENV_IDS[config.task]
-    hyperparams = load_hyperparams(config.algo, config.task, config.hyperparams, config.conf_file)
+    env_id, version = runs.version_env(config.task, config.env_version)
+    hyperparams = load_hyperparams(config.algo, env_id, config.hyperparams, config.conf_file)
     settings = zoo_settings(hyperparams)
     policy = hyperparams.get("policy", "MlpPolicy")
     if not isinstance(policy, str) or "." in policy:
@@ -179,10 +184,13 @@ def resolve(config: TrainConfig) -> dict[str, Any]:
             raise ValueError(f"{what} must be a mapping, got {kwargs!r}")
     # The file's AgentActions mode in place of the convention's; --env-kwargs above both.
     mode = {} if settings["action_mode"] is None else {"action_mode": settings["action_mode"]}
-    env_kwargs = runs.resolve_env_kwargs(config.task, {**mode, **settings["env_kwargs"], **config.env_kwargs})
+    env_kwargs = runs.resolve_env_kwargs(config.task, {**version, **mode, **settings["env_kwargs"],
+                                                       **config.env_kwargs})
+    # The evaluations report the true J: a version's reward scale (-v2) is 1 there.
+    unscaled = {"reward_scale": 1.0} if "reward_scale" in version else {}
     eval_env_kwargs = runs.resolve_env_kwargs(
-        config.task, {**mode, **(config.env_kwargs if config.eval_env_kwargs is None
-                                 else config.eval_env_kwargs)})
+        config.task, {**version, **unscaled, **mode, **(config.env_kwargs if config.eval_env_kwargs
+                                                        is None else config.eval_env_kwargs)})
     if config.warm_start is not None:
         source = runs.read_config(config.warm_start)
         if runs.ALGO_CLASSES[source["algo"]] != runs.ALGO_CLASSES[config.algo]:

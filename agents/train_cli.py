@@ -67,6 +67,11 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--task", default="climb", type=task_id, metavar="TASK",
                         help=f"{tasks_help()}; default climb")
     parser.add_argument("--algo", default="ppo", help=f"one of {', '.join(ALGOS)} (default ppo)")
+    parser.add_argument("--env-version", type=int, default=None, metavar="N",
+                        help="train on version N of the task's environment id (2: "
+                             "ParkourBot-Climb-v2, actions across the feasible set; its defaults "
+                             "join the env keywords, its entry of the file is read); default: -v0 "
+                             "in the agents' action mode")
     parser.add_argument("--timesteps", type=int, default=None,
                         help="env steps (default: n_timesteps of the hyperparameter file)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the agent, its envs and its evaluations")
@@ -129,7 +134,7 @@ def main(argv: list[str] | None = None) -> None:
             progress=show_progress(args.progress),
             verbose=args.verbose, warm_start=args.warm_start, conf_file=args.conf_file,
             checkpoint_every=args.checkpoint_every, resume=args.resume,
-            allow_pickle=args.allow_pickle,
+            allow_pickle=args.allow_pickle, env_version=args.env_version,
         )
         folder = train(config)
     except TrainingInterrupted as exc:

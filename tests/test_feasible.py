@@ -5,10 +5,10 @@ from __future__ import annotations
 import gymnasium as gym
 import numpy as np
 import pytest
+import shipped
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-import shipped
 from parkour_gym import feasible
 from parkour_gym.errors import ImpactError
 from parkour_gym.tasks import make_task
@@ -68,7 +68,8 @@ def test_every_action_flies_where_a_feasible_value_exists(env_id, seed, data):
     while not done:
         had_values = not np.isnan(env._intervals).any()
         a = data.draw(st.sampled_from([-1.0, 1.0, 0.0])) if rng.random() < 0.3 else None
-        action = np.full(env.action_space.shape, a) if a is not None else rng.uniform(-1, 1, env.action_space.shape)
+        shape = env.action_space.shape
+        action = np.full(shape, a) if a is not None else rng.uniform(-1, 1, shape)
         _, _, done, _, info = env.step(action.astype(np.float32))
         if had_values:
             assert info["failure"] == 0, (env_id, env.last_failure_message)

@@ -60,7 +60,7 @@ def test_rl_zoo_preprocessing_accepts_every_entry(tmp_path, algo):
         entry = train.load_hyperparams(algo, env_id)
         # SAC adds use_sde to the policy_kwargs it was given (the dict RL Zoo saved)
         assert dict(saved, policy_kwargs=None) == dict(entry, policy_kwargs=None)
-        assert entry["policy_kwargs"].items() <= saved["policy_kwargs"].items()
+        assert entry.get("policy_kwargs", {}).items() <= (saved.get("policy_kwargs") or {}).items()
         assert model.action_space == gym.spaces.Box(-1.0, 1.0, model.action_space.shape, np.float32)
     table = yaml.safe_load(train.hyperparams_path(algo).read_text())
     conf = tmp_path / "default-only.yml"

@@ -136,6 +136,12 @@ class ImpactEnv(gym.Env[np.ndarray, np.ndarray]):
 
     Version History (``Hopper-Stones``; the other systems' are in their classes):
 
+    * v2: made to learn with any client's defaults (``feasible_actions=True``): the action is
+      ``Box(-1, 1, (2,))`` mapped onto the touchdown angles and energies that fly the coming
+      impact and leave the next one flyable (:mod:`parkour_gym.feasible`), component by
+      component; the observation gains the intervals (angle's and energy's lower ends, then
+      upper ends); rewards ``-0.05 L_k`` (``info["stage_cost"]`` the true ``L_k``), a penalty
+      of 15 per impact not flown. The ParkourBot's Version History says the rest.
     * v1: a failure penalty of 200 per impact not flown, above every feasible impact's stage
       cost found (at most 84.1, at the sixth impact, hopping far from the stones: 10^6
       random control sequences, then the cross-entropy method and Powell ascent; a

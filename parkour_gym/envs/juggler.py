@@ -25,11 +25,12 @@ class JugglerEnv(ImpactEnv):
     optimizes, so over a complete episode the return is exactly `-J` of the controls taken
     plus the failure penalty, if any.
 
-    Registered ids, each in two versions (see Version History): `Juggler-v0/v1` (`juggle`: a
-    steady 1 m juggle, targets `[0, 0, 0, v*]`, `v* = sqrt(2 g)`), `Juggler-Walk-v0/v1`
+    Registered ids, each in three versions (see Version History): `Juggler-v0/v1/v2` (`juggle`:
+    a steady 1 m juggle, targets `[0, 0, 0, v*]`, `v* = sqrt(2 g)`), `Juggler-Walk-v0/v1/v2`
     (`juggle-walk`: carry the ball to `p1 = 0.2 sin(pi (k-1)/(N-1))` and back) and
-    `Juggler-Height-v0/v1` (`juggle-height`: raise the apex by 0.1 m per impact). They differ
-    in the failure penalty only: 1 (v0), 100 (v1).
+    `Juggler-Height-v0/v1/v2` (`juggle-height`: raise the apex by 0.1 m per impact). v0 and v1
+    differ in the failure penalty only: 1 (v0), 100 (v1); v2 maps `Box(-1, 1)` onto the
+    feasible tilts and speeds and scales the rewards.
 
     ## Action Space
 
@@ -159,6 +160,25 @@ class JugglerEnv(ImpactEnv):
 
     ## Version History
 
+    * v2: made to learn with any client's defaults (`feasible_actions=True`): the action is
+      `Box(-1, 1, (2,))` mapped onto the tilts and speeds that fly the coming impact (the
+      paddle approaches the ball) and leave the next one flyable (the ball comes down inside
+      the workspace): the tilt over every tilt some speed completes, the speed over the speeds
+      feasible with that tilt (the feasible set is a cross, which no box fits), so every
+      action flies the impact
+      wherever some action does. With one action component (the angle) its interval is the
+      conditions' exact feasible interval (to 8e-6 of the range) less a margin of 1e-3 of the
+      range; with several, component by component (each over its values that the earlier
+      ones leave feasible). The observation gains each component's interval (its ends, in
+      the action mode's units; the whole range where none flies, or after the last impact).
+      Rewards are `-reward_scale * L_k` (`env.unwrapped.reward_scale`; `info["stage_cost"]`
+      stays the true `L_k`, and the evaluations divide the scale out: they report `J`). A crash
+      is still possible where no action flies, beyond the one-impact lookahead, or from impact
+      noise drawn after the action; how often, for a random policy and the planners, is
+      `python -m agents.crash_rates` (docs/crash-rates.md).
+      `reward_scale` 0.03, `penalty` 10 per impact not flown. Observation `Box(shape=(13,))`:
+      entries 0-8 as below, 9-12 the tilt's and the speed's lower ends, then their upper ends
+      (the speed's at the tilt's middle).
     * v1: a failure penalty of 100 per impact not flown (above every feasible impact's stage
       cost found, 50.4); rewards unscaled. With every version: the info schema is fixed, the
       float32 action bounds lie inside the ranges, and bad reset options and actions are

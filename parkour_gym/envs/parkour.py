@@ -26,13 +26,14 @@ class ParkourBotEnv(ImpactEnv):
     stage cost is the `parkour_gym.tasks.Task` the planner optimizes, so over a complete
     episode the return is exactly `-J` of the angles taken plus the failure penalty, if any.
 
-    Registered ids, each in two versions (see Version History): `ParkourBot-Bounce-v0/v1`
+    Registered ids, each in three versions (see Version History): `ParkourBot-Bounce-v0/v1/v2`
     (paper VI-B, tracking the mirrored start state at every impact),
-    `ParkourBot-BounceTerminal-v0/v1` (VI-A, only the last impact counts) and
-    `ParkourBot-Climb-v0/v1` (VI-C, climbing `h` per impact with `E = m g h`). The `-v0` ids
+    `ParkourBot-BounceTerminal-v0/v1/v2` (VI-A, only the last impact counts) and
+    `ParkourBot-Climb-v0/v1/v2` (VI-C, climbing `h` per impact with `E = m g h`). The `-v0` ids
     keep the paper's convention (`action_mode="paper"`, `penalty=1`) so that earlier results
-    reproduce; the `-v1` ids are the defaults to train on (`action_mode="toward_wall"`,
-    `penalty=100`).
+    reproduce; the `-v1` ids the angle toward the wall ahead (`action_mode="toward_wall"`,
+    `penalty=100`); the `-v2` ids are the ones to train on with a client's own defaults: the
+    action `Box(-1, 1)` across the feasible angles of the coming impact, rewards of order one.
 
     ## Action Space
 
@@ -219,6 +220,25 @@ class ParkourBotEnv(ImpactEnv):
 
     ## Version History
 
+    * v2: made to learn with any client's defaults (`feasible_actions=True`): the action is
+      `Box(-1, 1, (1,))` (2 with `energy_action`) mapped onto the angles toward the wall ahead
+      (`toward_wall`) that fly the coming impact and leave the next one flyable
+      (`parkour_gym.feasible`: a bracketing search on the definition's compiled conditions),
+      so every action flies the impact
+      wherever some action does. With one action component (the angle) its interval is the
+      conditions' exact feasible interval (to 8e-6 of the range) less a margin of 1e-3 of the
+      range; with several, component by component (each over its values that the earlier
+      ones leave feasible). The observation gains each component's interval (its ends, in
+      the action mode's units; the whole range where none flies, or after the last impact).
+      Rewards are `-reward_scale * L_k` (`env.unwrapped.reward_scale`; `info["stage_cost"]`
+      stays the true `L_k`, and the evaluations divide the scale out: they report `J`). A crash
+      is still possible where no action flies, beyond the one-impact lookahead, or from impact
+      noise drawn after the action; how often, for a random policy and the planners, is
+      `python -m agents.crash_rates` (docs/crash-rates.md).
+      Per task: `reward_scale` 0.1 (climb), 0.05 (bounce), 0.5 (bounce-terminal), about 1 /
+      the median J of a uniform random v2 policy; `penalty` 30, 30, 10 per impact not flown,
+      about 1 / N of the worst random v2 episode's J. Observation `Box(shape=(11,))`: entries
+      0-8 as below, 9 and 10 the lower and upper end of the angle's interval (`phi`).
     * v1: trainable defaults: `action_mode="toward_wall"` (the angle toward the wall ahead) and
       `penalty=100` per impact not flown (above every feasible impact's stage cost); rewards
       unscaled. With every version: the info schema is fixed (Info), the float32 action
