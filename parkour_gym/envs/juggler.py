@@ -165,17 +165,8 @@ class JugglerEnv(ImpactEnv):
       paddle approaches the ball) and leave the next one flyable (the ball comes down inside
       the workspace): the tilt over every tilt some speed completes, the speed over the speeds
       feasible with that tilt (the feasible set is a cross, which no box fits), so every
-      action flies the impact
-      wherever some action does. With one action component (the angle) its interval is the
-      conditions' exact feasible interval (to 8e-6 of the range) less a margin of 1e-3 of the
-      range; with several, component by component (each over its values that the earlier
-      ones leave feasible). The observation gains each component's interval (its ends, in
-      the action mode's units; the whole range where none flies, or after the last impact).
-      Rewards are `-reward_scale * L_k` (`env.unwrapped.reward_scale`; `info["stage_cost"]`
-      stays the true `L_k`, and the evaluations divide the scale out: they report `J`). A crash
-      is still possible where no action flies, beyond the one-impact lookahead, or from impact
-      noise drawn after the action; how often, for a random policy and the planners, is
-      `python -m agents.crash_rates` (docs/crash-rates.md).
+      action flies the impact wherever some action does; the intervals, the reward scale
+      and the crashes are as in the ParkourBot's v2 (`ParkourBotEnv`'s Version History).
       `reward_scale` 0.03, `penalty` 10 per impact not flown. Observation `Box(shape=(13,))`:
       entries 0-8 as below, 9-12 the tilt's and the speed's lower ends, then their upper ends
       (the speed's at the tilt's middle).
