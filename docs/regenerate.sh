@@ -28,6 +28,9 @@ done
 # docs/planner-policy.md: the planner policies' costs and decision times.
 python -m agents.measure --tasks bounce climb juggle-walk juggle-height > docs/planner-policy.md
 
+# docs/crash-rates.md: how often episodes crash per env version (random policy, planners on -v2).
+python -m agents.crash_rates > docs/crash-rates.md
+
 # docs/imitation.md: behaviour cloning and DAgger from the mpc expert, two seeds, evaluated.
 rm -rf "$out/imitate" "$out/imitate-eval"
 for s in 0 1; do for t in bounce climb; do for a in bc dagger; do

@@ -68,7 +68,8 @@ HAND_WRITTEN = ("README.md", *(f"docs/{name}" for name in (
     "systems.md")))
 #: What docs/regenerate.sh (./run docs) writes.
 GENERATED = ("docs/bench-plan.md", "docs/bench-env.md", "docs/bench-startup.md",
-             "docs/planner-policy.md", "docs/imitation.md", "docs/dataset-example.txt",
+             "docs/planner-policy.md", "docs/crash-rates.md", "docs/imitation.md",
+             "docs/dataset-example.txt",
              "docs/compare", "docs/compare-juggler", "docs/paper")
 FIGURE = re.compile(
     r"(?<![\w.])(?P<numbers>\d+(?:\.\d+)?(?:e-?\d+)?(?:\s?(?:-|/|,|to)\s?\d+(?:\.\d+)?(?:e-?\d+)?)*)"
