@@ -86,7 +86,7 @@ def test_return_is_minus_the_planners_cost(env_id):
         total += reward
         x = info["state"]
     assert terminated
-    assert total == pytest.approx(-result.cost, abs=1e-9)
+    assert total == pytest.approx(-base.reward_scale * result.cost, abs=1e-9)
 
 
 @pytest.mark.parametrize("env_id", IDS)
