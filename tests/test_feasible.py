@@ -90,3 +90,24 @@ def test_two_controls_map_component_by_component(env_id):
         env.task.system.step(1, list(env._state), u)  # raises if infeasible
         back = env.action_from_inputs(values, env._state)
         assert back == pytest.approx(a, abs=1e-9)
+
+
+def test_planner_policy_reading_the_float32_observation_flies_the_plan():
+    """The planner policy reads its state from the float32 observation; the inverse map must be
+    taken at the env's exact state (the probed intervals move with the state's last digits), so
+    its nominal episode costs the plan's J up to float32 actions, not an interval's jump more."""
+    from agents.planner_policy import action_for_controls
+    from planners import plan
+
+    env = gym.make("Juggler-Walk-v2")
+    base = env.unwrapped
+    result = plan(base.task, "gauss-newton")
+    obs, _ = env.reset(seed=0)
+    n = base.task.system.state_dim
+    cost = 0.0
+    for k in range(1, base.task.n_impacts + 1):
+        action = action_for_controls(env, base.task, k, result.x[k - 1], obs[:n])
+        obs, _, terminated, _, info = env.step(action)
+        assert info["failure"] == 0
+        cost += info["stage_cost"]
+    assert cost < 1e-12  # float32 actions: about 1.9e-15; at the observed state: 6.5e-4
