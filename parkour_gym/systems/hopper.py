@@ -67,8 +67,9 @@ def make_hop_task(name, *, n_impacts=6, x0=(0.0, 0.8, 1.5, 0.0), step=0.6, speed
 
 # v1: a failure penalty of 200 per impact not flown, above the largest stage cost of a feasible
 # impact found, 84.1 (parkour_gym.envs.impact.ImpactEnv's Version History); v2 the action across
-# the feasible box, rewards times 0.05 (1 / 14, the median J of a uniform random v2 policy over
-# 300 episodes) and a penalty of 15 per impact not flown (the worst random v2 episode's J, 72, / 6).
+# the feasible set, rewards times 0.05 (about 1 / the median J of a uniform random v2 policy, 14
+# over 300 episodes when chosen, on the first, box-shaped map) and a penalty of 15 per impact not
+# flown (about the worst random v2 episode's J / N).
 register_task(TaskEntry("hop", make_hop_task, "Hopper-Stones-v0", "parkour_gym.envs.impact:ImpactEnv",
                         "parkour_gym.envs.impact:ImpactVectorEnv", SPEC, success_threshold=1e-2,
                         versions={0: {}, 1: {"penalty": 200.0},

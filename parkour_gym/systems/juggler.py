@@ -195,10 +195,10 @@ def make_juggler_task(name: str, *, n_impacts: int = 6, x0=DEFAULT_X0, H: float 
 #: The environment ids' default keywords by version (the Version History of
 #: :class:`parkour_gym.envs.juggler.JugglerEnv`): v1 a penalty of 100 per impact not flown, above
 #: the largest stage cost of a feasible impact found, 50.4 (the manual's Rewards section); v2 the
-#: action in ``[-1, 1]`` across the feasible box of the coming impact, rewards times 0.03 (about
-#: 1 / the median J of a uniform random v2 policy: 30 juggle, 26 juggle-walk, 39 juggle-height
-#: over 300 episodes) and a penalty of 10 per impact not flown (about 1 / N of the worst random
-#: v2 episode's J, 48-66).
+#: action in ``[-1, 1]`` across the feasible set of the coming impact, rewards times 0.03 (about
+#: 1 / the median J of a uniform random v2 policy, 26-39 over the three tasks when chosen, on the
+#: first, box-shaped map; docs/crash-rates.md has today's) and a penalty of 10 per impact not
+#: flown (about 1 / N of the worst random v2 episode's J).
 ENV_VERSIONS = {0: {}, 1: {"penalty": 100.0}, 2: feasible_version(None, 0.03, 10.0)}
 
 for _name, _env_id in (("juggle", "Juggler-v0"), ("juggle-walk", "Juggler-Walk-v0"),
