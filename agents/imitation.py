@@ -53,6 +53,7 @@ from agents.episodes import condition_options, run_episode
 from agents.hyperparameters import load_hyperparams, reward_scale, sb3_kwargs
 from agents.planner_policy import PlannerPolicy
 from parkour_gym.cli import ArgumentParser, fail, task_id, tasks_help
+from parkour_gym.threads import set_torch_threads
 
 if TYPE_CHECKING:  # torch and SB3 are imported where used: --help answers without them
     from stable_baselines3 import PPO
@@ -535,7 +536,7 @@ def main(argv: list[str] | None = None) -> int:
     import torch
     from stable_baselines3.common.vec_env import DummyVecEnv
 
-    torch.set_num_threads(1)
+    set_torch_threads()
     try:
         folder = runs.new_run_folder(args.out, force=args.force)
     except (ValueError, FileExistsError) as exc:

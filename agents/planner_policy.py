@@ -10,6 +10,12 @@ treats a planner and a learned policy alike.
 * ``mode="receding_horizon"`` (policy name ``"mpc"``): after every impact ``k`` (``k`` impacts
   done), solve the tail ``task.with_start(x_k^+, first_impact=k+1)`` over the remaining
   ``N - k`` impacts, warm-started from the previous plan's tail, and apply its first control.
+  With ``replan_threshold > 0`` it re-solves only when it must: while the observed state stays
+  within ``replan_threshold`` of the last plan's prediction, it applies that plan's feedback law
+  ``xi_{k+1} = xi*_{k+1} + K_{k+1} (x_k - x*_k)`` (the Riccati gains of
+  :attr:`planners.PlanResult.gains`), checked to fly by the system's step. The default, 0,
+  re-solves at every impact: on the climb the law is poor near its last impacts, whose optimum
+  lies near the rebound's boundary (measured in ``docs/planner-policy.md``).
 * ``mode="robust_receding_horizon"`` (policy name ``"robust-mpc"``): the same re-planning, then
   the tail is planned against the impact noise the environment's system declares
   (``system.noise_input``: the ParkourBot's energy, the juggler's restitution; its standard
@@ -62,6 +68,7 @@ import planners
 from agents.runs import action_from_inputs
 from parkour_gym.errors import ImpactError
 from parkour_gym.tasks import Task
+from planners.bounds import control_bounds
 from planners.robust import DEFAULT_MARGIN, DEFAULT_SCENARIOS, recourse_draws, robust_plan
 
 #: Policy modes.
@@ -70,6 +77,9 @@ MODES = ("open_loop", "receding_horizon", "robust_receding_horizon")
 POLICY_NAMES = {"planner": "open_loop", "mpc": "receding_horizon",
                 "robust-mpc": "robust_receding_horizon"}
 
+#: mpc's default ``replan_threshold``: the feedback law between re-solves while the state is
+#: within this of the plan's prediction (m, m/s; docs/planner-policy.md).
+DEFAULT_REPLAN_THRESHOLD = 0.0
 #: Levenberg-Marquardt steps of robust-mpc's scenario plan from the task's own start (setup).
 SETUP_ITERATIONS = 50
 
@@ -89,12 +99,18 @@ class _EpisodeMemory:
             impact-time cost, else ``None``).
         nominal: robust-mpc only: the nominal-cost plan beside the scenario plan ``controls``
             (mpc's plan, warm-started from its own previous tail), shape ``(N, m)``.
+        states: mpc only: the last solve's predicted post-impact states, row ``k-1`` after
+            impact ``k``, shape ``(N, n)`` (rows before that solve's impact unused).
+        gains: mpc only: that solve's feedback gains ``K_k`` (:attr:`planners.PlanResult.gains`),
+            shape ``(N, m, n)``; ``None`` where it gave none.
     """
 
     controls: np.ndarray
     impact: int
     next_tau: float | None = None
     nominal: np.ndarray | None = None
+    states: np.ndarray | None = None
+    gains: np.ndarray | None = None
 
 
 def _single_env(env):
@@ -150,6 +166,9 @@ class PlannerPolicy:
             use; a planner does not see an episode's reset options).
         seed: robust-mpc: seed of the scenario draws.
         recourse: robust-mpc: plan the two-stage average (:class:`planners.robust.ScenarioProblem`).
+        replan_threshold: mpc: between re-solves, the plan's feedback law (see below) is applied
+            while the observed state stays within this of the plan's prediction (largest
+            component, the state's units: m, m/s); ``0`` re-solves at every impact.
 
     Attributes:
         nominal_controls: the plan from the task's own start ``task.x0``, shape ``(N, m)``,
@@ -187,6 +206,7 @@ class PlannerPolicy:
         noise_std: float | None = None,
         seed: int = 0,
         recourse: bool = False,
+        replan_threshold: float = DEFAULT_REPLAN_THRESHOLD,
     ):
         mode = POLICY_NAMES.get(mode, mode)
         if mode not in MODES:
@@ -208,6 +228,11 @@ class PlannerPolicy:
             raise ValueError(f"noise_std must be a finite number >= 0, got {noise_std!r}")
         self.noise_std = float(noise_std)
         self.margin = float(margin)
+        if not (isinstance(replan_threshold, int | float) and math.isfinite(replan_threshold)
+                and replan_threshold >= 0):
+            raise ValueError(f"replan_threshold must be a finite number >= 0, got "
+                             f"{replan_threshold!r}")
+        self.replan_threshold = float(replan_threshold)
         self.recourse = bool(recourse)
         if self.recourse and scenarios < 1:
             raise ValueError(f"recourse needs scenarios >= 1 (Gauss-Hermite nodes), got {scenarios}")
@@ -227,6 +252,11 @@ class PlannerPolicy:
         self.decision_times: list[float] = []
         self.decision_impacts: list[int] = []
         self.fallbacks: dict[str, int] = {}
+        self.feedback_decisions = 0
+        self._wants_gains = mode == "receding_horizon" and self.replan_threshold > 0.0
+        lo, hi = control_bounds(self.task)
+        self._bounds = (lo.reshape(self.task.initial_guess.shape),
+                        hi.reshape(self.task.initial_guess.shape))
         begin = time.perf_counter()
         guess = np.array(self.task.initial_guess, dtype=float)
         nominal = self._solve(self.task, None, guess)
@@ -273,6 +303,7 @@ class PlannerPolicy:
         self.decision_times.clear()
         self.decision_impacts.clear()
         self.fallbacks.clear()
+        self.feedback_decisions = 0
 
     def timing_summary(self) -> dict:
         """Decision time per impact, seconds: overall mean/median/max and the mean per impact."""
@@ -298,11 +329,37 @@ class PlannerPolicy:
         memory = None if (episode_start or k == 0) else self._memory.get(row)
         if memory is not None and memory.impact not in (k - 1, k):
             memory = None  # an observation out of sequence: re-plan
-        if memory is None or self.mode != "open_loop":
+        if memory is not None and self.mode == "receding_horizon" and self._follow(memory, x, k):
+            self.feedback_decisions += 1
+        elif memory is None or self.mode != "open_loop":
             memory = self._replan(x, k, memory)
             self._memory[row] = memory
         memory.impact = k
         return action_for_controls(self.env, self.task, k + 1, memory.controls[k], x), k + 1
+
+    def _follow(self, memory: _EpisodeMemory, x: np.ndarray, k: int) -> bool:
+        """mpc between re-solves: set ``memory.controls[k]`` by the last plan's feedback law
+        ``xi_{k+1} = xi*_{k+1} + K_{k+1} (x - x*_k)``, clipped to the controls' box, and say
+        whether that was done: not after the first impact of a plan's prediction fails, when
+        the state is more than ``replan_threshold`` from the prediction or the control would
+        not fly (the system's own step checks it), and never at the plan's own first impact."""
+        if (self.replan_threshold == 0.0 or memory.gains is None or memory.states is None
+                or memory.impact != k - 1 or k == 0):
+            return False
+        deviation = x - memory.states[k - 1]
+        if not np.abs(deviation).max() <= self.replan_threshold:
+            return False
+        lo, hi = self._bounds
+        xi = np.clip(memory.controls[k] + memory.gains[k] @ deviation, lo[k], hi[k])
+        system = self.task.system
+        try:
+            duration = system.step(k + 1, x.tolist(), system.impact_inputs(k + 1, xi))[0]
+        except _SOLVE_ERRORS:
+            return False
+        memory.controls[k] = xi
+        if memory.next_tau is not None:
+            memory.next_tau += duration
+        return True
 
     def _replan(self, x: np.ndarray, k: int, memory: _EpisodeMemory | None) -> _EpisodeMemory:
         """Solve impacts ``k+1..N`` from post-impact state ``x``; the full-horizon plan."""
@@ -317,6 +374,7 @@ class PlannerPolicy:
             nominal = controls if memory.nominal is None else memory.nominal.copy()
         cold = tail.guess_from(x)
         result = self._solve(tail, nominal[k:], cold)
+        gains = None if result is None or robust else result.gains
         if robust:
             if result is not None:
                 nominal[k:] = result.x
@@ -328,14 +386,22 @@ class PlannerPolicy:
         else:
             controls[k:] = cold
             self._count("default_guess")
-        next_tau = None
-        if self._track_time:
+        next_tau = states = full_gains = None
+        if self._track_time or gains is not None:
             try:
-                next_tau = float(tail.rollout(controls[k:]).taus[0])
+                trajectory = tail.rollout(controls[k:])
             except _SOLVE_ERRORS:
-                next_tau = None
+                trajectory = gains = None
+            if trajectory is not None and self._track_time:
+                next_tau = float(trajectory.taus[0])
+            if gains is not None:
+                states = np.empty((self.task.n_impacts, self._n))
+                states[k:] = trajectory.x_plus
+                full_gains = np.zeros((self.task.n_impacts, *gains.shape[1:]))
+                full_gains[k:] = gains
         return _EpisodeMemory(controls=controls, impact=k, next_tau=next_tau,
-                              nominal=nominal if robust else None)
+                              nominal=nominal if robust else None, states=states,
+                              gains=full_gains)
 
     def _robust(self, tail: Task, starts: list[np.ndarray]):
         """The scenario plan of ``tail`` (:func:`planners.robust.robust_plan`) from the best
@@ -357,7 +423,8 @@ class PlannerPolicy:
         best = None
         for guess in ((warm, cold) if warm is not None else (cold,)):
             try:
-                result = planners.plan(task, initial_guess=guess, **self._plan_kwargs)
+                result = planners.plan(task, initial_guess=guess, **self._plan_kwargs,
+                                       feedback=self._wants_gains)
             except _SOLVE_ERRORS:
                 result = None
             if result is not None and math.isfinite(result.cost):

@@ -95,6 +95,7 @@ from parkour_gym.files import (  # noqa: F401  (RunExistsError, check_output: re
 )
 from parkour_gym.plugins import IMPORT_HINT
 from parkour_gym.tasks import task_entry, task_ids
+from parkour_gym.threads import set_torch_threads
 
 
 def task_env_ids() -> dict[str, str]:
@@ -908,6 +909,7 @@ def load_run(folder: str | Path, device: str = "cpu", allow_pickle: bool = False
     folder = Path(folder)
     config = read_config(folder)
     summary = read_summary(folder)
+    set_torch_threads()  # an evaluation worker: one intra-op thread (parkour_gym.threads)
     load_evaluations(folder)  # a corrupt history is named now, not when a figure needs it
     if allow_pickle:
         import stable_baselines3

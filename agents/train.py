@@ -58,6 +58,7 @@ from agents.hyperparameters import (  # noqa: F401
     zoo_settings,
 )
 from parkour_gym.files import atomic_path, folder_lock
+from parkour_gym.threads import set_torch_threads
 
 VEC_ENVS = ("dummy", "subproc")
 
@@ -478,12 +479,11 @@ def train(config: TrainConfig) -> Path:
 def _train(config: TrainConfig, held: contextlib.ExitStack) -> Path:
     """:func:`train`'s work; the folder's lock is entered into ``held``."""
     import stable_baselines3
-    import torch
     from stable_baselines3.common.callbacks import EvalCallback
     from stable_baselines3.common.evaluation import evaluate_policy
     from stable_baselines3.common.vec_env import DummyVecEnv
 
-    torch.set_num_threads(1)
+    set_torch_threads()
     if config.resume is not None:
         if Path(config.resume).is_dir():  # (else _resume_settings says what is wrong)
             held.enter_context(folder_lock(config.resume, "parkour-train", create=False))

@@ -72,7 +72,9 @@ def as_controls(controls, n_impacts: int | None, control_dim: int) -> np.ndarray
 def rollout(
     system: HybridImpactSystem, x0, controls, tau0: float = 0.0
 ) -> Trajectory:
-    """Fly and impact ``N`` times from ``x0`` (eqs. 6-8).
+    """Fly and impact ``N`` times from ``x0`` (eqs. 6-8): in one compiled call where the
+    system has one (:meth:`~parkour_gym.system.HybridImpactSystem.compiled_rollout`), else, and
+    for the error of an impact that fails, impact by impact through ``system.step``.
 
     Args:
         system: the hybrid system.
@@ -91,6 +93,10 @@ def rollout(
     x = np.asarray(x0, dtype=float)
     if x.shape != (system.state_dim,):
         raise ValueError(f"start state must have shape ({system.state_dim},), got {x.shape}")
+    out = system.compiled_rollout(x, float(tau0), xi) if len(xi) else None
+    if out is not None and out[0] == 0:
+        return Trajectory(x0=x, tau0=float(tau0), controls=xi, taus=out[2], x_minus=out[3],
+                          x_plus=out[4])
     n = len(xi)
     taus = np.empty(n)
     x_minus = np.empty((n, system.state_dim))

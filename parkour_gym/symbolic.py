@@ -256,9 +256,15 @@ class SymbolicSystem(HybridImpactSystem):
                 "impact surface?)")
 
     def compiled_kernel(self, name: str):
-        """The compiled kernel ``name`` of the generated module (``None``: numpy kernels, or a
-        system without it)."""
-        return getattr(self._fast, name, None) if self._fast is not self._kernels else None
+        """The compiled kernel ``name`` of the generated module (``None``: numpy kernels, a
+        system without it, or a subclass that flies or impacts its own way: its kernels are
+        the spec's, not the subclass's)."""
+        cls = type(self)
+        if self._fast is self._kernels or any(
+                getattr(cls, method) is not getattr(SymbolicSystem, method)
+                for method in ("step", "_fly", "_impact")):
+            return None
+        return getattr(self._fast, name, None)
 
     def compiled_planner(self, job, x0, tau0, xi, weights, targets, time_weights, time_targets):
         """The generated module's compiled ``linearize`` or ``gradient`` (with numba, for every
@@ -269,6 +275,15 @@ class SymbolicSystem(HybridImpactSystem):
         U = self.impact_inputs_batch(np.arange(1, len(xi) + 1), xi)
         return kernel(_c(x0), float(tau0), U, _c(weights), _c(targets), _c(time_weights),
                       _c(time_targets), self._P)
+
+    def compiled_rollout(self, x0, tau0, xi):
+        """The generated module's compiled ``rollout`` (``None`` without numba): ``(code, k,
+        taus, x_minus, x_plus)``."""
+        kernel = self.compiled_kernel("rollout")
+        if kernel is None:
+            return None
+        U = self.impact_inputs_batch(np.arange(1, len(xi) + 1), xi)
+        return kernel(_c(x0), float(tau0), U, self._P)
 
     def sliced(self, start: int, stop: int) -> SymbolicSystem:
         """The same system for impacts ``start+1 .. stop`` (per-impact schedules sliced)."""

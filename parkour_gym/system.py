@@ -202,6 +202,13 @@ class HybridImpactSystem(ABC):
         """
         return None
 
+    def compiled_rollout(self, x0, tau0: float, xi):
+        """The whole rollout in one compiled call (optional; default ``None``: not provided):
+        ``(code, k, taus (N,), x_minus (N, n), x_plus (N, n))``, ``code`` 0 or the failure code
+        of impact ``k`` (:func:`parkour_gym.rollout.rollout` then steps it in Python for the
+        error). The same scalar kernels as :meth:`step`, so the same numbers."""
+        return None
+
     def sliced(self, start: int, stop: int) -> HybridImpactSystem:
         """The system for impacts ``start+1 .. stop`` of a plan (per-impact schedules sliced)."""
         return self

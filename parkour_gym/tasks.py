@@ -251,6 +251,15 @@ class Task:
         """Second slot derivatives ``(D11 L_k (n, n), D12 L_k (n,), D22 L_k)``."""
         return self.weights[k - 1], np.zeros(len(x)), float(self.time_weights[k - 1])
 
+    def stage_cost_hessians(self) -> np.ndarray:
+        """:meth:`stage_cost_hessian` of every impact over ``y_k = [x_k^+; tau_k]``, shape
+        ``(N, n+1, n+1)``: ``blockdiag(Q_k, w_k)`` (the stage cost is quadratic)."""
+        N, n = self.weights.shape[0], self.weights.shape[1]
+        out = np.zeros((N, n + 1, n + 1))
+        out[:, :n, :n] = self.weights
+        out[:, n, n] = self.time_weights
+        return out
+
     @cached_property
     def _batch_terms(self) -> tuple[tuple[int, int, float | np.ndarray], ...]:
         """The ``(i, j)`` where some ``Q_k`` is nonzero, in :meth:`stage_cost`'s order, with

@@ -25,13 +25,17 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from parkour_gym.errors import ImpactError
 from parkour_gym.rollout import as_controls
 from parkour_gym.tasks import Task
-from planners.bounds import check_within, control_bounds
+from parkour_gym.threads import blas_threads, limited_blas
+from planners.bounds import check_within, control_bounds, free_variables
+from planners.hessian import has_second_derivatives
 from planners.least_squares import gauss_newton
 from planners.newton import newton_trust_region
 from planners.objective import GRADIENTS, Objective
 from planners.result import PlanResult
+from planners.riccati import feedback_law
 from planners.scipy_methods import scipy_minimize
 from planners.steepest import steepest_descent
 
@@ -76,9 +80,11 @@ class Option:
         return None
 
 
-#: ``(hessians, jacobians, vectors)``: how many dense ``(N m, N m)`` matrices, dense
-#: ``(N (n+1), N m)`` Jacobians and extra ``(N m,)`` vectors a method holds at its peak.
-MemoryModel = Callable[[dict], tuple[float, float, float]]
+#: ``(hessians, jacobians, vectors, curvatures)``: how many dense ``(N m, N m)`` matrices,
+#: dense ``(N (n+1), N m)`` Jacobians, extra ``(N m,)`` vectors and per-impact second
+#: derivatives ``(N, n+1+m, n+1+m, n+1+m)`` (the exact Hessian's step curvature) a method holds
+#: at its peak.
+MemoryModel = Callable[[dict], tuple[float, float, float, float]]
 
 #: Bytes per impact of a rollout, its linearization and the O(N) bookkeeping around them, per
 #: ``(n + 1 + m)^2`` (measured with :mod:`tracemalloc`: ``tests/test_planner_memory.py``).
@@ -163,29 +169,30 @@ def _wolfe_ordered(o: dict) -> str | None:
 
 #: Every method :func:`plan` accepts, by name.
 REGISTRY: dict[str, Method] = {m.name: m for m in (
-    Method("steepest", steepest_descent, _ARMIJO, lambda o: (0, 0, 4),
+    Method("steepest", steepest_descent, _ARMIJO, lambda o: (0, 0, 4, 0),
            "the paper's: projected steepest descent with Armijo backtracking"),
-    Method("gauss-newton", gauss_newton, _DAMPING | _TRUST, lambda o: (2, 2, 8),
-           "Levenberg-Marquardt on the residuals, then newton after newton_after iterations",
+    Method("gauss-newton", gauss_newton, _DAMPING | _TRUST, lambda o: (0, 0, 12, 2),
+           "Levenberg-Marquardt on the residuals, then newton after newton_after iterations "
+           "(Riccati recursion, memory O(N))", _radii_ordered),
+    Method("newton", newton_trust_region, _TRUST, lambda o: (0, 0, 12, 2),
+           "trust-region Newton on the exact Hessian (Riccati recursion, memory O(N))",
            _radii_ordered),
-    Method("newton", newton_trust_region, _TRUST, lambda o: (5, 3, 8),
-           "trust-region Newton on the exact Hessian, exact subproblem", _radii_ordered),
     Method("bfgs", functools.partial(scipy_minimize, method="bfgs"), {
         "c1": Option(1e-4, 0.0, 1.0, "Wolfe sufficient-decrease constant of scipy's line search"),
         "c2": Option(0.9, 0.0, 1.0, "Wolfe curvature constant of scipy's line search"),
-        **_BARRIER}, lambda o: (8, 0, 12),
+        **_BARRIER}, lambda o: (8, 0, 12, 0),
         "scipy's BFGS (dense inverse Hessian) on the box map", _wolfe_ordered),
     Method("l-bfgs-b", functools.partial(scipy_minimize, method="l-bfgs-b"), {
         "maxcor": Option(10, 1, 1000, "correction pairs kept (scipy's maxcor)"),
         "maxls": Option(20, 1, 1000, "line search steps per iteration (scipy's maxls)"),
-        **_BARRIER}, lambda o: (0, 0, 4 * o["maxcor"] + 16),
+        **_BARRIER}, lambda o: (0, 0, 4 * o["maxcor"] + 16, 0),
         "scipy's L-BFGS-B with the box as its bounds (memory O(N))"),
     Method("trust-exact", functools.partial(scipy_minimize, method="trust-exact"), {
         "initial_trust_radius": Option(1.0, 0.0, math.inf, "first trust radius (scipy's)"),
         "max_trust_radius": Option(1000.0, 0.0, math.inf, "largest trust radius (scipy's)"),
         "eta": Option(0.15, 0.0, 0.25, "accept a step whose actual decrease is at least this "
                       "fraction of the predicted"),
-        **_BARRIER}, lambda o: (8, 3, 12),
+        **_BARRIER}, lambda o: (8, 3, 12, 2),
         "scipy's trust-exact on the exact Hessian, on the box map", _radii_ordered),
 )}
 #: Methods :func:`plan` accepts.
@@ -196,21 +203,24 @@ def memory_estimate(task: Task, method: str = DEFAULT_METHOD, options: Mapping |
                     gradient: str = "adjoint") -> int:
     """Bytes ``plan(task, method, ...)`` needs at its peak, estimated from the problem's size.
 
-    ``8 (a (N m)^2 + b N (n+1) N m + c N m) + LINEAR_BYTES N (n+1+m)^2`` with the method's
-    ``(a, b, c)`` (:attr:`Method.memory`): the dense Hessians or Gauss-Newton matrices, the
-    dense state Jacobians (``b += 2`` for the O(N^2) paper-form gradient) and the vectors it
-    holds, plus the rollout and linearization, which are O(N).
+    ``8 (a (N m)^2 + b N (n+1) N m + c N m + d N p^3) + LINEAR_BYTES N p^2`` (``p = n+1+m``)
+    with the method's ``(a, b, c, d)`` (:attr:`Method.memory`): the dense Hessians, the dense
+    state Jacobians (``b += 2`` for the O(N^2) paper-form gradient), the vectors and the step
+    curvatures it holds (``d >= 2`` for every method: the feedback law of the result), plus the
+    rollout, the linearization and the Riccati factors, O(N).
 
     Raises:
         ValueError: for an unknown method or option.
     """
     resolved = _method(method).resolve(options)
     N, n1, m = task.n_impacts, task.system.state_dim + 1, task.system.control_dim
-    hessians, jacobians, vectors = REGISTRY[method].memory(resolved)
+    hessians, jacobians, vectors, curvatures = REGISTRY[method].memory(resolved)
     if gradient == "paper":
         jacobians += 2
+    curvatures = max(curvatures, 2)  # the plan's feedback law: one exact-Hessian model at the end
     nm = N * m
-    dense = hessians * nm * nm + jacobians * N * n1 * nm + vectors * nm
+    dense = (hessians * nm * nm + jacobians * N * n1 * nm + vectors * nm
+             + curvatures * N * (n1 + m) ** 3)
     return int(8 * dense + LINEAR_BYTES * N * (n1 + m) ** 2)
 
 
@@ -260,6 +270,7 @@ def plan(
     gradient: str = "adjoint",
     callback=None,
     options: Mapping | None = None,
+    feedback: bool = True,
 ) -> PlanResult:
     """Find locally optimal impact controls for ``task`` within its feasible box.
 
@@ -279,6 +290,8 @@ def plan(
         gradient: ``"adjoint"`` or ``"paper"`` form of the exact gradient.
         callback: ``callback(iteration, z, cost, gradient)`` after every iteration.
         options: the method's settings (:attr:`Method.options`), e.g. ``{"max_step": 0.1}``.
+        feedback: compute the plan's feedback gains (:attr:`PlanResult.gains`; one more
+            linearization and Riccati factorization, O(N)); ``False`` leaves them ``None``.
 
     Raises:
         ImpactError: if the initial guess is infeasible (naming the impact and the reason).
@@ -297,6 +310,7 @@ def plan(
     if gradient not in GRADIENTS:
         raise ValueError(f"gradient must be one of {GRADIENTS}, got {gradient!r}")
     check_memory(task, method, resolved, gradient)
+    blas_threads()  # a malformed PARKOUR_GYM_BLAS_THREADS is named before any work
     shape = task.initial_guess.shape
     guess = task.initial_guess if initial_guess is None else initial_guess
     z0 = as_controls(guess, task.n_impacts, task.system.control_dim).ravel()
@@ -305,13 +319,32 @@ def plan(
     start = time.perf_counter()
     initial_cost = task.cost(z0.reshape(shape))  # raises if infeasible, naming the impact
     check_within(task, z0, lo, hi)
-    z, f, g, nit, success, message, history = spec.solve(
-        objective, z0, lo, hi, tol, int(maxiter), callback, **resolved)
-    seconds = time.perf_counter() - start
+    with limited_blas():
+        z, f, g, nit, success, message, history = spec.solve(
+            objective, z0, lo, hi, tol, int(maxiter), callback, **resolved)
+        seconds = time.perf_counter() - start
+        gains = _feedback(objective, z, g, lo, hi) if feedback else None
     return PlanResult(
         task=task.name, method=method, x=z.reshape(shape), cost=float(f),
         initial_cost=float(initial_cost), gradient=g.reshape(shape),
         grad_norm=float(np.linalg.norm(g)), iterations=nit, nfev=objective.nfev,
         njev=objective.njev, nhev=objective.nhev, seconds=seconds, success=success,
         message=message, history=history, result_keys=task.system.result_keys,
+        gains=None if gains is None else gains[:, :, :-1],
+        time_gains=None if gains is None else gains[:, :, -1],
     )
+
+
+def _feedback(objective: Objective, z, g, lo, hi) -> np.ndarray | None:
+    """The plan's Riccati gains ``(N, m, n+1)`` (:func:`planners.riccati.feedback_law`): the
+    exact Hessian's where the system has second slot derivatives and it is positive definite
+    at ``z``, else the Gauss-Newton matrix's; ``None`` if neither is."""
+    free = free_variables(z, g, lo, hi)
+    try:
+        if has_second_derivatives(objective.task.system):
+            gains = feedback_law(objective.model(z, exact=True, count=False), free)
+            if gains is not None:
+                return gains
+        return feedback_law(objective.model(z, exact=False, count=False), free)
+    except ImpactError:  # a degenerate impact at the plan: no derivatives
+        return None

@@ -12,13 +12,17 @@ Prints, from one run on this machine:
    and its largest difference from it.
 3. Climbs of many impacts (default 100 and 1000) solved once each by Gauss-Newton and
    L-BFGS-B: iterations, evaluations, cost, wall time.
-4. Whether the issue's aims are met.
+4. CasADi + IPOPT on the multiple-shooting formulation of the same tasks
+   (:mod:`planners.casadi_peer`) against the project's Gauss-Newton, in the same process: the
+   paper's cases and climbs of ``--peer-sizes`` impacts (default 100, 1000, 10000).
+5. Whether the issue's aims are met.
 
 BLAS and torch run on one thread (for matrices this small, thread start-up dominates and a
 loaded machine makes it erratic); the command re-executes itself with ``OPENBLAS_NUM_THREADS=1``
 when that is not set. torch is optional (``pip install -e .[agents]``); without it that column
-says so. Times are medians over repeats (at least 3, at most ``--repeats``, within a budget of
-about two seconds per entry).
+says so; without casadi (``pip install -e .[bench]``) section 4 says so. Times are medians
+over repeats (at least 3, at most ``--repeats``, within a budget of about two seconds per
+entry).
 """
 
 from __future__ import annotations
@@ -36,6 +40,7 @@ import numpy as np
 from parkour_gym.cli import ArgumentParser, console
 from parkour_gym.tasks import Task, make_task
 from planners import DEFAULT_METHOD, DEFAULT_TOL, METHODS, check_memory, plan
+from planners.casadi_peer import DEFAULT_TOL as PEER_TOL  # the module imports casadi on use
 from planners.checks import finite_difference_gradient
 from planners.derivatives import adjoint_gradient, linearize, paper_gradient
 from planners.objective import Objective
@@ -56,6 +61,13 @@ AIM_JAX_RATIO = {6: 0.5, 60: 1.0, 600: 1.0}
 #: Gauss-Newton on each paper case, and on the 1000-impact climb (seconds).
 AIM_GN_CASE_S, AIM_GN_LONG_S = 0.5e-3, 0.5
 THREAD_VARIABLES = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+#: The issue's aims against CasADi + IPOPT: Gauss-Newton's cost at most IPOPT's (within this
+#: relative margin) in at most this fraction of IPOPT's time, on the climbs of these sizes; and
+#: Gauss-Newton's time per iteration at N = 10000 within this factor of N = 1000's.
+AIM_PEER_COST_REL, AIM_PEER_TIME_RATIO, AIM_PEER_SIZES = 1e-9, 0.05, (100, 1000, 10000)
+AIM_PEER_PER_ITERATION = 15.0
+#: The message of section 4 without casadi.
+NO_CASADI = "CasADi not installed (pip install -e .[bench])"
 
 
 def median_time(fn, repeats: int, budget_s: float = TIME_BUDGET_S) -> float:
@@ -335,6 +347,142 @@ def long_climbs_table(rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
+# -- the CasADi + IPOPT peer (multiple shooting) ----------------------------------------------
+
+
+def _median_seconds(fn, repeats: int, budget_s: float) -> float:
+    """Median of the seconds ``fn()`` reports, after one warm-up call (as :func:`median_time`)."""
+    fn()
+    times: list[float] = []
+    while len(times) < 3 or (len(times) < repeats and sum(times) < budget_s):
+        times.append(fn())
+    return statistics.median(times)
+
+
+def _gauss_newton_row(task: Task, repeats: int | None) -> dict:
+    """Gauss-Newton through :func:`planners.plan`: iterations, wall seconds of the call (a
+    median with ``repeats``, else one call), the cost by ``task.cost``; a ``ValueError``
+    (the memory refusal) as the row's message."""
+    def timed():
+        start = time.perf_counter()
+        result = plan(task, "gauss-newton")
+        return time.perf_counter() - start, result
+
+    try:
+        seconds, result = timed()
+        if repeats is not None:
+            seconds = _median_seconds(lambda: timed()[0], repeats, TIME_BUDGET_S)
+    except ValueError as exc:
+        return dict(message=str(exc))
+    return dict(iterations=result.iterations, seconds=seconds, cost=float(task.cost(result.x)),
+                success=result.success, message="" if result.success else result.message)
+
+
+def _ipopt_row(task: Task, repeats: int | None) -> dict:
+    """IPOPT on the multiple-shooting NLP: iterations, seconds of the solver call (a median with
+    ``repeats``), build seconds, the cost by ``task.cost`` at its controls; a failure as the
+    row's message."""
+    from planners.casadi_peer import MultipleShooting
+
+    try:
+        problem = MultipleShooting(task, tol=PEER_TOL)
+        out = problem.solve()
+        seconds = out["seconds"]
+        if repeats is not None:
+            seconds = _median_seconds(lambda: problem.solve()["seconds"], repeats, TIME_BUDGET_S)
+    except (ValueError, RuntimeError) as exc:
+        return dict(message=str(exc).splitlines()[0])
+    return dict(iterations=out["iterations"], seconds=seconds, build=out["build_seconds"],
+                cost=out["cost"], success=out["success"], status=out["status"],
+                message=out.get("error", ""))
+
+
+def peer_rows(sizes, repeats: int) -> list[dict] | None:
+    """One row per case: the paper's three (median times) and the climbs of ``sizes`` impacts
+    (one solve each), Gauss-Newton then IPOPT in this process; ``None`` without casadi."""
+    try:
+        import casadi  # noqa: F401
+    except ImportError:
+        return None
+    cases = [(name, make_task(name), repeats) for name in PAPER_TASKS]
+    cases += [(f"climb N = {N}", make_task("climb", n_impacts=N), None) for N in sizes]
+    rows = []
+    for case, task, reps in cases:
+        rows.append(dict(case=case, N=task.n_impacts, gn=_gauss_newton_row(task, reps),
+                         ipopt=_ipopt_row(task, reps)))
+    return rows
+
+
+def _cost_difference(gn: float, ipopt: float) -> float:
+    """``(GN - IPOPT) / max(|GN|, |IPOPT|)`` (0 when both are 0; NaN when one is NaN)."""
+    scale = max(abs(gn), abs(ipopt))
+    return 0.0 if scale == 0.0 else (gn - ipopt) / scale
+
+
+def peer_table(rows: list[dict] | None) -> str:
+    if rows is None:
+        return NO_CASADI
+    lines = ["| case | N | GN iterations | GN seconds | GN final cost | IPOPT iterations | "
+             "IPOPT seconds | IPOPT build s | IPOPT final cost | IPOPT status | "
+             "time GN / IPOPT | (GN - IPOPT) / max cost |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for row in rows:
+        gn, ip = row["gn"], row["ipopt"]
+        left = (f"{gn['iterations']} | {gn['seconds']:.4g} | {gn['cost']:.10g}"
+                + (f" ({gn['message']})" if gn["message"] else "")
+                if "cost" in gn else f"{gn['message']} | |")
+        right = (f"{ip['iterations']} | {ip['seconds']:.4g} | {ip['build']:.3g} | "
+                 f"{ip['cost']:.10g}" + (f" ({ip['message']})" if ip["message"] else "")
+                 + f" | {ip['status']}"
+                 if "cost" in ip else f"{ip['message']} | | | |")
+        both = "cost" in gn and "cost" in ip
+        ratio = f"{gn['seconds'] / ip['seconds']:.3g}" if both else ""
+        diff = f"{_cost_difference(gn['cost'], ip['cost']):+.2e}" if both else ""
+        lines.append(f"| {row['case']} | {row['N']} | {left} | {right} | {ratio} | {diff} |")
+    return "\n".join(lines)
+
+
+def peer_aims(rows: list[dict] | None) -> list[str]:
+    """The aims against CasADi + IPOPT, with the measured figures."""
+    if rows is None:
+        return [f"UNKNOWN against CasADi + IPOPT: {NO_CASADI}"]
+    climbs = {row["N"]: row for row in rows if row["case"].startswith("climb N = ")}
+    figures, met = [], True
+    for N in AIM_PEER_SIZES:
+        row = climbs.get(N)
+        if row is None or "cost" not in row["gn"] or "cost" not in row["ipopt"]:
+            why = "not run" if row is None else (row["gn"].get("message") or
+                                                 row["ipopt"].get("message"))
+            figures.append(f"N = {N} not measured ({why})")
+            met = False
+            continue
+        gn, ip = row["gn"], row["ipopt"]
+        ratio = gn["seconds"] / ip["seconds"]
+        ok = (gn["cost"] <= ip["cost"] + AIM_PEER_COST_REL * abs(ip["cost"])
+              and ratio <= AIM_PEER_TIME_RATIO)
+        met = met and ok
+        figures.append(f"N = {N}: cost {_cost_difference(gn['cost'], ip['cost']):+.1e} rel., "
+                       f"time {ratio:.3g}x ({gn['seconds']:.3g} s vs {ip['seconds']:.3g} s)")
+    sizes = ", ".join(map(str, AIM_PEER_SIZES))
+    out = [f"{verdict(met)} GN cost <= IPOPT cost ({AIM_PEER_COST_REL:g} rel) in <= "
+           f"{AIM_PEER_TIME_RATIO:g}x IPOPT's time at N = {sizes}: " + "; ".join(figures)]
+
+    def per_iteration(N):
+        gn = climbs.get(N, {}).get("gn", {})
+        return gn["seconds"] / gn["iterations"] if gn.get("iterations") else None
+
+    small, large = per_iteration(1000), per_iteration(10000)
+    label = (f"GN per-iteration time N=10000 / N=1000 within {AIM_PEER_PER_ITERATION:g}x")
+    if small is None or large is None:
+        missing = [str(N) for N, t in ((1000, small), (10000, large)) if t is None]
+        out.append(f"{verdict(False)} {label}: N = {', '.join(missing)} not measured")
+    else:
+        growth = large / small
+        out.append(f"{verdict(growth <= AIM_PEER_PER_ITERATION)} {label}: {growth:.1f}x "
+                   f"({1e3 * large:.3g} ms vs {1e3 * small:.3g} ms per iteration)")
+    return out
+
+
 def verdict(met: bool) -> str:
     return "MET    " if met else "NOT MET"
 
@@ -412,6 +560,10 @@ def build_parser() -> argparse.ArgumentParser:
                         help="comma-separated N for the gradient timings (default 6,60,600)")
     parser.add_argument("--long", default="100,1000",
                         help="comma-separated N of the long climbs (default 100,1000; '' skips)")
+    parser.add_argument("--peer-sizes", default="100,1000,10000",
+                        help="comma-separated N of the climbs solved by CasADi + IPOPT and "
+                             "Gauss-Newton (default 100,1000,10000; '' runs only the paper's "
+                             "cases)")
     parser.add_argument("--methods", default=",".join(METHODS),
                         help=f"comma-separated methods (default all: {','.join(METHODS)})")
     parser.add_argument("--twins", action="store_true",
@@ -436,6 +588,12 @@ def main(argv: list[str] | None = None) -> int:
                      f"{args.sizes!r} and {args.long!r}")
     if not sizes or min(sizes + long_sizes) < 1:
         parser.error("--sizes needs at least one N, and every N must be >= 1")
+    try:
+        peer_sizes = sorted({int(v) for v in args.peer_sizes.split(",") if v})
+    except ValueError:
+        parser.error(f"--peer-sizes must be comma-separated integers, got {args.peer_sizes!r}")
+    if peer_sizes and min(peer_sizes) < 1:
+        parser.error("every N of --peer-sizes must be >= 1")
     if args.repeats < 1:
         parser.error("--repeats must be >= 1")
     for N in long_sizes:  # before any timing: a climb the memory cannot hold is refused now
@@ -472,8 +630,16 @@ def main(argv: list[str] | None = None) -> int:
     if long_sizes:
         print(f"\n## Long climbs (h = 0.15, the paper's guess) to ||grad|| < {DEFAULT_TOL:g}\n")
         print(long_climbs_table(long_rows))
+    print("\n## CasADi + IPOPT (multiple shooting) against the project's Gauss-Newton, same "
+          "process\n")
+    print(f"Paper cases: median seconds; climbs: one solve each. GN: plan(task, 'gauss-newton') "
+          f"to ||grad|| < {DEFAULT_TOL:g}, seconds of the call; IPOPT: planners.casadi_peer "
+          f"(tol {PEER_TOL:g}, exact Hessian, MUMPS), seconds of the solver call, the NLP's "
+          "build apart; both final costs by task.cost.\n")
+    peer = peer_rows(peer_sizes, args.repeats)
+    print(peer_table(peer))
     print("\n## Aims\n")
-    for line in aims(method_rows, gradient_rows, long_rows):
+    for line in aims(method_rows, gradient_rows, long_rows) + peer_aims(peer):
         print(f"    {line}")
     return 0
 

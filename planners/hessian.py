@@ -92,17 +92,9 @@ def step_curvature(task: Task, lin: Linearization, lam: np.ndarray) -> np.ndarra
 
 
 def stage_hessians(task: Task, lin: Linearization) -> np.ndarray:
-    """``D^2 L_k`` over ``y_k = [x_k^+; tau_k]`` for every impact, shape ``(N, n+1, n+1)``."""
-    traj = lin.trajectory
-    N, n1, _ = lin.Upsilon.shape
-    n = n1 - 1
-    out = np.empty((N, n1, n1))
-    for k in range(1, N + 1):
-        dxx, dxt, dtt = task.stage_cost_hessian(k, traj.x_plus[k - 1], traj.taus[k - 1])
-        out[k - 1, :n, :n] = dxx
-        out[k - 1, :n, n] = out[k - 1, n, :n] = dxt
-        out[k - 1, n, n] = dtt
-    return out
+    """``D^2 L_k`` over ``y_k = [x_k^+; tau_k]`` for every impact, shape ``(N, n+1, n+1)``
+    (:meth:`~parkour_gym.tasks.Task.stage_cost_hessians`)."""
+    return task.stage_cost_hessians()
 
 
 def _gauss_newton_from_jacobian(task, lin, jac) -> np.ndarray:

@@ -6,10 +6,12 @@ with residuals, per impact ``k``,::
     r_k = [Q_k^{1/2} (x_k^+ - x_{k,d});  sqrt(w_k) (tau_k - tau_{k,d})]      (n + 1,)
 
 whose Jacobian is ``blockdiag(Q_k^{1/2}, sqrt(w_k))`` times the Jacobian of the post-impact
-states and impact times that the explicit derivative already yields (eq. 11,
-:func:`planners.derivatives.state_jacobian`). The Gauss-Newton matrix ``R^T R`` needs no second
-derivative of the system; the steps are damped (:class:`planners.second_order.Damping`), so a
-rank-deficient problem (the terminal-cost case has 4 residuals for 6 angles) is solved too.
+states and impact times that the explicit derivative already yields (eq. 11). The Gauss-Newton
+matrix ``R^T R = sum_k S_k^T D^2 L_k S_k`` needs no second derivative of the system and is never
+formed: it is the chain of impacts of :mod:`planners.riccati` without curvature, and each step
+``(R^T R + mu I) p = -g`` is one Riccati recursion, O(N) (``tests/dense_models.py`` keeps the
+dense ``R`` as the cross-check). The steps are damped (:class:`planners.second_order.Damping`),
+so a rank-deficient problem (the terminal-cost case has 4 residuals for 6 angles) is solved too.
 
 Gauss-Newton converges quadratically only where the residual vanishes at the optimum. Where it
 does not (a climb from a perturbed start: ``J`` of 1e-2 at the optimum) it converges linearly,
@@ -22,40 +24,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from parkour_gym.tasks import Task
-from planners.derivatives import Linearization, state_jacobian
 from planners.hessian import has_second_derivatives
 from planners.newton import newton_trust_region
 from planners.objective import Objective
 from planners.second_order import Damping, model_minimize
-
-
-def _weight_roots(task: Task) -> np.ndarray:
-    """``blockdiag(Q_k^{1/2}, sqrt(w_k))`` per impact, shape ``(N, n+1, n+1)``."""
-    eig, vec = np.linalg.eigh(task.weights)
-    roots = vec * np.sqrt(np.clip(eig, 0.0, None))[:, None, :] @ np.swapaxes(vec, 1, 2)
-    N, n = task.n_impacts, task.system.state_dim
-    out = np.zeros((N, n + 1, n + 1))
-    out[:, :n, :n] = roots
-    out[:, n, n] = np.sqrt(task.time_weights)
-    return out
-
-
-def residuals(task: Task, lin: Linearization) -> np.ndarray:
-    """The residuals ``r``, shape ``(N (n+1),)``, with ``J = |r|^2 / 2``."""
-    traj = lin.trajectory
-    errors = np.concatenate(
-        [traj.x_plus - task.targets, (traj.taus - task.time_targets)[:, None]], axis=1
-    )
-    return (_weight_roots(task) @ errors[:, :, None]).ravel()
-
-
-def residual_jacobian(task: Task, lin: Linearization, roots: np.ndarray | None = None) -> np.ndarray:
-    """``d r / d z``, shape ``(N (n+1), N m)``; ``roots`` is :func:`_weight_roots` if known."""
-    N, n1, m = lin.Upsilon.shape
-    jac = state_jacobian(lin).reshape(N, n1, N * m)
-    roots = _weight_roots(task) if roots is None else roots
-    return (roots @ jac).reshape(N * n1, N * m)
 
 
 def gauss_newton(objective: Objective, z0, lo, hi, tol: float, maxiter: int, callback=None, *,
@@ -79,12 +51,8 @@ def gauss_newton(objective: Objective, z0, lo, hi, tol: float, maxiter: int, cal
         ``(z, f, g, iterations, success, message, history)``.
     """
 
-    roots = _weight_roots(objective.task)
-
-    def model(z: np.ndarray) -> np.ndarray:
-        objective.nhev += 1
-        R = residual_jacobian(objective.task, objective.linearization(z), roots)
-        return R.T @ R
+    def model(z: np.ndarray):
+        return objective.model(z, exact=False)
 
     rule = Damping(relative_mu, max_step)
     z, f, g, nit, success, message, history = model_minimize(

@@ -1,8 +1,10 @@
 """Newton's method with a trust region on the exact second derivative of ``J``.
 
-The model is ``J(z) + g.p + p.H.p / 2`` with ``H`` from :func:`planners.hessian.hessian`; the
-step solves the trust-region subproblem exactly (:class:`planners.second_order.TrustRegion`),
-so an indefinite ``H`` away from the optimum still gives a descent step. Near a nondegenerate
+The model is ``J(z) + g.p + p.H.p / 2`` with the exact ``H`` as the chain of impacts
+(:meth:`planners.objective.Objective.model`, a Riccati recursion: O(N) per factorization, the
+structured Newton of DDP); the step solves the trust-region subproblem
+(:class:`planners.second_order.TrustRegion`), so an indefinite ``H`` away from the optimum still
+gives a descent step. Near a nondegenerate
 optimum the steps are Newton's, and convergence is quadratic.
 """
 
@@ -29,6 +31,7 @@ def newton_trust_region(objective: Objective, z0, lo, hi, tol: float, maxiter: i
     Raises:
         NotImplementedError: when the system has no second slot derivatives.
     """
-    return model_minimize(objective, np.asarray(z0, dtype=float), objective.hessian,
+    return model_minimize(objective, np.asarray(z0, dtype=float),
+                          lambda z: objective.model(z, exact=True),
                           TrustRegion(initial_trust_radius, max_trust_radius), lo, hi, tol,
                           maxiter, callback)

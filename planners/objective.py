@@ -14,11 +14,13 @@ from parkour_gym.tasks import Task
 from planners.derivatives import (
     Linearization,
     adjoint_gradient,
+    adjoints,
     compiled_gradient,
     linearize,
     paper_gradient,
 )
-from planners.hessian import hessian
+from planners.hessian import hessian, stage_hessians, step_curvature
+from planners.riccati import StageModel
 
 GRADIENTS = ("adjoint", "paper")
 
@@ -77,6 +79,16 @@ class Objective:
         if self.gradient_form == "paper":
             return paper_gradient(lin)[0].ravel()
         return adjoint_gradient(lin).ravel()
+
+    def model(self, z: np.ndarray, exact: bool, count: bool = True) -> StageModel:
+        """The second-order model at ``z`` as the chain of impacts (:mod:`planners.riccati`):
+        the exact Hessian's (``exact``; the system's second slot derivatives) or the
+        Gauss-Newton matrix's. O(N) memory; counts as one Hessian evaluation (with ``count``;
+        the plan's feedback law after the solve does not)."""
+        self.nhev += bool(count)
+        lin = self.linearization(z)
+        curvature = step_curvature(self.task, lin, adjoints(lin)) if exact else None
+        return StageModel(lin.Gamma, lin.Upsilon, stage_hessians(self.task, lin), curvature)
 
     def hessian(self, z: np.ndarray) -> np.ndarray:
         """The exact ``D^2 J(z)``, shape ``(N m, N m)`` (:func:`planners.hessian.hessian`)."""

@@ -36,6 +36,14 @@ class PlanResult:
             exactly when its own test succeeded.
         message: why it stopped.
         history: ``(cost, grad_norm)`` after every iteration, the initial guess first.
+        gains: the feedback law of the plan, ``K_k`` of ``dxi_k = K_k dx_{k-1}^+ + t_k
+            dtau_{k-1}``, shape ``(N, m, n)``: the derivative of the optimal controls of impact
+            ``k`` with respect to the post-impact state they start from (re-planning the tail),
+            from the Riccati factorization of the exact Hessian at ``x`` (the Gauss-Newton
+            matrix where the system has no second slot derivatives or the Hessian is not
+            positive definite there); zero rows for controls held at a bound. ``None`` where
+            neither model is positive definite.
+        time_gains: ``t_k``, the same for the start time, shape ``(N, m)``.
         result_keys: for each control, its column's key in :meth:`to_dict` beside ``controls``
             (the system's ``result_keys``: the ParkourBot's ``angles`` and ``energies``).
     """
@@ -56,6 +64,8 @@ class PlanResult:
     message: str
     history: list[tuple[float, float]] = field(default_factory=list)
     result_keys: tuple[str | None, ...] = ()
+    gains: np.ndarray | None = None
+    time_gains: np.ndarray | None = None
 
     # scipy.optimize.OptimizeResult's names for the same values.
 

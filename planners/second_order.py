@@ -9,8 +9,10 @@ step is rejected and narrowed; the method never stops on an error or a NaN. Ever
 one iteration, rejected or not. Stops when the projected gradient norm is below ``tol``
 (:func:`planners.bounds.projected_gradient`).
 
-Two step rules: :class:`TrustRegion` (the exact trust-region subproblem, by an eigen
-decomposition, for an indefinite Hessian) and :class:`Damping` (Levenberg-Marquardt).
+Two step rules: :class:`TrustRegion` (the trust-region subproblem, for an indefinite Hessian)
+and :class:`Damping` (Levenberg-Marquardt). Both only factor the model ``H + mu I`` and solve
+with it, so the model is the chain of impacts (:mod:`planners.riccati`, O(N) per solve), never
+a dense ``(N m, N m)`` matrix.
 """
 
 from __future__ import annotations
@@ -27,10 +29,49 @@ from planners.objective import Objective
 ACCEPT_RATIO = 1e-4
 #: Below this ratio the step rule narrows; above ``GOOD_RATIO`` (at full length) it widens.
 POOR_RATIO, GOOD_RATIO = 0.25, 0.75
+#: Most shifts the trust-region subproblem tries.
+SECULAR_ITERATIONS = 60
+
+
+class ScaledIdentity:
+    """The model ``H = scale I`` over ``size`` controls (a gradient step where the system's
+    slot derivatives are not finite), with :class:`planners.riccati.StageModel`'s interface."""
+
+    def __init__(self, scale: float, size: int):
+        self.scale, self.size = float(scale), int(size)
+
+    def finite(self) -> bool:
+        return True
+
+    def factor(self, mu: float, free=None):
+        return _Diagonal(self.scale + mu, free) if self.scale + mu > 0.0 else None
+
+    def quadratic(self, p: np.ndarray) -> float:
+        return self.scale * float(p @ p)
+
+    def max_diagonal(self) -> float:
+        return self.scale
+
+
+class _Diagonal:
+    def __init__(self, d: float, free):
+        self.d, self.free = d, free
+
+    def solve(self, rhs: np.ndarray) -> np.ndarray:
+        out = np.asarray(rhs, dtype=float) / self.d
+        return out if self.free is None else np.where(self.free, out, 0.0)
 
 
 class TrustRegion:
-    """Steps that minimize the model exactly within a ball: ``min g.p + p.H.p / 2, |p| <= r``.
+    """Steps that minimize the model within a ball: ``min g.p + p.H.p / 2, |p| <= r``.
+
+    The subproblem is solved by Moré and Sorensen's iteration on the shift ``s >= 0`` with
+    ``(H + s I) p = -g`` positive definite and ``|p| = r`` (or ``s = 0`` and ``|p| <= r``), each
+    solve one factorization of the model (:meth:`planners.riccati.StageModel.factor`, O(N)):
+    Newton's method on the secular equation ``1/r - 1/|p(s)|``, safeguarded by bisection on
+    ``[s_lo, s_hi]``, ``s_lo`` the largest shift found indefinite. It stops at ``|p|`` within
+    ``1e-6 r`` of ``r``; in the hard case (``g`` orthogonal to the lowest eigenvector) it ends
+    after :data:`SECULAR_ITERATIONS` with a shorter descent step, which the ratio test judges.
 
     Args:
         radius: first trust radius (radians for leg angles).
@@ -42,35 +83,42 @@ class TrustRegion:
     def __init__(self, radius: float, max_radius: float):
         self.radius, self.max_radius = float(radius), float(max_radius)
 
-    def propose(self, g: np.ndarray, H: np.ndarray) -> np.ndarray:
-        lam, V = np.linalg.eigh(H)
-        a = V.T @ g
-        shift_lo = max(0.0, -lam[0])
-        if lam[0] > 0.0:
-            p = -(V @ (a / lam))
-            if np.linalg.norm(p) <= self.radius:
+    def propose(self, g: np.ndarray, model, free: np.ndarray) -> np.ndarray:
+        r = self.radius
+        g = np.where(free, g, 0.0)
+        g_norm = math.sqrt(float(g @ g))
+        factor = model.factor(0.0, free)
+        if factor is not None:
+            p = -factor.solve(g)
+            if math.sqrt(float(p @ p)) <= r:
                 return p
-        # Find shift s > shift_lo with |p(s)| = radius, p(s) = -(H + s I)^{-1} g: Newton's method
-        # on the secular equation 1/r - 1/|p(s)|, started left of the root (More and Sorensen).
-        nonsingular = np.abs(lam + shift_lo) > 1e-12 * max(1.0, abs(lam[-1]))
-        rest = np.linalg.norm(a[nonsingular] / (lam[nonsingular] + shift_lo))
-        if rest <= self.radius and np.abs(a[~nonsingular]).max(initial=0.0) < 1e-12:
-            # Hard case: the ball is reached by moving along the lowest eigenvector.
-            p = -(V[:, nonsingular] @ (a[nonsingular] / (lam[nonsingular] + shift_lo)))
-            return p + math.sqrt(max(self.radius**2 - rest**2, 0.0)) * V[:, 0]
-        s = shift_lo + 1e-12 * max(1.0, abs(lam[-1]))
-        for _ in range(100):
-            d = lam + s
-            norm_p = math.sqrt(float(np.sum((a / d) ** 2)))
-            if abs(norm_p - self.radius) <= 1e-6 * self.radius:
-                break
-            with np.errstate(over="ignore"):
-                q = float(np.sum(a * a / d**3))
-            if not (q > 0.0 and math.isfinite(q)):  # |p(s)| flat at this s (d^3 overflowed)
-                break
-            s = max(s + norm_p**2 / q * (norm_p - self.radius) / self.radius,
-                    0.5 * (s + shift_lo))
-        return -(V @ (a / (lam + s)))
+        s_lo, s_hi = 0.0, math.inf
+        s = max(g_norm / r, 1e-12 * max(model.max_diagonal(), 1.0)) if factor is None else 0.0
+        best = None
+        for _ in range(SECULAR_ITERATIONS):
+            factor = model.factor(s, free) if s > 0.0 or factor is None else factor
+            if factor is None:  # indefinite at s: the root lies to the right
+                s_lo = s
+                s = 2.0 * s if s_hi == math.inf else 0.5 * (s_lo + s_hi)
+                continue
+            p = -factor.solve(g)
+            norm_p = math.sqrt(float(p @ p))
+            if norm_p <= r:
+                best, s_hi = p, s
+            else:
+                s_lo = s
+            if abs(norm_p - r) <= 1e-6 * r:
+                return p
+            w = factor.solve(p)  # (H + s I)^{-1} p: |q|^2 = p.w with q = L^{-1} p
+            q2 = float(p @ w)
+            step = norm_p**2 / q2 * (norm_p - r) / r if q2 > 0.0 else math.inf
+            s_new = s + step
+            if not (s_lo < s_new < s_hi) or not math.isfinite(s_new):
+                s_new = 0.5 * (s_lo + s_hi) if s_hi < math.inf else 2.0 * max(s, s_lo, 1e-12)
+            s = s_new
+        if best is None:  # only long steps found: the last, cut to the radius
+            return p * (r / max(norm_p, 1e-300))
+        return best
 
     def update(self, rho: float, step_norm: float) -> None:
         if rho < POOR_RATIO:
@@ -102,12 +150,16 @@ class Damping:
         self.mu: float | None = None
         self.nu = 2.0
 
-    def propose(self, g: np.ndarray, H: np.ndarray) -> np.ndarray:
+    def propose(self, g: np.ndarray, model, free: np.ndarray) -> np.ndarray:
         if self.mu is None:
-            self.mu = self.relative_mu * max(float(np.max(np.diag(H))), 1e-12)
-        damped = H.copy()
-        damped.flat[:: len(g) + 1] += self.mu
-        p = -np.linalg.solve(damped, g)
+            self.mu = self.relative_mu * max(model.max_diagonal(), 1e-12)
+        factor = model.factor(self.mu, free)
+        while factor is None and not self.collapsed:  # rounding below a tiny mu: raise it
+            self.mu *= self.nu
+            factor = model.factor(self.mu, free)
+        if factor is None:
+            return np.zeros_like(g)
+        p = -factor.solve(np.where(free, g, 0.0))
         norm = math.sqrt(float(p @ p))
         return p if norm <= self.max_step else p * (self.max_step / norm)
 
@@ -140,7 +192,9 @@ def model_minimize(
     Args:
         objective: the cost and gradient.
         z0: start, shape ``(N m,)``, feasible and within the bounds.
-        model: ``z -> H``, the model matrix, shape ``(N m, N m)``.
+        model: ``z -> H``, the model: a :class:`planners.riccati.StageModel` (the chain of
+            impacts, O(N) per factorization) or anything with its interface (``finite``,
+            ``factor``, ``quadratic``, ``max_diagonal``).
         rule: the step rule.
         lo, hi: bounds, each shape ``(N m,)`` (``-inf``/``inf`` where none).
         tol: stop when the projected gradient norm is below ``tol``.
@@ -163,16 +217,11 @@ def model_minimize(
             return z, f, g, it - 1, False, f"{rule.name} collapsed without decrease", history
         if H is None:
             H = model(z)
-            if not np.isfinite(H).all():  # a degenerate impact: fall back to a gradient model
-                H = np.eye(len(z)) * max(float(np.linalg.norm(g)), 1.0)
-        free = free_variables(z, g, lo, hi)
-        if free.all():
-            p = rule.propose(g, H)
-        else:
-            p = np.zeros_like(z)
-            p[free] = rule.propose(g[free], H[np.ix_(free, free)])
+            if not H.finite():  # a degenerate impact: fall back to a gradient model
+                H = ScaledIdentity(max(float(np.linalg.norm(g)), 1.0), len(z))
+        p = rule.propose(g, H, free_variables(z, g, lo, hi))
         step = np.clip(z + p, lo, hi) - z
-        predicted = -(g @ step + 0.5 * step @ H @ step)
+        predicted = -(g @ step + 0.5 * H.quadratic(step))
         step_norm = float(np.linalg.norm(step))
         if not predicted > 0.0 or step_norm == 0.0:
             rule.update(-math.inf, max(step_norm, 1e-300))

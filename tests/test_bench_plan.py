@@ -63,7 +63,7 @@ def test_benchmark_prints_every_case_method_size_and_aim(monkeypatch, capsys):
     monkeypatch.setenv("OPENBLAS_NUM_THREADS", "1")  # no re-execution inside the test
     monkeypatch.setattr(bench, "TIME_BUDGET_S", 0.01)
     assert bench.main(["--repeats", "1", "--sizes", "3,6", "--methods", "gauss-newton,newton",
-                       "--long", "12"]) == 0
+                       "--long", "12", "--peer-sizes", "12"]) == 0
     out = capsys.readouterr().out
     for name in PAPER_TASKS:
         assert f"| {name} | paper: steepest (Mathematica) |" in out
@@ -81,6 +81,12 @@ def test_benchmark_prints_every_case_method_size_and_aim(monkeypatch, capsys):
     assert ("at N = 6 the compiled gradient takes <= 0.5x JAX jit(grad)'s time" if has_jax
             else "UNKNOWN at N = 6: jax is not installed") in out
     assert "First compiled gradient in a fresh process (cached:" in out
+    if importlib.util.find_spec("casadi") is not None:  # the bench extra's peer, side by side
+        for name in PAPER_TASKS:
+            assert f"| {name} | 6 |" in out
+        assert "| climb N = 12 | 12 |" in out
+    else:
+        assert "CasADi not installed (pip install -e .[bench])" in out
 
 
 def test_benchmark_rejects_unknown_methods_and_sizes(capsys):

@@ -14,6 +14,7 @@ import math
 
 import numpy as np
 import pytest
+from dense_models import residual_jacobian, residuals
 from hypothesis import assume, given
 from hypothesis import strategies as st
 from shipped import TASK_IDS
@@ -25,7 +26,6 @@ from parkour_gym.tasks import make_task, task_entry
 from planners.checks import check_gradient, check_hessian
 from planners.derivatives import adjoint_gradient, linearize
 from planners.hessian import hessian
-from planners.least_squares import residual_jacobian, residuals
 
 #: The ParkourBot's registered tasks (the paper's three cases).
 PARKOURBOT_TASKS = tuple(t for t in TASK_IDS if task_entry(t).spec is SPEC)

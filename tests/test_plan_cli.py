@@ -170,7 +170,8 @@ def test_infeasible_angles_exit_nonzero_naming_the_impact(evaluate):
         (["--task", "bounce", "--method", "bfgs", "--options", "c1=0.9", "c2=0.5"], "c1 < c2"),
         (["--task", "bounce", "--out", "/proc/x"], "not writable"),
         (["--task", "bounce", "--force"], "--force needs --out"),
-        (["--task", "bounce", "--n-impacts", "100000"], "GiB of memory available"),
+        (["--task", "bounce", "--method", "bfgs", "--n-impacts", "100000"],
+         "GiB of memory available"),
     ],
 )
 def test_malformed_input_exits_2_with_one_line_before_any_work(args, word, tmp_path, monkeypatch,
@@ -189,7 +190,8 @@ def test_malformed_input_exits_2_with_one_line_before_any_work(args, word, tmp_p
 
 
 @pytest.mark.parametrize("args", [["--angles", "1,,2"], ["--tol", "nan"], ["--out", "/proc/x"],
-                                  ["--options", "trust=1"], ["--n-impacts", "100000"]])
+                                  ["--options", "trust=1"],
+                                  ["--method", "bfgs", "--n-impacts", "100000"]])
 def test_malformed_input_as_a_user_runs_it(args, tmp_path):
     proc = subprocess.run([sys.executable, "-m", "planners.cli", "--task", "bounce", *args],
                           capture_output=True, text=True, timeout=120, cwd=tmp_path)

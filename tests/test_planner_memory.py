@@ -3,6 +3,8 @@ refusal, before any work, of a problem that would not fit."""
 
 from __future__ import annotations
 
+import json
+import resource
 import subprocess
 import sys
 import tracemalloc
@@ -60,13 +62,12 @@ def test_a_problem_that_would_not_fit_is_refused_before_any_work(monkeypatch):
     monkeypatch.setattr(planners, "available_memory", lambda: 8 * 2**30)
     monkeypatch.setattr(planners, "Objective", no_work)
     task = make_task("bounce", n_impacts=100000)
-    with pytest.raises(ValueError, match=r"^method 'gauss-newton' needs about 894 GiB for 100000 "
+    with pytest.raises(ValueError, match=r"^method 'bfgs' needs about 597 GiB for 100000 "
                        r"impacts .* more than the 8 GiB of memory available; use a method whose "
-                       r"memory is O\(N\) \(steepest, l-bfgs-b\)"):
-        plan(task)
-    for method in ("newton", "bfgs", "trust-exact"):
-        with pytest.raises(ValueError, match="GiB of memory available"):
-            plan(task, method)
+                       r"memory is O\(N\) \(steepest, gauss-newton, newton, l-bfgs-b\)"):
+        plan(task, "bfgs")
+    with pytest.raises(ValueError, match="GiB of memory available"):
+        plan(task, "trust-exact")
     with pytest.raises(ValueError, match="use the adjoint gradient and a method whose memory"):
         plan(task, "steepest", gradient="paper")
 
@@ -76,10 +77,29 @@ def test_available_memory_reads_the_system():
     assert have is not None and 2**20 < have
 
 
-def test_cli_refuses_the_issues_100000_impacts_with_one_line():
-    proc = subprocess.run([sys.executable, "-m", "planners.cli", "--task", "bounce",
-                           "--n-impacts", "100000"], capture_output=True, text=True, timeout=120)
+def test_the_riccati_methods_fit_100000_impacts_and_the_dense_ones_are_refused():
+    task = make_task("climb", n_impacts=100000)
+    for method in ("gauss-newton", "newton"):
+        assert memory_estimate(task, method) < 2 * 2**30
+    proc = subprocess.run([sys.executable, "-m", "planners.cli", "--task", "climb",
+                           "--n-impacts", "100000", "--method", "bfgs"], capture_output=True,
+                          text=True, timeout=120)
     assert proc.returncode == 2 and proc.stdout == ""
     assert proc.stderr.count("\n") == 1
-    assert proc.stderr.startswith("parkour-plan: error: method 'gauss-newton' needs about ")
+    assert proc.stderr.startswith("parkour-plan: error: method 'bfgs' needs about ")
     assert "GiB of memory available" in proc.stderr
+
+
+@pytest.mark.slow
+def test_the_issues_100000_impact_climb_plans_in_bounded_memory(tmp_path):
+    """``parkour-plan --task climb --n-impacts 100000`` (issue 20): it plans, to the tolerance,
+    and its largest resident set stays within the estimate (about 2.5 minutes here)."""
+    out = tmp_path / "plan"
+    proc = subprocess.run([sys.executable, "-m", "planners.cli", "--task", "climb",
+                           "--n-impacts", "100000", "--json", "--out", str(out)],
+                          capture_output=True, text=True, timeout=1200)
+    assert proc.returncode == 0, proc.stderr
+    result = json.loads((out / "result.json").read_text())
+    assert result["success"] and len(result["controls"]) == 100000
+    peak = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss * 1024
+    assert peak < memory_estimate(make_task("climb", n_impacts=100000), "gauss-newton") + 2**29

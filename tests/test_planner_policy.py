@@ -212,3 +212,29 @@ def test_sb3_evaluate_policy_runs_a_planner_policy_on_a_vec_env():
         mean, std = evaluate_policy(policy, venv, n_eval_episodes=4, deterministic=True)
     assert -mean == pytest.approx(planner_cost(venv.envs[0]), rel=1e-6) and std < 1e-12
     assert policy.timing_summary()["decisions"] >= 24
+
+
+def test_mpc_follows_the_plans_feedback_law_between_resolves():
+    """With ``replan_threshold`` mpc applies the last plan's gains while the state stays near its
+    prediction: fewer re-solves, every episode flies, and on bounce under energy noise about
+    the re-solving mpc's cost (measured: 2% above over 40 episodes)."""
+    env = gym.make("ParkourBot-Bounce-v0")
+    costs = {}
+    for threshold in (0.0, 0.05):
+        policy = PlannerPolicy(env, "mpc", replan_threshold=threshold)
+        total = 0.0
+        for episode in range(4):
+            obs, _ = env.reset(seed=500 + episode, options={"energy_noise": 0.02})
+            done, start = False, True
+            while not done:
+                action, _ = policy.predict(obs, episode_start=np.array([start]))
+                start = False
+                obs, _, terminated, truncated, info = env.step(action)
+                assert info["failure"] == 0
+                total += info["stage_cost"]
+                done = terminated or truncated
+        costs[threshold] = total
+        assert (policy.feedback_decisions > 4) == (threshold > 0)
+    assert costs[0.05] < 1.5 * costs[0.0]
+    with pytest.raises(ValueError, match="replan_threshold must be a finite number >= 0"):
+        PlannerPolicy(env, "mpc", replan_threshold=-1)

@@ -90,7 +90,11 @@ def compiled_step_row(x, u, params) -> str:
 
 
 def compiled_planner(n: int, m: int, M: int, p: int) -> str:
-    """The planner's kernels, compiled (every flight): ``linearize`` and ``gradient``.
+    """The planner's kernels, compiled (every flight): ``rollout``, ``linearize`` and
+    ``gradient``.
+
+    ``rollout(x0 (n,), tau0, U (N, M), P) -> (code, k, taus, X_minus, X_plus)``: the rollout
+    alone (the scalar ``flight`` and ``impact``, as the Python rollout steps them).
 
     ``linearize(x0 (n,), tau0, U (N, M), W (N, n, n), R (N, n), TW (N,), TT (N,), P) -> (code,
     k, taus, X_minus, X_plus, C, Gamma, Upsilon, d_tau_d_state, d_tau_d_control, phi, f_start,
@@ -179,6 +183,12 @@ def _assemble(U, W, R, TW, TT, P, X_prev, tau_prev, taus, X_minus, X_plus):
             C[k, i] = s
         C[k, {n}] = TW[k] * (taus[k] - TT[k])
     return C, Gamma, Upsilon, d_ts, d_tc, phi, f_start, f_end, d_state, d_control
+
+
+@_jit
+def rollout(x0, tau0, U, P):
+    code, k, X_prev, tau_prev, taus, X_minus, X_plus = _linearize(x0, tau0, U, P)
+    return code, k, taus, X_minus, X_plus
 
 
 @_jit

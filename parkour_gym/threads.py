@@ -1,0 +1,78 @@
+"""The thread counts the project chooses for its small linear algebra and its torch workers.
+
+The planners' matrices are small (a stage of the Riccati recursion is ``(n+1+m)``-square; the
+dense methods' are ``N m``-square), and a BLAS that starts as many threads as cores for each
+of them spends its time starting threads, and fights every other process on the machine: the
+comparison's workers, sweeps, ``SubprocVecEnv``. So :func:`planners.plan` runs with
+:func:`blas_threads` BLAS threads (``threadpoolctl``), one by default; and every training and
+evaluation the project starts sets torch's intra-op threads to :func:`torch_threads`, one by
+default (RL Zoo's PPO on this 2-core machine ran 38 steps/s with torch's two threads against
+190 with one, issue 20). Each is overridden by an environment variable, read at each call:
+
+* ``PARKOUR_GYM_BLAS_THREADS``: a positive integer, or ``0`` for the library's own default
+  (no limit set);
+* ``PARKOUR_GYM_TORCH_THREADS``: a positive integer, or ``0`` for torch's default.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import functools
+import os
+
+BLAS_VARIABLE = "PARKOUR_GYM_BLAS_THREADS"
+TORCH_VARIABLE = "PARKOUR_GYM_TORCH_THREADS"
+
+
+def _count(variable: str) -> int | None:
+    """The variable's thread count (default 1; ``None`` for 0: the library's default).
+
+    Raises:
+        ValueError: naming the variable and its value when it is not an integer >= 0.
+    """
+    text = os.environ.get(variable, "1").strip()
+    try:
+        value = int(text)
+    except ValueError:
+        value = -1
+    if value < 0:
+        raise ValueError(f"{variable} must be an integer >= 0 (0: the library's default), got "
+                         f"{text!r}")
+    return value or None
+
+
+def blas_threads() -> int | None:
+    """BLAS threads of the planners' linear algebra (``None``: the BLAS library's default)."""
+    return _count(BLAS_VARIABLE)
+
+
+def torch_threads() -> int | None:
+    """torch intra-op threads of the project's training and evaluation (``None``: torch's)."""
+    return _count(TORCH_VARIABLE)
+
+
+@functools.cache
+def _controller():
+    from threadpoolctl import ThreadpoolController
+
+    return ThreadpoolController()
+
+
+@contextlib.contextmanager
+def limited_blas():
+    """Run the block with :func:`blas_threads` BLAS threads (no change for ``None``)."""
+    count = blas_threads()
+    if count is None:
+        yield
+        return
+    with _controller().limit(limits=count, user_api="blas"):
+        yield
+
+
+def set_torch_threads() -> None:
+    """Set torch's intra-op threads to :func:`torch_threads` (no change for ``None``)."""
+    count = torch_threads()
+    if count is not None:
+        import torch
+
+        torch.set_num_threads(count)
