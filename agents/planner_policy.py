@@ -15,7 +15,7 @@ treats a planner and a learned policy alike.
   ``xi_{k+1} = xi*_{k+1} + K_{k+1} (x_k - x*_k)`` (the Riccati gains of
   :attr:`planners.PlanResult.gains`), checked to fly by the system's step. The default, 0,
   re-solves at every impact: on the climb the law is poor near its last impacts, whose optimum
-  lies near the rebound's boundary (measured in ``docs/planner-policy.md``).
+  lies near the rebound's boundary (measured in ``docs/mpc-feedback.md``).
 * ``mode="robust_receding_horizon"`` (policy name ``"robust-mpc"``): the same re-planning, then
   the tail is planned against the impact noise the environment's system declares
   (``system.noise_input``: the ParkourBot's energy, the juggler's restitution; its standard
@@ -78,7 +78,7 @@ POLICY_NAMES = {"planner": "open_loop", "mpc": "receding_horizon",
                 "robust-mpc": "robust_receding_horizon"}
 
 #: mpc's default ``replan_threshold``: the feedback law between re-solves while the state is
-#: within this of the plan's prediction (m, m/s; docs/planner-policy.md).
+#: within this of the plan's prediction (m, m/s; docs/mpc-feedback.md).
 DEFAULT_REPLAN_THRESHOLD = 0.0
 #: Levenberg-Marquardt steps of robust-mpc's scenario plan from the task's own start (setup).
 SETUP_ITERATIONS = 50

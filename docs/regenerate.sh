@@ -28,6 +28,9 @@ done
 # docs/planner-policy.md: the planner policies' costs and decision times.
 python -m agents.measure --tasks bounce climb juggle-walk juggle-height > docs/planner-policy.md
 
+# docs/mpc-feedback.md: mpc re-solving at every impact against following its plan's gains.
+python docs/examples/mpc_feedback.py > docs/mpc-feedback.md
+
 # docs/crash-rates.md: how often episodes crash per env version (random policy, planners on -v2).
 python -m agents.crash_rates > docs/crash-rates.md
 

@@ -182,11 +182,20 @@ def test_a_climb_step_whose_heights_overflow_is_refused():
     assert done.returncode == 2 and done.stderr.count("\n") == 1 and "h must be finite" in done.stderr
 
 
-def test_bench_plan_refuses_a_long_climb_beyond_memory_before_timing_anything():
-    done = _console("parkour-bench-plan", "--long", "100000")
-    assert done.returncode == 2, done.stderr
-    assert done.stderr.startswith("parkour-bench-plan: error: --long 100000: method 'gauss-newton' needs")
-    assert done.stderr.count("\n") == 1 and done.stdout == ""
+def test_bench_plan_refuses_a_long_climb_beyond_memory_before_timing_anything(monkeypatch, capsys):
+    """The Riccati Gauss-Newton plans 100000 impacts in about 0.7 GiB; with 256 MiB available
+    the benchmark's --long refuses it before timing anything."""
+    import planners
+    from planners import bench
+
+    monkeypatch.setenv("OPENBLAS_NUM_THREADS", "1")  # no re-execution
+    monkeypatch.setattr(planners, "available_memory", lambda: 2**28)
+    with pytest.raises(SystemExit) as stop:
+        bench.main(["--long", "100000"])
+    out = capsys.readouterr()
+    assert stop.value.code == 2 and out.out == ""
+    assert out.err.startswith("parkour-bench-plan: error: --long 100000: method 'gauss-newton' needs")
+    assert out.err.count("\n") == 1
 
 
 # --- the newcomer's findings: --help ------------------------------------------------------------
