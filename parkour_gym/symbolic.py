@@ -474,6 +474,39 @@ class SymbolicSystem(HybridImpactSystem):
             raise NotImplementedError(f"{self.spec.name} has no closed-form impact time")
         return self._kernels.step_jax(*x, *u, *self._P)
 
+    def checked_jax_step(self):
+        """``(step, P)``: ``step(x (n,), u (M,), P (p,)) -> (code, T, x_minus (n,), x_plus (n,))``
+        on JAX arrays, the generated ``step_checked_jax`` kernel
+        (:mod:`parkour_gym.codegen.jax_kernels`) with the failure codes of :meth:`step_batch`,
+        and this system's parameters ``P`` in the specification's order.
+
+        Raises:
+            ValueError: one line, where the system has no JAX kernel (an integrated flight, a
+                guard of degree above 2 in ``t``, a subclass that flies its own way).
+        """
+        cls = type(self)
+        if any(getattr(cls, method) is not getattr(SymbolicSystem, method)
+               for method in ("step", "_fly", "_impact")):
+            raise ValueError(f"{self.spec.name}: {cls.__name__} flies or impacts its own way, so "
+                             "the kernels printed from its definition are not its step; no JAX "
+                             "kernel")
+        if not getattr(self._kernels, "JAX_STEP", False):
+            raise ValueError(f"{self.spec.name} has no JAX kernel: "
+                             f"{getattr(self._kernels, 'JAX_UNSUPPORTED', 'not generated')}")
+        kernel, n, M, p = self._kernels.step_checked_jax, self.state_dim, len(self.input_names), \
+            len(self._P)
+
+        def step(x, u, P):
+            import jax
+
+            # XLA folds constant parameters into other roundings (a division by g becomes a
+            # product by 1/g): the barrier keeps them operands, as in the numba kernels.
+            P = jax.lax.optimization_barrier(P)
+            return kernel(*(x[i] for i in range(n)), *(u[i] for i in range(M)),
+                          *(P[i] for i in range(p)))
+
+        return step, np.array(self._P, dtype=float)
+
     def torch_step(self, x: list, u: list):
         """One flight and impact on torch tensors (no checks): ``(duration, x_plus list)``.
 

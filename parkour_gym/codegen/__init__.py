@@ -11,7 +11,8 @@ kernels, in layers that import only downward:
 * one backend a module: :mod:`~parkour_gym.codegen.numpy_kernels` (scalar and batched, the
   fallback), :mod:`~parkour_gym.codegen.numba_kernels` (compiled with ``@njit``, the whole step,
   the planner's linearization and adjoint, the fused vector step),
-  :mod:`~parkour_gym.codegen.autograd` (torch and JAX steps), and
+  :mod:`~parkour_gym.codegen.autograd` (torch and JAX steps without checks),
+  :mod:`~parkour_gym.codegen.jax_kernels` (the checked JAX step of the JAX environments), and
   :mod:`~parkour_gym.codegen.integrated` (a flight given by its vector field);
 * :mod:`~parkour_gym.codegen.roots`: the exact first crossing of a polynomial guard;
   :mod:`~parkour_gym.codegen.integrator`: the compiled DOP853 with event location of an
@@ -38,7 +39,10 @@ arrays, scalars are Python floats):
 * guard-only systems also ``guard(X, U, t, P)`` and ``guard_rate(X, U, t, P)`` along the flight;
 * closed-form systems also ``step_torch(x..., u..., p...) -> (T, [x_plus...])`` on torch
   tensors and ``step_jax`` on JAX arrays, without the checks (the autograd peers of
-  ``parkour-bench-plan``).
+  ``parkour-bench-plan``);
+* closed-form and quadratic-guard systems also ``step_checked_jax(x..., u..., p...) -> (code,
+  T, x_minus (n,), x_plus (n,))`` on JAX scalars, with the failure codes (``JAX_STEP`` says
+  whether a module has it).
 """
 
 from __future__ import annotations
@@ -64,6 +68,7 @@ def generate_sources(spec, controls: tuple[str, ...]) -> tuple[str, str]:
 
     from parkour_gym.codegen.autograd import autograd_source
     from parkour_gym.codegen.derivation import derive, equations_of
+    from parkour_gym.codegen.jax_kernels import jax_source
     from parkour_gym.codegen.numba_kernels import numba_source
     from parkour_gym.codegen.numpy_kernels import numpy_source
     from parkour_gym.codegen.printers import Writer
@@ -82,7 +87,8 @@ def generate_sources(spec, controls: tuple[str, ...]) -> tuple[str, str]:
             "state (q1**2 + q2**2 - R**2, not sqrt(q1**2 + q2**2) - R), give the duration in "
             "closed form, or the flight as flow=[f(x)...] (integrated, with event location)")
     gen = Writer(sp, d.constants)
-    numpy_module = numpy_source(d, gen) + "\n\n" + autograd_source(d, gen)
+    numpy_module = (numpy_source(d, gen) + "\n\n" + autograd_source(d, gen) + "\n\n"
+                    + jax_source(d, gen))
     return numpy_module, numba_source(d, gen)
 
 

@@ -61,7 +61,8 @@ def integrated_sources(spec, controls: tuple[str, ...]) -> tuple[str, str]:
                  f"FLIGHT_MESSAGES = {flight_messages!r}\n",
                  f"IMPACT_MESSAGES = {tuple((r, msg) for r, _, msg in eqs.impact_conditions)!r}\n",
                  f"CONTROLS = {tuple(controls)!r}\nHAS_DURATION = False\nINTEGRATED = True\n"
-                 f"NO_IMPACT = {code_of[miss]}\n"]
+                 f"NO_IMPACT = {code_of[miss]}\n",
+                 "JAX_STEP = False\nJAX_UNSUPPORTED = 'its flight is integrated (Equations.flow)'\n"]
     numba_out = [numba_kernels.PREAMBLE + f"\nN_STATE, N_INPUT, N_PARAM = {n}, {M}, {len(params)}\n"
                  f"NO_IMPACT = {code_of[miss]}\n"]
     xs, us, ps = ([str(v) for v in group] for group in (x, u, params))

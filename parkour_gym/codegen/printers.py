@@ -154,10 +154,16 @@ class Writer:
                     lines.append(f"        if not ({each}):")
                     lines.append(f"            return {label}, {result}")
 
-    def batch_stage(self, items, tag, lines, checks: list) -> list[str]:
+    def batch_stage(self, items, tag, lines, checks: list, backend: str = "numpy") -> list[str]:
         """Append a stage's lines computing every row; each check's mask is appended to
-        ``checks`` as ``(code, name)``. Returns the printed outputs of the stage."""
-        pr = self.np_printer
+        ``checks`` as ``(code, name)``. Returns the printed outputs of the stage.
+
+        ``backend`` ``"numpy"``: on ``(B,)`` columns (``_zero`` and ``B`` defined ahead);
+        ``"jax"``: on one row of JAX scalars (``jax.numpy``, vectorized by ``jax.vmap``; the
+        guard's crossing by :func:`parkour_gym.jax.roots.first_crossing_quadratic`).
+        """
+        pr = self.jax_printer if backend == "jax" else self.np_printer
+        lib = "jax.numpy" if backend == "jax" else "numpy"
         pending, items = self._stage(items, tag)
         emit = self._emitter(pending, lines, pr)
         outputs = []
@@ -170,14 +176,18 @@ class Writer:
                 checks.append((label, name))
             elif kind == "root":
                 *coefficients, t_max = (pr.doprint(item) for item in e)
-                lines.append("    _coefficients = numpy.array((" + ", ".join(
-                    f"({c}) + _zero" for c in coefficients) + ",)).T")
-                lines.append(f"    _t_max = ({t_max}) + _zero")
-                rows = [f"_coefficients[_r, {i}]" for i in range(len(coefficients))]
-                lines.append(f"    T = numpy.array([{_crossing_call(rows, '_t_max[_r]')} "
-                             "for _r in range(B)])")
+                if backend == "jax":
+                    padded = ["0.0"] * (3 - len(coefficients)) + coefficients
+                    lines.append(f"    T = _first_crossing_quadratic({', '.join(padded)}, {t_max})")
+                else:
+                    lines.append("    _coefficients = numpy.array((" + ", ".join(
+                        f"({c}) + _zero" for c in coefficients) + ",)).T")
+                    lines.append(f"    _t_max = ({t_max}) + _zero")
+                    rows = [f"_coefficients[_r, {i}]" for i in range(len(coefficients))]
+                    lines.append(f"    T = numpy.array([{_crossing_call(rows, '_t_max[_r]')} "
+                                 "for _r in range(B)])")
                 name = f"_c{len(checks)}"
-                lines.append(f"    {name} = ~numpy.isnan(T)")
+                lines.append(f"    {name} = ~{lib}.isnan(T)")
                 checks.append((label, name))
             else:
                 outputs = [f"{tag}_out{i}" for i in range(len(e))]
@@ -185,7 +195,7 @@ class Writer:
                           for name, item in zip(outputs, e, strict=True)]
                 if kind == "finite":
                     name = f"_c{len(checks)}"
-                    lines.append(f"    {name} = " + " & ".join(f"numpy.isfinite({o})" for o in outputs))
+                    lines.append(f"    {name} = " + " & ".join(f"{lib}.isfinite({o})" for o in outputs))
                     checks.append((label, name))
         return outputs
 

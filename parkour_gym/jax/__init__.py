@@ -1,0 +1,37 @@
+"""JAX environments of every registered id, printed from the systems' definitions (``jax`` extra).
+
+``env, params = parkour_gym.jax.make("ParkourBot-Climb-v2")`` gives the functional twin of
+``gym.make("ParkourBot-Climb-v2")`` (:class:`~parkour_gym.jax.env.ImpactFuncEnv`): Gymnasium's
+functional API and gymnax's ``reset``/``step``, for ``jax.jit``, ``jax.vmap`` and ``lax.scan``.
+:func:`vector_env` wraps it as a Gymnasium vector environment. Float64 when
+``jax_enable_x64`` is on (then equal to the Gymnasium env to rounding), float32 otherwise.
+``docs/jax.md`` is the manual.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from parkour_gym.jax.env import EnvParams, EnvState, ImpactFuncEnv, make_func_env
+
+__all__ = ["EnvParams", "EnvState", "ImpactFuncEnv", "make", "vector_env"]
+
+
+def make(env_id: str, **kwargs: Any) -> tuple[ImpactFuncEnv, EnvParams]:
+    """``(env, params)`` of a registered id; ``kwargs`` are ``gym.make``'s (``energy_noise``,
+    ``start_noise``, ``penalty``, ...).
+
+    Raises:
+        ValueError: one line, for an id whose system has no JAX kernel (an integrated flight).
+    """
+    return make_func_env(env_id, **kwargs)
+
+
+def vector_env(env_id: str, num_envs: int, **kwargs: Any):
+    """A :class:`gymnasium.envs.functional_jax_env.FunctionalJaxVectorEnv` of ``num_envs``
+    copies of the functional twin of ``env_id`` (JAX arrays in and out; next-step autoreset,
+    Gymnasium's default). For clients that need a Gymnasium vector env."""
+    from gymnasium.envs.functional_jax_env import FunctionalJaxVectorEnv
+
+    env, _ = make_func_env(env_id, **kwargs)
+    return FunctionalJaxVectorEnv(env, num_envs)

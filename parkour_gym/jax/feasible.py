@@ -1,0 +1,119 @@
+"""The feasible-action map of :mod:`parkour_gym.feasible` in JAX, for the ``-v2`` environments.
+
+The same search (:mod:`parkour_gym.codegen.feasible_source`, documented in
+:mod:`parkour_gym.feasible`) with the same constants and the same arithmetic, written for
+``jit`` and ``vmap``: every grid point, completion and lookahead probe is flown at once
+(``vmap`` over the system's checked JAX step) where the numba loop stops at the first that
+flies, and the longest feasible run and the sectioning rounds are selected with ``jnp.where``.
+The result does not depend on that order, so the intervals and the mapped actions are the
+numba kernel's, to the step's rounding.
+"""
+
+from __future__ import annotations
+
+import itertools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+
+class FeasibleMap:
+    """``map(x (n,), base (M,), nxt (M,), look (), a (m,), P) -> (chosen (m,), box (m, 2))``, the
+    fractions of the range the unit action ``a`` maps to and each component's feasible
+    interval (NaN: none), of one state (``P`` the system's parameters); built from a
+    :class:`parkour_gym.feasible.FeasibleActions` (its constants) and the system's checked JAX
+    step."""
+
+    def __init__(self, feasible, step):
+        (lin, low, high, mirror, side, grid, complete, probe, sections, rounds,
+         margin) = feasible._constants
+        self.m = len(low)
+        self.lin = tuple(int(i) for i in lin)
+        self.low, self.high = jnp.asarray(low), jnp.asarray(high)
+        self.mirror = tuple(None if np.isnan(v) else float(v) for v in mirror)
+        self.side = tuple(int(s) for s in side)
+        self.grid = np.asarray(grid)
+        self.complete = np.asarray(complete)
+        self.probe = jnp.asarray(probe)
+        self.sections, self.rounds, self.margin = int(sections), int(rounds), float(margin)
+        self.step = step
+
+    def _inputs(self, x, base, F):
+        """The full inputs of the fractions ``F (m,)`` at ``x`` (mirrored where the mode is)."""
+        u = base
+        for j in range(self.m):
+            a = self.low[j] + F[j] * (self.high[j] - self.low[j])
+            if self.mirror[j] is not None:
+                a = jnp.where(x[self.side[j]] > 0, a, self.mirror[j] - a)
+            u = u.at[self.lin[j]].set(a)
+        return u
+
+    def _flies(self, x, base, nxt, look, F, P):
+        """Whether the fractions ``F (m,)`` fly the coming impact and, with ``look``, leave the
+        next one flyable by some probe."""
+        code, _, _, xp = self.step(x, self._inputs(x, base, F), P)
+        next_ok = jax.vmap(lambda q: self.step(xp, self._inputs(xp, nxt, q), P)[0] == 0)(self.probe)
+        return (code == 0) & (~look | next_ok.any())
+
+    def _any_completion(self, x, base, nxt, look, chosen, j, t, P):
+        """``(S,)``: for each value ``t[s]`` of component ``j``, whether some completion of the
+        later components on the grid flies (the earlier ones at ``chosen``)."""
+        m = self.m
+        rest = list(itertools.product(self.complete, repeat=m - 1 - j)) or [()]
+        tails = jnp.asarray(rest, dtype=float).reshape(len(rest), m - 1 - j)
+
+        def row(ts, tail):
+            return jnp.concatenate([chosen[:j], ts[None], tail])
+
+        F = jax.vmap(lambda ts: jax.vmap(lambda tail: row(ts, tail))(tails))(t)
+        flies = jax.vmap(jax.vmap(lambda f: self._flies(x, base, nxt, look, f, P)))(F)
+        return flies.any(axis=1)
+
+    def __call__(self, x, base, nxt, look, a, P):
+        G = len(self.grid)
+        cell = 1.0 / (G - 1)
+        S = self.sections
+        chosen = jnp.zeros(self.m)
+        box = jnp.full((self.m, 2), jnp.nan)
+        empty = jnp.zeros((), bool)
+        unit = 0.5 * (jnp.clip(a, -1.0, 1.0) + 1.0)
+        grid = jnp.asarray(self.grid)
+        for j in range(self.m):
+            ok = self._any_completion(x, base, nxt, look, chosen, j, grid, P)
+
+            def longest(carry, g_ok):
+                best, best_start, start, g = carry
+                start = jnp.where(g_ok, start, g + 1)
+                longer = g_ok & (g - start + 1 > best)
+                return (jnp.where(longer, g - start + 1, best),
+                        jnp.where(longer, start, best_start), start, g + 1), None
+
+            (best, best_start, _, _), _ = jax.lax.scan(longest, (0, -1, 0, 0), ok)
+            none = empty | (best == 0)
+            ends = jnp.stack([grid[jnp.maximum(best_start, 0)],
+                              grid[jnp.maximum(best_start + best - 1, 0)]])
+            at_edge = jnp.stack([best_start == 0, best_start + best == G])
+            inward = jnp.asarray([-1.0, 1.0])  # the bad side of each end: below, above
+
+            def section(_, bracket, j=j, chosen=chosen):
+                good, bad = bracket  # (2,) each: both ends at once
+                step = (bad - good) / (S + 1)
+                t = good[:, None] + step[:, None] * jnp.arange(1, S + 1)
+                okf = jax.vmap(lambda ts: self._any_completion(x, base, nxt, look, chosen, j, ts,
+                                                               P))(t)
+                run = jnp.argmin(jnp.concatenate([okf, jnp.zeros((2, 1), bool)], axis=1), axis=1)
+                new_bad = jnp.where(run == S, bad, good + step * (run + 1))
+                return good + step * run, new_bad
+
+            good, _ = jax.lax.fori_loop(0, self.rounds, section, (ends, ends + inward * cell))
+            moved = good - inward * self.margin
+            ends = jnp.where(at_edge, ends, moved)
+            ends = [ends[0], ends[1]]
+            crossed = ends[0] > ends[1]
+            middle = 0.5 * (ends[0] + ends[1])
+            lo, hi = jnp.where(crossed, middle, ends[0]), jnp.where(crossed, middle, ends[1])
+            box = box.at[j].set(jnp.where(none, jnp.nan, jnp.stack([lo, hi])))
+            chosen = chosen.at[j].set(jnp.where(none, unit[j], lo + unit[j] * (hi - lo)))
+            empty = none
+        return chosen, box

@@ -1,0 +1,208 @@
+"""The JAX kernels and functional environments (parkour_gym.jax) against the numba/numpy step
+and the Gymnasium environments, in float64."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+jax = pytest.importorskip("jax")
+jax.config.update("jax_enable_x64", True)
+import jax.numpy as jnp  # noqa: E402
+
+import parkour_gym.jax as pj  # noqa: E402
+from parkour_gym.codegen.roots import first_crossing_quadratic  # noqa: E402
+from parkour_gym.jax.roots import first_crossing_quadratic as jax_crossing  # noqa: E402
+from parkour_gym.plugins import import_system  # noqa: E402
+from parkour_gym.systems import twins  # noqa: E402,F401  (registers the guard-only twins)
+from parkour_gym.tasks import make_task  # noqa: E402
+from tests.shipped import ENV_IDS, TASK_IDS  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _own_system_task():
+    """The README's own system (``docs/examples/own_system.py``), imported as ``--import`` does."""
+    import_system(str(ROOT / "docs" / "examples" / "own_system.py"))
+    return "ball-apex"
+
+
+KERNEL_TASKS = (*TASK_IDS, *twins.TWINS)
+
+
+def _random_rows(task, rng, B):
+    """States and inputs about the task's own: its start and the post-impact states of its
+    guess, perturbed, and inputs about its guess; some rows fail (every code is exercised)."""
+    system = task.system
+    traj_x = [np.asarray(task.x0, float)]
+    x = list(task.x0)
+    for k in range(1, task.n_impacts + 1):
+        try:
+            _, _, x = system.step(k, x, system.impact_inputs(k, task.initial_guess[k - 1]))
+        except Exception:
+            break
+        traj_x.append(np.asarray(x))
+    X = np.array([traj_x[i] for i in rng.integers(0, len(traj_x), B)])
+    X = X * (1 + 0.2 * rng.standard_normal(X.shape)) + 0.05 * rng.standard_normal(X.shape)
+    U = np.array([system.impact_inputs(k, task.initial_guess[k - 1])
+                  for k in rng.integers(1, task.n_impacts + 1, B)], dtype=float)
+    U = U * (1 + 0.3 * rng.standard_normal(U.shape)) + 0.1 * rng.standard_normal(U.shape)
+    wide = slice(3, B // 4)  # far from the guess: the conditions fail
+    U[wide] = 3 * U[wide] + 3 * rng.standard_normal(U[wide].shape)
+    X[:3, 0] = [np.nan, np.inf, -np.inf]  # non-finite inputs
+    return X, U
+
+
+@pytest.mark.parametrize("name", [*KERNEL_TASKS, "own-system"])
+def test_the_jax_step_equals_the_compiled_step_with_its_failure_codes(name):
+    task = make_task(_own_system_task() if name == "own-system" else name)
+    system = task.system
+    rng = np.random.default_rng(7)
+    X, U = _random_rows(task, rng, 400)
+    T, X_minus, X_plus, code = system.step_batch(X, U)
+    kernel, P = system.checked_jax_step()
+    step = jax.jit(jax.vmap(kernel, in_axes=(0, 0, None)))
+    jcode, jT, jXm, jXp = (np.asarray(v) for v in step(jnp.asarray(X), jnp.asarray(U), P))
+    np.testing.assert_array_equal(jcode, code)
+    ok = code == 0
+    assert ok.sum() > 20 and (~ok).sum() > 3, (name, np.unique(code, return_counts=True))
+    assert len(np.unique(code)) >= 2
+    np.testing.assert_allclose(jT[ok], T[ok], rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(jXm[ok], X_minus[ok], rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(jXp[ok], X_plus[ok], rtol=1e-12, atol=1e-12)
+
+
+def test_the_quadratic_crossing_equals_the_numba_functions():
+    rng = np.random.default_rng(3)
+    rows = rng.standard_normal((3000, 4))
+    rows[:, 2] = -np.abs(rows[:, 2])         # below at take-off
+    rows[:, 3] = 2 * np.abs(rows[:, 3])
+    rows[:500, 0] = 0.0                      # lines
+    rows[500:700, 2] = -1e-12                # just below
+    rows[700:800, 3] = -1.0                  # t_max <= 0
+    rows[800:900, 2] = np.abs(rows[800:900, 2])  # above at take-off
+    want = np.array([first_crossing_quadratic(*r) for r in rows])
+    got = np.asarray(jax.jit(jax.vmap(jax_crossing))(*(jnp.asarray(rows[:, i]) for i in range(4))))
+    np.testing.assert_array_equal(np.isnan(got), np.isnan(want))
+    np.testing.assert_allclose(got[~np.isnan(want)], want[~np.isnan(want)], rtol=1e-15, atol=0)
+    assert (~np.isnan(want)).sum() > 500
+
+
+class _Draws:
+    """A stand-in for the Gymnasium env's ``np_random`` that returns given normal draws."""
+
+    def __init__(self, draws):
+        self.draws = list(draws)
+
+    def standard_normal(self, size=None):
+        value = self.draws.pop(0)
+        return np.asarray(value) if size is not None else float(value)
+
+
+def _compare_episodes(env_id, episodes=4, seed=0, **kwargs):
+    """Run the Gymnasium env and the JAX twin on the same actions and noise draws."""
+    genv = gym.make(env_id, **kwargs).unwrapped
+    fenv, params = pj.make(env_id, **kwargs)
+    transition = jax.jit(fenv.transition)
+    reward = jax.jit(fenv.reward)
+    observe = jax.jit(fenv.observation)
+    initial = jax.jit(fenv.initial)
+    rng = np.random.default_rng(seed)
+    key = jax.random.PRNGKey(seed)
+    n = genv.task.system.state_dim
+    steps = 0
+    for _ in range(episodes):
+        key, k0 = jax.random.split(key)
+        state = initial(k0, params)
+        start_draw = np.asarray(jax.random.normal(k0, (n,), dtype=jnp.float64))
+        genv.reset(seed=int(rng.integers(1 << 30)))
+        genv.np_random = _Draws([start_draw])
+        obs, _ = genv.reset()
+        np.testing.assert_allclose(np.asarray(state.x), genv._state, rtol=1e-12, atol=1e-12)
+        np.testing.assert_array_equal(np.asarray(observe(state)), obs)
+        done = False
+        while not done:
+            a = genv.action_space.sample() if rng.random() < 0.7 else np.zeros(genv.action_space.shape,
+                                                                                  np.float32)
+            key, kt = jax.random.split(key)
+            genv.np_random = _Draws([float(jax.random.normal(kt, dtype=jnp.float64))])
+            obs, r, done, _, info = genv.step(a)
+            nxt = transition(state, jnp.asarray(a), kt, params)
+            jr = float(reward(state, jnp.asarray(a), nxt, kt, params))
+            assert jr == pytest.approx(r, rel=1e-12, abs=1e-12), (env_id, steps)
+            assert bool(nxt.done) == done and int(nxt.failure) == info["failure"]
+            np.testing.assert_allclose(np.asarray(nxt.x), info["state"], rtol=1e-12, atol=1e-12)
+            assert float(nxt.stage_cost) == pytest.approx(info["stage_cost"], rel=1e-12, abs=1e-14)
+            jobs = np.asarray(observe(nxt))
+            np.testing.assert_allclose(jobs, obs, rtol=2e-7, atol=1e-12)
+            state = nxt
+            steps += 1
+    return steps
+
+
+#: The ids whose -v2 feasible map takes the longest to compile (m = 2, or a twin of a fast one).
+SLOW_IDS = {"Hopper-Stones-v2", "Juggler-v2", "Juggler-Height-v2", "ParkourBot-BounceTerminal-v2"}
+
+
+@pytest.mark.parametrize("env_id", [pytest.param(e, marks=pytest.mark.slow) if e in SLOW_IDS else e
+                                    for e in sorted(ENV_IDS)])
+def test_the_jax_env_equals_the_gymnasium_env(env_id):
+    assert _compare_episodes(env_id, episodes=3) >= 3
+
+
+def test_the_jax_env_equals_the_gymnasium_env_under_noise():
+    noise = {"start_noise": 0.01, "energy_noise": 0.02}
+    assert _compare_episodes("ParkourBot-Climb-v2", episodes=3, seed=1, **noise) >= 10
+    assert _compare_episodes("ParkourBot-Bounce-v1", episodes=3, seed=2, **noise) >= 3
+
+
+def test_jit_vmap_over_4096_envs_and_scan_over_an_episode():
+    env, params = pj.make("ParkourBot-Climb-v1")
+    B = 4096
+    keys = jax.random.split(jax.random.PRNGKey(0), B)
+    obs, state = jax.jit(jax.vmap(env.reset, in_axes=(0, None)))(keys, params)
+    assert obs.shape == (B, *env.observation_space.shape) and obs.dtype == jnp.float32
+    step = jax.jit(jax.vmap(env.step, in_axes=(0, 0, 0, None)))
+    actions = jax.random.uniform(jax.random.PRNGKey(1), (B, 1), minval=0.3, maxval=1.2)
+    obs2, state2, reward, done, info = step(keys, state, actions, params)
+    assert reward.shape == (B,) and done.dtype == jnp.bool_ and np.isfinite(np.asarray(reward)).all()
+
+    # One episode in lax.scan with the planner's controls: the return is -J.
+    from planners import plan
+
+    task = make_task("climb")
+    result = plan(task, method="gauss-newton")
+    genv = gym.make("ParkourBot-Climb-v1").unwrapped
+    genv.reset(seed=0)
+    acts = []
+    for xi in result.x:
+        acts.append(genv.action_from_inputs(xi, genv._state))
+        genv.step(acts[-1])
+
+    def body(carry, a):
+        s, key = carry
+        key, k = jax.random.split(key)
+        nxt = env.transition(s, a, k, params)
+        return (nxt, key), env.reward(s, a, nxt, k, params)
+
+    s0 = env.initial(jax.random.PRNGKey(0), params)
+    _, rewards = jax.jit(lambda s: jax.lax.scan(body, (s, jax.random.PRNGKey(2)),
+                                                jnp.asarray(np.array(acts))))(s0)
+    assert -float(rewards.sum()) == pytest.approx(result.cost, rel=1e-9)
+
+
+def test_the_gymnasium_vector_wrapper_steps():
+    venv = pj.vector_env("ParkourBot-Bounce-v1", 8)
+    obs, _ = venv.reset(seed=0)
+    assert obs.shape == (8, *venv.single_observation_space.shape)
+    obs, reward, terminated, truncated, info = venv.step(jnp.zeros((8, 1)))
+    assert reward.shape == (8,) and np.isfinite(np.asarray(reward)).all()
+
+
+def test_an_integrated_flight_is_refused_in_one_line():
+    with pytest.raises(ValueError, match=r"no JAX kernel: its flight is integrated") as err:
+        pj.make("ParkourBot-Climb-v0", drag=0.1)
+    assert "\n" not in str(err.value)
