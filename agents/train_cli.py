@@ -20,7 +20,7 @@ import yaml
 
 from agents import runs
 from agents.hyperparameters import ALGOS
-from agents.train import VEC_ENVS, TrainConfig, TrainingInterrupted, train
+from agents.train import VEC_ENVS, TrainConfig, TrainingInterrupted, default_run_name, train
 from parkour_gym.cli import ArgumentParser, fail, task_id, tasks_help
 
 
@@ -75,6 +75,12 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--timesteps", type=int, default=None,
                         help="env steps (default: n_timesteps of the hyperparameter file)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the agent, its envs and its evaluations")
+    parser.add_argument("--seeds", nargs="+", default=None, metavar="SEEDS",
+                        help="train one agent per seed (a range 0-31, or a list 0 1 2) into "
+                             "OUT/seed-<s>; with --backend jax all at once (vmapped)")
+    parser.add_argument("--backend", default="sb3", choices=("sb3", "jax"),
+                        help="sb3 (stable-baselines3, default) or jax (PPO with the environment "
+                             "under one jit, seeds vmapped: agents/jax_ppo.py; the jax extra)")
     parser.add_argument("--n-envs", type=int, default=None, help="training envs (default: the file's)")
     parser.add_argument("--vec-env", default="dummy", choices=VEC_ENVS,
                         help="how the training envs run: in this process (dummy) or one process "
@@ -136,6 +142,11 @@ def main(argv: list[str] | None = None) -> None:
             checkpoint_every=args.checkpoint_every, resume=args.resume,
             allow_pickle=args.allow_pickle, env_version=args.env_version,
         )
+        if args.seeds is not None or args.backend == "jax":
+            folders = _train_seeds(config, args)
+            for folder in folders:
+                _report(folder)
+            return
         folder = train(config)
     except TrainingInterrupted as exc:
         for sig in (signal.SIGINT, signal.SIGTERM):  # the run is saved: nothing to interrupt
@@ -147,6 +158,32 @@ def main(argv: list[str] | None = None) -> None:
         raise SystemExit(130) from None
     except (ValueError, FileExistsError) as exc:
         fail("parkour-train", str(exc))
+    _report(folder)
+
+
+def _train_seeds(config: TrainConfig, args) -> list:
+    """``--seeds`` (and ``--backend jax``): one run folder per seed under ``--out``."""
+    import dataclasses
+    from pathlib import Path
+
+    from agents.jax_ppo import parse_seeds, train_seeds
+    from parkour_gym.files import new_folder
+
+    if args.seeds is not None and args.seed != 0:
+        raise ValueError("give --seed or --seeds, not both")
+    seeds = parse_seeds(args.seeds if args.seeds is not None else [str(args.seed)])
+    if args.backend == "jax":
+        return train_seeds(config, seeds)
+    if config.resume is not None:
+        raise ValueError("--seeds does not take --resume (resume each seed's folder)")
+    out = Path(config.out) if config.out is not None else Path("runs") / default_run_name(
+        config.task, config.algo, seeds[0])
+    new_folder(out, config.force, kind="seeds")
+    return [train(dataclasses.replace(config, seed=seed, out=str(out / f"seed-{seed}")))
+            for seed in seeds]
+
+
+def _report(folder) -> None:
     summary = json.loads((folder / runs.SUMMARY_FILE).read_text())
     resumed = f" (resumed {len(summary['resumed'])}x)" if summary.get("resumed") else ""
     print(f"{folder}: {summary['task']} {summary['algo']} seed {summary['seed']}: "

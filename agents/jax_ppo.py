@@ -1,0 +1,476 @@
+"""PPO in JAX, the environment and the agent in one ``jit``, vectorized over seeds with ``vmap``.
+
+``parkour-train --backend jax --seeds 0-31`` trains one PPO agent per seed at once on the
+functional twin of the task's environment (:mod:`parkour_gym.jax`), in PureJaxRL's single-file
+design: the rollout of ``n_envs`` environments for ``n_steps`` impacts, the generalized
+advantage estimate and ``n_epochs`` of minibatch updates are one function of a seed's state,
+``jax.lax.scan`` runs the updates and ``jax.vmap`` runs the seeds side by side.
+
+The algorithm is stable-baselines3's PPO as a hyperparameter file configures it: the file's
+entry (:func:`agents.train.resolve`, RL Zoo's format) is read by SB3 itself (an SB3 ``PPO`` is
+built from it on the Gymnasium env), and the JAX agent takes every setting from that model, so
+the two read a file the same way: the MlpPolicy's separate policy and value networks
+(``net_arch``, ``activation_fn``, orthogonal initialization with SB3's gains, a
+state-independent ``log_std`` from ``log_std_init``), Adam with ``eps = 1e-5`` and the learning
+rate and clip range schedules sampled where SB3 samples them (``1 - env steps / total`` after
+each rollout), per-minibatch advantage normalization, the clipped surrogate, the unclipped value
+loss, the entropy bonus, global gradient-norm clipping, and actions sampled unbounded and
+clipped to the action space before the step. ``--hyperparams`` overrides work as for SB3. What
+the JAX agent does not do is refused in one line before any work (``use_sde``, ``target_kl``,
+``clip_range_vf``, a buffer that ``batch_size`` does not divide, ...).
+
+The environment is the training env of the SB3 run: the version's keywords, the file's
+``env_kwargs`` and action mode (``AgentActions``: actions in ``[-1, 1]`` rescaled onto the
+mode's range) and ``ScaleReward`` (training rewards times the scale), in float64
+(``jax_enable_x64``); the networks are float32, as SB3's.
+
+Each seed's run folder is an SB3 run folder: the trained weights are loaded into that SB3 model
+and saved by :func:`agents.runs.save_run` (``model.zip`` read without unpickling), the final
+evaluation is SB3's ``evaluate_policy`` on the Gymnasium evaluation env (the same
+``final_eval_cost`` as an SB3 run's), and ``learning_curve.npz`` holds the mean training episode
+return (unscaled) after each update. So ``parkour-eval`` and ``parkour-compare`` read them as SB3
+runs. Why not rejax (the pure-JAX RL library): its environments are gymnax's, and gymnax pins
+``gymnasium < 1.4``, so the ``jax`` extra would downgrade a core dependency.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import re
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+#: The SB3 PPO settings the JAX agent mirrors, and the values it needs of the others.
+REFUSED = {"use_sde": False, "target_kl": None, "clip_range_vf": None, "sde_sample_freq": -1}
+
+#: The activations the JAX networks have, by SB3's ``activation_fn`` class name.
+ACTIVATIONS = {"Tanh": "tanh", "ReLU": "relu", "ELU": "elu", "LeakyReLU": "leaky_relu"}
+
+LEARNING_CURVE_FILE = "learning_curve.npz"
+
+
+def parse_seeds(values: list[str]) -> list[int]:
+    """``["0-31"]`` or ``["0", "1", "2"]`` (or ``"0,1,2"``) as a sorted list of distinct seeds.
+
+    Raises:
+        ValueError: one line naming the entry that is not a seed or a range.
+    """
+    seeds: list[int] = []
+    for value in values:
+        for part in str(value).split(","):
+            part = part.strip()
+            match = re.fullmatch(r"(\d+)(?:-(\d+))?", part)
+            if not match:
+                raise ValueError(f"--seeds: {part!r} is not a seed or a range such as 0-31")
+            lo, hi = int(match[1]), int(match[2] if match[2] is not None else match[1])
+            if hi < lo:
+                raise ValueError(f"--seeds: the range {part!r} is empty (write low-high)")
+            if hi - lo >= 4096:
+                raise ValueError(f"--seeds: {part!r} has {hi - lo + 1} seeds; at most 4096 at once")
+            seeds += range(lo, hi + 1)
+    if not seeds:
+        raise ValueError("--seeds: give at least one seed")
+    return sorted(set(seeds))
+
+
+@dataclass(frozen=True)
+class Settings:
+    """The SB3 PPO's settings the JAX agent runs with (read from a built SB3 model)."""
+
+    n_envs: int
+    n_steps: int
+    batch_size: int
+    n_epochs: int
+    gamma: float
+    gae_lambda: float
+    ent_coef: float
+    vf_coef: float
+    max_grad_norm: float
+    normalize_advantage: bool
+    pi: tuple[int, ...]
+    vf: tuple[int, ...]
+    activation: str
+    log_std_init: float
+    ortho_init: bool
+    num_updates: int
+    learning_rates: tuple[float, ...]
+    clip_ranges: tuple[float, ...]
+    action_low: tuple[float, ...]
+    action_high: tuple[float, ...]
+    reward_scale: float
+
+
+def settings_of(model, timesteps: int, n_envs: int, reward_scale: float) -> Settings:
+    """:class:`Settings` of an SB3 ``PPO`` ``model`` for ``timesteps`` env steps on ``n_envs``
+    envs; ``ValueError`` (one line) for what the JAX agent does not do."""
+    for name, wanted in REFUSED.items():
+        value = getattr(model, name, wanted)
+        if value != wanted and not (name == "clip_range_vf" and value is None):
+            raise ValueError(f"--backend jax: PPO's {name} = {value!r} is not in the JAX agent "
+                             f"(leave it at {wanted!r}, or train with --backend sb3)")
+    policy = model.policy
+    kw = model.policy_kwargs
+    arch = kw.get("net_arch", dict(pi=[64, 64], vf=[64, 64]))
+    if isinstance(arch, list):
+        arch = dict(pi=arch, vf=arch)
+    activation = policy.activation_fn.__name__
+    if activation not in ACTIVATIONS:
+        raise ValueError(f"--backend jax: activation_fn {activation} is not in the JAX agent; "
+                         f"use one of {', '.join(ACTIVATIONS)}")
+    if type(policy.features_extractor).__name__ != "FlattenExtractor":
+        raise ValueError("--backend jax: only the MlpPolicy's flatten features extractor is in the "
+                         "JAX agent")
+    rollout = model.n_steps * n_envs
+    if rollout % model.batch_size:
+        raise ValueError(f"--backend jax: batch_size {model.batch_size} must divide n_steps x n_envs "
+                         f"= {rollout} (SB3 takes a short last minibatch; the JAX agent does not)")
+    updates = math.ceil(timesteps / rollout)
+    progress = [1.0 - min((u + 1) * rollout, updates * rollout) / timesteps for u in range(updates)]
+    space = model.action_space
+    return Settings(
+        n_envs=n_envs, n_steps=model.n_steps, batch_size=model.batch_size,
+        n_epochs=model.n_epochs, gamma=float(model.gamma), gae_lambda=float(model.gae_lambda),
+        ent_coef=float(model.ent_coef), vf_coef=float(model.vf_coef),
+        max_grad_norm=float(model.max_grad_norm),
+        normalize_advantage=bool(model.normalize_advantage),
+        pi=tuple(arch["pi"]), vf=tuple(arch["vf"]), activation=ACTIVATIONS[activation],
+        log_std_init=float(kw.get("log_std_init", 0.0)), ortho_init=bool(kw.get("ortho_init", True)),
+        num_updates=updates,
+        learning_rates=tuple(float(model.lr_schedule(p)) for p in progress),
+        clip_ranges=tuple(float(model.clip_range(p)) for p in progress),
+        action_low=tuple(float(v) for v in space.low), action_high=tuple(float(v) for v in space.high),
+        reward_scale=float(reward_scale))
+
+
+# -- the networks ---------------------------------------------------------------------------
+
+
+def init_params(key, settings: Settings, obs_dim: int, act_dim: int) -> dict:
+    """The MlpPolicy's weights, float32, ``W`` shaped ``(in, out)``: orthogonal with SB3's gains
+    (``sqrt 2`` hidden, 0.01 the action head, 1 the value head), zero biases (or PyTorch's
+    default initialization without ``ortho_init``)."""
+    import jax
+    import jax.numpy as jnp
+
+    def layer(key, n_in, n_out, gain):
+        if settings.ortho_init:
+            w = jax.nn.initializers.orthogonal(gain)(key, (n_in, n_out), jnp.float32)
+            return {"w": w, "b": jnp.zeros(n_out, jnp.float32)}
+        k1, k2 = jax.random.split(key)
+        bound = 1.0 / math.sqrt(n_in)
+        return {"w": jax.random.uniform(k1, (n_in, n_out), jnp.float32, -bound, bound),
+                "b": jax.random.uniform(k2, (n_out,), jnp.float32, -bound, bound)}
+
+    def mlp(key, sizes):
+        keys = jax.random.split(key, max(len(sizes), 1))
+        dims = (obs_dim, *sizes)
+        return [layer(keys[i], dims[i], dims[i + 1], math.sqrt(2)) for i in range(len(sizes))]
+
+    k_pi, k_vf, k_a, k_v = jax.random.split(key, 4)
+    last_pi = settings.pi[-1] if settings.pi else obs_dim
+    last_vf = settings.vf[-1] if settings.vf else obs_dim
+    return {"pi": mlp(k_pi, settings.pi), "vf": mlp(k_vf, settings.vf),
+            "action": layer(k_a, last_pi, act_dim, 0.01), "value": layer(k_v, last_vf, 1, 1.0),
+            "log_std": jnp.full(act_dim, settings.log_std_init, jnp.float32)}
+
+
+def _forward(params: dict, obs, activation: str):
+    """``(mean, value)`` of float32 observations ``(..., obs_dim)``."""
+    import jax
+    import jax.numpy as jnp
+
+    act = getattr(jax.nn, activation) if activation != "tanh" else jnp.tanh
+    h = obs
+    for lay in params["pi"]:
+        h = act(h @ lay["w"] + lay["b"])
+    mean = h @ params["action"]["w"] + params["action"]["b"]
+    h = obs
+    for lay in params["vf"]:
+        h = act(h @ lay["w"] + lay["b"])
+    value = (h @ params["value"]["w"] + params["value"]["b"])[..., 0]
+    return mean, value
+
+
+def _log_prob(mean, log_std, action):
+    import jax.numpy as jnp
+
+    z = (action - mean) / jnp.exp(log_std)
+    return jnp.sum(-0.5 * z * z - log_std - 0.5 * math.log(2 * math.pi), axis=-1)
+
+
+def to_sb3_state_dict(params: dict) -> dict[str, np.ndarray]:
+    """The JAX weights under the names of SB3's ``ActorCriticPolicy.state_dict()`` (``weight``
+    shaped ``(out, in)``, as ``torch.nn.Linear`` holds it)."""
+    out = {"log_std": np.asarray(params["log_std"])}
+    for net in ("pi", "vf"):
+        name = "policy_net" if net == "pi" else "value_net"
+        for i, lay in enumerate(params[net]):
+            out[f"mlp_extractor.{name}.{2 * i}.weight"] = np.asarray(lay["w"]).T
+            out[f"mlp_extractor.{name}.{2 * i}.bias"] = np.asarray(lay["b"])
+    for head, name in (("action", "action_net"), ("value", "value_net")):
+        out[f"{name}.weight"] = np.asarray(params[head]["w"]).T
+        out[f"{name}.bias"] = np.asarray(params[head]["b"])
+    return out
+
+
+# -- training -------------------------------------------------------------------------------
+
+
+def make_trainer(env, env_params, settings: Settings):
+    """``(init(key) -> carry, run(carry, lrs, clips) -> (carry, curve))`` of one seed, for
+    ``jax.vmap`` over seeds: ``run`` does ``len(lrs)`` updates (``lax.scan``) and returns the
+    mean unscaled return of the training episodes that ended in each (NaN where none did)."""
+    import jax
+    import jax.numpy as jnp
+    import optax
+
+    s = settings
+    obs_dim = env.observation_space.shape[0]
+    act_dim = env.action_space.shape[0]
+    low, high = jnp.asarray(s.action_low), jnp.asarray(s.action_high)
+    # AgentActions: the policy acts in [-1, 1], rescaled onto the env's action range.
+    env_low = jnp.asarray(env.action_space.low, jnp.float64)
+    env_high = jnp.asarray(env.action_space.high, jnp.float64)
+    optimizer = optax.chain(optax.clip_by_global_norm(s.max_grad_norm),
+                            optax.inject_hyperparams(optax.adam)(learning_rate=1.0, eps=1e-5))
+    reset = jax.vmap(env.reset, in_axes=(0, None))
+    step = jax.vmap(env.step, in_axes=(0, 0, 0, None))
+    minibatches = s.n_steps * s.n_envs // s.batch_size
+
+    def init(key):
+        k_params, k_env, key = jax.random.split(key, 3)
+        params = init_params(k_params, s, obs_dim, act_dim)
+        obs, state = reset(jax.random.split(k_env, s.n_envs), env_params)
+        zeros = jnp.zeros(s.n_envs)
+        return (params, optimizer.init(params), state, obs, key, zeros)
+
+    def env_action(a):
+        a = jnp.clip(a, low, high).astype(jnp.float64)
+        return env_low + (env_high - env_low) * ((a - low) / (high - low))
+
+    def rollout_step(carry, _):
+        params, state, obs, key, running = carry
+        key, k_act, k_env = jax.random.split(key, 3)
+        mean, value = _forward(params, obs, s.activation)
+        action = mean + jnp.exp(params["log_std"]) * jax.random.normal(k_act, mean.shape)
+        logp = _log_prob(mean, params["log_std"], action)
+        obs2, state2, reward, done, _ = step(jax.random.split(k_env, s.n_envs), state,
+                                             env_action(action), env_params)
+        running = running + reward
+        finished = jnp.where(done, running, jnp.nan)
+        running = jnp.where(done, 0.0, running)
+        record = (obs, action, logp, (s.reward_scale * reward).astype(jnp.float32), value, done,
+                  finished)
+        return (params, state2, obs2, key, running), record
+
+    def loss_fn(params, batch, clip):
+        obs, action, old_logp, adv, ret = batch
+        mean, value = _forward(params, obs, s.activation)
+        logp = _log_prob(mean, params["log_std"], action)
+        if s.normalize_advantage:
+            adv = (adv - adv.mean()) / (adv.std(ddof=1) + 1e-8)
+        ratio = jnp.exp(logp - old_logp)
+        surrogate = jnp.minimum(adv * ratio, adv * jnp.clip(ratio, 1 - clip, 1 + clip))
+        entropy = jnp.sum(0.5 + 0.5 * math.log(2 * math.pi) + params["log_std"])
+        return (-surrogate.mean() - s.ent_coef * entropy
+                + s.vf_coef * jnp.mean((ret - value) ** 2))
+
+    grad_fn = jax.grad(loss_fn)
+
+    def update(carry, schedule):
+        lr, clip = schedule
+        params, opt_state, state, obs, key, running = carry
+        (params, state, obs, key, running), traj = jax.lax.scan(
+            rollout_step, (params, state, obs, key, running), None, s.n_steps)
+        t_obs, t_act, t_logp, t_rew, t_val, t_done, finished = traj
+        _, last_value = _forward(params, obs, s.activation)
+
+        def gae(carry, x):
+            next_adv, next_value = carry
+            reward, value, done = x
+            live = 1.0 - done.astype(jnp.float32)
+            delta = reward + s.gamma * next_value * live - value
+            adv = delta + s.gamma * s.gae_lambda * live * next_adv
+            return (adv, value), adv
+
+        _, advantages = jax.lax.scan(gae, (jnp.zeros(s.n_envs), last_value),
+                                     (t_rew, t_val, t_done), reverse=True)
+        returns = advantages + t_val
+        flat = jax.tree.map(lambda a: a.reshape(s.n_steps * s.n_envs, *a.shape[2:]),
+                            (t_obs, t_act, t_logp, advantages, returns))
+        clipping, adam = opt_state
+        opt_state = (clipping, adam._replace(hyperparams={**adam.hyperparams, "learning_rate": lr}))
+
+        def epoch(carry, _):
+            params, opt_state, key = carry
+            key, k_perm = jax.random.split(key)
+            order = jax.random.permutation(k_perm, s.n_steps * s.n_envs)
+            batches = jax.tree.map(
+                lambda a: a[order].reshape(minibatches, s.batch_size, *a.shape[1:]), flat)
+
+            def minibatch(carry, batch):
+                params, opt_state = carry
+                grads = grad_fn(params, batch, clip)
+                updates, opt_state = optimizer.update(grads, opt_state, params)
+                return (optax.apply_updates(params, updates), opt_state), None
+
+            (params, opt_state), _ = jax.lax.scan(minibatch, (params, opt_state), batches)
+            return (params, opt_state, key), None
+
+        (params, opt_state, key), _ = jax.lax.scan(epoch, (params, opt_state, key), None,
+                                                   s.n_epochs)
+        count = jnp.sum(~jnp.isnan(finished))
+        mean_return = jnp.where(count > 0, jnp.nansum(finished) / jnp.maximum(count, 1), jnp.nan)
+        return (params, opt_state, state, obs, key, running), mean_return
+
+    def run(carry, lrs, clips):
+        return jax.lax.scan(update, carry, (lrs, clips))
+
+    return init, run
+
+
+def train_seeds(config, seeds: list[int], log=None) -> list[Path]:
+    """Train PPO with the JAX backend for every seed of ``seeds`` at once; one run folder per
+    seed, ``<out>/seed-<s>``. ``config`` is an :class:`agents.train.TrainConfig` (its ``seed``
+    ignored); progress goes to ``log`` (a text stream; stderr by default) and to
+    ``<out>/train.log``.
+
+    Raises:
+        ValueError: one line, for a setting the JAX agent does not take, before any work.
+    """
+    from agents import runs
+    from agents.train import default_run_name, resolve
+    from parkour_gym.files import new_folder
+
+    if config.algo != "ppo":
+        raise ValueError(f"--backend jax trains ppo; got --algo {config.algo}")
+    for name, value, default in (("--resume", config.resume, None),
+                                 ("--warm-start", config.warm_start, None),
+                                 ("--vec-env", config.vec_env, "dummy"),
+                                 ("--tensorboard", config.tensorboard, False)):
+        if value != default:
+            raise ValueError(f"--backend jax does not take {name}")
+    resolved = [resolve(_with_seed(config, seed)) for seed in seeds]
+    out = (Path(config.out) if config.out is not None
+           else Path("runs") / default_run_name(config.task, "ppo-jax", seeds[0]))
+    runs.check_output(out, config.force)
+    folders = [out / f"seed-{seed}" for seed in seeds]
+    first = resolved[0]
+    try:
+        import jax
+    except ImportError as exc:
+        raise ValueError('--backend jax needs jax: pip install "parkour-gym[jax]"') from exc
+    jax.config.update("jax_enable_x64", True)
+    import parkour_gym.jax as pj
+
+    model, eval_env = _sb3_model(first)
+    settings = settings_of(model, first["timesteps"], first["n_envs"], first["reward_scale"])
+    env, env_params = pj.make(first["env_id"], **first["env_kwargs"])
+    new_folder(out, config.force, kind="seeds")
+    log_file = (out / "train.log").open("a")
+    stream = log or sys.stderr
+
+    def say(text: str) -> None:
+        for target in (stream, log_file):
+            print(text, file=target, flush=True)
+
+    say(f"parkour-train --backend jax: {len(seeds)} seeds of PPO on {first['env_id']}, "
+        f"{settings.num_updates} updates of {settings.n_steps} x {settings.n_envs} env steps, "
+        f"device {jax.devices()[0].platform}")
+    init, run = make_trainer(env, env_params, settings)
+    start = time.perf_counter()
+    keys = jax.vmap(jax.random.PRNGKey)(np.asarray(seeds, dtype=np.uint32))
+    carry = jax.jit(jax.vmap(init))(keys)
+    runner = jax.jit(jax.vmap(run, in_axes=(0, None, None)))
+    lrs = np.asarray(settings.learning_rates, np.float32)
+    clips = np.asarray(settings.clip_ranges, np.float32)
+    chunk = max(1, settings.num_updates // 20)
+    curves = []
+    for begin in range(0, settings.num_updates, chunk):
+        end = min(begin + chunk, settings.num_updates)
+        carry, curve = runner(carry, lrs[begin:end], clips[begin:end])
+        curves.append(np.asarray(curve))
+        steps = end * settings.n_steps * settings.n_envs
+        last = curves[-1][:, -1]
+        latest = np.nanmedian(last) if np.isfinite(last).any() else math.nan
+        say(f"  {steps}/{settings.num_updates * settings.n_steps * settings.n_envs} env steps per "
+            f"seed, {time.perf_counter() - start:.1f} s, median over seeds of the mean training "
+            f"episode return {latest:.4g}")
+    wall = time.perf_counter() - start
+    curves = np.concatenate(curves, axis=1)
+    params = carry[0]
+    env_steps = settings.num_updates * settings.n_steps * settings.n_envs
+    for i, (folder, res) in enumerate(zip(folders, resolved, strict=True)):
+        one = jax.tree.map(lambda a, i=i: np.asarray(a[i]), params)
+        _save_seed(folder, res, one, curves[i], env_steps, wall, len(seeds), eval_env)
+        say(f"  {folder}: final evaluation cost "
+            f"{json.loads((folder / runs.SUMMARY_FILE).read_text())['final_eval_cost']:.4g}")
+    eval_env.close()
+    log_file.close()
+    return folders
+
+
+def _with_seed(config, seed: int):
+    import dataclasses
+
+    return dataclasses.replace(config, seed=seed)
+
+
+def _sb3_model(resolved: dict):
+    """An SB3 PPO built from the resolved entry on the Gymnasium training env (the file read
+    as SB3 reads it), and the evaluation env."""
+    import functools
+
+    import stable_baselines3
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from agents import runs
+    from agents.train import make_vec_env, sb3_kwargs
+    from parkour_gym.threads import set_torch_threads
+
+    set_torch_threads()
+    train_env = make_vec_env(resolved, None)
+    kwargs = sb3_kwargs("ppo", resolved["hyperparameters"], train_env.action_space.shape)
+    try:
+        model = stable_baselines3.PPO(resolved["hyperparameters"].get("policy", "MlpPolicy"),
+                                      train_env, seed=resolved["seed"], device="cpu", **kwargs)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"bad hyperparameters for ppo: {exc}") from exc
+    eval_env = DummyVecEnv([functools.partial(
+        runs.make_env, resolved["task"], resolved["eval_env_kwargs"], resolved["seed"] + 10_000)])
+    return model, eval_env
+
+
+def _save_seed(folder: Path, resolved: dict, params: dict, curve: np.ndarray, env_steps: int,
+               wall: float, n_seeds: int, eval_env) -> None:
+    """One seed's run folder: its weights in the SB3 model, SB3's final evaluation, the curve."""
+    import stable_baselines3
+    import torch
+    from stable_baselines3.common.evaluation import evaluate_policy
+
+    from agents import runs
+    from parkour_gym.files import atomic_path
+
+    model, _ = _sb3_model(resolved)
+    state = {k: torch.as_tensor(np.array(v)) for k, v in to_sb3_state_dict(params).items()}
+    model.policy.load_state_dict(state, strict=True)
+    model.num_timesteps = env_steps
+    folder = runs.new_run_folder(folder)
+    eval_env.seed(resolved["seed"] + 10_000)
+    returns, lengths = evaluate_policy(model, eval_env, resolved["n_eval_episodes"],
+                                       deterministic=True, return_episode_rewards=True, warn=False)
+    evaluations = {"timesteps": np.array([env_steps]), "results": np.array([returns]),
+                   "ep_lengths": np.array([lengths])}
+    with atomic_path(folder / LEARNING_CURVE_FILE) as tmp:
+        np.savez(tmp, mean_training_return=curve)
+    summary = {"task": resolved["task"], "algo": "ppo", "seed": int(resolved["seed"]),
+               "env_steps": env_steps, "wall_time": wall, "final_eval_cost": float(-np.mean(returns)),
+               "n_envs": resolved["n_envs"], "sb3_version": stable_baselines3.__version__,
+               "status": "complete", "backend": "jax", "seeds_trained_together": n_seeds}
+    runs.save_run(folder, model, {**resolved, "backend": "jax"}, summary, evaluations=evaluations)
+    model.get_env().close()

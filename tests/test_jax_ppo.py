@@ -1,0 +1,91 @@
+"""The JAX PPO backend (agents/jax_ppo.py): seeds, the SB3 network it mirrors, the run folders."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+jax = pytest.importorskip("jax")
+pytest.importorskip("optax")
+pytest.importorskip("stable_baselines3")
+jax.config.update("jax_enable_x64", True)
+
+from agents import jax_ppo, runs  # noqa: E402
+from agents.train import TrainConfig, resolve  # noqa: E402
+from agents.train_cli import main as train_main  # noqa: E402
+
+
+def test_seeds_are_ranges_or_lists():
+    assert jax_ppo.parse_seeds(["0-3"]) == [0, 1, 2, 3]
+    assert jax_ppo.parse_seeds(["2", "0", "1,5"]) == [0, 1, 2, 5]
+    for bad, match in ((["3-1"], "empty"), (["x"], "not a seed"), (["0-99999"], "at most")):
+        with pytest.raises(ValueError, match=match):
+            jax_ppo.parse_seeds(bad)
+
+
+@pytest.mark.parametrize("task", ["climb", "juggle"])
+def test_the_jax_network_is_the_sb3_policy_it_is_saved_as(task):
+    """Random JAX weights loaded into the SB3 MlpPolicy give the same mean action and value."""
+    import torch
+
+    resolved = resolve(TrainConfig(task=task, algo="ppo", timesteps=1000))
+    model, eval_env = jax_ppo._sb3_model(resolved)
+    settings = jax_ppo.settings_of(model, 1000, resolved["n_envs"], resolved["reward_scale"])
+    obs_dim, act_dim = model.observation_space.shape[0], model.action_space.shape[0]
+    params = jax_ppo.init_params(jax.random.PRNGKey(3), settings, obs_dim, act_dim)
+    params["log_std"] = params["log_std"] + 0.3  # not the initial value
+    state = {k: torch.as_tensor(np.array(v)) for k, v in jax_ppo.to_sb3_state_dict(params).items()}
+    model.policy.load_state_dict(state, strict=True)
+    obs = np.random.default_rng(0).standard_normal((50, obs_dim)).astype(np.float32)
+    mean, value = jax_ppo._forward(params, jax.numpy.asarray(obs), settings.activation)
+    with torch.no_grad():
+        dist = model.policy.get_distribution(torch.as_tensor(obs))
+        sb3_mean = dist.distribution.mean.numpy()
+        sb3_value = model.policy.predict_values(torch.as_tensor(obs)).numpy()[:, 0]
+        sb3_std = dist.distribution.stddev.numpy()
+    np.testing.assert_allclose(np.asarray(mean), sb3_mean, rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(np.asarray(value), sb3_value, rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(np.exp(np.asarray(params["log_std"])) * np.ones_like(sb3_mean),
+                               sb3_std, rtol=1e-6)
+    eval_env.close()
+
+
+def test_unsupported_settings_are_refused_before_any_work(tmp_path):
+    out = tmp_path / "runs"
+    with pytest.raises(SystemExit) as err:
+        train_main(["--backend", "jax", "--seeds", "0-1", "--timesteps", "512", "--out", str(out),
+                    "--hyperparams", "target_kl=0.01"])
+    assert err.value.code == 2 and not out.exists()
+    with pytest.raises(SystemExit):
+        train_main(["--backend", "jax", "--algo", "sac", "--out", str(out)])
+    assert not out.exists()
+
+
+def test_jax_seeds_write_sb3_run_folders_that_parkour_eval_reads(tmp_path, capsys):
+    out = tmp_path / "seeds"
+    train_main(["--task", "bounce", "--backend", "jax", "--seeds", "0", "1", "--timesteps", "1024",
+                "--out", str(out), "--n-eval-episodes", "1"])
+    printed = capsys.readouterr().out
+    assert "seed-0" in printed and "seed-1" in printed
+    assert (out / "train.log").read_text().count("env steps per seed") >= 1
+    costs = []
+    for seed in (0, 1):
+        folder = out / f"seed-{seed}"
+        summary = json.loads((folder / runs.SUMMARY_FILE).read_text())
+        assert summary["backend"] == "jax" and summary["seed"] == seed
+        assert summary["env_steps"] == 1024 and summary["status"] == "complete"
+        assert np.isfinite(summary["final_eval_cost"])
+        curve = np.load(folder / jax_ppo.LEARNING_CURVE_FILE)["mean_training_return"]
+        assert curve.shape == (2,)  # 1024 steps of 64 x 8 per update
+        model, config, _ = runs.load_run(folder)  # no unpickling
+        assert config["backend"] == "jax"
+        costs.append(summary["final_eval_cost"])
+    assert costs[0] != costs[1]  # the seeds differ
+    from agents.evaluate import main as eval_main
+
+    eval_out = tmp_path / "eval"
+    eval_main([str(out / "seed-0"), "--conditions", "nominal", "--out", str(eval_out),
+               "--no-figures", "--quiet"])
+    assert (eval_out / "evaluation.json").is_file()
