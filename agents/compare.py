@@ -591,8 +591,17 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--noise-algos", nargs="*", default=list(DEFAULT_NOISE_ALGOS),
                         help="algorithms also trained under the 'both' condition's noise, labelled "
                              f"<algo>-noise (default {' '.join(DEFAULT_NOISE_ALGOS)})")
-    parser.add_argument("--seeds", nargs="+", type=int, default=list(DEFAULT_SEEDS),
-                        help="training seeds: one agent per task, algorithm and seed")
+    parser.add_argument("--seeds", nargs="+", default=[str(s) for s in DEFAULT_SEEDS],
+                        help="training seeds: one agent per task, algorithm and seed (a list, or "
+                             "ranges such as 0-31)")
+    parser.add_argument("--backend", default="sb3", choices=("sb3", "jax"),
+                        help="jax: the crossover curve (agents/crossover.py): PPO seeds trained at "
+                             "once in JAX, every policy at every --noise-levels, bands over seeds")
+    parser.add_argument("--noise-levels", default=None, metavar="L0,L1,...",
+                        help="with --backend jax: the impact-noise stds (energy_noise), e.g. "
+                             "0,0.01,0.02,0.03,0.04,0.05")
+    parser.add_argument("--start-noise", type=float, default=0.0,
+                        help="with --backend jax: the start-state noise std at every level")
     parser.add_argument("--timesteps", type=int, default=None,
                         help="env steps per run (default: the hyperparameter files' n_timesteps)")
     parser.add_argument("--n-episodes", type=int, default=None,
@@ -631,10 +640,17 @@ def main(argv: list[str] | None = None) -> None:
                                 "start over with a new --study and --out instead")
     if args.heartbeat < 1:
         fail("parkour-compare", f"--heartbeat must be >= 1, got {args.heartbeat}")
+    try:
+        seeds = expand_seeds(args.seeds)
+    except ValueError as exc:
+        fail("parkour-compare", str(exc))
+    if args.backend == "jax" or args.noise_levels is not None:
+        _crossover(args, out, seeds, timesteps, n_episodes)
+        return
     previous = _catch_signals()
     try:
         results = compare(
-            out, args.tasks, args.algos, args.noise_algos, args.seeds, timesteps, n_episodes, args.conditions,
+            out, args.tasks, args.algos, args.noise_algos, seeds, timesteps, n_episodes, args.conditions,
             progress=show_progress(args.progress),
             force=args.force, log=lambda message: print(message, file=sys.stderr, flush=True),
             storage=args.storage, study=args.study, heartbeat=args.heartbeat,
@@ -658,6 +674,48 @@ def main(argv: list[str] | None = None) -> None:
         for sig, old in previous.items():
             signal.signal(sig, old)
     print(markdown_table(results), end="")
+
+
+def expand_seeds(values: list[str]) -> list[int]:
+    """``--seeds``: integers and ranges ``a-b``, in the order given (a repeat is refused later,
+    by :func:`check_settings`)."""
+    out = []
+    for value in values:
+        text = str(value)
+        if "-" in text.lstrip("-"):
+            from agents.jax_ppo import parse_seeds
+
+            out += parse_seeds([text])
+            continue
+        try:
+            out.append(int(text))
+        except ValueError:
+            raise ValueError(f"--seeds: {text!r} is not a seed or a range such as 0-31") from None
+    return out
+
+
+def _crossover(args, out: Path, seeds: list[int], timesteps, n_episodes: int) -> None:
+    """``--backend jax``: the crossover curve (:mod:`agents.crossover`)."""
+    from agents import crossover
+
+    if args.backend != "jax":
+        fail("parkour-compare", "--noise-levels needs --backend jax (the crossover curve)")
+    if args.noise_levels is None:
+        fail("parkour-compare", "--backend jax needs --noise-levels, e.g. 0,0.01,0.02,0.03,0.04,0.05")
+    for option, given in (("--storage", args.storage), ("--conditions", args.conditions),
+                          ("--env-version", args.env_version)):
+        if given is not None:
+            fail("parkour-compare", f"--backend jax does not take {option}")
+    try:
+        levels = crossover.parse_levels(args.noise_levels)
+        if len(set(seeds)) != len(seeds) or min(seeds) < 0:
+            raise ValueError("--seeds: give distinct seeds >= 0")
+        crossover.run(out, args.tasks, sorted(seeds), levels, timesteps, n_episodes,
+                      args.start_noise, force=args.force,
+                      log=lambda message: print(message, file=sys.stderr, flush=True))
+    except (ValueError, FileExistsError) as exc:
+        fail("parkour-compare", str(exc))
+    print((out / "crossover.md").read_text(), end="")
 
 
 if __name__ == "__main__":
