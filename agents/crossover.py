@@ -212,8 +212,9 @@ SETTINGS_FILE = "crossover-settings.json"
 def run(out: Path, tasks: list[str], seeds: list[int], levels: list[float], timesteps: int | None,
         n_episodes: int, start_noise: float, force: bool = False, log=None) -> dict:
     """The whole job: train (or reuse) the seeds of each task, fly every policy at every level,
-    write the results (:func:`write`). An ``out`` holding the same settings is resumed: a
-    task whose every seed has a complete run folder is not trained again."""
+    write the results (:func:`write`). An ``out`` trained with the same tasks, seeds and
+    timesteps is reused: a task whose every seed has a complete run folder is not trained again
+    (the levels, episodes and start noise may differ: the evaluation is flown anew)."""
     from agents.episodes import load_policies
     from agents.jax_ppo import train_seeds
     from agents.train import TrainConfig
@@ -225,17 +226,22 @@ def run(out: Path, tasks: list[str], seeds: list[int], levels: list[float], time
         raise ValueError(f"--start-noise must be a finite std >= 0, got {start_noise}")
     settings = {"tasks": list(tasks), "seeds": list(seeds), "noise_levels": list(levels),
                 "timesteps": timesteps, "n_episodes": n_episodes, "start_noise": start_noise}
+    training = {key: settings[key] for key in ("tasks", "seeds", "timesteps")}
     marker = out / SETTINGS_FILE
-    if not (marker.is_file() and json.loads(marker.read_text()) == settings and not force):
+    if not (marker.is_file() and json.loads(marker.read_text()) == training and not force):
         new_folder(out, force, kind="crossover")
-        atomic_write(marker, json.dumps(settings, indent=1) + "\n")
-    results = {}
+        atomic_write(marker, json.dumps(training, indent=1) + "\n")
+    # Every task's training first, then every evaluation: JAX's runtime once waited forever for a
+    # training that followed the planner policies' evaluation in the same process.
     for task in tasks:
         folder = out / task / "ppo-jax"
         complete = all((folder / f"seed-{s}" / "summary.json").is_file() for s in seeds)
         if not complete:
             train_seeds(TrainConfig(task=task, algo="ppo", timesteps=timesteps, out=str(folder),
                                     force=folder.exists(), eval_freq=0), seeds, log=None)
+    results = {}
+    for task in tasks:
+        folder = out / task / "ppo-jax"
         learned = load_policies([f"ppo={folder / f'seed-{s}'}" for s in seeds])
         flown = evaluate_levels(task, list(PLANNERS), learned, levels, n_episodes, 0, start_noise, log)
         band = bands(flown, levels)

@@ -59,9 +59,12 @@ def test_parkour_compare_backend_jax_writes_the_curve(tmp_path, capsys):
     assert set(result["bands"]) == {"planner", "mpc", "robust-mpc", "ppo"}
     assert result["bands"]["ppo"][0]["n"] == 2 and len(result["costs"]["ppo-s0"]) == 2
     assert (out / "crossover-bounce.png").stat().st_size > 1000
+    # the same training, more episodes: the seeds are reused, the evaluation flown anew
     main(["--backend", "jax", "--tasks", "bounce", "--seeds", "0-1", "--timesteps", "1024",
-          "--noise-levels", "0,0.02", "--n-episodes", "3", "--out", str(out)])  # resumes: no training
+          "--noise-levels", "0,0.02", "--n-episodes", "4", "--out", str(out)])
     assert "parkour-train" not in capsys.readouterr().err
+    result = json.loads((out / "evaluation.json").read_text())["tasks"]["bounce"]
+    assert len(result["costs"]["ppo-s0"][0]) == 4
 
 
 def test_the_crossover_options_are_refused_in_one_line(capsys):
