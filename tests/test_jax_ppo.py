@@ -63,11 +63,17 @@ def test_unsupported_settings_are_refused_before_any_work(tmp_path):
     assert not out.exists()
 
 
-def test_jax_seeds_write_sb3_run_folders_that_parkour_eval_reads(tmp_path, capsys):
+def test_jax_seeds_write_sb3_run_folders_that_parkour_eval_reads(tmp_path):
+    import subprocess
+    import sys
+
     out = tmp_path / "seeds"
-    train_main(["--task", "bounce", "--backend", "jax", "--seeds", "0", "1", "--timesteps", "1024",
-                "--out", str(out), "--n-eval-episodes", "1"])
-    printed = capsys.readouterr().out
+    # In a process of its own, as a user runs it (a test worker's earlier work stays out of it).
+    done = subprocess.run([sys.executable, "-m", "agents.train_cli", "--task", "bounce", "--backend",
+                           "jax", "--seeds", "0", "1", "--timesteps", "1024", "--out", str(out),
+                           "--n-eval-episodes", "1"], capture_output=True, text=True, timeout=900)
+    assert done.returncode == 0, done.stderr[-2000:]
+    printed = done.stdout
     assert "seed-0" in printed and "seed-1" in printed
     assert (out / "train.log").read_text().count("env steps per seed") >= 1
     costs = []
