@@ -34,8 +34,7 @@ def jax_source(d, gen) -> str:
     x, u, params, n = d.x, d.u, d.params, d.n
     nf = d.code_of["non_finite_input"]
     args = [str(v) for v in x + u + params]
-    lines = [f"def step_checked_jax({', '.join(args)}):", "    import functools  # noqa: F401",
-             "", "    import jax.numpy", ""]
+    lines = [f"def step_checked_jax({', '.join(args)}):", "    import jax.numpy", ""]
     if d.guard_only:
         lines.append("    from parkour_gym.jax.roots import first_crossing_quadratic as "
                      "_first_crossing_quadratic")
@@ -54,4 +53,6 @@ def jax_source(d, gen) -> str:
     lines.append("    return (code, T + _zero, jax.numpy.stack((" + ", ".join(
         f"_m{i}" for i in range(n)) + ",)), jax.numpy.stack((" + ", ".join(
         f"_p{i}" for i in range(n)) + ",)))")
+    if any("functools." in line for line in lines):  # sympy prints Max and Min as reduce
+        lines.insert(1, "    import functools")
     return "JAX_STEP = True\n\n\n" + "\n".join(lines) + "\n"
