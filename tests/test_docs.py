@@ -64,8 +64,8 @@ def test_the_measured_docs_are_not_older_than_the_code_they_measure():
 #: The pages a person writes (the rest of docs/ is written by ./run docs or names its command).
 HAND_WRITTEN = ("README.md", *(f"docs/{name}" for name in (
     "README.md", "agents.md", "benchmarks.md", "datasets.md", "environments.md",
-    "hyperparameters.md", "planners.md", "results.md", "robust-mpc.md", "safety.md", "sweeps.md",
-    "systems.md")))
+    "hyperparameters.md", "jax.md", "planners.md", "results.md", "robust-mpc.md", "safety.md",
+    "sweeps.md", "systems.md")))
 #: What docs/regenerate.sh (./run docs) writes.
 GENERATED = ("docs/bench-plan.md", "docs/bench-env.md", "docs/bench-startup.md",
              "docs/planner-policy.md", "docs/crash-rates.md", "docs/imitation.md",
@@ -85,6 +85,7 @@ ALLOWED_PHRASES = (
     r"flights?\s+of\s+1e-\d+ s",                # the impact-detection tests' inputs (systems.md)
     r"as\s+one\s+of\s+10 s",
     r"a 10\.2 ms flight",
+    r"\b95% (?:confidence )?(?:bootstrap )?(?:bands?|intervals?)",  # a band's coverage (crossover)
 )
 TAG = re.compile(r"\bmeasured\s+at\s+(?P<commit>[0-9a-f]{7,40}):\s+`[^`]+`")
 
