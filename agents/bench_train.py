@@ -19,15 +19,19 @@ from parkour_gym.cli import ArgumentParser, fail, task_id
 
 
 def main(argv: list[str] | None = None) -> None:
-    parser = ArgumentParser(prog="parkour-bench-train", description=__doc__.splitlines()[0])
+    parser = ArgumentParser(prog="parkour-bench-train",
+                            description="Many seeds of PPO in JAX against one stable-baselines3 "
+                                        "PPO run, in one process: wall times, their ratio, and "
+                                        "how many seeds come within --within of the planner.")
     parser.add_import_option()
-    parser.add_argument("--task", default="climb", type=task_id, metavar="TASK")
+    parser.add_argument("--task", default="climb", type=task_id, metavar="TASK",
+                        help="the task both train on (default climb)")
     parser.add_argument("--timesteps", type=int, default=200_000, help="env steps per agent")
     parser.add_argument("--seeds", type=int, default=32, help="JAX seeds trained at once")
     parser.add_argument("--within", type=float, default=2.0,
                         help="count the seeds whose cost is within this factor of the planner's")
     parser.add_argument("--out", required=True, help="a new folder for the runs and bench.json")
-    parser.add_argument("--force", action="store_true", help="replace --out if this project made it")
+    parser.add_force_option()
     args = parser.parse_args(argv)
     try:
         run(args)

@@ -205,7 +205,8 @@ COMMANDS = {"parkour-plan": "planners.cli", "parkour-paper": "planners.paper",
             "parkour-bench-plan": "planners.bench", "parkour-bench-env": "parkour_gym.bench",
             "parkour-train": "agents.train_cli", "parkour-eval": "agents.evaluate",
             "parkour-compare": "agents.compare", "parkour-imitate": "agents.imitation",
-            "parkour-dataset": "agents.datasets", "parkour-tune": "agents.tune"}
+            "parkour-dataset": "agents.datasets", "parkour-tune": "agents.tune",
+            "parkour-bench-train": "agents.bench_train"}
 
 #: What --help must not wait for (each costs from 0.3 s to several seconds to import).
 HEAVY = ("torch", "stable_baselines3", "sympy", "numba", "scipy.optimize", "matplotlib", "minari",

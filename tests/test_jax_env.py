@@ -12,6 +12,7 @@ import pytest
 jax = pytest.importorskip("jax")
 jax.config.update("jax_enable_x64", True)
 import jax.numpy as jnp  # noqa: E402
+from shipped import ENV_IDS, TASK_IDS  # noqa: E402
 
 import parkour_gym.jax as pj  # noqa: E402
 from parkour_gym.codegen.roots import first_crossing_quadratic  # noqa: E402
@@ -19,7 +20,6 @@ from parkour_gym.jax.roots import first_crossing_quadratic as jax_crossing  # no
 from parkour_gym.plugins import import_system  # noqa: E402
 from parkour_gym.systems import twins  # noqa: E402,F401  (registers the guard-only twins)
 from parkour_gym.tasks import make_task  # noqa: E402
-from tests.shipped import ENV_IDS, TASK_IDS  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 
