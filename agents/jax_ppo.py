@@ -407,9 +407,10 @@ def train_seeds(config, seeds: list[int], log=None) -> list[Path]:
     env_steps = settings.num_updates * settings.n_steps * settings.n_envs
     for i, (folder, res) in enumerate(zip(folders, resolved, strict=True)):
         one = jax.tree.map(lambda a, i=i: np.asarray(a[i]), params)
-        _save_seed(folder, res, one, curves[i], env_steps, wall, len(seeds), eval_env)
+        _save_seed(folder, res, one, curves[i], env_steps, wall, len(seeds), model, eval_env)
         say(f"  {folder}: final evaluation cost "
             f"{json.loads((folder / runs.SUMMARY_FILE).read_text())['final_eval_cost']:.4g}")
+    model.get_env().close()
     eval_env.close()
     log_file.close()
     return folders
@@ -447,7 +448,7 @@ def _sb3_model(resolved: dict):
 
 
 def _save_seed(folder: Path, resolved: dict, params: dict, curve: np.ndarray, env_steps: int,
-               wall: float, n_seeds: int, eval_env) -> None:
+               wall: float, n_seeds: int, model, eval_env) -> None:
     """One seed's run folder: its weights in the SB3 model, SB3's final evaluation, the curve."""
     import stable_baselines3
     import torch
@@ -456,7 +457,7 @@ def _save_seed(folder: Path, resolved: dict, params: dict, curve: np.ndarray, en
     from agents import runs
     from parkour_gym.files import atomic_path
 
-    model, _ = _sb3_model(resolved)
+    model.seed = resolved["seed"]  # the one SB3 model of the entry, each seed's weights in turn
     state = {k: torch.as_tensor(np.array(v)) for k, v in to_sb3_state_dict(params).items()}
     model.policy.load_state_dict(state, strict=True)
     model.num_timesteps = env_steps
@@ -473,4 +474,3 @@ def _save_seed(folder: Path, resolved: dict, params: dict, curve: np.ndarray, en
                "n_envs": resolved["n_envs"], "sb3_version": stable_baselines3.__version__,
                "status": "complete", "backend": "jax", "seeds_trained_together": n_seeds}
     runs.save_run(folder, model, {**resolved, "backend": "jax"}, summary, evaluations=evaluations)
-    model.get_env().close()
