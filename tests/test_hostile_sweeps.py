@@ -61,6 +61,12 @@ def stopped_cleanly(stderr: str, prog: str, name: str) -> None:
     assert last.startswith(f"{prog}: {name}: ") and "re-run the same command" in last, stderr
 
 
+def unit_files(units: Path) -> list[Path]:
+    """The evaluation units written whole (``glob`` also matches an atomic write's hidden
+    ``.<stem>.<pid>.tmp.json`` while it is being written)."""
+    return [p for p in units.glob("*.json") if not p.name.startswith(".")]
+
+
 def hold(folder: Path, prog: str) -> subprocess.Popen:
     """A live process holding ``folder``'s lock under the name ``prog``."""
     proc = subprocess.Popen(
@@ -203,23 +209,24 @@ def test_compare_signal_in_the_evaluation_units_keeps_them_and_resumes(tmp_path,
     args = (*EVAL_ONLY, "--n-episodes", "10", "--out", str(out))
     proc = start("agents.compare", *args)
     units = out / "units"
-    wait_for(lambda: len(list(units.glob("*.json"))) >= 2, proc, what="two evaluation units")
+    wait_for(lambda: len(unit_files(units)) >= 2, proc, what="two evaluation units")
     proc.send_signal(sig)
     time.sleep(0.05)
     proc.send_signal(sig)  # a second one never interrupts the exit
     _, stderr = proc.communicate(timeout=120)
     assert proc.returncode == 128 + sig, stderr
     stopped_cleanly(stderr, "parkour-compare", sig.name)
-    kept = {p.name: p.stat().st_mtime_ns for p in units.glob("*.json")}
+    kept = {p.name: p.stat().st_mtime_ns for p in unit_files(units)}
+    assert kept.keys() == {p.name for p in units.glob("*.json")}  # no write left half done
     assert 2 <= len(kept) < 6 and not (out / "table.md").exists()
     assert not (out / LOCK_FILE).exists()
-    for path in units.glob("*.json"):
+    for path in unit_files(units):
         json.loads(path.read_text())  # every kept unit whole
 
     done = run("agents.compare", *args)
     assert done.returncode == 0, done.stderr
     assert done.stderr.count("kept evaluate/bounce/") == len(kept)
-    assert {p.name: p.stat().st_mtime_ns for p in units.glob("*.json") if p.name in kept} == kept
-    assert len(list(units.glob("*.json"))) == 6
+    assert {p.name: p.stat().st_mtime_ns for p in unit_files(units) if p.name in kept} == kept
+    assert len(unit_files(units)) == 6
     job = json.loads((out / "compare.json").read_text())
     assert job["units_done_by_this_run"] == 6 - len(kept)

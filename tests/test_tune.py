@@ -77,6 +77,7 @@ def test_a_trial_imports_what_its_worker_imported(tmp_path, monkeypatch):
 
     settings = {"task": "climb", "algo": "ppo", "timesteps": 1000, "n_evaluations": 4, "n_eval_episodes": 1,
                 "seed": 3}
+    monkeypatch.setattr(plugins, "_IMPORTED", {})  # whatever this worker's other tests imported
     assert "--import" not in train_command(settings, {}, tmp_path / "run")
     monkeypatch.setitem(plugins._IMPORTED, "/elsewhere/my_system.py", plugins)
     command = train_command(settings, {}, tmp_path / "run")
