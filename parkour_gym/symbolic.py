@@ -481,8 +481,8 @@ class SymbolicSystem(HybridImpactSystem):
         and this system's parameters ``P`` in the specification's order.
 
         Raises:
-            ValueError: one line, where the system has no JAX kernel (an integrated flight, a
-                guard of degree above 2 in ``t``, a subclass that flies its own way).
+            ValueError: one line, for a subclass that flies or impacts its own way (its kernels
+                are not its step).
         """
         cls = type(self)
         if any(getattr(cls, method) is not getattr(SymbolicSystem, method)
@@ -490,9 +490,6 @@ class SymbolicSystem(HybridImpactSystem):
             raise ValueError(f"{self.spec.name}: {cls.__name__} flies or impacts its own way, so "
                              "the kernels printed from its definition are not its step; no JAX "
                              "kernel")
-        if not getattr(self._kernels, "JAX_STEP", False):
-            raise ValueError(f"{self.spec.name} has no JAX kernel: "
-                             f"{getattr(self._kernels, 'JAX_UNSUPPORTED', 'not generated')}")
         kernel, n, M, p = self._kernels.step_checked_jax, self.state_dim, len(self.input_names), \
             len(self._P)
 

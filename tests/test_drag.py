@@ -88,7 +88,10 @@ def test_drag_gradient_matches_finite_differences(drag, name, as_control, offset
     controls[:, 0] += np.array(offset)
     feasible(task.cost, controls)
     scale = max(1.0, float(np.abs(adjoint_gradient(linearize(task, controls))).max()))
-    assert feasible(check_gradient, task, controls, 1e-6) < 1e-6 * scale
+    # The adaptive integrator's cost is smooth only to ~1e-10 (its step sequence changes with
+    # the controls), so a difference step of 1e-6 sees 1e-4 of that noise (hypothesis found
+    # drag 0.244 on bounce); at 1e-4 the noise and the truncation are both ~1e-6.
+    assert feasible(check_gradient, task, controls, 1e-4) < 1e-6 * scale
 
 
 @settings(max_examples=20)

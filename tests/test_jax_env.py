@@ -15,9 +15,12 @@ import jax.numpy as jnp  # noqa: E402
 from shipped import ENV_IDS, TASK_IDS  # noqa: E402
 
 import parkour_gym.jax as pj  # noqa: E402
-from parkour_gym.codegen.roots import first_crossing_quadratic  # noqa: E402
+from parkour_gym.codegen.roots import first_crossing, first_crossing_quadratic  # noqa: E402
+from parkour_gym.definition import Equations, ImpactInput, Parameter, SystemSpec  # noqa: E402
+from parkour_gym.jax.roots import first_crossing as jax_first_crossing  # noqa: E402
 from parkour_gym.jax.roots import first_crossing_quadratic as jax_crossing  # noqa: E402
 from parkour_gym.plugins import import_system  # noqa: E402
+from parkour_gym.symbolic import SymbolicSystem  # noqa: E402
 from parkour_gym.systems import twins  # noqa: E402,F401  (registers the guard-only twins)
 from parkour_gym.tasks import make_task  # noqa: E402
 
@@ -56,12 +59,52 @@ def _random_rows(task, rng, B):
     return X, U
 
 
-@pytest.mark.parametrize("name", [*KERNEL_TASKS, "own-system"])
+def _bowl_equations(s):
+    """A ball in a circular bowl of radius ``R``: the guard ``|q|^2 - R^2`` is of degree 4 in
+    ``t`` along the flight; the impact reflects the velocity off the wall, kicked inward by ``u``."""
+    t = s.t
+    normal = (s.q1 / s.R, s.q2 / s.R)
+    outward = s.v1 * normal[0] + s.v2 * normal[1]
+    return Equations(flight=[s.q1 + s.v1 * t, s.q2 + s.v2 * t - s.g * t**2 / 2, s.v1, s.v2 - s.g * t],
+                     guard=s.q1**2 + s.q2**2 - s.R**2,
+                     impact_map=[s.q1, s.q2, *(v - ((1 + s.e) * outward + s.u) * n
+                                               for v, n in zip((s.v1, s.v2), normal, strict=True))],
+                     impact_conditions=[("not_outward", outward > 0, "the ball does not move into the wall")])
+
+
+BOWL = SystemSpec(name="bowl-jax", state=("q1", "q2", "v1", "v2"),
+                  inputs=(ImpactInput("u", "inward kick, m/s"), ImpactInput("e", "restitution", default=0.8)),
+                  parameters=(Parameter("g", 9.81, "m/s^2", "positive"), Parameter("R", 1.0, "m", "positive"),
+                              Parameter("max_flight_time", 1.0, "s", "positive")),
+                  equations=_bowl_equations, controls=("u",), noise_input="e")
+
+
+def _bowl_rows(rng, B):
+    """Take-offs inside the bowl, some thrown up too hard to reach the wall within 1 s."""
+    radius = np.sqrt(rng.uniform(0, 1, B))
+    angle = rng.uniform(0, 2 * np.pi, B)
+    X = np.column_stack([radius * np.cos(angle), radius * np.sin(angle), *rng.normal(0, 2, (2, B))])
+    X[: B // 4, 3] = np.abs(X[: B // 4, 3]) + 6.0
+    U = np.column_stack([rng.normal(0, 1, B), rng.uniform(0.5, 1.0, B)])
+    X[:3, 0] = [np.nan, np.inf, -np.inf]
+    return X, U
+
+
+#: The kernel cases beyond the tasks: an integrated flight (drag) and a guard of degree 4.
+OTHER_KERNELS = ("climb-drag", "bowl", "own-system")
+
+
+@pytest.mark.parametrize("name", [*KERNEL_TASKS, *OTHER_KERNELS])
 def test_the_jax_step_equals_the_compiled_step_with_its_failure_codes(name):
-    task = make_task(_own_system_task() if name == "own-system" else name)
-    system = task.system
     rng = np.random.default_rng(7)
-    X, U = _random_rows(task, rng, 400)
+    if name == "bowl":
+        system = SymbolicSystem(BOWL)
+        X, U = _bowl_rows(rng, 400)
+    else:
+        task = (make_task(_own_system_task()) if name == "own-system" else
+                make_task("climb", drag=0.1) if name == "climb-drag" else make_task(name))
+        system = task.system
+        X, U = _random_rows(task, rng, 400)
     T, X_minus, X_plus, code = system.step_batch(X, U)
     kernel, P = system.checked_jax_step()
     step = jax.jit(jax.vmap(kernel, in_axes=(0, 0, None)))
@@ -89,6 +132,33 @@ def test_the_quadratic_crossing_equals_the_numba_functions():
     np.testing.assert_array_equal(np.isnan(got), np.isnan(want))
     np.testing.assert_allclose(got[~np.isnan(want)], want[~np.isnan(want)], rtol=1e-15, atol=0)
     assert (~np.isnan(want)).sum() > 500
+
+
+@pytest.mark.parametrize("degree", [3, 4, 6])
+def test_the_polynomial_crossing_equals_the_numba_function(degree):
+    """Polynomials from known real roots (some with a leading 0 at run time, some constant),
+    against :func:`parkour_gym.codegen.roots.first_crossing`. Roots closer than 0.05 are left
+    out: there ``p`` is flat to rounding about the crossing (``p' ~ 1e-5``), and XLA's fused
+    arithmetic, evaluated without ``jit`` the same float as the Python function, may stop a
+    few hundred floats away, ``p`` evaluating to 0 at both."""
+    rng = np.random.default_rng(degree)
+    rows = []
+    while len(rows) < 1000:
+        roots = np.sort(rng.uniform(-1, 4, degree))
+        if np.diff(roots).min() > 0.05:
+            rows.append(np.poly(roots) * rng.choice([-1, 1]) * 10 ** rng.uniform(-3, 3))
+    C = np.array(rows)
+    C[::10, 0] = 0.0
+    C[5::37, :-1] = 0.0
+    t_max = rng.uniform(0.1, 5, len(C))
+    t_max[:20] = -1.0
+    want = np.array([first_crossing(c, t) for c, t in zip(C, t_max, strict=True)])
+    crossing = jax.jit(jax.vmap(lambda c, t: jax_first_crossing([c[i] for i in range(degree + 1)], t)))
+    got = np.asarray(crossing(jnp.asarray(C), jnp.asarray(t_max)))
+    np.testing.assert_array_equal(np.isnan(got), np.isnan(want))
+    found = ~np.isnan(want)
+    assert found.sum() > 400
+    np.testing.assert_allclose(got[found], want[found], rtol=1e-12, atol=0)
 
 
 class _Draws:
@@ -202,7 +272,8 @@ def test_the_gymnasium_vector_wrapper_steps():
     assert reward.shape == (8,) and np.isfinite(np.asarray(reward)).all()
 
 
-def test_an_integrated_flight_is_refused_in_one_line():
-    with pytest.raises(ValueError, match=r"no JAX kernel: its flight is integrated") as err:
-        pj.make("ParkourBot-Climb-v0", drag=0.1)
-    assert "\n" not in str(err.value)
+@pytest.mark.parametrize("env_id", ["ParkourBot-Bounce-v1",
+                                    pytest.param("ParkourBot-Climb-v2", marks=pytest.mark.slow)])
+def test_the_jax_env_with_an_integrated_flight_equals_the_gymnasium_env(env_id):
+    """With air drag every flight is integrated (DOP853 to the guard's event) in both."""
+    assert _compare_episodes(env_id, episodes=2, seed=3, drag=0.05, energy_noise=0.02) >= 3

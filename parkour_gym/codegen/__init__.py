@@ -40,9 +40,9 @@ arrays, scalars are Python floats):
 * closed-form systems also ``step_torch(x..., u..., p...) -> (T, [x_plus...])`` on torch
   tensors and ``step_jax`` on JAX arrays, without the checks (the autograd peers of
   ``parkour-bench-plan``);
-* closed-form and quadratic-guard systems also ``step_checked_jax(x..., u..., p...) -> (code,
-  T, x_minus (n,), x_plus (n,))`` on JAX scalars, with the failure codes (``JAX_STEP`` says
-  whether a module has it).
+* every system also ``step_checked_jax(x..., u..., p...) -> (code, T, x_minus (n,), x_plus
+  (n,))`` on JAX scalars, with the failure codes (closed-form, guard-only and integrated
+  flights; :mod:`~parkour_gym.codegen.jax_kernels`).
 """
 
 from __future__ import annotations

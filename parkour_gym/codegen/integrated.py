@@ -20,6 +20,7 @@ from __future__ import annotations
 from parkour_gym.codegen import feasible_source, numba_kernels
 from parkour_gym.codegen.derivation import dedup, equations_of
 from parkour_gym.codegen.integrator import integrator_source
+from parkour_gym.codegen.jax_kernels import integrated_jax_source
 from parkour_gym.codegen.numpy_kernels import PREAMBLE
 from parkour_gym.codegen.printers import Writer
 
@@ -62,7 +63,7 @@ def integrated_sources(spec, controls: tuple[str, ...]) -> tuple[str, str]:
                  f"IMPACT_MESSAGES = {tuple((r, msg) for r, _, msg in eqs.impact_conditions)!r}\n",
                  f"CONTROLS = {tuple(controls)!r}\nHAS_DURATION = False\nINTEGRATED = True\n"
                  f"NO_IMPACT = {code_of[miss]}\n",
-                 "JAX_STEP = False\nJAX_UNSUPPORTED = 'its flight is integrated (Equations.flow)'\n"]
+                 integrated_jax_source(gen, eqs, x, u, params, code_of)]
     numba_out = [numba_kernels.PREAMBLE + f"\nN_STATE, N_INPUT, N_PARAM = {n}, {M}, {len(params)}\n"
                  f"NO_IMPACT = {code_of[miss]}\n"]
     xs, us, ps = ([str(v) for v in group] for group in (x, u, params))

@@ -160,7 +160,7 @@ class Writer:
 
         ``backend`` ``"numpy"``: on ``(B,)`` columns (``_zero`` and ``B`` defined ahead);
         ``"jax"``: on one row of JAX scalars (``jax.numpy``, vectorized by ``jax.vmap``; the
-        guard's crossing by :func:`parkour_gym.jax.roots.first_crossing_quadratic`).
+        guard's crossing by :func:`parkour_gym.jax.roots.first_crossing`).
         """
         pr = self.jax_printer if backend == "jax" else self.np_printer
         lib = "jax.numpy" if backend == "jax" else "numpy"
@@ -177,8 +177,7 @@ class Writer:
             elif kind == "root":
                 *coefficients, t_max = (pr.doprint(item) for item in e)
                 if backend == "jax":
-                    padded = ["0.0"] * (3 - len(coefficients)) + coefficients
-                    lines.append(f"    T = _first_crossing_quadratic({', '.join(padded)}, {t_max})")
+                    lines.append(f"    T = _first_crossing(({', '.join(coefficients)},), {t_max})")
                 else:
                     lines.append("    _coefficients = numpy.array((" + ", ".join(
                         f"({c}) + _zero" for c in coefficients) + ",)).T")

@@ -22,7 +22,9 @@ def make(env_id: str, **kwargs: Any) -> tuple[ImpactFuncEnv, EnvParams]:
     ``start_noise``, ``penalty``, ...).
 
     Raises:
-        ValueError: one line, for an id whose system has no JAX kernel (an integrated flight).
+        ValueError: one line, for an id whose system has no kernels printed from its
+            definition (not a :class:`~parkour_gym.symbolic.SymbolicSystem`, or a subclass that
+            flies its own way).
     """
     return make_func_env(env_id, **kwargs)
 
