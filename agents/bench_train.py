@@ -3,7 +3,9 @@
 In one process, one after the other, on the same task, hyperparameter entry and env steps:
 one SB3 PPO run (:func:`agents.train.train`, seed 0) and ``--seeds`` seeds of the JAX backend
 trained at once (:func:`agents.jax_ppo.train_seeds`). It prints the device JAX ran on, both
-wall times and their ratio (the aim: the seeds in at most one SB3 run's time, ratio <= 1), the
+wall times and their ratio (the aim: the seeds in at most one SB3 run's time, ratio <= 1; the
+SB3 run with the project's one torch thread, the JAX seeds split among one XLA CPU device per
+core, each the faster setting of its own library on this machine, :mod:`parkour_gym.threads`), the
 planner's nominal cost of the task (:func:`planners.plan`, Gauss-Newton) and how many seeds'
 final evaluation cost is within ``--within`` times it (the aim: 24 of 32 within 2x), and writes
 the same as ``bench.json`` in ``--out`` with the run folders (``sb3/``, ``jax/seed-<s>/``).
@@ -64,12 +66,13 @@ def run(args: argparse.Namespace) -> dict:
     costs = [json.loads((f / "summary.json").read_text())["final_eval_cost"] for f in folders]
     within = sum(c <= args.within * planner for c in costs)
     result = {"task": args.task, "timesteps": args.timesteps, "device": jax.devices()[0].platform,
+              "jax_devices": min(jax.local_device_count(), args.seeds),
               "sb3_wall_s": sb3_wall, "sb3_final_eval_cost": sb3_cost, "jax_seeds": args.seeds,
               "jax_wall_s": jax_wall, "ratio_jax_seeds_to_one_sb3": jax_wall / sb3_wall,
               "planner_cost": planner, "within": args.within, "seeds_within": within,
               "jax_final_eval_costs": costs}
     atomic_write(out / "bench.json", json.dumps(result, indent=2) + "\n")
-    print(f"device (JAX): {result['device']}")
+    print(f"device (JAX): {result['device']} x {result['jax_devices']} (the seeds split among them)")
     print(f"one SB3 PPO run, {args.timesteps} env steps: {sb3_wall:.1f} s (final cost {sb3_cost:.4g})")
     print(f"{args.seeds} JAX PPO seeds at once, {args.timesteps} env steps each: {jax_wall:.1f} s, "
           f"{jax_wall / sb3_wall:.2f}x one SB3 run (aim <= 1: "

@@ -153,14 +153,26 @@ def settings_of(model, timesteps: int, n_envs: int, reward_scale: float) -> Sett
 def init_params(key, settings: Settings, obs_dim: int, act_dim: int) -> dict:
     """The MlpPolicy's weights, float32, ``W`` shaped ``(in, out)``: orthogonal with SB3's gains
     (``sqrt 2`` hidden, 0.01 the action head, 1 the value head), zero biases (or PyTorch's
-    default initialization without ``ortho_init``)."""
+    default initialization without ``ortho_init``).
+
+    Called on the host, once per seed, not under ``jit``/``vmap``: the orthogonal factor is
+    numpy's QR of JAX's normal draw (the distribution of ``jax.nn.initializers.orthogonal``).
+    A QR batched over seeds is LAPACK called through XLA's CPU thread pool, and each such call
+    waits on that pool for its own batch: with two cores, two of them in flight at once hold
+    both threads and wait forever (found with gdb in a hung ``parkour-train --backend jax``)."""
     import jax
     import jax.numpy as jnp
 
+    def orthogonal(key, n_in, n_out, gain):
+        rows, cols = max(n_in, n_out), min(n_in, n_out)
+        q, r = np.linalg.qr(np.asarray(jax.random.normal(key, (rows, cols), jnp.float32),
+                                       np.float64))
+        q = q * np.sign(np.diag(r))
+        return jnp.asarray(gain * (q if n_in >= n_out else q.T), jnp.float32)
+
     def layer(key, n_in, n_out, gain):
         if settings.ortho_init:
-            w = jax.nn.initializers.orthogonal(gain)(key, (n_in, n_out), jnp.float32)
-            return {"w": w, "b": jnp.zeros(n_out, jnp.float32)}
+            return {"w": orthogonal(key, n_in, n_out, gain), "b": jnp.zeros(n_out, jnp.float32)}
         k1, k2 = jax.random.split(key)
         bound = 1.0 / math.sqrt(n_in)
         return {"w": jax.random.uniform(k1, (n_in, n_out), jnp.float32, -bound, bound),
@@ -222,16 +234,15 @@ def to_sb3_state_dict(params: dict) -> dict[str, np.ndarray]:
 
 
 def make_trainer(env, env_params, settings: Settings):
-    """``(init(key) -> carry, run(carry, lrs, clips) -> (carry, curve))`` of one seed, for
-    ``jax.vmap`` over seeds: ``run`` does ``len(lrs)`` updates (``lax.scan``) and returns the
-    mean unscaled return of the training episodes that ended in each (NaN where none did)."""
+    """``(init(key, params) -> carry, run(carry, lrs, clips) -> (carry, curve))`` of one seed,
+    for ``jax.vmap`` over seeds (``params`` from :func:`init_params`, on the host): ``run`` does
+    ``len(lrs)`` updates (``lax.scan``) and returns the mean unscaled return of the training
+    episodes that ended in each (NaN where none did)."""
     import jax
     import jax.numpy as jnp
     import optax
 
     s = settings
-    obs_dim = env.observation_space.shape[0]
-    act_dim = env.action_space.shape[0]
     low, high = jnp.asarray(s.action_low), jnp.asarray(s.action_high)
     # AgentActions: the policy acts in [-1, 1], rescaled onto the env's action range.
     env_low = jnp.asarray(env.action_space.low, jnp.float64)
@@ -242,9 +253,8 @@ def make_trainer(env, env_params, settings: Settings):
     step = jax.vmap(env.step, in_axes=(0, 0, 0, None))
     minibatches = s.n_steps * s.n_envs // s.batch_size
 
-    def init(key):
-        k_params, k_env, key = jax.random.split(key, 3)
-        params = init_params(k_params, s, obs_dim, act_dim)
+    def init(key, params):
+        _, k_env, key = jax.random.split(key, 3)
         obs, state = reset(jax.random.split(k_env, s.n_envs), env_params)
         zeros = jnp.zeros(s.n_envs)
         return (params, optimizer.init(params), state, obs, key, zeros)
@@ -365,6 +375,10 @@ def train_seeds(config, seeds: list[int], log=None) -> list[Path]:
         import jax
     except ImportError as exc:
         raise ValueError('--backend jax needs jax: pip install "parkour-gym[jax]"') from exc
+    from parkour_gym.threads import use_jax_cpu_devices
+
+    # One device per core, the seeds split among them (parkour_gym.threads says why).
+    n_devices = min(use_jax_cpu_devices(), len(seeds))
     jax.config.update("jax_enable_x64", True)
     import parkour_gym.jax as pj
 
@@ -381,12 +395,27 @@ def train_seeds(config, seeds: list[int], log=None) -> list[Path]:
 
     say(f"parkour-train --backend jax: {len(seeds)} seeds of PPO on {first['env_id']}, "
         f"{settings.num_updates} updates of {settings.n_steps} x {settings.n_envs} env steps, "
-        f"device {jax.devices()[0].platform}")
+        f"device {jax.devices()[0].platform} x {n_devices}")
     init, run = make_trainer(env, env_params, settings)
     start = time.perf_counter()
-    keys = jax.vmap(jax.random.PRNGKey)(np.asarray(seeds, dtype=np.uint32))
-    carry = jax.jit(jax.vmap(init))(keys)
-    runner = jax.jit(jax.vmap(run, in_axes=(0, None, None)))
+    # The seeds as (device, seed on it): the last seed repeated to fill the last device.
+    per_device = -(-len(seeds) // n_devices)
+    padded = seeds + [seeds[-1]] * (n_devices * per_device - len(seeds))
+    keys = jax.vmap(jax.random.PRNGKey)(np.asarray(padded, dtype=np.uint32))
+    nets = [init_params(jax.random.split(key, 3)[0], settings, env.observation_space.shape[0],
+                        env.action_space.shape[0]) for key in keys]
+
+    def by_device(a):
+        return a.reshape(n_devices, per_device, *a.shape[1:])
+
+    def by_seed(a):
+        return np.asarray(a).reshape(n_devices * per_device, *a.shape[2:])[:len(seeds)]
+
+    devices = jax.devices()[:n_devices]
+    carry = jax.pmap(jax.vmap(init), devices=devices)(
+        by_device(keys), jax.tree.map(lambda *a: by_device(np.stack(a)), *nets))
+    runner = jax.pmap(jax.vmap(run, in_axes=(0, None, None)), in_axes=(0, None, None),
+                      devices=devices)
     lrs = np.asarray(settings.learning_rates, np.float32)
     clips = np.asarray(settings.clip_ranges, np.float32)
     chunk = max(1, settings.num_updates // 20)
@@ -394,7 +423,7 @@ def train_seeds(config, seeds: list[int], log=None) -> list[Path]:
     for begin in range(0, settings.num_updates, chunk):
         end = min(begin + chunk, settings.num_updates)
         carry, curve = runner(carry, lrs[begin:end], clips[begin:end])
-        curves.append(np.asarray(curve))
+        curves.append(by_seed(curve))
         steps = end * settings.n_steps * settings.n_envs
         last = curves[-1][:, -1]
         latest = np.nanmedian(last) if np.isfinite(last).any() else math.nan
@@ -403,10 +432,10 @@ def train_seeds(config, seeds: list[int], log=None) -> list[Path]:
             f"episode return {latest:.4g}")
     wall = time.perf_counter() - start
     curves = np.concatenate(curves, axis=1)
-    params = carry[0]
+    params = jax.tree.map(by_seed, carry[0])
     env_steps = settings.num_updates * settings.n_steps * settings.n_envs
     for i, (folder, res) in enumerate(zip(folders, resolved, strict=True)):
-        one = jax.tree.map(lambda a, i=i: np.asarray(a[i]), params)
+        one = jax.tree.map(lambda a, i=i: a[i], params)
         _save_seed(folder, res, one, curves[i], env_steps, wall, len(seeds), model, eval_env)
         say(f"  {folder}: final evaluation cost "
             f"{json.loads((folder / runs.SUMMARY_FILE).read_text())['final_eval_cost']:.4g}")

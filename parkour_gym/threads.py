@@ -7,11 +7,17 @@ comparison's workers, sweeps, ``SubprocVecEnv``. So :func:`planners.plan` runs w
 :func:`blas_threads` BLAS threads (``threadpoolctl``), one by default; and every training and
 evaluation the project starts sets torch's intra-op threads to :func:`torch_threads`, one by
 default (RL Zoo's PPO on this 2-core machine ran 38 steps/s with torch's two threads against
-190 with one, issue 20). Each is overridden by an environment variable, read at each call:
+190 with one, issue 20). The JAX backend's seeds are the other way round: one XLA CPU device
+per core (:func:`use_jax_cpu_devices`), the seeds split among them, because XLA runs one
+device's program of many small kernels on about one core whatever its thread pool (32 seeds
+of PPO on climb: 0.54 s per update on one device, 0.31 s on two). Each is overridden by an
+environment variable, read at each call:
 
 * ``PARKOUR_GYM_BLAS_THREADS``: a positive integer, or ``0`` for the library's own default
   (no limit set);
-* ``PARKOUR_GYM_TORCH_THREADS``: a positive integer, or ``0`` for torch's default.
+* ``PARKOUR_GYM_TORCH_THREADS``: a positive integer, or ``0`` for torch's default;
+* ``PARKOUR_GYM_JAX_CPU_DEVICES``: a positive integer, or ``0`` for the cores this process may
+  use (the default).
 """
 
 from __future__ import annotations
@@ -22,15 +28,16 @@ import os
 
 BLAS_VARIABLE = "PARKOUR_GYM_BLAS_THREADS"
 TORCH_VARIABLE = "PARKOUR_GYM_TORCH_THREADS"
+JAX_DEVICES_VARIABLE = "PARKOUR_GYM_JAX_CPU_DEVICES"
 
 
-def _count(variable: str) -> int | None:
-    """The variable's thread count (default 1; ``None`` for 0: the library's default).
+def _count(variable: str, default: str = "1") -> int | None:
+    """The variable's thread count (``default`` when unset; ``None`` for 0: the library's).
 
     Raises:
         ValueError: naming the variable and its value when it is not an integer >= 0.
     """
-    text = os.environ.get(variable, "1").strip()
+    text = os.environ.get(variable, default).strip()
     try:
         value = int(text)
     except ValueError:
@@ -49,6 +56,24 @@ def blas_threads() -> int | None:
 def torch_threads() -> int | None:
     """torch intra-op threads of the project's training and evaluation (``None``: torch's)."""
     return _count(TORCH_VARIABLE)
+
+
+def jax_cpu_devices() -> int:
+    """The XLA CPU devices the JAX backend asks for (default: the cores this process may use)."""
+    return _count(JAX_DEVICES_VARIABLE, "0") or len(os.sched_getaffinity(0))
+
+
+def use_jax_cpu_devices() -> int:
+    """Ask JAX for :func:`jax_cpu_devices` CPU devices, if its backends are not started yet
+    (after that the count is fixed for the process); returns the devices JAX has on its default
+    platform (a GPU's count there)."""
+    import jax
+
+    try:
+        jax.config.update("jax_num_cpu_devices", jax_cpu_devices())
+    except RuntimeError:  # JAX already ran something in this process: keep its devices
+        pass
+    return jax.local_device_count()
 
 
 @functools.cache

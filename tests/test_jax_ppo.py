@@ -52,6 +52,26 @@ def test_the_jax_network_is_the_sb3_policy_it_is_saved_as(task):
     eval_env.close()
 
 
+def test_the_initial_weights_are_orthogonal_with_sb3s_gains():
+    """Drawn on the host (a QR batched over seeds deadlocks XLA's CPU pool): each layer's
+    columns (or rows, when it widens) orthonormal times SB3's gain, the seeds' draws differ."""
+    resolved = resolve(TrainConfig(task="climb", algo="ppo", timesteps=1000))
+    model, eval_env = jax_ppo._sb3_model(resolved)
+    settings = jax_ppo.settings_of(model, 1000, resolved["n_envs"], resolved["reward_scale"])
+    obs_dim, act_dim = model.observation_space.shape[0], model.action_space.shape[0]
+    eval_env.close()
+    first, second = (jax_ppo.init_params(jax.random.PRNGKey(k), settings, obs_dim, act_dim)
+                     for k in (0, 1))
+    layers = [(lay, np.sqrt(2)) for lay in first["pi"] + first["vf"]]
+    layers += [(first["action"], 0.01), (first["value"], 1.0)]
+    for lay, gain in layers:
+        w = np.asarray(lay["w"], np.float64)
+        small = w.T @ w if w.shape[0] >= w.shape[1] else w @ w.T
+        np.testing.assert_allclose(small, gain ** 2 * np.eye(len(small)), atol=1e-5 * gain ** 2)
+        assert not np.any(np.asarray(lay["b"]))
+    assert not np.allclose(first["pi"][0]["w"], second["pi"][0]["w"])
+
+
 def test_unsupported_settings_are_refused_before_any_work(tmp_path):
     out = tmp_path / "runs"
     with pytest.raises(SystemExit) as err:
