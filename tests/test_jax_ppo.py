@@ -84,20 +84,27 @@ def test_unsupported_settings_are_refused_before_any_work(tmp_path):
 
 
 def test_jax_seeds_write_sb3_run_folders_that_parkour_eval_reads(tmp_path):
+    import os
     import subprocess
     import sys
 
+    from parkour_gym.threads import JAX_DEVICES_VARIABLE
+
     out = tmp_path / "seeds"
-    # In a process of its own, as a user runs it (a test worker's earlier work stays out of it).
+    # In a process of its own, as a user runs it (a test worker's earlier work stays out of it);
+    # three seeds on two CPU devices: the second device's padding seed is dropped.
     done = subprocess.run([sys.executable, "-m", "agents.train_cli", "--task", "bounce", "--backend",
-                           "jax", "--seeds", "0", "1", "--timesteps", "1024", "--out", str(out),
-                           "--n-eval-episodes", "1"], capture_output=True, text=True, timeout=900)
+                           "jax", "--seeds", "0", "1", "2", "--timesteps", "1024", "--out", str(out),
+                           "--n-eval-episodes", "1"], capture_output=True, text=True, timeout=900,
+                          env={**os.environ, JAX_DEVICES_VARIABLE: "2"})
     assert done.returncode == 0, done.stderr[-2000:]
     printed = done.stdout
-    assert "seed-0" in printed and "seed-1" in printed
+    assert "device cpu x 2" in (out / "train.log").read_text()
+    assert all(f"seed-{seed}" in printed for seed in (0, 1, 2)) and "seed-3" not in printed
+    assert not (out / "seed-3").exists()
     assert (out / "train.log").read_text().count("env steps per seed") >= 1
     costs = []
-    for seed in (0, 1):
+    for seed in (0, 1, 2):
         folder = out / f"seed-{seed}"
         summary = json.loads((folder / runs.SUMMARY_FILE).read_text())
         assert summary["backend"] == "jax" and summary["seed"] == seed
@@ -108,7 +115,7 @@ def test_jax_seeds_write_sb3_run_folders_that_parkour_eval_reads(tmp_path):
         model, config, _ = runs.load_run(folder)  # no unpickling
         assert config["backend"] == "jax"
         costs.append(summary["final_eval_cost"])
-    assert costs[0] != costs[1]  # the seeds differ
+    assert len(set(costs)) == 3  # the seeds differ
     from agents.evaluate import main as eval_main
 
     eval_out = tmp_path / "eval"
