@@ -296,11 +296,16 @@ class Task:
     # -- whole trajectories -------------------------------------------------------------
 
     def trajectory_cost(self, trajectory: Trajectory) -> float:
-        """``J = sum_k L_k(x_k^+, tau_k)`` (eq. 4) of a rolled-out trajectory."""
-        return sum(
-            self.stage_cost(k, trajectory.x_plus[k - 1], trajectory.taus[k - 1])
-            for k in range(1, trajectory.n_impacts + 1)
-        )
+        """``J = sum_k L_k(x_k^+, tau_k)`` (eq. 4) of a rolled-out trajectory.
+
+        The stage costs of :meth:`stage_cost_batch` (each equal to :meth:`stage_cost`'s),
+        added in impact order from ``0.0``, so ``J`` equals the sum of the environments'
+        ``info["stage_cost"]`` exactly.
+        """
+        n = trajectory.n_impacts
+        costs = self.stage_cost_batch(np.arange(1, n + 1), np.asarray(trajectory.x_plus),
+                                      np.asarray(trajectory.taus))
+        return sum(costs.tolist())
 
     def rollout(self, controls) -> Trajectory:
         """Roll ``controls`` (shape ``(N, m)`` or ``(N,)``) out from the task's start."""

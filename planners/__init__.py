@@ -150,7 +150,7 @@ _DAMPING = {
                            "solve continues with newton (the hand-over)"),
     "relative_mu": Option(1e-3, 0.0, math.inf, "first damping mu over the largest diagonal entry"
                           " of R^T R"),
-    "max_step": Option(0.15, 0.0, math.inf, "longest step (Euclidean, rad for angles)"),
+    "max_step": Option(0.075, 0.0, math.inf, "largest change of one control in a step (rad for angles)"),
 }
 _BARRIER = {"barrier_factor": Option(10.0, 0.0, math.inf, "an infeasible trial point costs 1 + "
                                      "this times the largest |J| seen")}

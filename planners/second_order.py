@@ -134,13 +134,16 @@ class TrustRegion:
 class Damping:
     """Levenberg-Marquardt steps ``p = -(H + mu I)^{-1} g`` (Nielsen's update of ``mu``).
 
-    A step longer than ``max_step`` is shortened to it: over several bounces the post-impact
-    states are strongly nonlinear in the angles, and a long Gauss-Newton step is mostly
-    rejected (on the climb, steps of 0.4 rad had ``rho`` of -300 and worse).
+    A step that changes some control by more than ``max_step`` is scaled down until its largest
+    change is ``max_step``: over several bounces the post-impact states are strongly nonlinear
+    in the angles, and a long Gauss-Newton step is mostly rejected (on the climb, steps of 0.4
+    rad had ``rho`` of -300 and worse). The cap is on each control, not on the Euclidean norm
+    over all of them, so it does not tighten as the horizon grows (a Euclidean cap of 0.15 took
+    27 iterations on a 1000-impact climb, this cap 8; docs/planners.md).
 
     Args:
         relative_mu: the first ``mu`` is this times the largest diagonal entry of ``H``.
-        max_step: longest step (Euclidean norm over the controls; radians for angles).
+        max_step: largest change of any one control in a step (radians for angles).
     """
 
     name = "damping"
@@ -160,8 +163,8 @@ class Damping:
         if factor is None:
             return np.zeros_like(g)
         p = -factor.solve(np.where(free, g, 0.0))
-        norm = math.sqrt(float(p @ p))
-        return p if norm <= self.max_step else p * (self.max_step / norm)
+        largest = float(np.max(np.abs(p), initial=0.0))
+        return p if largest <= self.max_step else p * (self.max_step / largest)
 
     def update(self, rho: float, step_norm: float) -> None:
         if rho > ACCEPT_RATIO:

@@ -217,8 +217,9 @@ def test_out_writes_the_json_and_options_reach_the_method(tmp_path):
     data = json.loads((out / "result.json").read_text())
     assert data == json.loads(proc.stdout) and PLAN_KEYS <= set(data)
     default = run_json("--task", "bounce")
-    # Steps capped at 0.01 rad: the guess is 0.385 rad (Euclidean) from the optimum.
-    assert data["iterations"] >= 39 > default["iterations"]
+    # No angle moves by more than 0.01 rad a step: one angle of the guess is 0.157 rad from the
+    # optimum.
+    assert data["iterations"] >= 16 > default["iterations"]
     assert data["success"] and default["success"]
 
 

@@ -63,7 +63,7 @@ def test_options_reach_the_solver():
     seen = [task.initial_guess.ravel().copy()]
     capped = plan(task, "gauss-newton", options={"max_step": 0.01, "newton_after": 1000},
                   callback=lambda it, z, f, g: seen.append(z.copy()))
-    steps = np.linalg.norm(np.diff(np.array(seen), axis=0), axis=1)
+    steps = np.abs(np.diff(np.array(seen), axis=0)).max(axis=1)  # no control moves more
     assert capped.success and steps.max() <= 0.01 + 1e-12 and steps.max() > 0.009
     # Armijo: a first trial step of 1e-3 that may not grow descends more slowly.
     slow = plan(task, "steepest", maxiter=50, options={"first_step": 1e-3, "grow": 1.0})

@@ -253,3 +253,25 @@ def test_task_ids_and_system():
         assert task.options["n_impacts"] == 6 and task.options["m"] == 1.0
     with pytest.raises(ValueError, match="unknown task 'jump'"):
         task_entry("jump")
+
+
+@pytest.mark.parametrize("name", TASK_IDS)
+@given(seed=st.integers(0, 2**32 - 1), time_weight=st.sampled_from([0.0, 0.3]))
+def test_trajectory_cost_is_the_stage_costs_added_in_order(name, seed, time_weight):
+    """J of a rollout (batched stage costs) equals the environments' per-step stage costs added
+    in impact order, bit for bit, with and without an impact-time cost."""
+    kwargs = {"time_weight": time_weight} if time_weight else {}
+    try:
+        task = make_task(name, **kwargs)
+    except (TypeError, ValueError):
+        task = make_task(name)
+    guess = task.initial_guess
+    rng = np.random.default_rng(seed)
+    try:
+        trajectory = task.rollout(guess + rng.normal(0.0, 0.01, size=guess.shape))
+    except ImpactError:
+        assume(False)
+    total = 0.0
+    for k in range(1, trajectory.n_impacts + 1):
+        total += task.stage_cost(k, trajectory.x_plus[k - 1], trajectory.taus[k - 1])
+    assert task.trajectory_cost(trajectory) == total
