@@ -264,7 +264,7 @@ class Task:
     def _batch_terms(self) -> tuple[tuple[int, int, float | np.ndarray], ...]:
         """The ``(i, j)`` where some ``Q_k`` is nonzero, in :meth:`stage_cost`'s order, with
         ``Q_k[i, j]`` over ``k`` (shape ``(N,)``), or one number when every impact shares it."""
-        pairs = sorted({(i, j) for terms, *_ in self._stage_terms for i, j, _ in terms})
+        pairs = [(int(i), int(j)) for i, j in zip(*np.nonzero((self.weights != 0).any(axis=0)), strict=True)]
         return tuple(
             (i, j, float(self.weights[0, i, j]) if (self.weights[:, i, j] == self.weights[0, i, j]).all()
              else self.weights[:, i, j].copy())

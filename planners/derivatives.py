@@ -187,11 +187,18 @@ def adjoints(lin: Linearization) -> np.ndarray:
     ``lambda_N = C_N`` and ``lambda_{k-1} = C_{k-1} + lambda_k Gamma_k``: the sum of every
     ``C_j Gamma_j ... Gamma_{k+1}`` of eq. (11a) with ``j >= k``.
     """
-    N, n1, _ = lin.Upsilon.shape
-    lam = np.empty((N, n1))
-    lam[N - 1] = lin.C[N - 1]
-    for k in range(N - 2, -1, -1):
-        lam[k] = lin.C[k] + lam[k + 1] @ lin.Gamma[k + 1]
+    return costates(lin.C, lin.Gamma)
+
+
+def costates(C: np.ndarray, Gamma: np.ndarray) -> np.ndarray:
+    """:func:`adjoints` of any chain: stage gradients ``C`` (shape ``(N, n1)``) and step
+    Jacobians ``Gamma`` (``(N, n1, n1)``); one compiled sweep
+    (:func:`planners.riccati_kernels.costates`)."""
+    from planners.riccati_kernels import costates as sweep
+
+    C = np.ascontiguousarray(C, dtype=float)
+    lam = np.empty_like(C)
+    sweep(C, np.ascontiguousarray(Gamma, dtype=float), lam)
     return lam
 
 

@@ -117,11 +117,15 @@ class StageModel:
         return float(quadratic(self.Gamma, self.Upsilon, self.stage_hessians, self.curvature,
                                 np.ascontiguousarray(np.reshape(p, self.shape), dtype=float)))
 
-    def max_diagonal(self) -> float:
-        """The largest diagonal entry of the Gauss-Newton matrix (Levenberg-Marquardt's scale)."""
+    def diagonal(self) -> np.ndarray:
+        """The Gauss-Newton matrix's diagonal, shape ``(N, m)`` (whatever the curvature)."""
         from planners.riccati_kernels import gauss_newton_diagonal
 
-        return float(gauss_newton_diagonal(self.Gamma, self.Upsilon, self.stage_hessians).max())
+        return gauss_newton_diagonal(self.Gamma, self.Upsilon, self.stage_hessians)
+
+    def max_diagonal(self) -> float:
+        """The largest diagonal entry of the Gauss-Newton matrix (Levenberg-Marquardt's scale)."""
+        return float(self.diagonal().max())
 
 
 def feedback_law(model: StageModel, free: np.ndarray) -> np.ndarray | None:

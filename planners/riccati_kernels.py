@@ -220,3 +220,18 @@ def gauss_newton_diagonal(Gamma, U, Qs):  # pragma: no cover - compiled
                     acc += Gamma[k, c, a] * GG[c, b]
                 G[a, b] = acc
     return out
+
+
+@_jit
+def costates(C, Gamma, lam):  # pragma: no cover - compiled
+    """The adjoint sweep into ``lam (N, n1)``: ``lam_N = C_N``, ``lam_{k-1} = C_{k-1} + lam_k
+    Gamma_k`` (:func:`planners.derivatives.adjoints`)."""
+    N, n1 = C.shape
+    for a in range(n1):
+        lam[N - 1, a] = C[N - 1, a]
+    for k in range(N - 2, -1, -1):
+        for b in range(n1):
+            acc = C[k, b]
+            for a in range(n1):
+                acc += lam[k + 1, a] * Gamma[k + 1, a, b]
+            lam[k, b] = acc

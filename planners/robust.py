@@ -24,8 +24,10 @@ impacts of a task against that noise, with two ingredients that :func:`robust_pl
   re-planning after it.
 
 Every ``J(xi; eps_s)`` is a sum of squares (:mod:`planners.least_squares`), so ``J_bar`` is one:
-the residuals of all scenarios stacked and scaled by ``sqrt(w_s)``. The solver is
-Levenberg-Marquardt on that stack, its trial points projected onto the control box
+the residuals of all scenarios stacked and scaled by ``sqrt(w_s)``; and the scenarios flown side
+by side are one chain of impacts (:meth:`ScenarioProblem.model`). The solver is
+Levenberg-Marquardt on that stack, each step one Riccati recursion over the impacts
+(:mod:`planners.riccati`, as :func:`planners.plan`'s), its trial points projected onto the control box
 (:func:`planners.bounds.control_bounds`) and rejected where any scenario is infeasible, like the
 planner's own line searches. All scenarios are flown together by the system's ``step_batch``,
 and the exact slot derivatives of all ``S N`` impacts come from one call of the system's batched
@@ -46,7 +48,8 @@ from parkour_gym.errors import impact_error_type
 from parkour_gym.tasks import Task
 from planners import DEFAULT_TOL
 from planners.bounds import control_bounds
-from planners.derivatives import step_jacobians
+from planners.derivatives import costates, step_jacobians
+from planners.riccati import StageModel
 
 #: Default number of cost scenarios: 0, the nominal cost (chosen by measurement against 16
 #: scenarios: ``docs/planner-policy.md``).
@@ -287,18 +290,13 @@ class ScenarioProblem:
             return math.inf
         return float(self.weights @ self.scenario_costs(flight))
 
-    def residuals(self, z) -> tuple[np.ndarray, np.ndarray]:
-        """The stacked residuals ``r`` (``J_bar = |r|^2 / 2``) and ``d r / d z``.
-
-        Returns:
-            ``(r, R)``: shapes ``(S' N (n+1),)`` and ``(S' N (n+1), size)``, scenario-major, each
-            scenario's rows :func:`planners.least_squares.residuals`' times ``sqrt(w_s)``.
+    def cost_flight(self, z) -> ScenarioFlight:
+        """The cost scenarios' part (rows ``:S'``) of :meth:`fly`.
 
         Raises:
             ImpactError: if a cost scenario is infeasible at ``z`` (naming the impact).
         """
-        self.njev += 1
-        S, N = self.noise.shape
+        S = len(self.noise)
         full = self.fly(z)
         flight = ScenarioFlight(full.controls[:S], full.x_minus[:S], full.x_plus[:S], full.taus[:S],
                                 full.failure[:S], full.failed_at[:S])
@@ -307,36 +305,117 @@ class ScenarioProblem:
             reason = self.twin.failure_reasons[flight.failure[s] - 1]
             raise impact_error_type(reason)(int(flight.failed_at[s]),
                                             f"scenario {s} of the scenario cost fails")
+        return flight
+
+    def model(self, z) -> ScenarioModel:
+        """The gradient and the Gauss-Newton model of ``J_bar`` at ``z`` as one chain of impacts.
+
+        The cost scenarios are flown side by side, so ``J_bar`` is a chain over the impacts
+        whose state stacks every scenario's ``y_k = [x_k^+; tau_k]`` (``S' (n+1)`` numbers):
+        ``Gamma_k`` block diagonal over the scenarios, each stage cost weighted by ``w_s``, and
+        the controls of impact ``k`` shared by every scenario (their ``Upsilon_k^k`` stacked)
+        or, with recourse, each scenario's own after the first impact (block diagonal; the first
+        impact's ``(S' - 1) m`` extra columns are zero and held). Its Gauss-Newton matrix is
+        the dense ``R^T R`` of the stacked residuals (``tests/dense_models.py`` keeps that
+        form as the cross-check), factored by the same Riccati recursion as
+        :func:`planners.plan`'s (:mod:`planners.riccati`), O(N) per solve.
+
+        Raises:
+            ImpactError: if a cost scenario is infeasible at ``z`` (naming the impact).
+        """
+        self.njev += 1
+        flight = self.cost_flight(z)
         Gamma, Upsilon = scenario_linearization(self.task, self.twin, flight, self._columns)
-        n1, m = Upsilon.shape[2], Upsilon.shape[3]
-        jac = np.zeros((S, N, n1, N * m))
-        for k in range(N):
-            if k > 0:
-                jac[:, k, :, :k * m] = Gamma[:, k] @ jac[:, k - 1, :, :k * m]
-            jac[:, k, :, k * m:(k + 1) * m] = Upsilon[:, k]
-        n = n1 - 1
-        errors = np.concatenate([flight.x_plus - self.task.targets,
-                                 (flight.taus - self.task.time_targets)[..., None]], axis=2)
-        r = np.empty((S, N, n1))
-        r[..., :n] = (self._roots @ errors[..., :n, None])[..., 0]
-        r[..., n] = self._time_roots * errors[..., n]
-        R = np.empty_like(jac)
-        R[:, :, :n] = self._roots @ jac[:, :, :n]
-        R[:, :, n] = self._time_roots[:, None] * jac[:, :, n]
-        scale = np.sqrt(self.weights)[:, None, None, None]
-        R = (scale * R).reshape(S, N * n1, N * m)
-        if self.recourse:  # the first impact's columns are shared, the others each scenario's
-            shared, own = R[:, :, :m], R[:, :, m:]
-            R = np.zeros((S, N * n1, self.size))
-            R[:, :, :m] = shared
-            for s in range(S):
-                R[s, :, m + s * (N - 1) * m: m + (s + 1) * (N - 1) * m] = own[s]
-        return (scale[:, :, :, 0] * r).ravel(), R.reshape(S * N * n1, self.size)
+        S, N, n1, m = Upsilon.shape
+        k = np.tile(np.arange(1, N + 1), S)
+        d_state, d_time = self.task.stage_cost_gradient(
+            k, flight.x_plus.reshape(S * N, -1), flight.taus.ravel())
+        C = np.concatenate([d_state.reshape(S, N, n1 - 1), d_time.reshape(S, N, 1)], axis=2)
+        C *= self.weights[:, None, None]
+        stage = self.task.stage_cost_hessians()
+        width = S * m if self.recourse else m
+        chain_gamma = np.zeros((N, S * n1, S * n1))
+        chain_upsilon = np.zeros((N, S * n1, width))
+        chain_stage = np.zeros((N, S * n1, S * n1))
+        for s in range(S):
+            rows = slice(s * n1, (s + 1) * n1)
+            chain_gamma[:, rows, rows] = Gamma[s]
+            chain_stage[:, rows, rows] = self.weights[s] * stage
+            if self.recourse:
+                chain_upsilon[0, rows, :m] = Upsilon[s, 0]
+                chain_upsilon[1:, rows, s * m:(s + 1) * m] = Upsilon[s, 1:]
+            else:
+                chain_upsilon[:, rows] = Upsilon[s]
+        chain = StageModel(chain_gamma, chain_upsilon, chain_stage)
+        lam = costates(np.swapaxes(C, 0, 1).reshape(N, S * n1), chain_gamma)
+        stage_gradient = (lam[:, None, :] @ chain_upsilon)[:, 0]
+        return ScenarioModel(chain, self._layout(width), stage_gradient, self.size)
+
+    def _layout(self, width: int) -> np.ndarray:
+        """Where each of the chain's controls (``(N, width)``) sits in ``z``; -1 for the first
+        impact's held extra columns under recourse."""
+        N, m = self.shape
+        if not self.recourse:
+            return np.arange(N * m).reshape(N, m)
+        S = width // m
+        out = np.full((N, width), -1)
+        out[0, :m] = np.arange(m)
+        own = m + np.arange(S * (N - 1) * m).reshape(S, N - 1, m)
+        out[1:] = np.swapaxes(own, 0, 1).reshape(N - 1, width)
+        return out
 
     def gradient(self, z) -> np.ndarray:
-        """``D J_bar(z)``, shape ``(size,)`` (``R^T r``); raises like :meth:`residuals`."""
-        r, R = self.residuals(z)
-        return R.T @ r
+        """``D J_bar(z)``, shape ``(size,)`` (the costates of :meth:`model`'s chain); raises like
+        :meth:`cost_flight`."""
+        return self.model(z).gradient
+
+
+class ScenarioModel:
+    """:meth:`ScenarioProblem.model`: ``D J_bar`` and the Gauss-Newton model on ``z``.
+
+    Attributes:
+        gradient: ``D J_bar(z)``, shape ``(size,)``.
+        diagonal: the Gauss-Newton matrix's diagonal on ``z``, shape ``(size,)``.
+    """
+
+    def __init__(self, chain: StageModel, layout: np.ndarray, stage_gradient: np.ndarray,
+                 size: int):
+        self._chain, self._layout = chain, layout
+        self._real = layout >= 0
+        self.gradient = self._to_z(stage_gradient, size)
+        self.diagonal = self._to_z(chain.diagonal(), size)
+
+    def _to_z(self, values: np.ndarray, size: int) -> np.ndarray:
+        out = np.zeros(size)
+        out[self._layout[self._real]] = values[self._real]
+        return out
+
+    def _to_chain(self, z: np.ndarray) -> np.ndarray:
+        out = np.zeros(self._layout.shape)
+        out[self._real] = z[self._layout[self._real]]
+        return out
+
+    def quadratic(self, p: np.ndarray) -> float:
+        """``p.(R^T R).p`` for a step ``p`` on ``z``."""
+        return self._chain.quadratic(self._to_chain(p).ravel())
+
+    def step(self, mu: float, scale: np.ndarray) -> np.ndarray | None:
+        """``p = -(R^T R + mu diag(scale))^{-1} g`` on ``z`` (``scale > 0``, shape ``(size,)``),
+        or ``None`` where that matrix is not positive definite to rounding.
+
+        Solved as ``(D R^T R D + mu I) q = -D g`` with ``p = D q``, ``D = diag(scale)^{-1/2}``:
+        the scaling multiplies the columns of each impact's ``Upsilon_k^k``, so the chain and its
+        recursion stay as they are.
+        """
+        root = self._to_chain(1.0 / np.sqrt(scale))
+        chain = self._chain
+        scaled = StageModel(chain.Gamma, chain.Upsilon * root[:, None, :], chain.stage_hessians)
+        factor = scaled.factor(mu, self._real.ravel())
+        if factor is None:
+            return None
+        g = self._to_chain(self.gradient)
+        q = factor.step((root * g).ravel())[0]
+        return self._to_z(root * q, len(self.gradient))
 
 
 def scenario_linearization(task: Task, twin, flight: ScenarioFlight,
@@ -463,16 +542,19 @@ def _levenberg_marquardt(problem: ScenarioProblem, z, f: float, tol: float, maxi
     mu, iterations = 1e-3, 0
     lo, hi = problem.lo, problem.hi
     while iterations < maxiter:
-        r, R = problem.residuals(z)
-        g = R.T @ r
+        model = problem.model(z)
+        g = model.gradient
         free = ~(((z <= lo) & (g > 0)) | ((z >= hi) & (g < 0)))
         if np.linalg.norm(g[free]) < tol:
             return z, f, iterations, True
-        H = R.T @ R
-        scale = np.maximum(np.diag(H), 1e-12)
+        scale = np.maximum(model.diagonal, 1e-12)
         for _ in range(MAX_REJECTIONS):
-            step = np.clip(z + np.linalg.solve(H + mu * np.diag(scale), -g), lo, hi) - z
-            predicted = -(g @ step + 0.5 * step @ H @ step)
+            p = model.step(mu, scale)
+            if p is None:  # R^T R + mu D singular to rounding: damp more
+                mu = max(10.0 * mu, 1.0)
+                continue
+            step = np.clip(z + p, lo, hi) - z
+            predicted = -(g @ step + 0.5 * model.quadratic(step))
             if predicted <= RELATIVE_DECREASE * f:
                 return z, f, iterations, True
             f_trial = problem.value(z + step)

@@ -10,6 +10,7 @@ import math
 
 import numpy as np
 import pytest
+from dense_models import scenario_residuals
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 from shipped import TASK_IDS
@@ -39,15 +40,13 @@ def nominal_plan(task: str):
     return full, controls, full.rollout(controls)
 
 
-@settings(max_examples=20)
-@given(task=st.sampled_from(["bounce", "climb"]), first=st.integers(1, 5), scenarios=st.integers(0, 6),
-       seed=st.integers(0, 2**16), shift=st.floats(-0.05, 0.05), recourse=st.booleans())
-def test_scenario_gradient_matches_finite_differences(task, first, scenarios, seed, shift, recourse):
-    """``D J_bar = R^T r`` from the batched exact derivatives, against central differences of
-    ``J_bar`` itself (the same draws: common random numbers make it smooth), on tails of the
-    nominal plan with shifted controls; with recourse over Gauss-Hermite nodes of the first
-    impact's noise too (each node's own later controls)."""
+def tail_problem(task: str, first: int, scenarios: int, seed: int, shift: float, recourse: bool):
+    """``(problem, z, rng)``: the scenario problem of the nominal plan's tail from impact
+    ``first`` (at most the task's last), ``scenarios`` standard-normal draws (or, with
+    ``recourse``, Gauss-Hermite nodes of the first impact's noise), at the plan's controls
+    shifted by ``shift`` standard-normal noise."""
     full, controls, trajectory = nominal_plan(task)
+    first = min(first, full.n_impacts)
     rng = np.random.default_rng(seed)
     start = trajectory.x0 if first == 1 else trajectory.x_plus[first - 2]
     tail = full.with_start(start, first_impact=first)
@@ -56,7 +55,18 @@ def test_scenario_gradient_matches_finite_differences(task, first, scenarios, se
     else:
         draws, weights = rng.standard_normal((scenarios, tail.n_impacts)), None
     problem = ScenarioProblem(tail, SIGMA, draws, weights=weights, recourse=recourse)
-    z = problem.variables(controls[first - 1:]) + shift * rng.standard_normal(problem.size)
+    return problem, problem.variables(controls[first - 1:]) + shift * rng.standard_normal(problem.size), rng
+
+
+@settings(max_examples=20)
+@given(task=st.sampled_from(["bounce", "climb"]), first=st.integers(1, 5), scenarios=st.integers(0, 6),
+       seed=st.integers(0, 2**16), shift=st.floats(-0.05, 0.05), recourse=st.booleans())
+def test_scenario_gradient_matches_finite_differences(task, first, scenarios, seed, shift, recourse):
+    """``D J_bar = R^T r`` from the batched exact derivatives, against central differences of
+    ``J_bar`` itself (the same draws: common random numbers make it smooth), on tails of the
+    nominal plan with shifted controls; with recourse over Gauss-Hermite nodes of the first
+    impact's noise too (each node's own later controls)."""
+    problem, z, _ = tail_problem(task, first, scenarios, seed, shift, recourse)
     base = problem.value(z)
     assume(math.isfinite(base))  # else a scenario is infeasible here: no derivative to check
     gradient = problem.gradient(z)
@@ -210,3 +220,35 @@ def test_parkour_eval_loads_robust_mpc_by_name():
     assert rows["robust-mpc"]["failures"] == {}
     with pytest.raises(ValueError, match="neither .*robust-mpc"):
         load_policies(["robust_mpc"])
+
+
+@settings(max_examples=25)
+@given(task=st.sampled_from(["bounce", "climb", "juggle-walk"]), first=st.integers(1, 5),
+       scenarios=st.integers(0, 5), seed=st.integers(0, 2**16), shift=st.floats(-0.03, 0.03),
+       recourse=st.booleans(), mu=st.floats(1e-6, 10.0))
+def test_the_scenario_chain_equals_the_dense_stacked_residuals(task, first, scenarios, seed, shift,
+                                                               recourse, mu):
+    """The scenario problem as one chain of impacts (stacked scenario states, recourse's own
+    controls block diagonal) gives the dense ``R^T r``, ``diag(R^T R)``, ``p.R^T R.p`` and
+    Levenberg-Marquardt step ``-(R^T R + mu diag(scale))^{-1} g`` (to 1e-10; the step by its
+    residual in that system) of ``tests/dense_models.py``'s ``scenario_residuals``."""
+    problem, z, rng = tail_problem(task, first, scenarios, seed, shift, recourse)
+    assume(math.isfinite(problem.value(z)))
+    r, R = scenario_residuals(problem, z)
+    H, g = R.T @ R, R.T @ r
+    model = problem.model(z)
+    size = 1.0 + np.abs(H).max()
+    np.testing.assert_allclose(model.gradient, g, rtol=0, atol=1e-10 * (1 + np.abs(g).max()))
+    np.testing.assert_allclose(model.diagonal, np.diag(H), rtol=0, atol=1e-10 * size)
+    p = rng.standard_normal(problem.size)
+    assert model.quadratic(p) == pytest.approx(p @ H @ p, rel=1e-10, abs=1e-10 * size)
+    scale = np.maximum(np.diag(H), 1e-12)
+    step = model.step(mu, scale)
+    A = H + mu * np.diag(scale)
+    assert step is not None
+    # The step solves the dense system to rounding (its backward error: near the optimum the
+    # climb's flat last angle makes A ill-conditioned, so the two solves differ more than that).
+    residual = np.abs(A @ step + g).max()
+    assert residual <= 1e-12 * (np.abs(g).max() + np.abs(A).max() * np.abs(step).max())
+    dense = np.linalg.solve(A, -g)
+    np.testing.assert_allclose(step, dense, rtol=0, atol=1e-6 * (1 + np.abs(dense).max()))
