@@ -9,7 +9,8 @@ treats a planner and a learned policy alike.
   replay the planned controls whatever happens.
 * ``mode="receding_horizon"`` (policy name ``"mpc"``): after every impact ``k`` (``k`` impacts
   done), solve the tail ``task.with_start(x_k^+, first_impact=k+1)`` over the remaining
-  ``N - k`` impacts, warm-started from the previous plan's tail, and apply its first control.
+  ``N - k`` impacts, warm-started from the previous plan's tail, and apply its first control;
+  each such re-solve has at most ``replan_maxiter`` iterations (:data:`DEFAULT_REPLAN_MAXITER`).
   With ``replan_threshold > 0`` it re-solves only when it must: while the observed state stays
   within ``replan_threshold`` of the last plan's prediction, it applies that plan's feedback law
   ``xi_{k+1} = xi*_{k+1} + K_{k+1} (x_k - x*_k)`` (the Riccati gains of
@@ -80,6 +81,11 @@ POLICY_NAMES = {"planner": "open_loop", "mpc": "receding_horizon",
 #: mpc's default ``replan_threshold``: the feedback law between re-solves while the state is
 #: within this of the plan's prediction (m, m/s; docs/mpc-feedback.md).
 DEFAULT_REPLAN_THRESHOLD = 0.0
+#: The iteration budget of each re-solve after an impact (mpc, and robust-mpc's nominal tail):
+#: a warm-started re-solve converges in 2-3 iterations; the ones that do not are the tails whose
+#: optimum lies on the edge of the feasible set, which the solve creeps toward for 60-85
+#: iterations (docs/replan-budget.md measures the choice).
+DEFAULT_REPLAN_MAXITER = 15
 #: Levenberg-Marquardt steps of robust-mpc's scenario plan from the task's own start (setup).
 SETUP_ITERATIONS = 50
 
@@ -157,7 +163,13 @@ class PlannerPolicy:
         method: planner method for :func:`planners.plan`; ``None`` uses
             :data:`planners.DEFAULT_METHOD` at call time.
         tol: gradient-norm tolerance (``None``: the planner's default).
-        maxiter: iteration limit per solve (``None``: the planner's default).
+        maxiter: iteration limit of the nominal solve made here (``None``: the planner's
+            default).
+        replan_maxiter: mpc, robust-mpc: iteration budget of each re-solve after an impact
+            (:data:`DEFAULT_REPLAN_MAXITER`; ``None``: as ``maxiter``; an episode's first plan,
+            from its start state, is solved as the nominal one). A re-solve that uses it up
+            without converging counts as not converged (a cold start is tried, the lower cost
+            wins).
         scenarios: robust-mpc: cost scenarios (0: the nominal cost), or Gauss-Hermite nodes
             with ``recourse``.
         margin: robust-mpc: the margin in standard deviations of the noise (>= 0).
@@ -201,6 +213,7 @@ class PlannerPolicy:
         method: str | None = None,
         tol: float | None = None,
         maxiter: int | None = None,
+        replan_maxiter: int | None = DEFAULT_REPLAN_MAXITER,
         scenarios: int = DEFAULT_SCENARIOS,
         margin: float = DEFAULT_MARGIN,
         noise_std: float | None = None,
@@ -242,11 +255,17 @@ class PlannerPolicy:
         self._n = self.task.system.state_dim
         self.observation_space = self.env.observation_space
         self.action_space = self.env.action_space
+        if replan_maxiter is not None and (isinstance(replan_maxiter, bool) or not isinstance(
+                replan_maxiter, int) or replan_maxiter < 0):
+            raise ValueError(f"replan_maxiter must be an integer >= 0 or None, got {replan_maxiter!r}")
         self._plan_kwargs = {
             key: value
             for key, value in (("method", method), ("tol", tol), ("maxiter", maxiter))
             if value is not None
         }
+        self._replan_kwargs = dict(self._plan_kwargs)
+        if replan_maxiter is not None:
+            self._replan_kwargs["maxiter"] = replan_maxiter
         self._track_time = bool(np.any(self.task.time_weights))
         self._memory: dict[int, _EpisodeMemory] = {}
         self.decision_times: list[float] = []
@@ -259,7 +278,7 @@ class PlannerPolicy:
                         hi.reshape(self.task.initial_guess.shape))
         begin = time.perf_counter()
         guess = np.array(self.task.initial_guess, dtype=float)
-        nominal = self._solve(self.task, None, guess)
+        nominal = self._solve(self.task, None, guess, self._plan_kwargs)
         self.nominal_controls = guess if nominal is None else nominal.x
         self.robust_controls = None
         if mode == "robust_receding_horizon":  # the episodes' warm start: the scenario plan
@@ -373,7 +392,8 @@ class PlannerPolicy:
             previous, controls = memory.controls, memory.controls.copy()
             nominal = controls if memory.nominal is None else memory.nominal.copy()
         cold = tail.guess_from(x)
-        result = self._solve(tail, nominal[k:], cold)
+        result = self._solve(tail, nominal[k:], cold,
+                             self._plan_kwargs if k == 0 else self._replan_kwargs)
         gains = None if result is None or robust else result.gains
         if robust:
             if result is not None:
@@ -418,12 +438,13 @@ class PlannerPolicy:
             self._count("reduced_margin")
         return robust
 
-    def _solve(self, task: Task, warm: np.ndarray | None, cold: np.ndarray):
-        """The best of a warm-started and (if needed) a cold-started solve, or ``None``."""
+    def _solve(self, task: Task, warm: np.ndarray | None, cold: np.ndarray, kwargs: dict):
+        """The best of a warm-started and (if needed) a cold-started solve with :func:`planners.plan`'s
+        ``kwargs``, or ``None``."""
         best = None
         for guess in ((warm, cold) if warm is not None else (cold,)):
             try:
-                result = planners.plan(task, initial_guess=guess, **self._plan_kwargs,
+                result = planners.plan(task, initial_guess=guess, **kwargs,
                                        feedback=self._wants_gains)
             except _SOLVE_ERRORS:
                 result = None

@@ -31,6 +31,9 @@ python -m agents.measure --tasks bounce climb juggle-walk juggle-height > docs/p
 # docs/mpc-feedback.md: mpc re-solving at every impact against following its plan's gains.
 python docs/examples/mpc_feedback.py > docs/mpc-feedback.md
 
+# docs/replan-budget.md: mpc's re-solves with the default iteration budget against none.
+python docs/examples/replan_budget.py > docs/replan-budget.md
+
 # docs/step-cap.md: Gauss-Newton's iterations for each max_step (the default's choice).
 python docs/examples/step_cap.py > docs/step-cap.md
 

@@ -69,7 +69,7 @@ HAND_WRITTEN = ("README.md", *(f"docs/{name}" for name in (
 #: What docs/regenerate.sh (./run docs) writes.
 GENERATED = ("docs/bench-plan.md", "docs/bench-env.md", "docs/bench-startup.md",
              "docs/planner-policy.md", "docs/crash-rates.md", "docs/imitation.md",
-             "docs/mpc-feedback.md", "docs/step-cap.md",
+             "docs/mpc-feedback.md", "docs/step-cap.md", "docs/replan-budget.md",
              "docs/dataset-example.txt",
              "docs/compare", "docs/compare-juggler", "docs/paper")
 FIGURE = re.compile(

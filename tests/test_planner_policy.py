@@ -238,3 +238,29 @@ def test_mpc_follows_the_plans_feedback_law_between_resolves():
     assert costs[0.05] < 1.5 * costs[0.0]
     with pytest.raises(ValueError, match="replan_threshold must be a finite number >= 0"):
         PlannerPolicy(env, "mpc", replan_threshold=-1)
+
+
+@pytest.mark.parametrize("mode", ["mpc", "robust-mpc"])
+def test_re_solves_after_an_impact_keep_the_iteration_budget(monkeypatch, mode):
+    """An episode's first plan is solved with the policy's ``maxiter`` (here the planner's
+    default), every re-solve after an impact with ``replan_maxiter``; a bad budget is refused."""
+    import planners
+
+    env = runs.make_env("climb")
+    policy = PlannerPolicy(env, mode, replan_maxiter=3)
+    seen = []
+    real = planners.plan
+
+    def spy(task, *args, **kwargs):
+        seen.append((task.n_impacts, kwargs.get("maxiter")))
+        return real(task, *args, **kwargs)
+
+    monkeypatch.setattr(planners, "plan", spy)
+    episode = run_episode(env, policy, 34, condition_options("climb", "energy"))
+    assert episode["impacts"] >= 2
+    first = [maxiter for n, maxiter in seen if n == env.unwrapped.task.n_impacts]
+    later = [maxiter for n, maxiter in seen if n < env.unwrapped.task.n_impacts]
+    assert first and set(first) == {None} and later and set(later) == {3}
+    for bad in (-1, 1.5, True):
+        with pytest.raises(ValueError, match="replan_maxiter"):
+            PlannerPolicy(env, mode, replan_maxiter=bad)

@@ -24,8 +24,9 @@ from planners.robust import ScenarioProblem, margin_draws, noisy_twin, recourse_
 
 SIGMA = 0.02
 #: Climb episodes (seeds of the ``energy`` condition) where mpc's last impact rebounds into the
-#: wall: its one-impact tail optimum sits on the edge of the feasible set (measured, seeds 0-199).
-MPC_CRASH_SEEDS = (12, 16)
+#: wall: its one-impact tail optimum sits on the edge of the feasible set (measured, seeds 0-199:
+#: 34, 48, 148, 166 and 186 with mpc's default re-solve budget, 13 seeds without it).
+MPC_CRASH_SEEDS = (34, 48)
 
 
 @pytest.fixture(scope="module")
