@@ -278,20 +278,17 @@ class Task:
         (entries ``Q_k[i, j] = 0`` of some impacts add exact zeros).
         """
         idx = np.asarray(k) - 1
-        e = {}  # x_i - x_{k,d,i} by component i
+        error = np.asarray(x) - self.targets[idx]  # x_i - x_{k,d,i}, shape (B, n)
         quad = np.zeros(len(idx))
         for i, j, q in self._batch_terms:
-            for a in (i, j):
-                if a not in e:
-                    e[a] = x[:, a] - np.take(self.targets[:, a], idx)
-            if isinstance(q, float):
-                quad += e[i] * e[j] if q == 1.0 else q * e[i] * e[j]  # 1.0 * e_i is e_i exactly
+            if isinstance(q, float):  # 1.0 * e_i is e_i exactly
+                quad += error[:, i] * error[:, j] if q == 1.0 else q * error[:, i] * error[:, j]
             else:
-                quad += np.take(q, idx) * e[i] * e[j]
+                quad += q[idx] * error[:, i] * error[:, j]
         if not self.time_weights.any():
             return 0.5 * quad
-        dt = tau - np.take(self.time_targets, idx)
-        return 0.5 * quad + 0.5 * np.take(self.time_weights, idx) * dt * dt
+        dt = tau - self.time_targets[idx]
+        return 0.5 * quad + 0.5 * self.time_weights[idx] * dt * dt
 
     # -- whole trajectories -------------------------------------------------------------
 

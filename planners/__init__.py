@@ -224,6 +224,11 @@ def memory_estimate(task: Task, method: str = DEFAULT_METHOD, options: Mapping |
     return int(8 * dense + LINEAR_BYTES * N * (n1 + m) ** 2)
 
 
+#: :func:`check_memory` leaves estimates below this unchecked: reading ``/proc/meminfo`` took
+#: longer than a receding-horizon tail's setup, and no machine that runs Python lacks 64 MiB.
+UNCHECKED_BYTES = 64 * 2**20
+
+
 def available_memory() -> int | None:
     """Bytes of memory available now: ``MemAvailable`` of ``/proc/meminfo``, else the free
     physical pages (``os.sysconf``); ``None`` where neither is known."""
@@ -242,8 +247,12 @@ def available_memory() -> int | None:
 
 def check_memory(task: Task, method: str = DEFAULT_METHOD, options: Mapping | None = None,
                  gradient: str = "adjoint") -> None:
-    """Raise a one-line ValueError if :func:`memory_estimate` exceeds :func:`available_memory`."""
-    need, have = memory_estimate(task, method, options, gradient), available_memory()
+    """Raise a one-line ValueError if :func:`memory_estimate` exceeds :func:`available_memory`
+    (estimates under :data:`UNCHECKED_BYTES` are not checked)."""
+    need = memory_estimate(task, method, options, gradient)
+    if need < UNCHECKED_BYTES:
+        return
+    have = available_memory()
     if have is not None and need > have:
         bounded = [name for name, m in REGISTRY.items() if m.memory(m.resolve(None))[:2] == (0, 0)]
         raise ValueError(
@@ -317,7 +326,7 @@ def plan(
     lo, hi = control_bounds(task)
     objective = Objective(task, gradient)
     start = time.perf_counter()
-    initial_cost = task.cost(z0.reshape(shape))  # raises if infeasible, naming the impact
+    initial_cost = objective.start(z0)  # raises if infeasible, naming the impact
     check_within(task, z0, lo, hi)
     with limited_blas():
         z, f, g, nit, success, message, history = spec.solve(

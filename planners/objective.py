@@ -7,6 +7,8 @@ gradient of an infeasible point raises the model's :class:`~parkour_gym.errors.I
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from parkour_gym.errors import ImpactError
@@ -48,6 +50,8 @@ class Objective:
         self.nfev = self.njev = self.nhev = 0
         self._key: bytes | None = None
         self._lin: Linearization | None = None
+        self._value_key: bytes | None = None
+        self._value = math.inf
 
     def linearization(self, z: np.ndarray) -> Linearization:
         """The (cached) :class:`~planners.derivatives.Linearization` at ``z``."""
@@ -58,13 +62,29 @@ class Objective:
             self._key = key
         return self._lin
 
+    def start(self, z: np.ndarray) -> float:
+        """``J(z)`` of a starting point: as :meth:`value`, but an infeasible ``z`` raises the
+        model's :class:`~parkour_gym.errors.ImpactError` (naming the impact)."""
+        z = np.asarray(z, dtype=float)
+        self.nfev += 1
+        value = float(self.task.cost(z.reshape(self.shape)))
+        self._value_key, self._value = z.tobytes(), value
+        return value
+
     def value(self, z: np.ndarray) -> float:
-        """``J(z)``, or ``+inf`` where an impact cannot happen."""
+        """``J(z)``, or ``+inf`` where an impact cannot happen. The last point's value is
+        remembered: asking again costs (and counts) nothing."""
+        z = np.asarray(z, dtype=float)
+        key = z.tobytes()
+        if key == self._value_key:
+            return self._value
         self.nfev += 1
         try:
-            return float(self.task.cost(np.asarray(z, dtype=float).reshape(self.shape)))
+            value = float(self.task.cost(z.reshape(self.shape)))
         except ImpactError:
-            return float("inf")
+            value = math.inf
+        self._value_key, self._value = key, value
+        return value
 
     def gradient(self, z: np.ndarray) -> np.ndarray:
         """``D J(z)`` flattened, shape ``(N m,)``."""

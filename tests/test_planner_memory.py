@@ -33,7 +33,9 @@ def test_the_estimate_bounds_the_measured_peak_and_is_not_far_above_it(method):
 
 
 def test_the_paper_form_gradient_is_counted_as_quadratic():
-    task = make_task("climb", n_impacts=150)
+    # 300 impacts: the paper form's O(N^2) Jacobian (3.6 MB) well above the O(N) estimate.
+    task = make_task("climb", n_impacts=300)
+    plan(task, "steepest", maxiter=1, gradient="paper")  # compiled kernels warm before measuring
     tracemalloc.start()
     try:
         plan(task, "steepest", maxiter=3, gradient="paper")
