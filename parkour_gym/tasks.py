@@ -278,17 +278,28 @@ class Task:
         (entries ``Q_k[i, j] = 0`` of some impacts add exact zeros).
         """
         idx = np.asarray(k) - 1
-        error = np.asarray(x) - self.targets[idx]  # x_i - x_{k,d,i}, shape (B, n)
+        x = np.asarray(x)
+        targets = self._target_columns
+        e = {}  # x_i - x_{k,d,i} by component i
         quad = np.zeros(len(idx))
         for i, j, q in self._batch_terms:
+            for a in (i, j):
+                if a not in e:
+                    e[a] = x[:, a] - targets[a].take(idx)
             if isinstance(q, float):  # 1.0 * e_i is e_i exactly
-                quad += error[:, i] * error[:, j] if q == 1.0 else q * error[:, i] * error[:, j]
+                quad += e[i] * e[j] if q == 1.0 else q * e[i] * e[j]
             else:
-                quad += q[idx] * error[:, i] * error[:, j]
+                quad += q.take(idx) * e[i] * e[j]
         if not self.time_weights.any():
             return 0.5 * quad
-        dt = tau - self.time_targets[idx]
-        return 0.5 * quad + 0.5 * self.time_weights[idx] * dt * dt
+        dt = tau - self.time_targets.take(idx)
+        return 0.5 * quad + 0.5 * self.time_weights.take(idx) * dt * dt
+
+    @cached_property
+    def _target_columns(self) -> np.ndarray:
+        """``x_{k,d}`` by component, shape ``(n, N)`` (contiguous rows for
+        :meth:`stage_cost_batch`'s gathers)."""
+        return np.ascontiguousarray(self.targets.T)
 
     # -- whole trajectories -------------------------------------------------------------
 

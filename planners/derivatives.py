@@ -207,7 +207,13 @@ def adjoint_gradient(lin: Linearization) -> np.ndarray:
 
     ``D_{xi_k} J = lambda_k Upsilon_k^k`` with the costates of :func:`adjoints`.
     """
-    return (adjoints(lin)[:, None, :] @ lin.Upsilon)[:, 0]
+    return chain_gradient(lin.C, lin.Gamma, lin.Upsilon)
+
+
+def chain_gradient(C: np.ndarray, Gamma: np.ndarray, Upsilon: np.ndarray) -> np.ndarray:
+    """:func:`adjoint_gradient` of any chain (stage gradients ``C (N, n1)``, step Jacobians
+    ``Gamma (N, n1, n1)`` and ``Upsilon (N, n1, m)``): ``lambda_k Upsilon_k``, shape ``(N, m)``."""
+    return (costates(C, Gamma)[:, None, :] @ Upsilon)[:, 0]
 
 
 def state_jacobian(lin: Linearization) -> np.ndarray:

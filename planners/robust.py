@@ -48,7 +48,7 @@ from parkour_gym.errors import impact_error_type
 from parkour_gym.tasks import Task
 from planners import DEFAULT_TOL
 from planners.bounds import control_bounds
-from planners.derivatives import costates, step_jacobians
+from planners.derivatives import chain_gradient, step_jacobians
 from planners.riccati import StageModel
 
 #: Default number of cost scenarios: 0, the nominal cost (chosen by measurement against 16
@@ -347,8 +347,8 @@ class ScenarioProblem:
             else:
                 chain_upsilon[:, rows] = Upsilon[s]
         chain = StageModel(chain_gamma, chain_upsilon, chain_stage)
-        lam = costates(np.swapaxes(C, 0, 1).reshape(N, S * n1), chain_gamma)
-        stage_gradient = (lam[:, None, :] @ chain_upsilon)[:, 0]
+        stage_gradient = chain_gradient(np.swapaxes(C, 0, 1).reshape(N, S * n1), chain_gamma,
+                                        chain_upsilon)
         return ScenarioModel(chain, self._layout(width), stage_gradient, self.size)
 
     def _layout(self, width: int) -> np.ndarray:
