@@ -276,6 +276,17 @@ class SymbolicSystem(HybridImpactSystem):
         return kernel(_c(x0), float(tau0), U, _c(weights), _c(targets), _c(time_weights),
                       _c(time_targets), self._P)
 
+    def compiled_planner_layout(self, n_impacts: int):
+        """See :meth:`HybridImpactSystem.compiled_planner_layout` (``None`` without the compiled
+        planner kernels)."""
+        kernel = self.compiled_kernel("linearize")
+        if kernel is None:
+            return None
+        inputs = self.impact_inputs_batch(np.arange(1, n_impacts + 1),
+                                          np.zeros((n_impacts, len(self._control_index))))
+        return (kernel.py_func.__module__, inputs, np.asarray(self._control_index, dtype=np.int64),
+                self._P)
+
     def compiled_rollout(self, x0, tau0, xi):
         """The generated module's compiled ``rollout`` (``None`` without numba): ``(code, k,
         taus, x_minus, x_plus)``."""

@@ -202,6 +202,16 @@ class HybridImpactSystem(ABC):
         """
         return None
 
+    def compiled_planner_layout(self, n_impacts: int):
+        """What planner code compiled against this system's kernels needs (optional; default
+        ``None``: no compiled kernels): ``(module, inputs, columns, params)``, the name of the
+        generated module whose ``_linearize``, ``_assemble`` and ``_adjoint`` are the parts of
+        :meth:`compiled_planner`, the impact inputs ``u_k`` of ``n_impacts`` impacts with zero
+        controls (shape ``(N, M)``, float64), the column of ``u_k`` that each control fills
+        (shape ``(m,)``, int64) and the parameters passed to every kernel (a tuple of floats).
+        :mod:`planners.least_squares_loop` compiles its Levenberg-Marquardt loop against it."""
+        return None
+
     def compiled_rollout(self, x0, tau0: float, xi):
         """The whole rollout in one compiled call (optional; default ``None``: not provided):
         ``(code, k, taus (N,), x_minus (N, n), x_plus (N, n))``, ``code`` 0 or the failure code

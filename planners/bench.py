@@ -48,6 +48,9 @@ from planners.paper import PAPER_RESULTS, PAPER_TASKS
 
 #: Wall-time budget per timed entry (seconds) before the repeats stop.
 TIME_BUDGET_S = 2.0
+#: The peer's climbs up to this many impacts are timed as medians (a first solve of a few
+#: milliseconds varies by 2x with the machine's state), longer ones by one solve each.
+PEER_MEDIAN_MAX_N = 100
 #: The issue's aims.
 AIM_ITERATIONS, AIM_SOLVE_S = 10, 5e-3
 AIM_TORCH_RATIO, AIM_FD_RATIO, AIM_GROWTH = 20.0, 5.0, 150.0
@@ -398,14 +401,16 @@ def _ipopt_row(task: Task, repeats: int | None) -> dict:
 
 
 def peer_rows(sizes, repeats: int) -> list[dict] | None:
-    """One row per case: the paper's three (median times) and the climbs of ``sizes`` impacts
-    (one solve each), Gauss-Newton then IPOPT in this process; ``None`` without casadi."""
+    """One row per case: the paper's three and the climbs of ``sizes`` impacts (median times up
+    to :data:`PEER_MEDIAN_MAX_N` impacts, one solve each above), Gauss-Newton then IPOPT in this
+    process; ``None`` without casadi."""
     try:
         import casadi  # noqa: F401
     except ImportError:
         return None
     cases = [(name, make_task(name), repeats) for name in PAPER_TASKS]
-    cases += [(f"climb N = {N}", make_task("climb", n_impacts=N), None) for N in sizes]
+    cases += [(f"climb N = {N}", make_task("climb", n_impacts=N),
+               repeats if N <= PEER_MEDIAN_MAX_N else None) for N in sizes]
     rows = []
     for case, task, reps in cases:
         rows.append(dict(case=case, N=task.n_impacts, gn=_gauss_newton_row(task, reps),
@@ -632,7 +637,8 @@ def main(argv: list[str] | None = None) -> int:
         print(long_climbs_table(long_rows))
     print("\n## CasADi + IPOPT (multiple shooting) against the project's Gauss-Newton, same "
           "process\n")
-    print(f"Paper cases: median seconds; climbs: one solve each. GN: plan(task, 'gauss-newton') "
+    print(f"Paper cases and climbs up to N = {PEER_MEDIAN_MAX_N}: median seconds; longer climbs: "
+          f"one solve each. GN: plan(task, 'gauss-newton') "
           f"to ||grad|| < {DEFAULT_TOL:g}, seconds of the call; IPOPT: planners.casadi_peer "
           f"(tol {PEER_TOL:g}, exact Hessian, MUMPS), seconds of the solver call, the NLP's "
           "build apart; both final costs by task.cost.\n")

@@ -86,6 +86,11 @@ class Objective:
         self._value_key, self._value = key, value
         return value
 
+    def remember(self, z: np.ndarray, value: float) -> None:
+        """Take ``J(z) = value`` as the last point's value (evaluated elsewhere: the compiled
+        Gauss-Newton loop); counts nothing."""
+        self._value_key, self._value = np.asarray(z, dtype=float).tobytes(), float(value)
+
     def gradient(self, z: np.ndarray) -> np.ndarray:
         """``D J(z)`` flattened, shape ``(N m,)``."""
         self.njev += 1

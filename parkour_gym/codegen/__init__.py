@@ -54,11 +54,13 @@ from parkour_gym.codegen.cache import (
     cache_folder,
     cache_key,
     load_compiled,
+    load_generated,
     load_kernels,
 )
 
 __all__ = ["COMPILE_FAILURES", "FORMAT_VERSION", "NO_NUMBA_VARIABLE", "cache_folder", "cache_key",
-           "generate_source", "generate_sources", "load_compiled", "load_kernels"]
+           "generate_source", "generate_sources", "load_compiled", "load_generated",
+           "load_kernels"]
 
 
 def generate_sources(spec, controls: tuple[str, ...]) -> tuple[str, str]:

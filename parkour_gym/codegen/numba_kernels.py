@@ -104,6 +104,10 @@ def compiled_planner(n: int, m: int, M: int, p: int) -> str:
     stage cost ``L_k = 1/2 (x - R_k)^T W_k (x - R_k) + 1/2 TW_k (tau - TT_k)^2``. ``code`` is 0,
     or the failure code of impact ``k`` (the arrays are then empty). ``gradient(...) -> (code,
     k, D J (N, m))`` adds the adjoint sweep and returns only the gradient.
+
+    ``_linearize`` (the rollout with each flight's start), ``_assemble`` (``C_k``, ``Gamma_k``,
+    ``Upsilon_k^k`` and the slot derivatives) and ``_adjoint`` (the sweep) are the parts; the
+    compiled Levenberg-Marquardt loop (:mod:`planners.least_squares_loop`) calls them.
     """
     xs = ", ".join(f"x[{i}]" for i in range(n))
     us = ", ".join(f"U[k, {i}]" for i in range(M))
@@ -216,7 +220,15 @@ def gradient(x0, tau0, U, W, R, TW, TT, P):
     if code != 0:
         return code, k, grad
     C, Gamma, Upsilon = _assemble(U, W, R, TW, TT, P, X_prev, tau_prev, taus, X_minus, X_plus)[:3]
-    # lambda_N = C_N, lambda_k = C_k + lambda_(k+1) Gamma_(k+1); D_xi_k J = lambda_k Upsilon_k
+    _adjoint(C, Gamma, Upsilon, grad)
+    return 0, 0, grad
+
+
+@_jit
+def _adjoint(C, Gamma, Upsilon, grad):
+    """D J into grad (N, m) by the adjoint sweep: lambda_N = C_N, lambda_k = C_k +
+    lambda_(k+1) Gamma_(k+1); D_xi_k J = lambda_k Upsilon_k."""
+    N = C.shape[0]
     lam = C[N - 1].copy()
     for k in range(N - 1, -1, -1):
         if k < N - 1:
@@ -232,7 +244,6 @@ def gradient(x0, tau0, U, W, R, TW, TT, P):
             for i in range({n + 1}):
                 s += lam[i] * Upsilon[k, i, j]
             grad[k, j] = s
-    return 0, 0, grad
 '''
 
 

@@ -1,0 +1,108 @@
+"""The compiled Levenberg-Marquardt loop (:mod:`planners.least_squares_loop`) against the Python
+loop it replaces (:func:`planners.second_order.model_minimize` with :class:`Damping`).
+
+The two make the same operations in the same order, so they must agree on every iterate to the
+rounding of a BLAS dot product: the same iterations, endings, evaluation counts and history, on
+every shipped task and on the guard-only and integrated twins, from random starts in random
+boxes (bounds held and released along the way)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import assume, given, settings
+from hypothesis import strategies as st
+from shipped import TASK_IDS
+
+from parkour_gym.errors import ImpactError
+from parkour_gym.systems import twins
+from parkour_gym.tasks import make_task
+from planners import least_squares_loop, second_order
+from planners.bounds import control_bounds
+from planners.least_squares import compiled_minimize, gauss_newton
+from planners.objective import Objective
+from planners.second_order import Damping, model_minimize
+
+NAMES = TASK_IDS + tuple(sorted(twins.TWINS))
+TASKS = {name: make_task(name) for name in NAMES}
+
+
+def _start(name, offsets, shrink):
+    task = TASKS[name]
+    lo, hi = control_bounds(task)
+    z = np.clip(task.initial_guess.ravel() + np.resize(np.asarray(offsets), lo.size), lo, hi)
+    width = np.resize(np.asarray(shrink), lo.size)  # some boxes narrowed around the start
+    lo = np.where(width < 0.3, np.maximum(lo, z - width), lo)
+    hi = np.where(width < 0.3, np.minimum(hi, z + 0.5 * width), hi)
+    return task, z, lo, hi
+
+
+def _both(task, z, lo, hi, tol, maxiter, relative_mu, max_step):
+    out = []
+    for compiled in (True, False):
+        objective = Objective(task)
+        try:
+            objective.start(z)
+        except ImpactError:
+            assume(False)
+        rule = Damping(relative_mu, max_step)
+        result = (compiled_minimize(objective, z, lo, hi, tol, maxiter, rule) if compiled else
+                  model_minimize(objective, z, lambda v, o=objective: o.model(v, exact=False),
+                                 rule, lo, hi, tol, maxiter))
+        assert result is not None, "the compiled loop is not used"
+        out.append((result, (objective.nfev, objective.njev, objective.nhev), (rule.mu, rule.nu)))
+    return out
+
+
+@settings(max_examples=40, deadline=None)
+@given(name=st.sampled_from(NAMES),
+       offsets=st.lists(st.floats(-0.05, 0.05), min_size=12, max_size=12),
+       shrink=st.lists(st.floats(0.0, 1.0), min_size=12, max_size=12),
+       maxiter=st.integers(0, 30), log_mu=st.floats(-6, 1), max_step=st.floats(0.01, 0.5),
+       log_tol=st.floats(-12, -3))
+def test_the_compiled_loop_is_the_python_loop(name, offsets, shrink, maxiter, log_mu, max_step,
+                                             log_tol):
+    task, z, lo, hi = _start(name, offsets, shrink)
+    (a, counts_a, rule_a), (b, counts_b, rule_b) = _both(task, z, lo, hi, 10.0**log_tol, maxiter,
+                                                         10.0**log_mu, max_step)
+    za, fa, ga, nit_a, success_a, message_a, history_a = a
+    zb, fb, gb, nit_b, success_b, message_b, history_b = b
+    assert (nit_a, success_a, message_a, counts_a) == (nit_b, success_b, message_b, counts_b)
+    scale = max(1.0, float(np.abs(zb).max()))
+    np.testing.assert_allclose(za, zb, rtol=0, atol=1e-12 * scale)
+    assert fa == pytest.approx(fb, rel=1e-12, abs=1e-300)
+    np.testing.assert_allclose(ga, gb, rtol=1e-9, atol=1e-14)
+    np.testing.assert_allclose(np.array(history_a), np.array(history_b), rtol=1e-9, atol=1e-14)
+    assert rule_a == pytest.approx(rule_b, rel=1e-9) if rule_b[0] is not None else rule_a[0] is None
+
+
+@pytest.mark.parametrize("name", ["climb", "hop"])
+def test_gauss_newton_hands_over_from_the_compiled_loop_as_from_the_python_one(name):
+    """A solve past ``newton_after`` continues (Newton, or more Levenberg-Marquardt) from the
+    compiled loop's point and damping exactly as from the Python loop's (a callback forces the
+    Python loop)."""
+    task = TASKS[name]
+    lo, hi = control_bounds(task)
+    z0 = task.initial_guess.ravel().copy()
+    settings_ = dict(newton_after=2, relative_mu=1e-3, max_step=0.075, initial_trust_radius=0.25,
+                     max_trust_radius=10.0)
+    results = []
+    for callback in (None, lambda *args: None):
+        objective = Objective(task)
+        objective.start(z0)
+        out = gauss_newton(objective, z0, lo, hi, 1e-9, 40, callback, **settings_)
+        results.append((out, (objective.nfev, objective.njev, objective.nhev)))
+    (a, counts_a), (b, counts_b) = results
+    assert a[3] == b[3] and a[4] == b[4] and counts_a == counts_b
+    assert a[3] > 2  # it handed over
+    np.testing.assert_allclose(a[0], b[0], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(np.array(a[6]), np.array(b[6]), rtol=1e-9, atol=1e-14)
+
+
+def test_the_compiled_loops_constants_are_the_python_loops():
+    assert least_squares_loop.ACCEPT_RATIO == second_order.ACCEPT_RATIO
+    rule = Damping(1e-3, 0.1)
+    rule.mu = least_squares_loop.COLLAPSED_MU
+    assert not rule.collapsed
+    rule.mu = np.nextafter(least_squares_loop.COLLAPSED_MU, np.inf)
+    assert rule.collapsed
