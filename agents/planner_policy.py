@@ -181,6 +181,11 @@ class PlannerPolicy:
         replan_threshold: mpc: between re-solves, the plan's feedback law (see below) is applied
             while the observed state stays within this of the plan's prediction (largest
             component, the state's units: m, m/s); ``0`` re-solves at every impact.
+        replan_newton: mpc, robust-mpc, with ``gauss-newton`` and a ``replan_maxiter``: a
+            re-solve hands over to Newton after ``newton_after`` iterations as a plan does
+            (the default); ``False`` spends the budget on Levenberg-Marquardt alone, which
+            halved the climb's decisions under energy noise at the same costs but planned the
+            hop under both noises worse (docs/replan-budget.md).
 
     Attributes:
         nominal_controls: the plan from the task's own start ``task.x0``, shape ``(N, m)``,
@@ -220,6 +225,7 @@ class PlannerPolicy:
         seed: int = 0,
         recourse: bool = False,
         replan_threshold: float = DEFAULT_REPLAN_THRESHOLD,
+        replan_newton: bool = True,
     ):
         mode = POLICY_NAMES.get(mode, mode)
         if mode not in MODES:
@@ -266,6 +272,8 @@ class PlannerPolicy:
         self._replan_kwargs = dict(self._plan_kwargs)
         if replan_maxiter is not None:
             self._replan_kwargs["maxiter"] = replan_maxiter
+            if not replan_newton and (method or planners.DEFAULT_METHOD) == "gauss-newton":
+                self._replan_kwargs["options"] = {"newton_after": replan_maxiter}
         self._track_time = bool(np.any(self.task.time_weights))
         self._memory: dict[int, _EpisodeMemory] = {}
         self.decision_times: list[float] = []

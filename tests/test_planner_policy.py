@@ -264,3 +264,27 @@ def test_re_solves_after_an_impact_keep_the_iteration_budget(monkeypatch, mode):
     for bad in (-1, 1.5, True):
         with pytest.raises(ValueError, match="replan_maxiter"):
             PlannerPolicy(env, mode, replan_maxiter=bad)
+
+
+@pytest.mark.parametrize("newton", [True, False])
+def test_re_solves_hand_over_to_newton_unless_told_not_to(monkeypatch, newton):
+    """With ``replan_newton=False`` every re-solve after an impact gives Levenberg-Marquardt the
+    whole budget (``newton_after`` = ``replan_maxiter``); by default it hands over as a plan does
+    (no option given), and an episode's first plan always does."""
+    import planners
+
+    env = runs.make_env("climb")
+    policy = PlannerPolicy(env, "mpc", replan_maxiter=4, replan_newton=newton)
+    seen = []
+    real = planners.plan
+
+    def spy(task, *args, **kwargs):
+        seen.append((task.n_impacts, kwargs.get("options")))
+        return real(task, *args, **kwargs)
+
+    monkeypatch.setattr(planners, "plan", spy)
+    run_episode(env, policy, 34, condition_options("climb", "energy"))
+    N = env.unwrapped.task.n_impacts
+    assert {str(options) for n, options in seen if n == N} == {"None"}
+    later = {str(options) for n, options in seen if n < N}
+    assert later == ({"None"} if newton else {str({"newton_after": 4})})
