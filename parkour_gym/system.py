@@ -209,7 +209,7 @@ class HybridImpactSystem(ABC):
         :meth:`compiled_planner`, the impact inputs ``u_k`` of ``n_impacts`` impacts with zero
         controls (shape ``(N, M)``, float64), the column of ``u_k`` that each control fills
         (shape ``(m,)``, int64) and the parameters passed to every kernel (a tuple of floats).
-        :mod:`planners.least_squares_loop` compiles its Levenberg-Marquardt loop against it."""
+        :mod:`planners.compiled_solver` compiles its Levenberg-Marquardt loop against it."""
         return None
 
     def compiled_rollout(self, x0, tau0: float, xi):

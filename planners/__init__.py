@@ -31,7 +31,7 @@ from parkour_gym.tasks import Task
 from parkour_gym.threads import blas_threads, limited_blas
 from planners.bounds import check_within, control_bounds, free_variables
 from planners.hessian import has_second_derivatives
-from planners.least_squares import gauss_newton
+from planners.least_squares import compiled_feedback, gauss_newton
 from planners.newton import newton_trust_region
 from planners.objective import GRADIENTS, Objective
 from planners.result import PlanResult
@@ -349,8 +349,12 @@ def _feedback(objective: Objective, z, g, lo, hi) -> np.ndarray | None:
     exact Hessian's where the system has second slot derivatives and it is positive definite
     at ``z``, else the Gauss-Newton matrix's; ``None`` if neither is."""
     free = free_variables(z, g, lo, hi)
+    exact = has_second_derivatives(objective.task.system)
+    done, gains = compiled_feedback(objective.task, z, free, exact)  # where the system has one
+    if done:
+        return gains
     try:
-        if has_second_derivatives(objective.task.system):
+        if exact:
             gains = feedback_law(objective.model(z, exact=True, count=False), free)
             if gains is not None:
                 return gains

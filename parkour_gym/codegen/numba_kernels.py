@@ -107,7 +107,7 @@ def compiled_planner(n: int, m: int, M: int, p: int) -> str:
 
     ``_linearize`` (the rollout with each flight's start), ``_assemble`` (``C_k``, ``Gamma_k``,
     ``Upsilon_k^k`` and the slot derivatives) and ``_adjoint`` (the sweep) are the parts; the
-    compiled Levenberg-Marquardt loop (:mod:`planners.least_squares_loop`) calls them.
+    compiled Levenberg-Marquardt loop (:mod:`planners.compiled_solver`) calls them.
     """
     xs = ", ".join(f"x[{i}]" for i in range(n))
     us = ", ".join(f"U[k, {i}]" for i in range(M))
@@ -142,15 +142,17 @@ def _linearize(x0, tau0, U, P):
 
 @_jit
 def _assemble(U, W, R, TW, TT, P, X_prev, tau_prev, taus, X_minus, X_plus):
-    """C, Gamma, Upsilon (planners.derivatives.linearize) from the slot derivatives."""
+    """C, Gamma, Upsilon (planners.derivatives.linearize) from the slot derivatives; the
+    flight Jacobians (planners.derivatives.flight_jacobian) last."""
     N = U.shape[0]
     d_ts, d_tc, phi, f_start, f_end = flight_jacobian(X_prev, U, taus - tau_prev, P)
     d_state, d_control = impact_jacobian(X_minus, U, P)
     C = numpy.zeros((N, {n + 1}))
     Gamma = numpy.zeros((N, {n + 1}, {n + 1}))
     Upsilon = numpy.zeros((N, {n + 1}, {m}))
-    G = numpy.empty(({n + 1}, {n + 1 + m}))
+    FJ = numpy.empty((N, {n + 1}, {n + 1 + m}))
     for k in range(N):
+        G = FJ[k]
         # the flight's Jacobian [[alpha, beta, f D1 tau], [D2 tau, 1, D1 tau]] (eqs. 11, 22, 25)
         for j in range({n}):
             G[{n}, j] = d_ts[k, j]
@@ -186,7 +188,7 @@ def _assemble(U, W, R, TW, TT, P, X_prev, tau_prev, taus, X_minus, X_plus):
                 s += W[k, i, j] * (X_plus[k, j] - R[k, j])
             C[k, i] = s
         C[k, {n}] = TW[k] * (taus[k] - TT[k])
-    return C, Gamma, Upsilon, d_ts, d_tc, phi, f_start, f_end, d_state, d_control
+    return C, Gamma, Upsilon, d_ts, d_tc, phi, f_start, f_end, d_state, d_control, FJ
 
 
 @_jit
@@ -207,7 +209,7 @@ def linearize(x0, tau0, U, W, R, TW, TT, P):
                 numpy.zeros((N, {n}, {n})), numpy.zeros((N, {n})), numpy.zeros((N, {n})),
                 numpy.zeros((N, {n}, {n})), numpy.zeros((N, {n}, {m})))
     C, Gamma, Upsilon, d_ts, d_tc, phi, f_start, f_end, d_state, d_control = _assemble(
-        U, W, R, TW, TT, P, X_prev, tau_prev, taus, X_minus, X_plus)
+        U, W, R, TW, TT, P, X_prev, tau_prev, taus, X_minus, X_plus)[:10]
     return (0, 0, taus, X_minus, X_plus, C, Gamma, Upsilon, d_ts, d_tc, phi, f_start, f_end,
             d_state, d_control)
 

@@ -1,19 +1,24 @@
-"""The Levenberg-Marquardt loop of :mod:`planners.least_squares`, compiled against one system.
+"""Gauss-Newton's Levenberg-Marquardt loop and the plan's feedback law, compiled against one
+system.
 
-Source, not a module to use: :func:`planners.least_squares.compiled_loop` writes this text
+Source, not a module to use: :func:`planners.least_squares.compiled_kernels` writes this text
 into a module of its own for each system, after lines that bind the parts of the system's
 compiled planner kernels (:meth:`~parkour_gym.system.HybridImpactSystem.compiled_planner_layout`)
-as ``system_rollout``, ``system_assemble`` and ``system_adjoint``, and keeps it in the kernel
-cache (:func:`parkour_gym.codegen.load_generated`) under a name that keys this file, the
+as ``system_rollout``, ``system_assemble``, ``system_adjoint`` and, where the system has second
+slot derivatives, ``system_flight_hessian`` and ``system_impact_hessian``, and keeps it in the
+kernel cache (:func:`parkour_gym.codegen.load_generated`) under a name that keys this file, the
 Riccati sweeps' file and the system's kernels. numba caches a function only when the functions
 it calls are globals, not arguments (an argument's type names the function object, so every
 new process would miss the cache): hence one module per system.
 
-The loop is :func:`planners.second_order.model_minimize` with the :class:`~planners.second_order.
-Damping` rule, operation for operation: the same trial points, ratios, ``mu`` updates, counts and
-history, so the same iterates to the rounding of a norm or a dot product (``tests/
-test_least_squares_loop.py`` compares them). Its stage costs are the tasks' quadratic ones,
-added in :meth:`parkour_gym.tasks.Task.stage_cost_batch`'s order.
+:func:`levenberg_marquardt` is :func:`planners.second_order.model_minimize` with the
+:class:`~planners.second_order.Damping` rule, operation for operation: the same trial points,
+ratios, ``mu`` updates, counts and history, so the same iterates to the rounding of a norm or a
+dot product. Its stage costs are the tasks' quadratic ones, added in
+:meth:`parkour_gym.tasks.Task.stage_cost_batch`'s order. :func:`feedback_exact` and
+:func:`feedback_gauss_newton` are ``planners._feedback``'s gains (the exact Hessian's
+factorization, :func:`planners.hessian.step_curvature`'s curvature, else the Gauss-Newton
+matrix's). ``tests/test_compiled_solver.py`` compares each with the Python it replaces.
 """
 
 import math
@@ -21,7 +26,7 @@ import math
 import numpy as np
 from numba import njit
 
-from planners.riccati_kernels import factor, gauss_newton_diagonal, quadratic, solve
+from planners.riccati_kernels import costates, factor, gauss_newton_diagonal, quadratic, solve
 
 _jit = njit(cache=True, error_model="numpy")
 
@@ -91,7 +96,7 @@ def _all_finite(a):  # pragma: no cover - compiled
 
 
 @_jit
-def levenberg_marquardt(x0, tau0, inputs, columns, W, R, TW, TT, P, pairs, timed, Qs, z0, f0,
+def levenberg_marquardt(x0, tau0, inputs, columns, W, R, TW, TT, P, Qs, z0, pairs, timed, f0,
                         lo, hi, tol, maxiter, relative_mu, max_step):  # pragma: no cover
     """Minimize ``J`` from ``z0`` (feasible, in ``[lo, hi]``, cost ``f0``) within the box.
 
@@ -214,3 +219,93 @@ def levenberg_marquardt(x0, tau0, inputs, columns, W, R, TW, TT, P, pairs, timed
         pg[a] = z[a] - min(max(z[a] - g[a], lo[a]), hi[a])
     ending = CONVERGED if _norm(pg) < tol else EXHAUSTED
     return z, f, g, maxiter, ending, history, nfev, njev, nhev, mu, nu, last, last_value
+
+
+@_jit
+def _factored_gains(Gamma, Upsilon, Qs, M, free):  # pragma: no cover - compiled
+    """The gains ``K`` (shape ``(N, m, n1)``) of the model at ``mu = 0`` over ``free``, or an
+    empty array where a piece is not finite or the model is not positive definite
+    (:func:`planners.riccati.feedback_law`)."""
+    N, n1, m = Upsilon.shape
+    if not (_all_finite(Gamma) and _all_finite(Upsilon) and _all_finite(Qs) and _all_finite(M)):
+        return np.zeros((0, m, n1))
+    K, L, Quy = np.zeros((N, m, n1)), np.zeros((N, m, m)), np.zeros((N, m, n1))
+    if factor(Gamma, Upsilon, Qs, M, 0.0, free, K, L, Quy) != 0:
+        return np.zeros((0, m, n1))
+    return K
+
+
+@_jit
+def feedback_gauss_newton(x0, tau0, inputs, columns, W, R, TW, TT, P, Qs, z,
+                          free):  # pragma: no cover - compiled
+    """The Gauss-Newton matrix's gains at the feasible controls ``z`` (empty where it is not
+    positive definite); ``free`` ``(N, m)`` the controls not held at a bound."""
+    U = inputs.copy()
+    _inputs(U, columns, z)
+    _, _, X_prev, tau_prev, taus, X_minus, X_plus = system_rollout(x0, tau0, U, P)  # noqa: F821
+    parts = system_assemble(U, W, R, TW, TT, P, X_prev, tau_prev, taus, X_minus,  # noqa: F821
+                            X_plus)
+    n1, m = parts[2].shape[1], parts[2].shape[2]
+    return _factored_gains(parts[1], parts[2], Qs, np.zeros((0, n1 + m, n1 + m)), free)
+
+
+@_jit
+def feedback_exact(x0, tau0, inputs, columns, W, R, TW, TT, P, Qs, z,
+                   free):  # pragma: no cover - compiled
+    """The exact Hessian's gains at the feasible controls ``z``, else the Gauss-Newton
+    matrix's, else empty. The curvature ``M_k = lambda_k . D^2 F_k`` over ``w_k = (y_{k-1},
+    xi_k)`` is :func:`planners.hessian.step_curvature`'s: ``Du^T (lambda_x . D^2 Delta_k) Du +
+    nu . D^2 G_k`` with ``u = (x_k^-, xi_k)`` and ``nu = (lambda_x D1 Delta_k, lambda_tau)``."""
+    U = inputs.copy()
+    _inputs(U, columns, z)
+    _, _, X_prev, tau_prev, taus, X_minus, X_plus = system_rollout(x0, tau0, U, P)  # noqa: F821
+    parts = system_assemble(U, W, R, TW, TT, P, X_prev, tau_prev, taus, X_minus,  # noqa: F821
+                            X_plus)
+    C, Gamma, Upsilon, d_state, FJ = parts[0], parts[1], parts[2], parts[8], parts[10]
+    N, n1, m = Upsilon.shape
+    n, q = n1 - 1, n1 + m
+    lam = np.empty((N, n1))
+    costates(C, Gamma, lam)
+    flight_h = system_flight_hessian(X_prev, U, taus - tau_prev, P)  # noqa: F821
+    impact_h = system_impact_hessian(X_minus, U, P)  # noqa: F821
+    du = np.zeros((n + m, q))  # d(x_k^-, xi_k) / d w_k
+    weighted = np.empty((n + m, n + m))
+    nu = np.empty(n1)
+    M = np.zeros((N, q, q))
+    for k in range(N):
+        for i in range(n):
+            for j in range(q):
+                du[i, j] = FJ[k, i, j]
+        for i in range(m):
+            du[n + i, n1 + i] = 1.0
+        for a in range(n + m):
+            for b in range(n + m):
+                acc = 0.0
+                for i in range(n):
+                    acc += lam[k, i] * impact_h[k, i, a, b]
+                weighted[a, b] = acc
+        for a in range(q):
+            for b in range(q):
+                acc = 0.0
+                for c in range(n + m):
+                    inner = 0.0
+                    for e in range(n + m):
+                        inner += weighted[c, e] * du[e, b]
+                    acc += du[c, a] * inner
+                M[k, a, b] = acc
+        for j in range(n):
+            acc = 0.0
+            for i in range(n):
+                acc += lam[k, i] * d_state[k, i, j]
+            nu[j] = acc
+        nu[n] = lam[k, n]
+        for a in range(q):
+            for b in range(q):
+                acc = 0.0
+                for i in range(n1):
+                    acc += nu[i] * flight_h[k, i, a, b]
+                M[k, a, b] += acc
+    K = _factored_gains(Gamma, Upsilon, Qs, M, free)
+    if K.shape[0] == N:
+        return K
+    return _factored_gains(Gamma, Upsilon, Qs, np.zeros((0, q, q)), free)

@@ -1,10 +1,12 @@
-"""The compiled Levenberg-Marquardt loop (:mod:`planners.least_squares_loop`) against the Python
-loop it replaces (:func:`planners.second_order.model_minimize` with :class:`Damping`).
+"""The compiled solver (:mod:`planners.compiled_solver`) against the Python it replaces.
 
-The two make the same operations in the same order, so they must agree on every iterate to the
-rounding of a BLAS dot product: the same iterations, endings, evaluation counts and history, on
-every shipped task and on the guard-only and integrated twins, from random starts in random
-boxes (bounds held and released along the way)."""
+The Levenberg-Marquardt loop against :func:`planners.second_order.model_minimize` with
+:class:`Damping`: the two make the same operations in the same order, so they must agree on
+every iterate to the rounding of a BLAS dot product: the same iterations, endings, evaluation
+counts and history, on every shipped task and on the guard-only and integrated twins, from
+random starts in random boxes (bounds held and released along the way). The feedback gains
+against :func:`planners.riccati.feedback_law` on the Python models (exact Hessian and
+Gauss-Newton matrix), at random points with random held controls."""
 
 from __future__ import annotations
 
@@ -17,10 +19,13 @@ from shipped import TASK_IDS
 from parkour_gym.errors import ImpactError
 from parkour_gym.systems import twins
 from parkour_gym.tasks import make_task
-from planners import least_squares_loop, second_order
+from planners import compiled_solver, second_order
+from planners import plan
 from planners.bounds import control_bounds
-from planners.least_squares import compiled_minimize, gauss_newton
+from planners.hessian import has_second_derivatives
+from planners.least_squares import compiled_feedback, compiled_minimize, gauss_newton
 from planners.objective import Objective
+from planners.riccati import feedback_law
 from planners.second_order import Damping, model_minimize
 
 NAMES = TASK_IDS + tuple(sorted(twins.TWINS))
@@ -100,9 +105,41 @@ def test_gauss_newton_hands_over_from_the_compiled_loop_as_from_the_python_one(n
 
 
 def test_the_compiled_loops_constants_are_the_python_loops():
-    assert least_squares_loop.ACCEPT_RATIO == second_order.ACCEPT_RATIO
+    assert compiled_solver.ACCEPT_RATIO == second_order.ACCEPT_RATIO
     rule = Damping(1e-3, 0.1)
-    rule.mu = least_squares_loop.COLLAPSED_MU
+    rule.mu = compiled_solver.COLLAPSED_MU
     assert not rule.collapsed
-    rule.mu = np.nextafter(least_squares_loop.COLLAPSED_MU, np.inf)
+    rule.mu = np.nextafter(compiled_solver.COLLAPSED_MU, np.inf)
     assert rule.collapsed
+
+
+PLANS = {}
+
+
+@settings(max_examples=40, deadline=None)
+@given(name=st.sampled_from(NAMES), at_plan=st.booleans(),
+       offsets=st.lists(st.floats(-0.02, 0.02), min_size=12, max_size=12),
+       mask=st.lists(st.booleans(), min_size=12, max_size=12))
+def test_the_compiled_feedback_gains_are_the_python_models(name, at_plan, offsets, mask):
+    task = TASKS[name]
+    if name not in PLANS:
+        PLANS[name] = plan(task, feedback=False).x.ravel()
+    lo, hi = control_bounds(task)
+    z = PLANS[name] if at_plan else np.clip(PLANS[name] + np.resize(np.asarray(offsets), lo.size),
+                                            lo, hi)
+    try:
+        Objective(task).start(z)
+    except ImpactError:
+        assume(False)
+    free = np.resize(np.asarray(mask), z.size) | at_plan
+    for exact in (True, False) if has_second_derivatives(task.system) else (False,):
+        done, gains = compiled_feedback(task, z, free, exact)
+        assert done, "the compiled feedback is not used"
+        objective = Objective(task)
+        python = feedback_law(objective.model(z, exact=exact), free)
+        if exact and python is None:
+            python = feedback_law(objective.model(z, exact=False), free)
+        assert (gains is None) == (python is None)
+        if python is not None:
+            scale = max(1.0, float(np.abs(python).max()))
+            np.testing.assert_allclose(gains, python, rtol=0, atol=1e-9 * scale)
