@@ -19,8 +19,7 @@ from shipped import TASK_IDS
 from parkour_gym.errors import ImpactError
 from parkour_gym.systems import twins
 from parkour_gym.tasks import make_task
-from planners import compiled_solver, second_order
-from planners import plan
+from planners import compiled_solver, plan, second_order
 from planners.bounds import control_bounds
 from planners.hessian import has_second_derivatives
 from planners.least_squares import compiled_feedback, compiled_minimize, gauss_newton
