@@ -261,14 +261,19 @@ class Task:
         return out
 
     @cached_property
+    def weight_pairs(self) -> np.ndarray:
+        """The ``(i, j)`` where some ``Q_k`` is nonzero, shape ``(T, 2)`` (int64), in the order
+        :meth:`stage_cost_batch` adds its terms (the compiled Gauss-Newton loop adds them so)."""
+        return np.argwhere((self.weights != 0).any(axis=0)).astype(np.int64).reshape(-1, 2)
+
+    @cached_property
     def _batch_terms(self) -> tuple[tuple[int, int, float | np.ndarray], ...]:
-        """The ``(i, j)`` where some ``Q_k`` is nonzero, in :meth:`stage_cost`'s order, with
-        ``Q_k[i, j]`` over ``k`` (shape ``(N,)``), or one number when every impact shares it."""
-        pairs = [(int(i), int(j)) for i, j in zip(*np.nonzero((self.weights != 0).any(axis=0)), strict=True)]
+        """The :attr:`weight_pairs` with ``Q_k[i, j]`` over ``k`` (shape ``(N,)``), or one
+        number when every impact shares it."""
         return tuple(
             (i, j, float(self.weights[0, i, j]) if (self.weights[:, i, j] == self.weights[0, i, j]).all()
              else self.weights[:, i, j].copy())
-            for i, j in pairs
+            for i, j in self.weight_pairs.tolist()
         )
 
     def stage_cost_batch(self, k: np.ndarray, x: np.ndarray, tau: np.ndarray) -> np.ndarray:

@@ -34,7 +34,7 @@ import numpy as np
 from planners.hessian import has_second_derivatives
 from planners.newton import newton_trust_region
 from planners.objective import Objective
-from planners.second_order import Damping, model_minimize
+from planners.second_order import Damping, model_minimize, stop_message
 
 #: The compiled solver's source and the Riccati sweeps it calls (:mod:`planners.compiled_solver`),
 #: read once: a process keeps the key of the code it runs.
@@ -115,10 +115,9 @@ def compiled_minimize(objective: Objective, z0, lo, hi, tol: float, maxiter: int
     task = objective.task
     if objective.gradient_form != "adjoint" or rule.mu is not None:
         return None
-    pairs = np.argwhere((task.weights != 0).any(axis=0)).astype(np.int64).reshape(-1, 2)
     c = np.ascontiguousarray
     out = _compiled_call(
-        task, "levenberg_marquardt", z0, pairs, bool(task.time_weights.any()),
+        task, "levenberg_marquardt", z0, task.weight_pairs, bool(task.time_weights.any()),
         float(objective.value(z0)), c(lo, dtype=float), c(hi, dtype=float), float(tol),
         int(maxiter), float(rule.relative_mu), float(rule.max_step))
     if out is None:
@@ -130,9 +129,8 @@ def compiled_minimize(objective: Objective, z0, lo, hi, tol: float, maxiter: int
     objective.nfev += int(nfev)
     objective.njev += int(njev)
     objective.nhev += int(nhev)
-    message = (f"maximum iterations ({maxiter}) reached", f"gradient norm below {tol:g}",
-               f"{rule.name} collapsed without decrease")[int(ending)]
-    return (z, float(f), g, int(nit), int(ending) == 1, message,
+    ending = ("exhausted", "converged", "collapsed")[int(ending)]
+    return (z, float(f), g, int(nit), ending == "converged", stop_message(ending, tol, maxiter, rule),
             list(map(tuple, history.tolist())))
 
 

@@ -179,6 +179,13 @@ class Damping:
         return self.mu is not None and self.mu > 1e16
 
 
+def stop_message(ending: str, tol: float, maxiter: int, rule) -> str:
+    """Why :func:`model_minimize` stopped: ``"converged"``, ``"collapsed"`` or ``"exhausted"``."""
+    return {"converged": f"gradient norm below {tol:g}",
+            "collapsed": f"{rule.name} collapsed without decrease",
+            "exhausted": f"maximum iterations ({maxiter}) reached"}[ending]
+
+
 def model_minimize(
     objective: Objective,
     z0: np.ndarray,
@@ -215,9 +222,9 @@ def model_minimize(
     H = None
     for it in range(1, maxiter + 1):
         if np.linalg.norm(projected_gradient(z, g, lo, hi)) < tol:
-            return z, f, g, it - 1, True, f"gradient norm below {tol:g}", history
+            return z, f, g, it - 1, True, stop_message("converged", tol, maxiter, rule), history
         if rule.collapsed:
-            return z, f, g, it - 1, False, f"{rule.name} collapsed without decrease", history
+            return z, f, g, it - 1, False, stop_message("collapsed", tol, maxiter, rule), history
         if H is None:
             H = model(z)
             if not H.finite():  # a degenerate impact: fall back to a gradient model
@@ -241,5 +248,5 @@ def model_minimize(
         if callback is not None:
             callback(it, z, f, g)
     success = bool(np.linalg.norm(projected_gradient(z, g, lo, hi)) < tol)
-    msg = f"gradient norm below {tol:g}" if success else f"maximum iterations ({maxiter}) reached"
+    msg = stop_message("converged" if success else "exhausted", tol, maxiter, rule)
     return z, f, g, maxiter, success, msg, history

@@ -333,15 +333,24 @@ def _load(spec, controls: tuple[str, ...], name: str, which: int):
         if folder is not None:
             base = _module_name(spec, controls)
             targets = (folder / f"{base}_compiled.py", folder / f"{base}.py")
-            try:
-                for target, source in zip(targets, sources[::-1], strict=True):
-                    if target == path or _read_checked(target) is None:
-                        _write_atomic(target, source)
-            except OSError as err:
-                _warn_once(f"parkour-gym: the kernel cache {folder} cannot be written "
-                           f"({err.strerror or err}); using kernels compiled in memory")
+            if not _written(folder, [(target, source) for target, source
+                                     in zip(targets, sources[::-1], strict=True)
+                                     if target == path or _read_checked(target) is None]):
                 folder = path = None
     return _import(name, data, digest, folder if path is not None else None, compiled=which == 1)
+
+
+def _written(folder: Path, files: list[tuple[Path, bytes]]) -> bool:
+    """Write each ``(path, data)`` atomically; ``False`` (warned about once) where the folder
+    cannot be written, so the caller imports from memory."""
+    try:
+        for path, data in files:
+            _write_atomic(path, data)
+    except OSError as err:
+        _warn_once(f"parkour-gym: the kernel cache {folder} cannot be written "
+                   f"({err.strerror or err}); using kernels compiled in memory")
+        return False
+    return True
 
 
 def _import(name: str, data: bytes, digest: str, folder: Path | None, *, compiled: bool):
@@ -369,13 +378,8 @@ def load_generated(name: str, source) -> types.ModuleType:
     if found is None:
         data = stamped(source())
         digest = checked(data)
-        if folder is not None:
-            try:
-                _write_atomic(folder / f"{name}.py", data)
-            except OSError as err:
-                _warn_once(f"parkour-gym: the kernel cache {folder} cannot be written "
-                           f"({err.strerror or err}); using kernels compiled in memory")
-                folder = None
+        if folder is not None and not _written(folder, [(folder / f"{name}.py", data)]):
+            folder = None
     else:
         data, digest = found
     return _import(name, data, digest, folder, compiled=True)
