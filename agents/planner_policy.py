@@ -69,6 +69,7 @@ import planners
 from agents.runs import action_from_inputs
 from parkour_gym.errors import ImpactError
 from parkour_gym.tasks import Task
+from parkour_gym.threads import limited_blas
 from planners.bounds import control_bounds
 from planners.hessian import has_second_derivatives
 from planners.robust import DEFAULT_MARGIN, DEFAULT_SCENARIOS, recourse_draws, robust_plan
@@ -288,7 +289,7 @@ class PlannerPolicy:
                         hi.reshape(self.task.initial_guess.shape))
         begin = time.perf_counter()
         guess = np.array(self.task.initial_guess, dtype=float)
-        nominal = self._solve(self.task, None, guess, self._plan_kwargs)
+        nominal = self._solve(self.task, None, self._plan_kwargs, cold=guess)
         self.nominal_controls = guess if nominal is None else nominal.x
         self._load_newton()
         self.robust_controls = None
@@ -335,11 +336,12 @@ class PlannerPolicy:
         starts = (np.zeros(len(batch), bool) if episode_start is None
                   else np.broadcast_to(np.asarray(episode_start, bool).reshape(-1), (len(batch),)))
         actions = np.empty((len(batch), *self.action_space.shape), np.float32)
-        for row, (o, start) in enumerate(zip(batch, starts, strict=True)):
-            begin = time.perf_counter()
-            actions[row], impact = self._decide(row, o, bool(start))
-            self.decision_times.append(time.perf_counter() - begin)
-            self.decision_impacts.append(impact)
+        with limited_blas():  # once for the batch: the solves inside change no thread count
+            for row, (o, start) in enumerate(zip(batch, starts, strict=True)):
+                begin = time.perf_counter()
+                actions[row], impact = self._decide(row, o, bool(start))
+                self.decision_times.append(time.perf_counter() - begin)
+                self.decision_impacts.append(impact)
         return (actions[0] if single else actions), state
 
     def reset(self) -> None:
@@ -417,20 +419,18 @@ class PlannerPolicy:
         else:
             previous, controls = memory.controls, memory.controls.copy()
             nominal = controls if memory.nominal is None else memory.nominal.copy()
-        cold = tail.guess_from(x)
-        result = self._solve(tail, nominal[k:], cold,
-                             self._plan_kwargs if k == 0 else self._replan_kwargs)
+        result = self._solve(tail, nominal[k:], self._plan_kwargs if k == 0 else self._replan_kwargs)
         gains = None if result is None or robust else result.gains
         if robust:
             if result is not None:
                 nominal[k:] = result.x
-            result = self._robust(tail, [controls[k:], nominal[k:], cold])
+            result = self._robust(tail, [controls[k:], nominal[k:], tail.guess_from(x)])
         if result is not None:
             controls[k:] = result.x
         elif previous is not None:
             self._count("previous_plan")
         else:
-            controls[k:] = cold
+            controls[k:] = tail.guess_from(x)
             self._count("default_guess")
         next_tau = states = full_gains = None
         if self._track_time or gains is not None:
@@ -464,11 +464,15 @@ class PlannerPolicy:
             self._count("reduced_margin")
         return robust
 
-    def _solve(self, task: Task, warm: np.ndarray | None, cold: np.ndarray, kwargs: dict):
+    def _solve(self, task: Task, warm: np.ndarray | None, kwargs: dict,
+               cold: np.ndarray | None = None):
         """The best of a warm-started and (if needed) a cold-started solve with :func:`planners.plan`'s
-        ``kwargs``, or ``None``."""
+        ``kwargs``, or ``None``; the cold start is ``cold``, else the task's guess from its own
+        start (``task.guess_from(task.x0)``, made only when it is needed)."""
         best = None
         for guess in ((warm, cold) if warm is not None else (cold,)):
+            if guess is None:
+                guess = task.guess_from(task.x0)
             try:
                 result = planners.plan(task, initial_guess=guess, **kwargs,
                                        feedback=self._wants_gains)

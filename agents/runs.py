@@ -368,7 +368,7 @@ def action_from_inputs(env: gym.Env, values, x) -> np.ndarray:
     action = np.asarray(env.unwrapped.action_from_inputs(values, x), dtype=float)
     if env.action_space is env.unwrapped.action_space:  # no rescaling wrapper: clip only
         box = env.action_space
-        return np.clip(action, box.low, box.high).astype(np.float32)
+        return np.minimum(np.maximum(action, box.low), box.high).astype(np.float32)  # clip
     low, high, out_low, out_high, rescaled = _action_boxes(env)
     with np.errstate(all="ignore"):
         mapped = np.clip(out_low + (action - low) * (out_high - out_low) / (high - low),

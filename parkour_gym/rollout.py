@@ -62,9 +62,8 @@ def as_controls(controls, n_impacts: int | None, control_dim: int) -> np.ndarray
         )
     if n_impacts is not None and len(arr) != n_impacts:
         raise ValueError(f"expected controls for {n_impacts} impacts, got {len(arr)}")
-    bad = ~np.isfinite(arr).all(axis=1)
-    if bad.any():
-        k = int(np.argmax(bad)) + 1
+    if not np.isfinite(arr).all():
+        k = int(np.argmax(~np.isfinite(arr).all(axis=1))) + 1
         raise ValueError(f"impact {k}: impact control {arr[k - 1].tolist()} is not finite")
     return arr
 

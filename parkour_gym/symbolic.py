@@ -151,6 +151,9 @@ class SymbolicSystem(HybridImpactSystem):
         #: :attr:`control_bounds` as rows ``(low, high)``, shape ``(m, 2)`` (read at every plan).
         self._control_box = np.array([self.input_bounds(c) for c in self.controls],
                                      dtype=float).reshape(-1, 2)
+        #: :meth:`compiled_planner_layout` by ``n_impacts`` (made once: a receding-horizon
+        #: decision asks for it at every re-solve).
+        self._layouts: dict = {}
 
     def __getstate__(self):
         return {"spec": self.spec, "controls": self.controls, "params": self.params,
@@ -281,13 +284,18 @@ class SymbolicSystem(HybridImpactSystem):
     def compiled_planner_layout(self, n_impacts: int):
         """See :meth:`HybridImpactSystem.compiled_planner_layout` (``None`` without the compiled
         planner kernels)."""
+        if n_impacts in self._layouts:
+            return self._layouts[n_impacts]
         kernel = self.compiled_kernel("linearize")
-        if kernel is None:
-            return None
-        inputs = self.impact_inputs_batch(np.arange(1, n_impacts + 1),
-                                          np.zeros((n_impacts, len(self._control_index))))
-        return (kernel.py_func.__module__, inputs, np.asarray(self._control_index, dtype=np.int64),
-                self._P)
+        layout = None
+        if kernel is not None:
+            inputs = self.impact_inputs_batch(np.arange(1, n_impacts + 1),
+                                              np.zeros((n_impacts, len(self._control_index))))
+            columns = np.asarray(self._control_index, dtype=np.int64)
+            inputs.flags.writeable = columns.flags.writeable = False  # shared by every call
+            layout = (kernel.py_func.__module__, inputs, columns, self._P)
+        self._layouts[n_impacts] = layout
+        return layout
 
     def compiled_rollout(self, x0, tau0, xi):
         """The generated module's compiled ``rollout`` (``None`` without numba): ``(code, k,

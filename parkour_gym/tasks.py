@@ -346,7 +346,7 @@ class Task:
             raise ValueError(
                 f"impacts {first_impact}..{stop} are outside this task's 1..{self.n_impacts}"
             )
-        return Task(
+        tail = Task(
             name=self.name,
             system=self.system.sliced(start, stop),
             x0=np.asarray(x0, dtype=float),
@@ -360,6 +360,16 @@ class Task:
             options=self.options,
             cold_start=self.cold_start,
         )
+        if self._same_pairs_everywhere:  # every slice has this task's pairs (a re-solve's tail)
+            tail.__dict__["weight_pairs"] = self.weight_pairs
+        return tail
+
+    @cached_property
+    def _same_pairs_everywhere(self) -> bool:
+        """Whether every ``Q_k`` has its nonzero entries where the others do, so every slice of
+        the impacts has this task's :attr:`weight_pairs`."""
+        nonzero = self.weights != 0
+        return bool((nonzero == nonzero[:1]).all())
 
     def guess_from(self, x0) -> np.ndarray:
         """A starting guess ``(N, m)`` for this task's impacts from another start state ``x0``:

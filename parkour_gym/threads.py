@@ -25,6 +25,7 @@ from __future__ import annotations
 import contextlib
 import functools
 import os
+import threading
 
 BLAS_VARIABLE = "PARKOUR_GYM_BLAS_THREADS"
 TORCH_VARIABLE = "PARKOUR_GYM_TORCH_THREADS"
@@ -85,23 +86,29 @@ def _blas_libraries() -> tuple:
     return tuple(ThreadpoolController().select(user_api="blas").lib_controllers)
 
 
+#: How deep the calling thread is in :func:`limited_blas` blocks.
+_DEPTH = threading.local()
+
+
 @contextlib.contextmanager
 def limited_blas():
     """Run the block with :func:`blas_threads` BLAS threads (no change for ``None``), restoring
     each library's count after it. As threadpoolctl's ``limit``, but a library already at the
-    count is left alone: a receding-horizon decision enters this at every re-solve, where
-    threadpoolctl's set-and-restore took about 30 us and reading the counts 4 us."""
-    count = blas_threads()
-    if count is None:
-        yield
-        return
-    changed = [(lib, before) for lib in _blas_libraries()
-               if (before := lib.get_num_threads()) != count]
+    count is left alone, and a block inside another (a receding-horizon decision's re-solves
+    inside the decision's block) keeps the outer block's count and changes nothing: a decision
+    enters this at every re-solve, where threadpoolctl's set-and-restore took about 30 us and
+    reading the counts 4 us."""
+    depth = getattr(_DEPTH, "value", 0)
+    count = None if depth else blas_threads()
+    changed = [] if count is None else [(lib, before) for lib in _blas_libraries()
+                                        if (before := lib.get_num_threads()) != count]
     for lib, _ in changed:
         lib.set_num_threads(count)
+    _DEPTH.value = depth + 1
     try:
         yield
     finally:
+        _DEPTH.value = depth
         for lib, before in changed:
             lib.set_num_threads(before)
 

@@ -119,7 +119,9 @@ class Method:
         Raises:
             ValueError: naming an unknown key (with the valid ones) or an invalid value.
         """
-        options = dict(options or {})
+        if not options:
+            return dict(self._defaults)
+        options = dict(options)
         unknown = sorted(set(options) - set(self.options))
         if unknown:
             raise ValueError(f"unknown option {unknown[0]!r} for method {self.name!r}; its options "
@@ -128,7 +130,15 @@ class Method:
             problem = self.options[key].problem(key, value)
             if problem:
                 raise ValueError(f"method {self.name!r}: {problem}")
-        resolved = {key: opt.default for key, opt in self.options.items()} | options
+        return self._consistent({key: opt.default for key, opt in self.options.items()} | options)
+
+    @functools.cached_property
+    def _defaults(self) -> dict:
+        """The default options, checked once (every plan call without options resolves them)."""
+        return self._consistent({key: opt.default for key, opt in self.options.items()})
+
+    def _consistent(self, resolved: dict) -> dict:
+        """``resolved``, or a ValueError naming the problem between its options."""
         problem = self.consistent(resolved)
         if problem:
             raise ValueError(f"method {self.name!r}: {problem}")

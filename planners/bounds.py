@@ -20,6 +20,8 @@ implementations take no bounds) run on unconstrained variables ``y`` mapped into
 
 from __future__ import annotations
 
+import weakref
+
 import numpy as np
 
 from parkour_gym.tasks import Task
@@ -32,12 +34,28 @@ def environment_bounds(system) -> tuple[np.ndarray, np.ndarray]:
     the modes (a mirrored mode ``input = mirror - a`` adds ``[mirror - high, mirror - low]``).
     A control no mode sets (or a system without a convention) is unbounded here.
     """
+    lo, hi = _environment_box(system)
+    return lo.copy(), hi.copy()
+
+
+#: :func:`environment_bounds` by system, read-only (a system's convention does not change;
+#: every plan, and so every receding-horizon re-solve, reads it).
+_ENVIRONMENT_BOXES: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+def _environment_box(system) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`environment_bounds`, read-only, made once per system (where it can be weakly
+    referenced)."""
+    try:
+        return _ENVIRONMENT_BOXES[system]
+    except (KeyError, TypeError):
+        pass
     m = system.control_dim
     lo, hi = np.full(m, -np.inf), np.full(m, np.inf)
     convention = getattr(system, "convention", None)
     names = getattr(system, "controls", None)
     if convention is None or names is None:
-        return lo, hi
+        names = ()
     for j, name in enumerate(names):
         ranges = []
         for mode in convention.modes.values():
@@ -49,6 +67,11 @@ def environment_bounds(system) -> tuple[np.ndarray, np.ndarray]:
         if ranges:
             lo[j] = min(r[0] for r in ranges)
             hi[j] = max(r[1] for r in ranges)
+    lo.flags.writeable = hi.flags.writeable = False
+    try:
+        _ENVIRONMENT_BOXES[system] = (lo, hi)
+    except TypeError:  # a system that cannot be weakly referenced (or hashed): made each time
+        pass
     return lo, hi
 
 
@@ -60,7 +83,7 @@ def control_bounds(task: Task) -> tuple[np.ndarray, np.ndarray]:
         ValueError: if the two leave an empty range for some control (naming it).
     """
     lo, hi = task.system.impact_control_bounds(task.x0, task.n_impacts)
-    env_lo, env_hi = environment_bounds(task.system)
+    env_lo, env_hi = _environment_box(task.system)
     lo = np.maximum(np.asarray(lo, dtype=float), env_lo).ravel()
     hi = np.minimum(np.asarray(hi, dtype=float), env_hi).ravel()
     empty = lo > hi

@@ -75,10 +75,12 @@ _ARGUMENTS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
 
 def _arguments(task):
-    """``(module, kernel module name, arguments)`` of the task's compiled solver calls, or
+    """``(module, kernel module name, arguments, cost arguments)`` of the task's compiled solver
+    calls (the cost arguments: its weight pairs and whether it has an impact-time cost), or
     ``None`` where the system has no compiled planner kernels or the solver does not compile."""
-    if task in _ARGUMENTS:
-        return _ARGUMENTS[task]
+    out = _ARGUMENTS.get(task, _MISSING)
+    if out is not _MISSING:
+        return out
     layout = task.system.compiled_planner_layout(task.n_impacts)
     module = None if layout is None else compiled_kernels(layout[0])
     out = None
@@ -89,21 +91,27 @@ def _arguments(task):
             c(task.x0, dtype=float), float(task.tau0), inputs, columns,
             c(task.weights, dtype=float), c(task.targets, dtype=float),
             c(task.time_weights, dtype=float), c(task.time_targets, dtype=float), params,
-            c(task.stage_cost_hessians())))
+            c(task.stage_cost_hessians())), (task.weight_pairs, bool(task.time_weights.any())))
     _ARGUMENTS[task] = out
     return out
 
 
-def _compiled_call(task, job: str, z, *args):
-    """``job`` of the task's compiled solver on the task's arrays, the controls ``z`` and
-    ``args``, or ``None`` where the system has no compiled planner kernels or the solver does
-    not compile (warned about once; the caller runs the Python it replaces)."""
+_MISSING = object()
+
+
+def _compiled_call(task, job: str, z, *args, cost_arguments: bool = False):
+    """``job`` of the task's compiled solver on the task's arrays, the controls ``z`` (and with
+    ``cost_arguments`` the task's weight pairs and impact-time flag) and ``args``, or ``None``
+    where the system has no compiled planner kernels or the solver does not compile (warned
+    about once; the caller runs the Python it replaces)."""
     found = _arguments(task)
     if found is None or _SOLVERS.get(found[1]) is None:
         return None
     from numba.core.errors import NumbaError
 
-    module, name, arguments = found
+    module, name, arguments, costs = found
+    if cost_arguments:
+        args = costs + args
     try:
         return getattr(module, job)(*arguments, np.ascontiguousarray(z, dtype=float), *args)
     except NumbaError as err:  # typing or lowering: this system's kernels do not fit the solver
@@ -116,8 +124,7 @@ def compiled_cost(task, z) -> float | None:
     (:func:`planners.compiled_solver.trajectory_cost`): :meth:`Task.cost
     <parkour_gym.tasks.Task.cost>`'s value exactly, ``inf`` where an impact fails (without
     saying which); ``None`` where the system has no compiled planner kernels."""
-    out = _compiled_call(task, "trajectory_cost", z, task.weight_pairs,
-                         bool(task.time_weights.any()))
+    out = _compiled_call(task, "trajectory_cost", z, cost_arguments=True)
     return None if out is None else float(out)
 
 
@@ -158,9 +165,9 @@ def compiled_newton(objective: Objective, z0, lo, hi, tol: float, maxiter: int, 
 def _loop(objective: Objective, job: str, z0, lo, hi, tol: float, maxiter: int, *settings):
     """The compiled loop ``job`` from ``z0`` in ``[lo, hi]`` with the rule's ``settings``."""
     task, c = objective.task, np.ascontiguousarray
-    return _compiled_call(task, job, z0, task.weight_pairs, bool(task.time_weights.any()),
-                          float(objective.value(z0)), c(lo, dtype=float), c(hi, dtype=float),
-                          float(tol), int(maxiter), *settings)
+    return _compiled_call(task, job, z0, float(objective.value(z0)), c(lo, dtype=float),
+                          c(hi, dtype=float), float(tol), int(maxiter), *settings,
+                          cost_arguments=True)
 
 
 def _finish(objective, rule, tol, maxiter, z, f, g, nit, ending, history, nfev, njev, nhev, last,

@@ -67,9 +67,7 @@ class Objective:
         model's :class:`~parkour_gym.errors.ImpactError` (naming the impact)."""
         z = np.asarray(z, dtype=float)
         self.nfev += 1
-        value = self._compiled_value(z)
-        if not value < math.inf:  # no compiled cost, or infeasible: the model's own error
-            value = float(self.task.cost(z.reshape(self.shape)))
+        value = self._cost(z)
         self._value_key, self._value = z.tobytes(), value
         return value
 
@@ -81,23 +79,23 @@ class Objective:
         if key == self._value_key:
             return self._value
         self.nfev += 1
-        value = self._compiled_value(z)
-        if not value < math.inf:  # no compiled cost, or infeasible (or a non-finite control)
-            try:
-                value = float(self.task.cost(z.reshape(self.shape)))
-            except ImpactError:
-                value = math.inf
+        try:
+            value = self._cost(z)
+        except ImpactError:
+            value = math.inf
         self._value_key, self._value = key, value
         return value
 
-    def _compiled_value(self, z: np.ndarray) -> float:
+    def _cost(self, z: np.ndarray) -> float:
         """``J(z)`` by the compiled solver's cost (:func:`planners.compiled.compiled_cost`, the
-        same value as ``task.cost``), ``nan`` where the system has none, ``inf`` where an
-        impact fails."""
+        same value as ``task.cost``); ``task.cost`` where the system has none or an impact fails
+        (so the model's own :class:`~parkour_gym.errors.ImpactError` is raised, naming it)."""
         from planners.compiled import compiled_cost  # planners.compiled imports this module
 
         value = compiled_cost(self.task, z.ravel())
-        return math.nan if value is None else value
+        if value is not None and value < math.inf:
+            return value
+        return float(self.task.cost(z.reshape(self.shape)))
 
     def remember(self, z: np.ndarray, value: float) -> None:
         """Take ``J(z) = value`` as the last point's value (evaluated elsewhere: the compiled

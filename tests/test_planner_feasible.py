@@ -146,3 +146,11 @@ def test_box_map_inverts_within_the_box():
     box = BoxMap(lo, hi)
     z = np.array([0.3, -4.0, 7.0, 0.25])
     np.testing.assert_allclose(box.to_box(box.from_box(z)), z, rtol=1e-12)
+
+
+def test_environment_bounds_are_the_callers_to_change():
+    system = make_task("bounce").system
+    lo, hi = environment_bounds(system)
+    lo[:], hi[:] = 5.0, -5.0
+    again = environment_bounds(system)
+    assert (again[0] < again[1]).all()  # the copy changed, not the system's ranges

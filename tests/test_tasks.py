@@ -275,3 +275,29 @@ def test_trajectory_cost_is_the_stage_costs_added_in_order(name, seed, time_weig
     for k in range(1, trajectory.n_impacts + 1):
         total += task.stage_cost(k, trajectory.x_plus[k - 1], trajectory.taus[k - 1])
     assert task.trajectory_cost(trajectory) == total
+
+
+@given(first=st.integers(1, 6), data=st.data())
+def test_a_tails_weight_pairs_and_compiled_cost_are_its_own(first, data):
+    """A tail shares its parent's weight pairs only where every ``Q_k`` has the same nonzero
+    entries; either way they are the tail's own, and its compiled cost is ``tail.cost``."""
+    import dataclasses
+
+    from planners.compiled import compiled_cost
+
+    task = make_task("climb", n_impacts=6, energy=[0.0, 0.1, 0.05, 0.2, 0.0, 0.1])
+    uniform = data.draw(st.booleans())
+    diagonals = data.draw(st.lists(st.lists(st.sampled_from([0.0, 1.0, 2.5]), min_size=4,
+                                            max_size=4), min_size=1 if uniform else 6, max_size=6))
+    diagonals = diagonals * 6 if uniform else diagonals
+    task = dataclasses.replace(task, weights=np.array([np.diag(d) for d in diagonals[:6]]))
+    tail = task.with_start(task.x0, first_impact=first)
+    own = np.argwhere((tail.weights != 0).any(axis=0)).reshape(-1, 2)
+    np.testing.assert_array_equal(tail.weight_pairs, own)
+    controls = task.guess_from(task.x0)[first - 1:]
+    try:
+        expected = tail.cost(controls)
+    except ImpactError:
+        assume(False)
+    value = compiled_cost(tail, controls.ravel())
+    assert value is None or value == expected

@@ -57,4 +57,11 @@ def test_limited_blas_sets_the_count_inside_and_restores_it_after(monkeypatch):
         monkeypatch.setenv(threads.BLAS_VARIABLE, "0")
         with threads.limited_blas():
             assert counts() == outside  # 0: no limit set
+        monkeypatch.setenv(threads.BLAS_VARIABLE, "1")
+        with threads.limited_blas():
+            monkeypatch.setenv(threads.BLAS_VARIABLE, "0")
+            with threads.limited_blas():  # a block inside another keeps the outer's count
+                assert counts() == [1] * len(outside)
+            assert counts() == [1] * len(outside)
+        assert counts() == outside
     assert counts() == before
