@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Re-measure every figure and table in docs/ (./run docs calls this inside .venv). Each block
 # says what it writes; results/regenerate/ holds the full outputs (run folders, evaluation JSON).
-# On this project's 2-core machine the whole script takes about 20 minutes.
+# On this project's 2-core machine the whole script took 47 minutes at 2281c86.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 out=results/regenerate
