@@ -74,6 +74,7 @@ from agents.episodes import CONDITIONS, DEFAULT_TASKS, condition_options, evalua
 from agents.evaluate import write_results
 from agents.hyperparameters import ALGOS
 from agents.planner_policy import POLICY_NAMES
+from agents.stopping import Stopped, check_stop, ignore_signals, stop_on_signals
 from agents.tables import markdown_table
 from agents.train import TrainConfig, TrainingInterrupted, resolve, train
 from agents.train_cli import add_progress_flags, show_progress
@@ -272,6 +273,7 @@ def do_unit(unit: Unit, settings: dict, out: Path, progress: bool = False, log=N
                     progress=lambda message: log("  " + message))
     path = evaluation_file(unit, out)
     path.parent.mkdir(exist_ok=True)
+    check_stop()  # (a stop that compiled code swallowed mid-unit: the unit is not kept)
     atomic_write(path, json.dumps(part) + "\n")
     return True
 
@@ -550,29 +552,6 @@ def training_noise(task: str) -> dict[str, float]:
     return condition_options(task, TRAINING_CONDITION)
 
 
-class Stopped(BaseException):  # (not an Exception: nothing on the way may swallow it)
-    """SIGINT or SIGTERM outside a training unit (a training unit saves its run and raises
-    :class:`agents.train.TrainingInterrupted`): the finished units are kept."""
-
-    def __init__(self, signum: int):
-        super().__init__(signal.Signals(signum).name)
-        self.signum = signum
-
-
-def _stop(signum, frame):
-    for sig in (signal.SIGINT, signal.SIGTERM):  # one stop: a second signal waits for the exit
-        signal.signal(sig, signal.SIG_IGN)
-    raise Stopped(signum)
-
-
-def _catch_signals() -> dict:
-    """SIGINT and SIGTERM raise :class:`Stopped` (in the main thread; a training unit's
-    :func:`agents.train.train` handles them itself while it runs); the previous handlers."""
-    if threading.current_thread() is not threading.main_thread():
-        return {}
-    return {sig: signal.signal(sig, _stop) for sig in (signal.SIGINT, signal.SIGTERM)}
-
-
 def build_parser() -> argparse.ArgumentParser:
     parser = ArgumentParser(
         prog="parkour-compare",
@@ -647,21 +626,19 @@ def main(argv: list[str] | None = None) -> None:
     if args.backend == "jax" or args.noise_levels is not None:
         _crossover(args, out, seeds, timesteps, n_episodes)
         return
-    previous = _catch_signals()
     try:
-        results = compare(
-            out, args.tasks, args.algos, args.noise_algos, seeds, timesteps, n_episodes, args.conditions,
-            progress=show_progress(args.progress),
-            force=args.force, log=lambda message: print(message, file=sys.stderr, flush=True),
-            storage=args.storage, study=args.study, heartbeat=args.heartbeat,
-            env_version=args.env_version,
-        )
+        with stop_on_signals():
+            results = compare(
+                out, args.tasks, args.algos, args.noise_algos, seeds, timesteps, n_episodes, args.conditions,
+                progress=show_progress(args.progress),
+                force=args.force, log=lambda message: print(message, file=sys.stderr, flush=True),
+                storage=args.storage, study=args.study, heartbeat=args.heartbeat,
+                env_version=args.env_version,
+            )
     except (ValueError, FileExistsError) as exc:
         fail("parkour-compare", str(exc))
     except (KeyboardInterrupt, TrainingInterrupted, Stopped) as exc:
-        for sig in (signal.SIGINT, signal.SIGTERM):  # (the exit is never interrupted)
-            signal.signal(sig, signal.SIG_IGN)
-        previous = {}
+        ignore_signals()  # (the exit is never interrupted)
         # 128 + the signal: 130 for SIGINT, 143 for SIGTERM (in a training or an evaluation unit)
         if isinstance(exc, TrainingInterrupted):
             signum = signal.Signals[exc.signal_name].value
@@ -670,9 +647,6 @@ def main(argv: list[str] | None = None) -> None:
         print(f"parkour-compare: {signal.Signals(signum).name}: interrupted; the finished units are kept in "
               f"{out}: re-run the same command to resume", file=sys.stderr)
         raise SystemExit(128 + signum) from None
-    finally:
-        for sig, old in previous.items():
-            signal.signal(sig, old)
     print(markdown_table(results), end="")
 
 

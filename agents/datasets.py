@@ -72,9 +72,7 @@ import json
 import os
 import re
 import shutil
-import signal
 import sys
-import threading
 import time
 import warnings
 from dataclasses import dataclass, field
@@ -87,6 +85,7 @@ import numpy as np
 import parkour_gym  # noqa: F401  (registers the systems, their tasks and environments)
 from agents import runs
 from agents.episodes import CONDITIONS, MAX_EPISODES, condition_options, run_episode
+from agents.stopping import Stopped, check_stop, stop_on_signals
 from parkour_gym.cli import ArgumentParser
 from parkour_gym.files import atomic_path, atomic_write, folder_lock
 from parkour_gym.tasks import env_task
@@ -201,6 +200,7 @@ def work_folder(dataset_id: str) -> Path:
 
 def _save_episode(folder: Path, index: int, buffer, record: dict) -> None:
     """Keep episode ``index`` (its ``EpisodeBuffer`` as plain arrays, its record as JSON)."""
+    check_stop()  # (a stop that compiled code swallowed mid-episode: the episode is not kept)
     arrays = {"observations": buffer.observations, "actions": buffer.actions,
               "rewards": np.asarray(buffer.rewards, dtype=float),
               "terminations": np.asarray(buffer.terminations, dtype=bool),
@@ -663,25 +663,6 @@ def replay_dataset(dataset, env: gym.Env | None = None) -> list[dict]:
 # -- command line ----------------------------------------------------------------------------
 
 
-class _Stopped(BaseException):  # (not an Exception: nothing on the way may swallow it)
-    def __init__(self, signum: int):
-        super().__init__(signal.Signals(signum).name)
-        self.signum = signum
-
-
-def _stop(signum, frame):
-    for sig in (signal.SIGINT, signal.SIGTERM):  # one stop: a second signal waits for the exit
-        signal.signal(sig, signal.SIG_IGN)
-    raise _Stopped(signum)
-
-
-def _catch_signals() -> dict:
-    """SIGINT and SIGTERM raise :class:`_Stopped` (in the main thread); the previous handlers."""
-    if threading.current_thread() is not threading.main_thread():
-        return {}
-    return {sig: signal.signal(sig, _stop) for sig in (signal.SIGINT, signal.SIGTERM)}
-
-
 def _remove_empty(folder: Path, top: Path) -> None:
     """Remove ``folder`` and its parents below ``top`` while they are empty."""
     folder, top = Path(os.path.abspath(folder)), Path(os.path.abspath(top))
@@ -749,9 +730,8 @@ def main(argv: list[str] | None = None) -> int:
     settings = {"env": args.env, "policy": args.policy, "episodes": args.episodes,
                 "condition": args.condition, "seed": args.seed, "env_kwargs": env_kwargs}
     work = work_folder(args.dataset_id)
-    previous = _catch_signals()
     try:
-        with contextlib.ExitStack() as held:
+        with stop_on_signals(), contextlib.ExitStack() as held:
             try:
                 held.enter_context(folder_lock(work, prog))
             except FileExistsError as exc:
@@ -771,6 +751,7 @@ def main(argv: list[str] | None = None) -> int:
             collection = collect(args.env, source, args.episodes, args.condition, args.seed,
                                  env_kwargs, progress, done=done,
                                  saved=lambda i, buffer, record: _save_episode(episodes, i, buffer, record))
+            check_stop()
             try:
                 dataset = write_dataset(args.dataset_id, collection, args.force, args.author,
                                         args.author_email, args.code_permalink)
@@ -778,15 +759,11 @@ def main(argv: list[str] | None = None) -> int:
                 fail(prog, str(exc))
             shutil.rmtree(episodes, ignore_errors=True)
             (work / "settings.json").unlink(missing_ok=True)
-    except _Stopped as stopped:
-        previous = {}  # (after a stop they stay ignored until the exit)
+    except Stopped as stopped:  # (after a stop the signals stay ignored until the exit)
         count = len(list((work / "episodes").glob("episode-*.json")))
         print(f"{prog}: {stopped}: stopped; {count} of {args.episodes} episodes kept in "
               f"{work / 'episodes'}: re-run the same command to resume", file=sys.stderr)
         return 128 + stopped.signum
-    finally:
-        for sig, old in previous.items():
-            signal.signal(sig, old)
     _remove_empty(work, datasets_root().parent)
     costs = [r["cost"] for r in collection.records]
     failures = sum(r["failure"] is not None for r in collection.records)

@@ -20,15 +20,14 @@ import argparse
 import contextlib
 import json
 import shutil
-import signal
 import sys
-import threading
 from pathlib import Path
 
 from agents import runs
 from agents.episodes import CONDITIONS, MAX_EPISODES, evaluate, load_policies
 from agents.figures import all_figures
 from agents.planner_policy import POLICY_NAMES
+from agents.stopping import Stopped, check_stop, stop_on_signals
 from agents.tables import markdown_table
 from agents.train_cli import parse_key_values
 from parkour_gym.cli import ArgumentParser, fail, task_id
@@ -86,25 +85,6 @@ PARTIAL_DIR = "partial"
 PARTIAL_SETTINGS = "settings.json"
 
 
-class _Stopped(BaseException):  # (not an Exception: nothing on the way may swallow it)
-    def __init__(self, signum: int):
-        super().__init__(signal.Signals(signum).name)
-        self.signum = signum
-
-
-def _stop(signum, frame):
-    for sig in (signal.SIGINT, signal.SIGTERM):  # one stop: a second signal waits for the exit
-        signal.signal(sig, signal.SIG_IGN)
-    raise _Stopped(signum)
-
-
-def _catch_signals() -> dict:
-    """SIGINT and SIGTERM raise :class:`_Stopped` (in the main thread); the previous handlers."""
-    if threading.current_thread() is not threading.main_thread():
-        return {}
-    return {sig: signal.signal(sig, _stop) for sig in (signal.SIGINT, signal.SIGTERM)}
-
-
 def _partial(out: Path, settings: dict) -> dict[str, list[dict]] | None:
     """The batches an interrupted evaluation of ``settings`` kept in ``out``, else ``None``."""
     folder = out / PARTIAL_DIR
@@ -131,19 +111,14 @@ def main(argv: list[str] | None = None) -> None:
     out = Path(args.out)
     settings = {"policies": args.policies, "tasks": args.tasks, "conditions": args.conditions,
                 "n_episodes": args.n_episodes, "seed": args.seed, "env_kwargs": args.env_kwargs}
-    previous = _catch_signals()
     try:
-        with contextlib.ExitStack() as held:
+        with stop_on_signals(), contextlib.ExitStack() as held:
             _evaluate(args, out, settings, log, held)
-    except _Stopped as stopped:
-        previous = {}  # (after a stop they stay ignored until the exit)
+    except Stopped as stopped:  # (after a stop the signals stay ignored until the exit)
         kept = len(list((out / PARTIAL_DIR).glob("batch-*.json"))) if out.is_dir() else 0
         print(f"parkour-eval: {stopped}: stopped; {kept} finished (policy, task, condition) batches "
               f"kept in {out / PARTIAL_DIR}: re-run the same command to resume", file=sys.stderr)
         raise SystemExit(128 + stopped.signum) from None
-    finally:
-        for sig, old in previous.items():
-            signal.signal(sig, old)
 
 
 def _evaluate(args, out: Path, settings: dict, log, held: contextlib.ExitStack) -> None:
@@ -172,6 +147,7 @@ def _evaluate(args, out: Path, settings: dict, log, held: contextlib.ExitStack) 
     state = {"made": done is not None}
 
     def saved(key: str, episodes: list[dict]) -> None:
+        check_stop()  # (a stop that compiled code swallowed mid-batch: the batch is not kept)
         if not state["made"]:
             runs.new_folder(out, force=args.force, kind="evaluation", inputs=inputs)
             (out / PARTIAL_DIR).mkdir()
@@ -186,6 +162,7 @@ def _evaluate(args, out: Path, settings: dict, log, held: contextlib.ExitStack) 
                            env_kwargs, progress=log, done=done, saved=saved)
     except (ValueError, FileNotFoundError, FileExistsError) as exc:
         fail("parkour-eval", str(exc))
+    check_stop()
     if not state["made"]:
         runs.new_folder(out, force=args.force, kind="evaluation", inputs=inputs)
     write_results(results, out, figures=not args.no_figures)

@@ -89,6 +89,7 @@ import yaml
 
 from agents import runs
 from agents.hyperparameters import ALGOS, load_hyperparams, zoo_settings
+from agents.stopping import Stopped, check_stop, stop_on_signals, stop_signal
 from agents.train import TrainConfig, resolve
 from parkour_gym.cli import ArgumentParser, fail, task_id, tasks_help
 from parkour_gym.files import (
@@ -122,40 +123,6 @@ EVALUATION_LINE = re.compile(r": (\d+)/\d+ env steps, evaluation J = (\S+)$")
 
 class Surplus(Exception):
     """A trial started while the study already had its N trials finished or under way."""
-
-
-class Stopped(BaseException):  # (not an Exception: neither Optuna nor anything else swallows it)
-    """SIGINT or SIGTERM stopped the worker (:func:`catch_signals`); its running trial was failed
-    and queued again with the same values."""
-
-    def __init__(self, signum: int):
-        super().__init__(signal.Signals(signum).name)
-        self.signum = signum
-
-
-#: The signal that stopped this worker (set by :func:`catch_signals`' handler), else ``None``.
-_STOP: dict[str, int | None] = {"signal": None}
-
-
-def catch_signals() -> dict:
-    """SIGINT and SIGTERM only note the signal (in the main thread): the worker stops at its next
-    safe point (never inside a write to the storage), raising :class:`Stopped`; a second signal
-    is ignored. Returns the previous handlers."""
-    import threading
-
-    def handler(signum, frame):
-        if _STOP["signal"] is None:
-            _STOP["signal"] = signum
-
-    if threading.current_thread() is not threading.main_thread():
-        return {}
-    return {sig: signal.signal(sig, handler) for sig in (signal.SIGINT, signal.SIGTERM)}
-
-
-def check_stop() -> None:
-    """Raise :class:`Stopped` if a signal came (:func:`catch_signals`)."""
-    if _STOP["signal"] is not None:
-        raise Stopped(_STOP["signal"])
 
 
 # -- the search space ------------------------------------------------------------------------
@@ -449,9 +416,9 @@ def run_trial(trial, settings: dict, space: dict, out: Path, log) -> float:
         try:
             while True:
                 done = child.poll() is not None
-                if _STOP["signal"] is not None and not (done and child.returncode == 0):
+                if stop_signal() is not None and not (done and child.returncode == 0):
                     _stop_child(child)
-                    raise Stopped(_STOP["signal"])
+                    check_stop()
                 for step, cost in _evaluations(folder / "progress.log"):
                     if step not in reported:
                         reported.add(step)
@@ -605,12 +572,12 @@ def tune(settings: dict, n_trials: int, out: Path, url: str, study_name: str, sa
         keep_lock: called before each trial (``parkour-tune`` takes ``out``'s lock there once the
             worker that held it is gone).
 
-    A signal noted by :func:`catch_signals` stops the worker before its next trial, or its
+    A signal noted by :func:`agents.stopping.stop_on_signals` stops the worker before its next trial, or its
     running trial at once (:func:`requeue_interrupted`): the finished trials stay in the study.
 
     Raises:
         ValueError: if the study exists with other settings, or the storage cannot be opened.
-        Stopped: after SIGINT or SIGTERM (:func:`catch_signals`).
+        Stopped: after SIGINT or SIGTERM (:func:`agents.stopping.stop_on_signals`).
     """
     import optuna
 
@@ -884,26 +851,20 @@ def main(argv: list[str] | None = None) -> None:
     lock when the holder is gone."""
     args = build_parser().parse_args(argv)
     out = Path(args.out)
-    _STOP["signal"] = None
-    previous = catch_signals()
     try:
-        _main(args, out)
-    except Stopped as stopped:
-        for sig in (signal.SIGINT, signal.SIGTERM):  # (the exit is never interrupted)
-            signal.signal(sig, signal.SIG_IGN)
-        previous = {}
+        with stop_on_signals(at_once=False):  # (a trial runs in a child: the worker stops between polls)
+            _main(args, out)
+    except Stopped as stopped:  # (after a stop the signals stay ignored until the exit)
         print(f"parkour-tune: {stopped}: stopped; the finished trials are kept in the study "
               f"(the running one is queued again): re-run the same command to resume", file=sys.stderr)
         raise SystemExit(128 + stopped.signum) from None
     finally:
         while holds_lock(out):
             release_lock(out)
-        for sig, old in previous.items():
-            signal.signal(sig, old)
 
 
 def _main(args, out: Path) -> None:
-    """:func:`main`'s work (signals noted by :func:`catch_signals`)."""
+    """:func:`main`'s work (signals noted by :func:`agents.stopping.stop_on_signals`)."""
     try:
         settings = check_args(args)
         study_name = args.study or f"{args.task}-{args.algo}"
