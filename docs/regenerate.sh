@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Re-measure every figure and table in docs/ (./run docs calls this inside .venv). Each block
 # says what it writes; results/regenerate/ holds the full outputs (run folders, evaluation JSON).
-# On this project's 2-core machine the whole script took 47 minutes at 2281c86.
+# On this project's 2-core machine the whole script took 17 minutes at ce80eca (47 at 2281c86, on a
+# machine whose CartPole step took twice as long).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 out=results/regenerate
