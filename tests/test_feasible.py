@@ -93,9 +93,10 @@ def test_two_controls_map_component_by_component(env_id):
 
 
 def test_planner_policy_reading_the_float32_observation_flies_the_plan():
-    """The planner policy reads its state from the float32 observation; the inverse map must be
-    taken at the env's exact state (the probed intervals move with the state's last digits), so
-    its nominal episode costs the plan's J up to float32 actions, not an interval's jump more."""
+    """The planner policy reads its state from the float32 observation and inverts the map at
+    that rounded state: the map is continuous in the state, so its nominal episode costs the
+    plan's J up to float32 actions. (With the juggler's paddle height kept to rounding, an
+    interval's end jumped with the state's last digits and this episode cost 6.5e-4.)"""
     from agents.planner_policy import action_for_controls
     from planners import plan
 
@@ -110,4 +111,37 @@ def test_planner_policy_reading_the_float32_observation_flies_the_plan():
         obs, _, terminated, _, info = env.step(action)
         assert info["failure"] == 0
         cost += info["stage_cost"]
-    assert cost < 1e-12  # float32 actions: about 1.9e-15; at the observed state: 6.5e-4
+    assert cost < 1e-12  # the float32 floor, 3.8e-16
+
+
+def _check_continuous_at(env, rng, where):
+    x, k = np.array(env._state), env._k
+    box = env.feasible_intervals(x, k)
+    for _ in range(3):
+        moved = env.feasible_intervals(x + rng.normal(0.0, 1e-9, x.shape), k)
+        np.testing.assert_allclose(moved, box, atol=5e-5, err_msg=where)
+
+
+@pytest.mark.parametrize("env_id", V2_IDS)
+def test_the_map_is_continuous_in_the_state(env_id):
+    """At every impact of the planner's optimum and of ten uniform random episodes, moving the
+    state by 1e-9 moves no interval end by more than the search's resolution: a policy at
+    nearly the same state gets nearly the same inputs. (With the juggler's paddle height kept
+    to rounding, ends moved by up to the whole range at 38% of the random states.)"""
+    from planners import plan
+
+    env = gym.make(env_id).unwrapped
+    result = plan(env.task)
+    env.reset(seed=0)
+    rng = np.random.default_rng(0)
+    for k, controls in enumerate(result.x, start=1):
+        _check_continuous_at(env, rng, f"{env_id}, the plan's impact {k}")
+        u = env.task.system.impact_inputs(k, controls)
+        env.step(env.action_from_inputs([u[i] for i in env.layout.inputs], env._state))
+    for episode in range(10):
+        env.reset(seed=episode)
+        done = False
+        while not done:
+            _check_continuous_at(env, rng, f"{env_id}, episode {episode}, impact {env._k + 1}")
+            action = rng.uniform(-1.0, 1.0, env.action_space.shape).astype(np.float32)
+            done = env.step(action)[2]

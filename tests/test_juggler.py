@@ -41,6 +41,30 @@ def test_flight_and_impact_follow_the_issues_equations():
     np.testing.assert_allclose(system.impact_map(1, x_minus, [phi, u])[2:], expected, rtol=1e-14)
 
 
+@pytest.mark.parametrize("h", [0.0, 0.13])
+def test_a_ball_sent_down_fails_its_next_flight_whatever_the_rounding(h):
+    """The impact puts the ball exactly at the paddle's height, so a ball that leaves the paddle
+    moving down fails the next flight (`T <= 0`) at every state: with the flight's rounded
+    `p2(T)` kept, about half of these flew a second impact after some 1e-14 s. The guard-only
+    twin, whose impacts are found by root finding, agrees."""
+    from parkour_gym.systems import twins  # noqa: F401  (registers juggle-guard)
+
+    rng = np.random.default_rng(0)
+    X = np.column_stack([rng.uniform(-0.3, 0.3, 400), h + rng.uniform(0.2, 1.5, 400),
+                         rng.uniform(-0.5, 0.5, 400), rng.uniform(-1.0, 2.0, 400)])
+    controls = np.column_stack([rng.uniform(-0.3, 0.3, 400), rng.uniform(-2.0, 2.0, 400)])
+    for system in (juggler.juggler(h=h), make_task("juggle-guard", h=h).system):
+        U = np.array([system.impact_inputs(1, c) for c in controls])
+        _, _, x_plus, code = system.step_batch(X, U)
+        flown = code == 0
+        assert flown.sum() > 300
+        assert (x_plus[flown, 1] == h).all()
+        down = flown & (x_plus[:, 3] <= 0)
+        assert down.sum() > 20
+        _, _, _, next_code = system.step_batch(x_plus[down], U[down])
+        assert {system.failure_reasons[c - 1] for c in next_code} == {"never_reaches_paddle"}
+
+
 @pytest.mark.parametrize(("task", "initial"), [("juggle", 17.1946), ("juggle-walk", 17.2446),
                                                ("juggle-height", 26.8776)])
 def test_initial_costs_match_the_independent_check_figures(task, initial):

@@ -265,7 +265,7 @@ class ImpactEnv(gym.Env[np.ndarray, np.ndarray]):
         """The input values (the layout's, e.g. the paper's ``theta``) an action applies at ``x``
         (with ``feasible_actions``: at the coming impact, through the feasible map at ``x``)."""
         a = [float(v) for v in np.ravel(action)]
-        x = self._exact_state(x)
+        x = tuple(float(v) for v in np.ravel(x))
         if self.feasible_actions:
             a = self._feasible_action(a, x).tolist()
         return self.layout.to_inputs(a, x)
@@ -277,7 +277,7 @@ class ImpactEnv(gym.Env[np.ndarray, np.ndarray]):
         components one by one, each interval given the earlier values)."""
         if not self.feasible_actions:
             return self.layout.from_inputs(values, x)
-        x = self._exact_state(x)
+        x = tuple(float(v) for v in np.ravel(x))
         action = self.layout.from_inputs(values, x)
         f = self.feasible
         target = (action - f.low) / (f.high - f.low)
@@ -289,17 +289,6 @@ class ImpactEnv(gym.Env[np.ndarray, np.ndarray]):
             lo, hi = box[0, j]
             unit[j] = 0.0 if not hi > lo else 2.0 * (target[j] - lo) / (hi - lo) - 1.0
         return unit
-
-    def _exact_state(self, x) -> tuple[float, ...]:
-        """``x`` as floats, or the env's exact current state where ``x`` is that state as the
-        float32 observation rounds it: the feasible intervals come from probing, so they move
-        with the state's last digits, and a policy that reads its state from the observation
-        (the planner policies) must invert the map the env applies, at the env's own state."""
-        x = tuple(float(v) for v in np.ravel(x))
-        state = self._state
-        if len(x) == len(state) and np.array_equal(np.float32(x), np.float32(state)):
-            return state
-        return x
 
     def _intervals_given(self, args, unit, j):
         """The intervals with components ``< j`` at the actions ``unit[:j]`` (clipped)."""

@@ -19,8 +19,8 @@ class JugglerEnv(ImpactEnv):
     under gravity `g = 9.81` is batted by a paddle at height `h` at every impact. One `step` is
     one flight (until the ball comes down to the paddle height) plus one impact: the action
     chooses the paddle's tilt `phi` (its normal is `[sin phi, cos phi]`) and its speed `u`
-    along the normal. The impact keeps the position and sets `v+ = v - (1 + e) (v . n - u) n`
-    with the restitution `e` (0.8). The physics is the definition
+    along the normal. The impact keeps `p1`, puts the ball at the paddle's height (`p2 = h`
+    exactly) and sets `v+ = v - (1 + e) (v . n - u) n` with the restitution `e` (0.8). The physics is the definition
     `parkour_gym.systems.juggler`; the stage cost is the `parkour_gym.tasks.Task` the planner
     optimizes, so over a complete episode the return is exactly `-J` of the controls taken
     plus the failure penalty, if any.
@@ -180,6 +180,14 @@ class JugglerEnv(ImpactEnv):
       bounds moved one float32 step inside `[-pi/6, pi/6]` (actions within 5e-8 of them clip
       to them). The dynamics, rewards and other defaults are unchanged, and the evaluation
       records (`agents.episodes`) keep reason strings, so earlier results reproduce.
+    * Fixed for every version: the impact puts the ball exactly at the paddle's height. It kept
+      the flight's `p2(T)`, which is `h` only to rounding, so a ball that left the paddle moving
+      down (the paddle moving down faster than the ball) failed its next flight when `p2(T)`
+      rounded to `h` or below it and, when it rounded above, flew a second impact after some
+      1e-14 s. It now always fails there (`never_reaches_paddle`). In v2 this had made the
+      feasible map jump with the state's last digits: under a uniform random v2 policy, a state
+      moved by 1e-9 moved an interval's end by more than 5e-5 of the range at 38% of the
+      states reached. Episodes that never send the ball down are unchanged up to rounding.
     """
 
     default_task = "juggle"

@@ -5,7 +5,12 @@ velocity in m/s) flies ballistically under gravity ``g``. At impact ``k`` the pa
 height ``h`` (m), tilted by ``phi_k`` (rad; its unit normal ``n = [sin phi_k, cos phi_k]``) and
 moves along its normal at speed ``u_k`` (m/s). The impact is the ball's descending crossing of
 ``p2 = h``, after a flight of ``T = (v2 + sqrt(v2^2 + 2 g (p2 - h))) / g``; the impact map keeps
-the position and sets ``v^+ = v - (1 + e) (v . n - u_k) n`` with the restitution ``e``.
+the horizontal position, puts the ball exactly at the paddle's height (``p2^+ = h``: the flight's
+``p2(T)`` is ``h`` only to rounding) and sets ``v^+ = v - (1 + e) (v . n - u_k) n`` with the
+restitution ``e``. A ball that leaves the paddle moving down (``v2^+ <= 0``, a paddle moving
+down faster than the ball) therefore fails its next flight (``never_reaches_paddle``, ``T <=
+0``) whatever the rounding: with ``p2(T)`` kept, a rounding above ``h`` flew it, a second impact
+after a flight of about 1e-14 s.
 
 Impact inputs: the tilt ``phi`` and the paddle speed ``u`` (the controls ``xi_k = (phi_k,
 u_k)``), the restitution ``e`` (a schedule, default 0.8 at every impact; the environments'
@@ -61,7 +66,7 @@ def equations(s) -> Equations:
     return Equations(
         flight=[p1 + v1 * t, p2 + v2 * t - s.g * t**2 / 2, v1, v2 - s.g * t],
         duration=(v2 + sp.sqrt(reach)) / s.g,
-        impact_map=[p1, p2, v1 - (1 + e) * closing * normal[0], v2 - (1 + e) * closing * normal[1]],
+        impact_map=[p1, h, v1 - (1 + e) * closing * normal[0], v2 - (1 + e) * closing * normal[1]],
         flight_conditions=[
             ("never_reaches_paddle", reach >= 0, "the ball never comes down to the paddle height"),
             ("never_reaches_paddle", T > 0, "the ball is at or below the paddle, moving down"),
