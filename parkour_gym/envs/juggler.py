@@ -20,10 +20,10 @@ class JugglerEnv(ImpactEnv):
     one flight (until the ball comes down to the paddle height) plus one impact: the action
     chooses the paddle's tilt `phi` (its normal is `[sin phi, cos phi]`) and its speed `u`
     along the normal. The impact keeps `p1`, puts the ball at the paddle's height (`p2 = h`
-    exactly) and sets `v+ = v - (1 + e) (v . n - u) n` with the restitution `e` (0.8). The physics is the definition
-    `parkour_gym.systems.juggler`; the stage cost is the `parkour_gym.tasks.Task` the planner
-    optimizes, so over a complete episode the return is exactly `-J` of the controls taken
-    plus the failure penalty, if any.
+    exactly) and sets `v+ = v - (1 + e) (v . n - u) n` with the restitution `e` (0.8). The
+    physics is the definition `parkour_gym.systems.juggler`; the stage cost is the
+    `parkour_gym.tasks.Task` the planner optimizes, so over a complete episode the return is
+    exactly `-J` of the controls taken plus the failure penalty, if any.
 
     Registered ids, each in three versions (see Version History): `Juggler-v0/v1/v2` (`juggle`:
     a steady 1 m juggle, targets `[0, 0, 0, v*]`, `v* = sqrt(2 g)`), `Juggler-Walk-v0/v1/v2`
