@@ -381,3 +381,44 @@ def test_generated_source_is_readable_python_naming_the_failure_reasons():
     # Each condition's message is there too, for the errors.
     for reason, message in (*system._kernels.FLIGHT_MESSAGES, *system._kernels.IMPACT_MESSAGES):
         assert reason in source and message in source
+
+
+def test_a_change_to_a_module_the_definition_imports_regenerates_the_kernels(tmp_path, monkeypatch):
+    """The kernels are keyed by the defining module and by the definitions it imports: a user's
+    helper module beside it, another system's module (the guard-only juggler twin builds on the
+    juggler's equations). A changed helper changes the key, so stale kernels are never imported."""
+    import importlib
+    import textwrap
+
+    from parkour_gym.codegen import cache
+
+    helper = tmp_path / "own_restitution_helper.py"
+    helper.write_text("E = 0.8\n")
+    (tmp_path / "own_system_with_helper.py").write_text(textwrap.dedent('''
+        from parkour_gym.symbolic import Equations, Parameter, SystemSpec, ImpactInput
+
+
+        def equations(s):
+            from own_restitution_helper import E
+
+            t = s.t
+            return Equations(flight=[s.p + s.v * t, s.v - s.g * t], duration=2 * s.v / s.g,
+                             impact_map=[s.p, -E * s.v + s.u])
+
+
+        SPEC = SystemSpec(name="own-helper", state=("p", "v"),
+                          inputs=(ImpactInput("u", "paddle speed, m/s"),),
+                          parameters=(Parameter("g", 9.81, "m/s^2", "positive"),),
+                          equations=equations, controls=("u",))
+    '''))
+    monkeypatch.syspath_prepend(str(tmp_path))
+    module = importlib.import_module("own_system_with_helper")
+    assert set(cache.definition_modules(module.__name__)) == {module.__name__, "own_restitution_helper"}
+    before = cache.cache_key(module.SPEC, ("u",))
+    helper.write_text("E = 0.7\n")
+    assert cache.cache_key(module.SPEC, ("u",)) != before
+
+    from parkour_gym.systems import twins
+
+    assert "parkour_gym.systems.juggler" in cache.definition_modules(twins.__name__)
+    assert set(cache.definition_modules("parkour_gym.systems.juggler")) == {"parkour_gym.systems.juggler"}

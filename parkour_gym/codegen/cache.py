@@ -1,9 +1,11 @@
 """Where the generated kernels are kept, and loading them (numpy's, then numba's compiled).
 
 The sources are written to a cache folder under a name keyed by the source of the module that
-defines the system, the code generator's own sources and the choice of controls, so a changed
-definition regenerates and an unchanged one is imported without sympy. The files are ordinary,
-readable Python (:attr:`parkour_gym.symbolic.SymbolicSystem.kernel_path` names the file).
+defines the system and of the definitions it imports (:func:`definition_modules`: another
+system's module of ``parkour_gym.systems``, or a user's own module beside theirs), the code
+generator's own sources and the choice of controls, so a changed definition regenerates, even
+where only a module it builds on changed, and an unchanged one is imported without sympy. The
+files are ordinary, readable Python (:attr:`parkour_gym.symbolic.SymbolicSystem.kernel_path` names the file).
 
 Trust. A cached kernel file is code that every later ``gym.make`` runs, and numba's cache
 beside it (``__pycache__/*.nbi``, ``*.nbc``) is pickles, so both are only as trustworthy as
@@ -38,17 +40,21 @@ not recompile the module.
 
 from __future__ import annotations
 
+import ast
 import atexit
 import contextlib
 import errno
+import functools
 import hashlib
 import importlib.util
 import inspect
 import marshal
 import os
 import shutil
+import site
 import stat
 import sys
+import sysconfig
 import tempfile
 import types
 import warnings
@@ -58,8 +64,17 @@ from pathlib import Path
 FORMAT_VERSION = 4
 
 #: The code generator's sources as imported (read once: a process keeps the key of the code it
-#: runs even if the files change on disk meanwhile).
-_OWN_SOURCE = b"".join(path.read_bytes() for path in sorted(Path(__file__).parent.glob("*.py")))
+#: runs even if the files change on disk meanwhile): this folder's, and the definition types and
+#: the symbolic system that drive it.
+_OWN_SOURCE = b"".join(path.read_bytes() for path in (
+    *sorted(Path(__file__).parent.glob("*.py")), Path(__file__).parents[1] / "definition.py",
+    Path(__file__).parents[1] / "symbolic.py"))
+
+#: Where installed libraries live (the standard library and site-packages): modules there are
+#: not definitions, and a definition's imports from them are not followed.
+_LIBRARY_PATHS = tuple({os.path.realpath(p) for p in (
+    *(sysconfig.get_paths().get(key) for key in ("stdlib", "platstdlib", "purelib", "platlib")),
+    *site.getsitepackages(), site.getusersitepackages()) if p})
 
 #: Set to a non-empty value to use the numpy kernels even where numba is installed.
 NO_NUMBA_VARIABLE = "PARKOUR_GYM_NO_NUMBA"
@@ -210,12 +225,79 @@ def cache_folder() -> Path:
 
 # -- the files -----------------------------------------------------------------------------------
 
+def _module_file(name: str) -> Path | None:
+    """The source file of module ``name`` (imported or not), or None (a built-in, a namespace)."""
+    module = sys.modules.get(name)
+    origin = getattr(module, "__file__", None) if module is not None else None
+    if origin is None and module is None:
+        try:
+            found = importlib.util.find_spec(name)
+        except (ImportError, ValueError):
+            return None
+        origin = found.origin if found is not None else None
+    if not origin or not str(origin).endswith(".py"):
+        return None
+    return Path(origin)
+
+
+@functools.lru_cache(maxsize=256)
+def _imported_names(source: bytes, name: str, is_package: bool) -> tuple[str, ...]:
+    """The modules ``source`` (module ``name``'s) imports anywhere, inside functions too: for
+    ``from a import b`` both ``a.b`` (a submodule) and ``a``. Kept per source, so a system's
+    second build in a process does not parse again."""
+    package = name if is_package else name.rpartition(".")[0]
+    out = []
+    for node in ast.walk(ast.parse(source)):
+        if isinstance(node, ast.Import):
+            out.extend(alias.name for alias in node.names)
+        elif isinstance(node, ast.ImportFrom):
+            try:
+                base = importlib.util.resolve_name("." * node.level + (node.module or ""), package) \
+                    if node.level else node.module
+            except (ImportError, ValueError):
+                continue
+            out.extend(f"{base}.{alias.name}" for alias in node.names)
+            out.append(base)
+    return tuple(out)
+
+
+def _is_definition(name: str, path: Path) -> bool:
+    """Whether module ``name`` at ``path`` may hold definitions a kernel depends on: a system of
+    ``parkour_gym.systems``, or code outside the installed libraries (the user's own); the rest
+    of ``parkour_gym`` is keyed as the generator (``_OWN_SOURCE``) or is not in the kernels."""
+    if name == "parkour_gym" or name.startswith("parkour_gym."):
+        return name.startswith("parkour_gym.systems.")
+    real = os.path.realpath(path)
+    return not any(real.startswith(library + os.sep) for library in _LIBRARY_PATHS)
+
+
+def definition_modules(module_name: str) -> dict[str, bytes]:
+    """The defining module's source and that of every definition module it imports, directly or
+    through another (:func:`_is_definition`), by module name: what a system's kernels are
+    derived from besides the generator. A module whose source cannot be found is left out."""
+    root = sys.modules[module_name]
+    sources = {module_name: inspect.getsource(root).encode()}
+    todo = [(module_name, sources[module_name], hasattr(root, "__path__"))]
+    while todo:
+        name, data, is_package = todo.pop()
+        for dep in _imported_names(data, name, is_package):
+            if dep in sources:
+                continue
+            path = _module_file(dep)
+            if path is None or not _is_definition(dep, path):
+                continue
+            sources[dep] = path.read_bytes()
+            todo.append((dep, sources[dep], path.name == "__init__.py"))
+    return sources
+
+
 def cache_key(spec, controls: tuple[str, ...]) -> str:
-    """A digest of everything the generated kernels depend on: the defining module's source,
-    the code generator's, and which of the module's definitions (its equations function, names and
-    controls)."""
+    """A digest of everything the generated kernels depend on: the sources of the defining module
+    and of the definitions it imports (:func:`definition_modules`), the code generator's, and which
+    of the module's definitions (its equations function, names and controls)."""
     digest = hashlib.sha256()
-    digest.update(inspect.getsource(sys.modules[spec.equations.__module__]).encode())
+    for name, source in sorted(definition_modules(spec.equations.__module__).items()):
+        digest.update(name.encode() + b"\0" + hashlib.sha256(source).digest())
     digest.update(_OWN_SOURCE)
     digest.update(repr((FORMAT_VERSION, spec.name, spec.equations.__qualname__, spec.state,
                         spec.input_names, tuple(p.name for p in spec.parameters),
