@@ -2,11 +2,12 @@
 
 :mod:`planners.compiled_solver` is the source; :func:`compiled_kernels` writes it into one
 module per system (the kernel cache, :func:`parkour_gym.codegen.load_generated`), and the
-functions here run its loops and gains on a task's arrays: :func:`compiled_cost` (the cost),
-:func:`compiled_minimize` (Levenberg-Marquardt), :func:`compiled_newton` (trust-region Newton)
-and :func:`compiled_feedback` (the plan's gains). Each returns ``None`` (or says not done) where the
-system has no compiled planner kernels or the solver does not compile, and the caller runs the
-Python it replaces.
+functions here run it on a task's arrays: :func:`compiled_cost` (the cost) and
+:func:`compiled_feedback` (the plan's gains); :mod:`planners.compiled_loops` runs its
+second-order loops through :func:`compiled_call`. Each returns ``None`` (or says not done) where
+the system has no compiled planner kernels or the solver does not compile, and the caller runs
+the Python it replaces. This module knows tasks and arrays only, so
+:class:`planners.objective.Objective` can take its cost from here.
 """
 
 from __future__ import annotations
@@ -17,9 +18,6 @@ import weakref
 from pathlib import Path
 
 import numpy as np
-
-from planners.objective import Objective
-from planners.second_order import Damping, TrustRegion, stop_message
 
 #: The compiled solver's source and the Riccati sweeps it calls (:mod:`planners.compiled_solver`),
 #: read once: a process keeps the key of the code it runs.
@@ -99,7 +97,7 @@ def _arguments(task):
 _MISSING = object()
 
 
-def _compiled_call(task, job: str, z, *args, cost_arguments: bool = False):
+def compiled_call(task, job: str, z, *args, cost_arguments: bool = False):
     """``job`` of the task's compiled solver on the task's arrays, the controls ``z`` (and with
     ``cost_arguments`` the task's weight pairs and impact-time flag) and ``args``, or ``None``
     where the system has no compiled planner kernels or the solver does not compile (warned
@@ -124,63 +122,8 @@ def compiled_cost(task, z) -> float | None:
     (:func:`planners.compiled_solver.trajectory_cost`): :meth:`Task.cost
     <parkour_gym.tasks.Task.cost>`'s value exactly, ``inf`` where an impact fails (without
     saying which); ``None`` where the system has no compiled planner kernels."""
-    out = _compiled_call(task, "trajectory_cost", z, cost_arguments=True)
+    out = compiled_call(task, "trajectory_cost", z, cost_arguments=True)
     return None if out is None else float(out)
-
-
-def compiled_minimize(objective: Objective, z0, lo, hi, tol: float, maxiter: int, rule: Damping):
-    """:func:`planners.second_order.model_minimize` on the Gauss-Newton model with ``rule``, in
-    one compiled call (:func:`planners.compiled_solver.levenberg_marquardt`), with the same
-    result and counts; ``None`` where the system has no compiled planner kernels (the caller
-    then runs the Python loop). ``z0`` must be the point of ``objective``'s last evaluation
-    (:meth:`Objective.start`)."""
-    if objective.gradient_form != "adjoint" or rule.mu is not None:
-        return None
-    out = _loop(objective, "levenberg_marquardt", z0, lo, hi, tol, maxiter,
-                float(rule.relative_mu), float(rule.max_step))
-    if out is None:
-        return None
-    z, f, g, nit, ending, history, nfev, njev, nhev, rule.mu, rule.nu, last, last_value = out
-    if rule.mu < 0.0:  # no step was proposed
-        rule.mu = None
-    return _finish(objective, rule, tol, maxiter, z, f, g, nit, ending, history, nfev, njev, nhev,
-                   last, last_value)
-
-
-def compiled_newton(objective: Objective, z0, lo, hi, tol: float, maxiter: int, rule: TrustRegion):
-    """:func:`planners.second_order.model_minimize` on the exact Hessian with ``rule``, in one
-    compiled call (:func:`planners.compiled_solver.trust_region_newton`), with the same result
-    and counts; ``None`` where the system has no compiled planner kernels. ``z0`` feasible."""
-    if objective.gradient_form != "adjoint":
-        return None
-    out = _loop(objective, "trust_region_newton", z0, lo, hi, tol, maxiter, float(rule.radius),
-                float(rule.max_radius))
-    if out is None:
-        return None
-    z, f, g, nit, ending, history, nfev, njev, nhev, rule.radius, last, last_value = out
-    return _finish(objective, rule, tol, maxiter, z, f, g, nit, ending, history, nfev, njev, nhev,
-                   last, last_value)
-
-
-def _loop(objective: Objective, job: str, z0, lo, hi, tol: float, maxiter: int, *settings):
-    """The compiled loop ``job`` from ``z0`` in ``[lo, hi]`` with the rule's ``settings``."""
-    task, c = objective.task, np.ascontiguousarray
-    return _compiled_call(task, job, z0, float(objective.value(z0)), c(lo, dtype=float),
-                          c(hi, dtype=float), float(tol), int(maxiter), *settings,
-                          cost_arguments=True)
-
-
-def _finish(objective, rule, tol, maxiter, z, f, g, nit, ending, history, nfev, njev, nhev, last,
-            last_value):
-    """A compiled loop's outputs as :func:`planners.second_order.model_minimize`'s result, its
-    counts and last evaluation added to ``objective``'s."""
-    objective.remember(last, float(last_value))
-    objective.nfev += int(nfev)
-    objective.njev += int(njev)
-    objective.nhev += int(nhev)
-    ending = ("exhausted", "converged", "collapsed")[int(ending)]
-    return (z, float(f), g, int(nit), ending == "converged", stop_message(ending, tol, maxiter, rule),
-            list(map(tuple, history.tolist())))
 
 
 def compiled_feedback(task, z: np.ndarray, free: np.ndarray, exact: bool):
@@ -189,5 +132,5 @@ def compiled_feedback(task, z: np.ndarray, free: np.ndarray, exact: bool):
     exact Hessian's (else the Gauss-Newton matrix's) with ``exact``, else the Gauss-Newton
     matrix's; ``(False, None)`` where the system has no compiled planner kernels."""
     free = np.ascontiguousarray(np.reshape(free, task.initial_guess.shape), dtype=np.bool_)
-    out = _compiled_call(task, "feedback_exact" if exact else "feedback_gauss_newton", z, free)
+    out = compiled_call(task, "feedback_exact" if exact else "feedback_gauss_newton", z, free)
     return (False, None) if out is None else (True, out if len(out) else None)

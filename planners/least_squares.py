@@ -13,7 +13,7 @@ formed: it is the chain of impacts of :mod:`planners.riccati` without curvature,
 dense ``R`` as the cross-check). The steps are damped (:class:`planners.second_order.Damping`),
 so a rank-deficient problem (the terminal-cost case has 4 residuals for 6 angles) is solved too.
 Where the system has compiled planner kernels the whole loop is one compiled call
-(:func:`planners.compiled.compiled_minimize`), the same iterates as the Python loop
+(:func:`planners.compiled_loops.compiled_minimize`), the same iterates as the Python loop
 (:func:`planners.second_order.model_minimize`), which runs with a ``callback``.
 
 Gauss-Newton converges quadratically only where the residual vanishes at the optimum. Where it
@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from planners.compiled import compiled_minimize
+from planners.compiled_loops import compiled_minimize
 from planners.hessian import has_second_derivatives
 from planners.newton import newton_trust_region
 from planners.objective import Objective

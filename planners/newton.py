@@ -6,7 +6,7 @@ structured Newton of DDP); the step solves the trust-region subproblem
 (:class:`planners.second_order.TrustRegion`), so an indefinite ``H`` away from the optimum still
 gives a descent step. Near a nondegenerate
 optimum the steps are Newton's, and convergence is quadratic. Where the system has compiled
-planner kernels the loop is one compiled call (:func:`planners.compiled.compiled_newton`), the
+planner kernels the loop is one compiled call (:func:`planners.compiled_loops.compiled_newton`), the
 same iterates as the Python loop, which runs with a ``callback``.
 """
 
@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from planners.compiled import compiled_newton
+from planners.compiled_loops import compiled_newton
 from planners.hessian import has_second_derivatives
 from planners.objective import Objective
 from planners.second_order import TrustRegion, model_minimize

@@ -13,6 +13,7 @@ import numpy as np
 
 from parkour_gym.errors import ImpactError
 from parkour_gym.tasks import Task
+from planners.compiled import compiled_cost
 from planners.derivatives import (
     Linearization,
     adjoint_gradient,
@@ -90,8 +91,6 @@ class Objective:
         """``J(z)`` by the compiled solver's cost (:func:`planners.compiled.compiled_cost`, the
         same value as ``task.cost``); ``task.cost`` where the system has none or an impact fails
         (so the model's own :class:`~parkour_gym.errors.ImpactError` is raised, naming it)."""
-        from planners.compiled import compiled_cost  # planners.compiled imports this module
-
         value = compiled_cost(self.task, z.ravel())
         if value is not None and value < math.inf:
             return value

@@ -22,7 +22,8 @@ from parkour_gym.systems import twins
 from parkour_gym.tasks import make_task
 from planners import compiled_solver, plan, second_order
 from planners.bounds import control_bounds
-from planners.compiled import compiled_cost, compiled_feedback, compiled_minimize, compiled_newton
+from planners.compiled import compiled_cost, compiled_feedback
+from planners.compiled_loops import compiled_minimize, compiled_newton
 from planners.hessian import has_second_derivatives
 from planners.least_squares import gauss_newton
 from planners.objective import Objective
