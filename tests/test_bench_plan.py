@@ -14,7 +14,7 @@ from hypothesis import strategies as st
 
 from parkour_gym.errors import ImpactError
 from parkour_gym.tasks import make_task
-from planners import bench
+from planners.bench import plan as bench_plan
 from planners.derivatives import adjoint_gradient, linearize
 from planners.paper import PAPER_TASKS
 
@@ -36,8 +36,8 @@ def test_torch_rollout_is_the_same_cost_and_gradient(name, n_impacts, as_control
     except ImpactError:
         assume(False)
     z = torch.tensor(controls.ravel(), dtype=torch.float64)
-    assert float(bench.torch_cost(task)(z)) == pytest.approx(cost, rel=1e-12, abs=1e-15)
-    np.testing.assert_allclose(bench.torch_gradient(task)(controls.ravel()),
+    assert float(bench_plan.torch_cost(task)(z)) == pytest.approx(cost, rel=1e-12, abs=1e-15)
+    np.testing.assert_allclose(bench_plan.torch_gradient(task)(controls.ravel()),
                                adjoint_gradient(linearize(task, controls)).ravel(),
                                rtol=1e-9, atol=1e-12)
 
@@ -54,25 +54,25 @@ def test_jax_peer_is_the_same_gradient(name, n_impacts, as_control, offset):
         task.cost(controls)
     except ImpactError:
         assume(False)
-    np.testing.assert_allclose(bench.jax_gradient(task)(controls.ravel()),
+    np.testing.assert_allclose(bench_plan.jax_gradient(task)(controls.ravel()),
                                adjoint_gradient(linearize(task, controls)).ravel(),
                                rtol=1e-9, atol=1e-12)
 
 
 def test_benchmark_prints_every_case_method_size_and_aim(monkeypatch, capsys):
     monkeypatch.setenv("OPENBLAS_NUM_THREADS", "1")  # no re-execution inside the test
-    monkeypatch.setattr(bench, "TIME_BUDGET_S", 0.01)
-    assert bench.main(["--repeats", "1", "--sizes", "3,6", "--methods", "gauss-newton,newton",
-                       "--long", "12", "--peer-sizes", "12"]) == 0
+    monkeypatch.setattr(bench_plan, "TIME_BUDGET_S", 0.01)
+    assert bench_plan.main(["--repeats", "1", "--sizes", "3,6", "--methods", "gauss-newton,newton",
+                            "--long", "12", "--peer-sizes", "12"]) == 0
     out = capsys.readouterr().out
     for name in PAPER_TASKS:
         assert f"| {name} | paper: steepest (Mathematica) |" in out
         for method in ("gauss-newton", "newton"):
             assert f"| {name} | {method} |" in out
     for n in (3, 6):
-        for form in bench.GRADIENT_FORMS:
+        for form in bench_plan.GRADIENT_FORMS:
             assert f"| {n} | {form} |" in out
-    for method in bench.LONG_METHODS:
+    for method in bench_plan.LONG_METHODS:
         assert f"| 12 | {method} |" in out
     has_jax = importlib.util.find_spec("jax") is not None  # the bench extra
     # methods, Gauss-Newton per case, JAX at N = 6 (with jax), torch, FD, growth
@@ -91,8 +91,8 @@ def test_benchmark_prints_every_case_method_size_and_aim(monkeypatch, capsys):
 
 def test_benchmark_rejects_unknown_methods_and_sizes(capsys):
     with pytest.raises(SystemExit):
-        bench.main(["--methods", "newtn"])
+        bench_plan.main(["--methods", "newtn"])
     assert "unknown method 'newtn'" in capsys.readouterr().err
     with pytest.raises(SystemExit):
-        bench.main(["--sizes", "six"])
+        bench_plan.main(["--sizes", "six"])
     assert "--sizes and --long must be comma-separated integers" in capsys.readouterr().err

@@ -1,4 +1,4 @@
-"""planners.casadi_peer: CasADi + IPOPT on the multiple-shooting formulation is the same model
+"""planners.bench.casadi_peer: CasADi + IPOPT on the multiple-shooting formulation is the same model
 and reaches the project's Gauss-Newton optimum.
 
 Timings are printed by ``parkour-bench-plan``, never asserted here.
@@ -11,7 +11,7 @@ import pytest
 
 from parkour_gym.tasks import make_task
 from planners import plan
-from planners.casadi_peer import MultipleShooting, impact_step, solve_ipopt
+from planners.bench.casadi_peer import MultipleShooting, impact_step, solve_ipopt
 
 casadi = pytest.importorskip("casadi")
 

@@ -6,7 +6,7 @@ import re
 
 import pytest
 
-from parkour_gym.bench import VECTOR_IDS, main
+from parkour_gym.bench.env import VECTOR_IDS, main
 
 
 def test_bench_prints_single_and_vector_tables(capsys):

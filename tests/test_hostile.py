@@ -186,12 +186,12 @@ def test_bench_plan_refuses_a_long_climb_beyond_memory_before_timing_anything(mo
     """The Riccati Gauss-Newton plans 100000 impacts in about 0.7 GiB; with 256 MiB available
     the benchmark's --long refuses it before timing anything."""
     import planners
-    from planners import bench
+    from planners.bench import plan as bench_plan
 
     monkeypatch.setenv("OPENBLAS_NUM_THREADS", "1")  # no re-execution
     monkeypatch.setattr(planners, "available_memory", lambda: 2**28)
     with pytest.raises(SystemExit) as stop:
-        bench.main(["--long", "100000"])
+        bench_plan.main(["--long", "100000"])
     out = capsys.readouterr()
     assert stop.value.code == 2 and out.out == ""
     assert out.err.startswith("parkour-bench-plan: error: --long 100000: method 'gauss-newton' needs")
@@ -202,7 +202,7 @@ def test_bench_plan_refuses_a_long_climb_beyond_memory_before_timing_anything(mo
 
 #: Every console script -> its module (pyproject.toml's [project.scripts]).
 COMMANDS = {"parkour-plan": "planners.cli", "parkour-paper": "planners.paper",
-            "parkour-bench-plan": "planners.bench", "parkour-bench-env": "parkour_gym.bench",
+            "parkour-bench-plan": "planners.bench.plan", "parkour-bench-env": "parkour_gym.bench.env",
             "parkour-train": "agents.train_cli", "parkour-eval": "agents.evaluate",
             "parkour-compare": "agents.compare", "parkour-imitate": "agents.imitation",
             "parkour-dataset": "agents.datasets", "parkour-tune": "agents.tune",

@@ -108,11 +108,12 @@ def test_every_command_takes_a_negative_number_as_a_value():
     that starts with one (``-1``, ``-.5``, ``-1e-3``, ``-0.1,0.5``) to its option."""
     from agents import compare, datasets, evaluate, train_cli, tune
     from parkour_gym.cli import NEGATIVE_NUMBER, ArgumentParser
-    from planners import bench
+    from planners.bench import plan as bench_plan
     from planners.cli import build_parser
 
-    for parser in (build_parser(), bench.build_parser(), train_cli.build_parser(), compare.build_parser(),
-                   evaluate.build_parser(), datasets.build_parser(), tune.build_parser()):
+    for parser in (build_parser(), bench_plan.build_parser(), train_cli.build_parser(),
+                   compare.build_parser(), evaluate.build_parser(), datasets.build_parser(),
+                   tune.build_parser()):
         assert parser._negative_number_matcher is NEGATIVE_NUMBER
         assert not parser._has_negative_number_optionals
     parser = ArgumentParser(prog="demo")

@@ -5,7 +5,7 @@ import math
 
 import pytest
 
-from planners.twin_bench import PAIRS, twin_rows, twins_table
+from planners.bench.twins import PAIRS, twin_rows, twins_table
 
 
 @pytest.mark.slow
@@ -20,7 +20,7 @@ def test_twin_rows_time_every_pair():
 
 @pytest.mark.slow
 def test_twin_vector_envs_step():
-    from parkour_gym.bench import TWIN_PAIRS, bench_twins
+    from parkour_gym.bench.env import TWIN_PAIRS, bench_twins
 
     rows = bench_twins(8, 8 * 21, 1)
     assert len(rows) == len(TWIN_PAIRS) and all(r[2] > 0 and r[3] > 0 for r in rows)

@@ -135,7 +135,7 @@ def bench_vector(env_id: str, n: int, env_steps: int, repeats: int) -> tuple[flo
 
 
 #: (label, env id measured, its keywords, closed-form env id, aim): the guard-only and integrated
-#: paths against the closed form of the same system (planners.twin_bench has the planner's).
+#: paths against the closed form of the same system (planners.bench.twins has the planner's).
 TWIN_PAIRS = (
     ("juggler, guard only", "JugglerGuard-v1", {}, "Juggler-v1", 2.0),
     ("ParkourBot, guard only", "ParkourBotGuard-Bounce-v1", {}, "ParkourBot-Bounce-v1", 2.0),

@@ -13,7 +13,7 @@ Prints, from one run on this machine:
 3. Climbs of many impacts (default 100 and 1000) solved once each by Gauss-Newton and
    L-BFGS-B: iterations, evaluations, cost, wall time.
 4. CasADi + IPOPT on the multiple-shooting formulation of the same tasks
-   (:mod:`planners.casadi_peer`) against the project's Gauss-Newton, in the same process: the
+   (:mod:`planners.bench.casadi_peer`) against the project's Gauss-Newton, in the same process: the
    paper's cases and climbs of ``--peer-sizes`` impacts (default 100, 1000, 10000).
 5. Whether the issue's aims are met.
 
@@ -40,7 +40,7 @@ import numpy as np
 from parkour_gym.cli import ArgumentParser, console
 from parkour_gym.tasks import Task, make_task
 from planners import DEFAULT_METHOD, DEFAULT_TOL, METHODS, check_memory, plan
-from planners.casadi_peer import DEFAULT_TOL as PEER_TOL  # the module imports casadi on use
+from planners.bench.casadi_peer import DEFAULT_TOL as PEER_TOL  # the module imports casadi on use
 from planners.checks import finite_difference_gradient
 from planners.derivatives import adjoint_gradient, linearize, paper_gradient
 from planners.objective import Objective
@@ -385,7 +385,7 @@ def _ipopt_row(task: Task, repeats: int | None) -> dict:
     """IPOPT on the multiple-shooting NLP: iterations, seconds of the solver call (a median with
     ``repeats``), build seconds, the cost by ``task.cost`` at its controls; a failure as the
     row's message."""
-    from planners.casadi_peer import MultipleShooting
+    from planners.bench.casadi_peer import MultipleShooting
 
     try:
         problem = MultipleShooting(task, tol=PEER_TOL)
@@ -554,7 +554,7 @@ def _single_threaded(argv: list[str] | None) -> None:
     if os.environ.get("OPENBLAS_NUM_THREADS") is None:
         env = dict(os.environ, **{name: "1" for name in THREAD_VARIABLES})
         args = sys.argv[1:] if argv is None else argv
-        os.execve(sys.executable, [sys.executable, "-m", "planners.bench", *args], env)
+        os.execve(sys.executable, [sys.executable, "-m", "planners.bench.plan", *args], env)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -618,7 +618,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"# parkour-bench-plan: Python {platform.python_version()}, numpy {np.__version__}, "
           f"torch {torch_version}, {os.cpu_count()} CPUs, {threads}")
     if args.twins:
-        from planners.twin_bench import twin_rows, twins_table
+        from planners.bench.twins import twin_rows, twins_table
 
         print("\n## Each path against the closed form of the same system (Objective.gradient, "
               "task.rollout; the two take turns)\n")
@@ -639,7 +639,7 @@ def main(argv: list[str] | None = None) -> int:
           "process\n")
     print(f"Paper cases and climbs up to N = {PEER_MEDIAN_MAX_N}: median seconds; longer climbs: "
           f"one solve each. GN: plan(task, 'gauss-newton') "
-          f"to ||grad|| < {DEFAULT_TOL:g}, seconds of the call; IPOPT: planners.casadi_peer "
+          f"to ||grad|| < {DEFAULT_TOL:g}, seconds of the call; IPOPT: planners.bench.casadi_peer "
           f"(tol {PEER_TOL:g}, exact Hessian, MUMPS), seconds of the solver call, the NLP's "
           "build apart; both final costs by task.cost.\n")
     peer = peer_rows(peer_sizes, args.repeats)
