@@ -75,12 +75,21 @@ NO_CASADI = "CasADi not installed (pip install -e .[bench])"
 
 def median_time(fn, repeats: int, budget_s: float = TIME_BUDGET_S) -> float:
     """Median wall time of ``fn()`` (seconds) after one warm-up call."""
+    def timed() -> float:
+        start = time.perf_counter()
+        fn()
+        return time.perf_counter() - start
+
+    return median_seconds(timed, repeats, budget_s)
+
+
+def median_seconds(fn, repeats: int, budget_s: float) -> float:
+    """Median of the seconds ``fn()`` reports, after one warm-up call: at least 3 calls, then
+    more up to ``repeats`` while their seconds sum to under ``budget_s``."""
     fn()
     times: list[float] = []
     while len(times) < 3 or (len(times) < repeats and sum(times) < budget_s):
-        start = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - start)
+        times.append(fn())
     return statistics.median(times)
 
 
@@ -353,15 +362,6 @@ def long_climbs_table(rows: list[dict]) -> str:
 # -- the CasADi + IPOPT peer (multiple shooting) ----------------------------------------------
 
 
-def _median_seconds(fn, repeats: int, budget_s: float) -> float:
-    """Median of the seconds ``fn()`` reports, after one warm-up call (as :func:`median_time`)."""
-    fn()
-    times: list[float] = []
-    while len(times) < 3 or (len(times) < repeats and sum(times) < budget_s):
-        times.append(fn())
-    return statistics.median(times)
-
-
 def _gauss_newton_row(task: Task, repeats: int | None) -> dict:
     """Gauss-Newton through :func:`planners.plan`: iterations, wall seconds of the call (a
     median with ``repeats``, else one call), the cost by ``task.cost``; a ``ValueError``
@@ -374,7 +374,7 @@ def _gauss_newton_row(task: Task, repeats: int | None) -> dict:
     try:
         seconds, result = timed()
         if repeats is not None:
-            seconds = _median_seconds(lambda: timed()[0], repeats, TIME_BUDGET_S)
+            seconds = median_seconds(lambda: timed()[0], repeats, TIME_BUDGET_S)
     except ValueError as exc:
         return dict(message=str(exc))
     return dict(iterations=result.iterations, seconds=seconds, cost=float(task.cost(result.x)),
@@ -392,7 +392,7 @@ def _ipopt_row(task: Task, repeats: int | None) -> dict:
         out = problem.solve()
         seconds = out["seconds"]
         if repeats is not None:
-            seconds = _median_seconds(lambda: problem.solve()["seconds"], repeats, TIME_BUDGET_S)
+            seconds = median_seconds(lambda: problem.solve()["seconds"], repeats, TIME_BUDGET_S)
     except (ValueError, RuntimeError) as exc:
         return dict(message=str(exc).splitlines()[0])
     return dict(iterations=out["iterations"], seconds=seconds, build=out["build_seconds"],
