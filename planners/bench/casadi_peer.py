@@ -60,6 +60,7 @@ import time
 
 import numpy as np
 
+from parkour_gym.errors import ImpactError
 from parkour_gym.tasks import Task
 from planners.bounds import control_bounds
 
@@ -364,8 +365,6 @@ class MultipleShooting:
             ``success``, ``status`` (IPOPT's return status), ``constraint_violation`` (the
             largest ``|x_k^+ - F(...)|`` (and ``|tau_k - ...|``) at the solution).
         """
-        from parkour_gym.errors import ImpactError
-
         guess = self.task.initial_guess if initial_guess is None else initial_guess
         w0 = self.pack(guess)
         start = time.perf_counter()

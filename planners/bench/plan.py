@@ -40,7 +40,9 @@ import numpy as np
 from parkour_gym.cli import ArgumentParser, console
 from parkour_gym.tasks import Task, make_task
 from planners import DEFAULT_METHOD, DEFAULT_TOL, METHODS, check_memory, plan
-from planners.bench.casadi_peer import DEFAULT_TOL as PEER_TOL  # the module imports casadi on use
+from planners.bench.casadi_peer import DEFAULT_TOL as PEER_TOL
+from planners.bench.casadi_peer import MultipleShooting  # casadi is imported on use
+from planners.bench.twins import twin_rows, twins_table
 from planners.checks import finite_difference_gradient
 from planners.derivatives import adjoint_gradient, linearize, paper_gradient
 from planners.objective import Objective
@@ -385,8 +387,6 @@ def _ipopt_row(task: Task, repeats: int | None) -> dict:
     """IPOPT on the multiple-shooting NLP: iterations, seconds of the solver call (a median with
     ``repeats``), build seconds, the cost by ``task.cost`` at its controls; a failure as the
     row's message."""
-    from planners.bench.casadi_peer import MultipleShooting
-
     try:
         problem = MultipleShooting(task, tol=PEER_TOL)
         out = problem.solve()
@@ -618,8 +618,6 @@ def main(argv: list[str] | None = None) -> int:
     print(f"# parkour-bench-plan: Python {platform.python_version()}, numpy {np.__version__}, "
           f"torch {torch_version}, {os.cpu_count()} CPUs, {threads}")
     if args.twins:
-        from planners.bench.twins import twin_rows, twins_table
-
         print("\n## Each path against the closed form of the same system (Objective.gradient, "
               "task.rollout; the two take turns)\n")
         print(twins_table(twin_rows()))

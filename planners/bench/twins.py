@@ -15,6 +15,9 @@ import time
 
 import numpy as np
 
+from parkour_gym.tasks import make_task
+from planners.objective import Objective
+
 #: (label, task of the path measured, its keywords, closed-form task, its keywords, aim).
 PAIRS = (
     ("juggler, guard only", "juggle-guard", {}, "juggle", {}, 2.0),
@@ -44,8 +47,6 @@ def _least(calls, rounds: int, budget_s: float) -> list[float]:
 def twin_rows(n_impacts: int = 8, rounds: int = 5, budget_s: float = 0.05) -> list[dict]:
     """One row per pair: microseconds per gradient and per rollout of both, and the ratios."""
     import parkour_gym.systems.twins  # noqa: F401  (registers the twins' tasks)
-    from parkour_gym.tasks import make_task
-    from planners.objective import Objective
 
     rows = []
     for label, name, kwargs, peer, peer_kwargs, aim in PAIRS:
