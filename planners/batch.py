@@ -10,6 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 from parkour_gym.tasks import Task
+from planners import plan
 from planners.result import PlanResult
 
 
@@ -41,8 +42,6 @@ def plan_batch(
         ImpactError: from the first start whose guess is infeasible (its message names the
             impact; the start's index is added).
     """
-    from planners import plan
-
     starts = np.asarray(starts, dtype=float)
     n = task.system.state_dim
     if starts.ndim != 2 or starts.shape[1] != n:
