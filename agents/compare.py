@@ -69,7 +69,7 @@ from dataclasses import asdict, dataclass
 from datetime import datetime
 from pathlib import Path
 
-from agents import runs
+from agents.common import envs, run_folder
 from agents.episodes import CONDITIONS, DEFAULT_TASKS, condition_options, evaluate, load_policies
 from agents.evaluate import write_results
 from agents.hyperparameters import ALGOS
@@ -151,7 +151,7 @@ def check_settings(tasks, algos=DEFAULT_ALGOS, noise_algos=DEFAULT_NOISE_ALGOS, 
     if not tasks:
         raise ValueError("--tasks: name at least one task")
     for task in tasks:
-        runs.check_task(task)
+        envs.check_task(task)
     for seed in seeds:
         if seed < 0:
             raise ValueError(f"--seeds must be >= 0, got {seed}")
@@ -174,7 +174,7 @@ def check_settings(tasks, algos=DEFAULT_ALGOS, noise_algos=DEFAULT_NOISE_ALGOS, 
                 "conditions": conditions, "planners": list(planners)}
     if env_version is not None:
         for task in tasks:
-            runs.version_env(task, env_version)
+            envs.version_env(task, env_version)
         settings["env_version"] = int(env_version)
     for unit in grid(settings):
         if unit.kind == "train":
@@ -222,14 +222,14 @@ def evaluation_kwargs(settings: dict, task: str) -> dict:
     evaluations report the true ``J``; a ``-v2`` id's penalty applies to every policy)."""
     if settings.get("env_version") is None:
         return {}
-    _, version = runs.version_env(task, settings["env_version"])
+    _, version = envs.version_env(task, settings["env_version"])
     return {k: v for k, v in version.items() if k != "reward_scale"}
 
 
 def unit_done(unit: Unit, out: Path) -> bool:
     """Whether ``unit`` is finished in ``out``: a complete run folder, or its evaluation file."""
     if unit.kind == "train":
-        return runs.run_status(out / "runs" / unit.name) == "complete"
+        return run_folder.run_status(out / "runs" / unit.name) == "complete"
     return evaluation_file(unit, out).is_file()
 
 
@@ -262,7 +262,7 @@ def do_unit(unit: Unit, settings: dict, out: Path, progress: bool = False, log=N
         config.progress, config.force = progress, Path(config.out).exists()
         log(f"training {unit.name} ..." + (" (replacing its unfinished folder)" if config.force else ""))
         folder = train(config)
-        summary = json.loads((folder / runs.SUMMARY_FILE).read_text())
+        summary = json.loads((folder / run_folder.SUMMARY_FILE).read_text())
         log(f"  {unit.name}: {summary['env_steps']} env steps, {summary['wall_time']:.1f} s, "
             f"final evaluation cost {summary['final_eval_cost']:.3g}")
         return True
@@ -393,7 +393,8 @@ def _compare(out: Path, settings: dict, resumed: bool, shared, storage, study, h
     else:
         done_now = work_shared(shared, units, settings, out, heartbeat, progress, log)
     results = assemble(settings, out)
-    train_seconds = {u.name: json.loads((out / "runs" / u.name / runs.SUMMARY_FILE).read_text())["wall_time"]
+    summary = run_folder.SUMMARY_FILE
+    train_seconds = {u.name: json.loads((out / "runs" / u.name / summary).read_text())["wall_time"]
                      for u in units if u.kind == "train"}
     with _lock(out):
         written = write_results(results, out)

@@ -25,7 +25,7 @@ from collections import Counter
 import gymnasium as gym
 import numpy as np
 
-from agents import runs
+from agents.common import envs
 from agents.episodes import evaluate, load_policies
 from parkour_gym.envs.impact import failure_reason
 from parkour_gym.tasks import task_entry
@@ -41,7 +41,7 @@ def random_episodes(env_id: str, episodes: int, seed: int = 0, batch: int = 1000
     done_total = 0
     while done_total < episodes:
         n = min(batch, episodes - done_total)
-        with runs.older_versions_quiet():
+        with envs.older_versions_quiet():
             venv = gym.make_vec(env_id, num_envs=n, vectorization_mode="vector_entry_point")
         base, space = venv, venv.single_action_space
         scale = base.reward_scale
@@ -96,7 +96,7 @@ def main(argv: list[str] | None = None) -> None:
             r = random_episodes(env_id, args.random_episodes)
             print(f"| {env_id} | uniform random | nominal | {r['episodes']} | {100 * r['crash']:.1f}% | "
                   f"{_reasons(r['reasons'])} | {r['median_J']:.3g} | {r['worst_J']:.3g} |", flush=True)
-        _, version = runs.version_env(task, len(ids) - 1)
+        _, version = envs.version_env(task, len(ids) - 1)
         kwargs = {k: v for k, v in version.items() if k != "reward_scale"}
         for row in planner_crashes(task, kwargs, args.episodes):
             print(f"| {ids[-1]} | {row['policy']} | {row['condition']} | {row['episodes']} | "

@@ -77,12 +77,12 @@ def evaluate_levels(task: str, planners: list[str], learned: list, levels: list[
         start_noise: the start-state noise std at every level.
         log: ``log(message)`` after each policy and level.
     """
-    from agents import runs
+    from agents.common import envs
     from agents.episodes import Policy, run_episode
     from parkour_gym.tasks import task_entry
 
     keyword = task_entry(task).convention.noise_keyword
-    env = runs.make_env(task)
+    env = envs.make_env(task)
     policies = [Policy(name=p, kind="planner", source=p, group=p) for p in planners] + learned
     costs: dict[str, list[list[float]]] = {p.name: [] for p in policies}
     for level in levels:

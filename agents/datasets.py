@@ -83,7 +83,8 @@ import gymnasium as gym
 import numpy as np
 
 import parkour_gym  # noqa: F401  (registers the systems, their tasks and environments)
-from agents import runs
+from agents.common import envs, models, run_folder
+from agents.common.wrappers import AgentActions
 from agents.episodes import CONDITIONS, MAX_EPISODES, condition_options, run_episode
 from agents.stopping import Stopped, check_stop, stop_on_signals
 from parkour_gym.cli import ArgumentParser
@@ -323,11 +324,11 @@ def load_policy(spec: str, env: gym.Env) -> PolicySource:
                                                      "robust-mpc": "the receding-horizon planner "
                                                                    "that plans under the noise",
                                                      "random": "uniform random actions"}[spec])
-    if not runs.is_run_folder(spec):
+    if not run_folder.is_run_folder(spec):
         raise DatasetError(f"--policy {spec!r} is neither {', '.join(POLICY_NAMES)} nor a run "
-                           f"folder (with {runs.MODEL_FILE} and {runs.CONFIG_FILE})")
+                           f"folder (with {run_folder.MODEL_FILE} and {run_folder.CONFIG_FILE})")
     try:
-        model, config, _ = runs.load_run(spec)
+        model, config, _ = models.load_run(spec)
     except (ValueError, OSError) as exc:
         raise DatasetError(f"--policy {spec}: {exc}") from exc
     base = env.unwrapped
@@ -335,7 +336,7 @@ def load_policy(spec: str, env: gym.Env) -> PolicySource:
     if task != base.task.name:
         raise DatasetError(f"--policy {spec} was trained on {task}, the env's task is {base.task.name}")
     try:
-        trained = runs.make_env(task, config.get("env_kwargs"))
+        trained = envs.make_env(task, config.get("env_kwargs"))
     except ValueError as exc:
         raise DatasetError(f"--policy {spec}: its training env cannot be made: {exc}") from exc
     tb = trained.unwrapped
@@ -461,7 +462,7 @@ def make_dataset_env(env_id: str, condition: str = "nominal", env_kwargs: dict |
     """
     kwargs = dataset_env_kwargs(env_id, condition, env_kwargs)
     try:
-        return runs.make_raw_env(env_id, **kwargs)
+        return envs.make_raw_env(env_id, **kwargs)
     except (TypeError, ValueError) as exc:
         raise DatasetError(f"bad environment keyword for {env_id}: {exc}") from exc
 
@@ -502,7 +503,7 @@ def collect(
     raw = make_dataset_env(env_id, condition, env_kwargs)
     source = policy if isinstance(policy, PolicySource) else load_policy(policy, raw)
     recorder = EpisodeRecorder(raw)
-    acting = runs.AgentActions(recorder, source.action_mode or raw.unwrapped.action_mode)
+    acting = AgentActions(recorder, source.action_mode or raw.unwrapped.action_mode)
     actor = source.actor(acting)
     buffers, records = [], []
     start = time.perf_counter()
@@ -571,7 +572,7 @@ def write_dataset(dataset_id: str, collection: Collection, force: bool = False,
     root = os.environ.get("MINARI_DATASETS_PATH")
     os.environ["MINARI_DATASETS_PATH"] = str(staging)
     try:
-        with warnings.catch_warnings(), runs.older_versions_quiet():
+        with warnings.catch_warnings(), envs.older_versions_quiet():
             warnings.filterwarnings("ignore", message=_UNSET_METADATA, category=UserWarning)
             dataset = minari.create_dataset_from_buffers(
                 dataset_id, collection.buffers, env=collection.env_spec, eval_env=collection.env_spec,
@@ -619,11 +620,11 @@ def recovered_env(dataset) -> gym.Env:
     spec = dataset.env_spec
     if spec is None:
         raise ValueError(f"dataset {dataset.id} has no env spec")
-    env_id = runs.registered_env_id(spec.id, f"dataset {dataset.id}")
+    env_id = envs.registered_env_id(spec.id, f"dataset {dataset.id}")
     if gym.spec(env_id).entry_point != spec.entry_point:
         raise ValueError(f"dataset {dataset.id}: its env spec's entry point {spec.entry_point!r} "
                          f"is not {env_id}'s ({gym.spec(env_id).entry_point!r})")
-    return runs.make_raw_env(env_id, **(spec.kwargs or {}))
+    return envs.make_raw_env(env_id, **(spec.kwargs or {}))
 
 
 def replay_dataset(dataset, env: gym.Env | None = None) -> list[dict]:

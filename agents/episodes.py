@@ -70,7 +70,7 @@ import gymnasium as gym
 import numpy as np
 
 import planners
-from agents import runs
+from agents.common import envs, models, run_folder
 from agents.planner_policy import POLICY_NAMES, PlannerPolicy
 from parkour_gym.envs.impact import failure_penalty, failure_reason
 from parkour_gym.errors import ImpactError
@@ -133,7 +133,7 @@ def condition_options(task: str, condition: str) -> dict[str, float]:
     """
     if condition not in CONDITIONS:
         raise ValueError(f"unknown condition {condition!r}; choose from {', '.join(CONDITIONS)}")
-    convention = task_entry(runs.check_task(task)).convention
+    convention = task_entry(envs.check_task(task)).convention
     start_std, noise_std = convention.evaluation_noise
     start, noise = CONDITIONS[condition]
     return {"start_noise": float(start_std) if start else 0.0,
@@ -194,8 +194,8 @@ def load_policies(specs: list[str], allow_pickle: bool = False) -> list[Policy]:
             label, path = None, spec
         if not Path(path).is_dir():
             raise ValueError(f"{spec!r} is neither one of {', '.join(POLICY_NAMES)} nor a run folder "
-                             f"(with {runs.MODEL_FILE} and {runs.CONFIG_FILE})")
-        model, config, summary = runs.load_run(path, allow_pickle=allow_pickle)
+                             f"(with {run_folder.MODEL_FILE} and {run_folder.CONFIG_FILE})")
+        model, config, summary = models.load_run(path, allow_pickle=allow_pickle)
         label = label or config["algo"]
         policies.append(Policy(name=label, kind="learned", source=str(path), task=config["task"],
                                group=label, model=model, summary={**summary, "seed": config.get("seed")},
@@ -313,14 +313,14 @@ def evaluate(
     if tasks is None:
         tasks = sorted({p.task for p in policies if p.task}) or list(DEFAULT_TASKS)
     for task in tasks:
-        runs.check_task(task)
+        envs.check_task(task)
     env_kwargs = dict(env_kwargs or {})
     for policy in policies:
         check_compatible(policy, tasks, env_kwargs)
     options = {task: {c: condition_options(task, c) for c in conditions} for task in tasks}
     episodes, metrics, thresholds = [], [], {}
     for task in tasks:
-        env = runs.make_env(task, env_kwargs)
+        env = envs.make_env(task, env_kwargs)
         thresholds[task] = success_threshold(env.unwrapped.task)
         for policy in policies:
             if policy.task not in (None, task):
@@ -356,7 +356,7 @@ def evaluate(
             "conditions": {c: {task: options[task][c] for task in tasks} for c in conditions},
             "n_episodes": n_episodes, "seed": seed,
             "env_kwargs": env_kwargs,
-            "task_env_kwargs": {task: runs.resolve_env_kwargs(task, env_kwargs) for task in tasks},
+            "task_env_kwargs": {task: envs.resolve_env_kwargs(task, env_kwargs) for task in tasks},
             "success_thresholds": thresholds,
         },
         "policies": [{"name": p.name, "kind": p.kind, "source": p.source, "task": p.task,
@@ -394,8 +394,8 @@ def check_compatible(policy: Policy, tasks: list[str], env_kwargs: dict) -> None
     if policy.task not in tasks:
         raise ValueError(f"{policy.source} was trained on {policy.task}, which is not among the "
                          f"tasks evaluated ({', '.join(tasks)})")
-    trained = runs.resolve_env_kwargs(policy.task, policy.config.get("env_kwargs"))
-    evaluated = runs.resolve_env_kwargs(policy.task, env_kwargs)
+    trained = envs.resolve_env_kwargs(policy.task, policy.config.get("env_kwargs"))
+    evaluated = envs.resolve_env_kwargs(policy.task, env_kwargs)
     for key in sorted((set(trained) | set(evaluated)) - training_only_kwargs(policy.task)):
         if trained.get(key) != evaluated.get(key):
             raise ValueError(f"{policy.source} was trained with {key}={trained.get(key)!r}, the "
@@ -440,8 +440,8 @@ def resimulate(episode: dict, env_kwargs: dict | None = None) -> tuple[float, Tr
         raise ValueError("the episode records no 'inputs' (an evaluation from before they were "
                          "recorded); evaluate again to re-simulate it")
     name = episode["task"]
-    env = runs.make_raw_env(runs.TASK_ENV_IDS[runs.check_task(name)],
-                            **runs.resolve_env_kwargs(name, env_kwargs))
+    env = envs.make_raw_env(envs.TASK_ENV_IDS[envs.check_task(name)],
+                            **envs.resolve_env_kwargs(name, env_kwargs))
     base = env.unwrapped
     task, system = base.task, base.task.system
     env.close()

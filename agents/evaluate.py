@@ -23,7 +23,6 @@ import shutil
 import sys
 from pathlib import Path
 
-from agents import runs
 from agents.episodes import CONDITIONS, MAX_EPISODES, evaluate, load_policies
 from agents.figures import all_figures
 from agents.planner_policy import POLICY_NAMES
@@ -31,7 +30,7 @@ from agents.stopping import Stopped, check_stop, stop_on_signals
 from agents.tables import markdown_table
 from agents.train_cli import parse_key_values
 from parkour_gym.cli import ArgumentParser, fail, task_id
-from parkour_gym.files import atomic_write, folder_lock, read_marker
+from parkour_gym.files import atomic_write, check_output, folder_lock, new_folder, read_marker
 
 
 def write_results(results: dict, out: Path, figures: bool = True) -> list[Path]:
@@ -133,7 +132,7 @@ def _evaluate(args, out: Path, settings: dict, log, held: contextlib.ExitStack) 
             raise ValueError(f"--seed must be >= 0, got {args.seed}")
         done = None if args.force else _partial(out, settings)
         # before any work: refused here, not after it (never onto a run it evaluates)
-        runs.check_output(out, args.force or done is not None, inputs=inputs)
+        check_output(out, args.force or done is not None, inputs=inputs)
         held.enter_context(folder_lock(out, "parkour-eval"))
         if done is None:  # re-read under the lock
             done = None if args.force else _partial(out, settings)
@@ -149,7 +148,7 @@ def _evaluate(args, out: Path, settings: dict, log, held: contextlib.ExitStack) 
     def saved(key: str, episodes: list[dict]) -> None:
         check_stop()  # (a stop that compiled code swallowed mid-batch: the batch is not kept)
         if not state["made"]:
-            runs.new_folder(out, force=args.force, kind="evaluation", inputs=inputs)
+            new_folder(out, force=args.force, kind="evaluation", inputs=inputs)
             (out / PARTIAL_DIR).mkdir()
             atomic_write(out / PARTIAL_DIR / PARTIAL_SETTINGS, json.dumps(settings) + "\n")
             state["made"] = True
@@ -164,7 +163,7 @@ def _evaluate(args, out: Path, settings: dict, log, held: contextlib.ExitStack) 
         fail("parkour-eval", str(exc))
     check_stop()
     if not state["made"]:
-        runs.new_folder(out, force=args.force, kind="evaluation", inputs=inputs)
+        new_folder(out, force=args.force, kind="evaluation", inputs=inputs)
     write_results(results, out, figures=not args.no_figures)
     shutil.rmtree(out / PARTIAL_DIR, ignore_errors=True)
     print(markdown_table(results), end="")

@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from agents import runs
+from agents.common import envs, run_folder
 from agents.episodes import resimulate
 from parkour_gym.plotting import draw_configuration, require_matplotlib, save_figure
 
@@ -48,7 +48,7 @@ def trajectories(results: dict, task: str, path: Path) -> Path | None:
     reference = nominal.get("planner")
     names = [n for n in nominal if n != "planner"] or ["planner"]
     env_kwargs = results["meta"]["env_kwargs"]
-    env = runs.make_env(task, env_kwargs)
+    env = envs.make_env(task, env_kwargs)
     system, targets = env.unwrapped.task.system, env.unwrapped.task.targets
     fig, axes = plt.subplots(1, len(names), figsize=(3.2 * len(names), 4.2), sharey=True,
                              squeeze=False)
@@ -83,7 +83,7 @@ def learning_curves(results: dict, task: str, path: Path) -> Path | None:
     for policy in results["policies"]:
         if policy["kind"] != "learned" or policy["task"] != task:
             continue
-        history = runs.load_evaluations(policy["source"])
+        history = run_folder.load_evaluations(policy["source"])
         if history is None or not len(history["timesteps"]):
             continue
         groups.setdefault(policy["group"], []).append(

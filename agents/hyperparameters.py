@@ -55,7 +55,7 @@ from typing import Any
 import numpy as np
 import yaml
 
-from agents import runs
+from agents.common import envs, run_folder, safe_yaml
 
 ALGOS = ("ppo", "sac", "td3")
 HYPERPARAMS_DIR = Path(__file__).parent / "hyperparams"
@@ -88,7 +88,7 @@ def hyperparams_path(algo: str, conf_file: str | Path | None = None) -> Path:
 def _hyperparams_table(path: Path) -> dict:
     """An RL Zoo hyperparameter file as a mapping (safe YAML; one-line errors)."""
     try:
-        table = runs.load_yaml(path.read_text()) or {}
+        table = safe_yaml.load_yaml(path.read_text()) or {}
     except (yaml.YAMLError, UnicodeDecodeError) as exc:
         raise ValueError(f"{path}: not valid YAML ({str(exc).splitlines()[0]})") from None
     if not isinstance(table, dict):
@@ -131,7 +131,7 @@ def load_hyperparams(algo: str, task: str, overrides: dict | None = None,
     Raises:
         ValueError: for an unknown algorithm, or an id with neither an entry nor ``default``.
     """
-    env_id = runs.TASK_ENV_IDS.get(task, task)
+    env_id = envs.TASK_ENV_IDS.get(task, task)
     table = _hyperparams_table(hyperparams_path(algo, conf_file))
     params = table[entry_key(algo, env_id, conf_file)] or {}
     if not isinstance(params, dict):
@@ -361,7 +361,7 @@ def check_sb3_kwargs(algo: str, kwargs: dict[str, Any]) -> None:
 
     import stable_baselines3
 
-    cls = getattr(stable_baselines3, runs.ALGO_CLASSES[algo])
+    cls = getattr(stable_baselines3, run_folder.ALGO_CLASSES[algo])
     allowed = set(inspect.signature(cls.__init__).parameters) - {"self", "policy", "env"}
     for key in kwargs:
         if key not in allowed:

@@ -48,11 +48,12 @@ from typing import TYPE_CHECKING
 import gymnasium as gym
 import numpy as np
 
-from agents import runs
+from agents.common import envs, models, run_folder
 from agents.episodes import condition_options, run_episode
 from agents.hyperparameters import load_hyperparams, reward_scale, sb3_kwargs
 from agents.planner_policy import PlannerPolicy
 from parkour_gym.cli import ArgumentParser, fail, task_id, tasks_help
+from parkour_gym.files import check_output
 from parkour_gym.threads import set_torch_threads
 
 if TYPE_CHECKING:  # torch and SB3 are imported where used: --help answers without them
@@ -353,9 +354,9 @@ def dataset_task(dataset) -> str:
     """The task of a dataset's env spec (``kwargs["task"]``), else ``ValueError``."""
     spec = dataset.env_spec
     if spec is not None:
-        runs.registered_env_id(spec.id, f"dataset {dataset.id}")
+        envs.registered_env_id(spec.id, f"dataset {dataset.id}")
     task = None if spec is None else (spec.kwargs or {}).get("task")
-    if task not in runs.TASK_ENV_IDS:
+    if task not in envs.TASK_ENV_IDS:
         raise ValueError(f"dataset {dataset.id}: its env spec names no registered task "
                          f"({None if spec is None else spec.id})")
     return task
@@ -372,7 +373,7 @@ def demonstrations_from_dataset(dataset, env: gym.Env, gamma: float = 0.99) -> D
 
     Args:
         dataset: a ``MinariDataset`` or its id.
-        env: the env the clone acts in, e.g. ``runs.make_env(task)``: the dataset's task, the
+        env: the env the clone acts in, e.g. ``envs.make_env(task)``: the dataset's task, the
             same observations and the same action inputs.
         gamma: discount of the returns-to-go (of the dataset's rewards).
 
@@ -402,7 +403,7 @@ def demonstrations_from_dataset(dataset, env: gym.Env, gamma: float = 0.99) -> D
         for t, raw_action in enumerate(episode.actions):
             x = states[t].tolist()
             values = source.inputs_from_action(raw_action, x)
-            actions.append(runs.action_from_inputs(env, values, x))
+            actions.append(envs.action_from_inputs(env, values, x))
         observations.append(np.asarray(episode.observations[:-1], np.float32))
         to_go, episode_returns = 0.0, []
         for reward in reversed(episode.rewards.tolist()):
@@ -434,7 +435,7 @@ def bc_from_dataset(
     Args:
         dataset: a ``MinariDataset`` or its id (e.g. ``parkour-dataset``'s
             ``parkourbot/climb/mpc-v0``).
-        env: the env the clone acts in (default ``runs.make_env(task)`` of the dataset's task).
+        env: the env the clone acts in (default ``envs.make_env(task)`` of the dataset's task).
         seed: seeds a new PPO model and the minibatches.
         model: a PPO model to train further (default: :func:`make_learner`).
         ppo_kwargs: keywords of a new PPO model.
@@ -447,7 +448,7 @@ def bc_from_dataset(
         The trained PPO model.
     """
     dataset = load_dataset(dataset)
-    env = runs.make_env(dataset_task(dataset)) if env is None else env
+    env = envs.make_env(dataset_task(dataset)) if env is None else env
     model = make_learner(env, seed, ppo_kwargs) if model is None else model
     fit_kwargs.setdefault("seed", seed)
     start = time.perf_counter()
@@ -517,7 +518,7 @@ def main(argv: list[str] | None = None) -> int:
         if not ok:
             parser.error(name)
     try:
-        runs.check_output(args.out, args.force)
+        check_output(args.out, args.force)
     except FileExistsError as exc:
         fail("parkour-imitate", str(exc))
     dataset = None
@@ -538,15 +539,15 @@ def main(argv: list[str] | None = None) -> int:
 
     set_torch_threads()
     try:
-        folder = runs.new_run_folder(args.out, force=args.force)
+        folder = run_folder.new_run_folder(args.out, force=args.force)
     except (ValueError, FileExistsError) as exc:
         fail("parkour-imitate", str(exc))
-    env = runs.make_env(args.task, seed=args.seed)
+    env = envs.make_env(args.task, seed=args.seed)
     expert = PlannerPolicy(env, "receding_horizon")
     ppo_hyperparams = load_hyperparams("ppo", args.task)
     # the PPO model as parkour-train builds it (n_envs training envs), ready for model.learn
     n_envs = int(ppo_hyperparams.get("n_envs", 1))
-    learner_env = DummyVecEnv([functools.partial(runs.make_env, args.task) for _ in range(n_envs)])
+    learner_env = DummyVecEnv([functools.partial(envs.make_env, args.task) for _ in range(n_envs)])
     model = make_learner(learner_env, args.seed,
                          sb3_kwargs("ppo", ppo_hyperparams, env.action_space.shape))
     history: list[dict] = []
@@ -568,7 +569,7 @@ def main(argv: list[str] | None = None) -> int:
     samples = history[-1]["samples"]
     config = {
         "task": args.task, "algo": args.algo, "seed": args.seed,
-        "env_kwargs": runs.resolve_env_kwargs(args.task), "hyperparameters": ppo_hyperparams,
+        "env_kwargs": envs.resolve_env_kwargs(args.task), "hyperparameters": ppo_hyperparams,
         "imitation": {
             "expert": "mpc" if dataset is None else f"dataset {dataset.id}",
             "dataset": None if dataset is None else dataset.id,
@@ -590,7 +591,7 @@ def main(argv: list[str] | None = None) -> int:
         "results": np.array([[-r["nominal_cost"]] for r in history]),
         "ep_lengths": np.array([[r["nominal_impacts"]] for r in history]),
     }
-    runs.save_run(folder, model, config, summary, evaluations)
+    models.save_run(folder, model, config, summary, evaluations)
     print(f"{args.algo} on {args.task}: nominal J {history[-1]['nominal_cost']:.4g} "
           f"({'expert' if dataset is None else 'mpc'} {expert_cost:.4g}) from {samples} labelled "
           f"impacts in {wall_time:.1f} s; "

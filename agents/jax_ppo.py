@@ -353,9 +353,9 @@ def train_seeds(config, seeds: list[int], log=None) -> list[Path]:
     Raises:
         ValueError: one line, for a setting the JAX agent does not take, before any work.
     """
-    from agents import runs
+    from agents.common import run_folder
     from agents.train import default_run_name, resolve
-    from parkour_gym.files import new_folder
+    from parkour_gym.files import check_output, new_folder
 
     if config.algo != "ppo":
         raise ValueError(f"--backend jax trains ppo; got --algo {config.algo}")
@@ -368,7 +368,7 @@ def train_seeds(config, seeds: list[int], log=None) -> list[Path]:
     resolved = [resolve(_with_seed(config, seed)) for seed in seeds]
     out = (Path(config.out) if config.out is not None
            else Path("runs") / default_run_name(config.task, "ppo-jax", seeds[0]))
-    runs.check_output(out, config.force)
+    check_output(out, config.force)
     folders = [out / f"seed-{seed}" for seed in seeds]
     first = resolved[0]
     try:
@@ -438,7 +438,7 @@ def train_seeds(config, seeds: list[int], log=None) -> list[Path]:
         one = jax.tree.map(lambda a, i=i: a[i], params)
         _save_seed(folder, res, one, curves[i], env_steps, wall, len(seeds), model, eval_env)
         say(f"  {folder}: final evaluation cost "
-            f"{json.loads((folder / runs.SUMMARY_FILE).read_text())['final_eval_cost']:.4g}")
+            f"{json.loads((folder / run_folder.SUMMARY_FILE).read_text())['final_eval_cost']:.4g}")
     model.get_env().close()
     eval_env.close()
     log_file.close()
@@ -459,7 +459,7 @@ def _sb3_model(resolved: dict):
     import stable_baselines3
     from stable_baselines3.common.vec_env import DummyVecEnv
 
-    from agents import runs
+    from agents.common import envs
     from agents.train import make_vec_env, sb3_kwargs
     from parkour_gym.threads import set_torch_threads
 
@@ -472,7 +472,7 @@ def _sb3_model(resolved: dict):
     except (TypeError, ValueError) as exc:
         raise ValueError(f"bad hyperparameters for ppo: {exc}") from exc
     eval_env = DummyVecEnv([functools.partial(
-        runs.make_env, resolved["task"], resolved["eval_env_kwargs"], resolved["seed"] + 10_000)])
+        envs.make_env, resolved["task"], resolved["eval_env_kwargs"], resolved["seed"] + 10_000)])
     return model, eval_env
 
 
@@ -483,14 +483,14 @@ def _save_seed(folder: Path, resolved: dict, params: dict, curve: np.ndarray, en
     import torch
     from stable_baselines3.common.evaluation import evaluate_policy
 
-    from agents import runs
+    from agents.common import models, run_folder
     from parkour_gym.files import atomic_path
 
     model.seed = resolved["seed"]  # the one SB3 model of the entry, each seed's weights in turn
     state = {k: torch.as_tensor(np.array(v)) for k, v in to_sb3_state_dict(params).items()}
     model.policy.load_state_dict(state, strict=True)
     model.num_timesteps = env_steps
-    folder = runs.new_run_folder(folder)
+    folder = run_folder.new_run_folder(folder)
     eval_env.seed(resolved["seed"] + 10_000)
     returns, lengths = evaluate_policy(model, eval_env, resolved["n_eval_episodes"],
                                        deterministic=True, return_episode_rewards=True, warn=False)
@@ -502,4 +502,4 @@ def _save_seed(folder: Path, resolved: dict, params: dict, curve: np.ndarray, en
                "env_steps": env_steps, "wall_time": wall, "final_eval_cost": float(-np.mean(returns)),
                "n_envs": resolved["n_envs"], "sb3_version": stable_baselines3.__version__,
                "status": "complete", "backend": "jax", "seeds_trained_together": n_seeds}
-    runs.save_run(folder, model, {**resolved, "backend": "jax"}, summary, evaluations=evaluations)
+    models.save_run(folder, model, {**resolved, "backend": "jax"}, summary, evaluations=evaluations)

@@ -11,7 +11,7 @@ import gymnasium as gym
 import numpy as np
 
 import planners
-from agents import runs
+from agents.common import envs
 from agents.episodes import DEFAULT_TASKS, condition_options, run_episode
 from agents.planner_policy import POLICY_NAMES, PlannerPolicy
 from parkour_gym.cli import ArgumentParser, task_id, tasks_help
@@ -54,7 +54,7 @@ def measure(task: str, mode: str, condition: str = "nominal", repeats: int = 1,
         nominal solve), ``fallbacks``, and :meth:`PlannerPolicy.timing_summary` over all
         episodes.
     """
-    env = runs.make_env(task)
+    env = envs.make_env(task)
     policy = PlannerPolicy(env, mode)
     episodes = [run_episode(ExactStateObservation(env) if exact_state else env, policy, seed=seed,
                             options=condition_options(task, condition)) for seed in range(repeats)]
@@ -86,7 +86,7 @@ def measure_main(argv: list[str] | None = None) -> int:
     print("|---|---|---|---|---|---|---|---|---|---|")
     measure(args.tasks[0], "mpc")  # warm-up: imports and first-call costs
     for task in args.tasks:
-        reference = planners.plan(runs.make_env(task).unwrapped.task).cost
+        reference = planners.plan(envs.make_env(task).unwrapped.task).cost
         for name, mode in POLICY_NAMES.items():
             nominal = measure(task, mode)["costs"][0]
             exact = measure(task, mode, exact_state=True)["costs"][0]

@@ -66,7 +66,7 @@ import gymnasium as gym
 import numpy as np
 
 import planners
-from agents.runs import action_from_inputs
+from agents.common.envs import action_from_inputs
 from parkour_gym.errors import ImpactError
 from parkour_gym.tasks import Task
 from parkour_gym.threads import limited_blas

@@ -34,7 +34,7 @@ from typing import Any
 
 import numpy as np
 
-from agents import runs
+from agents.common import envs, models, run_folder
 
 # The hyperparameter files (agents.hyperparameters), importable from here as before.
 from agents.hyperparameters import (  # noqa: F401
@@ -57,7 +57,7 @@ from agents.hyperparameters import (  # noqa: F401
     sb3_kwargs,
     zoo_settings,
 )
-from parkour_gym.files import atomic_path, folder_lock
+from parkour_gym.files import atomic_path, check_output, folder_lock
 from parkour_gym.threads import set_torch_threads
 
 VEC_ENVS = ("dummy", "subproc")
@@ -163,11 +163,11 @@ def resolve(config: TrainConfig) -> dict[str, Any]:
     Raises:
         ValueError: naming the setting that is wrong.
     """
-    runs.check_task(config.task)
+    envs.check_task(config.task)
     if config.vec_env not in VEC_ENVS:
         raise ValueError(f"unknown vec_env {config.vec_env!r}; choose one of {', '.join(VEC_ENVS)}")
     seed = _integer("seed", config.seed, 0, MAX_SEED)
-    env_id, version = runs.version_env(config.task, config.env_version)
+    env_id, version = envs.version_env(config.task, config.env_version)
     hyperparams = load_hyperparams(config.algo, env_id, config.hyperparams, config.conf_file)
     settings = zoo_settings(hyperparams)
     policy = hyperparams.get("policy", "MlpPolicy")
@@ -185,23 +185,23 @@ def resolve(config: TrainConfig) -> dict[str, Any]:
             raise ValueError(f"{what} must be a mapping, got {kwargs!r}")
     # The file's AgentActions mode in place of the convention's; --env-kwargs above both.
     mode = {} if settings["action_mode"] is None else {"action_mode": settings["action_mode"]}
-    env_kwargs = runs.resolve_env_kwargs(config.task, {**version, **mode, **settings["env_kwargs"],
+    env_kwargs = envs.resolve_env_kwargs(config.task, {**version, **mode, **settings["env_kwargs"],
                                                        **config.env_kwargs})
     # The evaluations report the true J: a version's reward scale (-v2) is 1 there.
     unscaled = {"reward_scale": 1.0} if "reward_scale" in version else {}
-    eval_env_kwargs = runs.resolve_env_kwargs(
+    eval_env_kwargs = envs.resolve_env_kwargs(
         config.task, {**version, **unscaled, **mode, **(config.env_kwargs if config.eval_env_kwargs
                                                         is None else config.eval_env_kwargs)})
     if config.warm_start is not None:
-        source = runs.read_config(config.warm_start)
-        if runs.ALGO_CLASSES[source["algo"]] != runs.ALGO_CLASSES[config.algo]:
+        source = run_folder.read_config(config.warm_start)
+        if run_folder.ALGO_CLASSES[source["algo"]] != run_folder.ALGO_CLASSES[config.algo]:
             raise ValueError(f"--warm-start {config.warm_start} holds a {source['algo']} model; "
                              f"{config.algo} cannot continue from it")
         if source["task"] != config.task:
             raise ValueError(f"--warm-start {config.warm_start} was trained on {source['task']}, "
                              f"not {config.task}")
         if not config.allow_pickle:
-            runs.read_parameters(config.warm_start)
+            models.read_parameters(config.warm_start)
     path = hyperparams_path(config.algo, config.conf_file)
     return {
         "task": config.task,
@@ -240,11 +240,11 @@ def make_vec_env(resolved: dict[str, Any], monitor_dir: Path | None, append: boo
 
     return sb3_make_vec_env(
         # a module-level function, picklable into a fresh subprocess
-        functools.partial(runs.make_raw_env, resolved["env_id"]),
+        functools.partial(envs.make_raw_env, resolved["env_id"]),
         n_envs=resolved["n_envs"],
         seed=resolved["seed"],
         monitor_dir=None if monitor_dir is None else str(monitor_dir),
-        wrapper_class=functools.partial(runs.wrap_env, reward_scale=resolved["reward_scale"]),
+        wrapper_class=functools.partial(envs.wrap_env, reward_scale=resolved["reward_scale"]),
         env_kwargs=resolved["env_kwargs"],
         monitor_kwargs={"override_existing": not append},
         vec_env_cls=SubprocVecEnv if resolved["vec_env"] == "subproc" else DummyVecEnv,
@@ -286,7 +286,7 @@ def _logger(config: TrainConfig, folder: Path, algo: str):
     from stable_baselines3.common.utils import configure_logger
 
     if config.tensorboard:
-        return configure_logger(config.verbose, str(folder / runs.TENSORBOARD_DIR), algo,
+        return configure_logger(config.verbose, str(folder / run_folder.TENSORBOARD_DIR), algo,
                                 reset_num_timesteps=config.resume is None)
     return Logger(None, [HumanOutputFormat(sys.stdout)] if config.verbose >= 1 else [])
 
@@ -357,7 +357,7 @@ def _history(callback) -> dict[str, np.ndarray]:
 
 
 def _write_history(folder: Path, history: dict[str, np.ndarray]) -> None:
-    with atomic_path(folder / runs.EVALUATIONS_FILE) as tmp:
+    with atomic_path(folder / run_folder.EVALUATIONS_FILE) as tmp:
         np.savez(tmp, **history)
 
 
@@ -417,18 +417,18 @@ def _resume_settings(config: TrainConfig) -> tuple[dict[str, Any], dict[str, Any
             env steps.
     """
     folder = Path(config.resume)
-    status = runs.run_status(folder)
+    status = run_folder.run_status(folder)
     if status in (None, "incomplete"):
-        raise runs.RunFolderError(f"--resume {folder}: not a saved run of parkour-train "
+        raise run_folder.RunFolderError(f"--resume {folder}: not a saved run of parkour-train "
                                   "(no model, config and summary yet)")
     if status == "diverged":
-        raise runs.RunFolderError(f"--resume {folder}: the run diverged (non-finite parameters); "
+        raise run_folder.RunFolderError(f"--resume {folder}: the run diverged (non-finite parameters); "
                                   "there is nothing to continue: train it again")
-    resolved, summary = runs.read_config(folder), runs.read_summary(folder)
+    resolved, summary = run_folder.read_config(folder), run_folder.read_summary(folder)
     missing = [k for k in ("timesteps", "n_envs", "env_id", "env_kwargs", "eval_env_kwargs",
                            "hyperparameters", "seed", "n_eval_episodes", "eval_freq") if k not in resolved]
     if missing or resolved["algo"] not in ALGOS:
-        raise runs.RunFolderError(f"--resume {folder}: its config.yaml is not a parkour-train run's "
+        raise run_folder.RunFolderError(f"--resume {folder}: its config.yaml is not a parkour-train run's "
                                   f"(missing {', '.join(missing) or 'a trained algo'})")
     timesteps = (resolved["timesteps"] if config.timesteps is None
                  else _integer("timesteps", config.timesteps, 1))
@@ -493,7 +493,7 @@ def _train(config: TrainConfig, held: contextlib.ExitStack) -> Path:
         resolved, previous = resolve(config), {}
         out = (Path(config.out) if config.out is not None  # "" (an unset $OUT) is refused
                else Path("runs") / default_run_name(config.task, config.algo, config.seed))
-        runs.check_output(out, config.force, inputs=[config.warm_start] if config.warm_start else [])
+        check_output(out, config.force, inputs=[config.warm_start] if config.warm_start else [])
     algo, task = resolved["algo"], resolved["task"]
     if config.tensorboard:
         try:
@@ -501,24 +501,24 @@ def _train(config: TrainConfig, held: contextlib.ExitStack) -> Path:
         except ImportError as exc:
             raise ValueError("--tensorboard needs the tensorboard package: pip install tensorboard") from exc
     # Build everything that can fail on a bad keyword before creating the folder.
-    check_env = runs.make_env(task, resolved["env_kwargs"])
+    check_env = envs.make_env(task, resolved["env_kwargs"])
     kwargs = sb3_kwargs(algo, resolved["hyperparameters"], check_env.action_space.shape)
     check_env.close()
-    runs.make_env(task, resolved["eval_env_kwargs"]).close()
+    envs.make_env(task, resolved["eval_env_kwargs"]).close()
     if config.resume is None:
         held.enter_context(folder_lock(out, "parkour-train"))
-    folder = out if config.resume is not None else runs.new_run_folder(out, force=config.force)
+    folder = out if config.resume is not None else run_folder.new_run_folder(out, force=config.force)
     done = int(previous.get("env_steps", 0))
     # A resumed run draws new episodes: its seeds move on by the env steps already done.
     seed = (resolved["seed"] + done) % (MAX_SEED + 1)
-    train_env = make_vec_env({**resolved, "seed": seed}, folder / runs.MONITOR_DIR,
+    train_env = make_vec_env({**resolved, "seed": seed}, folder / run_folder.MONITOR_DIR,
                              append=config.resume is not None)
     # No Monitor on the eval env: SB3's Monitor rounds episode returns to 6 decimals, and
     # evaluate_policy would report those (a bounce optimum is ~1e-11).
     eval_env = DummyVecEnv([functools.partial(
-        runs.make_env, task, resolved["eval_env_kwargs"], resolved["seed"] + 10_000)])
+        envs.make_env, task, resolved["eval_env_kwargs"], resolved["seed"] + 10_000)])
     common = dict(seed=seed, verbose=config.verbose, device="cpu",
-                  tensorboard_log=str(folder / runs.TENSORBOARD_DIR) if config.tensorboard else None)
+                  tensorboard_log=str(folder / run_folder.TENSORBOARD_DIR) if config.tensorboard else None)
     try:
         model = _model(config, resolved, folder, train_env, common, kwargs)
     except (TypeError, ValueError) as exc:  # a bad hyperparameter: leave no half-made run
@@ -526,12 +526,12 @@ def _train(config: TrainConfig, held: contextlib.ExitStack) -> Path:
         eval_env.close()
         if config.resume is None:
             shutil.rmtree(folder)
-        if isinstance(exc, runs.RunFolderError):
+        if isinstance(exc, run_folder.RunFolderError):
             raise
         raise ValueError(f"bad hyperparameters for {algo}: {exc}") from exc
     model.num_timesteps = done
     n_eval, eval_freq = resolved["n_eval_episodes"], resolved["eval_freq"]
-    history = (runs.load_evaluations(folder) if config.resume is not None else None) or {
+    history = (run_folder.load_evaluations(folder) if config.resume is not None else None) or {
         "timesteps": np.zeros(0, int), "results": np.zeros((0, n_eval)),
         "ep_lengths": np.zeros((0, n_eval), int)}
     # Evaluations after the resumed checkpoint (a run killed between checkpoints) are done again.
@@ -552,7 +552,7 @@ def _train(config: TrainConfig, held: contextlib.ExitStack) -> Path:
 
     def save(status: str) -> None:
         last = callback.evaluations_results[-1] if callback.evaluations_results else [float("nan")]
-        runs.save_run(folder, model, resolved, summary(status, float(-np.mean(last))),
+        models.save_run(folder, model, resolved, summary(status, float(-np.mean(last))),
                       replay_buffer=off_policy)
 
     with _signals_stop_training() as state:
@@ -604,7 +604,7 @@ def _train(config: TrainConfig, held: contextlib.ExitStack) -> Path:
                 "results": np.vstack([history["results"][:keep], [returns]]),
                 "ep_lengths": np.vstack([history["ep_lengths"][:keep], [lengths]]),
             })
-            runs.save_run(folder, model, resolved, summary("complete", float(-np.mean(returns))),
+            models.save_run(folder, model, resolved, summary("complete", float(-np.mean(returns))),
                           replay_buffer=off_policy)
         finally:
             shutil.rmtree(folder / ".sb3-eval", ignore_errors=True)
@@ -628,25 +628,25 @@ def _model(config: TrainConfig, resolved: dict, folder: Path, train_env, common:
     buffer). Nothing is unpickled unless ``config.allow_pickle`` (warm start only)."""
     import stable_baselines3
 
-    cls = getattr(stable_baselines3, runs.ALGO_CLASSES[resolved["algo"]])
+    cls = getattr(stable_baselines3, run_folder.ALGO_CLASSES[resolved["algo"]])
     if config.resume is not None:
-        model = runs.build_model(resolved, train_env, folder=folder, **common,
+        model = models.build_model(resolved, train_env, folder=folder, **common,
                                  **{k: v for k, v in kwargs.items() if k != "policy_kwargs"})
-        params, variables = runs.read_parameters(folder)
-        runs.set_weights(model, params, variables, folder, exact=True)
+        params, variables = models.read_parameters(folder)
+        models.set_weights(model, params, variables, folder, exact=True)
         if hasattr(model, "replay_buffer"):  # every saved off-policy run has one: missing, refused
-            runs.load_replay_buffer(model.replay_buffer, folder / runs.REPLAY_BUFFER_FILE)
+            run_folder.load_replay_buffer(model.replay_buffer, folder / run_folder.REPLAY_BUFFER_FILE)
         return model
     if config.warm_start is None:
         return cls(resolved["hyperparameters"].get("policy", "MlpPolicy"), train_env, **common, **kwargs)
     kwargs = {k: v for k, v in kwargs.items() if k != "policy_kwargs"}  # the saved network's
     if config.allow_pickle:
-        model = cls.load(Path(config.warm_start) / runs.MODEL_FILE, env=train_env, **common, **kwargs)
+        model = cls.load(Path(config.warm_start) / run_folder.MODEL_FILE, env=train_env, **common, **kwargs)
     else:
-        source = runs.read_config(config.warm_start)
-        model = runs.build_model(source, train_env, folder=config.warm_start, **common, **kwargs)
-        params, variables = runs.read_parameters(config.warm_start)
-        runs.set_weights(model, params, variables, config.warm_start, exact=True)
+        source = run_folder.read_config(config.warm_start)
+        model = models.build_model(source, train_env, folder=config.warm_start, **common, **kwargs)
+        params, variables = models.read_parameters(config.warm_start)
+        models.set_weights(model, params, variables, config.warm_start, exact=True)
     model.set_random_seed(common["seed"])
     return model
 

@@ -18,7 +18,7 @@ from typing import Any
 
 import yaml
 
-from agents import runs
+from agents.common import run_folder
 from agents.hyperparameters import ALGOS
 from agents.train import VEC_ENVS, TrainConfig, TrainingInterrupted, default_run_name, train
 from parkour_gym.cli import ArgumentParser, fail, task_id, tasks_help
@@ -184,7 +184,7 @@ def _train_seeds(config: TrainConfig, args) -> list:
 
 
 def _report(folder) -> None:
-    summary = json.loads((folder / runs.SUMMARY_FILE).read_text())
+    summary = json.loads((folder / run_folder.SUMMARY_FILE).read_text())
     resumed = f" (resumed {len(summary['resumed'])}x)" if summary.get("resumed") else ""
     print(f"{folder}: {summary['task']} {summary['algo']} seed {summary['seed']}: "
           f"{summary['env_steps']} env steps in {summary['wall_time']:.1f} s{resumed}, "

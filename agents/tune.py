@@ -87,7 +87,7 @@ from typing import Any
 
 import yaml
 
-from agents import runs
+from agents.common import envs, run_folder, safe_yaml
 from agents.hyperparameters import ALGOS, load_hyperparams, zoo_settings
 from agents.stopping import Stopped, check_stop, stop_on_signals, stop_signal
 from agents.train import TrainConfig, resolve
@@ -146,7 +146,7 @@ def load_search_space(path: str | Path) -> dict[str, dict]:
     """
     path = Path(path)
     try:
-        space = runs.load_yaml(path.read_text())
+        space = safe_yaml.load_yaml(path.read_text())
     except (OSError, UnicodeDecodeError, yaml.YAMLError) as exc:
         raise ValueError(f"cannot read the search space {path}: {_first_line(exc)}") from None
     if not isinstance(space, dict) or not space:
@@ -215,7 +215,7 @@ def entry_params(algo: str, task: str, space: dict[str, dict]) -> dict[str, Any]
     import stable_baselines3
 
     entry = load_hyperparams(algo, task)
-    defaults = inspect.signature(getattr(stable_baselines3, runs.ALGO_CLASSES[algo])).parameters
+    defaults = inspect.signature(getattr(stable_baselines3, run_folder.ALGO_CLASSES[algo])).parameters
     params = {}
     for key, spec in space.items():
         top, _, inner = key.partition(".")
@@ -435,7 +435,7 @@ def run_trial(trial, settings: dict, space: dict, out: Path, log) -> float:
             if child.poll() is None:
                 child.kill()
                 child.wait()
-    summary_file = folder / runs.SUMMARY_FILE
+    summary_file = folder / run_folder.SUMMARY_FILE
     if child.returncode != 0 or not summary_file.is_file():
         lines = (folder.parent / f"{folder.name}.log").read_text().strip().splitlines()
         trial.set_user_attr("error", lines[-1] if lines else f"exit {child.returncode}")
@@ -659,7 +659,7 @@ def write_best(study, settings: dict, out: Path, study_name: str, url: str, log)
         values[key] = v
     task, algo = settings["task"], settings["algo"]
     entry = zoo_entry(algo, task, values, settings["timesteps"])
-    env_id = runs.TASK_ENV_IDS[task]
+    env_id = envs.TASK_ENV_IDS[task]
     header = (f"# {algo} on {env_id}: the best trial of the parkour-tune study {study_name!r}\n"
               f"# (trial {best.number}, final evaluation J = {best.value:.6g}, "
               f"{settings['timesteps']} env steps, seed {settings['seed']}; "
@@ -794,7 +794,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def check_args(args) -> dict:
     """The study's settings from the parsed arguments; ``ValueError`` naming the first bad one."""
-    runs.check_task(args.task)
+    envs.check_task(args.task)
     search_space_path(args.algo)
     if args.n_startup_trials < 0:
         raise ValueError(f"--n-startup-trials must be >= 0, got {args.n_startup_trials}")

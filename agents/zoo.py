@@ -42,15 +42,18 @@ import numpy as np
 import yaml
 
 import parkour_gym
-from agents import hyperparameters, runs
+from agents import hyperparameters
+from agents.common import envs, models, run_folder, safe_yaml
+from agents.common.wrappers import AgentActions
 from parkour_gym.cli import ArgumentParser, fail
+from parkour_gym.files import new_folder
 from parkour_gym.tasks import task_entry
 
 #: The wrappers of ``env_wrapper`` an evaluation rebuilds (the reward scale is left out).
-EVALUATION_WRAPPERS = {hyperparameters.AGENT_ACTIONS: runs.AgentActions}
+EVALUATION_WRAPPERS = {hyperparameters.AGENT_ACTIONS: AgentActions}
 
 
-class _ZooLoader(runs.BoundedLoader):
+class _ZooLoader(safe_yaml.BoundedLoader):
     """``safe_load`` (its aliases bounded: :class:`agents.runs.BoundedLoader`) plus the one
     tag RL Zoo writes: its ``config.yml`` and ``args.yml`` are ``yaml.dump`` of an
     ``OrderedDict`` (read here as a plain dict of its pairs)."""
@@ -79,7 +82,7 @@ def read_zoo_yaml(path: str | Path) -> dict[str, Any]:
     """
     path = Path(path)
     try:
-        value = runs.load_yaml(path.read_text(), _ZooLoader) or {}
+        value = safe_yaml.load_yaml(path.read_text(), _ZooLoader) or {}
     except (OSError, UnicodeDecodeError, yaml.YAMLError) as exc:
         reason = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         raise ZooFileError(f"{path}: not valid YAML ({reason})") from None
@@ -140,7 +143,7 @@ def load_zoo_run(folder: str | Path, device: str = "cpu"):
     configs = sorted(folder.glob("*/config.yml"))
     if not configs:
         raise FileNotFoundError(f"{folder} is not an RL Zoo run folder (no <env_id>/config.yml)")
-    env_id = runs.registered_env_id(configs[0].parent.name, str(configs[0].parent))
+    env_id = envs.registered_env_id(configs[0].parent.name, str(configs[0].parent))
     model_path = folder / f"{env_id}.zip"
     if not model_path.is_file():
         raise FileNotFoundError(f"{folder} has no {model_path.name}")
@@ -153,14 +156,14 @@ def load_zoo_run(folder: str | Path, device: str = "cpu"):
     # the zip's pickled data is never read (agents.runs.read_parameters).
     env = zoo_eval_env(env_id, hyperparams)
     kwargs = hyperparameters.sb3_kwargs(algo, hyperparams, env.action_space.shape)
-    cls = getattr(stable_baselines3, runs.ALGO_CLASSES[algo])
+    cls = getattr(stable_baselines3, run_folder.ALGO_CLASSES[algo])
     model = cls(hyperparams.get("policy", "MlpPolicy"), env, device=device,
                 policy_kwargs=kwargs.get("policy_kwargs"),
                 **({"buffer_size": 1} if algo in ("sac", "td3") else {}))
-    params, variables = runs.read_parameters(folder, device, model_file=model_path.name,
-                                             names=("policy", runs.VARIABLES_ENTRY),
-                                             max_bytes=runs.entry_limit(model))
-    runs.set_weights(model, params, variables, folder)
+    params, variables = models.read_parameters(folder, device, model_file=model_path.name,
+                                             names=("policy", models.VARIABLES_ENTRY),
+                                             max_bytes=models.entry_limit(model))
+    models.set_weights(model, params, variables, folder)
     model.num_timesteps = _num_timesteps(model_path)
     return model, env_id, hyperparams, args
 
@@ -199,7 +202,7 @@ def zoo_eval_env(env_id: str, hyperparams: dict[str, Any], env_kwargs: dict | No
         ValueError: for a wrapper other than the project's (a run's files are data: nothing
             else is imported from them).
     """
-    env = runs.make_raw_env(env_id, **{"reward_scale": 1.0, **(env_kwargs or {})})
+    env = envs.make_raw_env(env_id, **{"reward_scale": 1.0, **(env_kwargs or {})})
     for item in hyperparameters._wrapper_list(hyperparams.get("env_wrapper")):
         name = hyperparameters._wrapper_name(item)
         kwargs = dict(item[name] or {}) if isinstance(item, dict) else {}
@@ -277,9 +280,9 @@ def export_run_folder(folder: str | Path, out: str | Path, force: bool = False) 
     config = {
         "task": task, "algo": args.get("algo", folder.parent.name), "seed": args.get("seed"),
         "env_id": env_id,
-        "env_kwargs": runs.resolve_env_kwargs(task, {**defaults, **settings["env_kwargs"],
+        "env_kwargs": envs.resolve_env_kwargs(task, {**defaults, **settings["env_kwargs"],
                                                      "action_mode": mode}),
-        "eval_env_kwargs": runs.resolve_env_kwargs(task, {**defaults, "action_mode": mode}),
+        "eval_env_kwargs": envs.resolve_env_kwargs(task, {**defaults, "action_mode": mode}),
         "reward_scale": settings["reward_scale"],
         "hyperparameters": hyperparams,
         "timesteps": int(model.num_timesteps),
@@ -291,9 +294,9 @@ def export_run_folder(folder: str | Path, out: str | Path, force: bool = False) 
         "env_steps": int(model.num_timesteps), "wall_time": _wall_time(folder),
         "final_eval_cost": evaluation["mean_cost"], "source": "rl_zoo3",
     }
-    out = runs.new_folder(out, force=force, kind="zoo-run")
-    evaluations = runs.load_evaluations(folder)  # RL Zoo's EvalCallback history (Monitor returns)
-    runs.save_run(out, model, config, summary, evaluations)
+    out = new_folder(out, force=force, kind="zoo-run")
+    evaluations = run_folder.load_evaluations(folder)  # RL Zoo's EvalCallback history (Monitor returns)
+    models.save_run(out, model, config, summary, evaluations)
     return out
 
 

@@ -8,7 +8,7 @@ import sys
 
 import yaml
 
-from agents import runs
+from agents.common import run_folder
 
 
 def test_compare_quick_writes_table_json_and_figures(tmp_path):
@@ -24,8 +24,8 @@ def test_compare_quick_writes_table_json_and_figures(tmp_path):
                 assert f"| {task} | {policy} | {condition} |" in table
         for stem in ("trajectories", "learning", "costs"):
             assert (out / f"{stem}-{task}.png").stat().st_size > 1000
-        assert runs.is_run_folder(out / "runs" / f"{task}_ppo_s0")
-        noisy = yaml.safe_load((out / "runs" / f"{task}_ppo-noise_s0" / runs.CONFIG_FILE).read_text())
+        assert run_folder.is_run_folder(out / "runs" / f"{task}_ppo_s0")
+        noisy = yaml.safe_load((out / "runs" / f"{task}_ppo-noise_s0" / run_folder.CONFIG_FILE).read_text())
         assert noisy["env_kwargs"]["energy_noise"] > 0 and "energy_noise" not in noisy["eval_env_kwargs"]
     results = json.loads((out / "evaluation.json").read_text())
     assert {e["policy"] for e in results["episodes"]} == {"planner", "mpc", "robust-mpc", "ppo", "ppo-noise"}

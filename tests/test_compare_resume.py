@@ -12,8 +12,9 @@ import time
 
 import pytest
 
-from agents import runs
+from agents.common import run_folder
 from agents.compare import result_rows
+from parkour_gym.files import MARKER_FILE
 
 #: One task and two conditions keep the three runs of this file small.
 QUICK = ["--quick", "--no-progress", "--tasks", "bounce", "--conditions", "nominal", "start"]
@@ -34,7 +35,7 @@ def test_sigint_then_resume_gives_the_uninterrupted_table(tmp_path):
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     first = out / "runs" / "bounce_ppo_s0"
     deadline = time.monotonic() + 300
-    while not (runs.is_run_folder(first) and (first / runs.SUMMARY_FILE).is_file()):
+    while not (run_folder.is_run_folder(first) and (first / run_folder.SUMMARY_FILE).is_file()):
         assert proc.poll() is None and time.monotonic() < deadline, "the first run never completed"
         time.sleep(0.05)
     proc.send_signal(signal.SIGINT)
@@ -42,12 +43,12 @@ def test_sigint_then_resume_gives_the_uninterrupted_table(tmp_path):
     assert proc.returncode == 130, stderr
     assert "re-run the same command to resume" in stderr
     assert not (out / "table.md").exists()
-    model_time = (first / runs.MODEL_FILE).stat().st_mtime_ns
+    model_time = (first / run_folder.MODEL_FILE).stat().st_mtime_ns
 
     again = compare(*QUICK, "--out", str(out))
     assert again.returncode == 0, again.stderr
     assert "kept train/bounce_ppo_s0" in again.stderr
-    assert (first / runs.MODEL_FILE).stat().st_mtime_ns == model_time  # kept, not retrained
+    assert (first / run_folder.MODEL_FILE).stat().st_mtime_ns == model_time  # kept, not retrained
     assert result_rows(again.stdout) == result_rows(whole.stdout)
     job = json.loads((out / "compare.json").read_text())
     assert 0 < job["units_done_by_this_run"] < job["units"]
@@ -65,7 +66,7 @@ def test_unfinished_run_folder_is_retrained(tmp_path):
     first = compare(*QUICK, "--algos", "--noise-algos", "ppo", "--out", str(out))
     assert first.returncode == 0, first.stderr
     folder = out / "runs" / "bounce_ppo-noise_s0"
-    (folder / runs.SUMMARY_FILE).unlink()  # as a run killed before its end leaves it
+    (folder / run_folder.SUMMARY_FILE).unlink()  # as a run killed before its end leaves it
     (out / "units" / "bounce__bounce_ppo-noise_s0__start.json").unlink()
     again = compare(*QUICK, "--algos", "--noise-algos", "ppo", "--out", str(out))
     assert again.returncode == 0, again.stderr
@@ -102,7 +103,7 @@ def test_other_settings_on_a_comparison_folder_are_refused(tmp_path, capsys):
 
     out = tmp_path / "out"
     out.mkdir()
-    (out / runs.MARKER_FILE).write_text(json.dumps({"kind": "comparison", "version": 1}))
+    (out / MARKER_FILE).write_text(json.dumps({"kind": "comparison", "version": 1}))
     (out / "grid.json").write_text(json.dumps({"tasks": ["climb"]}))
     before = sorted(os.listdir(out))
     with pytest.raises(SystemExit) as exit_info:

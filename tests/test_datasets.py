@@ -17,7 +17,8 @@ import pytest
 
 minari = pytest.importorskip("minari")
 
-from agents import datasets, runs  # noqa: E402
+from agents import datasets  # noqa: E402
+from agents.common import envs, models, run_folder  # noqa: E402
 from agents.episodes import condition_options, run_episode  # noqa: E402
 from agents.planner_policy import PlannerPolicy  # noqa: E402
 
@@ -106,7 +107,7 @@ def test_env_kwargs_go_into_the_spec_but_not_the_noise():
 def test_the_episodes_are_parkour_evals_episodes_of_the_condition():
     """Noise as env keywords draws what parkour-eval's reset options draw, seed for seed."""
     collection = datasets.collect("ParkourBot-Climb-v1", "mpc", 3, "both", seed=2)
-    env = runs.make_env("climb", {"penalty": 100.0})  # the v1 id's keywords
+    env = envs.make_env("climb", {"penalty": 100.0})  # the v1 id's keywords
     expert = PlannerPolicy(env, "mpc")
     for i, record in enumerate(collection.records):
         again = run_episode(env, expert, seed=2 + i, options=condition_options("climb", "both"))
@@ -143,7 +144,7 @@ def test_actions_are_the_raw_envs_actions():
     """On the paper's id (v0: the paper angle in [0, pi]) the policy acts toward the wall in
     [-1, 1], the dataset holds the paper angles the env received, and they replay exactly."""
     dataset = make("ParkourBot-Climb-v0", "mpc", 2, "start")
-    raw = runs.make_raw_env("ParkourBot-Climb-v0").action_space
+    raw = envs.make_raw_env("ParkourBot-Climb-v0").action_space
     assert dataset.action_space == raw
     actions = np.concatenate([e.actions for e in dataset.iterate_episodes()])
     assert all(raw.contains(a) for a in actions)
@@ -212,12 +213,12 @@ def test_a_run_folder_acts_in_its_training_action_mode(tmp_path):
     """A learned policy (a BC clone saved as a run folder) records the raw env's actions."""
     from agents.imitation import behaviour_cloning
 
-    env = runs.make_env("bounce", seed=0)
+    env = envs.make_env("bounce", seed=0)
     model = behaviour_cloning(env, PlannerPolicy(env, "mpc"), n_episodes=2, seed=0, verbose=0,
                               gradient_steps=20, ppo_kwargs={"n_steps": 32, "batch_size": 32})
-    folder = runs.save_run(runs.new_run_folder(tmp_path / "bc"), model,
+    folder = models.save_run(run_folder.new_run_folder(tmp_path / "bc"), model,
                            {"task": "bounce", "algo": "bc", "seed": 0,
-                            "env_kwargs": runs.resolve_env_kwargs("bounce")},
+                            "env_kwargs": envs.resolve_env_kwargs("bounce")},
                            {"task": "bounce", "algo": "bc", "seed": 0, "env_steps": 12,
                             "wall_time": 0.0, "final_eval_cost": 0.0})
     collection = datasets.collect("ParkourBot-Bounce-v0", str(folder), 2, "start")
@@ -228,7 +229,7 @@ def test_a_run_folder_acts_in_its_training_action_mode(tmp_path):
     # first recorded paper angle (to float32 rounding)
     obs, info = env.reset(seed=0, options={"start_noise": 0.05})
     action = model.predict(obs, deterministic=True)[0]
-    values = runs.inputs_from_action(env, action, info["state"])
+    values = envs.inputs_from_action(env, action, info["state"])
     np.testing.assert_allclose(dataset[0].actions[0], values, atol=1e-6)
     with pytest.raises(datasets.DatasetError, match="trained on bounce"):
         datasets.collect("ParkourBot-Climb-v1", str(folder), 1)

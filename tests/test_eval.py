@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 from shipped import TASK_IDS
 
-from agents import runs
+from agents.common import envs, models, run_folder
 from agents.episodes import (
     CONDITIONS,
     Policy,
@@ -23,6 +23,7 @@ from agents.episodes import (
     resimulate,
 )
 from agents.tables import markdown_table
+from parkour_gym.files import RunExistsError
 from parkour_gym.tasks import make_task, task_entry
 from planners import plan
 
@@ -42,7 +43,7 @@ class ConstantActor:
 
 
 def constant(name, action, task="climb"):
-    size = runs.make_env(task).action_space.shape[0]
+    size = envs.make_env(task).action_space.shape[0]
     return Policy(name=name, kind="learned", source=name, task=task, group=name,
                   model=ConstantActor(action, size))
 
@@ -239,15 +240,16 @@ def test_run_folder_of_another_algo_is_loaded_by_its_class(tmp_path):
     """Imitation runs (algo bc/dagger) save a PPO model and load like any run folder."""
     from stable_baselines3 import PPO
 
-    env = runs.make_env("bounce")
-    folder = runs.new_run_folder(tmp_path / "bc")
-    runs.save_run(folder, PPO("MlpPolicy", env, n_steps=32, batch_size=32), {"task": "bounce", "algo": "bc"},
-                  {"task": "bounce", "algo": "bc", "seed": 0, "env_steps": 0, "wall_time": 0.0,
-                   "final_eval_cost": 1.0})
+    env = envs.make_env("bounce")
+    folder = run_folder.new_run_folder(tmp_path / "bc")
+    models.save_run(folder, PPO("MlpPolicy", env, n_steps=32, batch_size=32),
+                    {"task": "bounce", "algo": "bc"},
+                    {"task": "bounce", "algo": "bc", "seed": 0, "env_steps": 0, "wall_time": 0.0,
+                     "final_eval_cost": 1.0})
     (policy,) = load_policies([str(folder)])
     assert (policy.name, policy.task, policy.kind) == ("bc", "bounce", "learned")
-    with pytest.raises(runs.RunExistsError):
-        runs.new_run_folder(folder)
+    with pytest.raises(RunExistsError):
+        run_folder.new_run_folder(folder)
 
 
 def test_several_seeds_of_one_algo_get_an_aggregate_table():
@@ -263,13 +265,13 @@ def test_several_seeds_of_one_algo_get_an_aggregate_table():
 def test_a_run_that_cannot_act_in_the_evaluation_env_is_refused(tmp_path):
     from stable_baselines3 import PPO
 
-    env = runs.make_env("bounce")
+    env = envs.make_env("bounce")
     summary = {"task": "bounce", "algo": "ppo", "seed": 0, "env_steps": 0, "wall_time": 0.0,
                "final_eval_cost": 1.0}
     model = PPO("MlpPolicy", env, n_steps=32, batch_size=32)
-    other = runs.save_run(runs.new_run_folder(tmp_path / "n4"), model,
+    other = models.save_run(run_folder.new_run_folder(tmp_path / "n4"), model,
                           {"task": "bounce", "algo": "ppo", "env_kwargs": {"n_impacts": 4}}, summary)
-    noisy = runs.save_run(runs.new_run_folder(tmp_path / "noisy"), model,
+    noisy = models.save_run(run_folder.new_run_folder(tmp_path / "noisy"), model,
                           {"task": "bounce", "algo": "ppo",
                            "env_kwargs": {"penalty": 20.0, "energy_noise": 0.02}}, summary)
     with pytest.raises(ValueError, match="n_impacts=4"):

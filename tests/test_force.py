@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from agents import runs
+from parkour_gym.files import MARKER_FILE, RunExistsError, check_output, new_folder
 
 EVAL = [sys.executable, "-c", "from agents.evaluate import main; main()", "planner", "--tasks",
         "bounce", "--conditions", "nominal", "--no-figures", "--quiet"]
@@ -22,7 +22,7 @@ def evaluate(cwd, out, *extra):
 def test_force_replaces_a_folder_the_project_made(tmp_path):
     first = evaluate(tmp_path, "eval")
     assert first.returncode == 0, first.stderr
-    assert (tmp_path / "eval" / runs.MARKER_FILE).is_file()
+    assert (tmp_path / "eval" / MARKER_FILE).is_file()
     assert evaluate(tmp_path, "eval").returncode == 2  # exists, no --force
     again = evaluate(tmp_path, "eval", "--force")
     assert again.returncode == 0, again.stderr
@@ -44,15 +44,15 @@ def test_force_refuses_what_the_project_did_not_make(tmp_path, out):
 
 
 def test_new_folder_marks_and_checks(tmp_path):
-    folder = runs.new_folder(tmp_path / "a", kind="evaluation")
-    assert (folder / runs.MARKER_FILE).read_text().strip() == '{"kind": "evaluation", "version": 1}'
-    with pytest.raises(runs.RunExistsError, match="already exists"):
-        runs.check_output(folder)
-    runs.check_output(folder, force=True)
+    folder = new_folder(tmp_path / "a", kind="evaluation")
+    assert (folder / MARKER_FILE).read_text().strip() == '{"kind": "evaluation", "version": 1}'
+    with pytest.raises(RunExistsError, match="already exists"):
+        check_output(folder)
+    check_output(folder, force=True)
     (tmp_path / "b").mkdir()
     (tmp_path / "b" / "x").write_text("")
-    with pytest.raises(runs.RunExistsError, match="not made by parkour-gym"):
-        runs.new_folder(tmp_path / "b", force=True)
+    with pytest.raises(RunExistsError, match="not made by parkour-gym"):
+        new_folder(tmp_path / "b", force=True)
     assert (tmp_path / "b" / "x").exists()
-    with pytest.raises(runs.RunExistsError, match="home directory"):
-        runs.check_output(Path.home(), force=True)
+    with pytest.raises(RunExistsError, match="home directory"):
+        check_output(Path.home(), force=True)

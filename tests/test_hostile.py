@@ -93,12 +93,12 @@ def planted(tmp_path, monkeypatch):
 
 
 def test_an_env_id_from_a_run_config_is_looked_up_not_imported(planted):
-    from agents import runs
+    from agents.common import envs
 
     with pytest.raises(ValueError, match="names a module to import"):
-        runs.make_raw_env("run_helpers:ParkourBot-Bounce-v0")
+        envs.make_raw_env("run_helpers:ParkourBot-Bounce-v0")
     with pytest.raises(ValueError, match="unknown environment id 'Nope-v0'.*--import"):
-        runs.registered_env_id("Nope-v0", "config.yaml")
+        envs.registered_env_id("Nope-v0", "config.yaml")
     assert not planted.exists()
 
 

@@ -15,7 +15,8 @@ import numpy as np
 import pytest
 import yaml
 
-from agents import runs
+from agents.common import envs, models, safe_yaml
+from agents.common import run_folder as run_files
 
 #: Nine levels of nine aliases: 9**9 nodes when expanded.
 ALIAS_BOMB = "a: &a [x, x, x, x, x, x, x, x, x]\n" + "".join(
@@ -27,10 +28,10 @@ def run_folder(tmp_path_factory):
     """A small PPO run folder of the bounce task."""
     from stable_baselines3 import PPO
 
-    folder = runs.new_run_folder(tmp_path_factory.mktemp("runs") / "ppo")
-    model = PPO("MlpPolicy", runs.make_env("bounce"), n_steps=32, batch_size=32,
+    folder = run_files.new_run_folder(tmp_path_factory.mktemp("runs") / "ppo")
+    model = PPO("MlpPolicy", envs.make_env("bounce"), n_steps=32, batch_size=32,
                 policy_kwargs={"net_arch": [8]})
-    runs.save_run(folder, model, {"task": "bounce", "algo": "ppo", "seed": 0},
+    models.save_run(folder, model, {"task": "bounce", "algo": "ppo", "seed": 0},
                   {"task": "bounce", "algo": "ppo", "seed": 0, "env_steps": 0, "wall_time": 0.0,
                    "final_eval_cost": 1.0})
     return folder
@@ -49,14 +50,14 @@ def _copy(run_folder: Path, tmp_path: Path) -> Path:
 
 def test_a_yaml_alias_bomb_is_refused_at_once():
     start = time.perf_counter()
-    with pytest.raises(runs.YAMLAliasBomb, match="expand past"):
-        runs.load_yaml(ALIAS_BOMB)
-    with pytest.raises(runs.YAMLAliasBomb, match="inside the node it names"):
-        runs.load_yaml("a: &a [1, *a]\n")
+    with pytest.raises(safe_yaml.YAMLAliasBomb, match="expand past"):
+        safe_yaml.load_yaml(ALIAS_BOMB)
+    with pytest.raises(safe_yaml.YAMLAliasBomb, match="inside the node it names"):
+        safe_yaml.load_yaml("a: &a [1, *a]\n")
     assert time.perf_counter() - start < 2
     # a few aliases, as yaml.safe_dump writes for a shared object, still load
     shared = {"p": 1}
-    assert runs.load_yaml(yaml.safe_dump({"a": shared, "b": shared})) == {"a": shared, "b": shared}
+    assert safe_yaml.load_yaml(yaml.safe_dump({"a": shared, "b": shared})) == {"a": shared, "b": shared}
 
 
 def test_an_alias_bomb_under_policy_kwargs_is_one_line_of_parkour_eval(run_folder, tmp_path):
@@ -64,8 +65,8 @@ def test_an_alias_bomb_under_policy_kwargs_is_one_line_of_parkour_eval(run_folde
     config = (folder / "config.yaml").read_text()
     bomb = "\n".join("  " + line for line in ALIAS_BOMB.splitlines())
     (folder / "config.yaml").write_text(config + "bomb:\n" + bomb + "\n")
-    with pytest.raises(runs.RunFolderError, match=r"config.yaml: not valid YAML \(its aliases expand"):
-        runs.load_run(folder)
+    with pytest.raises(run_files.RunFolderError, match=r"config.yaml: not valid YAML \(its aliases expand"):
+        models.load_run(folder)
 
 
 def test_junk_entries_of_a_model_zip_are_never_read(run_folder, tmp_path, monkeypatch):
@@ -80,7 +81,7 @@ def test_junk_entries_of_a_model_zip_are_never_read(run_folder, tmp_path, monkey
         return real(self, name, *args, **kwargs)
 
     monkeypatch.setattr(zipfile.ZipFile, "open", spy)
-    model, _, _ = runs.load_run(folder)
+    model, _, _ = models.load_run(folder)
     assert opened == ["policy.pth", "pytorch_variables.pth"]
     assert model.policy is not None
 
@@ -94,8 +95,8 @@ def test_an_oversized_policy_entry_is_refused_from_the_zip_directory(run_folder,
         for name, data in entries.items():
             archive.writestr(name, data)
         archive.writestr("policy.pth", b"\0" * (16 * 2**20))  # 16 MiB, 16 kB compressed
-    with pytest.raises(runs.RunFolderError, match=r"policy.pth holds 16777216 bytes, more than"):
-        runs.load_run(folder)
+    with pytest.raises(run_files.RunFolderError, match=r"policy.pth holds 16777216 bytes, more than"):
+        models.load_run(folder)
 
 
 # -- 2. a storage that does not answer ---------------------------------------------------------
@@ -174,7 +175,7 @@ def test_a_huge_horizon_is_refused_from_the_argument_on_every_path(n_impacts):
     with pytest.raises(ValueError, match=message):
         gym.make("ParkourBot-Bounce-v1", n_impacts=n_impacts)
     with pytest.raises(ValueError, match=message):
-        runs.make_env("climb", {"n_impacts": n_impacts})
+        envs.make_env("climb", {"n_impacts": n_impacts})
     assert time.perf_counter() - start < 5
 
 
@@ -219,17 +220,17 @@ def test_integer_settings_of_a_config_are_checked_on_reading(run_folder, tmp_pat
     folder = _copy(run_folder, tmp_path)
     config = yaml.safe_load((folder / "config.yaml").read_text())
     (folder / "config.yaml").write_text(yaml.safe_dump({**config, key: value}))
-    with pytest.raises(runs.RunFolderError, match=rf"config.yaml: {key} must be an integer in"):
-        runs.read_config(folder)
+    with pytest.raises(run_files.RunFolderError, match=rf"config.yaml: {key} must be an integer in"):
+        run_files.read_config(folder)
 
 
 def test_a_huge_horizon_in_a_config_is_refused_on_reading(run_folder, tmp_path):
     folder = _copy(run_folder, tmp_path)
     config = yaml.safe_load((folder / "config.yaml").read_text())
     (folder / "config.yaml").write_text(yaml.safe_dump({**config, "env_kwargs": {"n_impacts": 10**7}}))
-    with pytest.raises(runs.RunFolderError, match=r"config.yaml: env_kwargs.n_impacts = 10000000 "
+    with pytest.raises(run_files.RunFolderError, match=r"config.yaml: env_kwargs.n_impacts = 10000000 "
                                                   "exceeds the cap"):
-        runs.read_config(folder)
+        run_files.read_config(folder)
 
 
 # -- 4. wrong types or shapes -------------------------------------------------------------------
@@ -245,8 +246,8 @@ def test_summary_fields_of_the_wrong_type_are_named(run_folder, tmp_path, key, v
     folder = _copy(run_folder, tmp_path)
     summary = json.loads((folder / "summary.json").read_text())
     (folder / "summary.json").write_text(json.dumps({**summary, key: value}))
-    with pytest.raises(runs.RunFolderError, match=rf"summary.json: {message}"):
-        runs.read_summary(folder)
+    with pytest.raises(run_files.RunFolderError, match=rf"summary.json: {message}"):
+        run_files.read_summary(folder)
 
 
 @pytest.mark.parametrize("arrays, message", [
@@ -259,9 +260,9 @@ def test_summary_fields_of_the_wrong_type_are_named(run_folder, tmp_path, key, v
 ])
 def test_an_evaluation_history_of_the_wrong_shape_is_named(tmp_path, arrays, message):
     np.savez(tmp_path / "evaluations.npz", **arrays)
-    with pytest.raises(runs.RunFolderError, match=rf"evaluations.npz: {message}"):
-        runs.load_evaluations(tmp_path)
-    assert runs.load_evaluations(tmp_path / "none") is None
+    with pytest.raises(run_files.RunFolderError, match=rf"evaluations.npz: {message}"):
+        run_files.load_evaluations(tmp_path)
+    assert run_files.load_evaluations(tmp_path / "none") is None
 
 
 class _Buffer:
@@ -269,7 +270,7 @@ class _Buffer:
 
     def __init__(self, size=4):
         self.buffer_size, self.pos, self.full = size, 0, False
-        for name in runs.REPLAY_ARRAYS:
+        for name in run_files.REPLAY_ARRAYS:
             setattr(self, name, np.zeros((size, 1, 2)))
 
 
@@ -282,22 +283,22 @@ class _Buffer:
 def test_a_replay_buffer_out_of_range_is_refused(tmp_path, pos, full, rows, message):
     path = tmp_path / "replay_buffer.npz"
     np.savez(path, pos=np.int64(pos), full=np.array(full),
-             **{name: np.ones((rows, 1, 2)) for name in runs.REPLAY_ARRAYS})
+             **{name: np.ones((rows, 1, 2)) for name in run_files.REPLAY_ARRAYS})
     buffer = _Buffer()
-    with pytest.raises(runs.RunFolderError, match=rf"replay_buffer.npz: {message}"):
-        runs.load_replay_buffer(buffer, path)
+    with pytest.raises(run_files.RunFolderError, match=rf"replay_buffer.npz: {message}"):
+        run_files.load_replay_buffer(buffer, path)
     assert buffer.pos == 0 and not buffer.observations.any()  # nothing half-filled
 
 
 def test_a_good_replay_buffer_loads_and_a_missing_one_is_said(tmp_path):
     path = tmp_path / "replay_buffer.npz"
     np.savez(path, pos=np.int64(3), full=np.bool_(False),
-             **{name: np.ones((3, 1, 2)) for name in runs.REPLAY_ARRAYS})
+             **{name: np.ones((3, 1, 2)) for name in run_files.REPLAY_ARRAYS})
     buffer = _Buffer()
-    runs.load_replay_buffer(buffer, path)
+    run_files.load_replay_buffer(buffer, path)
     assert buffer.pos == 3 and buffer.observations[:3].all() and not buffer.observations[3].any()
-    with pytest.raises(runs.RunFolderError, match="replay buffer is missing"):
-        runs.load_replay_buffer(_Buffer(), tmp_path / "none.npz")
+    with pytest.raises(run_files.RunFolderError, match="replay buffer is missing"):
+        run_files.load_replay_buffer(_Buffer(), tmp_path / "none.npz")
 
 
 @pytest.mark.parametrize("seed", [-1, "abc", [0, "x", 2], True])

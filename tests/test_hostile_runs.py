@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from agents import runs
+from agents.common import run_folder
 from agents.train import TrainConfig, TrainingDiverged, train
 from parkour_gym import files
 
@@ -46,12 +46,12 @@ def test_resume_without_the_replay_buffer_is_refused_in_one_line(tmp_path, capsy
     from agents.train_cli import main
 
     folder = train(_tiny(tmp_path / "sac", "sac", timesteps=32))
-    assert (folder / runs.REPLAY_BUFFER_FILE).is_file()  # every saved off-policy run has one
-    (folder / runs.REPLAY_BUFFER_FILE).unlink()
-    before = json.loads((folder / runs.SUMMARY_FILE).read_text())
+    assert (folder / run_folder.REPLAY_BUFFER_FILE).is_file()  # every saved off-policy run has one
+    (folder / run_folder.REPLAY_BUFFER_FILE).unlink()
+    before = json.loads((folder / run_folder.SUMMARY_FILE).read_text())
     err = _one_line_error(capsys, main, ["--resume", str(folder), "--timesteps", "64"], "parkour-train")
     assert "replay_buffer.npz" in err and "missing" in err
-    assert json.loads((folder / runs.SUMMARY_FILE).read_text()) == before  # nothing trained
+    assert json.loads((folder / run_folder.SUMMARY_FILE).read_text()) == before  # nothing trained
 
 
 # -- 2. SB3's default logger makes $TMPDIR/SB3-<time> ----------------------------------------------
@@ -87,9 +87,9 @@ def test_a_diverging_run_is_saved_marked_diverged_and_exits_2(tmp_path, capsys):
         "--n-eval-episodes", "1", "--out", str(out), "--no-progress", "--hyperparams",
         "learning_rate=100000.0", "n_steps=32", "batch_size=32", "n_envs=1"], "parkour-train")
     assert "diverged" in err
-    summary = json.loads((out / runs.SUMMARY_FILE).read_text())
-    assert summary["status"] == "diverged" and runs.run_status(out) == "diverged"
-    assert (out / runs.MODEL_FILE).is_file() and runs.read_summary(out)["status"] == "diverged"
+    summary = json.loads((out / run_folder.SUMMARY_FILE).read_text())
+    assert summary["status"] == "diverged" and run_folder.run_status(out) == "diverged"
+    assert (out / run_folder.MODEL_FILE).is_file() and run_folder.read_summary(out)["status"] == "diverged"
     err = _one_line_error(capsys, main, ["--resume", str(out), "--timesteps", "1024"], "parkour-train")
     assert "diverged" in err
 
@@ -97,7 +97,7 @@ def test_a_diverging_run_is_saved_marked_diverged_and_exits_2(tmp_path, capsys):
 def test_train_raises_training_diverged(tmp_path):
     with pytest.raises(TrainingDiverged, match="diverged at"):
         train(_tiny(tmp_path / "div", "ppo", timesteps=512, hyperparams={"learning_rate": 1e5}))
-    assert runs.run_status(tmp_path / "div") == "diverged"
+    assert run_folder.run_status(tmp_path / "div") == "diverged"
 
 
 # -- 4. absurd episode counts ------------------------------------------------------------------------

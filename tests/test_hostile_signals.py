@@ -204,9 +204,9 @@ def test_two_sigterms_during_checkpoints_exit_143_with_the_run_saved(tmp_path):
     assert proc.returncode == 143, stderr
     assert "Traceback" not in stderr and "RuntimeError" not in stderr, stderr
     assert summary(out)["status"] == "interrupted"
-    from agents import runs
+    from agents.common import models
 
-    runs.load_run(out)  # every file whole
+    models.load_run(out)  # every file whole
 
 
 @pytest.mark.slow

@@ -13,7 +13,7 @@ import torch
 from shipped import TASK_IDS
 from stable_baselines3 import PPO
 
-from agents import runs
+from agents.common import envs, models, run_folder
 from agents.episodes import condition_options, run_episode
 from agents.imitation import behaviour_cloning, collect_demonstrations, dagger, make_learner
 from agents.planner_policy import PlannerPolicy
@@ -34,7 +34,7 @@ def nominal_cost(env, policy) -> float:
 
 @pytest.fixture(scope="module")
 def clone():
-    env = runs.make_env("bounce", seed=0)
+    env = envs.make_env("bounce", seed=0)
     history: list[dict] = []
     model = behaviour_cloning(env, PlannerPolicy(env, "mpc"), n_episodes=10, seed=0,
                               ppo_kwargs=PPO_KWARGS, history=history, verbose=0,
@@ -43,7 +43,7 @@ def clone():
 
 
 def test_demonstrations_are_the_expert_labels_of_the_visited_observations():
-    env = runs.make_env("climb")
+    env = envs.make_env("climb")
     expert = PlannerPolicy(env, "mpc")
     data = collect_demonstrations(env, expert, 3, seed=4, gamma=1.0)
     assert data.observations.shape == (18, 9) and data.actions.shape == (18, 1)
@@ -63,7 +63,7 @@ def test_demonstrations_are_the_expert_labels_of_the_visited_observations():
 @pytest.mark.skipif("juggle" not in TASK_IDS, reason="the juggler is not registered")
 def test_demonstrations_on_another_system():
     """The juggler's observations (its state, progress, target) and two-component actions."""
-    env = runs.make_env("juggle")
+    env = envs.make_env("juggle")
     expert = PlannerPolicy(env, "mpc")
     data = collect_demonstrations(env, expert, 2, seed=0, gamma=1.0)
     n = env.unwrapped.task.system.state_dim
@@ -76,7 +76,7 @@ def test_demonstrations_on_another_system():
 
 
 def test_mixture_rollouts_still_label_with_the_expert():
-    env = runs.make_env("bounce")
+    env = envs.make_env("bounce")
     learner = make_learner(env, seed=0, ppo_kwargs=PPO_KWARGS)  # untrained: bad actions
     data = collect_demonstrations(env, PlannerPolicy(env, "mpc"), 2, seed=0, learner=learner,
                                   beta=0.0)
@@ -96,7 +96,7 @@ def test_behaviour_cloning_comes_near_the_expert_on_the_nominal_task(clone):
 
 
 def test_dagger_aggregates_every_round_and_comes_near_the_expert():
-    env = runs.make_env("bounce", seed=1)
+    env = envs.make_env("bounce", seed=1)
     history: list[dict] = []
     model = dagger(env, PlannerPolicy(env, "mpc"), n_episodes=12, seed=1, n_iterations=3,
                    ppo_kwargs=PPO_KWARGS, history=history, verbose=0, gradient_steps=1000)
@@ -112,15 +112,15 @@ def test_the_clone_saves_loads_and_continues_training_as_ppo(clone, tmp_path):
     env, model, _ = clone
     obs = np.stack([env.reset(seed=i, options={"start_noise": 0.05})[0] for i in range(5)])
     before = model.predict(obs, deterministic=True)[0]
-    folder = runs.save_run(runs.new_run_folder(tmp_path / "bc"), model,
+    folder = models.save_run(run_folder.new_run_folder(tmp_path / "bc"), model,
                            {"task": "bounce", "algo": "bc", "seed": 0},
                            {"task": "bounce", "algo": "bc", "seed": 0, "env_steps": 60,
                             "wall_time": 0.0, "final_eval_cost": 0.0})
-    loaded, config, _ = runs.load_run(folder)
+    loaded, config, _ = models.load_run(folder)
     assert isinstance(loaded, PPO) and config["algo"] == "bc"
     np.testing.assert_array_equal(loaded.predict(obs, deterministic=True)[0], before)
     # warm-starting PPO: load with an env and keep training
-    warm = PPO.load(folder / runs.MODEL_FILE, env=runs.make_env("bounce", seed=3), device="cpu")
+    warm = PPO.load(folder / run_folder.MODEL_FILE, env=envs.make_env("bounce", seed=3), device="cpu")
     weights = [p.detach().clone() for p in warm.policy.parameters()]
     warm.learn(total_timesteps=32)
     assert warm.num_timesteps >= 32
@@ -137,10 +137,10 @@ def test_cli_writes_a_run_folder_that_loads_like_any_run(tmp_path):
     )
     assert proc.returncode == 0, proc.stderr
     assert "round 2/2" in proc.stdout and "saved" in proc.stdout
-    model, config, summary = runs.load_run(out)
+    model, config, summary = models.load_run(out)
     assert config["algo"] == "dagger" and config["task"] == "climb"
     assert summary["env_steps"] == 24 and len(summary["rounds"]) == 2
-    assert runs.load_evaluations(out)["results"].shape == (2, 1)
+    assert run_folder.load_evaluations(out)["results"].shape == (2, 1)
     assert config["n_envs"] == 8 and config["model"]["policy"] == "MlpPolicy"
     assert config["imitation"]["log_std"] == -4.0
     assert torch.all(model.policy.log_std == -4.0)
@@ -166,7 +166,7 @@ def test_cli_names_bad_input_and_leaves_no_folder(tmp_path, args, message):
 @pytest.mark.slow
 def test_behaviour_cloning_on_climb_with_the_cli_defaults():
     """Climb's expert labels have several modes; the Huber fit keeps the clone near the expert."""
-    env = runs.make_env("climb", seed=0)
+    env = envs.make_env("climb", seed=0)
     model = behaviour_cloning(env, PlannerPolicy(env, "mpc"), n_episodes=40, seed=0,
                               ppo_kwargs=PPO_KWARGS, verbose=0)
     expert = nominal_cost(env, PlannerPolicy(env, "mpc"))
@@ -188,7 +188,7 @@ def climb_dataset(tmp_path, monkeypatch):
 def test_behaviour_cloning_from_a_minari_dataset_comes_near_the_expert_on_climb(climb_dataset):
     from agents.imitation import bc_from_dataset, demonstrations_from_dataset
 
-    env = runs.make_env("climb")
+    env = envs.make_env("climb")
     data = demonstrations_from_dataset("parkourbot/climb/mpc-v0", env, gamma=1.0)
     assert data.observations.shape == (240, 9) and data.actions.shape == (240, 1)
     # the dataset's raw angles, back in the agents' [-1, 1]: the expert's own labels
@@ -213,7 +213,7 @@ def test_cli_clones_a_dataset_into_a_run_folder(climb_dataset, tmp_path):
     proc = subprocess.run(command, capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr
     assert "dataset parkourbot/climb/mpc-v0: 240 samples" in proc.stdout
-    model, config, summary = runs.load_run(out)
+    model, config, summary = models.load_run(out)
     assert config["task"] == "climb" and config["algo"] == "bc"
     assert config["imitation"]["dataset"] == "parkourbot/climb/mpc-v0"
     assert config["imitation"]["episodes"] == 40 and summary["env_steps"] == 240

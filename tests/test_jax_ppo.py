@@ -12,7 +12,8 @@ pytest.importorskip("optax")
 pytest.importorskip("stable_baselines3")
 jax.config.update("jax_enable_x64", True)
 
-from agents import jax_ppo, runs  # noqa: E402
+from agents import jax_ppo  # noqa: E402
+from agents.common import models, run_folder  # noqa: E402
 from agents.train import TrainConfig, resolve  # noqa: E402
 from agents.train_cli import main as train_main  # noqa: E402
 
@@ -106,13 +107,13 @@ def test_jax_seeds_write_sb3_run_folders_that_parkour_eval_reads(tmp_path):
     costs = []
     for seed in (0, 1, 2):
         folder = out / f"seed-{seed}"
-        summary = json.loads((folder / runs.SUMMARY_FILE).read_text())
+        summary = json.loads((folder / run_folder.SUMMARY_FILE).read_text())
         assert summary["backend"] == "jax" and summary["seed"] == seed
         assert summary["env_steps"] == 1024 and summary["status"] == "complete"
         assert np.isfinite(summary["final_eval_cost"])
         curve = np.load(folder / jax_ppo.LEARNING_CURVE_FILE)["mean_training_return"]
         assert curve.shape == (2,)  # 1024 steps of 64 x 8 per update
-        model, config, _ = runs.load_run(folder)  # no unpickling
+        model, config, _ = models.load_run(folder)  # no unpickling
         assert config["backend"] == "jax"
         costs.append(summary["final_eval_cost"])
     assert len(set(costs)) == 3  # the seeds differ

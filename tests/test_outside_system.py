@@ -71,16 +71,16 @@ print(gym.spec("Bat3D-Walk-v1").kwargs["penalty"], v1.unwrapped.task.name,
 def test_import_order_does_not_decide_whether_a_task_is_seen(tmp_path):
     """Every table is read when used: modules imported before the outside system see it."""
     script = f"""
-from agents import runs
+from agents.common import envs
 from parkour_gym import tasks
 import parkour_gym
 from planners.cli import build_parser
 parser = build_parser()  # built before the import: its --task check reads the registry
 from parkour_gym.plugins import import_systems
 import_systems([{str(OUTSIDE)!r}])
-assert runs.TASK_ENV_IDS[{TASK!r}] == {ENV_ID!r} and {TASK!r} in runs.TASK_IDS
+assert envs.TASK_ENV_IDS[{TASK!r}] == {ENV_ID!r} and {TASK!r} in envs.TASK_IDS
 assert {TASK!r} in tasks.TASK_IDS and parkour_gym.ENV_IDS["Bat3D-Walk-v1"] == {TASK!r}
-assert runs.check_task({TASK!r}) == {TASK!r}
+assert envs.check_task({TASK!r}) == {TASK!r}
 assert parser.parse_args(["--task", {TASK!r}]).task == {TASK!r}
 print("ok")
 """

@@ -12,7 +12,7 @@ import pytest
 from shipped import TASK_IDS
 
 import parkour_gym  # noqa: F401  (registers the environments)
-from agents import runs
+from agents.common import envs
 from agents.episodes import condition_options, resimulate, run_episode
 from agents.planner_policy import PlannerPolicy, action_for_controls
 from parkour_gym.tasks import task_entry
@@ -33,8 +33,8 @@ def planner_cost(env) -> float:
 @pytest.mark.parametrize("mode", MODES)
 @pytest.mark.parametrize("env_kind", ["paper", "toward_wall", "make_env"])
 def test_planner_policies_reach_the_planner_cost_on_the_nominal_tasks(task, mode, env_kind):
-    env = (runs.make_env(task) if env_kind == "make_env"
-           else gym.make(runs.TASK_ENV_IDS[task], action_mode=env_kind))
+    env = (envs.make_env(task) if env_kind == "make_env"
+           else gym.make(envs.TASK_ENV_IDS[task], action_mode=env_kind))
     episode = run_episode(env, PlannerPolicy(env, mode), seed=0, options=NOMINAL)
     assert episode["failure"] is None and episode["impacts"] == 6
     # float32 actions and observations move J by far less than the planner's own tolerance
@@ -44,7 +44,7 @@ def test_planner_policies_reach_the_planner_cost_on_the_nominal_tasks(task, mode
 def test_actions_follow_the_wrapped_env_convention():
     """The planner's controls of impact k -> its full inputs -> the layout's components -> the
     layout's action (mirrored toward the wall ahead) -> the wrapper's affine map."""
-    wrapped, paper = runs.make_env("climb"), gym.make("ParkourBot-Climb-v0")
+    wrapped, paper = envs.make_env("climb"), gym.make("ParkourBot-Climb-v0")
     task = paper.unwrapped.task
     for theta, v1 in [(0.7, 1.0), (2.5, -1.0), (math.pi / 4, 0.3)]:
         x = [0.0, 0.0, v1, 0.0]
@@ -52,7 +52,7 @@ def test_actions_follow_the_wrapped_env_convention():
         assert action_for_controls(wrapped, task, 1, [theta], x)[0] == pytest.approx(
             4 * phi / math.pi - 1, abs=1e-6)
         assert action_for_controls(paper, task, 1, [theta], x)[0] == pytest.approx(theta, abs=1e-6)
-        assert runs.action_from_inputs(wrapped, [theta], x)[0] == pytest.approx(4 * phi / math.pi - 1,
+        assert envs.action_from_inputs(wrapped, [theta], x)[0] == pytest.approx(4 * phi / math.pi - 1,
                                                                                 abs=1e-6)
     energy_env = gym.make("ParkourBot-Climb-v0", energy_action=True)
     rescaled = gym.wrappers.RescaleAction(energy_env, np.float32(-1), np.float32(1))
@@ -60,7 +60,7 @@ def test_actions_follow_the_wrapped_env_convention():
     action = action_for_controls(rescaled, energy_env.unwrapped.task, 1, [0.7], [0, 0, 1.0, 0])
     assert action.dtype == np.float32 and action.shape == (2,)
     assert action[1] == pytest.approx(0.3, abs=1e-6)  # 0.15 in energy_bounds [-0.5, 0.5]
-    assert runs.inputs_from_action(rescaled, action, [0, 0, 1.0, 0]) == pytest.approx([0.7, 0.15],
+    assert envs.inputs_from_action(rescaled, action, [0, 0, 1.0, 0]) == pytest.approx([0.7, 0.15],
                                                                                     abs=1e-6)
 
 
@@ -78,7 +78,7 @@ def test_planned_energies_become_the_energy_action(task, mode):
     """A ParkourBot env with ``energy_action`` on a task that plans the energy too: the policy's
     two-component action applies the planned angle and energy, to the planner's cost."""
     env_kwargs = {"energy_action": True, "energy_as_control": True}
-    env = runs.make_env(task, env_kwargs)
+    env = envs.make_env(task, env_kwargs)
     assert env.action_space.shape == (2,) and env.unwrapped.task.system.controls == ("theta", "E")
     expected = plan(env.unwrapped.task)
     policy = PlannerPolicy(env, mode)
@@ -103,7 +103,7 @@ def test_planned_energies_become_the_energy_action(task, mode):
 def test_planner_policies_on_the_other_systems(task, mode):
     """The same policies, unchanged, on another system's task (the juggler's two-component
     action of tilt and paddle speed, the hopper's): the planner's cost on the nominal task."""
-    env = runs.make_env(task)
+    env = envs.make_env(task)
     episode = run_episode(env, PlannerPolicy(env, mode), seed=0, options=condition_options(task, "nominal"))
     assert episode["failure"] is None and episode["impacts"] == env.unwrapped.task.n_impacts
     assert episode["cost"] == pytest.approx(planner_cost(env), rel=1e-4, abs=1e-9)
@@ -111,7 +111,7 @@ def test_planner_policies_on_the_other_systems(task, mode):
 
 @pytest.mark.skipif(not JUGGLER_TASKS, reason="the juggler is not registered")
 def test_juggler_actions_are_the_planned_tilt_and_speed():
-    env = runs.make_env("juggle")
+    env = envs.make_env("juggle")
     assert env.action_space.shape == (2,)
     expected = plan(env.unwrapped.task)
     episode = run_episode(env, PlannerPolicy(env, "planner"), seed=0,
@@ -122,22 +122,22 @@ def test_juggler_actions_are_the_planned_tilt_and_speed():
 
 
 def test_batch_predict_matches_single_predictions_row_by_row():
-    env = runs.make_env("bounce")
-    envs = [runs.make_env("bounce") for _ in range(3)]
-    obs = np.stack([e.reset(seed=i, options={"start_noise": 0.05})[0] for i, e in enumerate(envs)])
-    batched, single = PlannerPolicy(env, "mpc"), [PlannerPolicy(env, "mpc") for _ in envs]
+    env = envs.make_env("bounce")
+    batch = [envs.make_env("bounce") for _ in range(3)]
+    obs = np.stack([e.reset(seed=i, options={"start_noise": 0.05})[0] for i, e in enumerate(batch)])
+    batched, single = PlannerPolicy(env, "mpc"), [PlannerPolicy(env, "mpc") for _ in batch]
     for _ in range(6):
         actions, state = batched.predict(obs, episode_start=None)
         assert actions.shape == (3, 1) and actions.dtype == np.float32 and state is None
         for row, policy in enumerate(single):
             np.testing.assert_array_equal(actions[row], policy.predict(obs[row])[0])
-        obs = np.stack([e.step(a)[0] for e, a in zip(envs, actions, strict=True)])
+        obs = np.stack([e.step(a)[0] for e, a in zip(batch, actions, strict=True)])
     assert len(batched.decision_times) == 18
     assert sorted(set(batched.decision_impacts)) == [1, 2, 3, 4, 5, 6]
 
 
 def test_open_loop_replays_its_plan_and_receding_horizon_replans():
-    env = runs.make_env("climb")
+    env = envs.make_env("climb")
     policies = {mode: PlannerPolicy(env, mode) for mode in ("open_loop", "receding_horizon")}
     obs, _ = env.reset(seed=0, options={"start_noise": 0.05})
     first = {mode: policy.predict(obs)[0] for mode, policy in policies.items()}
@@ -147,7 +147,7 @@ def test_open_loop_replays_its_plan_and_receding_horizon_replans():
     obs = obs.copy()
     obs[3] += 0.05
     planned = policies["open_loop"]._memory[0].controls[1]
-    replay = runs.action_from_inputs(env, planned, obs[:4])
+    replay = envs.action_from_inputs(env, planned, obs[:4])
     assert policies["open_loop"].predict(obs)[0] == pytest.approx(replay, abs=1e-6)
     assert policies["receding_horizon"].predict(obs)[0] != pytest.approx(replay, abs=1e-3)
     summary = policies["open_loop"].timing_summary()
@@ -155,7 +155,7 @@ def test_open_loop_replays_its_plan_and_receding_horizon_replans():
 
 
 def test_episode_start_flag_and_new_episodes_reset_the_memory():
-    env = runs.make_env("bounce")
+    env = envs.make_env("bounce")
     policy = PlannerPolicy(env, "planner")
     obs, _ = env.reset(seed=0)
     a0, _ = policy.predict(obs)
@@ -172,7 +172,7 @@ def test_episode_start_flag_and_new_episodes_reset_the_memory():
 
 
 def test_unsolvable_states_fall_back_without_crashing():
-    env = runs.make_env("bounce")
+    env = envs.make_env("bounce")
     policy = PlannerPolicy(env, "mpc", maxiter=50)
     obs, _ = env.reset(seed=0)
     policy.predict(obs)
@@ -190,7 +190,7 @@ def test_unsolvable_states_fall_back_without_crashing():
 
 
 def test_bad_mode_is_refused_and_cli_names_are_accepted():
-    env = runs.make_env("bounce")
+    env = envs.make_env("bounce")
     assert PlannerPolicy(env, "planner").mode == "open_loop"
     assert PlannerPolicy(env, "mpc").mode == "receding_horizon"
     assert PlannerPolicy(env, "robust-mpc").mode == "robust_receding_horizon"
@@ -205,7 +205,7 @@ def test_sb3_evaluate_policy_runs_a_planner_policy_on_a_vec_env():
     from stable_baselines3.common.evaluation import evaluate_policy
     from stable_baselines3.common.vec_env import DummyVecEnv
 
-    venv = DummyVecEnv([functools.partial(runs.make_env, "climb") for _ in range(2)])
+    venv = DummyVecEnv([functools.partial(envs.make_env, "climb") for _ in range(2)])
     policy = PlannerPolicy(venv, "mpc")
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", UserWarning)  # no Monitor wrapper: rewards are the env's
@@ -246,7 +246,7 @@ def test_re_solves_after_an_impact_keep_the_iteration_budget(monkeypatch, mode):
     default), every re-solve after an impact with ``replan_maxiter``; a bad budget is refused."""
     import planners
 
-    env = runs.make_env("climb")
+    env = envs.make_env("climb")
     policy = PlannerPolicy(env, mode, replan_maxiter=3)
     seen = []
     real = planners.plan
@@ -273,7 +273,7 @@ def test_re_solves_hand_over_to_newton_unless_told_not_to(monkeypatch, newton):
     (no option given), and an episode's first plan always does."""
     import planners
 
-    env = runs.make_env("climb")
+    env = envs.make_env("climb")
     policy = PlannerPolicy(env, "mpc", replan_maxiter=4, replan_newton=newton)
     seen = []
     real = planners.plan

@@ -15,7 +15,7 @@ from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 from shipped import TASK_IDS
 
-from agents import runs
+from agents.common import envs
 from agents.episodes import condition_options, run_episode
 from agents.planner_policy import POLICY_NAMES, PlannerPolicy
 from parkour_gym.tasks import make_task
@@ -31,7 +31,7 @@ MPC_CRASH_SEEDS = (34, 48)
 
 @pytest.fixture(scope="module")
 def climb_env():
-    return runs.make_env("climb")
+    return envs.make_env("climb")
 
 
 @functools.cache
@@ -115,7 +115,7 @@ def test_recourse_draws_are_a_gauss_hermite_rule_of_the_first_impact():
 def test_robust_plan_keeps_its_margin_at_every_impact():
     """Each impact of a robust plan survives ``+-margin sigma`` on its own noise input (the
     scenarios of :func:`margin_draws`), where the nominal plan of the same tail does not."""
-    env = runs.make_env("climb")
+    env = envs.make_env("climb")
     obs, info = env.reset(seed=MPC_CRASH_SEEDS[0], options=condition_options("climb", "energy"))
     mpc = PlannerPolicy(env, "mpc")
     for k in range(5):  # to the last impact, as mpc plays it
@@ -159,7 +159,7 @@ def test_robust_mpc_is_deterministic_given_the_seeds(climb_env):
 
 @pytest.mark.parametrize("task", [t for t in ("bounce", "climb", "juggle-walk") if t in TASK_IDS])
 def test_robust_mpc_actions_stay_in_the_action_space(task):
-    env = runs.make_env(task)
+    env = envs.make_env(task)
     policy = PlannerPolicy(env, "robust-mpc", scenarios=4)
     options = condition_options(task, "both")
     for seed in range(3):
@@ -182,7 +182,7 @@ def test_juggler_restitution_is_the_planned_noise_input():
     twin, columns, noise_column = noisy_twin(system)
     assert twin.controls == (*system.controls, "e") and noise_column == 2
     np.testing.assert_array_equal(columns, [0, 1])
-    env = runs.make_env("juggle-walk")
+    env = envs.make_env("juggle-walk")
     policy = PlannerPolicy(env, "robust-mpc")
     for seed in range(3):
         episode = run_episode(env, policy, seed, condition_options("juggle-walk", "energy"))

@@ -21,7 +21,8 @@ import numpy as np
 import pytest
 import yaml
 
-from agents import runs
+from agents.common import envs, models
+from agents.common import run_folder as run_files
 from agents.train import TrainConfig, train
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -84,7 +85,7 @@ class _Payload:
 def poisoned_copy(source: Path, dest: Path, witness: Path) -> Path:
     """A copy of a run whose model.zip's ``policy_class`` entry unpickles to a shell command."""
     shutil.copytree(source, dest)
-    model = dest / runs.MODEL_FILE
+    model = dest / run_files.MODEL_FILE
     with zipfile.ZipFile(model) as archive:
         entries = {name: archive.read(name) for name in archive.namelist()}
     data = json.loads(entries["data"])
@@ -110,42 +111,43 @@ def test_a_poisoned_model_zip_is_evaluated_and_warm_started_without_running(run_
     # the payload is real: SB3's own load (behind the explicit flag) runs it, and then fails on
     # the policy class the payload replaced (os.system's exit status)
     with contextlib.suppress(TypeError):
-        runs.load_run(run, allow_pickle=True)
+        models.load_run(run, allow_pickle=True)
     assert witness.exists()
 
 
 def test_the_rebuilt_model_acts_as_the_saved_one(run_folder):
     from stable_baselines3 import PPO
 
-    model, config, summary = runs.load_run(run_folder)
-    original = PPO.load(run_folder / runs.MODEL_FILE, device="cpu")  # our own file, in a test
+    model, config, summary = models.load_run(run_folder)
+    original = PPO.load(run_folder / run_files.MODEL_FILE, device="cpu")  # our own file, in a test
     obs = np.random.default_rng(0).normal(size=(16, *model.observation_space.shape)).astype(np.float32)
     np.testing.assert_array_equal(model.predict(obs, deterministic=True)[0],
                                   original.predict(obs, deterministic=True)[0])
-    assert summary["status"] == "complete" and runs.run_status(run_folder) == "complete"
+    assert summary["status"] == "complete" and run_files.run_status(run_folder) == "complete"
 
 
 def _corrupt(folder: Path, what: str) -> None:
     if what == "truncated model":
-        data = (folder / runs.MODEL_FILE).read_bytes()
-        (folder / runs.MODEL_FILE).write_bytes(data[: len(data) // 2])
+        data = (folder / run_files.MODEL_FILE).read_bytes()
+        (folder / run_files.MODEL_FILE).write_bytes(data[: len(data) // 2])
     elif what == "truncated config":
-        (folder / runs.CONFIG_FILE).write_text((folder / runs.CONFIG_FILE).read_text()[:40] + "\n  - [")
+        config = folder / run_files.CONFIG_FILE
+        config.write_text(config.read_text()[:40] + "\n  - [")
     elif what == "yaml list":
-        (folder / runs.CONFIG_FILE).write_text("- 1\n- 2\n")
+        (folder / run_files.CONFIG_FILE).write_text("- 1\n- 2\n")
     elif what == "empty config":
-        (folder / runs.CONFIG_FILE).write_text("")
+        (folder / run_files.CONFIG_FILE).write_text("")
     elif what in ("no task", "wrong algo"):
-        config = yaml.safe_load((folder / runs.CONFIG_FILE).read_text())
+        config = yaml.safe_load((folder / run_files.CONFIG_FILE).read_text())
         if what == "no task":
             del config["task"]
         else:
             config["algo"] = "a2c"
-        (folder / runs.CONFIG_FILE).write_text(yaml.safe_dump(config))
+        (folder / run_files.CONFIG_FILE).write_text(yaml.safe_dump(config))
     elif what == "summary list":
-        (folder / runs.SUMMARY_FILE).write_text("[1, 2]")
+        (folder / run_files.SUMMARY_FILE).write_text("[1, 2]")
     elif what == "corrupt evaluations":
-        (folder / runs.EVALUATIONS_FILE).write_bytes(b"PK\x03\x04 not a zip")
+        (folder / run_files.EVALUATIONS_FILE).write_bytes(b"PK\x03\x04 not a zip")
 
 
 CORRUPTIONS = {
@@ -225,26 +227,26 @@ def test_sigint_saves_and_resume_continues(tmp_path):
          "--hyperparams", "learning_starts=50", "buffer_size=5000", "--out", str(out)],
         cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     deadline = time.time() + 240
-    while time.time() < deadline and runs.run_status(out) != "checkpoint":
+    while time.time() < deadline and run_files.run_status(out) != "checkpoint":
         time.sleep(0.2)
-    assert runs.run_status(out) == "checkpoint", proc.stderr.read() if proc.poll() is not None else ""
+    assert run_files.run_status(out) == "checkpoint", proc.stderr.read() if proc.poll() is not None else ""
     proc.send_signal(signal.SIGINT)
     _, stderr = proc.communicate(timeout=120)
     assert proc.returncode == 130, stderr
     assert "--resume" in stderr and "Traceback" not in stderr
-    summary = runs.read_summary(out)
+    summary = run_files.read_summary(out)
     assert summary["status"] == "interrupted" and 0 < summary["env_steps"] < 100000
-    assert (out / runs.REPLAY_BUFFER_FILE).is_file()
-    model, _, _ = runs.load_run(out)
-    before = runs.load_evaluations(out)["timesteps"]
+    assert (out / run_files.REPLAY_BUFFER_FILE).is_file()
+    model, _, _ = models.load_run(out)
+    before = run_files.load_evaluations(out)["timesteps"]
     done = summary["env_steps"]
     resumed = command("train_cli", "--resume", out, "--timesteps", done + 200)
     assert resumed.returncode == 0, resumed.stderr
     assert "resumed" in resumed.stdout
-    summary = runs.read_summary(out)
+    summary = run_files.read_summary(out)
     assert summary["status"] == "complete" and summary["env_steps"] == done + 200
     assert summary["resumed"] == [{"from_env_steps": done}]
-    after = runs.load_evaluations(out)["timesteps"]
+    after = run_files.load_evaluations(out)["timesteps"]
     np.testing.assert_array_equal(after[: len(before)], before)
     assert after[-1] == done + 200 and np.all(np.diff(after) > 0)
 
@@ -252,19 +254,19 @@ def test_sigint_saves_and_resume_continues(tmp_path):
 def test_the_replay_buffer_round_trips(tmp_path):
     from stable_baselines3.common.buffers import ReplayBuffer
 
-    env = runs.make_env("bounce")
+    env = envs.make_env("bounce")
     buffer = ReplayBuffer(50, env.observation_space, env.action_space)
     rng = np.random.default_rng(1)
     for _ in range(30):
         obs = rng.normal(size=(1, *env.observation_space.shape)).astype(np.float32)
         buffer.add(obs, obs + 1, rng.uniform(-1, 1, size=(1, *env.action_space.shape)), rng.normal(size=1),
                    np.array([False]), [{}])
-    runs.save_replay_buffer(buffer, tmp_path / "rb.npz")
+    run_files.save_replay_buffer(buffer, tmp_path / "rb.npz")
     again = ReplayBuffer(50, env.observation_space, env.action_space)
-    runs.load_replay_buffer(again, tmp_path / "rb.npz")
+    run_files.load_replay_buffer(again, tmp_path / "rb.npz")
     assert again.pos == 30 and not again.full
     np.testing.assert_array_equal(again.observations[:30], buffer.observations[:30])
     np.testing.assert_array_equal(again.rewards, buffer.rewards)
     small = ReplayBuffer(10, env.observation_space, env.action_space)
-    with pytest.raises(runs.RunFolderError, match="shape"):
-        runs.load_replay_buffer(small, tmp_path / "rb.npz")
+    with pytest.raises(run_files.RunFolderError, match="shape"):
+        run_files.load_replay_buffer(small, tmp_path / "rb.npz")

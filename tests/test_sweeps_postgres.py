@@ -17,7 +17,7 @@ import uuid
 
 import pytest
 
-from agents import runs
+from agents.common import run_folder
 from agents.compare import result_rows
 
 URL = os.environ.get("PARKOUR_GYM_TEST_POSTGRES")
@@ -43,7 +43,7 @@ def worker(args: list[str], log) -> subprocess.Popen:
 def trained(folders) -> list[str]:
     """The trial run folders that finished training, over the workers' ``--out`` folders."""
     return sorted(p.name for out in folders for p in (out / "trials").glob("trial_*")
-                  if p.is_dir() and (p / runs.SUMMARY_FILE).is_file())
+                  if p.is_dir() and (p / run_folder.SUMMARY_FILE).is_file())
 
 
 def test_two_tune_workers_finish_exactly_n_trials(tmp_path):

@@ -13,10 +13,12 @@ import pytest
 import yaml
 from shipped import TASK_IDS
 
-from agents import hyperparameters, runs, train
+from agents import hyperparameters, train
+from agents.common import envs, models, run_folder
 from agents.episodes import evaluate, load_policies
 from agents.hyperparameters import load_hyperparams
 from agents.train_cli import main
+from parkour_gym.files import MARKER_FILE
 from parkour_gym.tasks import task_ids
 
 TRAIN = [sys.executable, "-m", "agents.train_cli", "--no-progress", "--n-eval-episodes", "1"]
@@ -39,18 +41,19 @@ def test_each_algo_trains_into_a_run_folder(tmp_path, algo):
                      "--n-envs", "2", "--eval-freq", "150", "--out", str(out),
                      "--env-kwargs", "penalty=2.0", "--hyperparams", *SMALL[algo])
     assert "final evaluation cost" in proc.stdout
-    for name in (runs.MODEL_FILE, runs.CONFIG_FILE, runs.SUMMARY_FILE, runs.EVALUATIONS_FILE):
+    for name in (run_folder.MODEL_FILE, run_folder.CONFIG_FILE, run_folder.SUMMARY_FILE,
+                 run_folder.EVALUATIONS_FILE):
         assert (out / name).is_file(), name
     assert sorted(p.name for p in (out / "monitor").iterdir()) == ["0.monitor.csv", "1.monitor.csv"]
-    summary = json.loads((out / runs.SUMMARY_FILE).read_text())
-    assert set(runs.SUMMARY_KEYS) <= set(summary)
+    summary = json.loads((out / run_folder.SUMMARY_FILE).read_text())
+    assert set(run_folder.SUMMARY_KEYS) <= set(summary)
     assert (summary["task"], summary["algo"], summary["seed"]) == ("climb", algo, 3)
     assert summary["env_steps"] >= 300 and summary["wall_time"] > 0
-    config = yaml.safe_load((out / runs.CONFIG_FILE).read_text())
+    config = yaml.safe_load((out / run_folder.CONFIG_FILE).read_text())
     assert config["env_kwargs"] == {"action_mode": "toward_wall", "penalty": 2.0}
     assert config["n_envs"] == 2 and config["timesteps"] == 300
     assert config["hyperparameters"]["batch_size"] == 32
-    history = runs.load_evaluations(out)
+    history = run_folder.load_evaluations(out)
     assert history["timesteps"][-1] == summary["env_steps"]
     assert summary["final_eval_cost"] == pytest.approx(-history["results"][-1].mean())
 
@@ -59,7 +62,7 @@ def test_subproc_vec_env(tmp_path):
     out = tmp_path / "run"
     train_cli("--task", "bounce", "--algo", "ppo", "--timesteps", "128", "--n-envs", "2",
               "--vec-env", "subproc", "--out", str(out), "--hyperparams", *SMALL["ppo"])
-    assert runs.is_run_folder(out)
+    assert run_folder.is_run_folder(out)
     assert len(list((out / "monitor").glob("*.monitor.csv"))) == 2
 
 
@@ -72,7 +75,7 @@ def test_tensorboard_logs_or_says_what_to_install(tmp_path):
         assert not out.exists()
     else:
         assert proc.returncode == 0, proc.stderr
-        assert any((out / runs.TENSORBOARD_DIR).rglob("events.out.tfevents*"))
+        assert any((out / run_folder.TENSORBOARD_DIR).rglob("events.out.tfevents*"))
 
 
 @pytest.mark.parametrize("algo", ["ppo", "td3"])
@@ -81,12 +84,12 @@ def test_save_load_evaluate_round_trip(tmp_path, algo):
     out = tmp_path / "run"
     train_cli("--task", "bounce", "--algo", algo, "--timesteps", "200", "--eval-freq", "200",
               "--out", str(out), "--hyperparams", *SMALL[algo])
-    model, config, summary = runs.load_run(out)
+    model, config, summary = models.load_run(out)
     assert config["algo"] == algo and summary["task"] == "bounce"
     results = evaluate(load_policies([str(out)]), conditions=["nominal"])
     (episode,) = results["episodes"]
     assert episode["cost"] == pytest.approx(summary["final_eval_cost"], rel=1e-6, abs=1e-12)
-    env = runs.make_env("bounce")
+    env = envs.make_env("bounce")
     obs, _ = env.reset(seed=0)
     action, _ = model.predict(obs, deterministic=True)
     assert action.shape == (1,) and -1 <= float(action[0]) <= 1
@@ -107,7 +110,7 @@ def test_existing_folder_is_not_overwritten(tmp_path):
     run = tmp_path / "made"
     train_cli("--timesteps", "64", "--out", str(run), "--hyperparams", *SMALL["ppo"])
     train_cli("--timesteps", "64", "--out", str(run), "--force", "--hyperparams", *SMALL["ppo"])
-    assert runs.is_run_folder(run) and (run / runs.MARKER_FILE).is_file()
+    assert run_folder.is_run_folder(run) and (run / MARKER_FILE).is_file()
 
 
 @pytest.mark.parametrize("args, message", [
@@ -136,45 +139,45 @@ def test_bad_input_gives_a_message_not_a_traceback(tmp_path, capsys, args, messa
 def test_wrapped_env_action_convention():
     """``action_from_inputs`` / ``inputs_from_action`` (the env's layout, then the wrapper's affine
     map) invert each other and match what the env applies."""
-    env = runs.make_env("climb")
+    env = envs.make_env("climb")
     obs, info = env.reset(seed=0)
     x = obs[:4]
     for theta in (0.3, 0.697, 1.2):
-        (a,) = runs.action_from_inputs(env, [theta], x)
-        assert -1 <= a <= 1 and runs.inputs_from_action(env, [a], x) == pytest.approx([theta], abs=1e-6)
+        (a,) = envs.action_from_inputs(env, [theta], x)
+        assert -1 <= a <= 1 and envs.inputs_from_action(env, [a], x) == pytest.approx([theta], abs=1e-6)
         assert a == pytest.approx(4 * theta / np.pi - 1, abs=1e-6)  # moving right: phi = theta
-    obs, _, _, _, info = env.step(runs.action_from_inputs(env, [0.697], x))
+    obs, _, _, _, info = env.step(envs.action_from_inputs(env, [0.697], x))
     assert info["angle"] == pytest.approx(0.697, abs=1e-6)
     assert info["inputs"][0] == info["angle"]
-    a = runs.action_from_inputs(env, [2.572], obs[:4])  # moving left: theta > pi/2
+    a = envs.action_from_inputs(env, [2.572], obs[:4])  # moving left: theta > pi/2
     assert a[0] == pytest.approx(4 * (np.pi - 2.572) / np.pi - 1, abs=1e-6)
     _, _, _, _, info = env.step(a)
     assert info["angle"] == pytest.approx(2.572, abs=1e-6)
     # a leg pointing away from the wall ahead maps outside [-1, 1] and is clipped, as the env clips
-    assert runs.action_from_inputs(env, [2.0], [0, 0, 1.0, 0])[0] == 1.0
+    assert envs.action_from_inputs(env, [2.0], [0, 0, 1.0, 0])[0] == 1.0
 
 
 def test_base_env_kwargs_come_from_the_system_convention():
-    assert runs.base_env_kwargs("climb") == {"action_mode": "toward_wall"}
-    assert runs.resolve_env_kwargs("bounce", {"penalty": 2.0}) == {"action_mode": "toward_wall",
+    assert envs.base_env_kwargs("climb") == {"action_mode": "toward_wall"}
+    assert envs.resolve_env_kwargs("bounce", {"penalty": 2.0}) == {"action_mode": "toward_wall",
                                                                    "penalty": 2.0}
-    assert runs.resolve_env_kwargs("bounce", {"action_mode": "paper"}) == {"action_mode": "paper"}
+    assert envs.resolve_env_kwargs("bounce", {"action_mode": "paper"}) == {"action_mode": "paper"}
     # read when used: the tasks registered now (other tests' imports add theirs)
-    assert set(runs.TASK_ENV_IDS) == set(task_ids())
+    assert set(envs.TASK_ENV_IDS) == set(task_ids())
     for task in TASK_IDS:  # the built-in tasks, as collected
-        env = runs.make_env(task)
+        env = envs.make_env(task)
         convention = env.unwrapped.convention
         assert env.unwrapped.action_mode == convention.agents_mode
         assert (env.action_space.low == -1).all() and (env.action_space.high == 1).all()
     with pytest.raises(ValueError, match="unknown task"):
-        runs.base_env_kwargs("jump")
+        envs.base_env_kwargs("jump")
 
 
 def test_hyperparameters_are_read_as_rl_zoo_reads_them(tmp_path, monkeypatch):
     """The entry of the task's env id, else ``default``, whole (no merging), as RL Zoo does."""
     for algo in train.ALGOS:  # every shipped file has an entry for every task's id
         for task in TASK_IDS:
-            assert train.entry_key(algo, runs.TASK_ENV_IDS[task]) == runs.TASK_ENV_IDS[task]
+            assert train.entry_key(algo, envs.TASK_ENV_IDS[task]) == envs.TASK_ENV_IDS[task]
     (tmp_path / "ppo.yml").write_text("ParkourBot-Climb-v0:\n  n_timesteps: 10\n"
                                       "default:\n  n_timesteps: 20\n  n_envs: 2\n")
     monkeypatch.setattr(hyperparameters, "HYPERPARAMS_DIR", tmp_path)
@@ -205,7 +208,7 @@ def test_the_files_keep_the_tuned_values():
     for algo in train.ALGOS:
         for task in TASK_IDS:
             mode = train.zoo_settings(load_hyperparams(algo, task))["action_mode"]
-            assert mode in (None, runs.base_env_kwargs(task)["action_mode"]), (algo, task)
+            assert mode in (None, envs.base_env_kwargs(task)["action_mode"]), (algo, task)
 
 
 def test_sb3_kwargs_translate_rl_zoo_keys():
@@ -234,7 +237,7 @@ def test_reward_scale_override_sets_the_wrapper(tmp_path):
     out = tmp_path / "run"
     train_cli("--task", "climb", "--timesteps", "64", "--out", str(out), "--hyperparams",
               "reward_scale=1", *SMALL["ppo"])
-    config = yaml.safe_load((out / runs.CONFIG_FILE).read_text())
+    config = yaml.safe_load((out / run_folder.CONFIG_FILE).read_text())
     assert config["reward_scale"] == 1.0
     assert (config["hyperparams_file"], config["hyperparams_entry"]) == ("agents/hyperparams/ppo.yml",
                                                                         "ParkourBot-Climb-v0")
@@ -250,8 +253,8 @@ def test_another_system_trains_and_evaluates(tmp_path, algo):
     out = tmp_path / "run"
     train_cli("--task", "juggle", "--algo", algo, "--timesteps", "200", "--eval-freq", "200",
               "--out", str(out), "--hyperparams", *SMALL[algo])
-    model, config, summary = runs.load_run(out)
-    assert config["env_kwargs"] == {"action_mode": runs.base_env_kwargs("juggle")["action_mode"],
+    model, config, summary = models.load_run(out)
+    assert config["env_kwargs"] == {"action_mode": envs.base_env_kwargs("juggle")["action_mode"],
                                      "penalty": 20.0}
     assert config["hyperparameters"]["n_timesteps"] == load_hyperparams(algo, "juggle")["n_timesteps"]
     results = evaluate(load_policies([str(out)]), conditions=["nominal", "energy"], n_episodes=2)
@@ -268,16 +271,16 @@ def test_warm_start_continues_from_a_saved_model(tmp_path):
 
     summary = {"task": "climb", "algo": "bc", "seed": 0, "env_steps": 0, "wall_time": 0.0,
                "final_eval_cost": 1.0}
-    source = runs.save_run(runs.new_run_folder(tmp_path / "bc"),
-                           PPO("MlpPolicy", runs.make_env("climb"), seed=1),
+    source = models.save_run(run_folder.new_run_folder(tmp_path / "bc"),
+                           PPO("MlpPolicy", envs.make_env("climb"), seed=1),
                            {"task": "climb", "algo": "bc"}, summary)
     saved = evaluate(load_policies([str(source)]), conditions=["nominal"])["episodes"][0]["cost"]
     out = tmp_path / "run"
     train_cli("--task", "climb", "--warm-start", str(source), "--timesteps", "64", "--n-envs", "2",
               "--eval-freq", "32", "--out", str(out), "--hyperparams", *SMALL["ppo"])
-    config = yaml.safe_load((out / runs.CONFIG_FILE).read_text())
+    config = yaml.safe_load((out / run_folder.CONFIG_FILE).read_text())
     assert config["warm_start"] == str(source)
-    history = runs.load_evaluations(out)
+    history = run_folder.load_evaluations(out)
     assert -history["results"][0].mean() == pytest.approx(saved, rel=1e-6)
 
 
@@ -286,9 +289,9 @@ def test_warm_start_continues_from_a_saved_model(tmp_path):
     (["--task", "bounce"], "was trained on climb"),
 ])
 def test_warm_start_refuses_another_class_or_task(tmp_path, capsys, args, message):
-    folder = runs.new_run_folder(tmp_path / "bc")
-    (folder / runs.MODEL_FILE).write_bytes(b"")
-    (folder / runs.CONFIG_FILE).write_text(yaml.safe_dump({"task": "climb", "algo": "bc"}))
+    folder = run_folder.new_run_folder(tmp_path / "bc")
+    (folder / run_folder.MODEL_FILE).write_bytes(b"")
+    (folder / run_folder.CONFIG_FILE).write_text(yaml.safe_dump({"task": "climb", "algo": "bc"}))
     with pytest.raises(SystemExit):
         main(["--warm-start", str(folder), "--out", str(tmp_path / "run"), "--no-progress", *args])
     assert message in capsys.readouterr().err

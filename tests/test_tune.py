@@ -13,7 +13,7 @@ import pytest
 import stable_baselines3
 import yaml
 
-from agents import runs
+from agents.common import run_folder
 from agents.train import ALGOS, load_hyperparams, zoo_settings
 from agents.tune import (
     entry_params,
@@ -43,7 +43,7 @@ def test_baseline_trial_is_the_shipped_entry(algo, task):
               for k, v in entry_params(algo, task, space).items()}
     shipped = load_hyperparams(algo, task)
     entry = zoo_entry(algo, task, values, shipped["n_timesteps"])
-    defaults = inspect.signature(getattr(stable_baselines3, runs.ALGO_CLASSES[algo])).parameters
+    defaults = inspect.signature(getattr(stable_baselines3, run_folder.ALGO_CLASSES[algo])).parameters
     for key, value in entry.items():
         if key == "env_wrapper":
             assert zoo_settings(entry) == zoo_settings(shipped)
@@ -145,8 +145,9 @@ def test_tiny_study_writes_a_zoo_entry_and_plots(tmp_path):
     assert entry == best["entry"]["ParkourBot-Bounce-v0"] and entry["n_timesteps"] == 300
     assert zoo_settings(entry)["action_mode"] == "toward_wall"
     trial = out / "trials" / f"trial_{best['trial']:04d}"
-    assert json.loads((trial / runs.SUMMARY_FILE).read_text())["final_eval_cost"] == pytest.approx(best["J"])
-    assert yaml.safe_load((trial / runs.CONFIG_FILE).read_text())["hyperparameters"] == {
+    summary = json.loads((trial / run_folder.SUMMARY_FILE).read_text())
+    assert summary["final_eval_cost"] == pytest.approx(best["J"])
+    assert yaml.safe_load((trial / run_folder.CONFIG_FILE).read_text())["hyperparameters"] == {
         **entry, "n_timesteps": load_hyperparams("sac", "bounce")["n_timesteps"]}
     for name in ("optimization_history", "param_importances", "intermediate_values"):
         assert (out / f"{name}.png").stat().st_size > 1000
@@ -155,7 +156,7 @@ def test_tiny_study_writes_a_zoo_entry_and_plots(tmp_path):
 
     run = train(TrainConfig(task="bounce", algo="sac", timesteps=200, conf_file=str(out / "sac.yml"),
                             out=str(tmp_path / "from-entry")))
-    assert yaml.safe_load((run / runs.CONFIG_FILE).read_text())["hyperparameters"] == entry
+    assert yaml.safe_load((run / run_folder.CONFIG_FILE).read_text())["hyperparameters"] == entry
     if importlib.util.find_spec("rl_zoo3") is not None:
         from agents import zoo
 

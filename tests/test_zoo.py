@@ -14,7 +14,9 @@ import shipped
 import yaml
 from shipped import TASK_IDS
 
-from agents import runs, train, zoo
+from agents import train, zoo
+from agents.common import envs
+from agents.common.wrappers import ActionModeWrapper, AgentActions
 from parkour_gym.tasks import task_entry
 
 pytest.importorskip("rl_zoo3", reason="needs the zoo extra: pip install -e '.[zoo]'")
@@ -101,7 +103,7 @@ def test_the_zoo_chain_is_the_agents_env(env_id):
     entry = train.load_hyperparams("ppo", env_id)
     zoo_env = zoo.zoo_eval_env(env_id, entry)
     defaults = {k: v for k, v in gym.spec(env_id).kwargs.items() if k != "task"}  # the id's version
-    ours = runs.make_env(task, defaults)
+    ours = envs.make_env(task, defaults)
     assert zoo_env.action_space == ours.action_space
     rng = np.random.default_rng(0)
     for episode in range(20):
@@ -119,7 +121,7 @@ def test_the_zoo_chain_is_the_agents_env(env_id):
 
 
 def test_action_mode_wrapper_converts_the_side():
-    env = runs.ActionModeWrapper(gym.make("ParkourBot-Climb-v0"), "toward_wall")
+    env = ActionModeWrapper(gym.make("ParkourBot-Climb-v0"), "toward_wall")
     with pytest.raises(RuntimeError, match="reset"):
         env.step(np.float32([0.7]))
     env.reset(seed=0)
@@ -128,7 +130,7 @@ def test_action_mode_wrapper_converts_the_side():
     _, _, _, _, info = env.step(np.float32([0.7]))
     assert info["angle"] == pytest.approx(np.pi - 0.7) and info["wall"] == -1
     with pytest.raises(ValueError, match="action_mode"):
-        runs.AgentActions(gym.make("Juggler-v0"), "toward_wall")
+        AgentActions(gym.make("Juggler-v0"), "toward_wall")
 
 
 def test_read_zoo_yaml_reads_ordered_dicts_without_objects(tmp_path):
