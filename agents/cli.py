@@ -2,8 +2,9 @@
 line naming the extra to install, never a traceback.
 
 ``parkour-train``, ``parkour-eval``, ``parkour-compare``, ``parkour-imitate``,
-``parkour-dataset`` and ``parkour-tune`` point here; ``python -m agents.<module>`` runs a command
-without this guard.
+``parkour-dataset``, ``parkour-tune`` and ``parkour-bench-train`` point here (``pyproject.toml``'s
+``[project.scripts]``): the commands' one door, whatever folder their module lives in;
+``python -m agents.<part>.<module>`` runs a command without this guard.
 """
 
 from __future__ import annotations
@@ -21,9 +22,10 @@ EXTRAS = {
 }
 
 
-def run(prog: str, module: str) -> None:
-    """Import ``agents.<module>`` and run its ``main``; a missing extra, met on import or later
-    (a command that imports an extra only when it needs it), exits 2 with one line."""
+def run(prog: str, module: str, exit_code: bool = True) -> None:
+    """Import ``agents.<module>`` (``training.train_cli``, ...) and run its ``main``; a missing
+    extra, met on import or later (a command that imports an extra only when it needs it), exits
+    2 with one line. ``exit_code=False``: ``main`` returns something else than an exit status."""
     try:
         code = console(importlib.import_module(f"agents.{module}").main)()
     except ModuleNotFoundError as exc:
@@ -33,28 +35,33 @@ def run(prog: str, module: str) -> None:
         print(f"{prog}: error: needs the '{EXTRAS[top]}' extra (module {top!r} is missing): "
               f"pip install \"parkour-gym[{EXTRAS[top]}]\"", file=sys.stderr)
         raise SystemExit(2) from None
-    sys.exit(code)
+    sys.exit(code if exit_code else 0)
 
 
 def train() -> None:
-    run("parkour-train", "train_cli")
+    run("parkour-train", "training.train_cli")
 
 
 def evaluate() -> None:
-    run("parkour-eval", "evaluate")
+    run("parkour-eval", "evaluation.evaluate")
 
 
 def compare() -> None:
-    run("parkour-compare", "compare")
+    run("parkour-compare", "evaluation.compare")
 
 
 def imitate() -> None:
-    run("parkour-imitate", "imitation")
+    run("parkour-imitate", "data.imitation")
 
 
 def dataset() -> None:
-    run("parkour-dataset", "datasets")
+    run("parkour-dataset", "data.datasets")
 
 
 def tune() -> None:
-    run("parkour-tune", "tune")
+    run("parkour-tune", "training.tune")
+
+
+def bench_train() -> None:
+    """``parkour-bench-train``: its ``main`` returns the result it wrote, not an exit code."""
+    run("parkour-bench-train", "training.bench_train", exit_code=False)

@@ -27,7 +27,7 @@ for job in "compare:" "compare-juggler:--tasks juggle-walk juggle-height"; do
 done
 
 # docs/planner-policy.md: the planner policies' costs and decision times.
-python -m agents.measure --tasks bounce climb juggle-walk juggle-height > docs/planner-policy.md
+python -m agents.evaluation.measure --tasks bounce climb juggle-walk juggle-height > docs/planner-policy.md
 
 # docs/mpc-feedback.md: mpc re-solving at every impact against following its plan's gains.
 python docs/examples/mpc_feedback.py > docs/mpc-feedback.md
@@ -39,7 +39,7 @@ python docs/examples/replan_budget.py > docs/replan-budget.md
 python docs/examples/step_cap.py > docs/step-cap.md
 
 # docs/crash-rates.md: how often episodes crash per env version (random policy, planners on -v2).
-python -m agents.crash_rates > docs/crash-rates.md
+python -m agents.evaluation.crash_rates > docs/crash-rates.md
 
 # docs/imitation.md: behaviour cloning and DAgger from the mpc expert, two seeds, evaluated.
 rm -rf "$out/imitate" "$out/imitate-eval"

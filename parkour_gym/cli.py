@@ -105,7 +105,7 @@ FORCE_HELP = ("replace {what} if this project made it; never a folder (or datase
 def plain(text: str | None) -> str | None:
     """A docstring's text as ``--help`` prints it: Sphinx roles and double backquotes removed.
 
-    >>> plain("``parkour-imitate``: see :func:`~agents.imitation.bc_from_dataset`")
+    >>> plain("``parkour-imitate``: see :func:`~agents.data.imitation.bc_from_dataset`")
     'parkour-imitate: see bc_from_dataset'
     """
     if text is None:

@@ -59,7 +59,7 @@ class TaskEntry:
             convention).
         success_threshold: cost under which an episode counts as a success; ``None`` (the
             default): twice the cost of the task's own optimal plan, at least ``1e-3``,
-            computed on first use (:func:`agents.episodes.success_threshold`;
+            computed on first use (:func:`agents.evaluation.episodes.success_threshold`;
             ``docs/systems.md``).
         versions: version number -> the default keywords of that version's id (the registered
             ``kwargs`` besides ``task``; ``gym.make`` keywords override them). Gymnasium's

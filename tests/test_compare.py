@@ -13,7 +13,7 @@ from agents.common import run_folder
 
 def test_compare_quick_writes_table_json_and_figures(tmp_path):
     out = tmp_path / "results"
-    proc = subprocess.run([sys.executable, "-m", "agents.compare", "--quick", "--no-progress",
+    proc = subprocess.run([sys.executable, "-m", "agents.evaluation.compare", "--quick", "--no-progress",
                            "--out", str(out)], capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stderr
     table = (out / "table.md").read_text()
@@ -39,7 +39,7 @@ def test_compare_quick_writes_table_json_and_figures(tmp_path):
                                      for task in ("bounce", "climb")}
     # the same --out with other settings is refused before any work (the same settings resume it:
     # tests/test_compare_resume.py)
-    again = subprocess.run([sys.executable, "-m", "agents.compare", "--quick", "--seeds", "1",
+    again = subprocess.run([sys.executable, "-m", "agents.evaluation.compare", "--quick", "--seeds", "1",
                             "--out", str(out)], capture_output=True, text=True, timeout=60)
     assert again.returncode == 2 and "holds a comparison of other settings (seeds: [0] there" in again.stderr
     assert json.loads((out / "compare.json").read_text()) == job

@@ -13,7 +13,7 @@ import time
 import pytest
 
 from agents.common import run_folder
-from agents.compare import result_rows
+from agents.evaluation.compare import result_rows
 from parkour_gym.files import MARKER_FILE
 
 #: One task and two conditions keep the three runs of this file small.
@@ -21,8 +21,8 @@ QUICK = ["--quick", "--no-progress", "--tasks", "bounce", "--conditions", "nomin
 
 
 def compare(*args, timeout=600):
-    return subprocess.run([sys.executable, "-m", "agents.compare", *args], capture_output=True, text=True,
-                          timeout=timeout)
+    return subprocess.run([sys.executable, "-m", "agents.evaluation.compare", *args], capture_output=True,
+                          text=True, timeout=timeout)
 
 
 @pytest.mark.slow
@@ -31,7 +31,7 @@ def test_sigint_then_resume_gives_the_uninterrupted_table(tmp_path):
     assert whole.returncode == 0, whole.stderr
 
     out = tmp_path / "resumed"
-    proc = subprocess.Popen([sys.executable, "-m", "agents.compare", *QUICK, "--out", str(out)],
+    proc = subprocess.Popen([sys.executable, "-m", "agents.evaluation.compare", *QUICK, "--out", str(out)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     first = out / "runs" / "bounce_ppo_s0"
     deadline = time.monotonic() + 300
@@ -86,7 +86,7 @@ def test_unfinished_run_folder_is_retrained(tmp_path):
     (["--storage", "sqlite:///x.db", "--study", "s", "--force"], "--force with --storage"),
 ])
 def test_bad_settings_are_refused_before_any_work(tmp_path, capsys, args, message):
-    from agents.compare import main
+    from agents.evaluation.compare import main
 
     out = tmp_path / "out"
     with pytest.raises(SystemExit) as exit_info:
@@ -99,7 +99,7 @@ def test_bad_settings_are_refused_before_any_work(tmp_path, capsys, args, messag
 
 
 def test_other_settings_on_a_comparison_folder_are_refused(tmp_path, capsys):
-    from agents.compare import main
+    from agents.evaluation.compare import main
 
     out = tmp_path / "out"
     out.mkdir()

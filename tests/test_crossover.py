@@ -1,4 +1,5 @@
-"""The crossover curve's pieces (agents/crossover.py): levels, bands, verdicts, and one small run."""
+"""The crossover curve's pieces (agents/evaluation/crossover.py): levels, bands, verdicts, and one small
+run."""
 
 from __future__ import annotations
 
@@ -9,7 +10,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from agents import crossover
+from agents.evaluation import crossover
 
 
 def test_levels_are_parsed_and_refused_in_one_line():
@@ -49,7 +50,7 @@ def test_verdicts_follow_the_bands():
 @pytest.mark.slow
 def test_parkour_compare_backend_jax_writes_the_curve(tmp_path, capsys):
     pytest.importorskip("jax")
-    from agents.compare import main
+    from agents.evaluation.compare import main
 
     out = tmp_path / "xover"
     main(["--backend", "jax", "--tasks", "bounce", "--seeds", "0-1", "--timesteps", "1024",
@@ -68,7 +69,7 @@ def test_parkour_compare_backend_jax_writes_the_curve(tmp_path, capsys):
 
 
 def test_the_crossover_options_are_refused_in_one_line(capsys):
-    from agents.compare import main
+    from agents.evaluation.compare import main
 
     for argv, message in ((["--backend", "jax"], "needs --noise-levels"),
                           (["--noise-levels", "0,0.1"], "needs --backend jax"),

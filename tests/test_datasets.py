@@ -1,4 +1,4 @@
-"""Minari datasets of the project's policies (``parkour-dataset``, :mod:`agents.datasets`):
+"""Minari datasets of the project's policies (``parkour-dataset``, :mod:`agents.data.datasets`):
 ``minari.load_dataset`` loads them, the recovered env replays every episode's actions to the same
 rewards bit for bit (noise included, from the episode's seed), ``info`` keeps the fixed schema,
 the actions are the raw env's, and the command refuses bad input before doing anything."""
@@ -17,10 +17,10 @@ import pytest
 
 minari = pytest.importorskip("minari")
 
-from agents import datasets  # noqa: E402
 from agents.common import envs, models, run_folder  # noqa: E402
-from agents.episodes import condition_options, run_episode  # noqa: E402
-from agents.planner_policy import PlannerPolicy  # noqa: E402
+from agents.data import datasets  # noqa: E402
+from agents.evaluation.episodes import condition_options, run_episode  # noqa: E402
+from agents.evaluation.planner_policy import PlannerPolicy  # noqa: E402
 
 
 @pytest.fixture(autouse=True)
@@ -170,7 +170,7 @@ def test_write_refuses_an_existing_id_and_force_replaces_only_its_own(datasets_r
 
 def run_cli(*args, root):
     env = {**os.environ, "MINARI_DATASETS_PATH": str(root)}
-    return subprocess.run([sys.executable, "-m", "agents.datasets", *args], capture_output=True,
+    return subprocess.run([sys.executable, "-m", "agents.data.datasets", *args], capture_output=True,
                           text=True, timeout=120, env=env)
 
 
@@ -211,7 +211,7 @@ def test_cli_names_bad_input_and_does_nothing(datasets_root, change, message):
 
 def test_a_run_folder_acts_in_its_training_action_mode(tmp_path):
     """A learned policy (a BC clone saved as a run folder) records the raw env's actions."""
-    from agents.imitation import behaviour_cloning
+    from agents.data.imitation import behaviour_cloning
 
     env = envs.make_env("bounce", seed=0)
     model = behaviour_cloning(env, PlannerPolicy(env, "mpc"), n_episodes=2, seed=0, verbose=0,

@@ -14,7 +14,7 @@ import pytest
 from shipped import TASK_IDS
 
 from agents.common import envs, models, run_folder
-from agents.episodes import (
+from agents.evaluation.episodes import (
     CONDITIONS,
     Policy,
     condition_options,
@@ -22,7 +22,7 @@ from agents.episodes import (
     load_policies,
     resimulate,
 )
-from agents.tables import markdown_table
+from agents.evaluation.tables import markdown_table
 from parkour_gym.files import RunExistsError
 from parkour_gym.tasks import make_task, task_entry
 from planners import plan
@@ -207,7 +207,7 @@ def test_juggler_episodes_resimulate_under_restitution_noise(task):
 
 def test_eval_cli_writes_json_table_and_figures(tmp_path):
     out = tmp_path / "eval"
-    proc = subprocess.run([sys.executable, "-m", "agents.evaluate", "planner", "--tasks", "climb",
+    proc = subprocess.run([sys.executable, "-m", "agents.evaluation.evaluate", "planner", "--tasks", "climb",
                            "--n-episodes", "2", "--out", str(out)], capture_output=True, text=True,
                           timeout=300)
     assert proc.returncode == 0, proc.stderr
@@ -217,7 +217,7 @@ def test_eval_cli_writes_json_table_and_figures(tmp_path):
     assert {p.name for p in out.glob("*.png")} == {"trajectories-climb.png", "costs-climb.png"}
     assert json.loads((out / "evaluation.json").read_text())["episodes"]
     table = (out / "table.md").read_text()
-    again = subprocess.run([sys.executable, "-m", "agents.evaluate", "planner", "--tasks", "climb",
+    again = subprocess.run([sys.executable, "-m", "agents.evaluation.evaluate", "planner", "--tasks", "climb",
                             "--conditions", "nominal", "--out", str(out)], capture_output=True,
                            text=True, timeout=300)
     assert again.returncode == 2 and "already exists" in again.stderr
@@ -230,8 +230,8 @@ def test_eval_cli_writes_json_table_and_figures(tmp_path):
     (["planner", "--n-episodes", "0"], "--n-episodes must be >= 1"),
 ])
 def test_eval_cli_bad_input(tmp_path, args, message):
-    proc = subprocess.run([sys.executable, "-m", "agents.evaluate", *args, "--out", str(tmp_path / "e")],
-                          capture_output=True, text=True, timeout=120)
+    proc = subprocess.run([sys.executable, "-m", "agents.evaluation.evaluate", *args,
+                           "--out", str(tmp_path / "e")], capture_output=True, text=True, timeout=120)
     assert proc.returncode != 0
     assert message in proc.stderr and "Traceback" not in proc.stderr
 
@@ -282,7 +282,7 @@ def test_a_run_that_cannot_act_in_the_evaluation_env_is_refused(tmp_path):
 
 
 def test_the_versus_table_has_a_column_pair_per_planner_evaluated():
-    from agents.tables import versus_table
+    from agents.evaluation.tables import versus_table
 
     def metric(policy, kind, mean):
         return {"task": "bounce", "policy": policy, "condition": "energy", "kind": kind,

@@ -97,7 +97,7 @@ def test_planner_policy_reading_the_float32_observation_flies_the_plan():
     that rounded state: the map is continuous in the state, so its nominal episode costs the
     plan's J up to float32 actions. (With the juggler's paddle height kept to rounding, an
     interval's end jumped with the state's last digits and this episode cost 6.5e-4.)"""
-    from agents.planner_policy import action_for_controls
+    from agents.evaluation.planner_policy import action_for_controls
     from planners import plan
 
     env = gym.make("Juggler-Walk-v2")

@@ -11,7 +11,7 @@ import pytest
 
 from parkour_gym.files import MARKER_FILE, RunExistsError, check_output, new_folder
 
-EVAL = [sys.executable, "-c", "from agents.evaluate import main; main()", "planner", "--tasks",
+EVAL = [sys.executable, "-c", "from agents.evaluation.evaluate import main; main()", "planner", "--tasks",
         "bounce", "--conditions", "nominal", "--no-figures", "--quiet"]
 
 

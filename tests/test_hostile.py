@@ -104,7 +104,7 @@ def test_an_env_id_from_a_run_config_is_looked_up_not_imported(planted):
 
 def test_a_zoo_folder_name_imports_nothing(planted, tmp_path):
     pytest.importorskip("stable_baselines3")
-    from agents.zoo import load_zoo_run
+    from agents.training.zoo import load_zoo_run
 
     run = tmp_path / "logs" / "ppo" / "zoo_1"
     (run / "zoohelpers:ParkourBot-Climb-v0").mkdir(parents=True)
@@ -120,8 +120,8 @@ def test_a_dataset_env_spec_imports_nothing(planted):
     from gymnasium.envs.registration import EnvSpec
 
     pytest.importorskip("minari")
-    from agents.datasets import recovered_env
-    from agents.imitation import dataset_task
+    from agents.data.datasets import recovered_env
+    from agents.data.imitation import dataset_task
 
     spec = EnvSpec("this_helper:ParkourBot-Bounce-v1", entry_point="this_helper:Env",
                    kwargs={"task": "bounce"})
@@ -145,10 +145,10 @@ def _run_command(*args):
 
 def test_eval_and_train_refuse_an_output_onto_their_own_input(tmp_path):
     run = _marked(tmp_path / "ws")
-    done = _run_command("agents.evaluate", str(run), "planner", "--out", str(run), "--force")
+    done = _run_command("agents.evaluation.evaluate", str(run), "planner", "--out", str(run), "--force")
     assert done.returncode == 2 and "lies inside the input" in done.stderr
     assert done.stderr.count("\n") == 1
-    done = _run_command("agents.train_cli", "--task", "bounce", "--algo", "ppo", "--warm-start",
+    done = _run_command("agents.training.train_cli", "--task", "bounce", "--algo", "ppo", "--warm-start",
                         str(run), "--out", str(run), "--force")
     assert done.returncode == 2  # (this one is not a run folder: refused for that first)
     assert (run / "data.txt").read_text() == "keep me"
@@ -203,10 +203,10 @@ def test_bench_plan_refuses_a_long_climb_beyond_memory_before_timing_anything(mo
 #: Every console script -> its module (pyproject.toml's [project.scripts]).
 COMMANDS = {"parkour-plan": "planners.cli", "parkour-paper": "planners.paper",
             "parkour-bench-plan": "planners.bench", "parkour-bench-env": "parkour_gym.bench",
-            "parkour-train": "agents.train_cli", "parkour-eval": "agents.evaluate",
-            "parkour-compare": "agents.compare", "parkour-imitate": "agents.imitation",
-            "parkour-dataset": "agents.datasets", "parkour-tune": "agents.tune",
-            "parkour-bench-train": "agents.bench_train"}
+            "parkour-train": "agents.training.train_cli", "parkour-eval": "agents.evaluation.evaluate",
+            "parkour-compare": "agents.evaluation.compare", "parkour-imitate": "agents.data.imitation",
+            "parkour-dataset": "agents.data.datasets", "parkour-tune": "agents.training.tune",
+            "parkour-bench-train": "agents.training.bench_train"}
 
 #: What --help must not wait for (each costs from 0.3 s to several seconds to import).
 HEAVY = ("torch", "stable_baselines3", "sympy", "numba", "scipy.optimize", "matplotlib", "minari",
@@ -268,7 +268,7 @@ def test_help_imports_nothing_heavy(prog):
 
 @pytest.mark.parametrize("text", ['{"meta": {"tasks": ["bou', "[]", '{"meta": 1, "episodes": []}', ""])
 def test_a_truncated_or_foreign_comparison_unit_names_its_file(tmp_path, text):
-    from agents.compare import read_unit
+    from agents.evaluation.compare import read_unit
 
     path = tmp_path / "bounce__planner__nominal.json"
     path.write_text(text)

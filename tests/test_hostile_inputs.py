@@ -130,7 +130,7 @@ def silent_server():
 
 def test_parkour_tune_against_a_silent_storage_fails_in_one_line(silent_server, tmp_path,
                                                                  monkeypatch, capsys):
-    from agents import tune
+    from agents.training import tune
 
     monkeypatch.setenv("PARKOUR_GYM_STORAGE_CONNECT_TIMEOUT", "2")
     start = time.perf_counter()
@@ -147,7 +147,7 @@ def test_parkour_tune_against_a_silent_storage_fails_in_one_line(silent_server, 
 
 
 def test_storage_timeouts_are_documented_defaults_and_overridable(monkeypatch):
-    from agents import tune
+    from agents.training import tune
 
     assert tune.storage_timeouts() == (tune.CONNECT_TIMEOUT, tune.STATEMENT_TIMEOUT)
     monkeypatch.setenv("PARKOUR_GYM_STORAGE_STATEMENT_TIMEOUT", "5")
@@ -266,7 +266,7 @@ def test_an_evaluation_history_of_the_wrong_shape_is_named(tmp_path, arrays, mes
 
 
 class _Buffer:
-    """The arrays of an SB3 replay buffer that :func:`agents.runs.load_replay_buffer` fills."""
+    """The arrays of an SB3 replay buffer that :func:`agents.common.run_folder.load_replay_buffer` fills."""
 
     def __init__(self, size=4):
         self.buffer_size, self.pos, self.full = size, 0, False
@@ -313,7 +313,7 @@ def test_vector_env_seeds_must_be_non_negative_integers(seed):
 
 @pytest.mark.parametrize("key, value", [("n_steps", 10**9), ("buffer_size", 10**12)])
 def test_sb3_arguments_it_would_allocate_at_once_are_bounded_first(key, value):
-    from agents.hyperparameters import check_sb3_kwargs
+    from agents.training.hyperparameters import check_sb3_kwargs
 
     algo = "ppo" if key == "n_steps" else "sac"
     with pytest.raises(ValueError, match=rf"{key} must be in \[1, \d+\], got {value}"):
@@ -321,7 +321,7 @@ def test_sb3_arguments_it_would_allocate_at_once_are_bounded_first(key, value):
 
 
 def test_an_alias_bomb_in_a_search_space_is_one_line(tmp_path):
-    from agents.tune import load_search_space
+    from agents.training.tune import load_search_space
 
     path = tmp_path / "space.yml"
     path.write_text(ALIAS_BOMB)
@@ -333,7 +333,7 @@ def test_an_alias_bomb_in_a_search_space_is_one_line(tmp_path):
 @pytest.mark.parametrize("text, message", [("{not json", "not valid JSON"),
                                            ("[1, 2]", "expected a JSON object of settings")])
 def test_a_corrupt_tune_json_is_named_in_one_line(tmp_path, text, message):
-    from agents.tune import FOLDER_KIND, SETTINGS_FILE, check_folder, make_folder
+    from agents.training.tune import FOLDER_KIND, SETTINGS_FILE, check_folder, make_folder
 
     out = make_folder(tmp_path / "tune", FOLDER_KIND, SETTINGS_FILE, {"task": "bounce"})
     (out / SETTINGS_FILE).write_text(text)

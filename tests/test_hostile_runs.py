@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 
 from agents.common import run_folder
-from agents.train import TrainConfig, TrainingDiverged, train
+from agents.training.train import TrainConfig, TrainingDiverged, train
 from parkour_gym import files
 
 
@@ -43,7 +43,7 @@ def _tiny(out: Path, algo: str, **overrides) -> TrainConfig:
 
 
 def test_resume_without_the_replay_buffer_is_refused_in_one_line(tmp_path, capsys):
-    from agents.train_cli import main
+    from agents.training.train_cli import main
 
     folder = train(_tiny(tmp_path / "sac", "sac", timesteps=32))
     assert (folder / run_folder.REPLAY_BUFFER_FILE).is_file()  # every saved off-policy run has one
@@ -79,7 +79,7 @@ def test_verbose_training_still_prints_sb3s_table(tmp_path, monkeypatch, capsys)
 
 
 def test_a_diverging_run_is_saved_marked_diverged_and_exits_2(tmp_path, capsys):
-    from agents.train_cli import main
+    from agents.training.train_cli import main
 
     out = tmp_path / "div"
     err = _one_line_error(capsys, main, [
@@ -105,8 +105,8 @@ def test_train_raises_training_diverged(tmp_path):
 
 @pytest.mark.parametrize("count", ["10000000000000", "1000001"])
 def test_eval_refuses_an_episode_count_beyond_the_cap(tmp_path, capsys, count):
-    from agents.episodes import MAX_EPISODES
-    from agents.evaluate import main
+    from agents.evaluation.episodes import MAX_EPISODES
+    from agents.evaluation.evaluate import main
 
     out = tmp_path / "eval"
     err = _one_line_error(capsys, main, ["planner", "--tasks", "bounce", "--n-episodes", count,
@@ -116,16 +116,16 @@ def test_eval_refuses_an_episode_count_beyond_the_cap(tmp_path, capsys, count):
 
 
 def test_eval_accepts_the_cap_itself_as_a_count():
-    from agents.episodes import MAX_EPISODES
-    from agents.evaluate import build_parser
+    from agents.evaluation.episodes import MAX_EPISODES
+    from agents.evaluation.evaluate import build_parser
 
     assert build_parser().parse_args(["planner", "--n-episodes", str(MAX_EPISODES),
                                       "--out", "x"]).n_episodes == MAX_EPISODES
 
 
 def test_dataset_refuses_an_episode_count_beyond_the_cap(tmp_path, capsys, monkeypatch):
-    from agents.datasets import main
-    from agents.episodes import MAX_EPISODES
+    from agents.data.datasets import main
+    from agents.evaluation.episodes import MAX_EPISODES
 
     monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path / "ds"))
     err = _one_line_error(capsys, main, ["--env", "ParkourBot-Bounce-v1", "--policy", "random",
@@ -170,7 +170,7 @@ def test_a_dangling_link_as_out_is_refused(tmp_path):
 
 
 def test_eval_refuses_a_looping_or_overlong_out_in_one_line(tmp_path, capsys):
-    from agents.evaluate import main
+    from agents.evaluation.evaluate import main
 
     for out, why in ((_loop(tmp_path), "loop"), (tmp_path / ("y" * 300), "longer than")):
         err = _one_line_error(capsys, main, ["planner", "--tasks", "bounce", "--n-episodes", "1",
@@ -188,7 +188,7 @@ def _dataset_argv() -> list[str]:
 
 def _flown(monkeypatch) -> list:
     """Make flying an episode a recorded failure of the test."""
-    from agents import datasets
+    from agents.data import datasets
 
     flown = []
     monkeypatch.setattr(datasets, "collect", lambda *a, **k: flown.append(a) or pytest.fail("flew"))
@@ -197,7 +197,7 @@ def _flown(monkeypatch) -> list:
 
 @pytest.mark.parametrize("where", ["file", "under-file", "proc", "proc-sub", "empty", "blank", "loop"])
 def test_dataset_refuses_an_unwritable_datasets_path_before_flying(tmp_path, capsys, monkeypatch, where):
-    from agents.datasets import main
+    from agents.data.datasets import main
 
     (tmp_path / "afile").write_text("x")
     value = {"file": str(tmp_path / "afile"), "under-file": str(tmp_path / "afile" / "ds"),
@@ -211,7 +211,7 @@ def test_dataset_refuses_an_unwritable_datasets_path_before_flying(tmp_path, cap
 
 
 def test_dataset_refuses_a_read_only_datasets_path(tmp_path, capsys, monkeypatch):
-    from agents.datasets import main
+    from agents.data.datasets import main
 
     monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path / "ro"))
     (tmp_path / "ro").mkdir()
@@ -227,7 +227,7 @@ def test_dataset_refuses_a_read_only_datasets_path(tmp_path, capsys, monkeypatch
 
 @pytest.mark.skipif(os.geteuid() == 0, reason="root writes in a chmod 555 folder")
 def test_dataset_refuses_a_chmod_read_only_datasets_path(tmp_path, capsys, monkeypatch):
-    from agents.datasets import main
+    from agents.data.datasets import main
 
     (tmp_path / "ro").mkdir()
     (tmp_path / "ro").chmod(0o555)
@@ -240,7 +240,7 @@ def test_dataset_refuses_a_chmod_read_only_datasets_path(tmp_path, capsys, monke
 
 
 def test_a_writable_datasets_path_passes_the_check(tmp_path, monkeypatch):
-    from agents.datasets import check_datasets_root
+    from agents.data.datasets import check_datasets_root
 
     monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path / "new" / "ds"))
     assert check_datasets_root() == tmp_path / "new" / "ds"

@@ -135,10 +135,10 @@ def test_a_folder_holding_only_a_lock_counts_as_empty(tmp_path):
 
 
 @pytest.mark.parametrize("command", [
-    ("agents.train_cli", *TINY, "--timesteps", "64", "--out", "{held}", "--force"),
-    ("agents.train_cli", "--resume", "{held}"),
-    ("agents.evaluate", "planner", "--out", "{held}", "--force", "--quiet"),
-    ("agents.compare", "--tasks", "bounce", "--timesteps", "64", "--out", "{held}", "--force"),
+    ("agents.training.train_cli", *TINY, "--timesteps", "64", "--out", "{held}", "--force"),
+    ("agents.training.train_cli", "--resume", "{held}"),
+    ("agents.evaluation.evaluate", "planner", "--out", "{held}", "--force", "--quiet"),
+    ("agents.evaluation.compare", "--tasks", "bounce", "--timesteps", "64", "--out", "{held}", "--force"),
 ], ids=["train-force", "train-resume", "eval", "compare"])
 def test_commands_refuse_a_folder_another_process_writes(holder, command):
     folder, proc = holder
@@ -148,7 +148,7 @@ def test_commands_refuse_a_folder_another_process_writes(holder, command):
 
 def test_a_second_dataset_writer_of_one_id_is_refused(tmp_path, monkeypatch):
     pytest.importorskip("minari")
-    from agents import datasets
+    from agents.data import datasets
 
     root = tmp_path / "minari" / "datasets"
     monkeypatch.setenv("MINARI_DATASETS_PATH", str(root))
@@ -170,11 +170,11 @@ def test_a_second_dataset_writer_of_one_id_is_refused(tmp_path, monkeypatch):
 @pytest.mark.slow
 def test_two_ctrl_c_50_ms_apart_save_the_run_and_resume_continues(tmp_path):
     out = tmp_path / "run"
-    proc = start("agents.train_cli", *TINY, "--timesteps", "1000000", "--eval-freq", "64",
+    proc = start("agents.training.train_cli", *TINY, "--timesteps", "1000000", "--eval-freq", "64",
                  "--n-eval-episodes", "50", "--checkpoint-every", "1", "--out", str(out))
     wait_for(lambda: summary(out).get("status") == "checkpoint", proc, what="a checkpoint")
     # a second training process on the same folder is refused while this one runs
-    one_line_error(run("agents.train_cli", "--resume", str(out)), f"pid {proc.pid}")
+    one_line_error(run("agents.training.train_cli", "--resume", str(out)), f"pid {proc.pid}")
     proc.send_signal(signal.SIGINT)
     time.sleep(0.05)
     proc.send_signal(signal.SIGINT)
@@ -184,7 +184,8 @@ def test_two_ctrl_c_50_ms_apart_save_the_run_and_resume_continues(tmp_path):
     saved = summary(out)
     assert saved["status"] == "interrupted" and 0 < saved["env_steps"] < 1000000
     assert not (out / LOCK_FILE).exists()
-    done = run("agents.train_cli", "--resume", str(out), "--timesteps", str(saved["env_steps"] + 128))
+    done = run("agents.training.train_cli", "--resume", str(out),
+               "--timesteps", str(saved["env_steps"] + 128))
     assert done.returncode == 0, done.stderr
     assert summary(out)["status"] == "complete"
     steps = evaluations(out)
@@ -194,7 +195,7 @@ def test_two_ctrl_c_50_ms_apart_save_the_run_and_resume_continues(tmp_path):
 @pytest.mark.slow
 def test_two_sigterms_during_checkpoints_exit_143_with_the_run_saved(tmp_path):
     out = tmp_path / "run"
-    proc = start("agents.train_cli", *TINY, "--timesteps", "1000000", "--eval-freq", "64",
+    proc = start("agents.training.train_cli", *TINY, "--timesteps", "1000000", "--eval-freq", "64",
                  "--n-eval-episodes", "1", "--checkpoint-every", "1", "--out", str(out))
     wait_for(lambda: summary(out).get("status") == "checkpoint", proc, what="a checkpoint")
     proc.send_signal(signal.SIGTERM)
@@ -213,7 +214,7 @@ def test_two_sigterms_during_checkpoints_exit_143_with_the_run_saved(tmp_path):
 def test_sigterm_in_the_final_evaluation_stops_and_resume_finishes_it(tmp_path):
     out = tmp_path / "run"
     # the periodic evaluation at the last step is a checkpoint; the final evaluation follows
-    proc = start("agents.train_cli", *TINY, "--timesteps", "64", "--eval-freq", "64",
+    proc = start("agents.training.train_cli", *TINY, "--timesteps", "64", "--eval-freq", "64",
                  "--n-eval-episodes", "400", "--checkpoint-every", "1", "--out", str(out))
     wait_for(lambda: summary(out).get("env_steps") == 64, proc, what="the last checkpoint")
     proc.send_signal(signal.SIGTERM)
@@ -221,7 +222,7 @@ def test_sigterm_in_the_final_evaluation_stops_and_resume_finishes_it(tmp_path):
     assert proc.returncode == 143, stderr
     assert "Traceback" not in stderr, stderr
     assert summary(out)["status"] == "interrupted" and summary(out)["env_steps"] == 64
-    done = run("agents.train_cli", "--resume", str(out))  # the same timesteps: the final evaluation
+    done = run("agents.training.train_cli", "--resume", str(out))  # the same timesteps: the final evaluation
     assert done.returncode == 0, done.stderr
     assert summary(out)["status"] == "complete"
     assert evaluations(out).tolist() == [64]
@@ -230,7 +231,7 @@ def test_sigterm_in_the_final_evaluation_stops_and_resume_finishes_it(tmp_path):
 @pytest.mark.slow
 def test_sigkill_between_checkpoints_then_resume_repeats_no_evaluation_timestep(tmp_path):
     out = tmp_path / "run"
-    proc = start("agents.train_cli", *TINY, "--timesteps", "1000000", "--eval-freq", "64",
+    proc = start("agents.training.train_cli", *TINY, "--timesteps", "1000000", "--eval-freq", "64",
                  "--n-eval-episodes", "20", "--checkpoint-every", "3", "--out", str(out))
 
     def evaluated_past_checkpoint():
@@ -244,7 +245,7 @@ def test_sigkill_between_checkpoints_then_resume_repeats_no_evaluation_timestep(
     proc.wait()
     done_steps = summary(out)["env_steps"]
     assert evaluations(out)[-1] > done_steps  # recorded after the checkpoint the run resumes from
-    done = run("agents.train_cli", "--resume", str(out), "--timesteps", str(done_steps + 256))
+    done = run("agents.training.train_cli", "--resume", str(out), "--timesteps", str(done_steps + 256))
     assert done.returncode == 0, done.stderr  # the dead process's lock is taken over
     steps = evaluations(out).tolist()
     assert len(steps) == len(set(steps)) and steps == sorted(steps), steps
@@ -258,7 +259,7 @@ def test_eval_sigint_keeps_the_batches_done_and_the_same_command_resumes(tmp_pat
     out = tmp_path / "eval"
     args = ("planner", "mpc", "--tasks", "bounce", "--n-episodes", "30", "--out", str(out),
             "--no-figures", "--quiet")
-    proc = start("agents.evaluate", *args)
+    proc = start("agents.evaluation.evaluate", *args)
     wait_for(lambda: len(list((out / "partial").glob("batch-*.json"))) >= 2, proc,
              what="two finished batches")
     proc.send_signal(signal.SIGINT)
@@ -269,7 +270,7 @@ def test_eval_sigint_keeps_the_batches_done_and_the_same_command_resumes(tmp_pat
     assert stderr.count("\n") == 1 and "re-run the same command" in stderr, stderr
     kept = [json.loads(p.read_text()) for p in sorted((out / "partial").glob("batch-*.json"))]
     assert kept and not (out / "evaluation.json").exists()
-    done = run("agents.evaluate", *args[:-1])
+    done = run("agents.evaluation.evaluate", *args[:-1])
     assert done.returncode == 0, done.stderr
     assert f"{len(kept)} batches kept" in done.stderr
     results = json.loads((out / "evaluation.json").read_text())
@@ -283,7 +284,7 @@ def test_eval_sigint_keeps_the_batches_done_and_the_same_command_resumes(tmp_pat
 
 
 def _dataset_command(root: Path, *extra: str):
-    args = ("agents.datasets", "--env", "ParkourBot-Climb-v1", "--policy", "mpc", "--episodes",
+    args = ("agents.data.datasets", "--env", "ParkourBot-Climb-v1", "--policy", "mpc", "--episodes",
             "40", "--dataset-id", "tests/climb-v0", "--condition", "start", "--quiet", *extra)
     env = {**ENV, "MINARI_DATASETS_PATH": str(root)}
     return [sys.executable, "-m", *args], env
@@ -294,7 +295,7 @@ def _dataset_command(root: Path, *extra: str):
 def test_an_interrupted_dataset_keeps_its_episodes_and_the_same_command_resumes(tmp_path, how,
                                                                                 monkeypatch):
     pytest.importorskip("minari")
-    from agents import datasets
+    from agents.data import datasets
 
     root = tmp_path / "minari" / "datasets"
     command, env = _dataset_command(root)

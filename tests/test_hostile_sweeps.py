@@ -104,7 +104,7 @@ def tune_log(out: Path) -> str:
 ])
 def test_compare_refuses_a_duplicate_before_any_folder(tmp_path, args, needle):
     out = tmp_path / "out"
-    one_line_error(run("agents.compare", "--quick", *args, "--out", str(out), timeout=120), needle)
+    one_line_error(run("agents.evaluation.compare", "--quick", *args, "--out", str(out), timeout=120), needle)
     assert not out.exists()
 
 
@@ -119,7 +119,8 @@ def test_tune_refuses_an_out_another_process_writes(tmp_path):
     holder = hold(folder, "holder")
     try:
         for extra in ([], ["--force"]):
-            done = run("agents.tune", *TUNE, "--trials", "1", "--out", str(folder), *extra, timeout=120)
+            done = run("agents.training.tune", *TUNE, "--trials", "1", "--out", str(folder), *extra,
+                       timeout=120)
             one_line_error(done, f"pid {holder.pid}")
     finally:
         holder.kill()
@@ -131,12 +132,12 @@ def test_tune_refuses_an_out_another_process_writes(tmp_path):
 def test_tune_sigterm_in_a_trial_fails_it_and_the_same_command_runs_it_again(tmp_path):
     out = tmp_path / "study"
     args = (*TUNE, "--trials", "1", "--out", str(out))
-    proc = start("agents.tune", *args)
+    proc = start("agents.training.tune", *args)
     wait_for(lambda: "trial 0: " in tune_log(out), proc, what="the first trial")
     # the worker holds its folder's lock: another command's --force onto it is refused
     lock = (out / LOCK_FILE).read_text().split()
     assert lock == [str(proc.pid), "parkour-tune"]
-    refused = run("agents.train_cli", "--task", "bounce", "--algo", "sac", "--timesteps", "64",
+    refused = run("agents.training.train_cli", "--task", "bounce", "--algo", "sac", "--timesteps", "64",
                   "--out", str(out), "--force", timeout=120)
     one_line_error(refused, f"pid {proc.pid}")
     time.sleep(0.5)
@@ -152,7 +153,7 @@ def test_tune_sigterm_in_a_trial_fails_it_and_the_same_command_runs_it_again(tmp
     failed = trials(out)[0]
     assert failed.user_attrs["interrupted"] == "SIGTERM" and "error" not in failed.user_attrs
 
-    done = run("agents.tune", *args)
+    done = run("agents.training.tune", *args)
     assert done.returncode == 0, done.stderr
     assert "Traceback" not in done.stderr
     again = trials(out)
@@ -165,7 +166,7 @@ def test_tune_sigterm_in_a_trial_fails_it_and_the_same_command_runs_it_again(tmp
 def test_tune_sigint_keeps_the_finished_trials_and_resumes_the_missing_ones(tmp_path):
     out = tmp_path / "study"
     args = (*TUNE, "--trials", "2", "--baseline", "--out", str(out))
-    proc = start("agents.tune", *args)
+    proc = start("agents.training.tune", *args)
     wait_for(lambda: "trial 1: " in tune_log(out), proc, seconds=300, what="the second trial")
     proc.send_signal(signal.SIGINT)
     _, stderr = proc.communicate(timeout=120)
@@ -175,7 +176,7 @@ def test_tune_sigint_keeps_the_finished_trials_and_resumes_the_missing_ones(tmp_
     assert [t.state.name for t in first] == ["COMPLETE", "FAIL", "WAITING"]
     assert first[0].user_attrs.get("baseline") and not (out / "best.json").exists()
 
-    done = run("agents.tune", *args)
+    done = run("agents.training.tune", *args)
     assert done.returncode == 0, done.stderr
     assert "study bounce-sac: 2 complete, 1 fail" in done.stdout
     again = trials(out)
@@ -189,7 +190,7 @@ def test_tune_sigint_keeps_the_finished_trials_and_resumes_the_missing_ones(tmp_
     for prog, code in (("parkour-tune", 0), ("holder", 2)):
         proc = hold(out, prog)
         try:
-            joined = run("agents.tune", *args)
+            joined = run("agents.training.tune", *args)
         finally:
             proc.kill()
             proc.wait()
@@ -207,7 +208,7 @@ def test_tune_sigint_keeps_the_finished_trials_and_resumes_the_missing_ones(tmp_
 def test_compare_signal_in_the_evaluation_units_keeps_them_and_resumes(tmp_path, sig):
     out = tmp_path / "compare"
     args = (*EVAL_ONLY, "--n-episodes", "10", "--out", str(out))
-    proc = start("agents.compare", *args)
+    proc = start("agents.evaluation.compare", *args)
     units = out / "units"
     wait_for(lambda: len(unit_files(units)) >= 2, proc, what="two evaluation units")
     proc.send_signal(sig)
@@ -223,7 +224,7 @@ def test_compare_signal_in_the_evaluation_units_keeps_them_and_resumes(tmp_path,
     for path in unit_files(units):
         json.loads(path.read_text())  # every kept unit whole
 
-    done = run("agents.compare", *args)
+    done = run("agents.evaluation.compare", *args)
     assert done.returncode == 0, done.stderr
     assert done.stderr.count("kept evaluate/bounce/") == len(kept)
     assert {p.name: p.stat().st_mtime_ns for p in unit_files(units) if p.name in kept} == kept

@@ -14,9 +14,9 @@ from shipped import TASK_IDS
 from stable_baselines3 import PPO
 
 from agents.common import envs, models, run_folder
-from agents.episodes import condition_options, run_episode
-from agents.imitation import behaviour_cloning, collect_demonstrations, dagger, make_learner
-from agents.planner_policy import PlannerPolicy
+from agents.data.imitation import behaviour_cloning, collect_demonstrations, dagger, make_learner
+from agents.evaluation.episodes import condition_options, run_episode
+from agents.evaluation.planner_policy import PlannerPolicy
 
 torch.set_num_threads(1)
 
@@ -130,7 +130,7 @@ def test_the_clone_saves_loads_and_continues_training_as_ppo(clone, tmp_path):
 def test_cli_writes_a_run_folder_that_loads_like_any_run(tmp_path):
     out = tmp_path / "run"
     proc = subprocess.run(
-        [sys.executable, "-m", "agents.imitation", "--task", "climb", "--algo", "dagger",
+        [sys.executable, "-m", "agents.data.imitation", "--task", "climb", "--algo", "dagger",
          "--episodes", "4", "--iterations", "2", "--gradient-steps", "100", "--seed", "0",
          "--log-std", "-4", "--out", str(out)],
         capture_output=True, text=True, timeout=120,
@@ -144,7 +144,7 @@ def test_cli_writes_a_run_folder_that_loads_like_any_run(tmp_path):
     assert config["n_envs"] == 8 and config["model"]["policy"] == "MlpPolicy"
     assert config["imitation"]["log_std"] == -4.0
     assert torch.all(model.policy.log_std == -4.0)
-    again = subprocess.run([sys.executable, "-m", "agents.imitation", "--out", str(out)],
+    again = subprocess.run([sys.executable, "-m", "agents.data.imitation", "--out", str(out)],
                            capture_output=True, text=True, timeout=120)
     assert again.returncode != 0 and "already exists" in again.stderr
     assert "Traceback" not in again.stderr
@@ -157,7 +157,7 @@ def test_cli_writes_a_run_folder_that_loads_like_any_run(tmp_path):
 ])
 def test_cli_names_bad_input_and_leaves_no_folder(tmp_path, args, message):
     out = tmp_path / "run"
-    proc = subprocess.run([sys.executable, "-m", "agents.imitation", *args, "--out", str(out)],
+    proc = subprocess.run([sys.executable, "-m", "agents.data.imitation", *args, "--out", str(out)],
                           capture_output=True, text=True, timeout=120)
     assert proc.returncode == 2 and message in proc.stderr and "Traceback" not in proc.stderr
     assert not out.exists()
@@ -178,7 +178,7 @@ def climb_dataset(tmp_path, monkeypatch):
     """A small Minari dataset of the receding-horizon planner on climb (40 episodes from starts
     perturbed as behaviour cloning's, ``parkour-dataset``'s ``start`` condition)."""
     pytest.importorskip("minari")
-    from agents import datasets
+    from agents.data import datasets
 
     monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path / "minari"))
     collection = datasets.collect("ParkourBot-Climb-v1", "mpc", 40, "start", seed=0)
@@ -186,7 +186,7 @@ def climb_dataset(tmp_path, monkeypatch):
 
 
 def test_behaviour_cloning_from_a_minari_dataset_comes_near_the_expert_on_climb(climb_dataset):
-    from agents.imitation import bc_from_dataset, demonstrations_from_dataset
+    from agents.data.imitation import bc_from_dataset, demonstrations_from_dataset
 
     env = envs.make_env("climb")
     data = demonstrations_from_dataset("parkourbot/climb/mpc-v0", env, gamma=1.0)
@@ -208,7 +208,7 @@ def test_behaviour_cloning_from_a_minari_dataset_comes_near_the_expert_on_climb(
 
 def test_cli_clones_a_dataset_into_a_run_folder(climb_dataset, tmp_path):
     out = tmp_path / "run"
-    command = [sys.executable, "-m", "agents.imitation", "--dataset", "parkourbot/climb/mpc-v0",
+    command = [sys.executable, "-m", "agents.data.imitation", "--dataset", "parkourbot/climb/mpc-v0",
                "--gradient-steps", "50", "--out", str(out)]
     proc = subprocess.run(command, capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr
@@ -221,7 +221,7 @@ def test_cli_clones_a_dataset_into_a_run_folder(climb_dataset, tmp_path):
                           (["--dataset", "parkourbot/climb/mpc-v0", "--algo", "dagger"], "bc only"),
                           (["--dataset", "parkourbot/climb/mpc-v0", "--task", "bounce"],
                            "is of task climb")):
-        bad = subprocess.run([sys.executable, "-m", "agents.imitation", *args, "--out",
+        bad = subprocess.run([sys.executable, "-m", "agents.data.imitation", *args, "--out",
                               str(tmp_path / "bad")], capture_output=True, text=True, timeout=120)
         assert bad.returncode == 2 and message in bad.stderr and "Traceback" not in bad.stderr
         assert not (tmp_path / "bad").exists()

@@ -1,4 +1,4 @@
-"""The JAX PPO backend (agents/jax_ppo.py): seeds, the SB3 network it mirrors, the run folders."""
+"""The JAX PPO backend (agents/training/jax_ppo.py): seeds, the SB3 network it mirrors, the run folders."""
 
 from __future__ import annotations
 
@@ -12,10 +12,10 @@ pytest.importorskip("optax")
 pytest.importorskip("stable_baselines3")
 jax.config.update("jax_enable_x64", True)
 
-from agents import jax_ppo  # noqa: E402
 from agents.common import models, run_folder  # noqa: E402
-from agents.train import TrainConfig, resolve  # noqa: E402
-from agents.train_cli import main as train_main  # noqa: E402
+from agents.training import jax_ppo  # noqa: E402
+from agents.training.train import TrainConfig, resolve  # noqa: E402
+from agents.training.train_cli import main as train_main  # noqa: E402
 
 
 def test_seeds_are_ranges_or_lists():
@@ -94,7 +94,7 @@ def test_jax_seeds_write_sb3_run_folders_that_parkour_eval_reads(tmp_path):
     out = tmp_path / "seeds"
     # In a process of its own, as a user runs it (a test worker's earlier work stays out of it);
     # three seeds on two CPU devices: the second device's padding seed is dropped.
-    done = subprocess.run([sys.executable, "-m", "agents.train_cli", "--task", "bounce", "--backend",
+    done = subprocess.run([sys.executable, "-m", "agents.training.train_cli", "--task", "bounce", "--backend",
                            "jax", "--seeds", "0", "1", "2", "--timesteps", "1024", "--out", str(out),
                            "--n-eval-episodes", "1"], capture_output=True, text=True, timeout=900,
                           env={**os.environ, JAX_DEVICES_VARIABLE: "2"})
@@ -117,7 +117,7 @@ def test_jax_seeds_write_sb3_run_folders_that_parkour_eval_reads(tmp_path):
         assert config["backend"] == "jax"
         costs.append(summary["final_eval_cost"])
     assert len(set(costs)) == 3  # the seeds differ
-    from agents.evaluate import main as eval_main
+    from agents.evaluation.evaluate import main as eval_main
 
     eval_out = tmp_path / "eval"
     eval_main([str(out / "seed-0"), "--conditions", "nominal", "--out", str(eval_out),

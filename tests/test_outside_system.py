@@ -95,7 +95,7 @@ def test_a_task_without_a_threshold_succeeds_within_twice_its_optimal_cost():
     import dataclasses
 
     import planners
-    from agents.episodes import MIN_SUCCESS_THRESHOLD, success_threshold
+    from agents.evaluation.episodes import MIN_SUCCESS_THRESHOLD, success_threshold
     from parkour_gym.tasks import make_task, task_entry
 
     # the first impact cannot come before the drop's 0.45 s: J* > 0
@@ -140,7 +140,7 @@ def test_an_unknown_task_names_the_known_ones_and_the_import_option(name, tmp_pa
 
 
 def test_an_unknown_env_id_names_the_import_option(tmp_path):
-    from agents.datasets import DatasetError, check_env_id
+    from agents.data.datasets import DatasetError, check_env_id
     from parkour_gym.tasks import env_task
 
     for check, error in ((env_task, ValueError), (check_env_id, DatasetError)):

@@ -106,7 +106,9 @@ def test_juggle_walk_takes_controls_for_every_n(n):
 def test_every_command_takes_a_negative_number_as_a_value():
     """No option of any command looks like a negative number, so argparse gives every value
     that starts with one (``-1``, ``-.5``, ``-1e-3``, ``-0.1,0.5``) to its option."""
-    from agents import compare, datasets, evaluate, train_cli, tune
+    from agents.data import datasets
+    from agents.evaluation import compare, evaluate
+    from agents.training import train_cli, tune
     from parkour_gym.cli import NEGATIVE_NUMBER, ArgumentParser
     from planners import bench
     from planners.cli import build_parser

@@ -13,8 +13,8 @@ from shipped import TASK_IDS
 
 import parkour_gym  # noqa: F401  (registers the environments)
 from agents.common import envs
-from agents.episodes import condition_options, resimulate, run_episode
-from agents.planner_policy import PlannerPolicy, action_for_controls
+from agents.evaluation.episodes import condition_options, resimulate, run_episode
+from agents.evaluation.planner_policy import PlannerPolicy, action_for_controls
 from parkour_gym.tasks import task_entry
 from planners import plan
 

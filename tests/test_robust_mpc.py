@@ -16,8 +16,8 @@ from hypothesis import strategies as st
 from shipped import TASK_IDS
 
 from agents.common import envs
-from agents.episodes import condition_options, run_episode
-from agents.planner_policy import POLICY_NAMES, PlannerPolicy
+from agents.evaluation.episodes import condition_options, run_episode
+from agents.evaluation.planner_policy import POLICY_NAMES, PlannerPolicy
 from parkour_gym.tasks import make_task
 from planners import plan
 from planners.robust import ScenarioProblem, margin_draws, noisy_twin, recourse_draws, robust_plan
@@ -209,9 +209,9 @@ def test_bad_arguments_are_refused_before_any_solve(climb_env):
 
 
 def test_parkour_eval_loads_robust_mpc_by_name():
-    """``parkour-eval robust-mpc`` (:func:`agents.episodes.load_policies` picks planner names from
+    """``parkour-eval robust-mpc`` (:func:`agents.evaluation.episodes.load_policies` picks planner names from
     ``POLICY_NAMES``): evaluated beside mpc on the same seeded noisy episodes."""
-    from agents.episodes import evaluate, load_policies
+    from agents.evaluation.episodes import evaluate, load_policies
 
     policies = load_policies(["mpc", "robust-mpc"])
     assert [(p.name, p.kind) for p in policies] == [("mpc", "planner"), ("robust-mpc", "planner")]

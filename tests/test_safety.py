@@ -23,7 +23,7 @@ import yaml
 
 from agents.common import envs, models
 from agents.common import run_folder as run_files
-from agents.train import TrainConfig, train
+from agents.training.train import TrainConfig, train
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -221,7 +221,7 @@ def test_sigint_saves_and_resume_continues(tmp_path):
     out = tmp_path / "run"
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     proc = subprocess.Popen(
-        [sys.executable, "-m", "agents.train_cli", "--task", "bounce", "--algo", "sac",
+        [sys.executable, "-m", "agents.training.train_cli", "--task", "bounce", "--algo", "sac",
          "--timesteps", "100000",
          "--eval-freq", "100", "--n-eval-episodes", "1", "--n-envs", "1", "--checkpoint-every", "1",
          "--hyperparams", "learning_starts=50", "buffer_size=5000", "--out", str(out)],

@@ -1,11 +1,11 @@
-"""agents.stopping: a signal stops the block with Stopped even when the raise lands inside code
+"""agents.common.stopping: a signal stops the block with Stopped even when the raise lands inside code
 that turns it into another exception or swallows it (as numba's dispatcher does with a raise in
 its lazy unpickling callback: ``SystemError: ... returned a result with an exception set``)."""
 import signal
 
 import pytest
 
-from agents.stopping import Stopped, check_stop, stop_on_signals, stop_signal
+from agents.common.stopping import Stopped, check_stop, stop_on_signals, stop_signal
 
 
 @pytest.fixture(autouse=True)

@@ -18,20 +18,20 @@ import uuid
 import pytest
 
 from agents.common import run_folder
-from agents.compare import result_rows
+from agents.evaluation.compare import result_rows
 
 URL = os.environ.get("PARKOUR_GYM_TEST_POSTGRES")
 pytestmark = [pytest.mark.slow, pytest.mark.skipif(
     not URL, reason="PARKOUR_GYM_TEST_POSTGRES is not set (.ci/run starts a PostgreSQL server and sets it)")]
 
-TUNE = [sys.executable, "-m", "agents.tune", "--task", "bounce", "--algo", "sac", "--n-evaluations", "2",
-        "--n-eval-episodes", "1", "--pruner", "none", "--heartbeat", "1"]
+TUNE = [sys.executable, "-m", "agents.training.tune", "--task", "bounce", "--algo", "sac",
+        "--n-evaluations", "2", "--n-eval-episodes", "1", "--pruner", "none", "--heartbeat", "1"]
 
 
 def load_study(name: str):
     import optuna
 
-    from agents.tune import open_storage, storage_url
+    from agents.training.tune import open_storage, storage_url
 
     return optuna.load_study(study_name=name, storage=open_storage(storage_url(URL, None), 1))
 
@@ -99,11 +99,11 @@ QUICK = ["--quick", "--no-progress", "--tasks", "bounce", "--conditions", "nomin
 
 
 def test_two_compare_workers_give_one_worker_s_table(tmp_path):
-    one = subprocess.run([sys.executable, "-m", "agents.compare", *QUICK, "--out", str(tmp_path / "one")],
-                         capture_output=True, text=True, timeout=600)
+    one = subprocess.run([sys.executable, "-m", "agents.evaluation.compare", *QUICK,
+                          "--out", str(tmp_path / "one")], capture_output=True, text=True, timeout=600)
     assert one.returncode == 0, one.stderr
     out, study = tmp_path / "shared", f"grid-{uuid.uuid4().hex[:8]}"
-    args = [sys.executable, "-m", "agents.compare", *QUICK, "--storage", URL, "--study", study,
+    args = [sys.executable, "-m", "agents.evaluation.compare", *QUICK, "--storage", URL, "--study", study,
             "--heartbeat", "1", "--out", str(out)]
     first = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     while not (out / "grid.json").is_file():

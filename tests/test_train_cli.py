@@ -13,15 +13,15 @@ import pytest
 import yaml
 from shipped import TASK_IDS
 
-from agents import hyperparameters, train
 from agents.common import envs, models, run_folder
-from agents.episodes import evaluate, load_policies
-from agents.hyperparameters import load_hyperparams
-from agents.train_cli import main
+from agents.evaluation.episodes import evaluate, load_policies
+from agents.training import hyperparameters, train
+from agents.training.hyperparameters import load_hyperparams
+from agents.training.train_cli import main
 from parkour_gym.files import MARKER_FILE
 from parkour_gym.tasks import task_ids
 
-TRAIN = [sys.executable, "-m", "agents.train_cli", "--no-progress", "--n-eval-episodes", "1"]
+TRAIN = [sys.executable, "-m", "agents.training.train_cli", "--no-progress", "--n-eval-episodes", "1"]
 #: Off-policy algorithms start learning after 100 steps so a 300-step run does update.
 SMALL = {"ppo": ["n_steps=32", "batch_size=32"], "sac": ["learning_starts=100", "batch_size=32"],
          "td3": ["learning_starts=100", "batch_size=32"]}

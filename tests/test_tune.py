@@ -14,8 +14,8 @@ import stable_baselines3
 import yaml
 
 from agents.common import run_folder
-from agents.train import ALGOS, load_hyperparams, zoo_settings
-from agents.tune import (
+from agents.training.train import ALGOS, load_hyperparams, zoo_settings
+from agents.training.tune import (
     entry_params,
     load_search_space,
     overrides,
@@ -31,8 +31,8 @@ TINY = ["--timesteps", "300", "--n-evaluations", "2", "--n-eval-episodes", "1", 
 
 
 def tune(*args, timeout=300):
-    return subprocess.run([sys.executable, "-m", "agents.tune", *args], capture_output=True, text=True,
-                          timeout=timeout)
+    return subprocess.run([sys.executable, "-m", "agents.training.tune", *args], capture_output=True,
+                          text=True, timeout=timeout)
 
 
 @pytest.mark.parametrize("algo", ALGOS)
@@ -59,7 +59,7 @@ def test_dotted_keys_merge_into_the_entry():
 
 
 def test_train_command_round_trips_the_values(tmp_path):
-    from agents.train_cli import parse_key_values
+    from agents.training.train_cli import parse_key_values
 
     settings = {"task": "climb", "algo": "ppo", "timesteps": 1000, "n_evaluations": 4, "n_eval_episodes": 1,
                 "seed": 3}
@@ -118,7 +118,7 @@ def test_storage_urls(tmp_path):
     (["--n-startup-trials", "-1"], "--n-startup-trials must be >= 0, got -1"),
 ])
 def test_bad_arguments_are_refused_before_any_work(tmp_path, capsys, args, message):
-    from agents.tune import main
+    from agents.training.tune import main
 
     out = tmp_path / "out"
     with pytest.raises(SystemExit) as exit_info:
@@ -152,13 +152,13 @@ def test_tiny_study_writes_a_zoo_entry_and_plots(tmp_path):
     for name in ("optimization_history", "param_importances", "intermediate_values"):
         assert (out / f"{name}.png").stat().st_size > 1000
     # the entry as parkour-train --conf-file and RL Zoo read it
-    from agents.train import TrainConfig, train
+    from agents.training.train import TrainConfig, train
 
     run = train(TrainConfig(task="bounce", algo="sac", timesteps=200, conf_file=str(out / "sac.yml"),
                             out=str(tmp_path / "from-entry")))
     assert yaml.safe_load((run / run_folder.CONFIG_FILE).read_text())["hyperparameters"] == entry
     if importlib.util.find_spec("rl_zoo3") is not None:
-        from agents import zoo
+        from agents.training import zoo
 
         model, _ = zoo.check_entry("sac", "ParkourBot-Bounce-v0", conf_file=out / "sac.yml",
                                    log_folder=tmp_path / "zoo")

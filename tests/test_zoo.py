@@ -14,9 +14,9 @@ import shipped
 import yaml
 from shipped import TASK_IDS
 
-from agents import train, zoo
 from agents.common import envs
 from agents.common.wrappers import ActionModeWrapper, AgentActions
+from agents.training import train, zoo
 from parkour_gym.tasks import task_entry
 
 pytest.importorskip("rl_zoo3", reason="needs the zoo extra: pip install -e '.[zoo]'")
@@ -97,7 +97,7 @@ def test_rl_zoo_trains_off_policy_algos(tmp_path, algo):
 @pytest.mark.parametrize("env_id", ["ParkourBot-Climb-v0", "ParkourBot-Climb-v1", "Juggler-v0"])
 def test_the_zoo_chain_is_the_agents_env(env_id):
     """RL Zoo's env of an entry (``gym.make(env_id)`` and its ``env_wrapper``) steps exactly as
-    :func:`agents.runs.make_env` for the task: on ``-v0`` (the paper's angle) ``AgentActions``
+    :func:`agents.common.envs.make_env` for the task: on ``-v0`` (the paper's angle) ``AgentActions``
     converts from the leg angle toward the wall, so both see the same actions and rewards."""
     task = shipped.ENV_IDS[env_id]
     entry = train.load_hyperparams("ppo", env_id)

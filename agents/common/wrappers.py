@@ -3,8 +3,8 @@
 :class:`ScaleReward` (the training-only reward multiplier).
 
 Their real home is here; the RL Baselines3 Zoo files name them by the stable path
-``agents.runs.AgentActions`` and ``agents.runs.ScaleReward`` (:mod:`agents.runs`). Importing
-this module needs Gymnasium and NumPy only.
+``agents.runs.AgentActions`` and ``agents.runs.ScaleReward`` (:mod:`agents.runs`).
+Importing this module needs Gymnasium and NumPy only.
 """
 
 from __future__ import annotations

@@ -78,7 +78,7 @@ Hopper-Stones-v1: *default
 # The -v2 ids (actions in [-1, 1] across the feasible set of the coming impact, rewards of order
 # one) are made to learn with the clients' own defaults: their entries are SB3's defaults (what
 # RL Zoo's own `default` entry gives) at 200k steps, with the agents' action wrapper (on -v2's
-# Box(-1, 1) the identity) so that parkour-eval and agents.zoo's export rebuild the same chain.
+# Box(-1, 1) the identity) so that parkour-eval and agents.training.zoo's export rebuild the same chain.
 ParkourBot-Climb-v2: &v2
   n_timesteps: 200000
   policy: MlpPolicy

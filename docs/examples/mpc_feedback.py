@@ -17,8 +17,8 @@ import gymnasium as gym
 import numpy as np
 
 import parkour_gym  # noqa: F401  (registers the ids)
-from agents.planner_policy import PlannerPolicy
-from agents.runs import older_versions_quiet
+from agents.common.envs import older_versions_quiet
+from agents.evaluation.planner_policy import PlannerPolicy
 
 parser = argparse.ArgumentParser()
 parser.add_argument("--episodes", type=int, default=40)

@@ -2,7 +2,7 @@
 
     python docs/examples/replan_budget.py [--episodes 100] [--tasks climb bounce ...]
 
-For each task and noisy condition of the evaluation (``agents.episodes.condition_options``), the
+For each task and noisy condition of the evaluation (``agents.evaluation.episodes.condition_options``), the
 same seeded episodes (seeds ``0..episodes-1``) under ``mpc`` with every re-solve after an impact
 run to convergence (``replan_maxiter=None``), with the default budget (handing over to Newton
 after ``newton_after`` iterations as a plan does), and with the budget all Levenberg-Marquardt's
@@ -14,9 +14,9 @@ import argparse
 
 import numpy as np
 
-from agents import runs
-from agents.episodes import condition_options, run_episode
-from agents.planner_policy import DEFAULT_REPLAN_MAXITER, PlannerPolicy
+from agents.common import envs
+from agents.evaluation.episodes import condition_options, run_episode
+from agents.evaluation.planner_policy import DEFAULT_REPLAN_MAXITER, PlannerPolicy
 from planners import REGISTRY
 
 parser = argparse.ArgumentParser()
@@ -30,7 +30,7 @@ NEWTON_AFTER = REGISTRY["gauss-newton"].options["newton_after"].default
 print("| task | condition | replan_maxiter | mean J | median J | crashed | decision ms |")
 print("|---|---|---|---|---|---|---|")
 for task in args.tasks:
-    env = runs.make_env(task)
+    env = envs.make_env(task)
     for condition in args.conditions:
         options = condition_options(task, condition)
         for budget, newton in ((None, True), (DEFAULT_REPLAN_MAXITER, True),

@@ -179,7 +179,7 @@ class JugglerEnv(ImpactEnv):
       removed from `info`, kept as `env.unwrapped.last_failure_message`), and the tilt's float32
       bounds moved one float32 step inside `[-pi/6, pi/6]` (actions within 5e-8 of them clip
       to them). The dynamics, rewards and other defaults are unchanged, and the evaluation
-      records (`agents.episodes`) keep reason strings, so earlier results reproduce.
+      records (`agents.evaluation.episodes`) keep reason strings, so earlier results reproduce.
     * Fixed for every version: the impact puts the ball exactly at the paddle's height. It kept
       the flight's `p2(T)`, which is `h` only to rounding, so a ball that left the paddle moving
       down (the paddle moving down faster than the ball) failed its next flight when `p2(T)`

@@ -234,7 +234,7 @@ class ParkourBotEnv(ImpactEnv):
       stays the true `L_k`, and the evaluations divide the scale out: they report `J`). A crash
       is still possible where no action flies, beyond the one-impact lookahead, or from impact
       noise drawn after the action; how often, for a random policy and the planners, is
-      `python -m agents.crash_rates` (docs/crash-rates.md).
+      `python -m agents.evaluation.crash_rates` (docs/crash-rates.md).
       Per task: `reward_scale` 0.1 (climb), 0.05 (bounce), 0.5 (bounce-terminal), about 1 /
       the median J of a uniform random v2 policy; `penalty` 30, 30, 10 per impact not flown,
       about 1 / N of the worst random v2 episode's J. Observation `Box(shape=(11,))`: entries
@@ -251,7 +251,7 @@ class ParkourBotEnv(ImpactEnv):
       the float32 bounds of the action space moved one float32 step inside where float32
       rounded them out (`pi`: 3.1415927 -> 3.1415925; actions within 2e-7 of such a bound
       clip to it). The dynamics, rewards and other defaults are unchanged, and the evaluation
-      records (`agents.episodes`) keep reason strings, so earlier results reproduce.
+      records (`agents.evaluation.episodes`) keep reason strings, so earlier results reproduce.
     """
 
     default_task = "bounce"

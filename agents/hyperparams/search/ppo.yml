@@ -1,4 +1,4 @@
-# PPO's search space for parkour-tune (agents/tune.py), after RL Zoo's sample_ppo_params (format:
+# PPO's search space for parkour-tune (agents/training/tune.py), after RL Zoo's sample_ppo_params (format:
 # search/sac.yml). batch_size must divide n_steps x n_envs (8 envs in the entry): every pair
 # here does. learning_rate: constants or RL Zoo's linear decays lin_<value>.
 n_steps: {categorical: [32, 64, 128, 256]}

@@ -1,4 +1,4 @@
-# SAC's search space for parkour-tune (agents/tune.py), after RL Zoo's sample_sac_params: one key
+# SAC's search space for parkour-tune (agents/training/tune.py), after RL Zoo's sample_sac_params: one key
 # per hyperparameter of agents/hyperparams/sac.yml's entry (dotted: a key inside a mapping of the
 # entry; reward_scale: the ScaleReward wrapper's scale), each {float|int: [low, high], log: bool}
 # or {categorical: [choices] | {name: value}}. Every key not here keeps the entry's value (gamma

@@ -1,4 +1,4 @@
-# TD3's search space for parkour-tune (agents/tune.py), after RL Zoo's sample_td3_params (format:
+# TD3's search space for parkour-tune (agents/training/tune.py), after RL Zoo's sample_td3_params (format:
 # search/sac.yml). noise_std is the Gaussian exploration noise of noise_type normal (the entry's).
 learning_rate: {float: [1.0e-5, 3.0e-3], log: true}
 batch_size: {categorical: [64, 128, 256, 512]}

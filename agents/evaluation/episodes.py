@@ -1,19 +1,19 @@
 """Policies, the one episode loop, evaluation on the same seeded episodes under four conditions.
 
-A policy is a run folder (PPO, SAC, TD3, BC, DAgger: :func:`agents.runs.load_run`), ``planner``
-(the open-loop planner, :class:`agents.planner_policy.PlannerPolicy`), ``mpc`` (the
+A policy is a run folder (PPO, SAC, TD3, BC, DAgger: :func:`agents.common.models.load_run`), ``planner``
+(the open-loop planner, :class:`agents.evaluation.planner_policy.PlannerPolicy`), ``mpc`` (the
 receding-horizon planner) or ``robust-mpc`` (the receding-horizon planner that plans against
 the system's declared impact noise, :mod:`planners.robust`). Every policy acts in the env of
-:func:`agents.runs.make_env` (no reward scaling) and answers ``predict(obs, deterministic=True)``.
+:func:`agents.common.envs.make_env` (no reward scaling) and answers ``predict(obs, deterministic=True)``.
 
 * :class:`Policy`, :func:`load_policies`: the policies under evaluation;
 * :func:`run_episode`: the project's one episode loop;
 * :func:`evaluate`: every policy on the same seeded episodes of every task and condition, the
-  evaluation JSON that ``parkour-eval`` (:mod:`agents.evaluate`) writes and
-  :mod:`agents.tables` and :mod:`agents.figures` read;
+  evaluation JSON that ``parkour-eval`` (:mod:`agents.evaluation.evaluate`) writes and
+  :mod:`agents.evaluation.tables` and :mod:`agents.evaluation.figures` read;
 * :func:`resimulate`: a recorded episode rolled through the model again;
 * the planner policies' costs and decision times (the README's table) are measured by
-  :mod:`agents.measure` (``python -m agents.measure``), on this loop.
+  :mod:`agents.evaluation.measure` (``python -m agents.evaluation.measure``), on this loop.
 
 Conditions (the env's reset options, from the task's system convention
 :class:`~parkour_gym.actions.EnvConvention`: ``(s, e) = convention.evaluation_noise`` and its
@@ -71,7 +71,7 @@ import numpy as np
 
 import planners
 from agents.common import envs, models, run_folder
-from agents.planner_policy import POLICY_NAMES, PlannerPolicy
+from agents.evaluation.planner_policy import POLICY_NAMES, PlannerPolicy
 from parkour_gym.envs.impact import failure_penalty, failure_reason
 from parkour_gym.errors import ImpactError
 from parkour_gym.rollout import Trajectory
@@ -172,17 +172,17 @@ class Policy:
 
 
 def load_policies(specs: list[str], allow_pickle: bool = False) -> list[Policy]:
-    """Planner policy names (:data:`~agents.planner_policy.POLICY_NAMES`: ``planner``, ``mpc``,
+    """Planner policy names (:data:`~agents.evaluation.planner_policy.POLICY_NAMES`: ``planner``, ``mpc``,
     ``robust-mpc``), run folders or ``LABEL=FOLDER`` -> :class:`Policy` objects.
 
     A run folder is labelled by its algo (``ppo``, ``bc``, ...), or ``LABEL``; labels that
     repeat on a task get ``-s<seed>`` appended (several seeds of one algo). Its model is rebuilt
     from its ``config.yaml`` and weights, never unpickled, unless ``allow_pickle``
-    (:func:`agents.runs.load_run`).
+    (:func:`agents.common.models.load_run`).
 
     Raises:
         ValueError: for a spec that is neither a planner name nor a run folder.
-        agents.runs.RunFolderError: for a run folder with a missing or corrupt piece (named).
+        agents.common.run_folder.RunFolderError: for a run folder with a missing or corrupt piece (named).
     """
     policies = []
     for spec in specs:
@@ -288,7 +288,7 @@ def evaluate(
         n_episodes: episodes per noisy condition (``nominal`` has one: it is deterministic).
         seed: episode ``i`` uses seed ``seed + i``.
         env_kwargs: extra ``gym.make`` keywords of the evaluation env (same for all policies
-            and tasks, on top of each task's :func:`agents.runs.base_env_kwargs`).
+            and tasks, on top of each task's :func:`agents.common.envs.base_env_kwargs`).
         progress: ``progress(message)`` called after each (policy, task, condition).
         done: batches already flown (an interrupted evaluation's, :func:`batch_key` -> its
             episodes), used as they are instead of flying them again.
@@ -426,7 +426,7 @@ def resimulate(episode: dict, env_kwargs: dict | None = None) -> tuple[float, Tr
     Uses only ``task``, ``x0``, ``inputs`` (the full inputs applied, noise included) and
     ``failure`` of the record, and the task of ``gym.make(env_id, **env_kwargs)`` (the
     evaluation's ``meta.env_kwargs``, resolved for the task by
-    :func:`agents.runs.resolve_env_kwargs`): its system's ``step(k, x, u)`` impact by impact
+    :func:`agents.common.envs.resolve_env_kwargs`): its system's ``step(k, x, u)`` impact by impact
     (the env's own physics: with ``drag`` the integrated flight), its ``Task.stage_cost`` and
     its penalty (:func:`parkour_gym.envs.impact.failure_penalty`). The trajectory's ``controls``
     are the system's control columns of the inputs.

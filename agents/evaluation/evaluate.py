@@ -1,10 +1,11 @@
 """``parkour-eval``: evaluate policies on the same seeded episodes under four conditions.
 
 ``parkour-eval planner mpc RUN_FOLDER ... --out FOLDER`` loads the policies
-(:func:`agents.episodes.load_policies`), runs :func:`agents.episodes.evaluate` (the conditions,
-the episode cost and the re-simulable records are described in :mod:`agents.episodes`) and
-writes ``--out``: ``evaluation.json``, ``table.md`` (:func:`agents.tables.markdown_table`, also
-printed) and the figures of :mod:`agents.figures`.
+(:func:`agents.evaluation.episodes.load_policies`), runs :func:`agents.evaluation.episodes.evaluate`
+(the conditions, the episode cost and the re-simulable records are described in
+:mod:`agents.evaluation.episodes`) and
+writes ``--out``: ``evaluation.json``, ``table.md`` (:func:`agents.evaluation.tables.markdown_table`, also
+printed) and the figures of :mod:`agents.evaluation.figures`.
 
 While it works, ``--out`` is locked (:func:`parkour_gym.files.folder_lock`: a second writer is
 refused, naming this process's pid) and each finished (policy, task, condition) batch is kept
@@ -23,12 +24,12 @@ import shutil
 import sys
 from pathlib import Path
 
-from agents.episodes import CONDITIONS, MAX_EPISODES, evaluate, load_policies
-from agents.figures import all_figures
-from agents.planner_policy import POLICY_NAMES
-from agents.stopping import Stopped, check_stop, stop_on_signals
-from agents.tables import markdown_table
-from agents.train_cli import parse_key_values
+from agents.common.stopping import Stopped, check_stop, stop_on_signals
+from agents.evaluation.episodes import CONDITIONS, MAX_EPISODES, evaluate, load_policies
+from agents.evaluation.figures import all_figures
+from agents.evaluation.planner_policy import POLICY_NAMES
+from agents.evaluation.tables import markdown_table
+from agents.training.train_cli import parse_key_values
 from parkour_gym.cli import ArgumentParser, fail, task_id
 from parkour_gym.files import atomic_write, check_output, folder_lock, new_folder, read_marker
 

@@ -1,5 +1,5 @@
-"""``parkour-train``'s command line: a thin layer over :func:`agents.train.train` (``python -m
-agents.train_cli`` runs it; the options: ``parkour-train --help``, docs/agents.md), and the
+"""``parkour-train``'s command line: a thin layer over :func:`agents.training.train.train` (``python -m
+agents.training.train_cli`` runs it; the options: ``parkour-train --help``, docs/agents.md), and the
 helpers the other agents' commands share (:func:`parse_key_values`, the progress flags).
 
 Exit status: 0 for a finished run, 2 for an error (one line; a run folder another process
@@ -19,8 +19,8 @@ from typing import Any
 import yaml
 
 from agents.common import run_folder
-from agents.hyperparameters import ALGOS
-from agents.train import VEC_ENVS, TrainConfig, TrainingInterrupted, default_run_name, train
+from agents.training.hyperparameters import ALGOS
+from agents.training.train import VEC_ENVS, TrainConfig, TrainingInterrupted, default_run_name, train
 from parkour_gym.cli import ArgumentParser, fail, task_id, tasks_help
 
 
@@ -80,7 +80,7 @@ def build_parser() -> argparse.ArgumentParser:
                              "OUT/seed-<s>; with --backend jax all at once (vmapped)")
     parser.add_argument("--backend", default="sb3", choices=("sb3", "jax"),
                         help="sb3 (stable-baselines3, default) or jax (PPO with the environment "
-                             "under one jit, seeds vmapped: agents/jax_ppo.py; the jax extra)")
+                             "under one jit, seeds vmapped: agents/training/jax_ppo.py; the jax extra)")
     parser.add_argument("--n-envs", type=int, default=None, help="training envs (default: the file's)")
     parser.add_argument("--vec-env", default="dummy", choices=VEC_ENVS,
                         help="how the training envs run: in this process (dummy) or one process "
@@ -166,7 +166,7 @@ def _train_seeds(config: TrainConfig, args) -> list:
     import dataclasses
     from pathlib import Path
 
-    from agents.jax_ppo import parse_seeds, train_seeds
+    from agents.training.jax_ppo import parse_seeds, train_seeds
     from parkour_gym.files import new_folder
 
     if args.seeds is not None and args.seed != 0:

@@ -10,15 +10,15 @@ a critic that roughly knows the task (warm-starting PPO). The policy's ``log_std
 trained; choose it with ``ppo_kwargs={"policy_kwargs": {"log_std_init": ...}}``.
 
 Labels are actions in the convention of the environment passed (for
-:func:`agents.runs.make_env`: ``a in [-1, 1]^A``, the rescaled action of the system's agent
-action mode); the expert is a :class:`~agents.planner_policy.PlannerPolicy` built on that same
+:func:`agents.common.envs.make_env`: ``a in [-1, 1]^A``, the rescaled action of the system's agent
+action mode); the expert is a :class:`~agents.evaluation.planner_policy.PlannerPolicy` built on that same
 environment, so its actions are in that convention. Nothing here depends on the system: any
 registered task works.
 
 * :func:`behaviour_cloning`: roll the expert out from perturbed starts (``start_noise``),
   label every observation with its action, regress.
 * :func:`bc_from_dataset`: behaviour cloning from a Minari dataset (``parkour-dataset``'s,
-  :mod:`agents.datasets`): its actions, recorded in its env's own action space, are converted
+  :mod:`agents.data.datasets`): its actions, recorded in its env's own action space, are converted
   to the learner's env's convention (:func:`demonstrations_from_dataset`), then regressed.
 * :func:`dagger` (Ross, Gordon and Bagnell 2011): iteration ``i`` rolls out the mixture that
   takes the expert's action with probability ``beta**i`` (so iteration 0 is the expert alone)
@@ -30,8 +30,8 @@ this module is the project's own, small implementation.
 
 CLI: ``parkour-imitate --task climb --algo dagger --episodes 40 --seed 0 --out runs/climb-dagger``
 (or ``parkour-imitate --task climb --dataset parkourbot/climb/mpc-v0 --out runs/climb-bc-data``)
-writes a run folder (:func:`agents.runs.save_run`, algo ``"bc"`` / ``"dagger"``) that
-``agents.runs.load_run`` and ``parkour-eval`` load like any other run. Its PPO model is built
+writes a run folder (:func:`agents.common.models.save_run`, algo ``"bc"`` / ``"dagger"``) that
+``agents.common.models.load_run`` and ``parkour-eval`` load like any other run. Its PPO model is built
 as ``parkour-train`` builds one (``agents/hyperparams/ppo.yml``, ``n_envs`` training envs) and
 its critic's targets are scaled by that file's ``reward_scale``, so
 ``PPO.load(folder / "model.zip", env=...)`` followed by ``model.learn`` warm-starts PPO.
@@ -49,9 +49,9 @@ import gymnasium as gym
 import numpy as np
 
 from agents.common import envs, models, run_folder
-from agents.episodes import condition_options, run_episode
-from agents.hyperparameters import load_hyperparams, reward_scale, sb3_kwargs
-from agents.planner_policy import PlannerPolicy
+from agents.evaluation.episodes import condition_options, run_episode
+from agents.evaluation.planner_policy import PlannerPolicy
+from agents.training.hyperparameters import load_hyperparams, reward_scale, sb3_kwargs
 from parkour_gym.cli import ArgumentParser, fail, task_id, tasks_help
 from parkour_gym.files import check_output
 from parkour_gym.threads import set_torch_threads
@@ -341,7 +341,7 @@ def load_dataset(dataset):
     """
     if not isinstance(dataset, str):
         return dataset
-    from agents.datasets import import_minari
+    from agents.data.datasets import import_minari
 
     minari = import_minari()
     try:
@@ -368,7 +368,7 @@ def demonstrations_from_dataset(dataset, env: gym.Env, gamma: float = 0.99) -> D
     The dataset's actions are in its raw env's action space (``dataset.recover_environment()``);
     each is turned into the input values it applied at the state before its impact (the
     recorded ``info["state"]``, else the observation's float32 state) by that env's layout,
-    and those into ``env``'s action (:func:`agents.runs.action_from_inputs`): the labels are in
+    and those into ``env``'s action (:func:`agents.common.envs.action_from_inputs`): the labels are in
     ``env``'s convention whatever the dataset env's action mode.
 
     Args:
@@ -388,7 +388,7 @@ def demonstrations_from_dataset(dataset, env: gym.Env, gamma: float = 0.99) -> D
     if dataset.observation_space.shape != env.observation_space.shape:
         raise ValueError(f"dataset {dataset.id} has observations of shape "
                          f"{dataset.observation_space.shape}, the env {env.observation_space.shape}")
-    from agents.datasets import recovered_env
+    from agents.data.datasets import recovered_env
 
     source_env = recovered_env(dataset)
     source = source_env.unwrapped

@@ -3,17 +3,17 @@ the planners, evaluate everything on the same seeded episodes and write a result
 
 ``parkour-compare`` with no arguments trains, on bounce and on climb, :data:`DEFAULT_ALGOS` on the
 nominal task and :data:`DEFAULT_NOISE_ALGOS` under the ``both`` condition's noise (the task's
-:func:`agents.episodes.condition_options`; one run per task, agent and seed, with the
+:func:`agents.evaluation.episodes.condition_options`; one run per task, agent and seed, with the
 hyperparameter files' settings and env steps), evaluates them
 with the open-loop planner (``planner``), the receding-horizon planner (``mpc``) and the
 receding-horizon planner that plans under the declared noise (``robust-mpc``) under the
-conditions of :data:`agents.episodes.CONDITIONS`, and writes ``--out`` (default
-``results/compare-<time>``). ``--tasks`` takes any registered task (:data:`agents.runs.TASK_IDS`)::
+conditions of :data:`agents.evaluation.episodes.CONDITIONS`, and writes ``--out`` (default
+``results/compare-<time>``). ``--tasks`` takes any registered task (:data:`agents.common.envs.TASK_IDS`)::
 
     grid.json                     the settings of the grid (a re-run must match them)
-    runs/<task>_<label>_s<seed>/  the run folders (agents.runs); label ppo, ppo-noise, ...
+    runs/<task>_<label>_s<seed>/  the run folders (agents.common.run_folder); label ppo, ppo-noise, ...
     units/<task>__<policy>__<condition>.json
-                                  one evaluation unit's results (agents.episodes.evaluate)
+                                  one evaluation unit's results (agents.evaluation.episodes.evaluate)
     evaluation.json               every episode (re-simulable) and the metrics
     table.md                      the table it prints
     *.png                         trajectories, learning curves, cost distributions
@@ -23,7 +23,7 @@ Units and resume
 ----------------
 The grid is a list of units (:func:`grid`): one training run per task, agent and seed, then one
 evaluation per task, policy (the planners and the task's runs) and condition. Each unit is kept
-in ``--out`` as it finishes (a run folder whose :func:`agents.runs.run_status` is
+in ``--out`` as it finishes (a run folder whose :func:`agents.common.run_folder.run_status` is
 ``"complete"``; an evaluation's JSON written atomically), so ``parkour-compare`` re-run with the
 same ``--out`` and the same settings skips the finished units and does the rest: a run folder
 left unfinished (interrupted, or killed) is the project's and is retrained from scratch with its
@@ -70,15 +70,15 @@ from datetime import datetime
 from pathlib import Path
 
 from agents.common import envs, run_folder
-from agents.episodes import CONDITIONS, DEFAULT_TASKS, condition_options, evaluate, load_policies
-from agents.evaluate import write_results
-from agents.hyperparameters import ALGOS
-from agents.planner_policy import POLICY_NAMES
-from agents.stopping import Stopped, check_stop, ignore_signals, stop_on_signals
-from agents.tables import markdown_table
-from agents.train import TrainConfig, TrainingInterrupted, resolve, train
-from agents.train_cli import add_progress_flags, show_progress
-from agents.tune import check_folder, make_folder, open_storage, shown_url, storage_url, worker_name
+from agents.common.stopping import Stopped, check_stop, ignore_signals, stop_on_signals
+from agents.evaluation.episodes import CONDITIONS, DEFAULT_TASKS, condition_options, evaluate, load_policies
+from agents.evaluation.evaluate import write_results
+from agents.evaluation.planner_policy import POLICY_NAMES
+from agents.evaluation.tables import markdown_table
+from agents.training.hyperparameters import ALGOS
+from agents.training.train import TrainConfig, TrainingInterrupted, resolve, train
+from agents.training.train_cli import add_progress_flags, show_progress
+from agents.training.tune import check_folder, make_folder, open_storage, shown_url, storage_url, worker_name
 from parkour_gym.cli import ArgumentParser, fail, task_id, tasks_help
 from parkour_gym.files import atomic_write, folder_lock
 
@@ -295,7 +295,7 @@ def read_unit(path: Path) -> dict:
 
 def assemble(settings: dict, out: Path) -> dict:
     """The evaluation results of the whole grid from its units' files, as one
-    :func:`agents.episodes.evaluate` of every policy would return them."""
+    :func:`agents.evaluation.episodes.evaluate` of every policy would return them."""
     parts = [read_unit(evaluation_file(u, out)) for u in grid(settings) if u.kind == "evaluate"]
     tasks, conditions = settings["tasks"], settings["conditions"]
     by_task = {p["meta"]["tasks"][0]: p["meta"] for p in parts}
@@ -413,7 +413,7 @@ def _compare(out: Path, settings: dict, resumed: bool, shared, storage, study, h
     return results
 
 
-#: The columns of :func:`agents.tables.markdown_table` that are measured times, not results.
+#: The columns of :func:`agents.evaluation.tables.markdown_table` that are measured times, not results.
 TIMING_COLUMNS = ("decision ms/impact", "train wall s")
 
 
@@ -575,8 +575,8 @@ def build_parser() -> argparse.ArgumentParser:
                         help="training seeds: one agent per task, algorithm and seed (a list, or "
                              "ranges such as 0-31)")
     parser.add_argument("--backend", default="sb3", choices=("sb3", "jax"),
-                        help="jax: the crossover curve (agents/crossover.py): PPO seeds trained at "
-                             "once in JAX, every policy at every --noise-levels, bands over seeds")
+                        help="jax: the crossover curve (agents/evaluation/crossover.py): PPO seeds "
+                             "trained at once in JAX, every policy at every --noise-levels, bands over seeds")
     parser.add_argument("--noise-levels", default=None, metavar="L0,L1,...",
                         help="with --backend jax: the impact-noise stds (energy_noise), e.g. "
                              "0,0.01,0.02,0.03,0.04,0.05")
@@ -658,7 +658,7 @@ def expand_seeds(values: list[str]) -> list[int]:
     for value in values:
         text = str(value)
         if "-" in text.lstrip("-"):
-            from agents.jax_ppo import parse_seeds
+            from agents.training.jax_ppo import parse_seeds
 
             out += parse_seeds([text])
             continue
@@ -670,8 +670,8 @@ def expand_seeds(values: list[str]) -> list[int]:
 
 
 def _crossover(args, out: Path, seeds: list[int], timesteps, n_episodes: int) -> None:
-    """``--backend jax``: the crossover curve (:mod:`agents.crossover`)."""
-    from agents import crossover
+    """``--backend jax``: the crossover curve (:mod:`agents.evaluation.crossover`)."""
+    from agents.evaluation import crossover
 
     if args.backend != "jax":
         fail("parkour-compare", "--noise-levels needs --backend jax (the crossover curve)")

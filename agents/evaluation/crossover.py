@@ -1,7 +1,7 @@
 """The crossover curve: mean ``J`` against the noise level, with 95% bands over seeds.
 
 ``parkour-compare --backend jax --seeds 0-31 --noise-levels 0,0.01,0.02,0.03,0.04,0.05`` trains
-one PPO agent per seed on each task at once (:mod:`agents.jax_ppo`, nominal training, the tuned
+one PPO agent per seed on each task at once (:mod:`agents.training.jax_ppo`, nominal training, the tuned
 hyperparameter entry), then flies the planner policies (``planner``, ``mpc``, ``robust-mpc``)
 and every seed's policy on the same seeded episodes at each level: episode ``i`` has seed
 ``--seed + i`` at every level and for every policy, and the level is the std of the impact
@@ -70,7 +70,7 @@ def evaluate_levels(task: str, planners: list[str], learned: list, levels: list[
     Args:
         task: the task.
         planners: planner policy names.
-        learned: :class:`agents.episodes.Policy` objects (one per seed; ``group`` their label).
+        learned: :class:`agents.evaluation.episodes.Policy` objects (one per seed; ``group`` their label).
         levels: impact-noise stds.
         n_episodes: episodes per level.
         seed: episode ``i`` has seed ``seed + i``.
@@ -78,7 +78,7 @@ def evaluate_levels(task: str, planners: list[str], learned: list, levels: list[
         log: ``log(message)`` after each policy and level.
     """
     from agents.common import envs
-    from agents.episodes import Policy, run_episode
+    from agents.evaluation.episodes import Policy, run_episode
     from parkour_gym.tasks import task_entry
 
     keyword = task_entry(task).convention.noise_keyword
@@ -215,9 +215,9 @@ def run(out: Path, tasks: list[str], seeds: list[int], levels: list[float], time
     write the results (:func:`write`). An ``out`` trained with the same tasks, seeds and
     timesteps is reused: a task whose every seed has a complete run folder is not trained again
     (the levels, episodes and start noise may differ: the evaluation is flown anew)."""
-    from agents.episodes import load_policies
-    from agents.jax_ppo import train_seeds
-    from agents.train import TrainConfig
+    from agents.evaluation.episodes import load_policies
+    from agents.training.jax_ppo import train_seeds
+    from agents.training.train import TrainConfig
     from parkour_gym.files import atomic_write, new_folder
 
     if n_episodes < 2:

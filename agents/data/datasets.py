@@ -60,7 +60,7 @@ folder and moved to its id only when complete, so a killed command never leaves 
 that Minari cannot load and ``--force`` refuses to replace.
 
 :func:`replay_dataset` replays every episode in the recovered env (``parkour-dataset --check``
-runs it after writing). :func:`agents.imitation.bc_from_dataset` clones a dataset's actions.
+runs it after writing). :func:`agents.data.imitation.bc_from_dataset` clones a dataset's actions.
 """
 
 from __future__ import annotations
@@ -84,9 +84,9 @@ import numpy as np
 
 import parkour_gym  # noqa: F401  (registers the systems, their tasks and environments)
 from agents.common import envs, models, run_folder
+from agents.common.stopping import Stopped, check_stop, stop_on_signals
 from agents.common.wrappers import AgentActions
-from agents.episodes import CONDITIONS, MAX_EPISODES, condition_options, run_episode
-from agents.stopping import Stopped, check_stop, stop_on_signals
+from agents.evaluation.episodes import CONDITIONS, MAX_EPISODES, condition_options, run_episode
 from parkour_gym.cli import ArgumentParser
 from parkour_gym.files import atomic_path, atomic_write, folder_lock
 from parkour_gym.tasks import env_task
@@ -300,7 +300,7 @@ class PolicySource:
     def actor(self, env: gym.Env):
         """An object with SB3's ``predict`` acting in ``env`` (the wrapped env)."""
         if self.kind == "planner":
-            from agents.planner_policy import PlannerPolicy
+            from agents.evaluation.planner_policy import PlannerPolicy
 
             return PlannerPolicy(env, self.name)
         if self.kind == "random":
@@ -424,7 +424,7 @@ class Collection:
 
     Attributes:
         buffers: one ``EpisodeBuffer`` per episode.
-        records: :func:`agents.episodes.run_episode`'s record per episode (``cost``, ...).
+        records: :func:`agents.evaluation.episodes.run_episode`'s record per episode (``cost``, ...).
         env_spec: the raw env's spec (what ``recover_environment`` makes).
         metadata: the dataset metadata under :data:`METADATA_KEY`.
         seconds: wall time of the episodes.
@@ -439,7 +439,7 @@ class Collection:
 
 def dataset_env_kwargs(env_id: str, condition: str = "nominal", env_kwargs: dict | None = None) -> dict:
     """The ``gym.make`` keywords of a dataset's env: the condition's noise
-    (:func:`agents.episodes.condition_options`) and ``env_kwargs``.
+    (:func:`agents.evaluation.episodes.condition_options`) and ``env_kwargs``.
 
     Raises:
         DatasetError: for an unknown env or condition, or noise keywords in ``env_kwargs``.
@@ -484,7 +484,7 @@ def collect(
         env_id: a registered id (:data:`parkour_gym.ENV_IDS`).
         policy: ``planner``, ``mpc``, ``random``, a run folder, or a :func:`load_policy` result.
         n_episodes: episodes, at least 1.
-        condition: a condition of :data:`agents.episodes.CONDITIONS` (its noise becomes env
+        condition: a condition of :data:`agents.evaluation.episodes.CONDITIONS` (its noise becomes env
             keywords).
         seed: episode ``i`` is reset with seed ``seed + i`` (and ``random`` seeded with it).
         env_kwargs: more ``gym.make`` keywords (not the noise's).
@@ -704,7 +704,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     """``parkour-dataset``: see the module docstring."""
-    from agents.train_cli import parse_key_values
+    from agents.training.train_cli import parse_key_values
     from parkour_gym.cli import fail
 
     args = build_parser().parse_args(argv)

@@ -1,8 +1,8 @@
 """The planner policies' costs and decision times per impact (the README's table and
-``docs/planner-policy.md``): ``python -m agents.measure --tasks bounce climb``.
+``docs/planner-policy.md``): ``python -m agents.evaluation.measure --tasks bounce climb``.
 
-Episodes of :class:`agents.planner_policy.PlannerPolicy` (``planner`` and ``mpc``) in
-:func:`agents.runs.make_env`'s env, flown by :func:`agents.episodes.run_episode`.
+Episodes of :class:`agents.evaluation.planner_policy.PlannerPolicy` (``planner`` and ``mpc``) in
+:func:`agents.common.envs.make_env`'s env, flown by :func:`agents.evaluation.episodes.run_episode`.
 """
 
 from __future__ import annotations
@@ -12,8 +12,8 @@ import numpy as np
 
 import planners
 from agents.common import envs
-from agents.episodes import DEFAULT_TASKS, condition_options, run_episode
-from agents.planner_policy import POLICY_NAMES, PlannerPolicy
+from agents.evaluation.episodes import DEFAULT_TASKS, condition_options, run_episode
+from agents.evaluation.planner_policy import POLICY_NAMES, PlannerPolicy
 from parkour_gym.cli import ArgumentParser, task_id, tasks_help
 
 
@@ -39,7 +39,7 @@ class ExactStateObservation(gym.Wrapper):
 
 def measure(task: str, mode: str, condition: str = "nominal", repeats: int = 1,
             exact_state: bool = False) -> dict:
-    """Episodes of a planner policy in :func:`agents.runs.make_env`'s env.
+    """Episodes of a planner policy in :func:`agents.common.envs.make_env`'s env.
 
     Args:
         task: task id.
@@ -67,9 +67,9 @@ def measure(task: str, mode: str, condition: str = "nominal", repeats: int = 1,
 def measure_main(argv: list[str] | None = None) -> int:
     """Print the README's table: cost and decision time per impact of both planner policies.
 
-    ``python -m agents.measure`` runs it.
+    ``python -m agents.evaluation.measure`` runs it.
     """
-    parser = ArgumentParser(prog="python -m agents.measure",
+    parser = ArgumentParser(prog="python -m agents.evaluation.measure",
                                      description=measure_main.__doc__.splitlines()[0])
     parser.add_import_option()
     parser.add_argument("--tasks", nargs="+", default=list(DEFAULT_TASKS), type=task_id, metavar="TASK",

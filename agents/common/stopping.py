@@ -17,8 +17,8 @@ command calls before it writes a unit, keeps a unit whose work a swallowed stop 
 ever being written. Without ``at_once`` the signal is only recorded and the command stops at its
 next :func:`check_stop` (``parkour-tune``, whose trials run in child processes).
 
-A training (:func:`agents.train.train`) installs its own handlers while it runs: it saves its run
-and raises :class:`agents.train.TrainingInterrupted`.
+A training (:func:`agents.training.train.train`) installs its own handlers while it runs: it saves its run
+and raises :class:`agents.training.train.TrainingInterrupted`.
 """
 from __future__ import annotations
 

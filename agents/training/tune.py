@@ -40,7 +40,7 @@ The folder ``--out``
 ``tune.json``               the settings of this study (a worker joining this folder must match)
 ``tune.log``                one line per event of every worker on this folder (also on stderr)
 ``study.db``                the embedded storage (without ``--storage``)
-``trials/trial_<n>/``       trial ``n``'s run folder (:mod:`agents.runs`); ``trial_<n>.log``
+``trials/trial_<n>/``       trial ``n``'s run folder (:mod:`agents.common.run_folder`); ``trial_<n>.log``
                             its training's stderr
 ``<algo>.yml``              the best trial as an RL Zoo entry keyed by the task's env id:
                             ``parkour-train --conf-file`` and ``python -m rl_zoo3.train
@@ -88,9 +88,9 @@ from typing import Any
 import yaml
 
 from agents.common import envs, run_folder, safe_yaml
-from agents.hyperparameters import ALGOS, load_hyperparams, zoo_settings
-from agents.stopping import Stopped, check_stop, stop_on_signals, stop_signal
-from agents.train import TrainConfig, resolve
+from agents.common.stopping import Stopped, check_stop, stop_on_signals, stop_signal
+from agents.training.hyperparameters import ALGOS, load_hyperparams, zoo_settings
+from agents.training.train import TrainConfig, resolve
 from parkour_gym.cli import ArgumentParser, fail, task_id, tasks_help
 from parkour_gym.files import (
     FolderLockedError,
@@ -108,7 +108,7 @@ from parkour_gym.files import (
 from parkour_gym.plugins import imported
 
 #: The search spaces, one RL Zoo-like file per algorithm.
-SEARCH_DIR = Path(__file__).parent / "hyperparams" / "search"
+SEARCH_DIR = Path(__file__).parent.parent / "hyperparams" / "search"
 SAMPLERS = ("tpe", "random")
 PRUNERS = ("median", "halving", "none")
 #: Settings a study and an ``--out`` folder record; a worker must match them to join.
@@ -374,7 +374,7 @@ def _die_with_parent() -> None:
 def train_command(settings: dict, trial_values: dict, folder: Path) -> list[str]:
     """The ``parkour-train`` command line of one trial into ``folder``."""
     eval_freq = max(settings["timesteps"] // settings["n_evaluations"], 1)
-    command = [sys.executable, "-m", "agents.train_cli", "--task", settings["task"],
+    command = [sys.executable, "-m", "agents.training.train_cli", "--task", settings["task"],
                "--algo", settings["algo"],
                "--timesteps", str(settings["timesteps"]), "--seed", str(settings["seed"]),
                "--eval-freq", str(eval_freq), "--n-eval-episodes", str(settings["n_eval_episodes"]),
@@ -572,12 +572,13 @@ def tune(settings: dict, n_trials: int, out: Path, url: str, study_name: str, sa
         keep_lock: called before each trial (``parkour-tune`` takes ``out``'s lock there once the
             worker that held it is gone).
 
-    A signal noted by :func:`agents.stopping.stop_on_signals` stops the worker before its next trial, or its
-    running trial at once (:func:`requeue_interrupted`): the finished trials stay in the study.
+    A signal noted by :func:`agents.common.stopping.stop_on_signals` stops the worker before its
+    next trial, or its running trial at once (:func:`requeue_interrupted`): the finished trials
+    stay in the study.
 
     Raises:
         ValueError: if the study exists with other settings, or the storage cannot be opened.
-        Stopped: after SIGINT or SIGTERM (:func:`agents.stopping.stop_on_signals`).
+        Stopped: after SIGINT or SIGTERM (:func:`agents.common.stopping.stop_on_signals`).
     """
     import optuna
 
@@ -864,7 +865,7 @@ def main(argv: list[str] | None = None) -> None:
 
 
 def _main(args, out: Path) -> None:
-    """:func:`main`'s work (signals noted by :func:`agents.stopping.stop_on_signals`)."""
+    """:func:`main`'s work (signals noted by :func:`agents.common.stopping.stop_on_signals`)."""
     try:
         settings = check_args(args)
         study_name = args.study or f"{args.task}-{args.algo}"

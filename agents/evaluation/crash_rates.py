@@ -1,13 +1,13 @@
 """How often an episode crashes, by environment version: a uniform random policy and the planners.
 
-    python -m agents.crash_rates [--tasks climb bounce juggle-walk] [--random-episodes 1000]
+    python -m agents.evaluation.crash_rates [--tasks climb bounce juggle-walk] [--random-episodes 1000]
 
 For each task, each of its environment versions (``-v1``: the action mode's whole range;
 ``-v2``: ``[-1, 1]`` across the feasible set of the coming impact, :mod:`parkour_gym.feasible`)
 gets ``--random-episodes`` episodes of uniformly random actions (its native vector env, seeds
 ``0..``), and the ``-v2`` env the planner policies (``planner``: the optimal plan, open loop;
 ``mpc``) under the evaluation's conditions (``nominal``, and ``--episodes`` each of ``energy``
-and ``both``, :func:`agents.episodes.condition_options`). Printed as a markdown table: the
+and ``both``, :func:`agents.evaluation.episodes.condition_options`). Printed as a markdown table: the
 share of episodes that crash, by failure reason, and the random episodes' median and largest
 ``J`` among those that did not crash (the figures the ``-v2`` reward scale and penalty come
 from: :func:`parkour_gym.tasks.feasible_version`).
@@ -26,7 +26,7 @@ import gymnasium as gym
 import numpy as np
 
 from agents.common import envs
-from agents.episodes import evaluate, load_policies
+from agents.evaluation.episodes import evaluate, load_policies
 from parkour_gym.envs.impact import failure_reason
 from parkour_gym.tasks import task_entry
 
@@ -81,7 +81,7 @@ def _reasons(reasons: dict) -> str:
 
 
 def main(argv: list[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(prog="python -m agents.crash_rates",
+    parser = argparse.ArgumentParser(prog="python -m agents.evaluation.crash_rates",
                                      description=__doc__.split("\n\n")[0])
     parser.add_argument("--tasks", nargs="+", default=list(DEFAULT_TASKS))
     parser.add_argument("--random-episodes", type=int, default=1000)

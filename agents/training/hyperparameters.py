@@ -5,7 +5,7 @@ read and translated into stable-baselines3's constructor arguments (``parkour-tr
 The files (:func:`load_hyperparams`)
 ------------------------------------
 Keyed by environment id, as RL Zoo looks them up: the entry of the task's id
-(:data:`agents.runs.TASK_ENV_IDS`), else the ``default`` entry, whole (RL Zoo does not merge
+(:data:`agents.common.envs.TASK_ENV_IDS`), else the ``default`` entry, whole (RL Zoo does not merge
 ``default`` into an id's entry, and neither does this; the files share values through YAML
 anchors). ``--hyperparams key=value`` updates the entry (RL Zoo's ``--hyperparams`` too).
 ``parkour-train`` translates the RL Zoo keys (:func:`zoo_settings`, :func:`sb3_kwargs`):
@@ -58,7 +58,7 @@ import yaml
 from agents.common import envs, run_folder, safe_yaml
 
 ALGOS = ("ppo", "sac", "td3")
-HYPERPARAMS_DIR = Path(__file__).parent / "hyperparams"
+HYPERPARAMS_DIR = Path(__file__).parent.parent / "hyperparams"
 #: RL Zoo keys of an entry that are not SB3 constructor arguments (:func:`zoo_settings`).
 ZOO_KEYS = ("n_timesteps", "n_envs", "policy", "env_wrapper", "env_kwargs", "normalize",
             "frame_stack", "callback", "vec_env_wrapper", "monitor_kwargs", "noise_type", "noise_std")
@@ -119,7 +119,7 @@ def load_hyperparams(algo: str, task: str, overrides: dict | None = None,
 
     Args:
         algo: ``ppo``, ``sac`` or ``td3``.
-        task: a task id (its env id :data:`agents.runs.TASK_ENV_IDS` is the key) or an env id
+        task: a task id (its env id :data:`agents.common.envs.TASK_ENV_IDS` is the key) or an env id
             (the key itself).
         overrides: keys that replace the entry's (``reward_scale=s``: the ``ScaleReward``
             wrapper's scale, added if the entry has none).

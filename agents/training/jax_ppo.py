@@ -7,7 +7,7 @@ advantage estimate and ``n_epochs`` of minibatch updates are one function of a s
 ``jax.lax.scan`` runs the updates and ``jax.vmap`` runs the seeds side by side.
 
 The algorithm is stable-baselines3's PPO as a hyperparameter file configures it: the file's
-entry (:func:`agents.train.resolve`, RL Zoo's format) is read by SB3 itself (an SB3 ``PPO`` is
+entry (:func:`agents.training.train.resolve`, RL Zoo's format) is read by SB3 itself (an SB3 ``PPO`` is
 built from it on the Gymnasium env), and the JAX agent takes every setting from that model, so
 the two read a file the same way: the MlpPolicy's separate policy and value networks
 (``net_arch``, ``activation_fn``, orthogonal initialization with SB3's gains, a
@@ -25,7 +25,7 @@ mode's range) and ``ScaleReward`` (training rewards times the scale), in float64
 (``jax_enable_x64``); the networks are float32, as SB3's.
 
 Each seed's run folder is an SB3 run folder: the trained weights are loaded into that SB3 model
-and saved by :func:`agents.runs.save_run` (``model.zip`` read without unpickling), the final
+and saved by :func:`agents.common.models.save_run` (``model.zip`` read without unpickling), the final
 evaluation is SB3's ``evaluate_policy`` on the Gymnasium evaluation env (the same
 ``final_eval_cost`` as an SB3 run's), and ``learning_curve.npz`` holds the mean training episode
 return (unscaled) after each update. So ``parkour-eval`` and ``parkour-compare`` read them as SB3
@@ -346,7 +346,7 @@ def make_trainer(env, env_params, settings: Settings):
 
 def train_seeds(config, seeds: list[int], log=None) -> list[Path]:
     """Train PPO with the JAX backend for every seed of ``seeds`` at once; one run folder per
-    seed, ``<out>/seed-<s>``. ``config`` is an :class:`agents.train.TrainConfig` (its ``seed``
+    seed, ``<out>/seed-<s>``. ``config`` is an :class:`agents.training.train.TrainConfig` (its ``seed``
     ignored); progress goes to ``log`` (a text stream; stderr by default) and to
     ``<out>/train.log``.
 
@@ -354,7 +354,7 @@ def train_seeds(config, seeds: list[int], log=None) -> list[Path]:
         ValueError: one line, for a setting the JAX agent does not take, before any work.
     """
     from agents.common import run_folder
-    from agents.train import default_run_name, resolve
+    from agents.training.train import default_run_name, resolve
     from parkour_gym.files import check_output, new_folder
 
     if config.algo != "ppo":
@@ -460,7 +460,7 @@ def _sb3_model(resolved: dict):
     from stable_baselines3.common.vec_env import DummyVecEnv
 
     from agents.common import envs
-    from agents.train import make_vec_env, sb3_kwargs
+    from agents.training.train import make_vec_env, sb3_kwargs
     from parkour_gym.threads import set_torch_threads
 
     set_torch_threads()

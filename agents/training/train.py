@@ -2,14 +2,14 @@
 
 The RL Baselines3 Zoo's habits: hyperparameters come from ``agents/hyperparams/<algo>.yml``,
 which are RL Zoo files (``python -m rl_zoo3.train --conf-file agents/hyperparams/ppo.yml``
-reads them as they are), each run writes one folder (:mod:`agents.runs`), an ``EvalCallback``
-evaluates the deterministic policy during training, and the CLI (:mod:`agents.train_cli`) is a
+reads them as they are), each run writes one folder (:mod:`agents.common.run_folder`), an ``EvalCallback``
+evaluates the deterministic policy during training, and the CLI (:mod:`agents.training.train_cli`) is a
 thin layer over :func:`train`. The hyperparameter files' format and their translation into SB3's
-arguments: :mod:`agents.hyperparameters` (its names are importable from here too).
+arguments: :mod:`agents.training.hyperparameters` (its names are importable from here too).
 
 >>> import tempfile
 >>> from pathlib import Path
->>> from agents.train import TrainConfig, train
+>>> from agents.training.train import TrainConfig, train
 >>> out = Path(tempfile.mkdtemp()) / "demo"
 >>> folder = train(TrainConfig(task="climb", algo="ppo", timesteps=512, out=str(out)))
 >>> sorted(p.name for p in folder.iterdir() if p.suffix in (".zip", ".yaml", ".json"))
@@ -36,8 +36,8 @@ import numpy as np
 
 from agents.common import envs, models, run_folder
 
-# The hyperparameter files (agents.hyperparameters), importable from here as before.
-from agents.hyperparameters import (  # noqa: F401
+# The hyperparameter files (agents.training.hyperparameters), importable from here as before.
+from agents.training.hyperparameters import (  # noqa: F401
     ACTIVATIONS,
     AGENT_ACTIONS,
     ALGOS,
@@ -68,7 +68,7 @@ class TrainConfig:
     """Everything one training run needs (the resolved form is the run's ``config.yaml``).
 
     Attributes:
-        task: a registered task id (:data:`agents.runs.TASK_IDS`: the ParkourBot's ``bounce``,
+        task: a registered task id (:data:`agents.common.envs.TASK_IDS`: the ParkourBot's ``bounce``,
             ``bounce-terminal``, ``climb``, and every other system's).
         algo: ``ppo``, ``sac`` or ``td3``.
         timesteps: env steps to train (default: the hyperparameter file's ``n_timesteps``).
@@ -90,7 +90,8 @@ class TrainConfig:
         warm_start: a run folder whose model (same SB3 class, same task, same policy
             architecture) training continues from, e.g. a ``bc`` / ``dagger`` imitation run for
             PPO; this run's hyperparameters replace the saved ones. Its network is rebuilt from
-            its ``config.yaml`` and its weights read without unpickling (:func:`agents.runs.load_run`).
+            its ``config.yaml`` and its weights read without unpickling
+            (:func:`agents.common.models.load_run`).
         conf_file: an RL Zoo-format hyperparameter file to read instead of
             ``agents/hyperparams/<algo>.yml`` (RL Zoo's ``--conf-file``).
         checkpoint_every: save a checkpoint (model, replay buffer, summary with status
@@ -227,13 +228,13 @@ def resolve(config: TrainConfig) -> dict[str, Any]:
 def _shown_path(path: Path) -> str:
     """``path`` relative to the project (``agents/hyperparams/ppo.yml``), else absolute."""
     try:
-        return str(path.resolve().relative_to(Path(__file__).resolve().parent.parent))
+        return str(path.resolve().relative_to(Path(__file__).resolve().parents[2]))
     except ValueError:
         return str(path.resolve())
 
 
 def make_vec_env(resolved: dict[str, Any], monitor_dir: Path | None, append: bool = False):
-    """The training vector env: ``n_envs`` copies of :func:`agents.runs.make_env`'s chain (the
+    """The training vector env: ``n_envs`` copies of :func:`agents.common.envs.make_env`'s chain (the
     monitor logs appended to with ``append``, as a resumed run does)."""
     from stable_baselines3.common.env_util import make_vec_env as sb3_make_vec_env
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
@@ -466,7 +467,7 @@ def train(config: TrainConfig) -> Path:
     and ``--resume`` alike): a second writer of it is refused, naming this process's pid.
 
     Raises:
-        ValueError: for a bad setting; :class:`agents.runs.RunExistsError` if the folder exists;
+        ValueError: for a bad setting; :class:`parkour_gym.files.RunExistsError` if the folder exists;
             :class:`parkour_gym.files.FolderLockedError` if another process writes it;
             :class:`TrainingInterrupted` after a signal; :class:`TrainingDiverged` (a
             ``ValueError``) when training made the parameters non-finite: the run is saved
@@ -651,6 +652,6 @@ def _model(config: TrainConfig, resolved: dict, folder: Path, train_env, common:
     return model
 
 
-if __name__ == "__main__":  # the command line lives apart (agents.train_cli), with no import back
-    sys.exit("agents.train is the training loop; its command line is parkour-train "
-             "(python -m agents.train_cli)")
+if __name__ == "__main__":  # the command line lives apart (agents.training.train_cli), with no import back
+    sys.exit("agents.training.train is the training loop; its command line is parkour-train "
+             "(python -m agents.training.train_cli)")

@@ -1,8 +1,8 @@
 """``parkour-bench-train``: many seeds of PPO in JAX against one stable-baselines3 PPO run.
 
 In one process, one after the other, on the same task, hyperparameter entry and env steps:
-one SB3 PPO run (:func:`agents.train.train`, seed 0) and ``--seeds`` seeds of the JAX backend
-trained at once (:func:`agents.jax_ppo.train_seeds`). It prints the device JAX ran on, both
+one SB3 PPO run (:func:`agents.training.train.train`, seed 0) and ``--seeds`` seeds of the JAX backend
+trained at once (:func:`agents.training.jax_ppo.train_seeds`). It prints the device JAX ran on, both
 wall times and their ratio (the aim: the seeds in at most one SB3 run's time, ratio <= 1; the
 SB3 run with the project's one torch thread, the JAX seeds split among one XLA CPU device per
 core, each the faster setting of its own library on this machine, :mod:`parkour_gym.threads`), the
@@ -44,8 +44,8 @@ def main(argv: list[str] | None = None) -> None:
 def run(args: argparse.Namespace) -> dict:
     import jax
 
-    from agents.jax_ppo import train_seeds
-    from agents.train import TrainConfig, train
+    from agents.training.jax_ppo import train_seeds
+    from agents.training.train import TrainConfig, train
     from parkour_gym.files import atomic_write, new_folder
     from parkour_gym.tasks import make_task
     from planners import plan

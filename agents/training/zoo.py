@@ -1,7 +1,7 @@
 """RL Baselines3 Zoo on this project's environments: the command, its entry check and its runs
 evaluated on the project's terms.
 
-``agents/hyperparams/<algo>.yml`` are RL Zoo files (:mod:`agents.train` describes the format),
+``agents/hyperparams/<algo>.yml`` are RL Zoo files (:mod:`agents.training.train` describes the format),
 so RL Zoo trains on any registered id with them::
 
     python -m rl_zoo3.train --algo ppo --env ParkourBot-Climb-v0 --gym-packages parkour_gym \\
@@ -16,9 +16,9 @@ logs, ``evaluations.npz`` whose returns went through SB3's ``Monitor``, rounded 
 * :func:`load_zoo_run` and :func:`evaluate_zoo_run`: a run folder of RL Zoo, its model loaded
   by SB3 and evaluated in the env RL Zoo evaluated in (unrounded costs ``J``);
 * :func:`export_run_folder`: the same run as one of the project's run folders
-  (:mod:`agents.runs`), which ``parkour-eval`` evaluates beside the planners::
+  (:mod:`agents.common.run_folder`), which ``parkour-eval`` evaluates beside the planners::
 
-    python -m agents.zoo logs/ppo/ParkourBot-Climb-v0_1 --run-folder runs/zoo-climb
+    python -m agents.training.zoo logs/ppo/ParkourBot-Climb-v0_1 --run-folder runs/zoo-climb
     parkour-eval planner mpc runs/zoo-climb --out results/zoo-climb
 
 Needs the ``zoo`` extra (``pip install -e ".[agents,zoo]"``) for :func:`check_entry` and RL Zoo
@@ -42,9 +42,9 @@ import numpy as np
 import yaml
 
 import parkour_gym
-from agents import hyperparameters
 from agents.common import envs, models, run_folder, safe_yaml
 from agents.common.wrappers import AgentActions
+from agents.training import hyperparameters
 from parkour_gym.cli import ArgumentParser, fail
 from parkour_gym.files import new_folder
 from parkour_gym.tasks import task_entry
@@ -54,7 +54,7 @@ EVALUATION_WRAPPERS = {hyperparameters.AGENT_ACTIONS: AgentActions}
 
 
 class _ZooLoader(safe_yaml.BoundedLoader):
-    """``safe_load`` (its aliases bounded: :class:`agents.runs.BoundedLoader`) plus the one
+    """``safe_load`` (its aliases bounded: :class:`agents.common.safe_yaml.BoundedLoader`) plus the one
     tag RL Zoo writes: its ``config.yml`` and ``args.yml`` are ``yaml.dump`` of an
     ``OrderedDict`` (read here as a plain dict of its pairs)."""
 
@@ -78,7 +78,7 @@ def read_zoo_yaml(path: str | Path) -> dict[str, Any]:
 
     Raises:
         ZooFileError: naming the file, if it cannot be read, is not valid YAML, its aliases expand
-            past :data:`agents.runs.MAX_YAML_ALIAS_NODES`, or it is not a mapping.
+            past :data:`agents.common.safe_yaml.MAX_YAML_ALIAS_NODES`, or it is not a mapping.
     """
     path = Path(path)
     try:
@@ -153,7 +153,7 @@ def load_zoo_run(folder: str | Path, device: str = "cpu"):
     if algo not in hyperparameters.ALGOS:
         raise ValueError(f"{folder}: algo {algo!r} is not one of {', '.join(hyperparameters.ALGOS)}")
     # Rebuilt from the entry (policy_kwargs parsed, never evaluated) and model.zip's tensors;
-    # the zip's pickled data is never read (agents.runs.read_parameters).
+    # the zip's pickled data is never read (agents.common.models.read_parameters).
     env = zoo_eval_env(env_id, hyperparams)
     kwargs = hyperparameters.sb3_kwargs(algo, hyperparams, env.action_space.shape)
     cls = getattr(stable_baselines3, run_folder.ALGO_CLASSES[algo])
@@ -252,7 +252,7 @@ def _wall_time(folder: Path) -> float | None:
 
 def export_run_folder(folder: str | Path, out: str | Path, force: bool = False) -> Path:
     """Write an RL Zoo run as a run folder of this project (``model.zip``, ``config.yaml``,
-    ``summary.json``; :mod:`agents.runs`), so that ``parkour-eval`` evaluates it.
+    ``summary.json``; :mod:`agents.common.run_folder`), so that ``parkour-eval`` evaluates it.
 
     The entry must act through ``agents.runs.AgentActions`` (the project's action convention,
     which ``parkour-eval``'s env applies); ``config.yaml``'s ``env_kwargs`` are the training
@@ -261,7 +261,7 @@ def export_run_folder(folder: str | Path, out: str | Path, force: bool = False) 
 
     Raises:
         ValueError: for an entry without ``AgentActions``, or with a wrapper not the project's.
-        agents.runs.RunExistsError: if ``out`` holds something and not ``force``.
+        parkour_gym.files.RunExistsError: if ``out`` holds something and not ``force``.
     """
     folder = Path(folder)
     model, env_id, hyperparams, args = load_zoo_run(folder)
@@ -302,7 +302,7 @@ def export_run_folder(folder: str | Path, out: str | Path, force: bool = False) 
 
 def main(argv: list[str] | None = None) -> None:
     parser = ArgumentParser(
-        prog="python -m agents.zoo",
+        prog="python -m agents.training.zoo",
         description="Evaluate an RL Zoo run folder (<log>/<algo>/<env_id>_<n>) in its env: the "
                     "deterministic policy's episode costs J, unrounded.")
     parser.add_import_option()
@@ -318,7 +318,7 @@ def main(argv: list[str] | None = None) -> None:
         if args.run_folder is not None:
             export_run_folder(args.folder, args.run_folder, force=args.force)
     except (FileNotFoundError, FileExistsError, ValueError) as exc:
-        fail("agents.zoo", str(exc))
+        fail("agents.training.zoo", str(exc))
     print(f"{args.folder}: {result['env_id']}: mean J = {result['mean_cost']:.6g} over "
           f"{len(result['costs'])} episodes ({result['failures']} failed)")
     if args.run_folder is not None:

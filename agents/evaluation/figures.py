@@ -1,10 +1,10 @@
-"""Figures of an evaluation (the output of :func:`agents.episodes.evaluate`).
+"""Figures of an evaluation (the output of :func:`agents.evaluation.episodes.evaluate`).
 
 * ``trajectories-<task>.png``: the nominal episode of every policy next to the open-loop
   planner's, as configurations (vertical vs horizontal position, impacts numbered, targets as
   crosses) in the style of the paper's Figs. 3 and 4, drawn by
   :func:`parkour_gym.plotting.draw_configuration` from the recorded episode re-simulated on its
-  task's system (:func:`agents.episodes.resimulate`) and its recorded inputs;
+  task's system (:func:`agents.evaluation.episodes.resimulate`) and its recorded inputs;
 * ``learning-<task>.png``: evaluation cost vs training env steps of the learned runs (their
   ``evaluations.npz``), per algorithm the mean over seeds and the min..max band, with the
   planners' nominal costs, twice the open-loop planner's and the success threshold as
@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from agents.common import envs, run_folder
-from agents.episodes import resimulate
+from agents.evaluation.episodes import resimulate
 from parkour_gym.plotting import draw_configuration, require_matplotlib, save_figure
 
 #: Cost floor of the log-scale axes (a bounce optimum is ~1e-11).

@@ -1,4 +1,4 @@
-"""Markdown tables of an evaluation (the results of :func:`agents.episodes.evaluate`).
+"""Markdown tables of an evaluation (the results of :func:`agents.evaluation.episodes.evaluate`).
 
 * :func:`markdown_table`: one row per (task, policy, condition), the ``table.md`` of
   ``parkour-eval``, followed by the two tables below where they apply;
@@ -12,7 +12,7 @@ import math
 
 import numpy as np
 
-from agents.planner_policy import POLICY_NAMES
+from agents.evaluation.planner_policy import POLICY_NAMES
 
 
 def _cell(value, digits: int = 3) -> str:

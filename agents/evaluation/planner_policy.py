@@ -37,12 +37,12 @@ system's interface. What a policy reads from an observation (the layout of every
 post-impact state (float32), ``obs[n]`` impacts done ``/ N``, so ``k = round(obs[n] * N)``;
 ``obs[n] == 0`` (or ``episode_start``) starts a new episode. The float32 state carries a
 relative error of about ``1e-7``; its effect on the cost is far below the planner's tolerance
-(measured in the README, by ``python -m agents.measure``), so ``info["state"]`` is not needed.
+(measured in the README, by ``python -m agents.evaluation.measure``), so ``info["state"]`` is not needed.
 
 Actions come back in the convention of the environment the policy was built for: the planned
 controls of impact ``k`` become its full inputs ``task.system.impact_inputs(k, controls)`` (the
 scheduled inputs filled in), the components the env's action sets are picked out
-(``layout.inputs``) and converted by :func:`agents.runs.action_from_inputs`: the layout's
+(``layout.inputs``) and converted by :func:`agents.common.envs.action_from_inputs`: the layout's
 ``from_inputs`` (its action mode, e.g. the ParkourBot's mirroring toward the wall ahead), then
 the affine map of any action-rescaling wrapper.
 
@@ -147,7 +147,7 @@ def action_for_controls(env: gym.Env, task: Task, k: int, controls, x) -> np.nda
         ``task.system.impact_inputs(k, controls)``, the components the action sets
         (``env.unwrapped.layout.inputs``; an input that is scheduled, not planned, takes its
         scheduled value, e.g. the task's energy for a ParkourBot env with ``energy_action``),
-        through :func:`agents.runs.action_from_inputs`.
+        through :func:`agents.common.envs.action_from_inputs`.
     """
     u = task.system.impact_inputs(k, controls)
     return action_from_inputs(env, [u[i] for i in env.unwrapped.layout.inputs], x)
