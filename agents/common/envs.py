@@ -45,7 +45,7 @@ import numpy as np
 
 import parkour_gym  # noqa: F401  (registers the systems, their tasks and environments)
 from agents.common.wrappers import AgentActions, ScaleReward
-from parkour_gym.tasks import task_entry, task_ids
+from parkour_gym.tasks import TaskEntry, task_entry, task_ids
 
 
 def task_env_ids() -> dict[str, str]:
@@ -54,11 +54,11 @@ def task_env_ids() -> dict[str, str]:
     return {task: task_entry(task).env_id for task in task_ids()}
 
 
-def version_env(task: str, version: int | None) -> tuple[str, dict]:
+def version_env(task: str | TaskEntry, version: int | None) -> tuple[str, dict]:
     """The environment id of ``task``'s version ``version`` and that version's default keywords
     (``None``: the first version, ``...-v0``, the agents' default); ``ValueError`` naming the
     task's versions."""
-    entry = task_entry(check_task(task))
+    entry = entry_of(task)
     ids = list(entry.env_ids)
     if version is None:
         return entry.env_id, {}
@@ -78,25 +78,35 @@ def __getattr__(name: str):
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
-def check_task(task: str) -> str:
-    """``task`` if it is registered, else ``ValueError`` naming the registered tasks and how to
-    load another (``--import``)."""
-    return task_entry(task).name
+def entry_of(task: str | TaskEntry) -> TaskEntry:
+    """The door of a task id: its registered :class:`~parkour_gym.tasks.TaskEntry` (an entry
+    passes as it is), else ``ValueError`` naming the registered tasks and how to load another
+    (``--import``).
+
+    The public functions here take either: a caller that holds an entry passes it on, so one id
+    is looked up once, where it comes in (a command line, a user's call), not at every step.
+    """
+    return task if isinstance(task, TaskEntry) else task_entry(task)
 
 
-def base_env_kwargs(task: str) -> dict:
+def check_task(task: str | TaskEntry) -> str:
+    """The id of ``task`` if it is registered (:func:`entry_of`)."""
+    return entry_of(task).name
+
+
+def base_env_kwargs(task: str | TaskEntry) -> dict:
     """The keywords every agent's env of ``task`` starts from: the action mode its system's
     convention names for agents (``{"action_mode": convention.agents_mode}``).
 
     Raises:
         ValueError: for an unknown task.
     """
-    return {"action_mode": task_entry(check_task(task)).convention.agents_mode}
+    return resolve_env_kwargs(task)
 
 
-def resolve_env_kwargs(task: str, env_kwargs: dict | None = None) -> dict:
+def resolve_env_kwargs(task: str | TaskEntry, env_kwargs: dict | None = None) -> dict:
     """:func:`base_env_kwargs` of ``task`` updated with ``env_kwargs`` (idempotent)."""
-    return {**base_env_kwargs(task), **(env_kwargs or {})}
+    return {"action_mode": entry_of(task).convention.agents_mode, **(env_kwargs or {})}
 
 
 def registered_env_id(env_id, source: str = "") -> str:
@@ -140,7 +150,7 @@ def older_versions_quiet():
 
 
 def make_env(
-    task: str,
+    task: str | TaskEntry,
     env_kwargs: dict | None = None,
     seed: int | None = None,
     monitor_file: str | Path | None = None,
@@ -149,7 +159,7 @@ def make_env(
     """The environment every agent and planner policy acts in (see the module docstring).
 
     Args:
-        task: a registered task id (:func:`parkour_gym.tasks.task_ids`).
+        task: a registered task id (:func:`parkour_gym.tasks.task_ids`), or its entry.
         env_kwargs: keywords of ``gym.make`` (``start_noise``, the impact noise keyword,
             ``penalty``, ``n_impacts``, ...), on top of :func:`base_env_kwargs`.
         seed: if given, the env is reset once with it and its action space seeded.
@@ -159,9 +169,10 @@ def make_env(
     Raises:
         ValueError: for an unknown task, or a keyword the env refuses (named with its message).
     """
-    env_id = task_entry(check_task(task)).env_id
+    entry = entry_of(task)
+    env_id = entry.env_id
     try:
-        env = make_raw_env(env_id, **resolve_env_kwargs(task, env_kwargs))
+        env = make_raw_env(env_id, **resolve_env_kwargs(entry, env_kwargs))
     except (TypeError, ValueError) as exc:  # an unknown keyword, or a bad value
         raise ValueError(f"bad environment keyword for {env_id}: {exc}") from exc
     if monitor_file is not None:

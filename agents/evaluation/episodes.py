@@ -75,7 +75,7 @@ from agents.evaluation.planner_policy import POLICY_NAMES, PlannerPolicy
 from parkour_gym.envs.impact import failure_penalty, failure_reason
 from parkour_gym.errors import ImpactError
 from parkour_gym.rollout import Trajectory
-from parkour_gym.tasks import Task, task_entry
+from parkour_gym.tasks import Task, TaskEntry
 
 #: Condition name -> ``(start noise on, impact noise on)``; the amounts and the impact noise's
 #: keyword are the task's (:func:`condition_options`).
@@ -121,7 +121,7 @@ def success_threshold(task: Task) -> float:
     return _DEFAULT_THRESHOLDS[task]
 
 
-def condition_options(task: str, condition: str) -> dict[str, float]:
+def condition_options(task: str | TaskEntry, condition: str) -> dict[str, float]:
     """The ``env.reset`` options of ``condition`` for ``task``, from its system's convention.
 
     ``{"start_noise": s or 0, convention.noise_keyword: e or 0}`` with ``(s, e) =
@@ -133,7 +133,7 @@ def condition_options(task: str, condition: str) -> dict[str, float]:
     """
     if condition not in CONDITIONS:
         raise ValueError(f"unknown condition {condition!r}; choose from {', '.join(CONDITIONS)}")
-    convention = task_entry(envs.check_task(task)).convention
+    convention = envs.entry_of(task).convention
     start_std, noise_std = convention.evaluation_noise
     start, noise = CONDITIONS[condition]
     return {"start_noise": float(start_std) if start else 0.0,
@@ -312,15 +312,14 @@ def evaluate(
         raise ValueError(f"n_episodes must be at most {MAX_EPISODES} (10**6), got {n_episodes}")
     if tasks is None:
         tasks = sorted({p.task for p in policies if p.task}) or list(DEFAULT_TASKS)
-    for task in tasks:
-        envs.check_task(task)
+    entries = {task: envs.entry_of(task) for task in tasks}  # each id looked up once, here
     env_kwargs = dict(env_kwargs or {})
     for policy in policies:
-        check_compatible(policy, tasks, env_kwargs)
-    options = {task: {c: condition_options(task, c) for c in conditions} for task in tasks}
+        check_compatible(policy, entries, env_kwargs)
+    options = {task: {c: condition_options(entry, c) for c in conditions} for task, entry in entries.items()}
     episodes, metrics, thresholds = [], [], {}
     for task in tasks:
-        env = envs.make_env(task, env_kwargs)
+        env = envs.make_env(entries[task], env_kwargs)
         thresholds[task] = success_threshold(env.unwrapped.task)
         for policy in policies:
             if policy.task not in (None, task):
@@ -356,7 +355,8 @@ def evaluate(
             "conditions": {c: {task: options[task][c] for task in tasks} for c in conditions},
             "n_episodes": n_episodes, "seed": seed,
             "env_kwargs": env_kwargs,
-            "task_env_kwargs": {task: envs.resolve_env_kwargs(task, env_kwargs) for task in tasks},
+            "task_env_kwargs": {task: envs.resolve_env_kwargs(entry, env_kwargs)
+                                for task, entry in entries.items()},
             "success_thresholds": thresholds,
         },
         "policies": [{"name": p.name, "kind": p.kind, "source": p.source, "task": p.task,
@@ -376,15 +376,15 @@ def batch_key(policy: str, task: str, condition: str) -> str:
 TRAINING_ONLY_KWARGS = frozenset({"penalty", "start_noise", "reward_scale"})
 
 
-def training_only_kwargs(task: str) -> frozenset[str]:
+def training_only_kwargs(task: str | TaskEntry) -> frozenset[str]:
     """:data:`TRAINING_ONLY_KWARGS` and the impact noise keyword of ``task``'s system."""
-    return TRAINING_ONLY_KWARGS | {task_entry(task).convention.noise_keyword}
+    return TRAINING_ONLY_KWARGS | {envs.entry_of(task).convention.noise_keyword}
 
 
-def check_compatible(policy: Policy, tasks: list[str], env_kwargs: dict) -> None:
+def check_compatible(policy: Policy, tasks: dict[str, TaskEntry], env_kwargs: dict) -> None:
     """Raise ``ValueError`` if a learned policy cannot act in the evaluation env.
 
-    Its task must be one of ``tasks``, and its training env keywords must agree with the
+    Its task must be one of ``tasks`` (id -> entry), and its training env keywords must agree with the
     evaluation's except for :func:`training_only_kwargs` (a run trained with another
     ``n_impacts``, ``action_mode`` or optional action input would see other observations or act
     in another space).
@@ -394,9 +394,10 @@ def check_compatible(policy: Policy, tasks: list[str], env_kwargs: dict) -> None
     if policy.task not in tasks:
         raise ValueError(f"{policy.source} was trained on {policy.task}, which is not among the "
                          f"tasks evaluated ({', '.join(tasks)})")
-    trained = envs.resolve_env_kwargs(policy.task, policy.config.get("env_kwargs"))
-    evaluated = envs.resolve_env_kwargs(policy.task, env_kwargs)
-    for key in sorted((set(trained) | set(evaluated)) - training_only_kwargs(policy.task)):
+    entry = tasks[policy.task]
+    trained = envs.resolve_env_kwargs(entry, policy.config.get("env_kwargs"))
+    evaluated = envs.resolve_env_kwargs(entry, env_kwargs)
+    for key in sorted((set(trained) | set(evaluated)) - training_only_kwargs(entry)):
         if trained.get(key) != evaluated.get(key):
             raise ValueError(f"{policy.source} was trained with {key}={trained.get(key)!r}, the "
                              f"evaluation env has {key}={evaluated.get(key)!r}; pass --env-kwargs")
@@ -439,9 +440,8 @@ def resimulate(episode: dict, env_kwargs: dict | None = None) -> tuple[float, Tr
     if "inputs" not in episode:
         raise ValueError("the episode records no 'inputs' (an evaluation from before they were "
                          "recorded); evaluate again to re-simulate it")
-    name = episode["task"]
-    env = envs.make_raw_env(envs.TASK_ENV_IDS[envs.check_task(name)],
-                            **envs.resolve_env_kwargs(name, env_kwargs))
+    entry = envs.entry_of(episode["task"])
+    env = envs.make_raw_env(entry.env_id, **envs.resolve_env_kwargs(entry, env_kwargs))
     base = env.unwrapped
     task, system = base.task, base.task.system
     env.close()
