@@ -212,9 +212,15 @@ def read_config(folder: str | Path) -> dict[str, Any]:
     return config
 
 
-#: The integer settings of ``config.yaml`` and their ranges (``n_envs``: ``parkour-train``'s
-#: own bound), checked by :func:`read_config` before anything is built from them.
-CONFIG_INTEGERS = {"seed": (0, 2**32 - 1), "timesteps": (0, 10**12), "n_envs": (1, 1024),
+#: The most training envs one run may have: ``parkour-train``'s bound on ``n_envs`` (a file's or
+#: ``--n-envs``), and so what a ``config.yaml`` may say. An SB3 run steps its envs one by one in
+#: one process (or one process each, ``--vec-env subproc``); the vector env's own cap is
+#: :data:`parkour_gym.envs.impact.MAX_NUM_ENVS`.
+MAX_N_ENVS = 1024
+
+#: The integer settings of ``config.yaml`` and their ranges, checked by :func:`read_config`
+#: before anything is built from them.
+CONFIG_INTEGERS = {"seed": (0, 2**32 - 1), "timesteps": (0, 10**12), "n_envs": (1, MAX_N_ENVS),
                    "eval_freq": (0, 10**12), "n_eval_episodes": (1, 10**6),
                    "checkpoint_every": (0, 10**12)}
 

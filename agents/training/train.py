@@ -177,7 +177,7 @@ def resolve(config: TrainConfig) -> dict[str, Any]:
     timesteps = _integer("timesteps", config.timesteps if config.timesteps is not None
                          else hyperparams.get("n_timesteps"), 1)
     n_envs = _integer("n_envs", config.n_envs if config.n_envs is not None
-                      else hyperparams.get("n_envs", 1), 1, 1024)
+                      else hyperparams.get("n_envs", 1), 1, run_folder.MAX_N_ENVS)
     _integer("n_eval_episodes", config.n_eval_episodes, 1)
     _integer("eval_freq", config.eval_freq, 0)
     _integer("checkpoint_every", config.checkpoint_every, 0)

@@ -32,8 +32,13 @@ def make(env_id: str, **kwargs: Any) -> tuple[ImpactFuncEnv, EnvParams]:
 def vector_env(env_id: str, num_envs: int, **kwargs: Any):
     """A :class:`gymnasium.envs.functional_jax_env.FunctionalJaxVectorEnv` of ``num_envs``
     copies of the functional twin of ``env_id`` (JAX arrays in and out; next-step autoreset,
-    Gymnasium's default). For clients that need a Gymnasium vector env."""
+    Gymnasium's default). For clients that need a Gymnasium vector env. ``num_envs`` is
+    checked as every vector env's is (:func:`parkour_gym.envs.impact.check_num_envs`: a
+    positive integer under the cap) before anything is built."""
     from gymnasium.envs.functional_jax_env import FunctionalJaxVectorEnv
 
+    from parkour_gym.envs.impact import check_num_envs
+
+    num_envs = check_num_envs(num_envs)
     env, _ = make_func_env(env_id, **kwargs)
     return FunctionalJaxVectorEnv(env, num_envs)
