@@ -30,7 +30,9 @@ only says its defaults.
 
 from __future__ import annotations
 
+import contextlib
 import os
+import warnings
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from functools import cached_property
@@ -134,6 +136,17 @@ def task_entry(name: str) -> TaskEntry:
     if name not in _REGISTRY:
         raise ValueError(f"unknown task {name!r}; choose one of {', '.join(_REGISTRY)} ({IMPORT_HINT})")
     return _REGISTRY[name]
+
+
+@contextlib.contextmanager
+def older_versions_quiet():
+    """Inside: no Gymnasium "is out of date, consider upgrading" warning for a task's older
+    environment versions (:attr:`TaskEntry.versions`), which are made on purpose: the paper's
+    ``-v0`` convention, or a version compared with the newest. The one home of that filter."""
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message=r".*is out of date\. You should consider",
+                                category=DeprecationWarning)
+        yield
 
 
 def env_ids() -> dict[str, str]:

@@ -36,8 +36,6 @@ rescaled from ``energy_bounds``.
 
 from __future__ import annotations
 
-import contextlib
-import warnings
 from pathlib import Path
 
 import gymnasium as gym
@@ -45,7 +43,7 @@ import numpy as np
 
 import parkour_gym  # noqa: F401  (registers the systems, their tasks and environments)
 from agents.common.wrappers import AgentActions, ScaleReward
-from parkour_gym.tasks import TaskEntry, task_entry, task_ids
+from parkour_gym.tasks import TaskEntry, older_versions_quiet, task_entry, task_ids
 
 
 def task_env_ids() -> dict[str, str]:
@@ -137,16 +135,6 @@ def make_raw_env(env_id: str, **kwargs) -> gym.Env:
     registered_env_id(env_id)
     with older_versions_quiet():
         return gym.make(env_id, **kwargs)
-
-
-@contextlib.contextmanager
-def older_versions_quiet():
-    """Inside: no Gymnasium "is out of date, consider upgrading" warning (the agents make the
-    older versions on purpose: the paper's convention, or a version compared with the newest)."""
-    with warnings.catch_warnings():
-        warnings.filterwarnings("ignore", message=r".*is out of date\. You should consider",
-                                category=DeprecationWarning)
-        yield
 
 
 def make_env(

@@ -17,7 +17,7 @@ import gymnasium as gym
 import numpy as np
 
 import parkour_gym  # noqa: F401  (registers the ids)
-from agents.common.envs import older_versions_quiet
+from agents import older_versions_quiet
 from agents.evaluation.planner_policy import PlannerPolicy
 
 parser = argparse.ArgumentParser()
