@@ -8,12 +8,12 @@ import sys
 
 import yaml
 
-from agents import runs
+from agents.common import run_folder
 
 
 def test_compare_quick_writes_table_json_and_figures(tmp_path):
     out = tmp_path / "results"
-    proc = subprocess.run([sys.executable, "-m", "agents.compare", "--quick", "--no-progress",
+    proc = subprocess.run([sys.executable, "-m", "agents.evaluation.compare", "--quick", "--no-progress",
                            "--out", str(out)], capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stderr
     table = (out / "table.md").read_text()
@@ -24,8 +24,8 @@ def test_compare_quick_writes_table_json_and_figures(tmp_path):
                 assert f"| {task} | {policy} | {condition} |" in table
         for stem in ("trajectories", "learning", "costs"):
             assert (out / f"{stem}-{task}.png").stat().st_size > 1000
-        assert runs.is_run_folder(out / "runs" / f"{task}_ppo_s0")
-        noisy = yaml.safe_load((out / "runs" / f"{task}_ppo-noise_s0" / runs.CONFIG_FILE).read_text())
+        assert run_folder.is_run_folder(out / "runs" / f"{task}_ppo_s0")
+        noisy = yaml.safe_load((out / "runs" / f"{task}_ppo-noise_s0" / run_folder.CONFIG_FILE).read_text())
         assert noisy["env_kwargs"]["energy_noise"] > 0 and "energy_noise" not in noisy["eval_env_kwargs"]
     results = json.loads((out / "evaluation.json").read_text())
     assert {e["policy"] for e in results["episodes"]} == {"planner", "mpc", "robust-mpc", "ppo", "ppo-noise"}
@@ -39,7 +39,7 @@ def test_compare_quick_writes_table_json_and_figures(tmp_path):
                                      for task in ("bounce", "climb")}
     # the same --out with other settings is refused before any work (the same settings resume it:
     # tests/test_compare_resume.py)
-    again = subprocess.run([sys.executable, "-m", "agents.compare", "--quick", "--seeds", "1",
+    again = subprocess.run([sys.executable, "-m", "agents.evaluation.compare", "--quick", "--seeds", "1",
                             "--out", str(out)], capture_output=True, text=True, timeout=60)
     assert again.returncode == 2 and "holds a comparison of other settings (seeds: [0] there" in again.stderr
     assert json.loads((out / "compare.json").read_text()) == job

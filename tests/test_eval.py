@@ -13,8 +13,8 @@ import numpy as np
 import pytest
 from shipped import TASK_IDS
 
-from agents import runs
-from agents.episodes import (
+from agents.common import envs, models, run_folder
+from agents.evaluation.episodes import (
     CONDITIONS,
     Policy,
     condition_options,
@@ -22,7 +22,8 @@ from agents.episodes import (
     load_policies,
     resimulate,
 )
-from agents.tables import markdown_table
+from agents.evaluation.tables import markdown_table
+from parkour_gym.files import RunExistsError
 from parkour_gym.tasks import make_task, task_entry
 from planners import plan
 
@@ -42,7 +43,7 @@ class ConstantActor:
 
 
 def constant(name, action, task="climb"):
-    size = runs.make_env(task).action_space.shape[0]
+    size = envs.make_env(task).action_space.shape[0]
     return Policy(name=name, kind="learned", source=name, task=task, group=name,
                   model=ConstantActor(action, size))
 
@@ -206,7 +207,7 @@ def test_juggler_episodes_resimulate_under_restitution_noise(task):
 
 def test_eval_cli_writes_json_table_and_figures(tmp_path):
     out = tmp_path / "eval"
-    proc = subprocess.run([sys.executable, "-m", "agents.evaluate", "planner", "--tasks", "climb",
+    proc = subprocess.run([sys.executable, "-m", "agents.evaluation.evaluate", "planner", "--tasks", "climb",
                            "--n-episodes", "2", "--out", str(out)], capture_output=True, text=True,
                           timeout=300)
     assert proc.returncode == 0, proc.stderr
@@ -216,7 +217,7 @@ def test_eval_cli_writes_json_table_and_figures(tmp_path):
     assert {p.name for p in out.glob("*.png")} == {"trajectories-climb.png", "costs-climb.png"}
     assert json.loads((out / "evaluation.json").read_text())["episodes"]
     table = (out / "table.md").read_text()
-    again = subprocess.run([sys.executable, "-m", "agents.evaluate", "planner", "--tasks", "climb",
+    again = subprocess.run([sys.executable, "-m", "agents.evaluation.evaluate", "planner", "--tasks", "climb",
                             "--conditions", "nominal", "--out", str(out)], capture_output=True,
                            text=True, timeout=300)
     assert again.returncode == 2 and "already exists" in again.stderr
@@ -229,8 +230,8 @@ def test_eval_cli_writes_json_table_and_figures(tmp_path):
     (["planner", "--n-episodes", "0"], "--n-episodes must be >= 1"),
 ])
 def test_eval_cli_bad_input(tmp_path, args, message):
-    proc = subprocess.run([sys.executable, "-m", "agents.evaluate", *args, "--out", str(tmp_path / "e")],
-                          capture_output=True, text=True, timeout=120)
+    proc = subprocess.run([sys.executable, "-m", "agents.evaluation.evaluate", *args,
+                           "--out", str(tmp_path / "e")], capture_output=True, text=True, timeout=120)
     assert proc.returncode != 0
     assert message in proc.stderr and "Traceback" not in proc.stderr
 
@@ -239,15 +240,16 @@ def test_run_folder_of_another_algo_is_loaded_by_its_class(tmp_path):
     """Imitation runs (algo bc/dagger) save a PPO model and load like any run folder."""
     from stable_baselines3 import PPO
 
-    env = runs.make_env("bounce")
-    folder = runs.new_run_folder(tmp_path / "bc")
-    runs.save_run(folder, PPO("MlpPolicy", env, n_steps=32, batch_size=32), {"task": "bounce", "algo": "bc"},
-                  {"task": "bounce", "algo": "bc", "seed": 0, "env_steps": 0, "wall_time": 0.0,
-                   "final_eval_cost": 1.0})
+    env = envs.make_env("bounce")
+    folder = run_folder.new_run_folder(tmp_path / "bc")
+    models.save_run(folder, PPO("MlpPolicy", env, n_steps=32, batch_size=32),
+                    {"task": "bounce", "algo": "bc"},
+                    {"task": "bounce", "algo": "bc", "seed": 0, "env_steps": 0, "wall_time": 0.0,
+                     "final_eval_cost": 1.0})
     (policy,) = load_policies([str(folder)])
     assert (policy.name, policy.task, policy.kind) == ("bc", "bounce", "learned")
-    with pytest.raises(runs.RunExistsError):
-        runs.new_run_folder(folder)
+    with pytest.raises(RunExistsError):
+        run_folder.new_run_folder(folder)
 
 
 def test_several_seeds_of_one_algo_get_an_aggregate_table():
@@ -263,13 +265,13 @@ def test_several_seeds_of_one_algo_get_an_aggregate_table():
 def test_a_run_that_cannot_act_in_the_evaluation_env_is_refused(tmp_path):
     from stable_baselines3 import PPO
 
-    env = runs.make_env("bounce")
+    env = envs.make_env("bounce")
     summary = {"task": "bounce", "algo": "ppo", "seed": 0, "env_steps": 0, "wall_time": 0.0,
                "final_eval_cost": 1.0}
     model = PPO("MlpPolicy", env, n_steps=32, batch_size=32)
-    other = runs.save_run(runs.new_run_folder(tmp_path / "n4"), model,
+    other = models.save_run(run_folder.new_run_folder(tmp_path / "n4"), model,
                           {"task": "bounce", "algo": "ppo", "env_kwargs": {"n_impacts": 4}}, summary)
-    noisy = runs.save_run(runs.new_run_folder(tmp_path / "noisy"), model,
+    noisy = models.save_run(run_folder.new_run_folder(tmp_path / "noisy"), model,
                           {"task": "bounce", "algo": "ppo",
                            "env_kwargs": {"penalty": 20.0, "energy_noise": 0.02}}, summary)
     with pytest.raises(ValueError, match="n_impacts=4"):
@@ -280,7 +282,7 @@ def test_a_run_that_cannot_act_in_the_evaluation_env_is_refused(tmp_path):
 
 
 def test_the_versus_table_has_a_column_pair_per_planner_evaluated():
-    from agents.tables import versus_table
+    from agents.evaluation.tables import versus_table
 
     def metric(policy, kind, mean):
         return {"task": "bounce", "policy": policy, "condition": "energy", "kind": kind,

@@ -12,8 +12,8 @@ from pathlib import Path
 
 import pytest
 
-from agents import runs
-from agents.train import TrainConfig, TrainingDiverged, train
+from agents.common import run_folder
+from agents.training.train import TrainConfig, TrainingDiverged, train
 from parkour_gym import files
 
 
@@ -43,15 +43,15 @@ def _tiny(out: Path, algo: str, **overrides) -> TrainConfig:
 
 
 def test_resume_without_the_replay_buffer_is_refused_in_one_line(tmp_path, capsys):
-    from agents.train_cli import main
+    from agents.training.train_cli import main
 
     folder = train(_tiny(tmp_path / "sac", "sac", timesteps=32))
-    assert (folder / runs.REPLAY_BUFFER_FILE).is_file()  # every saved off-policy run has one
-    (folder / runs.REPLAY_BUFFER_FILE).unlink()
-    before = json.loads((folder / runs.SUMMARY_FILE).read_text())
+    assert (folder / run_folder.REPLAY_BUFFER_FILE).is_file()  # every saved off-policy run has one
+    (folder / run_folder.REPLAY_BUFFER_FILE).unlink()
+    before = json.loads((folder / run_folder.SUMMARY_FILE).read_text())
     err = _one_line_error(capsys, main, ["--resume", str(folder), "--timesteps", "64"], "parkour-train")
     assert "replay_buffer.npz" in err and "missing" in err
-    assert json.loads((folder / runs.SUMMARY_FILE).read_text()) == before  # nothing trained
+    assert json.loads((folder / run_folder.SUMMARY_FILE).read_text()) == before  # nothing trained
 
 
 # -- 2. SB3's default logger makes $TMPDIR/SB3-<time> ----------------------------------------------
@@ -79,7 +79,7 @@ def test_verbose_training_still_prints_sb3s_table(tmp_path, monkeypatch, capsys)
 
 
 def test_a_diverging_run_is_saved_marked_diverged_and_exits_2(tmp_path, capsys):
-    from agents.train_cli import main
+    from agents.training.train_cli import main
 
     out = tmp_path / "div"
     err = _one_line_error(capsys, main, [
@@ -87,9 +87,9 @@ def test_a_diverging_run_is_saved_marked_diverged_and_exits_2(tmp_path, capsys):
         "--n-eval-episodes", "1", "--out", str(out), "--no-progress", "--hyperparams",
         "learning_rate=100000.0", "n_steps=32", "batch_size=32", "n_envs=1"], "parkour-train")
     assert "diverged" in err
-    summary = json.loads((out / runs.SUMMARY_FILE).read_text())
-    assert summary["status"] == "diverged" and runs.run_status(out) == "diverged"
-    assert (out / runs.MODEL_FILE).is_file() and runs.read_summary(out)["status"] == "diverged"
+    summary = json.loads((out / run_folder.SUMMARY_FILE).read_text())
+    assert summary["status"] == "diverged" and run_folder.run_status(out) == "diverged"
+    assert (out / run_folder.MODEL_FILE).is_file() and run_folder.read_summary(out)["status"] == "diverged"
     err = _one_line_error(capsys, main, ["--resume", str(out), "--timesteps", "1024"], "parkour-train")
     assert "diverged" in err
 
@@ -97,7 +97,7 @@ def test_a_diverging_run_is_saved_marked_diverged_and_exits_2(tmp_path, capsys):
 def test_train_raises_training_diverged(tmp_path):
     with pytest.raises(TrainingDiverged, match="diverged at"):
         train(_tiny(tmp_path / "div", "ppo", timesteps=512, hyperparams={"learning_rate": 1e5}))
-    assert runs.run_status(tmp_path / "div") == "diverged"
+    assert run_folder.run_status(tmp_path / "div") == "diverged"
 
 
 # -- 4. absurd episode counts ------------------------------------------------------------------------
@@ -105,8 +105,8 @@ def test_train_raises_training_diverged(tmp_path):
 
 @pytest.mark.parametrize("count", ["10000000000000", "1000001"])
 def test_eval_refuses_an_episode_count_beyond_the_cap(tmp_path, capsys, count):
-    from agents.episodes import MAX_EPISODES
-    from agents.evaluate import main
+    from agents.evaluation.episodes import MAX_EPISODES
+    from agents.evaluation.evaluate import main
 
     out = tmp_path / "eval"
     err = _one_line_error(capsys, main, ["planner", "--tasks", "bounce", "--n-episodes", count,
@@ -116,16 +116,16 @@ def test_eval_refuses_an_episode_count_beyond_the_cap(tmp_path, capsys, count):
 
 
 def test_eval_accepts_the_cap_itself_as_a_count():
-    from agents.episodes import MAX_EPISODES
-    from agents.evaluate import build_parser
+    from agents.evaluation.episodes import MAX_EPISODES
+    from agents.evaluation.evaluate import build_parser
 
     assert build_parser().parse_args(["planner", "--n-episodes", str(MAX_EPISODES),
                                       "--out", "x"]).n_episodes == MAX_EPISODES
 
 
 def test_dataset_refuses_an_episode_count_beyond_the_cap(tmp_path, capsys, monkeypatch):
-    from agents.datasets import main
-    from agents.episodes import MAX_EPISODES
+    from agents.data.datasets import main
+    from agents.evaluation.episodes import MAX_EPISODES
 
     monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path / "ds"))
     err = _one_line_error(capsys, main, ["--env", "ParkourBot-Bounce-v1", "--policy", "random",
@@ -170,7 +170,7 @@ def test_a_dangling_link_as_out_is_refused(tmp_path):
 
 
 def test_eval_refuses_a_looping_or_overlong_out_in_one_line(tmp_path, capsys):
-    from agents.evaluate import main
+    from agents.evaluation.evaluate import main
 
     for out, why in ((_loop(tmp_path), "loop"), (tmp_path / ("y" * 300), "longer than")):
         err = _one_line_error(capsys, main, ["planner", "--tasks", "bounce", "--n-episodes", "1",
@@ -188,7 +188,7 @@ def _dataset_argv() -> list[str]:
 
 def _flown(monkeypatch) -> list:
     """Make flying an episode a recorded failure of the test."""
-    from agents import datasets
+    from agents.data import datasets
 
     flown = []
     monkeypatch.setattr(datasets, "collect", lambda *a, **k: flown.append(a) or pytest.fail("flew"))
@@ -197,7 +197,7 @@ def _flown(monkeypatch) -> list:
 
 @pytest.mark.parametrize("where", ["file", "under-file", "proc", "proc-sub", "empty", "blank", "loop"])
 def test_dataset_refuses_an_unwritable_datasets_path_before_flying(tmp_path, capsys, monkeypatch, where):
-    from agents.datasets import main
+    from agents.data.datasets import main
 
     (tmp_path / "afile").write_text("x")
     value = {"file": str(tmp_path / "afile"), "under-file": str(tmp_path / "afile" / "ds"),
@@ -211,7 +211,7 @@ def test_dataset_refuses_an_unwritable_datasets_path_before_flying(tmp_path, cap
 
 
 def test_dataset_refuses_a_read_only_datasets_path(tmp_path, capsys, monkeypatch):
-    from agents.datasets import main
+    from agents.data.datasets import main
 
     monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path / "ro"))
     (tmp_path / "ro").mkdir()
@@ -227,7 +227,7 @@ def test_dataset_refuses_a_read_only_datasets_path(tmp_path, capsys, monkeypatch
 
 @pytest.mark.skipif(os.geteuid() == 0, reason="root writes in a chmod 555 folder")
 def test_dataset_refuses_a_chmod_read_only_datasets_path(tmp_path, capsys, monkeypatch):
-    from agents.datasets import main
+    from agents.data.datasets import main
 
     (tmp_path / "ro").mkdir()
     (tmp_path / "ro").chmod(0o555)
@@ -240,7 +240,7 @@ def test_dataset_refuses_a_chmod_read_only_datasets_path(tmp_path, capsys, monke
 
 
 def test_a_writable_datasets_path_passes_the_check(tmp_path, monkeypatch):
-    from agents.datasets import check_datasets_root
+    from agents.data.datasets import check_datasets_root
 
     monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path / "new" / "ds"))
     assert check_datasets_root() == tmp_path / "new" / "ds"

@@ -71,16 +71,16 @@ print(gym.spec("Bat3D-Walk-v1").kwargs["penalty"], v1.unwrapped.task.name,
 def test_import_order_does_not_decide_whether_a_task_is_seen(tmp_path):
     """Every table is read when used: modules imported before the outside system see it."""
     script = f"""
-from agents import runs
+from agents.common import envs
 from parkour_gym import tasks
 import parkour_gym
 from planners.cli import build_parser
 parser = build_parser()  # built before the import: its --task check reads the registry
 from parkour_gym.plugins import import_systems
 import_systems([{str(OUTSIDE)!r}])
-assert runs.TASK_ENV_IDS[{TASK!r}] == {ENV_ID!r} and {TASK!r} in runs.TASK_IDS
+assert envs.TASK_ENV_IDS[{TASK!r}] == {ENV_ID!r} and {TASK!r} in envs.TASK_IDS
 assert {TASK!r} in tasks.TASK_IDS and parkour_gym.ENV_IDS["Bat3D-Walk-v1"] == {TASK!r}
-assert runs.check_task({TASK!r}) == {TASK!r}
+assert envs.check_task({TASK!r}) == {TASK!r}
 assert parser.parse_args(["--task", {TASK!r}]).task == {TASK!r}
 print("ok")
 """
@@ -95,7 +95,7 @@ def test_a_task_without_a_threshold_succeeds_within_twice_its_optimal_cost():
     import dataclasses
 
     import planners
-    from agents.episodes import MIN_SUCCESS_THRESHOLD, success_threshold
+    from agents.evaluation.episodes import MIN_SUCCESS_THRESHOLD, success_threshold
     from parkour_gym.tasks import make_task, task_entry
 
     # the first impact cannot come before the drop's 0.45 s: J* > 0
@@ -140,7 +140,7 @@ def test_an_unknown_task_names_the_known_ones_and_the_import_option(name, tmp_pa
 
 
 def test_an_unknown_env_id_names_the_import_option(tmp_path):
-    from agents.datasets import DatasetError, check_env_id
+    from agents.data.datasets import DatasetError, check_env_id
     from parkour_gym.tasks import env_task
 
     for check, error in ((env_task, ValueError), (check_env_id, DatasetError)):

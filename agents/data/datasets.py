@@ -60,7 +60,7 @@ folder and moved to its id only when complete, so a killed command never leaves 
 that Minari cannot load and ``--force`` refuses to replace.
 
 :func:`replay_dataset` replays every episode in the recovered env (``parkour-dataset --check``
-runs it after writing). :func:`agents.imitation.bc_from_dataset` clones a dataset's actions.
+runs it after writing). :func:`agents.data.imitation.bc_from_dataset` clones a dataset's actions.
 """
 
 from __future__ import annotations
@@ -83,9 +83,10 @@ import gymnasium as gym
 import numpy as np
 
 import parkour_gym  # noqa: F401  (registers the systems, their tasks and environments)
-from agents import runs
-from agents.episodes import CONDITIONS, MAX_EPISODES, condition_options, run_episode
-from agents.stopping import Stopped, check_stop, stop_on_signals
+from agents.common import envs, models, run_folder
+from agents.common.stopping import Stopped, check_stop, stop_on_signals
+from agents.common.wrappers import AgentActions
+from agents.evaluation.episodes import CONDITIONS, MAX_EPISODES, condition_options, run_episode
 from parkour_gym.cli import ArgumentParser
 from parkour_gym.files import atomic_path, atomic_write, folder_lock
 from parkour_gym.tasks import env_task
@@ -299,7 +300,7 @@ class PolicySource:
     def actor(self, env: gym.Env):
         """An object with SB3's ``predict`` acting in ``env`` (the wrapped env)."""
         if self.kind == "planner":
-            from agents.planner_policy import PlannerPolicy
+            from agents.evaluation.planner_policy import PlannerPolicy
 
             return PlannerPolicy(env, self.name)
         if self.kind == "random":
@@ -323,11 +324,11 @@ def load_policy(spec: str, env: gym.Env) -> PolicySource:
                                                      "robust-mpc": "the receding-horizon planner "
                                                                    "that plans under the noise",
                                                      "random": "uniform random actions"}[spec])
-    if not runs.is_run_folder(spec):
+    if not run_folder.is_run_folder(spec):
         raise DatasetError(f"--policy {spec!r} is neither {', '.join(POLICY_NAMES)} nor a run "
-                           f"folder (with {runs.MODEL_FILE} and {runs.CONFIG_FILE})")
+                           f"folder (with {run_folder.MODEL_FILE} and {run_folder.CONFIG_FILE})")
     try:
-        model, config, _ = runs.load_run(spec)
+        model, config, _ = models.load_run(spec)
     except (ValueError, OSError) as exc:
         raise DatasetError(f"--policy {spec}: {exc}") from exc
     base = env.unwrapped
@@ -335,7 +336,7 @@ def load_policy(spec: str, env: gym.Env) -> PolicySource:
     if task != base.task.name:
         raise DatasetError(f"--policy {spec} was trained on {task}, the env's task is {base.task.name}")
     try:
-        trained = runs.make_env(task, config.get("env_kwargs"))
+        trained = envs.make_env(task, config.get("env_kwargs"))
     except ValueError as exc:
         raise DatasetError(f"--policy {spec}: its training env cannot be made: {exc}") from exc
     tb = trained.unwrapped
@@ -423,7 +424,7 @@ class Collection:
 
     Attributes:
         buffers: one ``EpisodeBuffer`` per episode.
-        records: :func:`agents.episodes.run_episode`'s record per episode (``cost``, ...).
+        records: :func:`agents.evaluation.episodes.run_episode`'s record per episode (``cost``, ...).
         env_spec: the raw env's spec (what ``recover_environment`` makes).
         metadata: the dataset metadata under :data:`METADATA_KEY`.
         seconds: wall time of the episodes.
@@ -438,7 +439,7 @@ class Collection:
 
 def dataset_env_kwargs(env_id: str, condition: str = "nominal", env_kwargs: dict | None = None) -> dict:
     """The ``gym.make`` keywords of a dataset's env: the condition's noise
-    (:func:`agents.episodes.condition_options`) and ``env_kwargs``.
+    (:func:`agents.evaluation.episodes.condition_options`) and ``env_kwargs``.
 
     Raises:
         DatasetError: for an unknown env or condition, or noise keywords in ``env_kwargs``.
@@ -461,7 +462,7 @@ def make_dataset_env(env_id: str, condition: str = "nominal", env_kwargs: dict |
     """
     kwargs = dataset_env_kwargs(env_id, condition, env_kwargs)
     try:
-        return runs.make_raw_env(env_id, **kwargs)
+        return envs.make_raw_env(env_id, **kwargs)
     except (TypeError, ValueError) as exc:
         raise DatasetError(f"bad environment keyword for {env_id}: {exc}") from exc
 
@@ -483,7 +484,7 @@ def collect(
         env_id: a registered id (:data:`parkour_gym.ENV_IDS`).
         policy: ``planner``, ``mpc``, ``random``, a run folder, or a :func:`load_policy` result.
         n_episodes: episodes, at least 1.
-        condition: a condition of :data:`agents.episodes.CONDITIONS` (its noise becomes env
+        condition: a condition of :data:`agents.evaluation.episodes.CONDITIONS` (its noise becomes env
             keywords).
         seed: episode ``i`` is reset with seed ``seed + i`` (and ``random`` seeded with it).
         env_kwargs: more ``gym.make`` keywords (not the noise's).
@@ -502,7 +503,7 @@ def collect(
     raw = make_dataset_env(env_id, condition, env_kwargs)
     source = policy if isinstance(policy, PolicySource) else load_policy(policy, raw)
     recorder = EpisodeRecorder(raw)
-    acting = runs.AgentActions(recorder, source.action_mode or raw.unwrapped.action_mode)
+    acting = AgentActions(recorder, source.action_mode or raw.unwrapped.action_mode)
     actor = source.actor(acting)
     buffers, records = [], []
     start = time.perf_counter()
@@ -571,7 +572,7 @@ def write_dataset(dataset_id: str, collection: Collection, force: bool = False,
     root = os.environ.get("MINARI_DATASETS_PATH")
     os.environ["MINARI_DATASETS_PATH"] = str(staging)
     try:
-        with warnings.catch_warnings(), runs.older_versions_quiet():
+        with warnings.catch_warnings(), envs.older_versions_quiet():
             warnings.filterwarnings("ignore", message=_UNSET_METADATA, category=UserWarning)
             dataset = minari.create_dataset_from_buffers(
                 dataset_id, collection.buffers, env=collection.env_spec, eval_env=collection.env_spec,
@@ -619,11 +620,11 @@ def recovered_env(dataset) -> gym.Env:
     spec = dataset.env_spec
     if spec is None:
         raise ValueError(f"dataset {dataset.id} has no env spec")
-    env_id = runs.registered_env_id(spec.id, f"dataset {dataset.id}")
+    env_id = envs.registered_env_id(spec.id, f"dataset {dataset.id}")
     if gym.spec(env_id).entry_point != spec.entry_point:
         raise ValueError(f"dataset {dataset.id}: its env spec's entry point {spec.entry_point!r} "
                          f"is not {env_id}'s ({gym.spec(env_id).entry_point!r})")
-    return runs.make_raw_env(env_id, **(spec.kwargs or {}))
+    return envs.make_raw_env(env_id, **(spec.kwargs or {}))
 
 
 def replay_dataset(dataset, env: gym.Env | None = None) -> list[dict]:
@@ -703,7 +704,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     """``parkour-dataset``: see the module docstring."""
-    from agents.train_cli import parse_key_values
+    from agents.training.train_cli import parse_key_values
     from parkour_gym.cli import fail
 
     args = build_parser().parse_args(argv)

@@ -1,8 +1,8 @@
 """The planner policies' costs and decision times per impact (the README's table and
-``docs/planner-policy.md``): ``python -m agents.measure --tasks bounce climb``.
+``docs/planner-policy.md``): ``python -m agents.evaluation.measure --tasks bounce climb``.
 
-Episodes of :class:`agents.planner_policy.PlannerPolicy` (``planner`` and ``mpc``) in
-:func:`agents.runs.make_env`'s env, flown by :func:`agents.episodes.run_episode`.
+Episodes of :class:`agents.evaluation.planner_policy.PlannerPolicy` (``planner`` and ``mpc``) in
+:func:`agents.common.envs.make_env`'s env, flown by :func:`agents.evaluation.episodes.run_episode`.
 """
 
 from __future__ import annotations
@@ -11,9 +11,9 @@ import gymnasium as gym
 import numpy as np
 
 import planners
-from agents import runs
-from agents.episodes import DEFAULT_TASKS, condition_options, run_episode
-from agents.planner_policy import POLICY_NAMES, PlannerPolicy
+from agents.common import envs
+from agents.evaluation.episodes import DEFAULT_TASKS, condition_options, run_episode
+from agents.evaluation.planner_policy import POLICY_NAMES, PlannerPolicy
 from parkour_gym.cli import ArgumentParser, task_id, tasks_help
 
 
@@ -39,7 +39,7 @@ class ExactStateObservation(gym.Wrapper):
 
 def measure(task: str, mode: str, condition: str = "nominal", repeats: int = 1,
             exact_state: bool = False) -> dict:
-    """Episodes of a planner policy in :func:`agents.runs.make_env`'s env.
+    """Episodes of a planner policy in :func:`agents.common.envs.make_env`'s env.
 
     Args:
         task: task id.
@@ -54,7 +54,7 @@ def measure(task: str, mode: str, condition: str = "nominal", repeats: int = 1,
         nominal solve), ``fallbacks``, and :meth:`PlannerPolicy.timing_summary` over all
         episodes.
     """
-    env = runs.make_env(task)
+    env = envs.make_env(task)
     policy = PlannerPolicy(env, mode)
     episodes = [run_episode(ExactStateObservation(env) if exact_state else env, policy, seed=seed,
                             options=condition_options(task, condition)) for seed in range(repeats)]
@@ -67,9 +67,9 @@ def measure(task: str, mode: str, condition: str = "nominal", repeats: int = 1,
 def measure_main(argv: list[str] | None = None) -> int:
     """Print the README's table: cost and decision time per impact of both planner policies.
 
-    ``python -m agents.measure`` runs it.
+    ``python -m agents.evaluation.measure`` runs it.
     """
-    parser = ArgumentParser(prog="python -m agents.measure",
+    parser = ArgumentParser(prog="python -m agents.evaluation.measure",
                                      description=measure_main.__doc__.splitlines()[0])
     parser.add_import_option()
     parser.add_argument("--tasks", nargs="+", default=list(DEFAULT_TASKS), type=task_id, metavar="TASK",
@@ -86,7 +86,7 @@ def measure_main(argv: list[str] | None = None) -> int:
     print("|---|---|---|---|---|---|---|---|---|---|")
     measure(args.tasks[0], "mpc")  # warm-up: imports and first-call costs
     for task in args.tasks:
-        reference = planners.plan(runs.make_env(task).unwrapped.task).cost
+        reference = planners.plan(envs.make_env(task).unwrapped.task).cost
         for name, mode in POLICY_NAMES.items():
             nominal = measure(task, mode)["costs"][0]
             exact = measure(task, mode, exact_state=True)["costs"][0]

@@ -1,13 +1,13 @@
 """How often an episode crashes, by environment version: a uniform random policy and the planners.
 
-    python -m agents.crash_rates [--tasks climb bounce juggle-walk] [--random-episodes 1000]
+    python -m agents.evaluation.crash_rates [--tasks climb bounce juggle-walk] [--random-episodes 1000]
 
 For each task, each of its environment versions (``-v1``: the action mode's whole range;
 ``-v2``: ``[-1, 1]`` across the feasible set of the coming impact, :mod:`parkour_gym.feasible`)
 gets ``--random-episodes`` episodes of uniformly random actions (its native vector env, seeds
 ``0..``), and the ``-v2`` env the planner policies (``planner``: the optimal plan, open loop;
 ``mpc``) under the evaluation's conditions (``nominal``, and ``--episodes`` each of ``energy``
-and ``both``, :func:`agents.episodes.condition_options`). Printed as a markdown table: the
+and ``both``, :func:`agents.evaluation.episodes.condition_options`). Printed as a markdown table: the
 share of episodes that crash, by failure reason, and the random episodes' median and largest
 ``J`` among those that did not crash (the figures the ``-v2`` reward scale and penalty come
 from: :func:`parkour_gym.tasks.feasible_version`).
@@ -25,8 +25,8 @@ from collections import Counter
 import gymnasium as gym
 import numpy as np
 
-from agents import runs
-from agents.episodes import evaluate, load_policies
+from agents.common import envs
+from agents.evaluation.episodes import evaluate, load_policies
 from parkour_gym.envs.impact import failure_reason
 from parkour_gym.tasks import task_entry
 
@@ -41,7 +41,7 @@ def random_episodes(env_id: str, episodes: int, seed: int = 0, batch: int = 1000
     done_total = 0
     while done_total < episodes:
         n = min(batch, episodes - done_total)
-        with runs.older_versions_quiet():
+        with envs.older_versions_quiet():
             venv = gym.make_vec(env_id, num_envs=n, vectorization_mode="vector_entry_point")
         base, space = venv, venv.single_action_space
         scale = base.reward_scale
@@ -81,7 +81,7 @@ def _reasons(reasons: dict) -> str:
 
 
 def main(argv: list[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(prog="python -m agents.crash_rates",
+    parser = argparse.ArgumentParser(prog="python -m agents.evaluation.crash_rates",
                                      description=__doc__.split("\n\n")[0])
     parser.add_argument("--tasks", nargs="+", default=list(DEFAULT_TASKS))
     parser.add_argument("--random-episodes", type=int, default=1000)
@@ -96,7 +96,7 @@ def main(argv: list[str] | None = None) -> None:
             r = random_episodes(env_id, args.random_episodes)
             print(f"| {env_id} | uniform random | nominal | {r['episodes']} | {100 * r['crash']:.1f}% | "
                   f"{_reasons(r['reasons'])} | {r['median_J']:.3g} | {r['worst_J']:.3g} |", flush=True)
-        _, version = runs.version_env(task, len(ids) - 1)
+        _, version = envs.version_env(task, len(ids) - 1)
         kwargs = {k: v for k, v in version.items() if k != "reward_scale"}
         for row in planner_crashes(task, kwargs, args.episodes):
             print(f"| {ids[-1]} | {row['policy']} | {row['condition']} | {row['episodes']} | "

@@ -5,7 +5,7 @@ read and translated into stable-baselines3's constructor arguments (``parkour-tr
 The files (:func:`load_hyperparams`)
 ------------------------------------
 Keyed by environment id, as RL Zoo looks them up: the entry of the task's id
-(:data:`agents.runs.TASK_ENV_IDS`), else the ``default`` entry, whole (RL Zoo does not merge
+(:data:`agents.common.envs.TASK_ENV_IDS`), else the ``default`` entry, whole (RL Zoo does not merge
 ``default`` into an id's entry, and neither does this; the files share values through YAML
 anchors). ``--hyperparams key=value`` updates the entry (RL Zoo's ``--hyperparams`` too).
 ``parkour-train`` translates the RL Zoo keys (:func:`zoo_settings`, :func:`sb3_kwargs`):
@@ -55,10 +55,10 @@ from typing import Any
 import numpy as np
 import yaml
 
-from agents import runs
+from agents.common import envs, run_folder, safe_yaml
 
 ALGOS = ("ppo", "sac", "td3")
-HYPERPARAMS_DIR = Path(__file__).parent / "hyperparams"
+HYPERPARAMS_DIR = Path(__file__).parent.parent / "hyperparams"
 #: RL Zoo keys of an entry that are not SB3 constructor arguments (:func:`zoo_settings`).
 ZOO_KEYS = ("n_timesteps", "n_envs", "policy", "env_wrapper", "env_kwargs", "normalize",
             "frame_stack", "callback", "vec_env_wrapper", "monitor_kwargs", "noise_type", "noise_std")
@@ -88,7 +88,7 @@ def hyperparams_path(algo: str, conf_file: str | Path | None = None) -> Path:
 def _hyperparams_table(path: Path) -> dict:
     """An RL Zoo hyperparameter file as a mapping (safe YAML; one-line errors)."""
     try:
-        table = runs.load_yaml(path.read_text()) or {}
+        table = safe_yaml.load_yaml(path.read_text()) or {}
     except (yaml.YAMLError, UnicodeDecodeError) as exc:
         raise ValueError(f"{path}: not valid YAML ({str(exc).splitlines()[0]})") from None
     if not isinstance(table, dict):
@@ -119,7 +119,7 @@ def load_hyperparams(algo: str, task: str, overrides: dict | None = None,
 
     Args:
         algo: ``ppo``, ``sac`` or ``td3``.
-        task: a task id (its env id :data:`agents.runs.TASK_ENV_IDS` is the key) or an env id
+        task: a task id (its env id :data:`agents.common.envs.TASK_ENV_IDS` is the key) or an env id
             (the key itself).
         overrides: keys that replace the entry's (``reward_scale=s``: the ``ScaleReward``
             wrapper's scale, added if the entry has none).
@@ -131,7 +131,7 @@ def load_hyperparams(algo: str, task: str, overrides: dict | None = None,
     Raises:
         ValueError: for an unknown algorithm, or an id with neither an entry nor ``default``.
     """
-    env_id = runs.TASK_ENV_IDS.get(task, task)
+    env_id = envs.TASK_ENV_IDS.get(task, task)
     table = _hyperparams_table(hyperparams_path(algo, conf_file))
     params = table[entry_key(algo, env_id, conf_file)] or {}
     if not isinstance(params, dict):
@@ -361,7 +361,7 @@ def check_sb3_kwargs(algo: str, kwargs: dict[str, Any]) -> None:
 
     import stable_baselines3
 
-    cls = getattr(stable_baselines3, runs.ALGO_CLASSES[algo])
+    cls = getattr(stable_baselines3, run_folder.ALGO_CLASSES[algo])
     allowed = set(inspect.signature(cls.__init__).parameters) - {"self", "policy", "env"}
     for key in kwargs:
         if key not in allowed:

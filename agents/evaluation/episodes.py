@@ -1,19 +1,19 @@
 """Policies, the one episode loop, evaluation on the same seeded episodes under four conditions.
 
-A policy is a run folder (PPO, SAC, TD3, BC, DAgger: :func:`agents.runs.load_run`), ``planner``
-(the open-loop planner, :class:`agents.planner_policy.PlannerPolicy`), ``mpc`` (the
+A policy is a run folder (PPO, SAC, TD3, BC, DAgger: :func:`agents.common.models.load_run`), ``planner``
+(the open-loop planner, :class:`agents.evaluation.planner_policy.PlannerPolicy`), ``mpc`` (the
 receding-horizon planner) or ``robust-mpc`` (the receding-horizon planner that plans against
 the system's declared impact noise, :mod:`planners.robust`). Every policy acts in the env of
-:func:`agents.runs.make_env` (no reward scaling) and answers ``predict(obs, deterministic=True)``.
+:func:`agents.common.envs.make_env` (no reward scaling) and answers ``predict(obs, deterministic=True)``.
 
 * :class:`Policy`, :func:`load_policies`: the policies under evaluation;
 * :func:`run_episode`: the project's one episode loop;
 * :func:`evaluate`: every policy on the same seeded episodes of every task and condition, the
-  evaluation JSON that ``parkour-eval`` (:mod:`agents.evaluate`) writes and
-  :mod:`agents.tables` and :mod:`agents.figures` read;
+  evaluation JSON that ``parkour-eval`` (:mod:`agents.evaluation.evaluate`) writes and
+  :mod:`agents.evaluation.tables` and :mod:`agents.evaluation.figures` read;
 * :func:`resimulate`: a recorded episode rolled through the model again;
 * the planner policies' costs and decision times (the README's table) are measured by
-  :mod:`agents.measure` (``python -m agents.measure``), on this loop.
+  :mod:`agents.evaluation.measure` (``python -m agents.evaluation.measure``), on this loop.
 
 Conditions (the env's reset options, from the task's system convention
 :class:`~parkour_gym.actions.EnvConvention`: ``(s, e) = convention.evaluation_noise`` and its
@@ -70,12 +70,12 @@ import gymnasium as gym
 import numpy as np
 
 import planners
-from agents import runs
-from agents.planner_policy import POLICY_NAMES, PlannerPolicy
+from agents.common import envs, models, run_folder
+from agents.evaluation.planner_policy import POLICY_NAMES, PlannerPolicy
 from parkour_gym.envs.impact import failure_penalty, failure_reason
 from parkour_gym.errors import ImpactError
 from parkour_gym.rollout import Trajectory
-from parkour_gym.tasks import Task, task_entry
+from parkour_gym.tasks import Task, TaskEntry
 
 #: Condition name -> ``(start noise on, impact noise on)``; the amounts and the impact noise's
 #: keyword are the task's (:func:`condition_options`).
@@ -121,7 +121,7 @@ def success_threshold(task: Task) -> float:
     return _DEFAULT_THRESHOLDS[task]
 
 
-def condition_options(task: str, condition: str) -> dict[str, float]:
+def condition_options(task: str | TaskEntry, condition: str) -> dict[str, float]:
     """The ``env.reset`` options of ``condition`` for ``task``, from its system's convention.
 
     ``{"start_noise": s or 0, convention.noise_keyword: e or 0}`` with ``(s, e) =
@@ -133,7 +133,7 @@ def condition_options(task: str, condition: str) -> dict[str, float]:
     """
     if condition not in CONDITIONS:
         raise ValueError(f"unknown condition {condition!r}; choose from {', '.join(CONDITIONS)}")
-    convention = task_entry(runs.check_task(task)).convention
+    convention = envs.entry_of(task).convention
     start_std, noise_std = convention.evaluation_noise
     start, noise = CONDITIONS[condition]
     return {"start_noise": float(start_std) if start else 0.0,
@@ -172,17 +172,17 @@ class Policy:
 
 
 def load_policies(specs: list[str], allow_pickle: bool = False) -> list[Policy]:
-    """Planner policy names (:data:`~agents.planner_policy.POLICY_NAMES`: ``planner``, ``mpc``,
+    """Planner policy names (:data:`~agents.evaluation.planner_policy.POLICY_NAMES`: ``planner``, ``mpc``,
     ``robust-mpc``), run folders or ``LABEL=FOLDER`` -> :class:`Policy` objects.
 
     A run folder is labelled by its algo (``ppo``, ``bc``, ...), or ``LABEL``; labels that
     repeat on a task get ``-s<seed>`` appended (several seeds of one algo). Its model is rebuilt
     from its ``config.yaml`` and weights, never unpickled, unless ``allow_pickle``
-    (:func:`agents.runs.load_run`).
+    (:func:`agents.common.models.load_run`).
 
     Raises:
         ValueError: for a spec that is neither a planner name nor a run folder.
-        agents.runs.RunFolderError: for a run folder with a missing or corrupt piece (named).
+        agents.common.run_folder.RunFolderError: for a run folder with a missing or corrupt piece (named).
     """
     policies = []
     for spec in specs:
@@ -194,8 +194,8 @@ def load_policies(specs: list[str], allow_pickle: bool = False) -> list[Policy]:
             label, path = None, spec
         if not Path(path).is_dir():
             raise ValueError(f"{spec!r} is neither one of {', '.join(POLICY_NAMES)} nor a run folder "
-                             f"(with {runs.MODEL_FILE} and {runs.CONFIG_FILE})")
-        model, config, summary = runs.load_run(path, allow_pickle=allow_pickle)
+                             f"(with {run_folder.MODEL_FILE} and {run_folder.CONFIG_FILE})")
+        model, config, summary = models.load_run(path, allow_pickle=allow_pickle)
         label = label or config["algo"]
         policies.append(Policy(name=label, kind="learned", source=str(path), task=config["task"],
                                group=label, model=model, summary={**summary, "seed": config.get("seed")},
@@ -288,7 +288,7 @@ def evaluate(
         n_episodes: episodes per noisy condition (``nominal`` has one: it is deterministic).
         seed: episode ``i`` uses seed ``seed + i``.
         env_kwargs: extra ``gym.make`` keywords of the evaluation env (same for all policies
-            and tasks, on top of each task's :func:`agents.runs.base_env_kwargs`).
+            and tasks, on top of each task's :func:`agents.common.envs.base_env_kwargs`).
         progress: ``progress(message)`` called after each (policy, task, condition).
         done: batches already flown (an interrupted evaluation's, :func:`batch_key` -> its
             episodes), used as they are instead of flying them again.
@@ -312,15 +312,14 @@ def evaluate(
         raise ValueError(f"n_episodes must be at most {MAX_EPISODES} (10**6), got {n_episodes}")
     if tasks is None:
         tasks = sorted({p.task for p in policies if p.task}) or list(DEFAULT_TASKS)
-    for task in tasks:
-        runs.check_task(task)
+    entries = {task: envs.entry_of(task) for task in tasks}  # each id looked up once, here
     env_kwargs = dict(env_kwargs or {})
     for policy in policies:
-        check_compatible(policy, tasks, env_kwargs)
-    options = {task: {c: condition_options(task, c) for c in conditions} for task in tasks}
+        check_compatible(policy, entries, env_kwargs)
+    options = {task: {c: condition_options(entry, c) for c in conditions} for task, entry in entries.items()}
     episodes, metrics, thresholds = [], [], {}
     for task in tasks:
-        env = runs.make_env(task, env_kwargs)
+        env = envs.make_env(entries[task], env_kwargs)
         thresholds[task] = success_threshold(env.unwrapped.task)
         for policy in policies:
             if policy.task not in (None, task):
@@ -356,7 +355,8 @@ def evaluate(
             "conditions": {c: {task: options[task][c] for task in tasks} for c in conditions},
             "n_episodes": n_episodes, "seed": seed,
             "env_kwargs": env_kwargs,
-            "task_env_kwargs": {task: runs.resolve_env_kwargs(task, env_kwargs) for task in tasks},
+            "task_env_kwargs": {task: envs.resolve_env_kwargs(entry, env_kwargs)
+                                for task, entry in entries.items()},
             "success_thresholds": thresholds,
         },
         "policies": [{"name": p.name, "kind": p.kind, "source": p.source, "task": p.task,
@@ -376,15 +376,15 @@ def batch_key(policy: str, task: str, condition: str) -> str:
 TRAINING_ONLY_KWARGS = frozenset({"penalty", "start_noise", "reward_scale"})
 
 
-def training_only_kwargs(task: str) -> frozenset[str]:
+def training_only_kwargs(task: str | TaskEntry) -> frozenset[str]:
     """:data:`TRAINING_ONLY_KWARGS` and the impact noise keyword of ``task``'s system."""
-    return TRAINING_ONLY_KWARGS | {task_entry(task).convention.noise_keyword}
+    return TRAINING_ONLY_KWARGS | {envs.entry_of(task).convention.noise_keyword}
 
 
-def check_compatible(policy: Policy, tasks: list[str], env_kwargs: dict) -> None:
+def check_compatible(policy: Policy, tasks: dict[str, TaskEntry], env_kwargs: dict) -> None:
     """Raise ``ValueError`` if a learned policy cannot act in the evaluation env.
 
-    Its task must be one of ``tasks``, and its training env keywords must agree with the
+    Its task must be one of ``tasks`` (id -> entry), and its training env keywords must agree with the
     evaluation's except for :func:`training_only_kwargs` (a run trained with another
     ``n_impacts``, ``action_mode`` or optional action input would see other observations or act
     in another space).
@@ -394,9 +394,10 @@ def check_compatible(policy: Policy, tasks: list[str], env_kwargs: dict) -> None
     if policy.task not in tasks:
         raise ValueError(f"{policy.source} was trained on {policy.task}, which is not among the "
                          f"tasks evaluated ({', '.join(tasks)})")
-    trained = runs.resolve_env_kwargs(policy.task, policy.config.get("env_kwargs"))
-    evaluated = runs.resolve_env_kwargs(policy.task, env_kwargs)
-    for key in sorted((set(trained) | set(evaluated)) - training_only_kwargs(policy.task)):
+    entry = tasks[policy.task]
+    trained = envs.resolve_env_kwargs(entry, policy.config.get("env_kwargs"))
+    evaluated = envs.resolve_env_kwargs(entry, env_kwargs)
+    for key in sorted((set(trained) | set(evaluated)) - training_only_kwargs(entry)):
         if trained.get(key) != evaluated.get(key):
             raise ValueError(f"{policy.source} was trained with {key}={trained.get(key)!r}, the "
                              f"evaluation env has {key}={evaluated.get(key)!r}; pass --env-kwargs")
@@ -426,7 +427,7 @@ def resimulate(episode: dict, env_kwargs: dict | None = None) -> tuple[float, Tr
     Uses only ``task``, ``x0``, ``inputs`` (the full inputs applied, noise included) and
     ``failure`` of the record, and the task of ``gym.make(env_id, **env_kwargs)`` (the
     evaluation's ``meta.env_kwargs``, resolved for the task by
-    :func:`agents.runs.resolve_env_kwargs`): its system's ``step(k, x, u)`` impact by impact
+    :func:`agents.common.envs.resolve_env_kwargs`): its system's ``step(k, x, u)`` impact by impact
     (the env's own physics: with ``drag`` the integrated flight), its ``Task.stage_cost`` and
     its penalty (:func:`parkour_gym.envs.impact.failure_penalty`). The trajectory's ``controls``
     are the system's control columns of the inputs.
@@ -439,9 +440,8 @@ def resimulate(episode: dict, env_kwargs: dict | None = None) -> tuple[float, Tr
     if "inputs" not in episode:
         raise ValueError("the episode records no 'inputs' (an evaluation from before they were "
                          "recorded); evaluate again to re-simulate it")
-    name = episode["task"]
-    env = runs.make_raw_env(runs.TASK_ENV_IDS[runs.check_task(name)],
-                            **runs.resolve_env_kwargs(name, env_kwargs))
+    entry = envs.entry_of(episode["task"])
+    env = envs.make_raw_env(entry.env_id, **envs.resolve_env_kwargs(entry, env_kwargs))
     base = env.unwrapped
     task, system = base.task, base.task.system
     env.close()

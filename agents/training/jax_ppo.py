@@ -7,7 +7,7 @@ advantage estimate and ``n_epochs`` of minibatch updates are one function of a s
 ``jax.lax.scan`` runs the updates and ``jax.vmap`` runs the seeds side by side.
 
 The algorithm is stable-baselines3's PPO as a hyperparameter file configures it: the file's
-entry (:func:`agents.train.resolve`, RL Zoo's format) is read by SB3 itself (an SB3 ``PPO`` is
+entry (:func:`agents.training.train.resolve`, RL Zoo's format) is read by SB3 itself (an SB3 ``PPO`` is
 built from it on the Gymnasium env), and the JAX agent takes every setting from that model, so
 the two read a file the same way: the MlpPolicy's separate policy and value networks
 (``net_arch``, ``activation_fn``, orthogonal initialization with SB3's gains, a
@@ -25,7 +25,7 @@ mode's range) and ``ScaleReward`` (training rewards times the scale), in float64
 (``jax_enable_x64``); the networks are float32, as SB3's.
 
 Each seed's run folder is an SB3 run folder: the trained weights are loaded into that SB3 model
-and saved by :func:`agents.runs.save_run` (``model.zip`` read without unpickling), the final
+and saved by :func:`agents.common.models.save_run` (``model.zip`` read without unpickling), the final
 evaluation is SB3's ``evaluate_policy`` on the Gymnasium evaluation env (the same
 ``final_eval_cost`` as an SB3 run's), and ``learning_curve.npz`` holds the mean training episode
 return (unscaled) after each update. So ``parkour-eval`` and ``parkour-compare`` read them as SB3
@@ -346,16 +346,16 @@ def make_trainer(env, env_params, settings: Settings):
 
 def train_seeds(config, seeds: list[int], log=None) -> list[Path]:
     """Train PPO with the JAX backend for every seed of ``seeds`` at once; one run folder per
-    seed, ``<out>/seed-<s>``. ``config`` is an :class:`agents.train.TrainConfig` (its ``seed``
+    seed, ``<out>/seed-<s>``. ``config`` is an :class:`agents.training.train.TrainConfig` (its ``seed``
     ignored); progress goes to ``log`` (a text stream; stderr by default) and to
     ``<out>/train.log``.
 
     Raises:
         ValueError: one line, for a setting the JAX agent does not take, before any work.
     """
-    from agents import runs
-    from agents.train import default_run_name, resolve
-    from parkour_gym.files import new_folder
+    from agents.common import run_folder
+    from agents.training.train import default_run_name, resolve
+    from parkour_gym.files import check_output, new_folder
 
     if config.algo != "ppo":
         raise ValueError(f"--backend jax trains ppo; got --algo {config.algo}")
@@ -368,7 +368,7 @@ def train_seeds(config, seeds: list[int], log=None) -> list[Path]:
     resolved = [resolve(_with_seed(config, seed)) for seed in seeds]
     out = (Path(config.out) if config.out is not None
            else Path("runs") / default_run_name(config.task, "ppo-jax", seeds[0]))
-    runs.check_output(out, config.force)
+    check_output(out, config.force)
     folders = [out / f"seed-{seed}" for seed in seeds]
     first = resolved[0]
     try:
@@ -438,7 +438,7 @@ def train_seeds(config, seeds: list[int], log=None) -> list[Path]:
         one = jax.tree.map(lambda a, i=i: a[i], params)
         _save_seed(folder, res, one, curves[i], env_steps, wall, len(seeds), model, eval_env)
         say(f"  {folder}: final evaluation cost "
-            f"{json.loads((folder / runs.SUMMARY_FILE).read_text())['final_eval_cost']:.4g}")
+            f"{json.loads((folder / run_folder.SUMMARY_FILE).read_text())['final_eval_cost']:.4g}")
     model.get_env().close()
     eval_env.close()
     log_file.close()
@@ -459,8 +459,8 @@ def _sb3_model(resolved: dict):
     import stable_baselines3
     from stable_baselines3.common.vec_env import DummyVecEnv
 
-    from agents import runs
-    from agents.train import make_vec_env, sb3_kwargs
+    from agents.common import envs
+    from agents.training.train import make_vec_env, sb3_kwargs
     from parkour_gym.threads import set_torch_threads
 
     set_torch_threads()
@@ -472,7 +472,7 @@ def _sb3_model(resolved: dict):
     except (TypeError, ValueError) as exc:
         raise ValueError(f"bad hyperparameters for ppo: {exc}") from exc
     eval_env = DummyVecEnv([functools.partial(
-        runs.make_env, resolved["task"], resolved["eval_env_kwargs"], resolved["seed"] + 10_000)])
+        envs.make_env, resolved["task"], resolved["eval_env_kwargs"], resolved["seed"] + 10_000)])
     return model, eval_env
 
 
@@ -483,14 +483,14 @@ def _save_seed(folder: Path, resolved: dict, params: dict, curve: np.ndarray, en
     import torch
     from stable_baselines3.common.evaluation import evaluate_policy
 
-    from agents import runs
+    from agents.common import models, run_folder
     from parkour_gym.files import atomic_path
 
     model.seed = resolved["seed"]  # the one SB3 model of the entry, each seed's weights in turn
     state = {k: torch.as_tensor(np.array(v)) for k, v in to_sb3_state_dict(params).items()}
     model.policy.load_state_dict(state, strict=True)
     model.num_timesteps = env_steps
-    folder = runs.new_run_folder(folder)
+    folder = run_folder.new_run_folder(folder)
     eval_env.seed(resolved["seed"] + 10_000)
     returns, lengths = evaluate_policy(model, eval_env, resolved["n_eval_episodes"],
                                        deterministic=True, return_episode_rewards=True, warn=False)
@@ -502,4 +502,4 @@ def _save_seed(folder: Path, resolved: dict, params: dict, curve: np.ndarray, en
                "env_steps": env_steps, "wall_time": wall, "final_eval_cost": float(-np.mean(returns)),
                "n_envs": resolved["n_envs"], "sb3_version": stable_baselines3.__version__,
                "status": "complete", "backend": "jax", "seeds_trained_together": n_seeds}
-    runs.save_run(folder, model, {**resolved, "backend": "jax"}, summary, evaluations=evaluations)
+    models.save_run(folder, model, {**resolved, "backend": "jax"}, summary, evaluations=evaluations)

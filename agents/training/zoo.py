@@ -1,7 +1,7 @@
 """RL Baselines3 Zoo on this project's environments: the command, its entry check and its runs
 evaluated on the project's terms.
 
-``agents/hyperparams/<algo>.yml`` are RL Zoo files (:mod:`agents.train` describes the format),
+``agents/hyperparams/<algo>.yml`` are RL Zoo files (:mod:`agents.training.train` describes the format),
 so RL Zoo trains on any registered id with them::
 
     python -m rl_zoo3.train --algo ppo --env ParkourBot-Climb-v0 --gym-packages parkour_gym \\
@@ -16,9 +16,9 @@ logs, ``evaluations.npz`` whose returns went through SB3's ``Monitor``, rounded 
 * :func:`load_zoo_run` and :func:`evaluate_zoo_run`: a run folder of RL Zoo, its model loaded
   by SB3 and evaluated in the env RL Zoo evaluated in (unrounded costs ``J``);
 * :func:`export_run_folder`: the same run as one of the project's run folders
-  (:mod:`agents.runs`), which ``parkour-eval`` evaluates beside the planners::
+  (:mod:`agents.common.run_folder`), which ``parkour-eval`` evaluates beside the planners::
 
-    python -m agents.zoo logs/ppo/ParkourBot-Climb-v0_1 --run-folder runs/zoo-climb
+    python -m agents.training.zoo logs/ppo/ParkourBot-Climb-v0_1 --run-folder runs/zoo-climb
     parkour-eval planner mpc runs/zoo-climb --out results/zoo-climb
 
 Needs the ``zoo`` extra (``pip install -e ".[agents,zoo]"``) for :func:`check_entry` and RL Zoo
@@ -42,16 +42,19 @@ import numpy as np
 import yaml
 
 import parkour_gym
-from agents import hyperparameters, runs
+from agents.common import envs, models, run_folder, safe_yaml
+from agents.common.wrappers import AgentActions
+from agents.training import hyperparameters
 from parkour_gym.cli import ArgumentParser, fail
+from parkour_gym.files import new_folder
 from parkour_gym.tasks import task_entry
 
 #: The wrappers of ``env_wrapper`` an evaluation rebuilds (the reward scale is left out).
-EVALUATION_WRAPPERS = {hyperparameters.AGENT_ACTIONS: runs.AgentActions}
+EVALUATION_WRAPPERS = {hyperparameters.AGENT_ACTIONS: AgentActions}
 
 
-class _ZooLoader(runs.BoundedLoader):
-    """``safe_load`` (its aliases bounded: :class:`agents.runs.BoundedLoader`) plus the one
+class _ZooLoader(safe_yaml.BoundedLoader):
+    """``safe_load`` (its aliases bounded: :class:`agents.common.safe_yaml.BoundedLoader`) plus the one
     tag RL Zoo writes: its ``config.yml`` and ``args.yml`` are ``yaml.dump`` of an
     ``OrderedDict`` (read here as a plain dict of its pairs)."""
 
@@ -75,11 +78,11 @@ def read_zoo_yaml(path: str | Path) -> dict[str, Any]:
 
     Raises:
         ZooFileError: naming the file, if it cannot be read, is not valid YAML, its aliases expand
-            past :data:`agents.runs.MAX_YAML_ALIAS_NODES`, or it is not a mapping.
+            past :data:`agents.common.safe_yaml.MAX_YAML_ALIAS_NODES`, or it is not a mapping.
     """
     path = Path(path)
     try:
-        value = runs.load_yaml(path.read_text(), _ZooLoader) or {}
+        value = safe_yaml.load_yaml(path.read_text(), _ZooLoader) or {}
     except (OSError, UnicodeDecodeError, yaml.YAMLError) as exc:
         reason = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         raise ZooFileError(f"{path}: not valid YAML ({reason})") from None
@@ -140,7 +143,7 @@ def load_zoo_run(folder: str | Path, device: str = "cpu"):
     configs = sorted(folder.glob("*/config.yml"))
     if not configs:
         raise FileNotFoundError(f"{folder} is not an RL Zoo run folder (no <env_id>/config.yml)")
-    env_id = runs.registered_env_id(configs[0].parent.name, str(configs[0].parent))
+    env_id = envs.registered_env_id(configs[0].parent.name, str(configs[0].parent))
     model_path = folder / f"{env_id}.zip"
     if not model_path.is_file():
         raise FileNotFoundError(f"{folder} has no {model_path.name}")
@@ -150,17 +153,17 @@ def load_zoo_run(folder: str | Path, device: str = "cpu"):
     if algo not in hyperparameters.ALGOS:
         raise ValueError(f"{folder}: algo {algo!r} is not one of {', '.join(hyperparameters.ALGOS)}")
     # Rebuilt from the entry (policy_kwargs parsed, never evaluated) and model.zip's tensors;
-    # the zip's pickled data is never read (agents.runs.read_parameters).
+    # the zip's pickled data is never read (agents.common.models.read_parameters).
     env = zoo_eval_env(env_id, hyperparams)
     kwargs = hyperparameters.sb3_kwargs(algo, hyperparams, env.action_space.shape)
-    cls = getattr(stable_baselines3, runs.ALGO_CLASSES[algo])
+    cls = getattr(stable_baselines3, run_folder.ALGO_CLASSES[algo])
     model = cls(hyperparams.get("policy", "MlpPolicy"), env, device=device,
                 policy_kwargs=kwargs.get("policy_kwargs"),
                 **({"buffer_size": 1} if algo in ("sac", "td3") else {}))
-    params, variables = runs.read_parameters(folder, device, model_file=model_path.name,
-                                             names=("policy", runs.VARIABLES_ENTRY),
-                                             max_bytes=runs.entry_limit(model))
-    runs.set_weights(model, params, variables, folder)
+    params, variables = models.read_parameters(folder, device, model_file=model_path.name,
+                                             names=("policy", models.VARIABLES_ENTRY),
+                                             max_bytes=models.entry_limit(model))
+    models.set_weights(model, params, variables, folder)
     model.num_timesteps = _num_timesteps(model_path)
     return model, env_id, hyperparams, args
 
@@ -199,7 +202,7 @@ def zoo_eval_env(env_id: str, hyperparams: dict[str, Any], env_kwargs: dict | No
         ValueError: for a wrapper other than the project's (a run's files are data: nothing
             else is imported from them).
     """
-    env = runs.make_raw_env(env_id, **{"reward_scale": 1.0, **(env_kwargs or {})})
+    env = envs.make_raw_env(env_id, **{"reward_scale": 1.0, **(env_kwargs or {})})
     for item in hyperparameters._wrapper_list(hyperparams.get("env_wrapper")):
         name = hyperparameters._wrapper_name(item)
         kwargs = dict(item[name] or {}) if isinstance(item, dict) else {}
@@ -249,7 +252,7 @@ def _wall_time(folder: Path) -> float | None:
 
 def export_run_folder(folder: str | Path, out: str | Path, force: bool = False) -> Path:
     """Write an RL Zoo run as a run folder of this project (``model.zip``, ``config.yaml``,
-    ``summary.json``; :mod:`agents.runs`), so that ``parkour-eval`` evaluates it.
+    ``summary.json``; :mod:`agents.common.run_folder`), so that ``parkour-eval`` evaluates it.
 
     The entry must act through ``agents.runs.AgentActions`` (the project's action convention,
     which ``parkour-eval``'s env applies); ``config.yaml``'s ``env_kwargs`` are the training
@@ -258,7 +261,7 @@ def export_run_folder(folder: str | Path, out: str | Path, force: bool = False) 
 
     Raises:
         ValueError: for an entry without ``AgentActions``, or with a wrapper not the project's.
-        agents.runs.RunExistsError: if ``out`` holds something and not ``force``.
+        parkour_gym.files.RunExistsError: if ``out`` holds something and not ``force``.
     """
     folder = Path(folder)
     model, env_id, hyperparams, args = load_zoo_run(folder)
@@ -277,9 +280,9 @@ def export_run_folder(folder: str | Path, out: str | Path, force: bool = False) 
     config = {
         "task": task, "algo": args.get("algo", folder.parent.name), "seed": args.get("seed"),
         "env_id": env_id,
-        "env_kwargs": runs.resolve_env_kwargs(task, {**defaults, **settings["env_kwargs"],
+        "env_kwargs": envs.resolve_env_kwargs(task, {**defaults, **settings["env_kwargs"],
                                                      "action_mode": mode}),
-        "eval_env_kwargs": runs.resolve_env_kwargs(task, {**defaults, "action_mode": mode}),
+        "eval_env_kwargs": envs.resolve_env_kwargs(task, {**defaults, "action_mode": mode}),
         "reward_scale": settings["reward_scale"],
         "hyperparameters": hyperparams,
         "timesteps": int(model.num_timesteps),
@@ -291,15 +294,15 @@ def export_run_folder(folder: str | Path, out: str | Path, force: bool = False) 
         "env_steps": int(model.num_timesteps), "wall_time": _wall_time(folder),
         "final_eval_cost": evaluation["mean_cost"], "source": "rl_zoo3",
     }
-    out = runs.new_folder(out, force=force, kind="zoo-run")
-    evaluations = runs.load_evaluations(folder)  # RL Zoo's EvalCallback history (Monitor returns)
-    runs.save_run(out, model, config, summary, evaluations)
+    out = new_folder(out, force=force, kind="zoo-run")
+    evaluations = run_folder.load_evaluations(folder)  # RL Zoo's EvalCallback history (Monitor returns)
+    models.save_run(out, model, config, summary, evaluations)
     return out
 
 
 def main(argv: list[str] | None = None) -> None:
     parser = ArgumentParser(
-        prog="python -m agents.zoo",
+        prog="python -m agents.training.zoo",
         description="Evaluate an RL Zoo run folder (<log>/<algo>/<env_id>_<n>) in its env: the "
                     "deterministic policy's episode costs J, unrounded.")
     parser.add_import_option()
@@ -315,7 +318,7 @@ def main(argv: list[str] | None = None) -> None:
         if args.run_folder is not None:
             export_run_folder(args.folder, args.run_folder, force=args.force)
     except (FileNotFoundError, FileExistsError, ValueError) as exc:
-        fail("agents.zoo", str(exc))
+        fail("agents.training.zoo", str(exc))
     print(f"{args.folder}: {result['env_id']}: mean J = {result['mean_cost']:.6g} over "
           f"{len(result['costs'])} episodes ({result['failures']} failed)")
     if args.run_folder is not None:
