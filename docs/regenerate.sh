@@ -60,7 +60,8 @@ minari_path="$(pwd)/$out/minari"  # absolute: Minari doubles a relative path
         --dataset parkourbot/climb/mpc-v0 --out "$out/climb-bc-data" 2>&1 | tail -1
 } > docs/dataset-example.txt
 
-# Which commit these measured (tests/test_docs.py checks that the code has not changed since).
+# Which commit these measured: the timings' date stamp. tests/test_docs.py does not compare it
+# with the code; it re-derives the results (costs, iterations, crash counts) itself.
 python - <<'PY'
 import json, subprocess, datetime
 commit = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, check=True).stdout.strip()
