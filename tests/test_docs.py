@@ -184,8 +184,8 @@ def test_every_measurement_tag_names_a_commit_of_the_history():
 
 def _agents():
     """The agents entry points these checks use (the only agents imports of this file)."""
-    from agents import crash_rates
-    from agents.episodes import evaluate, load_policies
+    from agents.evaluation import crash_rates
+    from agents.evaluation.episodes import evaluate, load_policies
     return evaluate, load_policies, crash_rates
 
 
@@ -317,12 +317,7 @@ def test_the_juggler_tasks_optima_are_as_printed(task):
     figures.check()
 
 
-HOP_ITERATIONS_REPORTED = pytest.mark.xfail(
-    strict=True, reason="docs/systems.md prints 15 Gauss-Newton iterations for hop, the code takes "
-    "17 (its costs agree); reported with issue 33's results check, left to the hopper's page")
-
-
-@pytest.mark.parametrize("figure", ["costs", pytest.param("iterations", marks=HOP_ITERATIONS_REPORTED)],
+@pytest.mark.parametrize("figure", ["costs", "iterations"],
                          ids=lambda f: f"systems.md:hop-{f}")
 def test_the_hoppers_optimum_is_as_printed(figure):
     task_, result = _plan("hop")
