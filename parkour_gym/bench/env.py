@@ -38,7 +38,6 @@ import subprocess
 import sys
 import tempfile
 import time
-import warnings
 from collections.abc import Callable, Sequence
 
 import gymnasium as gym
@@ -46,6 +45,7 @@ import numpy as np
 
 import parkour_gym  # noqa: F401  (registers the environments)
 from parkour_gym.cli import ArgumentParser, console
+from parkour_gym.tasks import older_versions_quiet
 
 PARKOUR_ID = "ParkourBot-Bounce-v0"
 CARTPOLE_ID = "CartPole-v1"
@@ -194,8 +194,7 @@ def startup_times(env_id: str, repeats: int, state: str) -> tuple[float, float, 
     empty folder)."""
     from parkour_gym.codegen import cache_folder
 
-    with warnings.catch_warnings():  # the -v0 ids on purpose: no "out of date" line mid-table
-        warnings.simplefilter("ignore", DeprecationWarning)
+    with older_versions_quiet():  # the -v0 ids on purpose: no "out of date" line mid-table
         gym.make(env_id)  # the sources exist in this process's cache
     rows = []
     for _ in range(repeats):
