@@ -67,18 +67,18 @@ def _both(task, z, lo, hi, tol, maxiter, make_rule):
     return out
 
 
-def _agree(a, counts_a, b, counts_b, atol=1e-14, cost_atol=1e-300, z_rtol=1e-12):
+def _agree(a, counts_a, b, counts_b, atol=1e-14, cost_atol=1e-300, z_rtol=1e-12, g_rtol=1e-9):
     """Two loops' results agree: counts and endings exactly, iterates to rounding (the
-    controls to ``z_rtol`` of the largest, gradients and history to ``atol``, the cost to
-    ``cost_atol``)."""
+    controls to ``z_rtol`` of the largest, gradients and the history to ``g_rtol`` of their
+    own size and to ``atol``, the cost to ``cost_atol``)."""
     za, fa, ga, nit_a, success_a, message_a, history_a = a
     zb, fb, gb, nit_b, success_b, message_b, history_b = b
     assert (nit_a, success_a, message_a, counts_a) == (nit_b, success_b, message_b, counts_b)
     scale = max(1.0, float(np.abs(zb).max()))
     np.testing.assert_allclose(za, zb, rtol=0, atol=z_rtol * scale)
     assert fa == pytest.approx(fb, rel=1e-12, abs=cost_atol)
-    np.testing.assert_allclose(ga, gb, rtol=1e-9, atol=atol)
-    np.testing.assert_allclose(np.array(history_a), np.array(history_b), rtol=1e-9, atol=atol)
+    np.testing.assert_allclose(ga, gb, rtol=g_rtol, atol=atol)
+    np.testing.assert_allclose(np.array(history_a), np.array(history_b), rtol=g_rtol, atol=atol)
 
 
 @settings(max_examples=40, deadline=None)
@@ -132,12 +132,14 @@ def test_the_compiled_newton_loop_is_the_python_loop(name, offsets, shrink, maxi
     the other rejects.
     A small final cost agrees to the rounding of the first. The terminal case's Hessian is
     singular (4 residuals, 6 angles): along its null directions the rounding grows, to about
-    1e-9 in the controls and the trust radius."""
+    1e-9 in the controls and the trust radius, and the final gradient, taken at those controls,
+    follows them: 1.9e-8 of its size at a point Hypothesis found (bounce-terminal, 25
+    iterations), so gradients agree to 1e-7 here."""
     task, z, lo, hi = _start(name, offsets, shrink)
     (a, counts_a, rule_a), (b, counts_b, rule_b) = _both(
         task, z, lo, hi, 10.0**log_tol, maxiter, lambda: TrustRegion(radius, 10.0))
     _agree(a, counts_a, b, counts_b, atol=1e-12 * max(h[1] for h in b[6]),
-           cost_atol=1e-12 * b[6][0][0], z_rtol=1e-8)
+           cost_atol=1e-12 * b[6][0][0], z_rtol=1e-8, g_rtol=1e-7)
     assert rule_a == pytest.approx(rule_b, rel=1e-6)
 
 
