@@ -69,19 +69,18 @@ def generate_sources(spec, controls: tuple[str, ...]) -> tuple[str, str]:
     import sympy as sp
 
     from parkour_gym.codegen.autograd import autograd_source
-    from parkour_gym.codegen.derivation import derive, equations_of
+    from parkour_gym.codegen.derivation import built_equations, derive
     from parkour_gym.codegen.jax_kernels import jax_source
     from parkour_gym.codegen.numba_kernels import numba_source
     from parkour_gym.codegen.numpy_kernels import numpy_source
     from parkour_gym.codegen.printers import Writer
-    from parkour_gym.definition import Symbols
 
-    probe = equations_of(spec, Symbols(spec))
-    if probe.flow is not None:
+    built = built_equations(spec)  # once a process, shared with the cache key
+    if built[1].flow is not None:
         from parkour_gym.codegen.integrated import integrated_sources
 
-        return integrated_sources(spec, tuple(controls))
-    d = derive(spec, tuple(controls))
+        return integrated_sources(spec, tuple(controls), built)
+    d = derive(spec, tuple(controls), built)
     if d.guard_only and d.guard_coefficients is None:
         raise ValueError(
             f"system {spec.name!r}: the guard along the flight is not a polynomial in t, so its "

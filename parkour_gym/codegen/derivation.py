@@ -222,14 +222,30 @@ def equations_of(spec, symbols):
     return eqs
 
 
-def derive(spec, controls: tuple[str, ...]) -> Derivation:
-    """The :class:`Derivation` of a closed-form or guard-only ``spec`` with ``controls``."""
+#: ``id(spec) -> (spec, symbols, equations)``: :func:`built_equations` of this process (the spec
+#: is kept, so its id is not reused).
+_BUILT: dict[int, tuple] = {}
+
+
+def built_equations(spec):
+    """``(Symbols(spec), equations_of(spec, symbols))``, evaluated once a process per spec: the
+    cache key (:func:`parkour_gym.codegen.cache.cache_key`) and the generation share one
+    evaluation. A definition error is not kept (raised again on the next call)."""
+    entry = _BUILT.get(id(spec))
+    if entry is None or entry[0] is not spec:
+        from parkour_gym.definition import Symbols
+
+        symbols = Symbols(spec)
+        entry = _BUILT[id(spec)] = (spec, symbols, equations_of(spec, symbols))
+    return entry[1], entry[2]
+
+
+def derive(spec, controls: tuple[str, ...], built=None) -> Derivation:
+    """The :class:`Derivation` of a closed-form or guard-only ``spec`` with ``controls``, from
+    ``built`` (:func:`built_equations`' pair; evaluated here if None)."""
     import sympy as sp
 
-    from parkour_gym.definition import Symbols
-
-    symbols = Symbols(spec)
-    eqs = equations_of(spec, symbols)
+    symbols, eqs = built or built_equations(spec)
     x, u, t, T = list(symbols.state), list(symbols.inputs), symbols.t, symbols.T
     xi = [u[spec.input_names.index(c)] for c in controls]
     params = list(symbols.params)

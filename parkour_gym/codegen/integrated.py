@@ -18,14 +18,14 @@ derivatives: an integrated system is first order.
 from __future__ import annotations
 
 from parkour_gym.codegen import feasible_source, numba_kernels
-from parkour_gym.codegen.derivation import dedup, equations_of
+from parkour_gym.codegen.derivation import built_equations, dedup
 from parkour_gym.codegen.integrator import integrator_source
 from parkour_gym.codegen.jax_kernels import integrated_jax_source
 from parkour_gym.codegen.numpy_kernels import PREAMBLE
 from parkour_gym.codegen.printers import Writer
 
 
-def integrated_sources(spec, controls: tuple[str, ...]) -> tuple[str, str]:
+def integrated_sources(spec, controls: tuple[str, ...], built=None) -> tuple[str, str]:
     """The numpy and the compiled (numba) kernel modules of a flight given by its vector field.
 
     Both hold the scalar kernels: ``takeoff`` (the flight conditions, in the take-off state and
@@ -34,14 +34,12 @@ def integrated_sources(spec, controls: tuple[str, ...]) -> tuple[str, str]:
     and its variational equation, the guard and its gradient (in the state and the controls)
     for the event and the implicit function theorem; and the batched ``impact_jacobian`` and
     ``impact_hessian``. The compiled module adds the integrator and the whole flight
-    (:func:`compiled_flight`).
+    (:func:`compiled_flight`). ``built``: :func:`~parkour_gym.codegen.derivation.built_equations`'
+    pair (evaluated here if None).
     """
     import sympy as sp
 
-    from parkour_gym.definition import Symbols
-
-    symbols = Symbols(spec)
-    eqs = equations_of(spec, symbols)
+    symbols, eqs = built or built_equations(spec)
     x, u = list(symbols.state), list(symbols.inputs)
     xi = [u[spec.input_names.index(c)] for c in controls]
     n, m, M = len(x), len(xi), len(u)
