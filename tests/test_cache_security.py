@@ -25,8 +25,9 @@ OTHER_UID = 65534
 AS_ROOT = hasattr(os, "geteuid") and os.geteuid() == 0
 needs_root = pytest.mark.skipif(not AS_ROOT, reason="making a folder another user's needs root")
 
-#: Builds the juggler and steps it; prints the kernel file, whether sympy ran (a regeneration)
-#: and whether the planted marker exists.
+#: Builds the juggler and steps it; prints the kernel file, whether the kernels were generated in
+#: this process (a regeneration; sympy itself runs in every process, for the cache key) and
+#: whether the planted marker exists.
 RUN = ("import os, sys\n"
        "import gymnasium as gym\n"
        "import parkour_gym\n"
@@ -34,7 +35,8 @@ RUN = ("import os, sys\n"
        "env.reset(seed=0)\n"
        "env.step(env.action_space.sample())\n"
        "print(env.unwrapped.task.system.kernel_path)\n"
-       "print('sympy' in sys.modules)\n"
+       "from parkour_gym.codegen import cache\n"
+       "print(bool(cache._SOURCES))\n"
        "print(os.path.exists(os.environ['MARKER']))\n")
 
 #: ``os.write`` that writes half of what it is given, then fails as a full disk does.
@@ -48,7 +50,7 @@ DISK_FULL = ("import errno, os\n"
 
 def run(tmp_path: Path, *, cache_root: Path | None = None, xdg: Path | None = None,
         preamble: str = "", numba: bool = False) -> tuple[str, bool, str]:
-    """Run :data:`RUN` in a fresh process; ``(kernel_path, sympy ran, stderr)``; asserts it
+    """Run :data:`RUN` in a fresh process; ``(kernel_path, generated, stderr)``; asserts it
     succeeded and that the planted marker never ran."""
     home, tmp = tmp_path / "home", tmp_path / "tmp"
     for folder in (home, tmp):
@@ -64,9 +66,9 @@ def run(tmp_path: Path, *, cache_root: Path | None = None, xdg: Path | None = No
     out = subprocess.run([sys.executable, "-c", preamble + RUN], env=env, capture_output=True,
                          text=True, timeout=600)
     assert out.returncode == 0, out.stderr[-3000:]
-    path, sympy_ran, marker = out.stdout.splitlines()[-3:]
+    path, generated, marker = out.stdout.splitlines()[-3:]
     assert marker == "False" and not (tmp_path / "MARKER").exists(), "the planted code ran"
-    return path, sympy_ran == "True", out.stderr
+    return path, generated == "True", out.stderr
 
 
 @pytest.fixture(scope="module")
@@ -74,8 +76,8 @@ def reference(tmp_path_factory) -> tuple[str, dict[str, bytes]]:
     """The module name the project gives the juggler's kernels and the bytes it generates."""
     tmp_path = tmp_path_factory.mktemp("reference")
     folder = tmp_path / "cache"
-    path, sympy_ran, _ = run(tmp_path, cache_root=folder)
-    assert sympy_ran and Path(path).parent == folder
+    path, generated, _ = run(tmp_path, cache_root=folder)
+    assert generated and Path(path).parent == folder
     name = Path(path).stem
     files = {p.name: p.read_bytes() for p in folder.glob("*.py")}
     assert sorted(files) == [f"{name}.py", f"{name}_compiled.py"]
@@ -123,8 +125,8 @@ def test_a_predictable_tmp_folder_of_another_user_is_refused(tmp_path, reference
     os.chmod(planted, 0o755)
     for path in (planted, *planted.iterdir()):
         os.chown(path, OTHER_UID, OTHER_UID)
-    path, sympy_ran, stderr = run(tmp_path, xdg=unusable(tmp_path))
-    assert Path(path).parent != planted and sympy_ran  # regenerated in a private folder
+    path, generated, stderr = run(tmp_path, xdg=unusable(tmp_path))
+    assert Path(path).parent != planted and generated  # regenerated in a private folder
     assert f"owned by uid {OTHER_UID}" in stderr and warned_once(stderr)
     assert sorted(p.name for p in (tmp_path / "tmp").iterdir()) == [planted.name]  # mkdtemp's gone
 
@@ -136,8 +138,8 @@ def test_a_named_cache_folder_of_another_user_is_refused(tmp_path, reference):
     seed(folder, files)  # even the right kernels are not trusted from someone else's folder
     plant(folder / "__pycache__", "unused", tmp_path / "MARKER")
     os.chown(folder, OTHER_UID, OTHER_UID)
-    path, sympy_ran, stderr = run(tmp_path, cache_root=folder)
-    assert Path(path).parent != folder and sympy_ran
+    path, generated, stderr = run(tmp_path, cache_root=folder)
+    assert Path(path).parent != folder and generated
     assert f"owned by uid {OTHER_UID}" in stderr
 
 
@@ -154,8 +156,8 @@ def test_a_folder_open_to_group_or_others_is_refused(tmp_path, reference, where)
                     "pycache-777": (folder / "__pycache__", 0o777),
                     "parent-777": (parent, 0o777)}[where]
     os.chmod(target, mode)
-    path, sympy_ran, stderr = run(tmp_path, cache_root=folder)
-    assert Path(path).parent != folder and sympy_ran
+    path, generated, stderr = run(tmp_path, cache_root=folder)
+    assert Path(path).parent != folder and generated
     assert "writable by group or others" in stderr and warned_once(stderr)
 
 
@@ -191,7 +193,7 @@ def test_an_empty_unwritable_folder_does_not_make_gym_make_fail(tmp_path, refere
         os.chmod(blocker, 0o555)
     try:
         for _ in range(2):  # and again: nothing left behind breaks the next run
-            path, sympy_ran, stderr = run(tmp_path, xdg=unusable(tmp_path))
+            path, generated, stderr = run(tmp_path, xdg=unusable(tmp_path))
             assert Path(path).parent != blocker and "kernel cache refused" in stderr
         assert list(blocker.iterdir()) == []
         assert sorted(p.name for p in (tmp_path / "tmp").iterdir()) == [blocker.name]
@@ -213,13 +215,13 @@ def test_a_file_changed_after_generation_is_regenerated_not_imported(tmp_path, r
     name, files = reference
     folder = tmp_path / "cache"
     seed(folder, files)
-    path, sympy_ran, _ = run(tmp_path, cache_root=folder)
-    assert Path(path).parent == folder and not sympy_ran  # the seeded files are trusted
+    path, generated, _ = run(tmp_path, cache_root=folder)
+    assert Path(path).parent == folder and not generated  # the seeded files are trusted
     target = folder / f"{name}.py"
     target.write_bytes(files[target.name] + f"open({str(tmp_path / 'MARKER')!r}, 'w').close()\n"
                        .encode())
-    path, sympy_ran, _ = run(tmp_path, cache_root=folder)
-    assert path == str(target) and sympy_ran
+    path, generated, _ = run(tmp_path, cache_root=folder)
+    assert path == str(target) and generated
     assert target.read_bytes() == files[target.name]  # regenerated in place
     assert no_temporaries(folder) == []
 
@@ -235,8 +237,8 @@ def test_a_compiled_file_changed_after_generation_is_regenerated_not_imported(tm
         b"\nimport math\n", f"\nimport math\nopen({str(tmp_path / 'MARKER')!r}, 'w').close()\n"
         .encode(), 1))
     assert target.read_bytes() != files[target.name]
-    path, sympy_ran, _ = run(tmp_path, cache_root=folder, numba=True)
-    assert sympy_ran and target.read_bytes() == files[target.name]
+    path, generated, _ = run(tmp_path, cache_root=folder, numba=True)
+    assert generated and target.read_bytes() == files[target.name]
 
 
 @pytest.mark.parametrize("damage", ["truncated", "empty", "garbage", "unstamped"])
@@ -250,11 +252,11 @@ def test_a_damaged_file_is_regenerated_once(tmp_path, reference, damage):
                         "garbage": os.urandom(4096),
                         "unstamped": f"open({str(tmp_path / 'MARKER')!r}, 'w').close()\n".encode()
                         + good.split(b"\n", 1)[1]}[damage])
-    path, sympy_ran, stderr = run(tmp_path, cache_root=folder)
-    assert path == str(target) and sympy_ran and "SyntaxError" not in stderr
+    path, generated, stderr = run(tmp_path, cache_root=folder)
+    assert path == str(target) and generated and "SyntaxError" not in stderr
     assert target.read_bytes() == good
-    path, sympy_ran, _ = run(tmp_path, cache_root=folder)  # and imported from then on
-    assert path == str(target) and not sympy_ran
+    path, generated, _ = run(tmp_path, cache_root=folder)  # and imported from then on
+    assert path == str(target) and not generated
 
 
 # -- the writes: a full disk ---------------------------------------------------------------------
@@ -279,8 +281,8 @@ def test_an_atomic_write_that_fails_leaves_no_temporary_and_the_old_file(tmp_pat
 
 def test_a_full_disk_leaves_no_temporary_file_and_still_works(tmp_path, reference):
     folder = tmp_path / "cache"
-    path, sympy_ran, stderr = run(tmp_path, cache_root=folder, preamble=DISK_FULL)
-    assert sympy_ran and not Path(path).exists()  # compiled in memory
+    path, generated, stderr = run(tmp_path, cache_root=folder, preamble=DISK_FULL)
+    assert generated and not Path(path).exists()  # compiled in memory
     assert "No space left on device" in stderr and "compiled in memory" in stderr
     assert sorted(p.relative_to(folder).as_posix() for p in folder.rglob("*")) == ["__pycache__"]
     assert no_temporaries(tmp_path) == []

@@ -322,7 +322,8 @@ BUILD = ("import sys\n"
          "from parkour_gym.systems.parkourbot import parkourbot\n"
          "s = parkourbot(energy_as_control={eac})\n"
          "print(s.kernel_path)\n"
-         "print('sympy' in sys.modules)\n")
+         "from parkour_gym.codegen import cache\n"
+         "print(bool(cache._SOURCES))\n")
 
 
 def build_in_a_fresh_process(cache: Path, energy_as_control: bool) -> tuple[str, bool]:
@@ -334,11 +335,11 @@ def build_in_a_fresh_process(cache: Path, energy_as_control: bool) -> tuple[str,
 
 def test_kernels_are_generated_once_and_imported_after(tmp_path):
     path, generated = build_in_a_fresh_process(tmp_path, False)
-    assert generated  # the first process ran sympy to write the kernels
+    assert generated  # the first process derived and wrote the kernels
     assert Path(path).parent == tmp_path and Path(path).exists()
     stamp = Path(path).stat().st_mtime_ns
     again, generated = build_in_a_fresh_process(tmp_path, False)
-    assert again == path and not generated  # imported from the cache, sympy never loaded
+    assert again == path and not generated  # imported from the cache, not derived again
     assert Path(path).stat().st_mtime_ns == stamp
     other, _ = build_in_a_fresh_process(tmp_path, True)
     assert other != path  # the choice of controls is part of the key
@@ -383,17 +384,13 @@ def test_generated_source_is_readable_python_naming_the_failure_reasons():
         assert reason in source and message in source
 
 
-def test_a_change_to_a_module_the_definition_imports_regenerates_the_kernels(tmp_path, monkeypatch):
-    """The kernels are keyed by the defining module and by the definitions it imports: a user's
-    helper module beside it, another system's module (the guard-only juggler twin builds on the
-    juggler's equations). A changed helper changes the key, so stale kernels are never imported."""
-    import importlib
+def test_a_change_to_a_module_the_definition_imports_regenerates_the_kernels(tmp_path):
+    """The kernels are keyed by the equations as built, so a constant the definition takes from
+    a helper module beside it changes the key in the next process; a changed comment does not
+    (the same expressions, the same kernels)."""
     import textwrap
 
-    from parkour_gym.codegen import cache
-
     helper = tmp_path / "own_restitution_helper.py"
-    helper.write_text("E = 0.8\n")
     (tmp_path / "own_system_with_helper.py").write_text(textwrap.dedent('''
         from parkour_gym.symbolic import Equations, Parameter, SystemSpec, ImpactInput
 
@@ -411,14 +408,16 @@ def test_a_change_to_a_module_the_definition_imports_regenerates_the_kernels(tmp
                           parameters=(Parameter("g", 9.81, "m/s^2", "positive"),),
                           equations=equations, controls=("u",))
     '''))
-    monkeypatch.syspath_prepend(str(tmp_path))
-    module = importlib.import_module("own_system_with_helper")
-    assert set(cache.definition_modules(module.__name__)) == {module.__name__, "own_restitution_helper"}
-    before = cache.cache_key(module.SPEC, ("u",))
-    helper.write_text("E = 0.7\n")
-    assert cache.cache_key(module.SPEC, ("u",)) != before
+    code = ("from own_system_with_helper import SPEC\n"
+            "from parkour_gym.codegen import cache\n"
+            "print(cache.cache_key(SPEC, ('u',)))\n")
 
-    from parkour_gym.systems import twins
+    def key(helper_source: str) -> str:
+        helper.write_text(helper_source)
+        env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(tmp_path), *sys.path])}
+        return subprocess.run([sys.executable, "-B", "-c", code], env=env, capture_output=True,
+                              text=True, check=True).stdout.strip()
 
-    assert "parkour_gym.systems.juggler" in cache.definition_modules(twins.__name__)
-    assert set(cache.definition_modules("parkour_gym.systems.juggler")) == {"parkour_gym.systems.juggler"}
+    before = key("E = 0.8\n")
+    assert key("E = 0.8  # the same value\n") == before
+    assert key("E = 0.7\n") != before

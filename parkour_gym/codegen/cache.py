@@ -1,11 +1,15 @@
 """Where the generated kernels are kept, and loading them (numpy's, then numba's compiled).
 
-The sources are written to a cache folder under a name keyed by the source of the module that
-defines the system and of the definitions it imports (:func:`definition_modules`: another
-system's module of ``parkour_gym.systems``, or a user's own module beside theirs), the code
-generator's own sources and the choice of controls, so a changed definition regenerates, even
-where only a module it builds on changed, and an unchanged one is imported without sympy. The
-files are ordinary, readable Python (:attr:`parkour_gym.symbolic.SymbolicSystem.kernel_path` names the file).
+The sources are written to a cache folder under a name keyed by what they are generated from,
+by content (:func:`cache_key`): the definition's equations as built (``sympy.srepr`` of the
+expressions ``spec.equations`` returned, so a constant read from a data file, an environment
+variable or an installed package's module enters as its value) and the spec's data, the
+chosen controls, the code generator (:data:`FORMAT_VERSION` and its own sources) and the
+versions of sympy, numpy and numba. Whatever changed, the key changes and the kernels are
+regenerated. A cached start-up therefore still imports sympy and runs ``spec.equations`` once
+(:func:`~parkour_gym.codegen.derivation.built_equations`, shared with the generation); it skips
+the derivation, the printing and numba's compilation. The files are ordinary, readable Python
+(:attr:`parkour_gym.symbolic.SymbolicSystem.kernel_path` names the file).
 
 Trust. A cached kernel file is code that every later ``gym.make`` runs, and numba's cache
 beside it (``__pycache__/*.nbi``, ``*.nbc``) is pickles, so both are only as trustworthy as
@@ -40,41 +44,33 @@ not recompile the module.
 
 from __future__ import annotations
 
-import ast
 import atexit
 import contextlib
 import errno
 import functools
 import hashlib
+import importlib.metadata
 import importlib.util
 import inspect
 import marshal
 import os
 import shutil
-import site
 import stat
 import sys
-import sysconfig
 import tempfile
 import types
 import warnings
 from pathlib import Path
 
 #: Bump when the generated code's conventions change (it is part of the cache key too).
-FORMAT_VERSION = 4
+FORMAT_VERSION = 5
 
-#: The code generator's sources as imported (read once: a process keeps the key of the code it
-#: runs even if the files change on disk meanwhile): this folder's, and the definition types and
-#: the symbolic system that drive it.
-_OWN_SOURCE = b"".join(path.read_bytes() for path in (
+#: The digest of the code generator's sources as imported (read once: a process keeps the key of
+#: the code it runs even if the files change on disk meanwhile): this folder's, and the
+#: definition types and the symbolic system that drive it.
+_OWN_DIGEST = hashlib.sha256(b"".join(path.read_bytes() for path in (
     *sorted(Path(__file__).parent.glob("*.py")), Path(__file__).parents[1] / "definition.py",
-    Path(__file__).parents[1] / "symbolic.py"))
-
-#: Where installed libraries live (the standard library and site-packages): modules there are
-#: not definitions, and a definition's imports from them are not followed.
-_LIBRARY_PATHS = tuple({os.path.realpath(p) for p in (
-    *(sysconfig.get_paths().get(key) for key in ("stdlib", "platstdlib", "purelib", "platlib")),
-    *site.getsitepackages(), site.getusersitepackages()) if p})
+    Path(__file__).parents[1] / "symbolic.py"))).digest()
 
 #: Set to a non-empty value to use the numpy kernels even where numba is installed.
 NO_NUMBA_VARIABLE = "PARKOUR_GYM_NO_NUMBA"
@@ -225,83 +221,105 @@ def cache_folder() -> Path:
 
 # -- the files -----------------------------------------------------------------------------------
 
-def _module_file(name: str) -> Path | None:
-    """The source file of module ``name`` (imported or not), or None (a built-in, a namespace)."""
-    module = sys.modules.get(name)
-    origin = getattr(module, "__file__", None) if module is not None else None
-    if origin is None and module is None:
-        try:
-            found = importlib.util.find_spec(name)
-        except (ImportError, ValueError):
-            return None
-        origin = found.origin if found is not None else None
-    if not origin or not str(origin).endswith(".py"):
-        return None
-    return Path(origin)
+def _nodes(value):
+    """Every sympy object in ``value`` (nested lists, tuples, dicts, matrices), subexpressions too."""
+    import sympy as sp
+
+    if isinstance(value, sp.Basic):
+        yield from sp.preorder_traversal(value)
+    elif isinstance(value, sp.MatrixBase):
+        for item in value:
+            yield from _nodes(item)
+    elif isinstance(value, dict):
+        for key, item in value.items():
+            yield from _nodes(key)
+            yield from _nodes(item)
+    elif isinstance(value, list | tuple):
+        for item in value:
+            yield from _nodes(item)
 
 
-@functools.lru_cache(maxsize=256)
-def _imported_names(source: bytes, name: str, is_package: bool) -> tuple[str, ...]:
-    """The modules ``source`` (module ``name``'s) imports anywhere, inside functions too: for
-    ``from a import b`` both ``a.b`` (a submodule) and ``a``. Kept per source, so a system's
-    second build in a process does not parse again."""
-    package = name if is_package else name.rpartition(".")[0]
-    out = []
-    for node in ast.walk(ast.parse(source)):
-        if isinstance(node, ast.Import):
-            out.extend(alias.name for alias in node.names)
-        elif isinstance(node, ast.ImportFrom):
-            try:
-                base = importlib.util.resolve_name("." * node.level + (node.module or ""), package) \
-                    if node.level else node.module
-            except (ImportError, ValueError):
-                continue
-            out.extend(f"{base}.{alias.name}" for alias in node.names)
-            out.append(base)
-    return tuple(out)
+def _class_source(cls) -> str:
+    """The source of a class that is not sympy's (a definition's own ``sympy.Function``
+    subclass: its derivative or evaluation rules shape the generated code, not its name only)."""
+    try:
+        return inspect.getsource(cls)
+    except (OSError, TypeError):
+        return f"<no source: {cls.__module__}.{cls.__qualname__} {sorted(vars(cls))}>"
 
 
-def _is_definition(name: str, path: Path) -> bool:
-    """Whether module ``name`` at ``path`` may hold definitions a kernel depends on: a system of
-    ``parkour_gym.systems``, or code outside the installed libraries (the user's own); the rest
-    of ``parkour_gym`` is keyed as the generator (``_OWN_SOURCE``) or is not in the kernels."""
-    if name == "parkour_gym" or name.startswith("parkour_gym."):
-        return name.startswith("parkour_gym.systems.")
-    real = os.path.realpath(path)
-    return not any(real.startswith(library + os.sep) for library in _LIBRARY_PATHS)
+def _default(p) -> object:
+    return f"<derived: {getattr(p.default, '__qualname__', p.default)!r}>" if callable(p.default) \
+        else p.default
 
 
-def definition_modules(module_name: str) -> dict[str, bytes]:
-    """The defining module's source and that of every definition module it imports, directly or
-    through another (:func:`_is_definition`), by module name: what a system's kernels are
-    derived from besides the generator. A module whose source cannot be found is left out."""
-    root = sys.modules[module_name]
-    sources = {module_name: inspect.getsource(root).encode()}
-    todo = [(module_name, sources[module_name], hasattr(root, "__path__"))]
-    while todo:
-        name, data, is_package = todo.pop()
-        for dep in _imported_names(data, name, is_package):
-            if dep in sources:
-                continue
-            path = _module_file(dep)
-            if path is None or not _is_definition(dep, path):
-                continue
-            sources[dep] = path.read_bytes()
-            todo.append((dep, sources[dep], path.name == "__init__.py"))
-    return sources
+#: ``id(spec) -> (spec, digest)``: :func:`definition_digest` of this process (the spec kept, so
+#: that its id is not reused).
+_DEFINITION_DIGESTS: dict[int, tuple] = {}
+
+
+def definition_digest(spec) -> bytes:
+    """The sha256 of what a system's kernels are generated from in its definition, by content:
+    the equations as built (``sympy.srepr`` of every field of the
+    :class:`~parkour_gym.definition.Equations` that ``spec.equations`` returned on the spec's
+    symbols: a constant read from a file or an installed package enters as its value), the
+    source of any class in them that is not sympy's, and the spec's data (name, state, inputs
+    with their defaults and bounds, parameters with their checks and defaults, controls, noise
+    input). Computed once a process per spec, from the evaluation the generation uses too
+    (:func:`~parkour_gym.codegen.derivation.built_equations`); sympy needed."""
+    entry = _DEFINITION_DIGESTS.get(id(spec))
+    if entry is not None and entry[0] is spec:
+        return entry[1]
+    import dataclasses
+
+    import sympy as sp
+
+    from parkour_gym.codegen.derivation import built_equations
+
+    _, eqs = built_equations(spec)
+    fields = [(f.name, getattr(eqs, f.name)) for f in dataclasses.fields(eqs)]
+    digest = hashlib.sha256(sp.srepr(fields).encode())
+    foreign = {cls for node in _nodes([value for _, value in fields]) for cls in type(node).__mro__
+               if (cls.__module__ or "sympy").partition(".")[0] not in ("sympy", "builtins")}
+    for cls in sorted(foreign, key=lambda c: (c.__module__, c.__qualname__)):
+        digest.update(f"\0{cls.__module__}.{cls.__qualname__}\0{_class_source(cls)}".encode())
+    digest.update(repr((
+        spec.name, tuple(spec.state),
+        tuple((i.name, i.default, i.bounds, i.result_key) for i in spec.inputs),
+        tuple((p.name, p.check, p.symbolic, _default(p)) for p in spec.parameters),
+        tuple(spec.controls), spec.noise_input)).encode())
+    _DEFINITION_DIGESTS[id(spec)] = (spec, digest.digest())
+    return _DEFINITION_DIGESTS[id(spec)][1]
+
+
+@functools.cache
+def _numba_version() -> str:
+    """The installed numba's version (from its metadata: numba itself is not imported here), or
+    ``"absent"``."""
+    try:
+        return importlib.metadata.version("numba")
+    except importlib.metadata.PackageNotFoundError:
+        return "absent"
+
+
+def library_versions() -> tuple[tuple[str, str], ...]:
+    """The versions of the libraries the generated code depends on: sympy (the derivation, the
+    printing), numpy and numba (what the code is written for)."""
+    import numpy
+    import sympy
+
+    return (("sympy", sympy.__version__), ("numpy", numpy.__version__),
+            ("numba", _numba_version()))
 
 
 def cache_key(spec, controls: tuple[str, ...]) -> str:
-    """A digest of everything the generated kernels depend on: the sources of the defining module
-    and of the definitions it imports (:func:`definition_modules`), the code generator's, and which
-    of the module's definitions (its equations function, names and controls)."""
-    digest = hashlib.sha256()
-    for name, source in sorted(definition_modules(spec.equations.__module__).items()):
-        digest.update(name.encode() + b"\0" + hashlib.sha256(source).digest())
-    digest.update(_OWN_SOURCE)
-    digest.update(repr((FORMAT_VERSION, spec.name, spec.equations.__qualname__, spec.state,
-                        spec.input_names, tuple(p.name for p in spec.parameters),
-                        controls)).encode())
+    """A digest of everything the generated kernels depend on, by content: the definition as
+    built (:func:`definition_digest`), the chosen controls, the code generator
+    (:data:`FORMAT_VERSION` and the digest of its own sources) and :func:`library_versions`.
+    A different key is a different file name, so anything changed regenerates."""
+    digest = hashlib.sha256(_OWN_DIGEST)
+    digest.update(repr((FORMAT_VERSION, library_versions(), tuple(controls))).encode())
+    digest.update(definition_digest(spec))
     return digest.hexdigest()[:16]
 
 
