@@ -88,12 +88,22 @@ _PROCESS_FOLDER: list[Path] = []
 #: kept so that a second regeneration in one process does not run sympy again.
 _SOURCES: dict[str, tuple[bytes, bytes]] = {}
 _WARNED: list[str] = []
+#: Cache folders (real paths) refused in this process for a file in them, with why.
+_DISTRUSTED: dict[str, str] = {}
+#: ``(folder, module name)`` of the compiled modules imported from a cache folder: numba's files
+#: of them are made not writable by group or others at exit (:func:`_tighten`).
+_NUMBA_MODULES: list[tuple[Path, str]] = []
+
+
+def _warn_line(message: str) -> None:
+    """``message`` as a ``RuntimeWarning`` of one line (no source line printed under it)."""
+    warnings.warn_explicit(message, RuntimeWarning, __file__, 0, module=__name__)
 
 
 def _warn_once(message: str) -> None:
-    if not _WARNED:
+    if message not in _WARNED:
         _WARNED.append(message)
-        warnings.warn(message, RuntimeWarning, stacklevel=2)
+        _warn_line(message)
 
 
 # -- the folder ----------------------------------------------------------------------------------
@@ -193,6 +203,8 @@ def _usable_folder() -> Path | None:
     refusals = []
     for folder, explicit in _candidates():
         refusal = _make_private(folder)
+        if refusal is None and os.path.realpath(folder) in _DISTRUSTED:
+            refusal = (_DISTRUSTED[os.path.realpath(folder)], True)
         if refusal is None:
             # the default folder merely not writable (a read-only home) is not worth a
             # warning; one owned by someone else or open to others is
@@ -202,6 +214,8 @@ def _usable_folder() -> Path | None:
             return folder
         refusals.append((refusal[0], refusal[1] or explicit))
     fallback = _process_folder()
+    if fallback is not None and os.path.realpath(fallback) in _DISTRUSTED:
+        fallback = None
     where = (f"this process's private folder {fallback} (regenerated in every process)"
              if fallback else "kernels compiled in memory (not cached)")
     _warn_once(f"parkour-gym: kernel cache refused: {_worst(refusals)}; using {where}")
@@ -220,6 +234,105 @@ def cache_folder() -> Path:
 
 
 # -- the files -----------------------------------------------------------------------------------
+
+def _file_refusal(path: Path) -> str | None:
+    """Why the file ``path`` in a cache folder may not be read, or None (also where it does not
+    exist): it must be a regular file (not a symbolic link), with one link, owned by the current
+    user and not writable by group or others; whoever else wrote or could write it while the
+    folder was open (a folder closed later by ``chmod 700``) could have put code in it."""
+    if _UID is None:
+        return None
+    try:
+        st = os.lstat(path)
+    except FileNotFoundError:
+        return None
+    except OSError as err:
+        return f"{path} cannot be examined ({err.strerror or err})"
+    if stat.S_ISLNK(st.st_mode):
+        return f"{path} is a symbolic link"
+    if not stat.S_ISREG(st.st_mode):
+        return f"{path} is not a regular file"
+    if st.st_uid != _UID:
+        return f"{path} is owned by uid {st.st_uid}, not by you (uid {_UID})"
+    if st.st_mode & 0o022:
+        return f"{path} is writable by group or others (mode {stat.S_IMODE(st.st_mode):#o})"
+    if st.st_nlink != 1:
+        return f"{path} has {st.st_nlink} hard links"
+    return None
+
+
+def _numba_folder(folder: Path) -> Path | None:
+    """Where numba keeps the cache of a module in ``folder`` if ``$NUMBA_CACHE_DIR`` moves it out
+    of ``folder/__pycache__`` (numba's ``UserProvidedCacheLocator``), else None."""
+    root = os.environ.get("NUMBA_CACHE_DIR")
+    if not root:
+        return None
+    here = os.path.abspath(folder)
+    return Path(root) / f"{os.path.basename(here)}_{hashlib.sha1(here.encode()).hexdigest()}"
+
+
+def _untrusted(folder: Path, name: str) -> str | None:
+    """Why a file that importing module ``name`` from ``folder`` would read may not be trusted,
+    or None: its source, its bytecode (``__pycache__/<name>.*.code``) and numba's index and
+    data files of it (``<name>.*.nbi``, ``*.nbc``, which numba unpickles), in ``__pycache__`` or
+    under ``$NUMBA_CACHE_DIR`` (that folder, where it exists, is checked as the cache folder)."""
+    problem = _file_refusal(folder / f"{name}.py")
+    places = [folder / "__pycache__"]
+    numba_folder = _numba_folder(folder)
+    if numba_folder is not None:
+        for path in (numba_folder.parent, numba_folder):
+            with contextlib.suppress(FileNotFoundError):
+                problem = problem or _refusal(path, own=True)
+        places.append(numba_folder)
+    for place in places:
+        if problem:
+            break
+        try:
+            entries = sorted(os.listdir(place))
+        except FileNotFoundError:
+            continue
+        except OSError as err:
+            return f"{place} cannot be listed ({err.strerror or err})"
+        for entry in entries:
+            if entry.startswith(f"{name}."):
+                problem = problem or _file_refusal(place / entry)
+    return problem
+
+
+def _trusted_folder(name: str) -> Path | None:
+    """The cache folder to import module ``name`` from (:func:`_usable_folder`) if every file
+    of it there passes :func:`_untrusted`; else that folder is refused for the rest of the
+    process (one warning line naming the file) and the next candidate, this process's private
+    folder, or None (compile in memory) is tried the same way."""
+    folder = _usable_folder()
+    while folder is not None:
+        problem = _untrusted(folder, name)
+        if problem is None:
+            return folder
+        _DISTRUSTED[os.path.realpath(folder)] = f"{problem} (delete {folder}: it is rebuilt)"
+        folder = _usable_folder()
+    return None
+
+
+def _tighten() -> None:
+    """Take write permission for group and others off numba's files of the compiled modules
+    this process imported from a cache folder (numba writes them under the umask, 0o664 under
+    ``umask 002``), so that the next process's check (:func:`_file_refusal`) accepts them.
+    Only files this user owns, in a folder that is the user's own and closed to others."""
+    for folder, name in _NUMBA_MODULES:
+        numba_folder = _numba_folder(folder)
+        for place in (folder / "__pycache__", *([numba_folder] if numba_folder else [])):
+            with contextlib.suppress(OSError):
+                for entry in os.scandir(place):
+                    if not entry.name.startswith(f"{name}."):
+                        continue
+                    st = entry.stat(follow_symlinks=False)
+                    if stat.S_ISREG(st.st_mode) and st.st_uid == _UID and st.st_mode & 0o022:
+                        os.chmod(entry.path, stat.S_IMODE(st.st_mode) & ~0o022)
+
+
+atexit.register(_tighten)
+
 
 def _nodes(value):
     """Every sympy object in ``value`` (nested lists, tuples, dicts, matrices), subexpressions too."""
@@ -344,7 +457,10 @@ def checked(data: bytes) -> str | None:
 
 
 def _read_checked(path: Path) -> tuple[bytes, str] | None:
-    """The bytes of ``path`` and their recorded digest if they pass :func:`checked`."""
+    """The bytes of ``path`` and their recorded digest if it is a file to trust
+    (:func:`_file_refusal`) and they pass :func:`checked`."""
+    if _file_refusal(path) is not None:
+        return None
     try:
         data = path.read_bytes()
     except OSError:
@@ -394,6 +510,8 @@ def _code(data: bytes, digest: str, filename: str, folder: Path | None):
     key = hashlib.sha256(f"{digest}\0{filename}\0{sys.version}".encode()).hexdigest()[:16]
     path = folder / "__pycache__" / f"{Path(filename).stem}.{key}.{sys.implementation.cache_tag}.code"
     with contextlib.suppress(OSError, ValueError, EOFError, TypeError):
+        if _file_refusal(path) is not None:
+            raise OSError(path)
         cached = path.read_bytes()
         payload = cached[32:]
         if len(cached) > 32 and cached[:32] == hashlib.sha256(payload).digest():
@@ -420,8 +538,9 @@ def _exec(name: str, code, filename: str):
 def _load(spec, controls: tuple[str, ...], name: str, which: int):
     """Import module ``name`` (``which`` 0: the numpy kernels, 1: the compiled ones) from the
     cache if its file passes the check, else generate it (both files) and import the generated
-    bytes, from the cache folder or, where it cannot be written, from memory."""
-    folder = _usable_folder()
+    bytes, from the cache folder or, where it cannot be written, from memory. A folder holding
+    a file of the module that is not to be trusted (:func:`_untrusted`) is not used."""
+    folder = _trusted_folder(name)
     path = folder / f"{name}.py" if folder is not None else None
     found = _read_checked(path) if path is not None else None
     if found is not None:
@@ -462,6 +581,8 @@ def _import(name: str, data: bytes, digest: str, folder: Path | None, *, compile
             data = data.replace(b"cache=True", b"cache=False")
         return _exec(name, compile(data, filename, "exec", dont_inherit=True), filename)
     path = folder / f"{name}.py"
+    if compiled:
+        _NUMBA_MODULES.append((folder, name))
     return _exec(name, _code(data, digest, str(path), folder), str(path))
 
 
@@ -473,7 +594,7 @@ def load_generated(name: str, source) -> types.ModuleType:
     it): a file under that name is taken as it is. Raises what compiling it raises."""
     if name in sys.modules:
         return sys.modules[name]
-    folder = _usable_folder()
+    folder = _trusted_folder(name)
     found = _read_checked(folder / f"{name}.py") if folder is not None else None
     if found is None:
         data = stamped(source())
@@ -513,10 +634,11 @@ def load_compiled(spec, controls: tuple[str, ...]):
     try:
         module = _load(spec, controls, name, 1)
         module.warm_up()
+        _tighten()
     except Exception as err:  # numba's typing and lowering errors have no common base
         sys.modules.pop(name, None)
         COMPILE_FAILURES[name] = f"{type(err).__name__}: {str(err).splitlines()[0] if str(err) else ''}"
-        warnings.warn(f"{spec.name}: the compiled kernels failed ({COMPILE_FAILURES[name]}); "
-                      "using the numpy kernels", RuntimeWarning, stacklevel=2)
+        _warn_line(f"{spec.name}: the compiled kernels failed ({COMPILE_FAILURES[name]}); "
+                   "using the numpy kernels")
         return None
     return module
