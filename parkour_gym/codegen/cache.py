@@ -1,11 +1,15 @@
 """Where the generated kernels are kept, and loading them (numpy's, then numba's compiled).
 
-The sources are written to a cache folder under a name keyed by the source of the module that
-defines the system and of the definitions it imports (:func:`definition_modules`: another
-system's module of ``parkour_gym.systems``, or a user's own module beside theirs), the code
-generator's own sources and the choice of controls, so a changed definition regenerates, even
-where only a module it builds on changed, and an unchanged one is imported without sympy. The
-files are ordinary, readable Python (:attr:`parkour_gym.symbolic.SymbolicSystem.kernel_path` names the file).
+The sources are written to a cache folder under a name keyed by what they are generated from,
+by content (:func:`cache_key`): the definition's equations as built (``sympy.srepr`` of the
+expressions ``spec.equations`` returned, so a constant read from a data file, an environment
+variable or an installed package's module enters as its value) and the spec's data, the
+chosen controls, the code generator (:data:`FORMAT_VERSION` and its own sources) and the
+versions of sympy, numpy and numba. Whatever changed, the key changes and the kernels are
+regenerated. A cached start-up therefore still imports sympy and runs ``spec.equations`` once
+(:func:`~parkour_gym.codegen.derivation.built_equations`, shared with the generation); it skips
+the derivation, the printing and numba's compilation. The files are ordinary, readable Python
+(:attr:`parkour_gym.symbolic.SymbolicSystem.kernel_path` names the file).
 
 Trust. A cached kernel file is code that every later ``gym.make`` runs, and numba's cache
 beside it (``__pycache__/*.nbi``, ``*.nbc``) is pickles, so both are only as trustworthy as
@@ -40,41 +44,33 @@ not recompile the module.
 
 from __future__ import annotations
 
-import ast
 import atexit
 import contextlib
 import errno
 import functools
 import hashlib
+import importlib.metadata
 import importlib.util
 import inspect
 import marshal
 import os
 import shutil
-import site
 import stat
 import sys
-import sysconfig
 import tempfile
 import types
 import warnings
 from pathlib import Path
 
 #: Bump when the generated code's conventions change (it is part of the cache key too).
-FORMAT_VERSION = 4
+FORMAT_VERSION = 5
 
-#: The code generator's sources as imported (read once: a process keeps the key of the code it
-#: runs even if the files change on disk meanwhile): this folder's, and the definition types and
-#: the symbolic system that drive it.
-_OWN_SOURCE = b"".join(path.read_bytes() for path in (
+#: The digest of the code generator's sources as imported (read once: a process keeps the key of
+#: the code it runs even if the files change on disk meanwhile): this folder's, and the
+#: definition types and the symbolic system that drive it.
+_OWN_DIGEST = hashlib.sha256(b"".join(path.read_bytes() for path in (
     *sorted(Path(__file__).parent.glob("*.py")), Path(__file__).parents[1] / "definition.py",
-    Path(__file__).parents[1] / "symbolic.py"))
-
-#: Where installed libraries live (the standard library and site-packages): modules there are
-#: not definitions, and a definition's imports from them are not followed.
-_LIBRARY_PATHS = tuple({os.path.realpath(p) for p in (
-    *(sysconfig.get_paths().get(key) for key in ("stdlib", "platstdlib", "purelib", "platlib")),
-    *site.getsitepackages(), site.getusersitepackages()) if p})
+    Path(__file__).parents[1] / "symbolic.py"))).digest()
 
 #: Set to a non-empty value to use the numpy kernels even where numba is installed.
 NO_NUMBA_VARIABLE = "PARKOUR_GYM_NO_NUMBA"
@@ -92,12 +88,22 @@ _PROCESS_FOLDER: list[Path] = []
 #: kept so that a second regeneration in one process does not run sympy again.
 _SOURCES: dict[str, tuple[bytes, bytes]] = {}
 _WARNED: list[str] = []
+#: Cache folders (real paths) refused in this process for a file in them, with why.
+_DISTRUSTED: dict[str, str] = {}
+#: ``(folder, module name)`` of the compiled modules imported from a cache folder: numba's files
+#: of them are made not writable by group or others at exit (:func:`_tighten`).
+_NUMBA_MODULES: list[tuple[Path, str]] = []
+
+
+def _warn_line(message: str) -> None:
+    """``message`` as a ``RuntimeWarning`` of one line (no source line printed under it)."""
+    warnings.warn_explicit(message, RuntimeWarning, __file__, 0, module=__name__)
 
 
 def _warn_once(message: str) -> None:
-    if not _WARNED:
+    if message not in _WARNED:
         _WARNED.append(message)
-        warnings.warn(message, RuntimeWarning, stacklevel=2)
+        _warn_line(message)
 
 
 # -- the folder ----------------------------------------------------------------------------------
@@ -197,6 +203,8 @@ def _usable_folder() -> Path | None:
     refusals = []
     for folder, explicit in _candidates():
         refusal = _make_private(folder)
+        if refusal is None and os.path.realpath(folder) in _DISTRUSTED:
+            refusal = (_DISTRUSTED[os.path.realpath(folder)], True)
         if refusal is None:
             # the default folder merely not writable (a read-only home) is not worth a
             # warning; one owned by someone else or open to others is
@@ -206,6 +214,8 @@ def _usable_folder() -> Path | None:
             return folder
         refusals.append((refusal[0], refusal[1] or explicit))
     fallback = _process_folder()
+    if fallback is not None and os.path.realpath(fallback) in _DISTRUSTED:
+        fallback = None
     where = (f"this process's private folder {fallback} (regenerated in every process)"
              if fallback else "kernels compiled in memory (not cached)")
     _warn_once(f"parkour-gym: kernel cache refused: {_worst(refusals)}; using {where}")
@@ -225,83 +235,204 @@ def cache_folder() -> Path:
 
 # -- the files -----------------------------------------------------------------------------------
 
-def _module_file(name: str) -> Path | None:
-    """The source file of module ``name`` (imported or not), or None (a built-in, a namespace)."""
-    module = sys.modules.get(name)
-    origin = getattr(module, "__file__", None) if module is not None else None
-    if origin is None and module is None:
-        try:
-            found = importlib.util.find_spec(name)
-        except (ImportError, ValueError):
-            return None
-        origin = found.origin if found is not None else None
-    if not origin or not str(origin).endswith(".py"):
+def _file_refusal(path: Path) -> str | None:
+    """Why the file ``path`` in a cache folder may not be read, or None (also where it does not
+    exist): it must be a regular file (not a symbolic link), with one link, owned by the current
+    user and not writable by group or others; whoever else wrote or could write it while the
+    folder was open (a folder closed later by ``chmod 700``) could have put code in it."""
+    if _UID is None:
         return None
-    return Path(origin)
+    try:
+        st = os.lstat(path)
+    except FileNotFoundError:
+        return None
+    except OSError as err:
+        return f"{path} cannot be examined ({err.strerror or err})"
+    if stat.S_ISLNK(st.st_mode):
+        return f"{path} is a symbolic link"
+    if not stat.S_ISREG(st.st_mode):
+        return f"{path} is not a regular file"
+    if st.st_uid != _UID:
+        return f"{path} is owned by uid {st.st_uid}, not by you (uid {_UID})"
+    if st.st_mode & 0o022:
+        return f"{path} is writable by group or others (mode {stat.S_IMODE(st.st_mode):#o})"
+    if st.st_nlink != 1:
+        return f"{path} has {st.st_nlink} hard links"
+    return None
 
 
-@functools.lru_cache(maxsize=256)
-def _imported_names(source: bytes, name: str, is_package: bool) -> tuple[str, ...]:
-    """The modules ``source`` (module ``name``'s) imports anywhere, inside functions too: for
-    ``from a import b`` both ``a.b`` (a submodule) and ``a``. Kept per source, so a system's
-    second build in a process does not parse again."""
-    package = name if is_package else name.rpartition(".")[0]
-    out = []
-    for node in ast.walk(ast.parse(source)):
-        if isinstance(node, ast.Import):
-            out.extend(alias.name for alias in node.names)
-        elif isinstance(node, ast.ImportFrom):
-            try:
-                base = importlib.util.resolve_name("." * node.level + (node.module or ""), package) \
-                    if node.level else node.module
-            except (ImportError, ValueError):
-                continue
-            out.extend(f"{base}.{alias.name}" for alias in node.names)
-            out.append(base)
-    return tuple(out)
+def _numba_folder(folder: Path) -> Path | None:
+    """Where numba keeps the cache of a module in ``folder`` if ``$NUMBA_CACHE_DIR`` moves it out
+    of ``folder/__pycache__`` (numba's ``UserProvidedCacheLocator``), else None."""
+    root = os.environ.get("NUMBA_CACHE_DIR")
+    if not root:
+        return None
+    here = os.path.abspath(folder)
+    return Path(root) / f"{os.path.basename(here)}_{hashlib.sha1(here.encode()).hexdigest()}"
 
 
-def _is_definition(name: str, path: Path) -> bool:
-    """Whether module ``name`` at ``path`` may hold definitions a kernel depends on: a system of
-    ``parkour_gym.systems``, or code outside the installed libraries (the user's own); the rest
-    of ``parkour_gym`` is keyed as the generator (``_OWN_SOURCE``) or is not in the kernels."""
-    if name == "parkour_gym" or name.startswith("parkour_gym."):
-        return name.startswith("parkour_gym.systems.")
-    real = os.path.realpath(path)
-    return not any(real.startswith(library + os.sep) for library in _LIBRARY_PATHS)
+def _untrusted(folder: Path, name: str) -> str | None:
+    """Why a file that importing module ``name`` from ``folder`` would read may not be trusted,
+    or None: its source, its bytecode (``__pycache__/<name>.*.code``) and numba's index and
+    data files of it (``<name>.*.nbi``, ``*.nbc``, which numba unpickles), in ``__pycache__`` or
+    under ``$NUMBA_CACHE_DIR`` (that folder, where it exists, is checked as the cache folder)."""
+    problem = _file_refusal(folder / f"{name}.py")
+    places = [folder / "__pycache__"]
+    numba_folder = _numba_folder(folder)
+    if numba_folder is not None:
+        for path in (numba_folder.parent, numba_folder):
+            with contextlib.suppress(FileNotFoundError):
+                problem = problem or _refusal(path, own=True)
+        places.append(numba_folder)
+    for place in places:
+        if problem:
+            break
+        try:
+            entries = sorted(os.listdir(place))
+        except FileNotFoundError:
+            continue
+        except OSError as err:
+            return f"{place} cannot be listed ({err.strerror or err})"
+        for entry in entries:
+            if entry.startswith(f"{name}."):
+                problem = problem or _file_refusal(place / entry)
+    return problem
 
 
-def definition_modules(module_name: str) -> dict[str, bytes]:
-    """The defining module's source and that of every definition module it imports, directly or
-    through another (:func:`_is_definition`), by module name: what a system's kernels are
-    derived from besides the generator. A module whose source cannot be found is left out."""
-    root = sys.modules[module_name]
-    sources = {module_name: inspect.getsource(root).encode()}
-    todo = [(module_name, sources[module_name], hasattr(root, "__path__"))]
-    while todo:
-        name, data, is_package = todo.pop()
-        for dep in _imported_names(data, name, is_package):
-            if dep in sources:
-                continue
-            path = _module_file(dep)
-            if path is None or not _is_definition(dep, path):
-                continue
-            sources[dep] = path.read_bytes()
-            todo.append((dep, sources[dep], path.name == "__init__.py"))
-    return sources
+def _trusted_folder(name: str) -> Path | None:
+    """The cache folder to import module ``name`` from (:func:`_usable_folder`) if every file
+    of it there passes :func:`_untrusted`; else that folder is refused for the rest of the
+    process (one warning line naming the file) and the next candidate, this process's private
+    folder, or None (compile in memory) is tried the same way."""
+    folder = _usable_folder()
+    while folder is not None:
+        problem = _untrusted(folder, name)
+        if problem is None:
+            return folder
+        _DISTRUSTED[os.path.realpath(folder)] = f"{problem} (delete {folder}: it is rebuilt)"
+        folder = _usable_folder()
+    return None
+
+
+def _tighten() -> None:
+    """Take write permission for group and others off numba's files of the compiled modules
+    this process imported from a cache folder (numba writes them under the umask, 0o664 under
+    ``umask 002``), so that the next process's check (:func:`_file_refusal`) accepts them.
+    Only files this user owns, in a folder that is the user's own and closed to others."""
+    for folder, name in _NUMBA_MODULES:
+        numba_folder = _numba_folder(folder)
+        for place in (folder / "__pycache__", *([numba_folder] if numba_folder else [])):
+            with contextlib.suppress(OSError):
+                for entry in os.scandir(place):
+                    if not entry.name.startswith(f"{name}."):
+                        continue
+                    st = entry.stat(follow_symlinks=False)
+                    if stat.S_ISREG(st.st_mode) and st.st_uid == _UID and st.st_mode & 0o022:
+                        os.chmod(entry.path, stat.S_IMODE(st.st_mode) & ~0o022)
+
+
+atexit.register(_tighten)
+
+
+def _nodes(value):
+    """Every sympy object in ``value`` (nested lists, tuples, dicts, matrices), subexpressions too."""
+    import sympy as sp
+
+    if isinstance(value, sp.Basic):
+        yield from sp.preorder_traversal(value)
+    elif isinstance(value, sp.MatrixBase):
+        for item in value:
+            yield from _nodes(item)
+    elif isinstance(value, dict):
+        for key, item in value.items():
+            yield from _nodes(key)
+            yield from _nodes(item)
+    elif isinstance(value, list | tuple):
+        for item in value:
+            yield from _nodes(item)
+
+
+def _class_source(cls) -> str:
+    """The source of a class that is not sympy's (a definition's own ``sympy.Function``
+    subclass: its derivative or evaluation rules shape the generated code, not its name only)."""
+    try:
+        return inspect.getsource(cls)
+    except (OSError, TypeError):
+        return f"<no source: {cls.__module__}.{cls.__qualname__} {sorted(vars(cls))}>"
+
+
+def _default(p) -> object:
+    return f"<derived: {getattr(p.default, '__qualname__', p.default)!r}>" if callable(p.default) \
+        else p.default
+
+
+#: ``id(spec) -> (spec, digest)``: :func:`definition_digest` of this process (the spec kept, so
+#: that its id is not reused).
+_DEFINITION_DIGESTS: dict[int, tuple] = {}
+
+
+def definition_digest(spec) -> bytes:
+    """The sha256 of what a system's kernels are generated from in its definition, by content:
+    the equations as built (``sympy.srepr`` of every field of the
+    :class:`~parkour_gym.definition.Equations` that ``spec.equations`` returned on the spec's
+    symbols: a constant read from a file or an installed package enters as its value), the
+    source of any class in them that is not sympy's, and the spec's data (name, state, inputs
+    with their defaults and bounds, parameters with their checks and defaults, controls, noise
+    input). Computed once a process per spec, from the evaluation the generation uses too
+    (:func:`~parkour_gym.codegen.derivation.built_equations`); sympy needed."""
+    entry = _DEFINITION_DIGESTS.get(id(spec))
+    if entry is not None and entry[0] is spec:
+        return entry[1]
+    import dataclasses
+
+    import sympy as sp
+
+    from parkour_gym.codegen.derivation import built_equations
+
+    _, eqs = built_equations(spec)
+    fields = [(f.name, getattr(eqs, f.name)) for f in dataclasses.fields(eqs)]
+    digest = hashlib.sha256(sp.srepr(fields).encode())
+    foreign = {cls for node in _nodes([value for _, value in fields]) for cls in type(node).__mro__
+               if (cls.__module__ or "sympy").partition(".")[0] not in ("sympy", "builtins")}
+    for cls in sorted(foreign, key=lambda c: (c.__module__, c.__qualname__)):
+        digest.update(f"\0{cls.__module__}.{cls.__qualname__}\0{_class_source(cls)}".encode())
+    digest.update(repr((
+        spec.name, tuple(spec.state),
+        tuple((i.name, i.default, i.bounds, i.result_key) for i in spec.inputs),
+        tuple((p.name, p.check, p.symbolic, _default(p)) for p in spec.parameters),
+        tuple(spec.controls), spec.noise_input)).encode())
+    _DEFINITION_DIGESTS[id(spec)] = (spec, digest.digest())
+    return _DEFINITION_DIGESTS[id(spec)][1]
+
+
+@functools.cache
+def _numba_version() -> str:
+    """The installed numba's version (from its metadata: numba itself is not imported here), or
+    ``"absent"``."""
+    try:
+        return importlib.metadata.version("numba")
+    except importlib.metadata.PackageNotFoundError:
+        return "absent"
+
+
+def library_versions() -> tuple[tuple[str, str], ...]:
+    """The versions of the libraries the generated code depends on: sympy (the derivation, the
+    printing), numpy and numba (what the code is written for)."""
+    import numpy
+    import sympy
+
+    return (("sympy", sympy.__version__), ("numpy", numpy.__version__),
+            ("numba", _numba_version()))
 
 
 def cache_key(spec, controls: tuple[str, ...]) -> str:
-    """A digest of everything the generated kernels depend on: the sources of the defining module
-    and of the definitions it imports (:func:`definition_modules`), the code generator's, and which
-    of the module's definitions (its equations function, names and controls)."""
-    digest = hashlib.sha256()
-    for name, source in sorted(definition_modules(spec.equations.__module__).items()):
-        digest.update(name.encode() + b"\0" + hashlib.sha256(source).digest())
-    digest.update(_OWN_SOURCE)
-    digest.update(repr((FORMAT_VERSION, spec.name, spec.equations.__qualname__, spec.state,
-                        spec.input_names, tuple(p.name for p in spec.parameters),
-                        controls)).encode())
+    """A digest of everything the generated kernels depend on, by content: the definition as
+    built (:func:`definition_digest`), the chosen controls, the code generator
+    (:data:`FORMAT_VERSION` and the digest of its own sources) and :func:`library_versions`.
+    A different key is a different file name, so anything changed regenerates."""
+    digest = hashlib.sha256(_OWN_DIGEST)
+    digest.update(repr((FORMAT_VERSION, library_versions(), tuple(controls))).encode())
+    digest.update(definition_digest(spec))
     return digest.hexdigest()[:16]
 
 
@@ -326,7 +457,10 @@ def checked(data: bytes) -> str | None:
 
 
 def _read_checked(path: Path) -> tuple[bytes, str] | None:
-    """The bytes of ``path`` and their recorded digest if they pass :func:`checked`."""
+    """The bytes of ``path`` and their recorded digest if it is a file to trust
+    (:func:`_file_refusal`) and they pass :func:`checked`."""
+    if _file_refusal(path) is not None:
+        return None
     try:
         data = path.read_bytes()
     except OSError:
@@ -376,6 +510,8 @@ def _code(data: bytes, digest: str, filename: str, folder: Path | None):
     key = hashlib.sha256(f"{digest}\0{filename}\0{sys.version}".encode()).hexdigest()[:16]
     path = folder / "__pycache__" / f"{Path(filename).stem}.{key}.{sys.implementation.cache_tag}.code"
     with contextlib.suppress(OSError, ValueError, EOFError, TypeError):
+        if _file_refusal(path) is not None:
+            raise OSError(path)
         cached = path.read_bytes()
         payload = cached[32:]
         if len(cached) > 32 and cached[:32] == hashlib.sha256(payload).digest():
@@ -402,8 +538,9 @@ def _exec(name: str, code, filename: str):
 def _load(spec, controls: tuple[str, ...], name: str, which: int):
     """Import module ``name`` (``which`` 0: the numpy kernels, 1: the compiled ones) from the
     cache if its file passes the check, else generate it (both files) and import the generated
-    bytes, from the cache folder or, where it cannot be written, from memory."""
-    folder = _usable_folder()
+    bytes, from the cache folder or, where it cannot be written, from memory. A folder holding
+    a file of the module that is not to be trusted (:func:`_untrusted`) is not used."""
+    folder = _trusted_folder(name)
     path = folder / f"{name}.py" if folder is not None else None
     found = _read_checked(path) if path is not None else None
     if found is not None:
@@ -444,6 +581,8 @@ def _import(name: str, data: bytes, digest: str, folder: Path | None, *, compile
             data = data.replace(b"cache=True", b"cache=False")
         return _exec(name, compile(data, filename, "exec", dont_inherit=True), filename)
     path = folder / f"{name}.py"
+    if compiled:
+        _NUMBA_MODULES.append((folder, name))
     return _exec(name, _code(data, digest, str(path), folder), str(path))
 
 
@@ -455,7 +594,7 @@ def load_generated(name: str, source) -> types.ModuleType:
     it): a file under that name is taken as it is. Raises what compiling it raises."""
     if name in sys.modules:
         return sys.modules[name]
-    folder = _usable_folder()
+    folder = _trusted_folder(name)
     found = _read_checked(folder / f"{name}.py") if folder is not None else None
     if found is None:
         data = stamped(source())
@@ -495,10 +634,11 @@ def load_compiled(spec, controls: tuple[str, ...]):
     try:
         module = _load(spec, controls, name, 1)
         module.warm_up()
+        _tighten()
     except Exception as err:  # numba's typing and lowering errors have no common base
         sys.modules.pop(name, None)
         COMPILE_FAILURES[name] = f"{type(err).__name__}: {str(err).splitlines()[0] if str(err) else ''}"
-        warnings.warn(f"{spec.name}: the compiled kernels failed ({COMPILE_FAILURES[name]}); "
-                      "using the numpy kernels", RuntimeWarning, stacklevel=2)
+        _warn_line(f"{spec.name}: the compiled kernels failed ({COMPILE_FAILURES[name]}); "
+                   "using the numpy kernels")
         return None
     return module
