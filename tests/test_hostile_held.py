@@ -194,15 +194,14 @@ def one_line(prog: str, argv, capsys, *words) -> str:
 
 
 @pytest.fixture
-def clean_imports(monkeypatch):
-    """``--import`` in this process leaves no module, no record and no variable behind."""
-    before = set(sys.modules)
+def clean_imports(monkeypatch, tmp_path):
+    """``--import`` in this process leaves no module of ``tmp_path``, no record and no variable
+    behind."""
     monkeypatch.setattr(plugins, "_IMPORTED", {})
     monkeypatch.delenv(plugins.IMPORT_VARIABLE, raising=False)
     yield
-    for name in set(sys.modules) - before:
-        module = sys.modules[name]
-        if str(getattr(module, "__file__", "") or "").startswith(str(ROOT)) is False:
+    for name, module in list(sys.modules.items()):
+        if str(getattr(module, "__file__", "") or "").startswith(str(tmp_path)):
             del sys.modules[name]
 
 
