@@ -37,7 +37,7 @@ B_OK_TEST = f"{HERE}::test_b_ok_a_bad_argument_is_one_line_before_any_work"
 #: Held case id -> ``tests/<file>.py::<test function>`` that checks it.
 HELD = {
     # cache trust
-    "A1": "tests/test_cache_security.py::test_a_symbolic_link_of_another_user_is_refused",
+    "A1": f"{HERE}::test_a1_my_link_to_another_user_s_cache_folder_is_refused",
     "A2": "tests/test_cache_security.py::test_a_folder_open_to_group_or_others_is_refused",
     # the 23 bad arguments of the B-ok row
     "B-ok eval --n-episodes 0": B_OK_TEST,
@@ -232,6 +232,24 @@ def run1(tmp_path_factory):
 
 def _tree(folder: Path) -> dict[str, bytes]:
     return {str(p.relative_to(folder)): p.read_bytes() for p in sorted(folder.rglob("*")) if p.is_file()}
+
+
+# -- A1: a cache reached through my own link to another user's folder -------------------------
+
+
+@pytest.mark.skipif(os.geteuid() != 0, reason="needs root to give a folder to another uid")
+def test_a1_my_link_to_another_user_s_cache_folder_is_refused(tmp_path):
+    from parkour_gym.codegen import cache
+
+    other = tmp_path / "c1" / "other"
+    other.mkdir(parents=True, mode=0o700)
+    (other / "__pycache__").mkdir(mode=0o700)
+    os.chown(other, 65534, 65534)
+    link = tmp_path / "c1" / "link"
+    link.symlink_to(other)  # the link is mine, the folder is not
+    problem, about_trust = cache._make_private(link)
+    assert "owned by uid 65534" in problem and about_trust
+    assert os.listdir(other) == ["__pycache__"]
 
 
 # -- B-ok: 23 bad arguments, one line each -----------------------------------------------------
