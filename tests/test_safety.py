@@ -100,10 +100,10 @@ def poisoned_copy(source: Path, dest: Path, witness: Path) -> Path:
 def test_a_poisoned_model_zip_is_evaluated_and_warm_started_without_running(run_folder, tmp_path):
     witness = tmp_path / "executed"
     run = poisoned_copy(run_folder, tmp_path / "poisoned", witness)
-    proc = command("evaluate", run, "--conditions", "nominal", "--out", tmp_path / "eval",
+    proc = command("evaluation.evaluate", run, "--conditions", "nominal", "--out", tmp_path / "eval",
                    "--no-figures", "--quiet")
     assert proc.returncode == 0, proc.stderr
-    warm = command("train_cli", "--task", "bounce", "--warm-start", run, "--timesteps", 64,
+    warm = command("training.train_cli", "--task", "bounce", "--warm-start", run, "--timesteps", 64,
                    "--hyperparams", "n_steps=32", "batch_size=32", "--n-envs", 2, "--eval-freq", 0,
                    "--n-eval-episodes", 1, "--out", tmp_path / "warm")
     assert warm.returncode == 0, warm.stderr
@@ -162,7 +162,7 @@ def test_a_corrupt_run_folder_is_named_not_a_traceback(run_folder, tmp_path, wha
     run = tmp_path / "run"
     shutil.copytree(run_folder, run)
     _corrupt(run, what)
-    proc = in_process("evaluate", run, "--conditions", "nominal", "--out", tmp_path / "eval", "--quiet",
+    proc = in_process("evaluation.evaluate", run, "--conditions", "nominal", "--out", tmp_path / "eval", "--quiet",
                       capsys=capsys)
     refused(proc, CORRUPTIONS[what])
     assert not (tmp_path / "eval").exists()
@@ -191,30 +191,30 @@ BAD_TRAIN = [
 def test_train_refuses_bad_input_before_any_work(tmp_path, args, word, capsys):
     out = [] if "--out" in args else ["--out", str(tmp_path / "run")]
     steps = [] if "--timesteps" in args else ["--timesteps", "64"]
-    proc = in_process("train_cli", *args, *out, *steps, cwd=tmp_path, capsys=capsys)
+    proc = in_process("training.train_cli", *args, *out, *steps, cwd=tmp_path, capsys=capsys)
     refused(proc, word)
     assert not (tmp_path / "run").exists()
 
 
 def test_resume_refuses_other_settings(run_folder, capsys):
-    refused(in_process("train_cli", "--resume", run_folder, "--algo", "sac", capsys=capsys), "--algo")
+    refused(in_process("training.train_cli", "--resume", run_folder, "--algo", "sac", capsys=capsys), "--algo")
 
 
 def test_imitate_refuses_non_finite_noise(tmp_path, capsys):
-    refused(in_process("imitation", "--start-noise", "inf", "--out", tmp_path / "x", capsys=capsys),
+    refused(in_process("data.imitation", "--start-noise", "inf", "--out", tmp_path / "x", capsys=capsys),
             "--start-noise")
-    refused(in_process("imitation", "--out", "/proc/x", capsys=capsys), "/proc")
+    refused(in_process("data.imitation", "--out", "/proc/x", capsys=capsys), "/proc")
     assert not (tmp_path / "x").exists()
 
 
 def test_eval_refuses_bad_counts(tmp_path):
     # one subprocess, as a user runs it: the console script's exit code and stderr
-    refused(command("evaluate", "planner", "--n-episodes", "-1", "--out", tmp_path / "e"), "--n-episodes")
+    refused(command("evaluation.evaluate", "planner", "--n-episodes", "-1", "--out", tmp_path / "e"), "--n-episodes")
 
 
 def test_eval_refuses_bad_outputs(tmp_path, capsys):
-    refused(in_process("evaluate", "planner", "--out", "/proc/x", capsys=capsys), "/proc")
-    refused(in_process("evaluate", "planner", "--out", "", capsys=capsys), "current directory")
+    refused(in_process("evaluation.evaluate", "planner", "--out", "/proc/x", capsys=capsys), "/proc")
+    refused(in_process("evaluation.evaluate", "planner", "--out", "", capsys=capsys), "current directory")
 
 
 def test_sigint_saves_and_resume_continues(tmp_path):
@@ -240,7 +240,7 @@ def test_sigint_saves_and_resume_continues(tmp_path):
     model, _, _ = models.load_run(out)
     before = run_files.load_evaluations(out)["timesteps"]
     done = summary["env_steps"]
-    resumed = command("train_cli", "--resume", out, "--timesteps", done + 200)
+    resumed = command("training.train_cli", "--resume", out, "--timesteps", done + 200)
     assert resumed.returncode == 0, resumed.stderr
     assert "resumed" in resumed.stdout
     summary = run_files.read_summary(out)
