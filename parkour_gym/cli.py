@@ -19,7 +19,9 @@ import os
 import re
 import signal
 import sys
+from pathlib import Path
 
+from parkour_gym.files import note_argument_inputs
 from parkour_gym.plugins import SystemImportError, import_systems
 from parkour_gym.tasks import env_task, task_entry, task_ids
 
@@ -150,6 +152,7 @@ class ArgumentParser(argparse.ArgumentParser):
         super().__init__(*args, **kwargs)
         self._negative_number_matcher = NEGATIVE_NUMBER
         self._imports = False
+        self._outputs = {"out"}
 
     def add_import_option(self) -> None:
         """Add ``--import MODULE`` (repeatable, ``args.imports``): each module is imported
@@ -162,10 +165,32 @@ class ArgumentParser(argparse.ArgumentParser):
                           "(docs/systems.md)")
         self._imports = True
 
-    def add_force_option(self, what: str = "--out") -> None:
+    def add_force_option(self, what: str = "--out", dest: str = "out") -> None:
         """Add ``--force`` with the one rule every command keeps (:data:`FORCE_HELP`,
-        :func:`parkour_gym.files.check_output`); ``what`` names what it replaces."""
+        :func:`parkour_gym.files.check_output`); ``what`` names what it replaces, ``dest`` the
+        option that names it (an output: not one of the command's inputs, :meth:`inputs`)."""
         self.add_argument("--force", action="store_true", help=FORCE_HELP.format(what=what))
+        self._outputs.add(dest)
+
+    def inputs(self, namespace) -> list[str]:
+        """The existing paths the parsed command line names, its outputs (``--out``, the
+        ``dest`` of :meth:`add_force_option`) aside: each value of an option that takes text or
+        a path, and the part after ``=`` of a ``KEY=VALUE`` (``LABEL=FOLDER``) value. Every one
+        is an input of the command: ``--force`` never deletes it
+        (:func:`parkour_gym.files.note_argument_inputs`)."""
+        found = []
+        for action in self._actions:
+            if (action.dest in self._outputs or action.choices is not None
+                    or action.type not in (None, str, Path)):
+                continue
+            values = getattr(namespace, action.dest, None)
+            for value in values if isinstance(values, list | tuple) else [values]:
+                if not isinstance(value, str | Path):
+                    continue
+                for text in {str(value), str(value).partition("=")[2]}:
+                    if text.strip() and os.path.lexists(text):
+                        found.append(text)
+        return found
 
     def parse_known_args(self, args=None, namespace=None):
         if self._imports:
@@ -174,6 +199,7 @@ class ArgumentParser(argparse.ArgumentParser):
         namespace, extras = super().parse_known_args(args, namespace)
         if self._imports:
             self._import(getattr(namespace, "imports", []))  # an abbreviation (--imp) too
+        note_argument_inputs(self.inputs(namespace))
         return namespace, extras
 
     def _import(self, names: list[str]) -> None:

@@ -5,9 +5,13 @@ Every command that writes results (``parkour-train``, ``parkour-eval``, ``parkou
 ``parkour-paper``, ...) writes into a folder made by :func:`new_folder`, which carries
 :data:`MARKER_FILE` (``{"kind": ..., "version": 1}``). ``--force`` deletes an existing folder only
 if it carries that marker, and never ``""``, ``.``, the working directory or a parent of it, the
-home directory or a parent of it, ``/``, a symbolic link, a folder with a mount point inside, nor
-an output that is, holds or lies in an input of the same command (:func:`check_output` says so
-before any work).
+home directory or a parent of it, ``/``, a symbolic link, a folder with a mount point inside, a
+folder holding another live process's lock anywhere inside, nor an output that is, holds or lies
+in an input of the same command (:func:`check_output` says so before any work). The inputs are
+the ones a command names (``inputs=``), every path its command line names
+(:func:`note_argument_inputs`, which the project's argument parser calls) and the files of the
+systems it imported (:func:`parkour_gym.plugins.imported_files`): one place, so that no option
+is forgotten.
 
 Every file is written to a temporary sibling and moved into place with :func:`os.replace`
 (:func:`atomic_write`, :func:`atomic_path`), so an interrupted write never leaves a half file
@@ -37,6 +41,8 @@ import sys
 from collections.abc import Iterator
 from pathlib import Path
 
+from parkour_gym.plugins import imported_files
+
 #: The marker file every output folder of the project carries: its kind and format version.
 MARKER_FILE = ".parkour-gym.json"
 #: The marker's format version.
@@ -57,6 +63,22 @@ class FolderLockedError(RunExistsError):
 
 #: The folders whose lock this process holds: resolved path -> [fd, depth].
 _HELD: dict[Path, list[int]] = {}
+
+#: The existing paths the running command's line names (:func:`note_argument_inputs`).
+_ARGUMENT_INPUTS: list[Path] = []
+
+
+def note_argument_inputs(paths) -> None:
+    """Record the existing paths a command line names as the command's inputs, replacing those
+    of the last command parsed in this process: :func:`check_output` refuses an output that is,
+    holds or lies in one of them, whatever option named it."""
+    _ARGUMENT_INPUTS[:] = [Path(p) for p in paths]
+
+
+def command_inputs(inputs=()) -> list[Path]:
+    """``inputs``, the paths of the command line (:func:`note_argument_inputs`) and the files of
+    the imported systems (:func:`parkour_gym.plugins.imported_files`)."""
+    return [*map(Path, inputs), *_ARGUMENT_INPUTS, *map(Path, imported_files())]
 
 
 def _locked_message(folder: Path, holder: str) -> str:
@@ -278,8 +300,9 @@ def check_output(folder: str | Path, force: bool = False, inputs=()) -> None:
 
     Also refuses a path whose nearest existing parent is not a writable folder (a file, or
     ``/proc``), naming it, a path the OS cannot follow (a loop of symbolic links, a name longer
-    than the file system allows), and an output that is, contains or lies inside one of
-    ``inputs`` (the paths the same command reads: ``--force`` would delete its own input first).
+    than the file system allows), and an output that is, contains or lies inside an input of
+    the command (:func:`command_inputs`: ``inputs``, the paths its command line names and the
+    files of the systems it imported; ``--force`` would delete its own input first).
     """
     folder = Path(folder)
     try:
@@ -296,7 +319,7 @@ def _check_output(folder: Path, force: bool, inputs) -> None:
         raise RunExistsError(f"refuses --out {str(folder)!r}: it is the current directory; "
                              "name a new folder")
     resolved = folder.resolve()
-    for path in inputs:
+    for path in command_inputs(inputs):
         source = Path(path).resolve()
         if resolved == source or resolved in source.parents or source in resolved.parents:
             raise RunExistsError(f"--out {folder} is, contains or lies inside the input {path}; "
@@ -351,7 +374,10 @@ def _refuse_to_replace(folder: Path) -> str | None:
         return (f"{folder} was not made by parkour-gym (it has no {MARKER_FILE} marker); "
                 "delete it yourself or choose another --out")
     device = folder.stat().st_dev
-    for root, dirs, _ in os.walk(folder):
+    for root, dirs, files in os.walk(folder):
+        holder = lock_holder(root) if LOCK_FILE in files else None
+        if holder is not None:
+            return f"{root} inside it is in use by another process ({holder})"
         for name in dirs:
             inner = Path(root) / name
             if os.path.ismount(inner) or inner.stat().st_dev != device:

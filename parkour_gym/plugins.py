@@ -133,6 +133,13 @@ def imported() -> tuple[str, ...]:
     return tuple(_IMPORTED)
 
 
+def imported_files() -> tuple[str, ...]:
+    """The source files of this process's system modules (:func:`imported`): what a command
+    that imported them reads, so its ``--force`` must not delete them
+    (:func:`parkour_gym.files.check_output`)."""
+    return tuple(path for path in (getattr(m, "__file__", None) for m in _IMPORTED.values()) if path)
+
+
 def import_systems(names: Iterable[str]) -> list[ModuleType]:
     """Import every module of ``names`` (:func:`import_system`) and record it in
     :data:`IMPORT_VARIABLE`, so that the processes this one starts import it too.

@@ -691,7 +691,7 @@ def build_parser() -> argparse.ArgumentParser:
                         help="parkour-eval's conditions: the noise, as env keywords")
     parser.add_argument("--seed", type=int, default=0, help="episode i is reset with seed SEED + i")
     parser.add_argument("--env-kwargs", nargs="*", metavar="KEY=VALUE", help="more gym.make keywords")
-    parser.add_force_option("the dataset of --dataset-id")
+    parser.add_force_option("the dataset of --dataset-id", dest="dataset_id")
     parser.add_argument("--check", action="store_true",
                         help="replay every episode in the recovered env after writing")
     parser.add_argument("--author", default=None, help="the dataset's author (Minari metadata)")

@@ -311,7 +311,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--seed", type=int, default=0, help="RL Zoo's --seed")
     parser.add_argument("--run-folder", default=None, metavar="OUT",
                         help="also write the run as a project run folder (for parkour-eval)")
-    parser.add_force_option("--run-folder")
+    parser.add_force_option("--run-folder", dest="run_folder")
     args = parser.parse_args(argv)
     try:
         result = evaluate_zoo_run(args.folder, args.episodes, args.seed)
