@@ -494,7 +494,7 @@ def _train(config: TrainConfig, held: contextlib.ExitStack) -> Path:
         resolved, previous = resolve(config), {}
         out = (Path(config.out) if config.out is not None  # "" (an unset $OUT) is refused
                else Path("runs") / default_run_name(config.task, config.algo, config.seed))
-        check_output(out, config.force, inputs=[config.warm_start] if config.warm_start else [])
+        check_output(out, config.force, inputs=[p for p in (config.warm_start, config.conf_file) if p])
     algo, task = resolved["algo"], resolved["task"]
     if config.tensorboard:
         try:
@@ -512,22 +512,24 @@ def _train(config: TrainConfig, held: contextlib.ExitStack) -> Path:
     done = int(previous.get("env_steps", 0))
     # A resumed run draws new episodes: its seeds move on by the env steps already done.
     seed = (resolved["seed"] + done) % (MAX_SEED + 1)
-    train_env = make_vec_env({**resolved, "seed": seed}, folder / run_folder.MONITOR_DIR,
-                             append=config.resume is not None)
     # No Monitor on the eval env: SB3's Monitor rounds episode returns to 6 decimals, and
     # evaluate_policy would report those (a bounce optimum is ~1e-11).
     eval_env = DummyVecEnv([functools.partial(
         envs.make_env, task, resolved["eval_env_kwargs"], resolved["seed"] + 10_000)])
     common = dict(seed=seed, verbose=config.verbose, device="cpu",
                   tensorboard_log=str(folder / run_folder.TENSORBOARD_DIR) if config.tensorboard else None)
+    train_env = None
     try:
+        train_env = make_vec_env({**resolved, "seed": seed}, folder / run_folder.MONITOR_DIR,
+                                 append=config.resume is not None)
         model = _model(config, resolved, folder, train_env, common, kwargs)
-    except (TypeError, ValueError) as exc:  # a bad hyperparameter: leave no half-made run
-        train_env.close()
+    except BaseException as exc:  # no model (a bad hyperparameter, no memory, Ctrl-C): no half-made run
+        if train_env is not None:
+            train_env.close()
         eval_env.close()
         if config.resume is None:
             shutil.rmtree(folder)
-        if isinstance(exc, run_folder.RunFolderError):
+        if isinstance(exc, run_folder.RunFolderError) or not isinstance(exc, TypeError | ValueError):
             raise
         raise ValueError(f"bad hyperparameters for {algo}: {exc}") from exc
     model.num_timesteps = done

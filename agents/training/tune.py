@@ -89,7 +89,7 @@ import yaml
 
 from agents.common import envs, run_folder, safe_yaml
 from agents.common.stopping import Stopped, check_stop, stop_on_signals, stop_signal
-from agents.training.hyperparameters import ALGOS, load_hyperparams, zoo_settings
+from agents.training.hyperparameters import ALGOS, hyperparams_path, load_hyperparams, zoo_settings
 from agents.training.train import TrainConfig, resolve
 from parkour_gym.cli import ArgumentParser, fail, task_id, tasks_help
 from parkour_gym.files import (
@@ -718,7 +718,8 @@ def write_plots(study, out: Path, log) -> list[Path]:
 # -- the folder and the command line ---------------------------------------------------------
 
 
-def check_folder(out: Path, kind: str, settings_file: str, settings: dict, force: bool = False) -> bool:
+def check_folder(out: Path, kind: str, settings_file: str, settings: dict, force: bool = False,
+                 inputs=()) -> bool:
     """Whether ``out`` is a folder of ``kind`` whose ``settings_file`` holds ``settings`` (to join or
     resume: ``True``); else check that :func:`make_folder` may make it there (``False``). Makes
     nothing.
@@ -726,7 +727,8 @@ def check_folder(out: Path, kind: str, settings_file: str, settings: dict, force
     Raises:
         ValueError: for a folder of ``kind`` with other settings, naming each (unless ``force``).
         RunExistsError: for anything else that is not empty (``force`` replaces only a folder the
-            project made), or a path that cannot be written.
+            project made), a path that cannot be written, or one that is, holds or lies in one of
+            ``inputs`` (:func:`parkour_gym.files.check_output`).
     """
     marker = read_marker(out) if out.is_dir() else None
     if not force and marker is not None and marker.get("kind") == kind and (out / settings_file).is_file():
@@ -744,7 +746,7 @@ def check_folder(out: Path, kind: str, settings_file: str, settings: dict, force
                              + "); re-run with its settings to continue it, choose another --out, or "
                                "--force to replace it")
         return True
-    check_output(out, force)
+    check_output(out, force, inputs)
     return False
 
 
@@ -872,7 +874,8 @@ def _main(args, out: Path) -> None:
         url = storage_url(args.storage, out)
         record = {**settings, "study": study_name,
                   "storage": None if args.storage is None else shown_url(url)}
-        joining = check_folder(out, FOLDER_KIND, SETTINGS_FILE, record, args.force)
+        joining = check_folder(out, FOLDER_KIND, SETTINGS_FILE, record, args.force,
+                               inputs=[search_space_path(args.algo), hyperparams_path(args.algo)])
         if args.storage is not None:
             open_storage(url, args.heartbeat)  # reachable before any folder is made
         check_stop()
