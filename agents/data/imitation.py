@@ -41,6 +41,7 @@ from __future__ import annotations
 
 import functools
 import math
+import shutil
 import time
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
@@ -53,7 +54,7 @@ from agents.evaluation.episodes import condition_options, run_episode
 from agents.evaluation.planner_policy import PlannerPolicy
 from agents.training.hyperparameters import load_hyperparams, reward_scale, sb3_kwargs
 from parkour_gym.cli import ArgumentParser, fail, task_id, tasks_help
-from parkour_gym.files import check_output
+from parkour_gym.files import check_output, folder_lock
 from parkour_gym.threads import set_torch_threads
 
 if TYPE_CHECKING:  # torch and SB3 are imported where used: --help answers without them
@@ -518,7 +519,12 @@ def main(argv: list[str] | None = None) -> int:
         if not ok:
             parser.error(name)
     try:
-        check_output(args.out, args.force)
+        if args.dataset is not None:  # (the dataset is an input: --force never deletes it)
+            from agents.data.datasets import dataset_path
+
+            check_output(args.out, args.force, inputs=[dataset_path(args.dataset)])
+        else:
+            check_output(args.out, args.force)
     except FileExistsError as exc:
         fail("parkour-imitate", str(exc))
     dataset = None
@@ -534,14 +540,24 @@ def main(argv: list[str] | None = None) -> int:
             parser.error(f"--task {args.task} but dataset {args.dataset} is of task {task}")
         args.task = task
     args.task = args.task or "bounce"
+    set_torch_threads()
+    with folder_lock(args.out, "parkour-imitate"):
+        try:
+            folder = run_folder.new_run_folder(args.out, force=args.force)
+        except (ValueError, FileExistsError) as exc:
+            fail("parkour-imitate", str(exc))
+        try:
+            return _imitate(args, folder, dataset, n_iterations)
+        except BaseException:  # nothing was saved (an error, a signal): leave no half-made run
+            shutil.rmtree(folder, ignore_errors=True)
+            raise
+
+
+def _imitate(args, folder, dataset, n_iterations: int) -> int:
+    """:func:`main`'s work, into the run folder ``folder`` (made and locked)."""
     import torch
     from stable_baselines3.common.vec_env import DummyVecEnv
 
-    set_torch_threads()
-    try:
-        folder = run_folder.new_run_folder(args.out, force=args.force)
-    except (ValueError, FileExistsError) as exc:
-        fail("parkour-imitate", str(exc))
     env = envs.make_env(args.task, seed=args.seed)
     expert = PlannerPolicy(env, "receding_horizon")
     ppo_hyperparams = load_hyperparams("ppo", args.task)
