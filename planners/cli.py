@@ -22,6 +22,7 @@ and nothing is written.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import sys
@@ -32,7 +33,7 @@ import numpy as np
 
 from parkour_gym.cli import ArgumentParser, console, fail, task_id, tasks_help
 from parkour_gym.errors import ImpactError
-from parkour_gym.files import atomic_write, check_output, new_folder
+from parkour_gym.files import atomic_write, check_output, folder_lock, new_folder
 from parkour_gym.tasks import make_task
 from planners import DEFAULT_METHOD, DEFAULT_TOL, METHODS, REGISTRY, plan
 from planners.objective import GRADIENTS, Objective
@@ -200,44 +201,53 @@ def _print_human(out: dict) -> None:
         print(f"{key:<{width}}  {value}")
 
 
+def _result(task, args, options) -> dict:
+    """The plan of ``task`` (or its initial guess's cost and gradient, ``--evaluate``)."""
+    if not args.evaluate:
+        return plan(task, args.method, tol=args.tol, maxiter=args.maxiter,
+                    gradient=args.gradient, options=options).to_dict()
+    start = time.perf_counter()
+    objective = Objective(task, args.gradient)
+    z = task.initial_guess.ravel()
+    cost = objective.value(z)
+    if not math.isfinite(cost):
+        task.cost(task.initial_guess)  # raises the impact's own error
+    grad = objective.gradient(z)
+    x = task.initial_guess
+    return {
+        "task": task.name, "method": "evaluate", "controls": x.ravel().tolist(),
+        **{key: x[:, j].tolist() for j, key in enumerate(task.system.result_keys) if key},
+        "cost": cost, "initial_cost": cost, "grad_norm": float(np.linalg.norm(grad)),
+        "iterations": 0, "seconds": time.perf_counter() - start, "gradient": grad.tolist(),
+    }
+
+
 @console
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
-    # Every input is checked before any work: options, the output folder, then the task.
-    try:
-        options = REGISTRY[args.method].resolve(dict(args.options))
-        if args.force and args.out is None:
-            raise ValueError("--force needs --out")
-        if args.out is not None:
-            check_output(args.out, args.force)
-        task = _task_from_args(args, parser)
-        if args.evaluate:
-            start = time.perf_counter()
-            objective = Objective(task, args.gradient)
-            z = task.initial_guess.ravel()
-            cost = objective.value(z)
-            if not math.isfinite(cost):
-                task.cost(task.initial_guess)  # raises the impact's own error
-            grad = objective.gradient(z)
-            x = task.initial_guess
-            out = {
-                "task": task.name, "method": "evaluate", "controls": x.ravel().tolist(),
-                **{key: x[:, j].tolist() for j, key in enumerate(task.system.result_keys) if key},
-                "cost": cost, "initial_cost": cost, "grad_norm": float(np.linalg.norm(grad)),
-                "iterations": 0, "seconds": time.perf_counter() - start, "gradient": grad.tolist(),
-            }
-        else:
-            out = plan(task, args.method, tol=args.tol, maxiter=args.maxiter,
-                       gradient=args.gradient, options=options).to_dict()
-    except (ImpactError, ValueError, NotImplementedError, FileExistsError) as exc:
+    # Every input is checked before any work: options, the output folder, then the task; then
+    # --out is taken (made and locked) before the work, so a second writer is refused at once.
+    with contextlib.ExitStack() as held:
         try:
-            fail(parser.prog, str(exc))
-        except SystemExit as stop:  # in-process callers get the status as a return value
-            return stop.code
-    if args.out is not None:
-        new_folder(args.out, args.force, kind="plan")
-        atomic_write(args.out / "result.json", json.dumps(out, indent=2) + "\n")
+            options = REGISTRY[args.method].resolve(dict(args.options))
+            if args.force and args.out is None:
+                raise ValueError("--force needs --out")
+            if args.out is not None:
+                check_output(args.out, args.force)
+            task = _task_from_args(args, parser)
+            if args.out is not None:
+                held.enter_context(folder_lock(args.out, "parkour-plan"))
+                check_output(args.out, args.force)  # again: another may have written it meanwhile
+            out = _result(task, args, options)
+        except (ImpactError, ValueError, NotImplementedError, FileExistsError) as exc:
+            try:
+                fail(parser.prog, str(exc))
+            except SystemExit as stop:  # in-process callers get the status as a return value
+                return stop.code
+        if args.out is not None:
+            new_folder(args.out, args.force, kind="plan")
+            atomic_write(args.out / "result.json", json.dumps(out, indent=2) + "\n")
     if args.json:
         print(json.dumps(out))
     else:
