@@ -29,6 +29,8 @@ from typing import Any
 
 import numpy as np
 
+#: The most ``--noise-levels`` (each level flies every policy's episodes again).
+MAX_NOISE_LEVELS = 100
 #: Bootstrap resamples per band.
 BOOTSTRAP = 2000
 #: The band's coverage.
@@ -36,10 +38,13 @@ COVERAGE = 0.95
 
 
 def parse_levels(text: str) -> list[float]:
-    """``"0,0.01,0.02"`` -> distinct finite levels >= 0, ascending; ``ValueError`` naming the bad
-    entry."""
+    """``"0,0.01,0.02"`` -> distinct finite levels >= 0, ascending, at most
+    :data:`MAX_NOISE_LEVELS`; ``ValueError`` naming the bad entry."""
+    parts = str(text).split(",")
+    if len(parts) > MAX_NOISE_LEVELS:
+        raise ValueError(f"--noise-levels: at most {MAX_NOISE_LEVELS} levels, got {len(parts)}")
     levels = []
-    for part in str(text).split(","):
+    for part in parts:
         try:
             value = float(part)
         except ValueError:
@@ -212,13 +217,15 @@ SETTINGS_FILE = "crossover-settings.json"
 def run(out: Path, tasks: list[str], seeds: list[int], levels: list[float], timesteps: int | None,
         n_episodes: int, start_noise: float, force: bool = False, log=None) -> dict:
     """The whole job: train (or reuse) the seeds of each task, fly every policy at every level,
-    write the results (:func:`write`). An ``out`` trained with the same tasks, seeds and
-    timesteps is reused: a task whose every seed has a complete run folder is not trained again
-    (the levels, episodes and start noise may differ: the evaluation is flown anew)."""
+    write the results (:func:`write`). An ``out`` of the same settings is continued: a task whose
+    every seed has a complete run folder is not trained again, and the evaluation is flown anew.
+    An ``out`` of other settings is refused, naming each (``force`` replaces it). ``out`` is
+    locked while the job runs (:func:`parkour_gym.files.folder_lock`)."""
     from agents.evaluation.episodes import load_policies
     from agents.training.jax_ppo import train_seeds
     from agents.training.train import TrainConfig
-    from parkour_gym.files import atomic_write, new_folder
+    from agents.training.tune import check_folder, make_folder
+    from parkour_gym.files import folder_lock
 
     if n_episodes < 2:
         raise ValueError("--n-episodes must be >= 2 for the planners' bands")
@@ -226,27 +233,26 @@ def run(out: Path, tasks: list[str], seeds: list[int], levels: list[float], time
         raise ValueError(f"--start-noise must be a finite std >= 0, got {start_noise}")
     settings = {"tasks": list(tasks), "seeds": list(seeds), "noise_levels": list(levels),
                 "timesteps": timesteps, "n_episodes": n_episodes, "start_noise": start_noise}
-    training = {key: settings[key] for key in ("tasks", "seeds", "timesteps")}
-    marker = out / SETTINGS_FILE
-    if not (marker.is_file() and json.loads(marker.read_text()) == training and not force):
-        new_folder(out, force, kind="crossover")
-        atomic_write(marker, json.dumps(training, indent=1) + "\n")
-    # Every task's training first, then every evaluation: JAX's runtime once waited forever for a
-    # training that followed the planner policies' evaluation in the same process.
-    for task in tasks:
-        folder = out / task / "ppo-jax"
-        complete = all((folder / f"seed-{s}" / "summary.json").is_file() for s in seeds)
-        if not complete:
-            train_seeds(TrainConfig(task=task, algo="ppo", timesteps=timesteps, out=str(folder),
-                                    force=folder.exists(), eval_freq=0), seeds, log=None)
-    results = {}
-    for task in tasks:
-        folder = out / task / "ppo-jax"
-        learned = load_policies([f"ppo={folder / f'seed-{s}'}" for s in seeds])
-        flown = evaluate_levels(task, list(PLANNERS), learned, levels, n_episodes, 0, start_noise, log)
-        band = bands(flown, levels)
-        kinds = {flown["groups"][name]: kind for name, kind in flown["kinds"].items()}
-        results[task] = {"bands": band, "crossings": crossings(band, kinds),
-                         "keyword": flown["keyword"], "costs": flown["costs"]}
-        write(out, settings, results)
-    return results
+    resumed = check_folder(out, "crossover", SETTINGS_FILE, settings, force)
+    with folder_lock(out, "parkour-compare"):
+        if not resumed:
+            make_folder(out, "crossover", SETTINGS_FILE, settings, force)
+        # Every task's training first, then every evaluation: JAX's runtime once waited forever for a
+        # training that followed the planner policies' evaluation in the same process.
+        for task in tasks:
+            folder = out / task / "ppo-jax"
+            complete = all((folder / f"seed-{s}" / "summary.json").is_file() for s in seeds)
+            if not complete:
+                train_seeds(TrainConfig(task=task, algo="ppo", timesteps=timesteps, out=str(folder),
+                                        force=folder.exists(), eval_freq=0), seeds, log=None)
+        results = {}
+        for task in tasks:
+            folder = out / task / "ppo-jax"
+            learned = load_policies([f"ppo={folder / f'seed-{s}'}" for s in seeds])
+            flown = evaluate_levels(task, list(PLANNERS), learned, levels, n_episodes, 0, start_noise, log)
+            band = bands(flown, levels)
+            kinds = {flown["groups"][name]: kind for name, kind in flown["kinds"].items()}
+            results[task] = {"bands": band, "crossings": crossings(band, kinds),
+                             "keyword": flown["keyword"], "costs": flown["costs"]}
+            write(out, settings, results)
+        return results
