@@ -294,6 +294,17 @@ def _path_error(folder: Path, exc: BaseException) -> RunExistsError:
     return RunExistsError(f"cannot write {shown}: {getattr(exc, 'strerror', None) or exc}")
 
 
+def overlapping_input(folder: str | Path, inputs=()) -> Path | None:
+    """The first input of the command (:func:`command_inputs`) that ``folder`` is, contains or
+    lies inside, else ``None``."""
+    resolved = Path(folder).resolve()
+    for path in command_inputs(inputs):
+        source = path.resolve()
+        if resolved == source or resolved in source.parents or source in resolved.parents:
+            return path
+    return None
+
+
 def check_output(folder: str | Path, force: bool = False, inputs=()) -> None:
     """Raise :class:`RunExistsError` now if :func:`new_folder` would refuse ``folder`` (so a
     command can say so before any work).
@@ -318,12 +329,10 @@ def _check_output(folder: Path, force: bool, inputs) -> None:
     if str(folder) in ("", "."):
         raise RunExistsError(f"refuses --out {str(folder)!r}: it is the current directory; "
                              "name a new folder")
-    resolved = folder.resolve()
-    for path in command_inputs(inputs):
-        source = Path(path).resolve()
-        if resolved == source or resolved in source.parents or source in resolved.parents:
-            raise RunExistsError(f"--out {folder} is, contains or lies inside the input {path}; "
-                                 "write the output elsewhere")
+    clash = overlapping_input(folder, inputs)
+    if clash is not None:
+        raise RunExistsError(f"--out {folder} is, contains or lies inside the input {clash}; "
+                             "write the output elsewhere")
     if folder.is_dir() and not folder.is_symlink():
         holder = lock_holder(folder)
         if holder is not None:

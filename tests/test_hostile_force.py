@@ -15,12 +15,19 @@ from pathlib import Path
 import pytest
 
 from parkour_gym.cli import ArgumentParser
-from parkour_gym.files import LOCK_FILE, RunExistsError, check_output, new_folder
+from parkour_gym.files import LOCK_FILE, RunExistsError, check_output, new_folder, note_argument_inputs
 
 ROOT = Path(__file__).resolve().parents[1]
 ENV = {**os.environ, "PYTHONPATH": str(ROOT)}
 TINY = ["--task", "bounce", "--timesteps", "64", "--n-envs", "1", "--eval-freq", "0",
         "--hyperparams", "n_steps=64", "batch_size=64", "policy_kwargs=dict(net_arch=[8])"]
+
+
+@pytest.fixture(autouse=True)
+def _no_inputs_left():
+    """The inputs a test's command line names go with it (as with the process of a command)."""
+    yield
+    note_argument_inputs([])
 
 
 def run(module: str, *args, env=None, timeout: float = 300) -> subprocess.CompletedProcess:
@@ -100,6 +107,19 @@ def test_every_path_a_command_line_names_is_an_input_whatever_its_option(tmp_pat
             check_output(out, force=True)
     parser.parse_args(["--table", str(tmp_path / "elsewhere.csv"), "--out", str(out), "--force"])
     check_output(out, force=True)  # nothing of the command line inside: --force may replace it
+
+
+def test_dataset_force_refuses_a_dataset_holding_an_input(tmp_path, monkeypatch):
+    from agents.data import datasets
+
+    monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path / "ds"))
+    path = datasets.dataset_path("tests/x-v0")
+    (path / "run").mkdir(parents=True)
+    monkeypatch.setattr(datasets, "written_here", lambda folder: True)
+    note_argument_inputs([path / "run"])  # as --policy PATH/run would
+    with pytest.raises(datasets.DatasetError, match="lies inside the input"):
+        datasets.check_target("tests/x-v0", force=True)
+    assert (path / "run").is_dir()
 
 
 # -- E5: --force and a live run inside its target ---------------------------------------------------

@@ -88,7 +88,7 @@ from agents.common.stopping import Stopped, check_stop, stop_on_signals
 from agents.common.wrappers import AgentActions
 from agents.evaluation.episodes import CONDITIONS, MAX_EPISODES, condition_options, run_episode
 from parkour_gym.cli import ArgumentParser
-from parkour_gym.files import atomic_path, atomic_write, folder_lock
+from parkour_gym.files import atomic_path, atomic_write, folder_lock, overlapping_input
 from parkour_gym.tasks import env_task
 
 #: The policies by name; anything else must be a run folder.
@@ -259,6 +259,10 @@ def check_target(dataset_id: str, force: bool) -> Path:
         if not written_here(path):
             raise DatasetError(f"{path} exists and was not written by {WRITER}; --force replaces "
                                "only datasets this command wrote")
+        clash = overlapping_input(path)
+        if clash is not None:
+            raise DatasetError(f"--force refuses to replace {path}: it is, contains or lies inside "
+                               f"the input {clash}")
     return path
 
 
