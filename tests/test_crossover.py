@@ -60,12 +60,17 @@ def test_parkour_compare_backend_jax_writes_the_curve(tmp_path, capsys):
     assert set(result["bands"]) == {"planner", "mpc", "robust-mpc", "ppo"}
     assert result["bands"]["ppo"][0]["n"] == 2 and len(result["costs"]["ppo-s0"]) == 2
     assert (out / "crossover-bounce.png").stat().st_size > 1000
-    # the same training, more episodes: the seeds are reused, the evaluation flown anew
+    # the same command continues it: the seeds are reused, the evaluation flown anew
     main(["--backend", "jax", "--tasks", "bounce", "--seeds", "0-1", "--timesteps", "1024",
-          "--noise-levels", "0,0.02", "--n-episodes", "4", "--out", str(out)])
+          "--noise-levels", "0,0.02", "--n-episodes", "3", "--out", str(out)])
     assert "parkour-train" not in capsys.readouterr().err
     result = json.loads((out / "evaluation.json").read_text())["tasks"]["bounce"]
-    assert len(result["costs"]["ppo-s0"][0]) == 4
+    assert len(result["costs"]["ppo-s0"][0]) == 3
+    # other settings are refused, naming them: the results of these are not replaced
+    with pytest.raises(SystemExit):
+        main(["--backend", "jax", "--tasks", "bounce", "--seeds", "0-1", "--timesteps", "1024",
+              "--noise-levels", "0,0.02", "--n-episodes", "4", "--out", str(out)])
+    assert "n_episodes: 3 there, 4 now" in capsys.readouterr().err
 
 
 def test_the_crossover_options_are_refused_in_one_line(capsys):
