@@ -88,7 +88,7 @@ from agents.common.stopping import Stopped, check_stop, stop_on_signals
 from agents.common.wrappers import AgentActions
 from agents.evaluation.episodes import CONDITIONS, MAX_EPISODES, condition_options, run_episode
 from parkour_gym.cli import ArgumentParser
-from parkour_gym.files import atomic_path, atomic_write, folder_lock
+from parkour_gym.files import atomic_path, atomic_write, folder_lock, overlapping_input
 from parkour_gym.tasks import env_task
 
 #: The policies by name; anything else must be a run folder.
@@ -259,6 +259,10 @@ def check_target(dataset_id: str, force: bool) -> Path:
         if not written_here(path):
             raise DatasetError(f"{path} exists and was not written by {WRITER}; --force replaces "
                                "only datasets this command wrote")
+        clash = overlapping_input(path)
+        if clash is not None:
+            raise DatasetError(f"--force refuses to replace {path}: it is, contains or lies inside "
+                               f"the input {clash}")
     return path
 
 
@@ -691,7 +695,7 @@ def build_parser() -> argparse.ArgumentParser:
                         help="parkour-eval's conditions: the noise, as env keywords")
     parser.add_argument("--seed", type=int, default=0, help="episode i is reset with seed SEED + i")
     parser.add_argument("--env-kwargs", nargs="*", metavar="KEY=VALUE", help="more gym.make keywords")
-    parser.add_force_option("the dataset of --dataset-id")
+    parser.add_force_option("the dataset of --dataset-id", dest="dataset_id")
     parser.add_argument("--check", action="store_true",
                         help="replay every episode in the recovered env after writing")
     parser.add_argument("--author", default=None, help="the dataset's author (Minari metadata)")
