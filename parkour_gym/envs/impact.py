@@ -171,12 +171,11 @@ class ImpactEnv(gym.Env[np.ndarray, np.ndarray]):
         noise_std = kwargs.pop(convention.noise_keyword, 0.0)
         optional = {key: kwargs.pop(key, False) for key in convention.optional_inputs}
         for name, value in (("penalty", penalty), ("start_noise", start_noise),
-                            (convention.noise_keyword, noise_std), ("reward_scale", reward_scale)):
-            _check_non_negative(name, value)
+                            (convention.noise_keyword, noise_std)):
+            check_non_negative(name, value)
+        check_reward_scale("reward_scale", reward_scale)
         if not isinstance(feasible_actions, bool | np.bool_):
             raise ValueError(f"feasible_actions must be True or False, got {feasible_actions!r}")
-        if not reward_scale > 0:
-            raise ValueError(f"reward_scale must be > 0, got {reward_scale!r}")
         if render_mode is not None and render_mode not in RENDER_MODES:
             raise ValueError(f"render_mode must be one of {list(RENDER_MODES)}, got {render_mode!r}")
         # The modes this process can render (none without matplotlib), read at construction.
@@ -244,7 +243,7 @@ class ImpactEnv(gym.Env[np.ndarray, np.ndarray]):
         self._failure_codes = {reason: i + 1 for i, reason in enumerate(self.failure_reasons)}
         self.last_failure_message = ""
         # the x0 keyword passes the same checks as the reset option, before any episode
-        self._x0 = self._check_start(self.task.x0, self.start_noise, "x0")
+        self._x0 = self.check_start(self.task.x0, self.start_noise, "x0")
         self._state: tuple[float, ...] = self._x0
         self._tau = self.task.tau0
         self._k = 0
@@ -365,16 +364,13 @@ class ImpactEnv(gym.Env[np.ndarray, np.ndarray]):
         start_noise = options.get("start_noise", self.start_noise)
         noise = options.get(self.noise_keyword, self.impact_noise)
         for name, value in (("start_noise", start_noise), (self.noise_keyword, noise)):
-            _check_non_negative(f"reset option {name}", value)
-            if value > FLOAT32_MAX / NOISE_SIGMAS:
-                raise ValueError(f"reset option {name} = {value!r} is too large: {NOISE_SIGMAS} "
-                                 f"stds must stay within float32's range ({FLOAT32_MAX:.4g})")
+            check_std(f"reset option {name}", value)
         if "x0" not in options:
             return self._x0, float(start_noise), float(noise)
-        return self._check_start(options["x0"], start_noise, "reset option x0"), float(start_noise), \
+        return self.check_start(options["x0"], start_noise, "reset option x0"), float(start_noise), \
             float(noise)
 
-    def _check_start(self, value, start_noise: float, what: str) -> tuple[float, ...]:
+    def check_start(self, value, start_noise: float, what: str) -> tuple[float, ...]:
         """``value`` as a start state :meth:`episode_options` accepts, else one-line
         ``ValueError`` starting with ``what`` (the reset option, or the ``x0`` keyword)."""
         x0 = real_array(value, (self.task.system.state_dim,), what)
@@ -927,10 +923,30 @@ class _NormalStreams:
         return self.buffer[rows[:, None], columns]
 
 
-def _check_non_negative(name: str, value) -> None:
+def check_non_negative(name: str, value) -> None:
+    """A one-line ``ValueError`` naming ``name`` unless ``value`` is a finite number >= 0 (the
+    penalty and the noise stds of the env's keywords, its reset options and the JAX twin's
+    params)."""
     if isinstance(value, bool) or not (isinstance(value, Real) and math.isfinite(value)
                                        and value >= 0):
         raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
+
+
+def check_reward_scale(name: str, value) -> None:
+    """A one-line ``ValueError`` naming ``name`` unless ``value`` is a finite number > 0."""
+    check_non_negative(name, value)
+    if not value > 0:
+        raise ValueError(f"{name} must be > 0, got {value!r}")
+
+
+def check_std(name: str, value) -> None:
+    """A one-line ``ValueError`` naming ``name`` unless ``value`` is a noise std an episode can
+    draw with: a finite number >= 0 whose :data:`NOISE_SIGMAS` stds stay within float32's range
+    (the reset options, the JAX twin's params)."""
+    check_non_negative(name, value)
+    if value > FLOAT32_MAX / NOISE_SIGMAS:
+        raise ValueError(f"{name} = {value!r} is too large: {NOISE_SIGMAS} "
+                         f"stds must stay within float32's range ({FLOAT32_MAX:.4g})")
 
 
 def _agg_figure_classes():

@@ -21,10 +21,16 @@ def make(env_id: str, **kwargs: Any) -> tuple[ImpactFuncEnv, EnvParams]:
     """``(env, params)`` of a registered id; ``kwargs`` are ``gym.make``'s (``energy_noise``,
     ``start_noise``, ``penalty``, ...).
 
+    The default params pass :meth:`~parkour_gym.jax.env.ImpactFuncEnv.check_params`, which
+    ``reset`` and ``step`` run on any params given outside ``jax.jit`` (under ``jit``, call it
+    before: traced params cannot raise).
+
     Raises:
-        ValueError: one line, for an id whose system has no kernels printed from its
-            definition (not a :class:`~parkour_gym.symbolic.SymbolicSystem`, or a subclass that
-            flies its own way).
+        ValueError: one line, for an id that is no parkour-gym
+            :class:`~parkour_gym.envs.impact.ImpactEnv` (``"CartPole-v1"``) or whose system has
+            no kernels printed from its definition (not a
+            :class:`~parkour_gym.symbolic.SymbolicSystem`, or a subclass that flies its own
+            way), and for a keyword ``gym.make`` refuses.
     """
     return make_func_env(env_id, **kwargs)
 

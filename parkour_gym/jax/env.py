@@ -65,12 +65,21 @@ class ImpactFuncEnv(FuncEnv):
     env's keywords."""
 
     def __init__(self, env):
+        from parkour_gym.envs.impact import ImpactEnv
+
+        if not isinstance(env, ImpactEnv):
+            name = env.spec.id if env.spec is not None else type(env).__name__
+            raise ValueError(f"{name}: {type(env).__name__} is not a parkour-gym ImpactEnv, so "
+                             "it has no JAX twin")
         task, layout = env.task, env.layout
         system = task.system
         if not hasattr(system, "checked_jax_step"):
             raise ValueError(f"task {task.name!r}: {type(system).__name__} is not a "
                              "SymbolicSystem, so no JAX kernel is printed for it")
         self.system_step, system_params = system.checked_jax_step()
+        #: The Gymnasium env, whose checks :meth:`check_params` runs.
+        self.gym_env = env
+        self._system_parameters = tuple(p for p in system.spec.parameters if p.symbolic)
         self.env_id = env.spec.id if env.spec is not None else None
         self.observation_space = env.observation_space
         self.action_space = env.action_space
@@ -97,10 +106,57 @@ class ImpactFuncEnv(FuncEnv):
     def get_default_params(self, **kwargs) -> EnvParams:
         return self._params
 
+    def check_params(self, params: EnvParams) -> None:
+        """Check ``params`` as the Gymnasium env checks its keywords and reset options (its own
+        checks: :meth:`~parkour_gym.envs.impact.ImpactEnv.check_start` for ``x0`` with the
+        start noise, :func:`~parkour_gym.envs.impact.check_std` for the noise stds,
+        :func:`~parkour_gym.envs.impact.check_non_negative` for the penalty,
+        :func:`~parkour_gym.envs.impact.check_reward_scale`; ``tau0`` finite; each entry of
+        ``system`` as the system's specification checks that parameter). ``x0``'s flight
+        conditions are the env's system parameters', not ``params.system``'s.
+
+        Outside ``jax.jit`` (concrete params) :meth:`initial` and :meth:`transition`, so
+        :meth:`reset` and :meth:`step`, run this on every params they are given; under ``jit``
+        the params are traced and cannot be checked: call this on them before.
+
+        Raises:
+            ValueError: one line naming the field (``params.penalty``, ...) and its value.
+        """
+        from parkour_gym.actions import real_array
+        from parkour_gym.definition import _checked
+        from parkour_gym.envs.impact import check_non_negative, check_reward_scale, check_std
+
+        if not isinstance(params, EnvParams):
+            raise ValueError(f"params must be an EnvParams (the second value of "
+                             f"parkour_gym.jax.make), got {type(params).__name__}")
+
+        def number(name):
+            return float(real_array(np.asarray(getattr(params, name)), (), f"params.{name}"))
+
+        start_noise, impact_noise = number("start_noise"), number("impact_noise")
+        check_std("params.start_noise", start_noise)
+        check_std("params.impact_noise", impact_noise)
+        check_non_negative("params.penalty", number("penalty"))
+        check_reward_scale("params.reward_scale", number("reward_scale"))
+        number("tau0")
+        self.gym_env.check_start(np.asarray(params.x0), start_noise, "params.x0")
+        values = real_array(np.asarray(params.system), (len(self._system_parameters),),
+                            "params.system")
+        for parameter, value in zip(self._system_parameters, values.tolist(), strict=True):
+            _checked(f"params.system: {self.gym_env.task.system.spec.name}", parameter, value)
+
+    def _checked_params(self, params: EnvParams | None) -> EnvParams:
+        """``params`` (``None``: the defaults), checked by :meth:`check_params` where concrete."""
+        if params is None:
+            return self.default_params
+        if not any(isinstance(leaf, jax.core.Tracer) for leaf in jax.tree.leaves(params)):
+            self.check_params(params)
+        return params
+
     # -- FuncEnv --------------------------------------------------------------------------
 
     def initial(self, rng, params: EnvParams | None = None) -> EnvState:
-        p = self.default_params if params is None else params
+        p = self._checked_params(params)
         x = p.x0 + p.start_noise * jax.random.normal(rng, (self.n,), dtype=p.x0.dtype)
         zero = jnp.zeros((), p.x0.dtype)
         return EnvState(x=x, tau=p.tau0 + zero, k=jnp.zeros((), jnp.int32),
@@ -115,8 +171,11 @@ class ImpactFuncEnv(FuncEnv):
         return self.base[i], self.base[jnp.minimum(k + 1, self.N - 1)], look
 
     def _layout_action(self, state: EnvState, action, p: EnvParams):
-        """The action in the layout's coordinates (``-v2``: through the feasible map)."""
+        """The action in the layout's coordinates (``-v2``: through the feasible map). A
+        non-finite action (NaN or infinite) is NaN in every entry, so the kernel fails the impact
+        with ``non_finite_input`` whatever the clipping and the feasible map would make of it."""
         a = jnp.asarray(action, dtype=state.x.dtype).reshape(len(self.inputs))
+        a = jnp.where(jnp.isfinite(a).all(), a, jnp.nan)
         if self.feasible is None:
             return a
         base, nxt, look = self._coming(state.k)
@@ -147,7 +206,7 @@ class ImpactFuncEnv(FuncEnv):
         return 0.5 * (e @ self.weights[i] @ e) + 0.5 * self.time_weights[i] * dt * dt
 
     def transition(self, state: EnvState, action, rng, params: EnvParams | None = None) -> EnvState:
-        p = self.default_params if params is None else params
+        p = self._checked_params(params)
         u = self.impact_inputs(state, action, rng, p)
         code, T, _, x_plus = self.system_step(state.x, u, p.system)
         failed = code != 0
@@ -231,5 +290,10 @@ def make_func_env(env_id: str, **kwargs: Any) -> tuple[ImpactFuncEnv, EnvParams]
     import parkour_gym  # noqa: F401  (registers the ids)
 
     env = gym.make(env_id, **kwargs).unwrapped
-    func = ImpactFuncEnv(env)
+    try:
+        func = ImpactFuncEnv(env)
+    except ValueError:
+        env.close()
+        raise
+    func.check_params(func.default_params)
     return func, func.default_params
