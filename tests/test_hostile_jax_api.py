@@ -4,6 +4,9 @@ it allocates (M1, M2)."""
 
 from __future__ import annotations
 
+import re
+import time
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -81,3 +84,76 @@ def test_x5_bad_params_are_refused_by_reset_step_and_check_params():
     env.check_params(params._replace(impact_noise=jnp.asarray(0.02), penalty=jnp.asarray(0.0)))
     obs, _ = env.reset(key, params._replace(x0=jnp.array([-1.0, -0.5, 1.0, 1.5])))
     assert np.isfinite(np.asarray(obs)).all()
+
+
+# -- M1, M2: SB3 training's memory is estimated before anything is allocated --------------------
+
+
+def _refused_train(tmp_path, capsys, *args) -> tuple[str, float]:
+    """``parkour-train --task bounce --timesteps 64 ARGS --out OUT`` in this process: exit 2 with
+    one ``parkour-train: error:`` line, no ``OUT`` left; returns the line and the seconds taken."""
+    import stable_baselines3  # noqa: F401  (imported before the clock starts)
+
+    from agents.common import envs
+    from agents.training import train_cli
+
+    envs.make_env("bounce", {}).close()  # the kernels loaded before the clock starts
+
+    out = tmp_path / "run"
+    capsys.readouterr()
+    start = time.perf_counter()
+    with pytest.raises(SystemExit) as exit_info:
+        train_cli.main(["--task", "bounce", "--timesteps", "64", *args, "--out", str(out)])
+    seconds = time.perf_counter() - start
+    err = capsys.readouterr().err
+    assert exit_info.value.code == 2
+    assert err.startswith("parkour-train: error: ") and err.count("\n") == 1, err
+    assert not out.exists()
+    return err, seconds
+
+
+def test_m1_a_rollout_buffer_larger_than_the_memory_is_refused_before_it_is_allocated(
+        tmp_path, capsys, monkeypatch):
+    # The largest rollout the ranges allow (2**20 steps x 1024 envs x (9 observation + 1 action
+    # + 6 scalars) x 4 bytes = 64 GiB, the review's command) on the review's 8 GB (its ulimit).
+    import planners
+
+    monkeypatch.setattr(planners, "available_memory", lambda: 8 * 10**9)
+    err, seconds = _refused_train(tmp_path, capsys, "--n-envs", "1024", "--hyperparams",
+                                  "n_steps=1048576", "batch_size=64")
+    assert re.fullmatch(r"parkour-train: error: PPO needs about 64 GiB \(the rollout buffer "
+                        r"64 GiB, the network [0-9.e+-]+ GiB, a minibatch's activations "
+                        r"[0-9.e+-]+ GiB\), more than the 7\.45 GiB of memory available; use a "
+                        r"smaller n_steps x n_envs, buffer_size, net_arch or batch_size\n", err), err
+    assert seconds < 1.0
+
+
+def test_m2_a_network_larger_than_the_memory_is_refused_before_it_is_built(tmp_path, capsys):
+    # two 1e6 x 1e6 layers per network, policy and value: 2e12 parameters x 16 bytes = 29.8e3 GiB
+    err, seconds = _refused_train(tmp_path, capsys, "--n-envs", "1", "--hyperparams",
+                                  "policy_kwargs=dict(net_arch=[1000000, 1000000])", "n_steps=64",
+                                  "batch_size=64")
+    assert re.search(r"PPO needs about 2.98e\+04 GiB \(the rollout buffer [0-9.e+-]+ GiB, the "
+                     r"network 2.98e\+04 GiB, ", err), err
+    assert seconds < 1.0
+
+
+def test_m_the_estimate_counts_what_sb3_allocates():
+    from gymnasium import spaces
+
+    from agents.common.models import memory_estimate
+
+    obs, act = spaces.Box(-1, 1, (9,), np.float32), spaces.Box(-1, 1, (1,), np.float32)
+    # the review's M1: SB3 asked for (1048576, 1024, 9) float32 observations alone (36 GiB)
+    parts = memory_estimate("ppo", {"n_steps": 2**20}, obs, act, 1024)
+    assert parts["buffer"] == 2**20 * 1024 * (9 + 1 + 6) * 4
+    # the review's M2: 40000 x 40000 float32 weights are the 6.4e9 bytes torch asked for
+    parts = memory_estimate("ppo", {"policy_kwargs": {"net_arch": [40000, 40000]}}, obs, act, 1)
+    mlp = (9 + 1) * 40000 + (40000 + 1) * 40000
+    assert parts["network"] == 16 * (mlp + (40000 + 1) * 1 + 1 + mlp + (40000 + 1) * 1)
+    # SAC: buffer_size transitions of 2 observations, an action, 3 scalars; 2 critics + targets
+    parts = memory_estimate("sac", {"buffer_size": 10**6, "policy_kwargs": {"net_arch": [8]}},
+                            obs, act, 4)
+    assert parts["buffer"] == 10**6 * (2 * 9 + 1 + 3) * 4
+    critic = (10 + 1) * 8 + (8 + 1) * 1
+    assert parts["network"] == 16 * ((9 + 1) * 8 + (8 + 1) * 2 + 2 * critic) + 4 * 2 * critic

@@ -252,6 +252,108 @@ def build_model(config: dict[str, Any], env, device: str = "cpu", folder: str | 
     return cls(section["policy"], env, device=device, **{**kwargs, "policy_kwargs": policy_kwargs})
 
 
+#: SB3's default networks of an ``MlpPolicy`` (``net_arch`` unset): PPO's ``dict(pi=[64, 64],
+#: vf=[64, 64])``, SAC's ``[256, 256]``, TD3's ``[400, 300]``.
+DEFAULT_NET_ARCH = {"PPO": [64, 64], "SAC": [256, 256], "TD3": [400, 300]}
+
+#: Bytes of one network parameter while it trains: float32 weights, their gradients and Adam's
+#: two moments.
+TRAINED_PARAMETER_BYTES = 4 * 4
+
+
+def memory_estimate(algo: str, kwargs: dict[str, Any], observation_space, action_space,
+                    n_envs: int) -> dict[str, int]:
+    """Bytes an SB3 model of ``algo`` built with the constructor keywords ``kwargs`` (their
+    defaults where unset) on ``n_envs`` envs of these spaces allocates, by part: ``buffer`` (PPO's
+    rollout buffer: ``n_steps x n_envs`` observations, actions and SB3's 6 float32 scalars per
+    step; SAC's and TD3's replay buffer: ``buffer_size`` transitions of 2 observations (one with
+    ``optimize_memory_usage``), an action and 3 float32 scalars), ``network`` (the parameters of
+    every network the policy builds from ``policy_kwargs``' ``net_arch``, the observation and
+    action sizes, :data:`TRAINED_PARAMETER_BYTES` each, a target network's 4 bytes each) and
+    ``activations`` (one minibatch of ``batch_size`` through every layer, forward and backward,
+    float32). An estimate: SB3's own, torch's and Python's overheads come on top."""
+    import inspect
+
+    import stable_baselines3
+
+    name = ALGO_CLASSES[algo]
+    defaults = inspect.signature(getattr(stable_baselines3, name).__init__).parameters
+
+    def setting(key):
+        value = kwargs.get(key, defaults[key].default)
+        return value if isinstance(value, int) and not isinstance(value, bool) else defaults[key].default
+
+    obs = int(np.prod(observation_space.shape))
+    act = int(np.prod(action_space.shape))
+    obs_bytes, act_bytes = observation_space.dtype.itemsize, action_space.dtype.itemsize
+    policy_kwargs = kwargs.get("policy_kwargs") or {}
+    arch = policy_kwargs.get("net_arch", DEFAULT_NET_ARCH[name])
+    first, second = ("pi", "vf") if name == "PPO" else ("pi", "qf")
+    if isinstance(arch, dict):
+        pi, other = _widths(arch.get(first, [])), _widths(arch.get(second, []))
+    else:
+        pi = other = _widths(arch)
+    if name == "PPO":
+        buffer = setting("n_steps") * n_envs * (obs * obs_bytes + act * act_bytes + 6 * 4)
+        trained = _mlp(obs, pi, act) + act + _mlp(obs, other, 1)  # + log_std
+        target, layers = 0, [*pi, act, *other, 1]
+    else:
+        transitions = max(setting("buffer_size") // n_envs, 1) * n_envs
+        observations = 1 if kwargs.get("optimize_memory_usage") else 2
+        buffer = transitions * (observations * obs * obs_bytes + act * act_bytes + 3 * 4)
+        n_critics = policy_kwargs.get("n_critics", 2)
+        n_critics = n_critics if isinstance(n_critics, int) and n_critics > 0 else 2
+        critics = n_critics * _mlp(obs + act, other, 1)
+        actor = _mlp(obs, pi, 2 * act if name == "SAC" else act)  # SAC: mean and log std
+        trained = actor + critics
+        target = critics + (actor if name == "TD3" else 0)
+        layers = [*pi, act] + 2 * n_critics * [*other, 1]
+    return {"buffer": int(buffer),
+            "network": int(TRAINED_PARAMETER_BYTES * trained + 4 * target),
+            "activations": int(2 * 4 * setting("batch_size") * sum(layers))}
+
+
+def _widths(value) -> list[int]:
+    """A ``net_arch`` list's layer widths (what is not a list of integers >= 0 counts none: SB3
+    refuses it when the model is built)."""
+    if isinstance(value, list | tuple) and all(isinstance(v, int) and not isinstance(v, bool)
+                                               and v >= 0 for v in value):
+        return list(value)
+    return []
+
+
+def _mlp(inputs: int, hidden: list[int], outputs: int) -> int:
+    """Parameters (weights and biases) of an MLP ``inputs -> hidden... -> outputs``."""
+    sizes = [inputs, *hidden, outputs]
+    return sum((a + 1) * b for a, b in zip(sizes, sizes[1:], strict=False))
+
+
+def check_memory(algo: str, kwargs: dict[str, Any], observation_space, action_space,
+                 n_envs: int) -> None:
+    """Refuse, before anything is allocated, a model whose :func:`memory_estimate` exceeds the
+    memory available (:func:`planners.available_memory`, as the planners check theirs;
+    estimates under :data:`planners.UNCHECKED_BYTES` are not checked).
+
+    Raises:
+        ValueError: one line with the estimate, its parts and the memory available.
+    """
+    from planners import UNCHECKED_BYTES, available_memory
+
+    parts = memory_estimate(algo, kwargs, observation_space, action_space, n_envs)
+    need = sum(parts.values())
+    if need < UNCHECKED_BYTES:
+        return
+    have = available_memory()
+    if have is not None and need > have:
+        what = {"buffer": "the rollout buffer" if ALGO_CLASSES[algo] == "PPO" else "the replay buffer",
+                "network": "the network", "activations": "a minibatch's activations"}
+        shown = ", ".join(f"{what[k]} {v / 2**30:.3g} GiB" for k, v in parts.items())
+        raise ValueError(
+            f"{ALGO_CLASSES[algo]} needs about {need / 2**30:.3g} GiB ({shown}), more than the "
+            f"{have / 2**30:.3g} GiB of memory available; use a smaller n_steps x n_envs, "
+            "buffer_size, net_arch or batch_size")
+
+
 def set_weights(model, params: dict, variables: dict, folder: str | Path = "",
                 exact: bool = False) -> None:
     """Load :func:`read_parameters`' tensors into ``model``: the policy (and, with ``exact``,

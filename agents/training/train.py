@@ -503,8 +503,13 @@ def _train(config: TrainConfig, held: contextlib.ExitStack) -> Path:
             raise ValueError("--tensorboard needs the tensorboard package: pip install tensorboard") from exc
     # Build everything that can fail on a bad keyword before creating the folder.
     check_env = envs.make_env(task, resolved["env_kwargs"])
-    kwargs = sb3_kwargs(algo, resolved["hyperparameters"], check_env.action_space.shape)
-    check_env.close()
+    try:
+        kwargs = sb3_kwargs(algo, resolved["hyperparameters"], check_env.action_space.shape)
+        # The buffer and the network are estimated before the training envs and the model exist.
+        models.check_memory(algo, {**kwargs, "policy_kwargs": _network(config, resolved, kwargs)},
+                            check_env.observation_space, check_env.action_space, resolved["n_envs"])
+    finally:
+        check_env.close()
     envs.make_env(task, resolved["eval_env_kwargs"]).close()
     if config.resume is None:
         held.enter_context(folder_lock(out, "parkour-train"))
@@ -612,6 +617,19 @@ def _train(config: TrainConfig, held: contextlib.ExitStack) -> Path:
             train_env.close()
             eval_env.close()
     return folder
+
+
+def _network(config: TrainConfig, resolved: dict, kwargs: dict) -> dict:
+    """The ``policy_kwargs`` of the network the run trains: a resumed run's own and a warm
+    start's saved one (their ``config.yaml``'s model section, where it has one), else the
+    hyperparameters'."""
+    source = (resolved if config.resume is not None
+              else run_folder.read_config(config.warm_start)
+              if config.warm_start is not None and not config.allow_pickle else None)
+    section = (source or {}).get("model")
+    if isinstance(section, dict) and isinstance(section.get("policy_kwargs"), dict):
+        return section["policy_kwargs"]
+    return kwargs.get("policy_kwargs") or {}
 
 
 def _learn(model, timesteps: int, callbacks: list, algo: str, fresh: bool) -> None:
