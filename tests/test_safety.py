@@ -162,8 +162,8 @@ def test_a_corrupt_run_folder_is_named_not_a_traceback(run_folder, tmp_path, wha
     run = tmp_path / "run"
     shutil.copytree(run_folder, run)
     _corrupt(run, what)
-    proc = in_process("evaluation.evaluate", run, "--conditions", "nominal", "--out", tmp_path / "eval", "--quiet",
-                      capsys=capsys)
+    proc = in_process("evaluation.evaluate", run, "--conditions", "nominal", "--out",
+                      tmp_path / "eval", "--quiet", capsys=capsys)
     refused(proc, CORRUPTIONS[what])
     assert not (tmp_path / "eval").exists()
 
@@ -197,7 +197,8 @@ def test_train_refuses_bad_input_before_any_work(tmp_path, args, word, capsys):
 
 
 def test_resume_refuses_other_settings(run_folder, capsys):
-    refused(in_process("training.train_cli", "--resume", run_folder, "--algo", "sac", capsys=capsys), "--algo")
+    refused(in_process("training.train_cli", "--resume", run_folder, "--algo", "sac", capsys=capsys),
+            "--algo")
 
 
 def test_imitate_refuses_non_finite_noise(tmp_path, capsys):
@@ -209,7 +210,8 @@ def test_imitate_refuses_non_finite_noise(tmp_path, capsys):
 
 def test_eval_refuses_bad_counts(tmp_path):
     # one subprocess, as a user runs it: the console script's exit code and stderr
-    refused(command("evaluation.evaluate", "planner", "--n-episodes", "-1", "--out", tmp_path / "e"), "--n-episodes")
+    refused(command("evaluation.evaluate", "planner", "--n-episodes", "-1", "--out", tmp_path / "e"),
+            "--n-episodes")
 
 
 def test_eval_refuses_bad_outputs(tmp_path, capsys):
