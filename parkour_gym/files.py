@@ -32,6 +32,7 @@ import errno
 import fcntl
 import json
 import os
+import re
 import shutil
 import sys
 from collections.abc import Iterator
@@ -359,12 +360,57 @@ def _refuse_to_replace(folder: Path) -> str | None:
     return None
 
 
+def not_a_file(path: str | Path) -> str | None:
+    """Why ``path`` cannot be read as a file someone gave (``None``: it is a regular file): "no
+    such file", "is a folder, not a file" or "is not a regular file" (a device such as
+    ``/dev/zero``, a pipe, a socket), so a message names what is really wrong."""
+    path = Path(path)
+    if path.is_file():
+        return None
+    if path.is_dir():
+        return "is a folder, not a file"
+    return "is not a regular file" if path.exists() else "no such file"
+
+
+#: How deep the JSON files of run folders, evaluations and datasets may nest: the project's own
+#: nest a few levels; a deeper one (``[[[...]]]`` 200000 times) is refused before it is parsed,
+#: not a RecursionError from the decoder.
+MAX_JSON_DEPTH = 100
+
+_JSON_STRING = re.compile(r'"(?:[^"\\]|\\.)*"')
+_JSON_BRACKETS = re.compile(r"[\[{]+|[\]}]+")
+
+
+class JSONTooDeep(ValueError):
+    """A JSON document nested deeper than :data:`MAX_JSON_DEPTH` (a ``ValueError``, as
+    ``json.JSONDecodeError`` is, so each reader's one-line error names its file)."""
+
+
+def load_json(path: str | Path):
+    """The JSON file ``path``, parsed, refused with :class:`JSONTooDeep` if it nests deeper than
+    :data:`MAX_JSON_DEPTH` (counted before parsing: brackets outside strings).
+
+    Raises:
+        OSError, UnicodeDecodeError: as ``Path.read_text``; ``ValueError`` (``JSONDecodeError``
+        or :class:`JSONTooDeep`) for what is not JSON.
+    """
+    text = Path(path).read_text()
+    depth = deepest = 0
+    for run in _JSON_BRACKETS.finditer(_JSON_STRING.sub("", text)):
+        depth += len(run.group()) if run.group()[0] in "[{" else -len(run.group())
+        deepest = max(deepest, depth)
+    if deepest > MAX_JSON_DEPTH:
+        raise JSONTooDeep(f"it nests {deepest} levels deep, more than MAX_JSON_DEPTH = "
+                          f"{MAX_JSON_DEPTH}; refused")
+    return json.loads(text)
+
+
 def read_marker(folder: str | Path) -> dict | None:
     """The marker of ``folder`` (``{"kind", "version"}``), or ``None`` if it has none or it is
     not a JSON object."""
     path = Path(folder) / MARKER_FILE
     try:
-        marker = json.loads(path.read_text())
+        marker = load_json(path)
     except (OSError, ValueError):
         return None
     return marker if isinstance(marker, dict) else None

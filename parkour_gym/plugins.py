@@ -16,7 +16,8 @@ A system of your own is a module that calls :func:`parkour_gym.tasks.register_ta
       [project.entry-points."parkour_gym.systems"]
       my_robot = "my_package.my_robot"
 
-  A plugin that fails to load is one :class:`PluginWarning` line, not a failed import.
+  A plugin that fails to load (an exception, or ``sys.exit`` at import) is one
+  :class:`PluginWarning` line, not a failed import.
 
 Every module is imported once per process: a ``.py`` file under the module name of its stem
 (``tests/outside_system.py`` is ``outside_system``), so that its objects pickle by name.
@@ -67,8 +68,13 @@ def _key(name: str) -> str:
 
 def _import_file(path: Path, name: str) -> ModuleType:
     """Import the file ``path`` (given as ``name``) under the module name of its stem."""
-    if not path.is_file():
+    from parkour_gym.files import not_a_file
+
+    reason = not_a_file(path)
+    if reason == "no such file":
         raise SystemImportError(f"--import {name}: no such file ({path})")
+    if reason is not None:  # a folder, /dev/zero: say so, not "no such file"
+        raise SystemImportError(f"--import {name}: {path} {reason.replace('a file', 'a .py file')}")
     if path.suffix != ".py":
         raise SystemImportError(f"--import {name}: not a .py file")
     module_name = path.stem
@@ -80,6 +86,14 @@ def _import_file(path: Path, name: str) -> ModuleType:
             return loaded
         raise SystemImportError(f"--import {name}: a module named {module_name!r} is already "
                                 f"imported from {getattr(loaded, '__file__', None) or 'elsewhere'}")
+    try:
+        installed = importlib.util.find_spec(module_name)
+    except (ImportError, ValueError):
+        installed = None
+    if installed is not None and Path(installed.origin or ".").resolve() != path:
+        raise SystemImportError(f"--import {name}: its module name {module_name!r} is the installed "
+                                f"module {module_name} ({installed.origin or 'a namespace package'}), "
+                                "which it would hide; rename the file")
     spec = importlib.util.spec_from_file_location(module_name, path)
     module = importlib.util.module_from_spec(spec)
     sys.modules[module_name] = module
@@ -120,9 +134,8 @@ def import_system(name: str) -> ModuleType:
             raise SystemImportError(f"--import {name}: no module named {exc.name!r} on sys.path (give a "
                                     "file's path, e.g. ./my_system.py, or set PYTHONPATH)") from exc
         raise SystemImportError(f"--import {name}: {type(exc).__name__}: {exc}") from exc
-    except Exception as exc:  # the module's own code failed: name it with its message
-        message = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
-        raise SystemImportError(f"--import {name}: {type(exc).__name__}: {message}") from exc
+    except (Exception, SystemExit) as exc:  # the module's own code failed: name it, one line
+        raise SystemImportError(f"--import {name}: {_failure(exc)}") from exc
     _IMPORTED[key] = module
     return module
 
@@ -153,6 +166,15 @@ def _record(key: str) -> None:
         os.environ[IMPORT_VARIABLE] = os.pathsep.join([*present, key])
 
 
+def _failure(exc: BaseException) -> str:
+    """``Type: first line of its message`` of a module's failed import (a ``SystemExit`` says
+    its code: ``sys.exit("...")`` at import)."""
+    text = str(exc).strip()
+    if isinstance(exc, SystemExit):
+        return f"it called sys.exit({exc.code!r}) at import"
+    return f"{type(exc).__name__}: {text.splitlines()[0] if text else ''}"
+
+
 def _warn(message: str) -> None:
     # filename without a source line: the warning prints as one line
     warnings.warn_explicit(message, PluginWarning, filename="parkour_gym", lineno=0)
@@ -165,10 +187,9 @@ def load_plugins() -> None:
     for entry_point in importlib.metadata.entry_points(group=ENTRY_POINT_GROUP):
         try:
             entry_point.load()
-        except Exception as exc:
-            first = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
+        except (Exception, SystemExit) as exc:  # sys.exit at import too: not every command's end
             _warn(f"the {ENTRY_POINT_GROUP} plugin {entry_point.name!r} ({entry_point.value}) "
-                  f"failed to load: {type(exc).__name__}: {first}")
+                  f"failed to load: {_failure(exc)}")
     for name in os.environ.get(IMPORT_VARIABLE, "").split(os.pathsep):
         if name:
             try:

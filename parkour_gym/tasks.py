@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import sys
 import warnings
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
@@ -111,18 +112,47 @@ def feasible_version(action_mode: str | None, reward_scale: float, penalty: floa
 
 
 _REGISTRY: dict[str, TaskEntry] = {}
+#: Task id -> the module that registered it (its ``__name__`` and ``__file__``).
+_REGISTRANTS: dict[str, tuple[str, str | None]] = {}
 
 
-def register_task(entry: TaskEntry) -> None:
+class TaskTakenError(ValueError):
+    """A :func:`register_task` of an id another module registered, without ``replace=True``."""
+
+
+def register_task(entry: TaskEntry, *, replace: bool = False) -> None:
     """Add a task and register its environment ids with Gymnasium (a system's module calls this
     for each of its tasks, once, on import).
 
     Every version of :attr:`TaskEntry.env_ids` (``<Id>-v0``, ``<Id>-v1``, ...) is registered
     with ``entry_point``, ``vector_entry_point`` and ``kwargs={"task": name, **defaults}``, so
-    ``gym.make("<Id>-v1")`` works with no ``gym.register`` by hand. Idempotent: an id already in
-    Gymnasium's registry is left as it is.
+    ``gym.make("<Id>-v1")`` works with no ``gym.register`` by hand.
+
+    Idempotent: the module that registered an id may register it again (imported twice, or
+    reloaded). An id another module registered is refused, so a plugin or an ``--import`` file
+    never silently replaces a built-in task; ``replace=True`` replaces it (its Gymnasium ids
+    too) with one warning line.
+
+    Raises:
+        TaskTakenError: naming the id and the module that registered it first.
     """
+    caller = sys._getframe(1).f_globals
+    registrant = (caller.get("__name__", "?"), caller.get("__file__"))
+    first = _REGISTRANTS.get(entry.name)
+    again = first is not None and (first[0] == registrant[0] or (
+        first[1] is not None and first[1] == registrant[1]))
+    if first is not None and not again:
+        if not replace:
+            raise TaskTakenError(f"task {entry.name!r} is already registered by {first[0]}; register "
+                                 "yours under another id, or pass register_task(..., replace=True) "
+                                 "to replace it")
+        warnings.warn_explicit(f"{registrant[0]} replaces the task {entry.name!r} of {first[0]} "
+                               "(register_task(..., replace=True))", UserWarning,
+                               filename="parkour_gym", lineno=0)
+    for env_id in _REGISTRY[entry.name].env_ids if first is not None and not again else ():
+        gym_registry.pop(env_id, None)  # replace=True: gym.make builds the replacement
     _REGISTRY[entry.name] = entry
+    _REGISTRANTS[entry.name] = registrant
     for env_id, defaults in entry.env_ids.items():
         if env_id not in gym_registry:
             gym_register(id=env_id, entry_point=entry.entry_point,

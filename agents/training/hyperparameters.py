@@ -56,6 +56,7 @@ import numpy as np
 import yaml
 
 from agents.common import envs, run_folder, safe_yaml
+from parkour_gym.files import not_a_file
 
 ALGOS = ("ppo", "sac", "td3")
 HYPERPARAMS_DIR = Path(__file__).parent.parent / "hyperparams"
@@ -80,8 +81,9 @@ def hyperparams_path(algo: str, conf_file: str | Path | None = None) -> Path:
     if conf_file is None:
         return HYPERPARAMS_DIR / f"{algo}.yml"
     path = Path(conf_file)
-    if not path.is_file():
-        raise ValueError(f"--conf-file {path}: no such file")
+    reason = not_a_file(path)
+    if reason is not None:  # a folder or /dev/zero is named as such, and never read
+        raise ValueError(f"--conf-file {path}: {reason}")
     return path
 
 
