@@ -37,7 +37,6 @@ the replay buffer.
 
 from __future__ import annotations
 
-import json
 import zipfile
 from pathlib import Path
 from typing import Any
@@ -46,7 +45,7 @@ import numpy as np
 import yaml
 
 from agents.common.safe_yaml import load_yaml
-from parkour_gym.files import atomic_path, new_folder, read_marker
+from parkour_gym.files import atomic_path, load_json, new_folder, read_marker
 from parkour_gym.plugins import IMPORT_HINT
 from parkour_gym.tasks import task_ids
 
@@ -86,6 +85,56 @@ class RunFolderError(ValueError):
 
 
 
+#: What an ``.npz`` file holds besides its arrays' data (headers, small scalars such as a replay
+#: buffer's ``pos`` and ``full``): :func:`load_npz`'s bound is the data plus this.
+NPZ_SLACK_BYTES = 2**20
+#: The most an ``evaluations.npz`` may hold uncompressed: SB3's ``timesteps``, ``results`` and
+#: ``ep_lengths``, 8 bytes per evaluation and 16 per episode evaluated (a million evaluations
+#: of 40 episodes fit): an npz bomb is refused before it is read.
+MAX_EVALUATIONS_BYTES = 2**26
+
+
+def load_npz(path: str | Path, max_bytes: int) -> dict[str, np.ndarray]:
+    """The arrays of the ``.npz`` file ``path`` (``np.savez``'s), each read only once its size is
+    known to fit: the zip's directory says how many bytes its entries hold uncompressed (at most
+    ``max_bytes`` in all: what the file should hold), and each ``.npy`` header's shape and dtype
+    must describe exactly what its entry holds. So an npz bomb (a few MB deflating to GBs) and a
+    header that lies (``(100000, 100000)`` float64 over 8 bytes of data) are refused before
+    anything is allocated; ``np.load`` would read every array whole first.
+
+    Raises:
+        ValueError: one line saying what is wrong (the caller names the file);
+        ``zipfile.BadZipFile``, ``OSError``, ``EOFError`` for a damaged file.
+    """
+    fmt = np.lib.format
+    headers = {(1, 0): fmt.read_array_header_1_0, (2, 0): fmt.read_array_header_2_0}
+    arrays = {}
+    with zipfile.ZipFile(path) as archive:
+        entries = archive.infolist()
+        total = sum(entry.file_size for entry in entries)
+        if total > max_bytes:
+            raise ValueError(f"its arrays hold {total} bytes uncompressed, more than the {max_bytes} "
+                             "bytes it can hold here; refused before reading")
+        for entry in entries:
+            name = entry.filename.removesuffix(".npy")
+            if name == entry.filename:
+                raise ValueError(f"its entry {entry.filename!r} is not a .npy array")
+            with archive.open(entry) as member:
+                version = fmt.read_magic(member)
+                if version not in headers:
+                    raise ValueError(f"its array {name!r} has the .npy format version {version}")
+                shape, fortran, dtype = headers[version](member)
+                if dtype.hasobject:
+                    raise ValueError(f"its array {name!r} holds Python objects (dtype {dtype})")
+                data = entry.file_size - member.tell()
+                if int(np.prod(shape, dtype=object)) * dtype.itemsize != data:
+                    raise ValueError(f"its array {name!r} declares shape {shape} of {dtype}, but its "
+                                     f"entry holds {data} bytes of data; refused")
+            with archive.open(entry) as member:  # (from its start: read_array reads the header)
+                arrays[name] = fmt.read_array(member, allow_pickle=False)
+    return arrays
+
+
 def save_replay_buffer(buffer, path: str | Path) -> None:
     """Write an SB3 replay buffer's filled rows and position (``pos``, ``full``) to ``path`` as a
     plain ``.npz`` (read back with ``allow_pickle=False``)."""
@@ -106,12 +155,11 @@ def load_replay_buffer(buffer, path: str | Path) -> None:
     if not path.is_file():
         raise RunFolderError(f"{path}: no such file; the run's replay buffer is missing (resuming "
                              "would start from an empty buffer)")
-    try:
-        with np.load(path, allow_pickle=False) as data:
-            arrays = {key: data[key] for key in data.files}
+    held = [name for name in REPLAY_ARRAYS if isinstance(getattr(buffer, name, None), np.ndarray)]
+    try:  # at most the run's buffer itself (its arrays, pos, full, the headers)
+        arrays = load_npz(path, sum(getattr(buffer, name).nbytes for name in held) + NPZ_SLACK_BYTES)
     except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:
         raise RunFolderError(f"{path}: not a readable replay buffer ({exc})") from None
-    held = [name for name in REPLAY_ARRAYS if isinstance(getattr(buffer, name, None), np.ndarray)]
     for name in ("pos", "full", *held):
         if name not in arrays:
             raise RunFolderError(f"{path}: lacks the array {name!r}")
@@ -157,7 +205,7 @@ def run_status(folder: str | Path) -> str | None:
     if not folder.is_dir() or read_marker(folder) is None:
         return None
     try:
-        summary = json.loads((folder / SUMMARY_FILE).read_text())
+        summary = load_json(folder / SUMMARY_FILE)
     except (OSError, ValueError):
         return "incomplete"
     status = summary.get("status", "complete") if isinstance(summary, dict) else None
@@ -246,7 +294,7 @@ def read_summary(folder: str | Path) -> dict[str, Any]:
     if not path.is_file():
         return {}
     try:
-        summary = json.loads(path.read_text())
+        summary = load_json(path)
     except (ValueError, UnicodeDecodeError) as exc:
         raise RunFolderError(f"{path}: not valid JSON ({exc})") from None
     if not isinstance(summary, dict):
@@ -278,8 +326,7 @@ def load_evaluations(folder: str | Path) -> dict[str, np.ndarray] | None:
     if not path.is_file():
         return None
     try:
-        with np.load(path, allow_pickle=False) as data:
-            history = {key: data[key] for key in data.files}
+        history = load_npz(path, MAX_EVALUATIONS_BYTES)
     except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:
         raise RunFolderError(f"{path}: not a readable evaluation history ({exc})") from None
     missing = [key for key in ("timesteps", "results", "ep_lengths") if key not in history]

@@ -75,6 +75,7 @@ import shutil
 import sys
 import time
 import warnings
+import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -88,7 +89,7 @@ from agents.common.stopping import Stopped, check_stop, stop_on_signals
 from agents.common.wrappers import AgentActions
 from agents.evaluation.episodes import CONDITIONS, MAX_EPISODES, condition_options, run_episode
 from parkour_gym.cli import ArgumentParser
-from parkour_gym.files import atomic_path, atomic_write, folder_lock
+from parkour_gym.files import atomic_path, atomic_write, folder_lock, load_json
 from parkour_gym.tasks import env_task
 
 #: The policies by name; anything else must be a run folder.
@@ -213,18 +214,25 @@ def _save_episode(folder: Path, index: int, buffer, record: dict) -> None:
                  json.dumps({"seed": buffer.seed, "record": record}) + "\n")
 
 
-def _kept_episodes(folder: Path) -> list[tuple[Any, dict]]:
-    """The episodes :func:`_save_episode` kept in ``folder``, 0, 1, ... up to the first missing."""
+#: The most bytes one step of a kept episode may hold (its observation, action, reward, flags
+#: and infos: a few dozen numbers): an episode file is read only if it holds at most this per
+#: step the env can take, so an npz bomb in the work folder is never read.
+EPISODE_STEP_BYTES = 4096
+
+
+def _kept_episodes(folder: Path, steps: int) -> list[tuple[Any, dict]]:
+    """The episodes :func:`_save_episode` kept in ``folder``, 0, 1, ... up to the first missing
+    or unreadable (one of more than ``steps`` steps' worth of bytes included)."""
     from minari.data_collector import EpisodeBuffer
 
     kept = []
     while True:
         stem = folder / f"episode-{len(kept):06d}"
         try:
-            part = json.loads(stem.with_suffix(".json").read_text())
-            with np.load(stem.with_suffix(".npz"), allow_pickle=False) as data:
-                arrays = {key: data[key] for key in data.files}
-        except (OSError, ValueError, EOFError):
+            part = load_json(stem.with_suffix(".json"))
+            arrays = run_folder.load_npz(stem.with_suffix(".npz"),
+                                         steps * EPISODE_STEP_BYTES + run_folder.NPZ_SLACK_BYTES)
+        except (OSError, ValueError, EOFError, zipfile.BadZipFile):
             return kept
         infos = {key[len("info."):]: value for key, value in arrays.items() if key.startswith("info.")}
         kept.append((EpisodeBuffer(
@@ -238,7 +246,7 @@ def written_here(path: Path) -> bool:
     """Whether the dataset folder ``path`` holds a dataset this module wrote (its
     ``data/metadata.json`` has :data:`METADATA_KEY` with :data:`WRITER`)."""
     try:
-        metadata = json.loads((path / "data" / "metadata.json").read_text())
+        metadata = load_json(path / "data" / "metadata.json")
     except (OSError, ValueError):
         return False
     mark = metadata.get(METADATA_KEY)
@@ -724,6 +732,7 @@ def main(argv: list[str] | None = None) -> int:
         env_kwargs = parse_key_values(args.env_kwargs, "--env-kwargs")
         raw = make_dataset_env(args.env, args.condition, env_kwargs)
         source = load_policy(args.policy, raw)
+        steps = raw.unwrapped.task.n_impacts + 1  # an episode's most steps, and observations
         raw.close()
     except ValueError as exc:  # DatasetError and parse_key_values' errors
         fail(prog, str(exc))
@@ -739,14 +748,14 @@ def main(argv: list[str] | None = None) -> int:
                 fail(prog, str(exc))
             episodes = work / "episodes"
             try:
-                kept = json.loads((work / "settings.json").read_text()) == settings
+                kept = load_json(work / "settings.json") == settings
             except (OSError, ValueError):
                 kept = False
             if not kept:
                 shutil.rmtree(episodes, ignore_errors=True)
                 episodes.mkdir(parents=True)
                 atomic_write(work / "settings.json", json.dumps(settings) + "\n")
-            done = _kept_episodes(episodes) if kept else []
+            done = _kept_episodes(episodes, steps) if kept else []
             if done and progress is not None:
                 progress(f"resuming: {len(done)} episodes kept in {episodes}")
             collection = collect(args.env, source, args.episodes, args.condition, args.seed,

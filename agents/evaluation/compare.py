@@ -80,7 +80,7 @@ from agents.training.train import TrainConfig, TrainingInterrupted, resolve, tra
 from agents.training.train_cli import add_progress_flags, show_progress
 from agents.training.tune import check_folder, make_folder, open_storage, shown_url, storage_url, worker_name
 from parkour_gym.cli import ArgumentParser, fail, task_id, tasks_help
-from parkour_gym.files import atomic_write, folder_lock
+from parkour_gym.files import atomic_write, folder_lock, load_json
 
 #: Algorithms trained on every task by default (chosen by the tuning study in the README).
 DEFAULT_ALGOS = ("ppo",)
@@ -282,7 +282,7 @@ def read_unit(path: Path) -> dict:
     """An evaluation unit's file, checked: a ``ValueError`` naming the file if it is not one
     (truncated, not JSON, no ``meta`` and ``episodes``)."""
     try:
-        part = json.loads(path.read_text())
+        part = load_json(path)
     except (OSError, ValueError) as exc:
         raise ValueError(f"{path} is not a unit file of parkour-compare ({type(exc).__name__}); "
                          "delete it and re-run to evaluate the unit again") from None

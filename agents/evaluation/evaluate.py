@@ -31,7 +31,7 @@ from agents.evaluation.planner_policy import POLICY_NAMES
 from agents.evaluation.tables import markdown_table
 from agents.training.train_cli import parse_key_values
 from parkour_gym.cli import ArgumentParser, fail, task_id
-from parkour_gym.files import atomic_write, check_output, folder_lock, new_folder, read_marker
+from parkour_gym.files import atomic_write, check_output, folder_lock, load_json, new_folder, read_marker
 
 
 def write_results(results: dict, out: Path, figures: bool = True) -> list[Path]:
@@ -90,15 +90,15 @@ def _partial(out: Path, settings: dict) -> dict[str, list[dict]] | None:
     folder = out / PARTIAL_DIR
     try:
         marker = read_marker(out) if out.is_dir() else None  # (a name too long: check_output says so)
-        if marker is None or marker.get("kind") != "evaluation" or json.loads(
-                (folder / PARTIAL_SETTINGS).read_text()) != settings:
+        if marker is None or marker.get("kind") != "evaluation" or load_json(
+                folder / PARTIAL_SETTINGS) != settings:
             return None
     except (OSError, ValueError):
         return None
     done = {}
     for path in sorted(folder.glob("batch-*.json")):
         try:
-            part = json.loads(path.read_text())
+            part = load_json(path)
             done[part["key"]] = part["episodes"]
         except (OSError, ValueError, KeyError, TypeError):
             continue  # (written atomically: only a foreign file is unreadable)

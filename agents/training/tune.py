@@ -100,6 +100,7 @@ from parkour_gym.files import (
     atomic_write,
     check_output,
     holds_lock,
+    load_json,
     lock_holder,
     new_folder,
     read_marker,
@@ -732,7 +733,7 @@ def check_folder(out: Path, kind: str, settings_file: str, settings: dict, force
     if not force and marker is not None and marker.get("kind") == kind and (out / settings_file).is_file():
         path = out / settings_file
         try:
-            recorded = json.loads(path.read_text())
+            recorded = load_json(path)
         except (OSError, UnicodeDecodeError, ValueError) as exc:
             raise ValueError(f"{path}: not valid JSON ({_first_line(exc)})") from None
         if not isinstance(recorded, dict):
