@@ -11,7 +11,6 @@ import os
 import shutil
 import subprocess
 import sys
-import textwrap
 import tracemalloc
 import zipfile
 from pathlib import Path
@@ -239,7 +238,8 @@ def test_a_plugin_calling_sys_exit_at_import_is_a_warning_and_help_still_works(t
     "x:\n" + "".join(" " * (i + 1) + "-\n" for i in range(2000)),  # block sequences
 ])
 def test_yaml_nested_past_the_bound_is_a_yaml_error(text):
-    with pytest.raises(safe_yaml.YAMLTooDeep, match=f"deeper than MAX_YAML_DEPTH = {safe_yaml.MAX_YAML_DEPTH}"):
+    bound = safe_yaml.MAX_YAML_DEPTH
+    with pytest.raises(safe_yaml.YAMLTooDeep, match=f"deeper than MAX_YAML_DEPTH = {bound}"):
         safe_yaml.load_yaml(text)
     nested = "x: " + "[" * (safe_yaml.MAX_YAML_DEPTH - 1) + "]" * (safe_yaml.MAX_YAML_DEPTH - 1)
     assert safe_yaml.load_yaml(nested)["x"] is not None  # up to the bound still loads
