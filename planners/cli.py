@@ -22,6 +22,7 @@ and nothing is written.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 import sys
@@ -33,6 +34,7 @@ import numpy as np
 from parkour_gym.cli import ArgumentParser, console, fail, task_id, tasks_help
 from parkour_gym.errors import ImpactError
 from parkour_gym.files import atomic_write, check_output, new_folder
+from parkour_gym.rollout import as_controls
 from parkour_gym.tasks import make_task
 from planners import DEFAULT_METHOD, DEFAULT_TOL, METHODS, REGISTRY, plan
 from planners.objective import GRADIENTS, Objective
@@ -182,12 +184,18 @@ def _task_from_args(args, parser):
     if args.n_impacts is not None and args.n_impacts != n:
         parser.error(f"--n-impacts {args.n_impacts} but {flag} gives {n} impacts")
     kwargs["n_impacts"] = n
-    guess = make_task(args.task, **kwargs).initial_guess.copy()
+    task = make_task(args.task, **kwargs)
+    guess = task.initial_guess.copy()
     if args.controls is not None:
         guess = np.asarray(given, dtype=float).reshape(n, m)
     else:
         guess[:, 0] = given
-    return make_task(args.task, initial_guess=guess, **kwargs)
+    # in place of the task's own guess: no task factory needs an initial_guess keyword (a
+    # system's own, as docs/examples/own_system.py's, has none)
+    try:
+        return dataclasses.replace(task, initial_guess=as_controls(guess, n, m))
+    except ValueError as exc:
+        raise ValueError(f"{flag}: {exc}") from None
 
 
 def _print_human(out: dict) -> None:

@@ -135,10 +135,19 @@ def check_env_id(env_id: str) -> str:
 
 def check_dataset_id(dataset_id: str) -> str:
     """``dataset_id`` if it has the form ``(namespace/)name-vN``, else :class:`DatasetError`."""
-    if not DATASET_ID_RE.fullmatch(dataset_id):
-        raise DatasetError(f"bad dataset id {dataset_id!r}: it must look like "
-                           "NAMESPACE/NAME-vVERSION, e.g. parkourbot/climb/mpc-v0")
-    return dataset_id
+    if DATASET_ID_RE.fullmatch(dataset_id):
+        return dataset_id
+    stem, dash, version = dataset_id.rpartition("-v")
+    namespace, _, name = stem.rpartition("/")
+    if not (dash and version.isdigit()):
+        why = "it must end in -vVERSION (a number)"
+    elif not re.fullmatch(r"[-_\w]+", name):
+        why = f"its name {name!r} must be letters, digits, - and _ (at least one)"
+    else:  # (Minari's namespace rule)
+        why = (f"its namespace {namespace!r} must be at least 2 characters: letters, digits, -, _ "
+               "and / (not at either end)")
+    raise DatasetError(f"bad dataset id {dataset_id!r}: {why}; the form is NAMESPACE/NAME-vVERSION, "
+                       "e.g. parkourbot/climb/mpc-v0")
 
 
 def datasets_root() -> Path:
@@ -621,18 +630,25 @@ def episode_seeds(dataset) -> list[int | None]:
     return [m.get("seed") for m in dataset.storage.get_episode_metadata(dataset.episode_indices)]
 
 
-def recovered_env(dataset) -> gym.Env:
-    """The env a dataset was recorded in, as ``dataset.recover_environment()`` makes it, but from
-    the project's registry: its env spec's id must be registered with the same entry point
-    (a dataset is data: its spec names no module to import), ``ValueError`` otherwise."""
+def dataset_env_id(dataset) -> str:
+    """The registered id of the env a dataset was recorded in: its env spec's id, registered
+    with the same entry point (a dataset is data: its spec names no module to import), checked
+    before any work (``parkour-imitate --dataset``); ``ValueError`` otherwise, one line."""
     spec = dataset.env_spec
     if spec is None:
         raise ValueError(f"dataset {dataset.id} has no env spec")
     env_id = envs.registered_env_id(spec.id, f"dataset {dataset.id}")
     if gym.spec(env_id).entry_point != spec.entry_point:
         raise ValueError(f"dataset {dataset.id}: its env spec's entry point {spec.entry_point!r} "
-                         f"is not {env_id}'s ({gym.spec(env_id).entry_point!r})")
-    return envs.make_raw_env(env_id, **(spec.kwargs or {}))
+                         f"is not the entry point of {env_id} ({gym.spec(env_id).entry_point!r}); "
+                         "it is never imported")
+    return env_id
+
+
+def recovered_env(dataset) -> gym.Env:
+    """The env a dataset was recorded in, as ``dataset.recover_environment()`` makes it, but from
+    the project's registry (:func:`dataset_env_id`), ``ValueError`` otherwise."""
+    return envs.make_raw_env(dataset_env_id(dataset), **(dataset.env_spec.kwargs or {}))
 
 
 def replay_dataset(dataset, env: gym.Env | None = None) -> list[dict]:

@@ -351,10 +351,13 @@ def load_dataset(dataset):
 
 
 def dataset_task(dataset) -> str:
-    """The task of a dataset's env spec (``kwargs["task"]``), else ``ValueError``."""
+    """The task of a dataset's env spec (``kwargs["task"]``), its id and entry point checked
+    (:func:`agents.data.datasets.dataset_env_id`), else ``ValueError``."""
+    from agents.data.datasets import dataset_env_id
+
     spec = dataset.env_spec
     if spec is not None:
-        envs.registered_env_id(spec.id, f"dataset {dataset.id}")
+        dataset_env_id(dataset)
     task = None if spec is None else (spec.kwargs or {}).get("task")
     if task not in envs.TASK_ENV_IDS:
         raise ValueError(f"dataset {dataset.id}: its env spec names no registered task "

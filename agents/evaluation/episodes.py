@@ -192,6 +192,9 @@ def load_policies(specs: list[str], allow_pickle: bool = False) -> list[Policy]:
         label, sep, path = spec.partition("=")
         if not sep:
             label, path = None, spec
+        if not path:  # Path("") would be the working directory
+            raise ValueError(f"{spec!r} names no run folder" + (f" after {label}=" if sep else "")
+                             + f" (give LABEL=FOLDER, a run folder or one of {', '.join(POLICY_NAMES)})")
         if not Path(path).is_dir():
             raise ValueError(f"{spec!r} is neither one of {', '.join(POLICY_NAMES)} nor a run folder "
                              f"(with {run_folder.MODEL_FILE} and {run_folder.CONFIG_FILE})")

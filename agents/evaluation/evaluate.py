@@ -32,6 +32,7 @@ from agents.evaluation.tables import markdown_table
 from agents.training.train_cli import parse_key_values
 from parkour_gym.cli import ArgumentParser, fail, task_id
 from parkour_gym.files import atomic_write, check_output, folder_lock, load_json, new_folder, read_marker
+from parkour_gym.tasks import check_count
 
 
 def write_results(results: dict, out: Path, figures: bool = True) -> list[Path]:
@@ -137,8 +138,13 @@ def _evaluate(args, out: Path, settings: dict, log, held: contextlib.ExitStack) 
         held.enter_context(folder_lock(out, "parkour-eval"))
         if done is None:  # re-read under the lock
             done = None if args.force else _partial(out, settings)
-        policies = load_policies(args.policies, allow_pickle=args.allow_pickle)
         env_kwargs = parse_key_values(args.env_kwargs, "--env-kwargs")
+        if env_kwargs.get("n_impacts") is not None:  # the cap is the reason, not the run's value
+            try:
+                check_count(env_kwargs["n_impacts"])
+            except ValueError as exc:
+                raise ValueError(f"--env-kwargs {exc}") from None
+        policies = load_policies(args.policies, allow_pickle=args.allow_pickle)
     except (ValueError, FileNotFoundError, FileExistsError) as exc:
         fail("parkour-eval", str(exc))
     if done:

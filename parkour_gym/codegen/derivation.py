@@ -193,7 +193,16 @@ def equations_of(spec, symbols):
     known = state | inputs | params | constants
 
     def check(label, expr, allowed):
-        unknown = sp.sympify(expr).free_symbols - allowed
+        expr = sp.sympify(expr)
+        # a division by zero, 0/0 or an infinity: no kernel computes it (sympy cannot print zoo)
+        condition = label.endswith("]") and "conditions" in label
+        for value, what in ((sp.zoo, "complex infinity (zoo: a division by zero?)"),
+                            (sp.nan, "not a number (nan: 0/0 or oo - oo?)"),
+                            *(() if condition else ((sp.oo, "infinity (oo)"), (-sp.oo, "infinity (-oo)")))):
+            if expr == value or expr.has(value):
+                raise ValueError(f"{where} Equations.{label} {'is' if expr == value else 'holds'} {what}: "
+                                 f"{_shown(expr)}")
+        unknown = expr.free_symbols - allowed
         if unknown:
             raise ValueError(
                 f"{where} Equations.{label} uses unknown symbol(s) "
@@ -220,6 +229,12 @@ def equations_of(spec, symbols):
         for reason, condition, _ in conditions:
             check(f"{label}[{reason!r}]", condition, known | {symbols.T})
     return eqs
+
+
+def _shown(expr) -> str:
+    """``str(expr)``, cut to 60 characters (a message stays one short line)."""
+    text = str(expr)
+    return text if len(text) <= 60 else text[:57] + "..."
 
 
 #: ``id(spec) -> (spec, symbols, equations)``: :func:`built_equations` of this process (the spec
