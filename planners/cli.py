@@ -34,7 +34,6 @@ import numpy as np
 from parkour_gym.cli import ArgumentParser, console, fail, task_id, tasks_help
 from parkour_gym.errors import ImpactError
 from parkour_gym.files import atomic_write, check_output, new_folder
-from parkour_gym.rollout import as_controls
 from parkour_gym.tasks import make_task
 from planners import DEFAULT_METHOD, DEFAULT_TOL, METHODS, REGISTRY, plan
 from planners.objective import GRADIENTS, Objective
@@ -192,10 +191,7 @@ def _task_from_args(args, parser):
         guess[:, 0] = given
     # in place of the task's own guess: no task factory needs an initial_guess keyword (a
     # system's own, as docs/examples/own_system.py's, has none)
-    try:
-        return dataclasses.replace(task, initial_guess=as_controls(guess, n, m))
-    except ValueError as exc:
-        raise ValueError(f"{flag}: {exc}") from None
+    return dataclasses.replace(task, initial_guess=guess)
 
 
 def _print_human(out: dict) -> None:

@@ -191,7 +191,7 @@ def test_conf_file_of_a_device_or_a_folder_says_what_it_is(tmp_path, capsys, pat
 
 @pytest.mark.parametrize("library, command", [
     ("optuna", ["agents.training.tune", "--task", "bounce", "--algo", "ppo", "--trials", 1,
-                "--timesteps", 64]),
+                "--timesteps", 64, "--out", "c12"]),
     ("minari", ["agents.data.datasets", "--env", "ParkourBot-Climb-v1", "--policy", "random",
                 "--episodes", 1, "--dataset-id", "test/shadow-v0"]),
 ])
@@ -200,7 +200,7 @@ def test_an_import_file_named_like_an_installed_library_is_refused_at_import(tmp
     (tmp_path / "shadow" / f"{library}.py").write_text("open('ran', 'w').close()\n")
     module, *args = command
     prog = {"optuna": "parkour-tune", "minari": "parkour-dataset"}[library]
-    proc = python("-m", module, "--import", f"./shadow/{library}.py", *args, "--out", "c12",
+    proc = python("-m", module, "--import", f"./shadow/{library}.py", *args,
                   cwd=tmp_path, env={"MINARI_DATASETS_PATH": str(tmp_path / "datasets")})
     error = one_line(proc, prog)
     assert (f"--import ./shadow/{library}.py: its module name {library!r} is the installed module "
@@ -264,12 +264,12 @@ def test_a_deep_conf_file_is_one_line_of_parkour_train(tmp_path, capsys):
 
 
 def test_a_deep_summary_json_is_one_line_of_parkour_eval(run_folder, tmp_path, capsys):
-    from parkour_gym.files import MAX_JSON_DEPTH
-
     folder = _copy(run_folder, tmp_path, "r1")
     (folder / "summary.json").write_text(json.dumps({"task": "bounce", "algo": "ppo"})[:-1]
                                          + ', "extra": ' + "[" * 200000 + "]" * 200000 + "}")
     error = _eval_error(capsys, folder, tmp_path / "e-r1")
+    from parkour_gym.files import MAX_JSON_DEPTH
+
     assert error.endswith(f"r1/summary.json: not valid JSON (it nests 200001 levels deep, more than "
                           f"MAX_JSON_DEPTH = {MAX_JSON_DEPTH}; refused)")
     # brackets inside strings are not nesting
@@ -326,10 +326,10 @@ def test_an_evaluations_npz_bomb_is_refused_before_it_is_read(run_folder, tmp_pa
     def refused():
         with pytest.raises(run_files.RunFolderError, match=(
                 r"evaluations.npz: not a readable evaluation history \(its arrays hold 2684\d{5} bytes "
-                f"uncompressed, more than the {run_files.MAX_EVALUATIONS_BYTES} bytes it can hold here; "
-                r"refused before reading\)$")):
+                r"uncompressed, more than the 67108864 bytes it can hold here; refused before reading\)$")):
             run_files.load_evaluations(folder)
     assert _peak(refused) < 2**22
+    assert run_files.MAX_EVALUATIONS_BYTES == 2**26
     error = _eval_error(capsys, folder, tmp_path / "e-r3")
     assert "r3/evaluations.npz: not a readable evaluation history (its arrays hold" in error
 
@@ -378,3 +378,115 @@ def test_a_bomb_in_the_dataset_work_folder_is_never_read(tmp_path):
     (tmp_path / "episode-000000.json").write_text(json.dumps({"seed": 0, "record": {}}))
     assert _peak(lambda: datasets._kept_episodes(tmp_path, steps=6)) < 2**22
     assert datasets._kept_episodes(tmp_path, steps=6) == []  # flown again, not read
+
+
+# -- N2: a definition whose equations hold zoo -------------------------------------------------
+
+OWN_SYSTEM = ROOT / "docs" / "examples" / "own_system.py"
+
+
+def _divzero(tmp_path: Path) -> Path:
+    """docs/examples/own_system.py with ``duration = (...)/(g - g)`` (sympy: ``zoo*(...)``)."""
+    text = OWN_SYSTEM.read_text()
+    for old, new in (("(s.w + sp.sqrt(s.w**2 + 2 * s.g * s.z)) / s.g",
+                      "(s.w + sp.sqrt(s.w**2 + 2 * s.g * s.z)) / (s.g - s.g)"),
+                     ('"ball-apex"', '"divzero-apex"'), ("BouncingBall-Apex-v0", "Divzero-Apex-v0"),
+                     ('name="bouncing-ball"', 'name="divzero"')):
+        assert old in text
+        text = text.replace(old, new)
+    (tmp_path / "divzero.py").write_text(text)
+    return tmp_path / "divzero.py"
+
+
+def test_a_definition_holding_zoo_is_refused_naming_its_place(tmp_path):
+    _divzero(tmp_path)
+    cache = {"PARKOUR_GYM_CACHE": str(tmp_path / "cache")}
+    error = one_line(python("-m", "planners.cli", "--import", "./divzero.py", "--task", "divzero-apex",
+                            "--json", cwd=tmp_path, env=cache), "parkour-plan")
+    assert error.endswith("system 'divzero': Equations.duration holds complex infinity (zoo: a division "
+                          "by zero?): zoo*(w + sqrt(2*g*z + w**2))")
+    proc = python("-c", "import gymnasium as gym\nfrom parkour_gym.plugins import import_systems\n"
+                  "import_systems(['./divzero.py'])\ngym.make('Divzero-Apex-v0')\n", cwd=tmp_path, env=cache)
+    assert proc.returncode == 1
+    assert proc.stderr.strip().splitlines()[-1].startswith(
+        "ValueError: system 'divzero': Equations.duration holds complex infinity (zoo")
+    assert not any((tmp_path / "cache").rglob("*.py"))  # nothing generated
+
+
+# -- DS2: a dataset whose env spec's entry point is foreign ------------------------------------
+
+
+def test_a_dataset_with_a_foreign_entry_point_is_one_line_before_any_work(tmp_path, capsys, monkeypatch):
+    from types import SimpleNamespace
+
+    from gymnasium.envs.registration import EnvSpec
+
+    from agents.data import imitation
+
+    dataset = SimpleNamespace(id="test/importerr-v0", env_spec=EnvSpec(
+        "ParkourBot-Climb-v1", entry_point="nonexistent_xyz_mod:Env", kwargs={"task": "climb"}))
+    monkeypatch.setattr(imitation, "load_dataset", lambda name: dataset)
+    error = in_process_error(capsys, imitation.main, ["--dataset", "test/importerr-v0", "--algo", "bc",
+                                                      "--task", "climb", "--out", tmp_path / "im"],
+                             "parkour-imitate")
+    import gymnasium as gym
+
+    assert error.endswith("dataset test/importerr-v0: its env spec's entry point 'nonexistent_xyz_mod:Env' "
+                          "is not the entry point of ParkourBot-Climb-v1 "
+                          f"({gym.spec('ParkourBot-Climb-v1').entry_point!r}); it is never imported "
+                          "(see parkour-imitate --help)")
+    assert "nonexistent_xyz_mod" not in sys.modules and not (tmp_path / "im").exists()
+
+
+# -- B7, B9, BE2: the reason given is the real one ---------------------------------------------
+
+
+def test_env_kwargs_past_the_impact_cap_name_the_cap(run_folder, tmp_path, capsys):
+    from agents.evaluation.evaluate import main
+
+    error = in_process_error(capsys, main, [run_folder, "--env-kwargs", "n_impacts=1000000000",
+                                            "--out", tmp_path / "b7"], "parkour-eval")
+    assert "--env-kwargs n_impacts = 1000000000 exceeds the cap of 100000 impacts" in error
+    assert "pass --env-kwargs" not in error and not (tmp_path / "b7").exists()
+
+
+@pytest.mark.parametrize("dataset_id, why", [
+    ("t/x-v0", "its namespace 't' must be at least 2 characters: letters, digits, -, _ and / "
+               "(not at either end)"),
+    ("test/a b-v0", "its name 'a b' must be letters, digits, - and _ (at least one)"),
+    ("test/x-v", "it must end in -vVERSION (a number)"),
+])
+def test_a_bad_dataset_id_says_which_part_is_wrong(tmp_path, capsys, monkeypatch, dataset_id, why):
+    from agents.data import datasets
+
+    monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path / "datasets"))
+    error = in_process_error(capsys, datasets.main, ["--env", "ParkourBot-Climb-v1", "--policy", "random",
+                                                     "--episodes", 1, "--dataset-id", dataset_id],
+                             "parkour-dataset")
+    assert error.endswith(f"bad dataset id {dataset_id!r}: {why}; the form is NAMESPACE/NAME-vVERSION, "
+                          "e.g. parkourbot/climb/mpc-v0")
+    assert datasets.check_dataset_id("tt/x-v0") == "tt/x-v0"  # what Minari accepts still passes
+
+
+def test_an_empty_folder_after_a_label_is_refused_not_read_as_the_working_directory(tmp_path, capsys,
+                                                                                      monkeypatch):
+    from agents.evaluation.evaluate import main
+
+    (tmp_path / "config.yaml").write_text("task: bounce\nalgo: ppo\n")  # would be read as "."
+    (tmp_path / "model.zip").write_bytes(b"")
+    monkeypatch.chdir(tmp_path)
+    error = in_process_error(capsys, main, ["lbl=", "--out", "b2"], "parkour-eval")
+    assert error.endswith("'lbl=' names no run folder after lbl= (give LABEL=FOLDER, a run folder or one "
+                          "of planner, mpc, robust-mpc)")
+    assert not (tmp_path / "b2").exists()
+
+
+# -- A4b: the documented own-system factory takes --controls -----------------------------------
+
+
+def test_the_documented_own_system_takes_controls(tmp_path):
+    proc = python("-m", "planners.cli", "--import", OWN_SYSTEM, "--task", "ball-apex", "--controls",
+                  "1,1,1,1", "--evaluate", "--json", cwd=tmp_path, timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    out = json.loads(proc.stdout)
+    assert out["controls"] == [1.0, 1.0, 1.0, 1.0] and out["method"] == "evaluate"
