@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import dataclasses
 import json
 import math
 import sys
@@ -183,12 +184,15 @@ def _task_from_args(args, parser):
     if args.n_impacts is not None and args.n_impacts != n:
         parser.error(f"--n-impacts {args.n_impacts} but {flag} gives {n} impacts")
     kwargs["n_impacts"] = n
-    guess = make_task(args.task, **kwargs).initial_guess.copy()
+    task = make_task(args.task, **kwargs)
+    guess = task.initial_guess.copy()
     if args.controls is not None:
         guess = np.asarray(given, dtype=float).reshape(n, m)
     else:
         guess[:, 0] = given
-    return make_task(args.task, initial_guess=guess, **kwargs)
+    # in place of the task's own guess: no task factory needs an initial_guess keyword (a
+    # system's own, as docs/examples/own_system.py's, has none)
+    return dataclasses.replace(task, initial_guess=guess)
 
 
 def _print_human(out: dict) -> None:
