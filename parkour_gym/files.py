@@ -409,3 +409,17 @@ def mark(folder: str | Path, kind: str) -> None:
     """Write ``folder``'s marker (:data:`MARKER_FILE`) of ``kind``."""
     atomic_write(Path(folder) / MARKER_FILE,
                  json.dumps({"kind": kind, "version": MARKER_VERSION}) + "\n")
+
+
+#: The ``errno`` of a write refused for want of space: a full disk, an exhausted quota.
+DISK_FULL_ERRNOS = (errno.ENOSPC, errno.EDQUOT)
+
+
+def is_disk_full(exc: BaseException) -> bool:
+    """Whether ``exc`` is a write refused for want of space (:data:`DISK_FULL_ERRNOS`)."""
+    return isinstance(exc, OSError) and exc.errno in DISK_FULL_ERRNOS
+
+
+class DiskFullError(Exception):
+    """The disk filled while a command saved its results; the message (one line) says what was
+    kept whole and what was not saved."""

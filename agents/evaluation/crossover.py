@@ -215,6 +215,7 @@ def run(out: Path, tasks: list[str], seeds: list[int], levels: list[float], time
     write the results (:func:`write`). An ``out`` trained with the same tasks, seeds and
     timesteps is reused: a task whose every seed has a complete run folder is not trained again
     (the levels, episodes and start noise may differ: the evaluation is flown anew)."""
+    from agents.common.run_folder import run_status
     from agents.evaluation.episodes import load_policies
     from agents.training.jax_ppo import train_seeds
     from agents.training.train import TrainConfig
@@ -235,7 +236,7 @@ def run(out: Path, tasks: list[str], seeds: list[int], levels: list[float], time
     # training that followed the planner policies' evaluation in the same process.
     for task in tasks:
         folder = out / task / "ppo-jax"
-        complete = all((folder / f"seed-{s}" / "summary.json").is_file() for s in seeds)
+        complete = all(run_status(folder / f"seed-{s}") == "complete" for s in seeds)
         if not complete:
             train_seeds(TrainConfig(task=task, algo="ppo", timesteps=timesteps, out=str(folder),
                                     force=folder.exists(), eval_freq=0), seeds, log=None)

@@ -35,9 +35,10 @@ runs. Why not rejax (the pure-JAX RL library): its environments are gymnax's, an
 
 from __future__ import annotations
 
-import json
+import contextlib
 import math
 import re
+import signal
 import sys
 import time
 from dataclasses import dataclass
@@ -54,13 +55,19 @@ ACTIVATIONS = {"Tanh": "tanh", "ReLU": "relu", "ELU": "elu", "LeakyReLU": "leaky
 LEARNING_CURVE_FILE = "learning_curve.npz"
 
 
+#: The most seeds one ``--seeds`` takes, all its ranges and lists together.
+MAX_SEEDS = 4096
+
+
 def parse_seeds(values: list[str]) -> list[int]:
     """``["0-31"]`` or ``["0", "1", "2"]`` (or ``"0,1,2"``) as a sorted list of distinct seeds.
 
     Raises:
-        ValueError: one line naming the entry that is not a seed or a range.
+        ValueError: one line naming the entry that is not a seed or a range, or the number of
+            distinct seeds over all entries when it is above :data:`MAX_SEEDS` (counted from the
+            ranges, before any list is made).
     """
-    seeds: list[int] = []
+    ranges: list[tuple[int, int]] = []
     for value in values:
         for part in str(value).split(","):
             part = part.strip()
@@ -70,12 +77,17 @@ def parse_seeds(values: list[str]) -> list[int]:
             lo, hi = int(match[1]), int(match[2] if match[2] is not None else match[1])
             if hi < lo:
                 raise ValueError(f"--seeds: the range {part!r} is empty (write low-high)")
-            if hi - lo >= 4096:
-                raise ValueError(f"--seeds: {part!r} has {hi - lo + 1} seeds; at most 4096 at once")
-            seeds += range(lo, hi + 1)
-    if not seeds:
+            ranges.append((lo, hi))
+    if not ranges:
         raise ValueError("--seeds: give at least one seed")
-    return sorted(set(seeds))
+    total, end = 0, -1
+    for lo, hi in sorted(ranges):  # distinct seeds: the ranges' union
+        total += max(0, hi - max(lo, end + 1) + 1)
+        end = max(end, hi)
+    if total > MAX_SEEDS:
+        raise ValueError(f"--seeds: {total} seeds in all; at most {MAX_SEEDS} at once (train the "
+                         "rest in another run)")
+    return sorted({seed for lo, hi in ranges for seed in range(lo, hi + 1)})
 
 
 @dataclass(frozen=True)
@@ -344,105 +356,373 @@ def make_trainer(env, env_params, settings: Settings):
     return init, run
 
 
-def train_seeds(config, seeds: list[int], log=None) -> list[Path]:
+#: A seed folder's training state: every array of the seed's carry (its weights, Adam's state,
+#: its envs' states and observations, its random key) and its ``env_steps``; ``--resume`` goes on
+#: from it.
+STATE_FILE = "jax_state.npz"
+
+
+class _Log:
+    """Progress lines on ``stream`` and in ``<out>/train.log``: the lines said before the folder
+    is made go into the log when it is opened. A log that cannot be written (a full disk) is said
+    once on ``stream``; the lines then go on there only."""
+
+    def __init__(self, stream):
+        self.stream, self.file, self.early = stream, None, []
+
+    def open(self, path: Path) -> None:
+        self.file, early, self.early = path.open("a"), self.early, None
+        for text in early:
+            self._write(text)
+
+    def __call__(self, text: str) -> None:
+        print(text, file=self.stream, flush=True)
+        if self.early is not None:
+            self.early.append(text)
+        self._write(text)
+
+    def _write(self, text: str) -> None:
+        if self.file is None:
+            return
+        try:
+            print(text, file=self.file, flush=True)
+        except OSError as exc:
+            print(f"parkour-train: cannot write {self.file.name} ({exc.strerror or exc}); the "
+                  "progress lines go on here only", file=self.stream, flush=True)
+            self.close()
+
+    def close(self) -> None:
+        file, self.file = self.file, None
+        if file is not None:
+            with contextlib.suppress(OSError):
+                file.close()
+
+
+def is_seeds_folder(path) -> bool:
+    """Whether ``path`` is the ``--out`` of a ``--seeds`` training (its marker's kind, ``seeds``):
+    what ``parkour-train --resume`` continues with :func:`train_seeds`."""
+    from parkour_gym.files import read_marker
+
+    marker = read_marker(path) if Path(path).is_dir() else None
+    return marker is not None and marker.get("kind") == "seeds"
+
+
+def train_seeds(config, seeds: list[int] | None, log=None) -> list[Path]:
     """Train PPO with the JAX backend for every seed of ``seeds`` at once; one run folder per
     seed, ``<out>/seed-<s>``. ``config`` is an :class:`agents.training.train.TrainConfig` (its ``seed``
     ignored); progress goes to ``log`` (a text stream; stderr by default) and to
-    ``<out>/train.log``.
+    ``<out>/train.log``: the settings resolved, the compilation, the env steps after each chunk
+    of updates, each seed saved. With ``config.resume`` (a folder this function wrote; ``seeds``
+    unused) every seed goes on from its saved state to ``config.timesteps`` (default: its own).
+
+    ``<out>`` is locked while it is written (:func:`parkour_gym.files.folder_lock`), and each
+    seed folder while it is saved; a seed folder is reported saved only once it is checked whole.
+
+    The updates run in chunks (a twentieth of them each, one compiled ``scan``): SIGINT or
+    SIGTERM (:func:`agents.common.stopping.stop_on_signals`) stops the training at the end of
+    the chunk under way; every seed is then saved with status ``interrupted`` and its training
+    state (:data:`STATE_FILE`), and ``parkour-train --resume <out>`` continues them. A signal
+    while the seeds are saved lets the save finish.
 
     Raises:
-        ValueError: one line, for a setting the JAX agent does not take, before any work.
+        ValueError: one line, for a setting the JAX agent does not take, before any work, or a
+            seed folder that was not saved whole.
+        parkour_gym.files.FolderLockedError: another process writes ``<out>`` (naming its pid).
+        agents.training.train.TrainingInterrupted: after a signal, the seeds saved.
+        agents.common.stopping.Stopped: after a signal before anything was trained.
+        parkour_gym.files.DiskFullError: the disk filled while the seeds were saved: the message
+            says which seed folders are whole and which were removed or left unsaved.
     """
-    from agents.common import run_folder
-    from agents.training.train import default_run_name, resolve
-    from parkour_gym.files import check_output, new_folder
+    from agents.common.stopping import Stopped, stop_on_signals
+    from agents.training.train import TrainingInterrupted
 
     if config.algo != "ppo":
         raise ValueError(f"--backend jax trains ppo; got --algo {config.algo}")
-    for name, value, default in (("--resume", config.resume, None),
-                                 ("--warm-start", config.warm_start, None),
+    for name, value, default in (("--warm-start", config.warm_start, None),
                                  ("--vec-env", config.vec_env, "dummy"),
                                  ("--tensorboard", config.tensorboard, False)):
         if value != default:
             raise ValueError(f"--backend jax does not take {name}")
-    resolved = [resolve(_with_seed(config, seed)) for seed in seeds]
-    out = (Path(config.out) if config.out is not None
-           else Path("runs") / default_run_name(config.task, "ppo-jax", seeds[0]))
-    check_output(out, config.force)
-    folders = [out / f"seed-{seed}" for seed in seeds]
-    first = resolved[0]
+    say = _Log(log or sys.stderr)
+    run: dict = {"saved": None, "finished": False}
     try:
-        import jax
-    except ImportError as exc:
-        raise ValueError('--backend jax needs jax: pip install "parkour-gym[jax]"') from exc
-    from parkour_gym.threads import use_jax_cpu_devices
+        with stop_on_signals(at_once=False):
+            return _train_seeds(config, seeds, say, run)
+    except Stopped as stop:
+        if stop.__cause__ is not None:  # an error after the signal: the error is the news
+            raise stop.__cause__ from None
+        if run["finished"]:  # the signal came while the finished seeds were saved
+            return run["folders"]
+        if run["saved"] is None:
+            raise
+        raise TrainingInterrupted(
+            run["out"], str(stop), run["saved"],
+            saved=f"the training state of its {len(run['folders'])} seeds (status interrupted)",
+        ) from None
+    finally:
+        say.close()
 
-    # One device per core, the seeds split among them (parkour_gym.threads says why).
-    n_devices = min(use_jax_cpu_devices(), len(seeds))
-    jax.config.update("jax_enable_x64", True)
-    import parkour_gym.jax as pj
 
-    model, eval_env = _sb3_model(first)
-    settings = settings_of(model, first["timesteps"], first["n_envs"], first["reward_scale"])
-    env, env_params = pj.make(first["env_id"], **first["env_kwargs"])
-    new_folder(out, config.force, kind="seeds")
-    log_file = (out / "train.log").open("a")
-    stream = log or sys.stderr
+def _train_seeds(config, seeds, say: _Log, run: dict) -> list[Path]:
+    """:func:`train_seeds`' work, inside its signal handling; ``run`` notes how far it got."""
+    from agents.common.stopping import check_stop, stop_signal
+    from agents.training.train import default_run_name, resolve
+    from parkour_gym.files import check_output, folder_lock, new_folder
 
-    def say(text: str) -> None:
-        for target in (stream, log_file):
-            print(text, file=target, flush=True)
+    with contextlib.ExitStack() as held:
+        if config.resume is not None:
+            out = Path(config.resume)
+            held.enter_context(folder_lock(out, "parkour-train", create=False))
+            say(f"parkour-train --backend jax: reading the seeds of {out}")
+            resolved, previous, states = _saved_seeds(out, config.timesteps)
+            seeds = [res["seed"] for res in resolved]
+        else:
+            say(f"parkour-train --backend jax: resolving the settings of {len(seeds)} seeds")
+            first = resolve(_with_seed(config, seeds[0]))
+            if len(seeds) > 1:  # the seeds differ in the seed only: resolve checks the largest
+                resolve(_with_seed(config, seeds[-1]))
+            resolved = [{**first, "seed": seed} for seed in seeds]
+            previous, states = [{} for _ in seeds], None
+            out = (Path(config.out) if config.out is not None
+                   else Path("runs") / default_run_name(config.task, "ppo-jax", seeds[0]))
+            check_output(out, config.force)
+        folders = [out / f"seed-{seed}" for seed in seeds]
+        first = resolved[0]
+        check_stop()
+        try:
+            import jax
+        except ImportError as exc:
+            raise ValueError('--backend jax needs jax: pip install "parkour-gym[jax]"') from exc
+        from parkour_gym.threads import use_jax_cpu_devices
 
-    say(f"parkour-train --backend jax: {len(seeds)} seeds of PPO on {first['env_id']}, "
-        f"{settings.num_updates} updates of {settings.n_steps} x {settings.n_envs} env steps, "
-        f"device {jax.devices()[0].platform} x {n_devices}")
-    init, run = make_trainer(env, env_params, settings)
-    start = time.perf_counter()
-    # The seeds as (device, seed on it): the last seed repeated to fill the last device.
-    per_device = -(-len(seeds) // n_devices)
-    padded = seeds + [seeds[-1]] * (n_devices * per_device - len(seeds))
-    keys = jax.vmap(jax.random.PRNGKey)(np.asarray(padded, dtype=np.uint32))
-    nets = [init_params(jax.random.split(key, 3)[0], settings, env.observation_space.shape[0],
-                        env.action_space.shape[0]) for key in keys]
+        # One device per core, the seeds split among them (parkour_gym.threads says why).
+        n_devices = min(use_jax_cpu_devices(), len(seeds))
+        jax.config.update("jax_enable_x64", True)
+        import parkour_gym.jax as pj
 
-    def by_device(a):
-        return a.reshape(n_devices, per_device, *a.shape[1:])
+        say(f"  building the SB3 model of the file's entry and the JAX twin of {first['env_id']}")
+        model, eval_env = _sb3_model(first)
+        held.callback(eval_env.close)
+        held.callback(model.get_env().close)
+        settings = settings_of(model, first["timesteps"], first["n_envs"], first["reward_scale"])
+        env, env_params = pj.make(first["env_id"], **first["env_kwargs"])
+        rollout = settings.n_steps * settings.n_envs
+        done = int(previous[0].get("env_steps", 0))
+        begin = done // rollout
+        if done % rollout or any(len(curve) != begin for _, curve in states or []):
+            raise ValueError(f"--resume {out}: its seeds' {done} env steps are not whole updates of "
+                             f"{rollout} env steps, or their learning curves do not have {begin} "
+                             "points; they were not saved by this version: train again")
+        if config.resume is None:
+            held.enter_context(folder_lock(out, "parkour-train"))
+            new_folder(out, config.force, kind="seeds")
+        say.open(out / "train.log")
+        run.update(out=out, folders=folders)
+        say(f"parkour-train --backend jax: {len(seeds)} seeds of PPO on {first['env_id']}, "
+            f"{settings.num_updates} updates of {settings.n_steps} x {settings.n_envs} env steps, "
+            f"device {jax.devices()[0].platform} x {n_devices}")
+        if begin:
+            say(f"  resuming at update {begin}/{settings.num_updates} ({done} env steps per seed)")
+        init, run_fn = make_trainer(env, env_params, settings)
+        start = time.perf_counter()
+        # The seeds as (device, seed on it): the last seed repeated to fill the last device.
+        per_device = -(-len(seeds) // n_devices)
+        padded = seeds + [seeds[-1]] * (n_devices * per_device - len(seeds))
+        keys = jax.vmap(jax.random.PRNGKey)(np.asarray(padded, dtype=np.uint32))
+        nets = [init_params(jax.random.split(key, 3)[0], settings, env.observation_space.shape[0],
+                            env.action_space.shape[0]) for key in keys]
 
-    def by_seed(a):
-        return np.asarray(a).reshape(n_devices * per_device, *a.shape[2:])[:len(seeds)]
+        def by_device(a):
+            return a.reshape(n_devices, per_device, *a.shape[1:])
 
-    devices = jax.devices()[:n_devices]
-    carry = jax.pmap(jax.vmap(init), devices=devices)(
-        by_device(keys), jax.tree.map(lambda *a: by_device(np.stack(a)), *nets))
-    runner = jax.pmap(jax.vmap(run, in_axes=(0, None, None)), in_axes=(0, None, None),
-                      devices=devices)
-    lrs = np.asarray(settings.learning_rates, np.float32)
-    clips = np.asarray(settings.clip_ranges, np.float32)
-    chunk = max(1, settings.num_updates // 20)
-    curves = []
-    for begin in range(0, settings.num_updates, chunk):
-        end = min(begin + chunk, settings.num_updates)
-        carry, curve = runner(carry, lrs[begin:end], clips[begin:end])
-        curves.append(by_seed(curve))
-        steps = end * settings.n_steps * settings.n_envs
-        last = curves[-1][:, -1]
-        latest = np.nanmedian(last) if np.isfinite(last).any() else math.nan
-        say(f"  {steps}/{settings.num_updates * settings.n_steps * settings.n_envs} env steps per "
-            f"seed, {time.perf_counter() - start:.1f} s, median over seeds of the mean training "
-            f"episode return {latest:.4g}")
-    wall = time.perf_counter() - start
-    curves = np.concatenate(curves, axis=1)
-    params = jax.tree.map(by_seed, carry[0])
-    env_steps = settings.num_updates * settings.n_steps * settings.n_envs
-    for i, (folder, res) in enumerate(zip(folders, resolved, strict=True)):
-        one = jax.tree.map(lambda a, i=i: a[i], params)
-        _save_seed(folder, res, one, curves[i], env_steps, wall, len(seeds), model, eval_env)
-        say(f"  {folder}: final evaluation cost "
-            f"{json.loads((folder / run_folder.SUMMARY_FILE).read_text())['final_eval_cost']:.4g}")
-    model.get_env().close()
-    eval_env.close()
-    log_file.close()
-    return folders
+        def by_seed(a):
+            return np.asarray(a).reshape(n_devices * per_device, *a.shape[2:])[:len(seeds)]
+
+        devices = jax.devices()[:n_devices]
+        carry = jax.pmap(jax.vmap(init), devices=devices)(
+            by_device(keys), jax.tree.map(lambda *a: by_device(np.stack(a)), *nets))
+        if states is not None:
+            carry = _restored(carry, [leaves for leaves, _ in states], len(padded), by_device, out)
+        runner = jax.pmap(jax.vmap(run_fn, in_axes=(0, None, None)), in_axes=(0, None, None),
+                          devices=devices)
+        lrs = np.asarray(settings.learning_rates, np.float32)
+        clips = np.asarray(settings.clip_ranges, np.float32)
+        chunk = max(1, settings.num_updates // 20)
+        total = settings.num_updates * rollout
+        say(f"  compiling the updates for {len(seeds)} seeds (the first chunk's time includes it); "
+            f"then {-(-(settings.num_updates - begin) // chunk)} chunks of {chunk} updates, a stop "
+            "(SIGINT, SIGTERM) honoured between chunks")
+        curves = ([np.stack([curve for _, curve in states])] if states
+                  else [np.zeros((len(seeds), 0))])
+        update = begin
+        while update < settings.num_updates and stop_signal() is None:
+            end = min(update + chunk, settings.num_updates)
+            carry, curve = runner(carry, lrs[update:end], clips[update:end])
+            curves.append(by_seed(curve))
+            update = end
+            last = curves[-1][:, -1]
+            latest = np.nanmedian(last) if np.isfinite(last).any() else math.nan
+            say(f"  {update * rollout}/{total} env steps per seed, "
+                f"{time.perf_counter() - start:.1f} s, median over seeds of the mean training "
+                f"episode return {latest:.4g}")
+        status = "complete" if update == settings.num_updates else "interrupted"
+        wall = time.perf_counter() - start
+        curves = np.concatenate(curves, axis=1)
+        params = jax.tree.map(by_seed, carry[0])
+        leaves = [by_seed(leaf) for leaf in jax.tree.leaves(carry)]
+        env_steps = update * rollout
+        if status == "interrupted":
+            say(f"  {signal.Signals(stop_signal()).name}: stopping at {env_steps} env steps per "
+                "seed")
+        say(f"  saving {len(seeds)} seeds (status {status}"
+            + (", a final evaluation each)" if status == "complete" else ")"))
+        for i, (folder, res) in enumerate(zip(folders, resolved, strict=True)):
+            one = jax.tree.map(lambda a, i=i: a[i], params)
+            try:
+                with folder_lock(folder, "parkour-train"):
+                    cost = _save_seed(folder, res, one, [leaf[i] for leaf in leaves], curves[i],
+                                      env_steps, previous[i].get("wall_time", 0.0) + wall,
+                                      len(seeds), model, eval_env, status, previous[i])
+                    _check_saved(folder, status, env_steps)
+            except OSError as exc:
+                _disk_full(exc, folders, i, fresh=config.resume is None)
+            shown = "" if math.isnan(cost) else f", final evaluation cost {cost:.4g}"
+            say(f"  saved {folder}: status {status} at {env_steps} env steps{shown}")
+        run.update(saved=env_steps, finished=status == "complete")
+        return folders
+
+
+def _saved_seeds(out: Path, timesteps: int | None):
+    """``(resolved, summaries, states)`` of the seed folders of ``out`` that ``--resume``
+    continues: each seed's ``config.yaml`` (``timesteps`` replaced), ``summary.json`` and
+    ``(arrays of its state, its learning curve)``.
+
+    Raises:
+        RunFolderError: one line naming the seed folder that cannot be continued and why.
+    """
+    from agents.common import run_folder
+    from agents.training.train import _integer
+
+    folders = sorted((p for p in out.iterdir() if re.fullmatch(r"seed-\d+", p.name) and p.is_dir()),
+                     key=lambda p: int(p.name[5:]))
+    if not folders:
+        raise run_folder.RunFolderError(f"--resume {out}: it holds no seed folder (seed-<s>) to "
+                                        "continue: nothing was saved; train again with --force")
+    resolved, summaries, states = [], [], []
+    for folder in folders:
+        status = run_folder.run_status(folder)
+        if status in ("complete", "interrupted", "checkpoint"):
+            config = run_folder.read_config(folder)
+            if config.get("backend") != "jax":
+                raise run_folder.RunFolderError(
+                    f"--resume {out}: its seeds were trained one by one by stable-baselines3; "
+                    f"resume each seed folder (parkour-train --resume {folder})")
+        if status not in ("complete", "interrupted") or not (folder / STATE_FILE).is_file():
+            raise run_folder.RunFolderError(
+                f"--resume {out}: {folder} holds no saved JAX training state (status "
+                f"{status or 'none'}{'' if (folder / STATE_FILE).is_file() else ', no ' + STATE_FILE}); "
+                "move it away to continue the others")
+        summary = run_folder.read_summary(folder)
+        try:
+            with np.load(folder / STATE_FILE, allow_pickle=False) as data:
+                arrays = {key: data[key] for key in data.files}
+            with np.load(folder / LEARNING_CURVE_FILE, allow_pickle=False) as data:
+                curve = data["mean_training_return"]
+        except (OSError, ValueError, KeyError, EOFError) as exc:
+            raise run_folder.RunFolderError(f"--resume {out}: {folder}: its state or learning curve "
+                                            f"is not readable ({exc})") from None
+        n = len(arrays) - 1
+        if (arrays.get("env_steps", np.zeros(2)).shape != () or set(arrays) != {
+                "env_steps", *(f"leaf_{j}" for j in range(n))} or curve.ndim != 1
+                or int(arrays["env_steps"]) != summary.get("env_steps")):
+            raise run_folder.RunFolderError(
+                f"--resume {out}: {folder}/{STATE_FILE} does not match its summary.json (a save cut "
+                "short); move the seed folder away to continue the others")
+        resolved.append(config)
+        summaries.append(summary)
+        states.append(([arrays[f"leaf_{j}"] for j in range(n)], curve))
+    same = [{k: v for k, v in res.items() if k not in ("seed", "model")} for res in resolved]
+    steps = {summary["env_steps"] for summary in summaries}
+    if any(s != same[0] for s in same) or len(steps) != 1:
+        raise run_folder.RunFolderError(f"--resume {out}: its seed folders differ in their settings "
+                                        "or env steps; they were not trained together")
+    done = steps.pop()
+    total = (resolved[0]["timesteps"] if timesteps is None
+             else _integer("timesteps", timesteps, 1))
+    if total <= done:
+        statuses = ", ".join(sorted({s["status"] for s in summaries}))
+        raise ValueError(f"--resume {out}: its seeds have {done} env steps already ({statuses}); "
+                         "ask for more with --timesteps")
+    resolved = [{**{k: v for k, v in res.items() if k != "model"}, "timesteps": total}
+                for res in resolved]
+    return resolved, summaries, states
+
+
+def _restored(carry, states: list[list[np.ndarray]], n_padded: int, by_device, out: Path):
+    """``carry`` (a fresh one, for its structure) with the saved seeds' arrays in place (the last
+    seed repeated to fill the last device).
+
+    Raises:
+        RunFolderError: a saved state that is not of this carry's shapes.
+    """
+    import jax
+
+    from agents.common import run_folder
+
+    fresh, tree = jax.tree.flatten(carry)
+    rows = [states[min(i, len(states) - 1)] for i in range(n_padded)]
+    for leaves in states:
+        if len(leaves) != len(fresh) or any(
+                a.shape != f.shape[2:] or a.dtype != f.dtype for a, f in zip(leaves, fresh, strict=False)):
+            raise run_folder.RunFolderError(f"--resume {out}: a seed's {STATE_FILE} does not fit the "
+                                            "networks and envs of its config.yaml")
+    return jax.tree.unflatten(tree, [by_device(np.stack([row[j] for row in rows]))
+                                     for j in range(len(fresh))])
+
+
+def _check_saved(folder: Path, status: str, env_steps: int) -> None:
+    """Raise :class:`RunFolderError` unless ``folder`` holds a whole seed folder of ``status`` at
+    ``env_steps`` (read back from the disk)."""
+    from agents.common import run_folder
+
+    needed = [run_folder.MODEL_FILE, run_folder.CONFIG_FILE, run_folder.SUMMARY_FILE,
+              LEARNING_CURVE_FILE, STATE_FILE] + (
+                  [run_folder.EVALUATIONS_FILE] if status == "complete" else [])
+    missing = [name for name in needed if not (folder / name).is_file()]
+    summary = {} if missing else run_folder.read_summary(folder)
+    if missing or run_folder.run_status(folder) != status or summary.get("env_steps") != env_steps:
+        what = (f"it lacks {', '.join(missing)}" if missing
+                else f"its summary.json is not the one written (status {summary.get('status')}, "
+                     f"{summary.get('env_steps')} env steps)")
+        raise run_folder.RunFolderError(f"{folder} was not saved whole: {what}; did another "
+                                        "process write it?")
+
+
+def _disk_full(exc: OSError, folders: list[Path], i: int, fresh: bool) -> None:
+    """Re-raise ``exc`` unless it is a full disk; else :class:`DiskFullError` saying which seed
+    folders are whole, and the half-written ``folders[i]`` removed (a new one) or named."""
+    import shutil
+
+    from parkour_gym.files import DiskFullError, is_disk_full
+
+    if not is_disk_full(exc):
+        raise exc
+    folder = folders[i]
+    if fresh:
+        shutil.rmtree(folder, ignore_errors=True)
+    kept = (f"kept {i} whole seed folder{'s' if i != 1 else ''} ({_names(folders[:i])})" if i
+            else "kept no seed folder")
+    cut = (f"removed the half-written {folder.name}" if fresh
+           else f"{folder.name} is half written (--resume refuses it)")
+    rest = folders[i + 1:]
+    lost = f"; {_names(rest)} not saved" if rest else ""
+    raise DiskFullError(f"no space left on device while saving {folder}: {kept}; {cut}{lost}; "
+                        "free space and train the rest again") from None
+
+
+def _names(folders: list[Path]) -> str:
+    names = [f.name for f in folders]
+    return ", ".join(names) if len(names) <= 4 else f"{names[0]} ... {names[-1]} ({len(names)})"
 
 
 def _with_seed(config, seed: int):
@@ -476,9 +756,12 @@ def _sb3_model(resolved: dict):
     return model, eval_env
 
 
-def _save_seed(folder: Path, resolved: dict, params: dict, curve: np.ndarray, env_steps: int,
-               wall: float, n_seeds: int, model, eval_env) -> None:
-    """One seed's run folder: its weights in the SB3 model, SB3's final evaluation, the curve."""
+def _save_seed(folder: Path, resolved: dict, params: dict, state: list[np.ndarray],
+               curve: np.ndarray, env_steps: int, wall: float, n_seeds: int, model, eval_env,
+               status: str, previous: dict) -> float:
+    """One seed's run folder (made, or written over in place after ``--resume``): its weights in
+    the SB3 model, its training state, the curve, and for a ``complete`` seed SB3's final
+    evaluation; returns the final evaluation cost (NaN for an interrupted seed without one)."""
     import stable_baselines3
     import torch
     from stable_baselines3.common.evaluation import evaluate_policy
@@ -487,19 +770,37 @@ def _save_seed(folder: Path, resolved: dict, params: dict, curve: np.ndarray, en
     from parkour_gym.files import atomic_path
 
     model.seed = resolved["seed"]  # the one SB3 model of the entry, each seed's weights in turn
-    state = {k: torch.as_tensor(np.array(v)) for k, v in to_sb3_state_dict(params).items()}
-    model.policy.load_state_dict(state, strict=True)
+    weights = {k: torch.as_tensor(np.array(v)) for k, v in to_sb3_state_dict(params).items()}
+    model.policy.load_state_dict(weights, strict=True)
     model.num_timesteps = env_steps
-    folder = run_folder.new_run_folder(folder)
-    eval_env.seed(resolved["seed"] + 10_000)
-    returns, lengths = evaluate_policy(model, eval_env, resolved["n_eval_episodes"],
-                                       deterministic=True, return_episode_rewards=True, warn=False)
-    evaluations = {"timesteps": np.array([env_steps]), "results": np.array([returns]),
-                   "ep_lengths": np.array([lengths])}
+    n_eval = resolved["n_eval_episodes"]
+    history = (run_folder.load_evaluations(folder) if previous else None) or {
+        "timesteps": np.zeros(0, int), "results": np.zeros((0, n_eval)),
+        "ep_lengths": np.zeros((0, n_eval), int)}
+    earlier = np.asarray(history["timesteps"]) < env_steps
+    history = {key: np.asarray(value)[earlier] for key, value in history.items()}
+    if not previous:
+        folder = run_folder.new_run_folder(folder)
+    if status == "complete":
+        eval_env.seed(resolved["seed"] + 10_000)
+        returns, lengths = evaluate_policy(model, eval_env, n_eval, deterministic=True,
+                                           return_episode_rewards=True, warn=False)
+        history = {"timesteps": np.append(history["timesteps"], env_steps),
+                   "results": np.vstack([history["results"], [returns]]),
+                   "ep_lengths": np.vstack([history["ep_lengths"], [lengths]])}
+    cost = float(-np.mean(history["results"][-1])) if len(history["timesteps"]) else math.nan
+    with atomic_path(folder / STATE_FILE) as tmp:
+        np.savez(tmp, env_steps=np.int64(env_steps),
+                 **{f"leaf_{j}": np.asarray(leaf) for j, leaf in enumerate(state)})
     with atomic_path(folder / LEARNING_CURVE_FILE) as tmp:
         np.savez(tmp, mean_training_return=curve)
+    resumed = ([*previous.get("resumed", []), {"from_env_steps": int(previous["env_steps"])}]
+               if previous else [])
     summary = {"task": resolved["task"], "algo": "ppo", "seed": int(resolved["seed"]),
-               "env_steps": env_steps, "wall_time": wall, "final_eval_cost": float(-np.mean(returns)),
+               "env_steps": env_steps, "wall_time": wall, "final_eval_cost": cost,
                "n_envs": resolved["n_envs"], "sb3_version": stable_baselines3.__version__,
-               "status": "complete", "backend": "jax", "seeds_trained_together": n_seeds}
-    models.save_run(folder, model, {**resolved, "backend": "jax"}, summary, evaluations=evaluations)
+               "status": status, "backend": "jax", "seeds_trained_together": n_seeds,
+               **({"resumed": resumed} if resumed else {})}
+    models.save_run(folder, model, {**resolved, "backend": "jax"}, summary,
+                    evaluations=history if len(history["timesteps"]) else None)
+    return cost

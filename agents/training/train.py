@@ -57,7 +57,7 @@ from agents.training.hyperparameters import (  # noqa: F401
     sb3_kwargs,
     zoo_settings,
 )
-from parkour_gym.files import atomic_path, check_output, folder_lock
+from parkour_gym.files import DiskFullError, atomic_path, check_output, folder_lock, is_disk_full
 from parkour_gym.threads import set_torch_threads
 
 VEC_ENVS = ("dummy", "subproc")
@@ -302,10 +302,10 @@ class TrainingInterrupted(Exception):
         env_steps: env steps done.
     """
 
-    def __init__(self, folder: Path, signal_name: str, env_steps: int):
-        super().__init__(f"{signal_name}: training stopped at {env_steps} env steps; saved the model, "
-                         f"its config and the evaluations so far in {folder}; continue with "
-                         f"parkour-train --resume {folder}")
+    def __init__(self, folder: Path, signal_name: str, env_steps: int,
+                 saved: str = "the model, its config and the evaluations so far"):
+        super().__init__(f"{signal_name}: training stopped at {env_steps} env steps; saved {saved} "
+                         f"in {folder}; continue with parkour-train --resume {folder}")
         self.folder, self.signal_name, self.env_steps = folder, signal_name, env_steps
 
 
@@ -426,6 +426,11 @@ def _resume_settings(config: TrainConfig) -> tuple[dict[str, Any], dict[str, Any
         raise run_folder.RunFolderError(f"--resume {folder}: the run diverged (non-finite parameters); "
                                   "there is nothing to continue: train it again")
     resolved, summary = run_folder.read_config(folder), run_folder.read_summary(folder)
+    if resolved.get("backend") == "jax":
+        raise run_folder.RunFolderError(
+            f"--resume {folder}: it was trained by the JAX backend (config.yaml: backend jax) "
+            f"together with the other seeds of {folder.parent}; continue them with parkour-train "
+            f"--resume {folder.parent}")
     missing = [k for k in ("timesteps", "n_envs", "env_id", "env_kwargs", "eval_env_kwargs",
                            "hyperparameters", "seed", "n_eval_episodes", "eval_freq") if k not in resolved]
     if missing or resolved["algo"] not in ALGOS:
@@ -509,6 +514,7 @@ def _train(config: TrainConfig, held: contextlib.ExitStack) -> Path:
     if config.resume is None:
         held.enter_context(folder_lock(out, "parkour-train"))
     folder = out if config.resume is not None else run_folder.new_run_folder(out, force=config.force)
+    held.enter_context(_disk_full_said(folder))
     done = int(previous.get("env_steps", 0))
     # A resumed run draws new episodes: its seeds move on by the env steps already done.
     seed = (resolved["seed"] + done) % (MAX_SEED + 1)
@@ -612,6 +618,27 @@ def _train(config: TrainConfig, held: contextlib.ExitStack) -> Path:
             train_env.close()
             eval_env.close()
     return folder
+
+
+@contextlib.contextmanager
+def _disk_full_said(folder: Path):
+    """A full disk in the block becomes :class:`parkour_gym.files.DiskFullError`, one line saying
+    what the run folder keeps (its last checkpoint, resumable, or nothing to resume)."""
+    try:
+        yield
+    except OSError as exc:
+        if not is_disk_full(exc):
+            raise
+        status = run_folder.run_status(folder)
+        if status in ("checkpoint", "interrupted"):
+            steps = run_folder.read_summary(folder).get("env_steps")
+            kept = (f"it keeps its last checkpoint (status {status}, {steps} env steps): free "
+                    f"space, then parkour-train --resume {folder}")
+        else:
+            kept = (f"nothing resumable was saved (status {status or 'none'}, no checkpoint yet): "
+                    "free space and train again with --force")
+        raise DiskFullError(f"no space left on device while writing {folder}: the run is not "
+                            f"saved whole; {kept}") from None
 
 
 def _learn(model, timesteps: int, callbacks: list, algo: str, fresh: bool) -> None:

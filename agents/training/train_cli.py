@@ -19,9 +19,12 @@ from typing import Any
 import yaml
 
 from agents.common import run_folder
+from agents.common.stopping import Stopped
 from agents.training.hyperparameters import ALGOS
+from agents.training.jax_ppo import is_seeds_folder
 from agents.training.train import VEC_ENVS, TrainConfig, TrainingInterrupted, default_run_name, train
 from parkour_gym.cli import ArgumentParser, fail, task_id, tasks_help
+from parkour_gym.files import DiskFullError
 
 
 def parse_key_values(items: list[str] | None, what: str) -> dict[str, Any]:
@@ -142,7 +145,8 @@ def main(argv: list[str] | None = None) -> None:
             checkpoint_every=args.checkpoint_every, resume=args.resume,
             allow_pickle=args.allow_pickle, env_version=args.env_version,
         )
-        if args.seeds is not None or args.backend == "jax":
+        if args.seeds is not None or args.backend == "jax" or (
+                config.resume is not None and is_seeds_folder(config.resume)):
             folders = _train_seeds(config, args)
             for folder in folders:
                 _report(folder)
@@ -153,10 +157,12 @@ def main(argv: list[str] | None = None) -> None:
             signal.signal(sig, signal.SIG_IGN)
         print(f"parkour-train: {exc}", file=sys.stderr)
         raise SystemExit(128 + signal.Signals[exc.signal_name].value) from None
-    except KeyboardInterrupt:
-        print("parkour-train: SIGINT before training started; nothing was trained", file=sys.stderr)
-        raise SystemExit(130) from None
-    except (ValueError, FileExistsError) as exc:
+    except (KeyboardInterrupt, Stopped) as exc:
+        signum = getattr(exc, "signum", signal.SIGINT)
+        print(f"parkour-train: {signal.Signals(signum).name} before training started; nothing was "
+              "trained", file=sys.stderr)
+        raise SystemExit(128 + signum) from None
+    except (ValueError, FileExistsError, DiskFullError) as exc:
         fail("parkour-train", str(exc))
     _report(folder)
 
@@ -167,20 +173,22 @@ def _train_seeds(config: TrainConfig, args) -> list:
     from pathlib import Path
 
     from agents.training.jax_ppo import parse_seeds, train_seeds
-    from parkour_gym.files import new_folder
+    from parkour_gym.files import check_output, folder_lock, new_folder
 
+    if config.resume is not None:  # a --seeds folder: its JAX seeds go on together
+        return train_seeds(config, None)
     if args.seeds is not None and args.seed != 0:
         raise ValueError("give --seed or --seeds, not both")
     seeds = parse_seeds(args.seeds if args.seeds is not None else [str(args.seed)])
     if args.backend == "jax":
         return train_seeds(config, seeds)
-    if config.resume is not None:
-        raise ValueError("--seeds does not take --resume (resume each seed's folder)")
     out = Path(config.out) if config.out is not None else Path("runs") / default_run_name(
         config.task, config.algo, seeds[0])
-    new_folder(out, config.force, kind="seeds")
-    return [train(dataclasses.replace(config, seed=seed, out=str(out / f"seed-{seed}")))
-            for seed in seeds]
+    check_output(out, config.force)
+    with folder_lock(out, "parkour-train"):
+        new_folder(out, config.force, kind="seeds")
+        return [train(dataclasses.replace(config, seed=seed, out=str(out / f"seed-{seed}")))
+                for seed in seeds]
 
 
 def _report(folder) -> None:
