@@ -62,18 +62,13 @@ def summary(folder: Path) -> dict:
     return json.loads((folder / "summary.json").read_text())
 
 
-def test_j2_the_seeds_cap_counts_every_range_before_any_work(tmp_path, capsys):
-    from agents.training.train_cli import main
-
+def test_j2_the_seeds_cap_counts_every_range_before_any_work(tmp_path):
     for backend in ("jax", "sb3"):
         out = tmp_path / f"jxs-{backend}"
-        with pytest.raises(SystemExit) as err:
-            main(["--task", "bounce", "--backend", backend, "--seeds", "0-4095", "4096-8191",
-                  "8192-12287", "--timesteps", "512", "--out", str(out)])
-        message = capsys.readouterr().err
-        assert err.value.code == 2 and message.count("\n") == 1, message
-        assert "12288 seeds in all" in message and "at most 4096" in message, message
-        assert not out.exists()
+        done = run(*TRAIN, "--task", "bounce", "--backend", backend, "--seeds", "0-4095",
+                   "4096-8191", "8192-12287", "--timesteps", "512", "--out", str(out), timeout=60)
+        error_line(done, "12288 seeds in all", "at most 4096")
+        assert done.stderr.count("\n") == 1 and not out.exists(), done.stderr
     from agents.training.jax_ppo import parse_seeds
 
     assert len(parse_seeds(["0-4095", "0-4095", "100"])) == 4096  # the same seeds twice: 4096
