@@ -221,6 +221,7 @@ def run(out: Path, tasks: list[str], seeds: list[int], levels: list[float], time
     every seed has a complete run folder is not trained again, and the evaluation is flown anew.
     An ``out`` of other settings is refused, naming each (``force`` replaces it). ``out`` is
     locked while the job runs (:func:`parkour_gym.files.folder_lock`)."""
+    from agents.common.run_folder import run_status
     from agents.evaluation.episodes import load_policies
     from agents.training.jax_ppo import train_seeds
     from agents.training.train import TrainConfig
@@ -241,7 +242,7 @@ def run(out: Path, tasks: list[str], seeds: list[int], levels: list[float], time
         # training that followed the planner policies' evaluation in the same process.
         for task in tasks:
             folder = out / task / "ppo-jax"
-            complete = all((folder / f"seed-{s}" / "summary.json").is_file() for s in seeds)
+            complete = all(run_status(folder / f"seed-{s}") == "complete" for s in seeds)
             if not complete:
                 train_seeds(TrainConfig(task=task, algo="ppo", timesteps=timesteps, out=str(folder),
                                         force=folder.exists(), eval_freq=0), seeds, log=None)
