@@ -507,3 +507,27 @@ def test_the_v2_maps_values_at_the_start_states_are_as_printed(env_id):
         for k, (p, c) in enumerate(zip(p_numbers, c_numbers, strict=True), 1):
             figures.number(f"{env_id}'s {column} (value {k})", p, float(c))
     figures.check()
+
+
+def test_every_test_safety_md_names_is_defined_where_it_says():
+    """docs/safety.md's promises name their tests as ``file.py::test`` (a bare ``::test`` is in
+    the file named last before it): each must be a test function of that file, so the map of
+    promises to tests cannot rot."""
+    import ast
+
+    named, problems = 0, []
+    for line in (DOCS / "safety.md").read_text().splitlines():
+        current = None
+        for file, test in re.findall(r"`(test_\w+\.py)?(?:::(test_\w+))?`", line):
+            current = file or current
+            if not test:
+                continue
+            named += 1
+            source = ROOT / "tests" / (current or "")
+            defined = source.is_file() and test in {
+                node.name for node in ast.walk(ast.parse(source.read_text()))
+                if isinstance(node, ast.FunctionDef)}
+            if not defined:
+                problems.append(f"{current}::{test}")
+    assert named >= 30, f"docs/safety.md names only {named} tests"
+    assert not problems, f"docs/safety.md names tests that do not exist: {problems}"
