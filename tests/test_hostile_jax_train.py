@@ -136,7 +136,7 @@ def test_j3_sigterm_saves_every_seed_and_says_how_to_resume(stopped):
 def test_j2_progress_lines_on_stderr_and_in_train_log(stopped):
     out, _, _, stderr = stopped
     log = (out / "train.log").read_text()
-    for phase in ("resolving the settings of 2 seeds", "building the SB3 model", "compiling the updates",
+    for phase in ("settings of 2 seeds resolved", "building the SB3 model", "compiling the updates",
                   "env steps per seed", "SIGTERM: stopping at", "saving 2 seeds (status interrupted)",
                   f"saved {out / 'seed-1'}"):
         assert phase in stderr and phase in log, phase

@@ -477,7 +477,8 @@ def _train_seeds(config, seeds, say: _Log, run: dict) -> list[Path]:
             resolved, previous, states = _saved_seeds(out, config.timesteps)
             seeds = [res["seed"] for res in resolved]
         else:
-            say(f"parkour-train --backend jax: resolving the settings of {len(seeds)} seeds")
+            # Bad input is one line before any other: the settings and the folder are checked
+            # before the first progress line.
             first = resolve(_with_seed(config, seeds[0]))
             if len(seeds) > 1:  # the seeds differ in the seed only: resolve checks the largest
                 resolve(_with_seed(config, seeds[-1]))
@@ -486,6 +487,8 @@ def _train_seeds(config, seeds, say: _Log, run: dict) -> list[Path]:
             out = (Path(config.out) if config.out is not None
                    else Path("runs") / default_run_name(config.task, "ppo-jax", seeds[0]))
             check_output(out, config.force)
+            say(f"parkour-train --backend jax: settings of {len(seeds)} seeds resolved; "
+                f"writing {out}")
         folders = [out / f"seed-{seed}" for seed in seeds]
         first = resolved[0]
         check_stop()
