@@ -5,7 +5,6 @@ it allocates (M1, M2)."""
 from __future__ import annotations
 
 import re
-import time
 
 import gymnasium as gym
 import numpy as np
@@ -89,27 +88,29 @@ def test_x5_bad_params_are_refused_by_reset_step_and_check_params():
 # -- M1, M2: SB3 training's memory is estimated before anything is allocated --------------------
 
 
-def _refused_train(tmp_path, capsys, *args) -> tuple[str, float]:
+def _refused_train(tmp_path, capsys, monkeypatch, *args) -> str:
     """``parkour-train --task bounce --timesteps 64 ARGS --out OUT`` in this process: exit 2 with
-    one ``parkour-train: error:`` line, no ``OUT`` left; returns the line and the seconds taken."""
-    import stable_baselines3  # noqa: F401  (imported before the clock starts)
+    one ``parkour-train: error:`` line, no ``OUT`` left and no SB3 model or vector env built (the
+    refusal comes before anything is allocated); returns the line."""
+    from stable_baselines3.common import buffers, policies, vec_env
 
-    from agents.common import envs
     from agents.training import train_cli
 
-    envs.make_env("bounce", {}).close()  # the kernels loaded before the clock starts
+    def built(*args, **kwargs):
+        raise AssertionError("a buffer, network or vector env was built before the memory check")
 
+    monkeypatch.setattr(buffers.RolloutBuffer, "reset", built)
+    monkeypatch.setattr(policies.ActorCriticPolicy, "_build", built)
+    monkeypatch.setattr(vec_env.DummyVecEnv, "__init__", built)
     out = tmp_path / "run"
     capsys.readouterr()
-    start = time.perf_counter()
     with pytest.raises(SystemExit) as exit_info:
         train_cli.main(["--task", "bounce", "--timesteps", "64", *args, "--out", str(out)])
-    seconds = time.perf_counter() - start
     err = capsys.readouterr().err
     assert exit_info.value.code == 2
     assert err.startswith("parkour-train: error: ") and err.count("\n") == 1, err
     assert not out.exists()
-    return err, seconds
+    return err
 
 
 def test_m1_a_rollout_buffer_larger_than_the_memory_is_refused_before_it_is_allocated(
@@ -119,23 +120,33 @@ def test_m1_a_rollout_buffer_larger_than_the_memory_is_refused_before_it_is_allo
     import planners
 
     monkeypatch.setattr(planners, "available_memory", lambda: 8 * 10**9)
-    err, seconds = _refused_train(tmp_path, capsys, "--n-envs", "1024", "--hyperparams",
-                                  "n_steps=1048576", "batch_size=64")
+    err = _refused_train(tmp_path, capsys, monkeypatch, "--n-envs", "1024", "--hyperparams",
+                         "n_steps=1048576", "batch_size=64")
     assert re.fullmatch(r"parkour-train: error: PPO needs about 64 GiB \(the rollout buffer "
                         r"64 GiB, the network [0-9.e+-]+ GiB, a minibatch's activations "
                         r"[0-9.e+-]+ GiB\), more than the 7\.45 GiB of memory available; use a "
                         r"smaller n_steps x n_envs, buffer_size, net_arch or batch_size\n", err), err
-    assert seconds < 1.0
 
 
-def test_m2_a_network_larger_than_the_memory_is_refused_before_it_is_built(tmp_path, capsys):
+def test_m1_the_jax_backend_counts_every_seed_before_the_first_progress_line(
+        tmp_path, capsys, monkeypatch):
+    # 64 seeds of 2**16 steps x 256 envs (1 GiB of rollout each) beside the SB3 model: 65 GiB
+    import planners
+
+    monkeypatch.setattr(planners, "available_memory", lambda: 8 * 10**9)
+    err = _refused_train(tmp_path, capsys, monkeypatch, "--backend", "jax", "--seeds", "0-63",
+                         "--n-envs", "256", "--hyperparams", "n_steps=65536", "batch_size=64")
+    assert "PPO (65 copies) needs about 65" in err and "7.45 GiB of memory available" in err, err
+
+
+def test_m2_a_network_larger_than_the_memory_is_refused_before_it_is_built(tmp_path, capsys,
+                                                                          monkeypatch):
     # two 1e6 x 1e6 layers per network, policy and value: 2e12 parameters x 16 bytes = 29.8e3 GiB
-    err, seconds = _refused_train(tmp_path, capsys, "--n-envs", "1", "--hyperparams",
-                                  "policy_kwargs=dict(net_arch=[1000000, 1000000])", "n_steps=64",
-                                  "batch_size=64")
+    err = _refused_train(tmp_path, capsys, monkeypatch, "--n-envs", "1", "--hyperparams",
+                         "policy_kwargs=dict(net_arch=[1000000, 1000000])", "n_steps=64",
+                         "batch_size=64")
     assert re.search(r"PPO needs about 2.98e\+04 GiB \(the rollout buffer [0-9.e+-]+ GiB, the "
                      r"network 2.98e\+04 GiB, ", err), err
-    assert seconds < 1.0
 
 
 def test_m_the_estimate_counts_what_sb3_allocates():

@@ -329,9 +329,10 @@ def _mlp(inputs: int, hidden: list[int], outputs: int) -> int:
 
 
 def check_memory(algo: str, kwargs: dict[str, Any], observation_space, action_space,
-                 n_envs: int) -> None:
-    """Refuse, before anything is allocated, a model whose :func:`memory_estimate` exceeds the
-    memory available (:func:`planners.available_memory`, as the planners check theirs;
+                 n_envs: int, copies: int = 1) -> None:
+    """Refuse, before anything is allocated, a model whose :func:`memory_estimate` (``copies``
+    times: the JAX backend's SB3 model and each seed's rollout and network beside it) exceeds
+    the memory available (:func:`planners.available_memory`, as the planners check theirs;
     estimates under :data:`planners.UNCHECKED_BYTES` are not checked).
 
     Raises:
@@ -339,7 +340,8 @@ def check_memory(algo: str, kwargs: dict[str, Any], observation_space, action_sp
     """
     from planners import UNCHECKED_BYTES, available_memory
 
-    parts = memory_estimate(algo, kwargs, observation_space, action_space, n_envs)
+    parts = {k: copies * v for k, v in
+             memory_estimate(algo, kwargs, observation_space, action_space, n_envs).items()}
     need = sum(parts.values())
     if need < UNCHECKED_BYTES:
         return
@@ -348,8 +350,9 @@ def check_memory(algo: str, kwargs: dict[str, Any], observation_space, action_sp
         what = {"buffer": "the rollout buffer" if ALGO_CLASSES[algo] == "PPO" else "the replay buffer",
                 "network": "the network", "activations": "a minibatch's activations"}
         shown = ", ".join(f"{what[k]} {v / 2**30:.3g} GiB" for k, v in parts.items())
+        times = f" ({copies} copies)" if copies > 1 else ""
         raise ValueError(
-            f"{ALGO_CLASSES[algo]} needs about {need / 2**30:.3g} GiB ({shown}), more than the "
+            f"{ALGO_CLASSES[algo]}{times} needs about {need / 2**30:.3g} GiB ({shown}), more than the "
             f"{have / 2**30:.3g} GiB of memory available; use a smaller n_steps x n_envs, "
             "buffer_size, net_arch or batch_size")
 

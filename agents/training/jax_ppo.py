@@ -487,6 +487,7 @@ def _train_seeds(config, seeds, say: _Log, run: dict) -> list[Path]:
             out = (Path(config.out) if config.out is not None
                    else Path("runs") / default_run_name(config.task, "ppo-jax", seeds[0]))
             check_output(out, config.force)
+            _check_memory(first, len(seeds))
             say(f"parkour-train --backend jax: settings of {len(seeds)} seeds resolved; "
                 f"writing {out}")
         folders = [out / f"seed-{seed}" for seed in seeds]
@@ -732,6 +733,23 @@ def _with_seed(config, seed: int):
     import dataclasses
 
     return dataclasses.replace(config, seed=seed)
+
+
+def _check_memory(resolved: dict, n_seeds: int) -> None:
+    """Refuse in one line, before anything is built, a run whose SB3 model (the file's entry)
+    and ``n_seeds`` seeds' rollouts and networks beside it would not fit in memory
+    (:func:`agents.common.models.check_memory`, as the SB3 backend checks its one model)."""
+    from agents.common import envs
+    from agents.common.models import check_memory
+    from agents.training.train import sb3_kwargs
+
+    env = envs.make_env(resolved["task"], resolved["env_kwargs"])
+    try:
+        kwargs = sb3_kwargs("ppo", resolved["hyperparameters"], env.action_space.shape)
+        check_memory("ppo", kwargs, env.observation_space, env.action_space, resolved["n_envs"],
+                     copies=1 + n_seeds)
+    finally:
+        env.close()
 
 
 def _sb3_model(resolved: dict):
