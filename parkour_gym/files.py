@@ -10,7 +10,7 @@ folder holding another live process's lock anywhere inside, nor an output that i
 in an input of the same command (:func:`check_output` says so before any work). The inputs are
 the ones a command names (``inputs=``), every path its command line names
 (:func:`note_argument_inputs`, which the project's argument parser calls) and the files of the
-systems it imported (:func:`parkour_gym.plugins.imported_files`): one place, so that no option
+systems it imported (:func:`note_system_file`): one place, so that no option
 is forgotten.
 
 Every file is written to a temporary sibling and moved into place with :func:`os.replace`
@@ -42,8 +42,6 @@ import sys
 from collections.abc import Iterator
 from pathlib import Path
 
-from parkour_gym.plugins import imported_files
-
 #: The marker file every output folder of the project carries: its kind and format version.
 MARKER_FILE = ".parkour-gym.json"
 #: The marker's format version.
@@ -67,6 +65,8 @@ _HELD: dict[Path, list[int]] = {}
 
 #: The existing paths the running command's line names (:func:`note_argument_inputs`).
 _ARGUMENT_INPUTS: list[Path] = []
+#: The source files of the system modules this process imported (:func:`note_system_file`).
+_SYSTEM_FILES: list[Path] = []
 
 
 def note_argument_inputs(paths) -> None:
@@ -76,10 +76,18 @@ def note_argument_inputs(paths) -> None:
     _ARGUMENT_INPUTS[:] = [Path(p) for p in paths]
 
 
+def note_system_file(path) -> None:
+    """Record the source file of a system module this process imported
+    (:func:`parkour_gym.plugins.import_system` calls it): what a command that imported it reads,
+    so :func:`check_output` refuses an output that is, holds or lies in it."""
+    if Path(path) not in _SYSTEM_FILES:
+        _SYSTEM_FILES.append(Path(path))
+
+
 def command_inputs(inputs=()) -> list[Path]:
     """``inputs``, the paths of the command line (:func:`note_argument_inputs`) and the files of
-    the imported systems (:func:`parkour_gym.plugins.imported_files`)."""
-    return [*map(Path, inputs), *_ARGUMENT_INPUTS, *map(Path, imported_files())]
+    the imported systems (:func:`note_system_file`)."""
+    return [*map(Path, inputs), *_ARGUMENT_INPUTS, *_SYSTEM_FILES]
 
 
 def _locked_message(folder: Path, holder: str) -> str:

@@ -35,6 +35,8 @@ from collections.abc import Iterable
 from pathlib import Path
 from types import ModuleType
 
+from parkour_gym.files import not_a_file, note_system_file
+
 #: The environment variable of the modules every process imports with ``parkour_gym``.
 IMPORT_VARIABLE = "PARKOUR_GYM_IMPORT"
 
@@ -68,8 +70,6 @@ def _key(name: str) -> str:
 
 def _import_file(path: Path, name: str) -> ModuleType:
     """Import the file ``path`` (given as ``name``) under the module name of its stem."""
-    from parkour_gym.files import not_a_file
-
     reason = not_a_file(path)
     if reason == "no such file":
         raise SystemImportError(f"--import {name}: no such file ({path})")
@@ -137,6 +137,8 @@ def import_system(name: str) -> ModuleType:
     except (Exception, SystemExit) as exc:  # the module's own code failed: name it, one line
         raise SystemImportError(f"--import {name}: {_failure(exc)}") from exc
     _IMPORTED[key] = module
+    if getattr(module, "__file__", None):
+        note_system_file(module.__file__)
     return module
 
 
@@ -144,13 +146,6 @@ def imported() -> tuple[str, ...]:
     """The import keys of this process's system modules, in import order (absolute paths for
     files)."""
     return tuple(_IMPORTED)
-
-
-def imported_files() -> tuple[str, ...]:
-    """The source files of this process's system modules (:func:`imported`): what a command
-    that imported them reads, so its ``--force`` must not delete them
-    (:func:`parkour_gym.files.check_output`)."""
-    return tuple(path for path in (getattr(m, "__file__", None) for m in _IMPORTED.values()) if path)
 
 
 def import_systems(names: Iterable[str]) -> list[ModuleType]:
