@@ -17,6 +17,7 @@ kernels, in layers that import only downward:
 * :mod:`~parkour_gym.codegen.roots`: the exact first crossing of a polynomial guard;
   :mod:`~parkour_gym.codegen.integrator`: the compiled DOP853 with event location of an
   integrated flight (both copied into the generated modules);
+* :mod:`~parkour_gym.codegen.sources`: one derivation to the sources of every backend's module;
 * :mod:`~parkour_gym.codegen.cache`: the cache folder, the key and the loading.
 
 Kernel signatures (``n`` states, ``M`` impact inputs of which ``m`` are controls, ``p`` the
@@ -57,42 +58,8 @@ from parkour_gym.codegen.cache import (
     load_generated,
     load_kernels,
 )
+from parkour_gym.codegen.sources import generate_source, generate_sources
 
 __all__ = ["COMPILE_FAILURES", "FORMAT_VERSION", "NO_NUMBA_VARIABLE", "cache_folder", "cache_key",
            "generate_source", "generate_sources", "load_compiled", "load_generated",
            "load_kernels"]
-
-
-def generate_sources(spec, controls: tuple[str, ...]) -> tuple[str, str]:
-    """The sources of the numpy kernel module and of the compiled (numba) one, from one
-    derivation (sympy needed); a definition error is one ``ValueError`` line."""
-    import sympy as sp
-
-    from parkour_gym.codegen.autograd import autograd_source
-    from parkour_gym.codegen.derivation import built_equations, derive
-    from parkour_gym.codegen.jax_kernels import jax_source
-    from parkour_gym.codegen.numba_kernels import numba_source
-    from parkour_gym.codegen.numpy_kernels import numpy_source
-    from parkour_gym.codegen.printers import Writer
-
-    built = built_equations(spec)  # once a process, shared with the cache key
-    if built[1].flow is not None:
-        from parkour_gym.codegen.integrated import integrated_sources
-
-        return integrated_sources(spec, tuple(controls), built)
-    d = derive(spec, tuple(controls), built)
-    if d.guard_only and d.guard_coefficients is None:
-        raise ValueError(
-            f"system {spec.name!r}: the guard along the flight is not a polynomial in t, so its "
-            "first crossing cannot be bracketed exactly; write the guard as a polynomial in the "
-            "state (q1**2 + q2**2 - R**2, not sqrt(q1**2 + q2**2) - R), give the duration in "
-            "closed form, or the flight as flow=[f(x)...] (integrated, with event location)")
-    gen = Writer(sp, d.constants)
-    numpy_module = (numpy_source(d, gen) + "\n\n" + autograd_source(d, gen) + "\n\n"
-                    + jax_source(d, gen))
-    return numpy_module, numba_source(d, gen)
-
-
-def generate_source(spec, controls: tuple[str, ...]) -> str:
-    """The Python source of the numpy kernel module of ``spec`` with ``controls`` (sympy needed)."""
-    return generate_sources(spec, controls)[0]

@@ -497,7 +497,7 @@ def _sources(spec, controls: tuple[str, ...]) -> tuple[bytes, bytes]:
     """The stamped sources of the numpy and the compiled module, generated once a process."""
     name = _module_name(spec, controls)
     if name not in _SOURCES:
-        from parkour_gym.codegen import generate_sources
+        from parkour_gym.codegen.sources import generate_sources
 
         _SOURCES[name] = tuple(stamped(source) for source in generate_sources(spec, controls))
     return _SOURCES[name]
