@@ -478,6 +478,63 @@ class SymbolicSystem(HybridImpactSystem):
     def impact_map_second_derivatives(self, k, x_minus, xi):
         return self._fast.impact_hessian(_c(x_minus), self.impact_inputs_batch(k, xi), self._P)
 
+    @property
+    def parameter_names(self) -> tuple[str, ...]:
+        """The real-valued parameters the equations use (the kernels' ``p_1..``), in the
+        specification's order: those :meth:`parameter_jacobian` differentiates by."""
+        return tuple(p.name for p in self.spec.parameters if p.symbolic)
+
+    def parameter_jacobian(self, x, inputs, names) -> tuple[np.ndarray, np.ndarray]:
+        """See :meth:`HybridImpactSystem.parameter_jacobian`: from the generated kernel
+        ``parameter_jacobian`` over every parameter (the same derivation as the control
+        derivatives: closed form, the implicit function theorem for a guard-only flight), or for
+        an integrated flight the variational equation of the parameter sensitivities ``S' = Df
+        S + Df/Dp``, ``S(0) = 0``, integrated to the impact with scipy's DOP853 at the flight's
+        tolerances; then the named columns."""
+        known = self.parameter_names
+        names = (names,) if isinstance(names, str) else tuple(names)
+        bad = [name for name in names if name not in known]
+        if bad:
+            raise ValueError(f"{self.spec.name}: {bad[0]!r} is not a real-valued parameter of the "
+                             f"equations; known: {', '.join(known)}")
+        columns = [known.index(name) for name in names]
+        x, u = [float(v) for v in x], [float(v) for v in inputs]
+        T, x_minus, _ = self.step(1, x, u)
+        if self._integrated:
+            d_T, d_x_plus = self._integrated_parameter_jacobian(x, u, T, x_minus)
+        else:
+            d_T, d_x_plus = self._fast.parameter_jacobian(_c([x]), _c([u]), _c([T]), self._P)
+            d_T, d_x_plus = d_T[0], d_x_plus[0]
+        return d_T[columns], d_x_plus[:, columns]
+
+    def _integrated_parameter_jacobian(self, x, u, T, x_minus):
+        """``(dT/dp (P,), dx^+/dp (n, P))`` of an integrated flight of duration ``T`` ending at
+        ``x_minus``: ``S = dx(T)/dp`` at fixed ``T`` from ``S' = Df S + Df/Dp``; by the implicit
+        function theorem on the guard ``dT/dp = -(D_x phi S + D_p phi) / (D_x phi f(x^-))``;
+        ``dx^-/dp = S + f(x^-) dT/dp``; ``dx^+/dp = D_p Delta + D_x Delta dx^-/dp``."""
+        from scipy.integrate import solve_ivp
+
+        K, P = self._kernels, self._P
+        n, p = self.state_dim, len(P)
+
+        def variational(t, y):
+            A = np.reshape(K.flow_jacobian(*y[:n], *P), (n, n))
+            f_p = np.reshape(K.flow_parameter_jacobian(*y[:n], *P), (n, p))
+            return np.concatenate([K.flow(*y[:n], *P), (A @ y[n:].reshape(n, p) + f_p).ravel()])
+
+        sol = solve_ivp(variational, (0.0, float(T)), np.concatenate([x, np.zeros(n * p)]),
+                        method="DOP853", rtol=INTEGRATION_RTOL, atol=INTEGRATION_ATOL)
+        S = sol.y[n:, -1].reshape(n, p)
+        f_end = np.array(K.flow(*x_minus, *P))
+        g_x = np.array(K.guard_gradient(*x_minus, *u, *P)[0])
+        g_p = np.array(K.guard_parameter_gradient(*x_minus, *u, *P))
+        d_T = -(g_x @ S + g_p) / (g_x @ f_end)
+        d_x_minus = S + np.outer(f_end, d_T)
+        X, U = _c([x_minus]), _c([u])
+        D_x = K.impact_jacobian(X, U, P)[0][0]
+        D_p = K.impact_parameter_jacobian(X, U, P)[0]
+        return d_T, D_p + D_x @ d_x_minus
+
     def sample_flight(self, x_prev, tau_prev, tau, num=50):
         t = np.linspace(0.0, float(tau) - float(tau_prev), num)
         if self._integrated:

@@ -219,6 +219,34 @@ class HybridImpactSystem(ABC):
         error). The same scalar kernels as :meth:`step`, so the same numbers."""
         return None
 
+    def parameter_jacobian(self, x, inputs, names) -> tuple[np.ndarray, np.ndarray]:
+        """The derivatives of one impact with respect to the system's parameters (optional).
+
+        The impact is :meth:`step`'s: the flight from the post-impact state ``x`` (``n``
+        floats, the previous impact's ``x_{k-1}^+``) and the impact with the full inputs
+        ``inputs`` (``M`` floats in :attr:`input_names` order). Each named parameter is moved
+        with every other parameter, the state and the inputs held fixed (a parameter whose
+        default is a function of others, such as the ParkourBot's ``d``, does not follow them).
+
+        Args:
+            x: the take-off state, shape ``(n,)``.
+            inputs: the impact's full inputs ``u_k``, shape ``(M,)``.
+            names: the parameters, ``p`` names of real-valued parameters that the equations use.
+
+        Returns:
+            ``(d_duration, d_x_plus)``: ``d duration / d p_j``, shape ``(p,)`` (time per unit of
+            ``p_j``: the duration is :meth:`step`'s, ``tau_k - tau_{k-1}``, so it is also ``d
+            tau_k / d p_j`` at a fixed ``tau_{k-1}``), and ``d x_k^+[i] / d p_j``, shape ``(n,
+            p)``, columns in the order of ``names``.
+
+        Raises:
+            ValueError: one line, for a name that is not a real-valued parameter of the
+                equations (naming the known ones).
+            ImpactError: the impact cannot happen (as :meth:`step`).
+            NotImplementedError: the default (the system does not provide it).
+        """
+        raise NotImplementedError(f"{type(self).__name__} does not provide parameter_jacobian")
+
     def sliced(self, start: int, stop: int) -> HybridImpactSystem:
         """The system for impacts ``start+1 .. stop`` of a plan (per-impact schedules sliced)."""
         return self

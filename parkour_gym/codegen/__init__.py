@@ -35,6 +35,12 @@ arrays, scalars are Python floats):
 * ``impact_jacobian(X_minus, U, P) -> (D1 Delta (B, n, n), D2 Delta (B, n, m))``;
 * ``flight_hessian(X, U, T, P) -> (B, n+1, n+1+m, n+1+m)`` over ``(x, tau, xi)``;
 * ``impact_hessian(X_minus, U, P) -> (B, n, n+m, n+m)`` over ``(x_minus, xi)``;
+* ``parameter_jacobian(X, U, T, P) -> (dT/dp (B, p), dx_plus/dp (B, n, p))``: one flight of
+  duration ``T`` from ``X`` and its impact, differentiated with respect to every parameter
+  (:meth:`~parkour_gym.codegen.derivation.Derivation.parameter_derivatives`); an integrated
+  flight has instead the scalar ``flow_parameter_jacobian(x..., p...)`` (``Df/Dp``, row-major
+  ``n * p``) and ``guard_parameter_gradient(x..., u..., p...)`` and the batched
+  ``impact_parameter_jacobian(X_minus, U, P) -> (B, n, p)`` for the variational equation;
 * ``flight_at(X, t, P) -> (B, n)``: the state ``t`` after take-off (plots);
 * guard-only systems also ``guard(X, U, t, P)`` and ``guard_rate(X, U, t, P)`` along the flight;
 * closed-form systems also ``step_torch(x..., u..., p...) -> (T, [x_plus...])`` on torch

@@ -135,6 +135,12 @@ class Derivation:
                    for i in range(n) for a in range(n + m) for b in range(n + m)}
         out.append(("impact_hessian", (x, u, params),
                     dict(with_T=False, outputs=[("H", (n, n + m, n + m), entries)], symmetric=True)))
+        d_tau_p, d_x_plus_p = self.parameter_derivatives()
+        n_params = len(params)
+        out.append(("parameter_jacobian", (x, u, params), dict(with_T=True, outputs=[
+            ("d_tau_d_params", (n_params,), {(j,): d_tau_p[j] for j in range(n_params)}),
+            ("d_x_plus_d_params", (n, n_params),
+             {(i, j): d_x_plus_p[i][j] for i in range(n) for j in range(n_params)})])))
         out.append(("flight_at", (x, [], params), dict(with_T=False, time_arg=True, outputs=[
             ("X", (n,), {(i,): flight[i] for i in range(n)})])))
         if self.guard_only:
@@ -143,6 +149,35 @@ class Derivation:
             out.append(("guard_rate", (x, u, params), dict(with_T=False, time_arg=True, outputs=[
                 ("g", (), {(): sp.diff(self.guard_t, self.t)})])))
         return out
+
+    def parameter_derivatives(self) -> tuple[list, list]:
+        """``(dT/dp, dx^+/dp)`` of one flight and impact over every symbolic parameter ``p``
+        (the others held fixed), as expressions of the take-off state ``x``, the inputs ``u``,
+        the parameters and the duration ``T``: ``P`` and ``n`` rows of ``P``.
+
+        ``dT/dp`` is the closed form's partial derivative, or for a guard-only flight the
+        implicit function theorem on ``G(x, u, p, T) = guard(flight(x, T), u) = 0``, ``dT/dp =
+        -(dG/dp) / (dG/dT)``, as for the controls; ``dx^-/dp = D_p flight(x, T) + f(x^-) dT/dp``
+        and ``dx^+/dp = D_p Delta(x^-, u) + D_x Delta(x^-, u) dx^-/dp``, with ``Delta``'s
+        partial derivatives evaluated at ``x^- = flight(x, T)``. Constants (``Equations.
+        constants``) are held fixed, as in every slot derivative."""
+        import sympy as sp
+
+        x, p, t, T, n = self.x, self.params, self.t, self.T, self.n
+        if self.guard_only:
+            G = self.guard_t.subs(t, T)
+            G_T = sp.diff(G, T)
+            d_T = [-sp.diff(G, q) / G_T for q in p]
+        else:
+            d_T = [sp.diff(self.duration, q) for q in p]
+        d_xm = [[sp.diff(self.flight[i], q).subs(t, T) + self.flow_end[i] * d_T[j]
+                 for j, q in enumerate(p)] for i in range(n)]
+        at_minus = dict(zip(x, self.x_minus, strict=True))
+        D_x = self.delta.jacobian(x).subs(at_minus, simultaneous=True)
+        D_p = self.delta.jacobian(p).subs(at_minus, simultaneous=True) if p else None
+        d_xp = [[D_p[i, j] + sum(D_x[i, k] * d_xm[k][j] for k in range(n))
+                 for j in range(len(p))] for i in range(n)]
+        return d_T, d_xp
 
     @property
     def max_flight_time(self):

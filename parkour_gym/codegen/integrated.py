@@ -99,6 +99,22 @@ def integrated_sources(spec, controls: tuple[str, ...], built=None) -> tuple[str
     gradient = [sp.diff(guard, v) for v in x + xi]
     scalar("guard_gradient", xs + us + ps, [("output", None, gradient)],
            lambda compiled: f"return _out[:{n}], _out[{n}:]")
+    # The parameter sensitivities (the variational equation S' = Df S + Df/Dp, S(0) = 0, and
+    # the implicit function theorem on the guard; SymbolicSystem.parameter_jacobian). An
+    # integrated flight has at least one parameter, max_flight_time.
+    P = len(params)
+    scalar("flow_parameter_jacobian", xs + ps, [("output", None, list(flow.jacobian(params)))],
+           lambda compiled: "return _out")
+    scalar("guard_parameter_gradient", xs + us + ps,
+           [("output", None, [sp.diff(guard, q) for q in params])],
+           lambda compiled: "return _out")
+    d_p = delta.jacobian(params)
+    parameter_outputs = [("d_params", (n, P), {(i, j): d_p[i, j]
+                                               for i in range(n) for j in range(P)})]
+    numpy_out.append(gen.batch_function("impact_parameter_jacobian", x, u, params, with_T=False,
+                                        outputs=parameter_outputs))
+    numba_out.append(gen.loop_function("impact_parameter_jacobian", x, u, params, with_T=False,
+                                       outputs=parameter_outputs))
     d_x, d_c = delta.jacobian(x), delta.jacobian(xi)
     jacobian_outputs = [
         ("d_state", (n, n), {(i, j): d_x[i, j] for i in range(n) for j in range(n)}),
