@@ -8,7 +8,8 @@ derivatives; nothing else about the system. The ParkourBot (:mod:`parkour_gym.sy
 is one implementation; another system is added by subclassing :class:`HybridImpactSystem`, without
 touching the planner (:mod:`planners.checks` checks its derivatives). Optional: batched slot
 derivatives (vectorized linearization), second slot derivatives (Newton's method and the exact
-Hessian, :mod:`planners.hessian`) and per-impact control bounds.
+Hessian, :mod:`planners.hessian`), per-impact control bounds and one impact's derivatives with
+respect to the system's parameters (:meth:`HybridImpactSystem.parameter_jacobian`).
 
 Beyond the planner, the environments, the rollout, the evaluation's re-simulation and the
 figures use only this interface too: the impact's full inputs ``u_k`` (the controls ``xi_k``

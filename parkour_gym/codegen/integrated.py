@@ -32,10 +32,13 @@ def integrated_sources(spec, controls: tuple[str, ...], built=None) -> tuple[str
     the inputs), ``landing`` (the landing conditions, in the pre-impact state, the inputs and
     ``T``), ``impact``, the flow ``f`` and its Jacobian (row-major ``n * n``) for the integrator
     and its variational equation, the guard and its gradient (in the state and the controls)
-    for the event and the implicit function theorem; and the batched ``impact_jacobian`` and
-    ``impact_hessian``. The compiled module adds the integrator and the whole flight
-    (:func:`compiled_flight`). ``built``: :func:`~parkour_gym.codegen.derivation.built_equations`'
-    pair (evaluated here if None).
+    for the event and the implicit function theorem; the parameter sensitivities' pieces
+    (``flow_parameter_jacobian``, ``guard_parameter_gradient`` and the batched
+    ``impact_parameter_jacobian``, for :meth:`~parkour_gym.symbolic.SymbolicSystem.
+    parameter_jacobian`); and the batched ``impact_jacobian`` and ``impact_hessian``. The
+    compiled module adds the integrator and the whole flight (:func:`compiled_flight`).
+    ``built``: :func:`~parkour_gym.codegen.derivation.built_equations`' pair (evaluated here if
+    None).
     """
     import sympy as sp
 
