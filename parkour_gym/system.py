@@ -8,7 +8,8 @@ derivatives; nothing else about the system. The ParkourBot (:mod:`parkour_gym.sy
 is one implementation; another system is added by subclassing :class:`HybridImpactSystem`, without
 touching the planner (:mod:`planners.checks` checks its derivatives). Optional: batched slot
 derivatives (vectorized linearization), second slot derivatives (Newton's method and the exact
-Hessian, :mod:`planners.hessian`) and per-impact control bounds.
+Hessian, :mod:`planners.hessian`), per-impact control bounds and one impact's derivatives with
+respect to the system's parameters (:meth:`HybridImpactSystem.parameter_jacobian`).
 
 Beyond the planner, the environments, the rollout, the evaluation's re-simulation and the
 figures use only this interface too: the impact's full inputs ``u_k`` (the controls ``xi_k``
@@ -218,6 +219,34 @@ class HybridImpactSystem(ABC):
         of impact ``k`` (:func:`parkour_gym.rollout.rollout` then steps it in Python for the
         error). The same scalar kernels as :meth:`step`, so the same numbers."""
         return None
+
+    def parameter_jacobian(self, x, inputs, names) -> tuple[np.ndarray, np.ndarray]:
+        """The derivatives of one impact with respect to the system's parameters (optional).
+
+        The impact is :meth:`step`'s: the flight from the post-impact state ``x`` (``n``
+        floats, the previous impact's ``x_{k-1}^+``) and the impact with the full inputs
+        ``inputs`` (``M`` floats in :attr:`input_names` order). Each named parameter is moved
+        with every other parameter, the state and the inputs held fixed (a parameter whose
+        default is a function of others, such as the ParkourBot's ``d``, does not follow them).
+
+        Args:
+            x: the take-off state, shape ``(n,)``.
+            inputs: the impact's full inputs ``u_k``, shape ``(M,)``.
+            names: the parameters, ``p`` names of real-valued parameters that the equations use.
+
+        Returns:
+            ``(d_duration, d_x_plus)``: ``d duration / d p_j``, shape ``(p,)`` (time per unit of
+            ``p_j``: the duration is :meth:`step`'s, ``tau_k - tau_{k-1}``, so it is also ``d
+            tau_k / d p_j`` at a fixed ``tau_{k-1}``), and ``d x_k^+[i] / d p_j``, shape ``(n,
+            p)``, columns in the order of ``names``.
+
+        Raises:
+            ValueError: one line, for a name that is not a real-valued parameter of the
+                equations (naming the known ones).
+            ImpactError: the impact cannot happen (as :meth:`step`).
+            NotImplementedError: the default (the system does not provide it).
+        """
+        raise NotImplementedError(f"{type(self).__name__} does not provide parameter_jacobian")
 
     def sliced(self, start: int, stop: int) -> HybridImpactSystem:
         """The system for impacts ``start+1 .. stop`` of a plan (per-impact schedules sliced)."""
