@@ -126,6 +126,11 @@ class SystemSpec:
             (``u`` the impact's full inputs), and ``draw(ax, system, None, None)`` its scene.
         convention: the environments' :class:`~parkour_gym.actions.EnvConvention` (actions,
             noise keyword, info keys); ``None``: the controls themselves, unbounded.
+        world_variant: optional, the same system with more physical parameters, each of which
+            at its default reduces it to this one (the drag ParkourBot, whose ``drag = 0`` is
+            the closed-form ParkourBot): a world (:mod:`parkour_gym.world`) that names one of
+            its extra parameters flies the variant against this spec's model. Same state and
+            inputs; every parameter of this spec is one of its own.
     """
 
     name: str
@@ -138,6 +143,7 @@ class SystemSpec:
     impact_bounds: Callable | None = None
     draw: Callable | None = None
     convention: Any = None
+    world_variant: SystemSpec | None = None
 
     def __post_init__(self):
         names = [*self.state, *self.input_names, *(p.name for p in self.parameters)]
@@ -146,6 +152,16 @@ class SystemSpec:
                  | {n for n in names if not n.isidentifier() or n.startswith("_")})
         if clash:
             raise ValueError(f"system {self.name!r}: names {sorted(clash)} repeat or are reserved")
+        variant = self.world_variant
+        if variant is not None:
+            theirs = {p.name: p for p in variant.parameters}
+            missing = [p.name for p in self.parameters if p.name not in theirs
+                       or theirs[p.name].symbolic != p.symbolic]
+            if (variant.state != self.state or variant.input_names != self.input_names
+                    or missing):
+                raise ValueError(f"system {self.name!r}: its world_variant {variant.name!r} must "
+                                 "have the same state, inputs and parameters (and more)"
+                                 + (f"; it lacks {missing}" if missing else ""))
 
     @property
     def input_names(self) -> tuple[str, ...]:

@@ -315,6 +315,48 @@ class SymbolicSystem(HybridImpactSystem):
             k: v[start:stop] if isinstance(v, tuple) else v for k, v in self.schedule.items()}})
         return out
 
+    # -- the world: other parameter values ---------------------------------------------
+
+    @property
+    def world_parameters(self) -> dict:
+        """The spec's real-valued parameters (:attr:`Parameter.symbolic`: a number or a
+        function of the others, not a pair such as an input's bounds), then its
+        :attr:`~parkour_gym.definition.SystemSpec.world_variant`'s extra ones."""
+        out = {p.name: p for p in self.spec.parameters if p.symbolic}
+        variant = self.spec.world_variant
+        if variant is not None:
+            out.update({p.name: p for p in variant.parameters
+                        if p.symbolic and p.name not in out})
+        return out
+
+    def world_values(self) -> dict[str, float]:
+        """This system's value of each of :attr:`world_parameters` (a world variant's extra
+        ones at their defaults, which reduce the variant to this system)."""
+        values = self.params._values
+        return {name: float(values[name] if name in values else p.default)
+                for name, p in self.world_parameters.items()}
+
+    def with_params(self, **values) -> SymbolicSystem:
+        """This system with ``values`` set, every other parameter, the controls and the
+        schedule kept: a derived parameter keeps this system's value unless named (setting the
+        ParkourBot's ``l`` leaves its walls at ``d``). Naming an extra parameter of the spec's
+        :attr:`~parkour_gym.definition.SystemSpec.world_variant` gives the variant's system
+        (the drag ParkourBot). The kernels are the loaded ones (``with_params()`` is the system
+        itself); :meth:`__setstate__`'s cost, some microseconds.
+
+        Raises:
+            ValueError: one line naming an unknown parameter or a value outside its domain.
+        """
+        if not values:
+            return self
+        spec = self.spec
+        if spec.world_variant is not None and set(values) - {p.name for p in spec.parameters}:
+            spec = spec.world_variant
+        params = spec.resolve_parameters({**self.params._values, **values})
+        out = object.__new__(type(self))
+        out.__setstate__({**self.__getstate__(), "spec": spec, "params": Params(params)})
+        return out
+
     # -- inputs of an impact -----------------------------------------------------------
 
     def scheduled_value(self, name: str, k: int) -> float:

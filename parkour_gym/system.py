@@ -223,6 +223,33 @@ class HybridImpactSystem(ABC):
         """The system for impacts ``start+1 .. stop`` of a plan (per-impact schedules sliced)."""
         return self
 
+    # -- the world: the same system with other parameter values (parkour_gym.world) -----
+
+    @property
+    def world_parameters(self) -> dict:
+        """The physical parameters a world may set: name -> its
+        :class:`~parkour_gym.definition.Parameter` (whose ``check`` is the value's domain), in
+        the definition's order (default: none; a hand-written system flies only its model)."""
+        return {}
+
+    def world_values(self) -> dict[str, float]:
+        """The value in this system of each of :attr:`world_parameters` (default: none)."""
+        return {}
+
+    def with_params(self, **values) -> HybridImpactSystem:
+        """The same system with the parameters ``values`` (names of :attr:`world_parameters`)
+        set and every other kept: the world an environment flies against this system as its
+        model. Cheap: no kernel is generated again (the parameters are the kernels'
+        arguments). Default: only ``with_params()`` (itself).
+
+        Raises:
+            ValueError: one line naming the parameter that is unknown or out of its domain.
+        """
+        if values:
+            raise ValueError(f"{type(self).__name__} takes no other parameter values (it declares "
+                             f"no world_parameters), got {sorted(values)}")
+        return self
+
     def draw(self, ax, x_minus=None, u=None) -> None:  # noqa: B027 (optional: nothing drawn)
         """Draw the scene on a matplotlib ``ax`` (no arguments) or the system at one impact."""
 

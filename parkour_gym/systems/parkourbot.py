@@ -210,6 +210,10 @@ DRAG_SPEC = dataclasses.replace(
     parameters=(*SPEC.parameters,
                 Parameter("drag", 0.0, "quadratic air drag per unit mass, 1/length", "nonnegative")))
 
+#: The closed-form ParkourBot declares the drag one its world variant (``drag = 0`` reduces it
+#: to the closed form): a world that names ``drag`` flies drag against the drag-free model.
+SPEC = dataclasses.replace(SPEC, world_variant=DRAG_SPEC)
+
 
 def parkourbot(*, energy=0.0, energy_as_control: bool = False, drag: float = 0.0,
                **params) -> SymbolicSystem:
