@@ -32,6 +32,12 @@ from parkour_gym.actions import FLOAT32_MAX, ActionLayout, real_array
 from parkour_gym.errors import ImpactError
 from parkour_gym.feasible import FeasibleActions
 from parkour_gym.tasks import Task, make_task, task_entry
+from parkour_gym.world import (
+    check_parameter_noise,
+    check_world,
+    draw_world,
+    world_system,
+)
 
 #: Default reward, per impact not flown, of an episode that ends at an infeasible impact (the
 #: classes' default, which the ``-v0`` ids keep; the ``-v1`` ids register their own).
@@ -165,6 +171,7 @@ class ImpactEnv(gym.Env[np.ndarray, np.ndarray]):
     def __init__(self, task: str | None = None, *, penalty: float = DEFAULT_PENALTY,
                  start_noise: float = 0.0, action_mode: str | None = None,
                  feasible_actions: bool = False, reward_scale: float = 1.0,
+                 world: dict | None = None, parameter_noise: dict | None = None,
                  render_mode: str | None = None, **kwargs):
         task = self.default_task if task is None else task
         convention = task_entry(task).convention
@@ -185,6 +192,20 @@ class ImpactEnv(gym.Env[np.ndarray, np.ndarray]):
                                          'not installed; run `pip install "parkour-gym[plot]"`')
         self.task: Task = make_task(task, **kwargs)
         system = self.task.system
+        # The world flown, apart from the model (the task's system): parkour_gym.world's checks.
+        named = check_world(system, world)
+        #: The relative std of each parameter drawn at every reset (``parameter_noise``).
+        self.parameter_noise: dict[str, float] = check_parameter_noise(system, parameter_noise)
+        self._world_base = world_system(system, named, self.parameter_noise)
+        #: The world's value of every physical parameter (the model's where ``world`` names
+        #: none), around which ``parameter_noise`` draws.
+        self.world: dict[str, float] = self._world_base.world_values()
+        self._world_parameters = system.world_parameters
+        #: Whether ``info`` reports ``"world"`` (``world`` or ``parameter_noise`` given).
+        self._reports_world = world is not None or parameter_noise is not None
+        #: The system the current episode flies, and its parameters' values.
+        self.world_system = self._world_base
+        self.episode_world: dict[str, float] = self.world
         self.convention = convention
         self.params = system.params
         self.penalty = float(penalty)
@@ -357,7 +378,7 @@ class ImpactEnv(gym.Env[np.ndarray, np.ndarray]):
             return self._x0, self.start_noise, self.impact_noise
         if not isinstance(options, dict):
             raise ValueError(f"reset options must be a dict, got {type(options).__name__}")
-        names = {"x0", "start_noise", self.noise_keyword}
+        names = {"x0", "start_noise", self.noise_keyword, "world"}
         unknown = [key for key in options if key not in names]
         if unknown:
             raise ValueError(f"unknown reset option(s) {unknown!r}; use {', '.join(sorted(names))}")
@@ -365,10 +386,37 @@ class ImpactEnv(gym.Env[np.ndarray, np.ndarray]):
         noise = options.get(self.noise_keyword, self.impact_noise)
         for name, value in (("start_noise", start_noise), (self.noise_keyword, noise)):
             check_std(f"reset option {name}", value)
+        self.world_option(options)
         if "x0" not in options:
             return self._x0, float(start_noise), float(noise)
         return self.check_start(options["x0"], start_noise, "reset option x0"), float(start_noise), \
             float(noise)
+
+    def world_option(self, options: dict | None) -> dict[str, float] | None:
+        """The reset option ``world`` checked (:func:`parkour_gym.world.check_world`), or
+        ``None`` when not given: that episode flies the env's world with these values, exactly
+        (no ``parameter_noise`` is drawn for it)."""
+        if not isinstance(options, dict) or "world" not in options:
+            return None
+        return check_world(self.task.system, options["world"], "reset option world")
+
+    def _standard_normal(self) -> float:
+        return float(self.np_random.standard_normal())
+
+    def _start_world(self, option: dict[str, float] | None) -> None:
+        """Set the episode's world: the option's, else drawn with ``parameter_noise`` (from
+        ``np_random``, before the start noise), else the env's."""
+        if option is not None:
+            self.episode_world = {**self.world, **option}
+            self.world_system = self._world_base.with_params(**option)
+        elif self.parameter_noise:
+            values = draw_world(self._world_parameters, self.world, self.parameter_noise,
+                                self._standard_normal)
+            self.episode_world = values
+            self.world_system = self._world_base.with_params(
+                **{name: values[name] for name in self.parameter_noise})
+        else:
+            self.episode_world, self.world_system = self.world, self._world_base
 
     def check_start(self, value, start_noise: float, what: str) -> tuple[float, ...]:
         """``value`` as a start state :meth:`episode_options` accepts, else one-line
@@ -401,6 +449,8 @@ class ImpactEnv(gym.Env[np.ndarray, np.ndarray]):
         info["inputs"] = arrays[2 * n:]
         info["stage_cost"] = float(stage)
         info["failure"] = failure
+        if self._reports_world:
+            info["world"] = dict(self.episode_world)
         return info
 
     def _failure_code(self, err: ImpactError) -> int:
@@ -414,6 +464,7 @@ class ImpactEnv(gym.Env[np.ndarray, np.ndarray]):
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=None if seed is None else _check_seed(seed))
         x0, start_noise, self._episode_noise = self.episode_options(options)
+        self._start_world(self.world_option(options))
         n = len(x0)
         if start_noise > 0:
             x0 = tuple((np.asarray(x0) + start_noise * self.np_random.standard_normal(n)).tolist())
@@ -452,7 +503,7 @@ class ImpactEnv(gym.Env[np.ndarray, np.ndarray]):
             u[self._noise_index] += self._episode_noise * float(self.np_random.standard_normal())
         side = (1 if x[self._side[1]] > 0 else -1) if self._side is not None else 0
         try:
-            duration, x_minus, x_plus = self.task.system.step(k, x, u)
+            duration, x_minus, x_plus = self.world_system.step(k, x, u)
         except ImpactError as err:
             self._done = True
             self.last_failure_message = str(err)
@@ -506,7 +557,7 @@ class ImpactEnv(gym.Env[np.ndarray, np.ndarray]):
         ax.clear()
         x0, tau0 = self._episode_start
         n = len(x0)
-        draw_configuration(ax, self.task.system, np.array(x0), tau0, [h[0] for h in self._history],
+        draw_configuration(ax, self.world_system, np.array(x0), tau0, [h[0] for h in self._history],
                            np.array([h[1] for h in self._history]).reshape(-1, n),
                            np.array([h[2] for h in self._history]).reshape(-1, n),
                            [h[3] for h in self._history], targets=self.task.targets)
@@ -642,6 +693,8 @@ class ImpactVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         self.feasible_actions = template.feasible_actions
         self.reward_scale = template.reward_scale
         self.feasible = template.feasible
+        self.world = template.world
+        self.parameter_noise = template.parameter_noise
         self.__dict__[template.noise_keyword] = template.impact_noise
         self.__dict__.update(template.optional_actions)
         self.render_mode = None
@@ -674,6 +727,15 @@ class ImpactVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         #: Each row's feasible intervals of its coming impact (``feasible_actions``), fractions
         #: of the range ``(B, a, 2)`` (the single env's ``_intervals``).
         self._intervals = np.tile(template._whole, (self.num_envs, 1, 1))
+        #: Each row's world: the system it flies, its parameters' values ``(B, p)`` (columns
+        #: ``template.world``'s names) and whether it is not the env's own world.
+        self._world_names = tuple(template.world)
+        self._world_row = np.array([template.world[name] for name in self._world_names])
+        self._row_systems = [template._world_base] * self.num_envs
+        self._row_world = np.tile(self._world_row, (self.num_envs, 1))
+        self._off_base = np.zeros(self.num_envs, dtype=bool)
+        #: ``(system, kernel, P)`` of the last world the fused step flew.
+        self._fused_world = None
 
     def reset(self, *, seed: int | list[int | None] | None = None, options: dict | None = None):
         n = self.num_envs
@@ -692,9 +754,11 @@ class ImpactVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
             raise ValueError(f"reset(seed=...) must be an integer >= 0, a list of one per "
                              f"sub-environment or None, got {seed!r}")
         x0, start_noise, noise = self._template.episode_options(options)
+        option = self._template.world_option(options)
         if self._streams is None or seed is not None:
             self._streams = _NormalStreams(seeds)
         self._x = np.tile(np.array(x0), (n, 1))
+        self._start_worlds(np.arange(n), option)
         self._start_rows(np.arange(n), start_noise)
         self._tau = np.full(n, self.task.tau0)
         self._k = np.zeros(n, dtype=np.int64)
@@ -713,13 +777,82 @@ class ImpactVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         a = real_array(actions, self.action_space.shape, "actions")
         if self.feasible_actions:
             a = self._feasible_actions(a)
-        if self._fused is not None:
+        world = self._flying_world()
+        fused = self._fused is not None and world is not None and self._fused_kernel(world)
+        if fused:
             obs, reward, terminated, truncated, info = self._fused_step(np.ascontiguousarray(a))
         else:
-            obs, reward, terminated, truncated, info = self._numpy_step(a)
+            obs, reward, terminated, truncated, info = self._numpy_step(a, world)
         if self.reward_scale != 1.0:
             reward = self.reward_scale * reward
         return self._with_intervals(obs, terminated), reward, terminated, truncated, info
+
+    # -- the rows' worlds (parkour_gym.world) ----------------------------------------------
+
+    def _flying_world(self):
+        """The system every row that flies this step flies (``None``: they fly different
+        worlds, and the numpy path groups them)."""
+        if not self._off_base.any():
+            return self._template._world_base
+        systems = self._row_systems
+        rows = np.flatnonzero(~self._prev_done).tolist()
+        first = systems[rows[0]] if rows else self._template._world_base
+        return first if all(systems[r] is first for r in rows) else None
+
+    def _fused_kernel(self, world) -> bool:
+        """Make ``world``'s compiled ``vector_step`` and parameters the fused step's; ``False``
+        if it has none."""
+        if self._fused_world is None or self._fused_world[0] is not world:
+            kernel = world.compiled_kernel("vector_step")
+            self._fused_world = (world, kernel, getattr(world, "_P", ()))
+        return self._fused_world[1] is not None
+
+    def _start_worlds(self, rows: np.ndarray, option: dict | None = None) -> None:
+        """Each row's world for its new episode, as the single env's ``reset``: ``option``'s,
+        else drawn with ``parameter_noise`` from the row's stream (before its start noise),
+        else the env's."""
+        template = self._template
+        base = template._world_base
+        if option is None and not template.parameter_noise:
+            if self._off_base[rows].any():
+                for r in rows.tolist():
+                    self._row_systems[r] = base
+                self._row_world[rows] = self._world_row
+                self._off_base[rows] = False
+            return
+        if option is not None:
+            system = base.with_params(**option)
+            values = {**template.world, **option}
+            for r in rows.tolist():
+                self._row_systems[r] = system
+            self._row_world[rows] = [values[name] for name in self._world_names]
+            self._off_base[rows] = system is not base
+            return
+        streams = self._streams
+        for r in rows.tolist():
+            row = np.array([r])
+            values = draw_world(template._world_parameters, template.world,
+                                template.parameter_noise,
+                                lambda row=row: float(streams.take(row, 1)[0, 0]))
+            self._row_systems[r] = base.with_params(
+                **{name: values[name] for name in template.parameter_noise})
+            self._row_world[r] = [values[name] for name in self._world_names]
+            self._off_base[r] = True
+
+    def _step_batch(self, x: np.ndarray, u: np.ndarray, world):
+        """``step_batch`` of each row in its world (``world``: the one they all fly)."""
+        if world is not None:
+            return world.step_batch(x, u)
+        groups: dict[int, tuple[Any, list[int]]] = {}
+        for r, system in enumerate(self._row_systems):
+            groups.setdefault(id(system), (system, []))[1].append(r)
+        B, n = x.shape
+        duration, x_minus, x_plus = np.zeros(B), np.empty((B, n)), np.empty((B, n))
+        failure = np.zeros(B, dtype=np.int64)
+        for system, rows in groups.values():
+            out = system.step_batch(x[rows], u[rows])
+            duration[rows], x_minus[rows], x_plus[rows], failure[rows] = out
+        return duration, x_minus, x_plus, failure
 
     def _feasible_rows(self, rows: np.ndarray):
         """``(x, base, next_base, look)`` of the coming impacts of ``rows``."""
@@ -753,16 +886,17 @@ class ImpactVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         return np.hstack([obs, shown.transpose(0, 2, 1).reshape(self.num_envs, -1)]).astype(
             np.float32)
 
-    def _numpy_step(self, a: np.ndarray):
-        """:meth:`step` by the system's ``step_batch`` and numpy (no compiled ``vector_step``),
-        ``a`` in the layout's coordinates."""
+    def _numpy_step(self, a: np.ndarray, world=None):
+        """:meth:`step` by the system's ``step_batch`` and numpy (no compiled ``vector_step``,
+        or rows in different worlds), ``a`` in the layout's coordinates; ``world``: the
+        system every flying row flies (``None``: each row's own)."""
         x, k, reset_rows, N = self._x, self._k, self._prev_done, self._n_impacts
         u = np.take(self._base_inputs, k, axis=0)
         u[:, list(self.layout.inputs)] = self.layout.to_inputs_batch(a, x)
         if self._noisy:
             noisy = np.flatnonzero(~reset_rows & (self._noise > 0))
             u[noisy, self._noise_index] += self._noise[noisy] * self._streams.take(noisy, 1)[:, 0]
-        duration, x_minus, x_plus, failure = self.task.system.step_batch(x, u)
+        duration, x_minus, x_plus, failure = self._step_batch(x, u, world)
         failure = np.array(failure, dtype=np.int64)  # ours: made read-only in info
         # Failed rows come back with x_plus = x and duration = 0 (x is finite here), so the
         # state, time and impact count need no masking.
@@ -782,6 +916,7 @@ class ImpactVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
                  else np.zeros(self.num_envs, dtype=np.int64))
         if reset_rows.any():
             x_plus[reset_rows] = self.task.x0
+            self._start_worlds(np.flatnonzero(reset_rows))
             self._start_rows(np.flatnonzero(reset_rows), self.start_noise, x_plus)
             x_minus[reset_rows] = x_plus[reset_rows]
             self._k[reset_rows] = 0
@@ -800,7 +935,8 @@ class ImpactVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
     def _fused_arguments(self, template: ImpactEnv) -> dict | None:
         """The constant arguments of the system's compiled ``vector_step`` (``None``: the system
         has none, e.g. numba missing or PARKOUR_GYM_NO_NUMBA set; :meth:`step` then runs
-        ``step_batch`` and numpy)."""
+        ``step_batch`` and numpy). The kernel and the parameters ``P`` are the world's, taken
+        at each step (:meth:`_fused_kernel`)."""
         kernel = self.task.system.compiled_kernel("vector_step")
         if kernel is None:
             return None
@@ -811,7 +947,7 @@ class ImpactVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         for j, value, side in layout._mirrored:
             mirror[j], mirror_side[j] = value, side
         return dict(
-            kernel=kernel, BASE=np.ascontiguousarray(self._base_inputs),
+            BASE=np.ascontiguousarray(self._base_inputs),
             LIN=np.array(layout.inputs, dtype=np.int64), LO=np.array(layout.low),
             HI=np.array(layout.high), MIRROR=mirror, MSIDE=mirror_side,
             NOISE_INDEX=-1 if self._noise_index is None else self._noise_index,
@@ -824,8 +960,7 @@ class ImpactVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
             TW=np.ascontiguousarray(task.time_weights, dtype=float),
             TT=np.ascontiguousarray(task.time_targets, dtype=float),
             OBS_ROWS=self._observation_rows,
-            SIDE=-1 if template._side is None else int(template._side[1]),
-            P=self.task.system._P)
+            SIDE=-1 if template._side is None else int(template._side[1]))
 
     def _fused_step(self, a: np.ndarray):
         """:meth:`step` as one compiled pass over the rows (the system's ``vector_step``): the
@@ -842,6 +977,9 @@ class ImpactVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
             du[rows] = self._noise[rows] * self._streams.take(rows, 1)[:, 0]
         dx0 = np.zeros((B, n))
         any_reset = bool(reset_rows.any())
+        _, kernel, P = self._fused_world
+        if any_reset:  # the new episodes' worlds, drawn before their start noise
+            self._start_worlds(np.flatnonzero(reset_rows))
         if any_reset and self.start_noise > 0:
             rows = np.flatnonzero(reset_rows)
             dx0[rows] = self.start_noise * self._streams.take(rows, n)
@@ -851,10 +989,10 @@ class ImpactVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         stage, reward, terminated = np.empty(B), np.empty(B), np.empty(B, dtype=bool)
         sides, failure = np.empty(B, dtype=np.int64), np.empty(B, dtype=np.int64)
         obs = np.empty((B, self._observation_rows.shape[1]), dtype=np.float32)
-        f["kernel"](self._x, self._k, self._tau, reset_rows, a, f["BASE"], f["LIN"], f["LO"],
+        kernel(self._x, self._k, self._tau, reset_rows, a, f["BASE"], f["LIN"], f["LO"],
                     f["HI"], f["MIRROR"], f["MSIDE"], noisy, du, f["NOISE_INDEX"], f["X0"], dx0,
                     f["TAU0"], f["N"], f["PENALTY"], f["TI"], f["TJ"], f["TQ"], f["TARGETS"],
-                    f["TW"], f["TT"], f["OBS_ROWS"], f["SIDE"], f["P"], x_out, x_minus, u, k, tau,
+                    f["TW"], f["TT"], f["OBS_ROWS"], f["SIDE"], P, x_out, x_minus, u, k, tau,
                     duration, stage, reward, terminated, sides, failure, obs)
         if any_reset:
             self._noise = self._noise.copy()
@@ -888,6 +1026,11 @@ class ImpactVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         info["failure"] = failure
         for value in info.values():
             value.flags.writeable = False
+        if template._reports_world:
+            world = {name: self._row_world[:, j].copy() for j, name in enumerate(self._world_names)}
+            for value in world.values():
+                value.flags.writeable = False
+            info["world"] = world
         return info
 
 
