@@ -1,9 +1,10 @@
 """One Gymnasium environment for every system of the class, single and vectorized.
 
-Neither class holds physics, costs or a system's name: :class:`ImpactEnv` steps
-``task.system.step`` (one flight and impact on Python floats) and takes its reward from
-:meth:`Task.stage_cost <parkour_gym.tasks.Task.stage_cost>`; :class:`ImpactVectorEnv` steps
-``task.system.step_batch`` with :meth:`Task.stage_cost_batch
+Neither class holds physics, costs or a system's name: :class:`ImpactEnv` steps the world's
+system (``task.system`` itself unless ``world`` or ``parameter_noise`` is given:
+:mod:`parkour_gym.world`) with ``step`` (one flight and impact on Python floats) and takes its
+reward from :meth:`Task.stage_cost <parkour_gym.tasks.Task.stage_cost>`, the model's task;
+:class:`ImpactVectorEnv` steps ``step_batch`` with :meth:`Task.stage_cost_batch
 <parkour_gym.tasks.Task.stage_cost_batch>`. What a system's environment looks like (its actions,
 noise keyword, extra info keys) is its :class:`~parkour_gym.actions.EnvConvention`. Each
 system's environment module subclasses these two with its user's manual as the docstring
@@ -92,8 +93,13 @@ class ImpactEnv(gym.Env[np.ndarray, np.ndarray]):
     action is its controls within their bounds (the hopper's touchdown angle in ``[-0.8, 0.8]``
     rad and energy in ``[-2, 2]`` J), its observation the state, ``k / N`` and the next target,
     its reward ``-L_k``, and an infeasible impact ``k`` ends the episode with
-    ``-penalty * (N - k + 1)``. The class's keyword defaults are the ``-v0`` ids'; each later
-    version's id registers the keywords it changes (:attr:`parkour_gym.tasks.TaskEntry.versions`).
+    ``-penalty * (N - k + 1)``. ``world={name: value}`` and ``parameter_noise={name: std}`` (any
+    system's) fly other parameter values than the model's, the task keeping the model
+    (:mod:`parkour_gym.world`; ``docs/environments.md``, World and model): the episode flies
+    :attr:`world_system`, the ``-v2`` map stays the model's, and ``info["world"]`` (only with these
+    keywords, then at every ``reset`` and ``step``) is the dict of the values flown. The class's
+    keyword defaults are the ``-v0`` ids'; each later version's id registers the keywords it
+    changes (:attr:`parkour_gym.tasks.TaskEntry.versions`).
 
     Info schema. Every ``reset`` and ``step`` of every id returns the same keys with the same
     types and shapes, whether the impact failed or not (Minari's ``DataCollector`` and other
@@ -137,6 +143,10 @@ class ImpactEnv(gym.Env[np.ndarray, np.ndarray]):
     Attributes:
         failure_reasons: the names of the failure codes: ``info["failure"] = c > 0`` is
             ``failure_reasons[c - 1]`` (the system's ``failure_reasons``).
+        world: the env's world before parameter noise: every physical parameter's value.
+        parameter_noise: the relative std of each parameter drawn at ``reset``.
+        world_system: the system the current episode flies (``task.system``, the model, by
+            default); episode_world: its parameters' values.
         last_failure_message: the model's message of the last failed impact (``""`` if the
             episode has not failed).
 
@@ -364,7 +374,8 @@ class ImpactEnv(gym.Env[np.ndarray, np.ndarray]):
         """Validate ``reset`` options: ``(x0, start_noise, impact noise std)`` of the episode.
 
         Options: ``x0`` (the start state, ``n`` real numbers), ``start_noise`` and the impact
-        noise keyword (the convention's, e.g. ``energy_noise``; stds, finite numbers >= 0).
+        noise keyword (the convention's, e.g. ``energy_noise``; stds, finite numbers >= 0), and
+        ``world`` (:meth:`world_option`). ``x0``'s conditions are the model's.
         ``x0`` must be finite, within float32's range (the observation holds it) and pass
         every flight condition of the system that depends on the state alone (the ParkourBot's
         ``q1dot != 0``: :meth:`~parkour_gym.system.HybridImpactSystem.start_failure`), and
@@ -657,7 +668,14 @@ class ImpactVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
     sub-environment (:class:`_NormalStreams`) and nothing is drawn without noise.
 
     ``reset(options=...)`` takes the single env's options and applies them to every
-    sub-environment until its next autoreset. ``info`` has the single env's keys, each an array
+    sub-environment until its next autoreset (``world`` too).
+
+    Worlds (``world``, ``parameter_noise``: :mod:`parkour_gym.world`): each sub-environment
+    draws its own world at every reset and autoreset from its own stream, before its start
+    noise, as the single env does from ``np_random``; ``info["world"]`` is then a dict of
+    read-only float64 arrays ``(num_envs,)``, one per parameter. Rows that fly one world are
+    stepped by the compiled pass with that world's parameters; rows in different worlds by
+    each world's ``step_batch`` (one call per world). ``info`` has the single env's keys, each an array
     of length ``num_envs`` (:class:`ImpactEnv`'s schema, its vector column: float64, or int64
     for ``impact``, the side key and ``failure``, the failure codes of ``failure_reasons``); its
     arrays are read-only and fresh at every step. A sub-environment reset by the autoreset

@@ -126,11 +126,14 @@ class JugglerEnv(ImpactEnv):
     | `start_noise` | 0.0 | std of the start-state noise |
     | `restitution_noise` | 0.0 | std of the noise added to each impact's restitution |
     | `height_action` | `False` | add the paddle height as a third action component |
+    | `world` | `None` | `{name: value}` (`g`, `workspace`, `max_flight_time`): the world flown |
+    | `parameter_noise` | `None` | `{name: std}`: each episode's world drawn (relative stds) |
     | `render_mode` | `None` | `"rgb_array"` or `"human"` |
 
     A version's defaults are its registered keywords (`gym.spec(id).kwargs`); the class itself,
-    built directly, has v0's. `reset(options=...)` accepts `x0`, `start_noise` and
-    `restitution_noise` for that episode.
+    built directly, has v0's. `reset(options=...)` accepts `x0`, `start_noise`,
+    `restitution_noise` and `world` for that episode. With `world` or `parameter_noise`,
+    `info["world"]` reports the parameters flown (`docs/environments.md`, World and model).
 
     ## Rendering
 

@@ -174,12 +174,26 @@ class ParkourBotEnv(ImpactEnv):
     | `energy_noise` | 0.0 | std of the noise added to each impact's energy input |
     | `action_mode` | v0: `"paper"`, v1: `"toward_wall"` | `"paper"` or `"toward_wall"` |
     | `energy_action` | `False` | add the energy input as a second action component |
-    | `drag` | 0.0 | quadratic air drag per unit mass; > 0 integrates each flight (`parkour_gym.drag`) |
+    | `drag` | 0.0 | the model's quadratic air drag per unit mass; > 0 integrates each flight |
+    | `world` | `None` | `{name: value}`: the parameters flown; the task keeps the model |
+    | `parameter_noise` | `None` | `{name: std}`: each episode's world drawn (relative stds) |
     | `render_mode` | `None` | `"rgb_array"` or `"human"` |
 
     The version's defaults are its registered keywords (`gym.spec(id).kwargs`); the class
-    itself, built directly, has v0's. `reset(options=...)` accepts `x0`, `start_noise` and
-    `energy_noise` for that episode.
+    itself, built directly, has v0's. `reset(options=...)` accepts `x0`, `start_noise`,
+    `energy_noise` and `world` for that episode.
+
+    ## World and model
+
+    `world={"m": 1.3}` flies the episodes with those parameter values (any of `m`, `g`, `l`,
+    `d`, `floor`, `max_flight_time`, `drag`) while the task, its rewards (`-L_k` of the states
+    flown), its energy `E = m g h` and the `-v2` map keep the model: `world={"drag": 0.05}`
+    flies the drag ParkourBot against the drag-free model. `parameter_noise={"m": 0.1}` draws
+    each episode's world at `reset` (relative std, redrawn into the domain, from `np_random`);
+    `info["world"]` then reports the values flown (a dict of floats). Every bad name or value
+    is a one-line `ValueError` at `gym.make`. Defaults unchanged: without these keywords the
+    world is the model and the info has no `world` key. `docs/environments.md` (World and
+    model) has the rules.
 
     ## Rendering
 
