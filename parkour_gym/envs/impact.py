@@ -934,7 +934,8 @@ class ImpactVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
                  else np.zeros(self.num_envs, dtype=np.int64))
         if reset_rows.any():
             x_plus[reset_rows] = self.task.x0
-            self._start_worlds(np.flatnonzero(reset_rows))
+            if self.parameter_noise or self._off_base.any():
+                self._start_worlds(np.flatnonzero(reset_rows))
             self._start_rows(np.flatnonzero(reset_rows), self.start_noise, x_plus)
             x_minus[reset_rows] = x_plus[reset_rows]
             self._k[reset_rows] = 0
@@ -996,8 +997,8 @@ class ImpactVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         dx0 = np.zeros((B, n))
         any_reset = bool(reset_rows.any())
         _, kernel, P = self._fused_world
-        if any_reset:  # the new episodes' worlds, drawn before their start noise
-            self._start_worlds(np.flatnonzero(reset_rows))
+        if any_reset and (self.parameter_noise or self._off_base.any()):
+            self._start_worlds(np.flatnonzero(reset_rows))  # before their start noise
         if any_reset and self.start_noise > 0:
             rows = np.flatnonzero(reset_rows)
             dx0[rows] = self.start_noise * self._streams.take(rows, n)
