@@ -26,6 +26,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Mapping
 
+from parkour_gym.arguments import check_std
 from parkour_gym.definition import Parameter, _checked
 
 #: The most draws of one parameter's value per episode; past them (probability below
@@ -80,9 +81,7 @@ def check_world(system, world, what: str = "world") -> dict[str, float]:
 
 def check_parameter_noise(system, noise, what: str = "parameter_noise") -> dict[str, float]:
     """``noise`` (``None``: none) as ``{name: std}`` in the definition's order: relative stds,
-    finite numbers >= 0 (:func:`~parkour_gym.envs.impact.check_std`)."""
-    from parkour_gym.envs.impact import check_std
-
+    finite numbers >= 0 (:func:`~parkour_gym.arguments.check_std`)."""
     if noise is None:
         return {}
     known = _names(system, noise, what)

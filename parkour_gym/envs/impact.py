@@ -18,7 +18,6 @@ from __future__ import annotations
 import importlib.util
 import math
 import os
-from numbers import Real
 from typing import Any
 
 import gymnasium as gym
@@ -30,6 +29,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from parkour_gym.actions import FLOAT32_MAX, ActionLayout, real_array
+from parkour_gym.arguments import NOISE_SIGMAS, check_non_negative, check_reward_scale, check_std
 from parkour_gym.errors import ImpactError
 from parkour_gym.feasible import FeasibleActions
 from parkour_gym.tasks import Task, make_task, task_entry
@@ -43,9 +43,6 @@ from parkour_gym.world import (
 #: Default reward, per impact not flown, of an episode that ends at an infeasible impact (the
 #: classes' default, which the ``-v0`` ids keep; the ``-v1`` ids register their own).
 DEFAULT_PENALTY = 1.0
-
-#: Start and impact noise stds are refused if this many stds leave float32's range.
-NOISE_SIGMAS = 40
 
 #: Action dtypes the single env's fast path takes as they are.
 _FLOAT_DTYPES = (np.dtype(np.float32), np.dtype(np.float64))
@@ -1083,32 +1080,6 @@ class _NormalStreams:
         columns = self.cursor[rows, None] + np.arange(count)
         self.cursor[rows] += count
         return self.buffer[rows[:, None], columns]
-
-
-def check_non_negative(name: str, value) -> None:
-    """A one-line ``ValueError`` naming ``name`` unless ``value`` is a finite number >= 0 (the
-    penalty and the noise stds of the env's keywords, its reset options and the JAX twin's
-    params)."""
-    if isinstance(value, bool) or not (isinstance(value, Real) and math.isfinite(value)
-                                       and value >= 0):
-        raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
-
-
-def check_reward_scale(name: str, value) -> None:
-    """A one-line ``ValueError`` naming ``name`` unless ``value`` is a finite number > 0."""
-    check_non_negative(name, value)
-    if not value > 0:
-        raise ValueError(f"{name} must be > 0, got {value!r}")
-
-
-def check_std(name: str, value) -> None:
-    """A one-line ``ValueError`` naming ``name`` unless ``value`` is a noise std an episode can
-    draw with: a finite number >= 0 whose :data:`NOISE_SIGMAS` stds stay within float32's range
-    (the reset options, the JAX twin's params)."""
-    check_non_negative(name, value)
-    if value > FLOAT32_MAX / NOISE_SIGMAS:
-        raise ValueError(f"{name} = {value!r} is too large: {NOISE_SIGMAS} "
-                         f"stds must stay within float32's range ({FLOAT32_MAX:.4g})")
 
 
 def _agg_figure_classes():

@@ -109,9 +109,9 @@ class ImpactFuncEnv(FuncEnv):
     def check_params(self, params: EnvParams) -> None:
         """Check ``params`` as the Gymnasium env checks its keywords and reset options (its own
         checks: :meth:`~parkour_gym.envs.impact.ImpactEnv.check_start` for ``x0`` with the
-        start noise, :func:`~parkour_gym.envs.impact.check_std` for the noise stds,
-        :func:`~parkour_gym.envs.impact.check_non_negative` for the penalty,
-        :func:`~parkour_gym.envs.impact.check_reward_scale`; ``tau0`` finite; each entry of
+        start noise, :func:`~parkour_gym.arguments.check_std` for the noise stds,
+        :func:`~parkour_gym.arguments.check_non_negative` for the penalty,
+        :func:`~parkour_gym.arguments.check_reward_scale`; ``tau0`` finite; each entry of
         ``system`` as the system's specification checks that parameter). ``x0``'s flight
         conditions are the env's system parameters', not ``params.system``'s.
 
@@ -123,8 +123,8 @@ class ImpactFuncEnv(FuncEnv):
             ValueError: one line naming the field (``params.penalty``, ...) and its value.
         """
         from parkour_gym.actions import real_array
+        from parkour_gym.arguments import check_non_negative, check_reward_scale, check_std
         from parkour_gym.definition import _checked
-        from parkour_gym.envs.impact import check_non_negative, check_reward_scale, check_std
 
         if not isinstance(params, EnvParams):
             raise ValueError(f"params must be an EnvParams (the second value of "
