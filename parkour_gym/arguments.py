@@ -1,5 +1,5 @@
 """The one-line checks of the numbers an environment takes: its keywords (penalty, noise stds,
-reward scale), its reset options, a world's parameter noise and the JAX twin's ``params``.
+reward scale, history), its reset options, a world's parameter noise and the JAX twin's ``params``.
 
 Each raises a ``ValueError`` of one line naming the argument, before any work; the Gymnasium
 envs (:mod:`parkour_gym.envs.impact`), the worlds (:mod:`parkour_gym.world`) and the JAX twin
@@ -9,7 +9,7 @@ envs (:mod:`parkour_gym.envs.impact`), the worlds (:mod:`parkour_gym.world`) and
 from __future__ import annotations
 
 import math
-from numbers import Real
+from numbers import Integral, Real
 
 from parkour_gym.actions import FLOAT32_MAX
 
@@ -41,3 +41,17 @@ def check_std(name: str, value) -> None:
     if value > FLOAT32_MAX / NOISE_SIGMAS:
         raise ValueError(f"{name} = {value!r} is too large: {NOISE_SIGMAS} "
                          f"stds must stay within float32's range ({FLOAT32_MAX:.4g})")
+
+
+#: The most (post-impact state, action) pairs an observation may stack (``history``): a few
+#: episodes' worth of impacts, and at most ``MAX_HISTORY * (n + a)`` extra float32 entries.
+MAX_HISTORY = 256
+
+
+def check_history(name: str, value) -> int:
+    """``value`` as an int in ``[0, MAX_HISTORY]`` (the envs' ``history`` keyword: the impacts
+    the observation stacks), else a one-line ``ValueError`` naming ``name``."""
+    if isinstance(value, bool) or not isinstance(value, Integral) or not 0 <= value <= MAX_HISTORY:
+        raise ValueError(f"{name} must be an integer in [0, {MAX_HISTORY}] (the impacts the "
+                         f"observation stacks), got {value!r}")
+    return int(value)

@@ -29,7 +29,13 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from parkour_gym.actions import FLOAT32_MAX, ActionLayout, real_array
-from parkour_gym.arguments import NOISE_SIGMAS, check_non_negative, check_reward_scale, check_std
+from parkour_gym.arguments import (
+    NOISE_SIGMAS,
+    check_history,
+    check_non_negative,
+    check_reward_scale,
+    check_std,
+)
 from parkour_gym.errors import ImpactError
 from parkour_gym.feasible import FeasibleActions
 from parkour_gym.tasks import Task, make_task, task_entry
@@ -179,7 +185,7 @@ class ImpactEnv(gym.Env[np.ndarray, np.ndarray]):
                  start_noise: float = 0.0, action_mode: str | None = None,
                  feasible_actions: bool = False, reward_scale: float = 1.0,
                  world: dict | None = None, parameter_noise: dict | None = None,
-                 render_mode: str | None = None, **kwargs):
+                 history: int = 0, render_mode: str | None = None, **kwargs):
         task = self.default_task if task is None else task
         convention = task_entry(task).convention
         noise_std = kwargs.pop(convention.noise_keyword, 0.0)
@@ -188,6 +194,8 @@ class ImpactEnv(gym.Env[np.ndarray, np.ndarray]):
                             (convention.noise_keyword, noise_std)):
             check_non_negative(name, value)
         check_reward_scale("reward_scale", reward_scale)
+        #: The impacts the observation stacks: its last ``history`` (state, action) pairs.
+        self.history: int = check_history("history", history)
         if not isinstance(feasible_actions, bool | np.bool_):
             raise ValueError(f"feasible_actions must be True or False, got {feasible_actions!r}")
         if render_mode is not None and render_mode not in RENDER_MODES:
@@ -246,7 +254,19 @@ class ImpactEnv(gym.Env[np.ndarray, np.ndarray]):
         if self.feasible_actions:  # the box's ends, each within the action mode's range
             obs_low[2 * n + 1:] = np.tile(np.array(self.layout.low, np.float32), 2)
             obs_high[2 * n + 1:] = np.tile(np.array(self.layout.high, np.float32), 2)
-        self.observation_space = spaces.Box(obs_low, obs_high, dtype=np.float32)
+        # The history's pairs: the state's bounds, then the action box's (widened to hold 0,
+        # the fill before the episode's first impacts: no shipped box needs it).
+        pair_low = np.concatenate([obs_low[:n], np.minimum(self.action_space.low, 0)])
+        pair_high = np.concatenate([obs_high[:n], np.maximum(self.action_space.high, 0)])
+        self.observation_space = spaces.Box(
+            np.concatenate([obs_low, np.tile(pair_low, self.history)]),
+            np.concatenate([obs_high, np.tile(pair_high, self.history)]), dtype=np.float32)
+        #: The action box's bounds as Python floats, which the history's actions are clipped to.
+        self._action_bounds = tuple(zip(self.action_space.low.tolist(),
+                                        self.action_space.high.tolist(), strict=True))
+        #: The history's entries, ``history * (n + a)`` Python floats: the pairs ``(x_{k-i}^+,
+        #: a_{k-i+1})``, ``i = 1..history``, newest first, zeros where ``k < i``.
+        self._recent: tuple[float, ...] = (0.0,) * (self.history * (n + a))
 
         # The hot path works on Python floats, precomputed here.
         N = self.task.n_impacts
@@ -353,17 +373,27 @@ class ImpactEnv(gym.Env[np.ndarray, np.ndarray]):
 
     def _observe(self, x, k: int) -> np.ndarray:
         """The observation after ``k`` impacts at state ``x`` (and, with ``feasible_actions``,
-        the intervals of the coming impact, computed here)."""
+        the intervals of the coming impact, computed here), then the history's pairs."""
         if not self.feasible_actions:
-            return np.array(x + self._context[k], dtype=np.float32)
+            return np.array(x + self._context[k] + self._recent, dtype=np.float32)
         self._intervals = self.feasible_intervals(x, k) if not self._done else self._whole
         return self._with_intervals(x, k)
 
     def _with_intervals(self, x, k: int) -> np.ndarray:
         shown = np.where(np.isnan(self._intervals), self._whole, self._intervals)
         box = self.feasible.to_actions(shown)[0]
-        return np.array(x + self._context[k] + tuple(box[:, 0]) + tuple(box[:, 1]),
+        return np.array(x + self._context[k] + tuple(box[:, 0]) + tuple(box[:, 1]) + self._recent,
                         dtype=np.float32)
+
+    def _remember(self, x, action) -> None:
+        """Stack the pair of the impact just flown (its start state ``x`` and the ``action``
+        given, clipped to the action box) in front of the history, dropping the oldest."""
+        if not self.history:
+            return
+        clipped = tuple(min(max(v, lo), hi) for v, (lo, hi) in zip(action, self._action_bounds,
+                                                                     strict=True))
+        kept = len(self._recent) - len(x) - len(clipped)
+        self._recent = (*x, *clipped, *self._recent[:kept])
 
     # -- Gymnasium API -----------------------------------------------------------------
 
@@ -482,6 +512,7 @@ class ImpactEnv(gym.Env[np.ndarray, np.ndarray]):
         self._done = False
         self._episode_start = (x0, self._tau)
         self._history = []
+        self._recent = (0.0,) * len(self._recent)
         self.last_failure_message = ""
         info = self._info(x0, x0, 0, self._tau, 0.0, 0, (math.nan,) * len(self._base_inputs[0]),
                           0.0, 0)
@@ -503,6 +534,7 @@ class ImpactEnv(gym.Env[np.ndarray, np.ndarray]):
         k = self._k + 1
         x = self._state
         u = list(self._base_inputs[k - 1])
+        given = a
         if self.feasible_actions:
             a = self._feasible_action(a, x).tolist()
         for i, value in zip(self.layout.inputs, self.layout.to_inputs(a, x), strict=True):
@@ -521,12 +553,13 @@ class ImpactEnv(gym.Env[np.ndarray, np.ndarray]):
                 self._intervals = self._whole
                 obs = self._with_intervals(x, self._k)
             else:
-                obs = np.array(x + self._context[self._k], dtype=np.float32)
+                obs = np.array(x + self._context[self._k] + self._recent, dtype=np.float32)
             return obs, reward, True, False, info
         tau = self._tau + duration
         stage = self.task.stage_cost(k, x_plus, tau)
         self._state, self._tau, self._k = x_plus, tau, k
         self._done = k == self._n_impacts
+        self._remember(x, given)
         info = self._info(x_plus, x_minus, k, tau, duration, side, u, stage, 0)
         if self.render_mode is not None:
             self._history.append((tau, x_minus, x_plus, tuple(u)))
@@ -710,6 +743,7 @@ class ImpactVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         self.feasible = template.feasible
         self.world = template.world
         self.parameter_noise = template.parameter_noise
+        self.history = template.history
         self.__dict__[template.noise_keyword] = template.impact_noise
         self.__dict__.update(template.optional_actions)
         self.render_mode = None
@@ -751,6 +785,9 @@ class ImpactVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         self._off_base = np.zeros(self.num_envs, dtype=bool)
         #: ``(system, kernel, P)`` of the last world the fused step flew.
         self._fused_world = None
+        #: Each row's history entries (the single env's ``_recent``), float32
+        #: ``(B, history * (n + a))``.
+        self._recent = np.zeros((self.num_envs, len(template._recent)), dtype=np.float32)
 
     def reset(self, *, seed: int | list[int | None] | None = None, options: dict | None = None):
         n = self.num_envs
@@ -784,12 +821,14 @@ class ImpactVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         u = np.full((n, self._base_inputs.shape[1]), np.nan)
         info = self._info(self._x, self._x, u, np.zeros(n), np.zeros(n),
                           np.zeros(n, dtype=np.int64), np.zeros(n, dtype=np.int64))
-        return self._with_intervals(self._observation(), self._prev_done), info
+        self._recent = np.zeros_like(self._recent)
+        return self._with_history(self._with_intervals(self._observation(), self._prev_done)), info
 
     def step(self, actions):
         if self._streams is None:
             raise RuntimeError("step() called before reset(); call reset()")
         a = real_array(actions, self.action_space.shape, "actions")
+        x, reset_rows, given = self._x, self._prev_done, a
         if self.feasible_actions:
             a = self._feasible_actions(a)
         world = self._flying_world()
@@ -800,7 +839,26 @@ class ImpactVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
             obs, reward, terminated, truncated, info = self._numpy_step(a, world)
         if self.reward_scale != 1.0:
             reward = self.reward_scale * reward
-        return self._with_intervals(obs, terminated), reward, terminated, truncated, info
+        if self.history:
+            self._remember(x, given, reset_rows, info["failure"])
+        return (self._with_history(self._with_intervals(obs, terminated)), reward, terminated,
+                truncated, info)
+
+    def _remember(self, x: np.ndarray, actions: np.ndarray, reset_rows: np.ndarray,
+                  failure: np.ndarray) -> None:
+        """The single env's ``_remember`` for every row: the rows that flew an impact stack
+        ``(x, actions)`` of it (clipped to the action box) in front of their history; the rows
+        the autoreset reset start theirs again with zeros; a failed row keeps its own."""
+        space = self.single_action_space
+        flown = np.flatnonzero(~reset_rows & (failure == 0))
+        pair = np.hstack([x[flown], np.clip(actions[flown], space.low, space.high)])
+        recent = self._recent
+        recent[flown] = np.hstack([pair, recent[flown, :recent.shape[1] - pair.shape[1]]])
+        recent[reset_rows] = 0.0
+
+    def _with_history(self, obs: np.ndarray) -> np.ndarray:
+        """The observation with each row's history after it (as it is without ``history``)."""
+        return np.hstack([obs, self._recent]) if self.history else obs
 
     # -- the rows' worlds (parkour_gym.world) ----------------------------------------------
 

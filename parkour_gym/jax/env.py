@@ -33,7 +33,10 @@ from parkour_gym.jax.feasible import FeasibleMap
 class EnvState(NamedTuple):
     """One episode's state: the post-impact state ``x`` (n,), the impact time ``tau``, the
     impacts flown ``k``, whether the episode is over, the last impact's failure code (0: none)
-    and stage cost ``L_k`` (0 at the start and at a failure)."""
+    and stage cost ``L_k`` (0 at the start and at a failure), and the observation's history
+    ``(history, n + a)``: row ``i - 1`` the pair ``(x_{k-i}^+, a_{k-i+1})`` of the ``i``-th
+    latest impact flown (its start state and the action given, clipped to the action box),
+    zeros where ``k < i`` (the Gymnasium env's ``history`` keyword; ``(0, n + a)`` without)."""
 
     x: jax.Array
     tau: jax.Array
@@ -41,6 +44,7 @@ class EnvState(NamedTuple):
     done: jax.Array
     failure: jax.Array
     stage_cost: jax.Array
+    history: jax.Array
 
 
 class EnvParams(NamedTuple):
@@ -83,6 +87,7 @@ class ImpactFuncEnv(FuncEnv):
         self.env_id = env.spec.id if env.spec is not None else None
         self.observation_space = env.observation_space
         self.action_space = env.action_space
+        self.history = env.history
         self.failure_reasons = env.failure_reasons
         self.n, self.N = system.state_dim, task.n_impacts
         self.inputs = tuple(layout.inputs)
@@ -159,9 +164,10 @@ class ImpactFuncEnv(FuncEnv):
         p = self._checked_params(params)
         x = p.x0 + p.start_noise * jax.random.normal(rng, (self.n,), dtype=p.x0.dtype)
         zero = jnp.zeros((), p.x0.dtype)
+        history = jnp.zeros((self.history, self.n + len(self.inputs)), p.x0.dtype)
         return EnvState(x=x, tau=p.tau0 + zero, k=jnp.zeros((), jnp.int32),
                         done=jnp.zeros((), bool), failure=jnp.zeros((), jnp.int32),
-                        stage_cost=zero)
+                        stage_cost=zero, history=history)
 
     def _coming(self, k):
         """The coming impact's full inputs before the action, the next one's, and whether a
@@ -213,8 +219,12 @@ class ImpactFuncEnv(FuncEnv):
         k = state.k + 1
         tau = state.tau + T
         stage = self.stage_cost(jnp.minimum(k, self.N), x_plus, tau)
+        given = jnp.clip(jnp.asarray(action, state.x.dtype).reshape(len(self.inputs)),
+                         self.action_space.low, self.action_space.high)
+        pair = jnp.concatenate([state.x, given])[None]
         flown = EnvState(x=x_plus, tau=tau, k=k, done=k == self.N,
-                         failure=jnp.zeros((), jnp.int32), stage_cost=stage)
+                         failure=jnp.zeros((), jnp.int32), stage_cost=stage,
+                         history=jnp.concatenate([pair, state.history])[:self.history])
         crashed = state._replace(done=jnp.ones((), bool), failure=code.astype(jnp.int32),
                                  stage_cost=jnp.zeros_like(state.stage_cost))
         out = jax.tree.map(lambda a, b: jnp.where(failed, a, b), crashed, flown)
@@ -233,6 +243,7 @@ class ImpactFuncEnv(FuncEnv):
             width = jnp.asarray(self.high) - jnp.asarray(self.low)
             ends = jnp.asarray(self.low)[:, None] + shown * width[:, None]
             parts += [ends[:, 0], ends[:, 1]]
+        parts.append(state.history.reshape(-1))
         return jnp.concatenate(parts).astype(jnp.float32)
 
     def reward(self, state: EnvState, action, next_state: EnvState, rng=None,
