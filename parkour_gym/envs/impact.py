@@ -94,7 +94,9 @@ class ImpactEnv(gym.Env[np.ndarray, np.ndarray]):
     :mod:`parkour_gym.envs.juggler`) are their manuals; a system without one, such as the
     stepping-stone hopper (``Hopper-Stones-v0/v1``), is served by this class as it is: its
     action is its controls within their bounds (the hopper's touchdown angle in ``[-0.8, 0.8]``
-    rad and energy in ``[-2, 2]`` J), its observation the state, ``k / N`` and the next target,
+    rad and energy in ``[-2, 2]`` J), its observation the state, ``k / N`` and the next target
+    (then, with ``history=k``, the last ``k`` impacts' start states and clipped actions,
+    newest first, zeros before: ``docs/environments.md``, History in the observation),
     its reward ``-L_k``, and an infeasible impact ``k`` ends the episode with
     ``-penalty * (N - k + 1)``. ``world={name: value}`` and ``parameter_noise={name: std}`` (any
     system's) fly other parameter values than the model's, the task keeping the model

@@ -55,7 +55,9 @@ class JugglerEnv(ImpactEnv):
     | 4   | impacts done / `N`                               | 0    | 1   |
     | 5-8 | target post-impact state of the next impact      | -Inf | Inf |
 
-    `info["state"]` is the exact float64 state.
+    `info["state"]` is the exact float64 state. `history=k` appends `k` blocks of 6 (7 with
+    `height_action`): the start state and the clipped action of each of the last `k` impacts
+    flown, newest first, zeros before (`docs/environments.md`, History in the observation).
 
     ## Rewards
 
@@ -128,6 +130,7 @@ class JugglerEnv(ImpactEnv):
     | `height_action` | `False` | add the paddle height as a third action component |
     | `world` | `None` | `{name: value}` (`g`, `workspace`, `max_flight_time`): the world flown |
     | `parameter_noise` | `None` | `{name: std}`: each episode's world drawn (relative stds) |
+    | `history` | 0 | `k` in 0..256: the last `k` impacts' (state, action) pairs (Observation Space) |
     | `render_mode` | `None` | `"rgb_array"` or `"human"` |
 
     A version's defaults are its registered keywords (`gym.spec(id).kwargs`); the class itself,

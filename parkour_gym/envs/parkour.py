@@ -81,6 +81,9 @@ class ParkourBotEnv(ImpactEnv):
     After `reset` the state is the start state. Entries 4-8 make the problem Markov: the
     stage cost depends on the impact index through its target and weight. After the last
     impact the target repeats the last one. `info["state"]` is the exact float64 state.
+    `history=k` appends `k` blocks of 5 (`6` with `energy_action`): the start state and the
+    clipped action of each of the last `k` impacts flown, newest first, zeros before
+    (`docs/environments.md`, History in the observation).
 
     ## Rewards
 
@@ -177,6 +180,7 @@ class ParkourBotEnv(ImpactEnv):
     | `drag` | 0.0 | the model's quadratic air drag per unit mass; > 0 integrates each flight |
     | `world` | `None` | `{name: value}`: the parameters flown; the task keeps the model |
     | `parameter_noise` | `None` | `{name: std}`: each episode's world drawn (relative stds) |
+    | `history` | 0 | `k` in 0..256: the last `k` impacts' (state, action) pairs (Observation Space) |
     | `render_mode` | `None` | `"rgb_array"` or `"human"` |
 
     The version's defaults are its registered keywords (`gym.spec(id).kwargs`); the class
