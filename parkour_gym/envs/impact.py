@@ -390,8 +390,6 @@ class ImpactEnv(gym.Env[np.ndarray, np.ndarray]):
     def _remember(self, x, action) -> None:
         """Stack the pair of the impact just flown (its start state ``x`` and the ``action``
         given, clipped to the action box) in front of the history, dropping the oldest."""
-        if not self.history:
-            return
         clipped = tuple(min(max(v, lo), hi) for v, (lo, hi) in zip(action, self._action_bounds,
                                                                      strict=True))
         kept = len(self._recent) - len(x) - len(clipped)
@@ -561,7 +559,8 @@ class ImpactEnv(gym.Env[np.ndarray, np.ndarray]):
         stage = self.task.stage_cost(k, x_plus, tau)
         self._state, self._tau, self._k = x_plus, tau, k
         self._done = k == self._n_impacts
-        self._remember(x, given)
+        if self.history:
+            self._remember(x, given)
         info = self._info(x_plus, x_minus, k, tau, duration, side, u, stage, 0)
         if self.render_mode is not None:
             self._history.append((tau, x_minus, x_plus, tuple(u)))
