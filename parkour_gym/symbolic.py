@@ -130,7 +130,6 @@ class SymbolicSystem(HybridImpactSystem):
         #: The kernels the system runs: numba's compiled ones, else the numpy ones (the same
         #: expressions; :func:`parkour_gym.codegen.load_compiled` says when).
         self._fast = codegen.load_compiled(spec, self.controls) or self._kernels
-        self._P = tuple(self.params._values[p.name] for p in spec.parameters if p.symbolic)
         self._control_index = tuple(spec.input_names.index(c) for c in self.controls)
         self._scheduled = tuple((spec.input_names.index(i.name), self.schedule.get(i.name, i.default))
                                 for i in spec.inputs if i.name not in self.controls)
@@ -148,6 +147,12 @@ class SymbolicSystem(HybridImpactSystem):
             else:
                 self._template[i] = value
         self._control_pairs = tuple(enumerate(self._control_index))
+        self._set_values()
+
+    def _set_values(self):
+        """What follows the parameters' values (the kernels do not): :meth:`_setup`'s end, and
+        all of :meth:`with_params` keeping the spec."""
+        self._P = tuple(self.params._values[p.name] for p in self.spec.parameters if p.symbolic)
         #: :attr:`control_bounds` as rows ``(low, high)``, shape ``(m, 2)`` (read at every plan).
         self._control_box = np.array([self.input_bounds(c) for c in self.controls],
                                      dtype=float).reshape(-1, 2)
@@ -342,7 +347,9 @@ class SymbolicSystem(HybridImpactSystem):
         ParkourBot's ``l`` leaves its walls at ``d``). Naming an extra parameter of the spec's
         :attr:`~parkour_gym.definition.SystemSpec.world_variant` gives the variant's system
         (the drag ParkourBot). The kernels are the loaded ones (``with_params()`` is the system
-        itself); :meth:`__setstate__`'s cost, some microseconds.
+        itself): with the same spec only the values are set (:meth:`_set_values`, some
+        microseconds: adaptive-mpc's fit asks for one per trial), with the variant's
+        :meth:`__setstate__`.
 
         Raises:
             ValueError: one line naming an unknown parameter or a value outside its domain.
@@ -354,7 +361,12 @@ class SymbolicSystem(HybridImpactSystem):
             spec = spec.world_variant
         params = spec.resolve_parameters({**self.params._values, **values})
         out = object.__new__(type(self))
-        out.__setstate__({**self.__getstate__(), "spec": spec, "params": Params(params)})
+        if spec is self.spec:
+            out.__dict__.update(self.__dict__)
+            out.params = Params(params)
+            out._set_values()
+        else:
+            out.__setstate__({**self.__getstate__(), "spec": spec, "params": Params(params)})
         return out
 
     # -- inputs of an impact -----------------------------------------------------------

@@ -35,7 +35,7 @@ import os
 import sys
 import warnings
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import cached_property
 from typing import Any
 
@@ -406,6 +406,19 @@ class Task:
         if self._same_pairs_everywhere:  # every slice has this task's pairs (a re-solve's tail)
             tail.__dict__["weight_pairs"] = self.weight_pairs
         return tail
+
+    def with_params(self, **values) -> Task:
+        """The same objective (start, targets, weights, guesses) on the system with ``values``
+        set (:meth:`~parkour_gym.symbolic.SymbolicSystem.with_params`: naming a world
+        variant's parameter gives the variant's system); this task itself when ``values`` is
+        empty. What a planner given another model plans on.
+
+        Raises:
+            ValueError: one line naming an unknown parameter or a value outside its domain.
+        """
+        if not values:
+            return self
+        return replace(self, system=self.system.with_params(**values))
 
     @cached_property
     def _same_pairs_everywhere(self) -> bool:

@@ -30,6 +30,20 @@ treats a planner and a learned policy alike.
   from the best admissible of its previous plan, mpc's plan and the cold guess; if none is
   admissible, from smaller margins (``fallbacks["reduced_margin"]``), else mpc's plan
   (``fallbacks["no_admissible_start"]``). Measured in ``docs/planner-policy.md``.
+* ``mode="adaptive_receding_horizon"`` (policy name ``"adaptive-mpc"``): mpc on a model it
+  corrects from what it sees. After every impact it fits the parameters it adapts (``adapt``:
+  name -> relative prior std) to every impact of the episode so far
+  (:func:`planners.estimation.fit_parameters`: regularized Gauss-Newton on the predicted
+  post-impact states, from each observed take-off and the inputs applied, with the exact
+  parameter Jacobians and a prior at the given model), then re-plans the remaining impacts as
+  mpc does (same solver, budget and warm start) on ``task.with_params(**estimate)``. Its
+  estimates per impact are :attr:`PlannerPolicy.estimates` (in ``parkour-eval``'s episode
+  records). Measured in ``docs/adaptive-mpc.md``.
+
+Every policy plans on ``model`` (default the task's own nominal values): the env's task with
+those parameter values (:meth:`Task.with_params <parkour_gym.tasks.Task.with_params>`), while the
+env may fly another world (``gym.make(id, world=...)``); ``model`` equal to the env's world is
+the planner that knows the world.
 
 None knows which system it plans for: everything comes from the env's task and its
 system's interface. What a policy reads from an observation (the layout of every
@@ -66,19 +80,26 @@ import gymnasium as gym
 import numpy as np
 
 import planners
-from agents.common.envs import action_from_inputs
+from agents.common.envs import action_from_inputs, inputs_from_action
 from parkour_gym.errors import ImpactError
 from parkour_gym.tasks import Task
 from parkour_gym.threads import limited_blas
+from parkour_gym.world import check_parameter_noise, check_world
 from planners.bounds import control_bounds
+from planners.estimation import ObservedImpact, fit_parameters
 from planners.hessian import has_second_derivatives
 from planners.robust import DEFAULT_MARGIN, DEFAULT_SCENARIOS, recourse_draws, robust_plan
 
 #: Policy modes.
-MODES = ("open_loop", "receding_horizon", "robust_receding_horizon")
+MODES = ("open_loop", "receding_horizon", "robust_receding_horizon", "adaptive_receding_horizon")
 #: The planner policies' names (on the command line, in the tables) -> their modes.
 POLICY_NAMES = {"planner": "open_loop", "mpc": "receding_horizon",
-                "robust-mpc": "robust_receding_horizon"}
+                "robust-mpc": "robust_receding_horizon", "adaptive-mpc": "adaptive_receding_horizon"}
+#: The modes that re-plan after every impact as mpc does.
+_RECEDING = ("receding_horizon", "adaptive_receding_horizon")
+#: adaptive-mpc's relative prior std of each parameter it adapts by default (every world
+#: parameter of the model's own definition, when the env declares no ``parameter_noise``).
+DEFAULT_ADAPT_SPREAD = 0.3
 
 #: mpc's default ``replan_threshold``: the feedback law between re-solves while the state is
 #: within this of the plan's prediction (m, m/s; docs/mpc-feedback.md).
@@ -160,8 +181,8 @@ class PlannerPolicy:
         env: the environment the actions are for (an
             :class:`~parkour_gym.envs.impact.ImpactEnv` of any system, possibly wrapped, or a
             ``DummyVecEnv`` of them); its ``unwrapped.task`` is the objective.
-        mode: ``"open_loop"`` or ``"receding_horizon"`` (or their names in
-            :data:`POLICY_NAMES`, ``"planner"``, ``"mpc"``).
+        mode: one of :data:`MODES` (or its name in :data:`POLICY_NAMES`, ``"planner"``,
+            ``"mpc"``, ``"robust-mpc"``, ``"adaptive-mpc"``).
         method: planner method for :func:`planners.plan`; ``None`` uses
             :data:`planners.DEFAULT_METHOD` at call time.
         tol: gradient-norm tolerance (``None``: the planner's default).
@@ -177,7 +198,19 @@ class PlannerPolicy:
         margin: robust-mpc: the margin in standard deviations of the noise (>= 0).
         noise_std: robust-mpc: the noise input's standard deviation per impact (``None``: the
             system convention's ``evaluation_noise[1]``, what the evaluation's noisy conditions
-            use; a planner does not see an episode's reset options).
+            use; a planner does not see an episode's reset options). adaptive-mpc: the impact
+            noise its fit weighs the residuals by (``None``: 0, the observation's float32
+            rounding alone; the noise input is confounded with a parameter it scales, such as
+            the ParkourBot's ``E / m``, so weighing a noise that is not there keeps the estimate
+            near the prior: docs/adaptive-mpc.md).
+        model: the parameter values the planner is given (name -> value, names of
+            ``task.system.world_parameters``; :func:`parkour_gym.world.check_world`); ``None``:
+            the task's nominal model.
+        adapt: adaptive-mpc: the parameters it fits, name -> relative prior std around the
+            model's value (an absolute std where that value is 0); ``None``: the env's
+            ``parameter_noise`` where it declares one (the spread its worlds are drawn with),
+            else every world parameter of the model's own definition at
+            :data:`DEFAULT_ADAPT_SPREAD`.
         seed: robust-mpc: seed of the scenario draws.
         recourse: robust-mpc: plan the two-stage average (:class:`planners.robust.ScenarioProblem`).
         replan_threshold: mpc: between re-solves, the plan's feedback law (see below) is applied
@@ -201,6 +234,12 @@ class PlannerPolicy:
         decision_times: seconds spent in ``predict`` per decision (one per observation row,
             i.e. one per impact), in call order.
         decision_impacts: the impact (1-based) each entry of ``decision_times`` decided.
+        model: the checked ``model`` (name -> value; empty: the nominal model).
+        adapt: adaptive-mpc: the parameters it fits and their relative prior stds (empty for
+            the other modes).
+        estimates: adaptive-mpc: per env row, the current episode's estimates: entry ``k`` the
+            parameter values (name -> value) after ``k`` impacts, the model impact ``k + 1``
+            was planned on (entry 0 the prior, the model's values).
         fallbacks: how often a solve failed and what was used instead
             (``"cold_start"``, ``"previous_plan"``, ``"default_guess"``; robust-mpc's
             ``"reduced_margin"``, ``"no_admissible_start"``).
@@ -229,6 +268,8 @@ class PlannerPolicy:
         recourse: bool = False,
         replan_threshold: float = DEFAULT_REPLAN_THRESHOLD,
         replan_newton: bool = True,
+        model: dict | None = None,
+        adapt: dict | None = None,
     ):
         mode = POLICY_NAMES.get(mode, mode)
         if mode not in MODES:
@@ -240,12 +281,21 @@ class PlannerPolicy:
         self.env = _single_env(env)
         self.mode = mode
         self.method = method
-        self.task: Task = self.env.unwrapped.task
+        nominal = self.env.unwrapped.task
+        self.model = check_world(nominal.system, model, "model")
+        self.task: Task = nominal.with_params(**self.model)
         if mode == "robust_receding_horizon" and self.task.system.noise_input is None:
             raise ValueError(f"robust-mpc plans against the noise of the system's noise input; the "
                              f"system of task {self.task.name!r} declares none")
+        self.adapt = self._adapted(adapt) if mode == "adaptive_receding_horizon" else {}
+        values = self.task.system.world_values()
+        self._prior = {name: values[name] for name in self.adapt}
+        self.estimates: dict[int, list[dict[str, float]]] = {}
+        self._seen: dict[int, list[ObservedImpact]] = {}
+        self._applied: dict[int, tuple[int, np.ndarray, np.ndarray]] = {}
         if noise_std is None:
-            noise_std = self.env.unwrapped.convention.evaluation_noise[1]
+            noise_std = (0.0 if mode == "adaptive_receding_horizon"
+                         else self.env.unwrapped.convention.evaluation_noise[1])
         if not (isinstance(noise_std, int | float) and math.isfinite(noise_std) and noise_std >= 0):
             raise ValueError(f"noise_std must be a finite number >= 0, got {noise_std!r}")
         self.noise_std = float(noise_std)
@@ -283,7 +333,7 @@ class PlannerPolicy:
         self.decision_impacts: list[int] = []
         self.fallbacks: dict[str, int] = {}
         self.feedback_decisions = 0
-        self._wants_gains = mode == "receding_horizon" and self.replan_threshold > 0.0
+        self._wants_gains = mode in _RECEDING and self.replan_threshold > 0.0
         lo, hi = control_bounds(self.task)
         self._bounds = (lo.reshape(self.task.initial_guess.shape),
                         hi.reshape(self.task.initial_guess.shape))
@@ -298,6 +348,17 @@ class PlannerPolicy:
                                  [self.nominal_controls, guess], self.margin, maxiter=SETUP_ITERATIONS)
             self.robust_controls = robust.x if math.isfinite(robust.cost) else self.nominal_controls
         self.setup_seconds = time.perf_counter() - begin
+
+    def _adapted(self, adapt: dict | None) -> dict[str, float]:
+        """adaptive-mpc's ``adapt`` checked (:func:`parkour_gym.world.check_parameter_noise`:
+        known names, finite stds >= 0; the zero ones dropped), or its default."""
+        if adapt is None:
+            declared = getattr(self.env.unwrapped, "parameter_noise", None) or {}
+            own = {p.name for p in self.task.system.spec.parameters if p.symbolic}
+            adapt = declared or {name: DEFAULT_ADAPT_SPREAD
+                                 for name in self.task.system.world_parameters if name in own}
+        return {name: std for name, std in check_parameter_noise(self.task.system, adapt, "adapt").items()
+                if std > 0}
 
     def _load_newton(self) -> None:
         """Load the Newton loop the re-solves hand over to, as part of the setup: a compiled
@@ -345,8 +406,11 @@ class PlannerPolicy:
         return (actions[0] if single else actions), state
 
     def reset(self) -> None:
-        """Forget every episode's plan and the timings."""
+        """Forget every episode's plan, estimates and the timings."""
         self._memory.clear()
+        self.estimates.clear()
+        self._seen.clear()
+        self._applied.clear()
         self.decision_times.clear()
         self.decision_impacts.clear()
         self.fallbacks.clear()
@@ -376,15 +440,43 @@ class PlannerPolicy:
         memory = None if (episode_start or k == 0) else self._memory.get(row)
         if memory is not None and memory.impact not in (k - 1, k):
             memory = None  # an observation out of sequence: re-plan
-        if memory is not None and self.mode == "receding_horizon" and self._follow(memory, x, k):
+        task = self.task if not self.adapt else self._estimated(row, x, k, memory is None)
+        if memory is not None and self.mode in _RECEDING and self._follow(task, memory, x, k):
             self.feedback_decisions += 1
         elif memory is None or self.mode != "open_loop":
-            memory = self._replan(x, k, memory)
+            memory = self._replan(task, x, k, memory)
             self._memory[row] = memory
         memory.impact = k
-        return action_for_controls(self.env, self.task, k + 1, memory.controls[k], x), k + 1
+        action = action_for_controls(self.env, task, k + 1, memory.controls[k], x)
+        if self.adapt:  # the impact this action makes: its take-off and inputs
+            self._applied[row] = (k + 1, x, self._applied_inputs(task, k + 1, memory.controls[k],
+                                                                 action, x))
+        return action, k + 1
 
-    def _follow(self, memory: _EpisodeMemory, x: np.ndarray, k: int) -> bool:
+    def _estimated(self, row: int, x: np.ndarray, k: int, new_episode: bool) -> Task:
+        """adaptive-mpc: the task on the estimate after ``k`` impacts of env ``row``'s episode,
+        fitted (:func:`planners.estimation.fit_parameters`, from the last estimate) to every
+        impact seen since its start, the one that led to ``x`` included; appended to
+        :attr:`estimates`. An observation out of sequence starts the episode over."""
+        impact, take_off, inputs = self._applied.get(row, (None, None, None))
+        if new_episode or impact not in (k, k + 1):
+            self._seen[row], self.estimates[row] = [], [dict(self._prior)]
+        elif impact == k:  # the impact the last action made: observed now
+            seen = self._seen[row]
+            seen.append(ObservedImpact(k, take_off, inputs, x))
+            self.estimates[row].append(fit_parameters(
+                self.task.system, seen, self._prior, self.adapt, start=self.estimates[row][-1],
+                noise_std=self.noise_std))
+        return self.task.with_params(**self.estimates[row][-1])
+
+    def _applied_inputs(self, task: Task, k: int, controls, action, x) -> np.ndarray:
+        """The full inputs ``u_k`` the env applies for ``action`` (its float32 rounding
+        included: :func:`agents.common.envs.inputs_from_action`), the others the schedule's."""
+        u = np.array(task.system.impact_inputs(k, controls), dtype=float)
+        u[list(self.env.unwrapped.layout.inputs)] = inputs_from_action(self.env, action, x)
+        return u
+
+    def _follow(self, task: Task, memory: _EpisodeMemory, x: np.ndarray, k: int) -> bool:
         """mpc between re-solves: set ``memory.controls[k]`` by the last plan's feedback law
         ``xi_{k+1} = xi*_{k+1} + K_{k+1} (x - x*_k)``, clipped to the controls' box, and say
         whether that was done: not after the first impact of a plan's prediction fails, when
@@ -398,7 +490,7 @@ class PlannerPolicy:
             return False
         lo, hi = self._bounds
         xi = np.clip(memory.controls[k] + memory.gains[k] @ deviation, lo[k], hi[k])
-        system = self.task.system
+        system = task.system
         try:
             duration = system.step(k + 1, x.tolist(), system.impact_inputs(k + 1, xi))[0]
         except _SOLVE_ERRORS:
@@ -408,10 +500,12 @@ class PlannerPolicy:
             memory.next_tau += duration
         return True
 
-    def _replan(self, x: np.ndarray, k: int, memory: _EpisodeMemory | None) -> _EpisodeMemory:
-        """Solve impacts ``k+1..N`` from post-impact state ``x``; the full-horizon plan."""
+    def _replan(self, task: Task, x: np.ndarray, k: int,
+                memory: _EpisodeMemory | None) -> _EpisodeMemory:
+        """Solve impacts ``k+1..N`` of ``task`` (the model planned on) from post-impact state
+        ``x``; the full-horizon plan."""
         tau0 = memory.next_tau if (memory is not None and memory.next_tau is not None) else None
-        tail = self.task.with_start(x, first_impact=k + 1, tau0=tau0)
+        tail = task.with_start(x, first_impact=k + 1, tau0=tau0)
         robust = self.mode == "robust_receding_horizon"
         if memory is None:
             previous, nominal = None, self.nominal_controls.copy()
