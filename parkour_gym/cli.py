@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import functools
+import math
 import os
 import re
 import signal
@@ -70,6 +71,29 @@ def env_id(text: str) -> str:
     except ValueError as exc:
         raise argparse.ArgumentTypeError(str(exc)) from None
     return text
+
+
+def parameter_values(text: str) -> dict[str, float]:
+    """argparse type of ``NAME=VALUE,...`` (``--world``, ``--model``, ``--parameter-noise``):
+    ``{name: float}`` in the order given. Only the form is checked here (each item one ``=``
+    between a name and a finite number, no name twice); the names and values are checked
+    against each task's system before any work (:func:`parkour_gym.world.check_world`,
+    :func:`~parkour_gym.world.check_parameter_noise`)."""
+    out: dict[str, float] = {}
+    for item in text.split(","):
+        name, sep, value = (part.strip() for part in item.partition("="))
+        if not sep or not name or not value:
+            raise argparse.ArgumentTypeError(f"{item.strip()!r} is not NAME=VALUE (give e.g. m=1.3,g=9.81)")
+        try:
+            number = float(value)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{name}={value}: {value!r} is not a number") from None
+        if not math.isfinite(number):
+            raise argparse.ArgumentTypeError(f"{name}={value}: the value must be finite")
+        if name in out:
+            raise argparse.ArgumentTypeError(f"{name} is given twice in {text!r}")
+        out[name] = number
+    return out
 
 
 def tasks_help() -> str:

@@ -71,8 +71,15 @@ from pathlib import Path
 
 from agents.common import envs, run_folder
 from agents.common.stopping import Stopped, check_stop, ignore_signals, stop_on_signals
-from agents.evaluation.episodes import CONDITIONS, DEFAULT_TASKS, condition_options, evaluate, load_policies
-from agents.evaluation.evaluate import write_results
+from agents.evaluation.episodes import (
+    CONDITIONS,
+    DEFAULT_TASKS,
+    check_mismatch,
+    condition_options,
+    evaluate,
+    load_policies,
+)
+from agents.evaluation.evaluate import add_mismatch_options, mismatch_settings, write_results
 from agents.evaluation.planner_policy import POLICY_NAMES
 from agents.evaluation.tables import markdown_table
 from agents.training.hyperparameters import ALGOS
@@ -136,11 +143,13 @@ class Unit:
 
 def check_settings(tasks, algos=DEFAULT_ALGOS, noise_algos=DEFAULT_NOISE_ALGOS, seeds=DEFAULT_SEEDS,
                    timesteps=DEFAULT_TIMESTEPS, n_episodes=DEFAULT_EPISODES, conditions=None,
-                   planners=DEFAULT_PLANNERS, env_version=None) -> dict:
+                   planners=DEFAULT_PLANNERS, env_version=None, mismatch=None) -> dict:
     """The grid's settings as recorded in ``grid.json``, every one checked (and every training
     run's configuration resolved, so a bad hyperparameter file is named before any work).
     ``env_version`` (recorded only when given): train and evaluate on that version of each
-    task's environment id (:func:`evaluation_kwargs`).
+    task's environment id (:func:`evaluation_kwargs`). ``mismatch`` (recorded only when given):
+    ``world``, ``model``, ``parameter_noise`` (name -> number) of every evaluation
+    (:func:`agents.evaluation.episodes.evaluate`), checked against every task's system.
 
     Raises:
         ValueError: naming the first bad setting.
@@ -176,6 +185,10 @@ def check_settings(tasks, algos=DEFAULT_ALGOS, noise_algos=DEFAULT_NOISE_ALGOS, 
         for task in tasks:
             envs.version_env(task, env_version)
         settings["env_version"] = int(env_version)
+    if mismatch:
+        check_mismatch(tasks, mismatch.get("world"), mismatch.get("model"),
+                       mismatch.get("parameter_noise"))
+        settings.update(mismatch)
     for unit in grid(settings):
         if unit.kind == "train":
             resolve(train_config(unit, settings, Path("unused")))
@@ -270,7 +283,8 @@ def do_unit(unit: Unit, settings: dict, out: Path, progress: bool = False, log=N
     policy = load_policies(task_specs(settings, unit.task, out))[names.index(unit.name)]
     part = evaluate([policy], [unit.task], [unit.condition], settings["n_episodes"],
                     env_kwargs=evaluation_kwargs(settings, unit.task),
-                    progress=lambda message: log("  " + message))
+                    progress=lambda message: log("  " + message), world=settings.get("world"),
+                    model=settings.get("model"), parameter_noise=settings.get("parameter_noise"))
     path = evaluation_file(unit, out)
     path.parent.mkdir(exist_ok=True)
     check_stop()  # (a stop that compiled code swallowed mid-unit: the unit is not kept)
@@ -334,6 +348,7 @@ def compare(
     study: str | None = None,
     heartbeat: int = 10,
     env_version: int | None = None,
+    mismatch: dict | None = None,
 ) -> dict:
     """Train, evaluate and write the results folder ``out`` (new, or resumed: the module
     docstring); returns the evaluation results.
@@ -358,6 +373,8 @@ def compare(
         heartbeat: seconds between a claimed unit's heartbeats (with ``storage``).
         env_version: train and evaluate on this version of each task's id (2: the ``-v2``
             ids); default: the first version in the agents' action mode, as before ``-v2``.
+        mismatch: ``world``, ``model``, ``parameter_noise`` of every evaluation (the world
+            flown, the model the planners are given, each episode's parameter draw).
 
     Without ``storage``, ``out`` is locked while the job runs
     (:func:`parkour_gym.files.folder_lock`): a second ``parkour-compare`` on it is refused,
@@ -369,7 +386,7 @@ def compare(
     """
     log = log or (lambda message: None)
     settings = check_settings(tasks, algos, noise_algos, seeds, timesteps, n_episodes, conditions, planners,
-                              env_version)
+                              env_version, mismatch)
     out = Path(out)
     resumed = check_folder(out, FOLDER_KIND, GRID_FILE, settings, force)
     shared = None if storage is None else open_study(storage, study, heartbeat, settings)
@@ -603,6 +620,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--study", default=None, help="the grid's study name in --storage")
     parser.add_argument("--heartbeat", type=int, default=10,
                         help="seconds between a claimed unit's heartbeats with --storage (default 10)")
+    add_mismatch_options(parser)
     add_progress_flags(parser)
     return parser
 
@@ -634,7 +652,7 @@ def main(argv: list[str] | None = None) -> None:
                 progress=show_progress(args.progress),
                 force=args.force, log=lambda message: print(message, file=sys.stderr, flush=True),
                 storage=args.storage, study=args.study, heartbeat=args.heartbeat,
-                env_version=args.env_version,
+                env_version=args.env_version, mismatch=mismatch_settings(args),
             )
     except (ValueError, FileExistsError) as exc:
         fail("parkour-compare", str(exc))
@@ -678,7 +696,8 @@ def _crossover(args, out: Path, seeds: list[int], timesteps, n_episodes: int) ->
     if args.noise_levels is None:
         fail("parkour-compare", "--backend jax needs --noise-levels, e.g. 0,0.01,0.02,0.03,0.04,0.05")
     for option, given in (("--storage", args.storage), ("--conditions", args.conditions),
-                          ("--env-version", args.env_version)):
+                          ("--env-version", args.env_version), ("--world", args.world),
+                          ("--model", args.model), ("--parameter-noise", args.parameter_noise)):
         if given is not None:
             fail("parkour-compare", f"--backend jax does not take {option}")
     try:

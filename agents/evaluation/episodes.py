@@ -75,7 +75,8 @@ from agents.evaluation.planner_policy import POLICY_NAMES, PlannerPolicy
 from parkour_gym.envs.impact import failure_penalty, failure_reason
 from parkour_gym.errors import ImpactError
 from parkour_gym.rollout import Trajectory
-from parkour_gym.tasks import Task, TaskEntry
+from parkour_gym.tasks import Task, TaskEntry, make_task
+from parkour_gym.world import check_parameter_noise, check_world
 
 #: Condition name -> ``(start noise on, impact noise on)``; the amounts and the impact noise's
 #: keyword are the task's (:func:`condition_options`).
@@ -164,11 +165,12 @@ class Policy:
     summary: dict = field(default_factory=dict)
     config: dict | None = None
 
-    def actor(self, env: gym.Env):
-        """An object with an SB3-style ``predict`` acting in ``env``."""
+    def actor(self, env: gym.Env, model: dict | None = None):
+        """An object with an SB3-style ``predict`` acting in ``env``; a planner plans on
+        ``model`` (parameter values; default the task's nominal model)."""
         if self.kind == "learned":
             return self.model
-        return PlannerPolicy(env, mode=POLICY_NAMES[self.source])
+        return PlannerPolicy(env, mode=POLICY_NAMES[self.source], model=model)
 
 
 def load_policies(specs: list[str], allow_pickle: bool = False) -> list[Policy]:
@@ -235,14 +237,17 @@ def run_episode(env: gym.Env, policy, seed: int | None = None, options: dict | N
         ``energies`` (the system's noise input per impact, when it has one), ``stage_costs``,
         ``cost`` (``-return``), ``stage_cost``, ``penalty``, ``impacts`` (made), ``failure``
         (reason or ``None``), ``failure_impact``, ``decision_times`` (seconds of ``predict``
-        per impact).
+        per impact), ``step_times`` (seconds of ``env.step`` per impact, the yardstick of a
+        decision's time), and where they apply ``world`` (``info["world"]``: the parameters this
+        episode flew, with ``world`` or ``parameter_noise``) and ``estimates`` (adaptive-mpc's
+        parameter estimates after 0, 1, ... impacts, :attr:`PlannerPolicy.estimates`).
     """
     system = env.unwrapped.task.system
     reasons = env.unwrapped.failure_reasons  # info["failure"] is a code; the record names it
     noise = None if system.noise_input is None else system.input_names.index(system.noise_input)
-    obs, info = env.reset(seed=seed, options=options)
-    x0 = info["state"].tolist()
-    inputs, stage_costs, decision_times = [], [], []
+    obs, first_info = env.reset(seed=seed, options=options)
+    x0 = first_info["state"].tolist()
+    inputs, stage_costs, decision_times, step_times = [], [], [], []
     total_reward, failure, failure_impact, penalty = 0.0, None, None, 0.0
     scale = getattr(env.unwrapped, "reward_scale", 1.0)  # a -v2 id's rewards are -scale L_k
     done, first = False, True
@@ -251,7 +256,9 @@ def run_episode(env: gym.Env, policy, seed: int | None = None, options: dict | N
         action, _ = policy.predict(obs, episode_start=np.array([first]), deterministic=True)
         decision_times.append(time.perf_counter() - start)
         first = False
+        start = time.perf_counter()
         obs, reward, terminated, truncated, info = env.step(action)
+        step_times.append(time.perf_counter() - start)
         total_reward += float(reward)
         inputs.append(np.asarray(info["inputs"], dtype=float).tolist())
         stage_costs.append(float(info["stage_cost"]))
@@ -264,10 +271,28 @@ def run_episode(env: gym.Env, policy, seed: int | None = None, options: dict | N
         "stage_costs": stage_costs, "cost": -total_reward / scale, "stage_cost": float(sum(stage_costs)),
         "penalty": penalty, "impacts": len(inputs) - (failure is not None), "failure": failure,
         "failure_impact": failure_impact, "decision_times": decision_times,
+        "step_times": step_times,
     }
     if noise is not None:
         record["energies"] = [u[noise] for u in inputs]
+    if "world" in first_info:
+        record["world"] = dict(first_info["world"])
+    if getattr(policy, "adapt", None):
+        record["estimates"] = [dict(e) for e in policy.estimates.get(0, [])]
     return record
+
+
+def check_mismatch(tasks, world: dict | None, model: dict | None,
+                   parameter_noise: dict | None) -> None:
+    """One line before any work if ``--world``, ``--model`` or ``--parameter-noise`` (name ->
+    number) does not fit every task's system: an unknown name, a value outside its domain
+    (:func:`parkour_gym.world.check_world`), a std below 0 or too large
+    (:func:`~parkour_gym.world.check_parameter_noise`)."""
+    for task in tasks:
+        system = make_task(task).system
+        check_world(system, world, "--world")
+        check_world(system, model, "--model")
+        check_parameter_noise(system, parameter_noise, "--parameter-noise")
 
 
 def evaluate(
@@ -280,6 +305,9 @@ def evaluate(
     progress=None,
     done: dict[str, list[dict]] | None = None,
     saved=None,
+    world: dict | None = None,
+    model: dict | None = None,
+    parameter_noise: dict | None = None,
 ) -> dict[str, Any]:
     """Evaluate every policy on every task it applies to, under every condition.
 
@@ -297,13 +325,20 @@ def evaluate(
             episodes), used as they are instead of flying them again.
         saved: ``saved(key, episodes)`` called after each batch flown now (``parkour-eval``
             keeps them, so that an interrupted evaluation resumes).
+        world: the parameter values the episodes fly (``gym.make(..., world=)``; default the
+            task's model).
+        model: the parameter values the planners are given (default the task's nominal
+            model; equal to ``world``: the planner that knows the world).
+        parameter_noise: relative std per parameter of each episode's world
+            (``gym.make(..., parameter_noise=)``).
 
     Returns:
         ``{"meta", "policies", "metrics", "episodes"}`` (the evaluation JSON). ``meta`` holds
         ``tasks``, ``conditions`` (condition -> task -> the reset options used),
         ``n_episodes``, ``seed``, ``env_kwargs`` (the keywords given, which
-        :func:`resimulate` takes), ``task_env_kwargs`` (task -> the env's resolved keywords)
-        and ``success_thresholds``.
+        :func:`resimulate` takes), ``task_env_kwargs`` (task -> the env's resolved keywords),
+        ``success_thresholds``, and ``world``, ``model``, ``parameter_noise`` (empty when not
+        given).
     """
     conditions = list(CONDITIONS) if conditions is None else list(conditions)
     for name in conditions:
@@ -316,18 +351,22 @@ def evaluate(
     if tasks is None:
         tasks = sorted({p.task for p in policies if p.task}) or list(DEFAULT_TASKS)
     entries = {task: envs.entry_of(task) for task in tasks}  # each id looked up once, here
+    check_mismatch(tasks, world, model, parameter_noise)
+    world, model, parameter_noise = dict(world or {}), dict(model or {}), dict(parameter_noise or {})
     env_kwargs = dict(env_kwargs or {})
+    flown = {**env_kwargs, **({"world": world} if world else {}),
+             **({"parameter_noise": parameter_noise} if parameter_noise else {})}
     for policy in policies:
         check_compatible(policy, entries, env_kwargs)
     options = {task: {c: condition_options(entry, c) for c in conditions} for task, entry in entries.items()}
     episodes, metrics, thresholds = [], [], {}
     for task in tasks:
-        env = envs.make_env(entries[task], env_kwargs)
+        env = envs.make_env(entries[task], flown)
         thresholds[task] = success_threshold(env.unwrapped.task)
         for policy in policies:
             if policy.task not in (None, task):
                 continue
-            actor = policy.actor(env)
+            actor = policy.actor(env, model)
             for condition in conditions:
                 count = 1 if condition == "nominal" else n_episodes
                 start = time.perf_counter()
@@ -361,6 +400,7 @@ def evaluate(
             "task_env_kwargs": {task: envs.resolve_env_kwargs(entry, env_kwargs)
                                 for task, entry in entries.items()},
             "success_thresholds": thresholds,
+            "world": world, "model": model, "parameter_noise": parameter_noise,
         },
         "policies": [{"name": p.name, "kind": p.kind, "source": p.source, "task": p.task,
                       "group": p.group, "summary": p.summary} for p in policies],
@@ -427,9 +467,10 @@ def summarize(episodes: list[dict], threshold: float) -> dict[str, Any]:
 def resimulate(episode: dict, env_kwargs: dict | None = None) -> tuple[float, Trajectory]:
     """Re-fly a recorded episode on its task's own system: ``(J, trajectory of the impacts flown)``.
 
-    Uses only ``task``, ``x0``, ``inputs`` (the full inputs applied, noise included) and
-    ``failure`` of the record, and the task of ``gym.make(env_id, **env_kwargs)`` (the
-    evaluation's ``meta.env_kwargs``, resolved for the task by
+    Uses only ``task``, ``x0``, ``inputs`` (the full inputs applied, noise included),
+    ``failure`` and ``world`` (the parameters flown, where recorded) of the record, and the
+    task of ``gym.make(env_id, **env_kwargs)`` (the evaluation's ``meta.env_kwargs``, resolved
+    for the task by
     :func:`agents.common.envs.resolve_env_kwargs`): its system's ``step(k, x, u)`` impact by impact
     (the env's own physics: with ``drag`` the integrated flight), its ``Task.stage_cost`` and
     its penalty (:func:`parkour_gym.envs.impact.failure_penalty`). The trajectory's ``controls``
@@ -446,7 +487,7 @@ def resimulate(episode: dict, env_kwargs: dict | None = None) -> tuple[float, Tr
     entry = envs.entry_of(episode["task"])
     env = envs.make_raw_env(entry.env_id, **envs.resolve_env_kwargs(entry, env_kwargs))
     base = env.unwrapped
-    task, system = base.task, base.task.system
+    task, system = base.task, base.task.system.with_params(**episode.get("world", {}))
     env.close()
     inputs = [[float(v) for v in u] for u in episode["inputs"]]
     failed = episode["failure"] is not None

@@ -25,12 +25,12 @@ import sys
 from pathlib import Path
 
 from agents.common.stopping import Stopped, check_stop, stop_on_signals
-from agents.evaluation.episodes import CONDITIONS, MAX_EPISODES, evaluate, load_policies
+from agents.evaluation.episodes import CONDITIONS, MAX_EPISODES, check_mismatch, evaluate, load_policies
 from agents.evaluation.figures import all_figures
 from agents.evaluation.planner_policy import POLICY_NAMES
 from agents.evaluation.tables import markdown_table
 from agents.training.train_cli import parse_key_values
-from parkour_gym.cli import ArgumentParser, fail, task_id
+from parkour_gym.cli import ArgumentParser, fail, parameter_values, task_id
 from parkour_gym.files import atomic_write, check_output, folder_lock, load_json, new_folder, read_marker
 from parkour_gym.tasks import check_count
 
@@ -67,6 +67,7 @@ def build_parser() -> argparse.ArgumentParser:
                              "condition is one episode (deterministic)")
     parser.add_argument("--seed", type=int, default=0, help="episode i uses seed SEED + i")
     parser.add_argument("--env-kwargs", nargs="*", metavar="KEY=VALUE", help="gym.make keywords")
+    add_mismatch_options(parser)
     parser.add_argument("--out", required=True,
                         help="new folder for evaluation.json, table.md, figures")
     parser.add_force_option()
@@ -78,6 +79,29 @@ def build_parser() -> argparse.ArgumentParser:
                         help="write no figures (the tables and JSON only)")
     parser.add_argument("--quiet", action="store_true", help="no progress lines")
     return parser
+
+
+def add_mismatch_options(parser: argparse.ArgumentParser) -> None:
+    """``--world``, ``--model``, ``--parameter-noise`` (``NAME=VALUE,...``,
+    :func:`parkour_gym.cli.parameter_values`): the world flown, the model the planners are
+    given, each episode's parameter draw; ``parkour-eval`` and ``parkour-compare`` share them."""
+    parser.add_argument("--world", type=parameter_values, default=None, metavar="NAME=VALUE,...",
+                        help="the parameter values the episodes fly (gym.make world=), e.g. m=1.3; "
+                             "default the task's model")
+    parser.add_argument("--model", type=parameter_values, default=None, metavar="NAME=VALUE,...",
+                        help="the parameter values the planners are given (default the task's "
+                             "nominal model; equal to --world: the planner that knows the world)")
+    parser.add_argument("--parameter-noise", type=parameter_values, default=None,
+                        metavar="NAME=STD,...",
+                        help="relative std of each named parameter, drawn for every episode's "
+                             "world (gym.make parameter_noise=)")
+
+
+def mismatch_settings(args: argparse.Namespace) -> dict:
+    """The given ones of ``--world``, ``--model``, ``--parameter-noise`` as settings (keys
+    ``world``, ``model``, ``parameter_noise``; none given: an older run's settings)."""
+    return {key: value for key in ("world", "model", "parameter_noise")
+            if (value := getattr(args, key)) is not None}
 
 
 #: The folder of ``--out`` that keeps an unfinished evaluation's batches.
@@ -112,6 +136,7 @@ def main(argv: list[str] | None = None) -> None:
     out = Path(args.out)
     settings = {"policies": args.policies, "tasks": args.tasks, "conditions": args.conditions,
                 "n_episodes": args.n_episodes, "seed": args.seed, "env_kwargs": args.env_kwargs}
+    settings.update(mismatch_settings(args))
     try:
         with stop_on_signals(), contextlib.ExitStack() as held:
             _evaluate(args, out, settings, log, held)
@@ -132,6 +157,7 @@ def _evaluate(args, out: Path, settings: dict, log, held: contextlib.ExitStack) 
             raise ValueError(f"--n-episodes must be at most {MAX_EPISODES} (10**6), got {args.n_episodes}")
         if args.seed < 0:
             raise ValueError(f"--seed must be >= 0, got {args.seed}")
+        check_mismatch(args.tasks or [], args.world, args.model, args.parameter_noise)
         done = None if args.force else _partial(out, settings)
         # before any work: refused here, not after it (never onto a run it evaluates)
         check_output(out, args.force or done is not None, inputs=inputs)
@@ -165,7 +191,8 @@ def _evaluate(args, out: Path, settings: dict, log, held: contextlib.ExitStack) 
 
     try:
         results = evaluate(policies, args.tasks, args.conditions, args.n_episodes, args.seed,
-                           env_kwargs, progress=log, done=done, saved=saved)
+                           env_kwargs, progress=log, done=done, saved=saved, world=args.world,
+                           model=args.model, parameter_noise=args.parameter_noise)
     except (ValueError, FileNotFoundError, FileExistsError) as exc:
         fail("parkour-eval", str(exc))
     check_stop()
