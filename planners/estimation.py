@@ -163,7 +163,8 @@ def _whitening(model, impacts: list[ObservedImpact], noise_std: float) -> list[n
     sizes = [OBSERVATION_ERROR * max(np.max(np.abs(i.x_plus)), np.max(np.abs(i.x)), 1e-300)
              for i in impacts]
     try:
-        twin, _, column = noisy_twin(model) if model.noise_input is not None else (model, None, None)
+        noisy = noise_std > 0 and model.noise_input is not None  # (the twin costs a setup)
+        twin, _, column = noisy_twin(model) if noisy else (model, None, None)
         k = np.array([i.k for i in impacts])
         x = np.array([i.x for i in impacts])
         inputs = np.array([i.inputs for i in impacts])
@@ -178,7 +179,7 @@ def _whitening(model, impacts: list[ObservedImpact], noise_std: float) -> list[n
     for j, size in enumerate(sizes):
         G = step[j, :n, :n]
         C = size ** 2 * (np.eye(n) + G @ G.T)
-        if column is not None and noise_std > 0:
+        if column is not None:
             g = step[j, :n, n + 1 + column]
             C = C + noise_std ** 2 * np.outer(g, g)
         roots.append(np.linalg.inv(np.linalg.cholesky(C)))
