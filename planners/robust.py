@@ -22,6 +22,12 @@ impacts of a task against that noise, with two ingredients that :func:`robust_pl
   fail. This is the feasibility-aware tail: the last impacts' rebound is checked against the
   noise even where the cost does not weigh it; what follows a perturbed impact is left to the
   re-planning after it.
+* **Parameter scenarios** (optional, ``params``): each cost scenario ``s`` also flies its own
+  parameter values (``system.with_params(**params[s])``: a draw of the uncertain parameters,
+  fixed like the noise draws), so ``J_bar`` averages over the model's spread beside the noise;
+  the margin scenarios are then flown on the nominal parameters and on every scenario's, so the
+  margin holds across the parameter draws. The scenarios are grouped by parameter values: one
+  ``step_batch`` (and one batched derivative call) per distinct system and impact.
 
 Every ``J(xi; eps_s)`` is a sum of squares (:mod:`planners.least_squares`), so ``J_bar`` is one:
 the residuals of all scenarios stacked and scaled by ``sqrt(w_s)``; and the scenarios flown side
@@ -143,19 +149,24 @@ class ScenarioProblem:
             controls for impacts ``2..N`` (the re-planning after the first impact, which sees
             the first impact's noise; pair it with draws that put the noise on the first
             impact, :func:`recourse_draws`). The margin scenarios fly scenario 0's controls.
+        params: parameter scenarios: per cost scenario (``S'`` of them) the parameter values it
+            flies (name -> value, for ``task.system.with_params``); ``None``: every scenario
+            flies the task's system. Not with ``recourse``.
 
     Attributes:
         noise: the cost scenarios' noise, ``sigma eps``, shape ``(S', N)`` (``S' = max(S, 1)``).
         size: the number of variables ``z``: ``N m``, or ``m + S' (N - 1) m`` with recourse.
         nfev: scenario flights so far (each flies all scenarios).
         njev: linearizations so far.
+        groups: per row of a flight (the cost scenarios, then the margin scenarios) which
+            system it flies: 0 the task's, ``1 + s`` (with ``params``) cost scenario ``s``'s.
 
     Raises:
         ValueError: naming the argument that is wrong.
     """
 
     def __init__(self, task: Task, noise_std: float, draws, margin: float = 0.0, weights=None,
-                 recourse: bool = False):
+                 recourse: bool = False, params=None):
         N = task.n_impacts
         draws = np.asarray(draws, dtype=float)
         if draws.ndim != 2 or draws.shape[1] != N or not np.isfinite(draws).all():
@@ -168,12 +179,25 @@ class ScenarioProblem:
         weights = np.full(S, 1.0 / S) if weights is None else np.asarray(weights, dtype=float)
         if weights.shape != (S,) or (weights < 0).any() or not math.isclose(weights.sum(), 1.0):
             raise ValueError(f"weights must be {S} probabilities summing to 1, got {weights.tolist()}")
+        if params is not None and (recourse or len(params) != S):
+            raise ValueError(f"params must give {S} scenarios' parameter values (one per cost "
+                             f"scenario) and goes without recourse, got {len(params)}"
+                             + (" with recourse" if recourse else ""))
         self.task = task
         self.weights = weights
         self.recourse = bool(recourse) and N > 1
         self.twin, self._columns, self._noise_column = _twin_of(task.system)
         self.noise = noise_std * (draws if len(draws) else np.zeros((1, N)))
+        self._twins = [self.twin]
         margins = margin_draws(N, margin)
+        if params is None:
+            cost_groups = np.zeros(S, dtype=np.int64)
+        else:  # margins on the nominal parameters and on each scenario's
+            self._twins += [self.twin.with_params(**values) for values in params]
+            cost_groups = np.arange(1, S + 1)
+        copies = len(self._twins)
+        self.groups = np.concatenate([cost_groups, np.repeat(np.arange(copies), len(margins))])
+        margins = np.tile(margins, (copies, 1))
         self._all_noise = np.concatenate([self.noise, noise_std * margins])
         self._margin_impacts = 1 + np.argmax(margins != 0, axis=1) if len(margins) else np.zeros(0)
         self.shape = task.initial_guess.shape
@@ -245,9 +269,13 @@ class ScenarioProblem:
         x_minus, x_plus, taus = np.empty((B, N, n)), np.empty((B, N, n)), np.empty((B, N))
         failure = np.zeros(B, dtype=np.int64)
         failed_at = np.zeros(B, dtype=np.int64)
+        groups = _grouped(self._twins, np.tile(self.groups, P))
         for k in range(N):
             u = self.twin.impact_inputs_batch(np.full(B, k + 1), twin_controls[:, k])
-            duration, x_minus[:, k], x, code = self.twin.step_batch(x, u)
+            duration, code = np.empty(B), np.empty(B, dtype=np.int64)
+            for twin, rows in groups:
+                duration[rows], x_minus[rows, k], x[rows], code[rows] = twin.step_batch(x[rows],
+                                                                                       u[rows])
             failed_at = np.where((failure == 0) & (code > 0), k + 1, failed_at)
             failure = np.where(failure == 0, code, failure)
             tau = tau + duration
@@ -325,7 +353,8 @@ class ScenarioProblem:
         """
         self.njev += 1
         flight = self.cost_flight(z)
-        Gamma, Upsilon = scenario_linearization(self.task, self.twin, flight, self._columns)
+        Gamma, Upsilon = scenario_linearization(self.task, self._twins, flight, self._columns,
+                                                self.groups[:len(self.noise)])
         S, N, n1, m = Upsilon.shape
         k = np.tile(np.arange(1, N + 1), S)
         d_state, d_time = self.task.stage_cost_gradient(
@@ -418,14 +447,15 @@ class ScenarioModel:
         return self._to_z(root * q, len(self.gradient))
 
 
-def scenario_linearization(task: Task, twin, flight: ScenarioFlight,
-                           columns) -> tuple[np.ndarray, np.ndarray]:
+def scenario_linearization(task: Task, twins, flight: ScenarioFlight, columns,
+                           groups=None) -> tuple[np.ndarray, np.ndarray]:
     """``Gamma_k`` and ``Upsilon_k^k`` (:mod:`planners.derivatives`) of every scenario and impact.
 
-    The slot derivatives of all ``S N`` impacts come from one call each of the twin system's
-    ``flight_derivatives_batch`` and ``impact_map_derivatives_batch`` (``twin``, of
-    :func:`noisy_twin`) at its controls (the noise input a control, set to the scenario's value);
-    ``columns`` pick the task's own controls.
+    The slot derivatives of all ``S N`` impacts come from one call each of the twin systems'
+    ``flight_derivatives_batch`` and ``impact_map_derivatives_batch`` per system (``twins``, of
+    :func:`noisy_twin` and their ``with_params``; ``groups``, shape ``(S,)``, the index of each
+    scenario's, default all the first) at its controls (the noise input a control, set to the
+    scenario's value); ``columns`` pick the task's own controls.
 
     Returns:
         ``(Gamma, Upsilon)``: shapes ``(S, N, n+1, n+1)`` and ``(S, N, n+1, m)``.
@@ -439,10 +469,24 @@ def scenario_linearization(task: Task, twin, flight: ScenarioFlight,
     k = np.tile(np.arange(1, N + 1), S)
     xi = flight.controls.reshape(S * N, m_twin)
     x_minus = flight.x_minus.reshape(S * N, n)
-    step = step_jacobians(twin, k, x_prev, tau_prev, xi, flight.taus.ravel(), x_minus)[0]
+    tau = flight.taus.ravel()
+    groups = np.zeros(S, dtype=np.int64) if groups is None else np.asarray(groups)
+    step = np.empty((S * N, n + 1, n + 1 + m_twin))
+    for twin, rows in _grouped(twins, np.repeat(groups, N)):
+        step[rows] = step_jacobians(twin, k[rows], x_prev[rows], tau_prev[rows], xi[rows],
+                                    tau[rows], x_minus[rows])[0]
     cols = n + 1 + np.asarray(columns)
     return (step[:, :, :n + 1].reshape(S, N, n + 1, n + 1),
             step[:, :, cols].reshape(S, N, n + 1, len(columns)))
+
+
+def _grouped(systems: list, groups: np.ndarray) -> list[tuple]:
+    """``(system, rows)`` for each of ``systems`` that a row of ``groups`` (indices into
+    ``systems``) names: with one system, every row (``slice(None)``: the batch as it is)."""
+    if len(systems) == 1:
+        return [(systems[0], slice(None))]
+    pairs = [(system, np.flatnonzero(groups == g)) for g, system in enumerate(systems)]
+    return [(system, rows) for system, rows in pairs if len(rows)]
 
 
 _TWINS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
@@ -492,7 +536,7 @@ MARGIN_FRACTIONS = (1.0, 0.5, 0.25, 0.0)
 
 def robust_plan(task: Task, noise_std: float, draws, starts, margin: float = DEFAULT_MARGIN,
                 tol: float = DEFAULT_TOL, maxiter: int = 4, weights=None,
-                recourse: bool = False) -> RobustResult:
+                recourse: bool = False, params=None) -> RobustResult:
     """Minimize the scenario cost of ``task`` subject to the margin constraint.
 
     Args:
@@ -504,7 +548,7 @@ def robust_plan(task: Task, noise_std: float, draws, starts, margin: float = DEF
             cold guess); the admissible one (clipped to the box) of lowest ``J_bar`` is the start.
         margin: the margin in standard deviations (:func:`margin_draws`). If no start meets it,
             the largest of :data:`MARGIN_FRACTIONS` of it that one meets is used.
-        weights, recourse: of :class:`ScenarioProblem`.
+        weights, recourse, params: of :class:`ScenarioProblem`.
         tol: stop when the projected gradient's norm is below ``tol`` (the planner's test, so a
             start that :func:`planners.plan` solved and that meets the margin is kept as it is).
         maxiter: most accepted steps.
@@ -516,7 +560,8 @@ def robust_plan(task: Task, noise_std: float, draws, starts, margin: float = DEF
     starts = [np.asarray(s, dtype=float).reshape(task.initial_guess.shape) for s in starts]
     nfev = 0
     for fraction in MARGIN_FRACTIONS:
-        problem = ScenarioProblem(task, noise_std, draws, margin * fraction, weights, recourse)
+        problem = ScenarioProblem(task, noise_std, draws, margin * fraction, weights, recourse,
+                                  params)
         clipped = np.clip([problem.variables(start) for start in starts], problem.lo, problem.hi)
         values = problem.values(clipped)
         best = int(np.argmin(values))

@@ -55,7 +55,8 @@ def scenario_residuals(problem, z) -> tuple[np.ndarray, np.ndarray]:
     task = problem.task
     S, N = problem.noise.shape
     flight = problem.cost_flight(z)
-    Gamma, Upsilon = scenario_linearization(task, problem.twin, flight, problem._columns)
+    Gamma, Upsilon = scenario_linearization(task, problem._twins, flight, problem._columns,
+                                            problem.groups[:S])
     n1, m = Upsilon.shape[2], Upsilon.shape[3]
     jac = np.zeros((S, N, n1, N * m))
     for k in range(N):
