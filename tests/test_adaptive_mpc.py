@@ -95,7 +95,7 @@ def test_adaptive_mpc_learns_the_mass_and_beats_mpc_on_the_nominal_model(world_e
 def test_adaptive_mpc_in_the_model_world_is_mpc():
     env = envs.make_env("climb")
     mpc = run_episode(env, PlannerPolicy(env, mode="mpc"), 0, {})
-    policy = PlannerPolicy(env, mode="adaptive-mpc", adapt={"m": 0.3})
+    policy = PlannerPolicy(env, mode="adaptive-mpc", parameter_spread={"m": 0.3})
     adaptive = run_episode(env, policy, 0, {})
     env.close()
     assert all(abs(e["m"] - 1.0) < 1e-6 for e in adaptive["estimates"]), adaptive["estimates"]

@@ -88,12 +88,20 @@ from agents.common import envs, models, run_folder
 from agents.common.stopping import Stopped, check_stop, stop_on_signals
 from agents.common.wrappers import AgentActions
 from agents.evaluation.episodes import CONDITIONS, MAX_EPISODES, condition_options, run_episode
+from agents.evaluation.planner_policy import POLICY_NAMES as PLANNER_POLICIES
+from agents.evaluation.planner_policy import PlannerPolicy
 from parkour_gym.cli import ArgumentParser
 from parkour_gym.files import atomic_path, atomic_write, folder_lock, load_json, overlapping_input
 from parkour_gym.tasks import env_task
 
-#: The policies by name; anything else must be a run folder.
-POLICY_NAMES = ("planner", "mpc", "robust-mpc", "random")
+#: The policies by name (the planner policies' own list, then ``random``); anything else must be
+#: a run folder.
+POLICY_NAMES = (*PLANNER_POLICIES, "random")
+#: The dataset metadata's line for each named policy.
+DESCRIPTIONS = {"planner": "the open-loop planner", "mpc": "the receding-horizon planner",
+                "robust-mpc": "the receding-horizon planner that plans under the noise",
+                "adaptive-mpc": "the receding-horizon planner that fits its model to the impacts seen",
+                "random": "uniform random actions"}
 #: The dataset metadata key that marks a dataset this module wrote (``--force`` replaces only those).
 METADATA_KEY = "parkour_dataset"
 #: The writer named in that metadata.
@@ -301,7 +309,7 @@ class RandomPolicy:
 
 @dataclass
 class PolicySource:
-    """A policy to record: ``planner``, ``mpc``, ``random`` or a run folder.
+    """A policy to record: one of :data:`POLICY_NAMES` or a run folder.
 
     Attributes:
         name: the spec as given.
@@ -321,8 +329,6 @@ class PolicySource:
     def actor(self, env: gym.Env):
         """An object with SB3's ``predict`` acting in ``env`` (the wrapped env)."""
         if self.kind == "planner":
-            from agents.evaluation.planner_policy import PlannerPolicy
-
             return PlannerPolicy(env, self.name)
         if self.kind == "random":
             return RandomPolicy(env.action_space)
@@ -340,11 +346,7 @@ def load_policy(spec: str, env: gym.Env) -> PolicySource:
     """
     if spec in POLICY_NAMES:
         kind = "random" if spec == "random" else "planner"
-        return PolicySource(spec, kind, description={"planner": "the open-loop planner",
-                                                     "mpc": "the receding-horizon planner",
-                                                     "robust-mpc": "the receding-horizon planner "
-                                                                   "that plans under the noise",
-                                                     "random": "uniform random actions"}[spec])
+        return PolicySource(spec, kind, description=DESCRIPTIONS.get(spec, f"the planner policy {spec}"))
     if not run_folder.is_run_folder(spec):
         raise DatasetError(f"--policy {spec!r} is neither {', '.join(POLICY_NAMES)} nor a run "
                            f"folder (with {run_folder.MODEL_FILE} and {run_folder.CONFIG_FILE})")

@@ -165,12 +165,16 @@ class Policy:
     summary: dict = field(default_factory=dict)
     config: dict | None = None
 
-    def actor(self, env: gym.Env, model: dict | None = None):
+    def actor(self, env: gym.Env, model: dict | None = None, parameter_spread: dict | None = None):
         """An object with an SB3-style ``predict`` acting in ``env``; a planner plans on
-        ``model`` (parameter values; default the task's nominal model)."""
+        ``model`` (parameter values; default the task's nominal model), robust-mpc and
+        adaptive-mpc with ``parameter_spread`` (default the env's ``parameter_noise``)."""
         if self.kind == "learned":
             return self.model
-        return PlannerPolicy(env, mode=POLICY_NAMES[self.source], model=model)
+        mode = POLICY_NAMES[self.source]
+        spread = ({"parameter_spread": parameter_spread} if parameter_spread is not None
+                  and mode in ("robust_receding_horizon", "adaptive_receding_horizon") else {})
+        return PlannerPolicy(env, mode=mode, model=model, **spread)
 
 
 def load_policies(specs: list[str], allow_pickle: bool = False) -> list[Policy]:
@@ -277,22 +281,23 @@ def run_episode(env: gym.Env, policy, seed: int | None = None, options: dict | N
         record["energies"] = [u[noise] for u in inputs]
     if "world" in first_info:
         record["world"] = dict(first_info["world"])
-    if getattr(policy, "adapt", None):
+    if getattr(policy, "estimates", None):
         record["estimates"] = [dict(e) for e in policy.estimates.get(0, [])]
     return record
 
 
 def check_mismatch(tasks, world: dict | None, model: dict | None,
-                   parameter_noise: dict | None) -> None:
-    """One line before any work if ``--world``, ``--model`` or ``--parameter-noise`` (name ->
-    number) does not fit every task's system: an unknown name, a value outside its domain
-    (:func:`parkour_gym.world.check_world`), a std below 0 or too large
+                   parameter_noise: dict | None, parameter_spread: dict | None = None) -> None:
+    """One line before any work if ``--world``, ``--model``, ``--parameter-noise`` or
+    ``--parameter-spread`` (name -> number) does not fit every task's system: an unknown name, a
+    value outside its domain (:func:`parkour_gym.world.check_world`), a std below 0 or too large
     (:func:`~parkour_gym.world.check_parameter_noise`)."""
     for task in tasks:
         system = make_task(task).system
         check_world(system, world, "--world")
         check_world(system, model, "--model")
         check_parameter_noise(system, parameter_noise, "--parameter-noise")
+        check_parameter_noise(system, parameter_spread, "--parameter-spread")
 
 
 def evaluate(
@@ -308,6 +313,7 @@ def evaluate(
     world: dict | None = None,
     model: dict | None = None,
     parameter_noise: dict | None = None,
+    parameter_spread: dict | None = None,
 ) -> dict[str, Any]:
     """Evaluate every policy on every task it applies to, under every condition.
 
@@ -331,6 +337,9 @@ def evaluate(
             model; equal to ``world``: the planner that knows the world).
         parameter_noise: relative std per parameter of each episode's world
             (``gym.make(..., parameter_noise=)``).
+        parameter_spread: the uncertain parameters robust-mpc and adaptive-mpc are given
+            (name -> relative std, :class:`~agents.evaluation.planner_policy.PlannerPolicy`'s
+            ``parameter_spread``; default the env's ``parameter_noise``).
 
     Returns:
         ``{"meta", "policies", "metrics", "episodes"}`` (the evaluation JSON). ``meta`` holds
@@ -338,7 +347,7 @@ def evaluate(
         ``n_episodes``, ``seed``, ``env_kwargs`` (the keywords given, which
         :func:`resimulate` takes), ``task_env_kwargs`` (task -> the env's resolved keywords),
         ``success_thresholds``, and ``world``, ``model``, ``parameter_noise`` (empty when not
-        given).
+        given), and ``parameter_spread`` when given.
     """
     conditions = list(CONDITIONS) if conditions is None else list(conditions)
     for name in conditions:
@@ -351,7 +360,7 @@ def evaluate(
     if tasks is None:
         tasks = sorted({p.task for p in policies if p.task}) or list(DEFAULT_TASKS)
     entries = {task: envs.entry_of(task) for task in tasks}  # each id looked up once, here
-    check_mismatch(tasks, world, model, parameter_noise)
+    check_mismatch(tasks, world, model, parameter_noise, parameter_spread)
     world, model, parameter_noise = dict(world or {}), dict(model or {}), dict(parameter_noise or {})
     env_kwargs = dict(env_kwargs or {})
     flown = {**env_kwargs, **({"world": world} if world else {}),
@@ -366,7 +375,7 @@ def evaluate(
         for policy in policies:
             if policy.task not in (None, task):
                 continue
-            actor = policy.actor(env, model)
+            actor = policy.actor(env, model, parameter_spread)
             for condition in conditions:
                 count = 1 if condition == "nominal" else n_episodes
                 start = time.perf_counter()
@@ -401,6 +410,7 @@ def evaluate(
                                 for task, entry in entries.items()},
             "success_thresholds": thresholds,
             "world": world, "model": model, "parameter_noise": parameter_noise,
+            **({"parameter_spread": dict(parameter_spread)} if parameter_spread is not None else {}),
         },
         "policies": [{"name": p.name, "kind": p.kind, "source": p.source, "task": p.task,
                       "group": p.group, "summary": p.summary} for p in policies],

@@ -68,6 +68,11 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--seed", type=int, default=0, help="episode i uses seed SEED + i")
     parser.add_argument("--env-kwargs", nargs="*", metavar="KEY=VALUE", help="gym.make keywords")
     add_mismatch_options(parser)
+    parser.add_argument("--parameter-spread", type=parameter_values, default=None,
+                        metavar="NAME=STD,...",
+                        help="the uncertain parameters robust-mpc and adaptive-mpc are given, relative "
+                             "std each (robust-mpc's parameter scenarios, adaptive-mpc's prior; "
+                             "default the --parameter-noise; NAME=0: none)")
     parser.add_argument("--out", required=True,
                         help="new folder for evaluation.json, table.md, figures")
     parser.add_force_option()
@@ -137,6 +142,8 @@ def main(argv: list[str] | None = None) -> None:
     settings = {"policies": args.policies, "tasks": args.tasks, "conditions": args.conditions,
                 "n_episodes": args.n_episodes, "seed": args.seed, "env_kwargs": args.env_kwargs}
     settings.update(mismatch_settings(args))
+    if args.parameter_spread is not None:
+        settings["parameter_spread"] = args.parameter_spread
     try:
         with stop_on_signals(), contextlib.ExitStack() as held:
             _evaluate(args, out, settings, log, held)
@@ -157,7 +164,8 @@ def _evaluate(args, out: Path, settings: dict, log, held: contextlib.ExitStack) 
             raise ValueError(f"--n-episodes must be at most {MAX_EPISODES} (10**6), got {args.n_episodes}")
         if args.seed < 0:
             raise ValueError(f"--seed must be >= 0, got {args.seed}")
-        check_mismatch(args.tasks or [], args.world, args.model, args.parameter_noise)
+        check_mismatch(args.tasks or [], args.world, args.model, args.parameter_noise,
+                       args.parameter_spread)
         done = None if args.force else _partial(out, settings)
         # before any work: refused here, not after it (never onto a run it evaluates)
         check_output(out, args.force or done is not None, inputs=inputs)
@@ -192,7 +200,8 @@ def _evaluate(args, out: Path, settings: dict, log, held: contextlib.ExitStack) 
     try:
         results = evaluate(policies, args.tasks, args.conditions, args.n_episodes, args.seed,
                            env_kwargs, progress=log, done=done, saved=saved, world=args.world,
-                           model=args.model, parameter_noise=args.parameter_noise)
+                           model=args.model, parameter_noise=args.parameter_noise,
+                           parameter_spread=args.parameter_spread)
     except (ValueError, FileNotFoundError, FileExistsError) as exc:
         fail("parkour-eval", str(exc))
     check_stop()

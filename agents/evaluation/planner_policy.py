@@ -26,13 +26,18 @@ treats a planner and a learned policy alike.
   ``seed``), or with ``recourse`` a two-stage average over ``scenarios`` Gauss-Hermite nodes of
   the next impact's noise with each node's own later controls; every plan must survive
   ``+-margin`` standard deviations of the noise at each remaining impact (default 3), the last
-  included, so no tail is planned without looking at what its last impacts leave. It starts
+  included, so no tail is planned without looking at what its last impacts leave. With a
+  ``parameter_spread`` (name -> relative std; default the env's ``parameter_noise`` where it
+  declares one, else none) each cost scenario also flies its own draw of those parameters
+  around the model's values (drawn once, seeded by ``seed``, as
+  :func:`parkour_gym.world.draw_world` draws a world; :data:`DEFAULT_PARAMETER_SCENARIOS` of
+  them unless ``scenarios`` says), and the margin must hold on the model and on every draw. It starts
   from the best admissible of its previous plan, mpc's plan and the cold guess; if none is
   admissible, from smaller margins (``fallbacks["reduced_margin"]``), else mpc's plan
   (``fallbacks["no_admissible_start"]``). Measured in ``docs/planner-policy.md``.
 * ``mode="adaptive_receding_horizon"`` (policy name ``"adaptive-mpc"``): mpc on a model it
-  corrects from what it sees. After every impact it fits the parameters it adapts (``adapt``:
-  name -> relative prior std) to every impact of the episode so far
+  corrects from what it sees. After every impact it fits the parameters it adapts
+  (``parameter_spread``: name -> relative prior std) to every impact of the episode so far
   (:func:`planners.estimation.fit_parameters`: regularized Gauss-Newton on the predicted
   post-impact states, from each observed take-off and the inputs applied, with the exact
   parameter Jacobians and a prior at the given model), then re-plans the remaining impacts as
@@ -84,7 +89,7 @@ from agents.common.envs import action_from_inputs, inputs_from_action
 from parkour_gym.errors import ImpactError
 from parkour_gym.tasks import Task
 from parkour_gym.threads import limited_blas
-from parkour_gym.world import check_parameter_noise, check_world
+from parkour_gym.world import check_parameter_noise, check_world, draw_world
 from planners.bounds import control_bounds
 from planners.estimation import ObservedImpact, fit_parameters
 from planners.hessian import has_second_derivatives
@@ -100,6 +105,8 @@ _RECEDING = ("receding_horizon", "adaptive_receding_horizon")
 #: adaptive-mpc's relative prior std of each parameter it adapts by default (every world
 #: parameter of the model's own definition, when the env declares no ``parameter_noise``).
 DEFAULT_ADAPT_SPREAD = 0.3
+#: robust-mpc's cost scenarios when it has a parameter spread and ``scenarios`` is not given.
+DEFAULT_PARAMETER_SCENARIOS = 8
 
 #: mpc's default ``replan_threshold``: the feedback law between re-solves while the state is
 #: within this of the plan's prediction (m, m/s; docs/mpc-feedback.md).
@@ -194,7 +201,8 @@ class PlannerPolicy:
             without converging counts as not converged (a cold start is tried, the lower cost
             wins).
         scenarios: robust-mpc: cost scenarios (0: the nominal cost), or Gauss-Hermite nodes
-            with ``recourse``.
+            with ``recourse``; ``None``: :data:`~planners.robust.DEFAULT_SCENARIOS`, or
+            :data:`DEFAULT_PARAMETER_SCENARIOS` with a parameter spread.
         margin: robust-mpc: the margin in standard deviations of the noise (>= 0).
         noise_std: robust-mpc: the noise input's standard deviation per impact (``None``: the
             system convention's ``evaluation_noise[1]``, what the evaluation's noisy conditions
@@ -206,12 +214,15 @@ class PlannerPolicy:
         model: the parameter values the planner is given (name -> value, names of
             ``task.system.world_parameters``; :func:`parkour_gym.world.check_world`); ``None``:
             the task's nominal model.
-        adapt: adaptive-mpc: the parameters it fits, name -> relative prior std around the
-            model's value (an absolute std where that value is 0); ``None``: the env's
-            ``parameter_noise`` where it declares one (the spread its worlds are drawn with),
-            else every world parameter of the model's own definition at
-            :data:`DEFAULT_ADAPT_SPREAD`.
-        seed: robust-mpc: seed of the scenario draws.
+        parameter_spread: the declared uncertain parameters, name -> relative std around the
+            model's value (:func:`parkour_gym.world.check_parameter_noise`; zero stds dropped);
+            ``None``: the env's ``parameter_noise`` where it declares one (the spread its
+            worlds are drawn with), else adaptive-mpc's default below and none for robust-mpc.
+            adaptive-mpc: the parameters it fits and their prior (an absolute std where the
+            model's value is 0; default every world parameter of the model's own definition at
+            :data:`DEFAULT_ADAPT_SPREAD`). robust-mpc: each cost scenario's parameter draw
+            (the model's value must not be 0). Not for planner and mpc.
+        seed: robust-mpc: seed of the scenario draws (noise, then parameters).
         recourse: robust-mpc: plan the two-stage average (:class:`planners.robust.ScenarioProblem`).
         replan_threshold: mpc: between re-solves, the plan's feedback law (see below) is applied
             while the observed state stays within this of the plan's prediction (largest
@@ -229,14 +240,16 @@ class PlannerPolicy:
             episode's first scenario solve; ``None`` for the other modes).
         scenario_draws: robust-mpc: the cost scenarios' draws, shape ``(scenarios, N)``
             (``(0, N)`` with ``recourse``).
+        parameter_draws: robust-mpc: each cost scenario's parameter values (name -> value, the
+            names of ``parameter_spread``); ``None`` without a spread.
         setup_seconds: seconds that nominal solve (and the scenario plan) took, with loading
             the compiled Newton loop the re-solves hand over to.
         decision_times: seconds spent in ``predict`` per decision (one per observation row,
             i.e. one per impact), in call order.
         decision_impacts: the impact (1-based) each entry of ``decision_times`` decided.
         model: the checked ``model`` (name -> value; empty: the nominal model).
-        adapt: adaptive-mpc: the parameters it fits and their relative prior stds (empty for
-            the other modes).
+        parameter_spread: the checked ``parameter_spread`` (adaptive-mpc, robust-mpc; empty
+            for the other modes and where none is declared).
         estimates: adaptive-mpc: per env row, the current episode's estimates: entry ``k`` the
             parameter values (name -> value) after ``k`` impacts, the model impact ``k + 1``
             was planned on (entry 0 the prior, the model's values).
@@ -261,7 +274,7 @@ class PlannerPolicy:
         tol: float | None = None,
         maxiter: int | None = None,
         replan_maxiter: int | None = DEFAULT_REPLAN_MAXITER,
-        scenarios: int = DEFAULT_SCENARIOS,
+        scenarios: int | None = None,
         margin: float = DEFAULT_MARGIN,
         noise_std: float | None = None,
         seed: int = 0,
@@ -269,13 +282,14 @@ class PlannerPolicy:
         replan_threshold: float = DEFAULT_REPLAN_THRESHOLD,
         replan_newton: bool = True,
         model: dict | None = None,
-        adapt: dict | None = None,
+        parameter_spread: dict | None = None,
     ):
         mode = POLICY_NAMES.get(mode, mode)
         if mode not in MODES:
             raise ValueError(f"mode must be one of {MODES + tuple(POLICY_NAMES)}, got {mode!r}")
-        if isinstance(scenarios, bool) or not isinstance(scenarios, int) or scenarios < 0:
-            raise ValueError(f"scenarios must be an integer >= 0, got {scenarios!r}")
+        if scenarios is not None and (isinstance(scenarios, bool) or not isinstance(scenarios, int)
+                                      or scenarios < 0):
+            raise ValueError(f"scenarios must be an integer >= 0 or None, got {scenarios!r}")
         if not (isinstance(margin, int | float) and math.isfinite(margin) and margin >= 0):
             raise ValueError(f"margin must be a finite number >= 0, got {margin!r}")
         self.env = _single_env(env)
@@ -287,9 +301,10 @@ class PlannerPolicy:
         if mode == "robust_receding_horizon" and self.task.system.noise_input is None:
             raise ValueError(f"robust-mpc plans against the noise of the system's noise input; the "
                              f"system of task {self.task.name!r} declares none")
-        self.adapt = self._adapted(adapt) if mode == "adaptive_receding_horizon" else {}
+        self.parameter_spread = self._spread(parameter_spread)
         values = self.task.system.world_values()
-        self._prior = {name: values[name] for name in self.adapt}
+        self._adapting = mode == "adaptive_receding_horizon" and bool(self.parameter_spread)
+        self._prior = {name: values[name] for name in self.parameter_spread} if self._adapting else {}
         self.estimates: dict[int, list[dict[str, float]]] = {}
         self._seen: dict[int, list[ObservedImpact]] = {}
         self._applied: dict[int, tuple[int, np.ndarray, np.ndarray]] = {}
@@ -306,10 +321,25 @@ class PlannerPolicy:
                              f"{replan_threshold!r}")
         self.replan_threshold = float(replan_threshold)
         self.recourse = bool(recourse)
+        robust_spread = self.parameter_spread if mode == "robust_receding_horizon" else {}
+        if scenarios is None:
+            scenarios = DEFAULT_PARAMETER_SCENARIOS if robust_spread else DEFAULT_SCENARIOS
         if self.recourse and scenarios < 1:
             raise ValueError(f"recourse needs scenarios >= 1 (Gauss-Hermite nodes), got {scenarios}")
-        self.scenario_draws = np.random.default_rng(seed).standard_normal(
-            (0 if self.recourse else scenarios, self.task.n_impacts))
+        if robust_spread and (self.recourse or scenarios < 1):
+            raise ValueError(f"a parameter_spread ({robust_spread}) needs scenarios >= 1 to fly its "
+                             f"draws in, and goes without recourse; got scenarios={scenarios}"
+                             + (", recourse" if self.recourse else ""))
+        rng = np.random.default_rng(seed)
+        self.scenario_draws = rng.standard_normal((0 if self.recourse else scenarios,
+                                                   self.task.n_impacts))
+        self.parameter_draws = None
+        if robust_spread:  # after the noise draws, so those stay what they are without a spread
+            domains = self.task.system.world_parameters
+            self.parameter_draws = [
+                {name: draw[name] for name in robust_spread}
+                for draw in (draw_world(domains, values, robust_spread, rng.standard_normal)
+                             for _ in range(scenarios))]
         self._nodes = scenarios
         self._n = self.task.system.state_dim
         self.observation_space = self.env.observation_space
@@ -345,20 +375,34 @@ class PlannerPolicy:
         self.robust_controls = None
         if mode == "robust_receding_horizon":  # the episodes' warm start: the scenario plan
             robust = robust_plan(self.task, self.noise_std, self.scenario_draws,
-                                 [self.nominal_controls, guess], self.margin, maxiter=SETUP_ITERATIONS)
+                                 [self.nominal_controls, guess], self.margin, maxiter=SETUP_ITERATIONS,
+                                 params=self.parameter_draws)
             self.robust_controls = robust.x if math.isfinite(robust.cost) else self.nominal_controls
         self.setup_seconds = time.perf_counter() - begin
 
-    def _adapted(self, adapt: dict | None) -> dict[str, float]:
-        """adaptive-mpc's ``adapt`` checked (:func:`parkour_gym.world.check_parameter_noise`:
-        known names, finite stds >= 0; the zero ones dropped), or its default."""
-        if adapt is None:
-            declared = getattr(self.env.unwrapped, "parameter_noise", None) or {}
-            own = {p.name for p in self.task.system.spec.parameters if p.symbolic}
-            adapt = declared or {name: DEFAULT_ADAPT_SPREAD
-                                 for name in self.task.system.world_parameters if name in own}
-        return {name: std for name, std in check_parameter_noise(self.task.system, adapt, "adapt").items()
-                if std > 0}
+    def _spread(self, spread: dict | None) -> dict[str, float]:
+        """``parameter_spread`` checked (:func:`parkour_gym.world.check_parameter_noise`: known
+        names, finite stds >= 0; the zero ones dropped), or the mode's default."""
+        adaptive, robust = (self.mode == m for m in ("adaptive_receding_horizon",
+                                                      "robust_receding_horizon"))
+        if not (adaptive or robust):
+            if spread is not None:
+                raise ValueError(f"parameter_spread is for robust-mpc and adaptive-mpc, not "
+                                 f"{self.mode!r}")
+            return {}
+        if spread is None:
+            spread = getattr(self.env.unwrapped, "parameter_noise", None) or {}
+            if not spread and adaptive:
+                own = {p.name for p in self.task.system.spec.parameters if p.symbolic}
+                spread = {name: DEFAULT_ADAPT_SPREAD
+                          for name in self.task.system.world_parameters if name in own}
+        checked = {name: std for name, std in check_parameter_noise(
+            self.task.system, spread, "parameter_spread").items() if std > 0}
+        values = self.task.system.world_values()
+        if robust and (zero := [name for name in checked if values[name] == 0]):
+            raise ValueError(f"parameter_spread names {', '.join(zero)}, whose model value is 0: "
+                             "a relative spread around 0 draws nothing")
+        return checked
 
     def _load_newton(self) -> None:
         """Load the Newton loop the re-solves hand over to, as part of the setup: a compiled
@@ -440,7 +484,7 @@ class PlannerPolicy:
         memory = None if (episode_start or k == 0) else self._memory.get(row)
         if memory is not None and memory.impact not in (k - 1, k):
             memory = None  # an observation out of sequence: re-plan
-        task = self.task if not self.adapt else self._estimated(row, x, k, memory is None)
+        task = self._estimated(row, x, k, memory is None) if self._adapting else self.task
         if memory is not None and self.mode in _RECEDING and self._follow(task, memory, x, k):
             self.feedback_decisions += 1
         elif memory is None or self.mode != "open_loop":
@@ -448,7 +492,7 @@ class PlannerPolicy:
             self._memory[row] = memory
         memory.impact = k
         action = action_for_controls(self.env, task, k + 1, memory.controls[k], x)
-        if self.adapt:  # the impact this action makes: its take-off and inputs
+        if self._adapting:  # the impact this action makes: its take-off and inputs
             self._applied[row] = (k + 1, x, self._applied_inputs(task, k + 1, memory.controls[k],
                                                                  action, x))
         return action, k + 1
@@ -465,7 +509,7 @@ class PlannerPolicy:
             seen = self._seen[row]
             seen.append(ObservedImpact(k, take_off, inputs, x))
             self.estimates[row].append(fit_parameters(
-                self.task.system, seen, self._prior, self.adapt, start=self.estimates[row][-1],
+                self.task.system, seen, self._prior, self.parameter_spread, start=self.estimates[row][-1],
                 noise_std=self.noise_std))
         return self.task.with_params(**self.estimates[row][-1])
 
@@ -550,7 +594,7 @@ class PlannerPolicy:
         draws, weights = (recourse_draws(tail.n_impacts, self._nodes) if self.recourse
                           else (self.scenario_draws[:, first:], None))
         robust = robust_plan(tail, self.noise_std, draws, starts, self.margin, weights=weights,
-                             recourse=self.recourse)
+                             recourse=self.recourse, params=self.parameter_draws)
         if not math.isfinite(robust.cost):
             self._count("no_admissible_start")
             return None

@@ -15,7 +15,7 @@ from agents.evaluation.planner_policy import PlannerPolicy
 EPISODES = 5
 
 env = envs.make_env("climb", {"world": {"m": 1.3}})
-for name, kwargs in (("mpc", {}), ("adaptive-mpc", {}), ("adaptive-mpc", {"adapt": {"m": 0.3}})):
+for name, kwargs in (("mpc", {}), ("adaptive-mpc", {}), ("adaptive-mpc", {"parameter_spread": {"m": 0.3}})):
     policy = PlannerPolicy(env, mode=name, **kwargs)
     run_episode(env, policy, 0, {})
     decisions, steps = [], []
