@@ -253,3 +253,130 @@ def test_the_scenario_chain_equals_the_dense_stacked_residuals(task, first, scen
     assert residual <= 1e-12 * (np.abs(g).max() + np.abs(A).max() * np.abs(step).max())
     dense = np.linalg.solve(A, -g)
     np.testing.assert_allclose(step, dense, rtol=0, atol=1e-6 * (1 + np.abs(dense).max()))
+
+
+# -- parameter scenarios: robust-mpc's parameter spread ------------------------------------------
+
+PARAMS = [{"m": 1.08}, {"m": 0.93}, {"m": 1.15}]
+
+
+@pytest.fixture(scope="module")
+def parameter_problem():
+    """The climb's scenario problem at its nominal plan with three cost scenarios, each flying
+    its own mass, and a margin of 2 (margin scenarios on the nominal mass and on each)."""
+    task = make_task("climb")
+    draws = np.random.default_rng(5).standard_normal((3, task.n_impacts))
+    return task, draws, plan(task).x, ScenarioProblem(task, SIGMA, draws, margin=2.0, params=PARAMS)
+
+
+def test_parameter_scenarios_fly_their_own_systems(parameter_problem):
+    """``J_bar`` with ``params`` is the mean of each scenario's cost flown one by one on
+    ``system.with_params(**params[s])``, not the nominal system's; every margin row flies the
+    nominal mass (first) or a scenario's, as ``system.step`` of that system says."""
+    task, draws, controls, problem = parameter_problem
+    N = task.n_impacts
+    noise = task.system.input_names.index(task.system.noise_input)
+
+    def fly(system, eps):
+        x, tau, cost, failed_at = list(task.x0), task.tau0, 0.0, 0
+        for k in range(1, N + 1):
+            u = list(system.impact_inputs(k, controls[k - 1]))
+            u[noise] += SIGMA * eps[k - 1]
+            failure = system.step_batch(np.array([x]), np.array([u]))[3][0]
+            if failure:
+                return math.inf, k
+            duration, _, x = system.step(k, x, u)
+            tau += duration
+            cost += task.stage_cost(k, x, tau)
+        return cost, failed_at
+
+    systems = [task.system] + [task.system.with_params(**p) for p in PARAMS]
+    costs = [fly(systems[1 + s], row)[0] for s, row in enumerate(draws)]
+    assert problem.value(controls) == pytest.approx(np.mean(costs), rel=1e-12)
+    nominal = ScenarioProblem(task, SIGMA, draws, margin=2.0).value(controls)
+    assert abs(problem.value(controls) - nominal) > 1e-3 * nominal  # the masses matter
+    flight = problem.fly(controls)
+    margins = margin_draws(N, 2.0)
+    expected = [fly(system, eps)[1] for system in systems for eps in margins]
+    np.testing.assert_array_equal(flight.failed_at[3:], expected)
+    assert len(expected) == 4 * 2 * N
+
+
+def test_parameter_scenarios_gradient_is_exact(parameter_problem):
+    """The gradient with per-scenario systems (one derivative call per system) against central
+    differences of ``J_bar`` and the dense stacked residuals."""
+    task, draws, controls, _ = parameter_problem
+    problem = ScenarioProblem(task, SIGMA, draws, params=PARAMS)
+    z = problem.variables(controls) + 0.01 * np.random.default_rng(2).standard_normal(problem.size)
+    assert math.isfinite(problem.value(z))
+    gradient = problem.gradient(z)
+    r, R = scenario_residuals(problem, z)
+    np.testing.assert_allclose(gradient, R.T @ r, rtol=0, atol=1e-10 * (1 + np.abs(gradient).max()))
+    h = 1e-6
+    numeric = [(problem.value(z + h * e) - problem.value(z - h * e)) / (2 * h)
+               for e in np.eye(len(z))]
+    np.testing.assert_allclose(gradient, numeric, rtol=1e-4, atol=1e-7)
+
+
+@pytest.fixture(scope="module")
+def spread_policies(climb_env):
+    return {seed: PlannerPolicy(climb_env, "robust-mpc", parameter_spread={"m": 0.1}, seed=seed)
+            for seed in (3, 4)}
+
+
+def test_parameter_draws_are_seeded_truncated_normal_draws(climb_env, spread_policies):
+    """The draws are ``m (1 + 0.1 z)`` from the policy's seed after the noise draws (so those
+    stay what they are without a spread), reproducible, other for another seed."""
+    from agents.evaluation.planner_policy import DEFAULT_PARAMETER_SCENARIOS
+
+    policy = spread_policies[3]
+    N = policy.task.n_impacts
+    rng = np.random.default_rng(3)
+    noise = rng.standard_normal((DEFAULT_PARAMETER_SCENARIOS, N))
+    np.testing.assert_array_equal(policy.scenario_draws, noise)
+    masses = [1.0 * (1 + 0.1 * rng.standard_normal()) for _ in range(DEFAULT_PARAMETER_SCENARIOS)]
+    assert [d["m"] for d in policy.parameter_draws] == masses
+    again = PlannerPolicy(climb_env, "robust-mpc", parameter_spread={"m": 0.1}, seed=3)
+    assert again.parameter_draws == policy.parameter_draws
+    np.testing.assert_array_equal(again.robust_controls, policy.robust_controls)
+    assert spread_policies[4].parameter_draws != policy.parameter_draws
+
+
+def test_no_spread_is_robust_mpc_as_it_was(climb_env, spread_policies):
+    """No spread (none given, none declared by the env, or zero stds) gives the same episode as
+    robust-mpc's defaults; a spread gives another plan; an env's parameter_noise is the default
+    spread."""
+    options = condition_options("climb", "energy")
+    plain = PlannerPolicy(climb_env, "robust-mpc")
+    assert plain.parameter_draws is None and plain.scenario_draws.shape[0] == 0
+    zero = PlannerPolicy(climb_env, "robust-mpc", parameter_spread={"m": 0.0})
+    assert zero.parameter_spread == {} and zero.parameter_draws is None
+    assert run_episode(climb_env, plain, 1, options)["inputs"] == run_episode(
+        climb_env, zero, 1, options)["inputs"]
+    assert not np.array_equal(spread_policies[3].robust_controls, plain.robust_controls)
+    noisy = envs.make_env("climb", {"parameter_noise": {"m": 0.05}})
+    declared = PlannerPolicy(noisy, "robust-mpc")
+    assert declared.parameter_spread == {"m": 0.05} and len(declared.parameter_draws) == 8
+
+
+def test_bad_parameter_spreads_are_one_line_errors(climb_env):
+    for kwargs, message in (
+            ({"parameter_spread": {"mass": 0.1}}, "names 'mass', which is not a physical parameter"),
+            ({"parameter_spread": {"m": -0.1}}, r"parameter_spread\['m'\]"),
+            ({"parameter_spread": {"m": 0.1}, "scenarios": 0}, "needs scenarios >= 1"),
+            ({"parameter_spread": {"m": 0.1}, "scenarios": 3, "recourse": True}, "without recourse"),
+            ({"parameter_spread": {"drag": 0.1}}, "model value is 0")):
+        with pytest.raises(ValueError, match=message) as raised:
+            PlannerPolicy(climb_env, "robust-mpc", **kwargs)
+        assert "\n" not in str(raised.value)
+    with pytest.raises(ValueError, match="parameter_spread is for robust-mpc and adaptive-mpc"):
+        PlannerPolicy(climb_env, "mpc", parameter_spread={"m": 0.1})
+    task = make_task("climb")
+    with pytest.raises(ValueError, match="params must give 2 scenarios"):
+        ScenarioProblem(task, SIGMA, np.zeros((2, 6)), params=PARAMS)
+
+
+def test_parkour_dataset_takes_every_planner_policy_name():
+    from agents.data.datasets import POLICY_NAMES as DATASET_POLICIES
+
+    assert set(POLICY_NAMES) < set(DATASET_POLICIES) and "adaptive-mpc" in DATASET_POLICIES
