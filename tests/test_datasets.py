@@ -198,7 +198,7 @@ def test_cli_writes_a_dataset_that_loads_and_replays(datasets_root):
     ({"--dataset-id": "climb mpc"}, "bad dataset id"),
     ({"--dataset-id": "parkourbot/climb/mpc"}, "bad dataset id"),
     ({"--episodes": "0"}, "--episodes must be >= 1"),
-    ({"--policy": "no-such-folder"}, "neither planner, mpc, robust-mpc, random nor a run folder"),
+    ({"--policy": "no-such-folder"}, "neither planner, mpc, robust-mpc, adaptive-mpc, random nor a run folder"),
 ])
 def test_cli_names_bad_input_and_does_nothing(datasets_root, change, message):
     args = {"--env": "ParkourBot-Climb-v1", "--policy": "mpc", "--episodes": "2",
