@@ -18,7 +18,9 @@ those of the spec's :attr:`~parkour_gym.definition.SystemSpec.world_variant` (th
 
 This module is the one home of the checks and the draw: the Gymnasium envs, single and vector
 (:mod:`parkour_gym.envs.impact`), call :func:`check_world`, :func:`check_parameter_noise`,
-:func:`world_system` and :func:`draw_world`; the JAX twin is to call the same.
+:func:`world_system` and :func:`draw_world`; the JAX twin (:mod:`parkour_gym.jax.env`) calls
+the checks and :func:`world_system`, and draws the same law on arrays (:func:`domain`,
+:data:`MAX_REDRAWS`).
 """
 
 from __future__ import annotations
@@ -101,15 +103,22 @@ def world_system(model, world: dict[str, float], noise: dict[str, float]):
     return model.with_params(**{**{name: nominal[name] for name in noise}, **world})
 
 
-def in_domain(p: Parameter, value: float) -> bool:
-    """Whether ``value`` is finite and satisfies ``p.check``."""
-    if not math.isfinite(value):
-        return False
+def domain(p: Parameter) -> tuple[float, bool]:
+    """``(low, strict)``: ``p.check`` as a lower bound, the finite values ``> low`` (``strict``)
+    or ``>= low`` (``(0, True)`` positive, ``(0, False)`` nonnegative, ``(-inf, False)``
+    unchecked); the JAX twin's draw (:meth:`parkour_gym.jax.env.ImpactFuncEnv.draw_world`)
+    tests it on arrays."""
     if p.check == "positive":
-        return value > 0
+        return 0.0, True
     if p.check == "nonnegative":
-        return value >= 0
-    return True
+        return 0.0, False
+    return -math.inf, False
+
+
+def in_domain(p: Parameter, value: float) -> bool:
+    """Whether ``value`` is finite and within ``p``'s :func:`domain`."""
+    low, strict = domain(p)
+    return math.isfinite(value) and (value > low if strict else value >= low)
 
 
 def draw_world(parameters: dict, values: dict[str, float], noise: dict[str, float],

@@ -70,8 +70,8 @@ def test_x5_bad_params_are_refused_by_reset_step_and_check_params():
         "params.reward_scale must be > 0, got 0.0": params._replace(reward_scale=jnp.asarray(0.0)),
         "params.impact_noise must be a finite number >= 0, got -0.5":
             params._replace(impact_noise=jnp.asarray(-0.5)),
-        "params.system: parkourbot parameter 'm' must be > 0, got -1.0":
-            params._replace(system=params.system.at[0].set(-1.0)),
+        "params.model: parkourbot parameter 'm' must be > 0, got -1.0":
+            params._replace(model=params.model.at[0].set(-1.0)),
     }
     for message, bad in cases.items():
         for call in (lambda p: env.check_params(p), lambda p: env.reset(key, p),

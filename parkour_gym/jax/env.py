@@ -16,6 +16,12 @@ noise draws has the Gymnasium env's rewards (``-reward_scale L_k``, the penalty
 Noise: ``initial`` draws ``start_noise * normal(key, (n,))`` and ``transition`` one
 ``impact_noise * normal(key)`` per impact on the system's noise input (the Gymnasium env's
 ``standard_normal`` calls, in the same order, from JAX keys instead of its ``np_random``).
+
+The world (:mod:`parkour_gym.world`; ``docs/environments.md``, World and model) is part of the
+params: ``params.world`` the parameter values flown, ``params.parameter_noise`` their relative
+stds, drawn at every ``initial`` (:meth:`ImpactFuncEnv.draw_world`) into ``EnvState.world``,
+which ``transition`` flies; the task, the reward and the ``-v2`` map keep the model's values
+(``params.model``). A ``jax.vmap`` over params of different worlds is domain randomization.
 """
 
 from __future__ import annotations
@@ -28,12 +34,14 @@ import numpy as np
 from gymnasium.experimental.functional import FuncEnv
 
 from parkour_gym.jax.feasible import FeasibleMap
+from parkour_gym.world import MAX_REDRAWS, check_parameter_noise, check_world, domain
 
 
 class EnvState(NamedTuple):
     """One episode's state: the post-impact state ``x`` (n,), the impact time ``tau``, the
     impacts flown ``k``, whether the episode is over, the last impact's failure code (0: none)
-    and stage cost ``L_k`` (0 at the start and at a failure)."""
+    and stage cost ``L_k`` (0 at the start and at a failure), and the episode's world ``(w,)``:
+    the parameter values it flies (:attr:`ImpactFuncEnv.world_names`), drawn at its start."""
 
     x: jax.Array
     tau: jax.Array
@@ -41,14 +49,19 @@ class EnvState(NamedTuple):
     done: jax.Array
     failure: jax.Array
     stage_cost: jax.Array
+    world: jax.Array
 
 
 class EnvParams(NamedTuple):
     """What an episode may vary (``params._replace(...)``): the start state ``x0`` (n,) and
     time ``tau0``, the start noise std, the impact noise std (the Gymnasium env's
     ``energy_noise`` on the ParkourBot), the failure penalty per impact not flown and the reward
-    scale (the Gymnasium env's ``reset`` options and keywords); and the system's parameters
-    ``system`` in its specification's order (the kernel reads them traced)."""
+    scale (the Gymnasium env's ``reset`` options and keywords); the model's parameters ``model``
+    ``(p,)`` in its specification's order (what the ``-v2`` feasible map computes with); the
+    world's ``world`` ``(w,)``, the values the step flies, and ``parameter_noise`` ``(w,)``, the
+    relative std of each drawn at every reset (0: none), both in the order of
+    :attr:`ImpactFuncEnv.world_names` (the Gymnasium env's ``world`` and ``parameter_noise``).
+    The kernels read all of them traced."""
 
     x0: jax.Array
     tau0: jax.Array
@@ -56,7 +69,9 @@ class EnvParams(NamedTuple):
     impact_noise: jax.Array
     penalty: jax.Array
     reward_scale: jax.Array
-    system: jax.Array
+    model: jax.Array
+    world: jax.Array
+    parameter_noise: jax.Array
 
 
 class ImpactFuncEnv(FuncEnv):
@@ -76,10 +91,22 @@ class ImpactFuncEnv(FuncEnv):
         if not hasattr(system, "checked_jax_step"):
             raise ValueError(f"task {task.name!r}: {type(system).__name__} is not a "
                              "SymbolicSystem, so no JAX kernel is printed for it")
-        self.system_step, system_params = system.checked_jax_step()
+        #: The model's checked step (the ``-v2`` map's) and the world's (the one flown: the
+        #: model's kernel, or the spec's world variant's where the env's world names one of
+        #: its parameters, the drag ParkourBot's integrated flight).
+        self.model_step, model_params = system.checked_jax_step()
+        flown = env._world_base
+        self.world_step, world_params = ((self.model_step, model_params) if flown is system
+                                         else flown.checked_jax_step())
+        #: The names of ``params.world``'s and ``EnvState.world``'s entries: the parameters of
+        #: the flown kernel, in its definition's order.
+        self.world_names: tuple[str, ...] = flown.parameter_names
+        domains = [domain(system.world_parameters[name]) for name in self.world_names]
+        self._world_low = np.array([low for low, _ in domains])
+        self._world_strict = np.array([strict for _, strict in domains])
         #: The Gymnasium env, whose checks :meth:`check_params` runs.
         self.gym_env = env
-        self._system_parameters = tuple(p for p in system.spec.parameters if p.symbolic)
+        self._model_parameters = tuple(p for p in system.spec.parameters if p.symbolic)
         self.env_id = env.spec.id if env.spec is not None else None
         self.observation_space = env.observation_space
         self.action_space = env.action_space
@@ -94,17 +121,52 @@ class ImpactFuncEnv(FuncEnv):
         self.weights, self.targets = jnp.asarray(task.weights), jnp.asarray(task.targets)
         self.time_weights = jnp.asarray(task.time_weights)
         self.time_targets = jnp.asarray(task.time_targets)
-        self.feasible = (FeasibleMap(env.feasible, self.system_step)
+        self.feasible = (FeasibleMap(env.feasible, self.model_step)
                          if env.feasible_actions else None)
         self._params = EnvParams(
             x0=jnp.asarray(env._x0), tau0=jnp.asarray(float(task.tau0)),
             start_noise=jnp.asarray(env.start_noise), impact_noise=jnp.asarray(env.impact_noise),
             penalty=jnp.asarray(env.penalty), reward_scale=jnp.asarray(env.reward_scale),
-            system=jnp.asarray(system_params))
+            model=jnp.asarray(model_params), world=jnp.asarray(world_params),
+            parameter_noise=jnp.asarray(np.array([env.parameter_noise.get(name, 0.0)
+                                                  for name in self.world_names])))
         super().__init__()
 
     def get_default_params(self, **kwargs) -> EnvParams:
         return self._params
+
+    def with_world(self, params: EnvParams | None = None, *, world: dict | None = None,
+                   parameter_noise: dict | None = None) -> EnvParams:
+        """``params`` (``None``: the defaults) with the named world values set (the others
+        kept, as the reset option ``world``) and, if given, ``parameter_noise`` as the relative
+        stds (a parameter not named: 0), both checked by :mod:`parkour_gym.world` as
+        ``gym.make`` checks them. For a batch of worlds to ``jax.vmap`` over, stack several
+        (``jax.tree.map(lambda *a: jnp.stack(a), *rows)``).
+
+        Raises:
+            ValueError: one line, for a name that is no physical parameter of the model, a value
+                outside its domain, a std not a finite number >= 0, or a parameter this twin's
+                kernel does not fly (the world variant's ``drag`` in a twin made without it).
+        """
+        p = self.default_params if params is None else params
+        model = self.gym_env.task.system
+        named = check_world(model, world)
+        noise = None if parameter_noise is None else check_parameter_noise(model, parameter_noise)
+        for what, values in (("world", named), ("parameter_noise", noise or {})):
+            for name in values:
+                if name not in self.world_names:
+                    raise ValueError(
+                        f"{what} names {name!r}, which this twin of {self.env_id} does not fly "
+                        f"(its kernel's parameters: {', '.join(self.world_names)}); make the twin "
+                        f"with a world or parameter_noise naming it, e.g. world={{{name!r}: ...}}")
+        world_row = np.array(p.world, dtype=float)
+        for name, value in named.items():
+            world_row[self.world_names.index(name)] = value
+        p = p._replace(world=jnp.asarray(world_row, dtype=p.world.dtype))
+        if noise is not None:
+            stds = [noise.get(name, 0.0) for name in self.world_names]
+            p = p._replace(parameter_noise=jnp.asarray(np.array(stds), dtype=p.world.dtype))
+        return p
 
     def check_params(self, params: EnvParams) -> None:
         """Check ``params`` as the Gymnasium env checks its keywords and reset options (its own
@@ -112,8 +174,10 @@ class ImpactFuncEnv(FuncEnv):
         start noise, :func:`~parkour_gym.arguments.check_std` for the noise stds,
         :func:`~parkour_gym.arguments.check_non_negative` for the penalty,
         :func:`~parkour_gym.arguments.check_reward_scale`; ``tau0`` finite; each entry of
-        ``system`` as the system's specification checks that parameter). ``x0``'s flight
-        conditions are the env's system parameters', not ``params.system``'s.
+        ``model`` as the system's specification checks that parameter; ``world`` and
+        ``parameter_noise`` by :func:`parkour_gym.world.check_world` and
+        :func:`~parkour_gym.world.check_parameter_noise`, the ``world`` and
+        ``parameter_noise`` keywords' checks). ``x0``'s flight conditions are the model's.
 
         Outside ``jax.jit`` (concrete params) :meth:`initial` and :meth:`transition`, so
         :meth:`reset` and :meth:`step`, run this on every params they are given; under ``jit``
@@ -140,10 +204,17 @@ class ImpactFuncEnv(FuncEnv):
         check_reward_scale("params.reward_scale", number("reward_scale"))
         number("tau0")
         self.gym_env.check_start(np.asarray(params.x0), start_noise, "params.x0")
-        values = real_array(np.asarray(params.system), (len(self._system_parameters),),
-                            "params.system")
-        for parameter, value in zip(self._system_parameters, values.tolist(), strict=True):
-            _checked(f"params.system: {self.gym_env.task.system.spec.name}", parameter, value)
+        model = self.gym_env.task.system
+        values = real_array(np.asarray(params.model), (len(self._model_parameters),),
+                            "params.model")
+        for parameter, value in zip(self._model_parameters, values.tolist(), strict=True):
+            _checked(f"params.model: {model.spec.name}", parameter, value)
+        w = (len(self.world_names),)
+        world = real_array(np.asarray(params.world), w, "params.world").tolist()
+        check_world(model, dict(zip(self.world_names, world, strict=True)), "params.world")
+        noise = real_array(np.asarray(params.parameter_noise), w, "params.parameter_noise").tolist()
+        check_parameter_noise(model, dict(zip(self.world_names, noise, strict=True)),
+                              "params.parameter_noise")
 
     def _checked_params(self, params: EnvParams | None) -> EnvParams:
         """``params`` (``None``: the defaults), checked by :meth:`check_params` where concrete."""
@@ -155,13 +226,34 @@ class ImpactFuncEnv(FuncEnv):
 
     # -- FuncEnv --------------------------------------------------------------------------
 
+    def draw_world(self, rng, world, parameter_noise):
+        """One episode's world ``(w,)``: ``world * (1 + parameter_noise * z)``, ``z`` standard
+        normal, redrawn until in the parameter's domain: the first of
+        :data:`~parkour_gym.world.MAX_REDRAWS` draws per parameter that is (all drawn at once),
+        else the world's own value, :func:`parkour_gym.world.draw_world`'s law (a truncated
+        normal; a std of 0 gives the value itself) from ``rng`` instead of ``np_random``, so the
+        values differ from the Gymnasium env's for the same seed."""
+        z = jax.random.normal(rng, (MAX_REDRAWS, len(self.world_names)), dtype=world.dtype)
+        values = world * (1 + parameter_noise * z)
+        low = jnp.asarray(self._world_low, world.dtype)
+        inside = jnp.isfinite(values) & jnp.where(self._world_strict, values > low, values >= low)
+        first = jnp.take_along_axis(values, jnp.argmax(inside, axis=0)[None], axis=0)[0]
+        return jnp.where(inside.any(axis=0), first, world)
+
     def initial(self, rng, params: EnvParams | None = None) -> EnvState:
+        """A new episode's state: its world drawn (:meth:`draw_world`) and its start. Without
+        parameter noise (every std 0) the start noise is drawn from ``rng`` itself (the episodes
+        of before the world existed, bit for bit); with it ``rng`` is split into the start's key
+        and the world's."""
         p = self._checked_params(params)
-        x = p.x0 + p.start_noise * jax.random.normal(rng, (self.n,), dtype=p.x0.dtype)
+        k_start, k_world = jax.random.split(rng)
+        drawn = jnp.any(p.parameter_noise > 0)
+        z = jnp.where(drawn, jax.random.normal(k_start, (self.n,), dtype=p.x0.dtype),
+                      jax.random.normal(rng, (self.n,), dtype=p.x0.dtype))
         zero = jnp.zeros((), p.x0.dtype)
-        return EnvState(x=x, tau=p.tau0 + zero, k=jnp.zeros((), jnp.int32),
+        return EnvState(x=p.x0 + p.start_noise * z, tau=p.tau0 + zero, k=jnp.zeros((), jnp.int32),
                         done=jnp.zeros((), bool), failure=jnp.zeros((), jnp.int32),
-                        stage_cost=zero)
+                        stage_cost=zero, world=self.draw_world(k_world, p.world, p.parameter_noise))
 
     def _coming(self, k):
         """The coming impact's full inputs before the action, the next one's, and whether a
@@ -179,7 +271,7 @@ class ImpactFuncEnv(FuncEnv):
         if self.feasible is None:
             return a
         base, nxt, look = self._coming(state.k)
-        chosen, _ = self.feasible(state.x, base, jnp.where(look, nxt, base), look, a, p.system)
+        chosen, _ = self.feasible(state.x, base, jnp.where(look, nxt, base), look, a, p.model)
         return jnp.asarray(self.low) + chosen * (jnp.asarray(self.high) - jnp.asarray(self.low))
 
     def impact_inputs(self, state: EnvState, action, rng, params: EnvParams | None = None):
@@ -208,13 +300,13 @@ class ImpactFuncEnv(FuncEnv):
     def transition(self, state: EnvState, action, rng, params: EnvParams | None = None) -> EnvState:
         p = self._checked_params(params)
         u = self.impact_inputs(state, action, rng, p)
-        code, T, _, x_plus = self.system_step(state.x, u, p.system)
+        code, T, _, x_plus = self.world_step(state.x, u, state.world)
         failed = code != 0
         k = state.k + 1
         tau = state.tau + T
         stage = self.stage_cost(jnp.minimum(k, self.N), x_plus, tau)
-        flown = EnvState(x=x_plus, tau=tau, k=k, done=k == self.N,
-                         failure=jnp.zeros((), jnp.int32), stage_cost=stage)
+        flown = state._replace(x=x_plus, tau=tau, k=k, done=k == self.N,
+                               failure=jnp.zeros((), jnp.int32), stage_cost=stage)
         crashed = state._replace(done=jnp.ones((), bool), failure=code.astype(jnp.int32),
                                  stage_cost=jnp.zeros_like(state.stage_cost))
         out = jax.tree.map(lambda a, b: jnp.where(failed, a, b), crashed, flown)
@@ -227,7 +319,7 @@ class ImpactFuncEnv(FuncEnv):
         if self.feasible is not None:
             base, nxt, look = self._coming(state.k)
             _, box = self.feasible(state.x, base, jnp.where(look, nxt, base), look,
-                                   jnp.zeros(len(self.inputs), state.x.dtype), p.system)
+                                   jnp.zeros(len(self.inputs), state.x.dtype), p.model)
             whole = jnp.tile(jnp.asarray([0.0, 1.0]), (len(self.inputs), 1))
             shown = jnp.where(jnp.isnan(box) | state.done, whole, box)
             width = jnp.asarray(self.high) - jnp.asarray(self.low)
@@ -246,8 +338,10 @@ class ImpactFuncEnv(FuncEnv):
         return state.done
 
     def state_info(self, state: EnvState, params: EnvParams | None = None) -> dict:
+        """The Gymnasium env's ``info`` keys, and ``world``: the episode's world ``(w,)``
+        (:attr:`world_names`), always present (a fixed schema)."""
         return {"state": state.x, "impact": state.k, "impact_time": state.tau,
-                "stage_cost": state.stage_cost, "failure": state.failure}
+                "stage_cost": state.stage_cost, "failure": state.failure, "world": state.world}
 
     def transition_info(self, state, action, next_state, params=None) -> dict:
         return self.state_info(next_state, params)
