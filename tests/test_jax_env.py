@@ -12,6 +12,7 @@ import pytest
 jax = pytest.importorskip("jax")
 jax.config.update("jax_enable_x64", True)
 import jax.numpy as jnp  # noqa: E402
+from jax_episodes import compare_episodes  # noqa: E402
 from shipped import ENV_IDS, TASK_IDS  # noqa: E402
 
 import parkour_gym.jax as pj  # noqa: E402
@@ -161,58 +162,6 @@ def test_the_polynomial_crossing_equals_the_numba_function(degree):
     np.testing.assert_allclose(got[found], want[found], rtol=1e-12, atol=0)
 
 
-class _Draws:
-    """A stand-in for the Gymnasium env's ``np_random`` that returns given normal draws."""
-
-    def __init__(self, draws):
-        self.draws = list(draws)
-
-    def standard_normal(self, size=None):
-        value = self.draws.pop(0)
-        return np.asarray(value) if size is not None else float(value)
-
-
-def _compare_episodes(env_id, episodes=4, seed=0, **kwargs):
-    """Run the Gymnasium env and the JAX twin on the same actions and noise draws."""
-    genv = gym.make(env_id, **kwargs).unwrapped
-    fenv, params = pj.make(env_id, **kwargs)
-    transition = jax.jit(fenv.transition)
-    reward = jax.jit(fenv.reward)
-    observe = jax.jit(fenv.observation)
-    initial = jax.jit(fenv.initial)
-    rng = np.random.default_rng(seed)
-    key = jax.random.PRNGKey(seed)
-    n = genv.task.system.state_dim
-    steps = 0
-    for _ in range(episodes):
-        key, k0 = jax.random.split(key)
-        state = initial(k0, params)
-        start_draw = np.asarray(jax.random.normal(k0, (n,), dtype=jnp.float64))
-        genv.reset(seed=int(rng.integers(1 << 30)))
-        genv.np_random = _Draws([start_draw])
-        obs, _ = genv.reset()
-        np.testing.assert_allclose(np.asarray(state.x), genv._state, rtol=1e-12, atol=1e-12)
-        np.testing.assert_array_equal(np.asarray(observe(state)), obs)
-        done = False
-        while not done:
-            a = genv.action_space.sample() if rng.random() < 0.7 else np.zeros(genv.action_space.shape,
-                                                                                  np.float32)
-            key, kt = jax.random.split(key)
-            genv.np_random = _Draws([float(jax.random.normal(kt, dtype=jnp.float64))])
-            obs, r, done, _, info = genv.step(a)
-            nxt = transition(state, jnp.asarray(a), kt, params)
-            jr = float(reward(state, jnp.asarray(a), nxt, kt, params))
-            assert jr == pytest.approx(r, rel=1e-12, abs=1e-12), (env_id, steps)
-            assert bool(nxt.done) == done and int(nxt.failure) == info["failure"]
-            np.testing.assert_allclose(np.asarray(nxt.x), info["state"], rtol=1e-12, atol=1e-12)
-            assert float(nxt.stage_cost) == pytest.approx(info["stage_cost"], rel=1e-12, abs=1e-14)
-            jobs = np.asarray(observe(nxt))
-            np.testing.assert_allclose(jobs, obs, rtol=2e-7, atol=1e-12)
-            state = nxt
-            steps += 1
-    return steps
-
-
 #: The ids whose -v2 feasible map takes the longest to compile (m = 2, or a twin of a fast one).
 SLOW_IDS = {"Hopper-Stones-v2", "Juggler-v2", "Juggler-Height-v2", "ParkourBot-BounceTerminal-v2"}
 
@@ -220,13 +169,13 @@ SLOW_IDS = {"Hopper-Stones-v2", "Juggler-v2", "Juggler-Height-v2", "ParkourBot-B
 @pytest.mark.parametrize("env_id", [pytest.param(e, marks=pytest.mark.slow) if e in SLOW_IDS else e
                                     for e in sorted(ENV_IDS)])
 def test_the_jax_env_equals_the_gymnasium_env(env_id):
-    assert _compare_episodes(env_id, episodes=3) >= 3
+    assert compare_episodes(env_id, episodes=3) >= 3
 
 
 def test_the_jax_env_equals_the_gymnasium_env_under_noise():
     noise = {"start_noise": 0.01, "energy_noise": 0.02}
-    assert _compare_episodes("ParkourBot-Climb-v2", episodes=3, seed=1, **noise) >= 10
-    assert _compare_episodes("ParkourBot-Bounce-v1", episodes=3, seed=2, **noise) >= 3
+    assert compare_episodes("ParkourBot-Climb-v2", episodes=3, seed=1, **noise) >= 10
+    assert compare_episodes("ParkourBot-Bounce-v1", episodes=3, seed=2, **noise) >= 3
 
 
 def test_jit_vmap_over_4096_envs_and_scan_over_an_episode():
@@ -276,4 +225,4 @@ def test_the_gymnasium_vector_wrapper_steps():
                                     pytest.param("ParkourBot-Climb-v2", marks=pytest.mark.slow)])
 def test_the_jax_env_with_an_integrated_flight_equals_the_gymnasium_env(env_id):
     """With air drag every flight is integrated (DOP853 to the guard's event) in both."""
-    assert _compare_episodes(env_id, episodes=2, seed=3, drag=0.05, energy_noise=0.02) >= 3
+    assert compare_episodes(env_id, episodes=2, seed=3, drag=0.05, energy_noise=0.02) >= 3
