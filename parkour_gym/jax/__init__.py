@@ -19,7 +19,7 @@ __all__ = ["EnvParams", "EnvState", "ImpactFuncEnv", "make", "vector_env"]
 
 def make(env_id: str, **kwargs: Any) -> tuple[ImpactFuncEnv, EnvParams]:
     """``(env, params)`` of a registered id; ``kwargs`` are ``gym.make``'s (``energy_noise``,
-    ``start_noise``, ``penalty``, ...).
+    ``start_noise``, ``penalty``, ``world``, ``parameter_noise``, ...), the default params.
 
     The default params pass :meth:`~parkour_gym.jax.env.ImpactFuncEnv.check_params`, which
     ``reset`` and ``step`` run on any params given outside ``jax.jit`` (under ``jit``, call it
