@@ -34,6 +34,7 @@ def compare_episodes(env_id, episodes=4, seed=0, **kwargs):
     observe = jax.jit(fenv.observation)
     initial = jax.jit(fenv.initial)
     rng = np.random.default_rng(seed)
+    genv.action_space.seed(seed)  # the same actions on every run
     key = jax.random.PRNGKey(seed)
     n = genv.task.system.state_dim
     steps = 0

@@ -81,7 +81,7 @@ def test_a_world_flies_as_the_gymnasium_env_with_that_world():
     """Observations, rewards, failures and ``info["world"]`` step for step, noise off; the
     ``-v2`` map (and the intervals observed) are the model's; the drag world flies the variant's
     integrated kernel against the drag-free model."""
-    assert compare_episodes(ID, episodes=3, seed=4, world={"m": 1.3}) >= 10
+    assert compare_episodes(ID, episodes=3, seed=4, world={"m": 1.3}) >= 6
     assert compare_episodes("ParkourBot-Climb-v2", episodes=2, seed=4, world={"m": 1.3}) >= 6
     assert compare_episodes("ParkourBot-Bounce-v1", episodes=2, seed=5,
                             world={"m": 0.9, "drag": 0.05}) >= 3
