@@ -19,8 +19,8 @@ those of the spec's :attr:`~parkour_gym.definition.SystemSpec.world_variant` (th
 This module is the one home of the checks and the draw: the Gymnasium envs, single and vector
 (:mod:`parkour_gym.envs.impact`), call :func:`check_world`, :func:`check_parameter_noise`,
 :func:`world_system` and :func:`draw_world`; the JAX twin (:mod:`parkour_gym.jax.env`) calls
-the checks and :func:`world_system`, and draws the same law on arrays (:func:`domain`,
-:data:`MAX_REDRAWS`).
+the checks and :func:`world_system`, and draws the same law on arrays by the inverse CDF
+(:func:`domain` bounds it).
 """
 
 from __future__ import annotations

@@ -34,7 +34,7 @@ import numpy as np
 from gymnasium.experimental.functional import FuncEnv
 
 from parkour_gym.jax.feasible import FeasibleMap
-from parkour_gym.world import MAX_REDRAWS, check_parameter_noise, check_world, domain
+from parkour_gym.world import check_parameter_noise, check_world, domain
 
 
 class EnvState(NamedTuple):
@@ -227,33 +227,45 @@ class ImpactFuncEnv(FuncEnv):
     # -- FuncEnv --------------------------------------------------------------------------
 
     def draw_world(self, rng, world, parameter_noise):
-        """One episode's world ``(w,)``: ``world * (1 + parameter_noise * z)``, ``z`` standard
-        normal, redrawn until in the parameter's domain: the first of
-        :data:`~parkour_gym.world.MAX_REDRAWS` draws per parameter that is (all drawn at once),
-        else the world's own value, :func:`parkour_gym.world.draw_world`'s law (a truncated
-        normal; a std of 0 gives the value itself) from ``rng`` instead of ``np_random``, so the
-        values differ from the Gymnasium env's for the same seed."""
-        z = jax.random.normal(rng, (MAX_REDRAWS, len(self.world_names)), dtype=world.dtype)
-        values = world * (1 + parameter_noise * z)
+        """One episode's world ``(w,)``: ``world * (1 + parameter_noise * z)``, ``z`` a standard
+        normal truncated to the parameter's domain (:func:`parkour_gym.world.domain`: a positive
+        value stays positive), by the inverse CDF (:func:`jax.random.truncated_normal`, one
+        uniform per parameter, vectorized) with ``z > -1 / std`` where the domain bounds a
+        positive value from below (else a plain normal); a draw that rounding puts outside the
+        domain is the world's own value. The law of :func:`parkour_gym.world.draw_world`
+        (redraws until in the domain; a std of 0 gives the value itself), not its stream: the
+        values differ from the Gymnasium env's for the same seed. The inverse CDF's uniform
+        bounds the upper tail: ``z`` below about 8 in float64, 5 in float32."""
         low = jnp.asarray(self._world_low, world.dtype)
+        bounded = jnp.isfinite(low) & (world > 0) & (parameter_noise > 0)
+        a = jnp.where(bounded, -1 / jnp.where(bounded, parameter_noise, 1), -jnp.inf)
+        z = jax.random.truncated_normal(rng, a, jnp.inf, world.shape, dtype=world.dtype)
+        values = world * (1 + parameter_noise * z)
         inside = jnp.isfinite(values) & jnp.where(self._world_strict, values > low, values >= low)
-        first = jnp.take_along_axis(values, jnp.argmax(inside, axis=0)[None], axis=0)[0]
-        return jnp.where(inside.any(axis=0), first, world)
+        return jnp.where(inside, values, world)
 
     def initial(self, rng, params: EnvParams | None = None) -> EnvState:
         """A new episode's state: its world drawn (:meth:`draw_world`) and its start. Without
-        parameter noise (every std 0) the start noise is drawn from ``rng`` itself (the episodes
-        of before the world existed, bit for bit); with it ``rng`` is split into the start's key
-        and the world's."""
+        parameter noise (every std 0) nothing is drawn for the world and the start noise comes
+        from ``rng`` itself (the episodes of before the world existed, bit for bit); with it
+        ``rng`` is split into the start's key and the world's. A ``lax.cond``: with params
+        shared by a ``vmap`` (``in_axes=None``) a twin without noise pays nothing for the draw
+        (with params batched, every row computes both)."""
         p = self._checked_params(params)
-        k_start, k_world = jax.random.split(rng)
-        drawn = jnp.any(p.parameter_noise > 0)
-        z = jnp.where(drawn, jax.random.normal(k_start, (self.n,), dtype=p.x0.dtype),
-                      jax.random.normal(rng, (self.n,), dtype=p.x0.dtype))
+
+        def fixed():
+            return jax.random.normal(rng, (self.n,), dtype=p.x0.dtype), p.world
+
+        def drawn():
+            k_start, k_world = jax.random.split(rng)
+            return (jax.random.normal(k_start, (self.n,), dtype=p.x0.dtype),
+                    self.draw_world(k_world, p.world, p.parameter_noise))
+
+        z, world = jax.lax.cond(jnp.any(p.parameter_noise > 0), drawn, fixed)
         zero = jnp.zeros((), p.x0.dtype)
         return EnvState(x=p.x0 + p.start_noise * z, tau=p.tau0 + zero, k=jnp.zeros((), jnp.int32),
                         done=jnp.zeros((), bool), failure=jnp.zeros((), jnp.int32),
-                        stage_cost=zero, world=self.draw_world(k_world, p.world, p.parameter_noise))
+                        stage_cost=zero, world=world)
 
     def _coming(self, k):
         """The coming impact's full inputs before the action, the next one's, and whether a
