@@ -92,6 +92,27 @@ def test_adaptive_mpc_learns_the_mass_and_beats_mpc_on_the_nominal_model(world_e
     assert "estimates" not in world_episodes["mpc"][0]
 
 
+def test_the_aims_table_of_docs_adaptive_mpc_is_what_the_code_flies(world_episodes):
+    """docs/adaptive-mpc.md's table (J at the digits printed, the failure, the estimates) is
+    these episodes flown again with the code as it is."""
+    from pathlib import Path
+
+    text = (Path(__file__).resolve().parents[1] / "docs" / "adaptive-mpc.md").read_text()
+    rows = [line.split("|")[1:-1] for line in text.splitlines() if line.startswith("| ")]
+    printed = {(cells[0].strip(), "world" in cells[1]): cells for cells in rows
+               if cells[0].strip() in ("mpc", "adaptive-mpc") and len(cells) == 5}
+    flown = {("mpc", False): "mpc", ("mpc", True): "mpc-true", ("adaptive-mpc", False): "adaptive-mpc"}
+    assert set(printed) == set(flown), printed
+    for key, name in flown.items():
+        record = world_episodes[name][0]
+        cells = printed[key]
+        assert cells[2].strip() == f"{record['cost']:.3g}", (name, cells[2], record["cost"])
+        assert cells[3].strip() == ("none" if record["failure"] is None else record["failure"])
+    shown = [float(v) for v in printed[("adaptive-mpc", False)][4].split(",")]
+    estimates = world_episodes["adaptive-mpc"][0]["estimates"]
+    assert shown == [float(f"{e['m']:.8g}") for e in estimates[:len(shown)]], (shown, estimates)
+
+
 def test_adaptive_mpc_in_the_model_world_is_mpc():
     env = envs.make_env("climb")
     mpc = run_episode(env, PlannerPolicy(env, mode="mpc"), 0, {})
