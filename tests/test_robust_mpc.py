@@ -380,3 +380,37 @@ def test_parkour_dataset_takes_every_planner_policy_name():
     from agents.data.datasets import POLICY_NAMES as DATASET_POLICIES
 
     assert set(POLICY_NAMES) < set(DATASET_POLICIES) and "adaptive-mpc" in DATASET_POLICIES
+
+
+def _flown_row(world: dict, noise: dict, seed: int) -> list[str]:
+    """One row of docs/robust-mpc.md's parameter table flown again: the nominal episode of
+    ``seed`` of mpc, robust-mpc without a spread and robust-mpc with ``m`` 0.1, in a climb env of
+    ``world`` and ``parameter_noise``, each J at three digits (``parkour-eval``'s episode)."""
+    from agents.evaluation.episodes import Policy, condition_options
+
+    env = envs.make_env("climb", {**({"world": world} if world else {}),
+                                  **({"parameter_noise": noise} if noise else {})})
+    options = condition_options("climb", "nominal")
+    cells = []
+    for source, spread in (("mpc", None), ("robust-mpc", {"m": 0.0}), ("robust-mpc", {"m": 0.1})):
+        actor = Policy(name=source, kind="planner", source=source).actor(env, None, spread)
+        record = run_episode(env, actor, seed, options)
+        assert record["failure"] is None
+        cells.append(f"{record['cost']:.3g}")
+    env.close()
+    return cells
+
+
+@pytest.mark.parametrize("label, world, noise, seed", [
+    ("`--world m=1.3`", {"m": 1.3}, None, 0),
+    ("seed 3 (m = 1.204)", None, {"m": 0.1}, 3),
+    ("seed 7 (m = 1.000)", None, {"m": 0.1}, 7),
+])
+def test_the_parameter_table_of_docs_robust_mpc_is_what_the_code_flies(label, world, noise, seed):
+    """Three rows of docs/robust-mpc.md's table of parameter scenarios (the world far from the
+    model, a drawn world far from it, one at the model's own mass), re-derived."""
+    from pathlib import Path
+
+    text = (Path(__file__).resolve().parents[1] / "docs" / "robust-mpc.md").read_text()
+    row = next(line for line in text.splitlines() if line.startswith(f"| {label} |"))
+    assert [c.strip() for c in row.split("|")[2:-1]] == _flown_row(world, noise, seed), row
