@@ -759,7 +759,7 @@ def test_v1_v4_a_bad_action_seed_or_reset_option_of_a_v2_env_is_one_line():
     for options, message in [({"x0": [math.nan, 0, 1, 1]}, "x0 must be finite"),
                              ({"x0": [1, 2]}, "x0 must have shape (4,), got shape (2,)"),
                              ({"bogus": 1}, "unknown reset option(s) ['bogus']; use energy_noise, "
-                                            "start_noise, x0"),
+                                            "start_noise, world, x0"),
                              ({"start_noise": -1}, "start_noise must be a finite number >= 0"),
                              ({"start_noise": math.nan}, "start_noise must be a finite number >= 0"),
                              ({"x0": [1e300, 0, 1, 1]}, "q1 = 1e+300 exceeds float32's range")]:

@@ -477,7 +477,7 @@ def test_an_empty_folder_after_a_label_is_refused_not_read_as_the_working_direct
     monkeypatch.chdir(tmp_path)
     error = in_process_error(capsys, main, ["lbl=", "--out", "b2"], "parkour-eval")
     assert error.endswith("'lbl=' names no run folder after lbl= (give LABEL=FOLDER, a run folder or one "
-                          "of planner, mpc, robust-mpc)")
+                          "of planner, mpc, robust-mpc, adaptive-mpc)")
     assert not (tmp_path / "b2").exists()
 
 
