@@ -597,6 +597,11 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--noise-levels", default=None, metavar="L0,L1,...",
                         help="with --backend jax: the impact-noise stds (energy_noise), e.g. "
                              "0,0.01,0.02,0.03,0.04,0.05")
+    parser.add_argument("--mismatch", default=None, metavar="NAME:L0,L1,...",
+                        help="with --backend jax, instead of --noise-levels: the mismatch curve over "
+                             "a world parameter of every task's system, e.g. m:0,0.05,0.1,0.2,0.3 (the "
+                             "relative std of each episode's world around the model; for a parameter "
+                             "whose model value is 0, such as drag, the world's value)")
     parser.add_argument("--start-noise", type=float, default=0.0,
                         help="with --backend jax: the start-state noise std at every level")
     parser.add_argument("--timesteps", type=int, default=None,
@@ -642,7 +647,7 @@ def main(argv: list[str] | None = None) -> None:
         seeds = expand_seeds(args.seeds)
     except ValueError as exc:
         fail("parkour-compare", str(exc))
-    if args.backend == "jax" or args.noise_levels is not None:
+    if args.backend == "jax" or args.noise_levels is not None or args.mismatch is not None:
         _crossover(args, out, seeds, timesteps, n_episodes)
         return
     try:
@@ -691,22 +696,27 @@ def _crossover(args, out: Path, seeds: list[int], timesteps, n_episodes: int) ->
     """``--backend jax``: the crossover curve (:mod:`agents.evaluation.crossover`)."""
     from agents.evaluation import crossover
 
+    curve = "--mismatch" if args.mismatch is not None else "--noise-levels"
     if args.backend != "jax":
-        fail("parkour-compare", "--noise-levels needs --backend jax (the crossover curve)")
-    if args.noise_levels is None:
-        fail("parkour-compare", "--backend jax needs --noise-levels, e.g. 0,0.01,0.02,0.03,0.04,0.05")
+        fail("parkour-compare", f"{curve} needs --backend jax (the crossover curve)")
+    if args.mismatch is not None and args.noise_levels is not None:
+        fail("parkour-compare", "give --noise-levels or --mismatch, not both (one curve's axis)")
+    if args.noise_levels is None and args.mismatch is None:
+        fail("parkour-compare", "--backend jax needs --noise-levels, e.g. 0,0.01,0.02,0.03,0.04,0.05 "
+                                "(or --mismatch, e.g. m:0,0.05,0.1,0.2,0.3)")
     for option, given in (("--storage", args.storage), ("--conditions", args.conditions),
                           ("--env-version", args.env_version), ("--world", args.world),
                           ("--model", args.model), ("--parameter-noise", args.parameter_noise)):
         if given is not None:
             fail("parkour-compare", f"--backend jax does not take {option}")
     try:
-        levels = crossover.parse_levels(args.noise_levels)
+        mismatch = None if args.mismatch is None else crossover.Mismatch.parse(args.mismatch)
+        levels = list(mismatch.levels) if mismatch else crossover.parse_levels(args.noise_levels)
         if len(set(seeds)) != len(seeds) or min(seeds) < 0:
             raise ValueError("--seeds: give distinct seeds >= 0")
         crossover.run(out, args.tasks, sorted(seeds), levels, timesteps, n_episodes,
                       args.start_noise, force=args.force,
-                      log=lambda message: print(message, file=sys.stderr, flush=True))
+                      log=lambda message: print(message, file=sys.stderr, flush=True), mismatch=mismatch)
     except (ValueError, FileExistsError) as exc:
         fail("parkour-compare", str(exc))
     print((out / "crossover.md").read_text(), end="")

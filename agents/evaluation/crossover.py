@@ -17,6 +17,21 @@ learned policy *beats* a planner at a level where its band lies wholly below the
 verdict. Written: ``crossover-<task>.png`` (log ``J`` against the level, the bands shaded),
 ``crossover.md`` (the table behind the figure and the verdicts) and ``evaluation.json`` (every
 episode's cost, the bands, the settings).
+
+The mismatch curve: ``parkour-compare --backend jax --seeds 0-31 --mismatch m:0,0.05,0.1,0.2,0.3``
+puts the model error on the axis instead (:class:`Mismatch`). At level ``L`` every episode's
+world draws the named parameter with relative std ``L`` around the model's value (the env's
+``parameter_noise={name: L}``, no impact noise); for a parameter whose model value is 0 (the
+ParkourBot's ``drag``), around which a relative std draws nothing, ``L`` is the world's value
+itself (``world={name: L}``). The planners plan on the model; ``robust-mpc`` is given the spread
+``parameter_spread={name: L}`` (none at level 0), ``adaptive-mpc`` the same spread as its prior
+(at level 0 the curve's smallest nonzero level); for a zero-model parameter neither is given a
+spread (a relative spread around 0 is refused), so they fly their defaults. The learned
+policies: ``ppo`` (the nominal seeds), ``ppo-dr`` (domain randomization: trained under the
+curve's largest level, ``parameter_noise={name: max L}``, or the world of the largest level for a
+zero-model parameter) and ``ppo-dr-h4`` (the same, with ``history=4`` in its observation), all
+trained in JAX (:func:`agents.training.jax_ppo.train_seeds`). Both curves report, per learned
+group, the seeds that crash on their nominal episode (:func:`nominal_crashes`).
 """
 
 from __future__ import annotations
@@ -24,6 +39,7 @@ from __future__ import annotations
 import json
 import math
 import time
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -37,24 +53,91 @@ BOOTSTRAP = 2000
 COVERAGE = 0.95
 
 
-def parse_levels(text: str) -> list[float]:
+def parse_levels(text: str, option: str = "--noise-levels") -> list[float]:
     """``"0,0.01,0.02"`` -> distinct finite levels >= 0, ascending, at most
-    :data:`MAX_NOISE_LEVELS`; ``ValueError`` naming the bad entry."""
+    :data:`MAX_NOISE_LEVELS`; ``ValueError`` naming ``option`` and the bad entry."""
     parts = str(text).split(",")
     if len(parts) > MAX_NOISE_LEVELS:
-        raise ValueError(f"--noise-levels: at most {MAX_NOISE_LEVELS} levels, got {len(parts)}")
+        raise ValueError(f"{option}: at most {MAX_NOISE_LEVELS} levels, got {len(parts)}")
     levels = []
     for part in parts:
         try:
             value = float(part)
         except ValueError:
-            raise ValueError(f"--noise-levels: {part.strip()!r} is not a number") from None
+            raise ValueError(f"{option}: {part.strip()!r} is not a number") from None
         if not (math.isfinite(value) and value >= 0):
-            raise ValueError(f"--noise-levels: {part.strip()!r} must be a finite std >= 0")
+            raise ValueError(f"{option}: {part.strip()!r} must be a finite level >= 0")
         levels.append(value)
     if len(set(levels)) < 2:
-        raise ValueError("--noise-levels: give at least two distinct levels, e.g. 0,0.01,0.02")
+        raise ValueError(f"{option}: give at least two distinct levels, e.g. 0,0.01,0.02")
     return sorted(set(levels))
+
+
+#: The history the ``ppo-dr-h4`` group sees (``history=4``: its last 4 states and actions).
+MISMATCH_HISTORY = 4
+
+
+@dataclass(frozen=True)
+class Mismatch:
+    """The mismatch curve's axis: the world parameter ``name`` of every task's system, and its
+    levels (relative stds; the world's value for a parameter whose model value is 0)."""
+
+    name: str
+    levels: tuple[float, ...]
+
+    @classmethod
+    def parse(cls, text: str) -> Mismatch:
+        """``"m:0,0.1,0.3"`` -> ``Mismatch("m", (0.0, 0.1, 0.3))``; ``ValueError`` in one line
+        for another form or a bad level list (:func:`parse_levels`)."""
+        name, sep, levels = (part.strip() for part in str(text).partition(":"))
+        if not sep or not name or not levels:
+            raise ValueError(f"--mismatch: {text!r} is not NAME:L0,L1,... (give e.g. m:0,0.05,0.1,0.2,0.3)")
+        return cls(name, tuple(parse_levels(levels, "--mismatch")))
+
+    def absolute(self, system) -> bool:
+        """Whether the levels are ``system``'s world values of the parameter (its model value is
+        0) rather than relative stds around the model's value."""
+        return system.world_values()[self.name] == 0
+
+    def check(self, tasks: list[str]) -> None:
+        """One line before any work if the parameter is not a world parameter of every task's
+        system or a level is outside its domain (:func:`parkour_gym.world.check_world`,
+        :func:`~parkour_gym.world.check_parameter_noise`)."""
+        from parkour_gym.tasks import make_task
+        from parkour_gym.world import check_parameter_noise, check_world
+
+        for task in tasks:
+            system = make_task(task).system
+            if self.name not in system.world_parameters:
+                known = ", ".join(system.world_parameters) or "none"
+                raise ValueError(f"--mismatch: {self.name!r} is not a world parameter of {task}'s "
+                                 f"system (its parameters: {known})")
+            for level in self.levels:
+                if self.absolute(system):
+                    check_world(system, {self.name: level}, "--mismatch")
+                else:
+                    check_parameter_noise(system, {self.name: level}, "--mismatch")
+
+    def env_kwargs(self, system, level: float) -> dict:
+        """The ``gym.make`` keywords of the world at ``level`` (none at level 0)."""
+        if level == 0:
+            return {}
+        return ({"world": {self.name: level}} if self.absolute(system)
+                else {"parameter_noise": {self.name: level}})
+
+    def spreads(self, system, level: float) -> dict[str, dict | None]:
+        """Planner policy name -> the ``parameter_spread`` it is given at ``level`` (``None``:
+        its default)."""
+        if self.absolute(system):
+            return {}
+        smallest = min(v for v in self.levels if v > 0)
+        return {"robust-mpc": {self.name: level} if level > 0 else None,
+                "adaptive-mpc": {self.name: level if level > 0 else smallest}}
+
+    def xlabel(self, system) -> str:
+        """The figure's axis label."""
+        return (f"world's {self.name}" if self.absolute(system)
+                else f"relative std of {self.name} around the model's value")
 
 
 def bootstrap_band(values: np.ndarray, rng: np.random.Generator) -> tuple[float, float, float]:
@@ -69,42 +152,102 @@ def bootstrap_band(values: np.ndarray, rng: np.random.Generator) -> tuple[float,
 
 
 def evaluate_levels(task: str, planners: list[str], learned: list, levels: list[float],
-                    n_episodes: int, seed: int, start_noise: float, log=None) -> dict[str, Any]:
+                    n_episodes: int, seed: int, start_noise: float, log=None,
+                    mismatch: Mismatch | None = None) -> dict[str, Any]:
     """Every policy's episode costs at every level: ``{"costs": {policy: [[level's costs]]}}``.
 
     Args:
         task: the task.
         planners: planner policy names.
-        learned: :class:`agents.evaluation.episodes.Policy` objects (one per seed; ``group`` their label).
-        levels: impact-noise stds.
+        learned: :class:`agents.evaluation.episodes.Policy` objects (one per seed; ``group`` their
+            label); each flies an env with its training's ``history``.
+        levels: impact-noise stds, or with ``mismatch`` its levels.
         n_episodes: episodes per level.
         seed: episode ``i`` has seed ``seed + i``.
         start_noise: the start-state noise std at every level.
         log: ``log(message)`` after each policy and level.
+        mismatch: the mismatch curve's axis (``None``: the noise curve): the level sets the world
+            (:meth:`Mismatch.env_kwargs`), the impact noise is 0, and the planners are given
+            :meth:`Mismatch.spreads`.
+
+    Returns:
+        ``costs``, ``groups`` and ``kinds`` (policy name -> its group, its kind), ``keyword``
+        (the impact noise's), and with ``mismatch`` ``worlds``: per level, each episode's world
+        flown (``info["world"]``, the same for every policy: the seed draws it).
     """
-    from agents.common import envs
     from agents.evaluation.episodes import Policy, run_episode
-    from parkour_gym.tasks import task_entry
+    from parkour_gym.tasks import make_task, task_entry
 
     keyword = task_entry(task).convention.noise_keyword
-    env = envs.make_env(task)
+    system = make_task(task).system
     policies = [Policy(name=p, kind="planner", source=p, group=p) for p in planners] + learned
     costs: dict[str, list[list[float]]] = {p.name: [] for p in policies}
+    worlds: list[list[dict]] = []
     for level in levels:
-        options = {"start_noise": float(start_noise), keyword: float(level)}
+        noise = 0.0 if mismatch is not None else float(level)
+        world = {} if mismatch is None else mismatch.env_kwargs(system, level)
+        spreads = {} if mismatch is None else mismatch.spreads(system, level)
+        options = {"start_noise": float(start_noise), keyword: noise}
         start = time.perf_counter()
-        for policy in policies:
-            actor = policy.actor(env)
-            costs[policy.name].append([run_episode(env, actor, seed + i, options)["cost"]
-                                       for i in range(n_episodes)])
-            if log is not None and (policy.kind == "planner" or policy is learned[-1]):
-                done = f"{len(learned)} seeds" if policy.kind != "planner" else policy.name
-                log(f"{task} level {level:g}: {done}, {n_episodes} episodes "
-                    f"({time.perf_counter() - start:.1f} s)")
-                start = time.perf_counter()
-    env.close()
+        with _Envs(task, world) as made:
+            for policy in policies:
+                env = made.env(policy)
+                actor = policy.actor(env, parameter_spread=spreads.get(policy.name))
+                records = [run_episode(env, actor, seed + i, options) for i in range(n_episodes)]
+                costs[policy.name].append([r["cost"] for r in records])
+                if mismatch is not None and len(worlds) < len(costs[policy.name]):
+                    worlds.append([r.get("world", {}) for r in records])
+                if log is not None and (policy.kind == "planner" or policy is learned[-1]):
+                    done = f"{len(learned)} seeds" if policy.kind != "planner" else policy.name
+                    log(f"{task} level {level:g}: {done}, {n_episodes} episodes "
+                        f"({time.perf_counter() - start:.1f} s)")
+                    start = time.perf_counter()
     return {"costs": costs, "groups": {p.name: p.group for p in policies},
-            "kinds": {p.name: p.kind for p in policies}, "keyword": keyword}
+            "kinds": {p.name: p.kind for p in policies}, "keyword": keyword,
+            **({"worlds": worlds} if mismatch is not None else {})}
+
+
+class _Envs:
+    """The envs of one level, one per history a policy observes
+    (:func:`agents.common.envs.make_env` with ``env_kwargs`` and the policy's training
+    ``history``), closed on exit."""
+
+    def __init__(self, task: str, env_kwargs: dict):
+        self.task, self.env_kwargs, self.made = task, env_kwargs, {}
+
+    def env(self, policy):
+        """The env ``policy`` acts in."""
+        from agents.common import envs
+
+        history = int(((policy.config or {}).get("env_kwargs") or {}).get("history", 0))
+        if history not in self.made:
+            self.made[history] = envs.make_env(self.task, {**self.env_kwargs,
+                                                           **({"history": history} if history else {})})
+        return self.made[history]
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        for env in self.made.values():
+            env.close()
+
+
+def nominal_crashes(task: str, learned: list) -> dict[str, dict]:
+    """Per learned group: ``crashed`` (how many of its seeds fail on the task's nominal episode:
+    the start ``x0``, no noise, the model's world), ``seeds`` and ``names`` of the crashed ones."""
+    from agents.evaluation.episodes import condition_options, run_episode
+
+    options = condition_options(task, "nominal")
+    out: dict[str, dict] = {}
+    with _Envs(task, {}) as made:
+        for policy in learned:
+            row = out.setdefault(policy.group, {"crashed": 0, "seeds": 0, "names": []})
+            row["seeds"] += 1
+            if run_episode(made.env(policy), policy.model, 0, options)["failure"] is not None:
+                row["crashed"] += 1
+                row["names"].append(policy.name)
+    return out
 
 
 def bands(flown: dict, levels: list[float], seed: int = 0) -> dict[str, list[dict]]:
@@ -147,8 +290,9 @@ def crossings(band: dict[str, list[dict]], kinds: dict[str, str]) -> list[dict]:
     return out
 
 
-def table(task: str, band: dict[str, list[dict]], cross: list[dict]) -> str:
-    """The markdown table behind one task's figure, and the verdicts."""
+def table(task: str, band: dict[str, list[dict]], cross: list[dict], crashes: dict | None = None) -> str:
+    """The markdown table behind one task's figure, the verdicts, and the learned groups'
+    nominal crashes (:func:`nominal_crashes`)."""
     groups = list(band)
     lines = [f"### {task}", "", "| level | " + " | ".join(groups) + " |",
              "|---|" + "---|" * len(groups)]
@@ -164,10 +308,13 @@ def table(task: str, band: dict[str, list[dict]], cross: list[dict]) -> str:
         lines.append(f"| {c['learned']} | {c['planner']} | " + " | ".join(c["verdicts"]) + " | "
                      + " | ".join("never" if first[v] is None else f"{first[v]:g}"
                                   for v in ("beats", "loses")) + " |")
+    lines += [""] + [f"{group}: {row['crashed']} of {row['seeds']} seeds crash on the nominal episode"
+                     + (f" ({', '.join(row['names'])})" if row["names"] else "")
+                     for group, row in (crashes or {}).items()]
     return "\n".join(lines) + "\n"
 
 
-def figure(task: str, band: dict[str, list[dict]], path: Path, keyword: str) -> Path:
+def figure(task: str, band: dict[str, list[dict]], path: Path, xlabel: str) -> Path:
     """Mean ``J`` against the level, log scale, each group's band shaded."""
     import matplotlib
 
@@ -183,7 +330,7 @@ def figure(task: str, band: dict[str, list[dict]], path: Path, keyword: str) -> 
         ax.fill_between(x, [r["low"] for r in rows], [r["high"] for r in rows],
                         color=line.get_color(), alpha=0.2)
     ax.set_yscale("log")
-    ax.set_xlabel(f"{keyword} (std per impact)")
+    ax.set_xlabel(xlabel)
     ax.set_ylabel("mean J, 95% band")
     ax.set_title(f"{task}: bands over seeds (learned), over episodes (planners)", fontsize=10)
     ax.legend(fontsize=8)
@@ -198,12 +345,14 @@ def write(out: Path, settings: dict, results: dict[str, dict], figures: bool = T
     """``crossover.md``, ``evaluation.json`` and one figure per task in ``out``."""
     from parkour_gym.files import atomic_write
 
-    parts = ["# The crossover curve", "",
-             f"`parkour-compare --backend jax` with {json.dumps(settings)}", ""]
+    title = "The mismatch crossover curve" if "mismatch" in settings else "The crossover curve"
+    parts = [f"# {title}", "", f"`parkour-compare --backend jax` with {json.dumps(settings)}", ""]
     for task, res in results.items():
-        parts.append(table(task, res["bands"], res["crossings"]))
+        parts.append(table(task, res["bands"], res["crossings"], res.get("crashes")))
         if figures:
-            figure(task, res["bands"], out / f"crossover-{task}.png", res["keyword"])
+            xlabel = (res["mismatch"]["xlabel"] if "mismatch" in res
+                      else f"{res['keyword']} (std per impact)")
+            figure(task, res["bands"], out / f"crossover-{task}.png", xlabel)
             parts.append(f"![{task}](crossover-{task}.png)\n")
     atomic_write(out / "crossover.md", "\n".join(parts))
     atomic_write(out / "evaluation.json", json.dumps({"settings": settings, "tasks": results},
@@ -211,29 +360,56 @@ def write(out: Path, settings: dict, results: dict[str, dict], figures: bool = T
 
 
 PLANNERS = ("planner", "mpc", "robust-mpc")
+#: The mismatch curve's planners: :data:`PLANNERS` and the one that adapts its model.
+MISMATCH_PLANNERS = (*PLANNERS, "adaptive-mpc")
 SETTINGS_FILE = "crossover-settings.json"
 
 
+def learned_groups(task: str, mismatch: Mismatch | None) -> dict[str, dict]:
+    """Learned group -> its training env keywords: ``ppo`` (nominal), and with ``mismatch``
+    ``ppo-dr`` (the world of the largest level, :meth:`Mismatch.env_kwargs`) and ``ppo-dr-h4``
+    (the same with ``history=``:data:`MISMATCH_HISTORY`)."""
+    from parkour_gym.tasks import make_task
+
+    groups: dict[str, dict] = {"ppo": {}}
+    if mismatch is not None:
+        randomized = mismatch.env_kwargs(make_task(task).system, max(mismatch.levels))
+        groups["ppo-dr"] = randomized
+        groups[f"ppo-dr-h{MISMATCH_HISTORY}"] = {**randomized, "history": MISMATCH_HISTORY}
+    return groups
+
+
 def run(out: Path, tasks: list[str], seeds: list[int], levels: list[float], timesteps: int | None,
-        n_episodes: int, start_noise: float, force: bool = False, log=None) -> dict:
+        n_episodes: int, start_noise: float, force: bool = False, log=None,
+        mismatch: Mismatch | None = None) -> dict:
     """The whole job: train (or reuse) the seeds of each task, fly every policy at every level,
-    write the results (:func:`write`). An ``out`` of the same settings is continued: a task whose
-    every seed has a complete run folder is not trained again, and the evaluation is flown anew.
-    An ``out`` of other settings is refused, naming each (``force`` replaces it). ``out`` is
-    locked while the job runs (:func:`parkour_gym.files.folder_lock`)."""
+    write the results (:func:`write`). An ``out`` of the same settings is continued: a group whose
+    every seed has a complete run folder (``<out>/<task>/<group>-jax/seed-<s>``) is not trained
+    again, and the evaluation is flown anew. An ``out`` of other settings is refused, naming each
+    (``force`` replaces it). ``out`` is locked while the job runs
+    (:func:`parkour_gym.files.folder_lock`). With ``mismatch`` the curve is over its levels
+    (``levels`` unused), with the groups of :func:`learned_groups` and :data:`MISMATCH_PLANNERS`."""
     from agents.common.run_folder import run_status
     from agents.evaluation.episodes import load_policies
     from agents.training.jax_ppo import train_seeds
     from agents.training.train import TrainConfig
     from agents.training.tune import check_folder, make_folder
     from parkour_gym.files import folder_lock
+    from parkour_gym.tasks import make_task
 
     if n_episodes < 2:
         raise ValueError("--n-episodes must be >= 2 for the planners' bands")
     if not (math.isfinite(start_noise) and start_noise >= 0):
         raise ValueError(f"--start-noise must be a finite std >= 0, got {start_noise}")
-    settings = {"tasks": list(tasks), "seeds": list(seeds), "noise_levels": list(levels),
-                "timesteps": timesteps, "n_episodes": n_episodes, "start_noise": start_noise}
+    if mismatch is None:
+        settings = {"tasks": list(tasks), "seeds": list(seeds), "noise_levels": list(levels),
+                    "timesteps": timesteps, "n_episodes": n_episodes, "start_noise": start_noise}
+    else:
+        mismatch.check(tasks)
+        levels = list(mismatch.levels)
+        settings = {"tasks": list(tasks), "seeds": list(seeds), "mismatch": mismatch.name,
+                    "mismatch_levels": levels, "timesteps": timesteps, "n_episodes": n_episodes,
+                    "start_noise": start_noise}
     resumed = check_folder(out, "crossover", SETTINGS_FILE, settings, force)
     with folder_lock(out, "parkour-compare"):
         if not resumed:
@@ -241,19 +417,32 @@ def run(out: Path, tasks: list[str], seeds: list[int], levels: list[float], time
         # Every task's training first, then every evaluation: JAX's runtime once waited forever for a
         # training that followed the planner policies' evaluation in the same process.
         for task in tasks:
-            folder = out / task / "ppo-jax"
-            complete = all(run_status(folder / f"seed-{s}") == "complete" for s in seeds)
-            if not complete:
-                train_seeds(TrainConfig(task=task, algo="ppo", timesteps=timesteps, out=str(folder),
-                                        force=folder.exists(), eval_freq=0), seeds, log=None)
+            for group, env_kwargs in learned_groups(task, mismatch).items():
+                folder = out / task / f"{group}-jax"
+                if not all(run_status(folder / f"seed-{s}") == "complete" for s in seeds):
+                    train_seeds(TrainConfig(task=task, algo="ppo", timesteps=timesteps, out=str(folder),
+                                            force=folder.exists(), eval_freq=0, env_kwargs=env_kwargs),
+                                seeds, log=None)
         results = {}
         for task in tasks:
-            folder = out / task / "ppo-jax"
-            learned = load_policies([f"ppo={folder / f'seed-{s}'}" for s in seeds])
-            flown = evaluate_levels(task, list(PLANNERS), learned, levels, n_episodes, 0, start_noise, log)
+            learned = load_policies([f"{group}={out / task / f'{group}-jax' / f'seed-{s}'}"
+                                     for group in learned_groups(task, mismatch) for s in seeds])
+            planners = list(PLANNERS if mismatch is None else MISMATCH_PLANNERS)
+            flown = evaluate_levels(task, planners, learned, levels, n_episodes, 0, start_noise, log,
+                                    mismatch)
             band = bands(flown, levels)
             kinds = {flown["groups"][name]: kind for name, kind in flown["kinds"].items()}
+            crashes = nominal_crashes(task, learned)
+            if log is not None:
+                for group, row in crashes.items():
+                    log(f"{task} {group}: {row['crashed']} of {row['seeds']} seeds crash on the "
+                        "nominal episode")
             results[task] = {"bands": band, "crossings": crossings(band, kinds),
-                             "keyword": flown["keyword"], "costs": flown["costs"]}
+                             "keyword": flown["keyword"], "costs": flown["costs"], "crashes": crashes}
+            if mismatch is not None:
+                system = make_task(task).system
+                results[task].update(worlds=flown["worlds"], mismatch={
+                    "name": mismatch.name, "absolute": mismatch.absolute(system),
+                    "xlabel": mismatch.xlabel(system)})
             write(out, settings, results)
         return results
