@@ -425,8 +425,9 @@ def batch_key(policy: str, task: str, condition: str) -> str:
 
 
 #: Env keywords a policy may have been trained with that do not change what it observes or does
-#: (with the task's impact noise keyword, :func:`training_only_kwargs`).
-TRAINING_ONLY_KWARGS = frozenset({"penalty", "start_noise", "reward_scale"})
+#: (with the task's impact noise keyword, :func:`training_only_kwargs`): ``world`` and
+#: ``parameter_noise`` change the world flown (``ppo-dr``'s domain randomization), not the spaces.
+TRAINING_ONLY_KWARGS = frozenset({"penalty", "start_noise", "reward_scale", "world", "parameter_noise"})
 
 
 def training_only_kwargs(task: str | TaskEntry) -> frozenset[str]:
