@@ -122,3 +122,17 @@ def test_a_folder_of_the_noise_curve_or_other_levels_is_refused(curve, capsys):
         main(["--backend", "jax", "--tasks", "bounce", "--seeds", "0-1", "--timesteps", "1024",
               "--noise-levels", LEVELS, "--n-episodes", str(N_EPISODES), "--out", str(curve)])
     assert "mismatch" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_parkour_eval_flies_a_ppo_dr_run_in_the_nominal_world_but_not_another_history(curve):
+    from agents.common import envs
+    from agents.evaluation.episodes import check_compatible, load_policies
+
+    dr, h4 = load_policies([f"{g}={curve / 'bounce' / f'{g}-jax' / 'seed-0'}"
+                            for g in ("ppo-dr", "ppo-dr-h4")])
+    entries = {"bounce": envs.entry_of("bounce")}
+    check_compatible(dr, entries, {})  # parameter_noise is training-only
+    check_compatible(h4, entries, {"history": 4})
+    with pytest.raises(ValueError, match="history"):
+        check_compatible(h4, entries, {})
