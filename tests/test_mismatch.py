@@ -136,3 +136,31 @@ def test_parkour_eval_flies_a_ppo_dr_run_in_the_nominal_world_but_not_another_hi
     check_compatible(h4, entries, {"history": 4})
     with pytest.raises(ValueError, match="history"):
         check_compatible(h4, entries, {})
+
+
+@pytest.mark.parametrize("page, task, policies, level", [
+    ("mismatch", "climb", ("mpc", "adaptive-mpc"), 0.1),
+    ("mismatch-juggler", "juggle-walk", ("mpc", "adaptive-mpc"), 0.1),
+])
+def test_the_planner_points_of_docs_mismatch_are_what_the_code_flies(page, task, policies, level):
+    """docs/mismatch*/crossover.md's planner means at one level, flown again (the learned rows
+    need the trained folders and are not re-derived): every episode's cost equals the page's
+    evaluation.json, and the means equal the table at the digits printed."""
+    from pathlib import Path
+
+    folder = Path(__file__).resolve().parents[1] / "docs" / page
+    saved = json.loads((folder / "evaluation.json").read_text())
+    settings = saved["settings"]
+    mismatch = crossover.Mismatch(settings["mismatch"], tuple(settings["mismatch_levels"]))
+    i = settings["mismatch_levels"].index(level)
+    flown = crossover.evaluate_levels(task, list(policies), [], [level], settings["n_episodes"], 0,
+                                      settings["start_noise"], mismatch=mismatch)
+    text = (folder / "crossover.md").read_text().split(f"### {task}")[1]
+    header = next(line for line in text.splitlines() if line.startswith("| level |"))
+    row = next(line for line in text.splitlines() if line.startswith(f"| {level:g} |"))
+    columns = [c.strip() for c in header.split("|")[1:-1]]
+    cells = [c.strip() for c in row.split("|")[1:-1]]
+    for policy in policies:
+        costs = flown["costs"][policy][0]
+        np.testing.assert_allclose(costs, saved["tasks"][task]["costs"][policy][i], rtol=1e-9, atol=1e-15)
+        assert cells[columns.index(policy)].split(" ")[0] == f"{np.mean(costs):.3g}", (policy, cells)
