@@ -148,7 +148,8 @@ class Policy:
     Attributes:
         name: its label in the tables (``planner``, ``mpc``, ``ppo``, ``ppo-s1``, ...).
         kind: ``planner`` or ``learned``.
-        source: a planner policy name (``planner``, ``mpc``, ``robust-mpc``) or the run folder.
+        source: a planner policy name (a key of
+            :data:`~agents.evaluation.planner_policy.POLICY_NAMES`) or the run folder.
         task: the task it was trained on (``None``: any task).
         group: what several seeds of it share (the algo), for the seed-aggregated table.
         model: the SB3 model (learned policies).
@@ -179,7 +180,7 @@ class Policy:
 
 def load_policies(specs: list[str], allow_pickle: bool = False) -> list[Policy]:
     """Planner policy names (:data:`~agents.evaluation.planner_policy.POLICY_NAMES`: ``planner``, ``mpc``,
-    ``robust-mpc``), run folders or ``LABEL=FOLDER`` -> :class:`Policy` objects.
+    ``robust-mpc``, ``adaptive-mpc``), run folders or ``LABEL=FOLDER`` -> :class:`Policy` objects.
 
     A run folder is labelled by its algo (``ppo``, ``bc``, ...), or ``LABEL``; labels that
     repeat on a task get ``-s<seed>`` appended (several seeds of one algo). Its model is rebuilt
