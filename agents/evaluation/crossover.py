@@ -53,9 +53,10 @@ BOOTSTRAP = 2000
 COVERAGE = 0.95
 
 
-def parse_levels(text: str, option: str = "--noise-levels") -> list[float]:
+def parse_levels(text: str, option: str = "--noise-levels", what: str = "std") -> list[float]:
     """``"0,0.01,0.02"`` -> distinct finite levels >= 0, ascending, at most
-    :data:`MAX_NOISE_LEVELS`; ``ValueError`` naming ``option`` and the bad entry."""
+    :data:`MAX_NOISE_LEVELS`; ``ValueError`` naming ``option`` and the bad entry (a level is a
+    ``what``: the noise curve's a std, the mismatch curve's a level, a std or a world value)."""
     parts = str(text).split(",")
     if len(parts) > MAX_NOISE_LEVELS:
         raise ValueError(f"{option}: at most {MAX_NOISE_LEVELS} levels, got {len(parts)}")
@@ -66,7 +67,7 @@ def parse_levels(text: str, option: str = "--noise-levels") -> list[float]:
         except ValueError:
             raise ValueError(f"{option}: {part.strip()!r} is not a number") from None
         if not (math.isfinite(value) and value >= 0):
-            raise ValueError(f"{option}: {part.strip()!r} must be a finite level >= 0")
+            raise ValueError(f"{option}: {part.strip()!r} must be a finite {what} >= 0")
         levels.append(value)
     if len(set(levels)) < 2:
         raise ValueError(f"{option}: give at least two distinct levels, e.g. 0,0.01,0.02")
@@ -92,7 +93,7 @@ class Mismatch:
         name, sep, levels = (part.strip() for part in str(text).partition(":"))
         if not sep or not name or not levels:
             raise ValueError(f"--mismatch: {text!r} is not NAME:L0,L1,... (give e.g. m:0,0.05,0.1,0.2,0.3)")
-        return cls(name, tuple(parse_levels(levels, "--mismatch")))
+        return cls(name, tuple(parse_levels(levels, "--mismatch", "level")))
 
     def absolute(self, system) -> bool:
         """Whether the levels are ``system``'s world values of the parameter (its model value is
