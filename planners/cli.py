@@ -152,6 +152,10 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--out", type=Path, default=None,
                         help="also write result.json into this new folder")
     parser.add_force_option()
+    parser.add_argument("--check", action="store_true",
+                        help="also check the derivatives at the result's controls against central "
+                        "finite differences: the gradient (largest absolute error) and each "
+                        "impact's parameter Jacobian (largest relative error; planners.checks)")
     parser.add_argument("--gradient", choices=GRADIENTS, default="adjoint",
                         help="form of the exact gradient: O(N) adjoint or the paper's eq. 11-12")
     return parser
@@ -206,7 +210,28 @@ def _print_human(out: dict) -> None:
 
 
 def _result(task, args, options) -> dict:
-    """The plan of ``task`` (or its initial guess's cost and gradient, ``--evaluate``)."""
+    """The plan of ``task`` (or its initial guess's cost and gradient, ``--evaluate``), with
+    ``--check`` the derivative checks at its controls."""
+    out = _planned(task, args, options)
+    if args.check:
+        out.update(_checks(task, np.reshape(out["controls"], task.initial_guess.shape)))
+    return out
+
+
+def _checks(task, controls) -> dict:
+    """``gradient_check`` (largest absolute error) and ``parameter_jacobian_check`` (largest
+    relative error; ``None`` where the system has no parameter derivatives) at ``controls``."""
+    from planners.checks import check_gradient, check_parameter_jacobian
+
+    try:
+        parameters = check_parameter_jacobian(task, controls)
+    except NotImplementedError:
+        parameters = None
+    return {"gradient_check": check_gradient(task, controls),
+            "parameter_jacobian_check": parameters}
+
+
+def _planned(task, args, options) -> dict:
     if not args.evaluate:
         return plan(task, args.method, tol=args.tol, maxiter=args.maxiter,
                     gradient=args.gradient, options=options).to_dict()

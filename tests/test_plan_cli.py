@@ -75,6 +75,34 @@ def test_evaluate_prints_cost_and_gradient_without_optimizing():
     assert out["grad_norm"] == pytest.approx(np.linalg.norm(out["gradient"]))
 
 
+@pytest.mark.parametrize("task", ["climb", "juggle-walk", "hop"])
+def test_check_prints_the_derivative_checks_at_the_result(task, capsys):
+    """``--check``: the gradient's absolute and the parameter Jacobian's relative error against
+    central differences at the planned controls, within the issue's 1e-7 for the latter."""
+    assert plan_main(["--task", task, "--check", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["gradient_check"] < 1e-6 and out["parameter_jacobian_check"] < 1e-7, out
+
+
+def test_the_parameter_check_sees_a_wrong_jacobian(monkeypatch):
+    """The check can fail: a parameter Jacobian off by 1e-6 of one entry's scale is reported."""
+    from planners.checks import check_parameter_jacobian
+
+    task = make_task("climb")
+    system = task.system
+    right = type(system).parameter_jacobian
+
+    def wrong(self, x, inputs, names):
+        d_duration, d_x_plus = right(self, x, inputs, names)
+        d_x_plus = d_x_plus.copy()
+        d_x_plus[0, 0] += 1e-6 * np.abs(d_x_plus).max()
+        return d_duration, d_x_plus
+
+    assert check_parameter_jacobian(task) < 1e-10
+    monkeypatch.setattr(type(system), "parameter_jacobian", wrong)
+    assert check_parameter_jacobian(task) > 5e-7
+
+
 @pytest.mark.parametrize("form", ["space", "equals"])
 def test_a_list_may_start_with_a_negative_number(form):
     """``--controls -0.1,0.5`` (a tilt is negative as often as not), with or without ``=``, and
