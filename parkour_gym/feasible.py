@@ -59,6 +59,10 @@ MARGIN = 1e-3
 #: first: the probes are tried in order until one flies).
 LOOKAHEAD = (0.5, 0.25, 0.75, 0.05, 0.95)
 
+#: The attribute of a system that holds its searches (:func:`controls_intervals`), made with its
+#: parameter values: a system with other values (``with_params``) must not inherit it.
+SEARCH_CACHE = "_feasible_actions"
+
 
 class FeasibleActions:
     """The feasible-action map of one system and action layout, batched over states.
@@ -174,7 +178,7 @@ def controls_intervals(system, x, k: int = 1, lookahead: bool = False) -> np.nda
         direct = EnvConvention(modes={"controls": {name: ActionMode(float(a), float(b)) for name, a, b
                                                    in zip(system.controls, lo, hi, strict=True)}})
         layout = ActionLayout(direct, system, "controls", {})
-    cache = system.__dict__.setdefault("_feasible_actions", {})
+    cache = system.__dict__.setdefault(SEARCH_CACHE, {})
     if layout.names not in cache:
         cache[layout.names] = FeasibleActions(system, layout)
     search = cache[layout.names]

@@ -29,6 +29,7 @@ import numpy as np
 
 from parkour_gym import codegen, errors
 from parkour_gym.definition import Equations, ImpactInput, Parameter, Symbols, SystemSpec
+from parkour_gym.feasible import SEARCH_CACHE
 from parkour_gym.system import FlightDerivatives, HybridImpactSystem, ImpactMapDerivatives
 
 __all__ = ["Equations", "ImpactInput", "Parameter", "Params", "Symbols", "SymbolicSystem",
@@ -69,6 +70,10 @@ class Params:
     def __setstate__(self, state):
         object.__setattr__(self, "_values", state)
 
+
+#: Attributes other modules attach to a system as caches of work done with its parameter values
+#: (:func:`parkour_gym.feasible.controls_intervals`' searches): not carried by :meth:`with_params`.
+ATTACHED_CACHES = frozenset({SEARCH_CACHE})
 
 #: Tolerances of integrated flights and their variational equation.
 INTEGRATION_RTOL, INTEGRATION_ATOL = 1e-11, 1e-12
@@ -362,7 +367,10 @@ class SymbolicSystem(HybridImpactSystem):
         params = spec.resolve_parameters({**self.params._values, **values})
         out = object.__new__(type(self))
         if spec is self.spec:
-            out.__dict__.update(self.__dict__)
+            # Everything _setup made but what follows the values; not the caches other modules
+            # attach to a system (feasible.py's searches), which were made with these values.
+            out.__dict__.update({key: value for key, value in self.__dict__.items()
+                                 if key not in ATTACHED_CACHES})
             out.params = Params(params)
             out._set_values()
         else:

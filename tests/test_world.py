@@ -112,6 +112,19 @@ def worlds(env, seeds):
     return [env.reset(seed=s)[1]["world"] for s in seeds] + [env.reset()[1]["world"]]
 
 
+def test_a_world_system_searches_its_own_feasible_controls():
+    """with_params shares the model's kernels, not the searches it made with its values: the
+    world's feasible interval after the model's is the one a fresh world system finds."""
+    task = make_task("climb")
+    model_first = task.system.feasible_controls(task.x0, 1)
+    world = task.system.with_params(g=3.0)
+    fresh = make_task("climb").system.with_params(g=3.0)
+    np.testing.assert_array_equal(world.feasible_controls(task.x0, 1),
+                                  fresh.feasible_controls(task.x0, 1))
+    assert not np.array_equal(world.feasible_controls(task.x0, 1), model_first)
+    np.testing.assert_array_equal(task.system.feasible_controls(task.x0, 1), model_first)
+
+
 def test_parameter_noise_draws_a_seeded_world_per_episode():
     noise = {"m": 0.1, "g": 0.05}
     env = make("ParkourBot-Climb-v1", parameter_noise=noise)
