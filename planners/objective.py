@@ -21,11 +21,14 @@ from planners.derivatives import (
     compiled_gradient,
     linearize,
     paper_gradient,
+    prepared_gradient,
 )
 from planners.hessian import hessian, stage_hessians, step_curvature
 from planners.riccati import StageModel
 
 GRADIENTS = ("adjoint", "paper")
+#: :class:`Objective`'s compiled gradient before its first use.
+_UNPREPARED = object()
 
 
 class Objective:
@@ -53,6 +56,7 @@ class Objective:
         self._lin: Linearization | None = None
         self._value_key: bytes | None = None
         self._value = math.inf
+        self._compiled_gradient = _UNPREPARED
 
     def linearization(self, z: np.ndarray) -> Linearization:
         """The (cached) :class:`~planners.derivatives.Linearization` at ``z``."""
@@ -107,7 +111,11 @@ class Objective:
         if self.gradient_form == "adjoint":
             z = np.asarray(z, dtype=float)
             if z.tobytes() != self._key:  # a cached linearization is cheaper still
-                grad = compiled_gradient(self.task, z.reshape(self.shape))
+                if self._compiled_gradient is _UNPREPARED:
+                    self._compiled_gradient = prepared_gradient(self.task)
+                controls = z.reshape(self.shape)
+                grad = (compiled_gradient(self.task, controls) if self._compiled_gradient is None
+                        else self._compiled_gradient(controls))
                 if grad is not None:
                     return grad.ravel()
         lin = self.linearization(z)

@@ -105,7 +105,12 @@ def test_compiled_equals_numpy_step_codes_and_derivatives(name, kwargs, seed, sp
                                           ("juggle", {"n_impacts": 4})])
 @given(seed=st.integers(0, 2**32 - 1))
 def test_compiled_planner_kernels_equal_the_numpy_path(name, kwargs, seed):
-    from planners.derivatives import adjoint_gradient, compiled_gradient, linearize
+    from planners.derivatives import (
+        adjoint_gradient,
+        compiled_gradient,
+        linearize,
+        prepared_gradient,
+    )
 
     task = make_task(name, **kwargs)
     rng = np.random.default_rng(seed)
@@ -116,9 +121,13 @@ def test_compiled_planner_kernels_equal_the_numpy_path(name, kwargs, seed):
         with pytest.raises(ValueError):
             linearize(task, xi)
         assert compiled_gradient(task, xi) is None
+        assert prepared_gradient(task)(xi) is None
         return
     compiled = linearize(task, xi)
     grad = compiled_gradient(task, xi)
+    prepared = prepared_gradient(task)
+    assert np.array_equal(prepared(xi), grad)  # its inputs filled per call: the same numbers,
+    assert np.array_equal(prepared(xi + 1e-3), compiled_gradient(task, xi + 1e-3))  # each call
     system = task.system
     fast, system._fast = system._fast, system._kernels
     try:
