@@ -59,6 +59,42 @@ def test_jax_peer_is_the_same_gradient(name, n_impacts, as_control, offset):
                                rtol=1e-9, atol=1e-12)
 
 
+@settings(max_examples=15, deadline=None)
+@given(name=st.sampled_from(PAPER_TASKS), n_impacts=st.sampled_from([1, 4, 7, 60]),
+       as_control=st.booleans(), time_weight=st.sampled_from([0.0, 0.4]),
+       offset=st.lists(st.floats(-0.1, 0.1), min_size=60, max_size=60))
+def test_hand_written_jax_is_the_objectives_cost_and_gradient(name, n_impacts, as_control,
+                                                             time_weight, offset):
+    pytest.importorskip("jax")
+    import jax
+    import jax.numpy as jnp
+
+    from planners.bench.jax_peer import hand_written_gradient, parkourbot_cost
+    from planners.objective import Objective
+
+    task = make_task(name, n_impacts=n_impacts, energy_as_control=as_control,
+                     time_weight=time_weight)
+    controls = task.initial_guess.copy()
+    controls[:, 0] += np.array(offset[:n_impacts])
+    try:
+        cost = task.cost(controls)
+    except ImpactError:
+        assume(False)
+    z = jnp.asarray(controls.ravel())
+    assert float(jax.jit(parkourbot_cost(task))(z)) == pytest.approx(cost, rel=1e-10, abs=1e-14)
+    expected = Objective(task).gradient(controls.ravel())
+    got = np.asarray(hand_written_gradient(task)(z))
+    assert np.abs(got - expected).max() <= 1e-10 * max(1.0, np.abs(expected).max())
+
+
+def test_hand_written_jax_is_the_parkourbots_only():
+    pytest.importorskip("jax")
+    from planners.bench.jax_peer import parkourbot_cost
+
+    with pytest.raises(NotImplementedError, match="'juggler' has none"):
+        parkourbot_cost(make_task("juggle"))
+
+
 def test_benchmark_prints_every_case_method_size_and_aim(monkeypatch, capsys):
     monkeypatch.setenv("OPENBLAS_NUM_THREADS", "1")  # no re-execution inside the test
     monkeypatch.setattr(bench_plan, "TIME_BUDGET_S", 0.01)
@@ -78,8 +114,10 @@ def test_benchmark_prints_every_case_method_size_and_aim(monkeypatch, capsys):
     # methods, Gauss-Newton per case, JAX at N = 6 (with jax), torch, FD, growth
     assert out.count("MET") >= (9 if has_jax else 8)
     assert "the adjoint at N = 6 within 150x its N = 3 time" in out
-    assert ("at N = 6 the compiled gradient takes <= 0.5x JAX jit(grad)'s time" if has_jax
-            else "UNKNOWN at N = 6: jax is not installed") in out
+    assert ("Objective.gradient takes <= 0.5x the hand-written JAX jit(grad)'s time (on device, "
+            "timed in turns, best of each) at N = 6, 60, 600: N = 6: " if has_jax
+            else "N = 6 not measured (jax is not installed") in out
+    assert "N = 60 not measured (not in --sizes)" in out
     assert "First compiled gradient in a fresh process (cached:" in out
     if importlib.util.find_spec("casadi") is not None:  # the bench extra's peer, side by side
         for name in PAPER_TASKS:
@@ -87,6 +125,13 @@ def test_benchmark_prints_every_case_method_size_and_aim(monkeypatch, capsys):
         assert "| climb N = 12 | 12 |" in out
     else:
         assert "CasADi not installed (pip install -e .[bench])" in out
+    if importlib.util.find_spec("crocoddyl") is not None:  # the bench extra's second peer
+        for planner in ("Gauss-Newton", "Crocoddyl FDDP", "Crocoddyl BoxFDDP"):
+            assert f"| 12 | {planner} |" in out
+        assert ("NOT MET GN cost <= Crocoddyl FDDP's and BoxFDDP's (1e-09 rel) in <= 0.5x their "
+                "time at N = 100, 1000, 10000: N = 100 not measured (not run)") in out
+    else:
+        assert "Crocoddyl not installed (pip install -e .[bench])" in out
 
 
 def test_benchmark_rejects_unknown_methods_and_sizes(capsys):

@@ -7,20 +7,29 @@ Prints, from one run on this machine:
    the speed-up over our steepest descent in the same run and the paper's own steepest-descent
    iteration count (1006, 65, 39) beside them.
 2. The time of one gradient of the bounce cost at ``N = 6, 60, 600`` impacts (from the paper's
-   guess) by the paper-form recursion (eqs. 11-12), the adjoint, central finite differences and
-   torch autograd through the same rollout written in torch, each with its ratio to the adjoint
-   and its largest difference from it.
+   guess) by the paper-form recursion (eqs. 11-12), the adjoint, central finite differences,
+   torch autograd through the same rollout written in torch, and JAX ``jit(grad)`` over
+   ``lax.scan`` twice: of the generated ``step_jax`` kernel (numpy in and out) and of the
+   ParkourBot written by hand in ``jax.numpy``, its input on the device
+   (:mod:`planners.bench.jax_peer`), each with its ratio to the adjoint and its largest
+   difference from it; ``Objective.gradient`` and the hand-written JAX gradient are also timed
+   in turns for the aim.
 3. Climbs of many impacts (default 100 and 1000) solved once each by Gauss-Newton and
    L-BFGS-B: iterations, evaluations, cost, wall time.
 4. CasADi + IPOPT on the multiple-shooting formulation of the same tasks
    (:mod:`planners.bench.casadi_peer`) against the project's Gauss-Newton, in the same process: the
    paper's cases and climbs of ``--peer-sizes`` impacts (default 100, 1000, 10000).
-5. Whether the issue's aims are met.
+5. Crocoddyl's ``SolverFDDP`` and ``SolverBoxFDDP`` on the climb as a shooting problem of
+   action models written in Python on the project's kernels
+   (:mod:`planners.bench.crocoddyl_peer`) against the project's Gauss-Newton, in the same
+   process, at ``--peer-sizes`` impacts.
+6. Whether the issue's aims are met.
 
 BLAS and torch run on one thread (for matrices this small, thread start-up dominates and a
 loaded machine makes it erratic); the command re-executes itself with ``OPENBLAS_NUM_THREADS=1``
 when that is not set. torch is optional (``pip install -e .[agents]``); without it that column
-says so; without casadi (``pip install -e .[bench]``) section 4 says so. Times are medians
+says so; without casadi or crocoddyl (``pip install -e .[bench]``) section 4 or 5 says so,
+without jax the JAX rows. Times are medians
 over repeats (at least 3, at most ``--repeats``, within a budget of about two seconds per
 entry).
 """
@@ -29,6 +38,7 @@ from __future__ import annotations
 
 import argparse
 import itertools
+import math
 import os
 import platform
 import statistics
@@ -58,11 +68,17 @@ AIM_ITERATIONS, AIM_SOLVE_S = 10, 5e-3
 AIM_TORCH_RATIO, AIM_FD_RATIO, AIM_GROWTH = 20.0, 5.0, 150.0
 #: The project's gradient every other is compared with.
 ADJOINT = "adjoint (compiled)"
+#: JAX ``jit(grad)`` over ``lax.scan``: of the generated ``step_jax`` kernel (numpy in and out,
+#: :func:`jax_gradient`), and of the ParkourBot written by hand in ``jax.numpy``, its input
+#: already on the device (:mod:`planners.bench.jax_peer`).
+JAX_GENERATED, JAX_HAND_WRITTEN = ("JAX generated step_jax (host copies)",
+                                   "JAX hand-written (on device)")
 #: The gradients timed, in the table's order.
 GRADIENT_FORMS = (ADJOINT, "adjoint (numpy assembly)", "paper (eqs. 11-12)", "central FD",
-                  "torch autograd", "JAX jit(grad), lax.scan")
-#: The issue's aims against JAX: the compiled gradient's time over JAX's at most, by N.
-AIM_JAX_RATIO = {6: 0.5, 60: 1.0, 600: 1.0}
+                  "torch autograd", JAX_GENERATED, JAX_HAND_WRITTEN)
+#: The issue's aim against the hand-written JAX gradient: ``Objective.gradient``'s time over
+#: its time at most this, at every N of :data:`AIM_JAX_SIZES` (timed interleaved).
+AIM_JAX_RATIO, AIM_JAX_SIZES = 0.5, (6, 60, 600)
 #: Gauss-Newton on each paper case, and on the 1000-impact climb (seconds).
 AIM_GN_CASE_S, AIM_GN_LONG_S = 0.5e-3, 0.5
 THREAD_VARIABLES = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
@@ -73,6 +89,11 @@ AIM_PEER_COST_REL, AIM_PEER_TIME_RATIO, AIM_PEER_SIZES = 1e-9, 0.05, (100, 1000,
 AIM_PEER_PER_ITERATION = 15.0
 #: The message of section 4 without casadi.
 NO_CASADI = "CasADi not installed (pip install -e .[bench])"
+#: The issue's aim against Crocoddyl: Gauss-Newton's cost at most FDDP's and box-FDDP's (within
+#: :data:`AIM_PEER_COST_REL`) in at most this fraction of their time, at :data:`AIM_PEER_SIZES`.
+AIM_CROCODDYL_TIME_RATIO = 0.5
+#: The message of section 5 without crocoddyl.
+NO_CROCODDYL = "Crocoddyl not installed (pip install -e .[bench])"
 
 
 def median_time(fn, repeats: int, budget_s: float = TIME_BUDGET_S) -> float:
@@ -83,6 +104,28 @@ def median_time(fn, repeats: int, budget_s: float = TIME_BUDGET_S) -> float:
         return time.perf_counter() - start
 
     return median_seconds(timed, repeats, budget_s)
+
+
+def interleaved_seconds(fns, repeats: int, budget_s: float = TIME_BUDGET_S) -> list[float]:
+    """The best seconds per call of each of ``fns``, timed in turns: blocks of calls about a
+    millisecond long, one block of each function per round, at least 5 rounds, then more up
+    to ``repeats`` while the whole takes under ``budget_s`` (a load that comes and goes then
+    meets every function alike)."""
+    sizes = []
+    for fn in fns:  # the warm-up call sets the block's length
+        start = time.perf_counter()
+        fn()
+        sizes.append(max(1, min(1000, int(1e-3 / max(time.perf_counter() - start, 1e-7)))))
+    best = [math.inf] * len(fns)
+    rounds, begin = 0, time.perf_counter()
+    while rounds < 5 or (rounds < repeats and time.perf_counter() - begin < budget_s):
+        for i, (fn, size) in enumerate(zip(fns, sizes, strict=True)):
+            start = time.perf_counter()
+            for _ in range(size):
+                fn()
+            best[i] = min(best[i], (time.perf_counter() - start) / size)
+        rounds += 1
+    return best
 
 
 def median_seconds(fn, repeats: int, budget_s: float) -> float:
@@ -251,9 +294,10 @@ def bench_methods(methods, repeats: int) -> list[dict]:
 
 
 def gradient_forms(task: Task) -> dict:
-    """The four ways to one gradient at the task's guess, as callables returning ``(N m,)``.
+    """The ways to one gradient at the task's guess, as callables returning ``(N m,)`` (the
+    hand-written JAX one a device array, waited for).
 
-    The torch entry is ``None`` without torch.
+    The torch entry is ``None`` without torch, the JAX ones without jax.
     """
     z = task.initial_guess.ravel()
     controls = task.initial_guess
@@ -267,19 +311,32 @@ def gradient_forms(task: Task) -> dict:
         "paper (eqs. 11-12)": lambda: paper_gradient(linearize(task, controls))[0].ravel(),
         "central FD": lambda: finite_difference_gradient(task, z),
         "torch autograd": None,
-        "JAX jit(grad), lax.scan": None,
+        JAX_GENERATED: None,
+        JAX_HAND_WRITTEN: None,
     }
-    for form, make in (("torch autograd", torch_gradient), ("JAX jit(grad), lax.scan", jax_gradient)):
+    for form, make in (("torch autograd", torch_gradient), (JAX_GENERATED, jax_gradient)):
         try:
             gradient = make(task)
         except ImportError:
             continue
         forms[form] = lambda gradient=gradient: gradient(next(nudges))
+    try:
+        import jax.numpy as jnp
+
+        from planners.bench.jax_peer import hand_written_gradient
+
+        gradient = hand_written_gradient(task)
+    except ImportError:
+        return forms
+    on_device = itertools.cycle([jnp.asarray(v) for v in z + 1e-12 * np.arange(7)[:, None]])
+    forms[JAX_HAND_WRITTEN] = lambda: gradient(next(on_device)).block_until_ready()
     return forms
 
 
 def bench_gradients(sizes, repeats: int, task_name: str = "bounce") -> list[dict]:
-    """One row per (N, form): median time of one gradient at the paper's guess."""
+    """One row per (N, form): median time of one gradient at the paper's guess; the hand-written
+    JAX row also ``paired``, the best seconds of ``Objective.gradient`` and of it timed in turns
+    (:func:`interleaved_seconds`), the aim's figures."""
     rows = []
     for N in sizes:
         forms = gradient_forms(make_task(task_name, n_impacts=N))
@@ -290,7 +347,9 @@ def bench_gradients(sizes, repeats: int, task_name: str = "bounce") -> list[dict
                 rows.append(dict(N=N, form=form, seconds=None, difference=None))
                 continue
             rows.append(dict(N=N, form=form, seconds=median_time(fn, repeats),
-                             difference=float(np.abs(fn() - reference).max()) / scale))
+                             difference=float(np.abs(np.asarray(fn()) - reference).max()) / scale))
+            if form == JAX_HAND_WRITTEN:
+                rows[-1]["paired"] = interleaved_seconds([forms[ADJOINT], fn], repeats)
     return rows
 
 
@@ -488,6 +547,150 @@ def peer_aims(rows: list[dict] | None) -> list[str]:
     return out
 
 
+# -- the Crocoddyl peer (FDDP and box-FDDP on Python action models) -----------------------------
+
+
+def _crocoddyl_row(peer, solver: str, repeats: int | None) -> dict:
+    """Crocoddyl's ``solver`` on the shooting problem ``peer``
+    (:class:`planners.bench.crocoddyl_peer.ShootingPeer`): iterations, seconds of the ``solve``
+    call (a median with ``repeats``), the cost by ``task.cost``; from the first solve, the
+    Python action models' ``calc`` and ``calcDiff`` calls, their microseconds per call and their
+    share of the solve's seconds."""
+    out = peer.solve(solver)
+    seconds = out["seconds"]
+    if repeats is not None:
+        seconds = median_seconds(lambda: peer.solve(solver)["seconds"], repeats, TIME_BUDGET_S)
+    return dict(iterations=out["iterations"], seconds=seconds, cost=out["cost"],
+                success=out["success"], callbacks=out["callbacks"],
+                us_per_call=tuple(1e6 * t / max(c, 1) for c, t in zip(
+                    out["callbacks"], out["callback_seconds"], strict=True)),
+                share=sum(out["callback_seconds"]) / out["seconds"], message=out.get("error", ""))
+
+
+def crocoddyl_rows(sizes, repeats: int) -> list[dict] | None:
+    """One row per climb of ``sizes`` impacts: Gauss-Newton, then each of Crocoddyl's
+    :data:`~planners.bench.crocoddyl_peer.SOLVERS` on the same task in this process (median
+    times up to :data:`PEER_MEDIAN_MAX_N` impacts, one solve each above), and the seconds of one
+    the problem's build; ``None`` without crocoddyl."""
+    try:
+        from planners.bench import crocoddyl_peer
+    except ImportError:
+        return None
+    rows = []
+    for N in sizes:
+        task = make_task("climb", n_impacts=N)
+        reps = repeats if N <= PEER_MEDIAN_MAX_N else None
+        peer = crocoddyl_peer.ShootingPeer(task)
+        rows.append(dict(N=N, gn=_gauss_newton_row(task, reps), build=peer.build_seconds,
+                         solvers={name: _crocoddyl_row(peer, name, reps)
+                                  for name in crocoddyl_peer.SOLVERS}))
+    return rows
+
+
+def crocoddyl_table(rows: list[dict] | None) -> str:
+    if rows is None:
+        return NO_CROCODDYL
+    from planners.bench.crocoddyl_peer import TH_STOP
+
+    lines = [f"Crocoddyl's th_stop {TH_STOP:g} (its expected cost reduction).", "",
+             "| N | planner | iterations | seconds | ms per iteration | final cost | "
+             "calc, calcDiff calls | Python models' share | time GN / it | "
+             "(GN - it) / max cost |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
+    for row in rows:
+        gn = row["gn"]
+        if "cost" not in gn:
+            lines.append(f"| {row['N']} | Gauss-Newton | {gn['message']} | | | | | | | |")
+        else:
+            fail = f" ({gn['message']})" if gn["message"] else ""
+            lines.append(f"| {row['N']} | Gauss-Newton{fail} | {gn['iterations']} | "
+                         f"{gn['seconds']:.4g} | {1e3 * gn['seconds'] / gn['iterations']:.3g} | "
+                         f"{gn['cost']:.10g} | | | | |")
+        for name, it in row["solvers"].items():
+            fail = f" ({it['message']})" if it["message"] else ("" if it["success"]
+                                                                 else " (not converged)")
+            both = "cost" in gn and math.isfinite(it["cost"])
+            ratio = f"{gn['seconds'] / it['seconds']:.3g}" if both else ""
+            diff = f"{_cost_difference(gn['cost'], it['cost']):+.2e}" if both else ""
+            lines.append(f"| {row['N']} | Crocoddyl {name}{fail} | {it['iterations']} | "
+                         f"{it['seconds']:.4g} | "
+                         f"{1e3 * it['seconds'] / max(it['iterations'], 1):.3g} | "
+                         f"{it['cost']:.10g} | {it['callbacks'][0]}, {it['callbacks'][1]} | "
+                         f"{it['share']:.0%} | {ratio} | {diff} |")
+    lines.append("")
+    lines.append("Per call of the Python action models (calc, calcDiff; over every call of the "
+                 "solves above), and the problem's build: " + "; ".join(
+                     f"N = {row['N']} {name}: "
+                     + ", ".join(f"{t:.1f}" for t in it["us_per_call"])
+                     + " us" for row in rows for name, it in row["solvers"].items())
+                 + "; build " + ", ".join(f"{row['build']:.3g} s (N = {row['N']})"
+                                          for row in rows))
+    return "\n".join(lines)
+
+
+def crocoddyl_aims(rows: list[dict] | None) -> list[str]:
+    """The aim against Crocoddyl's FDDP and box-FDDP, with the measured figures and what bounds
+    each side."""
+    if rows is None:
+        return [f"UNKNOWN against Crocoddyl: {NO_CROCODDYL}"]
+    by_n = {row["N"]: row for row in rows}
+    figures, bounds, met = [], [], True
+    for N in AIM_PEER_SIZES:
+        row = by_n.get(N)
+        if row is None or "cost" not in row["gn"]:
+            figures.append(f"N = {N} not measured ("
+                           + ("not run" if row is None else row["gn"]["message"]) + ")")
+            met = False
+            continue
+        gn = row["gn"]
+        parts = []
+        for name, it in row["solvers"].items():
+            if not math.isfinite(it["cost"]):
+                parts.append(f"{name} infeasible ({it['message']})")
+                met = False
+                continue
+            ratio = gn["seconds"] / it["seconds"]
+            ok = (gn["cost"] <= it["cost"] + AIM_PEER_COST_REL * abs(it["cost"])
+                  and ratio <= AIM_CROCODDYL_TIME_RATIO)
+            met = met and ok
+            parts.append(f"{name} cost {_cost_difference(gn['cost'], it['cost']):+.1e} rel., "
+                         f"time {ratio:.3g}x ({gn['seconds']:.3g} s vs {it['seconds']:.3g} s)")
+            bounds.append(f"N = {N} {name} {1e3 * it['seconds'] / max(it['iterations'], 1):.3g} "
+                          f"ms per iteration, {it['share']:.0%} in its Python "
+                          "calc/calcDiff")
+        figures.append(f"N = {N}: " + ", ".join(parts))
+        bounds.append(f"N = {N} GN {1e3 * gn['seconds'] / gn['iterations']:.3g} ms per "
+                      "iteration (compiled)")
+    sizes = ", ".join(map(str, AIM_PEER_SIZES))
+    return [f"{verdict(met)} GN cost <= Crocoddyl FDDP's and BoxFDDP's ({AIM_PEER_COST_REL:g} "
+            f"rel) in <= {AIM_CROCODDYL_TIME_RATIO:g}x their time at N = {sizes}: "
+            + "; ".join(figures),
+            "        what bounds each: " + "; ".join(bounds)]
+
+
+def jax_aims(gradient_rows: list[dict]) -> list[str]:
+    """The aim against the hand-written JAX gradient at :data:`AIM_JAX_SIZES`, from the
+    interleaved timing (``paired``) of :func:`bench_gradients`."""
+    figures, met = [], True
+    for N in AIM_JAX_SIZES:
+        row = next((r for r in gradient_rows if r["N"] == N and r["form"] == JAX_HAND_WRITTEN),
+                   None)
+        if row is None or row["seconds"] is None:
+            figures.append(f"N = {N} not measured ("
+                           + ("not in --sizes" if row is None else "jax is not installed, "
+                              "pip install -e .[bench]") + ")")
+            met = False
+            continue
+        ours, theirs = row["paired"]
+        met = met and ours / theirs <= AIM_JAX_RATIO
+        figures.append(f"N = {N}: {ours / theirs:.2f}x ({1e6 * ours:.1f} us vs "
+                       f"{1e6 * theirs:.1f} us)")
+    sizes = ", ".join(map(str, AIM_JAX_SIZES))
+    return [f"{verdict(met)} Objective.gradient takes <= {AIM_JAX_RATIO:g}x the hand-written JAX "
+            f"jit(grad)'s time (on device, timed in turns, best of each) at N = {sizes}: "
+            + "; ".join(figures)]
+
+
 def verdict(met: bool) -> str:
     return "MET    " if met else "NOT MET"
 
@@ -521,18 +724,7 @@ def aims(method_rows: list[dict], gradient_rows: list[dict], long_rows: list[dic
     sizes = sorted({r["N"] for r in gradient_rows})
     small, large = sizes[0], sizes[-1]
     adjoint = seconds(small, ADJOINT)
-    for N in sizes:
-        jax_time = seconds(N, "JAX jit(grad), lax.scan")
-        aim = AIM_JAX_RATIO.get(N)
-        if aim is None:
-            continue
-        if jax_time is None:
-            out.append(f"UNKNOWN at N = {N}: jax is not installed (pip install -e .[bench])")
-            continue
-        ratio = seconds(N, ADJOINT) / jax_time
-        out.append(f"{verdict(ratio <= aim)} at N = {N} the compiled gradient takes <= {aim:g}x "
-                   f"JAX jit(grad)'s time: {ratio:.2f}x ({1e6 * seconds(N, ADJOINT):.1f} us vs "
-                   f"{1e6 * jax_time:.1f} us)")
+    out += jax_aims(gradient_rows)
     for form, aim in (("torch autograd", AIM_TORCH_RATIO), ("central FD", AIM_FD_RATIO)):
         other = seconds(small, form)
         if other is None:
@@ -642,8 +834,16 @@ def main(argv: list[str] | None = None) -> int:
           "build apart; both final costs by task.cost.\n")
     peer = peer_rows(peer_sizes, args.repeats)
     print(peer_table(peer))
+    print("\n## Crocoddyl (FDDP, box-FDDP on Python action models) against the project's "
+          "Gauss-Newton, same process\n")
+    print(f"Climbs up to N = {PEER_MEDIAN_MAX_N}: median seconds; longer: one solve each. "
+          "Crocoddyl: planners.bench.crocoddyl_peer (one node per impact on the project's step "
+          "and slot-derivative kernels, its th_stop, the guess rolled out), seconds of solve(); "
+          "BoxFDDP's box the planners' control bounds; final costs by task.cost.\n")
+    croc = crocoddyl_rows(peer_sizes, args.repeats)
+    print(crocoddyl_table(croc))
     print("\n## Aims\n")
-    for line in aims(method_rows, gradient_rows, long_rows) + peer_aims(peer):
+    for line in aims(method_rows, gradient_rows, long_rows) + peer_aims(peer) + crocoddyl_aims(croc):
         print(f"    {line}")
     return 0
 
