@@ -39,11 +39,14 @@ def _perturbed(task, offset):
 @settings(max_examples=20, deadline=None)
 @given(name=st.sampled_from(PAPER_TASKS), n_impacts=st.sampled_from([1, 4, 7]),
        as_control=st.booleans(), time_weight=st.sampled_from([0.0, 0.4]),
-       offset=st.lists(st.floats(-0.1, 0.1), min_size=7, max_size=7))
+       scheduled=st.booleans(), offset=st.lists(st.floats(-0.1, 0.1), min_size=7, max_size=7))
 def test_the_shooting_problem_is_the_tasks_cost_map_and_derivatives(name, n_impacts, as_control,
-                                                                     time_weight, offset):
+                                                                     time_weight, scheduled,
+                                                                     offset):
+    # scheduled: an energy per impact, so that each node's one-impact kernel must be impact k's
+    energy = [0.02 * (k % 3) for k in range(n_impacts)] if scheduled and not as_control else None
     task = make_task(name, n_impacts=n_impacts, energy_as_control=as_control,
-                     time_weight=time_weight)
+                     time_weight=time_weight, energy=energy)
     controls = _perturbed(task, offset)
     peer = ShootingPeer(task)
     assert peer.cost(controls) == pytest.approx(task.cost(controls), rel=1e-12, abs=1e-15)

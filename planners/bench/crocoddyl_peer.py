@@ -79,13 +79,15 @@ class ImpactActionModel(crocoddyl.ActionModelAbstract):
     Args:
         task: the task.
         k: the node, ``1 .. N+1``.
+        hessians: ``task.stage_cost_hessians()`` ``(N, n+1, n+1)``, made once for every node
+            (default: made here; a node keeps only its own row).
 
     Attributes:
         calls: ``[calc, calcDiff]`` calls so far (Crocoddyl's callbacks into Python).
         seconds: ``[calc, calcDiff]`` wall seconds inside them so far.
     """
 
-    def __init__(self, task: Task, k: int):
+    def __init__(self, task: Task, k: int, hessians: np.ndarray | None = None):
         system, N = task.system, task.n_impacts
         if not 1 <= k <= N + 1:
             raise ValueError(f"node k must be in 1..{N + 1}, got {k}")
@@ -93,7 +95,11 @@ class ImpactActionModel(crocoddyl.ActionModelAbstract):
         super().__init__(crocoddyl.StateVector(self.n + 1), system.control_dim if k <= N else 0, 0)
         self.task, self.system, self.k = task, system, k
         self.running = k <= N
-        self.hessian = task.stage_cost_hessians()[k - 2] if k >= 2 else None  # blockdiag(Q, w)
+        if k >= 2:  # blockdiag(Q, w) of impact k-1, a copy (not a view that keeps all N alive)
+            hessians = task.stage_cost_hessians() if hessians is None else hessians
+            self.hessian = hessians[k - 2].copy()
+        else:
+            self.hessian = None
         self.target = (np.append(task.targets[k - 2], task.time_targets[k - 2]) if k >= 2
                        else None)
         self.calls = [0, 0]
@@ -186,7 +192,8 @@ class ShootingPeer:
         start = time.perf_counter()
         N, m = task.n_impacts, task.system.control_dim
         self.task = task
-        self.models = [ImpactActionModel(task, k) for k in range(1, N + 2)]
+        hessians = task.stage_cost_hessians()
+        self.models = [ImpactActionModel(task, k, hessians) for k in range(1, N + 2)]
         lo, hi = control_bounds(task)
         for model, low, high in zip(self.models, lo.reshape(N, m), hi.reshape(N, m), strict=False):
             model.u_lb, model.u_ub = low, high
