@@ -655,9 +655,12 @@ def crocoddyl_aims(rows: list[dict] | None) -> list[str]:
             met = met and ok
             parts.append(f"{name} cost {_cost_difference(gn['cost'], it['cost']):+.1e} rel., "
                          f"time {ratio:.3g}x ({gn['seconds']:.3g} s vs {it['seconds']:.3g} s)")
+            # Outside the callbacks' bodies: its sweeps, line search and the calls into Python.
+            rest = it["seconds"] * (1.0 - it["share"])
             bounds.append(f"N = {N} {name} {1e3 * it['seconds'] / max(it['iterations'], 1):.3g} "
-                          f"ms per iteration, {it['share']:.0%} in its Python "
-                          "calc/calcDiff")
+                          f"ms per iteration, {it['share']:.0%} in its Python calc/calcDiff "
+                          f"(the rest, its C++ and the calls into Python, {rest:.3g} s: GN "
+                          f"{gn['seconds'] / rest:.2g}x that)")
         figures.append(f"N = {N}: " + ", ".join(parts))
         bounds.append(f"N = {N} GN {1e3 * gn['seconds'] / gn['iterations']:.3g} ms per "
                       "iteration (compiled)")
