@@ -39,6 +39,21 @@ def fail(prog: str, message: str) -> None:
     raise SystemExit(2)
 
 
+#: The file of a run folder that holds its job's progress lines (:func:`progress_line`).
+PROGRESS_LOG = "progress.log"
+
+
+def progress_line(line: str, log: Path | None = None, echo: bool = True) -> None:
+    """A long job's progress line: on stderr (with ``echo``; stdout stays the job's output, a
+    ``--json`` object) and appended to ``log``, its run folder's :data:`PROGRESS_LOG` (one line
+    per report: ``parkour-train``'s evaluations, ``parkour-plan``'s iterations)."""
+    if echo:
+        print(line, file=sys.stderr, flush=True)
+    if log is not None:
+        with open(log, "a") as fh:
+            fh.write(line + "\n")
+
+
 def scan_imports(argv: list[str]) -> list[str]:
     """The values of ``--import X`` and ``--import=X`` in ``argv`` (up to a ``--``), in order."""
     names = []

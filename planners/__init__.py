@@ -15,10 +15,12 @@ True
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import math
 import numbers
 import os
+import threading
 import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
@@ -44,6 +46,9 @@ from planners.steepest import steepest_descent
 DEFAULT_METHOD = "gauss-newton"
 #: The paper's stopping test: ``||D J|| < 1e-5``.
 DEFAULT_TOL = 1e-5
+#: :func:`plan` reports a solve's progress after this many seconds, and again after every such
+#: interval (seconds).
+PROGRESS_SECONDS = 1.0
 
 
 @dataclass(frozen=True)
@@ -303,6 +308,7 @@ def plan(
     callback=None,
     options: Mapping | None = None,
     feedback: bool = True,
+    progress=None,
 ) -> PlanResult:
     """Find locally optimal impact controls for ``task`` within its feasible box.
 
@@ -324,6 +330,11 @@ def plan(
         options: the method's settings (:attr:`Method.options`), e.g. ``{"max_step": 0.1}``.
         feedback: compute the plan's feedback gains (:attr:`PlanResult.gains`; one more
             linearization and Riccati factorization, O(N)); ``False`` leaves them ``None``.
+        progress: ``progress(iteration, cost, grad_norm, seconds)`` every
+            :data:`PROGRESS_SECONDS` of a solve that lasts longer (none for a shorter one), from
+            another thread, with the latest iterate's entry of :attr:`PlanResult.history` and the
+            seconds since the solve started; it does not change the solve (the compiled loops
+            write :attr:`~planners.objective.Objective.progress` as they go).
 
     Raises:
         ImpactError: if the initial guess is infeasible (naming the impact and the reason).
@@ -351,9 +362,11 @@ def plan(
     start = time.perf_counter()
     initial_cost = objective.start(z0)  # raises if infeasible, naming the impact
     check_within(task, z0, lo, hi)
+    objective.note(0, initial_cost, math.nan)
     with limited_blas():
-        z, f, g, nit, success, message, history = spec.solve(
-            objective, z0, lo, hi, tol, int(maxiter), callback, **resolved)
+        with _reporting(objective, progress, start):
+            z, f, g, nit, success, message, history = spec.solve(
+                objective, z0, lo, hi, tol, int(maxiter), callback, **resolved)
         seconds = time.perf_counter() - start
         gains = _feedback(objective, z, g, lo, hi) if feedback else None
     return PlanResult(
@@ -365,6 +378,30 @@ def plan(
         gains=None if gains is None else gains[:, :, :-1],
         time_gains=None if gains is None else gains[:, :, -1],
     )
+
+
+@contextlib.contextmanager
+def _reporting(objective: Objective, progress, start: float):
+    """While the block runs, ``progress(iteration, cost, grad_norm, seconds)`` from a thread
+    every :data:`PROGRESS_SECONDS` with ``objective.progress`` (nothing when ``progress`` is
+    ``None``)."""
+    if progress is None:
+        yield
+        return
+    done = threading.Event()
+
+    def report():
+        while not done.wait(PROGRESS_SECONDS):
+            iteration, cost, grad_norm = objective.progress.tolist()
+            progress(int(iteration), cost, grad_norm, time.perf_counter() - start)
+
+    thread = threading.Thread(target=report, name="plan-progress", daemon=True)
+    thread.start()
+    try:
+        yield
+    finally:
+        done.set()
+        thread.join()
 
 
 def _feedback(objective: Objective, z, g, lo, hi) -> np.ndarray | None:

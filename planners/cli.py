@@ -14,6 +14,10 @@ Examples::
     parkour-plan --task climb --method newton --options initial_trust_radius=0.1
     parkour-plan --task climb --json --out runs/climb-plan
 
+A plan that takes longer than a second prints a progress line every second on stderr
+(``parkour-plan: iteration I, J = ..., |DJ| = ..., S s``; stdout keeps the result), and with
+``--out`` the lines go into the folder's ``progress.log`` too.
+
 Every input is checked before any work; infeasible or malformed input exits with status 2 and
 one line ``parkour-plan: error: ...`` on stderr (the model's message for an infeasible guess),
 and nothing is written.
@@ -32,12 +36,21 @@ from pathlib import Path
 
 import numpy as np
 
-from parkour_gym.cli import ArgumentParser, console, fail, task_id, tasks_help
+from parkour_gym.cli import (
+    PROGRESS_LOG,
+    ArgumentParser,
+    console,
+    fail,
+    progress_line,
+    task_id,
+    tasks_help,
+)
 from parkour_gym.errors import ImpactError
 from parkour_gym.files import atomic_write, check_output, folder_lock, new_folder
 from parkour_gym.tasks import make_task
 from planners import DEFAULT_METHOD, DEFAULT_TOL, METHODS, REGISTRY, plan
 from planners.objective import GRADIENTS, Objective
+from planners.result import history_records
 
 
 def _float_list(text: str) -> list[float]:
@@ -202,17 +215,19 @@ def _task_from_args(args, parser):
 def _print_human(out: dict) -> None:
     width = max(len(k) for k in out)
     for key, value in out.items():
-        if isinstance(value, list):
+        if key == "history":  # records: the JSON has them; here their count
+            value = f"{len(value)} records (iteration, cost, grad_norm): --json"
+        elif isinstance(value, list):
             value = "[" + ", ".join(f"{v:.6g}" for v in value) + "]"
         elif isinstance(value, float):
             value = f"{value:.6g}"
         print(f"{key:<{width}}  {value}")
 
 
-def _result(task, args, options) -> dict:
+def _result(task, args, options, log: list[str]) -> dict:
     """The plan of ``task`` (or its initial guess's cost and gradient, ``--evaluate``), with
-    ``--check`` the derivative checks at its controls."""
-    out = _planned(task, args, options)
+    ``--check`` the derivative checks at its controls; the progress lines into ``log``."""
+    out = _planned(task, args, options, log)
     if args.check:
         out.update(_checks(task, np.reshape(out["controls"], task.initial_guess.shape)))
     return out
@@ -231,10 +246,16 @@ def _checks(task, controls) -> dict:
             "parameter_jacobian_check": parameters}
 
 
-def _planned(task, args, options) -> dict:
+def _planned(task, args, options, log: list[str]) -> dict:
     if not args.evaluate:
+        def progress(iteration: int, cost: float, grad_norm: float, seconds: float) -> None:
+            line = (f"parkour-plan: iteration {iteration}, J = {cost:.6g}, |DJ| = {grad_norm:.3g}, "
+                    f"{seconds:.0f} s")
+            progress_line(line)
+            log.append(line)
+
         return plan(task, args.method, tol=args.tol, maxiter=args.maxiter,
-                    gradient=args.gradient, options=options).to_dict()
+                    gradient=args.gradient, options=options, progress=progress).to_dict()
     start = time.perf_counter()
     objective = Objective(task, args.gradient)
     z = task.initial_guess.ravel()
@@ -248,6 +269,7 @@ def _planned(task, args, options) -> dict:
         **{key: x[:, j].tolist() for j, key in enumerate(task.system.result_keys) if key},
         "cost": cost, "initial_cost": cost, "grad_norm": float(np.linalg.norm(grad)),
         "iterations": 0, "seconds": time.perf_counter() - start, "gradient": grad.tolist(),
+        "history": history_records([(cost, float(np.linalg.norm(grad)))]),
     }
 
 
@@ -268,7 +290,8 @@ def main(argv: list[str] | None = None) -> int:
             if args.out is not None:
                 held.enter_context(folder_lock(args.out, "parkour-plan"))
                 check_output(args.out, args.force)  # again: another may have written it meanwhile
-            out = _result(task, args, options)
+            log: list[str] = []
+            out = _result(task, args, options, log)
         except (ImpactError, ValueError, NotImplementedError, FileExistsError) as exc:
             try:
                 fail(parser.prog, str(exc))
@@ -277,6 +300,8 @@ def main(argv: list[str] | None = None) -> int:
         if args.out is not None:
             new_folder(args.out, args.force, kind="plan")
             atomic_write(args.out / "result.json", json.dumps(out, indent=2) + "\n")
+            if log:  # written with the result: the folder is made new after the work
+                atomic_write(args.out / PROGRESS_LOG, "".join(line + "\n" for line in log))
     if args.json:
         print(json.dumps(out))
     else:

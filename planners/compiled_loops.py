@@ -52,11 +52,12 @@ def compiled_newton(objective: Objective, z0, lo, hi, tol: float, maxiter: int, 
 
 
 def _loop(objective: Objective, job: str, z0, lo, hi, tol: float, maxiter: int, *settings):
-    """The compiled loop ``job`` from ``z0`` in ``[lo, hi]`` with the rule's ``settings``."""
+    """The compiled loop ``job`` from ``z0`` in ``[lo, hi]`` with the rule's ``settings``,
+    noting every iterate in ``objective.progress`` as it goes."""
     task, c = objective.task, np.ascontiguousarray
     return compiled_call(task, job, z0, float(objective.value(z0)), c(lo, dtype=float),
                          c(hi, dtype=float), float(tol), int(maxiter), *settings,
-                         cost_arguments=True)
+                         objective.progress, int(objective.first_iteration), cost_arguments=True)
 
 
 def _finish(objective, rule, tol, maxiter, z, f, g, nit, ending, history, nfev, njev, nhev, last,

@@ -30,7 +30,9 @@ from numba import njit
 
 from planners.riccati_kernels import costates, factor, gauss_newton_diagonal, quadratic, solve
 
-_jit = njit(cache=True, error_model="numpy")
+#: ``nogil``: a long plan's compiled loop lets another thread report its progress (it writes
+#: :attr:`planners.objective.Objective.progress` as it goes).
+_jit = njit(cache=True, error_model="numpy", nogil=True)
 
 #: :data:`planners.second_order.ACCEPT_RATIO` (a test checks they agree).
 ACCEPT_RATIO = 1e-4
@@ -44,6 +46,14 @@ POOR_RATIO, GOOD_RATIO = 0.25, 0.75
 SECULAR_ITERATIONS = 60
 #: The loop's ending: the projected gradient below ``tol``, the damping collapsed, ``maxiter``.
 EXHAUSTED, CONVERGED, COLLAPSED = 0, 1, 2
+
+
+@_jit
+def _note(progress, first, it, history):  # pragma: no cover - compiled
+    """Iterate ``it``'s history row into ``progress`` (``[iteration, cost, grad_norm]``,
+    :attr:`planners.objective.Objective.progress`), its iteration counted from ``first``."""
+    progress[1], progress[2] = history[it, 0], history[it, 1]
+    progress[0] = first + it
 
 
 @_jit
@@ -192,7 +202,8 @@ def _predicted(chain, Gamma, Upsilon, Qs, curvature, scale, g, step):  # pragma:
 
 @_jit
 def levenberg_marquardt(x0, tau0, inputs, columns, W, R, TW, TT, P, Qs, z0, pairs, timed, f0,
-                        lo, hi, tol, maxiter, relative_mu, max_step):  # pragma: no cover
+                        lo, hi, tol, maxiter, relative_mu, max_step, progress,
+                        first):  # pragma: no cover
     """Minimize ``J`` from ``z0`` (feasible, in ``[lo, hi]``, cost ``f0``) within the box.
 
     Args:
@@ -203,6 +214,7 @@ def levenberg_marquardt(x0, tau0, inputs, columns, W, R, TW, TT, P, Qs, z0, pair
             ``TW`` is nonzero, ``Qs`` ``(N, n1, n1)`` their Hessians ``blockdiag(W_k, TW_k)``.
         tol, maxiter, relative_mu, max_step: as :func:`planners.second_order.model_minimize`
             and :class:`planners.second_order.Damping`.
+        progress, first: every iterate's history row goes into ``progress`` (:func:`_note`).
 
     Returns:
         ``(z, f, g, iterations, ending, history (iterations + 1, 2), nfev, njev, nhev, mu,
@@ -219,6 +231,7 @@ def levenberg_marquardt(x0, tau0, inputs, columns, W, R, TW, TT, P, Qs, z0, pair
     Gamma, Upsilon = _derivatives(x0, tau0, U, W, R, TW, TT, P, g2)
     g = g2.ravel()
     history[0, 0], history[0, 1] = f, _norm(g)
+    _note(progress, first, 0, history)
     nfev, njev, nhev = 0, 1, 0
     mu, nu = -1.0, 2.0  # mu < 0: not yet set (Damping.mu is None)
     have_model, chain, scale = False, True, 0.0
@@ -261,6 +274,7 @@ def levenberg_marquardt(x0, tau0, inputs, columns, W, R, TW, TT, P, Qs, z0, pair
             mu *= nu
             nu *= 2.0
             history[it, 0], history[it, 1] = history[it - 1, 0], history[it - 1, 1]
+            _note(progress, first, it, history)
             continue
         last_value, evaluated, rho = _trial_ratio(x0, tau0, trial_inputs, columns, W, R, TW, TT,
                                                   P, pairs, timed, trial, last, last_value, f,
@@ -279,6 +293,7 @@ def levenberg_marquardt(x0, tau0, inputs, columns, W, R, TW, TT, P, Qs, z0, pair
             mu *= nu
             nu *= 2.0
         history[it, 0], history[it, 1] = f, _norm(g)
+        _note(progress, first, it, history)
     ending = CONVERGED if _projected_norm(z, g, lo, hi, pg) < tol else EXHAUSTED
     return z, f, g, maxiter, ending, history, nfev, njev, nhev, mu, nu, last, last_value
 
@@ -485,7 +500,8 @@ def _new_radius(radius, max_radius, rho, step_norm):  # pragma: no cover - compi
 
 @_jit
 def trust_region_newton(x0, tau0, inputs, columns, W, R, TW, TT, P, Qs, z0, pairs, timed, f0,
-                        lo, hi, tol, maxiter, radius, max_radius):  # pragma: no cover
+                        lo, hi, tol, maxiter, radius, max_radius, progress,
+                        first):  # pragma: no cover
     """Minimize ``J`` from ``z0`` (feasible, in ``[lo, hi]``, cost ``f0``) by trust-region Newton
     on the exact Hessian's chain: :func:`planners.second_order.model_minimize` with the
     :class:`~planners.second_order.TrustRegion` rule, operation for operation. A loop of its
@@ -512,6 +528,7 @@ def trust_region_newton(x0, tau0, inputs, columns, W, R, TW, TT, P, Qs, z0, pair
     Gamma, Upsilon, M = _exact_derivatives(x0, tau0, U, W, R, TW, TT, P, g2)
     g = g2.ravel()
     history[0, 0], history[0, 1] = f, _norm(g)
+    _note(progress, first, 0, history)
     nfev, njev, nhev = 0, 1, 0
     have_model, chain, scale = False, True, 0.0
     for it in range(1, maxiter + 1):
@@ -532,6 +549,7 @@ def trust_region_newton(x0, tau0, inputs, columns, W, R, TW, TT, P, Qs, z0, pair
         if not predicted > 0.0 or step_norm == 0.0:
             radius = _new_radius(radius, max_radius, -math.inf, max(step_norm, 1e-300))
             history[it, 0], history[it, 1] = history[it - 1, 0], history[it - 1, 1]
+            _note(progress, first, it, history)
             continue
         last_value, evaluated, rho = _trial_ratio(x0, tau0, trial_inputs, columns, W, R, TW, TT,
                                                   P, pairs, timed, trial, last, last_value, f,
@@ -546,5 +564,6 @@ def trust_region_newton(x0, tau0, inputs, columns, W, R, TW, TT, P, Qs, z0, pair
             njev += 1
             have_model = False
         history[it, 0], history[it, 1] = f, _norm(g)
+        _note(progress, first, it, history)
     ending = CONVERGED if _projected_norm(z, g, lo, hi, pg) < tol else EXHAUSTED
     return z, f, g, maxiter, ending, history, nfev, njev, nhev, radius, last, last_value

@@ -71,6 +71,7 @@ def gauss_newton(objective: Objective, z0, lo, hi, tol: float, maxiter: int, cal
         callback(nit + it, *args)
 
     rest = maxiter - nit
+    objective.first_iteration += nit
     if has_second_derivatives(objective.task.system):
         out = newton_trust_region(objective, z, lo, hi, tol, rest, callback and shifted,
                                   initial_trust_radius=initial_trust_radius,
@@ -78,4 +79,5 @@ def gauss_newton(objective: Objective, z0, lo, hi, tol: float, maxiter: int, cal
     else:
         out = model_minimize(objective, z, model, rule, lo, hi, tol, rest, callback and shifted)
     z, f, g, more, success, message, tail = out
+    objective.first_iteration -= nit
     return z, f, g, nit + more, success, message, history + tail[1:]

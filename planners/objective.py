@@ -40,6 +40,12 @@ class Objective:
         nfev: cost evaluations so far.
         njev: gradient evaluations so far.
         nhev: Hessian evaluations so far (for second-order methods).
+        progress: ``[iteration, cost, grad_norm]`` of the method's latest iterate, float64
+            ``(3,)``, written by every method's loop (the compiled loops' too) as it goes, so
+            another thread can report a long plan's progress (:func:`planners.plan`'s
+            ``progress``); ``[0, nan, nan]`` before the first.
+        first_iteration: added to the iteration a loop notes (a solve that continues with
+            another method after ``first_iteration`` iterations: Gauss-Newton's hand-over).
     """
 
     def __init__(self, task: Task, gradient: str = "adjoint"):
@@ -53,6 +59,13 @@ class Objective:
         self._lin: Linearization | None = None
         self._value_key: bytes | None = None
         self._value = math.inf
+        self.progress = np.array([0.0, math.nan, math.nan])
+        self.first_iteration = 0
+
+    def note(self, iteration: int, cost: float, grad_norm: float) -> None:
+        """Record a loop's iterate ``iteration`` (its ``history`` entry) in :attr:`progress`."""
+        self.progress[1], self.progress[2] = cost, grad_norm
+        self.progress[0] = self.first_iteration + iteration
 
     def linearization(self, z: np.ndarray) -> Linearization:
         """The (cached) :class:`~planners.derivatives.Linearization` at ``z``."""

@@ -101,7 +101,9 @@ class PlanResult:
 
         ``controls`` and ``gradient`` are flattened impact-major (``xi_1, xi_2, ...``: for the
         juggler ``phi_1, u_1, phi_2, u_2, ...``); each control with a result key (the
-        ParkourBot's ``angles``, ``energies``) also has its own column.
+        ParkourBot's ``angles``, ``energies``) also has its own column. ``history`` is
+        :attr:`history` as records ``{"iteration", "cost", "grad_norm"}``, iteration 0 the
+        initial guess (:func:`history_records`).
         """
         out = {
             "task": self.task,
@@ -119,5 +121,13 @@ class PlanResult:
             "success": self.success,
             "message": self.message,
             "gradient": self.gradient.ravel().tolist(),
+            "history": history_records(self.history),
         }
         return out
+
+
+def history_records(history) -> list[dict]:
+    """``(cost, grad_norm)`` per iteration as the JSON records of ``parkour-plan``:
+    ``{"iteration": i, "cost": J, "grad_norm": |D J|}``, ``i`` from 0 (the initial guess)."""
+    return [{"iteration": i, "cost": float(cost), "grad_norm": float(norm)}
+            for i, (cost, norm) in enumerate(history)]

@@ -114,6 +114,7 @@ def scipy_minimize(objective: Objective, z0, lo, hi, tol: float, maxiter: int, c
         z = to_z(intermediate_result.x)
         g = gradient_z(z)
         history.append((float(intermediate_result.fun), float(np.linalg.norm(g))))
+        objective.note(len(history) - 1, *history[-1])
         if callback is not None:
             callback(len(history) - 1, z, history[-1][0], g)
         if converged(z, g):

@@ -238,6 +238,7 @@ def model_minimize(
         if not predicted > 0.0 or step_norm == 0.0:
             rule.update(-math.inf, max(step_norm, 1e-300))
             history.append(history[-1])
+            objective.note(it, *history[-1])
             continue
         f_new = objective.value(trial)
         rho = (f - f_new) / predicted if math.isfinite(f_new) else -math.inf
@@ -247,6 +248,7 @@ def model_minimize(
             g = objective.gradient(z)
             H = None
         history.append((f, float(np.linalg.norm(g))))
+        objective.note(it, *history[-1])
         if callback is not None:
             callback(it, z, f, g)
     success = bool(np.linalg.norm(projected_gradient(z, g, lo, hi)) < tol)

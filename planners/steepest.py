@@ -68,6 +68,7 @@ def steepest_descent(objective: Objective, z0, lo, hi, tol: float, maxiter: int,
             return z, f, g, it - 1, False, "line search found no decrease", history
         g = objective.gradient(z)
         history.append((f, float(np.linalg.norm(g))))
+        objective.note(it, *history[-1])
         if callback is not None:
             callback(it, z, f, g)
     success = bool(np.linalg.norm(projected_gradient(z, g, lo, hi)) < tol)

@@ -308,3 +308,58 @@ def test_paper_force_overwrites(tmp_path):
                           capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr
     assert (out / "results.json").exists()
+
+
+def test_a_long_plan_prints_progress_lines_and_logs_them(tmp_path, monkeypatch, capsys):
+    # The threshold (one second) patched to a millisecond: a 300-impact bounce (about 50
+    # iterations) is long enough to be reported while it runs.
+    monkeypatch.setattr(planners, "PROGRESS_SECONDS", 1e-3)
+    out = tmp_path / "plan"
+    assert plan_main(["--task", "bounce", "--n-impacts", "300", "--json", "--out", str(out)]) == 0
+    captured = capsys.readouterr()
+    data = json.loads(captured.out)
+    lines = captured.err.splitlines()
+    assert lines and all(line.startswith("parkour-plan: iteration ") for line in lines)
+    assert (out / "progress.log").read_text().splitlines() == lines
+    iterations = [int(line.split()[2].rstrip(",")) for line in lines]
+    assert iterations == sorted(iterations) and iterations[-1] <= data["iterations"]
+    assert len(set(iterations)) > 1  # reported while the compiled loop runs, not only after it
+    # each line's cost is the JSON history's at that iteration
+    costs = {r["iteration"]: r["cost"] for r in data["history"]}
+    for line, iteration in zip(lines, iterations):
+        if iteration:
+            assert float(line.split("J = ")[1].split(",")[0]) == pytest.approx(
+                costs[iteration], rel=1e-5)
+
+
+def test_a_short_plan_prints_no_progress_line(tmp_path, capsys):
+    out = tmp_path / "plan"
+    assert plan_main(["--task", "bounce", "--json", "--out", str(out)]) == 0
+    assert capsys.readouterr().err == ""
+    assert not (out / "progress.log").exists()
+
+
+@pytest.mark.parametrize("method", ["gauss-newton", "steepest", "l-bfgs-b"])
+def test_the_json_history_runs_from_the_guess_to_the_result(method):
+    data = run_json("--task", "climb", "--method", method)
+    history = data["history"]
+    assert [r["iteration"] for r in history] == list(range(data["iterations"] + 1))
+    assert set(history[0]) == {"iteration", "cost", "grad_norm"}
+    assert history[0]["cost"] == data["initial_cost"]
+    assert history[-1]["cost"] == data["cost"]
+    assert history[-1]["grad_norm"] == pytest.approx(data["grad_norm"], rel=1e-12)
+    evaluated = run_json("--task", "climb", "--evaluate")
+    assert evaluated["history"] == [{"iteration": 0, "cost": evaluated["cost"],
+                                     "grad_norm": evaluated["grad_norm"]}]
+
+
+def test_progress_does_not_change_the_plan(monkeypatch):
+    monkeypatch.setattr(planners, "PROGRESS_SECONDS", 1e-3)
+    task = make_task("bounce", n_impacts=300)
+    seen = []
+    reported = planners.plan(task, progress=lambda *record: seen.append(record))
+    quiet = planners.plan(task)
+    assert seen and reported.iterations == quiet.iterations
+    np.testing.assert_array_equal(reported.x, quiet.x)
+    assert reported.history == quiet.history
+    assert all(seconds > 0 for *_, seconds in seen)

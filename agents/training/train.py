@@ -57,6 +57,7 @@ from agents.training.hyperparameters import (  # noqa: F401
     sb3_kwargs,
     zoo_settings,
 )
+from parkour_gym.cli import PROGRESS_LOG, progress_line
 from parkour_gym.files import DiskFullError, atomic_path, check_output, folder_lock, is_disk_full
 from parkour_gym.threads import set_torch_threads
 
@@ -375,10 +376,7 @@ def _training_callbacks(folder: Path, resolved: dict, state: dict, save, echo: b
             cost = -float(self.parent.last_mean_reward)
             line = (f"{folder.name}: {min(self.num_timesteps, total)}/{total} env steps, "
                     f"evaluation J = {cost:.4g}")
-            with open(folder / "progress.log", "a") as log:
-                log.write(line + "\n")
-            if echo:
-                print(line, file=sys.stderr, flush=True)
+            progress_line(line, folder / PROGRESS_LOG, echo)
             _write_history(folder, _history(self.parent))
             if every and len(self.parent.evaluations_timesteps) % every == 0:
                 save("checkpoint")

@@ -91,7 +91,7 @@ from agents.common import envs, run_folder, safe_yaml
 from agents.common.stopping import Stopped, check_stop, stop_on_signals, stop_signal
 from agents.training.hyperparameters import ALGOS, hyperparams_path, load_hyperparams, zoo_settings
 from agents.training.train import TrainConfig, resolve
-from parkour_gym.cli import ArgumentParser, fail, task_id, tasks_help
+from parkour_gym.cli import PROGRESS_LOG, ArgumentParser, fail, task_id, tasks_help
 from parkour_gym.files import (
     FolderLockedError,
     RunExistsError,
@@ -420,7 +420,7 @@ def run_trial(trial, settings: dict, space: dict, out: Path, log) -> float:
                 if stop_signal() is not None and not (done and child.returncode == 0):
                     _stop_child(child)
                     check_stop()
-                for step, cost in _evaluations(folder / "progress.log"):
+                for step, cost in _evaluations(folder / PROGRESS_LOG):
                     if step not in reported:
                         reported.add(step)
                         trial.report(cost, step)
