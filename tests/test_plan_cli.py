@@ -326,7 +326,7 @@ def test_a_long_plan_prints_progress_lines_and_logs_them(tmp_path, monkeypatch, 
     assert len(set(iterations)) > 1  # reported while the compiled loop runs, not only after it
     # each line's cost is the JSON history's at that iteration
     costs = {r["iteration"]: r["cost"] for r in data["history"]}
-    for line, iteration in zip(lines, iterations):
+    for line, iteration in zip(lines, iterations, strict=True):
         if iteration:
             assert float(line.split("J = ")[1].split(",")[0]) == pytest.approx(
                 costs[iteration], rel=1e-5)

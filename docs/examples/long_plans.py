@@ -1,0 +1,67 @@
+"""Why a long bounce plans so much slower than a long climb: the two side by side.
+
+    python docs/examples/long_plans.py [--sizes 100,1000,10000] [--maxiter 300] [--repeats 3]
+
+For each horizon ``N``, interleaved in one process (best of ``--repeats`` wall times): the
+default plan (``plan(task)``: Gauss-Newton, handing over to trust-region Newton after 10
+iterations) of the climb and of the bounce from their guesses (the paper's alternating angles),
+the bounce's plan by Levenberg-Marquardt alone (``newton_after`` past ``--maxiter``), and the
+gradient norm at the guess. Every solve stops after ``--maxiter`` iterations. Then the bounce
+from its optimum tiled over ``N`` (the 10-impact plan's two angles repeated): how far its
+gradient norm falls before the solve stops, the floor a stopping test of ``1e-5`` meets.
+"""
+
+import argparse
+import time
+
+import numpy as np
+
+from parkour_gym.tasks import make_task
+from planners import plan
+from planners.objective import Objective
+
+parser = argparse.ArgumentParser()
+parser.add_argument("--sizes", default="100,1000,10000")
+parser.add_argument("--maxiter", type=int, default=300)
+parser.add_argument("--repeats", type=int, default=3)
+args = parser.parse_args()
+sizes = [int(n) for n in args.sizes.split(",")]
+
+
+def timed(task, **kwargs):
+    result = plan(task, maxiter=args.maxiter, feedback=False, **kwargs)
+    return result, result.seconds
+
+
+def row(label, N, result, seconds, guess_norm=None):
+    ended = "succeeded" if result.success else result.message
+    norm = "" if guess_norm is None else f"{guess_norm:.3g}"
+    return (f"| {label} | {N} | {result.iterations} | {seconds:.3f} | {result.initial_cost:.4g} | "
+            f"{result.cost:.3g} | {result.grad_norm:.2g} | {norm} | {ended} |")
+
+
+print("| plan | N | iterations | seconds (best) | initial cost | final cost | grad norm | "
+      "grad norm at the guess | ended |")
+print("|---|---|---|---|---|---|---|---|---|")
+lm_only = {"newton_after": args.maxiter + 1}
+for N in sizes:
+    climb, bounce = make_task("climb", n_impacts=N), make_task("bounce", n_impacts=N)
+    best = {}
+    for _ in range(args.repeats):  # interleaved: the machine's load falls on all three alike
+        for label, task, options in (("climb", climb, None), ("bounce", bounce, None),
+                                     ("bounce, LM only", bounce, lm_only)):
+            result, seconds = timed(task, options=options)
+            if label not in best or seconds < best[label][1]:
+                best[label] = (result, seconds)
+    for label, task in (("climb", climb), ("bounce", bounce), ("bounce, LM only", bounce)):
+        norm = float(np.linalg.norm(Objective(task).gradient(task.initial_guess.ravel())))
+        print(row(label, N, *best[label], norm))
+    print(f"|  | bounce / climb | | {best['bounce'][1] / best['climb'][1]:.1f}x | | | | | |")
+
+two = plan(make_task("bounce", n_impacts=10)).x[:2]
+for N in sizes:
+    task = make_task("bounce", n_impacts=N)
+    start = time.perf_counter()
+    result = plan(task, initial_guess=np.tile(two, (N // 2 + 1, 1))[:N], options=lm_only,
+                  maxiter=args.maxiter, feedback=False)
+    print(row("bounce from its tiled optimum, LM only", N, result, time.perf_counter() - start))
