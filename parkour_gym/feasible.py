@@ -10,11 +10,12 @@ by a bracketing search on the compiled conditions, component by component:
 * component ``j``'s **feasible interval** is the set of its values for which the impact flies
   with the components before it at the values already chosen and *some* values of those after
   it (on a grid of :data:`COMPLETION` fractions per axis): a grid of :data:`GRID` points over
-  the range marks the feasible values, the longest feasible run is kept, and each of its ends
-  not on the range's edge is moved to the conditions' boundary by a sectioning search
-  (:data:`ROUNDS` rounds of :data:`SECTIONS` points in the bracket of one grid cell: the
-  boundary to ``range / (GRID - 1) / 16**ROUNDS``, 8e-6 of the range), then drawn inward by
-  the safety margin :data:`MARGIN` (a fraction of the range);
+  the range marks the feasible values, the longest feasible run is kept (the first of equal
+  ones), and each of its ends not on the range's edge is moved to the conditions' boundary by
+  bisection in the bracket of one grid cell (its feasible end and infeasible neighbour), kept a
+  bracket at every halving (:data:`HALVINGS` of them: the boundary to ``range / (GRID - 1) /
+  2**HALVINGS``, 8e-6 of the range), then drawn inward by the safety margin :data:`MARGIN` (a
+  fraction of the range);
 * ``a_j`` is mapped affinely onto that interval (``-1`` its lower end, ``+1`` its upper end).
 
 For one action component (the ParkourBot's angle) the interval is the exact feasible interval
@@ -49,10 +50,9 @@ GRID = 33
 #: Fractions of the range at which each later component is tried when asking whether an earlier
 #: component's value has a feasible completion.
 COMPLETION = np.linspace(0.0, 1.0, 9)
-#: Points per round of the search that moves an end of an interval to the conditions' boundary.
-SECTIONS = 15
-#: Rounds of that search: the bracket shrinks 16-fold per round.
-ROUNDS = 3
+#: Bisection steps that move an end of an interval from its grid point to the conditions'
+#: boundary: the bracket, one grid cell at first, halves at each.
+HALVINGS = 12
 #: The safety margin: each moved end is drawn inward by this fraction of the action range.
 MARGIN = 1e-3
 #: Fractions of the action range whose actions probe the next impact, per axis (the middle
@@ -90,18 +90,50 @@ class FeasibleActions:
         probe = LOOKAHEAD if m == 1 else LOOKAHEAD[:3]
         self._constants = (np.array(layout.inputs, dtype=np.int64), low, high, mirror, side,
                            np.linspace(0.0, 1.0, GRID), COMPLETION,
-                           np.array(list(itertools.product(probe, repeat=m))), SECTIONS, ROUNDS,
-                           MARGIN)
+                           np.array(list(itertools.product(probe, repeat=m))), HALVINGS, MARGIN)
         self._kernel = system.compiled_kernel("feasible_map")
         self._params = getattr(system, "_P", ())
         if self._kernel is None:
             self._kernel = _python_kernel(system)
+        # One state's scratch rows (interval_of): the state, the action 0 and its mapped value.
+        self._one = (np.empty((1, system.state_dim)), np.zeros((1, m)), np.empty((1, m)))
+        self._ends = tuple(zip(low.tolist(), (high - low).tolist(), strict=True))
 
     def intervals(self, x, base, next_base=None, look=None) -> np.ndarray:
         """Each component's feasible interval at the action 0 (each earlier component at its
         interval's middle), as fractions of the range: ``(B, m, 2)``, ``NaN`` where no value
         flies. Arguments as :meth:`fractions`."""
         return self._run(x, base, next_base, look, None)[1]
+
+    def interval_of(self, x, base, next_base, look) -> np.ndarray:
+        """:meth:`intervals` of one state, without the batch's conversions (the single env's
+        step): ``x`` ``n`` floats (a sequence or an array), ``base`` and ``next_base`` float64
+        ``(1, M)`` C-contiguous, ``look`` bool ``(1,)``. Returns a fresh ``(1, m, 2)``."""
+        x_row, action, chosen = self._one
+        x_row[0] = x
+        box = np.empty((1, self.m, 2))
+        self._kernel(x_row, base, next_base, look, action, *self._constants, self._params, chosen,
+                     box)
+        return box
+
+    def action_on(self, a, interval) -> list[float]:
+        """One state's layout action (``m == 1``): the unit action ``a`` (one float, clipped to
+        ``[-1, 1]``) mapped affinely onto ``interval`` (``(1, 2)``, a row of :meth:`intervals`;
+        NaN: across the whole range), in Python floats: the numbers of :meth:`fractions` with
+        ``intervals`` and :meth:`to_actions`."""
+        (lo, hi), = interval.tolist()
+        (low, width), = self._ends
+        unit = 0.5 * (min(max(a[0], -1.0), 1.0) + 1.0)
+        return [low + (unit if lo != lo else lo + unit * (hi - lo)) * width]
+
+    def shown_ends(self, interval) -> tuple[tuple[float, ...], tuple[float, ...]]:
+        """One state's intervals ``(m, 2)`` (fractions, NaN: none) as the observation shows them:
+        ``(lower ends, upper ends)`` in the layout's coordinates, the whole range where NaN."""
+        lows, highs = [], []
+        for (lo, hi), (low, width) in zip(interval.tolist(), self._ends, strict=True):
+            lows.append(low + (0.0 if lo != lo else lo) * width)
+            highs.append(low + (1.0 if hi != hi else hi) * width)
+        return tuple(lows), tuple(highs)
 
     def fractions(self, x, base, next_base=None, look=None, actions=None, intervals=None):
         """The actions ``(B, m)`` in ``[-1, 1]`` (clipped) mapped onto the feasible set, as
@@ -141,9 +173,7 @@ class FeasibleActions:
         actions = (np.zeros((B, self.m)) if actions is None
                    else np.ascontiguousarray(actions, dtype=float).reshape(B, self.m))
         chosen, box = np.empty((B, self.m)), np.empty((B, self.m, 2))
-        with np.errstate(all="ignore"):
-            self._kernel(x, base, next_base, look, actions, *self._constants, self._params,
-                         chosen, box)
+        self._kernel(x, base, next_base, look, actions, *self._constants, self._params, chosen, box)
         return chosen, box
 
 
@@ -158,7 +188,13 @@ def _python_kernel(system):
 
     namespace = {"numpy": np, "step_row": step_row}
     exec(compile(feasible_source.SOURCE, feasible_source.__file__, "exec"), namespace)  # noqa: S102
-    return namespace["feasible_map"]
+    search = namespace["feasible_map"]
+
+    def feasible_map(*args):
+        with np.errstate(all="ignore"):  # the compiled kernel's IEEE semantics
+            search(*args)
+
+    return feasible_map
 
 
 def controls_intervals(system, x, k: int = 1, lookahead: bool = False) -> np.ndarray:

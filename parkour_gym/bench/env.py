@@ -20,6 +20,14 @@ Aims (issue 11), each printed with MET or NOT MET: a single step at most 0.7 tim
 CartPole-v1's time, and every vector environment at least 1.5 times ``CartPoleVectorEnv``'s
 steps per second at N = 1024 and 16384.
 
+The recommended ``-v2`` (feasible actions, :mod:`parkour_gym.feasible`) beside ``-v1``, on
+:data:`V2_ID` and its ``-v1``: the single step and the vector env at N = :data:`V2_VECTOR_N`,
+with CartPole's in the same loops. Each episode applies the same :data:`V2_UNIT_ACTIONS` (one
+per impact), and ``-v1`` the actions ``-v2`` mapped them to (its box's coordinates, float32),
+so both fly the same impacts. Aims (issue 36): the ``-v2`` step at most :data:`V2_AIM` times
+``-v1``'s time, and the ``-v2`` vector env at least ``1 /`` :data:`V2_AIM` times its steps per
+second.
+
 ``--startup`` measures instead what a user waits for before the first step: ``import
 parkour_gym`` and ``gym.make`` in fresh processes (median of ``--repeats``): with the kernels
 cached (the generated sources and numba's compiled code), with the sources cached but numba's
@@ -60,6 +68,12 @@ VECTOR_AIM_N = (1024, 16384)
 MAX_VECTOR_STEPS = 2000
 #: The paper's period-1 bounce: right wall, left wall.
 BOUNCE_ANGLES = (math.pi / 4, 3 * math.pi / 4)
+#: The feasible-actions id measured against its -v1, the unit actions of its six impacts, the
+#: vector env's N and the aim (time ratio -v2 / -v1 at most, issue 36).
+V2_ID = "ParkourBot-Climb-v2"
+V2_UNIT_ACTIONS = (0.3, -0.5, 0.7, -0.2, 0.0, 0.5)
+V2_VECTOR_N = 1024
+V2_AIM = 2.0
 
 
 def best_times(loops: Sequence[Callable[[], None]], repeats: int) -> list[float]:
@@ -143,6 +157,69 @@ TWIN_PAIRS = (
     ("ParkourBot, integrated drag flight", "ParkourBot-Bounce-v1", {"drag": 0.05},
      "ParkourBot-Bounce-v1", None),
 )
+
+
+def v1_actions() -> list[np.ndarray]:
+    """The actions of :data:`V2_ID`'s ``-v1`` that fly the impacts :data:`V2_UNIT_ACTIONS` fly in
+    ``-v2`` (float32 ``(1,)`` each): the feasible map's values at each impact of one episode."""
+    env = gym.make(V2_ID).unwrapped
+    with older_versions_quiet():
+        v1 = gym.make(v1_id()).unwrapped
+    _, info = env.reset(seed=0)
+    actions = []
+    for a in V2_UNIT_ACTIONS:
+        values = env.inputs_from_action([a], info["state"])
+        actions.append(np.asarray(v1.action_from_inputs(values, info["state"]), dtype=np.float32))
+        info = env.step(np.array([a], dtype=np.float32))[4]
+    return actions
+
+
+def v1_id() -> str:
+    return V2_ID.removesuffix("-v2") + "-v1"
+
+
+def bench_v2_single(steps: int, repeats: int) -> tuple[float, float, float]:
+    """Microseconds per step ``(-v2, -v1, CartPole)`` through ``gym.make``."""
+    with older_versions_quiet():
+        envs = [gym.make(V2_ID), gym.make(v1_id()), gym.make(CARTPOLE_ID)]
+    actions = [[np.array([a], dtype=np.float32) for a in V2_UNIT_ACTIONS], v1_actions(),
+               [np.int64(0), np.int64(1)]]
+    times = best_times([single_step_loop(env, acts, steps)
+                        for env, acts in zip(envs, actions, strict=True)], repeats)
+    return tuple(1e6 * t / steps for t in times)
+
+
+def bench_v2_vector(n: int, env_steps: int, repeats: int) -> tuple[float, float, float]:
+    """Env-steps per second ``(-v2, -v1, CartPole)`` of the native vector envs at ``n`` (each
+    ParkourBot episode its six impacts, then the autoreset step)."""
+    steps = min(max(21, env_steps // n), MAX_VECTOR_STEPS)
+    with older_versions_quiet():
+        envs = [gym.make_vec(env_id, num_envs=n, vectorization_mode="vector_entry_point")
+                for env_id in (V2_ID, v1_id(), CARTPOLE_ID)]
+    units = [np.full((n, 1), a, dtype=np.float32) for a in V2_UNIT_ACTIONS + (0.0,)]
+    layout = [np.tile(a, (n, 1)) for a in v1_actions()] + [np.zeros((n, 1), dtype=np.float32)]
+    cartpole = [np.zeros(n, dtype=np.int64), np.ones(n, dtype=np.int64)]
+    times = best_times([vector_step_loop(env, acts, steps)
+                        for env, acts in zip(envs, (units, layout, cartpole), strict=True)], repeats)
+    for env in envs:
+        env.close()
+    return tuple(n * steps / t for t in times)
+
+
+def print_v2(single_steps: int, env_steps: int, repeats: int) -> None:
+    """The ``-v2`` section: single step and vector env beside ``-v1`` and CartPole, with the
+    aims."""
+    v2, v1, cartpole = bench_v2_single(single_steps, repeats)
+    ratio = v2 / v1
+    print(f"-v2 (feasible actions) against -v1, {V2_ID}")
+    print(f"  single step  {V2_ID} {v2:8.2f} us   {v1_id()} {v1:8.2f} us   {CARTPOLE_ID} "
+          f"{cartpole:8.2f} us   -v2/-v1 time {ratio:5.2f}x (aim <= {V2_AIM:g}: "
+          f"{verdict(ratio <= V2_AIM)})")
+    v2, v1, cartpole = bench_v2_vector(V2_VECTOR_N, env_steps, repeats)
+    ratio = v1 / v2
+    print(f"  vector N={V2_VECTOR_N} {V2_ID} {v2:10.3g} steps/s   {v1_id()} {v1:10.3g} steps/s   "
+          f"CartPole {cartpole:10.3g} steps/s   -v2/-v1 time {ratio:5.2f}x (aim <= {V2_AIM:g}: "
+          f"{verdict(ratio <= V2_AIM)})\n")
 
 
 def bench_twins(n: int, env_steps: int, repeats: int) -> list[tuple]:
@@ -263,6 +340,7 @@ def main(argv: Sequence[str] | None = None) -> None:
                   f"{ratio:5.2f}x  {target}")
         return
 
+    print_v2(args.single_steps, args.env_steps, args.repeats)
     t_parkour, t_cartpole = bench_single(args.single_steps, args.repeats)
     ratio = t_parkour / t_cartpole
     print(f"single env, gym.make, {args.single_steps} steps per loop (resets included)")

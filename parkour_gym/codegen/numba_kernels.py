@@ -74,12 +74,13 @@ def compiled_step_batch(x, u, params) -> str:
 def compiled_step_row(x, u, params) -> str:
     """The compiled ``step_row(X, U, P, r, XP) -> code``: the scalar ``flight`` and ``impact`` of
     row ``r``, writing the post-impact state to ``XP[r]`` when it flies (no allocation: the
-    feasible-action search calls it per action)."""
+    feasible-action search calls it per action, inlined: numba's ``inline="always"``)."""
     n = len(x)
     xs = ", ".join(f"X[r, {i}]" for i in range(n))
     us = ", ".join(f"U[r, {i}]" for i in range(len(u)))
     ps = ", ".join(f"P[{i}]" for i in range(len(params)))
-    lines = ["@_jit", "def step_row(X, U, P, r, XP):",
+    lines = ["@njit(cache=True, error_model='numpy', inline='always')",
+             "def step_row(X, U, P, r, XP):",
              f"    _c, _t, _m = flight({xs}, {us}, {ps})",
              "    if _c != 0:", "        return _c",
              f"    _c, _, _p = impact({', '.join(f'_m[{i}]' for i in range(n))}, {us}, {ps})",

@@ -282,6 +282,12 @@ class ImpactEnv(gym.Env[np.ndarray, np.ndarray]):
         #: action does not set take the task's guess), at index ``k - 1``.
         self._base_inputs = tuple(tuple(system.impact_inputs(k, self.task.initial_guess[k - 1]))
                                   for k in range(1, N + 1))
+        #: The feasible map's ``(base, next_base, look)`` rows of the coming impact after ``k``
+        #: impacts, ``k = 0..N-1`` (made once: the single step's search takes them as they are).
+        self._feasible_impacts = tuple(
+            (np.array([self._base_inputs[k]]),
+             np.array([self._base_inputs[k + 1] if k + 1 < N else self._base_inputs[k]]),
+             np.array([k + 1 < N])) for k in range(N if self.feasible_actions else 0))
         self._noise_index = (None if system.noise_input is None
                              else system.input_names.index(system.noise_input))
         if self.impact_noise > 0 and self._noise_index is None:
@@ -316,7 +322,7 @@ class ImpactEnv(gym.Env[np.ndarray, np.ndarray]):
         a = [float(v) for v in np.ravel(action)]
         x = tuple(float(v) for v in np.ravel(x))
         if self.feasible_actions:
-            a = self._feasible_action(a, x).tolist()
+            a = self._feasible_action(a, x)
         return self.layout.to_inputs(a, x)
 
     def action_from_inputs(self, values, x) -> np.ndarray:
@@ -348,11 +354,7 @@ class ImpactEnv(gym.Env[np.ndarray, np.ndarray]):
 
     def _feasible_args(self, x, impacts_done: int):
         """``(x, base, next_base, look)`` of the coming impact after ``impacts_done`` impacts."""
-        k = impacts_done
-        look = k + 1 < self._n_impacts
-        base = np.array([self._base_inputs[k]])
-        nxt = np.array([self._base_inputs[k + 1]]) if look else base
-        return np.array([x], dtype=float), base, nxt, np.array([look])
+        return (np.array([x], dtype=float), *self._feasible_impacts[impacts_done])
 
     def feasible_intervals(self, x, impacts_done: int) -> np.ndarray:
         """Each action component's feasible interval at the coming impact from ``x`` after
@@ -361,17 +363,19 @@ class ImpactEnv(gym.Env[np.ndarray, np.ndarray]):
         last impact."""
         if impacts_done >= self._n_impacts:
             return self._whole
-        return self.feasible.intervals(*self._feasible_args(x, impacts_done))
+        return self.feasible.interval_of(x, *self._feasible_impacts[impacts_done])
 
-    def _feasible_action(self, a, x) -> np.ndarray:
-        """The layout action (``(a,)``) the unit action ``a`` maps to at ``x``."""
-        at_state = tuple(float(v) for v in x) == self._state
-        intervals = self._intervals if at_state else self.feasible_intervals(x, self._k)
+    def _feasible_action(self, a, x) -> list[float]:
+        """The layout action (``a`` floats) the unit action ``a`` (floats) maps to at ``x``."""
+        f = self.feasible
         if self._k >= self._n_impacts:
-            return self.feasible.to_actions(0.5 * (np.clip(a, -1, 1) + 1.0))
-        frac = self.feasible.fractions(*self._feasible_args(x, self._k), np.array([a]),
-                                       intervals=intervals)
-        return self.feasible.to_actions(frac)[0]
+            return f.to_actions(0.5 * (np.clip(a, -1, 1) + 1.0)).tolist()
+        if f.m > 1:
+            fractions = f.fractions(*self._feasible_args(x, self._k), np.array([a]))
+            return f.to_actions(fractions)[0].tolist()
+        at_state = x is self._state or tuple(float(v) for v in x) == self._state
+        return f.action_on(a, (self._intervals if at_state else
+                               self.feasible_intervals(x, self._k))[0])
 
     def _observe(self, x, k: int) -> np.ndarray:
         """The observation after ``k`` impacts at state ``x`` (and, with ``feasible_actions``,
@@ -382,10 +386,8 @@ class ImpactEnv(gym.Env[np.ndarray, np.ndarray]):
         return self._with_intervals(x, k)
 
     def _with_intervals(self, x, k: int) -> np.ndarray:
-        shown = np.where(np.isnan(self._intervals), self._whole, self._intervals)
-        box = self.feasible.to_actions(shown)[0]
-        return np.array(x + self._context[k] + tuple(box[:, 0]) + tuple(box[:, 1]) + self._recent,
-                        dtype=np.float32)
+        lows, highs = self.feasible.shown_ends(self._intervals[0])
+        return np.array(x + self._context[k] + lows + highs + self._recent, dtype=np.float32)
 
     def _remember(self, x, action) -> None:
         """Stack the pair of the impact just flown (its start state ``x`` and the ``action``
@@ -536,7 +538,7 @@ class ImpactEnv(gym.Env[np.ndarray, np.ndarray]):
         u = list(self._base_inputs[k - 1])
         given = a
         if self.feasible_actions:
-            a = self._feasible_action(a, x).tolist()
+            a = self._feasible_action(a, x)
         for i, value in zip(self.layout.inputs, self.layout.to_inputs(a, x), strict=True):
             u[i] = value
         if self._episode_noise > 0:
