@@ -55,8 +55,8 @@ COMPLETION = np.linspace(0.0, 1.0, 9)
 HALVINGS = 12
 #: The safety margin: each moved end is drawn inward by this fraction of the action range.
 MARGIN = 1e-3
-#: Fractions of the action range whose actions probe the next impact, per axis (the middle
-#: first: the probes are tried in order until one flies).
+#: Fractions of the action range whose actions probe the next impact, per axis (tried until
+#: one flies, from the last one that flew; the order does not change the result).
 LOOKAHEAD = (0.5, 0.25, 0.75, 0.05, 0.95)
 
 #: The attribute of a system that holds its searches (:func:`controls_intervals`), made with its
@@ -95,8 +95,7 @@ class FeasibleActions:
         self._params = getattr(system, "_P", ())
         if self._kernel is None:
             self._kernel = _python_kernel(system)
-        # One state's scratch rows (interval_of): the state, the action 0 and its mapped value.
-        self._one = (np.empty((1, system.state_dim)), np.zeros((1, m)), np.empty((1, m)))
+        self._n = system.state_dim
         self._ends = tuple(zip(low.tolist(), (high - low).tolist(), strict=True))
 
     def intervals(self, x, base, next_base=None, look=None) -> np.ndarray:
@@ -105,32 +104,45 @@ class FeasibleActions:
         flies. Arguments as :meth:`fractions`."""
         return self._run(x, base, next_base, look, None)[1]
 
-    def interval_of(self, x, base, next_base, look) -> np.ndarray:
-        """:meth:`intervals` of one state, without the batch's conversions (the single env's
-        step): ``x`` ``n`` floats (a sequence or an array), ``base`` and ``next_base`` float64
-        ``(1, M)`` C-contiguous, ``look`` bool ``(1,)``. Returns a fresh ``(1, m, 2)``."""
-        x_row, action, chosen = self._one
-        x_row[0] = x
-        box = np.empty((1, self.m, 2))
-        self._kernel(x_row, base, next_base, look, action, *self._constants, self._params, chosen,
-                     box)
-        return box
+    def one_state(self, base, next_base, look: bool) -> tuple:
+        """The search's arguments for one state of an impact (:meth:`interval_of`'s ``call``),
+        made once per impact: ``base`` and ``next_base`` the impact's inputs as :meth:`fractions`
+        takes them (one row each), ``look`` whether a next impact follows."""
+        m = self.m
+        return (np.empty((1, self._n)), np.array(base, dtype=float).reshape(1, -1),
+                np.array(next_base, dtype=float).reshape(1, -1), np.array([bool(look)]),
+                np.zeros((1, m)), *self._constants, self._params, np.empty((1, m)),
+                np.empty((1, m, 2)))
 
-    def action_on(self, a, interval) -> list[float]:
+    def interval_of(self, x, call: tuple) -> np.ndarray:
+        """:meth:`intervals` of one state ``x`` (``n`` floats, a sequence or an array) at the
+        impact of ``call`` (:meth:`one_state`), without the batch's conversions (the single
+        env's step). Returns a fresh ``(1, m, 2)``."""
+        call[0][0] = x  # the call's own state row
+        self._kernel(*call)
+        return call[-1].copy()
+
+    def action_on(self, a, rows) -> list[float]:
         """One state's layout action (``m == 1``): the unit action ``a`` (one float, clipped to
-        ``[-1, 1]``) mapped affinely onto ``interval`` (``(1, 2)``, a row of :meth:`intervals`;
-        NaN: across the whole range), in Python floats: the numbers of :meth:`fractions` with
-        ``intervals`` and :meth:`to_actions`."""
-        (lo, hi), = interval.tolist()
+        ``[-1, 1]``) mapped affinely onto its interval, ``rows`` ``[[lo, hi]]`` (a row of
+        :meth:`intervals` as floats; NaN: across the whole range), in Python floats: the numbers
+        of :meth:`fractions` with ``intervals`` and :meth:`to_actions`."""
+        (lo, hi), = rows
         (low, width), = self._ends
         unit = 0.5 * (min(max(a[0], -1.0), 1.0) + 1.0)
         return [low + (unit if lo != lo else lo + unit * (hi - lo)) * width]
 
-    def shown_ends(self, interval) -> tuple[tuple[float, ...], tuple[float, ...]]:
-        """One state's intervals ``(m, 2)`` (fractions, NaN: none) as the observation shows them:
-        ``(lower ends, upper ends)`` in the layout's coordinates, the whole range where NaN."""
+    def shown_ends(self, rows) -> tuple[tuple[float, ...], tuple[float, ...]]:
+        """One state's intervals as the observation shows them: ``rows`` ``[[lo, hi], ...]``
+        (``m`` of them, fractions, NaN: none) as ``(lower ends, upper ends)`` in the layout's
+        coordinates, the whole range where NaN."""
+        if self.m == 1:  # the single step's case: the loop's numbers, without the loop
+            (lo, hi), = rows
+            (low, width), = self._ends
+            return ((low + (0.0 if lo != lo else lo) * width,),
+                    (low + (1.0 if hi != hi else hi) * width,))
         lows, highs = [], []
-        for (lo, hi), (low, width) in zip(interval.tolist(), self._ends, strict=True):
+        for (lo, hi), (low, width) in zip(rows, self._ends, strict=True):
             lows.append(low + (0.0 if lo != lo else lo) * width)
             highs.append(low + (1.0 if hi != hi else hi) * width)
         return tuple(lows), tuple(highs)

@@ -13,7 +13,7 @@ completion of those after it on the grid of fractions ``COMPLETE (K,)`` per axis
 input ``LIN[j]`` to ``LO[j] + f (HI[j] - LO[j])`` for the fraction ``f`` (mirrored about
 ``MIRROR[j]`` when state component ``MSIDE[j]`` is not positive; ``MIRROR[j]`` NaN: not
 mirrored). ``GRID (G,)`` are the search's first fractions (evenly spaced from 0 to 1),
-``PROBE (Q, m)`` the lookahead's actions (tried in order until one flies), ``HALVINGS`` the
+``PROBE (Q, m)`` the lookahead's actions (tried until one flies), ``HALVINGS`` the
 bisection steps that move an end from its grid point to the boundary, ``MARGIN`` the fraction
 it is then drawn inward.
 
@@ -26,6 +26,9 @@ flies), ``boundary`` the bisection from a feasible ``good`` toward an infeasible
 per state: ``XS`` the state and ``US`` the impact's inputs (the action's entries set per action;
 ``flip[j]``: component ``j`` mirrored at this state), ``XN`` the post-impact state, ``UN`` the
 next impact's inputs, ``XP`` the probe's post-impact state (each ``(1, n)`` or ``(1, M)``).
+The probes are tried from the last one that flew (``last``), the others after it in turn:
+neighbouring actions tend to be saved by the same probe, and whether one flies does not depend
+on the order.
 """
 
 SOURCE = '''
@@ -37,6 +40,7 @@ def feasible_map(X, BASE, NEXT, LOOK, A, LIN, LO, HI, MIRROR, MSIDE, GRID, COMPL
     ok = numpy.empty(G, dtype=numpy.bool_)
     F = numpy.empty(m)
     flip = numpy.empty(m, dtype=numpy.bool_)
+    last = numpy.zeros(1, dtype=numpy.int64)
     XS, XN, XP = numpy.empty((1, n)), numpy.empty((1, n)), numpy.empty((1, n))
     US, UN = numpy.empty((1, M)), numpy.empty((1, M))
 
@@ -48,13 +52,16 @@ def feasible_map(X, BASE, NEXT, LOOK, A, LIN, LO, HI, MIRROR, MSIDE, GRID, COMPL
             return False
         if not look:
             return True
-        for q in range(PROBE.shape[0]):
+        Q = PROBE.shape[0]
+        for i in range(Q):
+            q = (last[0] + i) % Q
             for j in range(m):
                 a = LO[j] + PROBE[q, j] * (HI[j] - LO[j])
                 if MIRROR[j] == MIRROR[j] and not XN[0, MSIDE[j]] > 0:
                     a = MIRROR[j] - a
                 UN[0, LIN[j]] = a
             if step_row(XN, UN, P, 0, XP) == 0:
+                last[0] = q
                 return True
         return False
 

@@ -282,12 +282,9 @@ class ImpactEnv(gym.Env[np.ndarray, np.ndarray]):
         #: action does not set take the task's guess), at index ``k - 1``.
         self._base_inputs = tuple(tuple(system.impact_inputs(k, self.task.initial_guess[k - 1]))
                                   for k in range(1, N + 1))
-        #: The feasible map's ``(base, next_base, look)`` rows of the coming impact after ``k``
-        #: impacts, ``k = 0..N-1`` (made once: the single step's search takes them as they are).
-        self._feasible_impacts = tuple(
-            (np.array([self._base_inputs[k]]),
-             np.array([self._base_inputs[k + 1] if k + 1 < N else self._base_inputs[k]]),
-             np.array([k + 1 < N])) for k in range(N if self.feasible_actions else 0))
+        #: The feasible map's arguments for the coming impact after ``k`` impacts
+        #: (:meth:`FeasibleActions.one_state`), made at its first use.
+        self._feasible_calls: dict[int, tuple] = {}
         self._noise_index = (None if system.noise_input is None
                              else system.input_names.index(system.noise_input))
         if self.impact_noise > 0 and self._noise_index is None:
@@ -309,6 +306,11 @@ class ImpactEnv(gym.Env[np.ndarray, np.ndarray]):
         #: The feasible intervals at the current state (``feasible_actions``), fractions of the
         #: range ``(1, a, 2)`` (NaN: none; after the last impact: the whole range).
         self._intervals = self._whole = np.tile([0.0, 1.0], (1, len(self.layout.inputs), 1))
+        if self.feasible_actions:
+            self._set_intervals(self._whole)
+        #: ``(x0, (intervals, rows, shown))`` of the last start state seen: every reset without
+        #: start noise starts there, and its map is the same (the model's, fixed per env).
+        self._start_intervals: tuple = (None, None)
         #: ``(tau_k, x_k^-, x_k^+, u_k)`` of the impacts so far, kept only for rendering.
         self._history: list[tuple[float, tuple, tuple, tuple]] = []
         self._figure = None
@@ -354,7 +356,19 @@ class ImpactEnv(gym.Env[np.ndarray, np.ndarray]):
 
     def _feasible_args(self, x, impacts_done: int):
         """``(x, base, next_base, look)`` of the coming impact after ``impacts_done`` impacts."""
-        return (np.array([x], dtype=float), *self._feasible_impacts[impacts_done])
+        call = self._feasible_call(impacts_done)
+        return np.array([x], dtype=float), call[1], call[2], call[3]
+
+    def _feasible_call(self, impacts_done: int) -> tuple:
+        """The feasible map's arguments (:meth:`FeasibleActions.one_state`) for the coming impact
+        after ``impacts_done`` impacts."""
+        call = self._feasible_calls.get(impacts_done)
+        if call is None:
+            k, N = impacts_done, self._n_impacts
+            call = self.feasible.one_state(self._base_inputs[k],
+                                           self._base_inputs[min(k + 1, N - 1)], k + 1 < N)
+            self._feasible_calls[impacts_done] = call
+        return call
 
     def feasible_intervals(self, x, impacts_done: int) -> np.ndarray:
         """Each action component's feasible interval at the coming impact from ``x`` after
@@ -363,7 +377,7 @@ class ImpactEnv(gym.Env[np.ndarray, np.ndarray]):
         last impact."""
         if impacts_done >= self._n_impacts:
             return self._whole
-        return self.feasible.interval_of(x, *self._feasible_impacts[impacts_done])
+        return self.feasible.interval_of(x, self._feasible_call(impacts_done))
 
     def _feasible_action(self, a, x) -> list[float]:
         """The layout action (``a`` floats) the unit action ``a`` (floats) maps to at ``x``."""
@@ -373,20 +387,35 @@ class ImpactEnv(gym.Env[np.ndarray, np.ndarray]):
         if f.m > 1:
             fractions = f.fractions(*self._feasible_args(x, self._k), np.array([a]))
             return f.to_actions(fractions)[0].tolist()
-        at_state = x is self._state or tuple(float(v) for v in x) == self._state
-        return f.action_on(a, (self._intervals if at_state else
-                               self.feasible_intervals(x, self._k))[0])
+        if x is self._state or tuple(float(v) for v in x) == self._state:
+            return f.action_on(a, self._interval_rows)
+        return f.action_on(a, self.feasible_intervals(x, self._k)[0].tolist())
 
     def _observe(self, x, k: int) -> np.ndarray:
         """The observation after ``k`` impacts at state ``x`` (and, with ``feasible_actions``,
         the intervals of the coming impact, computed here), then the history's pairs."""
         if not self.feasible_actions:
             return np.array(x + self._context[k] + self._recent, dtype=np.float32)
-        self._intervals = self.feasible_intervals(x, k) if not self._done else self._whole
+        if self._done:
+            self._set_intervals(self._whole)
+        elif k == 0 and x == self._start_intervals[0]:  # a reset to the last start state
+            self._intervals, self._interval_rows, self._shown = self._start_intervals[1]
+        else:  # feasible_intervals(x, k), one call less
+            call = self._feasible_calls.get(k) or self._feasible_call(k)
+            self._set_intervals(self.feasible.interval_of(x, call))
+            if k == 0:
+                self._start_intervals = (x, (self._intervals, self._interval_rows, self._shown))
         return self._with_intervals(x, k)
 
+    def _set_intervals(self, intervals: np.ndarray) -> None:
+        """The current state's intervals ``(1, a, 2)`` (``_intervals``), with their rows as
+        floats (the step maps its action on them) and the ends the observation shows."""
+        self._intervals = intervals
+        self._interval_rows = intervals[0].tolist()
+        self._shown = self.feasible.shown_ends(self._interval_rows)
+
     def _with_intervals(self, x, k: int) -> np.ndarray:
-        lows, highs = self.feasible.shown_ends(self._intervals[0])
+        lows, highs = self._shown
         return np.array(x + self._context[k] + lows + highs + self._recent, dtype=np.float32)
 
     def _remember(self, x, action) -> None:
@@ -552,7 +581,7 @@ class ImpactEnv(gym.Env[np.ndarray, np.ndarray]):
             info = self._info(x, x, self._k, self._tau, 0.0, side, u, 0.0, self._failure_code(err))
             reward = -self.reward_scale * failure_penalty(self.penalty, self._n_impacts, self._k)
             if self.feasible_actions:  # the episode is over: no coming impact
-                self._intervals = self._whole
+                self._set_intervals(self._whole)
                 obs = self._with_intervals(x, self._k)
             else:
                 obs = np.array(x + self._context[self._k] + self._recent, dtype=np.float32)
