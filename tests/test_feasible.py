@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import itertools
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -145,3 +147,106 @@ def test_the_map_is_continuous_in_the_state(env_id):
             _check_continuous_at(env, rng, f"{env_id}, episode {episode}, impact {env._k + 1}")
             action = rng.uniform(-1.0, 1.0, env.action_space.shape).astype(np.float32)
             done = env.step(action)[2]
+
+
+def _reference_search(env, x, k):
+    """The search as documented before bisection, in numpy over ``step_batch``: the grid's
+    longest feasible run (the first of equal ones), each end not on the range's edge moved by
+    3 rounds of 15-point sectioning in its grid cell (the first infeasible point from the
+    feasible side), then the margin; each component at its interval's middle for the next.
+    Returns the intervals ``(m, 2)``, per moved end ``(j, last feasible, first infeasible)``
+    (fractions) and the test ``completes(chosen, j, t)`` (whether each value ``t`` of component
+    ``j`` has a feasible completion)."""
+    f, system = env.feasible, env.task.system
+    lin, low, high, mirror, side, grid, complete, probe, _, margin = f._constants
+    N = env._n_impacts
+    look = k + 1 < N
+    base, nxt = np.array(env._base_inputs[k]), np.array(env._base_inputs[min(k + 1, N - 1)])
+
+    def inputs(states, row, F):
+        u = np.tile(row, (len(F), 1))
+        a = low + F * (high - low)
+        flipped = ~np.isnan(mirror) & ~(states[:, side] > 0)
+        u[:, lin] = np.where(flipped, mirror - a, a)
+        return u
+
+    def flies(F):
+        X = np.tile(x, (len(F), 1))
+        _, _, xp, code = system.step_batch(X, inputs(X, base, F))
+        ok = code == 0
+        if look:
+            saved = np.zeros(len(F), dtype=bool)
+            for q in probe:
+                saved |= system.step_batch(xp, inputs(xp, nxt, np.tile(q, (len(F), 1))))[3] == 0
+            ok &= saved
+        return ok
+
+    def completes(chosen, j, t):
+        tails = list(itertools.product(complete, repeat=f.m - 1 - j))
+        F = np.array([[*chosen, v, *tail] for v in t for tail in tails])
+        return flies(F).reshape(len(t), len(tails)).any(axis=1)
+
+    box, chosen, brackets, cell = np.full((f.m, 2), np.nan), [], [], 1.0 / (len(grid) - 1)
+    for j in range(f.m):
+        ok = completes(chosen, j, grid) if not np.isnan(box[:j]).any() else np.zeros(len(grid))
+        best, best_start, start = 0, -1, 0
+        for g, flown in enumerate(ok):
+            if not flown:
+                start = g + 1
+            elif g - start + 1 > best:
+                best, best_start = g - start + 1, start
+        if best == 0:
+            chosen.append(0.5)
+            box[j:] = np.nan
+            break
+        ends = [grid[best_start], grid[best_start + best - 1]]
+        for s, at_edge in ((0, best_start == 0), (1, best_start + best == len(grid))):
+            if at_edge:
+                continue
+            good = ends[s]
+            bad = good - cell if s == 0 else good + cell
+            for _ in range(3):
+                step = (bad - good) / 16
+                t = good + step * np.arange(1, 16)
+                run = int(np.argmin(np.append(completes(chosen, j, t), False)))
+                good, bad = good + step * run, bad if run == 15 else good + step * (run + 1)
+            brackets.append((j, good, bad))
+            ends[s] = good + margin if s == 0 else good - margin
+        if ends[0] > ends[1]:
+            ends = [0.5 * (ends[0] + ends[1])] * 2
+        box[j] = ends
+        chosen.append(ends[0] + 0.5 * (ends[1] - ends[0]))
+    return box, brackets, completes
+
+
+@pytest.mark.parametrize("env_id", ["ParkourBot-Climb-v2", "ParkourBot-Bounce-v2",
+                                    "Juggler-Walk-v2", "Hopper-Stones-v2"])
+def test_the_bisection_finds_the_documented_search_s_intervals_bit_for_bit(env_id):
+    """At random reached (and slightly moved) states, the compiled map's intervals are the
+    documented grid-and-sectioning search's, bit for bit (with one crossing per cell, both end
+    on the same point of the 2**-17 lattice), and each moved end brackets the boundary: its last
+    feasible fraction flies and the next lattice point outward does not."""
+    env = gym.make(env_id).unwrapped
+    rng = np.random.default_rng(5)
+    m = env.feasible.m
+    episodes, compared, moved = (12, 0, 0) if m == 1 else (2, 0, 0)
+    resolution = 1.0 / (feasible.GRID - 1) / 2**feasible.HALVINGS
+    for episode in range(episodes):
+        env.reset(seed=episode)
+        done = False
+        while not done:
+            x = np.array(env._state)
+            if episode % 2:
+                x = x + rng.normal(0.0, 0.01, x.shape)
+            want, brackets, completes = _reference_search(env, x, env._k)
+            got = env.feasible_intervals(x, env._k)[0]
+            np.testing.assert_array_equal(got, want)
+            for j, good, bad in brackets:
+                assert abs(bad - good) == resolution
+                chosen = [lo + 0.5 * (hi - lo) for lo, hi in got[:j]]
+                assert completes(chosen, j, [good]).all() and not completes(chosen, j, [bad]).any()
+                moved += 1
+            compared += 1
+            action = rng.uniform(-1.0, 1.0, env.action_space.shape).astype(np.float32)
+            done = env.step(action)[2]
+    assert compared >= (50 if m == 1 else 6) and moved >= compared // 2

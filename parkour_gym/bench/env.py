@@ -26,7 +26,10 @@ with CartPole's in the same loops. Each episode applies the same :data:`V2_UNIT_
 per impact), and ``-v1`` the actions ``-v2`` mapped them to (its box's coordinates, float32),
 so both fly the same impacts. Aims (issue 36): the ``-v2`` step at most :data:`V2_AIM` times
 ``-v1``'s time, and the ``-v2`` vector env at least ``1 /`` :data:`V2_AIM` times its steps per
-second.
+second. These figures are the process's CPU time (``time.process_time``): every loop is one
+thread, so on an idle machine that is its wall time, and on a shared one it leaves out the time
+other processes took, which inflates the longer loop's best wall time more (the ratio's
+``-v2``). ``--v2`` prints only this section.
 
 ``--startup`` measures instead what a user waits for before the first step: ``import
 parkour_gym`` and ``gym.make`` in fresh processes (median of ``--repeats``): with the kernels
@@ -76,8 +79,10 @@ V2_VECTOR_N = 1024
 V2_AIM = 2.0
 
 
-def best_times(loops: Sequence[Callable[[], None]], repeats: int) -> list[float]:
-    """The least wall time (seconds) of ``repeats`` calls of each loop.
+def best_times(loops: Sequence[Callable[[], None]], repeats: int,
+               clock: Callable[[], float] = time.perf_counter) -> list[float]:
+    """The least time (seconds, by ``clock``: wall time by default) of ``repeats`` calls of each
+    loop.
 
     The loops take turns, so that a change of the machine's load during the run affects all
     of them alike.
@@ -85,9 +90,9 @@ def best_times(loops: Sequence[Callable[[], None]], repeats: int) -> list[float]
     best = [math.inf] * len(loops)
     for _ in range(repeats):
         for i, loop in enumerate(loops):
-            start = time.perf_counter()
+            start = clock()
             loop()
-            best[i] = min(best[i], time.perf_counter() - start)
+            best[i] = min(best[i], clock() - start)
     return best
 
 
@@ -179,18 +184,19 @@ def v1_id() -> str:
 
 
 def bench_v2_single(steps: int, repeats: int) -> tuple[float, float, float]:
-    """Microseconds per step ``(-v2, -v1, CartPole)`` through ``gym.make``."""
+    """CPU microseconds per step ``(-v2, -v1, CartPole)`` through ``gym.make``."""
     with older_versions_quiet():
         envs = [gym.make(V2_ID), gym.make(v1_id()), gym.make(CARTPOLE_ID)]
     actions = [[np.array([a], dtype=np.float32) for a in V2_UNIT_ACTIONS], v1_actions(),
                [np.int64(0), np.int64(1)]]
     times = best_times([single_step_loop(env, acts, steps)
-                        for env, acts in zip(envs, actions, strict=True)], repeats)
+                        for env, acts in zip(envs, actions, strict=True)], repeats,
+                       time.process_time)
     return tuple(1e6 * t / steps for t in times)
 
 
 def bench_v2_vector(n: int, env_steps: int, repeats: int) -> tuple[float, float, float]:
-    """Env-steps per second ``(-v2, -v1, CartPole)`` of the native vector envs at ``n`` (each
+    """Env-steps per CPU second ``(-v2, -v1, CartPole)`` of the native vector envs at ``n`` (each
     ParkourBot episode its six impacts, then the autoreset step)."""
     steps = min(max(21, env_steps // n), MAX_VECTOR_STEPS)
     with older_versions_quiet():
@@ -200,7 +206,8 @@ def bench_v2_vector(n: int, env_steps: int, repeats: int) -> tuple[float, float,
     layout = [np.tile(a, (n, 1)) for a in v1_actions()] + [np.zeros((n, 1), dtype=np.float32)]
     cartpole = [np.zeros(n, dtype=np.int64), np.ones(n, dtype=np.int64)]
     times = best_times([vector_step_loop(env, acts, steps)
-                        for env, acts in zip(envs, (units, layout, cartpole), strict=True)], repeats)
+                        for env, acts in zip(envs, (units, layout, cartpole), strict=True)], repeats,
+                       time.process_time)
     for env in envs:
         env.close()
     return tuple(n * steps / t for t in times)
@@ -209,17 +216,17 @@ def bench_v2_vector(n: int, env_steps: int, repeats: int) -> tuple[float, float,
 def print_v2(single_steps: int, env_steps: int, repeats: int) -> None:
     """The ``-v2`` section: single step and vector env beside ``-v1`` and CartPole, with the
     aims."""
+    print("-v2 (feasible actions) against -v1 and CartPole, CPU time (issue 36's aims)")
+    print(f"  {'':<22} {V2_ID:>20} {v1_id():>20} {CARTPOLE_ID:>12} {'-v2/-v1 time':>13}  aim")
     v2, v1, cartpole = bench_v2_single(single_steps, repeats)
     ratio = v2 / v1
-    print(f"-v2 (feasible actions) against -v1, {V2_ID}")
-    print(f"  single step  {V2_ID} {v2:8.2f} us   {v1_id()} {v1:8.2f} us   {CARTPOLE_ID} "
-          f"{cartpole:8.2f} us   -v2/-v1 time {ratio:5.2f}x (aim <= {V2_AIM:g}: "
-          f"{verdict(ratio <= V2_AIM)})")
+    print(f"  {'single step, us':<22} {v2:>20.2f} {v1:>20.2f} {cartpole:>12.2f} {ratio:>12.2f}x"
+          f"  <= {V2_AIM:g}: {verdict(ratio <= V2_AIM)}")
     v2, v1, cartpole = bench_v2_vector(V2_VECTOR_N, env_steps, repeats)
     ratio = v1 / v2
-    print(f"  vector N={V2_VECTOR_N} {V2_ID} {v2:10.3g} steps/s   {v1_id()} {v1:10.3g} steps/s   "
-          f"CartPole {cartpole:10.3g} steps/s   -v2/-v1 time {ratio:5.2f}x (aim <= {V2_AIM:g}: "
-          f"{verdict(ratio <= V2_AIM)})\n")
+    label = f"vector N={V2_VECTOR_N}, steps/s"
+    print(f"  {label:<22} {v2:>20.3g} {v1:>20.3g} {cartpole:>12.3g} {ratio:>12.2f}x"
+          f"  <= {V2_AIM:g}: {verdict(ratio <= V2_AIM)}\n")
 
 
 def bench_twins(n: int, env_steps: int, repeats: int) -> list[tuple]:
@@ -314,6 +321,9 @@ def main(argv: Sequence[str] | None = None) -> None:
                         help="env-steps (N x steps) per timed loop of the vector benchmark")
     parser.add_argument("--startup", action="store_true",
                         help="measure import and gym.make in fresh processes instead")
+    parser.add_argument("--v2", action="store_true",
+                        help="measure only the -v2 section (issue 36's aims: -v2 against -v1 and "
+                             "CartPole, single step and vector env at N = 1024)")
     parser.add_argument("--twins", action="store_true",
                         help="step only the guard-only and integrated-flight vector envs "
                              "against the closed form of the same system (N = 1024)")
@@ -341,6 +351,8 @@ def main(argv: Sequence[str] | None = None) -> None:
         return
 
     print_v2(args.single_steps, args.env_steps, args.repeats)
+    if args.v2:
+        return
     t_parkour, t_cartpole = bench_single(args.single_steps, args.repeats)
     ratio = t_parkour / t_cartpole
     print(f"single env, gym.make, {args.single_steps} steps per loop (resets included)")
