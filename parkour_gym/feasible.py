@@ -129,7 +129,8 @@ class FeasibleActions:
         of :meth:`fractions` with ``intervals`` and :meth:`to_actions`."""
         (lo, hi), = rows
         (low, width), = self._ends
-        unit = 0.5 * (min(max(a[0], -1.0), 1.0) + 1.0)
+        v = a[0]
+        unit = 0.5 * ((-1.0 if v < -1.0 else 1.0 if v > 1.0 else v) + 1.0)  # np.clip's value
         return [low + (unit if lo != lo else lo + unit * (hi - lo)) * width]
 
     def shown_ends(self, rows) -> tuple[tuple[float, ...], tuple[float, ...]]:

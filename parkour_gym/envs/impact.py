@@ -566,8 +566,9 @@ class ImpactEnv(gym.Env[np.ndarray, np.ndarray]):
         x = self._state
         u = list(self._base_inputs[k - 1])
         given = a
-        if self.feasible_actions:
-            a = self._feasible_action(a, x)
+        if self.feasible_actions:  # _feasible_action at the state, one call less for one component
+            a = (self.feasible.action_on(a, self._interval_rows) if self.feasible.m == 1
+                 else self._feasible_action(a, x))
         for i, value in zip(self.layout.inputs, self.layout.to_inputs(a, x), strict=True):
             u[i] = value
         if self._episode_noise > 0:
