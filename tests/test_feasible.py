@@ -250,3 +250,29 @@ def test_the_bisection_finds_the_documented_search_s_intervals_bit_for_bit(env_i
             action = rng.uniform(-1.0, 1.0, env.action_space.shape).astype(np.float32)
             done = env.step(action)[2]
     assert compared >= (50 if m == 1 else 6) and moved >= compared // 2
+
+
+@pytest.mark.parametrize("env_id", ["ParkourBot-Climb-v2", "Juggler-Walk-v2"])
+def test_the_search_run_as_python_is_the_compiled_one(env_id):
+    """Without a compiled kernel (a hand-written system, or no numba) the same source runs as
+    Python over the system's ``step_batch``: the same intervals and mapped actions, bit for bit,
+    at random reached states and actions."""
+    env = gym.make(env_id).unwrapped
+    f = env.feasible
+    python = feasible._python_kernel(env.task.system)
+    rng = np.random.default_rng(2)
+    compared = 0
+    for episode in range(3 if f.m == 1 else 1):
+        env.reset(seed=episode)
+        done = False
+        while not done:
+            X, base, nxt, look = env._feasible_args(env._state, env._k)
+            A = rng.uniform(-1.0, 1.0, (1, f.m))
+            chosen, box = f._run(X, base, nxt, look, A)
+            got_chosen, got_box = np.empty((1, f.m)), np.empty((1, f.m, 2))
+            python(X, base, nxt, look, A, *f._constants, f._params, got_chosen, got_box)
+            np.testing.assert_array_equal(got_box, box)
+            np.testing.assert_array_equal(got_chosen, chosen)
+            compared += 1
+            done = env.step(A[0].astype(np.float32))[2]
+    assert compared >= (10 if f.m == 1 else 3)
