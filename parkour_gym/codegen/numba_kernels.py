@@ -71,20 +71,29 @@ def compiled_step_batch(x, u, params) -> str:
     return "\n".join(lines) + "\n\n\n" + "\n".join(warm)
 
 
-def compiled_step_row(x, u, params) -> str:
+def compiled_step_row(x, u, params, inline_stages: bool = False) -> str:
     """The compiled ``step_row(X, U, P, r, XP) -> code``: the scalar ``flight`` and ``impact`` of
     row ``r``, writing the post-impact state to ``XP[r]`` when it flies (no allocation: the
-    feasible-action search calls it per action, inlined: numba's ``inline="always"``)."""
+    feasible-action search calls it per action, inlined: numba's ``inline="always"``).
+    ``inline_stages``: ``flight`` and ``impact`` inlined into it too (closed-form and guard-only
+    flights, a few dozen operations each: their common terms, such as the angle's cosine, are
+    then computed once; an integrated flight stays a call)."""
     n = len(x)
     xs = ", ".join(f"X[r, {i}]" for i in range(n))
     us = ", ".join(f"U[r, {i}]" for i in range(len(u)))
     ps = ", ".join(f"P[{i}]" for i in range(len(params)))
-    lines = ["@njit(cache=True, error_model='numpy', inline='always')",
-             "def step_row(X, U, P, r, XP):",
-             f"    _c, _t, _m = flight({xs}, {us}, {ps})",
-             "    if _c != 0:", "        return _c",
-             f"    _c, _, _p = impact({', '.join(f'_m[{i}]' for i in range(n))}, {us}, {ps})",
-             "    if _c == 0:"]
+    flight, impact = ("_flight_inline", "_impact_inline") if inline_stages else ("flight", "impact")
+    lines = []
+    if inline_stages:
+        lines += ["_inline = njit(cache=True, error_model='numpy', inline='always')",
+                  "_flight_inline = _inline(flight.py_func)",
+                  "_impact_inline = _inline(impact.py_func)", "", ""]
+    lines += ["@njit(cache=True, error_model='numpy', inline='always')",
+              "def step_row(X, U, P, r, XP):",
+              f"    _c, _t, _m = {flight}({xs}, {us}, {ps})",
+              "    if _c != 0:", "        return _c",
+              f"    _c, _, _p = {impact}({', '.join(f'_m[{i}]' for i in range(n))}, {us}, {ps})",
+              "    if _c == 0:"]
     lines += [f"        XP[r, {i}] = _p[{i}]" for i in range(n)]
     lines.append("    return _c")
     return "\n".join(lines)
@@ -362,6 +371,6 @@ def numba_source(d, gen) -> str:
     out.append(compiled_step_batch(x, u, params))
     out.append(compiled_planner(n, m, len(u), len(params)))
     out.append(compiled_vector_step(n, len(u), len(params)))
-    out.append(compiled_step_row(x, u, params))
+    out.append(compiled_step_row(x, u, params, inline_stages=True))
     out.append(feasible_source.compiled_source())
     return "\n\n\n".join(out) + "\n"
