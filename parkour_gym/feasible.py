@@ -114,13 +114,13 @@ class FeasibleActions:
                 np.zeros((1, m)), *self._constants, self._params, np.empty((1, m)),
                 np.empty((1, m, 2)))
 
-    def interval_of(self, x, call: tuple) -> np.ndarray:
+    def interval_of(self, x, call: tuple) -> list[list[float]]:
         """:meth:`intervals` of one state ``x`` (``n`` floats, a sequence or an array) at the
         impact of ``call`` (:meth:`one_state`), without the batch's conversions (the single
-        env's step). Returns a fresh ``(1, m, 2)``."""
+        env's step): its rows ``[[lo, hi], ...]`` (``m`` of them) as Python floats."""
         call[0][0] = x  # the call's own state row
         self._kernel(*call)
-        return call[-1].copy()
+        return call[-1][0].tolist()
 
     def action_on(self, a, rows) -> list[float]:
         """One state's layout action (``m == 1``): the unit action ``a`` (one float, clipped to

@@ -303,13 +303,16 @@ class ImpactEnv(gym.Env[np.ndarray, np.ndarray]):
         self._done = True
         self._episode_noise = self.impact_noise
         self._episode_start = (self._state, self._tau)
-        #: The feasible intervals at the current state (``feasible_actions``), fractions of the
-        #: range ``(1, a, 2)`` (NaN: none; after the last impact: the whole range).
-        self._intervals = self._whole = np.tile([0.0, 1.0], (1, len(self.layout.inputs), 1))
+        #: The whole action range as intervals ``(1, a, 2)`` (fractions): the map's after the
+        #: last impact, and the observation's where no value flies.
+        self._whole = np.tile([0.0, 1.0], (1, len(self.layout.inputs), 1))
+        #: The current intervals' rows ``[[lo, hi], ...]`` as floats (``_intervals``), the
+        #: whole range's, and the ends the observation shows (``feasible_actions``).
+        self._interval_rows = self._whole_rows = self._whole[0].tolist()
         if self.feasible_actions:
-            self._set_intervals(self._whole)
-        #: ``(x0, (intervals, rows, shown))`` of the last start state seen: every reset without
-        #: start noise starts there, and its map is the same (the model's, fixed per env).
+            self._set_rows(self._whole_rows)
+        #: ``(x0, (rows, shown))`` of the last start state seen: every reset without start
+        #: noise starts there, and its map is the same (the model's, fixed per env).
         self._start_intervals: tuple = (None, None)
         #: ``(tau_k, x_k^-, x_k^+, u_k)`` of the impacts so far, kept only for rendering.
         self._history: list[tuple[float, tuple, tuple, tuple]] = []
@@ -377,7 +380,7 @@ class ImpactEnv(gym.Env[np.ndarray, np.ndarray]):
         last impact."""
         if impacts_done >= self._n_impacts:
             return self._whole
-        return self.feasible.interval_of(x, self._feasible_call(impacts_done))
+        return np.array([self.feasible.interval_of(x, self._feasible_call(impacts_done))])
 
     def _feasible_action(self, a, x) -> list[float]:
         """The layout action (``a`` floats) the unit action ``a`` (floats) maps to at ``x``."""
@@ -389,7 +392,7 @@ class ImpactEnv(gym.Env[np.ndarray, np.ndarray]):
             return f.to_actions(fractions)[0].tolist()
         if x is self._state or tuple(float(v) for v in x) == self._state:
             return f.action_on(a, self._interval_rows)
-        return f.action_on(a, self.feasible_intervals(x, self._k)[0].tolist())
+        return f.action_on(a, f.interval_of(x, self._feasible_call(self._k)))
 
     def _observe(self, x, k: int) -> np.ndarray:
         """The observation after ``k`` impacts at state ``x`` (and, with ``feasible_actions``,
@@ -397,22 +400,27 @@ class ImpactEnv(gym.Env[np.ndarray, np.ndarray]):
         if not self.feasible_actions:
             return np.array(x + self._context[k] + self._recent, dtype=np.float32)
         if self._done:
-            self._set_intervals(self._whole)
+            self._set_rows(self._whole_rows)
         elif k == 0 and x == self._start_intervals[0]:  # a reset to the last start state
-            self._intervals, self._interval_rows, self._shown = self._start_intervals[1]
-        else:  # feasible_intervals(x, k), one call less
+            self._interval_rows, self._shown = self._start_intervals[1]
+        else:  # feasible_intervals(x, k), without the array
             call = self._feasible_calls.get(k) or self._feasible_call(k)
-            self._set_intervals(self.feasible.interval_of(x, call))
+            self._set_rows(self.feasible.interval_of(x, call))
             if k == 0:
-                self._start_intervals = (x, (self._intervals, self._interval_rows, self._shown))
+                self._start_intervals = (x, (self._interval_rows, self._shown))
         return self._with_intervals(x, k)
 
-    def _set_intervals(self, intervals: np.ndarray) -> None:
-        """The current state's intervals ``(1, a, 2)`` (``_intervals``), with their rows as
-        floats (the step maps its action on them) and the ends the observation shows."""
-        self._intervals = intervals
-        self._interval_rows = intervals[0].tolist()
-        self._shown = self.feasible.shown_ends(self._interval_rows)
+    @property
+    def _intervals(self) -> np.ndarray:
+        """The feasible intervals at the current state (``feasible_actions``), fractions of the
+        range ``(1, a, 2)`` (NaN: none; after the last impact: the whole range); fresh."""
+        return np.array([self._interval_rows])
+
+    def _set_rows(self, rows: list) -> None:
+        """The current state's intervals as rows of floats (the step maps its action on them)
+        and the ends the observation shows."""
+        self._interval_rows = rows
+        self._shown = self.feasible.shown_ends(rows)
 
     def _with_intervals(self, x, k: int) -> np.ndarray:
         lows, highs = self._shown
@@ -582,7 +590,7 @@ class ImpactEnv(gym.Env[np.ndarray, np.ndarray]):
             info = self._info(x, x, self._k, self._tau, 0.0, side, u, 0.0, self._failure_code(err))
             reward = -self.reward_scale * failure_penalty(self.penalty, self._n_impacts, self._k)
             if self.feasible_actions:  # the episode is over: no coming impact
-                self._set_intervals(self._whole)
+                self._set_rows(self._whole_rows)
                 obs = self._with_intervals(x, self._k)
             else:
                 obs = np.array(x + self._context[self._k] + self._recent, dtype=np.float32)
