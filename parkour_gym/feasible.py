@@ -11,11 +11,14 @@ by a bracketing search on the compiled conditions, component by component:
   with the components before it at the values already chosen and *some* values of those after
   it (on a grid of :data:`COMPLETION` fractions per axis): a grid of :data:`GRID` points over
   the range marks the feasible values, the longest feasible run is kept (the first of equal
-  ones), and each of its ends not on the range's edge is moved to the conditions' boundary by
-  bisection in the bracket of one grid cell (its feasible end and infeasible neighbour), kept a
-  bracket at every halving (:data:`HALVINGS` of them: the boundary to ``range / (GRID - 1) /
-  2**HALVINGS``, 8e-6 of the range), then drawn inward by the safety margin :data:`MARGIN` (a
-  fraction of the range);
+  ones), and each of its ends not on the range's edge is moved to the conditions' boundary by a
+  sectioning search in the bracket of one grid cell (its feasible end and infeasible
+  neighbour): :data:`ROUNDS` rounds, each cutting the bracket into ``SECTIONS + 1`` equal parts
+  and keeping the part before its first point that does not fly, that point found by bisection
+  over the :data:`SECTIONS` points (4 flights of the 15, not up to 15; the same point wherever
+  the conditions cross once in the bracket): the boundary to ``range / (GRID - 1) / (SECTIONS +
+  1)**ROUNDS``, 8e-6 of the range; then each end is drawn inward by the safety margin
+  :data:`MARGIN` (a fraction of the range);
 * ``a_j`` is mapped affinely onto that interval (``-1`` its lower end, ``+1`` its upper end).
 
 For one action component (the ParkourBot's angle) the interval is the exact feasible interval
@@ -50,9 +53,10 @@ GRID = 33
 #: Fractions of the range at which each later component is tried when asking whether an earlier
 #: component's value has a feasible completion.
 COMPLETION = np.linspace(0.0, 1.0, 9)
-#: Bisection steps that move an end of an interval from its grid point to the conditions'
-#: boundary: the bracket, one grid cell at first, halves at each.
-HALVINGS = 12
+#: Points per round of the search that moves an end of an interval to the conditions' boundary.
+SECTIONS = 15
+#: Rounds of that search: the bracket shrinks 16-fold per round.
+ROUNDS = 3
 #: The safety margin: each moved end is drawn inward by this fraction of the action range.
 MARGIN = 1e-3
 #: Fractions of the action range whose actions probe the next impact, per axis (tried until
@@ -90,7 +94,8 @@ class FeasibleActions:
         probe = LOOKAHEAD if m == 1 else LOOKAHEAD[:3]
         self._constants = (np.array(layout.inputs, dtype=np.int64), low, high, mirror, side,
                            np.linspace(0.0, 1.0, GRID), COMPLETION,
-                           np.array(list(itertools.product(probe, repeat=m))), HALVINGS, MARGIN)
+                           np.array(list(itertools.product(probe, repeat=m))), SECTIONS, ROUNDS,
+                           MARGIN)
         self._kernel = system.compiled_kernel("feasible_map")
         self._params = getattr(system, "_P", ())
         if self._kernel is None:

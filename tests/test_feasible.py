@@ -150,10 +150,11 @@ def test_the_map_is_continuous_in_the_state(env_id):
 
 
 def _reference_search(env, x, k):
-    """The search as documented before bisection, in numpy over ``step_batch``: the grid's
-    longest feasible run (the first of equal ones), each end not on the range's edge moved by
-    3 rounds of 15-point sectioning in its grid cell (the first infeasible point from the
-    feasible side), then the margin; each component at its interval's middle for the next.
+    """The documented search in numpy over ``step_batch``, each sectioning round's points tried
+    in order from the feasible side (as the kernel did before it bisected over them): the
+    grid's longest feasible run (the first of equal ones), each end not on the range's edge
+    moved by 3 rounds of 15-point sectioning in its grid cell, then the margin; each component
+    at its interval's middle for the next.
     Returns the intervals ``(m, 2)``, per moved end ``(j, last feasible, first infeasible)``
     (fractions) and the test ``completes(chosen, j, t)`` (whether each value ``t`` of component
     ``j`` has a feasible completion)."""
@@ -221,16 +222,17 @@ def _reference_search(env, x, k):
 
 @pytest.mark.parametrize("env_id", ["ParkourBot-Climb-v2", "ParkourBot-Bounce-v2",
                                     "Juggler-Walk-v2", "Hopper-Stones-v2"])
-def test_the_bisection_finds_the_documented_search_s_intervals_bit_for_bit(env_id):
-    """At random reached (and slightly moved) states, the compiled map's intervals are the
-    documented grid-and-sectioning search's, bit for bit (with one crossing per cell, both end
-    on the same point of the 2**-17 lattice), and each moved end brackets the boundary: its last
-    feasible fraction flies and the next lattice point outward does not."""
+def test_the_bisected_sectioning_finds_the_in_order_search_s_intervals_bit_for_bit(env_id):
+    """At random reached (and slightly moved) states, the compiled map's intervals are those of
+    the sectioning that tries each round's points in order, bit for bit (with one crossing per
+    round's bracket, both stop at the same point of the 2**-17 lattice), and each moved end
+    brackets the boundary: its last feasible fraction flies and the next lattice point outward
+    does not."""
     env = gym.make(env_id).unwrapped
     rng = np.random.default_rng(5)
     m = env.feasible.m
     episodes, compared, moved = (12, 0, 0) if m == 1 else (2, 0, 0)
-    resolution = 1.0 / (feasible.GRID - 1) / 2**feasible.HALVINGS
+    resolution = 1.0 / (feasible.GRID - 1) / (feasible.SECTIONS + 1) ** feasible.ROUNDS
     for episode in range(episodes):
         env.reset(seed=episode)
         done = False

@@ -3,7 +3,7 @@ module (calling that module's ``step_row``, one impact of one row) and run as Py
 system's ``step_batch`` otherwise (:mod:`parkour_gym.feasible`, which documents the search).
 
 ``feasible_map(X, BASE, NEXT, LOOK, A, LIN, LO, HI, MIRROR, MSIDE, GRID, COMPLETE, PROBE,
-HALVINGS, MARGIN, P, CHOSEN, BOX)``: for each state ``X[b]`` (``(B, n)``) with the
+SECTIONS, ROUNDS, MARGIN, P, CHOSEN, BOX)``: for each state ``X[b]`` (``(B, n)``) with the
 impact's inputs before the action ``BASE[b]`` (``(B, M)``), and the next impact's ``NEXT[b]``
 when ``LOOK[b]``, maps the action ``A[b]`` (``(B, m)``, in ``[-1, 1]``, clipped) component by
 component: component ``j``'s feasible interval ``BOX[b, j]`` (fractions of the range; NaN when
@@ -13,16 +13,17 @@ completion of those after it on the grid of fractions ``COMPLETE (K,)`` per axis
 input ``LIN[j]`` to ``LO[j] + f (HI[j] - LO[j])`` for the fraction ``f`` (mirrored about
 ``MIRROR[j]`` when state component ``MSIDE[j]`` is not positive; ``MIRROR[j]`` NaN: not
 mirrored). ``GRID (G,)`` are the search's first fractions (evenly spaced from 0 to 1),
-``PROBE (Q, m)`` the lookahead's actions (tried until one flies), ``HALVINGS`` the
-bisection steps that move an end from its grid point to the boundary, ``MARGIN`` the fraction
+``PROBE (Q, m)`` the lookahead's actions (tried until one flies), ``SECTIONS`` and ``ROUNDS``
+the sectioning that moves an end from its grid point to the boundary, ``MARGIN`` the fraction
 it is then drawn inward.
 
 Its closures (inlined by numba, so that the arrays they use are not passed and
 reference-counted at every action tried, which cost several times the impact itself): ``flies``
 whether the fractions ``F (m,)`` fly the impact and leave the next one flyable, ``completes``
 whether the value ``t`` of component ``j`` has a feasible completion (stopping at the first that
-flies), ``boundary`` the bisection from a feasible ``good`` toward an infeasible ``bad``
-(returning the last feasible point). They work in rows allocated once per call and filled once
+flies), ``boundary`` the sectioning from a feasible ``good`` toward an infeasible ``bad``
+(returning the last feasible point; each round's first point that does not fly found by
+bisection over the round's points). They work in rows allocated once per call and filled once
 per state: ``XS`` the state and ``US`` the impact's inputs (the action's entries set per action;
 ``flip[j]``: component ``j`` mirrored at this state), ``XN`` the post-impact state, ``UN`` the
 next impact's inputs, ``XP`` the probe's post-impact state (each ``(1, n)`` or ``(1, M)``).
@@ -33,7 +34,7 @@ on the order.
 
 SOURCE = '''
 def feasible_map(X, BASE, NEXT, LOOK, A, LIN, LO, HI, MIRROR, MSIDE, GRID, COMPLETE, PROBE,
-                 HALVINGS, MARGIN, P, CHOSEN, BOX):
+                 SECTIONS, ROUNDS, MARGIN, P, CHOSEN, BOX):
     B, n, m = X.shape[0], X.shape[1], LO.shape[0]
     M, G, K = BASE.shape[1], GRID.shape[0], COMPLETE.shape[0]
     cell = 1.0 / (G - 1)
@@ -82,12 +83,18 @@ def feasible_map(X, BASE, NEXT, LOOK, A, LIN, LO, HI, MIRROR, MSIDE, GRID, COMPL
         return False
 
     def boundary(look, b, j, good, bad):
-        for _ in range(HALVINGS):
-            middle = 0.5 * (good + bad)
-            if completes(look, b, j, middle):
-                good = middle
-            else:
-                bad = middle
+        for _ in range(ROUNDS):
+            step = (bad - good) / (SECTIONS + 1)
+            flown, first = -1, SECTIONS  # point s at good + step (s + 1): flown flies, first not
+            while first - flown > 1:
+                s = (flown + first) // 2
+                if completes(look, b, j, good + step * (s + 1)):
+                    flown = s
+                else:
+                    first = s
+            if first < SECTIONS:
+                bad = good + step * (first + 1)
+            good = good + step * first
         return good
 
     for b in range(B):

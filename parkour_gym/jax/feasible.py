@@ -4,7 +4,7 @@ The same search (:mod:`parkour_gym.codegen.feasible_source`, documented in
 :mod:`parkour_gym.feasible`) with the same constants and the same arithmetic, written for
 ``jit`` and ``vmap``: every grid point, completion and lookahead probe is flown at once
 (``vmap`` over the system's checked JAX step) where the numba loop stops at the first that
-flies, and the longest feasible run and the bisection's halvings are selected with ``jnp.where``.
+flies, and the longest feasible run and the sectioning rounds are selected with ``jnp.where``.
 The result does not depend on that order, so the intervals and the mapped actions are the
 numba kernel's, to the step's rounding.
 """
@@ -26,7 +26,8 @@ class FeasibleMap:
     step."""
 
     def __init__(self, feasible, step):
-        lin, low, high, mirror, side, grid, complete, probe, halvings, margin = feasible._constants
+        (lin, low, high, mirror, side, grid, complete, probe, sections, rounds,
+         margin) = feasible._constants
         self.m = len(low)
         self.lin = tuple(int(i) for i in lin)
         self.low, self.high = jnp.asarray(low), jnp.asarray(high)
@@ -35,7 +36,7 @@ class FeasibleMap:
         self.grid = np.asarray(grid)
         self.complete = np.asarray(complete)
         self.probe = jnp.asarray(probe)
-        self.halvings, self.margin = int(halvings), float(margin)
+        self.sections, self.rounds, self.margin = int(sections), int(rounds), float(margin)
         self.step = step
 
     def _inputs(self, x, base, F):
@@ -72,6 +73,7 @@ class FeasibleMap:
     def __call__(self, x, base, nxt, look, a, P):
         G = len(self.grid)
         cell = 1.0 / (G - 1)
+        S = self.sections
         chosen = jnp.zeros(self.m)
         box = jnp.full((self.m, 2), jnp.nan)
         empty = jnp.zeros((), bool)
@@ -94,13 +96,17 @@ class FeasibleMap:
             at_edge = jnp.stack([best_start == 0, best_start + best == G])
             inward = jnp.asarray([-1.0, 1.0])  # the bad side of each end: below, above
 
-            def halve(_, bracket, j=j, chosen=chosen):
+            def section(_, bracket, j=j, chosen=chosen):
                 good, bad = bracket  # (2,) each: both ends at once
-                middle = 0.5 * (good + bad)
-                flies = self._any_completion(x, base, nxt, look, chosen, j, middle, P)
-                return jnp.where(flies, middle, good), jnp.where(flies, bad, middle)
+                step = (bad - good) / (S + 1)
+                t = good[:, None] + step[:, None] * jnp.arange(1, S + 1)
+                okf = jax.vmap(lambda ts: self._any_completion(x, base, nxt, look, chosen, j, ts,
+                                                               P))(t)
+                run = jnp.argmin(jnp.concatenate([okf, jnp.zeros((2, 1), bool)], axis=1), axis=1)
+                new_bad = jnp.where(run == S, bad, good + step * (run + 1))
+                return good + step * run, new_bad
 
-            good, _ = jax.lax.fori_loop(0, self.halvings, halve, (ends, ends + inward * cell))
+            good, _ = jax.lax.fori_loop(0, self.rounds, section, (ends, ends + inward * cell))
             moved = good - inward * self.margin
             ends = jnp.where(at_edge, ends, moved)
             ends = [ends[0], ends[1]]
