@@ -153,13 +153,13 @@ def _reference_search(env, x, k):
     """The documented search in numpy over ``step_batch``, each sectioning round's points tried
     in order from the feasible side (as the kernel did before it bisected over them): the
     grid's longest feasible run (the first of equal ones), each end not on the range's edge
-    moved by 3 rounds of 15-point sectioning in its grid cell, then the margin; each component
+    moved by its rounds of sectioning in its grid cell, then the margin; each component
     at its interval's middle for the next.
     Returns the intervals ``(m, 2)``, per moved end ``(j, last feasible, first infeasible)``
     (fractions) and the test ``completes(chosen, j, t)`` (whether each value ``t`` of component
     ``j`` has a feasible completion)."""
     f, system = env.feasible, env.task.system
-    lin, low, high, mirror, side, grid, complete, probe, _, margin = f._constants
+    lin, low, high, mirror, side, grid, complete, probe, sections, rounds, margin = f._constants
     N = env._n_impacts
     look = k + 1 < N
     base, nxt = np.array(env._base_inputs[k]), np.array(env._base_inputs[min(k + 1, N - 1)])
@@ -206,11 +206,11 @@ def _reference_search(env, x, k):
                 continue
             good = ends[s]
             bad = good - cell if s == 0 else good + cell
-            for _ in range(3):
-                step = (bad - good) / 16
-                t = good + step * np.arange(1, 16)
+            for _ in range(rounds):
+                step = (bad - good) / (sections + 1)
+                t = good + step * np.arange(1, sections + 1)
                 run = int(np.argmin(np.append(completes(chosen, j, t), False)))
-                good, bad = good + step * run, bad if run == 15 else good + step * (run + 1)
+                good, bad = good + step * run, bad if run == sections else good + step * (run + 1)
             brackets.append((j, good, bad))
             ends[s] = good + margin if s == 0 else good - margin
         if ends[0] > ends[1]:
