@@ -10,11 +10,15 @@ by a bracketing search on the compiled conditions, component by component:
 * component ``j``'s **feasible interval** is the set of its values for which the impact flies
   with the components before it at the values already chosen and *some* values of those after
   it (on a grid of :data:`COMPLETION` fractions per axis): a grid of :data:`GRID` points over
-  the range marks the feasible values, the longest feasible run is kept, and each of its ends
-  not on the range's edge is moved to the conditions' boundary by a sectioning search
-  (:data:`ROUNDS` rounds of :data:`SECTIONS` points in the bracket of one grid cell: the
-  boundary to ``range / (GRID - 1) / 16**ROUNDS``, 8e-6 of the range), then drawn inward by
-  the safety margin :data:`MARGIN` (a fraction of the range);
+  the range marks the feasible values, the longest feasible run is kept (the first of equal
+  ones), and each of its ends not on the range's edge is moved to the conditions' boundary by a
+  sectioning search in the bracket of one grid cell (its feasible end and infeasible
+  neighbour): :data:`ROUNDS` rounds, each cutting the bracket into ``SECTIONS + 1`` equal parts
+  and keeping the part before its first point that does not fly, that point found by bisection
+  over the :data:`SECTIONS` points (4 flights of the 15, not up to 15; the same point wherever
+  the conditions cross once in the bracket): the boundary to ``range / (GRID - 1) / (SECTIONS +
+  1)**ROUNDS``, 8e-6 of the range; then each end is drawn inward by the safety margin
+  :data:`MARGIN` (a fraction of the range);
 * ``a_j`` is mapped affinely onto that interval (``-1`` its lower end, ``+1`` its upper end).
 
 For one action component (the ParkourBot's angle) the interval is the exact feasible interval
@@ -55,8 +59,8 @@ SECTIONS = 15
 ROUNDS = 3
 #: The safety margin: each moved end is drawn inward by this fraction of the action range.
 MARGIN = 1e-3
-#: Fractions of the action range whose actions probe the next impact, per axis (the middle
-#: first: the probes are tried in order until one flies).
+#: Fractions of the action range whose actions probe the next impact, per axis (tried until
+#: one flies, from the last one that flew; the order does not change the result).
 LOOKAHEAD = (0.5, 0.25, 0.75, 0.05, 0.95)
 
 #: The attribute of a system that holds its searches (:func:`controls_intervals`), made with its
@@ -96,12 +100,58 @@ class FeasibleActions:
         self._params = getattr(system, "_P", ())
         if self._kernel is None:
             self._kernel = _python_kernel(system)
+        self._n = system.state_dim
+        self._ends = tuple(zip(low.tolist(), (high - low).tolist(), strict=True))
 
     def intervals(self, x, base, next_base=None, look=None) -> np.ndarray:
         """Each component's feasible interval at the action 0 (each earlier component at its
         interval's middle), as fractions of the range: ``(B, m, 2)``, ``NaN`` where no value
         flies. Arguments as :meth:`fractions`."""
         return self._run(x, base, next_base, look, None)[1]
+
+    def one_state(self, base, next_base, look: bool) -> tuple:
+        """The search's arguments for one state of an impact (:meth:`interval_of`'s ``call``),
+        made once per impact: ``base`` and ``next_base`` the impact's inputs as :meth:`fractions`
+        takes them (one row each), ``look`` whether a next impact follows."""
+        m = self.m
+        return (np.empty((1, self._n)), np.array(base, dtype=float).reshape(1, -1),
+                np.array(next_base, dtype=float).reshape(1, -1), np.array([bool(look)]),
+                np.zeros((1, m)), *self._constants, self._params, np.empty((1, m)),
+                np.empty((1, m, 2)))
+
+    def interval_of(self, x, call: tuple) -> list[list[float]]:
+        """:meth:`intervals` of one state ``x`` (``n`` floats, a sequence or an array) at the
+        impact of ``call`` (:meth:`one_state`), without the batch's conversions (the single
+        env's step): its rows ``[[lo, hi], ...]`` (``m`` of them) as Python floats."""
+        call[0][0] = x  # the call's own state row
+        self._kernel(*call)
+        return call[-1][0].tolist()
+
+    def action_on(self, a, rows) -> list[float]:
+        """One state's layout action (``m == 1``): the unit action ``a`` (one float, clipped to
+        ``[-1, 1]``) mapped affinely onto its interval, ``rows`` ``[[lo, hi]]`` (a row of
+        :meth:`intervals` as floats; NaN: across the whole range), in Python floats: the numbers
+        of :meth:`fractions` with ``intervals`` and :meth:`to_actions`."""
+        (lo, hi), = rows
+        (low, width), = self._ends
+        v = a[0]
+        unit = 0.5 * ((-1.0 if v < -1.0 else 1.0 if v > 1.0 else v) + 1.0)  # np.clip's value
+        return [low + (unit if lo != lo else lo + unit * (hi - lo)) * width]
+
+    def shown_ends(self, rows) -> tuple[tuple[float, ...], tuple[float, ...]]:
+        """One state's intervals as the observation shows them: ``rows`` ``[[lo, hi], ...]``
+        (``m`` of them, fractions, NaN: none) as ``(lower ends, upper ends)`` in the layout's
+        coordinates, the whole range where NaN."""
+        if self.m == 1:  # the single step's case: the loop's numbers, without the loop
+            (lo, hi), = rows
+            (low, width), = self._ends
+            return ((low + (0.0 if lo != lo else lo) * width,),
+                    (low + (1.0 if hi != hi else hi) * width,))
+        lows, highs = [], []
+        for (lo, hi), (low, width) in zip(rows, self._ends, strict=True):
+            lows.append(low + (0.0 if lo != lo else lo) * width)
+            highs.append(low + (1.0 if hi != hi else hi) * width)
+        return tuple(lows), tuple(highs)
 
     def fractions(self, x, base, next_base=None, look=None, actions=None, intervals=None):
         """The actions ``(B, m)`` in ``[-1, 1]`` (clipped) mapped onto the feasible set, as
@@ -141,9 +191,7 @@ class FeasibleActions:
         actions = (np.zeros((B, self.m)) if actions is None
                    else np.ascontiguousarray(actions, dtype=float).reshape(B, self.m))
         chosen, box = np.empty((B, self.m)), np.empty((B, self.m, 2))
-        with np.errstate(all="ignore"):
-            self._kernel(x, base, next_base, look, actions, *self._constants, self._params,
-                         chosen, box)
+        self._kernel(x, base, next_base, look, actions, *self._constants, self._params, chosen, box)
         return chosen, box
 
 
@@ -158,7 +206,13 @@ def _python_kernel(system):
 
     namespace = {"numpy": np, "step_row": step_row}
     exec(compile(feasible_source.SOURCE, feasible_source.__file__, "exec"), namespace)  # noqa: S102
-    return namespace["feasible_map"]
+    search = namespace["feasible_map"]
+
+    def feasible_map(*args):
+        with np.errstate(all="ignore"):  # the compiled kernel's IEEE semantics
+            search(*args)
+
+    return feasible_map
 
 
 def controls_intervals(system, x, k: int = 1, lookahead: bool = False) -> np.ndarray:

@@ -282,6 +282,9 @@ class ImpactEnv(gym.Env[np.ndarray, np.ndarray]):
         #: action does not set take the task's guess), at index ``k - 1``.
         self._base_inputs = tuple(tuple(system.impact_inputs(k, self.task.initial_guess[k - 1]))
                                   for k in range(1, N + 1))
+        #: The feasible map's arguments for the coming impact after ``k`` impacts
+        #: (:meth:`FeasibleActions.one_state`), made at its first use.
+        self._feasible_calls: dict[int, tuple] = {}
         self._noise_index = (None if system.noise_input is None
                              else system.input_names.index(system.noise_input))
         if self.impact_noise > 0 and self._noise_index is None:
@@ -300,9 +303,17 @@ class ImpactEnv(gym.Env[np.ndarray, np.ndarray]):
         self._done = True
         self._episode_noise = self.impact_noise
         self._episode_start = (self._state, self._tau)
-        #: The feasible intervals at the current state (``feasible_actions``), fractions of the
-        #: range ``(1, a, 2)`` (NaN: none; after the last impact: the whole range).
-        self._intervals = self._whole = np.tile([0.0, 1.0], (1, len(self.layout.inputs), 1))
+        #: The whole action range as intervals ``(1, a, 2)`` (fractions): the map's after the
+        #: last impact, and the observation's where no value flies.
+        self._whole = np.tile([0.0, 1.0], (1, len(self.layout.inputs), 1))
+        #: The current intervals' rows ``[[lo, hi], ...]`` as floats (``_intervals``), the
+        #: whole range's, and the ends the observation shows (``feasible_actions``).
+        self._interval_rows = self._whole_rows = self._whole[0].tolist()
+        if self.feasible_actions:
+            self._set_rows(self._whole_rows)
+        #: ``(x0, (rows, shown))`` of the last start state seen: every reset without start
+        #: noise starts there, and its map is the same (the model's, fixed per env).
+        self._start_intervals: tuple = (None, None)
         #: ``(tau_k, x_k^-, x_k^+, u_k)`` of the impacts so far, kept only for rendering.
         self._history: list[tuple[float, tuple, tuple, tuple]] = []
         self._figure = None
@@ -316,7 +327,7 @@ class ImpactEnv(gym.Env[np.ndarray, np.ndarray]):
         a = [float(v) for v in np.ravel(action)]
         x = tuple(float(v) for v in np.ravel(x))
         if self.feasible_actions:
-            a = self._feasible_action(a, x).tolist()
+            a = self._feasible_action(a, x)
         return self.layout.to_inputs(a, x)
 
     def action_from_inputs(self, values, x) -> np.ndarray:
@@ -348,11 +359,19 @@ class ImpactEnv(gym.Env[np.ndarray, np.ndarray]):
 
     def _feasible_args(self, x, impacts_done: int):
         """``(x, base, next_base, look)`` of the coming impact after ``impacts_done`` impacts."""
-        k = impacts_done
-        look = k + 1 < self._n_impacts
-        base = np.array([self._base_inputs[k]])
-        nxt = np.array([self._base_inputs[k + 1]]) if look else base
-        return np.array([x], dtype=float), base, nxt, np.array([look])
+        call = self._feasible_call(impacts_done)
+        return np.array([x], dtype=float), call[1], call[2], call[3]
+
+    def _feasible_call(self, impacts_done: int) -> tuple:
+        """The feasible map's arguments (:meth:`FeasibleActions.one_state`) for the coming impact
+        after ``impacts_done`` impacts."""
+        call = self._feasible_calls.get(impacts_done)
+        if call is None:
+            k, N = impacts_done, self._n_impacts
+            call = self.feasible.one_state(self._base_inputs[k],
+                                           self._base_inputs[min(k + 1, N - 1)], k + 1 < N)
+            self._feasible_calls[impacts_done] = call
+        return call
 
     def feasible_intervals(self, x, impacts_done: int) -> np.ndarray:
         """Each action component's feasible interval at the coming impact from ``x`` after
@@ -361,31 +380,51 @@ class ImpactEnv(gym.Env[np.ndarray, np.ndarray]):
         last impact."""
         if impacts_done >= self._n_impacts:
             return self._whole
-        return self.feasible.intervals(*self._feasible_args(x, impacts_done))
+        return np.array([self.feasible.interval_of(x, self._feasible_call(impacts_done))])
 
-    def _feasible_action(self, a, x) -> np.ndarray:
-        """The layout action (``(a,)``) the unit action ``a`` maps to at ``x``."""
-        at_state = tuple(float(v) for v in x) == self._state
-        intervals = self._intervals if at_state else self.feasible_intervals(x, self._k)
+    def _feasible_action(self, a, x) -> list[float]:
+        """The layout action (``a`` floats) the unit action ``a`` (floats) maps to at ``x``."""
+        f = self.feasible
         if self._k >= self._n_impacts:
-            return self.feasible.to_actions(0.5 * (np.clip(a, -1, 1) + 1.0))
-        frac = self.feasible.fractions(*self._feasible_args(x, self._k), np.array([a]),
-                                       intervals=intervals)
-        return self.feasible.to_actions(frac)[0]
+            return f.to_actions(0.5 * (np.clip(a, -1, 1) + 1.0)).tolist()
+        if f.m > 1:
+            fractions = f.fractions(*self._feasible_args(x, self._k), np.array([a]))
+            return f.to_actions(fractions)[0].tolist()
+        if x is self._state or tuple(float(v) for v in x) == self._state:
+            return f.action_on(a, self._interval_rows)
+        return f.action_on(a, f.interval_of(x, self._feasible_call(self._k)))
 
     def _observe(self, x, k: int) -> np.ndarray:
         """The observation after ``k`` impacts at state ``x`` (and, with ``feasible_actions``,
         the intervals of the coming impact, computed here), then the history's pairs."""
         if not self.feasible_actions:
             return np.array(x + self._context[k] + self._recent, dtype=np.float32)
-        self._intervals = self.feasible_intervals(x, k) if not self._done else self._whole
+        if self._done:
+            self._set_rows(self._whole_rows)
+        elif k == 0 and x == self._start_intervals[0]:  # a reset to the last start state
+            self._interval_rows, self._shown = self._start_intervals[1]
+        else:  # feasible_intervals(x, k), without the array
+            call = self._feasible_calls.get(k) or self._feasible_call(k)
+            self._set_rows(self.feasible.interval_of(x, call))
+            if k == 0:
+                self._start_intervals = (x, (self._interval_rows, self._shown))
         return self._with_intervals(x, k)
 
+    @property
+    def _intervals(self) -> np.ndarray:
+        """The feasible intervals at the current state (``feasible_actions``), fractions of the
+        range ``(1, a, 2)`` (NaN: none; after the last impact: the whole range); fresh."""
+        return np.array([self._interval_rows])
+
+    def _set_rows(self, rows: list) -> None:
+        """The current state's intervals as rows of floats (the step maps its action on them)
+        and the ends the observation shows."""
+        self._interval_rows = rows
+        self._shown = self.feasible.shown_ends(rows)
+
     def _with_intervals(self, x, k: int) -> np.ndarray:
-        shown = np.where(np.isnan(self._intervals), self._whole, self._intervals)
-        box = self.feasible.to_actions(shown)[0]
-        return np.array(x + self._context[k] + tuple(box[:, 0]) + tuple(box[:, 1]) + self._recent,
-                        dtype=np.float32)
+        lows, highs = self._shown
+        return np.array(x + self._context[k] + lows + highs + self._recent, dtype=np.float32)
 
     def _remember(self, x, action) -> None:
         """Stack the pair of the impact just flown (its start state ``x`` and the ``action``
@@ -535,8 +574,9 @@ class ImpactEnv(gym.Env[np.ndarray, np.ndarray]):
         x = self._state
         u = list(self._base_inputs[k - 1])
         given = a
-        if self.feasible_actions:
-            a = self._feasible_action(a, x).tolist()
+        if self.feasible_actions:  # _feasible_action at the state, one call less for one component
+            a = (self.feasible.action_on(a, self._interval_rows) if self.feasible.m == 1
+                 else self._feasible_action(a, x))
         for i, value in zip(self.layout.inputs, self.layout.to_inputs(a, x), strict=True):
             u[i] = value
         if self._episode_noise > 0:
@@ -550,7 +590,7 @@ class ImpactEnv(gym.Env[np.ndarray, np.ndarray]):
             info = self._info(x, x, self._k, self._tau, 0.0, side, u, 0.0, self._failure_code(err))
             reward = -self.reward_scale * failure_penalty(self.penalty, self._n_impacts, self._k)
             if self.feasible_actions:  # the episode is over: no coming impact
-                self._intervals = self._whole
+                self._set_rows(self._whole_rows)
                 obs = self._with_intervals(x, self._k)
             else:
                 obs = np.array(x + self._context[self._k] + self._recent, dtype=np.float32)
