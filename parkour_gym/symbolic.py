@@ -131,10 +131,13 @@ class SymbolicSystem(HybridImpactSystem):
 
     def _setup(self):
         spec = self.spec
+        #: The numpy kernels; their scalar ``flight``, ``impact`` and ``start_state`` (plain
+        #: Python on floats, as fast as numba's through its dispatcher) fly :meth:`step`, so
+        #: that stepping one environment never imports numba (an integrated flight's
+        #: integrator excepted: :meth:`_fly`).
         self._kernels = codegen.load_kernels(spec, self.controls)
-        #: The kernels the system runs: numba's compiled ones, else the numpy ones (the same
-        #: expressions; :func:`parkour_gym.codegen.load_compiled` says when).
-        self._fast = codegen.load_compiled(spec, self.controls) or self._kernels
+        #: numba's compiled kernels once :attr:`_fast` loaded them.
+        self._compiled = None
         self._control_index = tuple(spec.input_names.index(c) for c in self.controls)
         self._scheduled = tuple((spec.input_names.index(i.name), self.schedule.get(i.name, i.default))
                                 for i in spec.inputs if i.name not in self.controls)
@@ -164,6 +167,19 @@ class SymbolicSystem(HybridImpactSystem):
         #: :meth:`compiled_planner_layout` by ``n_impacts`` (made once: a receding-horizon
         #: decision asks for it at every re-solve).
         self._layouts: dict = {}
+
+    @property
+    def _fast(self):
+        """The kernels of the batched, derivative and planner paths: numba's compiled ones,
+        loaded on first use, else the numpy ones (the same expressions;
+        :func:`parkour_gym.codegen.load_compiled` says when)."""
+        if self._compiled is None:
+            self._compiled = codegen.load_compiled(self.spec, self.controls) or self._kernels
+        return self._compiled
+
+    @_fast.setter
+    def _fast(self, kernels):
+        self._compiled = kernels
 
     def __getstate__(self):
         return {"spec": self.spec, "controls": self.controls, "params": self.params,
@@ -244,7 +260,7 @@ class SymbolicSystem(HybridImpactSystem):
         """The first flight condition in the state and the parameters alone (no input, no
         flight time) that ``x`` fails, as ``"reason: message"``; ``None`` if it fails none."""
         try:
-            code = self._fast.start_state(*(float(v) for v in x), *self._P)[0]
+            code = self._kernels.start_state(*(float(v) for v in x), *self._P)[0]
         except (OverflowError, ZeroDivisionError, ValueError):
             code = self.failure_reasons.index("non_finite_input") + 1
         if not code:
@@ -430,10 +446,13 @@ class SymbolicSystem(HybridImpactSystem):
                f"{', '.join(f'{n} = {float(v):.6g}' for n, v in zip(names, u, strict=True))})")
 
     def _fly(self, k: int, x: Sequence[float], u: Sequence[float]) -> tuple[float, tuple]:
-        if self._integrated and self._fast is self._kernels:  # no compiled integrator: scipy's
-            return self._integrated_fly(k, x, u)
+        kernels = self._kernels
+        if self._integrated:
+            kernels = self._fast
+            if kernels is self._kernels:  # no compiled integrator: scipy's
+                return self._integrated_fly(k, x, u)
         try:
-            code, T, x_minus = self._fast.flight(*x, *u, *self._P)
+            code, T, x_minus = kernels.flight(*x, *u, *self._P)
         except (OverflowError, ZeroDivisionError, ValueError):
             code = 1  # math raises where numpy gives inf or NaN
         if code:
@@ -442,7 +461,7 @@ class SymbolicSystem(HybridImpactSystem):
 
     def _impact(self, k: int, x_minus: Sequence[float], u: Sequence[float]) -> tuple:
         try:
-            code, _, x_plus = self._fast.impact(*x_minus, *u, *self._P)
+            code, _, x_plus = self._kernels.impact(*x_minus, *u, *self._P)
         except (OverflowError, ZeroDivisionError, ValueError):
             code = 1
         if code:

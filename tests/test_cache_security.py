@@ -25,15 +25,16 @@ OTHER_UID = 65534
 AS_ROOT = hasattr(os, "geteuid") and os.geteuid() == 0
 needs_root = pytest.mark.skipif(not AS_ROOT, reason="making a folder another user's needs root")
 
-#: Builds the juggler and steps it; prints the kernel file, whether the kernels were generated in
-#: this process (a regeneration; sympy itself runs in every process, for the cache key) and
-#: whether the planted marker exists.
+#: Builds the juggler, steps it and loads its compiled kernels (where numba is used: the vector
+#: env's; the single env steps the numpy ones); prints the kernel file, whether the kernels were
+#: generated in this process (a regeneration) and whether the planted marker exists.
 RUN = ("import os, sys\n"
        "import gymnasium as gym\n"
        "import parkour_gym\n"
        "env = gym.make('Juggler-v1')\n"
        "env.reset(seed=0)\n"
        "env.step(env.action_space.sample())\n"
+       "env.unwrapped.task.system.compiled_kernel('vector_step')\n"
        "print(env.unwrapped.task.system.kernel_path)\n"
        "from parkour_gym.codegen import cache\n"
        "print(bool(cache._SOURCES))\n"

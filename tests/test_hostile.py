@@ -203,6 +203,7 @@ def test_bench_plan_refuses_a_long_climb_beyond_memory_before_timing_anything(mo
 #: Every console script -> its module (pyproject.toml's [project.scripts]).
 COMMANDS = {"parkour-plan": "planners.cli", "parkour-paper": "planners.paper",
             "parkour-bench-plan": "planners.bench.plan", "parkour-bench-env": "parkour_gym.bench.env",
+            "parkour-bench-startup": "parkour_gym.bench.startup",
             "parkour-train": "agents.training.train_cli", "parkour-eval": "agents.evaluation.evaluate",
             "parkour-compare": "agents.evaluation.compare", "parkour-imitate": "agents.data.imitation",
             "parkour-dataset": "agents.data.datasets", "parkour-tune": "agents.training.tune",

@@ -262,8 +262,9 @@ def test_the_equations_are_evaluated_once_a_process(monkeypatch):
 
 # -- A3: files planted while the folder was open ---------------------------------------------
 
-#: Builds the juggler and steps it; prints the kernel file, the reward, whether the kernels were
-#: generated in this process and whether the planted marker exists.
+#: Builds the juggler, steps it and loads its compiled kernels (what its vector env steps, where
+#: numba is used: the single env steps the numpy ones); prints the kernel file, the reward,
+#: whether the kernels were generated in this process and whether the planted marker exists.
 RUN = ("import os, sys\n"
        "import gymnasium as gym\n"
        "import parkour_gym\n"
@@ -271,6 +272,7 @@ RUN = ("import os, sys\n"
        "env = gym.make('Juggler-v1')\n"
        "env.reset(seed=0)\n"
        "_, reward, *_ = env.step((env.action_space.low + env.action_space.high) / 2)\n"
+       "env.unwrapped.task.system.compiled_kernel('vector_step')\n"
        "print(env.unwrapped.task.system.kernel_path)\n"
        "print(repr(float(reward)))\n"
        "print(bool(cache._SOURCES))\n"

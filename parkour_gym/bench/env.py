@@ -20,11 +20,7 @@ Aims (issue 11), each printed with MET or NOT MET: a single step at most 0.7 tim
 CartPole-v1's time, and every vector environment at least 1.5 times ``CartPoleVectorEnv``'s
 steps per second at N = 1024 and 16384.
 
-``--startup`` measures instead what a user waits for before the first step: ``import
-parkour_gym`` and ``gym.make`` in fresh processes (median of ``--repeats``): with the kernels
-cached (the generated sources and numba's compiled code), with the sources cached but numba's
-cache empty (the first call's compilation), and on first use (an empty cache folder: sympy's
-generation and numba's compilation), next to ``gym.make`` of CartPole-v1 in the same processes.
+``--startup`` prints instead what ``parkour-bench-startup`` prints (:mod:`parkour_gym.bench.startup`).
 """
 
 from __future__ import annotations
@@ -32,11 +28,6 @@ from __future__ import annotations
 import math
 import os
 import platform
-import shutil
-import statistics
-import subprocess
-import sys
-import tempfile
 import time
 from collections.abc import Callable, Sequence
 
@@ -45,7 +36,6 @@ import numpy as np
 
 import parkour_gym  # noqa: F401  (registers the environments)
 from parkour_gym.cli import ArgumentParser, console
-from parkour_gym.tasks import older_versions_quiet
 
 PARKOUR_ID = "ParkourBot-Bounce-v0"
 CARTPOLE_ID = "CartPole-v1"
@@ -169,61 +159,6 @@ def verdict(met: bool) -> str:
     return "MET" if met else "NOT MET"
 
 
-_STARTUP = """
-import time
-start = time.perf_counter()
-import parkour_gym
-imported = time.perf_counter()
-import gymnasium as gym
-ready = time.perf_counter()
-gym.make({env_id!r})
-made = time.perf_counter()
-gym.make("CartPole-v1")
-print(imported - start, made - ready, time.perf_counter() - made)
-"""
-
-
-#: The start-up's cache states: the kernels cached, numba's cache empty, nothing cached.
-STARTUP_STATES = ("cached", "compile", "generated")
-
-
-def startup_times(env_id: str, repeats: int, state: str) -> tuple[float, float, float]:
-    """Medians over fresh processes: ``(import parkour_gym, gym.make(env_id), gym.make of
-    CartPole-v1)`` in seconds, in a cache ``state`` of :data:`STARTUP_STATES` (``compile``:
-    the generated sources copied into an empty folder, so numba compiles; ``generated``: an
-    empty folder)."""
-    from parkour_gym.codegen import cache_folder
-
-    with older_versions_quiet():  # the -v0 ids on purpose: no "out of date" line mid-table
-        gym.make(env_id)  # the sources exist in this process's cache
-    rows = []
-    for _ in range(repeats):
-        env = dict(os.environ)
-        with tempfile.TemporaryDirectory() as folder:
-            if state != "cached":
-                env["PARKOUR_GYM_CACHE"] = folder
-            if state == "compile":
-                for path in cache_folder().glob("parkour_gym_kernels_*.py"):
-                    shutil.copy(path, folder)
-            out = subprocess.run([sys.executable, "-c", _STARTUP.format(env_id=env_id)], env=env,
-                                 capture_output=True, text=True, check=True).stdout
-        rows.append([float(v) for v in out.split()])
-    return tuple(statistics.median(column) for column in zip(*rows, strict=True))
-
-
-def print_startup(repeats: int) -> None:
-    print(f"start-up in fresh processes, median of {repeats}")
-    print(f"  {'env id':<22} {'kernels':<9} {'import parkour_gym':>19} {'gym.make':>10} "
-          f"{'CartPole-v1 make':>17}")
-    for env_id in (PARKOUR_ID, "ParkourBot-Climb-v0", "Juggler-v0"):
-        for state in STARTUP_STATES:
-            t_import, t_make, t_cartpole = startup_times(env_id, repeats, state)
-            print(f"  {env_id:<22} {state:<9} {t_import * 1e3:>16.0f} ms "
-                  f"{t_make * 1e3:>7.1f} ms {t_cartpole * 1e3:>14.2f} ms")
-    print("  (cached: sources and numba's compiled code; compile: numba compiles the step's "
-          "kernels; generated: sympy derives them first)")
-
-
 @console
 def main(argv: Sequence[str] | None = None) -> None:
     parser = ArgumentParser(prog="parkour-bench-env", description=__doc__.split("\n")[0])
@@ -236,7 +171,8 @@ def main(argv: Sequence[str] | None = None) -> None:
     parser.add_argument("--env-steps", type=int, default=200000,
                         help="env-steps (N x steps) per timed loop of the vector benchmark")
     parser.add_argument("--startup", action="store_true",
-                        help="measure import and gym.make in fresh processes instead")
+                        help="print instead what parkour-bench-startup prints (the start-up in "
+                             "fresh processes)")
     parser.add_argument("--twins", action="store_true",
                         help="step only the guard-only and integrated-flight vector envs "
                              "against the closed form of the same system (N = 1024)")
@@ -244,7 +180,9 @@ def main(argv: Sequence[str] | None = None) -> None:
     if args.repeats < 1 or args.single_steps < 1 or args.env_steps < 1 or min(args.n_envs) < 1:
         parser.error("--repeats, --single-steps, --env-steps and --n-envs must be positive")
     if args.startup:
-        print_startup(args.repeats)
+        from parkour_gym.bench.startup import report
+
+        report(args.repeats)
         return
 
     load = ", ".join(f"{v:.2f}" for v in os.getloadavg())

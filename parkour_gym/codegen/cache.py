@@ -6,10 +6,22 @@ expressions ``spec.equations`` returned, so a constant read from a data file, an
 variable or an installed package's module enters as its value) and the spec's data, the
 chosen controls, the code generator (:data:`FORMAT_VERSION` and its own sources) and the
 versions of sympy, numpy and numba. Whatever changed, the key changes and the kernels are
-regenerated. A cached start-up therefore still imports sympy and runs ``spec.equations`` once
-(:func:`~parkour_gym.codegen.derivation.built_equations`, shared with the generation); it skips
-the derivation, the printing and numba's compilation. The files are ordinary, readable Python
-(:attr:`parkour_gym.symbolic.SymbolicSystem.kernel_path` names the file).
+regenerated. Computing that key imports sympy and runs ``spec.equations`` once
+(:func:`~parkour_gym.codegen.derivation.built_equations`, shared with the generation). The
+files are ordinary, readable Python (:attr:`parkour_gym.symbolic.SymbolicSystem.kernel_path`
+names the file).
+
+The package's own definitions (a module-level ``equations`` function of a ``parkour_gym``
+module, no closure, no default arguments: every shipped system) are made of nothing but the
+package's source, so their key is also found by an index (:func:`package_key`): a file
+``parkour_gym_index_<name>_<package key>.txt`` holding the content key's module name, where the
+package key is the digest of every ``parkour_gym/**/*.py`` as imported, the equations function's
+name, the simple constants (numbers, strings, tuples of them) its code reads from its module,
+the spec's data, the controls, :data:`FORMAT_VERSION` and the libraries' versions (read from
+their metadata). A cached ``gym.make`` of a shipped id therefore imports neither sympy nor the
+definition's equations; the first one of a package version computes the content key and writes
+the index. A definition from outside the package (whose equations may read a data file or
+another package's constants) is always keyed by its content.
 
 Trust. A cached kernel file is code that every later ``gym.make`` runs, and numba's cache
 beside it (``__pycache__/*.nbi``, ``*.nbc``) is pickles, so both are only as trustworthy as
@@ -71,6 +83,12 @@ FORMAT_VERSION = 5
 _OWN_DIGEST = hashlib.sha256(b"".join(path.read_bytes() for path in (
     *sorted(Path(__file__).parent.glob("*.py")), Path(__file__).parents[1] / "definition.py",
     Path(__file__).parents[1] / "symbolic.py"))).digest()
+
+#: The package's folder, and the digest of its sources as imported (:func:`package_key`).
+_PACKAGE = Path(__file__).resolve().parents[1]
+_PACKAGE_DIGEST = hashlib.sha256(b"".join(
+    path.relative_to(_PACKAGE).as_posix().encode() + b"\0" + path.read_bytes()
+    for path in sorted(_PACKAGE.rglob("*.py")))).digest()
 
 #: Set to a non-empty value to use the numpy kernels even where numba is installed.
 NO_NUMBA_VARIABLE = "PARKOUR_GYM_NO_NUMBA"
@@ -396,23 +414,24 @@ def definition_digest(spec) -> bytes:
                if (cls.__module__ or "sympy").partition(".")[0] not in ("sympy", "builtins")}
     for cls in sorted(foreign, key=lambda c: (c.__module__, c.__qualname__)):
         digest.update(f"\0{cls.__module__}.{cls.__qualname__}\0{_class_source(cls)}".encode())
-    digest.update(repr((
-        spec.name, tuple(spec.state),
-        tuple((i.name, i.default, i.bounds, i.result_key) for i in spec.inputs),
-        tuple((p.name, p.check, p.symbolic, _default(p)) for p in spec.parameters),
-        tuple(spec.controls), spec.noise_input)).encode())
+    digest.update(repr(_spec_data(spec)).encode())
     _DEFINITION_DIGESTS[id(spec)] = (spec, digest.digest())
     return _DEFINITION_DIGESTS[id(spec)][1]
 
 
 @functools.cache
-def _numba_version() -> str:
-    """The installed numba's version (from its metadata: numba itself is not imported here), or
-    ``"absent"``."""
+def _metadata_version(name: str) -> str:
+    """The installed version of distribution ``name`` from its metadata (the library itself is
+    not imported), or ``"absent"``."""
     try:
-        return importlib.metadata.version("numba")
+        return importlib.metadata.version(name)
     except importlib.metadata.PackageNotFoundError:
         return "absent"
+
+
+def _numba_version() -> str:
+    """The installed numba's version (numba itself is not imported here), or ``"absent"``."""
+    return _metadata_version("numba")
 
 
 def library_versions() -> tuple[tuple[str, str], ...]:
@@ -423,6 +442,54 @@ def library_versions() -> tuple[tuple[str, str], ...]:
 
     return (("sympy", sympy.__version__), ("numpy", numpy.__version__),
             ("numba", _numba_version()))
+
+
+def _simple(value) -> bool:
+    """Whether ``value`` is a constant whose ``repr`` is its content (a number, a string, None,
+    or a tuple of them)."""
+    if isinstance(value, tuple):
+        return all(_simple(item) for item in value)
+    return value is None or isinstance(value, bool | int | float | complex | str | bytes)
+
+
+def _spec_data(spec) -> tuple:
+    """The spec's data that its kernels depend on besides its equations (both keys hold it)."""
+    return (spec.name, tuple(spec.state),
+            tuple((i.name, i.default, i.bounds, i.result_key) for i in spec.inputs),
+            tuple((p.name, p.check, p.symbolic, _default(p)) for p in spec.parameters),
+            tuple(spec.controls), spec.noise_input)
+
+
+def package_key(spec, controls: tuple[str, ...]) -> str | None:
+    """The key of the index of a definition of the package's own (see the module's docstring),
+    found without sympy; ``None`` for any other definition (keyed by its content only).
+
+    The equations must be a plain module-level function of a module inside the package's folder,
+    with no closure and no default arguments, found under its name in its module: its result
+    is then a function of the package's sources, the constants its code reads from its module
+    (their values enter the key) and sympy's version.
+    """
+    fn = spec.equations
+    if (type(fn) is not types.FunctionType or fn.__closure__ or fn.__defaults__
+            or fn.__kwdefaults__ or not fn.__module__.startswith("parkour_gym.")):
+        return None
+    module = sys.modules.get(fn.__module__)
+    file = getattr(module, "__file__", None)
+    if (file is None or fn.__globals__ is not vars(module)
+            or getattr(module, fn.__qualname__, None) is not fn
+            or not Path(file).resolve().is_relative_to(_PACKAGE)):
+        return None
+    constants = tuple((name, fn.__globals__[name]) for name in fn.__code__.co_names
+                      if name in fn.__globals__ and _simple(fn.__globals__[name]))
+    versions = tuple((name, _metadata_version(name)) for name in ("sympy", "numpy", "numba"))
+    digest = hashlib.sha256(_OWN_DIGEST + _PACKAGE_DIGEST)
+    digest.update(repr((FORMAT_VERSION, versions, tuple(controls), fn.__module__,
+                        fn.__qualname__, constants, _spec_data(spec))).encode())
+    return digest.hexdigest()[:16]
+
+
+def _index_path(folder: Path, spec, key: str) -> Path:
+    return folder / f"parkour_gym_index_{spec.name.replace('-', '_')}_{key}.txt"
 
 
 def cache_key(spec, controls: tuple[str, ...]) -> str:
@@ -436,8 +503,37 @@ def cache_key(spec, controls: tuple[str, ...]) -> str:
     return digest.hexdigest()[:16]
 
 
+#: ``(id(spec), controls) -> (spec, module name)`` of this process (the spec kept, so that its
+#: id is not reused).
+_MODULE_NAMES: dict[tuple, tuple] = {}
+
+
 def _module_name(spec, controls: tuple[str, ...]) -> str:
-    return f"parkour_gym_kernels_{spec.name.replace('-', '_')}_{cache_key(spec, controls)}"
+    """The kernel module's name, ``parkour_gym_kernels_<name>_<cache_key>``: read from the index
+    of a definition of the package's own where the index is there and checked, else computed
+    (sympy) and, for such a definition, written to its index."""
+    entry = _MODULE_NAMES.get((id(spec), controls))
+    if entry is not None and entry[0] is spec:
+        return entry[1]
+    prefix = f"parkour_gym_kernels_{spec.name.replace('-', '_')}_"
+    key = package_key(spec, controls)
+    folder = _usable_folder() if key is not None else None
+    name = None
+    if folder is not None:
+        found = _read_checked(_index_path(folder, spec, key))
+        if found is not None:
+            name = found[0].partition(b"\n")[2].decode("ascii", "replace").strip()
+            tail = name[len(prefix):]
+            if not (name.startswith(prefix) and len(tail) == 16
+                    and all(c in "0123456789abcdef" for c in tail)):
+                name = None
+    if name is None:
+        name = prefix + cache_key(spec, controls)
+        if folder is not None:
+            with contextlib.suppress(OSError):  # only a speed-up: the key is computed next time
+                _write_atomic(_index_path(folder, spec, key), stamped(name + "\n"))
+    _MODULE_NAMES[(id(spec), controls)] = (spec, name)
+    return name
 
 
 def stamped(source: str) -> bytes:

@@ -1,0 +1,128 @@
+"""The environment path's start-up (issue 36): what a cached ``gym.make`` imports, the index of
+the package's own definitions, and ``parkour-bench-startup``."""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from parkour_gym.codegen import cache
+
+ROOT = Path(__file__).resolve().parents[1]
+
+#: Makes, resets and steps every -v0 and -v1 id ``import parkour_gym`` registers; prints the
+#: ids, then the libraries of the environment path's aim that were imported.
+MAKE_ALL = """
+import sys, warnings
+warnings.simplefilter("ignore")
+import gymnasium as gym
+import parkour_gym
+ids = [i for i in parkour_gym.ENV_IDS if i.endswith(("-v0", "-v1"))]
+for env_id in ids:
+    env = gym.make(env_id)
+    env.reset(seed=0)
+    env.step(env.action_space.sample())
+print(*ids)
+print("imported:", *(m for m in ("numba", "sympy", "scipy", "llvmlite") if m in sys.modules))
+"""
+
+
+def make_all(env: dict | None = None) -> tuple[list[str], str]:
+    out = subprocess.run([sys.executable, "-c", MAKE_ALL], capture_output=True, text=True,
+                         timeout=1200, env=env)
+    assert out.returncode == 0, out.stderr[-3000:]
+    ids, imported = out.stdout.strip().splitlines()[-2:]
+    return ids.split(), imported
+
+
+def test_a_cached_make_reset_step_of_every_v0_v1_id_imports_neither_numba_nor_sympy():
+    """The first process may generate what is missing (sympy); the next, from the cache and the
+    index, loads only what stepping needs."""
+    make_all()
+    ids, imported = make_all()
+    assert "ParkourBot-Climb-v1" in ids and "Juggler-v0" in ids and len(ids) >= 14
+    assert imported == "imported:", imported
+
+
+def test_the_package_key_is_for_the_package_s_own_definitions_only():
+    from parkour_gym.systems.juggler import SPEC
+
+    key = cache.package_key(SPEC, SPEC.controls)
+    assert re.fullmatch(r"[0-9a-f]{16}", key)
+
+    def equations(s):  # the same equations from outside the package: keyed by content only
+        return SPEC.equations(s)
+
+    assert cache.package_key(dataclasses.replace(SPEC, equations=equations), SPEC.controls) is None
+    first = SPEC.parameters[0]
+    others = {cache.package_key(dataclasses.replace(SPEC, parameters=(
+                  dataclasses.replace(first, default=first.default * 2), *SPEC.parameters[1:])),
+                  SPEC.controls),
+              cache.package_key(SPEC, SPEC.controls[:1])}
+    assert key not in others and len(others) == 2
+
+
+STEP = ("import gymnasium as gym, sys, warnings\n"
+        "warnings.simplefilter('ignore')\n"
+        "import parkour_gym\n"
+        "from parkour_gym.codegen import cache\n"
+        "env = gym.make('Juggler-v1')\n"
+        "env.reset(seed=0)\n"
+        "_, reward, *_ = env.step((env.action_space.low + env.action_space.high) / 2)\n"
+        "print(env.unwrapped.task.system.kernel_path, repr(float(reward)), 'sympy' in sys.modules)\n")
+
+
+def step(cache_root: Path) -> tuple[str, float, bool]:
+    env = {key: value for key, value in os.environ.items()
+           if key not in ("XDG_CACHE_HOME", "NUMBA_CACHE_DIR")}
+    env.update(PARKOUR_GYM_CACHE=str(cache_root), PYTHONPATH=str(ROOT))
+    out = subprocess.run([sys.executable, "-c", STEP], capture_output=True, text=True,
+                         timeout=600, env=env)
+    assert out.returncode == 0, out.stderr[-3000:]
+    path, reward, sympy = out.stdout.split()
+    return path, float(reward), sympy == "True"
+
+
+def test_an_index_that_names_no_kernels_or_is_not_the_user_s_own_is_not_followed(tmp_path):
+    """The index is a file of the cache like the kernels: checked (stamp, owner, mode) and read
+    only as a module name of this system; anything else is ignored and the key computed."""
+    folder = tmp_path / "cache"
+    path, reward, sympy = step(folder)
+    assert sympy  # generated
+    (index,) = folder.glob("parkour_gym_index_juggler_*.txt")
+    assert cache.checked(index.read_bytes()) and Path(path).stem in index.read_text()
+    assert step(folder) == (path, reward, False)  # the index found the kernels
+    for planted in (cache.stamped("os\n"), cache.stamped("parkour_gym_kernels_juggler_zz\n"),
+                    b"parkour_gym_kernels_juggler_0123456789abcdef\n"):
+        index.write_bytes(planted)
+        assert step(folder) == (path, reward, True)  # ignored: the key computed, the index rewritten
+        assert index.read_bytes() != planted
+    os.chmod(index, 0o666)
+    assert step(folder) == (path, reward, True)  # writable by others: not read
+
+
+def test_bench_startup_prints_every_row_with_its_aim(capsys):
+    from parkour_gym.bench.startup import main
+
+    main(["--repeats", "1", "--env-ids", "Juggler-v1", "--no-first-use"])
+    out = capsys.readouterr().out
+    assert re.search(r"^  CartPole-v1 +(\d+\.\d+ +){4}", out, flags=re.M)
+    for state in ("cached", "compile", "first use"):
+        assert re.search(rf"^  Juggler-v1, {state} +(\d+\.\d+ +){{4}}", out, flags=re.M), out
+    assert re.search(r"Juggler-v1, cached .* over CartPole \(<= 0.3: (MET|NOT MET)\)", out)
+    helps = re.findall(r"^  (parkour-\S+) +\d+\.\d+ s .*\(<= 0.3: (MET|NOT MET)\)$", out, flags=re.M)
+    assert {"parkour-plan", "parkour-bench-env"} <= {name for name, _ in helps}
+
+
+def test_bench_startup_rejects_bad_options():
+    from parkour_gym.bench.startup import main
+
+    for argv in (["--repeats", "0"], ["--env-ids", "NoSuchEnv-v0"]):
+        with pytest.raises(SystemExit):
+            main(argv)
