@@ -131,10 +131,11 @@ class SymbolicSystem(HybridImpactSystem):
 
     def _setup(self):
         spec = self.spec
-        #: The numpy kernels; their scalar ``flight``, ``impact`` and ``start_state`` (plain
-        #: Python on floats, as fast as numba's through its dispatcher) fly :meth:`step`, so
-        #: that stepping one environment never imports numba (an integrated flight's
-        #: integrator excepted: :meth:`_fly`).
+        #: The numpy kernels; their scalar ``impact`` and ``start_state``, and a closed-form
+        #: flight's ``flight`` (plain Python on floats, as fast as numba's through its
+        #: dispatcher), fly :meth:`step`, so that stepping one environment of a closed-form
+        #: system never imports numba. A guard-only flight's root solve and an integrated
+        #: flight's integrator are numba's (:meth:`_fly`): several times faster than Python's.
         self._kernels = codegen.load_kernels(spec, self.controls)
         #: numba's compiled kernels once :attr:`_fast` loaded them.
         self._compiled = None
@@ -146,6 +147,12 @@ class SymbolicSystem(HybridImpactSystem):
             self._messages.setdefault(*self._kernels.MISS_MESSAGE)
         self._integrated = self._kernels.INTEGRATED
         self._guard_only = not self._kernels.HAS_DURATION and not self._integrated
+        self._closed_form = bool(self._kernels.HAS_DURATION)
+        #: Whether :meth:`step` may call the closed-form flight's kernels itself (a subclass
+        #: that flies or impacts its own way has its methods called).
+        self._inline_step = self._closed_form and all(
+            getattr(type(self), method) is getattr(SymbolicSystem, method)
+            for method in ("_fly", "_impact"))
         #: The inputs with the scalar schedules filled in, and the per-impact schedules.
         self._template = [0.0] * len(spec.inputs)
         self._per_impact = []
@@ -447,9 +454,9 @@ class SymbolicSystem(HybridImpactSystem):
 
     def _fly(self, k: int, x: Sequence[float], u: Sequence[float]) -> tuple[float, tuple]:
         kernels = self._kernels
-        if self._integrated:
+        if not self._closed_form:  # a root solve or an integrator: numba's, loaded on first use
             kernels = self._fast
-            if kernels is self._kernels:  # no compiled integrator: scipy's
+            if self._integrated and kernels is self._kernels:  # no compiled integrator: scipy's
                 return self._integrated_fly(k, x, u)
         try:
             code, T, x_minus = kernels.flight(*x, *u, *self._P)
@@ -479,6 +486,16 @@ class SymbolicSystem(HybridImpactSystem):
         Raises:
             ImpactError: the first failed condition's type.
         """
+        if self._inline_step:  # the hot path: both kernels without the methods' calls
+            kernels, P = self._kernels, self._P
+            try:
+                code, T, x_minus = kernels.flight(*x, *u, *P)
+                if not code:
+                    code, _, x_plus = kernels.impact(*x_minus, *u, *P)
+                    if not code:
+                        return T, x_minus, x_plus
+            except (OverflowError, ZeroDivisionError, ValueError):
+                pass  # a failure: _fly and _impact below say which
         T, x_minus = self._fly(k, x, u)
         return T, x_minus, self._impact(k, x_minus, u)
 

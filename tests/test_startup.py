@@ -16,38 +16,49 @@ from parkour_gym.codegen import cache
 
 ROOT = Path(__file__).resolve().parents[1]
 
-#: Makes, resets and steps every -v0 and -v1 id ``import parkour_gym`` registers; prints the
-#: ids, then the libraries of the environment path's aim that were imported.
+#: Makes and resets every -v0 and -v1 id ``import parkour_gym`` registers, then steps those of
+#: a closed-form flight; prints the ids, the guard-only ones, and the libraries of the
+#: environment path's aim imported after the resets and after the steps.
 MAKE_ALL = """
 import sys, warnings
 warnings.simplefilter("ignore")
 import gymnasium as gym
 import parkour_gym
+def imported():
+    return " ".join(m for m in ("numba", "sympy", "scipy", "llvmlite") if m in sys.modules) or "-"
 ids = [i for i in parkour_gym.ENV_IDS if i.endswith(("-v0", "-v1"))]
-for env_id in ids:
-    env = gym.make(env_id)
+envs = {env_id: gym.make(env_id) for env_id in ids}
+for env in envs.values():
     env.reset(seed=0)
-    env.step(env.action_space.sample())
+after_reset = imported()
+guard_only = [i for i, env in envs.items() if not env.unwrapped.task.system._closed_form]
+for env_id, env in envs.items():
+    if env_id not in guard_only:
+        env.step(env.action_space.sample())
 print(*ids)
-print("imported:", *(m for m in ("numba", "sympy", "scipy", "llvmlite") if m in sys.modules))
+print(*guard_only, "-")
+print(after_reset)
+print(imported())
 """
 
 
-def make_all(env: dict | None = None) -> tuple[list[str], str]:
+def make_all() -> tuple[list[str], list[str], str, str]:
     out = subprocess.run([sys.executable, "-c", MAKE_ALL], capture_output=True, text=True,
-                         timeout=1200, env=env)
+                         timeout=1200)
     assert out.returncode == 0, out.stderr[-3000:]
-    ids, imported = out.stdout.strip().splitlines()[-2:]
-    return ids.split(), imported
+    ids, guard_only, after_reset, after_step = out.stdout.strip().splitlines()[-4:]
+    return ids.split(), guard_only.split()[:-1], after_reset, after_step
 
 
-def test_a_cached_make_reset_step_of_every_v0_v1_id_imports_neither_numba_nor_sympy():
-    """The first process may generate what is missing (sympy); the next, from the cache and the
-    index, loads only what stepping needs."""
+def test_a_cached_make_reset_step_imports_neither_numba_nor_sympy():
+    """Every -v0/-v1 id's make and reset, and a closed-form flight's step, from the cache and the
+    index load only what stepping needs (the first process may generate what is missing, with
+    sympy). A guard-only flight's step (the hopper's root solve) is numba's: not stepped here."""
     make_all()
-    ids, imported = make_all()
+    ids, guard_only, after_reset, after_step = make_all()
     assert "ParkourBot-Climb-v1" in ids and "Juggler-v0" in ids and len(ids) >= 14
-    assert imported == "imported:", imported
+    assert guard_only == ["Hopper-Stones-v0", "Hopper-Stones-v1"]
+    assert (after_reset, after_step) == ("-", "-")
 
 
 def test_the_package_key_is_for_the_package_s_own_definitions_only():

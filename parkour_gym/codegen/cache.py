@@ -70,6 +70,8 @@ import shutil
 import stat
 import sys
 import tempfile
+import threading
+import time
 import types
 import warnings
 from pathlib import Path
@@ -111,6 +113,74 @@ _DISTRUSTED: dict[str, str] = {}
 #: ``(folder, module name)`` of the compiled modules imported from a cache folder: numba's files
 #: of them are made not writable by group or others at exit (:func:`_tighten`).
 _NUMBA_MODULES: list[tuple[Path, str]] = []
+
+
+#: Seconds a first use (sympy's generation, a numba compilation) runs before a line says so.
+PROGRESS_AFTER = 1.0
+
+
+@contextlib.contextmanager
+def progress(what: str):
+    """Say on stderr, where it is a terminal, that ``what`` is under way once it has run
+    :data:`PROGRESS_AFTER` seconds, and how long it took when it ends; nothing when it is quicker
+    or stderr is not a terminal (a pipe's reader, a log, the tests see only the results)."""
+    stream = sys.stderr
+    if stream is None or not stream.isatty():
+        yield
+        return
+    start = time.perf_counter()
+    said = []
+
+    def say():
+        said.append(True)
+        print(f"parkour-gym: {what} ...", file=stream, flush=True)
+
+    timer = threading.Timer(PROGRESS_AFTER, say)
+    timer.daemon = True
+    timer.start()
+    try:
+        yield
+    finally:
+        timer.cancel()
+        timer.join()
+        if said:
+            print(f"parkour-gym: {what}: done in {time.perf_counter() - start:.1f} s", file=stream,
+                  flush=True)
+
+
+#: The numba listener of :func:`_watch_numba`, once installed.
+_COMPILE_LISTENER: list = []
+
+
+def _watch_numba() -> None:
+    """Put every outermost numba compilation of this process (a kernel's first call without a
+    cached machine code: the step's, a planner's, the compiled solver's) under
+    :func:`progress`, naming the kernel. Installed once, when compiled kernels are first loaded."""
+    if _COMPILE_LISTENER:
+        return
+    from numba.core import event
+
+    class Compiling(event.Listener):
+        def __init__(self):
+            self.open: list = []
+
+        def on_start(self, ev):
+            if not self.open:
+                name = getattr(ev.data["dispatcher"].py_func, "__name__", "a kernel")
+                said = progress(f"numba compiles {name} (its first use; cached for the next "
+                                "process)")
+                said.__enter__()
+                self.open.append(said)
+            else:
+                self.open.append(None)
+
+        def on_end(self, ev):
+            said = self.open.pop() if self.open else None
+            if said is not None:
+                said.__exit__(None, None, None)
+
+    _COMPILE_LISTENER.append(Compiling())
+    event.register("numba:compile", _COMPILE_LISTENER[0])
 
 
 def _warn_line(message: str) -> None:
@@ -595,7 +665,9 @@ def _sources(spec, controls: tuple[str, ...]) -> tuple[bytes, bytes]:
     if name not in _SOURCES:
         from parkour_gym.codegen.sources import generate_sources
 
-        _SOURCES[name] = tuple(stamped(source) for source in generate_sources(spec, controls))
+        with progress(f"{spec.name}: sympy derives and prints its kernels (the first use of this "
+                      "definition)"):
+            _SOURCES[name] = tuple(stamped(source) for source in generate_sources(spec, controls))
     return _SOURCES[name]
 
 
@@ -671,6 +743,8 @@ def _written(folder: Path, files: list[tuple[Path, bytes]]) -> bool:
 def _import(name: str, data: bytes, digest: str, folder: Path | None, *, compiled: bool):
     """Run the checked bytes ``data`` as module ``name``: from ``folder/<name>.py`` (where they
     were written) or, with ``folder`` None, from memory (numba then without its cache)."""
+    if compiled:
+        _watch_numba()
     if folder is None:
         filename = f"<parkour-gym kernels {name}>"
         if compiled:  # numba caches only functions with a source file

@@ -43,13 +43,17 @@ def _filled(B, layout):
 def roots_source(decorator: str = "") -> str:
     """:mod:`parkour_gym.codegen.roots`' functions as source (``first_crossing`` named
     ``_first_crossing``, ``first_crossing_quadratic`` ``_first_crossing_quadratic``), each under
-    ``decorator`` (``"@_jit"`` in the compiled module)."""
+    ``decorator`` (``"@_jit"`` in the compiled module); without one (plain Python) the next
+    float is :func:`math.nextafter`'s: the same number as ``numpy.nextafter``'s (numba's), with
+    no ufunc call on a Python float."""
     out = []
     for function in (roots._horner, roots._refine, roots._quadratic, roots._polish,
                      roots.first_crossing_quadratic, roots.first_crossing):
         source = (inspect.getsource(function).replace("first_crossing_quadratic(",
                                                       "_first_crossing_quadratic(")
                   .replace("def first_crossing(", "def _first_crossing("))
+        if not decorator:
+            source = source.replace("numpy.nextafter(", "math.nextafter(")
         out.append(f"{decorator}\n{source}" if decorator else source)
     return "\n\n".join(out)
 
