@@ -132,7 +132,7 @@ class SymbolicSystem(HybridImpactSystem):
     def _setup(self):
         spec = self.spec
         #: The numpy kernels; their scalar ``impact`` and ``start_state``, and a closed-form
-        #: flight's ``flight`` (plain Python on floats, as fast as numba's through its
+        #: flight's ``flight`` (plain Python on floats, close to numba's through its
         #: dispatcher), fly :meth:`step`, so that stepping one environment of a closed-form
         #: system never imports numba. A guard-only flight's root solve and an integrated
         #: flight's integrator are numba's (:meth:`_fly`): several times faster than Python's.
