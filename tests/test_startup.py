@@ -137,3 +137,40 @@ def test_bench_startup_rejects_bad_options():
     for argv in (["--repeats", "0"], ["--env-ids", "NoSuchEnv-v0"]):
         with pytest.raises(SystemExit):
             main(argv)
+
+
+class _Terminal:
+    """A stderr that says it is a terminal, keeping what is written."""
+
+    def __init__(self):
+        self.lines: list[str] = []
+
+    def isatty(self):
+        return True
+
+    def write(self, text):
+        self.lines += [line for line in text.splitlines() if line]
+
+    def flush(self):
+        pass
+
+
+def test_a_first_use_longer_than_the_threshold_says_so_on_a_terminal_only(monkeypatch):
+    import io
+    import time
+
+    terminal = _Terminal()
+    monkeypatch.setattr(cache, "PROGRESS_AFTER", 0.05)
+    monkeypatch.setattr(sys, "stderr", terminal)
+    with cache.progress("slow work"):
+        time.sleep(0.3)
+    with cache.progress("quick work"):
+        pass
+    assert terminal.lines[0] == "parkour-gym: slow work ..."
+    assert re.fullmatch(r"parkour-gym: slow work: done in \d+\.\d s", terminal.lines[1])
+    assert len(terminal.lines) == 2
+    pipe = io.StringIO()
+    monkeypatch.setattr(sys, "stderr", pipe)
+    with cache.progress("slow work"):
+        time.sleep(0.3)
+    assert pipe.getvalue() == ""

@@ -8,6 +8,25 @@ operations in the same order (the vector environment equals the single one bit f
 from __future__ import annotations
 
 
+def torch_printer_class():
+    """sympy's ``TorchPrinter``, imported without importing torch where torch is not imported
+    yet: ``sympy.printing.pytorch`` imports torch (seconds) only to record its version, which
+    no printed line uses, so a first use prints the same torch code without paying for it."""
+    import sys
+
+    if "sympy.printing.pytorch" not in sys.modules and "torch" not in sys.modules:
+        sys.modules["torch"] = None  # sympy's import_module then finds no torch
+        try:
+            from sympy.printing.pytorch import TorchPrinter
+        finally:
+            if sys.modules.get("torch", 0) is None:
+                del sys.modules["torch"]
+        return TorchPrinter
+    from sympy.printing.pytorch import TorchPrinter
+
+    return TorchPrinter
+
+
 class Writer:
     """Prints expressions as scalar (:mod:`math`) or batched (numpy) Python source.
 
@@ -46,7 +65,7 @@ class Writer:
             def _print_Pow(self, expr, rational=False):
                 return print_pow(self, expr, "numpy.sqrt")
 
-        from sympy.printing.pytorch import TorchPrinter
+        TorchPrinter = torch_printer_class()
 
         class Torch(TorchPrinter):
             def _print_Pow(self, expr, rational=False):
