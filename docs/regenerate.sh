@@ -14,7 +14,7 @@ parkour-paper --out docs/paper --force
 # docs/bench-plan.md, docs/bench-env.md, docs/bench-startup.md: the benchmarks, as printed.
 parkour-bench-plan > docs/bench-plan.md
 parkour-bench-env --repeats 5 > docs/bench-env.md
-parkour-bench-startup --repeats 5 > docs/bench-startup.md
+parkour-bench-startup --repeats 3 > docs/bench-startup.md
 
 # docs/compare/ and docs/compare-juggler/: the main job and the juggler's comparison.
 for job in "compare:" "compare-juggler:--tasks juggle-walk juggle-height"; do
