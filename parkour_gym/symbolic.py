@@ -135,7 +135,8 @@ class SymbolicSystem(HybridImpactSystem):
         #: flight's ``flight`` (plain Python on floats, close to numba's through its
         #: dispatcher), fly :meth:`step`, so that stepping one environment of a closed-form
         #: system never imports numba. A guard-only flight's root solve and an integrated
-        #: flight's integrator are numba's (:meth:`_fly`): several times faster than Python's.
+        #: flight's integrator are numba's (:meth:`_fly`): several times faster than Python's;
+        #: their impact then is numba's too (:meth:`_impact`).
         self._kernels = codegen.load_kernels(spec, self.controls)
         #: numba's compiled kernels once :attr:`_fast` loaded them.
         self._compiled = None
@@ -467,8 +468,9 @@ class SymbolicSystem(HybridImpactSystem):
         return T, x_minus
 
     def _impact(self, k: int, x_minus: Sequence[float], u: Sequence[float]) -> tuple:
+        kernels = self._kernels if self._closed_form else self._fast  # numba's with its flight
         try:
-            code, _, x_plus = self._kernels.impact(*x_minus, *u, *self._P)
+            code, _, x_plus = kernels.impact(*x_minus, *u, *self._P)
         except (OverflowError, ZeroDivisionError, ValueError):
             code = 1
         if code:
