@@ -131,10 +131,15 @@ class SymbolicSystem(HybridImpactSystem):
 
     def _setup(self):
         spec = self.spec
+        #: The numpy kernels; their scalar ``impact`` and ``start_state``, and a closed-form
+        #: flight's ``flight`` (plain Python on floats, close to numba's through its
+        #: dispatcher), fly :meth:`step`, so that stepping one environment of a closed-form
+        #: system never imports numba. A guard-only flight's root solve and an integrated
+        #: flight's integrator are numba's (:meth:`_fly`): several times faster than Python's;
+        #: their impact then is numba's too (:meth:`_impact`).
         self._kernels = codegen.load_kernels(spec, self.controls)
-        #: The kernels the system runs: numba's compiled ones, else the numpy ones (the same
-        #: expressions; :func:`parkour_gym.codegen.load_compiled` says when).
-        self._fast = codegen.load_compiled(spec, self.controls) or self._kernels
+        #: numba's compiled kernels once :attr:`_fast` loaded them.
+        self._compiled = None
         self._control_index = tuple(spec.input_names.index(c) for c in self.controls)
         self._scheduled = tuple((spec.input_names.index(i.name), self.schedule.get(i.name, i.default))
                                 for i in spec.inputs if i.name not in self.controls)
@@ -143,6 +148,12 @@ class SymbolicSystem(HybridImpactSystem):
             self._messages.setdefault(*self._kernels.MISS_MESSAGE)
         self._integrated = self._kernels.INTEGRATED
         self._guard_only = not self._kernels.HAS_DURATION and not self._integrated
+        self._closed_form = bool(self._kernels.HAS_DURATION)
+        #: Whether :meth:`step` may call the closed-form flight's kernels itself (a subclass
+        #: that flies or impacts its own way has its methods called).
+        self._inline_step = self._closed_form and all(
+            getattr(type(self), method) is getattr(SymbolicSystem, method)
+            for method in ("_fly", "_impact"))
         #: The inputs with the scalar schedules filled in, and the per-impact schedules.
         self._template = [0.0] * len(spec.inputs)
         self._per_impact = []
@@ -164,6 +175,19 @@ class SymbolicSystem(HybridImpactSystem):
         #: :meth:`compiled_planner_layout` by ``n_impacts`` (made once: a receding-horizon
         #: decision asks for it at every re-solve).
         self._layouts: dict = {}
+
+    @property
+    def _fast(self):
+        """The kernels of the batched, derivative and planner paths: numba's compiled ones,
+        loaded on first use, else the numpy ones (the same expressions;
+        :func:`parkour_gym.codegen.load_compiled` says when)."""
+        if self._compiled is None:
+            self._compiled = codegen.load_compiled(self.spec, self.controls) or self._kernels
+        return self._compiled
+
+    @_fast.setter
+    def _fast(self, kernels):
+        self._compiled = kernels
 
     def __getstate__(self):
         return {"spec": self.spec, "controls": self.controls, "params": self.params,
@@ -244,7 +268,7 @@ class SymbolicSystem(HybridImpactSystem):
         """The first flight condition in the state and the parameters alone (no input, no
         flight time) that ``x`` fails, as ``"reason: message"``; ``None`` if it fails none."""
         try:
-            code = self._fast.start_state(*(float(v) for v in x), *self._P)[0]
+            code = self._kernels.start_state(*(float(v) for v in x), *self._P)[0]
         except (OverflowError, ZeroDivisionError, ValueError):
             code = self.failure_reasons.index("non_finite_input") + 1
         if not code:
@@ -430,10 +454,13 @@ class SymbolicSystem(HybridImpactSystem):
                f"{', '.join(f'{n} = {float(v):.6g}' for n, v in zip(names, u, strict=True))})")
 
     def _fly(self, k: int, x: Sequence[float], u: Sequence[float]) -> tuple[float, tuple]:
-        if self._integrated and self._fast is self._kernels:  # no compiled integrator: scipy's
-            return self._integrated_fly(k, x, u)
+        kernels = self._kernels
+        if not self._closed_form:  # a root solve or an integrator: numba's, loaded on first use
+            kernels = self._fast
+            if self._integrated and kernels is self._kernels:  # no compiled integrator: scipy's
+                return self._integrated_fly(k, x, u)
         try:
-            code, T, x_minus = self._fast.flight(*x, *u, *self._P)
+            code, T, x_minus = kernels.flight(*x, *u, *self._P)
         except (OverflowError, ZeroDivisionError, ValueError):
             code = 1  # math raises where numpy gives inf or NaN
         if code:
@@ -441,8 +468,9 @@ class SymbolicSystem(HybridImpactSystem):
         return T, x_minus
 
     def _impact(self, k: int, x_minus: Sequence[float], u: Sequence[float]) -> tuple:
+        kernels = self._kernels if self._closed_form else self._fast  # numba's with its flight
         try:
-            code, _, x_plus = self._fast.impact(*x_minus, *u, *self._P)
+            code, _, x_plus = kernels.impact(*x_minus, *u, *self._P)
         except (OverflowError, ZeroDivisionError, ValueError):
             code = 1
         if code:
@@ -460,6 +488,16 @@ class SymbolicSystem(HybridImpactSystem):
         Raises:
             ImpactError: the first failed condition's type.
         """
+        if self._inline_step:  # the hot path: both kernels without the methods' calls
+            kernels, P = self._kernels, self._P
+            try:
+                code, T, x_minus = kernels.flight(*x, *u, *P)
+                if not code:
+                    code, _, x_plus = kernels.impact(*x_minus, *u, *P)
+                    if not code:
+                        return T, x_minus, x_plus
+            except (OverflowError, ZeroDivisionError, ValueError):
+                pass  # a failure: _fly and _impact below say which
         T, x_minus = self._fly(k, x, u)
         return T, x_minus, self._impact(k, x_minus, u)
 

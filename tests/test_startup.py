@@ -1,0 +1,176 @@
+"""The environment path's start-up (issue 36): what a cached ``gym.make`` imports, the index of
+the package's own definitions, and ``parkour-bench-startup``."""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from parkour_gym.codegen import cache
+
+ROOT = Path(__file__).resolve().parents[1]
+
+#: Makes and resets every -v0 and -v1 id ``import parkour_gym`` registers, then steps those of
+#: a closed-form flight; prints the ids, the guard-only ones, and the libraries of the
+#: environment path's aim imported after the resets and after the steps.
+MAKE_ALL = """
+import sys, warnings
+warnings.simplefilter("ignore")
+import gymnasium as gym
+import parkour_gym
+def imported():
+    return " ".join(m for m in ("numba", "sympy", "scipy", "llvmlite") if m in sys.modules) or "-"
+ids = [i for i in parkour_gym.ENV_IDS if i.endswith(("-v0", "-v1"))]
+envs = {env_id: gym.make(env_id) for env_id in ids}
+for env in envs.values():
+    env.reset(seed=0)
+after_reset = imported()
+guard_only = [i for i, env in envs.items() if not env.unwrapped.task.system._closed_form]
+for env_id, env in envs.items():
+    if env_id not in guard_only:
+        env.step(env.action_space.sample())
+print(*ids)
+print(*guard_only, "-")
+print(after_reset)
+print(imported())
+"""
+
+
+def make_all() -> tuple[list[str], list[str], str, str]:
+    out = subprocess.run([sys.executable, "-c", MAKE_ALL], capture_output=True, text=True,
+                         timeout=1200)
+    assert out.returncode == 0, out.stderr[-3000:]
+    ids, guard_only, after_reset, after_step = out.stdout.strip().splitlines()[-4:]
+    return ids.split(), guard_only.split()[:-1], after_reset, after_step
+
+
+def test_a_cached_make_reset_step_imports_neither_numba_nor_sympy():
+    """Every -v0/-v1 id's make and reset, and a closed-form flight's step, from the cache and the
+    index load only what stepping needs (the first process may generate what is missing, with
+    sympy). A guard-only flight's step (the hopper's root solve) is numba's: not stepped here."""
+    make_all()
+    ids, guard_only, after_reset, after_step = make_all()
+    assert "ParkourBot-Climb-v1" in ids and "Juggler-v0" in ids and len(ids) >= 14
+    assert guard_only == ["Hopper-Stones-v0", "Hopper-Stones-v1"]
+    assert (after_reset, after_step) == ("-", "-")
+
+
+def test_the_package_key_is_for_the_package_s_own_definitions_only():
+    from parkour_gym.systems.juggler import SPEC
+
+    key = cache.package_key(SPEC, SPEC.controls)
+    assert re.fullmatch(r"[0-9a-f]{16}", key)
+
+    def equations(s):  # the same equations from outside the package: keyed by content only
+        return SPEC.equations(s)
+
+    assert cache.package_key(dataclasses.replace(SPEC, equations=equations), SPEC.controls) is None
+    first = SPEC.parameters[0]
+    others = {cache.package_key(dataclasses.replace(SPEC, parameters=(
+                  dataclasses.replace(first, default=first.default * 2), *SPEC.parameters[1:])),
+                  SPEC.controls),
+              cache.package_key(SPEC, SPEC.controls[:1])}
+    assert key not in others and len(others) == 2
+
+
+STEP = ("import gymnasium as gym, sys, warnings\n"
+        "warnings.simplefilter('ignore')\n"
+        "import parkour_gym\n"
+        "from parkour_gym.codegen import cache\n"
+        "env = gym.make('Juggler-v1')\n"
+        "env.reset(seed=0)\n"
+        "_, reward, *_ = env.step((env.action_space.low + env.action_space.high) / 2)\n"
+        "print(env.unwrapped.task.system.kernel_path, repr(float(reward)), 'sympy' in sys.modules)\n")
+
+
+def step(cache_root: Path) -> tuple[str, float, bool]:
+    env = {key: value for key, value in os.environ.items()
+           if key not in ("XDG_CACHE_HOME", "NUMBA_CACHE_DIR")}
+    env.update(PARKOUR_GYM_CACHE=str(cache_root), PYTHONPATH=str(ROOT))
+    out = subprocess.run([sys.executable, "-c", STEP], capture_output=True, text=True,
+                         timeout=600, env=env)
+    assert out.returncode == 0, out.stderr[-3000:]
+    path, reward, sympy = out.stdout.split()
+    return path, float(reward), sympy == "True"
+
+
+def test_an_index_that_names_no_kernels_or_is_not_the_user_s_own_is_not_followed(tmp_path):
+    """The index is a file of the cache like the kernels: checked (stamp, owner, mode) and read
+    only as a module name of this system; anything else is ignored and the key computed."""
+    folder = tmp_path / "cache"
+    path, reward, sympy = step(folder)
+    assert sympy  # generated
+    (index,) = folder.glob("parkour_gym_index_juggler_*.txt")
+    assert cache.checked(index.read_bytes()) and Path(path).stem in index.read_text()
+    assert step(folder) == (path, reward, False)  # the index found the kernels
+    for planted in (cache.stamped("os\n"), cache.stamped("parkour_gym_kernels_juggler_zz\n"),
+                    b"parkour_gym_kernels_juggler_0123456789abcdef\n"):
+        index.write_bytes(planted)
+        assert step(folder) == (path, reward, True)  # ignored: the key computed, the index rewritten
+        assert index.read_bytes() != planted
+    os.chmod(index, 0o666)
+    assert step(folder) == (path, reward, True)  # writable by others: not read
+
+
+def test_bench_startup_prints_every_row_with_its_aim(capsys):
+    from parkour_gym.bench.startup import main
+
+    main(["--repeats", "1", "--env-ids", "Juggler-v1", "--no-first-use"])
+    out = capsys.readouterr().out
+    assert re.search(r"^  CartPole-v1 +(\d+\.\d+ +){4}", out, flags=re.M)
+    for state in ("cached", "compile", "first use"):
+        assert re.search(rf"^  Juggler-v1, {state} +(\d+\.\d+ +){{4}}", out, flags=re.M), out
+    assert re.search(r"Juggler-v1, cached .* over CartPole \(<= 0.3: (MET|NOT MET)\)", out)
+    helps = re.findall(r"^  (parkour-\S+) +\d+\.\d+ s .*\(<= 0.3: (MET|NOT MET)\)$", out, flags=re.M)
+    assert {"parkour-plan", "parkour-bench-env"} <= {name for name, _ in helps}
+
+
+def test_bench_startup_rejects_bad_options():
+    from parkour_gym.bench.startup import main
+
+    for argv in (["--repeats", "0"], ["--env-ids", "NoSuchEnv-v0"]):
+        with pytest.raises(SystemExit):
+            main(argv)
+
+
+class _Terminal:
+    """A stderr that says it is a terminal, keeping what is written."""
+
+    def __init__(self):
+        self.lines: list[str] = []
+
+    def isatty(self):
+        return True
+
+    def write(self, text):
+        self.lines += [line for line in text.splitlines() if line]
+
+    def flush(self):
+        pass
+
+
+def test_a_first_use_longer_than_the_threshold_says_so_on_a_terminal_only(monkeypatch):
+    import io
+    import time
+
+    terminal = _Terminal()
+    monkeypatch.setattr(cache, "PROGRESS_AFTER", 0.05)
+    monkeypatch.setattr(sys, "stderr", terminal)
+    with cache.progress("slow work"):
+        time.sleep(0.3)
+    with cache.progress("quick work"):
+        pass
+    assert terminal.lines[0] == "parkour-gym: slow work ..."
+    assert re.fullmatch(r"parkour-gym: slow work: done in \d+\.\d s", terminal.lines[1])
+    assert len(terminal.lines) == 2
+    pipe = io.StringIO()
+    monkeypatch.setattr(sys, "stderr", pipe)
+    with cache.progress("slow work"):
+        time.sleep(0.3)
+    assert pipe.getvalue() == ""
