@@ -237,6 +237,15 @@ def main(argv: Sequence[str] | None = None) -> None:
                         help="env-steps (N x steps) per timed loop of the vector benchmark")
     parser.add_argument("--startup", action="store_true",
                         help="measure import and gym.make in fresh processes instead")
+    parser.add_argument("--jax", action="store_true",
+                        help="the JAX twins instead: ParkourBot-Climb-v2's steps/s in a "
+                             "PureJaxRL-style loop beside gymnax's Pendulum-v1 (if installed), "
+                             "and every twin's compile seconds")
+    parser.add_argument("--jax-envs", type=int, default=1024,
+                        help="environments of the --jax loop and compilations")
+    parser.add_argument("--jax-steps", type=int, default=1000, help="steps of the --jax loop")
+    parser.add_argument("--jax-ids", nargs="+", metavar="ENV_ID",
+                        help="compile only these twins with --jax (default: every shipped one)")
     parser.add_argument("--twins", action="store_true",
                         help="step only the guard-only and integrated-flight vector envs "
                              "against the closed form of the same system (N = 1024)")
@@ -245,6 +254,13 @@ def main(argv: Sequence[str] | None = None) -> None:
         parser.error("--repeats, --single-steps, --env-steps and --n-envs must be positive")
     if args.startup:
         print_startup(args.repeats)
+        return
+    if args.jax:
+        from parkour_gym.bench.jax_env import print_jax
+
+        if args.jax_steps < 1 or args.jax_envs < 1:
+            parser.error("--jax-steps and --jax-envs must be positive")
+        print_jax(args.jax_envs, args.jax_steps, args.repeats, args.jax_ids)
         return
 
     load = ", ".join(f"{v:.2f}" for v in os.getloadavg())

@@ -43,9 +43,13 @@ class EnvState(NamedTuple):
     and stage cost ``L_k`` (0 at the start and at a failure), the observation's history
     ``(history, n + a)``: row ``i - 1`` the pair ``(x_{k-i}^+, a_{k-i+1})`` of the ``i``-th
     latest impact flown (its start state and the action given, clipped to the action box),
-    zeros where ``k < i`` (the Gymnasium env's ``history`` keyword; ``(0, n + a)`` without), and
+    zeros where ``k < i`` (the Gymnasium env's ``history`` keyword; ``(0, n + a)`` without),
     the episode's world ``(w,)``: the parameter values it flies
-    (:attr:`ImpactFuncEnv.world_names`), drawn at its start."""
+    (:attr:`ImpactFuncEnv.world_names`), drawn at its start, and the ``-v2`` map's intervals
+    of the coming impact at ``x`` ``(a, 2)`` (fractions of each action component's range, NaN
+    where no value flies; :class:`~parkour_gym.jax.feasible.FeasibleMap` at the action 0, with
+    the params the state was made with): what the observation shows and what a one-component
+    action is mapped onto; ``(0, 2)`` without the map."""
 
     x: jax.Array
     tau: jax.Array
@@ -55,6 +59,7 @@ class EnvState(NamedTuple):
     stage_cost: jax.Array
     history: jax.Array
     world: jax.Array
+    intervals: jax.Array
 
 
 class EnvParams(NamedTuple):
@@ -129,6 +134,7 @@ class ImpactFuncEnv(FuncEnv):
         self.time_targets = jnp.asarray(task.time_targets)
         self.feasible = (FeasibleMap(env.feasible, self.model_step)
                          if env.feasible_actions else None)
+        self._shown = len(self.inputs) if self.feasible is not None else 0
         self._params = EnvParams(
             x0=jnp.asarray(env._x0), tau0=jnp.asarray(float(task.tau0)),
             start_noise=jnp.asarray(env.start_noise), impact_noise=jnp.asarray(env.impact_noise),
@@ -251,13 +257,17 @@ class ImpactFuncEnv(FuncEnv):
         return jnp.where(inside, values, world)
 
     def initial(self, rng, params: EnvParams | None = None) -> EnvState:
-        """A new episode's state: its world drawn (:meth:`draw_world`) and its start. Without
+        p = self._checked_params(params)
+        return self._with_intervals(self._start(rng, p), p)
+
+    def _start(self, rng, p: EnvParams) -> EnvState:
+        """:meth:`initial` before the intervals (NaN). A new episode's state: its world drawn
+        (:meth:`draw_world`) and its start. Without
         parameter noise (every std 0) nothing is drawn for the world and the start noise comes
         from ``rng`` itself (the episodes of before the world existed, bit for bit); with it
         ``rng`` is split into the start's key and the world's. A ``lax.cond``: with params
         shared by a ``vmap`` (``in_axes=None``) a twin without noise pays nothing for the draw
         (with params batched, every row computes both)."""
-        p = self._checked_params(params)
 
         def fixed():
             return jax.random.normal(rng, (self.n,), dtype=p.x0.dtype), p.world
@@ -272,7 +282,17 @@ class ImpactFuncEnv(FuncEnv):
         history = jnp.zeros((self.history, self.n + len(self.inputs)), p.x0.dtype)
         return EnvState(x=p.x0 + p.start_noise * z, tau=p.tau0 + zero, k=jnp.zeros((), jnp.int32),
                         done=jnp.zeros((), bool), failure=jnp.zeros((), jnp.int32),
-                        stage_cost=zero, history=history, world=world)
+                        stage_cost=zero, history=history, world=world,
+                        intervals=jnp.full((self._shown, 2), jnp.nan, p.x0.dtype))
+
+    def _with_intervals(self, state: EnvState, p: EnvParams) -> EnvState:
+        """``state`` with its :attr:`EnvState.intervals` found (the ``-v2`` map at the action 0)."""
+        if self.feasible is None:
+            return state
+        base, nxt, look = self._coming(state.k)
+        _, box = self.feasible(state.x, base, jnp.where(look, nxt, base), look,
+                               jnp.zeros(len(self.inputs), state.x.dtype), p.model)
+        return state._replace(intervals=box.astype(state.x.dtype))
 
     def _coming(self, k):
         """The coming impact's full inputs before the action, the next one's, and whether a
@@ -289,8 +309,13 @@ class ImpactFuncEnv(FuncEnv):
         a = jnp.where(jnp.isfinite(a).all(), a, jnp.nan)
         if self.feasible is None:
             return a
-        base, nxt, look = self._coming(state.k)
-        chosen, _ = self.feasible(state.x, base, jnp.where(look, nxt, base), look, a, p.model)
+        if len(self.inputs) == 1:  # affine onto the state's interval: the map's own numbers
+            unit = 0.5 * (jnp.clip(a, -1.0, 1.0) + 1.0)
+            lo, hi = state.intervals[:, 0], state.intervals[:, 1]
+            chosen = jnp.where(jnp.isnan(lo), unit, lo + unit * (hi - lo))
+        else:
+            base, nxt, look = self._coming(state.k)
+            chosen, _ = self.feasible(state.x, base, jnp.where(look, nxt, base), look, a, p.model)
         return jnp.asarray(self.low) + chosen * (jnp.asarray(self.high) - jnp.asarray(self.low))
 
     def impact_inputs(self, state: EnvState, action, rng, params: EnvParams | None = None):
@@ -318,6 +343,10 @@ class ImpactFuncEnv(FuncEnv):
 
     def transition(self, state: EnvState, action, rng, params: EnvParams | None = None) -> EnvState:
         p = self._checked_params(params)
+        return self._with_intervals(self._next(state, action, rng, p), p)
+
+    def _next(self, state: EnvState, action, rng, p: EnvParams) -> EnvState:
+        """:meth:`transition` before the intervals (the field keeps the state's)."""
         u = self.impact_inputs(state, action, rng, p)
         code, T, _, x_plus = self.world_step(state.x, u, state.world)
         failed = code != 0
@@ -336,13 +365,13 @@ class ImpactFuncEnv(FuncEnv):
         return jax.tree.map(lambda a, b: jnp.where(state.done, a, b), state, out)
 
     def observation(self, state: EnvState, rng=None, params: EnvParams | None = None):
-        p = self.default_params if params is None else params
+        """The Gymnasium env's observation (float32): ``x``, the context, for ``-v2`` the
+        state's :attr:`EnvState.intervals` as action ends (the whole range where none flies or
+        the episode is over), the history."""
         ctx = self.context[jnp.minimum(state.k, self.N)]
         parts = [state.x, ctx]
         if self.feasible is not None:
-            base, nxt, look = self._coming(state.k)
-            _, box = self.feasible(state.x, base, jnp.where(look, nxt, base), look,
-                                   jnp.zeros(len(self.inputs), state.x.dtype), p.model)
+            box = state.intervals
             whole = jnp.tile(jnp.asarray([0.0, 1.0]), (len(self.inputs), 1))
             shown = jnp.where(jnp.isnan(box) | state.done, whole, box)
             width = jnp.asarray(self.high) - jnp.asarray(self.low)
@@ -381,16 +410,18 @@ class ImpactFuncEnv(FuncEnv):
         """``(obs, state, reward, done, info)`` (gymnax's ``step``): one impact; a finished
         episode is reset at once (the returned ``obs`` and ``state`` are the new episode's,
         ``reward``, ``done`` and ``info`` the finished impact's)."""
+        p = self._checked_params(params)
         key_step, key_reset = jax.random.split(key)
-        next_state = self.transition(state, action, key_step, params)
-        reward = self.reward(state, action, next_state, key_step, params)
+        next_state = self._next(state, action, key_step, p)
+        reward = self.reward(state, action, next_state, key_step, p)
         done = self.terminal(next_state)
-        info = self.transition_info(state, action, next_state, params)
-        obs_next = self.observation(next_state, key_step, params)
-        obs_reset, state_reset = self.reset(key_reset, params)
-        state_out = jax.tree.map(lambda a, b: jnp.where(done, a, b), state_reset, next_state)
-        obs = jnp.where(done, obs_reset, obs_next)
-        return obs, state_out, reward, done, info
+        info = self.transition_info(state, action, next_state, p)
+        state_out = jax.tree.map(lambda a, b: jnp.where(done, a, b), self._start(key_reset, p),
+                                 next_state)
+        # The -v2 map, most of a step's work, once: on the state returned (the new episode's
+        # or the next one), not on both.
+        state_out = self._with_intervals(state_out, p)
+        return self.observation(state_out, key_step, p), state_out, reward, done, info
 
     @property
     def num_actions(self) -> int:

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from parkour_gym.codegen import integrator as _ref
 
@@ -38,10 +39,28 @@ def _combination(row, K, count):
     return total
 
 
+#: The stages' rows, ``(16, 16)``: stage ``s`` is flown from ``y + h sum_j ROWS[s, j] K[j]``;
+#: the tableau's rows, but row 12 (the FSAL stage, the field at the step's end) is ``B``'s.
+_ROWS = np.array(_ref._RK_A, dtype=float)
+_ROWS[_N] = 0.0
+_ROWS[_N, :_N] = _ref._RK_B
+
+
 def _stages(f, y, h, K, first, last):
-    """Append the stages ``K[first:last]`` of the step ``h`` from ``y``."""
-    for s in range(first, last):
-        K.append(f(y + h * _combination(_ref._RK_A[s], K, s)))
+    """``K (16, n)`` with the stages ``first..last - 1`` of the step ``h`` from ``y`` set, in a
+    ``lax.fori_loop`` (the field ``f`` traced once): each stage's combination sums the nonzero
+    terms of its row in the compiled step's order (:func:`_combination`; a zero term is left
+    out, not added), so the same floats."""
+    rows = jnp.asarray(_ROWS, dtype=y.dtype)
+
+    def stage(s, K):
+        total = jnp.zeros_like(y)
+        for j in range(last - 1):
+            c = rows[s, j]
+            total = jnp.where(c != 0.0, total + c * K[j], total)
+        return K.at[s].set(f(y + h * total))
+
+    return jax.lax.fori_loop(first, last, stage, K)
 
 
 def _tolerances(dtype):
@@ -103,7 +122,7 @@ def integrate(f, g, y0, t_end):
     f0 = f(y0)
     h_abs = _initial_step(f, y0, f0, t_end, rtol, atol)
     zero = jnp.zeros_like(t_end)
-    K_empty = jnp.zeros((_N + 1, *y0.shape), y0.dtype)
+    K_empty = jnp.zeros((_EXTENDED, *y0.shape), y0.dtype)
     g0 = g(y0)
     start = (zero, y0, f0, h_abs, jnp.zeros((), bool), g0,
              jnp.where(zero < t_end, _RUNNING, 0).astype(jnp.int32), K_empty, y0, zero, g0)
@@ -118,10 +137,8 @@ def integrate(f, g, y0, t_end):
         fail = ~(h_abs >= min_step)
         t_new = jnp.minimum(t + h_abs, t_end)
         h = t_new - t
-        K = [fy]
-        _stages(f, y, h, K, 1, _N)
+        K = _stages(f, y, h, jnp.zeros((_EXTENDED, *y.shape), y.dtype).at[0].set(fy), 1, _N + 1)
         y_new = y + h * _combination(_ref._RK_B, K, _N)
-        K.append(f(y_new))
         error = _error_norm(K, h, y, y_new, rtol, atol)
         accept = error < 1.0
         grow = error ** _ref._ERROR_EXPONENT
@@ -139,13 +156,12 @@ def integrate(f, g, y0, t_end):
         keep = ~advance
         return (jnp.where(keep, t, t_new), jnp.where(keep, y, y_new),
                 jnp.where(keep, fy, K[_N]), h * factor, ~accept, jnp.where(keep, g_old, g_new),
-                status, jnp.stack(K), y_new, h, g_new)
+                status, K, y_new, h, g_new)
 
     t, y, _, _, _, g_old, status, K, y_new, h, g_new = jax.lax.while_loop(running, step, start)
 
     # The crossing on the crossing step's dense output (three more stages).
-    K = [K[i] for i in range(_N + 1)]
-    _stages(f, y, h, K, _N + 1, _EXTENDED)
+    K = _stages(f, y, h, K, _N + 1, _EXTENDED)
     dy = y_new - y
     F = [dy, h * K[0] - dy, 2.0 * dy - h * (K[_N] + K[0])]
     F += [h * _combination(_ref._RK_D[r], K, _EXTENDED) for r in range(_POWER - 3)]
