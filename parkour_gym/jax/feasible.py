@@ -52,38 +52,11 @@ class FeasibleMap:
         return u
 
     def _flies(self, x, base, nxt, look, F, P):
-        """``(R,)``: whether each row of fractions ``F (R, m)`` flies the coming impact and, with
-        ``look``, leaves the next one flyable by some probe.
-
-        One ``lax.while_loop`` over the kernel's calls (the step traced once): the impact of
-        every row, then the probes in order, each on the rows still undecided, stopping when
-        every row is decided (under ``vmap``, when every environment's are), as the numba loop
-        stops at the first probe that flies. The rows' answers do not depend on where it
-        stops."""
-        R, Q = F.shape[0], self.probe.shape[0]
-        step = jax.vmap(lambda x_r, F_r, b: self.step(x_r, self._inputs(x_r, b, F_r), P),
-                        in_axes=(0, 0, None))
-        X = jnp.broadcast_to(x, (R, x.shape[0]))
-        look = jnp.asarray(look, bool)
-        false = jnp.zeros(R, bool)
-
-        def undecided(c):
-            q, impact, flies, _ = c
-            return (q == 0) | ((q <= Q) & look & jnp.any(impact & ~flies))
-
-        def call(c):
-            q, impact, flies, xp = c
-            first = q == 0
-            probe = jnp.broadcast_to(self.probe[jnp.maximum(q - 1, 0)], F.shape)
-            code, _, _, out = step(jnp.where(first, X, xp), jnp.where(first, F, probe),
-                                   jnp.where(first, base, nxt))
-            ok = code == 0
-            return (q + 1, jnp.where(first, ok, impact),
-                    jnp.where(first, ok & ~look, flies | (impact & ok)),
-                    jnp.where(first, out, xp))
-
-        start = (jnp.zeros((), jnp.int32), false, false, X)
-        return jax.lax.while_loop(undecided, call, start)[2]
+        """Whether the fractions ``F (m,)`` fly the coming impact and, with ``look``, leave the
+        next one flyable by some probe."""
+        code, _, _, xp = self.step(x, self._inputs(x, base, F), P)
+        next_ok = jax.vmap(lambda q: self.step(xp, self._inputs(xp, nxt, q), P)[0] == 0)(self.probe)
+        return (code == 0) & (~look | next_ok.any())
 
     def _any_completion(self, x, base, nxt, look, chosen, j, t, P):
         """``(S,)``: for each value ``t[s]`` of component ``j``, whether some completion of the
@@ -96,8 +69,8 @@ class FeasibleMap:
             return jnp.concatenate([chosen[:j], ts[None], tail])
 
         F = jax.vmap(lambda ts: jax.vmap(lambda tail: row(ts, tail))(tails))(t)
-        flies = self._flies(x, base, nxt, look, F.reshape(-1, m), P)
-        return flies.reshape(len(t), len(rest)).any(axis=1)
+        flies = jax.vmap(jax.vmap(lambda f: self._flies(x, base, nxt, look, f, P)))(F)
+        return flies.any(axis=1)
 
     def __call__(self, x, base, nxt, look, a, P):
         G = len(self.grid)
