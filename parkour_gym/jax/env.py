@@ -309,13 +309,10 @@ class ImpactFuncEnv(FuncEnv):
         a = jnp.where(jnp.isfinite(a).all(), a, jnp.nan)
         if self.feasible is None:
             return a
-        if len(self.inputs) == 1:  # affine onto the state's interval: the map's own numbers
-            unit = 0.5 * (jnp.clip(a, -1.0, 1.0) + 1.0)
-            lo, hi = state.intervals[:, 0], state.intervals[:, 1]
-            chosen = jnp.where(jnp.isnan(lo), unit, lo + unit * (hi - lo))
-        else:
-            base, nxt, look = self._coming(state.k)
-            chosen, _ = self.feasible(state.x, base, jnp.where(look, nxt, base), look, a, p.model)
+        base, nxt, look = self._coming(state.k)
+        # the first component's interval is the state's (the observation's): not searched again
+        chosen, _ = self.feasible(state.x, base, jnp.where(look, nxt, base), look, a, p.model,
+                                  first=state.intervals[0])
         return jnp.asarray(self.low) + chosen * (jnp.asarray(self.high) - jnp.asarray(self.low))
 
     def impact_inputs(self, state: EnvState, action, rng, params: EnvParams | None = None):

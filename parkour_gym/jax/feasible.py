@@ -4,9 +4,14 @@ The same search (:mod:`parkour_gym.codegen.feasible_source`, documented in
 :mod:`parkour_gym.feasible`) with the same constants and the same arithmetic, written for
 ``jit`` and ``vmap``: every grid point, completion and lookahead probe is flown at once
 (``vmap`` over the system's checked JAX step) where the numba loop stops at the first that
-flies, and the longest feasible run and the sectioning rounds are selected with ``jnp.where``.
-The result does not depend on that order, so the intervals and the mapped actions are the
-numba kernel's, to the step's rounding.
+flies, and the longest feasible run is selected with ``jnp.where``. Each sectioning round finds
+its first point that does not fly (of ``SECTIONS``, in the bracket) by bisection over their
+indices, ``ceil(log2(SECTIONS + 1))`` calls (4) where the numba loop tries them in order (up to
+15): the same point, so the same floats, wherever the conditions cross once within the bracket
+(one grid cell, 1/32 of the range, in the first round, 16 times less in each next); where they
+cross several times there the two may stop at different crossings, both inside it. So the
+intervals and the mapped actions are the numba kernel's, to the step's rounding
+(``tests/test_jax_env.py``).
 """
 
 from __future__ import annotations
@@ -72,55 +77,66 @@ class FeasibleMap:
         flies = jax.vmap(jax.vmap(lambda f: self._flies(x, base, nxt, look, f, P)))(F)
         return flies.any(axis=1)
 
-    def __call__(self, x, base, nxt, look, a, P):
+    def _interval(self, x, base, nxt, look, chosen, j, P):
+        """Component ``j``'s feasible interval ``(lo, hi, none)`` (fractions of its range;
+        ``none``: no value flies) with the components before it at ``chosen[:j]``: the grid's
+        longest feasible run, each end not on the range's edge sectioned to the boundary and
+        drawn inward by the margin."""
         G = len(self.grid)
         cell = 1.0 / (G - 1)
         S = self.sections
+        grid = jnp.asarray(self.grid)
+        ok = self._any_completion(x, base, nxt, look, chosen, j, grid, P)
+
+        def longest(carry, g_ok):
+            best, best_start, start, g = carry
+            start = jnp.where(g_ok, start, g + 1)
+            longer = g_ok & (g - start + 1 > best)
+            return (jnp.where(longer, g - start + 1, best),
+                    jnp.where(longer, start, best_start), start, g + 1), None
+
+        (best, best_start, _, _), _ = jax.lax.scan(longest, (0, -1, 0, 0), ok)
+        ends = jnp.stack([grid[jnp.maximum(best_start, 0)],
+                          grid[jnp.maximum(best_start + best - 1, 0)]])
+        at_edge = jnp.stack([best_start == 0, best_start + best == G])
+        inward = jnp.asarray([-1.0, 1.0])  # the bad side of each end: below, above
+
+        def section(_, bracket):
+            good, bad = bracket  # (2,) each: both ends at once
+            step = (bad - good) / (S + 1)
+
+            def halve(_, run_bounds):
+                lo, hi = run_bounds  # lo flies (-1: good itself), hi does not (S: bad)
+                mid = (lo + hi) // 2
+                ok = self._any_completion(x, base, nxt, look, chosen, j, good + step * (mid + 1), P)
+                return jnp.where(ok, mid, lo), jnp.where(ok, hi, mid)
+
+            start = (jnp.full(2, -1), jnp.full(2, S))
+            _, run = jax.lax.fori_loop(0, self._halvings, halve, start)
+            new_bad = jnp.where(run == S, bad, good + step * (run + 1))
+            return good + step * run, new_bad
+
+        good, _ = jax.lax.fori_loop(0, self.rounds, section, (ends, ends + inward * cell))
+        ends = jnp.where(at_edge, ends, good - inward * self.margin)
+        crossed = ends[0] > ends[1]
+        middle = 0.5 * (ends[0] + ends[1])
+        return (jnp.where(crossed, middle, ends[0]), jnp.where(crossed, middle, ends[1]),
+                best == 0)
+
+    def __call__(self, x, base, nxt, look, a, P, first=None):
+        """``first``: component 0's interval ``(2,)`` where known (it does not depend on the
+        action: the observation's), so that its search is not flown again; with one component
+        the map is then affine on it."""
         chosen = jnp.zeros(self.m)
         box = jnp.full((self.m, 2), jnp.nan)
         empty = jnp.zeros((), bool)
         unit = 0.5 * (jnp.clip(a, -1.0, 1.0) + 1.0)
-        grid = jnp.asarray(self.grid)
         for j in range(self.m):
-            ok = self._any_completion(x, base, nxt, look, chosen, j, grid, P)
-
-            def longest(carry, g_ok):
-                best, best_start, start, g = carry
-                start = jnp.where(g_ok, start, g + 1)
-                longer = g_ok & (g - start + 1 > best)
-                return (jnp.where(longer, g - start + 1, best),
-                        jnp.where(longer, start, best_start), start, g + 1), None
-
-            (best, best_start, _, _), _ = jax.lax.scan(longest, (0, -1, 0, 0), ok)
-            none = empty | (best == 0)
-            ends = jnp.stack([grid[jnp.maximum(best_start, 0)],
-                              grid[jnp.maximum(best_start + best - 1, 0)]])
-            at_edge = jnp.stack([best_start == 0, best_start + best == G])
-            inward = jnp.asarray([-1.0, 1.0])  # the bad side of each end: below, above
-
-            def section(_, bracket, j=j, chosen=chosen):
-                good, bad = bracket  # (2,) each: both ends at once
-                step = (bad - good) / (S + 1)
-
-                def halve(_, run_bounds):
-                    lo, hi = run_bounds  # lo flies (-1: good itself), hi does not (S: bad)
-                    mid = (lo + hi) // 2
-                    ok = self._any_completion(x, base, nxt, look, chosen, j, good + step * (mid + 1),
-                                              P)
-                    return jnp.where(ok, mid, lo), jnp.where(ok, hi, mid)
-
-                start = (jnp.full(2, -1), jnp.full(2, S))
-                _, run = jax.lax.fori_loop(0, self._halvings, halve, start)
-                new_bad = jnp.where(run == S, bad, good + step * (run + 1))
-                return good + step * run, new_bad
-
-            good, _ = jax.lax.fori_loop(0, self.rounds, section, (ends, ends + inward * cell))
-            moved = good - inward * self.margin
-            ends = jnp.where(at_edge, ends, moved)
-            ends = [ends[0], ends[1]]
-            crossed = ends[0] > ends[1]
-            middle = 0.5 * (ends[0] + ends[1])
-            lo, hi = jnp.where(crossed, middle, ends[0]), jnp.where(crossed, middle, ends[1])
+            if j == 0 and first is not None:
+                lo, hi, none = first[0], first[1], jnp.isnan(first[0])
+            else:
+                lo, hi, none = self._interval(x, base, nxt, look, chosen, j, P)
+                none = empty | none
             box = box.at[j].set(jnp.where(none, jnp.nan, jnp.stack([lo, hi])))
             chosen = chosen.at[j].set(jnp.where(none, unit[j], lo + unit[j] * (hi - lo)))
             empty = none
