@@ -44,6 +44,7 @@ import gymnasium as gym
 import numpy as np
 
 import parkour_gym  # noqa: F401  (registers the environments)
+from parkour_gym.bench import verdict
 from parkour_gym.cli import ArgumentParser, console
 from parkour_gym.tasks import older_versions_quiet
 
@@ -163,10 +164,6 @@ def bench_twins(n: int, env_steps: int, repeats: int) -> list[tuple]:
         for env in envs:
             env.close()
     return rows
-
-
-def verdict(met: bool) -> str:
-    return "MET" if met else "NOT MET"
 
 
 _STARTUP = """

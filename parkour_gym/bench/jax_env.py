@@ -138,7 +138,7 @@ def print_jax(n_envs: int, n_steps: int, repeats: int, ids: Sequence[str] | None
     """Print both tables with their aims (``ids``: compile only these, default every twin)."""
     import jax
 
-    from parkour_gym.bench.env import verdict
+    from parkour_gym.bench import verdict
 
     print(f"JAX {jax.__version__} on {jax.devices()[0].platform}, "
           f"{'float64' if jax.config.jax_enable_x64 else 'float32'}")
