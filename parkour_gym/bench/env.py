@@ -46,6 +46,7 @@ import gymnasium as gym
 import numpy as np
 
 import parkour_gym  # noqa: F401  (registers the environments)
+from parkour_gym.bench import verdict
 from parkour_gym.cli import ArgumentParser, console
 from parkour_gym.tasks import older_versions_quiet
 
@@ -240,8 +241,6 @@ def bench_twins(n: int, env_steps: int, repeats: int) -> list[tuple]:
     return rows
 
 
-def verdict(met: bool) -> str:
-    return "MET" if met else "NOT MET"
 
 
 @console
@@ -261,6 +260,15 @@ def main(argv: Sequence[str] | None = None) -> None:
     parser.add_argument("--v2", action="store_true",
                         help="measure only the -v2 section (issue 36's aims: -v2 against -v1 and "
                              "CartPole, single step and vector env at N = 1024)")
+    parser.add_argument("--jax", action="store_true",
+                        help="the JAX twins instead: ParkourBot-Climb-v2's steps/s in a "
+                             "PureJaxRL-style loop beside gymnax's Pendulum-v1 (if installed), "
+                             "and every twin's compile seconds")
+    parser.add_argument("--jax-envs", type=int, default=1024,
+                        help="environments of the --jax loop and compilations")
+    parser.add_argument("--jax-steps", type=int, default=1000, help="steps of the --jax loop")
+    parser.add_argument("--jax-ids", nargs="+", metavar="ENV_ID",
+                        help="compile only these twins with --jax (default: every shipped one)")
     parser.add_argument("--twins", action="store_true",
                         help="step only the guard-only and integrated-flight vector envs "
                              "against the closed form of the same system (N = 1024)")
@@ -271,6 +279,13 @@ def main(argv: Sequence[str] | None = None) -> None:
         from parkour_gym.bench.startup import report
 
         report(args.repeats)
+        return
+    if args.jax:
+        from parkour_gym.bench.jax_env import print_jax
+
+        if args.jax_steps < 1 or args.jax_envs < 1:
+            parser.error("--jax-steps and --jax-envs must be positive")
+        print_jax(args.jax_envs, args.jax_steps, args.repeats, args.jax_ids)
         return
 
     load = ", ".join(f"{v:.2f}" for v in os.getloadavg())

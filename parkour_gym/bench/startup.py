@@ -36,6 +36,7 @@ import tempfile
 from collections.abc import Sequence
 from pathlib import Path
 
+from parkour_gym.bench import verdict
 from parkour_gym.cli import ArgumentParser, console
 
 #: The env ids measured: the climb and the juggler, every version.
@@ -204,10 +205,6 @@ def first_use(repeats: int) -> tuple[float, float, list[str]]:
             plans.append(child_cpu([sys.executable, "-m", "planners.cli", "--import",
                                     "./startup_ball.py", "--task", "startup-ball"], env, folder)[0])
     return statistics.median(steps), statistics.median(plans), sorted(heavy, key=HEAVY.index)
-
-
-def verdict(met: bool) -> str:
-    return "MET" if met else "NOT MET"
 
 
 def _row(label: str, cpu: Sequence[float], heavy: Sequence[str], note: str = "") -> str:
