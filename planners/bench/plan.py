@@ -477,6 +477,17 @@ def peer_rows(sizes, repeats: int) -> list[dict] | None:
     return rows
 
 
+def _against_peer(gn: dict, peer: dict, time_aim: float) -> tuple[bool, str]:
+    """Whether Gauss-Newton's row ``gn`` meets an aim against a peer's row (its cost at most
+    :data:`AIM_PEER_COST_REL` relatively above the peer's, in at most ``time_aim`` times its
+    time), and the figures that say so."""
+    ratio = gn["seconds"] / peer["seconds"]
+    ok = (gn["cost"] <= peer["cost"] + AIM_PEER_COST_REL * abs(peer["cost"])
+          and ratio <= time_aim)
+    return ok, (f"cost {_cost_difference(gn['cost'], peer['cost']):+.1e} rel., time {ratio:.3g}x "
+                f"({gn['seconds']:.3g} s vs {peer['seconds']:.3g} s)")
+
+
 def _cost_difference(gn: float, ipopt: float) -> float:
     """``(GN - IPOPT) / max(|GN|, |IPOPT|)`` (0 when both are 0; NaN when one is NaN)."""
     scale = max(abs(gn), abs(ipopt))
@@ -520,13 +531,9 @@ def peer_aims(rows: list[dict] | None) -> list[str]:
             figures.append(f"N = {N} not measured ({why})")
             met = False
             continue
-        gn, ip = row["gn"], row["ipopt"]
-        ratio = gn["seconds"] / ip["seconds"]
-        ok = (gn["cost"] <= ip["cost"] + AIM_PEER_COST_REL * abs(ip["cost"])
-              and ratio <= AIM_PEER_TIME_RATIO)
+        ok, figure = _against_peer(row["gn"], row["ipopt"], AIM_PEER_TIME_RATIO)
         met = met and ok
-        figures.append(f"N = {N}: cost {_cost_difference(gn['cost'], ip['cost']):+.1e} rel., "
-                       f"time {ratio:.3g}x ({gn['seconds']:.3g} s vs {ip['seconds']:.3g} s)")
+        figures.append(f"N = {N}: {figure}")
     sizes = ", ".join(map(str, AIM_PEER_SIZES))
     out = [f"{verdict(met)} GN cost <= IPOPT cost ({AIM_PEER_COST_REL:g} rel) in <= "
            f"{AIM_PEER_TIME_RATIO:g}x IPOPT's time at N = {sizes}: " + "; ".join(figures)]
@@ -649,12 +656,9 @@ def crocoddyl_aims(rows: list[dict] | None) -> list[str]:
                 parts.append(f"{name} infeasible ({it['message']})")
                 met = False
                 continue
-            ratio = gn["seconds"] / it["seconds"]
-            ok = (gn["cost"] <= it["cost"] + AIM_PEER_COST_REL * abs(it["cost"])
-                  and ratio <= AIM_CROCODDYL_TIME_RATIO)
+            ok, figure = _against_peer(gn, it, AIM_CROCODDYL_TIME_RATIO)
             met = met and ok
-            parts.append(f"{name} cost {_cost_difference(gn['cost'], it['cost']):+.1e} rel., "
-                         f"time {ratio:.3g}x ({gn['seconds']:.3g} s vs {it['seconds']:.3g} s)")
+            parts.append(f"{name} {figure}")
             # Outside the callbacks' bodies: its sweeps, line search and the calls into Python.
             rest = it["seconds"] * (1.0 - it["share"])
             bounds.append(f"N = {N} {name} {1e3 * it['seconds'] / max(it['iterations'], 1):.3g} "
