@@ -80,8 +80,9 @@ def test_hand_written_jax_is_the_objectives_cost_and_gradient(name, n_impacts, a
         cost = task.cost(controls)
     except ImpactError:
         assume(False)
+    cost_of = jax.jit(parkourbot_cost(task))  # turns jax_enable_x64 on: the input after it
     z = jnp.asarray(controls.ravel())
-    assert float(jax.jit(parkourbot_cost(task))(z)) == pytest.approx(cost, rel=1e-10, abs=1e-14)
+    assert float(cost_of(z)) == pytest.approx(cost, rel=1e-10, abs=1e-14)
     expected = Objective(task).gradient(controls.ravel())
     got = np.asarray(hand_written_gradient(task)(z))
     assert np.abs(got - expected).max() <= 1e-10 * max(1.0, np.abs(expected).max())
