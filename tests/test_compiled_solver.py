@@ -134,11 +134,14 @@ def test_the_compiled_newton_loop_is_the_python_loop(name, offsets, shrink, maxi
     singular (4 residuals, 6 angles): along its null directions the rounding grows, to about
     1e-9 in the controls and the trust radius, and the final gradient, taken at those controls,
     follows them: 1.9e-8 of its size at a point Hypothesis found (bounce-terminal, 25
-    iterations), so gradients agree to 1e-7 here."""
+    iterations), so gradients agree to 1e-7 here. Near convergence a gradient of about 1e-6
+    takes an absolute rounding of the controls' (1e-9) times the curvature: 2e-12 at another
+    bounce-terminal point of a clean-clone CI run, 2.3e-6 of its own size; so the absolute
+    tolerance is the controls' rounding, 1e-9, of the largest gradient norm seen."""
     task, z, lo, hi = _start(name, offsets, shrink)
     (a, counts_a, rule_a), (b, counts_b, rule_b) = _both(
         task, z, lo, hi, 10.0**log_tol, maxiter, lambda: TrustRegion(radius, 10.0))
-    _agree(a, counts_a, b, counts_b, atol=1e-12 * max(h[1] for h in b[6]),
+    _agree(a, counts_a, b, counts_b, atol=1e-9 * max(h[1] for h in b[6]),
            cost_atol=1e-12 * b[6][0][0], z_rtol=1e-8, g_rtol=1e-7)
     assert rule_a == pytest.approx(rule_b, rel=1e-6)
 
