@@ -69,16 +69,18 @@ def noisy_twin(system):
 
     The twin's controls are the system's, then the noise input unless it is one of them already
     (the ParkourBot with ``energy_as_control``). ``columns`` are the twin's control columns of the
-    system's controls (shape ``(m,)``), ``noise_column`` that of the noise input.
+    system's controls (shape ``(m,)``), ``noise_column`` that of the noise input. A system that
+    declares no noise input (``noise_input`` ``None``) is its own twin, ``noise_column`` ``None``:
+    its scenarios differ by their parameters alone.
 
     Raises:
-        ValueError: if the system declares no noise input, or cannot be rebuilt with other
-            controls (a system that is not a definition of :mod:`parkour_gym.symbolic`).
+        ValueError: if the system cannot be rebuilt with other controls (a system that is not a
+            definition of :mod:`parkour_gym.symbolic`).
     """
     noise = system.noise_input
-    if noise is None:
-        raise ValueError(f"{type(system).__name__} declares no noise input: nothing to plan against")
     controls = tuple(system.controls)
+    if noise is None:
+        return system, np.arange(len(controls)), None
     if noise in controls:
         return system, np.arange(len(controls)), controls.index(noise)
     state = getattr(system, "__getstate__", lambda: None)()
@@ -137,9 +139,10 @@ class ScenarioProblem:
     """The scenario cost ``J_bar`` of a task's controls and its admissibility (module docstring).
 
     Args:
-        task: the task (usually a receding-horizon tail, ``Task.with_start``); its
-            system declares the noise input.
-        noise_std: ``sigma``, the standard deviation of the noise input at each impact (>= 0).
+        task: the task (usually a receding-horizon tail, ``Task.with_start``).
+        noise_std: ``sigma``, the standard deviation of the noise input at each impact (>= 0;
+            0 for a system that declares no noise input, whose margin is then none: nothing of
+            its impacts is perturbed).
         draws: cost scenarios ``eps``, shape ``(S, N)`` standard normal numbers (``S = 0``: the
             nominal cost).
         margin: the margin scenarios' size in standard deviations (>= 0; 0: none).
@@ -187,6 +190,11 @@ class ScenarioProblem:
         self.weights = weights
         self.recourse = bool(recourse) and N > 1
         self.twin, self._columns, self._noise_column = _twin_of(task.system)
+        if self._noise_column is None:
+            if noise_std > 0:
+                raise ValueError(f"noise_std = {noise_std!r}: the system of task {task.name!r} "
+                                 "declares no noise input; plan it with noise_std 0")
+            margin = 0.0  # (its margin scenarios would all be the nominal flight)
         self.noise = noise_std * (draws if len(draws) else np.zeros((1, N)))
         self._twins = [self.twin]
         margins = margin_draws(N, margin)
@@ -205,8 +213,10 @@ class ScenarioProblem:
         lo, hi = (b.reshape(self.shape) for b in control_bounds(task))
         self.size = m + S * (N - 1) * m if self.recourse else N * m
         self.lo, self.hi = (self.variables(np.broadcast_to(b, (S, N, m))) for b in (lo, hi))
-        self._nominal_noise = task.system.impact_inputs_batch(np.arange(1, N + 1), task.initial_guess)[
-            :, task.system.input_names.index(task.system.noise_input)]
+        self._nominal_noise = None
+        if self._noise_column is not None:
+            inputs = task.system.impact_inputs_batch(np.arange(1, N + 1), task.initial_guess)
+            self._nominal_noise = inputs[:, task.system.input_names.index(task.system.noise_input)]
         eig, vec = np.linalg.eigh(task.weights)
         self._roots = vec * np.sqrt(np.clip(eig, 0.0, None))[:, None, :] @ np.swapaxes(vec, 1, 2)
         self._time_roots = np.sqrt(task.time_weights)
@@ -257,7 +267,9 @@ class ScenarioProblem:
         xi = np.concatenate([cost, np.repeat(cost[:, :1], S - cost.shape[1], axis=1)], axis=1)
         twin_controls = np.empty((P, S, N, self.twin.control_dim))
         twin_controls[..., self._columns] = xi
-        if self._noise_column >= len(self._columns):
+        if self._noise_column is None:  # no noise input: the scenarios differ by their parameters
+            pass
+        elif self._noise_column >= len(self._columns):
             twin_controls[..., self._noise_column] = self._nominal_noise + noise
         else:
             twin_controls[..., self._noise_column] += noise
@@ -540,8 +552,9 @@ def robust_plan(task: Task, noise_std: float, draws, starts, margin: float = DEF
     """Minimize the scenario cost of ``task`` subject to the margin constraint.
 
     Args:
-        task: the task (its system declares the noise input).
-        noise_std: the noise's standard deviation per impact.
+        task: the task.
+        noise_std: the noise's standard deviation per impact (0 for a system that declares no
+            noise input: :class:`ScenarioProblem`).
         draws: the cost scenarios, shape ``(S, N)`` of standard normal numbers (common random
             numbers: pass the same draws for every solve; ``S = 0`` for the nominal cost).
         starts: candidate starting controls, each ``(N, m)`` (a warm start, the nominal plan, a

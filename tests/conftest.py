@@ -39,6 +39,6 @@ settings.register_profile(
 )
 settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "parkour"))
 
-# tests/outside_system.py registers its tasks on import: only ``--import`` loads it (the doctest
-# collection would import it into every worker).
-collect_ignore = ["outside_system.py"]
+# tests/outside_system.py and outside_system_nonoise.py register their tasks on import: only
+# ``--import`` loads them (the doctest collection would import them into every worker).
+collect_ignore = ["outside_system.py", "outside_system_nonoise.py"]

@@ -22,7 +22,8 @@ What a dataset holds (one Minari episode per episode flown, HDF5 backend):
   ``J``, ``impacts`` made and ``failure`` (the reason, ``""`` for none);
 * the env spec (``gym.make``'s, of the raw env of ``--env``): its registered keywords, the
   condition's noise as keywords (``start_noise`` and the system's impact noise keyword, e.g.
-  the ParkourBot's ``energy_noise``) and any ``--env-kwargs``; the same spec is the evaluation
+  the ParkourBot's ``energy_noise``; a system without an impact-noise input: ``start_noise``
+  alone, said in one line first) and any ``--env-kwargs``; the same spec is the evaluation
   env (``recover_environment(eval_env=True)``);
 * dataset metadata ``parkour_dataset``: the writer, policy, condition, seeds, env id and
   keywords, the agents' action mode, the failure reasons.
@@ -87,7 +88,7 @@ import parkour_gym  # noqa: F401  (registers the systems, their tasks and enviro
 from agents.common import envs, models, run_folder
 from agents.common.stopping import Stopped, check_stop, stop_on_signals
 from agents.common.wrappers import AgentActions
-from agents.evaluation.episodes import CONDITIONS, MAX_EPISODES, condition_options, run_episode
+from agents.evaluation.episodes import CONDITIONS, MAX_EPISODES, condition_options, noise_note, run_episode
 from agents.evaluation.planner_policy import POLICY_NAMES as PLANNER_POLICIES
 from agents.evaluation.planner_policy import PlannerPolicy
 from parkour_gym.cli import ArgumentParser
@@ -759,6 +760,9 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError as exc:  # DatasetError and parse_key_values' errors
         fail(prog, str(exc))
     progress = None if args.quiet else (lambda message: print(f"[{prog}] {message}", flush=True))
+    note = noise_note(check_env_id(args.env), [args.condition], [args.policy])
+    if note is not None and progress is not None:
+        progress(note)
     settings = {"env": args.env, "policy": args.policy, "episodes": args.episodes,
                 "condition": args.condition, "seed": args.seed, "env_kwargs": env_kwargs}
     work = work_folder(args.dataset_id)

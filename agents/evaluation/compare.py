@@ -8,7 +8,10 @@ hyperparameter files' settings and env steps), evaluates them
 with the open-loop planner (``planner``), the receding-horizon planner (``mpc``) and the
 receding-horizon planner that plans under the declared noise (``robust-mpc``) under the
 conditions of :data:`agents.evaluation.episodes.CONDITIONS`, and writes ``--out`` (default
-``results/compare-<time>``). ``--tasks`` takes any registered task (:data:`agents.common.envs.TASK_IDS`)::
+``results/compare-<time>``). ``--tasks`` takes any registered task (:data:`agents.common.envs.TASK_IDS`);
+on a task whose system declares no impact-noise input the noise is its start noise alone (the
+conditions, ``robust-mpc`` and the ``-noise`` agents: :func:`agents.evaluation.episodes.noise_note`,
+the one line said before any work)::
 
     grid.json                     the settings of the grid (a re-run must match them)
     runs/<task>_<label>_s<seed>/  the run folders (agents.common.run_folder); label ppo, ppo-noise, ...
@@ -78,6 +81,7 @@ from agents.evaluation.episodes import (
     condition_options,
     evaluate,
     load_policies,
+    noise_note,
 )
 from agents.evaluation.evaluate import add_mismatch_options, mismatch_settings, write_results
 from agents.evaluation.planner_policy import POLICY_NAMES
@@ -387,6 +391,11 @@ def compare(
     log = log or (lambda message: None)
     settings = check_settings(tasks, algos, noise_algos, seeds, timesteps, n_episodes, conditions, planners,
                               env_version, mismatch)
+    for task in settings["tasks"]:
+        note = noise_note(task, settings["conditions"], settings["planners"],
+                          [f"{algo}-noise" for algo in settings["noise_algos"]])
+        if note is not None:
+            log(note)
     out = Path(out)
     resumed = check_folder(out, FOLDER_KIND, GRID_FILE, settings, force)
     shared = None if storage is None else open_study(storage, study, heartbeat, settings)
@@ -566,7 +575,8 @@ def _heartbeat(storage, trial_id: int, seconds: int):
 
 def training_noise(task: str) -> dict[str, float]:
     """The env keywords of the ``-noise`` agents of ``task``: the options of
-    :data:`TRAINING_CONDITION` (for the ParkourBot ``start_noise`` 0.05, ``energy_noise`` 0.02)."""
+    :data:`TRAINING_CONDITION` (for the ParkourBot ``start_noise`` 0.05, ``energy_noise`` 0.02;
+    for a system without an impact-noise input its start noise alone)."""
     return condition_options(task, TRAINING_CONDITION)
 
 

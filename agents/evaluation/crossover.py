@@ -391,7 +391,7 @@ def run(out: Path, tasks: list[str], seeds: list[int], levels: list[float], time
     (:func:`parkour_gym.files.folder_lock`). With ``mismatch`` the curve is over its levels
     (``levels`` unused), with the groups of :func:`learned_groups` and :data:`MISMATCH_PLANNERS`."""
     from agents.common.run_folder import run_status
-    from agents.evaluation.episodes import load_policies
+    from agents.evaluation.episodes import has_impact_noise, load_policies
     from agents.training.jax_ppo import train_seeds
     from agents.training.train import TrainConfig
     from agents.training.tune import check_folder, make_folder
@@ -403,6 +403,11 @@ def run(out: Path, tasks: list[str], seeds: list[int], levels: list[float], time
     if not (math.isfinite(start_noise) and start_noise >= 0):
         raise ValueError(f"--start-noise must be a finite std >= 0, got {start_noise}")
     if mismatch is None:
+        for task in tasks:
+            if not has_impact_noise(task):
+                raise ValueError(f"--noise-levels: the system of task {task!r} declares no "
+                                 "impact-noise input, so its noise curve has no axis; give "
+                                 "--mismatch NAME:L0,L1,... (the mismatch curve) instead")
         settings = {"tasks": list(tasks), "seeds": list(seeds), "noise_levels": list(levels),
                     "timesteps": timesteps, "n_episodes": n_episodes, "start_noise": start_noise}
     else:

@@ -30,7 +30,10 @@ energy     each impact's noise input + ``N(0, e^2)`` (``{convention.noise_keywor
 both       both of the above
 =========  =====================================================================================
 
-For the ParkourBot ``(s, e) = (0.05, 0.02)``. The options each task's conditions used are in the
+For the ParkourBot ``(s, e) = (0.05, 0.02)``. A system that declares no impact-noise input
+(``noise_input`` ``None``) has only its start noise: ``energy`` and ``both`` are ``start``'s
+options there, and ``parkour-eval`` and ``parkour-compare`` say so in one line before any work
+(:func:`noise_note`). The options each task's conditions used are in the
 evaluation JSON's ``meta.conditions`` (condition -> task -> options).
 
 Episode ``i`` of every condition uses seed ``seed + i``. The episode cost is ``J = -return``:
@@ -127,18 +130,60 @@ def condition_options(task: str | TaskEntry, condition: str) -> dict[str, float]
 
     ``{"start_noise": s or 0, convention.noise_keyword: e or 0}`` with ``(s, e) =
     convention.evaluation_noise``: for the ParkourBot ``{"start_noise": 0.05, "energy_noise":
-    0.0}`` under ``start``.
+    0.0}`` under ``start``. A system that declares no impact-noise input (``noise_input``
+    ``None``) has no impact noise to draw: its options are ``{"start_noise": s or 0}``, with
+    ``s`` under every noisy condition (``energy`` and ``both`` are then its start noise, as
+    ``start``; :func:`noise_note` says so).
 
     Raises:
         ValueError: for an unknown condition or task.
     """
     if condition not in CONDITIONS:
         raise ValueError(f"unknown condition {condition!r}; choose from {', '.join(CONDITIONS)}")
-    convention = envs.entry_of(task).convention
-    start_std, noise_std = convention.evaluation_noise
+    entry = envs.entry_of(task)
+    start_std, noise_std = entry.convention.evaluation_noise
     start, noise = CONDITIONS[condition]
+    if not has_impact_noise(entry):
+        return {"start_noise": float(start_std) if start or noise else 0.0}
     return {"start_noise": float(start_std) if start else 0.0,
-            convention.noise_keyword: float(noise_std) if noise else 0.0}
+            entry.convention.noise_keyword: float(noise_std) if noise else 0.0}
+
+
+def has_impact_noise(task: str | TaskEntry) -> bool:
+    """Whether ``task``'s system declares an impact-noise input (its ``noise_input``)."""
+    return envs.entry_of(task).spec.noise_input is not None
+
+
+def noise_note(task: str | TaskEntry, conditions=(), policies=(), noise_agents=()) -> str | None:
+    """The one line ``parkour-eval`` and ``parkour-compare`` say before any work on a task whose
+    system declares no impact-noise input, naming what each of ``conditions``, ``policies``
+    (names) and ``noise_agents`` (the labels trained under the ``both`` condition's noise) means
+    there; ``None`` for a task with impact noise, or when none of them is touched.
+
+    On such a system ``energy`` and ``both`` fly its start noise alone (:func:`condition_options`),
+    ``robust-mpc`` plans against no impact noise (mpc's re-plans refined on the nominal cost; with
+    a parameter spread, against its parameter scenarios) and meets the start noise, and the
+    ``-noise`` agents train under the start noise.
+    """
+    entry = envs.entry_of(task)
+    if has_impact_noise(entry):
+        return None
+    start = condition_options(entry, "start")["start_noise"]
+    parts = []
+    noisy = [c for c in conditions if c in ("energy", "both")]
+    if noisy:
+        parts.append(f"{' and '.join(noisy)} fly its start noise alone (start_noise {start:g}, "
+                     "as start)")
+    if "robust-mpc" in policies:
+        parts.append("robust-mpc plans against no impact noise (mpc's re-plans refined on the "
+                     "nominal cost; with --parameter-spread, its parameter scenarios) and meets "
+                     "the start noise")
+    if noise_agents:
+        parts.append(f"{', '.join(noise_agents)} train{'s' if len(noise_agents) == 1 else ''} "
+                     f"under its start noise alone (start_noise {start:g})")
+    if not parts:
+        return None
+    return f"{entry.name}: its system declares no impact-noise input: {'; '.join(parts)}"
 
 
 @dataclass
@@ -358,8 +403,7 @@ def evaluate(
         raise ValueError(f"n_episodes must be >= 1, got {n_episodes}")
     if n_episodes > MAX_EPISODES:
         raise ValueError(f"n_episodes must be at most {MAX_EPISODES} (10**6), got {n_episodes}")
-    if tasks is None:
-        tasks = sorted({p.task for p in policies if p.task}) or list(DEFAULT_TASKS)
+    tasks = evaluation_tasks(policies, tasks)
     entries = {task: envs.entry_of(task) for task in tasks}  # each id looked up once, here
     check_mismatch(tasks, world, model, parameter_noise, parameter_spread)
     world, model, parameter_noise = dict(world or {}), dict(model or {}), dict(parameter_noise or {})
@@ -418,6 +462,14 @@ def evaluate(
         "metrics": metrics,
         "episodes": episodes,
     }
+
+
+def evaluation_tasks(policies: list[Policy], tasks: list[str] | None = None) -> list[str]:
+    """The tasks :func:`evaluate` flies: ``tasks``, else the learned policies' tasks, else
+    :data:`DEFAULT_TASKS`."""
+    if tasks is not None:
+        return list(tasks)
+    return sorted({p.task for p in policies if p.task}) or list(DEFAULT_TASKS)
 
 
 def batch_key(policy: str, task: str, condition: str) -> str:

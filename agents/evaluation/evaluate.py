@@ -25,7 +25,15 @@ import sys
 from pathlib import Path
 
 from agents.common.stopping import Stopped, check_stop, stop_on_signals
-from agents.evaluation.episodes import CONDITIONS, MAX_EPISODES, check_mismatch, evaluate, load_policies
+from agents.evaluation.episodes import (
+    CONDITIONS,
+    MAX_EPISODES,
+    check_mismatch,
+    evaluate,
+    evaluation_tasks,
+    load_policies,
+    noise_note,
+)
 from agents.evaluation.figures import all_figures
 from agents.evaluation.planner_policy import POLICY_NAMES
 from agents.evaluation.tables import markdown_table
@@ -179,8 +187,13 @@ def _evaluate(args, out: Path, settings: dict, log, held: contextlib.ExitStack) 
             except ValueError as exc:
                 raise ValueError(f"--env-kwargs {exc}") from None
         policies = load_policies(args.policies, allow_pickle=args.allow_pickle)
+        notes = [noise_note(task, args.conditions or list(CONDITIONS), [p.name for p in policies])
+                 for task in evaluation_tasks(policies, args.tasks)]
     except (ValueError, FileNotFoundError, FileExistsError) as exc:
         fail("parkour-eval", str(exc))
+    for note in notes:
+        if note is not None and log is not None:
+            log(note)
     if done:
         if log is not None:
             log(f"resuming {out}: {len(done)} batches kept")

@@ -34,7 +34,10 @@ treats a planner and a learned policy alike.
   them unless ``scenarios`` says), and the margin must hold on the model and on every draw. It starts
   from the best admissible of its previous plan, mpc's plan and the cold guess; if none is
   admissible, from smaller margins (``fallbacks["reduced_margin"]``), else mpc's plan
-  (``fallbacks["no_admissible_start"]``). Measured in ``docs/planner-policy.md``.
+  (``fallbacks["no_admissible_start"]``). Measured in ``docs/planner-policy.md``. On a system
+  that declares no noise input nothing of an impact is uncertain (``noise_std`` 0, no margin):
+  robust-mpc refines mpc's re-plans on the nominal cost, or with a ``parameter_spread`` plans
+  against its parameter scenarios; what it meets is the start noise (and any world).
 * ``mode="adaptive_receding_horizon"`` (policy name ``"adaptive-mpc"``): mpc on a model it
   corrects from what it sees. After every impact it fits the parameters it adapts
   (``parameter_spread``: name -> relative prior std) to every impact of the episode so far
@@ -206,7 +209,8 @@ class PlannerPolicy:
         margin: robust-mpc: the margin in standard deviations of the noise (>= 0).
         noise_std: robust-mpc: the noise input's standard deviation per impact (``None``: the
             system convention's ``evaluation_noise[1]``, what the evaluation's noisy conditions
-            use; a planner does not see an episode's reset options). adaptive-mpc: the impact
+            use, a planner does not see an episode's reset options; 0, and only 0, for a system
+            that declares no noise input). adaptive-mpc: the impact
             noise its fit weighs the residuals by (``None``: 0, the observation's float32
             rounding alone; the noise input is confounded with a parameter it scales, such as
             the ParkourBot's ``E / m``, so weighing a noise that is not there keeps the estimate
@@ -298,9 +302,6 @@ class PlannerPolicy:
         nominal = self.env.unwrapped.task
         self.model = check_world(nominal.system, model, "model")
         self.task: Task = nominal.with_params(**self.model)
-        if mode == "robust_receding_horizon" and self.task.system.noise_input is None:
-            raise ValueError(f"robust-mpc plans against the noise of the system's noise input; the "
-                             f"system of task {self.task.name!r} declares none")
         self.parameter_spread = self._spread(parameter_spread)
         values = self.task.system.world_values()
         self._adapting = mode == "adaptive_receding_horizon" and bool(self.parameter_spread)
@@ -308,11 +309,15 @@ class PlannerPolicy:
         self.estimates: dict[int, list[dict[str, float]]] = {}
         self._seen: dict[int, list[ObservedImpact]] = {}
         self._applied: dict[int, tuple[int, np.ndarray, np.ndarray]] = {}
+        noiseless = self.task.system.noise_input is None
         if noise_std is None:
-            noise_std = (0.0 if mode == "adaptive_receding_horizon"
+            noise_std = (0.0 if mode == "adaptive_receding_horizon" or noiseless
                          else self.env.unwrapped.convention.evaluation_noise[1])
         if not (isinstance(noise_std, int | float) and math.isfinite(noise_std) and noise_std >= 0):
             raise ValueError(f"noise_std must be a finite number >= 0, got {noise_std!r}")
+        if noiseless and noise_std > 0 and mode == "robust_receding_horizon":
+            raise ValueError(f"noise_std = {noise_std!r}: the system of task {self.task.name!r} "
+                             "declares no impact-noise input; robust-mpc plans it with noise_std 0")
         self.noise_std = float(noise_std)
         self.margin = float(margin)
         if not (isinstance(replan_threshold, int | float) and math.isfinite(replan_threshold)

@@ -287,8 +287,7 @@ class ImpactEnv(gym.Env[np.ndarray, np.ndarray]):
         self._feasible_calls: dict[int, tuple] = {}
         self._noise_index = (None if system.noise_input is None
                              else system.input_names.index(system.noise_input))
-        if self.impact_noise > 0 and self._noise_index is None:
-            raise ValueError(f"{convention.noise_keyword}: this system declares no noise input")
+        self.check_impact_noise(convention.noise_keyword, self.impact_noise)
         self._info_inputs = tuple((key, system.input_names.index(name))
                                   for key, name in convention.info_inputs.items())
         self._side = convention.side
@@ -463,11 +462,21 @@ class ImpactEnv(gym.Env[np.ndarray, np.ndarray]):
         noise = options.get(self.noise_keyword, self.impact_noise)
         for name, value in (("start_noise", start_noise), (self.noise_keyword, noise)):
             check_std(f"reset option {name}", value)
+        self.check_impact_noise(f"reset option {self.noise_keyword}", noise)
         self.world_option(options)
         if "x0" not in options:
             return self._x0, float(start_noise), float(noise)
         return self.check_start(options["x0"], start_noise, "reset option x0"), float(start_noise), \
             float(noise)
+
+    def check_impact_noise(self, name: str, std: float) -> None:
+        """A one-line ``ValueError`` naming ``name`` if ``std > 0`` on a system that declares no
+        impact-noise input (``noise_input`` ``None``: nothing of its impacts to add noise to; a
+        std of 0 is the absence of noise and passes)."""
+        if std > 0 and self._noise_index is None:
+            raise ValueError(f"{name} = {std!r}: the system of task {self.task.name!r} declares no "
+                             "impact-noise input (its noise_input is None): nothing to add impact "
+                             "noise to; give 0 or leave it out (start_noise still applies)")
 
     def world_option(self, options: dict | None) -> dict[str, float] | None:
         """The reset option ``world`` checked (:func:`parkour_gym.world.check_world`), or

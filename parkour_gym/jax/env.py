@@ -212,6 +212,7 @@ class ImpactFuncEnv(FuncEnv):
         start_noise, impact_noise = number("start_noise"), number("impact_noise")
         check_std("params.start_noise", start_noise)
         check_std("params.impact_noise", impact_noise)
+        self.gym_env.check_impact_noise("params.impact_noise", impact_noise)
         check_non_negative("params.penalty", number("penalty"))
         check_reward_scale("params.reward_scale", number("reward_scale"))
         number("tau0")
