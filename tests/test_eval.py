@@ -236,6 +236,19 @@ def test_eval_cli_bad_input(tmp_path, args, message):
     assert message in proc.stderr and "Traceback" not in proc.stderr
 
 
+def test_a_planner_that_cannot_be_built_is_refused_before_any_episode(tmp_path):
+    """robust-mpc's own check (a relative spread around a model value of 0) refuses it before
+    the planner listed first flies an episode: one line, no progress line, no folder."""
+    proc = subprocess.run([sys.executable, "-m", "agents.evaluation.evaluate", "planner", "robust-mpc",
+                           "--tasks", "bounce", "--conditions", "nominal", "--parameter-spread",
+                           "drag=0.1", "--out", str(tmp_path / "e")], capture_output=True, text=True,
+                          timeout=120)
+    assert proc.returncode == 2 and proc.stderr.splitlines() == [
+        "parkour-eval: error: parameter_spread names drag, whose model value is 0: a relative "
+        "spread around 0 draws nothing"], proc.stderr
+    assert not (tmp_path / "e").exists()
+
+
 def test_run_folder_of_another_algo_is_loaded_by_its_class(tmp_path):
     """Imitation runs (algo bc/dagger) save a PPO model and load like any run folder."""
     from stable_baselines3 import PPO

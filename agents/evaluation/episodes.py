@@ -363,6 +363,9 @@ def evaluate(
 ) -> dict[str, Any]:
     """Evaluate every policy on every task it applies to, under every condition.
 
+    Every policy is built on every task it applies to (a planner's setup, with its own checks)
+    before the first episode, so one that cannot act is refused before any work.
+
     Args:
         policies: from :func:`load_policies`.
         tasks: tasks for the planners (default: the learned policies' tasks, else
@@ -414,37 +417,45 @@ def evaluate(
         check_compatible(policy, entries, env_kwargs)
     options = {task: {c: condition_options(entry, c) for c in conditions} for task, entry in entries.items()}
     episodes, metrics, thresholds = [], [], {}
-    for task in tasks:
-        env = envs.make_env(entries[task], flown)
-        thresholds[task] = success_threshold(env.unwrapped.task)
-        for policy in policies:
-            if policy.task not in (None, task):
-                continue
-            actor = policy.actor(env, model, parameter_spread)
-            for condition in conditions:
-                count = 1 if condition == "nominal" else n_episodes
-                start = time.perf_counter()
-                key = batch_key(policy.name, task, condition)
-                batch = (done or {}).get(key)
-                if batch is None:
-                    batch = []
-                    for i in range(count):
-                        record = run_episode(env, actor, seed + i, options[task][condition])
-                        batch.append({"policy": policy.name, "task": task, "condition": condition,
-                                      "seed": seed + i, **record})
-                    if saved is not None:
-                        saved(key, batch)
-                episodes += batch
-                row = summarize(batch, thresholds[task])
-                row.update(policy=policy.name, group=policy.group, kind=policy.kind, task=task,
-                           condition=condition,
-                           train_env_steps=policy.summary.get("env_steps"),
-                           train_wall_time=policy.summary.get("wall_time"))
-                metrics.append(row)
-                if progress is not None:
-                    progress(f"{task:7s} {policy.name:10s} {condition:8s} {count:3d} episodes "
-                             f"mean J {row['mean']:.3g}  ({time.perf_counter() - start:.1f} s)")
-        env.close()
+    made = {task: envs.make_env(entries[task], flown) for task in tasks}
+    try:
+        # every policy is built on every task before the first episode: one that cannot act is
+        # refused before any work (a planner's own checks, e.g. a parameter spread around 0)
+        actors = {(task, id(policy)): policy.actor(made[task], model, parameter_spread)
+                  for task in tasks for policy in policies if policy.task in (None, task)}
+        for task in tasks:
+            env = made[task]
+            thresholds[task] = success_threshold(env.unwrapped.task)
+            for policy in policies:
+                if policy.task not in (None, task):
+                    continue
+                actor = actors[(task, id(policy))]
+                for condition in conditions:
+                    count = 1 if condition == "nominal" else n_episodes
+                    start = time.perf_counter()
+                    key = batch_key(policy.name, task, condition)
+                    batch = (done or {}).get(key)
+                    if batch is None:
+                        batch = []
+                        for i in range(count):
+                            record = run_episode(env, actor, seed + i, options[task][condition])
+                            batch.append({"policy": policy.name, "task": task, "condition": condition,
+                                          "seed": seed + i, **record})
+                        if saved is not None:
+                            saved(key, batch)
+                    episodes += batch
+                    row = summarize(batch, thresholds[task])
+                    row.update(policy=policy.name, group=policy.group, kind=policy.kind, task=task,
+                               condition=condition,
+                               train_env_steps=policy.summary.get("env_steps"),
+                               train_wall_time=policy.summary.get("wall_time"))
+                    metrics.append(row)
+                    if progress is not None:
+                        progress(f"{task:7s} {policy.name:10s} {condition:8s} {count:3d} episodes "
+                                 f"mean J {row['mean']:.3g}  ({time.perf_counter() - start:.1f} s)")
+    finally:
+        for env in made.values():
+            env.close()
     return {
         "meta": {
             "tasks": list(tasks),
