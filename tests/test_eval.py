@@ -244,9 +244,23 @@ def test_a_planner_that_cannot_be_built_is_refused_before_any_episode(tmp_path):
                            "drag=0.1", "--out", str(tmp_path / "e")], capture_output=True, text=True,
                           timeout=120)
     assert proc.returncode == 2 and proc.stderr.splitlines() == [
-        "parkour-eval: error: parameter_spread names drag, whose model value is 0: a relative "
-        "spread around 0 draws nothing"], proc.stderr
+        "parkour-eval: error: --parameter-spread names drag, whose model value is 0: a relative "
+        "spread around 0 draws no robust-mpc scenario"], proc.stderr
     assert not (tmp_path / "e").exists()
+
+
+def test_compare_refuses_a_robust_spread_around_zero_before_training(tmp_path, capsys):
+    """The same check in parkour-compare, whose robust-mpc takes ``--parameter-noise`` as its
+    spread: refused before the first run trains, not after it."""
+    from agents.evaluation.compare import main
+
+    with pytest.raises(SystemExit) as err:
+        main(["--tasks", "bounce", "--parameter-noise", "drag=0.1", "--out", str(tmp_path / "c")])
+    assert err.value.code == 2
+    assert capsys.readouterr().err.strip().splitlines() == [
+        "parkour-compare: error: --parameter-noise names drag, whose model value is 0: a relative "
+        "spread around 0 draws no robust-mpc scenario"]
+    assert not (tmp_path / "c").exists()
 
 
 def test_run_folder_of_another_algo_is_loaded_by_its_class(tmp_path):

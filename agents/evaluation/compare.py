@@ -191,7 +191,7 @@ def check_settings(tasks, algos=DEFAULT_ALGOS, noise_algos=DEFAULT_NOISE_ALGOS, 
         settings["env_version"] = int(env_version)
     if mismatch:
         check_mismatch(tasks, mismatch.get("world"), mismatch.get("model"),
-                       mismatch.get("parameter_noise"))
+                       mismatch.get("parameter_noise"), planners=planners)
         settings.update(mismatch)
     for unit in grid(settings):
         if unit.kind == "train":

@@ -74,7 +74,7 @@ import numpy as np
 
 import planners
 from agents.common import envs, models, run_folder
-from agents.evaluation.planner_policy import POLICY_NAMES, PlannerPolicy
+from agents.evaluation.planner_policy import POLICY_NAMES, PlannerPolicy, check_robust_spread
 from parkour_gym.envs.impact import failure_penalty, failure_reason
 from parkour_gym.errors import ImpactError
 from parkour_gym.rollout import Trajectory
@@ -333,17 +333,26 @@ def run_episode(env: gym.Env, policy, seed: int | None = None, options: dict | N
 
 
 def check_mismatch(tasks, world: dict | None, model: dict | None,
-                   parameter_noise: dict | None, parameter_spread: dict | None = None) -> None:
+                   parameter_noise: dict | None, parameter_spread: dict | None = None,
+                   planners=()) -> None:
     """One line before any work if ``--world``, ``--model``, ``--parameter-noise`` or
     ``--parameter-spread`` (name -> number) does not fit every task's system: an unknown name, a
     value outside its domain (:func:`parkour_gym.world.check_world`), a std below 0 or too large
-    (:func:`~parkour_gym.world.check_parameter_noise`)."""
+    (:func:`~parkour_gym.world.check_parameter_noise`), or, where ``planners`` (policy names)
+    include robust-mpc, a spread (``--parameter-spread``, else ``--parameter-noise``, as the
+    policy defaults to) around a model value of 0
+    (:func:`~agents.evaluation.planner_policy.check_robust_spread`)."""
     for task in tasks:
         system = make_task(task).system
         check_world(system, world, "--world")
-        check_world(system, model, "--model")
+        checked_model = check_world(system, model, "--model")
         check_parameter_noise(system, parameter_noise, "--parameter-noise")
         check_parameter_noise(system, parameter_spread, "--parameter-spread")
+        if "robust-mpc" in planners:
+            option, spread = (("--parameter-spread", parameter_spread) if parameter_spread is not None
+                              else ("--parameter-noise", parameter_noise))
+            values = system.with_params(**checked_model).world_values()
+            check_robust_spread(values, spread, option)
 
 
 def evaluate(

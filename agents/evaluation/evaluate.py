@@ -173,7 +173,7 @@ def _evaluate(args, out: Path, settings: dict, log, held: contextlib.ExitStack) 
         if args.seed < 0:
             raise ValueError(f"--seed must be >= 0, got {args.seed}")
         check_mismatch(args.tasks or [], args.world, args.model, args.parameter_noise,
-                       args.parameter_spread)
+                       args.parameter_spread, planners=args.policies)
         done = None if args.force else _partial(out, settings)
         # before any work: refused here, not after it (never onto a run it evaluates)
         check_output(out, args.force or done is not None, inputs=inputs)

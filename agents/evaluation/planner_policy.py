@@ -184,6 +184,19 @@ def action_for_controls(env: gym.Env, task: Task, k: int, controls, x) -> np.nda
     return action_from_inputs(env, [u[i] for i in env.unwrapped.layout.inputs], x)
 
 
+
+def check_robust_spread(values: dict[str, float], spread: dict[str, float] | None,
+                        option: str) -> None:
+    """``ValueError`` if robust-mpc's ``spread`` (name -> relative std, ``option`` the name it
+    was given by) names a parameter whose model value (``values``, name -> value) is 0: a
+    relative spread around 0 draws no scenario. Shared by the policy and the commands' checks
+    before any work (:func:`agents.evaluation.episodes.check_mismatch`)."""
+    zero = [name for name, std in (spread or {}).items() if std > 0 and values.get(name) == 0]
+    if zero:
+        raise ValueError(f"{option} names {', '.join(zero)}, whose model value is 0: a relative "
+                         "spread around 0 draws no robust-mpc scenario")
+
+
 class PlannerPolicy:
     """A planner behind an SB3-style ``predict``.
 
@@ -403,10 +416,8 @@ class PlannerPolicy:
                           for name in self.task.system.world_parameters if name in own}
         checked = {name: std for name, std in check_parameter_noise(
             self.task.system, spread, "parameter_spread").items() if std > 0}
-        values = self.task.system.world_values()
-        if robust and (zero := [name for name in checked if values[name] == 0]):
-            raise ValueError(f"parameter_spread names {', '.join(zero)}, whose model value is 0: "
-                             "a relative spread around 0 draws nothing")
+        if robust:
+            check_robust_spread(self.task.system.world_values(), checked, "parameter_spread")
         return checked
 
     def _load_newton(self) -> None:
