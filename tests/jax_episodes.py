@@ -28,7 +28,7 @@ def compare_episodes(env_id, episodes=4, seed=0, **kwargs):
     both ``make``'s keywords; a ``parameter_noise`` would draw differently, so none); the
     number of steps compared."""
     genv = gym.make(env_id, **kwargs).unwrapped
-    fenv, params = pj.make(env_id, **kwargs)
+    fenv, params = pj.func_env(env_id, **kwargs)
     transition = jax.jit(fenv.transition)
     reward = jax.jit(fenv.reward)
     observe = jax.jit(fenv.observation)

@@ -238,7 +238,7 @@ def twin():
     import parkour_gym.jax as pj
 
     env_id = "Juggler-Walk-v2"
-    fenv, params = pj.make(env_id, history=K)
+    fenv, params = pj.func_env(env_id, history=K)
     return env_id, fenv, params, jax.jit(fenv.step), jax.jit(fenv.reset)
 
 
@@ -272,7 +272,7 @@ def test_the_jax_twin_with_history_zero_has_an_empty_history():
     jax.config.update("jax_enable_x64", True)
     import parkour_gym.jax as pj
 
-    fenv, params = pj.make("ParkourBot-Bounce-v1")
+    fenv, params = pj.func_env("ParkourBot-Bounce-v1")
     obs, state = fenv.reset(jax.random.PRNGKey(0), params)
     assert state.history.shape == (0, 5) and obs.shape == fenv.observation_space.shape == (9,)
     obs, state, *_ = fenv.step(jax.random.PRNGKey(1), state, np.array([0.7]), params)

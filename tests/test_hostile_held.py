@@ -827,7 +827,7 @@ def test_x3_a_nan_action_in_jit_step_is_flagged_not_silent(env_id):
 
     import parkour_gym.jax as pj
 
-    env, params = pj.make(env_id)
+    env, params = pj.func_env(env_id)
     key = jax.random.PRNGKey(0)
     _, state = env.reset(key, params)
     obs, state, reward, done, info = jax.jit(env.step)(key, state, jnp.array([jnp.nan]), params)

@@ -38,7 +38,7 @@ def test_x2_a_foreign_id_is_refused_with_the_documented_one_line_value_error():
 
 @pytest.mark.parametrize("env_id", ["ParkourBot-Climb-v1", "ParkourBot-Climb-v2"])
 def test_x4_an_infinite_action_fails_the_impact_as_nan_does(env_id):
-    env, params = pj.make(env_id)
+    env, params = pj.func_env(env_id)
     key = jax.random.PRNGKey(0)
     _, state = env.reset(key, params)
     step = jax.jit(env.step)
@@ -59,7 +59,7 @@ def test_x4_an_infinite_action_fails_the_impact_as_nan_does(env_id):
 
 
 def test_x5_bad_params_are_refused_by_reset_step_and_check_params():
-    env, params = pj.make("ParkourBot-Climb-v1")
+    env, params = pj.func_env("ParkourBot-Climb-v1")
     key = jax.random.PRNGKey(0)
     _, state = env.reset(key, params)
     action = jnp.zeros(1)

@@ -179,7 +179,7 @@ def test_the_jax_env_equals_the_gymnasium_env_under_noise():
 
 
 def test_jit_vmap_over_4096_envs_and_scan_over_an_episode():
-    env, params = pj.make("ParkourBot-Climb-v1")
+    env, params = pj.func_env("ParkourBot-Climb-v1")
     B = 4096
     keys = jax.random.split(jax.random.PRNGKey(0), B)
     obs, state = jax.jit(jax.vmap(env.reset, in_axes=(0, None)))(keys, params)

@@ -38,7 +38,7 @@ def twin():
     """``(env, params, reset, step, rollout)`` of ``ID``, jitted once: ``rollout(key, params)``
     runs ``ACTIONS`` through ``step`` (autoresets included) and returns the rewards ``(S,)``,
     the observations ``(S, d)`` and the first step's state."""
-    env, params = pj.make(ID)
+    env, params = pj.func_env(ID)
 
     def rollout(key, p):
         _, state = env.reset(key, p)
@@ -89,12 +89,12 @@ def test_a_world_flies_as_the_gymnasium_env_with_that_world():
 
 def test_the_twin_takes_the_gymnasium_envs_world_and_noise_as_its_defaults(twin):
     env, params, *_ = twin
-    other, defaults = pj.make(ID, world={"m": 1.3}, parameter_noise={"g": 0.1})
+    other, defaults = pj.func_env(ID, world={"m": 1.3}, parameter_noise={"g": 0.1})
     assert np.asarray(defaults.world).tolist() == np.asarray(
         env.with_world(params, world={"m": 1.3}).world).tolist()
     assert np.asarray(defaults.parameter_noise).tolist() == [0.0, 0.1, 0.0, 0.0, 0.0, 0.0]
     assert np.asarray(defaults.model).tolist() == np.asarray(params.model).tolist()
-    drag, dp = pj.make("ParkourBot-Bounce-v1", parameter_noise={"drag": 0.5})
+    drag, dp = pj.func_env("ParkourBot-Bounce-v1", parameter_noise={"drag": 0.5})
     assert drag.world_names[-1] == "drag" and float(dp.world[-1]) == 0.0
     assert len(dp.model) == len(drag.world_names) - 1
 

@@ -509,7 +509,7 @@ def _train_seeds(config, seeds, say: _Log, run: dict) -> list[Path]:
         held.callback(eval_env.close)
         held.callback(model.get_env().close)
         settings = settings_of(model, first["timesteps"], first["n_envs"], first["reward_scale"])
-        env, env_params = pj.make(first["env_id"], **first["env_kwargs"])
+        env, env_params = pj.func_env(first["env_id"], **first["env_kwargs"])
         rollout = settings.n_steps * settings.n_envs
         done = int(previous[0].get("env_steps", 0))
         begin = done // rollout

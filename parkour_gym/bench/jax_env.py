@@ -81,7 +81,7 @@ def steps_per_second(n_envs: int, n_steps: int, repeats: int) -> tuple[float, fl
 
     import parkour_gym.jax as pj
 
-    env, params = pj.make(SPEED_ID)
+    env, params = pj.func_env(SPEED_ID)
     loops = [scan_loop(env, params, n_envs, n_steps, env.action_space)]
     peer = gymnax_peer()
     if peer is not None:
@@ -110,7 +110,7 @@ def compile_seconds(env_id: str, kwargs: dict, n_envs: int) -> float:
     from parkour_gym.tasks import older_versions_quiet
 
     with older_versions_quiet():
-        env, params = pj.make(env_id, **kwargs)
+        env, params = pj.func_env(env_id, **kwargs)
     keys = jax.random.split(jax.random.PRNGKey(0), n_envs)
     start = time.perf_counter()
     reset = jax.jit(jax.vmap(env.reset, in_axes=(0, None))).lower(keys, params).compile()

@@ -70,8 +70,11 @@ class EnvParams(NamedTuple):
     ``(p,)`` in its specification's order (what the ``-v2`` feasible map computes with); the
     world's ``world`` ``(w,)``, the values the step flies, and ``parameter_noise`` ``(w,)``, the
     relative std of each drawn at every reset (0: none), both in the order of
-    :attr:`ImpactFuncEnv.world_names` (the Gymnasium env's ``world`` and ``parameter_noise``).
-    The kernels read all of them traced."""
+    :attr:`ImpactFuncEnv.world_names` (the Gymnasium env's ``world`` and ``parameter_noise``);
+    ``max_steps_in_episode`` (int32, default the task's ``N`` impacts): the time limit of the
+    gymnax env (:mod:`parkour_gym.jax.gymnax_env`, where gymnax keeps it), which truncates an
+    episode after that many impacts; the functional twin's own episodes end at ``N`` (in
+    Gymnasium a time limit is a wrapper's). The kernels read all of them traced."""
 
     x0: jax.Array
     tau0: jax.Array
@@ -82,6 +85,7 @@ class EnvParams(NamedTuple):
     model: jax.Array
     world: jax.Array
     parameter_noise: jax.Array
+    max_steps_in_episode: jax.Array
 
 
 class ImpactFuncEnv(FuncEnv):
@@ -141,7 +145,8 @@ class ImpactFuncEnv(FuncEnv):
             penalty=jnp.asarray(env.penalty), reward_scale=jnp.asarray(env.reward_scale),
             model=jnp.asarray(model_params), world=jnp.asarray(world_params),
             parameter_noise=jnp.asarray(np.array([env.parameter_noise.get(name, 0.0)
-                                                  for name in self.world_names])))
+                                                  for name in self.world_names])),
+            max_steps_in_episode=jnp.asarray(self.N, jnp.int32))
         super().__init__()
 
     def get_default_params(self, **kwargs) -> EnvParams:
@@ -189,7 +194,8 @@ class ImpactFuncEnv(FuncEnv):
         ``model`` as the system's specification checks that parameter; ``world`` and
         ``parameter_noise`` by :func:`parkour_gym.world.check_world` and
         :func:`~parkour_gym.world.check_parameter_noise`, the ``world`` and
-        ``parameter_noise`` keywords' checks). ``x0``'s flight conditions are the model's.
+        ``parameter_noise`` keywords' checks; ``max_steps_in_episode`` a whole number >= 1).
+        ``x0``'s flight conditions are the model's.
 
         Outside ``jax.jit`` (concrete params) :meth:`initial` and :meth:`transition`, so
         :meth:`reset` and :meth:`step`, run this on every params they are given; under ``jit``
@@ -215,6 +221,10 @@ class ImpactFuncEnv(FuncEnv):
         check_non_negative("params.penalty", number("penalty"))
         check_reward_scale("params.reward_scale", number("reward_scale"))
         number("tau0")
+        limit = number("max_steps_in_episode")
+        if limit < 1 or limit != int(limit):
+            raise ValueError(f"params.max_steps_in_episode must be a whole number >= 1 (impacts), "
+                             f"got {limit}")
         self.gym_env.check_start(np.asarray(params.x0), start_noise, "params.x0")
         model = self.gym_env.task.system
         values = real_array(np.asarray(params.model), (len(self._model_parameters),),
