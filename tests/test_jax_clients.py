@@ -60,3 +60,22 @@ def test_rejax_ppo_trains_on_the_twin_with_no_glue(x64):
             if terminated:
                 obs, _ = env.reset(seed=1)
         assert policy(obs).tolist() == policy(obs).tolist()  # deterministic
+
+
+def test_gymnasiums_checks_pass_on_the_functional_twin():
+    """Gymnasium's own client of a FuncEnv: ``check_env`` on ``JaxToNumpy(FunctionalJaxEnv)``,
+    whose array conversion imports ``array_api_compat`` (in the ``jax`` extra)."""
+    pytest.importorskip("array_api_compat", reason="pip install -e '.[jax]' brings it")
+    import jax
+    from gymnasium.envs.functional_jax_env import FunctionalJaxEnv
+    from gymnasium.utils.env_checker import check_env
+    from gymnasium.wrappers import JaxToNumpy
+
+    import parkour_gym.jax as pj
+
+    with jax.enable_x64(True):
+        fenv, _ = pj.func_env(ID)
+        env = JaxToNumpy(FunctionalJaxEnv(fenv))
+        check_env(env, skip_render_check=True)
+        obs, _ = env.reset(seed=0)
+        assert isinstance(obs, np.ndarray) and obs in env.observation_space
