@@ -21,7 +21,7 @@ __all__ = ["APIS", "Box", "EnvParams", "EnvState", "GymnaxEnv", "GymnaxLegacyEnv
            "ImpactFuncEnv", "func_env", "make", "vector_env"]
 
 
-def make(env_id: str, api: str = "gymnax-1.0", **kwargs: Any) -> tuple[GymnaxEnv, EnvParams]:
+def make(env_id: str, *, api: str = "gymnax-1.0", **kwargs: Any) -> tuple[GymnaxEnv, EnvParams]:
     """``(env, params)`` of a registered id, as ``gymnax.make`` returns them: the gymnax env
     (``api="gymnax-1.0"``: gymnax 1.0.1's six-value ``step``; ``"gymnax-0.0"``: the five of
     gymnax before 1.0, which rejax 0.1.3 and PureJaxRL call) and its default params;

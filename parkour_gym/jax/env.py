@@ -2,15 +2,16 @@
 
 :class:`ImpactFuncEnv` follows Gymnasium's functional API
 (:class:`gymnasium.experimental.functional.FuncEnv`: ``initial``, ``transition``,
-``observation``, ``reward``, ``terminal``) and gymnax's (``reset(key, params) -> (obs, state)``,
-``step(key, state, action, params) -> (obs, state, reward, done, info)``, resetting a finished
-episode inside ``step`` as gymnax does). Everything it computes comes from the Gymnasium
-environment it is built from: the task's start, targets and weights, the action layout (its
-float32 bounds, the mirrored angle), the impact inputs before the action, the noise input, the
-penalty and reward scale, the ``-v2`` feasible map (:mod:`parkour_gym.jax.feasible`) and the
-system's checked step printed for JAX from its definition
-(:mod:`parkour_gym.codegen.jax_kernels`). So one episode with the same actions and the same
-noise draws has the Gymnasium env's rewards (``-reward_scale L_k``, the penalty
+``observation``, ``reward``, ``terminal``) and has gymnax's before 1.0 (``reset(key, params) ->
+(obs, state)``, ``step(key, state, action, params) -> (obs, state, reward, done, info)``,
+resetting a finished episode inside ``step`` as gymnax does); the gymnax 1.0.1 env over it,
+what ``parkour_gym.jax.make`` returns, is :mod:`parkour_gym.jax.gymnax_env`. Everything it
+computes comes from the Gymnasium environment it is built from: the task's start, targets and
+weights, the action layout (its float32 bounds, the mirrored angle), the impact inputs before
+the action, the noise input, the penalty and reward scale, the ``-v2`` feasible map
+(:mod:`parkour_gym.jax.feasible`) and the system's checked step printed for JAX from its
+definition (:mod:`parkour_gym.codegen.jax_kernels`). So one episode with the same actions and
+the same noise draws has the Gymnasium env's rewards (``-reward_scale L_k``, the penalty
 ``-reward_scale * penalty * (N - k)`` at a failure) and observations.
 
 Noise: ``initial`` draws ``start_noise * normal(key, (n,))`` and ``transition`` one
