@@ -88,6 +88,19 @@ class NonFiniteInput(ImpactError):
     reason = "non_finite_input"
 
 
+class StateOutOfRange(ImpactError):
+    """The post-impact state leaves float32's range, the observation's: each of the world's
+    values is valid, but together they fly the state past what the observation can hold (a
+    ParkourBot of mass ``1e-300`` takes off at ``1e150``). The model's states are float64, so
+    the environments raise this one, not the model: their ``failure_reasons`` are the system's
+    and then :data:`ENV_FAILURE_REASON`."""
+
+    reason = "state_out_of_range"
+
+
+#: The environments' own failure reason, after the system's (:class:`StateOutOfRange`).
+ENV_FAILURE_REASON: str = StateOutOfRange.reason
+
 #: Every failure class, in the order the model checks them.
 FAILURE_TYPES: tuple[type[ImpactError], ...] = (
     NonFiniteInput,
@@ -105,7 +118,8 @@ FAILURE_TYPES: tuple[type[ImpactError], ...] = (
 FAILURE_REASONS: tuple[str, ...] = tuple(t.reason for t in FAILURE_TYPES)
 
 
-_TYPES: dict[str, type[ImpactError]] = {t.reason: t for t in FAILURE_TYPES}
+_TYPES: dict[str, type[ImpactError]] = {t.reason: t
+                                         for t in (*FAILURE_TYPES, StateOutOfRange)}
 
 
 def impact_error_type(reason: str) -> type[ImpactError]:

@@ -211,3 +211,26 @@ def test_bad_worlds_and_noise_are_one_line_errors(twin):
             assert _one_line(info) == message
     with pytest.raises(ValueError, match=r"^params.world must have shape \(6,\)"):
         env.check_params(params._replace(world=params.world[:5]))
+
+
+def test_a_world_that_flies_past_float32_fails_as_the_gymnasium_env(twin):
+    """``world={"m": 1e-300}`` (valid values) flies the climb's state to ~1e150: the impact
+    fails with the Gymnasium env's ``state_out_of_range``, its reward and kept state; rows of
+    other worlds in the same ``vmap`` fly on."""
+    env, params, reset, step, rollout = twin
+    far = env.with_world(params, world={"m": 1e-300})
+    key = jax.random.PRNGKey(2)
+    _, state = reset(key, far)
+    _, _, r, done, info = step(key, state, ACTIONS[0], far)
+    genv = env.gym_env
+    genv.reset(seed=0, options={"world": {"m": 1e-300}})
+    _, gym_r, _, _, gym_info = genv.step(np.asarray(ACTIONS[0], np.float32))
+    assert int(info["failure"]) == gym_info["failure"] == 1 + env.failure_reasons.index(
+        "state_out_of_range")
+    assert bool(done) and float(r) == gym_r
+    assert np.asarray(info["state"]).tolist() == np.asarray(state.x).tolist()
+    batch = jax.tree.map(lambda *a: jnp.stack(a), params, far)
+    rewards, obs, _ = jax.jit(jax.vmap(rollout, in_axes=(None, 0)))(key, batch)
+    assert np.isfinite(np.asarray(obs)).all() and np.isfinite(np.asarray(rewards)).all()
+    assert (np.asarray(rewards[1]) == float(r)).all()  # each episode fails at its first impact
+    assert np.asarray(rewards[0]).max() > float(r)

@@ -10,6 +10,8 @@ import numpy as np
 import pytest
 
 import parkour_gym  # noqa: F401  (registers the ids)
+from parkour_gym.envs.impact import failure_reason
+from parkour_gym.errors import ENV_FAILURE_REASON
 from parkour_gym.rollout import rollout
 from parkour_gym.symbolic import SymbolicSystem
 from parkour_gym.systems.parkourbot import DRAG_SPEC, SPEC
@@ -315,6 +317,53 @@ def test_bad_world_options_are_one_line_errors_at_reset(kwargs, message):
         assert message.replace("world", "reset option world", 1) in str(err.value)
         assert "\n" not in str(err.value)
     assert env.unwrapped._state == state and env.unwrapped.world_system is env.unwrapped.task.system
+
+
+#: A world of valid values that flies the state past float32's range, the observation's: the
+#: climb's energy over a mass of 1e-300 kg takes off at ~1e150 m/s.
+FAR = {"world": {"m": 1e-300}}
+
+
+@pytest.mark.parametrize("env_id", ["ParkourBot-Climb-v1", "ParkourBot-Climb-v2"])
+def test_a_world_that_flies_past_float32_fails_the_impact_by_name(env_id):
+    env = make(env_id, **FAR)
+    base = env.unwrapped
+    obs0, _ = env.reset(seed=0)
+    x0 = list(base._state)
+    obs, reward, terminated, truncated, info = env.step(env.action_space.sample())
+    assert terminated and not truncated
+    assert failure_reason(base.failure_reasons, info["failure"]) == "state_out_of_range"
+    assert base.failure_reasons[-1] == ENV_FAILURE_REASON == "state_out_of_range"
+    assert base.failure_reasons[:-1] == base.task.system.failure_reasons
+    message = base.last_failure_message
+    assert message.startswith("impact 1: state_out_of_range: ") and "float32's range" in message
+    assert "\n" not in message and "e+149" in message  # the state that flew, named
+    n = len(x0)  # the last feasible state (-v2: the intervals then the whole range)
+    assert np.isfinite(obs).all() and np.array_equal(obs[:n], obs0[:n])
+    assert info["state"].tolist() == x0 and info["flight_time"] == 0.0 and info["impact"] == 0
+    assert reward == -base.reward_scale * base.penalty * base.task.n_impacts
+
+
+@pytest.mark.parametrize("fused", [True, False])
+@pytest.mark.parametrize("env_id", ["ParkourBot-Climb-v1", "ParkourBot-Climb-v2"])
+def test_vector_env_fails_a_flight_past_float32_as_the_single_env(env_id, fused):
+    venv = assert_vector_equals_singles(env_id, FAR, n=3, steps=4, fused=fused)
+    venv.reset(seed=0)
+    obs, reward, terminated, _, info = venv.step(np.zeros((3, *venv.single_action_space.shape)))
+    code = 1 + venv.failure_reasons.index("state_out_of_range")
+    assert info["failure"].tolist() == [code] * 3 and terminated.all()
+    assert np.isfinite(obs).all() and np.isfinite(info["state"]).all()
+
+
+def test_one_row_flying_past_float32_fails_alone():
+    """Rows in different worlds (the numpy path, grouped by world): only the far one fails."""
+    venv = make_vec("ParkourBot-Climb-v1", 2)
+    venv.reset(seed=0)
+    venv._start_worlds(np.array([1]), FAR["world"])  # row 1's episode in the far world
+    assert venv._flying_world() is None
+    obs, _, terminated, _, info = venv.step(np.full((2, 1), 0.7))
+    assert info["failure"].tolist() == [0, 1 + venv.failure_reasons.index("state_out_of_range")]
+    assert terminated.tolist() == [False, True] and np.isfinite(obs).all()
 
 
 def test_a_hand_written_system_flies_only_its_model():

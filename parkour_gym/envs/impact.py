@@ -36,7 +36,7 @@ from parkour_gym.arguments import (
     check_reward_scale,
     check_std,
 )
-from parkour_gym.errors import ImpactError
+from parkour_gym.errors import ENV_FAILURE_REASON, ImpactError, StateOutOfRange
 from parkour_gym.feasible import FeasibleActions
 from parkour_gym.tasks import Task, make_task, task_entry
 from parkour_gym.world import (
@@ -64,6 +64,19 @@ def failure_penalty(penalty: float, n_impacts: int, impacts_done):
     """The cost of an episode's failure: ``penalty`` per impact not flown, ``N - k + 1`` for a
     failure at impact ``k`` (``impacts_done = k - 1``); numbers or arrays."""
     return penalty * (n_impacts - impacts_done)
+
+
+def out_of_range_detail(system, x_plus) -> str:
+    """The message of a :class:`~parkour_gym.errors.StateOutOfRange` at ``x_plus`` (n,)."""
+    i = int(np.argmax(np.abs(np.asarray(x_plus, dtype=float))))
+    return (f"{system.state_names[i]} = {float(x_plus[i])!r} after the impact exceeds float32's "
+            f"range ({FLOAT32_MAX:.4g}) of the observation")
+
+
+def out_of_range_rows(x_plus: np.ndarray, failure: np.ndarray) -> np.ndarray:
+    """The rows of ``x_plus`` (B, n) that flew (``failure == 0``) to a state beyond float32's
+    range (B,) bool: the vector env's :class:`~parkour_gym.errors.StateOutOfRange` failures."""
+    return (failure == 0) & ~(np.abs(x_plus) <= FLOAT32_MAX).all(axis=1)
 
 
 def failure_reason(failure_reasons: tuple[str, ...], code: int) -> str | None:
@@ -129,13 +142,16 @@ class ImpactEnv(gym.Env[np.ndarray, np.ndarray]):
     and the named inputs are the system's :class:`~parkour_gym.actions.EnvConvention` (the
     ParkourBot's ``wall``, ``angle``, ``energy``). ``failure`` is a code: 0 for no failure, else
     ``1 + i`` for the reason ``failure_reasons[i]`` (the env attribute ``failure_reasons``, the
-    system's reasons in the order its model checks them; the same codes as the system's
-    ``step_batch``). :func:`failure_reason` turns a code back into its name. There is no
-    ``message`` key: the single env keeps the model's message of its last failure as
-    ``last_failure_message`` (``""`` until an episode of it fails; ``reset`` clears it).
+    system's reasons in the order its model checks them, the same codes as the system's
+    ``step_batch``; then the env's own ``state_out_of_range``: a flown state beyond float32's
+    range, the observation's, such as ``world={"m": 1e-300}`` gives,
+    :class:`~parkour_gym.errors.StateOutOfRange`). :func:`failure_reason` turns a code back
+    into its name. There is no ``message`` key: the single env keeps the model's message of
+    its last failure as ``last_failure_message`` (``""`` until an episode of it fails; ``reset`` clears it).
 
     The hopper's failure codes: 1 ``non_finite_input``, 2 ``no_impact`` (the foot never reaches
-    the stone), 3 ``leg_not_compressed``, 4 ``insufficient_energy``, 5 ``no_lift_off``.
+    the stone), 3 ``leg_not_compressed``, 4 ``insufficient_energy``, 5 ``no_lift_off``,
+    6 ``state_out_of_range``.
 
     The action space's bounds are float32 numbers inside each component's range
     (:func:`parkour_gym.actions.float32_bounds`; the hopper's ``0.8`` becomes ``0.79999995``)
@@ -292,7 +308,9 @@ class ImpactEnv(gym.Env[np.ndarray, np.ndarray]):
         self._info_inputs = tuple((key, system.input_names.index(name))
                                   for key, name in convention.info_inputs.items())
         self._side = convention.side
-        self.failure_reasons: tuple[str, ...] = tuple(system.failure_reasons)
+        reasons = tuple(system.failure_reasons)
+        self.failure_reasons: tuple[str, ...] = (
+            reasons if ENV_FAILURE_REASON in reasons else (*reasons, ENV_FAILURE_REASON))
         self._failure_codes = {reason: i + 1 for i, reason in enumerate(self.failure_reasons)}
         self.last_failure_message = ""
         # the x0 keyword passes the same checks as the reset option, before any episode
@@ -584,6 +602,8 @@ class ImpactEnv(gym.Env[np.ndarray, np.ndarray]):
         side = (1 if x[self._side[1]] > 0 else -1) if self._side is not None else 0
         try:
             duration, x_minus, x_plus = self.world_system.step(k, x, u)
+            if not all(-FLOAT32_MAX <= v <= FLOAT32_MAX for v in x_plus):  # NaN too
+                raise StateOutOfRange(k, out_of_range_detail(self.task.system, x_plus))
         except ImpactError as err:
             self._done = True
             self.last_failure_message = str(err)
@@ -807,6 +827,7 @@ class ImpactVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         self._noisy = False  # whether some sub-environment has impact noise
         #: The names of ``info["failure"]``'s codes (the single env's, the system's).
         self.failure_reasons: tuple[str, ...] = template.failure_reasons
+        self._range_code = template._failure_codes[ENV_FAILURE_REASON]
         self._streams: _NormalStreams | None = None
         self._fused = self._fused_arguments(template)
         self._x = np.tile(self.task.x0, (self.num_envs, 1))
@@ -1012,6 +1033,11 @@ class ImpactVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
             u[noisy, self._noise_index] += self._noise[noisy] * self._streams.take(noisy, 1)[:, 0]
         duration, x_minus, x_plus, failure = self._step_batch(x, u, world)
         failure = np.array(failure, dtype=np.int64)  # ours: made read-only in info
+        far = out_of_range_rows(x_plus, failure)
+        if far.any():  # failed as the single env fails them: x_plus = x, duration 0
+            failure[far] = self._range_code
+            duration[far] = 0.0
+            x_minus[far] = x_plus[far] = x[far]
         # Failed rows come back with x_plus = x and duration = 0 (x is finite here), so the
         # state, time and impact count need no masking.
         ok = failure == 0
@@ -1109,6 +1135,16 @@ class ImpactVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
                     f["TAU0"], f["N"], f["PENALTY"], f["TI"], f["TJ"], f["TQ"], f["TARGETS"],
                     f["TW"], f["TT"], f["OBS_ROWS"], f["SIDE"], P, x_out, x_minus, u, k, tau,
                     duration, stage, reward, terminated, sides, failure, obs)
+        far = out_of_range_rows(x_out, failure) & ~reset_rows
+        if far.any():  # the numpy path's failure: the row's state, time and count kept
+            rows, k_prev = np.flatnonzero(far), self._k[far]
+            failure[rows] = self._range_code
+            x_out[rows] = x_minus[rows] = self._x[rows]
+            k[rows], tau[rows], duration[rows], stage[rows] = k_prev, self._tau[rows], 0.0, 0.0
+            reward[rows] = -failure_penalty(self.penalty, self._n_impacts, k_prev)
+            terminated[rows] = True
+            obs[rows] = self._observation_rows[k_prev]
+            obs[rows, :n] = x_out[rows]
         if any_reset:
             self._noise = self._noise.copy()
             self._noise[reset_rows] = self.impact_noise

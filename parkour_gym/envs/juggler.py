@@ -96,6 +96,7 @@ class JugglerEnv(ImpactEnv):
     | 3 | `flight_too_long` | the flight exceeds `max_flight_time` |
     | 4 | `outside_workspace` | `abs(p1) > workspace` at the impact |
     | 5 | `paddle_not_approaching` | `v . n - u >= 0`: the paddle does not meet the ball |
+    | 6 | `state_out_of_range` | the state after it exceeds float32's range, the observation's |
 
     ## Info
 

@@ -129,10 +129,11 @@ class ParkourBotEnv(ImpactEnv):
     | 7 | `leg_not_compressed` | the radial velocity at the impact is not negative |
     | 8 | `insufficient_energy` | `rdot^2 + 2 E / m < 0` |
     | 9 | `rebound_into_wall` | after the impact the body still moves into the wall |
+    | 10 | `state_out_of_range` | the state after it exceeds float32's range (`world={"m": 1e-300}`) |
 
     `env.unwrapped.failure_reasons` is the column of names
-    (`parkour_gym.errors.FAILURE_REASONS`); `parkour_gym.envs.impact.failure_reason` turns a
-    code into its name.
+    (`parkour_gym.errors.FAILURE_REASONS`, then the env's own `ENV_FAILURE_REASON`);
+    `parkour_gym.envs.impact.failure_reason` turns a code into its name.
 
     ## Info
 

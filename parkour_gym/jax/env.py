@@ -33,6 +33,8 @@ import jax.numpy as jnp
 import numpy as np
 from gymnasium.experimental.functional import FuncEnv
 
+from parkour_gym.actions import FLOAT32_MAX
+from parkour_gym.errors import ENV_FAILURE_REASON
 from parkour_gym.jax.feasible import FeasibleMap
 from parkour_gym.world import check_parameter_noise, check_world, domain
 
@@ -122,6 +124,7 @@ class ImpactFuncEnv(FuncEnv):
         self.action_space = env.action_space
         self.history = env.history
         self.failure_reasons = env.failure_reasons
+        self._range_code = env._failure_codes[ENV_FAILURE_REASON]
         self.n, self.N = system.state_dim, task.n_impacts
         self.inputs = tuple(layout.inputs)
         self.low, self.high = np.array(layout.low), np.array(layout.high)
@@ -346,6 +349,9 @@ class ImpactFuncEnv(FuncEnv):
         """:meth:`transition` before the intervals (the field keeps the state's)."""
         u = self.impact_inputs(state, action, rng, p)
         code, T, _, x_plus = self.world_step(state.x, u, state.world)
+        # the Gymnasium env's StateOutOfRange: a flown state the float32 observation cannot hold
+        far = (code == 0) & ~jnp.all(jnp.abs(x_plus) <= FLOAT32_MAX)
+        code = jnp.where(far, self._range_code, code)
         failed = code != 0
         k = state.k + 1
         tau = state.tau + T
