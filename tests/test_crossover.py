@@ -84,3 +84,60 @@ def test_the_crossover_options_are_refused_in_one_line(capsys):
             main(argv + ["--out", "/nonexistent/never"])
         assert err.value.code == 2
         assert message in capsys.readouterr().err
+
+
+# -- units, resume and --storage: several workers fill one curve ---------------------------------
+
+
+@pytest.fixture(scope="module")
+def alone(tmp_path_factory):
+    """``(folder, table)`` of one worker's tiny curve (tests/shared_curve.py)."""
+    pytest.importorskip("jax")
+    from shared_curve import fly_alone
+
+    out = tmp_path_factory.mktemp("alone") / "curve"
+    return out, fly_alone(out)
+
+
+def test_a_resumed_curve_flies_only_its_missing_units(alone, tmp_path, capsys):
+    import shutil
+
+    from shared_curve import CURVE, FLOWN
+
+    from agents.evaluation.compare import main
+
+    ref, table = alone
+    out = tmp_path / "resumed"
+    shutil.copytree(ref, out)
+    (out / "units" / "bounce__mpc__0.02.json").unlink()  # a unit an interrupted job left undone
+    (out / "evaluation.json").unlink()
+    main([*CURVE[3:], "--out", str(out)])
+    captured = capsys.readouterr()
+    flown = [line for line in captured.err.splitlines() if line.startswith(FLOWN)]
+    assert len(flown) == 1 and flown[0].startswith(f"{FLOWN}0.02: mpc, 2 episodes")
+    assert captured.out == table
+    assert json.loads((out / "evaluation.json").read_text()) == json.loads(
+        (ref / "evaluation.json").read_text())
+
+
+def test_two_workers_on_sqlite_fill_one_curve_and_a_third_resumes_it(alone, tmp_path):
+    import optuna
+    from shared_curve import flown_units, trained_copy, workers
+
+    from agents.evaluation.crossover import curve_units
+
+    ref, table = alone
+    out = trained_copy(ref, tmp_path / "shared")  # (the training units are found done: fast)
+    storage = f"sqlite:///{tmp_path / 'units.db'}"
+    results = workers(out, storage, "curve")
+    assert [stdout for stdout, _ in results] == [table, table]  # each draws the same curve
+    assert flown_units(results) == 8  # 2 levels x (3 planners + ppo): each unit flown once
+    assert json.loads((out / "evaluation.json").read_text()) == json.loads(
+        (ref / "evaluation.json").read_text())
+    trials = optuna.load_study(study_name="curve", storage=storage).get_trials()
+    complete = [t.user_attrs["unit"] for t in trials if t.state.name == "COMPLETE"]
+    units = curve_units(["bounce"], [0.0, 0.02], None)
+    assert sorted(complete) == sorted(u.id for u in units)
+    # a worker joining the finished study flies nothing and draws the same curve
+    again = workers(out, storage, "curve", n=1)
+    assert flown_units(again) == 0 and [s for s, _ in again] == [table]

@@ -121,3 +121,22 @@ def test_two_compare_workers_give_one_worker_s_table(tmp_path):
     assert sorted(trainings) == ["training bounce_ppo-noise_s0 ...", "training bounce_ppo_s0 ..."]
     units = [t.user_attrs["unit"] for t in load_study(study).get_trials() if t.state.name == "COMPLETE"]
     assert len(units) == len(set(units)) == json.loads((out / "compare.json").read_text())["units"]
+
+
+def test_two_workers_fill_one_mismatch_curve(tmp_path):
+    """``parkour-compare --mismatch ... --storage``: two workers train and fly the units of one
+    curve between them (each once) and draw one worker's curve."""
+    from shared_curve import MISMATCH_CURVE, flown_units, fly_alone, workers
+
+    from agents.evaluation.crossover import MISMATCH_PLANNERS, Mismatch, curve_units
+
+    table = fly_alone(tmp_path / "one", MISMATCH_CURVE)
+    study = f"curve-{uuid.uuid4().hex[:8]}"
+    results = workers(tmp_path / "shared", URL, study, curve=MISMATCH_CURVE)
+    assert [stdout for stdout, _ in results] == [table, table]
+    assert flown_units(results) == 2 * (len(MISMATCH_PLANNERS) + 3)  # levels x groups, once each
+    assert json.loads((tmp_path / "shared" / "evaluation.json").read_text()) == json.loads(
+        (tmp_path / "one" / "evaluation.json").read_text())
+    units = [t.user_attrs["unit"] for t in load_study(study).get_trials() if t.state.name == "COMPLETE"]
+    assert sorted(units) == sorted(u.id for u in curve_units(["bounce"], [0.0, 0.3],
+                                                      Mismatch.parse("m:0,0.3")))

@@ -408,7 +408,10 @@ def _compare(out: Path, settings: dict, resumed: bool, shared, storage, study, h
     if shared is None:
         done_now = sum(do_unit(unit, settings, out, progress, log) for unit in units)
     else:
-        done_now = work_shared(shared, units, settings, out, heartbeat, progress, log)
+        done_now = work_shared(
+            shared, units, heartbeat, lambda unit: do_unit(unit, settings, out, progress, log),
+            lambda unit, complete: unit.kind != "evaluate"
+            or all(u.id in complete for u in task_runs(settings, unit.task)))
     results = assemble(settings, out)
     summary = run_folder.SUMMARY_FILE
     train_seconds = {u.name: json.loads((out / "runs" / u.name / summary).read_text())["wall_time"]
@@ -462,8 +465,12 @@ def _lock(out: Path):
 # -- several workers -------------------------------------------------------------------------
 
 
-def open_study(storage: str, study_name: str | None, heartbeat: int, settings: dict):
-    """The shared study of the grid (created with every unit queued, or joined).
+def open_study(storage: str, study_name: str | None, heartbeat: int, settings: dict,
+               units: list | None = None):
+    """The shared study of the grid (created with every unit queued, or joined): ``units``
+    (default :func:`grid`'s; any dataclasses with an ``id``, such as the crossover curve's
+    :class:`agents.evaluation.crossover.CurveUnit`), the study's user attribute
+    ``compare_grid`` the ``settings`` every worker must share.
 
     Raises:
         ValueError: without ``study_name``, for an unreachable storage, or a study of other
@@ -484,20 +491,21 @@ def open_study(storage: str, study_name: str | None, heartbeat: int, settings: d
         raise ValueError(f"study {study_name!r} in {shown_url(url)} holds a grid of other settings "
                          f"({recorded}); use its settings or another --study")
     if not study.get_trials(deepcopy=False):
-        for unit in grid(settings):
+        for unit in grid(settings) if units is None else units:
             study.enqueue_trial({}, user_attrs={"unit": unit.id, **asdict(unit)})
     return study
 
 
-def work_shared(study, units: list[Unit], settings: dict, out: Path, heartbeat: int, progress: bool,
-                log) -> int:
+def work_shared(study, units: list, heartbeat: int, do, ready) -> int:
     """Claim and do units of the shared study until every unit is complete; returns how many
     this worker did.
 
     A unit is claimable when its trial waits, no trial of a lower number holds the same unit
-    (two workers that queued the grid at once: the lower copy is the one done), and, for an
-    evaluation, its task's training units are complete. A unit this worker stops on (an error,
-    SIGINT) is failed and queued again, as a dead worker's is by the heartbeat.
+    (two workers that queued the grid at once: the lower copy is the one done), and
+    ``ready(unit, complete)`` (``complete``: the ids of the complete units; the main job's
+    evaluation waits for its task's training units). ``do(unit)`` does it (and returns whether
+    it did it now, not found it finished). A unit this worker stops on (an error, SIGINT) is
+    failed and queued again, as a dead worker's is by the heartbeat.
     """
     import warnings
 
@@ -524,7 +532,7 @@ def work_shared(study, units: list[Unit], settings: dict, out: Path, heartbeat: 
                 if storage.set_trial_state_values(t._trial_id, TrialState.RUNNING):
                     study.tell(t.number, state=TrialState.FAIL)  # a duplicate of the grid's
                 continue
-            if unit.kind == "evaluate" and not all(u.id in complete for u in task_runs(settings, unit.task)):
+            if not ready(unit, complete):
                 continue
             if storage.set_trial_state_values(t._trial_id, TrialState.RUNNING):
                 claimed = (t, unit)
@@ -537,7 +545,7 @@ def work_shared(study, units: list[Unit], settings: dict, out: Path, heartbeat: 
         try:  # (from the claim on: a signal before the first heartbeat must not leave it RUNNING)
             study._storage.set_trial_user_attr(trial._trial_id, "worker", worker_name())
             with _heartbeat(storage, trial._trial_id, heartbeat):
-                done_now += do_unit(unit, settings, out, progress, log)
+                done_now += do(unit)
         except BaseException:  # an error or an interrupt: the unit goes back to the queue
             study.tell(trial.number, state=TrialState.FAIL)
             study.enqueue_trial({}, user_attrs={"unit": unit.id, **asdict(unit)})
@@ -621,7 +629,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_force_option()
     parser.add_argument("--storage", default=None,
                         help="shared storage of the grid's units (postgresql://user@host:port/db): "
-                             "several workers with the same --out and --study share the grid")
+                             "several workers with the same --out and --study share the grid (the "
+                             "main job's, or --backend jax's curve)")
     parser.add_argument("--study", default=None, help="the grid's study name in --storage")
     parser.add_argument("--heartbeat", type=int, default=10,
                         help="seconds between a claimed unit's heartbeats with --storage (default 10)")
@@ -704,7 +713,7 @@ def _crossover(args, out: Path, seeds: list[int], timesteps, n_episodes: int) ->
     if args.noise_levels is None and args.mismatch is None:
         fail("parkour-compare", "--backend jax needs --noise-levels, e.g. 0,0.01,0.02,0.03,0.04,0.05 "
                                 "(or --mismatch, e.g. m:0,0.05,0.1,0.2,0.3)")
-    for option, given in (("--storage", args.storage), ("--conditions", args.conditions),
+    for option, given in (("--conditions", args.conditions),
                           ("--env-version", args.env_version), ("--world", args.world),
                           ("--model", args.model), ("--parameter-noise", args.parameter_noise)):
         if given is not None:
@@ -716,7 +725,8 @@ def _crossover(args, out: Path, seeds: list[int], timesteps, n_episodes: int) ->
             raise ValueError("--seeds: give distinct seeds >= 0")
         crossover.run(out, args.tasks, sorted(seeds), levels, timesteps, n_episodes,
                       args.start_noise, force=args.force,
-                      log=lambda message: print(message, file=sys.stderr, flush=True), mismatch=mismatch)
+                      log=lambda message: print(message, file=sys.stderr, flush=True), mismatch=mismatch,
+                      storage=args.storage, study=args.study, heartbeat=args.heartbeat)
     except (ValueError, FileExistsError) as exc:
         fail("parkour-compare", str(exc))
     print((out / "crossover.md").read_text(), end="")

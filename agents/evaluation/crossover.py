@@ -36,6 +36,7 @@ group, the seeds that crash on their nominal episode (:func:`nominal_crashes`).
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import time
@@ -380,23 +381,141 @@ def learned_groups(task: str, mismatch: Mismatch | None) -> dict[str, dict]:
     return groups
 
 
-def run(out: Path, tasks: list[str], seeds: list[int], levels: list[float], timesteps: int | None,
-        n_episodes: int, start_noise: float, force: bool = False, log=None,
-        mismatch: Mismatch | None = None) -> dict:
-    """The whole job: train (or reuse) the seeds of each task, fly every policy at every level,
-    write the results (:func:`write`). An ``out`` of the same settings is continued: a group whose
-    every seed has a complete run folder (``<out>/<task>/<group>-jax/seed-<s>``) is not trained
-    again, and the evaluation is flown anew. An ``out`` of other settings is refused, naming each
-    (``force`` replaces it). ``out`` is locked while the job runs
-    (:func:`parkour_gym.files.folder_lock`). With ``mismatch`` the curve is over its levels
-    (``levels`` unused), with the groups of :func:`learned_groups` and :data:`MISMATCH_PLANNERS`."""
-    from agents.common.run_folder import run_status
+@dataclass(frozen=True)
+class CurveUnit:
+    """One unit of a curve's job: ``train`` every seed of a learned group of a task at once
+    (:func:`agents.training.jax_ppo.train_seeds`; the run folders
+    ``<out>/<task>/<group>-jax/seed-<s>``), or ``evaluate`` one group (a planner, or every seed
+    of a learned group) at one level of a task (the file :func:`unit_file`)."""
+
+    kind: str
+    task: str
+    group: str
+    level: float | None = None
+
+    @property
+    def id(self) -> str:
+        """``train/<task>/<group>`` or ``evaluate/<task>/<group>/<level>``."""
+        if self.kind == "train":
+            return f"train/{self.task}/{self.group}"
+        return f"evaluate/{self.task}/{self.group}/{self.level!r}"
+
+
+def curve_units(tasks: list[str], levels: list[float], mismatch: Mismatch | None) -> list[CurveUnit]:
+    """The units of a curve, every training first (JAX's runtime once waited forever for a
+    training that followed the planner policies' evaluation in the same process), then per task
+    and level the planners and the learned groups, in the table's order."""
+    planners = PLANNERS if mismatch is None else MISMATCH_PLANNERS
+    groups = {task: list(learned_groups(task, mismatch)) for task in tasks}
+    return ([CurveUnit("train", task, group) for task in tasks for group in groups[task]]
+            + [CurveUnit("evaluate", task, group, level) for task in tasks for level in levels
+               for group in (*planners, *groups[task])])
+
+
+def unit_file(out: Path, unit: CurveUnit) -> Path:
+    """An ``evaluate`` unit's results: ``<out>/units/<task>__<group>__<level>.json``."""
+    return out / "units" / f"{unit.task}__{unit.group}__{unit.level!r}.json"
+
+
+def group_policies(out: Path, task: str, group: str, seeds: list[int]) -> list:
+    """The :class:`agents.evaluation.episodes.Policy` objects of a learned group's seeds."""
     from agents.evaluation.episodes import load_policies
+
+    return load_policies([f"{group}={out / task / f'{group}-jax' / f'seed-{s}'}" for s in seeds])
+
+
+def do_unit(unit: CurveUnit, settings: dict, out: Path, mismatch: Mismatch | None, log=None) -> bool:
+    """Do ``unit`` unless it is finished in ``out`` (a group whose every seed's run folder is
+    complete; an evaluation's file); returns whether it was done now. A group left unfinished
+    is trained again from scratch (the same seeds give the same runs)."""
+    from agents.common.run_folder import run_status
     from agents.training.jax_ppo import train_seeds
     from agents.training.train import TrainConfig
+    from parkour_gym.files import atomic_write
+
+    seeds = settings["seeds"]
+    if unit.kind == "train":
+        folder = out / unit.task / f"{unit.group}-jax"
+        if all(run_status(folder / f"seed-{s}") == "complete" for s in seeds):
+            return False
+        train_seeds(TrainConfig(task=unit.task, algo="ppo", timesteps=settings["timesteps"],
+                                out=str(folder), force=folder.exists(), eval_freq=0,
+                                env_kwargs=learned_groups(unit.task, mismatch)[unit.group]),
+                    seeds, log=None)
+        return True
+    path = unit_file(out, unit)
+    if path.is_file():
+        return False
+    planner = unit.group in MISMATCH_PLANNERS
+    learned = [] if planner else group_policies(out, unit.task, unit.group, seeds)
+    flown = evaluate_levels(unit.task, [unit.group] if planner else [], learned, [unit.level],
+                            settings["n_episodes"], 0, settings["start_noise"], log, mismatch)
+    path.parent.mkdir(exist_ok=True)
+    atomic_write(path, json.dumps({**flown, "costs": {k: v[0] for k, v in flown["costs"].items()},
+                                   "worlds": flown.get("worlds", [None])[0]}) + "\n")
+    return True
+
+
+def assemble(settings: dict, out: Path, mismatch: Mismatch | None, log=None) -> dict:
+    """Every task's results from the units' files (as one :func:`evaluate_levels` of every
+    policy would give them), the bands, verdicts and nominal crashes; written (:func:`write`)."""
+    from parkour_gym.files import load_json
+    from parkour_gym.tasks import make_task
+
+    levels = settings["noise_levels" if mismatch is None else "mismatch_levels"]
+    units = [u for u in curve_units(settings["tasks"], levels, mismatch) if u.kind == "evaluate"]
+    results = {}
+    for task in settings["tasks"]:
+        flown: dict[str, Any] = {"costs": {}, "groups": {}, "kinds": {}, "worlds": []}
+        for i, level in enumerate(levels):
+            for unit in (u for u in units if u.task == task and u.level == level):
+                part = load_json(unit_file(out, unit))
+                for name, costs in part["costs"].items():
+                    flown["costs"].setdefault(name, []).append(costs)
+                flown["groups"].update(part["groups"])
+                flown["kinds"].update(part["kinds"])
+                flown["keyword"] = part["keyword"]
+                if len(flown["worlds"]) == i:
+                    flown["worlds"].append(part["worlds"])
+        learned = [p for group in learned_groups(task, mismatch)
+                   for p in group_policies(out, task, group, settings["seeds"])]
+        band = bands(flown, levels)
+        kinds = {flown["groups"][name]: kind for name, kind in flown["kinds"].items()}
+        crashes = nominal_crashes(task, learned)
+        if log is not None:
+            for group, row in crashes.items():
+                log(f"{task} {group}: {row['crashed']} of {row['seeds']} seeds crash on the "
+                    "nominal episode")
+        results[task] = {"bands": band, "crossings": crossings(band, kinds),
+                         "keyword": flown["keyword"], "costs": flown["costs"], "crashes": crashes}
+        if mismatch is not None:
+            system = make_task(task).system
+            results[task].update(worlds=flown["worlds"], mismatch={
+                "name": mismatch.name, "absolute": mismatch.absolute(system),
+                "xlabel": mismatch.xlabel(system)})
+    write(out, settings, results)
+    return results
+
+
+def run(out: Path, tasks: list[str], seeds: list[int], levels: list[float], timesteps: int | None,
+        n_episodes: int, start_noise: float, force: bool = False, log=None,
+        mismatch: Mismatch | None = None, storage: str | None = None, study: str | None = None,
+        heartbeat: int = 10) -> dict:
+    """The whole job: its units (:func:`curve_units`: train each learned group's seeds of each
+    task, fly every group at every level), then the results (:func:`assemble`). Each unit is kept
+    in ``out`` as it finishes, so an ``out`` of the same settings is resumed: the finished units
+    are kept, the rest done. An ``out`` of other settings is refused, naming each (``force``
+    replaces it). With ``mismatch`` the curve is over its levels (``levels`` unused), with the
+    groups of :func:`learned_groups` and :data:`MISMATCH_PLANNERS`.
+
+    Alone, ``out`` is locked while the job runs (:func:`parkour_gym.files.folder_lock`). With
+    ``storage`` and ``study`` (PostgreSQL or ``sqlite:///path``) the units are the trials of a
+    shared study, as the main job's (:func:`agents.evaluation.compare.work_shared`): workers on
+    the same ``out`` (a folder all of them see) claim them one at a time, an evaluation once every
+    training unit is complete, and once all are complete each writes the same curve in turn."""
+    from agents.evaluation.compare import _lock, open_study, work_shared
     from agents.training.tune import check_folder, make_folder
     from parkour_gym.files import folder_lock
-    from parkour_gym.tasks import make_task
 
     if n_episodes < 2:
         raise ValueError("--n-episodes must be >= 2 for the planners' bands")
@@ -411,39 +530,21 @@ def run(out: Path, tasks: list[str], seeds: list[int], levels: list[float], time
         settings = {"tasks": list(tasks), "seeds": list(seeds), "mismatch": mismatch.name,
                     "mismatch_levels": levels, "timesteps": timesteps, "n_episodes": n_episodes,
                     "start_noise": start_noise}
+    units = curve_units(list(tasks), levels, mismatch)
     resumed = check_folder(out, "crossover", SETTINGS_FILE, settings, force)
-    with folder_lock(out, "parkour-compare"):
+    shared = None if storage is None else open_study(storage, study, heartbeat,
+                                                    {"crossover": settings}, units)
+    with contextlib.ExitStack() as held:
+        if shared is None:
+            held.enter_context(folder_lock(out, "parkour-compare"))
         if not resumed:
             make_folder(out, "crossover", SETTINGS_FILE, settings, force)
-        # Every task's training first, then every evaluation: JAX's runtime once waited forever for a
-        # training that followed the planner policies' evaluation in the same process.
-        for task in tasks:
-            for group, env_kwargs in learned_groups(task, mismatch).items():
-                folder = out / task / f"{group}-jax"
-                if not all(run_status(folder / f"seed-{s}") == "complete" for s in seeds):
-                    train_seeds(TrainConfig(task=task, algo="ppo", timesteps=timesteps, out=str(folder),
-                                            force=folder.exists(), eval_freq=0, env_kwargs=env_kwargs),
-                                seeds, log=None)
-        results = {}
-        for task in tasks:
-            learned = load_policies([f"{group}={out / task / f'{group}-jax' / f'seed-{s}'}"
-                                     for group in learned_groups(task, mismatch) for s in seeds])
-            planners = list(PLANNERS if mismatch is None else MISMATCH_PLANNERS)
-            flown = evaluate_levels(task, planners, learned, levels, n_episodes, 0, start_noise, log,
-                                    mismatch)
-            band = bands(flown, levels)
-            kinds = {flown["groups"][name]: kind for name, kind in flown["kinds"].items()}
-            crashes = nominal_crashes(task, learned)
-            if log is not None:
-                for group, row in crashes.items():
-                    log(f"{task} {group}: {row['crashed']} of {row['seeds']} seeds crash on the "
-                        "nominal episode")
-            results[task] = {"bands": band, "crossings": crossings(band, kinds),
-                             "keyword": flown["keyword"], "costs": flown["costs"], "crashes": crashes}
-            if mismatch is not None:
-                system = make_task(task).system
-                results[task].update(worlds=flown["worlds"], mismatch={
-                    "name": mismatch.name, "absolute": mismatch.absolute(system),
-                    "xlabel": mismatch.xlabel(system)})
-            write(out, settings, results)
-        return results
+        if shared is None:
+            for unit in units:
+                do_unit(unit, settings, out, mismatch, log)
+        else:
+            work_shared(shared, units, heartbeat, lambda unit: do_unit(unit, settings, out, mismatch, log),
+                        lambda unit, complete: unit.kind == "train"
+                        or all(u.id in complete for u in units if u.kind == "train"))
+        with _lock(out):
+            return assemble(settings, out, mismatch, log)
