@@ -60,7 +60,7 @@ def test_parkour_compare_backend_jax_writes_the_curve(tmp_path, capsys):
     assert set(result["bands"]) == {"planner", "mpc", "robust-mpc", "ppo"}
     assert result["bands"]["ppo"][0]["n"] == 2 and len(result["costs"]["ppo-s0"]) == 2
     assert (out / "crossover-bounce.png").stat().st_size > 1000
-    # the same command continues it: the seeds are reused, the evaluation flown anew
+    # the same command continues it: the seeds and the evaluation units are kept
     main(["--backend", "jax", "--tasks", "bounce", "--seeds", "0-1", "--timesteps", "1024",
           "--noise-levels", "0,0.02", "--n-episodes", "3", "--out", str(out)])
     assert "parkour-train" not in capsys.readouterr().err

@@ -50,7 +50,8 @@ evaluation once its task's runs are complete), beat a heartbeat while they work 
 unit whose worker died is failed after three missed beats and queued again for another
 (Optuna's ``RetryHeartbeatStaleTrialCallback``). Once every unit is complete, every worker
 assembles the same table and writes the results files (one at a time, under a lock). Without
-``--storage``, one process does the units in order.
+``--storage``, one process does the units in order. The crossover and mismatch curves
+(``--backend jax``) share their units the same way (:func:`agents.evaluation.crossover.run`).
 
 Training runs one at a time per worker (one process, ``torch`` on one thread).
 """

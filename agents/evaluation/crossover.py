@@ -32,6 +32,10 @@ curve's largest level, ``parameter_noise={name: max L}``, or the world of the la
 zero-model parameter) and ``ppo-dr-h4`` (the same, with ``history=4`` in its observation), all
 trained in JAX (:func:`agents.training.jax_ppo.train_seeds`). Both curves report, per learned
 group, the seeds that crash on their nominal episode (:func:`nominal_crashes`).
+
+Either curve's job is units (:class:`CurveUnit`, :func:`curve_units`), each kept in ``--out`` as
+it finishes: the same command resumes, and ``--storage URL --study NAME`` shares them between
+workers as the main job's grid (:func:`run`, docs/sweeps.md).
 """
 
 from __future__ import annotations
