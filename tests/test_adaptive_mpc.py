@@ -156,3 +156,27 @@ def test_mismatch_flags_are_one_line_errors(capsys, tmp_path, flags, words):
                            "parkour-compare")
     assert words in err, err
     assert not (tmp_path / "c").exists()
+
+
+def test_the_setup_makes_the_fits_first_call(monkeypatch):
+    """adaptive-mpc's construction fits once (the nominal plan's first impact as the model
+    flies it: the kernels' first calls, docs/adaptive-mpc.md), mpc's never; the fit leaves
+    nothing behind (the episode's estimates start at the prior)."""
+    from agents.evaluation import planner_policy
+
+    calls = []
+
+    def counted(system, impacts, *args, **kwargs):
+        calls.append([i.k for i in impacts])
+        return fit_parameters(system, impacts, *args, **kwargs)
+
+    monkeypatch.setattr(planner_policy, "fit_parameters", counted)
+    env = envs.make_env("climb", {"world": WORLD})
+    PlannerPolicy(env, mode="mpc")
+    assert calls == []
+    policy = PlannerPolicy(env, mode="adaptive-mpc", parameter_spread={"m": 0.3})
+    assert calls == [[1]] and policy.estimates == {}
+    record = run_episode(env, policy, 0, {})
+    env.close()
+    # the setup's fit, then one after each impact seen before the last decision
+    assert record["estimates"][0] == {"m": 1.0} and len(calls) == record["impacts"]

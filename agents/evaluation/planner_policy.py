@@ -372,6 +372,7 @@ class PlannerPolicy:
         nominal = self._solve(self.task, None, self._plan_kwargs, cold=guess)
         self.nominal_controls = guess if nominal is None else nominal.x
         self._load_newton()
+        self._load_fit()
         self.robust_controls = None
         if mode == "robust_receding_horizon":  # the episodes' warm start: the scenario plan
             robust = robust_plan(self.task, self.noise_std, self.scenario_draws,
@@ -416,6 +417,23 @@ class PlannerPolicy:
         try:
             planners.plan(self.task, "newton", initial_guess=self.nominal_controls, maxiter=0,
                           feedback=False)
+        except _SOLVE_ERRORS:
+            pass
+
+    def _load_fit(self) -> None:
+        """adaptive-mpc: load the fit's kernels (the model's ``parameter_jacobian`` and the
+        slot derivatives its weights use) as part of the setup, by one fit to the nominal plan's
+        first impact as the model flies it: read from numba's cache (about 0.05 s) or compiled
+        into it (seconds, once per cache) at their first call, which would otherwise fall on
+        the episode's first decision after an impact (docs/adaptive-mpc.md)."""
+        if not self._adapting:
+            return
+        system, x0 = self.task.system, np.array(self.task.x0, dtype=float)
+        inputs = np.array(system.impact_inputs(1, self.nominal_controls[0]), dtype=float)
+        try:
+            x_plus = np.array(system.step(1, x0.tolist(), inputs.tolist())[2])
+            fit_parameters(system, [ObservedImpact(1, x0, inputs, x_plus)], self._prior,
+                           self.parameter_spread, noise_std=self.noise_std)
         except _SOLVE_ERRORS:
             pass
 
