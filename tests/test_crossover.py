@@ -99,6 +99,7 @@ def alone(tmp_path_factory):
     return out, fly_alone(out)
 
 
+@pytest.mark.slow  # (the module's curve trains its seeds once: about 20 s)
 def test_a_resumed_curve_flies_only_its_missing_units(alone, tmp_path, capsys):
     import shutil
 
@@ -120,6 +121,7 @@ def test_a_resumed_curve_flies_only_its_missing_units(alone, tmp_path, capsys):
         (ref / "evaluation.json").read_text())
 
 
+@pytest.mark.slow  # (the module's curve trains its seeds once: about 20 s)
 def test_two_workers_on_sqlite_fill_one_curve_and_a_third_resumes_it(alone, tmp_path):
     import optuna
     from shared_curve import flown_units, trained_copy, workers

@@ -51,7 +51,8 @@ unit whose worker died is failed after three missed beats and queued again for a
 (Optuna's ``RetryHeartbeatStaleTrialCallback``). Once every unit is complete, every worker
 assembles the same table and writes the results files (one at a time, under a lock). Without
 ``--storage``, one process does the units in order. The crossover and mismatch curves
-(``--backend jax``) share their units the same way (:func:`agents.evaluation.crossover.run`).
+(``--backend jax``) share their units the same way (:func:`agents.evaluation.crossover.run`;
+both through :mod:`agents.evaluation.shared_units`).
 
 Training runs one at a time per worker (one process, ``torch`` on one thread).
 """
@@ -60,13 +61,11 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import fcntl
 import json
 import signal
 import sys
-import threading
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from datetime import datetime
 from pathlib import Path
 
@@ -82,11 +81,12 @@ from agents.evaluation.episodes import (
 )
 from agents.evaluation.evaluate import add_mismatch_options, mismatch_settings, write_results
 from agents.evaluation.planner_policy import POLICY_NAMES
+from agents.evaluation.shared_units import open_study, work_shared, write_lock
 from agents.evaluation.tables import markdown_table
 from agents.training.hyperparameters import ALGOS
 from agents.training.train import TrainConfig, TrainingInterrupted, resolve, train
 from agents.training.train_cli import add_progress_flags, show_progress
-from agents.training.tune import check_folder, make_folder, open_storage, shown_url, storage_url, worker_name
+from agents.training.tune import check_folder, make_folder
 from parkour_gym.cli import ArgumentParser, fail, task_id, tasks_help
 from parkour_gym.files import atomic_write, folder_lock, load_json
 
@@ -106,8 +106,6 @@ DEFAULT_PLANNERS = ("planner", "mpc", "robust-mpc")
 QUICK_TIMESTEPS, QUICK_EPISODES = 256, 2
 #: The marker kind of a comparison folder, and its settings file.
 FOLDER_KIND, GRID_FILE, UNITS_DIR = "comparison", "grid.json", "units"
-#: Seconds between a shared worker's looks at the study while no unit can be claimed.
-POLL_SECONDS = 1.0
 
 
 @dataclass(frozen=True)
@@ -390,7 +388,8 @@ def compare(
                               env_version, mismatch)
     out = Path(out)
     resumed = check_folder(out, FOLDER_KIND, GRID_FILE, settings, force)
-    shared = None if storage is None else open_study(storage, study, heartbeat, settings)
+    shared = None if storage is None else open_study(storage, study, heartbeat, settings,
+                                                    grid(settings))
     with contextlib.ExitStack() as held:
         if shared is None:  # workers of a shared study write one folder together, unit by unit
             held.enter_context(folder_lock(out, "parkour-compare"))
@@ -417,7 +416,7 @@ def _compare(out: Path, settings: dict, resumed: bool, shared, storage, study, h
     summary = run_folder.SUMMARY_FILE
     train_seconds = {u.name: json.loads((out / "runs" / u.name / summary).read_text())["wall_time"]
                      for u in units if u.kind == "train"}
-    with _lock(out):
+    with write_lock(out):
         written = write_results(results, out)
         job = {
             "command": " ".join(sys.argv) if sys.argv else None,
@@ -450,127 +449,6 @@ def result_rows(table: str) -> list[list[str]]:
             drop = set()
         rows.append([("" if i in drop else c) for i, c in enumerate(cells)])
     return rows
-
-
-@contextlib.contextmanager
-def _lock(out: Path):
-    """An exclusive lock on ``out/.write.lock`` (workers sharing ``out`` write its files in turn)."""
-    with open(out / ".write.lock", "a") as handle:
-        fcntl.flock(handle, fcntl.LOCK_EX)
-        try:
-            yield
-        finally:
-            fcntl.flock(handle, fcntl.LOCK_UN)
-
-
-# -- several workers -------------------------------------------------------------------------
-
-
-def open_study(storage: str, study_name: str | None, heartbeat: int, settings: dict,
-               units: list | None = None):
-    """The shared study of the grid (created with every unit queued, or joined): ``units``
-    (default :func:`grid`'s; any dataclasses with an ``id``, such as the crossover curve's
-    :class:`agents.evaluation.crossover.CurveUnit`), the study's user attribute
-    ``compare_grid`` the ``settings`` every worker must share.
-
-    Raises:
-        ValueError: without ``study_name``, for an unreachable storage, or a study of other
-            settings.
-    """
-    import optuna
-
-    if not study_name:
-        raise ValueError("--storage needs --study NAME (the grid's study in the storage)")
-    url = storage_url(storage, Path("."))
-    optuna.logging.set_verbosity(optuna.logging.WARNING)
-    study = optuna.create_study(storage=open_storage(url, heartbeat), study_name=study_name,
-                                load_if_exists=True)
-    recorded = study.user_attrs.get("compare_grid")
-    if recorded is None:
-        study.set_user_attr("compare_grid", settings)
-    elif recorded != settings:
-        raise ValueError(f"study {study_name!r} in {shown_url(url)} holds a grid of other settings "
-                         f"({recorded}); use its settings or another --study")
-    if not study.get_trials(deepcopy=False):
-        for unit in grid(settings) if units is None else units:
-            study.enqueue_trial({}, user_attrs={"unit": unit.id, **asdict(unit)})
-    return study
-
-
-def work_shared(study, units: list, heartbeat: int, do, ready) -> int:
-    """Claim and do units of the shared study until every unit is complete; returns how many
-    this worker did.
-
-    A unit is claimable when its trial waits, no trial of a lower number holds the same unit
-    (two workers that queued the grid at once: the lower copy is the one done), and
-    ``ready(unit, complete)`` (``complete``: the ids of the complete units; the main job's
-    evaluation waits for its task's training units). ``do(unit)`` does it (and returns whether
-    it did it now, not found it finished). A unit this worker stops on (an error, SIGINT) is
-    failed and queued again, as a dead worker's is by the heartbeat.
-    """
-    import warnings
-
-    import optuna
-    from optuna.trial import TrialState
-
-    storage, by_id, done_now = study._storage, {u.id: u for u in units}, 0
-    while True:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
-            optuna.storages.fail_stale_trials(study)
-        trials = study.get_trials(deepcopy=False)
-        complete = {t.user_attrs["unit"] for t in trials if t.state == TrialState.COMPLETE}
-        if complete >= set(by_id):
-            return done_now
-        claimed = None
-        for t in trials:
-            if t.state != TrialState.WAITING:
-                continue
-            unit = by_id[t.user_attrs["unit"]]
-            earlier = [o for o in trials if o.user_attrs.get("unit") == unit.id and o.number < t.number
-                       and o.state != TrialState.FAIL]
-            if earlier or unit.id in complete:
-                if storage.set_trial_state_values(t._trial_id, TrialState.RUNNING):
-                    study.tell(t.number, state=TrialState.FAIL)  # a duplicate of the grid's
-                continue
-            if not ready(unit, complete):
-                continue
-            if storage.set_trial_state_values(t._trial_id, TrialState.RUNNING):
-                claimed = (t, unit)
-                break
-        if claimed is None:
-            time.sleep(POLL_SECONDS)
-            continue
-        trial, unit = claimed
-        start = time.perf_counter()
-        try:  # (from the claim on: a signal before the first heartbeat must not leave it RUNNING)
-            study._storage.set_trial_user_attr(trial._trial_id, "worker", worker_name())
-            with _heartbeat(storage, trial._trial_id, heartbeat):
-                done_now += do(unit)
-        except BaseException:  # an error or an interrupt: the unit goes back to the queue
-            study.tell(trial.number, state=TrialState.FAIL)
-            study.enqueue_trial({}, user_attrs={"unit": unit.id, **asdict(unit)})
-            raise
-        study.tell(trial.number, time.perf_counter() - start)
-
-
-@contextlib.contextmanager
-def _heartbeat(storage, trial_id: int, seconds: int):
-    """Record the trial's heartbeat now and every ``seconds`` while the block runs."""
-    stop = threading.Event()
-    storage.record_heartbeat(trial_id)
-
-    def beat():
-        while not stop.wait(seconds):
-            storage.record_heartbeat(trial_id)
-
-    thread = threading.Thread(target=beat, daemon=True)
-    thread.start()
-    try:
-        yield
-    finally:
-        stop.set()
-        thread.join()
 
 
 def training_noise(task: str) -> dict[str, float]:

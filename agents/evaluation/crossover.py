@@ -514,10 +514,10 @@ def run(out: Path, tasks: list[str], seeds: list[int], levels: list[float], time
 
     Alone, ``out`` is locked while the job runs (:func:`parkour_gym.files.folder_lock`). With
     ``storage`` and ``study`` (PostgreSQL or ``sqlite:///path``) the units are the trials of a
-    shared study, as the main job's (:func:`agents.evaluation.compare.work_shared`): workers on
+    shared study, as the main job's (:func:`agents.evaluation.shared_units.work_shared`): workers on
     the same ``out`` (a folder all of them see) claim them one at a time, an evaluation once every
     training unit is complete, and once all are complete each writes the same curve in turn."""
-    from agents.evaluation.compare import _lock, open_study, work_shared
+    from agents.evaluation.shared_units import open_study, work_shared, write_lock
     from agents.training.tune import check_folder, make_folder
     from parkour_gym.files import folder_lock
 
@@ -550,5 +550,5 @@ def run(out: Path, tasks: list[str], seeds: list[int], levels: list[float], time
             work_shared(shared, units, heartbeat, lambda unit: do_unit(unit, settings, out, mismatch, log),
                         lambda unit, complete: unit.kind == "train"
                         or all(u.id in complete for u in units if u.kind == "train"))
-        with _lock(out):
+        with write_lock(out):
             return assemble(settings, out, mismatch, log)

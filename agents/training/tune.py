@@ -349,7 +349,11 @@ def open_storage(url: str, heartbeat: int):
                     heartbeat_interval=heartbeat, grace_period=3 * heartbeat,
                     heartbeat_stale_trial_callback=optuna.storages.RetryHeartbeatStaleTrialCallback(max_retry=3),
                 )
-            except sqlalchemy.exc.IntegrityError as exc:  # workers creating a new database's tables at once
+            except (sqlalchemy.exc.IntegrityError, sqlalchemy.exc.OperationalError) as exc:
+                # workers creating a new database's tables at once (PostgreSQL's duplicate key,
+                # SQLite's "table ... already exists"); any other operational error is the storage's
+                if isinstance(exc, sqlalchemy.exc.OperationalError) and "already exists" not in str(exc):
+                    raise ValueError(f"cannot open the storage {shown_url(url)}: {_first_line(exc)}") from exc
                 if attempt == 2:
                     raise ValueError(f"cannot open the storage {shown_url(url)}: {_first_line(exc)}") from exc
                 time.sleep(1.0)
