@@ -141,6 +141,8 @@ def test_parkour_eval_flies_a_ppo_dr_run_in_the_nominal_world_but_not_another_hi
 @pytest.mark.parametrize("page, task, policies, level", [
     ("mismatch", "climb", ("mpc", "adaptive-mpc"), 0.1),
     ("mismatch-juggler", "juggle-walk", ("mpc", "adaptive-mpc"), 0.1),
+    ("mismatch-drag", "climb", ("planner", "mpc", "adaptive-mpc"), 0.02),
+    ("mismatch-drag", "climb", ("planner", "mpc", "adaptive-mpc"), 0.05),
 ])
 def test_the_planner_points_of_docs_mismatch_are_what_the_code_flies(page, task, policies, level):
     """docs/mismatch*/crossover.md's planner means at one level, flown again (the learned rows
