@@ -183,14 +183,36 @@ def test_a_task_whose_start_has_a_positive_guard_is_refused_when_built():
     assert "\n" not in str(err.value)
 
 
-def test_a_guard_that_is_not_polynomial_along_the_flight_says_how_to_write_it():
+def test_a_guard_the_root_search_cannot_bound_says_what_it_bounds():
     import sympy as sp
 
-    def round_bowl(s):
-        return replace(_guarded(s), guard=sp.sqrt(s.z**2 + 1) - 2)
+    def gamma_floor(s):  # the rate of gamma(2 - z) holds polygamma, which has no enclosure here
+        return replace(_guarded(s), guard=sp.gamma(2 - s.z) - 2)
 
     from dataclasses import replace
 
-    spec = _ball(round_bowl, (*GRAVITY, Parameter("max_flight_time", 5.0, "s", "positive")))
-    with pytest.raises(ValueError, match="not a polynomial in t.*as a polynomial in the state"):
+    spec = _ball(gamma_floor, (*GRAVITY, Parameter("max_flight_time", 5.0, "s", "positive")))
+    with pytest.raises(ValueError, match="uses gamma, polygamma of t.*cannot bound.*exp, log") as err:
         SymbolicSystem(spec)
+    assert "\n" not in str(err.value)
+
+
+def test_a_guard_not_polynomial_in_t_finds_the_polynomial_guards_impact():
+    """``sqrt(z^2 + 1) - 2`` (not a polynomial along the flight) and ``z^2 - 3`` are the same
+    surface: the certified search and the polynomial root finder give the same impacts."""
+    from dataclasses import replace
+
+    import sympy as sp
+
+    limit = (*GRAVITY, Parameter("max_flight_time", 5.0, "s", "positive"))
+    smooth = SymbolicSystem(_ball(lambda s: replace(_guarded(s), guard=sp.sqrt(s.z**2 + 1) - 2),
+                                  limit))
+    polynomial = SymbolicSystem(_ball(lambda s: replace(_guarded(s), guard=s.z**2 - 3), limit))
+    rng = np.random.default_rng(5)
+    x = np.column_stack([rng.uniform(-1.5, 1.5, 200), rng.uniform(-4.0, 6.0, 200)])
+    u = np.zeros((200, 1))
+    Ts, _, xps, fs = smooth.step_batch(x, u)
+    Tp, _, xpp, fp = polynomial.step_batch(x, u)
+    assert np.array_equal(fs, fp) and (fs == 0).all()
+    np.testing.assert_allclose(Ts, Tp, rtol=1e-13)
+    np.testing.assert_allclose(xps, xpp, rtol=1e-12, atol=1e-13)

@@ -9,7 +9,9 @@ missing or names an unknown symbol), then derives, for the chosen controls:
   ``dT/dw = -(dG/dw) / (dG/dT)``, and second derivatives by the total derivative along ``T(w)``;
 * for a guard-only flight, the guard along the flight ``g(t)`` and, where it is a polynomial in
   ``t`` (every ballistic flight with a polynomial guard), its coefficients, so that the impact
-  time is found exactly (:mod:`parkour_gym.codegen.roots`);
+  time is found exactly (:mod:`parkour_gym.codegen.roots`); any other smooth ``g(t)`` is found
+  by the certified search of :mod:`parkour_gym.codegen.smooth_roots` on ``g`` and an interval
+  enclosure of ``g'``;
 * the impact map's Jacobians and Hessians, and the failure reasons with their codes.
 
 Nothing here prints code: :mod:`~parkour_gym.codegen.numpy_kernels`,
@@ -39,7 +41,7 @@ class Derivation:
         duration: the closed-form ``T(x, u)``, or ``None`` for a guard-only flight.
         guard_t: the guard along the flight, ``g(t)`` (guard-only), else ``None``.
         guard_coefficients: ``g``'s coefficients in ``t``, highest power first, where ``g`` is a
-            polynomial in ``t``; else ``None``.
+            polynomial in ``t``; else ``None`` (the certified search on ``g`` itself).
         d_T, d2_T: ``dT/dw`` and ``d2T/dw2`` over ``w = (x, xi)``.
         d_xm, d2_xm: the same of ``x^-``, ``[out][w]`` and ``[out][w][w]``.
         reasons, code_of: the failure reasons in code order and ``reason -> code``.
@@ -88,7 +90,12 @@ class Derivation:
         form, or the guard's first crossing), the flight conditions in order, the finite
         pre-impact state."""
         nf = self.code_of["non_finite_input"]
-        if self.guard_only:
+        if self.guard_only and self.guard_coefficients is None:
+            # a guard of any smooth form: the certified search on the flight's arguments
+            # (parkour_gym.codegen.smooth_roots)
+            items = [("bracket", self.code_of[self.eqs.no_impact_reason],
+                      [self.max_flight_time, *self.x, *self.u, *self.params])]
+        elif self.guard_only:
             items = [("root", self.code_of[self.eqs.no_impact_reason],
                       [*self.guard_coefficients, self.max_flight_time])]
         else:

@@ -11,7 +11,8 @@ arithmetic gave (NaN, inf), for the caller to mask. Float64 under ``jax_enable_x
 float32 (the inputs' dtype).
 
 Every flight has the kernel: closed-form flights; guard-only flights, the guard's first crossing
-by :func:`parkour_gym.jax.roots.first_crossing` (any polynomial degree in ``t``); integrated
+by :func:`parkour_gym.jax.roots.first_crossing` (any polynomial degree in ``t``) or, for a
+guard of another smooth form, :func:`parkour_gym.jax.smooth_roots.first_crossing_smooth`; integrated
 flights (``Equations.flow``), the flow and the guard printed for JAX and flown by
 :func:`parkour_gym.jax.integrator.integrate` (the compiled DOP853 with event location).
 """
@@ -27,7 +28,13 @@ def jax_source(d, gen) -> str:
     nf = d.code_of["non_finite_input"]
     args = [str(v) for v in x + u + params]
     lines = [f"def step_checked_jax({', '.join(args)}):", "    import jax.numpy", ""]
-    if d.guard_only:
+    head = ""
+    if d.guard_only and d.guard_coefficients is None:
+        lines.append("    from parkour_gym.jax.smooth_roots import first_crossing_smooth as "
+                     "_first_crossing_smooth")
+        head = gen.smooth_guard_functions(d.guard_t, d.t, x + u + params, prefix="_jax",
+                                          jax=True) + "\n\n\n"
+    elif d.guard_only:
         lines.append("    from parkour_gym.jax.roots import first_crossing as _first_crossing")
     lines.append(f"    _zero = jax.numpy.zeros_like({args[0]})")
     finite = " & ".join(f"jax.numpy.isfinite({v})" for v in x + u)
@@ -37,7 +44,7 @@ def jax_source(d, gen) -> str:
     lines += [f"    _m{i} = {e}" for i, e in enumerate(xm)]
     lines += [f"    {v} = _m{i}" for i, v in enumerate(x)]
     _impact_and_return(gen, d.impact_items(), lines, checks, n)
-    return _function(lines) + "\n"
+    return head + _function(lines) + "\n"
 
 
 def _impact_and_return(gen, items, lines, checks, n) -> None:

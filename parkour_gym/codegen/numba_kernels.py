@@ -12,7 +12,7 @@ systems share every kernel signature.
 from __future__ import annotations
 
 from parkour_gym.codegen import feasible_source
-from parkour_gym.codegen.numpy_kernels import roots_source
+from parkour_gym.codegen.numpy_kernels import guard_search_source
 
 PREAMBLE = '''import math
 
@@ -354,7 +354,7 @@ def numba_source(d, gen) -> str:
     out = [PREAMBLE + f"\nN_STATE, N_INPUT, N_PARAM = {n}, {len(u)}, {len(params)}\n"
            f"GUARD_ONLY = {d.guard_only!r}\n"]
     if d.guard_only:
-        out.append(roots_source("@_jit"))
+        out.append(guard_search_source(d, gen, "@_jit"))
     fail = "0.0, (" + "0.0, " * n + ")"
     args = [str(v) for v in x + u + params]
     lines = gen.flight_head("flight", args, [str(v) for v in x + u], nf, fail, compiled=True)

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import inspect
 
-from parkour_gym.codegen import roots
+from parkour_gym.codegen import intervals, roots, smooth_roots
 
 PREAMBLE = '''import math
 
@@ -58,6 +58,36 @@ def roots_source(decorator: str = "") -> str:
     return "\n\n".join(out)
 
 
+def smooth_roots_source(decorator: str = "") -> str:
+    """:mod:`parkour_gym.codegen.smooth_roots`' search and :mod:`~parkour_gym.codegen.intervals`'
+    helpers as source, each under ``decorator``: the search as ``_first_crossing_smooth(a,
+    t_max)``, calling the module's ``_guard_value``, ``_guard_rate`` and ``_guard_rate_bounds``
+    (:meth:`~parkour_gym.codegen.printers.Writer.smooth_guard_functions`) instead of taking
+    them as arguments."""
+    out = [f"_NAN = math.nan\nDEPTH, PIECES = {smooth_roots.DEPTH}, {smooth_roots.PIECES}"]
+    functions = (*intervals.HELPERS, smooth_roots._refine_smooth, smooth_roots._no_sign_change,
+                 smooth_roots.first_crossing_smooth)
+    for function in functions:
+        source = (inspect.getsource(function).replace("g_value, g_rate, g_bounds, a,", "a,")
+                  .replace("g_value, g_rate, a,", "a,").replace("g_value(", "_guard_value(")
+                  .replace("g_rate(", "_guard_rate(").replace("g_bounds(", "_guard_rate_bounds(")
+                  .replace("def first_crossing_smooth(", "def _first_crossing_smooth("))
+        if not decorator:
+            source = source.replace("numpy.nextafter(", "math.nextafter(")
+        out.append(f"{decorator}\n{source}" if decorator else source)
+    return "\n\n".join(out)
+
+
+def guard_search_source(d, gen, decorator: str = "") -> str:
+    """What a guard-only flight's impact time needs in a module: the polynomial guard's root
+    finder, or a smooth guard's certified search with its three guard functions."""
+    if d.guard_coefficients is not None:
+        return roots_source(decorator)
+    return (smooth_roots_source(decorator) + "\n\n\n"
+            + gen.smooth_guard_functions(d.guard_t, d.t, d.x + d.u + d.params,
+                                         decorator=decorator))
+
+
 def header(d) -> str:
     """The module's constants: failure reasons and messages, the controls, the flight's kind."""
     eqs, code_of = d.eqs, d.code_of
@@ -79,7 +109,7 @@ def numpy_source(d, gen) -> str:
     nf = d.code_of["non_finite_input"]
     out = [PREAMBLE, header(d)]
     if d.guard_only:
-        out.append(roots_source())
+        out.append(guard_search_source(d, gen))
     args = [str(v) for v in x + u + params]
     lines = gen.flight_head("flight", args, [str(v) for v in x + u], nf, "0.0, None")
     gen.scalar_stage(d.flight_items(), "_f", lines, "0.0, None")

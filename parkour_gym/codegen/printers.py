@@ -92,7 +92,7 @@ class Writer:
         sp = self.sp
         exprs = []
         for kind, _, e in items:
-            exprs += list(e) if kind in ("finite", "output", "root") else [e]
+            exprs += list(e) if kind in ("finite", "output", "root", "bracket") else [e]
         exprs = [sp.sympify(e) for e in exprs]
         free = set().union(*(e.free_symbols for e in exprs)) if exprs else set()
         constants = [(c, v) for c, v in self.constants if c in free]
@@ -102,7 +102,7 @@ class Writer:
         out = []
         pending = list(constants) + list(replacements)
         for kind, label, e in items:
-            if kind in ("finite", "output", "root"):
+            if kind in ("finite", "output", "root", "bracket"):
                 out.append((kind, label, [next(it) for _ in e]))
             elif kind == "define":
                 pending.append((label, next(it)))
@@ -158,6 +158,15 @@ class Writer:
                 lines.append(f"    T = {_crossing_call(coefficients, t_max)}")
                 lines.append("    if not T == T:")
                 lines.append(f"        return {label}, {result}")
+            elif kind == "bracket":
+                # t_max and the flight's arguments: T, the certified first crossing of a smooth
+                # guard (parkour_gym.codegen.smooth_roots); NaN: none within t_max
+                for item in e:
+                    emit(item)
+                t_max, *args = (pr.doprint(item) for item in e)
+                lines.append(f"    T = _first_crossing_smooth(({', '.join(args)},), float({t_max}))")
+                lines.append("    if not T == T:")
+                lines.append(f"        return {label}, {result}")
             else:
                 for item in e:
                     emit(item)
@@ -207,6 +216,22 @@ class Writer:
                 name = f"_c{len(checks)}"
                 lines.append(f"    {name} = ~{lib}.isnan(T)")
                 checks.append((label, name))
+            elif kind == "bracket":
+                t_max, *args = (pr.doprint(item) for item in e)
+                if backend == "jax":
+                    lines += [f"    _a = ({', '.join(args)},)",
+                              "    T = _first_crossing_smooth(lambda _t: _jax_guard_value(_t, _a), "
+                              "lambda _t: _jax_guard_rate(_t, _a), lambda _l, _h: "
+                              f"_jax_guard_rate_bounds(_l, _h, _a), {t_max})"]
+                else:  # each row on Python floats, as the scalar kernel
+                    lines.append("    _rows = numpy.array((" + ", ".join(
+                        f"({a}) + _zero" for a in args) + ",)).T.tolist()")
+                    lines.append(f"    _t_max = (({t_max}) + _zero).tolist()")
+                    lines.append("    T = numpy.array([_first_crossing_smooth(tuple(_rows[_r]), "
+                                 "_t_max[_r]) for _r in range(B)])")
+                name = f"_c{len(checks)}"
+                lines.append(f"    {name} = ~{lib}.isnan(T)")
+                checks.append((label, name))
             else:
                 outputs = [f"{tag}_out{i}" for i in range(len(e))]
                 lines += [f"    {name} = ({pr.doprint(item)}) + _zero"
@@ -247,6 +272,44 @@ class Writer:
             f"    if not math.isfinite({' + '.join(finite)}):",
             f"        if not ({' and '.join(f'math.isfinite({v})' for v in finite)}):",
             f"            return {code}, {result}"]
+
+    def smooth_guard_functions(self, guard_t, t, args, prefix="", decorator="",
+                               jax=False) -> str:
+        """The three functions of a smooth guard's certified search
+        (:mod:`parkour_gym.codegen.smooth_roots`), ``{prefix}_guard_value(t, _a)``,
+        ``{prefix}_guard_rate(t, _a)`` and ``{prefix}_guard_rate_bounds(_t_lo, _t_hi, _a) ->
+        (lo, hi)`` (an interval enclosure of ``g'`` on ``[_t_lo, _t_hi]``,
+        :func:`parkour_gym.codegen.intervals.interval_lines`), ``_a`` the flight's ``args``
+        (symbols) as a tuple; ``jax``: on JAX scalars."""
+        from parkour_gym.codegen.intervals import interval_lines
+
+        sp = self.sp
+        unpack = f"    {', '.join(str(a) for a in args)}, = _a"
+        head = [decorator] if decorator else []
+        rate = sp.diff(guard_t, t)
+        out = []
+        for name, expr in (("value", guard_t), ("rate", rate)):
+            lines = [*head, f"def {prefix}_guard_{name}(t, _a):"]
+            if jax:
+                lines += ["    import jax.numpy", "", unpack, "    _zero = 0.0 * t"]
+                outputs = self.batch_stage([("output", None, [expr])], "_g", lines, [], backend="jax")
+                lines.append(f"    return {outputs[0]}")
+            else:
+                lines.append(unpack)
+                self.scalar_stage([("output", None, [expr])], "_g", lines, "", as_float=True)
+                lines.append("    return _out[0]")
+            out.append("\n".join(lines))
+        printer = self.jax_printer if jax else self.py_printer
+        body, lo, hi = interval_lines(rate, t, "_t_lo", "_t_hi",
+                                      printer, jax=jax)
+        lines = [*head, f"def {prefix}_guard_rate_bounds(_t_lo, _t_hi, _a):"]
+        if jax:
+            lines += ["    import jax.numpy", "",
+                      "    from parkour_gym.jax.intervals import (_iabs, _icos, _icosh, _imul, "
+                      "_ipow, _ipowr, _iscale, _isin)", ""]
+        lines += [unpack, *body, f"    return {lo}, {hi}"]
+        out.append("\n".join(lines))
+        return "\n\n\n".join(out)
 
     # -- batched derivatives -------------------------------------------------------------
 
