@@ -242,3 +242,26 @@ def test_parkour_plan_with_import_plans_it(tmp_path):
     out = json.loads(proc.stdout)
     assert out["task"] == "lipm-stop" and out["success"] and out["cost"] < 1e-10
     assert len(out["steps"]) == 3
+
+
+def test_its_vector_env_equals_its_single_envs(lipm):
+    """The fused compiled vector step (the search inside the compiled ``flight``) against
+    single environments, bit for bit."""
+    import gymnasium as gym
+
+    actions = np.array([[[0.2], [0.35], [0.42]], [[0.3], [0.4], [0.1]], [[0.36], [0.3], [0.3]]])
+    venv = gym.make_vec(lipm.ENV_ID, num_envs=3, vectorization_mode="vector_entry_point")
+    singles = [gym.make(lipm.ENV_ID) for _ in range(3)]
+    obs, _ = venv.reset(seed=0)
+    assert np.array_equal(obs, [env.reset(seed=i)[0] for i, env in enumerate(singles)])
+    flown = 0
+    for step in actions:
+        obs, reward, terminated, _, info = venv.step(step)
+        flown += int(np.sum(info["failure"] == 0))
+        for i, env in enumerate(singles):
+            o, r, te, _, inf = env.step(step[i])
+            assert np.array_equal(obs[i], o) and reward[i] == r and terminated[i] == te
+            assert np.array_equal(info["failure"][i], inf["failure"])
+        if terminated.any():
+            break
+    assert flown >= 3
