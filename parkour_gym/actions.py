@@ -80,6 +80,18 @@ class EnvConvention:
         return self.agent_mode or self.default_mode
 
 
+def check_feasible_range(convention: EnvConvention, mode: str | None, where: str) -> None:
+    """The ``-v2`` feasible-action map (``feasible_actions=True``) searches the action mode's
+    range: one ``ValueError`` line naming the first input of ``mode`` (``None``: the default)
+    without finite bounds, and the fix. An unknown mode is left to the environment's check."""
+    inputs = convention.modes.get(convention.default_mode if mode is None else mode, {})
+    for name, action in inputs.items():
+        if not (math.isfinite(action.low) and math.isfinite(action.high)):
+            raise ValueError(f"{where}: feasible_actions maps the action onto the feasible range, "
+                             f"which needs finite bounds; input {name!r} has [{action.low}, "
+                             f"{action.high}] (give ImpactInput({name!r}, ..., bounds=(low, high)))")
+
+
 def float32_bounds(low: float, high: float) -> tuple[float, float]:
     """``(low, high)`` rounded to float32 toward the inside of ``[low, high]``, as float64.
 

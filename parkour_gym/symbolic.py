@@ -75,6 +75,10 @@ class Params:
 #: (:func:`parkour_gym.feasible.controls_intervals`' searches): not carried by :meth:`with_params`.
 ATTACHED_CACHES = frozenset({SEARCH_CACHE})
 
+#: The attributes :meth:`SymbolicSystem._use_kernels` sets.
+_FROM_KERNELS = frozenset({"_kernels", "_messages", "_integrated", "_guard_only", "_closed_form",
+                           "_inline_step"})
+
 #: Tolerances of integrated flights and their variational equation.
 INTEGRATION_RTOL, INTEGRATION_ATOL = 1e-11, 1e-12
 
@@ -137,23 +141,17 @@ class SymbolicSystem(HybridImpactSystem):
         #: system never imports numba. A guard-only flight's root solve and an integrated
         #: flight's integrator are numba's (:meth:`_fly`): several times faster than Python's;
         #: their impact then is numba's too (:meth:`_impact`).
-        self._kernels = codegen.load_kernels(spec, self.controls)
+        #: (Loaded here when the cache holds them; else generated on first use,
+        #: :meth:`__getattr__`, so that a task's own checks, such as the guard's sign at its
+        #: start, come before sympy's generation.)
+        kernels = codegen.load_kernels(spec, self.controls, generate=False)
+        if kernels is not None:
+            self._use_kernels(kernels)
         #: numba's compiled kernels once :attr:`_fast` loaded them.
         self._compiled = None
         self._control_index = tuple(spec.input_names.index(c) for c in self.controls)
         self._scheduled = tuple((spec.input_names.index(i.name), self.schedule.get(i.name, i.default))
                                 for i in spec.inputs if i.name not in self.controls)
-        self._messages = dict(self._kernels.FLIGHT_MESSAGES + self._kernels.IMPACT_MESSAGES)
-        if hasattr(self._kernels, "MISS_MESSAGE"):
-            self._messages.setdefault(*self._kernels.MISS_MESSAGE)
-        self._integrated = self._kernels.INTEGRATED
-        self._guard_only = not self._kernels.HAS_DURATION and not self._integrated
-        self._closed_form = bool(self._kernels.HAS_DURATION)
-        #: Whether :meth:`step` may call the closed-form flight's kernels itself (a subclass
-        #: that flies or impacts its own way has its methods called).
-        self._inline_step = self._closed_form and all(
-            getattr(type(self), method) is getattr(SymbolicSystem, method)
-            for method in ("_fly", "_impact"))
         #: The inputs with the scalar schedules filled in, and the per-impact schedules.
         self._template = [0.0] * len(spec.inputs)
         self._per_impact = []
@@ -164,6 +162,29 @@ class SymbolicSystem(HybridImpactSystem):
                 self._template[i] = value
         self._control_pairs = tuple(enumerate(self._control_index))
         self._set_values()
+
+    def _use_kernels(self, kernels):
+        """Serve the numpy kernel module ``kernels``, and what follows from it."""
+        self._kernels = kernels
+        self._messages = dict(kernels.FLIGHT_MESSAGES + kernels.IMPACT_MESSAGES)
+        if hasattr(kernels, "MISS_MESSAGE"):
+            self._messages.setdefault(*kernels.MISS_MESSAGE)
+        self._integrated = kernels.INTEGRATED
+        self._guard_only = not kernels.HAS_DURATION and not self._integrated
+        self._closed_form = bool(kernels.HAS_DURATION)
+        #: Whether :meth:`step` may call the closed-form flight's kernels itself (a subclass
+        #: that flies or impacts its own way has its methods called).
+        self._inline_step = self._closed_form and all(
+            getattr(type(self), method) is getattr(SymbolicSystem, method)
+            for method in ("_fly", "_impact"))
+
+    def __getattr__(self, name):
+        """The kernels and what follows from them, generated on first use where the cache did
+        not hold them (:meth:`_setup`)."""
+        if name in _FROM_KERNELS and "spec" in self.__dict__:
+            self._use_kernels(codegen.load_kernels(self.spec, self.controls))
+            return self.__dict__[name]
+        raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
 
     def _set_values(self):
         """What follows the parameters' values (the kernels do not): :meth:`_setup`'s end, and
@@ -280,14 +301,23 @@ class SymbolicSystem(HybridImpactSystem):
         """The guard at take-off, when it is positive (the impact is the guard's first crossing
         from below: a positive guard at the start is the convention reversed or a start past
         the impact surface)."""
-        if self._kernels.HAS_DURATION:
-            return None
         x, u = [float(v) for v in x], [float(v) for v in u]
-        with np.errstate(all="ignore"):
-            if self._integrated:
-                start = float(self._kernels.guard(*x, *u, *self._P))
-            else:
-                start = float(self._kernels.guard(_c([x]), _c([u]), np.zeros(1), self._P)[0])
+        if "_kernels" not in self.__dict__:
+            # not generated yet (a task's builder asks first): from the equations, so that a
+            # reversed guard is said before sympy's generation
+            from parkour_gym.codegen.derivation import guard_at
+
+            start = guard_at(self.spec, x, u, self._P)
+            if start is None:
+                return None
+        elif self._kernels.HAS_DURATION:
+            return None
+        else:
+            with np.errstate(all="ignore"):
+                if self._integrated:
+                    start = float(self._kernels.guard(*x, *u, *self._P))
+                else:
+                    start = float(self._kernels.guard(_c([x]), _c([u]), np.zeros(1), self._P)[0])
         if not start > 0:
             return None
         return (f"the guard is positive at take-off ({start:.6g}, state {x}): a guard is negative "

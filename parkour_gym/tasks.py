@@ -84,6 +84,13 @@ class TaskEntry:
             raise ValueError(f"env_id must be the first version's id (...-v0), got {self.env_id!r}")
         if 0 not in self.versions:
             raise ValueError(f"task {self.name!r}: versions must include 0 (the env_id's)")
+        if hasattr(self.spec, "env_convention"):  # before any kernel is generated
+            from parkour_gym.actions import check_feasible_range
+
+            for n, keywords in self.versions.items():
+                if keywords.get("feasible_actions"):
+                    check_feasible_range(self.spec.env_convention(), keywords.get("action_mode"),
+                                         f"task {self.name!r} version {n}")
 
     @property
     def env_ids(self) -> dict[str, dict[str, Any]]:

@@ -216,3 +216,56 @@ def test_a_guard_not_polynomial_in_t_finds_the_polynomial_guards_impact():
     assert np.array_equal(fs, fp) and (fs == 0).all()
     np.testing.assert_allclose(Ts, Tp, rtol=1e-13)
     np.testing.assert_allclose(xps, xpp, rtol=1e-12, atol=1e-13)
+
+
+# -- definition errors before generation ------------------------------------------------------
+
+
+@pytest.fixture
+def no_generation(monkeypatch):
+    """sympy's generation of kernels fails the test if it is called."""
+    from parkour_gym.codegen import sources
+
+    def generate(*args, **kwargs):
+        raise AssertionError("kernels were generated before the definition error")
+
+    monkeypatch.setattr(sources, "generate_sources", generate)
+
+
+def test_a_reversed_guard_is_said_before_any_kernel_is_generated(no_generation):
+    import time
+    from dataclasses import replace
+
+    from parkour_gym.tasks import build_task
+
+    offset = 1.0 + (time.time_ns() % 10**6) * 1e-9  # a definition no cache holds
+    spec = _ball(lambda s: replace(_guarded(s), guard=s.z - offset),  # positive above z = offset
+                 (*GRAVITY, Parameter("max_flight_time", 5.0, "s", "positive")))
+    start = time.perf_counter()
+    system = SymbolicSystem(spec)
+    assert "_kernels" not in system.__dict__  # nothing generated yet
+    with pytest.raises(ValueError, match="task 'ball': the guard is positive at take-off") as err:
+        build_task("ball", system, np.array([2.0, 0.0]), np.ones((2, 2, 2)), np.zeros((2, 2)),
+                   np.zeros((2, 1)), success_threshold=1.0)
+    assert "\n" not in str(err.value) and time.perf_counter() - start < 5.0
+    assert system.guard_failure([0.5, 0.0], [0.0]) is None  # below the surface: flies
+
+
+def test_an_unbounded_control_of_a_feasible_actions_id_is_refused_at_definition(no_generation,
+                                                                               monkeypatch):
+    from parkour_gym import tasks
+    from parkour_gym.envs.impact import ImpactEnv
+
+    spec = SystemSpec(name="ball-unbounded", state=("z", "w"), inputs=(ImpactInput("E", "energy"),),
+                      parameters=(*GRAVITY, Parameter("max_flight_time", 5.0, "s", "positive")),
+                      equations=_guarded, controls=("E",))
+    entry = dict(name="ball-unbounded", build=None, env_id="BallUnbounded-v0",
+                 entry_point="parkour_gym.envs.impact:ImpactEnv", vector_entry_point=None, spec=spec)
+    message = r"feasible_actions maps the action onto the feasible range.*input 'E' has \[-inf, inf\]"
+    with pytest.raises(ValueError, match=rf"task 'ball-unbounded' version 2: {message}") as err:
+        tasks.TaskEntry(**entry, versions={0: {}, 2: tasks.feasible_version(None, 1.0, 50.0)})
+    assert "\n" not in str(err.value)
+    # a -v0 id made with feasible_actions=True by hand: before make_task builds the system
+    monkeypatch.setitem(tasks._REGISTRY, "ball-unbounded", tasks.TaskEntry(**entry))
+    with pytest.raises(ValueError, match=f"task 'ball-unbounded': {message}"):
+        ImpactEnv("ball-unbounded", feasible_actions=True)

@@ -703,16 +703,19 @@ def _exec(name: str, code, filename: str):
     return module
 
 
-def _load(spec, controls: tuple[str, ...], name: str, which: int):
+def _load(spec, controls: tuple[str, ...], name: str, which: int, generate: bool = True):
     """Import module ``name`` (``which`` 0: the numpy kernels, 1: the compiled ones) from the
     cache if its file passes the check, else generate it (both files) and import the generated
     bytes, from the cache folder or, where it cannot be written, from memory. A folder holding
-    a file of the module that is not to be trusted (:func:`_untrusted`) is not used."""
+    a file of the module that is not to be trusted (:func:`_untrusted`) is not used. Not
+    ``generate``: ``None`` on a miss."""
     folder = _trusted_folder(name)
     path = folder / f"{name}.py" if folder is not None else None
     found = _read_checked(path) if path is not None else None
     if found is not None:
         data, digest = found
+    elif not generate:
+        return None
     else:
         sources = _sources(spec, controls)
         data = sources[which]
@@ -776,12 +779,13 @@ def load_generated(name: str, source) -> types.ModuleType:
     return _import(name, data, digest, folder, compiled=True)
 
 
-def load_kernels(spec, controls: tuple[str, ...]):
-    """The generated numpy kernel module of ``spec`` with ``controls``, generating it on a miss."""
+def load_kernels(spec, controls: tuple[str, ...], generate: bool = True):
+    """The generated numpy kernel module of ``spec`` with ``controls``, generating it on a miss
+    (not ``generate``: ``None`` on a miss)."""
     name = _module_name(spec, controls)
     if name in sys.modules:
         return sys.modules[name]
-    return _load(spec, controls, name, 0)
+    return _load(spec, controls, name, 0, generate)
 
 
 def load_compiled(spec, controls: tuple[str, ...]):

@@ -22,6 +22,7 @@ this returns.
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -270,7 +271,50 @@ def equations_of(spec, symbols):
                               ("impact_conditions", eqs.impact_conditions)):
         for reason, condition, _ in conditions:
             check(f"{label}[{reason!r}]", condition, known | {symbols.T})
+    if eqs.flow is None and eqs.duration is None:
+        _check_searchable(where, eqs, symbols)
     return eqs
+
+
+def _check_searchable(where: str, eqs, symbols) -> None:
+    """A guard along a closed-form flight is one the certified search can bound
+    (:func:`parkour_gym.codegen.intervals.unsupported` of its rate), else one ``ValueError``
+    line naming what it cannot bound."""
+    import sympy as sp
+
+    from parkour_gym.codegen.intervals import unsupported
+
+    t = symbols.t
+    along = sp.sympify(eqs.guard).subs(dict(zip(symbols.state, eqs.flight, strict=True)),
+                                       simultaneous=True)
+    bad = unsupported(sp.diff(along, t), t)
+    if bad:
+        raise ValueError(
+            f"{where} the guard along the flight uses {', '.join(bad)} of t, which the certified "
+            "root search cannot bound (it bounds sums, products, powers, exp, log, sqrt, sinh, "
+            "cosh, tanh, asinh, atan, sin, cos, Abs); write the guard with those, give the "
+            "duration in closed form, or the flight as flow=[f(x)...]")
+
+
+def guard_at(spec, x, u, params) -> float | None:
+    """The guard ``phi(x, u)`` of ``spec`` at the state ``x`` and inputs ``u`` with the
+    parameter values ``params`` (the equations' numeric parameters, in order), from the
+    equations alone (no kernel is generated); ``None`` for a flight with a closed-form duration.
+    """
+    import sympy as sp
+
+    symbols, eqs = built_equations(spec)
+    if eqs.duration is not None or eqs.guard is None:
+        return None
+    guard = sp.sympify(eqs.guard)
+    for _ in range(len(eqs.constants) + 1):  # constants may name constants
+        guard = guard.subs(eqs.constants)
+    values = dict(zip(symbols.state, x, strict=True)) | dict(zip(symbols.inputs, u, strict=True))
+    values |= dict(zip(symbols.params, params, strict=True))
+    try:
+        return float(guard.subs(values))
+    except (TypeError, ValueError):  # not a real number there
+        return math.nan
 
 
 def _shown(expr) -> str:

@@ -26,16 +26,6 @@ def generate_sources(spec, controls: tuple[str, ...]) -> tuple[str, str]:
 
         return integrated_sources(spec, tuple(controls), built)
     d = derive(spec, tuple(controls), built)
-    if d.guard_only and d.guard_coefficients is None:
-        from parkour_gym.codegen.intervals import unsupported
-
-        bad = unsupported(sp.diff(d.guard_t, d.t), d.t)
-        if bad:
-            raise ValueError(
-                f"system {spec.name!r}: the guard along the flight uses {', '.join(bad)} of t, "
-                "which the certified root search cannot bound (it bounds sums, products, powers, "
-                "exp, log, sqrt, sinh, cosh, tanh, asinh, atan, sin, cos, Abs); write the guard "
-                "with those, give the duration in closed form, or the flight as flow=[f(x)...]")
     gen = Writer(sp, d.constants)
     numpy_module = (numpy_source(d, gen) + "\n\n" + autograd_source(d, gen) + "\n\n"
                     + jax_source(d, gen))

@@ -28,7 +28,7 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from parkour_gym.actions import FLOAT32_MAX, ActionLayout, real_array
+from parkour_gym.actions import FLOAT32_MAX, ActionLayout, check_feasible_range, real_array
 from parkour_gym.arguments import (
     NOISE_SIGMAS,
     check_history,
@@ -207,6 +207,8 @@ class ImpactEnv(gym.Env[np.ndarray, np.ndarray]):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise DependencyNotInstalled(f"render_mode={render_mode!r} needs matplotlib, which is "
                                          'not installed; run `pip install "parkour-gym[plot]"`')
+        if feasible_actions:  # before make_task generates any kernel
+            check_feasible_range(convention, action_mode, f"task {task!r}")
         self.task: Task = make_task(task, **kwargs)
         system = self.task.system
         # The world flown, apart from the model (the task's system): parkour_gym.world's checks.
