@@ -5,7 +5,7 @@ kernels, in layers that import only downward:
 
 * :mod:`~parkour_gym.codegen.derivation`: the definition's checks and the derivation (sympy):
   the slot derivatives, the implicit function theorem for an impact time given only by its
-  guard, the guard along the flight as a polynomial in ``t``;
+  guard, the guard along the flight as a polynomial in ``t`` where it is one;
 * :mod:`~parkour_gym.codegen.printers`: one ``sympy.cse`` per stage, printed as scalar
   :mod:`math` code, numpy columns, torch or JAX;
 * one backend a module: :mod:`~parkour_gym.codegen.numpy_kernels` (scalar and batched, the
@@ -15,6 +15,9 @@ kernels, in layers that import only downward:
   :mod:`~parkour_gym.codegen.jax_kernels` (the checked JAX step of the JAX environments), and
   :mod:`~parkour_gym.codegen.integrated` (a flight given by its vector field);
 * :mod:`~parkour_gym.codegen.roots`: the exact first crossing of a polynomial guard;
+  :mod:`~parkour_gym.codegen.smooth_roots`: the certified first crossing of any other smooth
+  guard, on the interval enclosures of its rate printed by
+  :mod:`~parkour_gym.codegen.intervals`;
   :mod:`~parkour_gym.codegen.integrator`: the compiled DOP853 with event location of an
   integrated flight (both copied into the generated modules);
 * :mod:`~parkour_gym.codegen.sources`: one derivation to the sources of every backend's module;
