@@ -309,7 +309,7 @@ class Writer:
                       "_ipow, _ipowr, _iscale, _isin)", ""]
         lines += [unpack, *body, f"    return {lo}, {hi}"]
         out.append("\n".join(lines))
-        return "\n\n\n".join(out)
+        return "\n\n\n".join(out) + "\n"
 
     # -- batched derivatives -------------------------------------------------------------
 
