@@ -156,6 +156,24 @@ def test_its_jax_twin_gives_the_same_impacts(task):
     np.testing.assert_allclose(xpj[ok], X_plus[ok], rtol=1e-12, atol=1e-14)
 
 
+def test_its_functional_jax_env_steps_as_its_gymnasium_env(lipm):
+    jax = pytest.importorskip("jax")
+    jax.config.update("jax_enable_x64", True)
+    import gymnasium as gym
+
+    import parkour_gym.jax as pj
+
+    env, params = pj.make(lipm.ENV_ID)
+    key = jax.random.PRNGKey(0)
+    state = env.initial(key, params)
+    single = gym.make(lipm.ENV_ID)
+    single.reset(seed=0)
+    for step in ([0.35], [0.3]):
+        state = env.transition(state, jax.numpy.array(step), key, params)
+        np.testing.assert_array_equal(np.asarray(env.observation(state, key, params)),
+                                      single.step(np.array(step))[0])
+
+
 def test_its_derivatives_match_finite_differences(task):
     from planners import checks
 
