@@ -183,16 +183,19 @@ def test_a_task_whose_start_has_a_positive_guard_is_refused_when_built():
     assert "\n" not in str(err.value)
 
 
-def test_a_guard_the_root_search_cannot_bound_says_what_it_bounds():
+@pytest.mark.parametrize(("function", "named"), [("gamma", "gamma, polygamma"),
+                                                 ("besselj", "besselj")])
+def test_a_guard_the_root_search_cannot_bound_says_what_it_bounds(function, named):
     import sympy as sp
 
-    def gamma_floor(s):  # the rate of gamma(2 - z) holds polygamma, which has no enclosure here
-        return replace(_guarded(s), guard=sp.gamma(2 - s.z) - 2)
+    def floor(s):  # the rate of gamma(2 - z) holds polygamma; besselj's, besselj
+        value = sp.gamma(2 - s.z) if function == "gamma" else sp.besselj(0, s.z)
+        return replace(_guarded(s), guard=value - 2)
 
     from dataclasses import replace
 
-    spec = _ball(gamma_floor, (*GRAVITY, Parameter("max_flight_time", 5.0, "s", "positive")))
-    with pytest.raises(ValueError, match="uses gamma, polygamma of t.*cannot bound.*exp, log") as err:
+    spec = _ball(floor, (*GRAVITY, Parameter("max_flight_time", 5.0, "s", "positive")))
+    with pytest.raises(ValueError, match=f"uses {named} of t.*cannot bound.*exp, log") as err:
         SymbolicSystem(spec)
     assert "\n" not in str(err.value)
 

@@ -25,7 +25,8 @@ below with ``g' = 0`` is bisected down to adjacent floats and kept only if a flo
 rounded to nearest, not outward, so a rise above ``0`` by less than the guard's rounding
 (about 1e-16 of its terms) may be missed. The search gives up after :data:`PIECES` pieces (a
 guard that is not finite, or that keeps touching 0, along the flight): NaN, the flight's
-``no_impact``. A flight of 1e-9 s is found as one of 10 s (the bisection reaches any width).
+``no_impact``. A flight of 1e-9 s is found as one of 10 s: pieces are bisected down to adjacent
+floats, or to ``t_max 2^-158`` (:data:`DEPTH`), where they are decided by their ends.
 
 The functions use only floats, loops and arrays, so the same source runs as plain Python (the
 numpy kernels) and compiled by numba: the generated modules copy it with the guard's three
@@ -47,8 +48,9 @@ import numpy
 
 #: The most pieces one search examines before it gives up (NaN).
 PIECES = 20000
-#: The deepest bisection (float64 halves an interval of [0, t_max] to adjacent floats within it).
-DEPTH = 1200
+#: The deepest bisection: a piece ``t_max 2^-(DEPTH - 2)`` wide (1e-48 of the search) is decided
+#: by its ends, as adjacent floats are (the stack of pieces holds at most ``DEPTH``).
+DEPTH = 160
 
 
 def _refine_smooth(g_value, g_rate, a, lo, hi, f_lo, f_hi):
