@@ -9,7 +9,9 @@ missing or names an unknown symbol), then derives, for the chosen controls:
   ``dT/dw = -(dG/dw) / (dG/dT)``, and second derivatives by the total derivative along ``T(w)``;
 * for a guard-only flight, the guard along the flight ``g(t)`` and, where it is a polynomial in
   ``t`` (every ballistic flight with a polynomial guard), its coefficients, so that the impact
-  time is found exactly (:mod:`parkour_gym.codegen.roots`);
+  time is found exactly (:mod:`parkour_gym.codegen.roots`); any other smooth ``g(t)`` is found
+  by the certified search of :mod:`parkour_gym.codegen.smooth_roots` on ``g`` and an interval
+  enclosure of ``g'``;
 * the impact map's Jacobians and Hessians, and the failure reasons with their codes.
 
 Nothing here prints code: :mod:`~parkour_gym.codegen.numpy_kernels`,
@@ -20,6 +22,7 @@ this returns.
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -39,7 +42,7 @@ class Derivation:
         duration: the closed-form ``T(x, u)``, or ``None`` for a guard-only flight.
         guard_t: the guard along the flight, ``g(t)`` (guard-only), else ``None``.
         guard_coefficients: ``g``'s coefficients in ``t``, highest power first, where ``g`` is a
-            polynomial in ``t``; else ``None``.
+            polynomial in ``t``; else ``None`` (the certified search on ``g`` itself).
         d_T, d2_T: ``dT/dw`` and ``d2T/dw2`` over ``w = (x, xi)``.
         d_xm, d2_xm: the same of ``x^-``, ``[out][w]`` and ``[out][w][w]``.
         reasons, code_of: the failure reasons in code order and ``reason -> code``.
@@ -88,7 +91,12 @@ class Derivation:
         form, or the guard's first crossing), the flight conditions in order, the finite
         pre-impact state."""
         nf = self.code_of["non_finite_input"]
-        if self.guard_only:
+        if self.guard_only and self.guard_coefficients is None:
+            # a guard of any smooth form: the certified search on the flight's arguments
+            # (parkour_gym.codegen.smooth_roots)
+            items = [("bracket", self.code_of[self.eqs.no_impact_reason],
+                      [self.max_flight_time, *self.x, *self.u, *self.params])]
+        elif self.guard_only:
             items = [("root", self.code_of[self.eqs.no_impact_reason],
                       [*self.guard_coefficients, self.max_flight_time])]
         else:
@@ -263,7 +271,50 @@ def equations_of(spec, symbols):
                               ("impact_conditions", eqs.impact_conditions)):
         for reason, condition, _ in conditions:
             check(f"{label}[{reason!r}]", condition, known | {symbols.T})
+    if eqs.flow is None and eqs.duration is None:
+        _check_searchable(where, eqs, symbols)
     return eqs
+
+
+def _check_searchable(where: str, eqs, symbols) -> None:
+    """A guard along a closed-form flight is one the certified search can bound
+    (:func:`parkour_gym.codegen.intervals.unsupported` of its rate), else one ``ValueError``
+    line naming what it cannot bound."""
+    import sympy as sp
+
+    from parkour_gym.codegen.intervals import unsupported
+
+    t = symbols.t
+    along = sp.sympify(eqs.guard).subs(dict(zip(symbols.state, eqs.flight, strict=True)),
+                                       simultaneous=True)
+    bad = unsupported(sp.diff(along, t), t)
+    if bad:
+        raise ValueError(
+            f"{where} the guard along the flight uses {', '.join(bad)} of t, which the certified "
+            "root search cannot bound (it bounds sums, products, powers, exp, log, sqrt, sinh, "
+            "cosh, tanh, asinh, atan, sin, cos, Abs); write the guard with those, give the "
+            "duration in closed form, or the flight as flow=[f(x)...]")
+
+
+def guard_at(spec, x, u, params) -> float | None:
+    """The guard ``phi(x, u)`` of ``spec`` at the state ``x`` and inputs ``u`` with the
+    parameter values ``params`` (the equations' numeric parameters, in order), from the
+    equations alone (no kernel is generated); ``None`` for a flight with a closed-form duration.
+    """
+    import sympy as sp
+
+    symbols, eqs = built_equations(spec)
+    if eqs.duration is not None or eqs.guard is None:
+        return None
+    guard = sp.sympify(eqs.guard)
+    for _ in range(len(eqs.constants) + 1):  # constants may name constants
+        guard = guard.subs(eqs.constants)
+    values = dict(zip(symbols.state, x, strict=True)) | dict(zip(symbols.inputs, u, strict=True))
+    values |= dict(zip(symbols.params, params, strict=True))
+    try:
+        return float(guard.subs(values))
+    except (TypeError, ValueError):  # not a real number there
+        return math.nan
 
 
 def _shown(expr) -> str:
