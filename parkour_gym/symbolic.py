@@ -140,6 +140,9 @@ class SymbolicSystem(HybridImpactSystem):
         self._kernels = codegen.load_kernels(spec, self.controls)
         #: numba's compiled kernels once :attr:`_fast` loaded them.
         self._compiled = None
+        #: An integrated flight's second-order module, once a second-order method asked for it
+        #: (:meth:`flight_second_derivatives`).
+        self._flow_hessian = None
         self._control_index = tuple(spec.input_names.index(c) for c in self.controls)
         self._scheduled = tuple((spec.input_names.index(i.name), self.schedule.get(i.name, i.default))
                                 for i in spec.inputs if i.name not in self.controls)
@@ -199,9 +202,17 @@ class SymbolicSystem(HybridImpactSystem):
 
     @property
     def second_order(self) -> bool:
-        """Whether the second slot derivatives exist (Newton's method, the exact Hessian): not
-        for an integrated flight."""
-        return not self._integrated
+        """Whether the second slot derivatives exist (Newton's method, the exact Hessian): for
+        every kind of flight (an integrated one's from the second-order variational equation,
+        :mod:`parkour_gym.codegen.flow_hessian`)."""
+        return True
+
+    @property
+    def second_order_on_demand(self) -> bool:
+        """Whether the second slot derivatives cost a module and integrations of their own
+        (an integrated flight's, made when first asked for): the plan's feedback law then uses
+        them only after a method that did (:func:`planners.plan`)."""
+        return self._integrated
 
     def __repr__(self):
         return (f"SymbolicSystem({self.spec.name}, controls={self.controls}, "
@@ -568,12 +579,19 @@ class SymbolicSystem(HybridImpactSystem):
             np.array([k]), np.asarray(x_minus, dtype=float)[None], np.asarray(xi, dtype=float)[None]))
 
     def flight_second_derivatives(self, k, x_prev, tau_prev, xi, tau, x_minus):
+        """See :meth:`HybridImpactSystem.flight_second_derivatives`; an integrated flight's from
+        the second-order variational equation and the implicit function theorem on the guard,
+        in a module generated and compiled on the first call
+        (:mod:`parkour_gym.codegen.flow_hessian`)."""
+        kernels = self._fast
         if self._integrated:
-            raise NotImplementedError(
-                f"{self.spec.name} does not provide flight_second_derivatives (its flight is "
-                "integrated numerically); use a first-order or Gauss-Newton method")
-        return self._fast.flight_hessian(_c(x_prev), self.impact_inputs_batch(k, xi),
-                                         _c(np.asarray(tau) - np.asarray(tau_prev)), self._P)
+            if self._flow_hessian is None:
+                self._flow_hessian = codegen.load_flow_hessian(
+                    self.spec, self.controls, self._kernels.__name__,
+                    compiled=kernels is not self._kernels)
+            kernels = self._flow_hessian
+        return kernels.flight_hessian(_c(x_prev), self.impact_inputs_batch(k, xi),
+                                      _c(np.asarray(tau) - np.asarray(tau_prev)), self._P)
 
     def impact_map_second_derivatives(self, k, x_minus, xi):
         return self._fast.impact_hessian(_c(x_minus), self.impact_inputs_batch(k, xi), self._P)

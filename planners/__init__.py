@@ -342,7 +342,7 @@ def plan(
             guess, a guess outside the bounds, or a problem whose estimated memory
             (:func:`memory_estimate`) exceeds the memory available. All before any work.
         NotImplementedError: for ``newton`` or ``trust-exact`` on a system without second slot
-            derivatives.
+            derivatives (every :class:`~parkour_gym.symbolic.SymbolicSystem` has them).
     """
     spec = _method(method)
     resolved = spec.resolve(options)
@@ -407,9 +407,13 @@ def _reporting(objective: Objective, progress, start: float):
 def _feedback(objective: Objective, z, g, lo, hi) -> np.ndarray | None:
     """The plan's Riccati gains ``(N, m, n+1)`` (:func:`planners.riccati.feedback_law`): the
     exact Hessian's where the system has second slot derivatives and it is positive definite
-    at ``z``, else the Gauss-Newton matrix's; ``None`` if neither is."""
+    at ``z``, else the Gauss-Newton matrix's; ``None`` if neither is. Second slot derivatives
+    made on demand (an integrated flight's, ``system.second_order_on_demand``) are used only
+    after a method that made an exact Hessian, so a first-order method never pays for them."""
     free = free_variables(z, g, lo, hi)
-    exact = has_second_derivatives(objective.task.system)
+    system = objective.task.system
+    exact = has_second_derivatives(system) and (
+        not getattr(system, "second_order_on_demand", False) or objective.exact_hessians > 0)
     done, gains = compiled_feedback(objective.task, z, free, exact)  # where the system has one
     if done:
         return gains

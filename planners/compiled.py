@@ -30,6 +30,11 @@ _SOLVER_DIGEST = hashlib.sha256(
 _SOLVER_NAMES = {"system_rollout": "_linearize", "system_assemble": "_assemble",
                  "system_adjoint": "_adjoint", "system_flight_hessian": "flight_hessian",
                  "system_impact_hessian": "impact_hessian"}
+#: The solver's jobs that call the system's second slot derivatives: not run (``None``: the caller
+#: runs the Python they replace) where the system's compiled kernels have none (an integrated
+#: flight's are a module of their own, made on demand, which the Python model reaches:
+#: :mod:`parkour_gym.codegen.flow_hessian`).
+_EXACT_JOBS = frozenset({"trust_region_newton", "feedback_exact"})
 #: The compiled solver module by kernel module name, ``None`` where it did not compile.
 _SOLVERS: dict = {}
 #: Why the compiled solver of a kernel module is not used, by its name (warned about once).
@@ -101,13 +106,16 @@ def compiled_call(task, job: str, z, *args, cost_arguments: bool = False):
     """``job`` of the task's compiled solver on the task's arrays, the controls ``z`` (and with
     ``cost_arguments`` the task's weight pairs and impact-time flag) and ``args``, or ``None``
     where the system has no compiled planner kernels or the solver does not compile (warned
-    about once; the caller runs the Python it replaces)."""
+    about once; the caller runs the Python it replaces), or for a job of :data:`_EXACT_JOBS`
+    where the system's compiled kernels have no second slot derivatives."""
     found = _arguments(task)
     if found is None or _SOLVERS.get(found[1]) is None:
         return None
     from numba.core.errors import NumbaError
 
     module, name, arguments, costs = found
+    if job in _EXACT_JOBS and module.system_flight_hessian is None:
+        return None
     if cost_arguments:
         args = costs + args
     try:

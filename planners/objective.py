@@ -43,6 +43,8 @@ class Objective:
         nfev: cost evaluations so far.
         njev: gradient evaluations so far.
         nhev: Hessian evaluations so far (for second-order methods).
+        exact_hessians: how many of them were of the exact Hessian (:meth:`model` with
+            ``exact``, :meth:`hessian`).
         progress: ``[iteration, cost, grad_norm]`` of the method's latest iterate, float64
             ``(3,)``, written by every method's loop (the compiled loops' too) as it goes, so
             another thread can report a long plan's progress (:func:`planners.plan`'s
@@ -57,7 +59,7 @@ class Objective:
         self.task = task
         self.gradient_form = gradient
         self.shape = task.initial_guess.shape
-        self.nfev = self.njev = self.nhev = 0
+        self.nfev = self.njev = self.nhev = self.exact_hessians = 0
         self._key: bytes | None = None
         self._lin: Linearization | None = None
         self._value_key: bytes | None = None
@@ -142,6 +144,7 @@ class Objective:
         Gauss-Newton matrix's. O(N) memory; counts as one Hessian evaluation (with ``count``;
         the plan's feedback law after the solve does not)."""
         self.nhev += bool(count)
+        self.exact_hessians += bool(count and exact)
         lin = self.linearization(z)
         curvature = step_curvature(self.task, lin, adjoints(lin)) if exact else None
         return StageModel(lin.Gamma, lin.Upsilon, stage_hessians(self.task, lin), curvature)
@@ -149,4 +152,5 @@ class Objective:
     def hessian(self, z: np.ndarray) -> np.ndarray:
         """The exact ``D^2 J(z)``, shape ``(N m, N m)`` (:func:`planners.hessian.hessian`)."""
         self.nhev += 1
+        self.exact_hessians += 1
         return hessian(self.task, self.linearization(z))

@@ -4,7 +4,7 @@ The same definition with its flight given as a vector field (``DRAG_SPEC``): its
 drag vanishes is the closed-form ParkourBot; its slot derivatives and the planner's gradient
 agree with finite differences to the integrator's tolerance and with the hand-written
 integration (``tests/handwritten_drag.py``, once the package's); the planner optimizes it
-unchanged.
+unchanged, Newton's method too (its second derivatives: tests/test_flow_hessian.py).
 """
 
 from __future__ import annotations
@@ -154,9 +154,11 @@ def test_the_planner_optimizes_the_drag_system_unchanged(method):
     np.testing.assert_allclose(result.x, reference.x, atol=1e-3)
 
 
-def test_newton_names_the_missing_second_derivatives():
-    with pytest.raises(NotImplementedError, match="flight_second_derivatives"):
-        plan(make_task("bounce", drag=0.05), "newton")
+def test_newton_optimizes_the_drag_system_on_its_exact_hessian():
+    task = make_task("bounce", drag=0.05)
+    result, reference = plan(task, "newton"), plan(task, "gauss-newton")
+    assert result.success, result.message
+    np.testing.assert_allclose(result.x, reference.x, atol=1e-4)
 
 
 def test_bad_drag_and_unreachable_walls_are_named():
@@ -257,8 +259,10 @@ def test_parkour_plan_drag_option(capsys):
     data = json.loads(capsys.readouterr().out)
     closed = plan(make_task("bounce", energy_as_control=True))
     assert data["grad_norm"] < 1e-5 and data["cost"] > 100 * closed.cost  # drag costs energy
-    assert plan_main(["--task", "bounce", "--drag", "0.05", "--method", "newton"]) == 2
-    assert "flight_second_derivatives" in capsys.readouterr().err
+    assert plan_main(["--task", "bounce", "--drag", "0.05", "--energy-as-control", "--json",
+                      "--method", "newton"]) == 0
+    newton = json.loads(capsys.readouterr().out)
+    assert newton["grad_norm"] < 1e-5 and newton["cost"] == pytest.approx(data["cost"], rel=1e-6)
 
 
 def test_the_generated_integration_equals_the_hand_written_one():

@@ -66,7 +66,8 @@ def test_every_job_is_compiled(pair):
                  "gradient", "vector_step"):
         assert system.compiled_kernel(name) is not None, name
     assert twin.compiled_kernel("flight") is None
-    assert not system.second_order
+    assert system.second_order  # from a module of its own, made on demand
+    assert system.compiled_kernel("flight_hessian") is None
 
 
 def random_rows(rng, B):

@@ -34,7 +34,9 @@ arrays, scalars are Python floats):
 * ``flight_jacobian(X, U, T, P) -> (dT/dx (B, n), dT/dxi (B, m), Phi (B, n, n), f(x) (B, n),
   f(x_minus) (B, n))``;
 * ``impact_jacobian(X_minus, U, P) -> (D1 Delta (B, n, n), D2 Delta (B, n, m))``;
-* ``flight_hessian(X, U, T, P) -> (B, n+1, n+1+m, n+1+m)`` over ``(x, tau, xi)``;
+* ``flight_hessian(X, U, T, P) -> (B, n+1, n+1+m, n+1+m)`` over ``(x, tau, xi)`` (an
+  integrated flight's in a module of its own, made on first use:
+  :mod:`~parkour_gym.codegen.flow_hessian`);
 * ``impact_hessian(X_minus, U, P) -> (B, n, n+m, n+m)`` over ``(x_minus, xi)``;
 * ``parameter_jacobian(X, U, T, P) -> (dT/dp (B, p), dx_plus/dp (B, n, p))``: one flight of
   duration ``T`` from ``X`` and its impact, differentiated with respect to every parameter
@@ -64,8 +66,9 @@ from parkour_gym.codegen.cache import (
     load_generated,
     load_kernels,
 )
+from parkour_gym.codegen.flow_hessian import load_flow_hessian
 from parkour_gym.codegen.sources import generate_source, generate_sources
 
 __all__ = ["COMPILE_FAILURES", "FORMAT_VERSION", "NO_NUMBA_VARIABLE", "cache_folder", "cache_key",
-           "generate_source", "generate_sources", "load_compiled", "load_generated",
-           "load_kernels"]
+           "generate_source", "generate_sources", "load_compiled", "load_flow_hessian",
+           "load_generated", "load_kernels"]

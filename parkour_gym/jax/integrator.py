@@ -132,7 +132,8 @@ def integrate(f, g, y0, t_end):
 
     def step(c):
         t, y, fy, h_abs, rejected, g_old, _, _, _, _, _ = c
-        min_step = 10.0 * (jnp.nextafter(t, jnp.inf) - t)
+        t_fixed = jax.lax.stop_gradient(t)
+        min_step = 10.0 * (jnp.nextafter(t_fixed, jnp.inf) - t_fixed)
         h_abs = jnp.where(~rejected & ~(h_abs >= min_step), min_step, h_abs)
         fail = ~(h_abs >= min_step)
         t_new = jnp.minimum(t + h_abs, t_end)
