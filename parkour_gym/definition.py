@@ -89,7 +89,9 @@ class Equations:
         flow: instead of ``flight``, the vector field ``f(x)`` (``n`` expressions of the state):
             the flight is integrated numerically (``scipy.integrate.solve_ivp``, DOP853) to the
             guard's event; ``Phi`` comes from the variational equation and the impact time's
-            derivatives from the implicit function theorem; no second derivatives. Its
+            derivatives from the implicit function theorem; the second derivatives from the
+            second-order variational equation, made when first asked for
+            (:mod:`parkour_gym.codegen.flow_hessian`). Its
             ``flight_conditions`` are checked at take-off (the state and inputs only).
         landing_conditions: ``(reason, condition, message)`` in the pre-impact state (the state
             symbols), the inputs and ``T``, checked after the flight.

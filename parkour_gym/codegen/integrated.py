@@ -11,8 +11,9 @@ signatures (:mod:`parkour_gym.codegen`): ``flight``, ``impact``, ``start_state``
 ``step_batch``, ``flight_jacobian`` (``Phi`` from the variational equation, the impact time's
 derivatives by the implicit function theorem), ``impact_jacobian``, ``impact_hessian``, the
 planner's ``linearize`` and ``gradient`` and the vector environment's ``vector_step`` (the
-templates of :mod:`~parkour_gym.codegen.numba_kernels`, unchanged). No flight second
-derivatives: an integrated system is first order.
+templates of :mod:`~parkour_gym.codegen.numba_kernels`, unchanged). The flight's second
+derivatives are not here: they are a module of their own, made when a second-order method first
+asks (:mod:`~parkour_gym.codegen.flow_hessian`).
 """
 
 from __future__ import annotations
