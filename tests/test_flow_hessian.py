@@ -64,7 +64,11 @@ def flight_check(system, x_prev, xi, tau_prev=0.3):
         return np.append(x, t)
 
     w = np.concatenate([x_prev, [tau_prev], xi])
-    fd = feasible(second_differences, flight_map, w)
+    # One Richardson step cancels the differences' eps^2 error (a slow flight in strong drag has
+    # entries of 1e4 whose truncation error at EPS2 alone is 1e-4 of them), from steps large
+    # enough that the integrator's rounding, divided by eps^2, stays below 1e-7 of the entries.
+    fd = (4 * feasible(second_differences, flight_map, w, 2 * EPS2)
+          - feasible(second_differences, flight_map, w, 4 * EPS2)) / 3
     exact = system.flight_second_derivatives(np.array([1]), x_prev[None], np.array([tau_prev]),
                                              xi[None], np.array([tau]), x_minus[None])[0]
     np.testing.assert_array_equal(exact, np.swapaxes(exact, 1, 2))
