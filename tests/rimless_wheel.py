@@ -1,5 +1,6 @@
 """A system from outside the package whose flight is an integrated nonlinear flow: a rimless
-wheel with rolling drag (tests/test_flow_hessian.py; docs/systems.md, "Integrated flights").
+wheel with rolling drag (tests/test_flow_hessian.py; docs/planners.md, "Flight without a closed
+form").
 
 State ``[q, w]``: the stance spoke's angle from the vertical (rad, positive ahead) and its rate
 (rad/s). During stance the wheel vaults over the stance foot as an inverted pendulum with
