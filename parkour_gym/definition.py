@@ -26,6 +26,8 @@ from dataclasses import dataclass, field
 from numbers import Real
 from typing import Any
 
+from parkour_gym.errors import UnknownParameter
+
 
 @dataclass(frozen=True)
 class Parameter:
@@ -183,12 +185,17 @@ class SystemSpec:
         return EnvConvention(modes={"direct": modes}, title=self.name)
 
     def resolve_parameters(self, values: dict) -> dict:
-        """Defaults filled in and every value checked; raises ``ValueError`` naming the first bad one."""
+        """Defaults filled in and every value checked; raises ``ValueError`` naming the first bad one
+        (:class:`~parkour_gym.errors.UnknownParameter`, also a ``TypeError``, for an unknown name)."""
         known = {p.name for p in self.parameters}
         unknown = set(values) - known
         if unknown:
-            raise ValueError(f"{self.name}: unknown parameter(s) {sorted(unknown)}; "
-                             f"known: {', '.join(sorted(known))}")
+            # Python's own words for the first name, which clients match: TorchRL's GymEnv
+            # passes ``frameskip`` and drops it only on a TypeError whose message holds
+            # "unexpected keyword argument 'frameskip'".
+            raise UnknownParameter(f"{self.name}: unknown parameter(s) {sorted(unknown)}; "
+                                   f"known: {', '.join(sorted(known))}; "
+                                   f"got an unexpected keyword argument {min(unknown)!r}")
         out: dict[str, Any] = {}
         derived = []
         for p in self.parameters:

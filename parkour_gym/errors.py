@@ -5,9 +5,20 @@ can fail raises a subclass of :class:`ImpactError`. The error carries the 1-base
 index ``impact``, a short machine-readable ``reason`` (the environments report it as the code
 ``info["failure"] = 1 +`` its index in the system's ``failure_reasons``) and a message that names
 both, so that no NaN ever leaves the model.
+
+A keyword that a system, task or environment does not take raises :class:`UnknownParameter`.
 """
 
 from __future__ import annotations
+
+
+class UnknownParameter(TypeError, ValueError):
+    """A keyword that names no parameter (``gym.make(id, frameskip=4)`` on a ParkourBot id).
+
+    A ``TypeError``, as Python raises for an unexpected keyword argument: TorchRL's ``GymEnv``
+    and other clients pass optional keywords and fall back on that. Also a ``ValueError``, as
+    every other bad value of a system or task raises, so ``except ValueError`` still catches it.
+    """
 
 
 class ImpactError(ValueError):
