@@ -82,3 +82,27 @@ def test_an_env_that_rendered_still_pickles():
     assert np.array_equal(clone.render(), first)
     clone.step(np.array([LEFT]))
     assert not np.array_equal(clone.render(), first)
+
+
+def test_record_video_writes_an_mp4_of_a_v2_episode(tmp_path):
+    """gymnasium's RecordVideo with the ``plot`` extra (moviepy): one mp4 per episode, as long
+    as the episode's frames at the env's ``render_fps``."""
+    pytest.importorskip("moviepy", reason="moviepy is not installed: pip install 'parkour-gym[plot]'")
+    from gymnasium.wrappers import RecordVideo
+    from moviepy import VideoFileClip
+
+    env = RecordVideo(gym.make("ParkourBot-Climb-v2", render_mode="rgb_array"), str(tmp_path / "videos"),
+                      episode_trigger=lambda episode: True, disable_logger=True)
+    env.reset(seed=0)
+    env.action_space.seed(0)
+    frames, done = 1, False
+    while not done:
+        _, _, terminated, truncated, _ = env.step(env.action_space.sample())
+        frames, done = frames + 1, terminated or truncated
+    env.close()
+    (video,) = (tmp_path / "videos").glob("*.mp4")
+    assert video.read_bytes()[4:8] == b"ftyp"  # an ISO media file
+    with VideoFileClip(str(video)) as clip:
+        fps = env.unwrapped.metadata["render_fps"]
+        assert clip.duration == pytest.approx(frames / fps, abs=1 / fps)
+        assert clip.size == [480, 480]
