@@ -85,9 +85,10 @@ def train_and_evaluate(client: str, env_id: str, steps: int, seed: int) -> dict[
     """Client ``client`` trained on ``env_id`` for ``steps`` steps with ``seed``, evaluated.
 
     Returns:
-        ``{"client", "env_id", "seed", "steps", "train_s", "J", "failure", "error"}``: ``J``
-        ``None`` and ``error`` the exception's type and first line where training or the
-        episode raised (skrl's weights going NaN, and the env refusing the NaN action).
+        ``{"client", "env_id", "seed", "steps", "train_s", "J", "failure", "error"}``:
+        ``train_s`` the seconds of training and the episode; ``J`` ``None`` and ``error`` the
+        exception's type and first line where either raised (a policy gone NaN, whose action
+        the env refuses).
     """
     module = clients.load(client)
     row: dict[str, Any] = {"client": client, "env_id": env_id, "seed": seed, "steps": steps,
