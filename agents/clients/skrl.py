@@ -3,7 +3,7 @@ learning rate 1e-3, ...) on ``wrap_env(gym.make(env_id))`` and ``SequentialTrain
 
 skrl has no default networks: the policy (Gaussian) and the value (deterministic) come from
 skrl's model instantiators, each two hidden layers of 64 ELU units, the size its examples use;
-the rest is skrl's defaults. Its TensorBoard logs and checkpoints go to a temporary folder.
+the rest is skrl's defaults, less its TensorBoard logs and checkpoints.
 """
 
 from __future__ import annotations
@@ -48,6 +48,9 @@ def run(env_id: str, steps: int, seed: int) -> Callable[[np.ndarray], np.ndarray
     with tempfile.TemporaryDirectory() as folder:
         cfg = PPO_CFG()
         cfg.experiment.directory = folder
+        # no TensorBoard logs or checkpoints (they change no update; the writer's thread would
+        # still be writing when the folder goes)
+        cfg.experiment.write_interval = cfg.experiment.checkpoint_interval = 0
         agent = PPO(models=models, memory=RandomMemory(memory_size=cfg.rollouts, device=env.device),
                     cfg=cfg, **spaces)
         SequentialTrainer(cfg={"timesteps": steps, "headless": True, "disable_progressbar": True,
