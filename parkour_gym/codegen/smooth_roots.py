@@ -38,7 +38,8 @@ are arguments, ``g_value(t, a)``, ``g_rate(t, a)`` and ``g_bounds(lo, hi, a) -> 
 >>> value = lambda t, a: math.cosh(t) - a[0]
 >>> rate = lambda t, a: math.sinh(t)
 >>> bounds = lambda lo, hi, a: (math.sinh(lo), math.sinh(hi))
->>> round(first_crossing_smooth(value, rate, bounds, (2.0,), 5.0), 12) == round(math.acosh(2), 12)
+>>> t = first_crossing_smooth(value, rate, bounds, (2.0,), 5.0)
+>>> abs(float(t) - math.acosh(2)) < 1e-12
 True
 """
 
