@@ -65,16 +65,17 @@ Juggler-v0: &juggler
   env_wrapper:
     - agents.runs.AgentActions: {action_mode: direct}
     - agents.runs.ScaleReward: {scale: 10.0}
-# juggle-walk (the id the crossover and mismatch curves train) with the learning rate from 3e-4:
-# at 1e-3 a seed's training return fell, after some 20-40 of its 391 updates, from about -15 to
-# the crash's -100 with its action mean pushed past the box's edge (raw means such as
-# [2.5, 1.8]), where every sampled action clips to the same corner and PPO has no gradient back.
-# Nominal crashes of 32 seeds (ppo group, 200k steps): 17 at lin_1e-3, 9 with clip_range 0.1,
-# 6 with n_epochs 4, 0 at lin_3e-4 (measured at 5291d5b: `train_seeds` of the curve's ppo group,
-# `nominal_crashes`).
+# juggle-walk (the id the crossover and mismatch curves train) learns from 5e-4: at 1e-3 a seed's
+# training return fell, after some 20-40 of its 391 updates, from about -15 to the crash's -100,
+# its action mean pushed past the box's edge (raw means such as [2.5, 1.8]), where every sampled
+# action clips to the same corner and PPO has no gradient back. 32 seeds of the curve's `ppo`
+# group at 200k steps, nominal crashes and the final evaluation's median J over the 32: lin_1e-3 17 (4.5; 2.3e-4
+# over the 15 that fly), n_steps 256 21, max_grad_norm 0.1 18, clip_range 0.1 9, n_epochs 4 6,
+# lin_7e-4 3 (5.2e-4), lin_5e-4 0 (0.0023), lin_3e-4 0 (1.0: too slow for the budget) (measured
+# at 5291d5b: `train_seeds` of the curve's group with `--hyperparams`, `nominal_crashes`).
 Juggler-Walk-v0:
   <<: *juggler
-  learning_rate: lin_3e-4
+  learning_rate: lin_5e-4
 Juggler-Height-v0: *juggler
 Juggler-v1: *juggler
 Juggler-Walk-v1: *juggler
