@@ -191,16 +191,18 @@ def test_hyperparameters_are_read_as_rl_zoo_reads_them(tmp_path, monkeypatch):
 
 def test_the_files_keep_the_tuned_values():
     """The tuning study's settings (README), now in RL Zoo's keys: PPO on the ParkourBot with
-    rewards x100 and a training penalty of 20, the juggler x10 and log_std_init -1; SAC and TD3
+    rewards x100 and a training penalty of 20, the juggler x10 and log_std_init -1 (juggle-walk
+    learning from 5e-4); SAC and TD3
     unscaled; every agent in its system's agents' action mode."""
     climb = load_hyperparams("ppo", "climb")
     assert train.zoo_settings(climb) == {"action_mode": "toward_wall", "reward_scale": 100.0,
                                          "env_kwargs": {"penalty": 20.0}}
     assert (climb["learning_rate"], climb["n_steps"], climb["batch_size"], climb["n_envs"],
             climb["policy_kwargs"]) == ("lin_1e-3", 64, 128, 8, {"net_arch": [64, 64], "log_std_init": -2.0})
-    for task in ("juggle", "juggle-walk", "juggle-height"):
+    for task, rate in (("juggle", "lin_1e-3"), ("juggle-walk", "lin_5e-4"), ("juggle-height", "lin_1e-3")):
         entry = load_hyperparams("ppo", task)
         assert train.reward_scale(entry) == 10.0 and entry["policy_kwargs"]["log_std_init"] == -1.0
+        assert entry["learning_rate"] == rate, task  # juggle-walk's own: at 1e-3 seeds crashed
     for algo in ("sac", "td3"):
         entry = load_hyperparams(algo, "climb")
         assert train.zoo_settings(entry)["reward_scale"] == 1.0 and entry["n_timesteps"] == 40000

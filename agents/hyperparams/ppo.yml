@@ -69,10 +69,13 @@ Juggler-v0: &juggler
 # training return fell, after some 20-40 of its 391 updates, from about -15 to the crash's -100,
 # its action mean pushed past the box's edge (raw means such as [2.5, 1.8]), where every sampled
 # action clips to the same corner and PPO has no gradient back. 32 seeds of the curve's `ppo`
-# group at 200k steps, nominal crashes and the final evaluation's median J over the 32: lin_1e-3 17 (4.5; 2.3e-4
-# over the 15 that fly), n_steps 256 21, max_grad_norm 0.1 18, clip_range 0.1 9, n_epochs 4 6,
-# lin_7e-4 3 (5.2e-4), lin_5e-4 0 (0.0023), lin_3e-4 0 (1.0: too slow for the budget) (measured
-# at 5291d5b: `train_seeds` of the curve's group with `--hyperparams`, `nominal_crashes`).
+# group at 200k steps, nominal crashes (median final-evaluation J over the 32): lin_1e-3 17 (4.5;
+# 2.3e-4 over the 15 that fly), n_steps 256 21, max_grad_norm 0.1 18, clip_range 0.1 9, n_epochs
+# 4 6, lin_7e-4 3 (5.2e-4), lin_5e-4 0 (0.0023), lin_3e-4 0 (1.0: too slow for the budget)
+# (measured at 5291d5b: `train_seeds` of the group with `--hyperparams`, `nominal_crashes`).
+# With 5e-4 the mismatch curve's groups ppo, ppo-dr, ppo-dr-h4 crash 0, 1, 0 of 32 (measured at
+# 058d0ea: `parkour-compare --backend jax --tasks juggle-walk --seeds 0-31 --mismatch g:0,0.3
+# --n-episodes 10`, 244 s wall).
 Juggler-Walk-v0:
   <<: *juggler
   learning_rate: lin_5e-4
