@@ -75,7 +75,8 @@ Juggler-v0: &juggler
 # (measured at 5291d5b: `train_seeds` of the group with `--hyperparams`, `nominal_crashes`).
 # With 5e-4 the mismatch curve's groups ppo, ppo-dr, ppo-dr-h4 crash 0, 1, 0 of 32 (measured at
 # 058d0ea: `parkour-compare --backend jax --tasks juggle-walk --seeds 0-31 --mismatch g:0,0.3
-# --n-episodes 10`, 244 s wall).
+# --n-episodes 10`, 244 s wall); seeds 32-63 of the `ppo` group: 1 crash, median J 0.0045
+# (measured at 837a18d: `train_seeds`, `nominal_crashes`).
 Juggler-Walk-v0:
   <<: *juggler
   learning_rate: lin_5e-4
