@@ -32,7 +32,7 @@ from parkour_gym.rollout import as_controls
 from parkour_gym.tasks import Task
 from parkour_gym.threads import blas_threads, limited_blas
 from planners.bounds import check_within, control_bounds, free_variables
-from planners.compiled import compiled_feedback
+from planners.compiled import compiled_feedback, solver_choice
 from planners.hessian import has_second_derivatives
 from planners.least_squares import gauss_newton
 from planners.newton import newton_trust_region
@@ -360,15 +360,16 @@ def plan(
     lo, hi = control_bounds(task)
     objective = Objective(task, gradient)
     start = time.perf_counter()
-    initial_cost = objective.start(z0)  # raises if infeasible, naming the impact
-    check_within(task, z0, lo, hi)
-    objective.note(0, initial_cost, math.nan)
-    with limited_blas():
-        with _reporting(objective, progress, start):
-            z, f, g, nit, success, message, history = spec.solve(
-                objective, z0, lo, hi, tol, int(maxiter), callback, **resolved)
-        seconds = time.perf_counter() - start
-        gains = _feedback(objective, z, g, lo, hi) if feedback else None
+    with solver_choice(task):  # the compiled solver where it costs less than the Python loop
+        initial_cost = objective.start(z0)  # raises if infeasible, naming the impact
+        check_within(task, z0, lo, hi)
+        objective.note(0, initial_cost, math.nan)
+        with limited_blas():
+            with _reporting(objective, progress, start):
+                z, f, g, nit, success, message, history = spec.solve(
+                    objective, z0, lo, hi, tol, int(maxiter), callback, **resolved)
+            seconds = time.perf_counter() - start
+            gains = _feedback(objective, z, g, lo, hi) if feedback else None
     return PlanResult(
         task=task.name, method=method, x=z.reshape(shape), cost=float(f),
         initial_cost=float(initial_cost), gradient=g.reshape(shape),

@@ -8,11 +8,23 @@ second-order loops through :func:`compiled_call`. Each returns ``None`` (or says
 the system has no compiled planner kernels or the solver does not compile, and the caller runs
 the Python it replaces. This module knows tasks and arrays only, so
 :class:`planners.objective.Objective` can take its cost from here.
+
+A :func:`planners.plan` runs the compiled solver only where it costs less than the Python it
+replaces (:func:`solver_choice`): compiling it for a new system takes 10-20 s of CPU, more than
+a plan's whole Python loop (a 2-state ball's first plan 5.8 s of CPU instead of 18.9, a cached
+climb's at N = 100 / 10000 0.5 / 0.7 s against the compiled 0.7 / 0.8 s), and what it wins is
+the Python around each of many small plans (a receding-horizon episode's). The iterates are the
+same either way (``tests/test_compiled_solver.py``), so the choice changes no result, only its
+time.
 """
 
 from __future__ import annotations
 
+import contextlib
+import contextvars
 import hashlib
+import os
+import time
 import warnings
 import weakref
 from pathlib import Path
@@ -102,14 +114,69 @@ def _arguments(task):
 _MISSING = object()
 
 
+#: Once this process's plans of a system have spent this many CPU seconds in the Python loop,
+#: the next one compiles its solver (a ski-rental rule: below the compiling's own 10-20 s, so a
+#: job of many plans, a receding-horizon episode's, waits at most this much longer than if it
+#: had compiled at once, and a job of a few plans never compiles).
+COMPILE_AFTER_SECONDS = 5.0
+#: The jobs a plan runs first: where numba's cache holds one, the solver was compiled before.
+_PLAN_JOBS = ("levenberg_marquardt", "trajectory_cost")
+#: CPU seconds the plans of each kernel module spent in the Python loop in this process.
+_PYTHON_SECONDS: dict[str, float] = {}
+#: The kernel modules whose compiled solver the running plan (this thread's) leaves alone.
+_PYTHON_ONLY: contextvars.ContextVar[frozenset] = contextvars.ContextVar("python_only",
+                                                                         default=frozenset())
+
+
+def solver_compiled(module) -> bool:
+    """Whether the compiled solver ``module`` is compiled already: in this process, or in
+    numba's cache beside it (then loading it takes a fraction of a second)."""
+    for job in _PLAN_JOBS:
+        dispatcher = getattr(module, job, None)
+        if dispatcher is None:
+            continue
+        if dispatcher.signatures:
+            return True
+        try:
+            if os.path.exists(dispatcher._cache._cache_file._index_path):  # numba's own index
+                return True
+        except AttributeError:  # another numba's layout: take it as not cached
+            pass
+    return False
+
+
+@contextlib.contextmanager
+def solver_choice(task):
+    """The block (one :func:`planners.plan`) runs the task's compiled solver where it is
+    compiled already (:func:`solver_compiled`) or this process's plans of the system have spent
+    :data:`COMPILE_AFTER_SECONDS` in Python; else the Python loop (which calls the system's
+    compiled kernels on whole arrays), its CPU seconds counted toward that rule."""
+    found = _arguments(task)
+    if found is None or _SOLVERS.get(found[1]) is None:
+        yield
+        return
+    module, name = found[0], found[1]
+    if _PYTHON_SECONDS.get(name, 0.0) >= COMPILE_AFTER_SECONDS or solver_compiled(module):
+        yield
+        return
+    token = _PYTHON_ONLY.set(_PYTHON_ONLY.get() | {name})
+    start = time.process_time()
+    try:
+        yield
+    finally:
+        _PYTHON_ONLY.reset(token)
+        _PYTHON_SECONDS[name] = _PYTHON_SECONDS.get(name, 0.0) + time.process_time() - start
+
+
 def compiled_call(task, job: str, z, *args, cost_arguments: bool = False):
     """``job`` of the task's compiled solver on the task's arrays, the controls ``z`` (and with
     ``cost_arguments`` the task's weight pairs and impact-time flag) and ``args``, or ``None``
     where the system has no compiled planner kernels or the solver does not compile (warned
-    about once; the caller runs the Python it replaces), or for a job of :data:`_EXACT_JOBS`
-    where the system's compiled kernels have no second slot derivatives."""
+    about once; the caller runs the Python it replaces), in a plan that runs the Python loop
+    (:func:`solver_choice`), or for a job of :data:`_EXACT_JOBS` where the system's compiled
+    kernels have no second slot derivatives."""
     found = _arguments(task)
-    if found is None or _SOLVERS.get(found[1]) is None:
+    if found is None or _SOLVERS.get(found[1]) is None or found[1] in _PYTHON_ONLY.get():
         return None
     from numba.core.errors import NumbaError
 

@@ -218,3 +218,30 @@ def test_the_compiled_feedback_gains_are_the_python_models(name, at_plan, offset
         if python is not None:
             scale = max(1.0, float(np.abs(python).max()))
             np.testing.assert_allclose(gains, python, rtol=0, atol=1e-9 * scale)
+
+
+def test_a_plan_compiles_the_solver_only_once_it_costs_less_than_python(monkeypatch):
+    """A plan whose compiled solver is not compiled yet runs the Python loop, its CPU seconds
+    counted; once the process has spent ``COMPILE_AFTER_SECONDS`` so the next plan runs the
+    compiled solver, with the same iterates, and a later process finds it in numba's cache."""
+    import os
+
+    from planners import compiled
+
+    task = TASKS["bounce"]
+    module, name = compiled._arguments(task)[:2]
+    monkeypatch.setattr(compiled, "_PYTHON_SECONDS", {})
+    monkeypatch.setattr(compiled, "solver_compiled", lambda module: False)
+    python = plan(task)
+    spent = compiled._PYTHON_SECONDS[name]
+    assert spent > 0.0
+    monkeypatch.setattr(compiled, "COMPILE_AFTER_SECONDS", spent)
+    fast = plan(task)
+    assert compiled._PYTHON_SECONDS[name] == spent  # not counted: the compiled solver ran
+    assert (fast.iterations, fast.nfev, fast.njev, fast.nhev) == (
+        python.iterations, python.nfev, python.njev, python.nhev)
+    np.testing.assert_allclose(fast.x, python.x, rtol=0, atol=1e-10)
+    np.testing.assert_allclose(fast.gains, python.gains, rtol=1e-8, atol=1e-10)
+    monkeypatch.undo()
+    assert compiled.solver_compiled(module)
+    assert os.path.exists(module.levenberg_marquardt._cache._cache_file._index_path)
