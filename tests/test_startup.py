@@ -127,8 +127,30 @@ def test_bench_startup_prints_every_row_with_its_aim(capsys):
     for state in ("cached", "compile", "first use"):
         assert re.search(rf"^  Juggler-v1, {state} +(\d+\.\d+ +){{4}}", out, flags=re.M), out
     assert re.search(r"Juggler-v1, cached .* over CartPole \(<= 0.3: (MET|NOT MET)\)", out)
-    helps = re.findall(r"^  (parkour-\S+) +\d+\.\d+ s .*\(<= 0.3: (MET|NOT MET)\)$", out, flags=re.M)
-    assert {"parkour-plan", "parkour-bench-env"} <= {name for name, _ in helps}
+    helps = re.findall(r"^  (parkour-\S+|python -m agents\.clients) +\d+\.\d+ s .*"
+                       r"\(<= 0.3: (MET|NOT MET)\)  imported (.+)$", out, flags=re.M)
+    assert {"parkour-plan", "parkour-bench-env", "python -m agents.clients"} <= {
+        name for name, *_ in helps}
+    assert all(imported.startswith("gymnasium, numpy") for *_, imported in helps)
+
+
+#: What no command's ``--help`` may import: none builds a parser from them.
+HEAVY_FOR_HELP = ("sympy", "numba", "llvmlite", "scipy", "torch", "jax", "matplotlib")
+
+
+def test_help_of_every_command_imports_no_heavy_library():
+    """``--help`` of every console script and of ``python -m agents.clients`` prints its usage
+    and imports none of :data:`HEAVY_FOR_HELP` (gymnasium and numpy are ``import
+    parkour_gym``'s: it registers every task with Gymnasium)."""
+    from parkour_gym.bench.startup import commands, help_run
+
+    names = []
+    for name, target in commands():
+        _, out, imported = help_run(name, target)
+        assert out.startswith("usage: "), (name, out[:200])
+        assert not set(imported) & set(HEAVY_FOR_HELP), (name, imported)
+        names.append(name)
+    assert {"parkour-plan", "parkour-train", "python -m agents.clients"} <= set(names)
 
 
 def test_bench_startup_rejects_bad_options():

@@ -13,7 +13,8 @@ Every figure is the CPU time (user + system, seconds) of fresh processes, the me
 * a small system's first use (:data:`BALL`, a 2-state ball written outside the package, from an
   empty cache folder): its first ``gym.make`` + ``reset`` + ``step``, then its first
   ``parkour-plan`` in the same folder;
-* ``--help`` of every console script of the installed distribution.
+* ``--help`` of every console script of the installed distribution and ``python -m
+  agents.clients``, with the libraries each imported.
 
 The aims (issue 36), each printed with MET or NOT MET: a cached make + reset + step of every
 ``-v0``/``-v1`` id within :data:`CACHED_AIM` s of CartPole's, ``--help`` of every command within
@@ -173,20 +174,51 @@ def env_startup(env_id: str, state: str, repeats: int) -> tuple[list[float], lis
     return median_phases(runs)
 
 
+#: The command that is no console script: ``python -m agents.clients``'s ``__main__``.
+MODULE_COMMANDS = (("python -m agents.clients", "agents.clients.compare:main"),)
+#: What a ``--help`` row reports having imported: the libraries under the registration
+#: (``import parkour_gym`` registers every task with Gymnasium) and the heavy ones.
+HELP_HEAVY = ("gymnasium", "numpy", *HEAVY, "matplotlib", "llvmlite")
+
+#: One ``--help`` process: the command's function called as its script calls it, then the
+#: libraries of :data:`HELP_HEAVY` it imported (JSON, the last line of stdout).
+_HELP = """
+import json, sys
+sys.argv = [{name!r}, "--help"]
+try:
+    from {module} import {function}
+    {function}()
+    code = 0
+except SystemExit as exc:
+    code = exc.code
+print(json.dumps([m for m in {heavy!r} if m in sys.modules]))
+sys.exit(code)
+"""
+
+
 def commands() -> list[tuple[str, str]]:
-    """``(name, "module:function")`` of every console script of the installed parkour-gym."""
+    """``(name, "module:function")`` of every console script of the installed parkour-gym, then
+    :data:`MODULE_COMMANDS`."""
     points = importlib.metadata.distribution("parkour-gym").entry_points
-    return sorted((p.name, p.value) for p in points if p.group == "console_scripts")
+    scripts = sorted((p.name, p.value) for p in points if p.group == "console_scripts")
+    return scripts + list(MODULE_COMMANDS)
 
 
-def help_cpu(target: str, repeats: int) -> float:
-    """The median CPU seconds of ``--help`` of the console script ``target`` (``module:func``),
-    called as its script calls it."""
+def help_run(name: str, target: str) -> tuple[float, str, list[str]]:
+    """``(CPU seconds, stdout, libraries of HELP_HEAVY imported)`` of one ``--help`` of the
+    command ``name`` (``target``: its ``module:function``), in a fresh process."""
     module, _, function = target.partition(":")
-    code = (f"import sys\nsys.argv = ['x', '--help']\nfrom {module} import {function}\n"
-            f"sys.exit({function}())")
-    return statistics.median(child_cpu([sys.executable, "-c", code], _environment(None))[0]
-                             for _ in range(repeats))
+    code = _HELP.format(name=name, module=module, function=function, heavy=HELP_HEAVY)
+    cpu, out = child_cpu([sys.executable, "-c", code], _environment(None))
+    head, _, last = out.rstrip().rpartition("\n")
+    return cpu, head, json.loads(last)
+
+
+def help_cpu(name: str, target: str, repeats: int) -> tuple[float, list[str]]:
+    """The median CPU seconds of ``--help`` of the command ``name`` (``target``:
+    ``module:function``) over ``repeats`` processes, and the libraries it imported."""
+    runs = [help_run(name, target) for _ in range(repeats)]
+    return statistics.median(r[0] for r in runs), runs[0][2]
 
 
 def first_use(repeats: int) -> tuple[float, float, list[str]]:
@@ -250,11 +282,13 @@ def report(repeats: int, first: bool = True, env_ids: Sequence[str] = ENV_IDS) -
         print(f"  then its first parkour-plan    {plan:7.2f} s  "
               f"(<= {FIRST_PLAN_AIM:g}: {verdict(plan <= FIRST_PLAN_AIM)})\n")
 
-    print("--help of every command")
+    print("--help of every command (imported: gymnasium and numpy are `import parkour_gym`'s, "
+          "which registers every task)")
     for name, target in commands():
-        cpu = help_cpu(target, repeats)
-        print(f"  {name:<22} {cpu:6.3f} s  +{cpu - base:.3f} s over `python -c pass` "
-              f"(<= {HELP_AIM:g}: {verdict(cpu - base <= HELP_AIM)})")
+        cpu, heavy = help_cpu(name, target, repeats)
+        print(f"  {name:<24} {cpu:6.3f} s  +{cpu - base:.3f} s over `python -c pass` "
+              f"(<= {HELP_AIM:g}: {verdict(cpu - base <= HELP_AIM)})  imported "
+              f"{', '.join(heavy) or '-'}")
 
 
 @console
