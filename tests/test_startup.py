@@ -134,6 +134,15 @@ def test_bench_startup_prints_every_row_with_its_aim(capsys):
     assert all(imported.startswith("gymnasium, numpy") for *_, imported in helps)
 
 
+def test_bench_startup_splits_a_v2_process_where_its_numba_goes():
+    """A cached ``-v2`` process in four parts (gymnasium + parkour_gym, numba's import, numba's
+    registries, the kernels' load + reset + step), each a positive CPU time."""
+    from parkour_gym.bench.startup import NUMBA_PARTS, numba_split
+
+    split = numba_split("Juggler-v2", 1)
+    assert len(split) == len(NUMBA_PARTS) and all(v > 0.0 for v in split)
+
+
 #: What no command's ``--help`` may import: none builds a parser from them.
 HEAVY_FOR_HELP = ("sympy", "numba", "llvmlite", "scipy", "torch", "jax", "matplotlib")
 

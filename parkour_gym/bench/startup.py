@@ -21,7 +21,8 @@ The aims (issue 36), each printed with MET or NOT MET: a cached make + reset + s
 :data:`HELP_AIM` s of ``python -c pass``, the small system's first env step within
 :data:`FIRST_STEP_AIM` s and its first plan within :data:`FIRST_PLAN_AIM` s. The ``-v2`` ids'
 feasible-action map is numba-compiled, so their start-up includes numba's import (printed, no
-aim). Each row also names the heavy libraries the process imported (:data:`HEAVY`).
+aim), split into numba's import, its registries and the kernels' load (:func:`numba_split`).
+Each row also names the heavy libraries the process imported (:data:`HEAVY`).
 """
 
 from __future__ import annotations
@@ -72,6 +73,47 @@ env.step(env.action_space.sample())
 times.append(cpu())
 print(json.dumps({{"cpu": times, "heavy": [m for m in {heavy!r} if m in sys.modules]}}))
 """
+
+#: A cached ``-v2`` process split where its numba goes: the CPU seconds after gymnasium and
+#: parkour_gym, after ``import numba``, after numba's typing and lowering registries (which it
+#: loads once per process before any kernel, from its cache or not) and after make, reset and
+#: one step (JSON). ``{env_id}`` is filled in.
+_NUMBA_PHASES = """
+import json, resource
+def cpu():
+    r = resource.getrusage(resource.RUSAGE_SELF)
+    return r.ru_utime + r.ru_stime
+import gymnasium as gym
+import parkour_gym
+times = [cpu()]
+import numba
+times.append(cpu())
+from numba.core.registry import cpu_target
+cpu_target.target_context.refresh()
+cpu_target.typing_context.refresh()
+times.append(cpu())
+env = gym.make({env_id!r})
+env.reset(seed=0)
+env.step(env.action_space.sample())
+times.append(cpu())
+print(json.dumps(times))
+"""
+#: The parts :data:`_NUMBA_PHASES` splits a cached ``-v2`` process into.
+NUMBA_PARTS = ("gymnasium + parkour_gym", "numba's import", "numba's registries",
+               "kernels' load + reset + step")
+
+
+def numba_split(env_id: str, repeats: int) -> list[float]:
+    """The median CPU seconds of each part of :data:`NUMBA_PARTS` of a cached ``env_id``
+    process (the user's cache folder, warmed by :func:`report`)."""
+    runs = []
+    for _ in range(repeats):
+        _, out = child_cpu([sys.executable, "-c", _NUMBA_PHASES.format(env_id=env_id)],
+                           _environment(None))
+        times = json.loads(out.splitlines()[-1])
+        runs.append([times[0], *(b - a for a, b in zip(times, times[1:], strict=False))])
+    return [statistics.median(column) for column in zip(*runs, strict=True)]
+
 
 #: A small system from outside the package: a ball (height, velocity) bounced by a floor that
 #: adds the energy ``E`` per unit mass, with one task and its env id.
@@ -272,6 +314,14 @@ def report(repeats: int, first: bool = True, env_ids: Sequence[str] = ENV_IDS) -
             print(_row(f"{env_id}, {state}", cpu, heavy, note))
     print("  (cumulative CPU at the end of each phase: import gymnasium and parkour_gym, "
           "gym.make, reset, one step)\n")
+    v2 = [env_id for env_id in env_ids if env_id.endswith("-v2")]
+    if v2:
+        print("where a cached -v2 process's time goes (the feasible-action map is numba's)")
+        print(f"  {'env id':<24}" + "".join(f" {part:>28}" for part in NUMBA_PARTS))
+        for env_id in v2:
+            split = numba_split(env_id, repeats)
+            print(f"  {env_id:<24}" + "".join(f" {v:28.3f}" for v in split))
+        print()
 
     if first:
         step, plan, heavy = first_use(repeats)
