@@ -317,10 +317,11 @@ def report(repeats: int, first: bool = True, env_ids: Sequence[str] = ENV_IDS) -
     v2 = [env_id for env_id in env_ids if env_id.endswith("-v2")]
     if v2:
         print("where a cached -v2 process's time goes (the feasible-action map is numba's)")
-        print(f"  {'env id':<24}" + "".join(f" {part:>28}" for part in NUMBA_PARTS))
+        print(f"  {'env id':<24}  " + "  ".join(NUMBA_PARTS))
         for env_id in v2:
             split = numba_split(env_id, repeats)
-            print(f"  {env_id:<24}" + "".join(f" {v:28.3f}" for v in split))
+            print(f"  {env_id:<24}  " + "  ".join(f"{v:>{len(part)}.3f}"
+                                                  for v, part in zip(split, NUMBA_PARTS, strict=True)))
         print()
 
     if first:
