@@ -121,7 +121,8 @@ _MISSING = object()
 COMPILE_AFTER_SECONDS = 5.0
 #: The jobs a plan runs first: where numba's cache holds one, the solver was compiled before.
 _PLAN_JOBS = ("levenberg_marquardt", "trajectory_cost")
-#: CPU seconds the plans of each kernel module spent in the Python loop in this process.
+#: CPU seconds (of the planning thread) the plans of each kernel module spent in the Python loop
+#: in this process.
 _PYTHON_SECONDS: dict[str, float] = {}
 #: The kernel modules whose compiled solver the running plan (this thread's) leaves alone.
 _PYTHON_ONLY: contextvars.ContextVar[frozenset] = contextvars.ContextVar("python_only",
@@ -160,12 +161,12 @@ def solver_choice(task):
         yield
         return
     token = _PYTHON_ONLY.set(_PYTHON_ONLY.get() | {name})
-    start = time.process_time()
+    start = time.thread_time()
     try:
         yield
     finally:
         _PYTHON_ONLY.reset(token)
-        _PYTHON_SECONDS[name] = _PYTHON_SECONDS.get(name, 0.0) + time.process_time() - start
+        _PYTHON_SECONDS[name] = _PYTHON_SECONDS.get(name, 0.0) + time.thread_time() - start
 
 
 def compiled_call(task, job: str, z, *args, cost_arguments: bool = False):
