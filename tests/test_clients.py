@@ -64,12 +64,10 @@ def test_torchrl_gym_env_drops_frameskip_and_makes_the_env():
 
 
 def test_the_registry_says_why_a_client_cannot_run():
-    assert "single-file scripts" in clients.missing("cleanrl")
-    assert clients.load("cleanrl") is None
-    for name in ("rejax_ppo", "purejaxrl"):
-        if clients.load(name) is None:
-            assert clients.missing(name) == f"agents/clients/{name}.py is not in this checkout"
-    for name in ("sb3", "zoo", "sbx", "torchrl", "skrl"):
+    for name in ("cleanrl", "purejaxrl"):
+        assert "single-file scripts" in clients.missing(name)
+        assert clients.load(name) is None
+    for name in ("sb3", "zoo", "sbx", "torchrl", "skrl", "rejax_ppo"):
         module = clients.load(name)
         assert module.NAME == name
         reason = module.missing()

@@ -41,7 +41,12 @@ CLIENTS: dict[str, str | None] = {
         "(docs/agents.md)"
     ),
     "rejax_ppo": None,
-    "purejaxrl": None,
+    "purejaxrl": (
+        "PureJaxRL is single-file scripts, not a library: its PPO loop is written against an env "
+        "of gymnax's API, which parkour_gym.jax.make(id, api='gymnax-0.0') is (the five values "
+        "its loop unpacks; tests/test_jax_gymnax.py runs such a loop); run the script on it "
+        "(docs/jax.md)"
+    ),
 }
 
 
