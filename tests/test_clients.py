@@ -114,6 +114,23 @@ def trained():
     return {}
 
 
+@pytest.fixture
+def x64_off():
+    """JAX's default, float32, while a client trains and flies: ``python -m agents.clients``
+    runs each in a fresh process, where it is off, but other tests of the same worker turn
+    ``jax_enable_x64`` on for the process (test_jax_env.py at import), and SBX, like any
+    float32 JAX agent, then fails on its own mixed dtypes. Restored after the test."""
+    jax = sys.modules.get("jax")
+    if jax is None or not jax.config.jax_enable_x64:
+        yield
+        return
+    jax.config.update("jax_enable_x64", False)
+    try:
+        yield
+    finally:
+        jax.config.update("jax_enable_x64", True)
+
+
 def _train(trained, name):
     reason = clients.missing(name)
     if reason is not None:
@@ -124,7 +141,7 @@ def _train(trained, name):
 
 
 @pytest.mark.parametrize("name", sorted(TINY))
-def test_each_client_trains_and_flies_the_nominal_episode(name, trained):
+def test_each_client_trains_and_flies_the_nominal_episode(name, trained, x64_off):
     policy = _train(trained, name)
     env = gym.make("ParkourBot-Bounce-v2")
     obs, _ = env.reset(seed=0)
