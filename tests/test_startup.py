@@ -61,6 +61,51 @@ def test_a_cached_make_reset_step_imports_neither_numba_nor_sympy():
     assert (after_reset, after_step) == ("-", "-")
 
 
+#: Makes, resets and steps each -v2 id given, prints whether SciPy's linalg was imported, then
+#: compiles np.dot of matrices (SciPy's BLAS) and of vectors and prints their error against
+#: numpy's and whether linalg is imported now.
+MAKE_V2 = """
+import sys, warnings
+warnings.simplefilter("ignore")
+import gymnasium as gym
+import numpy as np
+import parkour_gym
+for env_id in sys.argv[1:]:
+    env = gym.make(env_id)
+    env.reset(seed=0)
+    env.step(env.action_space.sample())
+print("scipy.linalg" in sys.modules)
+import numba
+dot = numba.njit(lambda a, b: np.dot(a, b))
+a, v = np.arange(6.0).reshape(2, 3), np.arange(3.0)
+print(float(abs(dot(a, a.T) - a @ a.T).max() + abs(dot(v, v) - v @ v)), "scipy.linalg" in sys.modules)
+"""
+
+
+def test_a_cached_v2_step_defers_numba_s_blas_check_to_a_kernel_that_needs_it():
+    """A cached -v2 make + reset + step loads numba's registries without SciPy's linalg (its
+    BLAS check, 0.13 s of CPU, deferred); a kernel typed later with ``np.dot`` of matrices
+    still finds SciPy's BLAS, vectors too, with numpy's numbers."""
+    command = [sys.executable, "-c", MAKE_V2, "Juggler-v2", "ParkourBot-Climb-v2"]
+    for _ in range(2):  # the first process may compile the kernels
+        out = subprocess.run(command, capture_output=True, text=True, timeout=1200)
+        assert out.returncode == 0, out.stderr[-3000:]
+    after_step, line = out.stdout.strip().splitlines()[-2:]
+    error, after_dot = line.split()
+    assert (after_step, float(error), after_dot) == ("False", 0.0, "True")
+
+
+def test_the_deferred_blas_check_asks_once_and_keeps_the_answer():
+    from parkour_gym.codegen.numba_blas import DeferredBlasCheck
+
+    for answer in (True, False):
+        asked = []
+        check = DeferredBlasCheck(lambda answer=answer: asked.append(answer) or answer)
+        assert not asked  # not asked when made
+        assert [bool(check), bool(check)] == [answer, answer]
+        assert asked == [answer]
+
+
 def test_the_package_key_is_for_the_package_s_own_definitions_only():
     from parkour_gym.systems.juggler import SPEC
 

@@ -17,11 +17,11 @@ Every figure is the CPU time (user + system, seconds) of fresh processes, the me
   agents.clients``, with the libraries each imported.
 
 The aims (issue 36), each printed with MET or NOT MET: a cached make + reset + step of every
-``-v0``/``-v1`` id within :data:`CACHED_AIM` s of CartPole's, ``--help`` of every command within
+id within :data:`CACHED_AIM` s of CartPole's, ``--help`` of every command within
 :data:`HELP_AIM` s of ``python -c pass``, the small system's first env step within
 :data:`FIRST_STEP_AIM` s and its first plan within :data:`FIRST_PLAN_AIM` s. The ``-v2`` ids'
-feasible-action map is numba-compiled, so their start-up includes numba's import (printed, no
-aim), split into numba's import, its registries and the kernels' load (:func:`numba_split`).
+feasible-action map is numba-compiled, so their start-up includes numba's import, split into
+numba's import, its registries and the kernels' load (:func:`numba_split`).
 Each row also names the heavy libraries the process imported (:data:`HEAVY`).
 """
 
@@ -76,7 +76,8 @@ print(json.dumps({{"cpu": times, "heavy": [m for m in {heavy!r} if m in sys.modu
 
 #: A cached ``-v2`` process split where its numba goes: the CPU seconds after gymnasium and
 #: parkour_gym, after ``import numba``, after numba's typing and lowering registries (which it
-#: loads once per process before any kernel, from its cache or not) and after make, reset and
+#: loads once per process before any kernel, from its cache or not; SciPy's BLAS check deferred
+#: as the env's path defers it, :mod:`parkour_gym.codegen.numba_blas`) and after make, reset and
 #: one step (JSON). ``{env_id}`` is filled in.
 _NUMBA_PHASES = """
 import json, resource
@@ -88,6 +89,8 @@ import parkour_gym
 times = [cpu()]
 import numba
 times.append(cpu())
+from parkour_gym.codegen.numba_blas import defer_blas_check
+defer_blas_check()
 from numba.core.registry import cpu_target
 cpu_target.target_context.refresh()
 cpu_target.typing_context.refresh()
@@ -307,9 +310,7 @@ def report(repeats: int, first: bool = True, env_ids: Sequence[str] = ENV_IDS) -
             note = ""
             if state == "cached":
                 above = cpu[-1] - peer[-1]
-                note = (f"+{above:.2f} s over CartPole (numba's import: no aim)"
-                        if env_id.endswith("-v2") else
-                        f"+{above:.2f} s over CartPole (<= {CACHED_AIM:g}: "
+                note = (f"+{above:.2f} s over CartPole (<= {CACHED_AIM:g}: "
                         f"{verdict(above <= CACHED_AIM)})")
             print(_row(f"{env_id}, {state}", cpu, heavy, note))
     print("  (cumulative CPU at the end of each phase: import gymnasium and parkour_gym, "

@@ -76,6 +76,8 @@ import types
 import warnings
 from pathlib import Path
 
+from parkour_gym.codegen.numba_blas import defer_blas_check
+
 #: Bump when the generated code's conventions change (it is part of the cache key too).
 FORMAT_VERSION = 5
 
@@ -806,6 +808,7 @@ def load_compiled(spec, controls: tuple[str, ...]):
     if importlib.util.find_spec("numba") is None:
         return None
     try:
+        defer_blas_check()
         module = _load(spec, controls, name, 1)
         module.warm_up()
         _tighten()
