@@ -21,7 +21,8 @@ kernels, in layers that import only downward:
   :mod:`~parkour_gym.codegen.integrator`: the compiled DOP853 with event location of an
   integrated flight (both copied into the generated modules);
 * :mod:`~parkour_gym.codegen.sources`: one derivation to the sources of every backend's module;
-* :mod:`~parkour_gym.codegen.cache`: the cache folder, the key and the loading.
+* :mod:`~parkour_gym.codegen.cache`: the cache folder, the key and the loading
+  (:mod:`~parkour_gym.codegen.numba_blas`: numba's SciPy BLAS check deferred off the env's path).
 
 Kernel signatures (``n`` states, ``M`` impact inputs of which ``m`` are controls, ``p`` the
 parameters in the order of the specification; batched arguments are ``(B, n)`` / ``(B, M)``
