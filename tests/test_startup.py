@@ -100,7 +100,7 @@ def test_the_deferred_blas_check_asks_once_and_keeps_the_answer():
 
     for answer in (True, False):
         asked = []
-        check = DeferredBlasCheck(lambda answer=answer: asked.append(answer) or answer)
+        check = DeferredBlasCheck(lambda answer=answer, asked=asked: asked.append(answer) or answer)
         assert not asked  # not asked when made
         assert [bool(check), bool(check)] == [answer, answer]
         assert asked == [answer]
