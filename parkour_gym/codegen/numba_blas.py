@@ -34,11 +34,31 @@ class DeferredBlasCheck:
         return self._value
 
 
+def _known_form() -> bool:
+    """Whether the installed ``numba.np.arraymath`` keeps the flag as this module expects: set
+    once by ``_HAVE_BLAS = _check_blas()`` and read only as ``not _HAVE_BLAS`` (a truth value,
+    which :class:`DeferredBlasCheck` gives). Another numba's module is imported as it is, its
+    check not deferred, so no answer is ever blocked by mistake (numba 0.68.1 has that form)."""
+    import importlib.util
+
+    spec = importlib.util.find_spec(ARRAYMATH)
+    if spec is None or spec.origin is None:
+        return False
+    try:
+        with open(spec.origin, encoding="utf-8") as source:
+            text = source.read()
+    except OSError:
+        return False
+    uses = text.count(FLAG)
+    return (text.count(f"{FLAG} = _check_blas()") == 1
+            and text.count(f"not {FLAG}") == uses - 1 and uses >= 2)
+
+
 def defer_blas_check() -> None:
     """Import ``numba.np.arraymath`` without its BLAS check, the check deferred
     (:class:`DeferredBlasCheck`). Nothing is done where it is imported already or SciPy's
     ``linalg`` is (the check then costs nothing), or where that numba has no such flag."""
-    if ARRAYMATH in sys.modules or BLOCKED in sys.modules:
+    if ARRAYMATH in sys.modules or BLOCKED in sys.modules or not _known_form():
         return
     import numba.core.entrypoints
 
