@@ -19,11 +19,11 @@ from dataclasses import replace
 import numpy as np
 import pytest
 from dense_models import residual_jacobian
-from hypothesis import assume, given, settings
+from hypothesis import given, settings
 from hypothesis import strategies as st
 from rimless_wheel import make_roll_task
+from second_differences import EPS2, feasible, second_differences
 
-from parkour_gym.errors import ImpactError
 from parkour_gym.symbolic import SymbolicSystem
 from parkour_gym.systems.parkourbot import DRAG_SPEC, parkourbot
 from parkour_gym.tasks import make_task
@@ -31,27 +31,6 @@ from planners import plan
 from planners.checks import check_hessian
 from planners.derivatives import linearize
 from planners.hessian import hessian
-
-EPS2 = 1e-4  # step of the second differences of values
-
-
-def feasible(fun, *args):
-    try:
-        return fun(*args)
-    except ImpactError:
-        assume(False)
-
-
-def second_differences(fun, w, eps=EPS2):
-    """``d^2 fun / d w_a d w_c`` by the four-point central formula, shape ``out + (p, p)``."""
-    p = len(w)
-    out = np.empty(np.shape(fun(w)) + (p, p))
-    eye = np.eye(p) * eps
-    for a in range(p):
-        for c in range(p):
-            out[..., a, c] = (fun(w + eye[a] + eye[c]) - fun(w + eye[a] - eye[c])
-                              - fun(w - eye[a] + eye[c]) + fun(w - eye[a] - eye[c])) / (4 * eps**2)
-    return out
 
 
 def flight_check(system, x_prev, xi, tau_prev=0.3):

@@ -17,9 +17,9 @@ import pytest
 from dense_models import residual_jacobian, residuals
 from hypothesis import assume, given
 from hypothesis import strategies as st
+from second_differences import feasible, second_differences
 from shipped import TASK_IDS
 
-from parkour_gym.errors import ImpactError
 from parkour_gym.system import HybridImpactSystem
 from parkour_gym.systems.parkourbot import SPEC, parkourbot
 from parkour_gym.tasks import make_task, task_entry
@@ -29,26 +29,6 @@ from planners.hessian import hessian
 
 #: The ParkourBot's registered tasks (the paper's three cases).
 PARKOURBOT_TASKS = tuple(t for t in TASK_IDS if task_entry(t).spec is SPEC)
-EPS2 = 1e-4  # step of the second differences of values
-
-
-def second_differences(fun, w, eps=EPS2):
-    """``d^2 fun / d w_a d w_c`` by the four-point central formula, shape ``out + (p, p)``."""
-    p = len(w)
-    out = np.empty(np.shape(fun(w)) + (p, p))
-    eye = np.eye(p) * eps
-    for a in range(p):
-        for c in range(p):
-            out[..., a, c] = (fun(w + eye[a] + eye[c]) - fun(w + eye[a] - eye[c])
-                              - fun(w - eye[a] + eye[c]) + fun(w - eye[a] - eye[c])) / (4 * eps**2)
-    return out
-
-
-def feasible(fun, *args):
-    try:
-        return fun(*args)
-    except ImpactError:
-        assume(False)
 
 
 states = st.tuples(
