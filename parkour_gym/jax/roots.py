@@ -104,10 +104,18 @@ _RUN, _POLISH, _HI = 0, 1, 2
 
 
 def _refine(c, lo, hi, f_lo, f_hi, enabled):
-    """:func:`parkour_gym.codegen.roots._refine`: the root of ``p`` (``c``) on ``[lo, hi]`` with
-    ``f_lo < 0 <= f_hi``, ``p`` monotone there, by bisection safeguarding Newton's steps, then
-    up to 16 floats upward to the first with ``p >= 0``; the bracket's upper end otherwise.
-    Rows where ``enabled`` is false return ``hi`` at once."""
+    """:func:`parkour_gym.codegen.roots._refine`: :func:`refine` of the polynomial ``p``
+    (coefficients ``c``, highest first)."""
+    return refine(lambda t: _horner(c, t), lambda t: _horner(c, t)[0], lo, hi, f_lo, f_hi, enabled)
+
+
+def refine(value_rate, value_at, lo, hi, f_lo, f_hi, enabled):
+    """The root of ``g`` on ``[lo, hi]`` with ``f_lo < 0 <= f_hi``, ``g`` monotone there, by
+    bisection safeguarding Newton's steps, then up to 16 floats upward to the first with
+    ``g >= 0``; the bracket's upper end otherwise. ``value_rate(t) -> (g(t), g'(t))`` and
+    ``value_at(t) -> g(t)`` take and give arrays of the rows' shape (a polynomial's,
+    :func:`_refine`; a smooth guard's, :mod:`parkour_gym.jax.smooth_roots`). Rows where
+    ``enabled`` is false return ``hi`` at once."""
 
     def iterating(k):
         return (k[0] < 200) & (k[5] == _RUN)
@@ -117,7 +125,7 @@ def _refine(c, lo, hi, f_lo, f_hi, enabled):
         outside = ~((lo < t) & (t < hi))
         t = jnp.where(outside, 0.5 * (lo + hi), t)
         give_up = outside & ~((lo < t) & (t < hi))
-        value, rate = _horner(c, t)
+        value, rate = value_rate(t)
         up = value >= 0.0
         step = jnp.where(rate != 0.0, value / jnp.where(rate != 0.0, rate, 1.0), jnp.inf)
         converged = jnp.abs(step) <= 4.0e-16 * jnp.abs(t)
@@ -140,7 +148,7 @@ def _refine(c, lo, hi, f_lo, f_hi, enabled):
         over = ~hit & (t_up >= hi)
         done = hit | over
         out = jnp.where(hit, t, jnp.where(over, hi, out))
-        value = jnp.where(done, value, _horner(c, t_up)[0])
+        value = jnp.where(done, value, value_at(t_up))
         return j + 1, jnp.where(done, t, t_up), value, out, done
 
     _, _, _, out, _ = jax.lax.while_loop(polishing, upward,

@@ -15,6 +15,7 @@ import jax
 import jax.numpy as jnp
 
 from parkour_gym.codegen.smooth_roots import DEPTH, PIECES
+from parkour_gym.jax.roots import refine as refine_root
 
 #: What a piece decided: go on, a bracket to refine, a crossing at the bracket's end, none.
 _GO, _BRACKET, _END, _NONE = 0, 1, 2, 3
@@ -26,49 +27,6 @@ def _no_sign_change(f_lo, f_hi, r_lo, r_hi, width):
     s_below = (f_hi - f_lo - r_lo * width) / (r_hi - r_lo)
     s_above = (f_hi - f_lo - r_hi * width) / (r_lo - r_hi)
     return (below & (f_lo + r_hi * s_below < 0.0)) | (above & (f_lo + r_lo * s_above >= 0.0))
-
-
-def _refine(g_value, g_rate, lo, hi, f_lo, f_hi, enabled):
-    """:func:`parkour_gym.codegen.smooth_roots._refine_smooth`; ``hi`` where not ``enabled``."""
-
-    def newton_cond(k):
-        return (k[0] < 200) & (k[5] == 0)
-
-    def newton(k):
-        i, lo, hi, t, _, mode = k
-        outside = ~((lo < t) & (t < hi))
-        t = jnp.where(outside, 0.5 * (lo + hi), t)
-        give_up = outside & ~((lo < t) & (t < hi))
-        value = g_value(t)
-        up = value >= 0.0
-        lo = jnp.where(give_up | up, lo, t)
-        hi = jnp.where(~give_up & up, t, hi)
-        rate = g_rate(t)
-        step = jnp.where(rate != 0.0, value / jnp.where(rate != 0.0, rate, 1.0), jnp.inf)
-        converged = jnp.abs(step) <= 4.0e-16 * jnp.abs(t)
-        mode = jnp.where(give_up, 2, jnp.where(converged, 1, 0)).astype(jnp.int32)
-        return i + 1, lo, hi, jnp.where(give_up | converged, t, t - step), value, mode
-
-    t0 = hi - f_hi * (hi - lo) / (f_hi - f_lo)
-    start = (jnp.int32(0), lo, hi, t0, f_hi, jnp.where(enabled, 0, 2).astype(jnp.int32))
-    _, lo, hi, t, value, mode = jax.lax.while_loop(newton_cond, newton, start)
-
-    def upward_cond(k):
-        return (k[0] < 16) & ~k[4]
-
-    def upward(k):
-        j, t, value, out, _ = k
-        hit = value >= 0.0
-        t_up = jnp.nextafter(t, jnp.inf)
-        over = ~hit & (t_up >= hi)
-        done = hit | over
-        out = jnp.where(hit, t, jnp.where(over, hi, out))
-        value = jnp.where(done, value, g_value(t_up))
-        return j + 1, jnp.where(done, t, t_up), value, out, done
-
-    _, _, _, out, _ = jax.lax.while_loop(upward_cond, upward,
-                                         (jnp.int32(0), t, value, hi, mode != 1))
-    return out
 
 
 def first_crossing_smooth(g_value, g_rate, g_bounds, t_max):
@@ -112,6 +70,7 @@ def first_crossing_smooth(g_value, g_rate, g_bounds, t_max):
     start = (jnp.int32(0), jnp.int32(1), decided, stack, (zero, t_max, zero, zero))
     _, _, mode, _, (lo, hi, f_lo, f_hi) = jax.lax.while_loop(cond, body, start)
     refine = mode == _BRACKET
-    r = _refine(g_value, g_rate, jnp.where(refine, lo, 0.0), jnp.where(refine, hi, 1.0),
-                jnp.where(refine, f_lo, -1.0), jnp.where(refine, f_hi, 1.0), refine)
+    r = refine_root(lambda t: (g_value(t), g_rate(t)), g_value, jnp.where(refine, lo, 0.0),
+                    jnp.where(refine, hi, 1.0), jnp.where(refine, f_lo, -1.0),
+                    jnp.where(refine, f_hi, 1.0), refine)
     return jnp.where(refine, r, jnp.where(mode == _END, hi, jnp.nan))
