@@ -67,6 +67,26 @@ def gauss_newton(objective: Objective, z0, lo, hi, tol: float, maxiter: int, cal
     if success or nit < min(maxiter, newton_after) or nit == maxiter:
         return z, f, g, nit, success, message, history
 
+    def more_damping(z, rest, callback):
+        return model_minimize(objective, z, model, rule, lo, hi, tol, rest, callback)
+
+    return hand_over(objective, (z, f, g, nit, history), lo, hi, tol, maxiter, callback,
+                     more_damping, initial_trust_radius=initial_trust_radius,
+                     max_trust_radius=max_trust_radius)
+
+
+def hand_over(objective: Objective, done, lo, hi, tol: float, maxiter: int, callback, fallback, *,
+              initial_trust_radius: float, max_trust_radius: float):
+    """Continue an unconverged solve with trust-region Newton on the exact Hessian (where the
+    system has second slot derivatives, else with ``fallback(z, rest, callback)``, the first
+    method's own loop); ``done`` is ``(z, f, g, iterations, history)`` of the first method's.
+    Iterations, evaluations and history run on across the switch.
+
+    Returns:
+        ``(z, f, g, iterations, success, message, history)`` of the whole solve.
+    """
+    z, f, g, nit, history = done
+
     def shifted(it, *args):  # the callback sees one iteration count across the switch
         callback(nit + it, *args)
 
@@ -77,7 +97,7 @@ def gauss_newton(objective: Objective, z0, lo, hi, tol: float, maxiter: int, cal
                                   initial_trust_radius=initial_trust_radius,
                                   max_trust_radius=max_trust_radius)
     else:
-        out = model_minimize(objective, z, model, rule, lo, hi, tol, rest, callback and shifted)
+        out = fallback(z, rest, callback and shifted)
     z, f, g, more, success, message, tail = out
     objective.first_iteration -= nit
     return z, f, g, nit + more, success, message, history + tail[1:]

@@ -68,7 +68,7 @@ def test_result_counts_and_history_are_consistent(method):
     assert len(result.history) == result.iterations + 1
     assert result.cost == pytest.approx(task.cost(result.x))
     assert result.njev >= 1 and result.nfev >= 1
-    assert (result.nhev > 0) == (method in ("gauss-newton", "newton", "trust-exact"))
+    assert (result.nhev > 0) == (method in ("gauss-newton", "ilqr", "newton", "trust-exact"))
     assert seen and seen[-1][0] <= result.iterations
     assert set(result.to_dict()) >= {"task", "method", "angles", "cost", "initial_cost",
                                      "grad_norm", "iterations", "seconds", "gradient"}

@@ -66,7 +66,7 @@ def test_a_problem_that_would_not_fit_is_refused_before_any_work(monkeypatch):
     task = make_task("bounce", n_impacts=100000)
     with pytest.raises(ValueError, match=r"^method 'bfgs' needs about 597 GiB for 100000 "
                        r"impacts .* more than the 8 GiB of memory available; use a method whose "
-                       r"memory is O\(N\) \(steepest, gauss-newton, newton, l-bfgs-b\)"):
+                       r"memory is O\(N\) \(steepest, gauss-newton, ilqr, newton, l-bfgs-b\)"):
         plan(task, "bfgs")
     with pytest.raises(ValueError, match="GiB of memory available"):
         plan(task, "trust-exact")
