@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import sys
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -66,3 +69,16 @@ def test_ilqr_refuses_a_bad_option_before_any_work():
         plan(make_task("bounce"), "ilqr", options={"relative_mu": -1.0})
     with pytest.raises(ValueError, match="unknown option 'max_step' for method 'ilqr'"):
         plan(make_task("bounce"), "ilqr", options={"max_step": 0.1})
+
+
+def test_ilqr_plans_a_system_written_outside_the_package():
+    """The bat juggler of tests/outside_system.py (its own file, registered on import)."""
+    here = Path(__file__).resolve().parent
+    sys.path.insert(0, str(here))
+    try:
+        import outside_system
+    finally:
+        sys.path.remove(str(here))
+    task = make_task(outside_system.TASK)
+    ours, theirs = plan(task, "ilqr"), plan(task, "gauss-newton")
+    assert ours.success and ours.cost == pytest.approx(theirs.cost, rel=1e-4)
