@@ -16,6 +16,7 @@ intervals and the mapped actions are the numba kernel's, to the step's rounding
 
 from __future__ import annotations
 
+import contextlib
 import itertools
 
 import jax
@@ -40,7 +41,7 @@ class FeasibleMap:
         self.side = tuple(int(s) for s in side)
         self.grid = np.asarray(grid)
         self.complete = np.asarray(complete)
-        self.probe = jnp.asarray(probe)
+        self.probe = np.asarray(probe)
         self.sections, self.rounds, self.margin = int(sections), int(rounds), float(margin)
         self.step = step
         #: Bisection steps that find the first of ``sections`` points that does not fly.
@@ -56,25 +57,64 @@ class FeasibleMap:
             u = u.at[self.lin[j]].set(a)
         return u
 
-    def _flies(self, x, base, nxt, look, F, P):
+    def _fly(self, x, base, F, P, constant: bool):
+        """``(code, T, x_minus (n,), x_plus (n,))``: the impact at ``x`` of the fractions
+        ``F (m,)``. ``constant``: ``F`` is the same in every row (a grid point, a probe;
+        concrete values, called under :func:`jax.ensure_compile_time_eval`), so the kernel's
+        work on the action alone (the angle's cosine and sine) is done once, while tracing,
+        instead of once per row: the action's entries are passed as values of their own beside
+        ``base``'s (a stacked input row would be traced with ``base``), once per side of each
+        mirrored component, and the side of ``x`` selected. The same floats either way: each
+        operation is the same, evaluated once (XLA would otherwise fuse the constants' sines
+        into every row's computation, where a call of the sine keeps the row's arithmetic from
+        being vectorized)."""
+        if not constant:
+            return self.step(x, self._inputs(x, base, F), P)
+        flipped = [j for j in range(self.m) if self.mirror[j] is not None]
+        out = None
+        for sides in itertools.product((False, True), repeat=len(flipped)):
+            u = [base[i] for i in range(len(base))]
+            for j in range(self.m):
+                a = self.low[j] + F[j] * (self.high[j] - self.low[j])
+                u[self.lin[j]] = self.mirror[j] - a if j in flipped and sides[flipped.index(j)] \
+                    else a
+            flown = self.step(x, u, P)
+            if out is not None:
+                here = jnp.all(jnp.stack([(x[self.side[j]] > 0) != side
+                                          for j, side in zip(flipped, sides, strict=True)]))
+                flown = jax.tree.map(lambda a, b, here=here: jnp.where(here, a, b), flown, out)
+            out = flown
+        return out
+
+    def _flies(self, x, base, nxt, look, F, P, constant: bool):
         """Whether the fractions ``F (m,)`` fly the coming impact and, with ``look``, leave the
-        next one flyable by some probe."""
-        code, _, _, xp = self.step(x, self._inputs(x, base, F), P)
-        next_ok = jax.vmap(lambda q: self.step(xp, self._inputs(xp, nxt, q), P)[0] == 0)(self.probe)
-        return (code == 0) & (~look | next_ok.any())
+        next one flyable by some probe (``constant``: as :meth:`_fly`)."""
+        code, _, _, xp = self._fly(x, base, F, P, constant)
+        next_ok = jnp.zeros((), bool)
+        with jax.ensure_compile_time_eval():
+            for q in self.probe:  # each its own call: no reduction over a probe axis
+                next_ok = next_ok | (self._fly(xp, nxt, jnp.asarray(q), P, True)[0] == 0)
+        return (code == 0) & (~look | next_ok)
 
     def _any_completion(self, x, base, nxt, look, chosen, j, t, P):
         """``(S,)``: for each value ``t[s]`` of component ``j``, whether some completion of the
-        later components on the grid flies (the earlier ones at ``chosen``)."""
+        later components on the grid flies (the earlier ones at ``chosen``). ``chosen`` ``None``
+        (``j == 0``) and ``t`` concrete: every row's fractions are the same (:meth:`_fly`'s
+        ``constant``)."""
         m = self.m
         rest = list(itertools.product(self.complete, repeat=m - 1 - j)) or [()]
-        tails = jnp.asarray(rest, dtype=float).reshape(len(rest), m - 1 - j)
+        constant = chosen is None
+        with jax.ensure_compile_time_eval() if constant else contextlib.nullcontext():
+            t = jnp.asarray(t, dtype=float) if constant else t
+            tails = jnp.asarray(rest, dtype=float).reshape(len(rest), m - 1 - j)
 
-        def row(ts, tail):
-            return jnp.concatenate([chosen[:j], ts[None], tail])
+            def row(ts, tail):
+                head = [] if constant else [chosen[:j]]
+                return jnp.concatenate([*head, ts[None], tail])
 
-        F = jax.vmap(lambda ts: jax.vmap(lambda tail: row(ts, tail))(tails))(t)
-        flies = jax.vmap(jax.vmap(lambda f: self._flies(x, base, nxt, look, f, P)))(F)
+            F = jax.vmap(lambda ts: jax.vmap(lambda tail: row(ts, tail))(tails))(t)
+            flies = jax.vmap(jax.vmap(
+                lambda f: self._flies(x, base, nxt, look, f, P, constant)))(F)
         return flies.any(axis=1)
 
     def _interval(self, x, base, nxt, look, chosen, j, P):
@@ -86,7 +126,9 @@ class FeasibleMap:
         cell = 1.0 / (G - 1)
         S = self.sections
         grid = jnp.asarray(self.grid)
-        ok = self._any_completion(x, base, nxt, look, chosen, j, grid, P)
+        # component 0's grid is every row's: its fractions concrete (chosen None)
+        ok = self._any_completion(x, base, nxt, look, None if j == 0 else chosen, j,
+                                  self.grid if j == 0 else grid, P)
 
         def longest(carry, g_ok):
             best, best_start, start, g = carry
@@ -105,14 +147,21 @@ class FeasibleMap:
             good, bad = bracket  # (2,) each: both ends at once
             step = (bad - good) / (S + 1)
 
-            def halve(_, run_bounds):
-                lo, hi = run_bounds  # lo flies (-1: good itself), hi does not (S: bad)
+            def halve(_, carry):
+                # lo flies (-1: good itself), hi does not (S: bad), for each end; the last
+                # midpoint and whether it flew are carried and applied first, so that the
+                # flights, whose verdict both ends of the run take, are computed once (XLA
+                # fuses a value into each of its consumers otherwise)
+                lo, hi, mid, ok = carry
+                lo, hi = jnp.where(ok, mid, lo), jnp.where(ok, hi, mid)
                 mid = (lo + hi) // 2
-                ok = self._any_completion(x, base, nxt, look, chosen, j, good + step * (mid + 1), P)
-                return jnp.where(ok, mid, lo), jnp.where(ok, hi, mid)
+                return lo, hi, mid, self._any_completion(x, base, nxt, look, chosen, j,
+                                                         good + step * (mid + 1), P)
 
-            start = (jnp.full(2, -1), jnp.full(2, S))
-            _, run = jax.lax.fori_loop(0, self._halvings, halve, start)
+            first = jnp.full(2, -1)  # a midpoint at lo that "flew": applying it changes nothing
+            start = (first, jnp.full(2, S), first, jnp.ones(2, bool))
+            _, hi, mid, ok = jax.lax.fori_loop(0, self._halvings, halve, start)
+            run = jnp.where(ok, hi, mid)  # the first point that does not fly (S: bad)
             new_bad = jnp.where(run == S, bad, good + step * (run + 1))
             return good + step * run, new_bad
 
