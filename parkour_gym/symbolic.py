@@ -704,7 +704,9 @@ class SymbolicSystem(HybridImpactSystem):
         """``(step, P)``: ``step(x (n,), u (M,), P (p,)) -> (code, T, x_minus (n,), x_plus (n,))``
         on JAX arrays, the generated ``step_checked_jax`` kernel
         (:mod:`parkour_gym.codegen.jax_kernels`) with the failure codes of :meth:`step_batch`,
-        and this system's parameters ``P`` in the specification's order.
+        and this system's parameters ``P`` in the specification's order. ``x`` and ``u`` may
+        be sequences of scalars (each entry its own value: under ``vmap`` one that is the same
+        in every row stays unbatched, so the kernel's work on it alone is done once).
 
         Raises:
             ValueError: one line, for a subclass that flies or impacts its own way (its kernels

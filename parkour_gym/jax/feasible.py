@@ -4,7 +4,10 @@ The same search (:mod:`parkour_gym.codegen.feasible_source`, documented in
 :mod:`parkour_gym.feasible`) with the same constants and the same arithmetic, written for
 ``jit`` and ``vmap``: every grid point, completion and lookahead probe is flown at once
 (``vmap`` over the system's checked JAX step) where the numba loop stops at the first that
-flies, and the longest feasible run is selected with ``jnp.where``. Each sectioning round finds
+flies, and the longest feasible run is selected with ``jnp.where``. A flight whose action is
+the same in every row (a grid point of the first component, a probe) has the kernel's work on
+the action alone (the angle's sine) evaluated once while tracing, not once per row
+(:meth:`FeasibleMap._fly`): the same operations on the same floats. Each sectioning round finds
 its first point that does not fly (of ``SECTIONS``, in the bracket) by bisection over their
 indices, ``ceil(log2(SECTIONS + 1))`` calls (4) where the numba loop tries them in order (up to
 15): the same point, so the same floats, wherever the conditions cross once within the bracket
@@ -86,21 +89,20 @@ class FeasibleMap:
             out = flown
         return out
 
-    def _flies(self, x, base, nxt, look, F, P, constant: bool):
-        """Whether the fractions ``F (m,)`` fly the coming impact and, with ``look``, leave the
-        next one flyable by some probe (``constant``: as :meth:`_fly`)."""
-        code, _, _, xp = self._fly(x, base, F, P, constant)
+    def _verdict(self, code, xp, nxt, look, P):
+        """Whether an impact flown (its ``code``, its post-impact state ``xp (n,)``) flies and,
+        with ``look``, leaves the next one flyable by some probe."""
         next_ok = jnp.zeros((), bool)
         with jax.ensure_compile_time_eval():
             for q in self.probe:  # each its own call: no reduction over a probe axis
                 next_ok = next_ok | (self._fly(xp, nxt, jnp.asarray(q), P, True)[0] == 0)
         return (code == 0) & (~look | next_ok)
 
-    def _any_completion(self, x, base, nxt, look, chosen, j, t, P):
-        """``(S,)``: for each value ``t[s]`` of component ``j``, whether some completion of the
-        later components on the grid flies (the earlier ones at ``chosen``). ``chosen`` ``None``
-        (``j == 0``) and ``t`` concrete: every row's fractions are the same (:meth:`_fly`'s
-        ``constant``)."""
+    def _flights(self, x, base, chosen, j, t, P):
+        """``(code (S, C), x_plus (S, C, n))``: the coming impact of each value ``t[s]`` of
+        component ``j`` with each of the ``C`` completions of the later components on the grid
+        (the earlier ones at ``chosen``). ``chosen`` ``None`` (``j == 0``) and ``t`` concrete:
+        every row's fractions are the same (:meth:`_fly`'s ``constant``)."""
         m = self.m
         rest = list(itertools.product(self.complete, repeat=m - 1 - j)) or [()]
         constant = chosen is None
@@ -113,9 +115,13 @@ class FeasibleMap:
                 return jnp.concatenate([*head, ts[None], tail])
 
             F = jax.vmap(lambda ts: jax.vmap(lambda tail: row(ts, tail))(tails))(t)
-            flies = jax.vmap(jax.vmap(
-                lambda f: self._flies(x, base, nxt, look, f, P, constant)))(F)
-        return flies.any(axis=1)
+            code, _, _, xp = jax.vmap(jax.vmap(lambda f: self._fly(x, base, f, P, constant)))(F)
+        return code, xp
+
+    def _any_flies(self, code, xp, nxt, look, P):
+        """``(S,)`` of :meth:`_flights`' ``(S, C)``: whether some completion flies
+        (:meth:`_verdict`)."""
+        return jax.vmap(jax.vmap(lambda c, q: self._verdict(c, q, nxt, look, P)))(code, xp).any(1)
 
     def _interval(self, x, base, nxt, look, chosen, j, P):
         """Component ``j``'s feasible interval ``(lo, hi, none)`` (fractions of its range;
@@ -127,8 +133,8 @@ class FeasibleMap:
         S = self.sections
         grid = jnp.asarray(self.grid)
         # component 0's grid is every row's: its fractions concrete (chosen None)
-        ok = self._any_completion(x, base, nxt, look, None if j == 0 else chosen, j,
-                                  self.grid if j == 0 else grid, P)
+        ok = self._any_flies(*self._flights(x, base, None if j == 0 else chosen, j,
+                                            self.grid if j == 0 else grid, P), nxt, look, P)
 
         def longest(carry, g_ok):
             best, best_start, start, g = carry
@@ -147,20 +153,31 @@ class FeasibleMap:
             good, bad = bracket  # (2,) each: both ends at once
             step = (bad - good) / (S + 1)
 
-            def halve(_, carry):
-                # lo flies (-1: good itself), hi does not (S: bad), for each end; the last
-                # midpoint and whether it flew are carried and applied first, so that the
-                # flights, whose verdict both ends of the run take, are computed once (XLA
-                # fuses a value into each of its consumers otherwise)
-                lo, hi, mid, ok = carry
+            def fly(carry):
+                # the next midpoint of each end's run: lo flies (-1: good itself), hi does not
+                # (S: bad); the last midpoint's verdict applied first
+                lo, hi, mid, ok, _ = carry
                 lo, hi = jnp.where(ok, mid, lo), jnp.where(ok, hi, mid)
                 mid = (lo + hi) // 2
-                return lo, hi, mid, self._any_completion(x, base, nxt, look, chosen, j,
-                                                         good + step * (mid + 1), P)
+                code, xp = self._flights(x, base, chosen, j, good + step * (mid + 1), P)
+                # one array (the code exact as a float): XLA flies it once, not once per output
+                return lo, hi, mid, ok, jnp.concatenate([code[..., None].astype(xp.dtype), xp], -1)
 
+            def judge(carry):
+                lo, hi, mid, _, flown = carry
+                ok = self._any_flies(flown[..., 0], flown[..., 1:], nxt, look, P)
+                return lo, hi, mid, ok, flown
+
+            # Flights and verdicts in turns, each a branch of its own (XLA fuses each value
+            # into its consumers: the flight's sines, one call per row, would keep the
+            # verdict's arithmetic from being vectorized, and the verdict, taken by both ends
+            # of the run, would be flown twice).
             first = jnp.full(2, -1)  # a midpoint at lo that "flew": applying it changes nothing
-            start = (first, jnp.full(2, S), first, jnp.ones(2, bool))
-            _, hi, mid, ok = jax.lax.fori_loop(0, self._halvings, halve, start)
+            C = len(self.complete) ** (self.m - 1 - j)
+            start = (first, jnp.full(2, S), first, jnp.ones(2, bool),
+                     jnp.zeros((2, C, 1 + len(x)), x.dtype))
+            _, hi, mid, ok, _ = jax.lax.fori_loop(
+                0, 2 * self._halvings, lambda i, c: jax.lax.cond(i % 2 == 0, fly, judge, c), start)
             run = jnp.where(ok, hi, mid)  # the first point that does not fly (S: bad)
             new_bad = jnp.where(run == S, bad, good + step * (run + 1))
             return good + step * run, new_bad
