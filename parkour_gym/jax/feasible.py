@@ -19,8 +19,9 @@ intervals and the mapped actions are the numba kernel's, to the step's rounding
 
 from __future__ import annotations
 
-import contextlib
+import functools
 import itertools
+import operator
 
 import jax
 import jax.numpy as jnp
@@ -60,62 +61,78 @@ class FeasibleMap:
             u = u.at[self.lin[j]].set(a)
         return u
 
-    def _fly(self, x, base, F, P, constant: bool):
-        """``(code, T, x_minus (n,), x_plus (n,))``: the impact at ``x`` of the fractions
-        ``F (m,)``. ``constant``: ``F`` is the same in every row (a grid point, a probe;
-        concrete values, called under :func:`jax.ensure_compile_time_eval`), so the kernel's
-        work on the action alone (the angle's cosine and sine) is done once, while tracing,
-        instead of once per row: the action's entries are passed as values of their own beside
-        ``base``'s (a stacked input row would be traced with ``base``), once per side of each
-        mirrored component, and the side of ``x`` selected. The same floats either way: each
-        operation is the same, evaluated once (XLA would otherwise fuse the constants' sines
-        into every row's computation, where a call of the sine keeps the row's arithmetic from
-        being vectorized)."""
-        if not constant:
-            return self.step(x, self._inputs(x, base, F), P)
+    def _fly_rows(self, x, base, F, P):
+        """``(code (R,), T (R,), x_minus (R, n), x_plus (R, n))``: the impacts at ``x`` of the
+        fractions ``F (R, m)`` that are the same in every row of a ``vmap`` (the grid's, the
+        probes'; concrete, called under :func:`jax.ensure_compile_time_eval`), so that the
+        kernel's work on the action alone (the angle's cosine and sine) is done once, while
+        tracing, instead of once per row: the action's entries are passed as values of their
+        own beside ``base``'s (a stacked input row would be traced with ``base``), once per
+        side of each mirrored component (all ``R 2^k`` in one ``vmap``), and the side of ``x``
+        selected. The same operations on the same floats as :meth:`_inputs`' (XLA would
+        otherwise fuse the constants' sines into every row's arithmetic, where a call of the
+        sine keeps it from being vectorized)."""
         flipped = [j for j in range(self.m) if self.mirror[j] is not None]
-        out = None
-        for sides in itertools.product((False, True), repeat=len(flipped)):
+        k = len(flipped)
+        sides = np.array(list(itertools.product((False, True), repeat=k)),
+                         dtype=bool).reshape(2 ** k, k)  # a row per combination of sides
+        actions = []
+        for j in range(self.m):
+            a = self.low[j] + F[:, j] * (self.high[j] - self.low[j])
+            if j in flipped:
+                flip = jnp.asarray(sides[:, flipped.index(j)])[None, :]
+                actions.append(jnp.where(flip, self.mirror[j] - a[:, None], a[:, None]))
+            else:
+                actions.append(jnp.broadcast_to(a[:, None], (len(a), 2 ** k)))
+        A = jnp.stack(actions, -1).reshape(-1, self.m)  # (R 2^k, m), side combinations inner
+
+        def flown(a):
             u = [base[i] for i in range(len(base))]
             for j in range(self.m):
-                a = self.low[j] + F[j] * (self.high[j] - self.low[j])
-                u[self.lin[j]] = self.mirror[j] - a if j in flipped and sides[flipped.index(j)] \
-                    else a
-            flown = self.step(x, u, P)
-            if out is not None:
-                here = jnp.all(jnp.stack([(x[self.side[j]] > 0) != side
-                                          for j, side in zip(flipped, sides, strict=True)]))
-                flown = jax.tree.map(lambda a, b, here=here: jnp.where(here, a, b), flown, out)
-            out = flown
-        return out
+                u[self.lin[j]] = a[j]
+            return self.step(x, u, P)
+
+        out = jax.tree.map(lambda v: v.reshape(len(F), 2 ** k, *v.shape[1:]), jax.vmap(flown)(A))
+        picked = jax.tree.map(lambda v: v[:, 0], out)
+        if k:
+            unflipped = jnp.stack([x[self.side[j]] > 0 for j in flipped])
+            for c in range(1, 2 ** k):
+                here = jnp.all(unflipped != sides[c])
+                picked = jax.tree.map(lambda v, b, c=c, here=here: jnp.where(here, v[:, c], b),
+                                      out, picked)
+        return picked
 
     def _verdict(self, code, xp, nxt, look, P):
         """Whether an impact flown (its ``code``, its post-impact state ``xp (n,)``) flies and,
         with ``look``, leaves the next one flyable by some probe."""
-        next_ok = jnp.zeros((), bool)
         with jax.ensure_compile_time_eval():
-            for q in self.probe:  # each its own call: no reduction over a probe axis
-                next_ok = next_ok | (self._fly(xp, nxt, jnp.asarray(q), P, True)[0] == 0)
+            each = self._fly_rows(xp, nxt, jnp.asarray(self.probe, dtype=float), P)[0] == 0
+        next_ok = functools.reduce(operator.or_, list(each))  # not a reduction: vectorized
         return (code == 0) & (~look | next_ok)
 
     def _flights(self, x, base, chosen, j, t, P):
         """``(code (S, C), x_plus (S, C, n))``: the coming impact of each value ``t[s]`` of
         component ``j`` with each of the ``C`` completions of the later components on the grid
-        (the earlier ones at ``chosen``). ``chosen`` ``None`` (``j == 0``) and ``t`` concrete:
-        every row's fractions are the same (:meth:`_fly`'s ``constant``)."""
+        (the earlier ones at ``chosen``). ``chosen`` ``None`` (``j == 0``) and ``t`` concrete
+        (``(S,)``): every row's fractions are the same, flown by :meth:`_fly_rows`."""
         m = self.m
         rest = list(itertools.product(self.complete, repeat=m - 1 - j)) or [()]
-        constant = chosen is None
-        with jax.ensure_compile_time_eval() if constant else contextlib.nullcontext():
-            t = jnp.asarray(t, dtype=float) if constant else t
-            tails = jnp.asarray(rest, dtype=float).reshape(len(rest), m - 1 - j)
+        C = len(rest)
+        if chosen is None:
+            with jax.ensure_compile_time_eval():
+                t = jnp.asarray(t, dtype=float)
+                tails = jnp.asarray(rest, dtype=float).reshape(C, m - 1 - j)
+                F = jnp.concatenate([jnp.broadcast_to(t[:, None, None], (len(t), C, 1)),
+                                     jnp.broadcast_to(tails[None], (len(t), C, m - 1 - j))], -1)
+                code, _, _, xp = self._fly_rows(x, base, F.reshape(-1, m), P)
+            return code.reshape(len(t), C), xp.reshape(len(t), C, -1)
+        tails = jnp.asarray(rest, dtype=float).reshape(C, m - 1 - j)
 
-            def row(ts, tail):
-                head = [] if constant else [chosen[:j]]
-                return jnp.concatenate([*head, ts[None], tail])
+        def flight(ts, tail):
+            F = jnp.concatenate([chosen[:j], ts[None], tail])
+            return self.step(x, self._inputs(x, base, F), P)
 
-            F = jax.vmap(lambda ts: jax.vmap(lambda tail: row(ts, tail))(tails))(t)
-            code, _, _, xp = jax.vmap(jax.vmap(lambda f: self._fly(x, base, f, P, constant)))(F)
+        code, _, _, xp = jax.vmap(lambda ts: jax.vmap(lambda tail: flight(ts, tail))(tails))(t)
         return code, xp
 
     def _any_flies(self, code, xp, nxt, look, P):
