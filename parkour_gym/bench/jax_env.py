@@ -113,8 +113,11 @@ def compile_seconds(env_id: str, kwargs: dict, n_envs: int) -> float:
         env, params = pj.func_env(env_id, **kwargs)
     keys = jax.random.split(jax.random.PRNGKey(0), n_envs)
     start = time.perf_counter()
-    reset = jax.jit(jax.vmap(env.reset, in_axes=(0, None))).lower(keys, params).compile()
-    _, state = reset(keys, params)
+    reset = jax.jit(jax.vmap(env.reset, in_axes=(0, None)))
+    reset.lower(keys, params).compile()
+    # the state's shapes, not a reset run: its run would be timed too (the -v2 map's constants,
+    # evaluated while the step is traced, wait for the device)
+    _, state = jax.eval_shape(reset, keys, params)
     actions = jnp.zeros((n_envs, *env.action_space.shape), jnp.float32)
     jax.jit(jax.vmap(env.step, in_axes=(0, 0, 0, None))).lower(keys, state, actions,
                                                                  params).compile()
