@@ -24,8 +24,17 @@ import itertools
 import operator
 
 import jax
+import jax.extend
 import jax.numpy as jnp
 import numpy as np
+
+
+class _Sides:
+    """One value per combination of the mirrored components' sides, each concrete
+    (:meth:`FeasibleMap._flown_sides`)."""
+
+    def __init__(self, values):
+        self.values = values
 
 
 class FeasibleMap:
@@ -66,12 +75,13 @@ class FeasibleMap:
         fractions ``F (R, m)`` that are the same in every row of a ``vmap`` (the grid's, the
         probes'; concrete, called under :func:`jax.ensure_compile_time_eval`), so that the
         kernel's work on the action alone (the angle's cosine and sine) is done once, while
-        tracing, instead of once per row: the action's entries are passed as values of their
-        own beside ``base``'s (a stacked input row would be traced with ``base``), once per
-        side of each mirrored component (all ``R 2^k`` in one ``vmap``), and the side of ``x``
-        selected. The same operations on the same floats as :meth:`_inputs`' (XLA would
-        otherwise fuse the constants' sines into every row's arithmetic, where a call of the
-        sine keeps it from being vectorized)."""
+        tracing, instead of once per row (XLA would otherwise fuse the constants' sines into
+        every row's arithmetic, where a call of the sine keeps it from being vectorized): the
+        action's entries are passed as values of their own beside ``base``'s (a stacked input
+        row would be traced with ``base``), for each combination of the mirrored components'
+        sides, and :meth:`_flown_sides` selects each value of the action alone by the side of
+        ``x`` where it meets the state. The same operations on the same floats as the kernel
+        at :meth:`_inputs`'."""
         flipped = [j for j in range(self.m) if self.mirror[j] is not None]
         k = len(flipped)
         sides = np.array(list(itertools.product((False, True), repeat=k)),
@@ -84,23 +94,66 @@ class FeasibleMap:
                 actions.append(jnp.where(flip, self.mirror[j] - a[:, None], a[:, None]))
             else:
                 actions.append(jnp.broadcast_to(a[:, None], (len(a), 2 ** k)))
-        A = jnp.stack(actions, -1).reshape(-1, self.m)  # (R 2^k, m), side combinations inner
+        A = jnp.stack(actions, -1)  # (R, 2^k, m): each row's action for each combination of sides
+        if not k:
+            return jax.vmap(lambda a: self._flown(x, base, a[0], P))(A)
+        unflipped = jnp.stack([x[self.side[j]] > 0 for j in flipped])
+        here = [jnp.all(unflipped != side) for side in sides]  # x's combination of sides
+        return jax.vmap(lambda a: self._flown_sides(x, base, a, P, here))(A)
 
-        def flown(a):
-            u = [base[i] for i in range(len(base))]
-            for j in range(self.m):
-                u[self.lin[j]] = a[j]
-            return self.step(x, u, P)
+    def _flown(self, x, base, a, P):
+        """The kernel at ``x`` with the action ``a (m,)`` set into ``base``'s inputs as values of
+        their own (not a stacked row)."""
+        u = [base[i] for i in range(len(base))]
+        for j in range(self.m):
+            u[self.lin[j]] = a[j]
+        return self.step(x, u, P)
 
-        out = jax.tree.map(lambda v: v.reshape(len(F), 2 ** k, *v.shape[1:]), jax.vmap(flown)(A))
-        picked = jax.tree.map(lambda v: v[:, 0], out)
-        if k:
-            unflipped = jnp.stack([x[self.side[j]] > 0 for j in flipped])
-            for c in range(1, 2 ** k):
-                here = jnp.all(unflipped != sides[c])
-                picked = jax.tree.map(lambda v, b, c=c, here=here: jnp.where(here, v[:, c], b),
-                                      out, picked)
-        return picked
+    def _flown_sides(self, x, base, A, P, here):
+        """:meth:`_flown` of the action ``A[c] (m,)`` of the combination of sides ``c`` where
+        ``here[c]`` (one is): the kernel's operations on the actions alone (concrete) evaluated
+        for each combination, each value then selected by ``here`` where it meets the state's
+        or the parameters', so the rest is computed once. The same operations on the same
+        floats as :meth:`_flown` of the selected action."""
+        closed = jax.make_jaxpr(lambda x, a, base, P: self._flown(x, base, a, P))(
+            *(jax.ShapeDtypeStruct(jnp.shape(v), jnp.result_type(v)) for v in (x, A[0], base, P)))
+        V = len(here)
+        env = {}
+
+        def read(v):
+            return v.val if isinstance(v, jax.extend.core.Literal) else env[v]
+
+        def plain(value):
+            if not isinstance(value, _Sides):
+                return value
+            out = value.values[0]
+            for c in range(1, V):
+                out = jnp.where(here[c], value.values[c], out)
+            return out
+
+        for var, value in zip(closed.jaxpr.constvars, closed.consts, strict=True):
+            env[var] = value
+        for var, value in zip(closed.jaxpr.invars, (x, _Sides([A[c] for c in range(V)]), base, P),
+                              strict=True):
+            env[var] = value
+        for eqn in closed.jaxpr.eqns:
+            ins = [read(v) for v in eqn.invars]
+            params = eqn.primitive.get_bind_params(eqn.params)  # as jax.core.eval_jaxpr binds
+            sided = [isinstance(i, _Sides) for i in ins]
+            if any(sided) and all(s or isinstance(v, jax.extend.core.Literal)
+                                  for s, v in zip(sided, eqn.invars, strict=True)):
+                each = [eqn.primitive.bind(*(i.values[c] if s else i
+                                                       for i, s in zip(ins, sided, strict=True)),
+                                           **params) for c in range(V)]
+                outs = ([_Sides(list(o)) for o in zip(*each, strict=True)]
+                        if eqn.primitive.multiple_results else [_Sides(each)])
+            else:
+                outs = eqn.primitive.bind(*map(plain, ins), **params)
+                outs = outs if eqn.primitive.multiple_results else [outs]
+            for var, value in zip(eqn.outvars, outs, strict=True):
+                env[var] = value
+        return jax.tree.unflatten(jax.tree.structure((0, 0, 0, 0)),
+                                  [plain(read(v)) for v in closed.jaxpr.outvars])
 
     def _verdict(self, code, xp, nxt, look, P):
         """Whether an impact flown (its ``code``, its post-impact state ``xp (n,)``) flies and,
