@@ -7,10 +7,11 @@ The same search (:mod:`parkour_gym.codegen.feasible_source`, documented in
 flies, and the longest feasible run is selected with ``jnp.where``. A flight whose action is
 the same in every row (a grid point of the first component, a probe) has the kernel's work on
 the action alone (the angle's sine) evaluated once while tracing, not once per row
-(:meth:`FeasibleMap._fly`): the same operations on the same floats. Each sectioning round finds
-its first point that does not fly (of ``SECTIONS``, in the bracket) by bisection over their
-indices, ``ceil(log2(SECTIONS + 1))`` calls (4) where the numba loop tries them in order (up to
-15): the same point, so the same floats, wherever the conditions cross once within the bracket
+(:meth:`FeasibleMap._fly_rows`): the same operations on the same floats. Each sectioning
+round finds its first point that does not fly (of ``SECTIONS``, in the bracket) by bisection
+over their indices (flights and verdicts in turns, :meth:`FeasibleMap._interval`),
+``ceil(log2(SECTIONS + 1))`` calls (4) where the numba loop tries them in order (up to 15): the
+same point, so the same floats, wherever the conditions cross once within the bracket
 (one grid cell, 1/32 of the range, in the first round, 16 times less in each next); where they
 cross several times there the two may stop at different crossings, both inside it. So the
 intervals and the mapped actions are the numba kernel's, to the step's rounding
