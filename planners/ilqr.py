@@ -43,7 +43,7 @@ from parkour_gym.errors import ImpactError
 from planners.bounds import free_variables, projected_gradient
 from planners.least_squares import hand_over
 from planners.objective import Objective
-from planners.second_order import ACCEPT_RATIO
+from planners.second_order import ACCEPT_RATIO, Damping, stop_message
 
 #: The smallest step fraction the line search tries before it raises the damping.
 MIN_ALPHA = 2.0**-10
@@ -127,6 +127,10 @@ def _loop(objective: Objective, z0, lo, hi, tol: float, maxiter: int, callback,
     """At most ``maxiter`` iLQR iterations (the module's) from ``z0``."""
     task = objective.task
     shape = objective.shape
+
+    def message_for(ending: str) -> str:  # in the words of Levenberg-Marquardt's damping
+        return stop_message(ending, tol, maxiter, Damping)
+
     lo2, hi2 = np.reshape(lo, shape), np.reshape(hi, shape)
     z = np.asarray(z0, dtype=float)
     f = objective.value(z)
@@ -135,7 +139,7 @@ def _loop(objective: Objective, z0, lo, hi, tol: float, maxiter: int, callback,
     mu = first_mu = None
     for it in range(1, maxiter + 1):
         if np.linalg.norm(projected_gradient(z, g, lo, hi)) < tol:
-            return z, f, g, it - 1, True, f"gradient norm below {tol:g}", history
+            return z, f, g, it - 1, True, message_for("converged"), history
         model = objective.model(z, exact=False)
         if not model.finite():
             return z, f, g, it - 1, False, "the Gauss-Newton chain is not finite", history
@@ -147,7 +151,7 @@ def _loop(objective: Objective, z0, lo, hi, tol: float, maxiter: int, callback,
             mu *= 10.0
             factor = model.factor(mu, free)
         if factor is None:
-            return z, f, g, it - 1, False, "damping collapsed without decrease", history
+            return z, f, g, it - 1, False, message_for("collapsed"), history
         p, feedforward = factor.step(np.where(free, g, 0.0))
         p = p.ravel()
         alpha = 1.0
@@ -171,11 +175,10 @@ def _loop(objective: Objective, z0, lo, hi, tol: float, maxiter: int, callback,
             mu *= 10.0
             if mu > COLLAPSED_MU * first_mu:
                 history.append(history[-1])
-                return z, f, g, it, False, "damping collapsed without decrease", history
+                return z, f, g, it, False, message_for("collapsed"), history
         history.append((f, float(np.linalg.norm(g))))
         objective.note(it, *history[-1])
         if callback is not None:
             callback(it, z, f, g)
     success = bool(np.linalg.norm(projected_gradient(z, g, lo, hi)) < tol)
-    message = f"gradient norm below {tol:g}" if success else f"maximum iterations ({maxiter}) reached"
-    return z, f, g, maxiter, success, message, history
+    return z, f, g, maxiter, success, message_for("converged" if success else "exhausted"), history
