@@ -34,7 +34,7 @@ from parkour_gym.threads import blas_threads, limited_blas
 from planners.bounds import check_within, control_bounds, free_variables
 from planners.compiled import compiled_feedback, solver_choice
 from planners.hessian import has_second_derivatives
-from planners.ilqr import ilqr
+from planners.ilqr import RELATIVE_MU, ilqr
 from planners.least_squares import gauss_newton
 from planners.newton import newton_trust_region
 from planners.objective import GRADIENTS, Objective
@@ -192,7 +192,7 @@ REGISTRY: dict[str, Method] = {m.name: m for m in (
            "Levenberg-Marquardt on the residuals, then newton after newton_after iterations "
            "(Riccati recursion, memory O(N))", _radii_ordered),
     Method("ilqr", ilqr, {
-        "relative_mu": Option(1e-3, 0.0, math.inf, "first damping mu over the smallest diagonal "
+        "relative_mu": Option(RELATIVE_MU, 0.0, math.inf, "first damping mu over the smallest diagonal "
                               "entry of R^T R on the free controls"),
         "newton_after": _DAMPING["newton_after"]} | _TRUST, lambda o: (0, 0, 12, 2),
         "iterative LQR: Gauss-Newton's Riccati step flown with its feedback law (long horizons), "

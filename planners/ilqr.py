@@ -41,10 +41,14 @@ import numpy as np
 
 from parkour_gym.errors import ImpactError
 from planners.bounds import free_variables, projected_gradient
-from planners.least_squares import hand_over
+from planners.hessian import has_second_derivatives
+from planners.newton import newton_trust_region
 from planners.objective import Objective
-from planners.second_order import ACCEPT_RATIO, Damping, stop_message
+from planners.second_order import ACCEPT_RATIO, Damping, continue_with, stop_message
 
+#: The first damping over the smallest curvature (:func:`ilqr`'s ``relative_mu``, its default
+#: and Gauss-Newton's hand-over's).
+RELATIVE_MU = 1e-3
 #: The smallest step fraction the line search tries before it raises the damping.
 MIN_ALPHA = 2.0**-10
 #: The solve stops when ``mu`` exceeds its first value this many times.
@@ -94,9 +98,8 @@ def ilqr(objective: Objective, z0, lo, hi, tol: float, maxiter: int, callback=No
          relative_mu: float, newton_after: int, initial_trust_radius: float,
          max_trust_radius: float):
     """Minimize ``objective`` by iLQR from ``z0`` within ``[lo, hi]`` (the module's loop); a
-    solve not converged after ``newton_after`` iterations continues as Gauss-Newton's does
-    (:func:`planners.least_squares.hand_over`: trust-region Newton, or more iLQR from a fresh
-    damping where the system has no second slot derivatives).
+    solve not converged after ``newton_after`` iterations continues with trust-region Newton
+    (or, where the system has no second slot derivatives, more iLQR from a fresh damping).
 
     Args:
         relative_mu: the first ``mu`` over the smallest diagonal entry of ``R^T R`` on the
@@ -114,12 +117,14 @@ def ilqr(objective: Objective, z0, lo, hi, tol: float, maxiter: int, callback=No
     if success or nit < first or nit == maxiter:
         return z, f, g, nit, success, message, history
 
-    def more_ilqr(z, rest, callback):
-        return _loop(objective, z, lo, hi, tol, rest, callback, relative_mu)
+    def rest(z, iterations, callback):
+        if has_second_derivatives(objective.task.system):
+            return newton_trust_region(objective, z, lo, hi, tol, iterations, callback,
+                                       initial_trust_radius=initial_trust_radius,
+                                       max_trust_radius=max_trust_radius)
+        return _loop(objective, z, lo, hi, tol, iterations, callback, relative_mu)
 
-    return hand_over(objective, (z, f, g, nit, history), lo, hi, tol, maxiter, callback,
-                     more_ilqr, initial_trust_radius=initial_trust_radius,
-                     max_trust_radius=max_trust_radius)
+    return continue_with(objective, (z, f, g, nit, history), maxiter, callback, rest)
 
 
 def _loop(objective: Objective, z0, lo, hi, tol: float, maxiter: int, callback,

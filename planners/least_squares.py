@@ -21,6 +21,9 @@ does not (a climb from a perturbed start: ``J`` of 1e-2 at the optimum) it conve
 in hundreds of iterations; so a solve that has not converged after ``newton_after``
 iterations continues from where it is with trust-region Newton on the exact Hessian
 (:func:`planners.newton.newton_trust_region`), when the system has second slot derivatives.
+Over a long neutrally stable chain (the 100000-impact bounce) it is the open-loop trial that
+fails, and the gradient norm grows under the accepted steps: such a solve continues with iLQR
+(:mod:`planners.ilqr`), the same step flown with its feedback law.
 """
 
 from __future__ import annotations
@@ -29,9 +32,10 @@ import numpy as np
 
 from planners.compiled_loops import compiled_minimize
 from planners.hessian import has_second_derivatives
+from planners.ilqr import RELATIVE_MU, ilqr
 from planners.newton import newton_trust_region
 from planners.objective import Objective
-from planners.second_order import Damping, model_minimize
+from planners.second_order import Damping, continue_with, model_minimize
 
 
 def gauss_newton(objective: Objective, z0, lo, hi, tol: float, maxiter: int, callback=None, *,
@@ -45,9 +49,13 @@ def gauss_newton(objective: Objective, z0, lo, hi, tol: float, maxiter: int, cal
         initial_trust_radius, max_trust_radius: Newton's after the hand-over
             (:func:`planners.newton.newton_trust_region`).
 
-    After ``newton_after`` iterations without convergence the solve continues with
-    trust-region Newton if the system has second slot derivatives (else with more
-    Levenberg-Marquardt); iterations, evaluations and history run on across the switch. Each
+    After ``newton_after`` iterations without convergence the solve continues
+    (:func:`planners.second_order.continue_with`) with :func:`planners.ilqr.ilqr` where the
+    gradient norm grew over them (the open-loop trials left the region the model holds in: the
+    long bounces, 56x over 10 iterations at N = 1000), else with trust-region Newton if the
+    system has second slot derivatives (the perturbed climbs, whose gradient norm fell to 0.08
+    or less of the guess's), else with more Levenberg-Marquardt; iterations, evaluations and
+    history run on across the switch. Each
     evaluation of ``R^T R`` or of the Hessian counts as one Hessian evaluation
     (``objective.nhev``).
 
@@ -67,37 +75,15 @@ def gauss_newton(objective: Objective, z0, lo, hi, tol: float, maxiter: int, cal
     if success or nit < min(maxiter, newton_after) or nit == maxiter:
         return z, f, g, nit, success, message, history
 
-    def more_damping(z, rest, callback):
-        return model_minimize(objective, z, model, rule, lo, hi, tol, rest, callback)
+    def rest(z, iterations, callback):
+        if history[-1][1] > history[0][1]:  # the open-loop steps left the model's region
+            return ilqr(objective, z, lo, hi, tol, iterations, callback, relative_mu=RELATIVE_MU,
+                        newton_after=newton_after, initial_trust_radius=initial_trust_radius,
+                        max_trust_radius=max_trust_radius)
+        if has_second_derivatives(objective.task.system):
+            return newton_trust_region(objective, z, lo, hi, tol, iterations, callback,
+                                       initial_trust_radius=initial_trust_radius,
+                                       max_trust_radius=max_trust_radius)
+        return model_minimize(objective, z, model, rule, lo, hi, tol, iterations, callback)
 
-    return hand_over(objective, (z, f, g, nit, history), lo, hi, tol, maxiter, callback,
-                     more_damping, initial_trust_radius=initial_trust_radius,
-                     max_trust_radius=max_trust_radius)
-
-
-def hand_over(objective: Objective, done, lo, hi, tol: float, maxiter: int, callback, fallback, *,
-              initial_trust_radius: float, max_trust_radius: float):
-    """Continue an unconverged solve with trust-region Newton on the exact Hessian (where the
-    system has second slot derivatives, else with ``fallback(z, rest, callback)``, the first
-    method's own loop); ``done`` is ``(z, f, g, iterations, history)`` of the first method's.
-    Iterations, evaluations and history run on across the switch.
-
-    Returns:
-        ``(z, f, g, iterations, success, message, history)`` of the whole solve.
-    """
-    z, f, g, nit, history = done
-
-    def shifted(it, *args):  # the callback sees one iteration count across the switch
-        callback(nit + it, *args)
-
-    rest = maxiter - nit
-    objective.first_iteration += nit
-    if has_second_derivatives(objective.task.system):
-        out = newton_trust_region(objective, z, lo, hi, tol, rest, callback and shifted,
-                                  initial_trust_radius=initial_trust_radius,
-                                  max_trust_radius=max_trust_radius)
-    else:
-        out = fallback(z, rest, callback and shifted)
-    z, f, g, more, success, message, tail = out
-    objective.first_iteration -= nit
-    return z, f, g, nit + more, success, message, history + tail[1:]
+    return continue_with(objective, (z, f, g, nit, history), maxiter, callback, rest)

@@ -254,3 +254,24 @@ def model_minimize(
     success = bool(np.linalg.norm(projected_gradient(z, g, lo, hi)) < tol)
     msg = stop_message("converged" if success else "exhausted", tol, maxiter, rule)
     return z, f, g, maxiter, success, msg, history
+
+
+def continue_with(objective: Objective, done, maxiter: int, callback, rest):
+    """Continue an unconverged solve with another loop, ``rest(z, iterations, callback) -> (z,
+    f, g, iterations, success, message, history)`` (a hand-over): ``done`` is ``(z, f, g,
+    iterations, history)`` of the loop so far. Iterations, evaluations and history run on
+    across the switch (the callback sees one count).
+
+    Returns:
+        ``(z, f, g, iterations, success, message, history)`` of the whole solve.
+    """
+    z, f, g, nit, history = done
+
+    def shifted(it, *args):
+        callback(nit + it, *args)
+
+    objective.first_iteration += nit
+    z, f, g, more, success, message, tail = rest(z, maxiter - nit, callback and shifted)
+    objective.first_iteration -= nit
+    return z, f, g, nit + more, success, message, history + tail[1:]
+

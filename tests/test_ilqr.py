@@ -82,3 +82,24 @@ def test_ilqr_plans_a_system_written_outside_the_package():
     task = make_task(outside_system.TASK)
     ours, theirs = plan(task, "ilqr"), plan(task, "gauss-newton")
     assert ours.success and ours.cost == pytest.approx(theirs.cost, rel=1e-4)
+
+
+def test_gauss_newton_hands_a_long_bounce_to_ilqr_and_a_perturbed_climb_to_newton(monkeypatch):
+    """After ``newton_after`` iterations: where the gradient norm grew (the open-loop trials
+    left the model's region) the solve continues with ilqr, else with Newton."""
+    import planners.least_squares as least_squares
+
+    calls = []
+
+    def counted(*args, **kwargs):
+        calls.append(len(args[1]))
+        return ilqr(*args, **kwargs)
+
+    ilqr = least_squares.ilqr
+    monkeypatch.setattr(least_squares, "ilqr", counted)
+    long_bounce = plan(make_task("bounce", n_impacts=1000))
+    assert calls == [1000] and long_bounce.success and long_bounce.iterations <= 20
+    assert long_bounce.history[10][1] > long_bounce.history[0][1]
+    climb = plan(make_task("climb", x0=[-1.1163, -0.5109, 0.9377, 0.9634]))
+    assert calls == [1000] and climb.success and climb.iterations > 10  # handed to Newton
+    assert climb.history[10][1] < climb.history[0][1]
