@@ -4,8 +4,8 @@
         [--ilqr] [--perturbed-climbs K]
 
 For each horizon ``N``, interleaved in one process (best of ``--repeats`` wall times): the
-default plan (``plan(task)``: Gauss-Newton, handing over to trust-region Newton after 10
-iterations) of the climb and of the bounce from their guesses (the paper's alternating angles),
+default plan (``plan(task)``: Gauss-Newton, handing over after 10 iterations to ``ilqr`` where
+the gradient norm grew, else to trust-region Newton) of the climb and of the bounce from their guesses (the paper's alternating angles),
 the bounce's plan by Levenberg-Marquardt alone (``newton_after`` past ``--maxiter``), and the
 gradient norm at the guess. Every solve stops after ``--maxiter`` iterations. Then the bounce
 from its optimum tiled over ``N`` (the 10-impact plan's two angles repeated): how far its
