@@ -18,15 +18,17 @@ left, so the trial stays where the model holds. To first order the trial is ``z 
 
 Each iteration: the Gauss-Newton chain at ``z`` (controls held at a bound removed, as in
 :mod:`planners.second_order`), its factors at ``mu``, ``alpha`` the largest of ``1, 1/2, ...``
-with every control of ``alpha p`` within ``max_step`` whose flown trial decreases ``J`` by at
-least :data:`planners.second_order.ACCEPT_RATIO` of the model's prediction ``-(alpha g.p +
-alpha^2 p.H.p / 2)``, each control clipped into its bounds as it is flown. A trial that fails an
-impact costs ``+inf``. After a step ``mu`` shrinks threefold (not below its first value); where
-no ``alpha`` down to :data:`MIN_ALPHA` decreases ``J``, ``mu`` grows tenfold and the iteration
-counts as one; above :data:`COLLAPSED_MU` times its first value the solve stops ("collapsed").
-``mu`` starts at ``relative_mu`` times the largest diagonal entry of ``R^T R``: the early
-controls' entries grow with the horizon (2.5e12 at N = 100000 on the bounce, the last
-impact's 8), so a damping on that scale must be small to leave the late impacts' gains.
+whose flown trial decreases ``J`` by at least :data:`planners.second_order.ACCEPT_RATIO` of the
+model's prediction ``-(alpha g.p + alpha^2 p.H.p / 2)``, each control clipped into its bounds
+as it is flown. A trial that fails an impact costs ``+inf``. After a step ``mu`` shrinks
+threefold (not below its first value); where no ``alpha`` down to :data:`MIN_ALPHA` decreases
+``J``, ``mu`` grows tenfold and the iteration counts as one; above :data:`COLLAPSED_MU` times
+its first value the solve stops ("collapsed"). ``mu`` starts at ``relative_mu`` times the
+smallest diagonal entry of ``R^T R`` on the free controls: the early controls' entries grow
+with the horizon (2.5e12 at N = 100000 on the bounce, the last impact's 8.2), and a damping on
+their scale (Levenberg-Marquardt's) leaves the late impacts no gains. Gauss-Newton hands a
+solve whose gradient norm grew over its first iterations to :func:`ilqr`
+(:func:`planners.least_squares.gauss_newton`).
 
 Iterates are flown by the system's ``step`` one impact at a time (Python; the cost of a
 trial and the derivatives are the compiled kernels'), so it pays on long horizons; on the
