@@ -5,16 +5,16 @@
 
 For each horizon ``N``, interleaved in one process (best of ``--repeats`` wall times): the
 default plan (``plan(task)``: Gauss-Newton, handing over after 10 iterations to ``ilqr`` where
-the gradient norm grew, else to trust-region Newton) of the climb and of the bounce from their guesses (the paper's alternating angles),
-the bounce's plan by Levenberg-Marquardt alone (``newton_after`` past ``--maxiter``), and the
-gradient norm at the guess. Every solve stops after ``--maxiter`` iterations. Then the bounce
-from its optimum tiled over ``N`` (the 10-impact plan's two angles repeated): how far its
-gradient norm falls before the solve stops. With ``--ilqr`` the bounce's plan by ``ilqr``
-(the Riccati step flown with its feedback law) joins each horizon's rows; with
-``--perturbed-climbs K`` the six-impact climb from ``K`` perturbed starts (those of
-``tests/test_methods.py``'s perturbation, seed 0; infeasible ones skipped) by ``gauss-newton``
-and by ``ilqr``: how many succeed, and where ``ilqr`` ends above ``gauss-newton``'s cost.
-"""
+the gradient norm grew, else to trust-region Newton) of the climb and of the bounce from their
+guesses (the paper's alternating angles), the bounce's plan by Levenberg-Marquardt alone
+(``newton_after`` past ``--maxiter``), and the gradient norm at the guess. Every solve stops
+after ``--maxiter`` iterations. Then the bounce from its optimum tiled over ``N`` (the
+10-impact plan's two angles repeated): how far its gradient norm falls before the solve stops.
+With ``--ilqr`` the bounce's plan by ``ilqr`` (the Riccati step flown with its feedback law)
+joins each horizon's rows; with ``--perturbed-climbs K`` the six-impact climb from ``K``
+perturbed starts (those of ``tests/test_methods.py``'s perturbation, seed 0; infeasible ones
+skipped) by ``gauss-newton`` and by ``ilqr``: how many succeed, and where ``ilqr`` ends above
+``gauss-newton``'s cost. """
 
 import argparse
 import time
