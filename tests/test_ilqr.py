@@ -72,16 +72,18 @@ def test_ilqr_refuses_a_bad_option_before_any_work():
 
 
 def test_ilqr_plans_a_system_written_outside_the_package():
-    """The bat juggler of tests/outside_system.py (its own file, registered on import)."""
+    """The linear-inverted-pendulum walker of tests/outside_lipm.py (its own file, registered on
+    import, as tests/test_outside_lipm.py imports it; the bat juggler of outside_system.py must
+    stay unregistered in this process)."""
     here = Path(__file__).resolve().parent
     sys.path.insert(0, str(here))
     try:
-        import outside_system
+        import outside_lipm
     finally:
         sys.path.remove(str(here))
-    task = make_task(outside_system.TASK)
+    task = make_task(outside_lipm.TASK)
     ours, theirs = plan(task, "ilqr"), plan(task, "gauss-newton")
-    assert ours.success and ours.cost == pytest.approx(theirs.cost, rel=1e-4)
+    assert ours.success and ours.cost == pytest.approx(theirs.cost, rel=1e-4, abs=1e-10)
 
 
 def test_gauss_newton_hands_a_long_bounce_to_ilqr_and_a_perturbed_climb_to_newton(monkeypatch):
