@@ -126,7 +126,7 @@ def ilqr(objective: Objective, z0, lo, hi, tol: float, maxiter: int, callback=No
                                        max_trust_radius=max_trust_radius)
         return _loop(objective, z, lo, hi, tol, iterations, callback, relative_mu)
 
-    return continue_with(objective, (z, f, g, nit, history), maxiter, callback, rest)
+    return continue_with(objective, z, nit, history, maxiter, callback, rest)
 
 
 def _loop(objective: Objective, z0, lo, hi, tol: float, maxiter: int, callback,

@@ -86,4 +86,4 @@ def gauss_newton(objective: Objective, z0, lo, hi, tol: float, maxiter: int, cal
                                        max_trust_radius=max_trust_radius)
         return model_minimize(objective, z, model, rule, lo, hi, tol, iterations, callback)
 
-    return continue_with(objective, (z, f, g, nit, history), maxiter, callback, rest)
+    return continue_with(objective, z, nit, history, maxiter, callback, rest)

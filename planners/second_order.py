@@ -256,17 +256,15 @@ def model_minimize(
     return z, f, g, maxiter, success, msg, history
 
 
-def continue_with(objective: Objective, done, maxiter: int, callback, rest):
-    """Continue an unconverged solve with another loop, ``rest(z, iterations, callback) -> (z,
-    f, g, iterations, success, message, history)`` (a hand-over): ``done`` is ``(z, f, g,
-    iterations, history)`` of the loop so far. Iterations, evaluations and history run on
-    across the switch (the callback sees one count).
+def continue_with(objective: Objective, z, nit: int, history, maxiter: int, callback, rest):
+    """Continue an unconverged solve from ``z`` with another loop, ``rest(z, iterations,
+    callback) -> (z, f, g, iterations, success, message, history)`` (a hand-over), after ``nit``
+    iterations whose ``history`` the loop so far made. Iterations, evaluations and history run
+    on across the switch (the callback sees one count).
 
     Returns:
         ``(z, f, g, iterations, success, message, history)`` of the whole solve.
     """
-    z, f, g, nit, history = done
-
     def shifted(it, *args):
         callback(nit + it, *args)
 
@@ -274,4 +272,3 @@ def continue_with(objective: Objective, done, maxiter: int, callback, rest):
     z, f, g, more, success, message, tail = rest(z, maxiter - nit, callback and shifted)
     objective.first_iteration -= nit
     return z, f, g, nit + more, success, message, history + tail[1:]
-
